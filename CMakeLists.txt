@@ -1,0 +1,66 @@
+cmake_minimum_required(VERSION 3.16)
+project(armcal VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(ARMCAL_BUILD_TESTS "Build the unit tests" ON)
+option(ARMCAL_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+
+find_package(Ceres 2.1 REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(gflags REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+add_compile_options(-Wall -Wextra)
+
+configure_file(include/armcal/version.h.in
+               ${CMAKE_CURRENT_BINARY_DIR}/include/armcal/version.h @ONLY)
+
+add_library(armcal
+  src/kinematics/arm_model.cc
+  src/kinematics/parameters.cc
+  src/io/input_error.cc
+  src/io/text_table.cc
+  src/io/model_io.cc
+  src/io/pose_csv.cc
+  src/io/atomic_file.cc
+  src/io/number_format.cc
+  src/sim/random.cc
+  src/sim/simulator.cc
+  src/calib/problem_builder.cc
+  src/calib/identifiability.cc
+  src/calib/calibrator.cc
+  src/eval/error_statistics.cc
+  src/report/json_report.cc
+  src/report/console_report.cc
+  src/report/html_report.cc
+)
+add_library(armcal::armcal ALIAS armcal)
+target_include_directories(armcal PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+  $<INSTALL_INTERFACE:include>)
+target_link_libraries(armcal
+  PUBLIC Ceres::ceres Eigen3::Eigen
+  PRIVATE yaml-cpp nlohmann_json::nlohmann_json)
+set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
+                                        SOVERSION ${PROJECT_VERSION_MAJOR})
+
+foreach(app armcal_calibrate armcal_simulate armcal_apply)
+  add_executable(${app} apps/${app}.cc apps/app_common.cc)
+  target_link_libraries(${app} PRIVATE armcal::armcal gflags)
+endforeach()
+
+if(ARMCAL_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(ARMCAL_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,27 @@
+// Shared front-end plumbing of the armcal programs: --help that lists the
+// program's own flags with their defaults, flag parsing, and the rule that any
+// error is one line on stderr ("<program>: error: <what>") and exit status 1.
+#pragma once
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace armcal::app {
+
+/// Parses flags and runs `body`, turning every exception into one stderr line
+/// and exit status 1. `usage` is the text --help prints above the flags;
+/// `flags_file` is the app's __FILE__ (its flags are the ones listed).
+int RunMain(const char* program, const std::string& usage, const char* flags_file,
+            int argc, char** argv, const std::function<int()>& body);
+
+/// Throws a usage error unless `value` is non-empty.
+void RequireFlag(const char* name, const std::string& value);
+
+/// "a,b, c" → {"a", "b", "c"}; empty items dropped.
+std::vector<std::string> SplitList(const std::string& list);
+
+/// Prints "<program>: warning: <text>" for each.
+void PrintWarnings(const char* program, const std::vector<std::string>& warnings);
+
+}  // namespace armcal::app

@@ -1,0 +1,125 @@
+// armcal_calibrate: identify an arm's structural parameters from poses.
+#include <gflags/gflags.h>
+
+#include <iostream>
+
+#include "app_common.h"
+#include "armcal/calib/calibrator.h"
+#include "armcal/eval/error_statistics.h"
+#include "armcal/io/atomic_file.h"
+#include "armcal/io/input_error.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/report/report.h"
+#include "armcal/version.h"
+
+DEFINE_string(model, "", "Nominal model YAML; also the starting point of the solve.");
+DEFINE_string(poses, "", "Identification poses CSV (q1..qN in deg, x,y,z in mm).");
+DEFINE_string(validation, "", "Optional held-out poses CSV, evaluated before and after.");
+DEFINE_string(out_dir, "", "Output directory (created): calibrated_model.yaml, "
+              "report.json, report.html.");
+DEFINE_string(fix, "", "Comma-separated parameters to hold at their model value, on top "
+              "of the model's fixed: list (overrides the automatic choice).");
+DEFINE_string(free, "", "Comma-separated parameters to keep free: preferred when one of "
+              "a coupled set must be held; probe_x, probe_y become parameters.");
+DEFINE_double(rank_threshold, 1e-8, "Relative singular-value threshold of the rank "
+              "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");
+DEFINE_bool(hold_unexcited, false, "Hold the parameters the poses do not excite (and say "
+            "so in the report) instead of refusing the data.");
+DEFINE_double(noise_mm, 0.0, "Known measurement σ (mm) for rows without sigma columns; "
+              "0 = unknown, estimated from the residuals.");
+DEFINE_int32(max_iterations, 200, "Levenberg–Marquardt iterations per solve pass.");
+DEFINE_int32(num_threads, 1, "Threads for residual and Jacobian evaluation.");
+DEFINE_bool(quiet, false, "Do not print the console summary.");
+
+namespace {
+
+constexpr char kUsage[] =
+    "armcal_calibrate: identify the DH parameters of an arm from measured poses.\n\n"
+    "  armcal_calibrate --model=config/gao2016_nominal.yaml \\\n"
+    "      --poses=datasets/gao2016_sim/ident_50.csv \\\n"
+    "      --validation=datasets/gao2016_sim/valid_200.csv --out_dir=out\n\n"
+    "Finds which parameters the data cannot determine (couplings such as\n"
+    "Δa6 = ±l·Δθ6), holds one of each coupled set, solves by Levenberg–Marquardt,\n"
+    "and writes calibrated_model.yaml, report.json and report.html to --out_dir.\n"
+    "On any error nothing is written and the exit status is 1.";
+
+constexpr char kProgram[] = "armcal_calibrate";
+
+int Run() {
+  armcal::app::RequireFlag("model", FLAGS_model);
+  armcal::app::RequireFlag("poses", FLAGS_poses);
+  armcal::app::RequireFlag("out_dir", FLAGS_out_dir);
+  const std::string model_out = FLAGS_out_dir + "/calibrated_model.yaml";
+  const std::string json_out = FLAGS_out_dir + "/report.json";
+  const std::string html_out = FLAGS_out_dir + "/report.html";
+  for (const std::string& input : {FLAGS_model, FLAGS_poses, FLAGS_validation}) {
+    for (const std::string& output : {model_out, json_out, html_out}) {
+      if (!input.empty() && armcal::io::SameFile(input, output)) {
+        throw armcal::InputError(output, "refusing to overwrite the input file " + input);
+      }
+    }
+  }
+
+  std::vector<std::string> input_warnings;
+  const armcal::ArmModel nominal = armcal::io::LoadModel(FLAGS_model, &input_warnings);
+  const armcal::Observations data =
+      armcal::io::LoadPoses(FLAGS_poses, nominal.num_joints(), &input_warnings);
+  armcal::Observations validation;
+  if (!FLAGS_validation.empty()) {
+    validation = armcal::io::LoadPoses(FLAGS_validation, nominal.num_joints(), &input_warnings);
+    if (validation.points.empty()) {
+      throw armcal::InputError(FLAGS_validation, "validation needs reference points (x,y,z)");
+    }
+  }
+
+  armcal::CalibrationOptions options;
+  options.fix = armcal::app::SplitList(FLAGS_fix);
+  options.free = armcal::app::SplitList(FLAGS_free);
+  options.rank_threshold = FLAGS_rank_threshold;
+  options.hold_unexcited = FLAGS_hold_unexcited;
+  options.noise_mm = FLAGS_noise_mm;
+  options.max_iterations = FLAGS_max_iterations;
+  options.num_threads = FLAGS_num_threads;
+  std::string error;
+  const std::optional<armcal::CalibrationResult> result =
+      armcal::Calibrate(nominal, nominal, data, options, &error);
+  if (!result) throw armcal::InputError(FLAGS_poses, error);
+
+  armcal::report::CalibrationReport report;
+  report.nominal = &nominal;
+  report.result = &*result;
+  report.model_path = FLAGS_model;
+  report.poses_path = FLAGS_poses;
+  report.validation_path = FLAGS_validation;
+  report.input_warnings = input_warnings;
+  report.identification_before =
+      armcal::ComputeErrorStatistics(armcal::PositionErrors(nominal, data.points));
+  report.identification_after =
+      armcal::ComputeErrorStatistics(armcal::PositionErrors(result->model, data.points));
+  if (!FLAGS_validation.empty()) {
+    report.validation_errors_before = armcal::PositionErrors(nominal, validation.points);
+    report.validation_errors_after = armcal::PositionErrors(result->model, validation.points);
+    report.validation_before = armcal::ComputeErrorStatistics(report.validation_errors_before);
+    report.validation_after = armcal::ComputeErrorStatistics(report.validation_errors_after);
+  }
+
+  armcal::io::CreateDirectories(FLAGS_out_dir);
+  armcal::io::AtomicOutputSet outputs;
+  outputs.Add(model_out, armcal::io::ModelToYaml(
+                             result->model, std::string("calibrated by armcal_calibrate ") +
+                                                armcal::kVersion + " from " + FLAGS_poses));
+  outputs.Add(json_out, armcal::report::JsonReport(report));
+  outputs.Add(html_out, armcal::report::HtmlReport(report));
+  outputs.Commit();
+  if (!FLAGS_quiet) std::cout << armcal::report::ConsoleReport(report);
+  else armcal::app::PrintWarnings(kProgram, armcal::report::AllWarnings(report));
+  std::cout << "wrote " << model_out << ", " << json_out << ", " << html_out << "\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return armcal::app::RunMain(kProgram, kUsage, __FILE__, argc, argv, Run);
+}

@@ -1,0 +1,3 @@
+find_package(benchmark REQUIRED)
+add_executable(calibration_bench calibration_bench.cc)
+target_link_libraries(calibration_bench PRIVATE armcal::armcal benchmark::benchmark)

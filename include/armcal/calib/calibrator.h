@@ -1,0 +1,165 @@
+// Identification of an arm's structural parameters from measured poses: the
+// seed's method (§3) rebuilt on Ceres.
+//
+//   1. Structural analysis: the Jacobian over many random poses within the
+//      joint limits (generic data of the same type) shows the couplings the
+//      model itself has (seed eq. 17); one parameter of each coupled set is
+//      held (identifiability.h says which, deterministically).
+//   2. Data analysis: the Jacobian of the given poses; parameters the poses do
+//      not excite beyond that are an error (too few poses, a frozen joint)
+//      unless Options::hold_unexcited holds them too.
+//   3. Levenberg–Marquardt solve with the mask (SubsetManifold per block).
+//   4. Re-analysis at the solution; if the rank dropped the mask is tightened
+//      and the problem solved again.
+//   5. Covariance of the free parameters, Σ = s²·(JᵀJ)⁻¹ with s² the residual
+//      variance factor 2·cost/(m − p), or 1 when the noise is known.
+//
+//   armcal::CalibrationOptions options;          // documented defaults
+//   std::string error;
+//   std::optional<armcal::CalibrationResult> result =
+//       armcal::Calibrate(nominal, nominal, data, options, &error);
+//   if (!result) { std::cerr << error; return 1; }
+//   std::cout << result->summary.BriefReport();
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "armcal/calib/identifiability.h"
+#include "armcal/data/observations.h"
+#include "armcal/kinematics/arm_model.h"
+
+namespace armcal {
+
+struct CalibrationOptions {
+  // Parameters to hold at their initial value, on top of the model's `fixed:`
+  // list. A user's hold replaces the automatic choice where they overlap.
+  std::vector<std::string> fix;
+  // Parameters to keep free: preferred when one of a coupled set must be
+  // held; naming probe_x or probe_y makes them parameters. Freeing two
+  // parameters of one coupled set is refused.
+  std::vector<std::string> free;
+  // Relative singular-value threshold of the rank decision (identifiability.h).
+  double rank_threshold = 1e-8;
+  // Hold the parameters the poses do not excite instead of refusing the data.
+  bool hold_unexcited = false;
+  // Known measurement σ (mm) for rows without one; <= 0: unknown, estimated
+  // from the residuals. When known, the covariance is not rescaled.
+  double noise_mm = 0.0;
+  // Levenberg–Marquardt iterations per pass.
+  int max_iterations = 200;
+  // Threads for residual and Jacobian evaluation.
+  int num_threads = 1;
+  // Solver tolerances (ceres::Solver::Options).
+  double function_tolerance = 1e-15;
+  double gradient_tolerance = 1e-15;
+  double parameter_tolerance = 1e-13;
+  // Random poses within the joint limits used for the structural analysis.
+  int num_generic_poses = 200;
+  uint64_t generic_seed = 20160101;
+  // Solve passes at most (the first plus re-solves after a rank drop).
+  int max_passes = 3;
+  // A joint whose readings span less than this (deg) is named in a warning.
+  double min_joint_range_deg = 1.0;
+
+  bool IsValid(std::string* why) const;
+};
+
+enum class ParameterStatus { kEstimated, kFixedCoupled, kFixedUser };
+/// "estimated", "fixed_coupled", "fixed_user" (DESIGN.md §4).
+const char* StatusName(ParameterStatus status);
+
+/// One counted parameter, in file units (deg, mm).
+struct ParameterEstimate {
+  std::string name;
+  ParameterId id;
+  std::string unit;
+  double nominal = 0.0;
+  double initial = 0.0;
+  double estimate = 0.0;
+  std::optional<double> stddev;  // 0 for held parameters
+  ParameterStatus status = ParameterStatus::kEstimated;
+  std::string hold_reason;       // "structural", "unexcited", "user", …
+};
+
+struct CouplingReport {
+  Coupling coupling;
+  std::string kind;  // "structural", "unexcited", "user"
+};
+
+struct IdentifiabilityReport {
+  int num_parameters = 0;       // counted parameters
+  int rank = 0;                 // of the data Jacobian at the solution
+  int structural_rank = 0;      // of the generic Jacobian at the solution
+  int num_free = 0;
+  double threshold = 0.0;
+  std::vector<double> singular_values;  // column-scaled data Jacobian
+  double condition_number = 0.0;        // σ_1/σ_rank of all counted columns
+  double free_condition_number = 0.0;   // of the free columns alone
+  std::string scaling = "columns scaled to unit Euclidean norm";
+  std::vector<CouplingReport> couplings;
+  std::vector<std::string> unexcited;   // held because the poses miss them
+};
+
+struct SolvePass {
+  int iterations = 0;
+  std::string termination;
+  double initial_cost = 0.0;
+  double final_cost = 0.0;
+  double time_s = 0.0;
+  std::vector<std::string> held;  // every held counted parameter
+  std::string reason;             // why this pass ran
+};
+
+struct CalibrationSummary {
+  std::vector<SolvePass> passes;
+  double total_time_s = 0.0;
+  /// One line: passes, iterations, costs, termination.
+  std::string BriefReport() const;
+  /// Every pass with its mask.
+  std::string FullReport() const;
+};
+
+struct FitReport {
+  int num_poses = 0;
+  int num_residuals = 0;      // m
+  int num_free = 0;           // p
+  int degrees_of_freedom = 0; // m − p
+  double rms_mm = 0.0;        // RMS over all residual components, unweighted
+  double sigma_mm = 0.0;      // √(Σ e² / (m − p)), unweighted
+  double variance_factor = 0.0;  // 2·cost/(m − p) of the whitened residuals
+  bool noise_known = false;
+};
+
+struct CovarianceReport {
+  bool ok = false;
+  std::string failure;               // why not, when !ok
+  std::vector<std::string> names;    // free parameters, in order
+  Eigen::MatrixXd matrix;            // internal units (rad, mm)
+  double scale = 1.0;                // s² applied to (JᵀJ)⁻¹
+};
+
+struct CalibrationResult {
+  ArmModel model;                 // calibrated
+  std::vector<ParameterEstimate> parameters;
+  IdentifiabilityReport identifiability;
+  CalibrationSummary summary;
+  FitReport fit;
+  CovarianceReport covariance;
+  std::vector<std::string> warnings;
+};
+
+/// Calibrates from `initial` (usually the nominal model); `nominal` is only
+/// reported. Returns nullopt with the reason in *error for data or options
+/// that cannot be calibrated (no observations, unknown names, poses that do
+/// not determine the parameters).
+std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
+                                           const ArmModel& initial,
+                                           const Observations& data,
+                                           const CalibrationOptions& options,
+                                           std::string* error);
+
+}  // namespace armcal

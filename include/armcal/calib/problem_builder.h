@@ -1,0 +1,122 @@
+// The calibration problem: named parameter blocks and one autodiff residual
+// block per observation.
+//
+// Blocks: one of four per link {theta_i, d_i, a_i, alpha_i} (rad, mm, mm, rad)
+// and the probe {probe_x, probe_y, l} (mm). A reference point contributes the
+// three whitened residuals
+//
+//   r = (FK(q; params) − x) ./ σ,
+//
+// σ per axis from the file, else CalibrationProblem::Options::default_sigma_mm.
+// The registry maps every parameter name to (block, index); the *counted*
+// parameters are the 4N+1 of DESIGN.md §1 plus probe_x/probe_y when freed; the
+// others are constants that no count, Jacobian or report includes.
+//
+//   armcal::CalibrationProblem problem(model, data, {});
+//   Eigen::MatrixXd jacobian;  Eigen::VectorXd residuals;
+//   problem.Evaluate(&jacobian, &residuals, 1);       // columns = counted
+//   problem.Solve(held, solver_options, &summary);
+#pragma once
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Core>
+#include <array>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "armcal/data/observations.h"
+#include "armcal/kinematics/arm_model.h"
+#include "armcal/kinematics/parameters.h"
+
+namespace armcal {
+
+enum class ParameterUnit { kMillimetre, kRadian };
+
+/// One scalar parameter of the problem.
+struct ParameterEntry {
+  std::string name;
+  ParameterId id;
+  ParameterUnit unit = ParameterUnit::kMillimetre;
+  int block = 0;  // index into CalibrationProblem::blocks()
+  int index = 0;  // position inside the block
+  bool counted = true;
+};
+
+/// A per-axis weight for one residual triple.
+struct Whitening {
+  Eigen::Vector3d inv_sigma{1.0, 1.0, 1.0};
+};
+
+class CalibrationProblem {
+ public:
+  struct Options {
+    // Make probe_x and probe_y counted parameters (they are constants of the
+    // model otherwise).
+    bool count_probe_xy = false;
+    // σ (mm) of the rows that do not give one in the file.
+    double default_sigma_mm = 1.0;
+  };
+
+  /// Copies the model's values into the problem's blocks. Only reference
+  /// points are used; the caller rejects other observation types.
+  CalibrationProblem(const ArmModel& model, const Observations& data,
+                     const Options& options);
+  ~CalibrationProblem();
+  CalibrationProblem(const CalibrationProblem&) = delete;
+  CalibrationProblem& operator=(const CalibrationProblem&) = delete;
+
+  /// Every scalar parameter, counted or not, in canonical order.
+  const std::vector<ParameterEntry>& entries() const { return entries_; }
+  /// Indices into entries() of the counted parameters: the Jacobian columns.
+  const std::vector<int>& counted() const { return counted_; }
+  /// Index into entries() of `name`, or -1.
+  int Find(const std::string& name) const;
+
+  int num_residuals() const { return 3 * static_cast<int>(targets_.size()); }
+  int num_counted() const { return static_cast<int>(counted_.size()); }
+
+  /// Current values of the counted parameters (internal units) and back.
+  Eigen::VectorXd CountedValues() const;
+  void SetCountedValues(const Eigen::VectorXd& values);
+
+  /// The model with the problem's current values.
+  ArmModel CurrentModel() const;
+
+  /// Whitened residuals and their Jacobian w.r.t. the counted parameters (in
+  /// counted() order) at the current values, via ceres::Problem::Evaluate
+  /// with an explicit block order. Either output may be null.
+  void Evaluate(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
+                int num_threads) const;
+
+  /// Solves with held[k] (k over counted()) held constant: a SubsetManifold
+  /// per partly held block, SetParameterBlockConstant for whole blocks.
+  void Solve(const std::vector<bool>& held,
+             const ceres::Solver::Options& solver_options,
+             ceres::Solver::Summary* summary);
+
+ private:
+  void AddEntries(const Options& options);
+  std::vector<double*> BlockPointers() const;
+  std::unique_ptr<ceres::Problem> BuildProblem() const;
+
+  ArmModel base_model_;
+  std::vector<std::array<double, 4>> links_;
+  std::array<double, 3> probe_{};
+  std::vector<ParameterEntry> entries_;
+  std::vector<int> counted_;
+  std::vector<std::array<double, kMaxJoints>> joints_;
+  std::vector<Eigen::Vector3d> targets_;
+  std::vector<Whitening> whitening_;
+  std::vector<std::unique_ptr<ceres::CostFunction>> costs_;
+};
+
+/// The autodiff cost of one reference point for an arm of num_joints joints,
+/// with parameter blocks (4, …, 4, 3). Owned by the caller.
+ceres::CostFunction* CreateReferencePointCost(int num_joints,
+                                              const double* joints_rad,
+                                              const Eigen::Vector3d& target_mm,
+                                              const Eigen::Vector3d& inv_sigma);
+
+}  // namespace armcal

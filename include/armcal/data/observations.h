@@ -1,0 +1,49 @@
+// Observation types a calibration consumes (knows no file formats).
+//
+// A reference point is a pose whose probe position was measured by an
+// instrument: residual FK(q) − x, divided per axis by its standard deviation.
+// A seat touch is a pose in which the probe sat in a fixed physical seat
+// (cone, nest) whose position is unknown. Joint readings are radians.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+namespace armcal {
+
+/// Where an observation came from, for messages and reports.
+struct SourceLocation {
+  std::string file;
+  int line = 0;  // 1-based; 0 when not from a file
+};
+
+struct ReferencePoint {
+  Eigen::VectorXd joints_rad;            // N encoder readings
+  Eigen::Vector3d position_mm;           // measured probe position
+  Eigen::Vector3d sigma_mm{1.0, 1.0, 1.0};  // per-axis standard deviation
+  bool has_sigma = false;                // sigma came from the file
+  std::string id;
+  SourceLocation source;
+};
+
+struct SeatTouch {
+  Eigen::VectorXd joints_rad;
+  std::string seat;                      // seat identifier
+  Eigen::Vector3d sigma_mm{1.0, 1.0, 1.0};
+  bool has_sigma = false;
+  std::string id;
+  SourceLocation source;
+};
+
+struct Observations {
+  std::vector<ReferencePoint> points;
+  std::vector<SeatTouch> seat_touches;
+  int num_joints = 0;
+
+  int num_poses() const {
+    return static_cast<int>(points.size() + seat_touches.size());
+  }
+};
+
+}  // namespace armcal

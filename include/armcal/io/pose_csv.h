@@ -1,0 +1,57 @@
+// Pose files (CSV, DESIGN.md §2).
+//
+// The first non-comment line names the columns. q1…qN (degrees, N = the
+// model's joints) are required; x,y,z (mm) make a row a reference point; seat
+// makes it a seat touch (x,y,z empty or absent); id is kept; sigma or sx,sy,sz
+// (mm, > 0) weight the row. Unknown columns produce a warning and are ignored.
+// Every error names file:line:column and says what was expected and found.
+//
+//   std::vector<std::string> warnings;
+//   armcal::Observations data = armcal::io::LoadPoses("poses.csv", 6, &warnings);
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "armcal/data/observations.h"
+#include "armcal/io/text_table.h"
+
+namespace armcal::io {
+
+/// Column positions found in a pose-file header; -1 where absent.
+struct PoseColumns {
+  std::vector<int> joints;  // q1..qN
+  int x = -1, y = -1, z = -1;
+  int seat = -1;
+  int id = -1;
+  int sigma = -1;
+  int sx = -1, sy = -1, sz = -1;
+  int num_fields = 0;             // header fields, a trailing empty one dropped
+  std::vector<int> unknown;       // columns not listed above
+  std::vector<std::string> names;
+
+  bool has_xyz() const { return x >= 0; }
+};
+
+/// Reads the header of a pose file for an arm of num_joints joints. With
+/// require_positions, x,y,z or seat must be present (calibration input);
+/// without, only joints are required (joint readings to convert).
+PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
+                            int num_joints, bool require_positions,
+                            std::vector<std::string>* warnings);
+
+/// Checks the field count of a data row against the header, dropping one
+/// trailing empty field; throws InputError when it does not match.
+void CheckFieldCount(CsvRecord* row, const PoseColumns& columns,
+                     const std::string& path);
+
+/// The finite number in field `index` of `row`; throws InputError naming
+/// path:line:column and the column's header name otherwise.
+double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
+                        int index, const std::string& path);
+
+/// Loads a whole pose file (angles converted to radians).
+Observations LoadPoses(const std::string& path, int num_joints,
+                       std::vector<std::string>* warnings = nullptr);
+
+}  // namespace armcal::io

@@ -1,0 +1,61 @@
+// A streaming reader of comma-separated text, shared by every CSV input.
+//
+// Rules: a UTF-8 byte-order mark at the start is skipped; lines end in LF or
+// CRLF; blank lines and lines whose first non-blank character is '#' are
+// skipped; fields are separated by ',' and trimmed of blanks; a field may be
+// double-quoted ("a, b" and "" for a quote) but may not span lines; a line
+// longer than max_line_bytes or bytes that are not UTF-8 are errors. Memory is
+// constant in the length of the file.
+//
+//   armcal::io::CsvReader reader("poses.csv");
+//   armcal::io::CsvRecord record;
+//   while (reader.Next(&record)) use(record.fields);
+#pragma once
+
+#include <fstream>
+#include <istream>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace armcal::io {
+
+struct CsvRecord {
+  int line = 0;                     // 1-based line number in the file
+  std::vector<std::string> fields;  // trimmed, unquoted
+  std::vector<int> columns;         // 1-based character column of each field
+};
+
+class CsvReader {
+ public:
+  static constexpr size_t kDefaultMaxLineBytes = 1 << 20;  // 1 MiB
+
+  /// Opens `path` ("-" is standard input); throws InputError when it cannot.
+  explicit CsvReader(const std::string& path,
+                     size_t max_line_bytes = kDefaultMaxLineBytes);
+
+  /// Reads the next non-blank, non-comment line; false at end of input.
+  /// Throws InputError naming the line and column of a malformed line.
+  bool Next(CsvRecord* record);
+
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+  size_t max_line_bytes_;
+  std::unique_ptr<std::ifstream> file_;
+  std::istream* in_ = nullptr;
+  int line_number_ = 0;
+  std::string line_;
+};
+
+/// Splits one line into fields by the rules above; throws InputError naming
+/// `path`:`line_number` for an unterminated quote.
+void SplitCsvLine(const std::string& line, const std::string& path,
+                  int line_number, CsvRecord* record);
+
+/// 0 when `text` is valid UTF-8, else the 1-based byte offset of the first
+/// invalid byte.
+size_t FindInvalidUtf8(const std::string& text);
+
+}  // namespace armcal::io

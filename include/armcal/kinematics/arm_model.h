@@ -1,0 +1,68 @@
+// The serial arm: standard Denavit–Hartenberg links plus a probe offset.
+//
+// Joint i (1-based) with encoder reading q_i contributes, seed eq. (1),
+//
+//   T_i = Rot(z, q_i + theta_i) · Trans(0, 0, d_i) · Trans(a_i, 0, 0)
+//         · Rot(x, alpha_i)
+//
+// and the probe tip in the base frame is, seed eq. (2),
+//
+//   p = T_1 · … · T_N · [probe.x, probe.y, probe.l, 1]^T.
+//
+// Invariants: angles are radians, lengths millimetres (files use degrees and
+// are converted by armcal::io only); 1 ≤ links.size() ≤ kMaxJoints;
+// joint_limits is empty or has one entry per joint.
+//
+//   armcal::ArmModel arm = armcal::io::LoadModel("config/gao2016_nominal.yaml");
+//   double q[6] = {0, 0.5, 0, -0.3, 0, 0.2};               // radians
+//   Eigen::Vector3d tip = armcal::ProbePosition(arm, q);    // millimetres
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace armcal {
+
+/// Largest joint count a model may have (files with more are rejected).
+inline constexpr int kMaxJoints = 12;
+
+/// One DH link. theta is the zero offset added to the encoder reading.
+struct DhLink {
+  double theta = 0.0;  // rad
+  double d = 0.0;      // mm
+  double a = 0.0;      // mm
+  double alpha = 0.0;  // rad
+};
+
+/// Probe tip in the last frame: (x, y, l). x and y are constants of the model
+/// unless a calibration frees them.
+struct ProbeOffset {
+  double x = 0.0;  // mm
+  double y = 0.0;  // mm
+  double l = 0.0;  // mm
+};
+
+/// Range of an encoder reading, radians, min < max.
+struct JointLimit {
+  double min = 0.0;
+  double max = 0.0;
+};
+
+struct ArmModel {
+  std::string name;
+  std::vector<DhLink> links;           // base to probe
+  ProbeOffset probe;
+  std::vector<JointLimit> joint_limits;  // empty, or one per joint
+  std::vector<std::string> fixed;      // parameter names held at their value
+
+  int num_joints() const { return static_cast<int>(links.size()); }
+
+  /// Limits of joint j (0-based): the model's, or [-pi, pi] when it has none.
+  JointLimit LimitOf(int j) const;
+
+  /// True when the invariants above hold and every value is finite; otherwise
+  /// false with the reason in *why.
+  bool IsValid(std::string* why) const;
+};
+
+}  // namespace armcal

@@ -1,0 +1,60 @@
+// Names of the kinematic parameters (DESIGN.md §1) and access by name.
+//
+// Names: theta<i>, d<i>, a<i>, alpha<i> for joint i = 1..N, then l, probe_x,
+// probe_y. The canonical order is joint by joint {theta, d, a, alpha}, then l,
+// then (only where freed) probe_x, probe_y. Values are internal units (rad,
+// mm); FileUnit/ToFileUnits convert for files and reports.
+//
+//   auto id = armcal::ParseParameterName("alpha6", 6);   // {kAlpha, 6}
+//   double v = armcal::GetParameter(model, *id);          // radians
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "armcal/kinematics/arm_model.h"
+
+namespace armcal {
+
+enum class ParameterKind { kTheta, kD, kA, kAlpha, kProbeL, kProbeX, kProbeY };
+
+/// One kinematic parameter; joint is 1-based for link parameters, 0 for the
+/// probe.
+struct ParameterId {
+  ParameterKind kind = ParameterKind::kTheta;
+  int joint = 0;
+  bool operator==(const ParameterId& o) const {
+    return kind == o.kind && joint == o.joint;
+  }
+};
+
+std::string ParameterName(const ParameterId& id);
+
+/// The id named `name` for an arm of num_joints joints, or nullopt.
+std::optional<ParameterId> ParseParameterName(const std::string& name,
+                                              int num_joints);
+
+bool IsAngle(ParameterKind kind);
+
+/// "deg" for angles, "mm" for lengths.
+const char* FileUnit(ParameterKind kind);
+
+/// Internal value (rad or mm) to file units (deg or mm), and back.
+double ToFileUnits(ParameterKind kind, double internal_value);
+double FromFileUnits(ParameterKind kind, double file_value);
+
+/// The 4N+1 parameters of DESIGN.md §1 in canonical order; with
+/// include_probe_xy, probe_x and probe_y follow.
+std::vector<ParameterId> KinematicParameters(int num_joints,
+                                             bool include_probe_xy);
+
+double GetParameter(const ArmModel& model, const ParameterId& id);
+void SetParameter(ArmModel* model, const ParameterId& id, double value);
+
+/// Degrees to radians and back.
+inline constexpr double kPi = 3.14159265358979323846;
+inline double DegToRad(double deg) { return deg * (kPi / 180.0); }
+inline double RadToDeg(double rad) { return rad * (180.0 / kPi); }
+
+}  // namespace armcal

@@ -1,0 +1,44 @@
+// The engineer's reports of one calibration: report.json (keys are a
+// contract, DESIGN.md §4), the console summary in the layout of the seed's
+// Tables 2–4, and a self-contained report.html.
+//
+//   armcal::report::CalibrationReport report;
+//   report.nominal = &nominal;  report.result = &*result;
+//   report.identification_before = ComputeErrorStatistics(...);
+//   std::string json = armcal::report::JsonReport(report);
+#pragma once
+
+#include <Eigen/Core>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "armcal/calib/calibrator.h"
+#include "armcal/eval/error_statistics.h"
+
+namespace armcal::report {
+
+struct CalibrationReport {
+  const ArmModel* nominal = nullptr;
+  const CalibrationResult* result = nullptr;
+  std::string model_path, poses_path, validation_path;
+  ErrorStatistics identification_before, identification_after;
+  // Validation poses, when given: errors per pose before and after.
+  std::optional<ErrorStatistics> validation_before, validation_after;
+  std::vector<Eigen::Vector3d> validation_errors_before, validation_errors_after;
+  std::vector<std::string> input_warnings;  // from the readers
+};
+
+/// report.json text (pretty-printed, no NaN or Inf: non-finite → null).
+std::string JsonReport(const CalibrationReport& report);
+
+/// The console summary: parameter table, error tables, couplings, warnings.
+std::string ConsoleReport(const CalibrationReport& report);
+
+/// report.html: one file, inline CSS and SVG, nothing fetched.
+std::string HtmlReport(const CalibrationReport& report);
+
+/// Every warning of the run (readers', calibration's) in order.
+std::vector<std::string> AllWarnings(const CalibrationReport& report);
+
+}  // namespace armcal::report

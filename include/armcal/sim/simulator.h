@@ -1,0 +1,60 @@
+// Synthetic calibration data with a known truth.
+//
+// Joint readings are drawn uniformly within the model's joint limits. The
+// written reading is rounded to `joint_decimals` degrees *before* the probe
+// position is computed, so the written position is exactly FK(written reading)
+// + measurement noise (printed with `position_decimals`, 1e-10 mm by default).
+// With joint_noise_deg > 0 the true angle differs from the written reading by
+// Gaussian encoder noise: position = FK(true angle) + noise.
+//
+//   armcal::sim::SimulationOptions options;
+//   options.num_poses = 50;  options.noise_mm = 0.05;  options.seed = 1;
+//   std::string csv = armcal::sim::SimulatePosesCsv(truth, options);
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "armcal/kinematics/arm_model.h"
+#include "armcal/sim/random.h"
+
+namespace armcal::sim {
+
+struct SimulationOptions {
+  int num_poses = 50;            // poses to draw, ≥ 1
+  double noise_mm = 0.0;         // σ of Gaussian noise on x, y, z (mm)
+  double joint_noise_deg = 0.0;  // σ of Gaussian encoder noise (deg)
+  uint64_t seed = 1;             // seeds the generator of random.h
+  int joint_decimals = 6;        // decimals of the written readings (deg)
+  int position_decimals = 10;    // decimals of the written positions (mm)
+
+  bool IsValid(std::string* why) const;
+};
+
+struct SimulatedPose {
+  std::vector<double> joints_deg;  // as written
+  double position_mm[3];           // as written (rounded)
+};
+
+/// Draws the poses (same options → same poses, bit for bit).
+std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
+                                         const SimulationOptions& options);
+
+/// The poses as a pose CSV with header "id,q1..qN,x,y,z"; the comment lines
+/// (may be empty) come first.
+std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
+                       const SimulationOptions& options,
+                       const std::string& comment);
+
+/// SimulatePoses then PosesToCsv.
+std::string SimulatePosesCsv(const ArmModel& truth,
+                             const SimulationOptions& options,
+                             const std::string& comment = "");
+
+/// A "true" arm: each length (d, a, l) moved by N(0, length_sigma_mm²) and each
+/// angle (theta, alpha) by N(0, angle_sigma_deg²). probe_x, probe_y unchanged.
+ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm,
+                      double angle_sigma_deg, Rng* rng);
+
+}  // namespace armcal::sim

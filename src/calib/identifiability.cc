@@ -1,0 +1,135 @@
+#include "armcal/calib/identifiability.h"
+
+#include <Eigen/QR>
+#include <Eigen/SVD>
+#include <cmath>
+#include <cstdio>
+
+namespace armcal {
+namespace {
+
+const char* UnitName(ParameterUnit unit) {
+  return unit == ParameterUnit::kRadian ? "rad" : "mm";
+}
+
+std::string RatioUnit(ParameterUnit numerator, ParameterUnit denominator) {
+  if (numerator == denominator) return "";
+  return std::string(UnitName(numerator)) + "/" + UnitName(denominator);
+}
+
+}  // namespace
+
+bool IdentifiabilityOptions::IsValid(std::string* why) const {
+  if (!(rank_threshold > 0.0 && rank_threshold < 1.0)) {
+    if (why) *why = "rank_threshold must be in (0, 1)";
+    return false;
+  }
+  if (!(partner_threshold > 0.0 && partner_threshold < 1.0)) {
+    if (why) *why = "partner_threshold must be in (0, 1)";
+    return false;
+  }
+  return true;
+}
+
+IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
+                                        const std::vector<std::string>& names,
+                                        const std::vector<ParameterUnit>& units,
+                                        const IdentifiabilityOptions& options) {
+  IdentifiabilityAnalysis a;
+  const int p = static_cast<int>(jacobian.cols());
+  a.num_parameters = p;
+  a.num_residuals = static_cast<int>(jacobian.rows());
+  a.threshold = options.rank_threshold;
+  a.names = names;
+  a.units = units;
+  a.column_norms = jacobian.colwise().norm().transpose();
+  Eigen::MatrixXd scaled = jacobian;
+  for (int j = 0; j < p; ++j) {
+    // An all-zero column stays zero (its parameter is not excited at all).
+    if (a.column_norms[j] > 0.0) scaled.col(j) /= a.column_norms[j];
+    else a.column_norms[j] = 1.0;
+  }
+  if (scaled.rows() >= p) {
+    Eigen::HouseholderQR<Eigen::MatrixXd> qr(scaled);
+    a.r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
+  } else {
+    // Fewer rows than columns: R is the matrix itself padded with zero rows.
+    a.r = Eigen::MatrixXd::Zero(p, p);
+    a.r.topRows(scaled.rows()) = scaled;
+  }
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(a.r);
+  const Eigen::VectorXd s = svd.singularValues();
+  a.singular_values.assign(s.data(), s.data() + s.size());
+  const double smax = p > 0 ? s[0] : 0.0;
+  a.rank = 0;
+  for (int i = 0; i < p; ++i) {
+    if (s[i] > options.rank_threshold * smax) ++a.rank;
+  }
+  a.condition_number = a.rank > 0 ? smax / s[a.rank - 1] : INFINITY;
+  return a;
+}
+
+double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
+                                const std::vector<int>& subset) {
+  if (subset.empty() || analysis.singular_values.empty()) return 0.0;
+  Eigen::MatrixXd columns(analysis.r.rows(), subset.size());
+  for (size_t k = 0; k < subset.size(); ++k) columns.col(k) = analysis.r.col(subset[k]);
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
+  const double smax = analysis.singular_values[0];
+  if (!(smax > 0.0)) return 0.0;
+  return svd.singularValues()[subset.size() - 1] / smax;
+}
+
+std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
+                                   const std::vector<int>& order) {
+  std::vector<int> selected;
+  for (int column : order) {
+    selected.push_back(column);
+    if (RelativeMinSingularValue(analysis, selected) <= analysis.threshold) {
+      selected.pop_back();
+    }
+  }
+  return selected;
+}
+
+Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
+                          const std::vector<int>& independent,
+                          const IdentifiabilityOptions& options) {
+  Coupling coupling;
+  coupling.held = analysis.names[held];
+  Eigen::VectorXd beta;
+  if (!independent.empty()) {
+    Eigen::MatrixXd rs(analysis.r.rows(), independent.size());
+    for (size_t k = 0; k < independent.size(); ++k) {
+      rs.col(k) = analysis.r.col(independent[k]);
+    }
+    beta = rs.colPivHouseholderQr().solve(analysis.r.col(held));
+  }
+  const double largest = beta.size() ? beta.cwiseAbs().maxCoeff() : 0.0;
+  std::string relation;
+  for (int k = 0; k < beta.size(); ++k) {
+    if (!(std::abs(beta[k]) >= options.partner_threshold * largest) ||
+        largest == 0.0) {
+      continue;
+    }
+    const int j = independent[k];
+    // Δx_j per unit Δx_h in internal units (see the header).
+    const double c = -beta[k] * analysis.column_norms[held] / analysis.column_norms[j];
+    const std::string unit = RatioUnit(analysis.units[j], analysis.units[held]);
+    coupling.partners.push_back(analysis.names[j]);
+    coupling.coefficients.push_back(c);
+    coupling.units.push_back(unit);
+    char text[256];
+    std::snprintf(text, sizeof(text), "Δ%s = %.6g%s%s · Δ%s",
+                  analysis.names[j].c_str(), c, unit.empty() ? "" : " ",
+                  unit.c_str(), coupling.held.c_str());
+    relation += (relation.empty() ? "" : "; ") + std::string(text);
+  }
+  if (relation.empty()) {
+    relation = "Δ" + coupling.held + " does not change any residual";
+  }
+  coupling.relation = relation;
+  return coupling;
+}
+
+}  // namespace armcal

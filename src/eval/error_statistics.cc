@@ -1,0 +1,60 @@
+#include "armcal/eval/error_statistics.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal {
+
+std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
+                                            const std::vector<ReferencePoint>& points) {
+  std::vector<Eigen::Vector3d> errors;
+  errors.reserve(points.size());
+  for (const ReferencePoint& p : points) {
+    errors.push_back(ProbePosition(model, p.joints_rad.data()) - p.position_mm);
+  }
+  return errors;
+}
+
+double Quantile(std::vector<double> values, double p) {
+  if (values.empty()) return 0.0;
+  std::sort(values.begin(), values.end());
+  const double h = p * (values.size() - 1);
+  const size_t lo = static_cast<size_t>(std::floor(h));
+  const size_t hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (h - lo) * (values[hi] - values[lo]);
+}
+
+ErrorStatistics ComputeErrorStatistics(const std::vector<Eigen::Vector3d>& errors) {
+  ErrorStatistics stats;
+  const int n = static_cast<int>(errors.size());
+  stats.count = n;
+  if (n == 0) return stats;
+  for (int k = 0; k < 3; ++k) {
+    AxisStatistics& a = stats.axis[k];
+    double sum = 0.0, sum_abs = 0.0;
+    for (const Eigen::Vector3d& e : errors) {
+      sum += e[k];
+      sum_abs += std::abs(e[k]);
+      if (std::abs(e[k]) > std::abs(a.max)) a.max = e[k];
+    }
+    a.mean = sum / n;
+    a.mean_abs = sum_abs / n;
+    double ss = 0.0;
+    for (const Eigen::Vector3d& e : errors) ss += (e[k] - a.mean) * (e[k] - a.mean);
+    a.sd = n > 1 ? std::sqrt(ss / (n - 1)) : 0.0;
+  }
+  std::vector<double> lengths;
+  double sum_sq = 0.0;
+  for (const Eigen::Vector3d& e : errors) {
+    lengths.push_back(e.norm());
+    sum_sq += e.squaredNorm();
+    stats.max_3d = std::max(stats.max_3d, e.norm());
+  }
+  stats.rms_3d = std::sqrt(sum_sq / n);
+  stats.p95_3d = Quantile(lengths, 0.95);
+  return stats;
+}
+
+}  // namespace armcal

@@ -1,0 +1,101 @@
+#include "armcal/io/atomic_file.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+
+#include "armcal/io/input_error.h"
+
+namespace armcal::io {
+namespace {
+
+// Writes content to a fresh temporary beside `path`; returns its name.
+std::string WriteTemporary(const std::string& path, const std::string& content) {
+  std::string pattern = path + ".tmp.XXXXXX";
+  std::vector<char> name(pattern.begin(), pattern.end());
+  name.push_back('\0');
+  const int fd = mkstemp(name.data());
+  if (fd < 0) {
+    throw InputError(path, std::string("cannot create the output file: ") +
+                               std::strerror(errno));
+  }
+  size_t written = 0;
+  while (written < content.size()) {
+    const ssize_t n = write(fd, content.data() + written, content.size() - written);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int error = errno;
+      close(fd);
+      unlink(name.data());
+      throw InputError(path, std::string("cannot write the output file: ") +
+                                 std::strerror(error));
+    }
+    written += static_cast<size_t>(n);
+  }
+  fchmod(fd, 0644);
+  if (fsync(fd) != 0 || close(fd) != 0) {
+    const int error = errno;
+    unlink(name.data());
+    throw InputError(path, std::string("cannot write the output file: ") +
+                               std::strerror(error));
+  }
+  return std::string(name.data());
+}
+
+}  // namespace
+
+void WriteFileAtomically(const std::string& path, const std::string& content) {
+  AtomicOutputSet set;
+  set.Add(path, content);
+  set.Commit();
+}
+
+void AtomicOutputSet::Add(std::string path, std::string content) {
+  files_.emplace_back(std::move(path), std::move(content));
+}
+
+void AtomicOutputSet::Commit() {
+  std::vector<std::string> temporaries;
+  try {
+    for (const auto& [path, content] : files_) {
+      temporaries.push_back(WriteTemporary(path, content));
+    }
+  } catch (...) {
+    for (const std::string& t : temporaries) unlink(t.c_str());
+    throw;
+  }
+  for (size_t i = 0; i < files_.size(); ++i) {
+    if (std::rename(temporaries[i].c_str(), files_[i].first.c_str()) != 0) {
+      const int error = errno;
+      for (size_t k = i; k < temporaries.size(); ++k) unlink(temporaries[k].c_str());
+      throw InputError(files_[i].first,
+                       std::string("cannot rename the output file into place: ") +
+                           std::strerror(error));
+    }
+  }
+  files_.clear();
+}
+
+bool SameFile(const std::string& a, const std::string& b) {
+  struct stat sa, sb;
+  if (stat(a.c_str(), &sa) != 0 || stat(b.c_str(), &sb) != 0) return false;
+  return sa.st_dev == sb.st_dev && sa.st_ino == sb.st_ino;
+}
+
+void CreateDirectories(const std::string& dir) {
+  std::error_code error;
+  std::filesystem::create_directories(dir, error);
+  if (error) {
+    throw InputError(dir, "cannot create the output directory: " + error.message());
+  }
+  if (!std::filesystem::is_directory(dir)) {
+    throw InputError(dir, "the output path exists and is not a directory");
+  }
+}
+
+}  // namespace armcal::io

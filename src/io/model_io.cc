@@ -1,0 +1,258 @@
+#include "armcal/io/model_io.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "armcal/io/atomic_file.h"
+#include "armcal/io/input_error.h"
+#include "armcal/io/number_format.h"
+#include "armcal/kinematics/parameters.h"
+#include "armcal/version.h"
+
+namespace armcal::io {
+namespace {
+
+constexpr int kDecimals = 12;
+
+class ModelParser {
+ public:
+  ModelParser(std::string source, std::vector<std::string>* warnings)
+      : source_(std::move(source)), warnings_(warnings) {}
+
+  [[noreturn]] void Fail(const YAML::Node& node, const std::string& message) {
+    const YAML::Mark mark = node.Mark();
+    if (mark.is_null()) throw InputError(source_, message);
+    throw InputError(source_, mark.line + 1, mark.column + 1, message);
+  }
+
+  void Warn(const YAML::Node& node, const std::string& message) {
+    if (!warnings_) return;
+    const YAML::Mark mark = node.Mark();
+    std::string where = source_;
+    if (!mark.is_null()) {
+      where += ":" + std::to_string(mark.line + 1) + ":" +
+               std::to_string(mark.column + 1);
+    }
+    warnings_->push_back(where + ": " + message);
+  }
+
+  static std::string Describe(const YAML::Node& node) {
+    switch (node.Type()) {
+      case YAML::NodeType::Sequence: return "a list";
+      case YAML::NodeType::Map: return "a mapping";
+      case YAML::NodeType::Null: return "nothing";
+      case YAML::NodeType::Scalar: return QuoteForMessage(node.Scalar());
+      default: return "an undefined value";
+    }
+  }
+
+  double Number(const YAML::Node& node, const std::string& what) {
+    if (!node.IsScalar()) {
+      Fail(node, what + ": expected a number, got " + Describe(node));
+    }
+    auto value = ParseFiniteDouble(node.Scalar());
+    if (!value) {
+      Fail(node, what + ": expected a finite number, got " + Describe(node));
+    }
+    return *value;
+  }
+
+  // Checks that `map` is a mapping with no duplicate keys, warns about keys
+  // outside `known`, and fails when a key of `required` is missing.
+  void CheckKeys(const YAML::Node& map, const std::string& what,
+                 const std::set<std::string>& known,
+                 const std::vector<std::string>& required) {
+    if (!map.IsMap()) Fail(map, what + ": expected a mapping, got " + Describe(map));
+    std::set<std::string> seen;
+    for (const auto& entry : map) {
+      if (!entry.first.IsScalar()) Fail(entry.first, what + ": keys must be names");
+      const std::string key = entry.first.Scalar();
+      if (!seen.insert(key).second) {
+        Fail(entry.first, what + ": duplicate key \"" + key + "\"");
+      }
+      if (!known.count(key)) {
+        Warn(entry.first, what + ": unknown key \"" + key + "\" (ignored)");
+      }
+    }
+    for (const std::string& key : required) {
+      if (!seen.count(key)) Fail(map, what + ": missing key \"" + key + "\"");
+    }
+  }
+
+  ArmModel Parse(const std::string& text) {
+    YAML::Node root;
+    try {
+      root = YAML::Load(text);
+    } catch (const YAML::ParserException& e) {
+      throw InputError(source_, e.mark.line + 1, e.mark.column + 1,
+                       "not valid YAML: " + e.msg);
+    }
+    if (!root || root.IsNull()) {
+      throw InputError(source_, "empty file: expected a model with keys name, "
+                                "convention, links and probe");
+    }
+    CheckKeys(root, "model",
+              {"name", "convention", "links", "probe", "joint_limits_deg",
+               "fixed", "comment"},
+              {"links", "probe"});
+    ArmModel model;
+    if (root["name"]) {
+      if (!root["name"].IsScalar()) Fail(root["name"], "name: expected text");
+      model.name = root["name"].Scalar();
+    }
+    if (root["convention"]) {
+      const YAML::Node c = root["convention"];
+      if (!c.IsScalar() || c.Scalar() != "dh") {
+        Fail(c, "convention: only \"dh\" is supported, got " + Describe(c));
+      }
+    }
+    const YAML::Node links = root["links"];
+    if (!links.IsSequence()) {
+      Fail(links, "links: expected a list of links, got " + Describe(links));
+    }
+    if (links.size() < 1 || links.size() > static_cast<size_t>(kMaxJoints)) {
+      Fail(links, "links: expected 1 to " + std::to_string(kMaxJoints) +
+                      " links, got " + std::to_string(links.size()));
+    }
+    for (size_t i = 0; i < links.size(); ++i) {
+      const YAML::Node link = links[i];
+      const std::string what = "links[" + std::to_string(i + 1) + "]";
+      CheckKeys(link, what, {"theta", "d", "a", "alpha"},
+                {"theta", "d", "a", "alpha"});
+      DhLink dh;
+      dh.theta = DegToRad(Number(link["theta"], what + ".theta"));
+      dh.d = Number(link["d"], what + ".d");
+      dh.a = Number(link["a"], what + ".a");
+      dh.alpha = DegToRad(Number(link["alpha"], what + ".alpha"));
+      model.links.push_back(dh);
+    }
+    const YAML::Node probe = root["probe"];
+    CheckKeys(probe, "probe", {"l", "x", "y"}, {"l"});
+    model.probe.l = Number(probe["l"], "probe.l");
+    if (probe["x"]) model.probe.x = Number(probe["x"], "probe.x");
+    if (probe["y"]) model.probe.y = Number(probe["y"], "probe.y");
+
+    if (const YAML::Node limits = root["joint_limits_deg"]) {
+      if (!limits.IsSequence() || limits.size() != links.size()) {
+        Fail(limits, "joint_limits_deg: expected one [min, max] per joint (" +
+                         std::to_string(links.size()) + "), got " +
+                         (limits.IsSequence() ? std::to_string(limits.size()) +
+                                                    " entries"
+                                              : Describe(limits)));
+      }
+      for (size_t i = 0; i < limits.size(); ++i) {
+        const YAML::Node pair = limits[i];
+        const std::string what = "joint_limits_deg[" + std::to_string(i + 1) + "]";
+        if (!pair.IsSequence() || pair.size() != 2) {
+          Fail(pair, what + ": expected [min, max], got " + Describe(pair));
+        }
+        JointLimit limit{DegToRad(Number(pair[0], what + ".min")),
+                         DegToRad(Number(pair[1], what + ".max"))};
+        if (!(limit.min < limit.max)) Fail(pair, what + ": min must be below max");
+        model.joint_limits.push_back(limit);
+      }
+    }
+    if (const YAML::Node fixed = root["fixed"]) {
+      if (!fixed.IsSequence() && !fixed.IsNull()) {
+        Fail(fixed, "fixed: expected a list of parameter names, got " +
+                        Describe(fixed));
+      }
+      std::set<std::string> seen;
+      for (size_t i = 0; fixed.IsSequence() && i < fixed.size(); ++i) {
+        const YAML::Node name = fixed[i];
+        if (!name.IsScalar()) Fail(name, "fixed: expected a parameter name");
+        const std::string n = name.Scalar();
+        if (!ParseParameterName(n, model.num_joints())) {
+          Fail(name, "fixed: unknown parameter \"" + n +
+                         "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = "
+                         "1.." + std::to_string(model.num_joints()) +
+                         ", l, probe_x, probe_y)");
+        }
+        if (!seen.insert(n).second) Fail(name, "fixed: \"" + n + "\" is listed twice");
+        model.fixed.push_back(n);
+      }
+    }
+    std::string why;
+    if (!model.IsValid(&why)) throw InputError(source_, why);
+    return model;
+  }
+
+ private:
+  std::string source_;
+  std::vector<std::string>* warnings_;
+};
+
+std::string Yaml(double value) { return FormatFixed(value, kDecimals); }
+
+std::string QuoteYaml(const std::string& text) {
+  std::string out = "\"";
+  for (char c : text) {
+    if (c == '"' || c == '\\') out += '\\';
+    if (c == '\n') {
+      out += "\\n";
+      continue;
+    }
+    out += c;
+  }
+  return out + "\"";
+}
+
+}  // namespace
+
+ArmModel ParseModel(const std::string& yaml_text, const std::string& source,
+                    std::vector<std::string>* warnings) {
+  return ModelParser(source, warnings).Parse(yaml_text);
+}
+
+ArmModel LoadModel(const std::string& path, std::vector<std::string>* warnings) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "cannot open the model file for reading");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return ParseModel(text.str(), path, warnings);
+}
+
+std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
+  std::ostringstream out;
+  if (!comment.empty()) {
+    std::istringstream lines(comment);
+    std::string line;
+    while (std::getline(lines, line)) out << "# " << line << "\n";
+  }
+  out << "name: " << QuoteYaml(model.name) << "\n";
+  out << "convention: dh\n";
+  out << "links:  # theta, alpha in deg; d, a in mm\n";
+  for (const DhLink& link : model.links) {
+    out << "  - {theta: " << Yaml(RadToDeg(link.theta)) << ", d: " << Yaml(link.d)
+        << ", a: " << Yaml(link.a) << ", alpha: " << Yaml(RadToDeg(link.alpha))
+        << "}\n";
+  }
+  out << "probe: {l: " << Yaml(model.probe.l);
+  if (model.probe.x != 0.0 || model.probe.y != 0.0) {
+    out << ", x: " << Yaml(model.probe.x) << ", y: " << Yaml(model.probe.y);
+  }
+  out << "}\n";
+  if (!model.joint_limits.empty()) {
+    out << "joint_limits_deg:\n";
+    for (const JointLimit& limit : model.joint_limits) {
+      out << "  - [" << Yaml(RadToDeg(limit.min)) << ", "
+          << Yaml(RadToDeg(limit.max)) << "]\n";
+    }
+  }
+  out << "fixed: [";
+  for (size_t i = 0; i < model.fixed.size(); ++i) {
+    out << (i ? ", " : "") << model.fixed[i];
+  }
+  out << "]\n";
+  return out.str();
+}
+
+void SaveModel(const ArmModel& model, const std::string& path,
+               const std::string& comment) {
+  WriteFileAtomically(path, ModelToYaml(model, comment));
+}
+
+}  // namespace armcal::io

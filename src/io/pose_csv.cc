@@ -1,0 +1,264 @@
+#include "armcal/io/pose_csv.h"
+
+#include <map>
+
+#include "armcal/io/input_error.h"
+#include "armcal/io/number_format.h"
+#include "armcal/kinematics/parameters.h"
+
+namespace armcal::io {
+namespace {
+
+// "q<k>" with k ≥ 1 and no leading zero, or 0.
+int JointIndexOf(const std::string& name) {
+  if (name.size() < 2 || name[0] != 'q' || name[1] == '0') return 0;
+  int value = 0;
+  for (size_t i = 1; i < name.size(); ++i) {
+    if (name[i] < '0' || name[i] > '9' || value > 1000) return 0;
+    value = value * 10 + (name[i] - '0');
+  }
+  return value;
+}
+
+}  // namespace
+
+PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
+                            int num_joints, bool require_positions,
+                            std::vector<std::string>* warnings) {
+  PoseColumns columns;
+  std::vector<std::string> names = header.fields;
+  if (names.size() > 1 && names.back().empty()) names.pop_back();
+  columns.num_fields = static_cast<int>(names.size());
+  columns.names = names;
+
+  int numeric = 0;
+  for (const std::string& name : names) numeric += ParseFiniteDouble(name) ? 1 : 0;
+  if (numeric == static_cast<int>(names.size())) {
+    throw InputError(path, header.line, header.columns[0],
+                     "expected a header line naming the columns (q1..q" +
+                         std::to_string(num_joints) +
+                         ", x, y, z or seat), found numbers");
+  }
+  std::map<std::string, int> position;
+  std::map<int, int> joint_columns;  // joint index → column
+  for (int c = 0; c < columns.num_fields; ++c) {
+    const std::string& name = names[c];
+    if (name.empty()) {
+      throw InputError(path, header.line, header.columns[c],
+                       "column " + std::to_string(c + 1) + " has no name");
+    }
+    auto [it, inserted] = position.emplace(name, c);
+    if (!inserted) {
+      throw InputError(path, header.line, header.columns[c],
+                       "duplicate column \"" + name + "\" (also column " +
+                           std::to_string(it->second + 1) + ")");
+    }
+    if (int k = JointIndexOf(name)) {
+      joint_columns[k] = c;
+    } else if (name == "x") {
+      columns.x = c;
+    } else if (name == "y") {
+      columns.y = c;
+    } else if (name == "z") {
+      columns.z = c;
+    } else if (name == "seat") {
+      columns.seat = c;
+    } else if (name == "id") {
+      columns.id = c;
+    } else if (name == "sigma") {
+      columns.sigma = c;
+    } else if (name == "sx") {
+      columns.sx = c;
+    } else if (name == "sy") {
+      columns.sy = c;
+    } else if (name == "sz") {
+      columns.sz = c;
+    } else {
+      columns.unknown.push_back(c);
+    }
+  }
+  const int max_joint = joint_columns.empty() ? 0 : joint_columns.rbegin()->first;
+  for (int k = 1; k <= std::max(max_joint, num_joints); ++k) {
+    if (!joint_columns.count(k)) {
+      if (k > num_joints) break;
+      throw InputError(path, header.line, 0,
+                       "missing column q" + std::to_string(k) +
+                           ": expected joint columns q1..q" +
+                           std::to_string(num_joints) + " for the model's " +
+                           std::to_string(num_joints) + " joints");
+    }
+  }
+  if (max_joint != num_joints) {
+    throw InputError(path, header.line, header.columns[joint_columns.rbegin()->second],
+                     "the file has joint columns q1..q" + std::to_string(max_joint) +
+                         " but the model has " + std::to_string(num_joints) +
+                         " joints");
+  }
+  for (int k = 1; k <= num_joints; ++k) columns.joints.push_back(joint_columns[k]);
+
+  const int xyz_count = (columns.x >= 0) + (columns.y >= 0) + (columns.z >= 0);
+  if (xyz_count != 0 && xyz_count != 3) {
+    const char* missing = columns.x < 0 ? "x" : columns.y < 0 ? "y" : "z";
+    throw InputError(path, header.line, 0,
+                     std::string("missing column ") + missing +
+                         ": x, y and z go together");
+  }
+  const int s_count = (columns.sx >= 0) + (columns.sy >= 0) + (columns.sz >= 0);
+  if (s_count != 0 && s_count != 3) {
+    const char* missing = columns.sx < 0 ? "sx" : columns.sy < 0 ? "sy" : "sz";
+    throw InputError(path, header.line, 0,
+                     std::string("missing column ") + missing +
+                         ": sx, sy and sz go together");
+  }
+  if (s_count == 3 && columns.sigma >= 0) {
+    throw InputError(path, header.line, header.columns[columns.sigma],
+                     "give either sigma or sx,sy,sz, not both");
+  }
+  if (require_positions && xyz_count == 0 && columns.seat < 0) {
+    throw InputError(path, header.line, 0,
+                     "expected columns x,y,z (reference points) or seat (seat "
+                     "touches), found neither");
+  }
+  if (warnings && !columns.unknown.empty()) {
+    std::string list;
+    for (int c : columns.unknown) list += (list.empty() ? "" : ", ") + names[c];
+    warnings->push_back(path + ":" + std::to_string(header.line) +
+                        ": unknown column" +
+                        (columns.unknown.size() > 1 ? "s " : " ") + list +
+                        " (ignored)");
+  }
+  return columns;
+}
+
+void CheckFieldCount(CsvRecord* row, const PoseColumns& columns,
+                     const std::string& path) {
+  if (static_cast<int>(row->fields.size()) == columns.num_fields + 1 &&
+      row->fields.back().empty()) {
+    row->fields.pop_back();
+    row->columns.pop_back();
+  }
+  const int n = static_cast<int>(row->fields.size());
+  if (n != columns.num_fields) {
+    const int column = n > columns.num_fields ? row->columns[columns.num_fields] : 0;
+    throw InputError(path, row->line, column,
+                     "expected " + std::to_string(columns.num_fields) +
+                         " fields as in the header, found " + std::to_string(n));
+  }
+}
+
+namespace {
+
+struct RowParser {
+  const PoseColumns& columns;
+  const std::string& path;
+  const CsvRecord& row;
+
+  [[noreturn]] void Fail(int c, const std::string& message) const {
+    throw InputError(path, row.line, row.columns[c],
+                     "column " + columns.names[c] + ": " + message);
+  }
+
+  double Number(int c) const {
+    const std::string& text = row.fields[c];
+    auto value = ParseFiniteDouble(text);
+    if (value) return *value;
+    if (text.empty()) Fail(c, "expected a number, got an empty field");
+    Fail(c, "expected a finite number, got " + QuoteForMessage(text));
+  }
+
+  double Sigma(int c) const {
+    const double s = Number(c);
+    if (!(s > 0.0)) Fail(c, "expected a standard deviation > 0 mm, got " + row.fields[c]);
+    return s;
+  }
+};
+
+}  // namespace
+
+double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
+                        int index, const std::string& path) {
+  return RowParser{columns, path, row}.Number(index);
+}
+
+Observations LoadPoses(const std::string& path, int num_joints,
+                       std::vector<std::string>* warnings) {
+  CsvReader reader(path);
+  CsvRecord record;
+  if (!reader.Next(&record)) {
+    throw InputError(reader.path(), 1, 0,
+                     "empty file: expected a header line naming the columns "
+                     "(q1..q" + std::to_string(num_joints) + ", x, y, z)");
+  }
+  const PoseColumns columns =
+      ParsePoseHeader(record, reader.path(), num_joints, true, warnings);
+  Observations data;
+  data.num_joints = num_joints;
+  const int header_line = record.line;
+  while (reader.Next(&record)) {
+    CheckFieldCount(&record, columns, reader.path());
+    RowParser parse{columns, reader.path(), record};
+    Eigen::VectorXd q(num_joints);
+    for (int j = 0; j < num_joints; ++j) {
+      q[j] = DegToRad(parse.Number(columns.joints[j]));
+    }
+    Eigen::Vector3d sigma(1.0, 1.0, 1.0);
+    bool has_sigma = false;
+    if (columns.sigma >= 0) {
+      sigma.setConstant(parse.Sigma(columns.sigma));
+      has_sigma = true;
+    } else if (columns.sx >= 0) {
+      sigma = {parse.Sigma(columns.sx), parse.Sigma(columns.sy),
+               parse.Sigma(columns.sz)};
+      has_sigma = true;
+    }
+    const std::string id = columns.id >= 0 ? record.fields[columns.id] : "";
+    const SourceLocation source{reader.path(), record.line};
+    int filled = 0;
+    if (columns.has_xyz()) {
+      filled = !record.fields[columns.x].empty() + !record.fields[columns.y].empty() +
+               !record.fields[columns.z].empty();
+    }
+    const bool has_seat = columns.seat >= 0 && !record.fields[columns.seat].empty();
+    if (filled == 3) {
+      if (has_seat) {
+        parse.Fail(columns.seat,
+                   "a row is either a reference point (x,y,z) or a seat touch "
+                   "(seat), not both");
+      }
+      ReferencePoint point;
+      point.joints_rad = q;
+      point.position_mm = {parse.Number(columns.x), parse.Number(columns.y),
+                           parse.Number(columns.z)};
+      point.sigma_mm = sigma;
+      point.has_sigma = has_sigma;
+      point.id = id;
+      point.source = source;
+      data.points.push_back(std::move(point));
+    } else if (filled == 0 && has_seat) {
+      SeatTouch touch;
+      touch.joints_rad = q;
+      touch.seat = record.fields[columns.seat];
+      touch.sigma_mm = sigma;
+      touch.has_sigma = has_sigma;
+      touch.id = id;
+      touch.source = source;
+      data.seat_touches.push_back(std::move(touch));
+    } else if (filled == 0) {
+      const int c = columns.has_xyz() ? columns.x : columns.seat;
+      parse.Fail(c, columns.seat >= 0
+                        ? "expected x,y,z or a seat name, found neither"
+                        : "expected a number, got an empty field");
+    } else {
+      for (int c : {columns.x, columns.y, columns.z}) {
+        if (record.fields[c].empty()) parse.Fail(c, "expected a number, got an empty field (x, y and z go together)");
+      }
+    }
+  }
+  if (data.num_poses() == 0) {
+    throw InputError(reader.path(), header_line, 0,
+                     "no data rows after the header");
+  }
+  return data;
+}
+
+}  // namespace armcal::io

@@ -1,0 +1,108 @@
+#include "armcal/kinematics/parameters.h"
+
+#include <cstdlib>
+#include <stdexcept>
+
+namespace armcal {
+namespace {
+
+double* Slot(ArmModel* model, const ParameterId& id) {
+  switch (id.kind) {
+    case ParameterKind::kProbeL: return &model->probe.l;
+    case ParameterKind::kProbeX: return &model->probe.x;
+    case ParameterKind::kProbeY: return &model->probe.y;
+    default: break;
+  }
+  if (id.joint < 1 || id.joint > model->num_joints()) {
+    throw std::out_of_range("parameter " + ParameterName(id) +
+                            " is outside the model's joints");
+  }
+  DhLink& link = model->links[id.joint - 1];
+  switch (id.kind) {
+    case ParameterKind::kTheta: return &link.theta;
+    case ParameterKind::kD: return &link.d;
+    case ParameterKind::kA: return &link.a;
+    default: return &link.alpha;
+  }
+}
+
+}  // namespace
+
+std::string ParameterName(const ParameterId& id) {
+  const std::string j = std::to_string(id.joint);
+  switch (id.kind) {
+    case ParameterKind::kTheta: return "theta" + j;
+    case ParameterKind::kD: return "d" + j;
+    case ParameterKind::kA: return "a" + j;
+    case ParameterKind::kAlpha: return "alpha" + j;
+    case ParameterKind::kProbeL: return "l";
+    case ParameterKind::kProbeX: return "probe_x";
+    case ParameterKind::kProbeY: return "probe_y";
+  }
+  return "?";
+}
+
+std::optional<ParameterId> ParseParameterName(const std::string& name,
+                                              int num_joints) {
+  if (name == "l") return ParameterId{ParameterKind::kProbeL, 0};
+  if (name == "probe_x") return ParameterId{ParameterKind::kProbeX, 0};
+  if (name == "probe_y") return ParameterId{ParameterKind::kProbeY, 0};
+  static const std::pair<const char*, ParameterKind> kPrefixes[] = {
+      {"theta", ParameterKind::kTheta},
+      {"alpha", ParameterKind::kAlpha},
+      {"d", ParameterKind::kD},
+      {"a", ParameterKind::kA}};
+  for (const auto& [prefix, kind] : kPrefixes) {
+    const std::string p(prefix);
+    if (name.size() <= p.size() || name.compare(0, p.size(), p) != 0) continue;
+    const std::string digits = name.substr(p.size());
+    if (digits.size() > 2 || digits[0] == '0') continue;
+    bool all_digits = true;
+    for (char c : digits) all_digits = all_digits && c >= '0' && c <= '9';
+    if (!all_digits) continue;
+    const int joint = std::atoi(digits.c_str());
+    if (joint >= 1 && joint <= num_joints) return ParameterId{kind, joint};
+  }
+  return std::nullopt;
+}
+
+bool IsAngle(ParameterKind kind) {
+  return kind == ParameterKind::kTheta || kind == ParameterKind::kAlpha;
+}
+
+const char* FileUnit(ParameterKind kind) { return IsAngle(kind) ? "deg" : "mm"; }
+
+double ToFileUnits(ParameterKind kind, double internal_value) {
+  return IsAngle(kind) ? RadToDeg(internal_value) : internal_value;
+}
+
+double FromFileUnits(ParameterKind kind, double file_value) {
+  return IsAngle(kind) ? DegToRad(file_value) : file_value;
+}
+
+std::vector<ParameterId> KinematicParameters(int num_joints,
+                                             bool include_probe_xy) {
+  std::vector<ParameterId> ids;
+  for (int j = 1; j <= num_joints; ++j) {
+    for (ParameterKind kind : {ParameterKind::kTheta, ParameterKind::kD,
+                               ParameterKind::kA, ParameterKind::kAlpha}) {
+      ids.push_back({kind, j});
+    }
+  }
+  ids.push_back({ParameterKind::kProbeL, 0});
+  if (include_probe_xy) {
+    ids.push_back({ParameterKind::kProbeX, 0});
+    ids.push_back({ParameterKind::kProbeY, 0});
+  }
+  return ids;
+}
+
+double GetParameter(const ArmModel& model, const ParameterId& id) {
+  return *Slot(const_cast<ArmModel*>(&model), id);
+}
+
+void SetParameter(ArmModel* model, const ParameterId& id, double value) {
+  *Slot(model, id) = value;
+}
+
+}  // namespace armcal

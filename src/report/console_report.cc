@@ -1,0 +1,86 @@
+#include <cstdio>
+#include <sstream>
+
+#include "armcal/report/report.h"
+
+namespace armcal::report {
+namespace {
+
+std::string F(const char* fmt, double v) {
+  char b[64];
+  std::snprintf(b, sizeof(b), fmt, v);
+  return b;
+}
+
+const ParameterEstimate* FindParameter(const CalibrationResult& r, const std::string& name) {
+  for (const ParameterEstimate& p : r.parameters) {
+    if (p.name == name) return &p;
+  }
+  return nullptr;
+}
+
+// "61.942" or "15*" for a held value.
+std::string Cell(const CalibrationResult& r, const std::string& name) {
+  const ParameterEstimate* p = FindParameter(r, name);
+  if (!p) return "-";
+  return F("%.4f", p->estimate) + (p->status == ParameterStatus::kEstimated ? " " : "*");
+}
+
+void ErrorTable(std::ostringstream& out, const char* title, const ErrorStatistics& s) {
+  out << title << " (" << s.count << " poses; model − reference, mm)\n";
+  out << "  dir        max        SD       ave        AA\n";
+  const char* axis[3] = {"x", "y", "z"};
+  for (int k = 0; k < 3; ++k) {
+    const AxisStatistics& a = s.axis[k];
+    out << "  " << axis[k] << "   " << F("%9.4f", a.max) << " " << F("%9.4f", a.sd) << " "
+        << F("%9.4f", a.mean) << " " << F("%9.4f", a.mean_abs) << "\n";
+  }
+  out << "  3-D: RMS " << F("%.4f", s.rms_3d) << ", max " << F("%.4f", s.max_3d)
+      << ", 95th percentile " << F("%.4f", s.p95_3d) << "\n";
+}
+
+}  // namespace
+
+std::string ConsoleReport(const CalibrationReport& report) {
+  const CalibrationResult& r = *report.result;
+  std::ostringstream out;
+  const IdentifiabilityReport& id = r.identifiability;
+  out << "Identified structural parameters of " << report.nominal->name
+      << " (seed Table 3 layout; * = held)\n";
+  out << "   i      a_i [mm]       d_i [mm]    Δθ_i [deg]     α_i [deg]\n";
+  for (int j = 1; j <= r.model.num_joints(); ++j) {
+    const std::string s = std::to_string(j);
+    char line[200];
+    std::snprintf(line, sizeof(line), "  %2d  %12s  %13s  %12s  %12s\n", j,
+                  Cell(r, "a" + s).c_str(), Cell(r, "d" + s).c_str(),
+                  Cell(r, "theta" + s).c_str(), Cell(r, "alpha" + s).c_str());
+    out << line;
+  }
+  out << "  l = " << Cell(r, "l") << " mm\n";
+  for (const char* xy : {"probe_x", "probe_y"}) {
+    if (FindParameter(r, xy)) out << "  " << xy << " = " << Cell(r, xy) << " mm\n";
+  }
+  out << "Identifiability: rank " << id.rank << " of " << id.num_parameters
+      << " (structural " << id.structural_rank << "), " << id.num_free
+      << " free; condition number of the free set " << F("%.3g", id.free_condition_number)
+      << "\n";
+  for (const CouplingReport& c : id.couplings) {
+    out << "  " << c.kind << ": " << c.coupling.relation << "  (held: " << c.coupling.held
+        << ")\n";
+  }
+  out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
+      << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";
+  out << "\n";
+  if (report.validation_before && report.validation_after) {
+    ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);
+    ErrorTable(out, "Validation after calibration (seed Table 4)", *report.validation_after);
+  } else {
+    ErrorTable(out, "Identification poses before calibration", report.identification_before);
+    ErrorTable(out, "Identification poses after calibration", report.identification_after);
+  }
+  out << r.summary.BriefReport() << "\n";
+  for (const std::string& w : AllWarnings(report)) out << "warning: " << w << "\n";
+  return out.str();
+}
+
+}  // namespace armcal::report

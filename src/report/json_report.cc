@@ -1,0 +1,147 @@
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "armcal/report/report.h"
+#include "armcal/version.h"
+
+namespace armcal::report {
+namespace {
+
+using nlohmann::json;
+
+json Num(double value) { return std::isfinite(value) ? json(value) : json(nullptr); }
+
+json AxisJson(const AxisStatistics& a) {
+  return {{"max", Num(a.max)}, {"sd", Num(a.sd)}, {"mean", Num(a.mean)},
+          {"mean_abs", Num(a.mean_abs)}};
+}
+
+json StatsJson(const ErrorStatistics& s) {
+  return {{"num_poses", s.count},
+          {"x", AxisJson(s.axis[0])},
+          {"y", AxisJson(s.axis[1])},
+          {"z", AxisJson(s.axis[2])},
+          {"mean_abs_avg", Num(s.MeanAbsAveraged())},
+          {"3d", {{"rms", Num(s.rms_3d)}, {"max", Num(s.max_3d)}, {"p95", Num(s.p95_3d)}}}};
+}
+
+}  // namespace
+
+std::vector<std::string> AllWarnings(const CalibrationReport& report) {
+  std::vector<std::string> all = report.input_warnings;
+  all.insert(all.end(), report.result->warnings.begin(), report.result->warnings.end());
+  return all;
+}
+
+std::string JsonReport(const CalibrationReport& report) {
+  const CalibrationResult& r = *report.result;
+  json root;
+  root["armcal_version"] = kVersion;
+  root["model_name"] = report.nominal->name;
+  root["inputs"] = {{"model", report.model_path}, {"poses", report.poses_path},
+                    {"validation", report.validation_path.empty()
+                                       ? json(nullptr)
+                                       : json(report.validation_path)}};
+  json parameters = json::array();
+  for (const ParameterEstimate& p : r.parameters) {
+    json entry = {{"name", p.name},         {"unit", p.unit},
+                  {"nominal", Num(p.nominal)}, {"initial", Num(p.initial)},
+                  {"estimate", Num(p.estimate)},
+                  {"stddev", p.stddev ? Num(*p.stddev) : json(nullptr)},
+                  {"status", StatusName(p.status)}};
+    if (!p.hold_reason.empty()) entry["hold_reason"] = p.hold_reason;
+    parameters.push_back(entry);
+  }
+  root["parameters"] = parameters;
+
+  const IdentifiabilityReport& id = r.identifiability;
+  json couplings = json::array();
+  for (const CouplingReport& c : id.couplings) {
+    json coefficients = json::object();
+    for (size_t k = 0; k < c.coupling.partners.size(); ++k) {
+      coefficients[c.coupling.partners[k]] = {{"value", Num(c.coupling.coefficients[k])},
+                                              {"unit", c.coupling.units[k]}};
+    }
+    couplings.push_back({{"fixed", c.coupling.held},
+                         {"partners", c.coupling.partners},
+                         {"relation", c.coupling.relation},
+                         {"coefficients", coefficients},
+                         {"kind", c.kind}});
+  }
+  json singular = json::array();
+  for (double s : id.singular_values) singular.push_back(Num(s));
+  root["identifiability"] = {{"num_parameters", id.num_parameters},
+                             {"rank", id.rank},
+                             {"structural_rank", id.structural_rank},
+                             {"num_free", id.num_free},
+                             {"threshold", id.threshold},
+                             {"singular_values", singular},
+                             {"condition_number", Num(id.condition_number)},
+                             {"free_condition_number", Num(id.free_condition_number)},
+                             {"scaling", id.scaling},
+                             {"couplings", couplings},
+                             {"unexcited", id.unexcited}};
+  root["fit"] = {{"num_observations", r.fit.num_poses},
+                 {"num_residuals", r.fit.num_residuals},
+                 {"num_free", r.fit.num_free},
+                 {"degrees_of_freedom", r.fit.degrees_of_freedom},
+                 {"rms_mm", Num(r.fit.rms_mm)},
+                 {"sigma_mm", Num(r.fit.sigma_mm)},
+                 {"variance_factor", Num(r.fit.variance_factor)},
+                 {"noise_known", r.fit.noise_known},
+                 {"before", StatsJson(report.identification_before)},
+                 {"after", StatsJson(report.identification_after)}};
+  if (report.validation_before && report.validation_after) {
+    root["validation"] = {{"num_poses", report.validation_before->count},
+                          {"before", StatsJson(*report.validation_before)},
+                          {"after", StatsJson(*report.validation_after)}};
+  } else {
+    root["validation"] = nullptr;
+  }
+  int iterations = 0;
+  double time_s = 0.0;
+  json passes = json::array();
+  for (const SolvePass& p : r.summary.passes) {
+    iterations += p.iterations;
+    time_s += p.time_s;
+    passes.push_back({{"iterations", p.iterations},
+                      {"termination", p.termination},
+                      {"initial_cost", Num(p.initial_cost)},
+                      {"final_cost", Num(p.final_cost)},
+                      {"time_s", Num(p.time_s)},
+                      {"held", p.held},
+                      {"reason", p.reason}});
+  }
+  const SolvePass* last = r.summary.passes.empty() ? nullptr : &r.summary.passes.back();
+  root["solver"] = {
+      {"iterations", iterations},
+      {"termination", last ? last->termination : "NONE"},
+      {"initial_cost", Num(r.summary.passes.empty() ? 0.0 : r.summary.passes[0].initial_cost)},
+      {"final_cost", Num(last ? last->final_cost : 0.0)},
+      {"time_s", Num(time_s)},
+      {"total_time_s", Num(r.summary.total_time_s)},
+      {"passes", passes}};
+  const CovarianceReport& cov = r.covariance;
+  if (cov.ok) {
+    const int q = static_cast<int>(cov.names.size());
+    json matrix = json::array();
+    for (int i = 0; i < q; ++i) {
+      json row = json::array();
+      for (int j = 0; j < q; ++j) {
+        row.push_back(Num(cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j))));
+      }
+      matrix.push_back(row);
+    }
+    root["correlation"] = {{"names", cov.names}, {"matrix", matrix}};
+  } else {
+    root["correlation"] = nullptr;
+  }
+  root["covariance"] = {{"ok", cov.ok},
+                        {"failure", cov.ok ? json(nullptr) : json(cov.failure)},
+                        {"scale", Num(cov.scale)},
+                        {"method", "dense QR of the column-scaled Jacobian, (JᵀJ)⁻¹ scaled by s²"}};
+  root["warnings"] = AllWarnings(report);
+  return root.dump(2) + "\n";
+}
+
+}  // namespace armcal::report

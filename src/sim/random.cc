@@ -1,0 +1,17 @@
+#include "armcal/sim/random.h"
+
+#include <cmath>
+
+namespace armcal::sim {
+
+double Rng::Uniform() {
+  return static_cast<double>(engine_() >> 11) * 0x1.0p-53;
+}
+
+double Rng::Normal() {
+  const double u1 = Uniform();
+  const double u2 = Uniform();
+  return std::sqrt(-2.0 * std::log(1.0 - u1)) * std::cos(2.0 * M_PI * u2);
+}
+
+}  // namespace armcal::sim

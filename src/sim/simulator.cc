@@ -1,0 +1,117 @@
+#include "armcal/sim/simulator.h"
+
+#include <cmath>
+#include <sstream>
+
+#include "armcal/io/number_format.h"
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
+
+namespace armcal::sim {
+namespace {
+
+// The value a reader gets back from the text written with `decimals`.
+double AsWritten(double value, int decimals) {
+  return *io::ParseFiniteDouble(io::FormatFixed(value, decimals));
+}
+
+}  // namespace
+
+bool SimulationOptions::IsValid(std::string* why) const {
+  auto fail = [why](const std::string& m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (num_poses < 1) return fail("num_poses must be at least 1");
+  if (!(noise_mm >= 0.0) || !std::isfinite(noise_mm)) {
+    return fail("noise_mm must be a finite number ≥ 0");
+  }
+  if (!(joint_noise_deg >= 0.0) || !std::isfinite(joint_noise_deg)) {
+    return fail("joint_noise_deg must be a finite number ≥ 0");
+  }
+  if (joint_decimals < 0 || joint_decimals > 15 || position_decimals < 0 ||
+      position_decimals > 15) {
+    return fail("decimals must be between 0 and 15");
+  }
+  return true;
+}
+
+std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
+                                         const SimulationOptions& options) {
+  Rng rng(options.seed);
+  const int n = truth.num_joints();
+  std::vector<SimulatedPose> poses(options.num_poses);
+  std::vector<double> true_rad(n);
+  for (SimulatedPose& pose : poses) {
+    pose.joints_deg.resize(n);
+    for (int j = 0; j < n; ++j) {
+      const JointLimit limit = truth.LimitOf(j);
+      const double true_deg =
+          AsWritten(RadToDeg(rng.Uniform(limit.min, limit.max)),
+                    options.joint_decimals);
+      true_rad[j] = DegToRad(true_deg);
+      pose.joints_deg[j] = true_deg;
+    }
+    // Noise is drawn even when its σ is 0, so that one seed gives the same
+    // joint angles whatever the noise levels.
+    for (int j = 0; j < n; ++j) {
+      const double noise = rng.Normal();
+      if (options.joint_noise_deg > 0.0) {
+        pose.joints_deg[j] = AsWritten(
+            pose.joints_deg[j] + options.joint_noise_deg * noise,
+            options.joint_decimals);
+      }
+    }
+    const Eigen::Vector3d p = ProbePosition(truth, true_rad.data());
+    for (int k = 0; k < 3; ++k) {
+      const double noise = options.noise_mm * rng.Normal();
+      pose.position_mm[k] = AsWritten(p[k] + noise, options.position_decimals);
+    }
+  }
+  return poses;
+}
+
+std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
+                       const SimulationOptions& options,
+                       const std::string& comment) {
+  std::ostringstream out;
+  if (!comment.empty()) {
+    std::istringstream lines(comment);
+    std::string line;
+    while (std::getline(lines, line)) out << "# " << line << "\n";
+  }
+  out << "id";
+  for (int j = 1; j <= num_joints; ++j) out << ",q" << j;
+  out << ",x,y,z\n";
+  for (size_t i = 0; i < poses.size(); ++i) {
+    out << "p" << (i + 1);
+    for (double q : poses[i].joints_deg) {
+      out << "," << io::FormatFixed(q, options.joint_decimals);
+    }
+    for (double x : poses[i].position_mm) {
+      out << "," << io::FormatFixed(x, options.position_decimals);
+    }
+    out << "\n";
+  }
+  return out.str();
+}
+
+std::string SimulatePosesCsv(const ArmModel& truth,
+                             const SimulationOptions& options,
+                             const std::string& comment) {
+  return PosesToCsv(SimulatePoses(truth, options), truth.num_joints(), options,
+                    comment);
+}
+
+ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm,
+                      double angle_sigma_deg, Rng* rng) {
+  ArmModel truth = nominal;
+  const double angle_sigma = DegToRad(angle_sigma_deg);
+  for (const ParameterId& id : KinematicParameters(nominal.num_joints(), false)) {
+    const double sigma = IsAngle(id.kind) ? angle_sigma : length_sigma_mm;
+    SetParameter(&truth, id, GetParameter(truth, id) + sigma * rng->Normal());
+  }
+  return truth;
+}
+
+}  // namespace armcal::sim
