@@ -5,7 +5,7 @@
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 armcal_install_packages
-armcal_build -DARMCAL_BUILD_TESTS=OFF -DARMCAL_BUILD_BENCHMARKS=OFF > /dev/null
+armcal_build armcal_calibrate > /dev/null
 out="${1:-$ARMCAL_ROOT/demo_out}"
 cd "$ARMCAL_ROOT"
 "$ARMCAL_BUILD/armcal_calibrate" \

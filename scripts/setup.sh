@@ -24,7 +24,14 @@ armcal_install_packages() {
   fi
 }
 
+# armcal_build [target...]: configure (tests and benchmarks on) and build the
+# given targets, or everything.
 armcal_build() {
-  cmake -S "$ARMCAL_ROOT" -B "$ARMCAL_BUILD" -DCMAKE_BUILD_TYPE=Release "$@"
-  cmake --build "$ARMCAL_BUILD" -j2
+  cmake -S "$ARMCAL_ROOT" -B "$ARMCAL_BUILD" -DCMAKE_BUILD_TYPE=Release \
+    -DARMCAL_BUILD_TESTS=ON -DARMCAL_BUILD_BENCHMARKS=ON
+  if [ $# -gt 0 ]; then
+    for t in "$@"; do cmake --build "$ARMCAL_BUILD" -j2 --target "$t"; done
+  else
+    cmake --build "$ARMCAL_BUILD" -j2
+  fi
 }

@@ -1,0 +1,210 @@
+// The programs through their command lines (DESIGN.md §3).
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "../testing/temp_files.h"
+#include "../testing/test_arms.h"
+#include "armcal/io/model_io.h"
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal {
+namespace {
+
+using testing::BinaryPath;
+using testing::ReadFile;
+using testing::SourcePath;
+
+struct RunResult {
+  int status = -1;
+  std::string out, err;
+};
+
+RunResult RunCommand(const std::string& args) {
+  static testing::TempDir dir;
+  const std::string err_file = dir.File("stderr.txt");
+  const std::string cmd = "cd " + std::string(ARMCAL_SOURCE_DIR) + " && " + args + " 2>" + err_file;
+  RunResult r;
+  FILE* pipe = popen(cmd.c_str(), "r");
+  char buffer[4096];
+  size_t n;
+  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0) r.out.append(buffer, n);
+  const int status = pclose(pipe);
+  r.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.err = ReadFile(err_file);
+  return r;
+}
+
+std::string Bin(const std::string& name) { return BinaryPath(name); }
+
+const std::string kNominal = "config/gao2016_nominal.yaml";
+const std::string kIdent = "datasets/gao2016_sim/ident_50.csv";
+const std::string kValid = "datasets/gao2016_sim/valid_200.csv";
+
+// One line on stderr, "<program>: error: ...", exit status 1.
+void ExpectCleanError(const RunResult& r, const std::string& program,
+                      const std::string& fragment) {
+  EXPECT_EQ(r.status, 1) << r.err;
+  EXPECT_EQ(r.err.rfind(program + ": error: ", 0), 0u) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_NE(r.err.find(fragment), std::string::npos) << r.err;
+}
+
+TEST(Apps, HelpExplainsEveryFlag) {
+  const std::map<std::string, std::vector<std::string>> flags = {
+      {"armcal_calibrate",
+       {"--model", "--poses", "--validation", "--out_dir", "--fix", "--free", "--rank_threshold",
+        "--hold_unexcited", "--noise_mm", "--max_iterations", "--num_threads"}},
+      {"armcal_simulate",
+       {"--model", "--num_poses", "--noise_mm", "--joint_noise_deg", "--seed", "--out",
+        "--perturb_length_mm", "--perturb_angle_deg", "--out_model"}},
+      {"armcal_apply", {"--model", "--in", "--out"}}};
+  for (const auto& [program, names] : flags) {
+    const RunResult r = RunCommand(Bin(program) + " --help");
+    EXPECT_EQ(r.status, 0) << program;
+    for (const std::string& flag : names) {
+      EXPECT_NE(r.out.find(flag), std::string::npos) << program << " " << flag;
+    }
+    EXPECT_NE(r.out.find("(default: "), std::string::npos);
+  }
+}
+
+TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
+  testing::TempDir dir;
+  const std::string out = dir.File("out");
+  const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                          " --validation=" + kValid + " --out_dir=" + out);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("Validation after calibration (seed Table 4)"), std::string::npos);
+  const ArmModel calibrated = io::LoadModel(out + "/calibrated_model.yaml");
+  EXPECT_NEAR(calibrated.probe.l, 97.866, 0.05);
+  const auto json = nlohmann::json::parse(ReadFile(out + "/report.json"));
+  EXPECT_EQ(json["identifiability"]["rank"], 23);
+  EXPECT_EQ(json["identifiability"]["num_parameters"], 25);
+  EXPECT_EQ(json["parameters"].size(), 25u);
+  EXPECT_EQ(json["fit"]["num_observations"], 50);
+  EXPECT_EQ(json["validation"]["num_poses"], 200);
+  for (const char* axis : {"x", "y", "z"}) {
+    for (const char* key : {"max", "sd", "mean", "mean_abs"}) {
+      EXPECT_TRUE(json["validation"]["after"][axis][key].is_number()) << axis << key;
+    }
+  }
+  EXPECT_EQ(json["identifiability"]["couplings"][0]["fixed"], "theta6");
+  EXPECT_EQ(json["solver"]["termination"], "CONVERGENCE");
+  EXPECT_TRUE(std::filesystem::exists(out + "/report.html"));
+  // The calibrated model is a valid --model: calibrating again from it works.
+  const RunResult again = RunCommand(Bin("armcal_calibrate") + " --model=" + out +
+                              "/calibrated_model.yaml --poses=" + kIdent + " --out_dir=" +
+                              dir.File("again") + " --quiet");
+  EXPECT_EQ(again.status, 0) << again.err;
+}
+
+TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
+  testing::TempDir dir;
+  const std::string out = dir.File("out");
+  const std::string bad = dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6,x,y,z\n1,2,abc,4,5,6,7,8,9\n");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + bad +
+                       " --out_dir=" + out),
+                   "armcal_calibrate", "bad.csv:2:5: column q3: expected a finite number, got \"abc\"");
+  EXPECT_FALSE(std::filesystem::exists(out));
+
+  // Five poses cannot determine 23 parameters.
+  std::string five = "q1,q2,q3,q4,q5,q6,x,y,z\n";
+  const std::string ident = ReadFile(SourcePath(kIdent));
+  size_t pos = ident.find("\np1,");
+  for (int i = 0; i < 5; ++i) {
+    const size_t end = ident.find('\n', pos + 1);
+    const std::string row = ident.substr(pos + 1, end - pos - 1);
+    five += row.substr(row.find(',') + 1) + "\n";
+    pos = end;
+  }
+  const std::string few = dir.Write("five.csv", five);
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + few +
+                       " --out_dir=" + out),
+                   "armcal_calibrate", "rank 15 of the 23");
+  EXPECT_FALSE(std::filesystem::exists(out));
+
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                       " --out_dir=" + out + " --fix=theta9"),
+                   "armcal_calibrate", "unknown parameter \"theta9\"");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                       " --out_dir=" + out + " --fix=l,l"),
+                   "armcal_calibrate", "named twice");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --poses=" + kIdent + " --out_dir=" + out),
+                   "armcal_calibrate", "--model is required");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=/nonexistent.yaml --poses=" + kIdent +
+                       " --out_dir=" + out),
+                   "armcal_calibrate", "/nonexistent.yaml: cannot open");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" +
+                       dir.File("s.csv") + " --num_poses=0"),
+                   "armcal_simulate", "num_poses must be at least 1");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
+}
+
+TEST(Apps, RefusesToWriteOverAnInput) {
+  testing::TempDir dir;
+  const std::string poses = dir.File("report.json");
+  std::filesystem::copy_file(SourcePath(kIdent), poses);
+  const std::string before = ReadFile(poses);
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + poses +
+                       " --out_dir=" + dir.path()),
+                   "armcal_calibrate", "refusing to overwrite the input file");
+  EXPECT_EQ(ReadFile(poses), before);
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + kNominal),
+                   "armcal_simulate", "refusing to overwrite");
+}
+
+// datasets/README.md gives these commands; they regenerate the shipped files
+// byte for byte.
+TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
+  testing::TempDir dir;
+  const RunResult a = RunCommand(Bin("armcal_simulate") +
+                          " --model=config/gao2016_table3.yaml --num_poses=50 --noise_mm=0.05"
+                          " --seed=1 --out=" + dir.File("ident_50.csv"));
+  const RunResult b = RunCommand(Bin("armcal_simulate") +
+                          " --model=config/gao2016_table3.yaml --num_poses=200 --noise_mm=0.05"
+                          " --seed=2 --out=" + dir.File("valid_200.csv"));
+  ASSERT_EQ(a.status, 0) << a.err;
+  ASSERT_EQ(b.status, 0) << b.err;
+  EXPECT_EQ(ReadFile(dir.File("ident_50.csv")), ReadFile(SourcePath(kIdent)));
+  EXPECT_EQ(ReadFile(dir.File("valid_200.csv")), ReadFile(SourcePath(kValid)));
+}
+
+TEST(Apps, SimulatePerturbedTruthAndApplyRoundTrip) {
+  testing::TempDir dir;
+  const RunResult r = RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                          " --num_poses=20 --seed=3 --perturb_length_mm=0.3 "
+                          "--perturb_angle_deg=0.05 --out_model=" + dir.File("truth.yaml") +
+                          " --out=" + dir.File("p.csv"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const ArmModel truth = io::LoadModel(dir.File("truth.yaml"));
+  const ArmModel nominal = io::LoadModel(SourcePath(kNominal));
+  EXPECT_NE(truth.links[2].d, nominal.links[2].d);
+  // armcal_apply with the truth reproduces the simulated positions.
+  const RunResult apply = RunCommand(Bin("armcal_apply") + " --model=" + dir.File("truth.yaml") +
+                              " --in=" + dir.File("p.csv") + " --decimals=9");
+  ASSERT_EQ(apply.status, 0) << apply.err;
+  EXPECT_EQ(apply.out.substr(0, apply.out.find('\n')), "id,q1,q2,q3,q4,q5,q6,x,y,z");
+  const std::string simulated = ReadFile(dir.File("p.csv"));
+  const std::string first_sim = simulated.substr(simulated.find("\np1,") + 1, 200);
+  const std::string first_out = apply.out.substr(apply.out.find("\np1,") + 1, 200);
+  const auto fields = [](const std::string& line) {
+    std::vector<double> v;
+    std::stringstream s(line.substr(0, line.find('\n')));
+    std::string f;
+    std::getline(s, f, ',');
+    while (std::getline(s, f, ',')) v.push_back(std::stod(f));
+    return v;
+  };
+  const auto a = fields(first_sim), b = fields(first_out);
+  ASSERT_EQ(a.size(), 9u);
+  ASSERT_EQ(b.size(), 9u);
+  for (int k = 6; k < 9; ++k) EXPECT_NEAR(a[k], b[k], 2e-9);
+}
+
+}  // namespace
+}  // namespace armcal

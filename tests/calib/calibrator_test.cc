@@ -1,0 +1,305 @@
+#include "armcal/calib/calibrator.h"
+
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "../testing/independent_fk.h"
+#include "../testing/test_arms.h"
+#include "armcal/eval/error_statistics.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/sim/simulator.h"
+
+namespace armcal {
+namespace {
+
+using testing::SourcePath;
+
+struct SeedData {
+  ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
+  ArmModel table3 = io::LoadModel(SourcePath("config/gao2016_table3.yaml"));
+  Observations ident = io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), 6);
+  Observations valid = io::LoadPoses(SourcePath("datasets/gao2016_sim/valid_200.csv"), 6);
+};
+
+const SeedData& Seed() {
+  static const SeedData* data = new SeedData;
+  return *data;
+}
+
+Observations Simulate(const ArmModel& truth, int poses, double noise, uint64_t seed) {
+  sim::SimulationOptions options;
+  options.num_poses = poses;
+  options.noise_mm = noise;
+  options.seed = seed;
+  Observations data;
+  data.num_joints = truth.num_joints();
+  int line = 0;
+  for (const sim::SimulatedPose& p : sim::SimulatePoses(truth, options)) {
+    ReferencePoint point;
+    point.joints_rad.resize(truth.num_joints());
+    for (int j = 0; j < truth.num_joints(); ++j) point.joints_rad[j] = DegToRad(p.joints_deg[j]);
+    point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
+    point.source = {"memory", ++line};
+    data.points.push_back(point);
+  }
+  return data;
+}
+
+const ParameterEstimate& Find(const CalibrationResult& r, const std::string& name) {
+  for (const ParameterEstimate& p : r.parameters) {
+    if (p.name == name) return p;
+  }
+  throw std::runtime_error("no parameter " + name);
+}
+
+TEST(Calibrator, SeedArmRank23CouplingsAndStatuses) {
+  std::string error;
+  const auto result = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(result) << error;
+  const IdentifiabilityReport& id = result->identifiability;
+  EXPECT_EQ(id.num_parameters, 25);
+  EXPECT_EQ(id.rank, 23);
+  EXPECT_EQ(id.structural_rank, 23);
+  ASSERT_EQ(id.couplings.size(), 2u);
+  const double l = result->model.probe.l;
+  // {theta6, a6} and {alpha6, d6}, each with factor |l| (seed eq. 17).
+  EXPECT_EQ(id.couplings[0].coupling.held, "theta6");
+  EXPECT_EQ(id.couplings[0].coupling.partners, std::vector<std::string>{"a6"});
+  EXPECT_NEAR(std::abs(id.couplings[0].coupling.coefficients[0]), l, 0.01 * l);
+  EXPECT_EQ(id.couplings[1].coupling.held, "alpha6");
+  EXPECT_EQ(id.couplings[1].coupling.partners, std::vector<std::string>{"d6"});
+  EXPECT_NEAR(std::abs(id.couplings[1].coupling.coefficients[0]), l, 0.01 * l);
+  EXPECT_EQ(id.couplings[0].kind, "structural");
+  EXPECT_NE(id.couplings[0].coupling.relation.find("mm/rad"), std::string::npos);
+  EXPECT_EQ(Find(*result, "theta6").status, ParameterStatus::kFixedCoupled);
+  EXPECT_EQ(Find(*result, "alpha6").status, ParameterStatus::kFixedCoupled);
+  EXPECT_EQ(Find(*result, "a6").status, ParameterStatus::kEstimated);
+  int estimated = 0;
+  for (const ParameterEstimate& p : result->parameters) {
+    estimated += p.status == ParameterStatus::kEstimated;
+  }
+  EXPECT_EQ(estimated, 23);
+}
+
+// The shipped dataset against the noise floor, an independent least-squares
+// solution and Table 3 with standard errors computed here.
+TEST(Calibrator, SeedDatasetMatchesIndependentLeastSquaresAndTable3) {
+  const SeedData& s = Seed();
+  std::string error;
+  const auto result = Calibrate(s.nominal, s.nominal, s.ident, {}, &error);
+  ASSERT_TRUE(result) << error;
+
+  const double floor = 0.05 * std::sqrt(2.0 / kPi);  // E|N(0, σ²)|
+  const double ours =
+      ComputeErrorStatistics(PositionErrors(result->model, s.valid.points)).MeanAbsAveraged();
+  const double nominal =
+      ComputeErrorStatistics(PositionErrors(s.nominal, s.valid.points)).MeanAbsAveraged();
+  EXPECT_LT(ours, 1.25 * floor);
+  EXPECT_GT(nominal, 10.0 * ours);
+
+  // Independent Gauss–Newton over the same 23 parameters (theta6 = index 20,
+  // alpha6 = index 23 held).
+  std::vector<int> free;
+  for (int k = 0; k < 25; ++k) {
+    if (k != 20 && k != 23) free.push_back(k);
+  }
+  const Eigen::VectorXd x = testing::GaussNewton(testing::Pack(s.nominal), s.ident.points, free);
+  double independent = 0.0;
+  for (int k = 0; k < 3; ++k) {
+    double sum = 0.0;
+    for (const ReferencePoint& p : s.valid.points) {
+      sum += std::abs((testing::IndependentFk(x, p.joints_rad) - p.position_mm)[k]);
+    }
+    independent += sum / s.valid.points.size() / 3.0;
+  }
+  EXPECT_NEAR(ours, independent, 0.02 * independent);
+
+  // Standard errors from finite differences: (JᵀJ)⁻¹ σ̂².
+  const Eigen::MatrixXd j = testing::FiniteDifferenceJacobian(x, s.ident.points, free);
+  const Eigen::VectorXd r = testing::Residuals(x, s.ident.points);
+  const double sigma2 = r.squaredNorm() / (r.size() - free.size());
+  const Eigen::MatrixXd cov = sigma2 * (j.transpose() * j).inverse();
+  const Eigen::VectorXd truth = testing::Pack(s.table3);
+  const Eigen::VectorXd estimate = testing::Pack(result->model);
+  const std::vector<ParameterId> ids = KinematicParameters(6, false);
+  for (size_t c = 0; c < free.size(); ++c) {
+    const int k = free[c];
+    const double se = std::sqrt(cov(c, c));
+    // a6 and d6 are the identifiable combinations a6 ± l·θ6, d6 ∓ l·α6 of their
+    // coupled sets: θ6 and α6 are held at the Table 3 values, so they compare
+    // directly.
+    EXPECT_LT(std::abs(estimate[k] - truth[k]), 5.0 * se) << ParameterName(ids.size() > size_t(k) ? ids[k] : ParameterId{ParameterKind::kProbeL, 0});
+    // The reported standard error agrees with the finite-difference one.
+    const ParameterEstimate& p = Find(*result, ParameterName(ids[k]));
+    ASSERT_TRUE(p.stddev.has_value());
+    const double reported = FromFileUnits(p.id.kind, *p.stddev);
+    EXPECT_NEAR(reported, se, 0.02 * se) << p.name;
+  }
+}
+
+TEST(Calibrator, RecoversPerturbedSevenJointArm) {
+  const ArmModel nominal = testing::SevenJointArm();
+  sim::Rng rng(77);
+  const ArmModel truth = sim::PerturbModel(nominal, 0.5, 0.1, &rng);
+  const Observations ident = Simulate(truth, 80, 0.0, 1);
+  const Observations valid = Simulate(truth, 200, 0.0, 2);
+
+  ArmModel far = truth;  // lengths 10 mm and angles 5° off the truth
+  for (const ParameterId& id : KinematicParameters(7, false)) {
+    const double sign = (id.joint + static_cast<int>(id.kind)) % 2 ? 1.0 : -1.0;
+    const double offset = IsAngle(id.kind) ? DegToRad(5.0) : 10.0;
+    SetParameter(&far, id, GetParameter(truth, id) + sign * offset);
+  }
+  for (const ArmModel* start : {&nominal, static_cast<const ArmModel*>(&far)}) {
+    std::string error;
+    const auto result = Calibrate(nominal, *start, ident, {}, &error);
+    ASSERT_TRUE(result) << error;
+    EXPECT_EQ(result->identifiability.rank, 27);
+    EXPECT_LT(result->fit.rms_mm, 1e-6);
+    const ErrorStatistics v = ComputeErrorStatistics(PositionErrors(result->model, valid.points));
+    EXPECT_LT(v.max_3d, 1e-6);
+    // Parameters outside the coupled sets are the truth's. (With a7 ≠ 0 the
+    // theta7 set is {theta7, a7, l}: ∂p/∂θ7 = −l·∂p/∂a7 + a7·∂p/∂l.)
+    std::set<std::string> coupled;
+    for (const CouplingReport& c : result->identifiability.couplings) {
+      coupled.insert(c.coupling.held);
+      coupled.insert(c.coupling.partners.begin(), c.coupling.partners.end());
+    }
+    EXPECT_TRUE(coupled.count("l"));
+    for (const ParameterEstimate& p : result->parameters) {
+      if (coupled.count(p.name) || p.status != ParameterStatus::kEstimated) continue;
+      const double tolerance = IsAngle(p.id.kind) ? 1e-6 : 1e-6;
+      EXPECT_NEAR(p.estimate, ToFileUnits(p.id.kind, GetParameter(truth, p.id)), tolerance)
+          << p.name << (start == &far ? " (far start)" : " (nominal start)");
+    }
+  }
+}
+
+TEST(Calibrator, NinePosesRunFivePosesAreInsufficient) {
+  const SeedData& s = Seed();
+  Observations nine = s.ident;
+  nine.points.resize(9);
+  std::string error;
+  const auto result = Calibrate(s.nominal, s.nominal, nine, {}, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_EQ(result->identifiability.num_free, 23);
+
+  Observations five = s.ident;
+  five.points.resize(5);
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, five, {}, &error));
+  EXPECT_NE(error.find("rank 15 of the 23"), std::string::npos) << error;
+  EXPECT_NE(error.find("15 equations for 23"), std::string::npos) << error;
+  EXPECT_NE(error.find("not excited: "), std::string::npos) << error;
+
+  CalibrationOptions hold;
+  hold.hold_unexcited = true;
+  const auto held = Calibrate(s.nominal, s.nominal, five, hold, &error);
+  ASSERT_TRUE(held) << error;
+  EXPECT_EQ(held->identifiability.num_free, 15);
+  EXPECT_EQ(held->identifiability.unexcited.size(), 8u);
+}
+
+TEST(Calibrator, FrozenJointIsNamed) {
+  const SeedData& s = Seed();
+  Observations frozen = s.ident;
+  for (ReferencePoint& p : frozen.points) p.joints_rad[3] = DegToRad(10.0);
+  for (ReferencePoint& p : frozen.points) {
+    p.position_mm = ProbePosition(s.table3, p.joints_rad.data());
+  }
+  std::string error;
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, frozen, {}, &error));
+  EXPECT_NE(error.find("joint 4 barely moved (range 0 deg)"), std::string::npos) << error;
+  CalibrationOptions hold;
+  hold.hold_unexcited = true;
+  const auto result = Calibrate(s.nominal, s.nominal, frozen, hold, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_FALSE(result->identifiability.unexcited.empty());
+  EXPECT_LT(result->fit.rms_mm, 1e-6);
+}
+
+TEST(Calibrator, UserChoices) {
+  const SeedData& s = Seed();
+  std::string error;
+  CalibrationOptions options;
+  options.fix = {"theta9"};
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, s.ident, options, &error));
+  EXPECT_NE(error.find("--fix: unknown parameter \"theta9\""), std::string::npos) << error;
+  options.fix = {"l", "l"};
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, s.ident, options, &error));
+  EXPECT_NE(error.find("named twice"), std::string::npos) << error;
+  options.fix = {"l"};
+  options.free = {"l"};
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, s.ident, options, &error));
+  EXPECT_NE(error.find("both name \"l\""), std::string::npos) << error;
+
+  // Freeing both members of a coupled set is refused with the relation.
+  options = {};
+  options.free = {"theta6", "a6"};
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, s.ident, options, &error));
+  EXPECT_NE(error.find("a6 cannot be free"), std::string::npos) << error;
+  EXPECT_NE(error.find("Δtheta6 = "), std::string::npos) << error;
+
+  // --free picks the other member; --fix replaces the automatic choice.
+  options = {};
+  options.free = {"theta6"};
+  options.fix = {"d6"};
+  auto result = Calibrate(s.nominal, s.nominal, s.ident, options, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_EQ(Find(*result, "theta6").status, ParameterStatus::kEstimated);
+  EXPECT_EQ(Find(*result, "a6").status, ParameterStatus::kFixedCoupled);
+  EXPECT_EQ(Find(*result, "d6").status, ParameterStatus::kFixedUser);
+  EXPECT_EQ(Find(*result, "alpha6").status, ParameterStatus::kEstimated);
+  EXPECT_EQ(result->identifiability.num_free, 23);
+  // The user's hold is reported as the coupling it resolves.
+  bool user_coupling = false;
+  for (const CouplingReport& c : result->identifiability.couplings) {
+    user_coupling |= c.kind == "user" && c.coupling.held == "d6";
+  }
+  EXPECT_TRUE(user_coupling);
+
+  // Freed probe offsets become parameters; the tip offset and l then couple
+  // with the last link, and the mask resolves that automatically.
+  options = {};
+  options.free = {"probe_x", "probe_y"};
+  result = Calibrate(s.nominal, s.nominal, s.ident, options, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_EQ(result->identifiability.num_parameters, 27);
+  EXPECT_EQ(Find(*result, "probe_x").status, ParameterStatus::kEstimated);
+}
+
+TEST(Calibrator, ModelFixedListIsHonoured) {
+  const SeedData& s = Seed();
+  ArmModel nominal = s.nominal;
+  nominal.fixed = {"l"};
+  std::string error;
+  const auto result = Calibrate(nominal, nominal, s.ident, {}, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_EQ(Find(*result, "l").status, ParameterStatus::kFixedUser);
+  EXPECT_DOUBLE_EQ(Find(*result, "l").estimate, 98.0);
+  EXPECT_EQ(result->model.fixed, std::vector<std::string>{"l"});
+}
+
+TEST(Calibrator, SigmaColumnsWeightTheRows) {
+  // Halving every σ doubles the whitened residuals: same estimate, variance
+  // factor ×4, same reported standard errors (they are rescaled by it).
+  const SeedData& s = Seed();
+  Observations weighted = s.ident;
+  for (ReferencePoint& p : weighted.points) {
+    p.sigma_mm.setConstant(0.5);
+    p.has_sigma = true;
+  }
+  std::string error;
+  const auto plain = Calibrate(s.nominal, s.nominal, s.ident, {}, &error);
+  const auto w = Calibrate(s.nominal, s.nominal, weighted, {}, &error);
+  ASSERT_TRUE(plain && w) << error;
+  EXPECT_NEAR(w->fit.variance_factor, 4.0 * plain->fit.variance_factor,
+              1e-6 * plain->fit.variance_factor);
+  EXPECT_NEAR(Find(*w, "d3").estimate, Find(*plain, "d3").estimate, 1e-9);
+  EXPECT_NEAR(*Find(*w, "d3").stddev, *Find(*plain, "d3").stddev, 1e-9);
+}
+
+}  // namespace
+}  // namespace armcal

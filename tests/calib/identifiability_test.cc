@@ -1,0 +1,107 @@
+#include "armcal/calib/identifiability.h"
+
+#include <gtest/gtest.h>
+
+#include "../testing/test_arms.h"
+#include "armcal/calib/problem_builder.h"
+#include "armcal/io/model_io.h"
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal {
+namespace {
+
+Observations RandomPoses(const ArmModel& arm, int count, uint64_t seed) {
+  sim::Rng rng(seed);
+  Observations data;
+  data.num_joints = arm.num_joints();
+  for (int i = 0; i < count; ++i) {
+    ReferencePoint p;
+    p.joints_rad.resize(arm.num_joints());
+    for (int j = 0; j < arm.num_joints(); ++j) {
+      p.joints_rad[j] = rng.Uniform(arm.LimitOf(j).min, arm.LimitOf(j).max);
+    }
+    p.position_mm = ProbePosition(arm, p.joints_rad.data());
+    data.points.push_back(p);
+  }
+  return data;
+}
+
+TEST(Identifiability, RankDecisionOnAKnownMatrix) {
+  Eigen::MatrixXd j(6, 3);
+  j << 1, 2, 3,  //
+      4, 5, 9,   //
+      7, 8, 15,  //
+      1, 0, 1,   //
+      0, 1, 1,   //
+      2, 2, 4;   // column 3 = column 1 + column 2
+  const auto a = AnalyzeJacobian(j, {"u", "v", "w"},
+                                 {ParameterUnit::kMillimetre, ParameterUnit::kMillimetre,
+                                  ParameterUnit::kRadian},
+                                 {});
+  EXPECT_EQ(a.rank, 2);
+  EXPECT_EQ(SelectIndependent(a, {0, 1, 2}), (std::vector<int>{0, 1}));
+  EXPECT_EQ(SelectIndependent(a, {2, 0, 1}), (std::vector<int>{2, 0}));
+  const Coupling c = DescribeCoupling(a, 2, {0, 1}, {});
+  ASSERT_EQ(c.partners.size(), 2u);
+  // J_w = J_u + J_v: moving w by 1 and u, v by −1 leaves J·Δx = 0.
+  EXPECT_NEAR(c.coefficients[0], -1.0, 1e-12);
+  EXPECT_NEAR(c.coefficients[1], -1.0, 1e-12);
+  EXPECT_EQ(c.units[0], "mm/rad");
+}
+
+// At the nominal arm (a6 = 0) the null space is exactly seed eq. (17). (Where
+// a6 ≠ 0, ∂p/∂θ6 = −l·∂p/∂a6 + a6·∂p/∂l and l joins the first set.)
+TEST(Identifiability, SeedArmHasRank23WithTheTwoCouplingsOfEquation17) {
+  const ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  CalibrationProblem problem(arm, RandomPoses(arm, 200, 1), {});
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(&jacobian, nullptr, 1);
+  ASSERT_EQ(jacobian.cols(), 25);
+  std::vector<std::string> names;
+  std::vector<ParameterUnit> units;
+  for (int k : problem.counted()) {
+    names.push_back(problem.entries()[k].name);
+    units.push_back(problem.entries()[k].unit);
+  }
+  const auto a = AnalyzeJacobian(jacobian, names, units, {});
+  EXPECT_EQ(a.rank, 23);
+  EXPECT_LT(a.singular_values[23] / a.singular_values[0], 1e-12);
+  EXPECT_GT(a.singular_values[22] / a.singular_values[0], 1e-4);
+
+  std::vector<int> order(25);
+  for (int k = 0; k < 25; ++k) order[k] = k;
+  const std::vector<int> independent = SelectIndependent(a, order);
+  ASSERT_EQ(independent.size(), 23u);
+  // Canonical order theta, d, a, alpha: a6 follows theta6 and alpha6 follows d6,
+  // so a6 and alpha6 are the dependent ones here.
+  std::vector<std::string> dependent;
+  for (int k = 0; k < 25; ++k) {
+    if (std::find(independent.begin(), independent.end(), k) == independent.end()) {
+      dependent.push_back(names[k]);
+    }
+  }
+  EXPECT_EQ(dependent, (std::vector<std::string>{"a6", "alpha6"}));
+  const int a6 = problem.Find("a6"), alpha6 = problem.Find("alpha6");
+  const Coupling ca = DescribeCoupling(a, a6, independent, {});
+  ASSERT_EQ(ca.partners, std::vector<std::string>{"theta6"});
+  EXPECT_NEAR(std::abs(1.0 / ca.coefficients[0]), arm.probe.l, 0.01 * arm.probe.l);
+  const Coupling cd = DescribeCoupling(a, alpha6, independent, {});
+  ASSERT_EQ(cd.partners, std::vector<std::string>{"d6"});
+  EXPECT_NEAR(std::abs(cd.coefficients[0]), arm.probe.l, 0.01 * arm.probe.l);
+  EXPECT_EQ(cd.units[0], "mm/rad");
+}
+
+TEST(Identifiability, SevenJointArmStructure) {
+  const ArmModel arm = testing::SevenJointArm();
+  CalibrationProblem problem(arm, RandomPoses(arm, 300, 2), {});
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(&jacobian, nullptr, 1);
+  const auto a = AnalyzeJacobian(jacobian, std::vector<std::string>(29, "p"),
+                                 std::vector<ParameterUnit>(29), {});
+  // As for the seed arm, the last link's theta/a and alpha/d pairs couple
+  // through the probe: 29 parameters, rank 27.
+  EXPECT_EQ(a.rank, 27);
+}
+
+}  // namespace
+}  // namespace armcal

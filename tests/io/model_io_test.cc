@@ -1,0 +1,111 @@
+#include "armcal/io/model_io.h"
+
+#include <gtest/gtest.h>
+
+#include "../testing/temp_files.h"
+#include "../testing/test_arms.h"
+#include "armcal/io/input_error.h"
+
+namespace armcal {
+namespace {
+
+using testing::SourcePath;
+
+TEST(ModelIo, LoadsSeedTable1) {
+  const ArmModel arm = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
+  ASSERT_EQ(arm.num_joints(), 6);
+  EXPECT_EQ(arm.name, "gao2016-nominal");
+  EXPECT_DOUBLE_EQ(arm.links[0].d, 376);
+  EXPECT_DOUBLE_EQ(arm.links[2].d, 751);
+  EXPECT_DOUBLE_EQ(arm.links[3].a, 62);
+  EXPECT_DOUBLE_EQ(arm.links[5].alpha, DegToRad(90));
+  EXPECT_DOUBLE_EQ(arm.probe.l, 98);
+  ASSERT_EQ(arm.joint_limits.size(), 6u);
+  EXPECT_DOUBLE_EQ(arm.joint_limits[1].max, DegToRad(120));
+  const ArmModel t3 = io::LoadModel(SourcePath("config/gao2016_table3.yaml"));
+  EXPECT_DOUBLE_EQ(t3.probe.l, 97.866);
+  EXPECT_DOUBLE_EQ(t3.links[3].d, -0.795);
+}
+
+TEST(ModelIo, RoundTripIsExactToPrintedPrecision) {
+  sim::Rng rng(3);
+  for (int n : {1, 6, 7, 12}) {
+    ArmModel arm = testing::RandomArm(n, &rng);
+    arm.name = "round \"trip\" " + std::to_string(n);
+    arm.fixed = {"l", "theta1"};
+    for (int j = 0; j < n; ++j) arm.joint_limits.push_back({-1.0 - j * 0.1, 2.0});
+    const std::string text = io::ModelToYaml(arm, "a comment");
+    const ArmModel back = io::ParseModel(text, "memory");
+    ASSERT_EQ(back.num_joints(), n);
+    EXPECT_EQ(back.name, arm.name);
+    EXPECT_EQ(back.fixed, arm.fixed);
+    for (const ParameterId& id : KinematicParameters(n, true)) {
+      const double tolerance = IsAngle(id.kind) ? DegToRad(1e-9) : 1e-9;
+      EXPECT_NEAR(GetParameter(back, id), GetParameter(arm, id), tolerance) << ParameterName(id);
+    }
+    for (int j = 0; j < n; ++j) {
+      EXPECT_NEAR(back.joint_limits[j].min, arm.joint_limits[j].min, DegToRad(1e-9));
+    }
+    // Saving the loaded model again gives the same text.
+    EXPECT_EQ(io::ModelToYaml(back, "a comment"), text);
+  }
+}
+
+void ExpectModelError(const std::string& yaml, int line, const std::string& fragment) {
+  try {
+    io::ParseModel(yaml, "m.yaml");
+    ADD_FAILURE() << "accepted: " << yaml;
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.line(), line) << e.what();
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).rfind("m.yaml", 0), 0u) << e.what();
+  }
+}
+
+const char kGood[] =
+    "name: t\nlinks:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\nprobe: {l: 9}\n";
+
+TEST(ModelIo, RejectsBadModels) {
+  ExpectModelError("", 0, "empty file");
+  ExpectModelError("links: [\n", 2, "not valid YAML");
+  ExpectModelError("name: t\nprobe: {l: 9}\n", 1, "missing key \"links\"");
+  ExpectModelError("name: t\nlinks:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\n", 1,
+                   "missing key \"probe\"");
+  ExpectModelError("links:\n  - {theta: 0, d: 1, a: 2}\nprobe: {l: 9}\n", 2,
+                   "links[1]: missing key \"alpha\"");
+  ExpectModelError("links:\n  - {theta: 0, d: x1, a: 2, alpha: 3}\nprobe: {l: 9}\n", 2,
+                   "links[1].d: expected a finite number, got \"x1\"");
+  ExpectModelError("links:\n  - {theta: 0, d: .nan, a: 2, alpha: 3}\nprobe: {l: 9}\n", 2,
+                   "links[1].d");
+  ExpectModelError("links:\n  - {theta: 0, d: [1], a: 2, alpha: 3}\nprobe: {l: 9}\n", 2,
+                   "expected a number, got a list");
+  ExpectModelError("links: []\nprobe: {l: 9}\n", 1, "expected 1 to 12 links, got 0");
+  std::string many = "links:\n";
+  for (int i = 0; i < 13; ++i) many += "  - {theta: 0, d: 1, a: 2, alpha: 3}\n";
+  ExpectModelError(many + "probe: {l: 9}\n", 2, "got 13");
+  ExpectModelError(std::string(kGood) + "fixed: [theta1, bogus]\n", 5,
+                   "fixed: unknown parameter \"bogus\"");
+  ExpectModelError(std::string(kGood) + "fixed: [l, l]\n", 5, "listed twice");
+  ExpectModelError(std::string(kGood) + "convention: mdh\n", 5, "only \"dh\"");
+  ExpectModelError(std::string(kGood) + "joint_limits_deg: [[0, 1], [0, 1]]\n", 5,
+                   "one [min, max] per joint");
+  ExpectModelError(std::string(kGood) + "joint_limits_deg: [[5, 1]]\n", 5,
+                   "min must be below max");
+  ExpectModelError("links:\n  - {theta: 0, d: 1, a: 2, alpha: 3, d: 4}\nprobe: {l: 9}\n", 2,
+                   "duplicate key \"d\"");
+}
+
+TEST(ModelIo, UnknownKeysWarn) {
+  std::vector<std::string> warnings;
+  io::ParseModel(std::string(kGood) + "colour: red\n", "m.yaml", &warnings);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("m.yaml:5:1: model: unknown key \"colour\""), std::string::npos)
+      << warnings[0];
+}
+
+TEST(ModelIo, MissingFileIsAnInputError) {
+  EXPECT_THROW(io::LoadModel("/nonexistent/arm.yaml"), InputError);
+}
+
+}  // namespace
+}  // namespace armcal

@@ -1,0 +1,124 @@
+#include "armcal/io/pose_csv.h"
+
+#include <gtest/gtest.h>
+
+#include "../testing/temp_files.h"
+#include "armcal/io/input_error.h"
+#include "armcal/kinematics/parameters.h"
+
+namespace armcal {
+namespace {
+
+class PoseCsv : public ::testing::Test {
+ protected:
+  Observations Load(const std::string& text, int joints = 2,
+                    std::vector<std::string>* warnings = nullptr) {
+    return io::LoadPoses(dir_.Write("p.csv", text), joints, warnings);
+  }
+  // Expects an InputError at line (and column when > 0) naming `fragment`.
+  void ExpectError(const std::string& text, int line, int column,
+                   const std::string& fragment, int joints = 2) {
+    try {
+      Load(text, joints);
+      ADD_FAILURE() << "accepted:\n" << text;
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.file(), dir_.File("p.csv"));
+      EXPECT_EQ(e.line(), line) << e.what();
+      if (column > 0) {
+        EXPECT_EQ(e.column(), column) << e.what();
+      }
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  }
+  testing::TempDir dir_;
+};
+
+TEST_F(PoseCsv, ReadsReferencePointsSeatsCommentsAndWeights) {
+  std::vector<std::string> warnings;
+  const Observations data = Load(
+      "# a comment\n\nid,q1,q2,x,y,z,seat,sigma\n"
+      "a,90,-45,1,2,3,,0.5\n"
+      "  # indented comment\n"
+      "b,0,10,,,,A,0.01\n",
+      2, &warnings);
+  ASSERT_EQ(data.points.size(), 1u);
+  ASSERT_EQ(data.seat_touches.size(), 1u);
+  EXPECT_EQ(data.points[0].id, "a");
+  EXPECT_EQ(data.points[0].source.line, 4);
+  EXPECT_DOUBLE_EQ(data.points[0].joints_rad[0], DegToRad(90));
+  EXPECT_DOUBLE_EQ(data.points[0].position_mm[2], 3);
+  EXPECT_TRUE(data.points[0].has_sigma);
+  EXPECT_DOUBLE_EQ(data.points[0].sigma_mm[1], 0.5);
+  EXPECT_EQ(data.seat_touches[0].seat, "A");
+  EXPECT_EQ(data.seat_touches[0].source.line, 6);
+  EXPECT_TRUE(warnings.empty());
+}
+
+TEST_F(PoseCsv, PerAxisSigmaBomCrlfQuotesTrailingComma) {
+  const Observations data =
+      Load("\xEF\xBB\xBFq1,q2,x,y,z,sx,sy,sz,\r\n\"1\",2,3,4,5,0.1,0.2,0.3,\r\n");
+  ASSERT_EQ(data.points.size(), 1u);
+  EXPECT_DOUBLE_EQ(data.points[0].sigma_mm[2], 0.3);
+  EXPECT_DOUBLE_EQ(data.points[0].joints_rad[0], DegToRad(1));
+}
+
+TEST_F(PoseCsv, UnknownColumnWarnsAndIsIgnored) {
+  std::vector<std::string> warnings;
+  const Observations data = Load("q1,q2,x,y,z,temp\n1,2,3,4,5,hot\n", 2, &warnings);
+  EXPECT_EQ(data.points.size(), 1u);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("p.csv:1: unknown column temp (ignored)"), std::string::npos)
+      << warnings[0];
+}
+
+TEST_F(PoseCsv, EmptyFile) { ExpectError("", 1, 0, "empty file"); }
+TEST_F(PoseCsv, OnlyComments) { ExpectError("# nothing\n\n", 1, 0, "empty file"); }
+TEST_F(PoseCsv, NoHeader) { ExpectError("1,2,3,4,5\n", 1, 1, "expected a header line"); }
+TEST_F(PoseCsv, HeaderOnly) { ExpectError("q1,q2,x,y,z\n", 1, 0, "no data rows"); }
+TEST_F(PoseCsv, DuplicateColumn) {
+  ExpectError("q1,q2,x,y,z,q2\n", 1, 13, "duplicate column \"q2\" (also column 2)");
+}
+TEST_F(PoseCsv, MissingJointColumn) {
+  ExpectError("q1,q3,x,y,z\n1,2,3,4,5\n", 1, 0, "missing column q2", 3);
+}
+TEST_F(PoseCsv, JointCountDiffersFromModel) {
+  ExpectError("q1,q2,q3,x,y,z\n1,2,3,4,5,6\n", 1, 7, "joint columns q1..q3 but the model has 2");
+}
+TEST_F(PoseCsv, MissingCoordinate) { ExpectError("q1,q2,x,y\n", 1, 0, "missing column z"); }
+TEST_F(PoseCsv, NeitherPositionsNorSeats) {
+  ExpectError("q1,q2,id\n1,2,a\n", 1, 0, "found neither");
+}
+TEST_F(PoseCsv, TooManyFields) {
+  ExpectError("q1,q2,x,y,z\n1,2,3,4,5\n1,2,3,4,5,6\n", 3, 11, "expected 5 fields as in the header, found 6");
+}
+TEST_F(PoseCsv, TooFewFields) {
+  ExpectError("q1,q2,x,y,z\n1,2,3,4\n", 2, 0, "expected 5 fields as in the header, found 4");
+}
+TEST_F(PoseCsv, NotANumber) {
+  ExpectError("q1,q2,x,y,z\n1,abc,3,4,5\n", 2, 3, "column q2: expected a finite number, got \"abc\"");
+}
+TEST_F(PoseCsv, PartialNumber) {
+  ExpectError("q1,q2,x,y,z\n1,2,3mm,4,5\n", 2, 5, "column x: expected a finite number, got \"3mm\"");
+}
+TEST_F(PoseCsv, NaN) { ExpectError("q1,q2,x,y,z\n1,2,3,nan,5\n", 2, 7, "column y"); }
+TEST_F(PoseCsv, Inf) { ExpectError("q1,q2,x,y,z\n1,2,3,4,-inf\n", 2, 9, "column z"); }
+TEST_F(PoseCsv, Overflow) { ExpectError("q1,q2,x,y,z\n1e999,2,3,4,5\n", 2, 1, "column q1"); }
+TEST_F(PoseCsv, EmptyCoordinateOfThree) {
+  ExpectError("q1,q2,x,y,z\n1,2,3,,5\n", 2, 7, "column y: expected a number, got an empty field");
+}
+TEST_F(PoseCsv, NonPositiveSigma) {
+  ExpectError("q1,q2,x,y,z,sigma\n1,2,3,4,5,0\n", 2, 11, "standard deviation > 0");
+}
+TEST_F(PoseCsv, UnterminatedQuote) {
+  ExpectError("q1,q2,x,y,z\n1,\"2,3,4,5\n", 2, 3, "unterminated quoted field");
+}
+TEST_F(PoseCsv, NotUtf8) { ExpectError("q1,q2,x,y,z\n1,2,3,4,\xff\n", 2, 9, "not UTF-8"); }
+TEST_F(PoseCsv, BothPointAndSeat) {
+  ExpectError("q1,q2,x,y,z,seat\n1,2,3,4,5,A\n", 2, 11, "not both");
+}
+TEST_F(PoseCsv, MissingFile) {
+  EXPECT_THROW(io::LoadPoses(dir_.File("absent.csv"), 2), InputError);
+}
+
+}  // namespace
+}  // namespace armcal

@@ -1,0 +1,124 @@
+#include "armcal/sim/simulator.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "../testing/temp_files.h"
+#include "../testing/test_arms.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal {
+namespace {
+
+TEST(Random, UniformAndNormalAreReproducibleAndShaped) {
+  sim::Rng a(5), b(5);
+  for (int i = 0; i < 100; ++i) ASSERT_EQ(a.Uniform(), b.Uniform());
+  sim::Rng rng(11);
+  double sum = 0, sum_sq = 0;
+  const int n = 200000;
+  for (int i = 0; i < n; ++i) {
+    const double x = rng.Normal();
+    sum += x;
+    sum_sq += x * x;
+  }
+  EXPECT_NEAR(sum / n, 0.0, 0.01);
+  EXPECT_NEAR(std::sqrt(sum_sq / n), 1.0, 0.01);
+}
+
+TEST(Simulator, NoiseFreePositionsAreFkOfWrittenReadings) {
+  const ArmModel truth = io::LoadModel(testing::SourcePath("config/gao2016_table3.yaml"));
+  sim::SimulationOptions options;
+  options.num_poses = 500;
+  options.seed = 9;
+  testing::TempDir dir;
+  const std::string path = dir.Write("sim.csv", sim::SimulatePosesCsv(truth, options, "c"));
+  const Observations data = io::LoadPoses(path, 6);
+  ASSERT_EQ(data.points.size(), 500u);
+  for (const ReferencePoint& p : data.points) {
+    EXPECT_LT((ProbePosition(truth, p.joints_rad.data()) - p.position_mm).norm(), 1e-9);
+    for (int j = 0; j < 6; ++j) {
+      EXPECT_GE(p.joints_rad[j], truth.joint_limits[j].min - 1e-9);
+      EXPECT_LE(p.joints_rad[j], truth.joint_limits[j].max + 1e-9);
+    }
+  }
+}
+
+TEST(Simulator, SameSeedSameBytesOtherSeedOtherBytes) {
+  const ArmModel truth = testing::SevenJointArm();
+  sim::SimulationOptions options;
+  options.noise_mm = 0.05;
+  options.joint_noise_deg = 0.001;
+  const std::string a = sim::SimulatePosesCsv(truth, options);
+  EXPECT_EQ(a, sim::SimulatePosesCsv(truth, options));
+  options.seed = 2;
+  EXPECT_NE(a, sim::SimulatePosesCsv(truth, options));
+}
+
+TEST(Simulator, NoiseHasTheRequestedStandardDeviation) {
+  const ArmModel truth = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  sim::SimulationOptions clean;
+  clean.num_poses = 10000;
+  clean.seed = 4;
+  sim::SimulationOptions noisy = clean;
+  noisy.noise_mm = 0.05;
+  const auto a = sim::SimulatePoses(truth, clean);
+  const auto b = sim::SimulatePoses(truth, noisy);
+  double sum_sq = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(a[i].joints_deg, b[i].joints_deg);  // noise leaves the poses alone
+    for (int k = 0; k < 3; ++k) {
+      const double e = b[i].position_mm[k] - a[i].position_mm[k];
+      sum_sq += e * e;
+    }
+  }
+  const double sd = std::sqrt(sum_sq / (3.0 * a.size()));
+  EXPECT_NEAR(sd, 0.05, 0.05 * 0.05);
+}
+
+TEST(Simulator, EncoderNoiseMovesTheReadingNotThePosition) {
+  const ArmModel truth = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  sim::SimulationOptions clean;
+  clean.num_poses = 10000;
+  sim::SimulationOptions noisy = clean;
+  noisy.joint_noise_deg = 0.01;
+  const auto a = sim::SimulatePoses(truth, clean);
+  const auto b = sim::SimulatePoses(truth, noisy);
+  double sum_sq = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    for (int k = 0; k < 3; ++k) ASSERT_EQ(a[i].position_mm[k], b[i].position_mm[k]);
+    for (int j = 0; j < 6; ++j) {
+      const double e = b[i].joints_deg[j] - a[i].joints_deg[j];
+      sum_sq += e * e;
+    }
+  }
+  EXPECT_NEAR(std::sqrt(sum_sq / (6.0 * a.size())), 0.01, 0.01 * 0.05);
+}
+
+TEST(Simulator, PerturbationHasTheRequestedSize) {
+  const ArmModel nominal = testing::SevenJointArm();
+  sim::Rng rng(1);
+  double len_sq = 0, ang_sq = 0;
+  int len_n = 0, ang_n = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const ArmModel truth = sim::PerturbModel(nominal, 0.5, 0.1, &rng);
+    for (const ParameterId& id : KinematicParameters(7, false)) {
+      const double delta = GetParameter(truth, id) - GetParameter(nominal, id);
+      if (IsAngle(id.kind)) {
+        ang_sq += RadToDeg(delta) * RadToDeg(delta);
+        ++ang_n;
+      } else {
+        len_sq += delta * delta;
+        ++len_n;
+      }
+    }
+    EXPECT_EQ(truth.probe.x, nominal.probe.x);
+  }
+  EXPECT_NEAR(std::sqrt(len_sq / len_n), 0.5, 0.05);
+  EXPECT_NEAR(std::sqrt(ang_sq / ang_n), 0.1, 0.01);
+}
+
+}  // namespace
+}  // namespace armcal
