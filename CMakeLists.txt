@@ -35,8 +35,11 @@ add_library(armcal
   src/sim/simulator.cc
   src/calib/problem_builder.cc
   src/calib/identifiability.cc
+  src/calib/covariance.cc
+  src/calib/distributions.cc
   src/calib/calibrator.cc
   src/eval/error_statistics.cc
+  src/eval/point_uncertainty.cc
   src/report/json_report.cc
   src/report/console_report.cc
   src/report/html_report.cc

@@ -1,6 +1,7 @@
 #include "app_common.h"
 
 #include <gflags/gflags.h>
+#include <glog/logging.h>
 
 #include <cstring>
 #include <exception>
@@ -45,6 +46,11 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
       return 0;
     }
   }
+  // Ceres reports failures through glog as well as through return values; the
+  // programs report them in words, so glog stays quiet below FATAL.
+  FLAGS_minloglevel = google::GLOG_FATAL;
+  FLAGS_logtostderr = true;
+  google::InitGoogleLogging(program);
   gflags::SetUsageMessage(usage);
   gflags::SetVersionString(kVersion);
   gflags::ParseCommandLineFlags(&argc, &argv, true);

@@ -6,6 +6,7 @@
 #include "app_common.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/eval/point_uncertainty.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
@@ -31,6 +32,11 @@ DEFINE_double(noise_mm, 0.0, "Known measurement σ (mm) for rows without sigma c
 DEFINE_int32(max_iterations, 200, "Levenberg–Marquardt iterations per solve pass.");
 DEFINE_int32(num_threads, 1, "Threads for residual and Jacobian evaluation.");
 DEFINE_bool(quiet, false, "Do not print the console summary.");
+DEFINE_string(covariance, "dense_qr", "Covariance method: dense_qr (QR of the scaled "
+              "Jacobian) or ceres_dense_svd (ceres::Covariance, DENSE_SVD).");
+DEFINE_bool(auto_mask, true, "Hold one parameter of each structural coupling. "
+            "--noauto_mask solves the rank-deficient problem as it is; the covariance then "
+            "fails and the report says why.");
 
 namespace {
 
@@ -81,6 +87,15 @@ int Run() {
   options.noise_mm = FLAGS_noise_mm;
   options.max_iterations = FLAGS_max_iterations;
   options.num_threads = FLAGS_num_threads;
+  options.auto_mask = FLAGS_auto_mask;
+  if (FLAGS_covariance == "dense_qr") {
+    options.covariance_method = armcal::CovarianceMethod::kDenseQr;
+  } else if (FLAGS_covariance == "ceres_dense_svd") {
+    options.covariance_method = armcal::CovarianceMethod::kCeresDenseSvd;
+  } else {
+    throw armcal::InputError("", "--covariance must be dense_qr or ceres_dense_svd, got \"" +
+                                     FLAGS_covariance + "\"");
+  }
   std::string error;
   const std::optional<armcal::CalibrationResult> result =
       armcal::Calibrate(nominal, nominal, data, options, &error);
@@ -93,16 +108,20 @@ int Run() {
   report.poses_path = FLAGS_poses;
   report.validation_path = FLAGS_validation;
   report.input_warnings = input_warnings;
+  report.identification_errors_before = armcal::PositionErrors(nominal, data.points);
+  report.identification_errors_after = armcal::PositionErrors(result->model, data.points);
   report.identification_before =
-      armcal::ComputeErrorStatistics(armcal::PositionErrors(nominal, data.points));
+      armcal::ComputeErrorStatistics(report.identification_errors_before);
   report.identification_after =
-      armcal::ComputeErrorStatistics(armcal::PositionErrors(result->model, data.points));
+      armcal::ComputeErrorStatistics(report.identification_errors_after);
   if (!FLAGS_validation.empty()) {
     report.validation_errors_before = armcal::PositionErrors(nominal, validation.points);
     report.validation_errors_after = armcal::PositionErrors(result->model, validation.points);
     report.validation_before = armcal::ComputeErrorStatistics(report.validation_errors_before);
     report.validation_after = armcal::ComputeErrorStatistics(report.validation_errors_after);
   }
+  report.point_uncertainty = armcal::PredictPointUncertainty(
+      *result, FLAGS_validation.empty() ? data.points : validation.points);
 
   armcal::io::CreateDirectories(FLAGS_out_dir);
   armcal::io::AtomicOutputSet outputs;

@@ -5,3 +5,6 @@ target_compile_definitions(calibration_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJEC
 add_executable(initial_guess_study initial_guess_study.cc)
 target_link_libraries(initial_guess_study PRIVATE armcal::armcal)
 target_compile_definitions(initial_guess_study PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_executable(covariance_bench covariance_bench.cc)
+target_link_libraries(covariance_bench PRIVATE armcal::armcal benchmark::benchmark)
+target_compile_definitions(covariance_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

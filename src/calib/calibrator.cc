@@ -8,6 +8,7 @@
 #include <set>
 #include <sstream>
 
+#include "armcal/calib/distributions.h"
 #include "armcal/calib/problem_builder.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/sim/random.h"
@@ -325,9 +326,19 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
                     ". Free only one of each coupled set.");
       }
     }
-    for (int c : Minus(order, structural_free)) {
-      held.push_back(c);
-      hold_reason[c] = "structural";
+    if (options.auto_mask) {
+      for (int c : Minus(order, structural_free)) {
+        held.push_back(c);
+        hold_reason[c] = "structural";
+      }
+    } else if (structural_free.size() < order.size()) {
+      std::vector<std::string> list;
+      for (int c : Minus(order, structural_free)) list.push_back(names[c]);
+      result.warnings.push_back(
+          "automatic masking is off: the problem is rank deficient (" +
+          std::to_string(structural_free.size()) + " of " + std::to_string(order.size()) +
+          " free parameters identifiable); " + Join(list) +
+          " and their partners are not determined by the data");
     }
   }
   {
@@ -400,7 +411,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     free_columns = Minus(order, held);
     const std::vector<int> still_free = SelectIndependent(final_data, free_columns);
     const std::vector<int> dropped = Minus(free_columns, still_free);
-    if (dropped.empty()) break;
+    if (dropped.empty() || !options.auto_mask) break;
     if (pass + 1 == options.max_passes) {
       result.warnings.push_back("the rank dropped again at the solution after " +
                                 std::to_string(options.max_passes) +
@@ -419,6 +430,11 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   }
   free_columns = Minus(order, held);
   std::sort(free_columns.begin(), free_columns.end());
+  {
+    std::vector<int> sorted_held = held;
+    std::sort(sorted_held.begin(), sorted_held.end());
+    for (int c : sorted_held) result.held.push_back(names[c]);
+  }
 
   // Identifiability report at the solution.
   IdentifiabilityReport& ident = result.identifiability;
@@ -492,33 +508,72 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     fit.variance_factor = whitened.squaredNorm() / fit.degrees_of_freedom;
   }
 
-  // 5. Covariance of the free parameters from the QR of the scaled Jacobian.
-  CovarianceReport& cov = result.covariance;
-  for (int c : free_columns) cov.names.push_back(names[c]);
-  if (fit.degrees_of_freedom <= 0 && !fit.noise_known) {
-    cov.failure = "no residual degrees of freedom to estimate the noise from";
-  } else {
-    Eigen::MatrixXd jf(jacobian.rows(), free_columns.size());
-    for (size_t k = 0; k < free_columns.size(); ++k) jf.col(k) = jacobian.col(free_columns[k]);
-    const IdentifiabilityAnalysis free_analysis =
-        AnalyzeJacobian(jf, cov.names, {}, session.AnalysisOptions());
-    if (free_analysis.rank < static_cast<int>(free_columns.size())) {
-      cov.failure = "the free parameters are rank deficient (rank " +
-                    std::to_string(free_analysis.rank) + " of " +
-                    std::to_string(free_columns.size()) + ")";
-    } else {
-      const int q = static_cast<int>(free_columns.size());
-      const Eigen::MatrixXd rinv = free_analysis.r.triangularView<Eigen::Upper>().solve(
-          Eigen::MatrixXd::Identity(q, q));
-      const Eigen::VectorXd dinv = free_analysis.column_norms.cwiseInverse();
-      cov.scale = fit.noise_known ? 1.0 : fit.variance_factor;
-      cov.matrix = cov.scale * dinv.asDiagonal() * (rinv * rinv.transpose()) *
-                   dinv.asDiagonal();
-      cov.ok = cov.matrix.allFinite();
-      if (!cov.ok) cov.failure = "the covariance is not finite";
+  // χ² test when the stated σ is trusted.
+  if (fit.noise_known && fit.degrees_of_freedom > 0) {
+    fit.chi2_tested = true;
+    fit.chi2 = whitened.squaredNorm();
+    fit.chi2_p_value = ChiSquareUpperTail(fit.chi2, fit.degrees_of_freedom);
+    fit.residual_ratio = std::sqrt(fit.variance_factor);
+    const double half = 0.5 * options.chi2_alpha;
+    if (fit.chi2_p_value < half) {
+      fit.chi2_passed = false;
+      result.warnings.push_back(
+          "χ² test failed (p = " + Format("%.2g", fit.chi2_p_value) + "): residuals are " +
+          Format("%.3g", fit.residual_ratio) +
+          "× larger than the stated instrument σ: unmodelled errors or a wrong σ");
+    } else if (fit.chi2_p_value > 1.0 - half) {
+      fit.chi2_passed = false;
+      result.warnings.push_back(
+          "χ² test failed (p = " + Format("%.4g", fit.chi2_p_value) + "): residuals are only " +
+          Format("%.3g", fit.residual_ratio) +
+          "× the stated instrument σ: the stated σ is too pessimistic");
     }
   }
+
+  // Observability indices of the free set (Borm & Menq and successors).
+  {
+    Eigen::MatrixXd jf(jacobian.rows(), free_columns.size());
+    for (size_t k = 0; k < free_columns.size(); ++k) jf.col(k) = jacobian.col(free_columns[k]);
+    const IdentifiabilityAnalysis fa =
+        AnalyzeJacobian(jf, {}, {}, session.AnalysisOptions());
+    ident.free_singular_values = fa.singular_values;
+    const int q = static_cast<int>(fa.singular_values.size());
+    if (q > 0 && fa.singular_values.back() > 0.0) {
+      double log_sum = 0.0, inverse_sum = 0.0;
+      for (double sv : fa.singular_values) {
+        log_sum += std::log(sv);
+        inverse_sum += 1.0 / sv;
+      }
+      const double smax = fa.singular_values.front(), smin = fa.singular_values.back();
+      ident.o1 = std::exp(log_sum / q) / std::sqrt(static_cast<double>(jf.rows()));
+      ident.o2 = smin / smax;
+      ident.o3 = smin;
+      ident.o4 = smin * smin / smax;
+      ident.o5 = 1.0 / inverse_sum;
+    }
+  }
+
+  // 5. Covariance of the free parameters.
+  std::vector<bool> held_mask(p, false);
+  for (int c : held) held_mask[c] = true;
+  CovarianceOptions covariance_options;
+  covariance_options.method = options.covariance_method;
+  covariance_options.rank_threshold = options.rank_threshold;
+  covariance_options.num_threads = options.num_threads;
+  covariance_options.scale = fit.noise_known ? 1.0 : fit.variance_factor;
+  if (fit.degrees_of_freedom <= 0 && !fit.noise_known) {
+    result.covariance.failure = "no residual degrees of freedom to estimate the noise from (" +
+                                std::to_string(fit.num_residuals) + " residuals for " +
+                                std::to_string(fit.num_free) + " free parameters)";
+    for (int c : free_columns) result.covariance.names.push_back(names[c]);
+  } else {
+    result.covariance = EstimateCovariance(*session.problem_, held_mask, covariance_options);
+  }
+  const CovarianceReport& cov = result.covariance;
   if (!cov.ok) result.warnings.push_back("no covariance: " + cov.failure);
+  const double t95 = fit.noise_known || fit.degrees_of_freedom <= 0
+                         ? NormalQuantile(0.975)
+                         : StudentTQuantile(0.975, fit.degrees_of_freedom);
 
   // Parameter table in file units.
   for (int c = 0; c < p; ++c) {
@@ -540,6 +595,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
       const auto k = std::find(free_columns.begin(), free_columns.end(), c) -
                      free_columns.begin();
       est.stddev = ToFileUnits(e.id.kind, std::sqrt(cov.matrix(k, k)));
+      est.ci95_low = est.estimate - t95 * *est.stddev;
+      est.ci95_high = est.estimate + t95 * *est.stddev;
     }
     result.parameters.push_back(est);
   }

@@ -224,6 +224,12 @@ void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian,
 void CalibrationProblem::Solve(const std::vector<bool>& held,
                                const ceres::Solver::Options& solver_options,
                                ceres::Solver::Summary* summary) {
+  std::unique_ptr<ceres::Problem> problem = BuildMaskedProblem(held);
+  ceres::Solve(solver_options, problem.get(), summary);
+}
+
+std::unique_ptr<ceres::Problem> CalibrationProblem::BuildMaskedProblem(
+    const std::vector<bool>& held) const {
   std::unique_ptr<ceres::Problem> problem = BuildProblem();
   const std::vector<double*> blocks = BlockPointers();
   std::vector<std::vector<int>> constant(blocks.size());
@@ -244,7 +250,7 @@ void CalibrationProblem::Solve(const std::vector<bool>& held,
       problem->SetManifold(blocks[b], new ceres::SubsetManifold(size, constant[b]));
     }
   }
-  ceres::Solve(solver_options, problem.get(), summary);
+  return problem;
 }
 
 }  // namespace armcal

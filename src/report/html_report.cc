@@ -1,3 +1,7 @@
+// report.html: a single offline page (inline CSS and SVG, no scripts, nothing
+// fetched). Sections carry ids that tests and users can link to.
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <sstream>
 
@@ -27,11 +31,154 @@ std::string Escape(const std::string& text) {
   return out;
 }
 
+// "Nice" tick values covering [lo, hi].
+std::vector<double> Ticks(double lo, double hi, int target = 5) {
+  std::vector<double> ticks;
+  if (!(hi > lo)) return {lo};
+  const double raw = (hi - lo) / target;
+  const double mag = std::pow(10.0, std::floor(std::log10(raw)));
+  double step = mag;
+  for (double m : {1.0, 2.0, 5.0, 10.0}) {
+    if (m * mag >= raw) {
+      step = m * mag;
+      break;
+    }
+  }
+  for (double t = std::ceil(lo / step) * step; t <= hi + 1e-9 * step; t += step) {
+    ticks.push_back(std::abs(t) < 1e-12 * step ? 0.0 : t);
+  }
+  return ticks;
+}
+
+std::string TickLabel(double v) {
+  char b[32];
+  std::snprintf(b, sizeof(b), "%g", v);
+  return b;
+}
+
+struct Series {
+  std::string name;
+  std::string colour;
+  std::vector<double> y;
+};
+
+// Points over pose index, one polyline and markers per series (seed Fig. 6–8).
+std::string SeriesPlot(const std::string& id, const std::string& title,
+                       const std::string& y_label, const std::vector<Series>& series) {
+  const double w = 640, h = 220, left = 60, right = 10, top = 24, bottom = 36;
+  double lo = 0, hi = 0;
+  size_t n = 0;
+  for (const Series& s : series) {
+    for (double v : s.y) {
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+    }
+    n = std::max(n, s.y.size());
+  }
+  if (hi - lo < 1e-12) hi = lo + 1;
+  const double pad = 0.05 * (hi - lo);
+  lo -= pad;
+  hi += pad;
+  auto X = [&](double i) { return left + (w - left - right) * (n > 1 ? i / (n - 1) : 0.5); };
+  auto Y = [&](double v) { return top + (h - top - bottom) * (hi - v) / (hi - lo); };
+  std::ostringstream o;
+  o << "<svg id=\"" << id << "\" class=\"plot\" viewBox=\"0 0 " << w << " " << h
+    << "\" width=\"" << w << "\" height=\"" << h << "\" role=\"img\"><title>" << Escape(title)
+    << "</title>";
+  o << "<text x=\"" << left << "\" y=\"15\" class=\"t\">" << Escape(title) << "</text>";
+  for (double t : Ticks(lo, hi)) {
+    o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", Y(t))
+      << "\" y2=\"" << F("%.1f", Y(t)) << "\" class=\"grid\"/><text x=\"" << left - 4
+      << "\" y=\"" << F("%.1f", Y(t) + 4) << "\" class=\"yl\">" << TickLabel(t) << "</text>";
+  }
+  for (double t : Ticks(1, static_cast<double>(std::max<size_t>(n, 2)))) {
+    o << "<text x=\"" << F("%.1f", X(t - 1)) << "\" y=\"" << h - bottom + 14
+      << "\" class=\"xl\">" << TickLabel(t) << "</text>";
+  }
+  o << "<text x=\"" << (w + left) / 2 << "\" y=\"" << h - 4 << "\" class=\"xl\">pose</text>";
+  o << "<text x=\"12\" y=\"" << (h - bottom + top) / 2 << "\" class=\"xl\" transform=\"rotate(-90 12 "
+    << (h - bottom + top) / 2 << ")\">" << Escape(y_label) << "</text>";
+  o << "<rect x=\"" << left << "\" y=\"" << top << "\" width=\"" << w - left - right
+    << "\" height=\"" << h - top - bottom << "\" class=\"frame\"/>";
+  double legend_x = w - right - 10;
+  for (auto it = series.rbegin(); it != series.rend(); ++it) {
+    legend_x -= 110;
+    o << "<rect x=\"" << legend_x << "\" y=\"6\" width=\"10\" height=\"10\" fill=\"" << it->colour
+      << "\"/><text x=\"" << legend_x + 14 << "\" y=\"15\" class=\"lg\">" << Escape(it->name)
+      << "</text>";
+  }
+  for (const Series& s : series) {
+    o << "<polyline class=\"series\" fill=\"none\" stroke=\"" << s.colour
+      << "\" stroke-width=\"1\" points=\"";
+    for (size_t i = 0; i < s.y.size(); ++i) {
+      o << F("%.1f", X(i)) << "," << F("%.1f", Y(s.y[i])) << " ";
+    }
+    o << "\"/>";
+    for (size_t i = 0; i < s.y.size(); ++i) {
+      o << "<circle cx=\"" << F("%.1f", X(i)) << "\" cy=\"" << F("%.1f", Y(s.y[i]))
+        << "\" r=\"1.8\" fill=\"" << s.colour << "\"/>";
+    }
+  }
+  o << "</svg>\n";
+  return o.str();
+}
+
+std::string Histogram(const std::string& id, const std::string& title,
+                      const std::vector<Series>& series, int bins = 24) {
+  const double w = 640, h = 220, left = 50, right = 10, top = 24, bottom = 36;
+  double hi = 0;
+  for (const Series& s : series) {
+    for (double v : s.y) hi = std::max(hi, v);
+  }
+  if (!(hi > 0)) hi = 1;
+  std::vector<std::vector<int>> counts(series.size(), std::vector<int>(bins, 0));
+  int max_count = 1;
+  for (size_t k = 0; k < series.size(); ++k) {
+    for (double v : series[k].y) {
+      const int b = std::min(bins - 1, static_cast<int>(v / hi * bins));
+      max_count = std::max(max_count, ++counts[k][b]);
+    }
+  }
+  const double bw = (w - left - right) / bins;
+  std::ostringstream o;
+  o << "<svg id=\"" << id << "\" class=\"plot\" viewBox=\"0 0 " << w << " " << h << "\" width=\""
+    << w << "\" height=\"" << h << "\" role=\"img\"><title>" << Escape(title) << "</title>";
+  o << "<text x=\"" << left << "\" y=\"15\" class=\"t\">" << Escape(title) << "</text>";
+  o << "<rect x=\"" << left << "\" y=\"" << top << "\" width=\"" << w - left - right
+    << "\" height=\"" << h - top - bottom << "\" class=\"frame\"/>";
+  for (double t : Ticks(0, max_count, 4)) {
+    const double y = top + (h - top - bottom) * (1 - t / max_count);
+    o << "<text x=\"" << left - 4 << "\" y=\"" << F("%.1f", y + 4) << "\" class=\"yl\">"
+      << TickLabel(t) << "</text>";
+  }
+  for (double t : Ticks(0, hi, 6)) {
+    o << "<text x=\"" << F("%.1f", left + (w - left - right) * t / hi) << "\" y=\""
+      << h - bottom + 14 << "\" class=\"xl\">" << TickLabel(t) << "</text>";
+  }
+  o << "<text x=\"" << (w + left) / 2 << "\" y=\"" << h - 4
+    << "\" class=\"xl\">3-D error |e| (mm); bars: pose count</text>";
+  for (size_t k = 0; k < series.size(); ++k) {
+    for (int b = 0; b < bins; ++b) {
+      if (!counts[k][b]) continue;
+      const double bh = (h - top - bottom) * counts[k][b] / max_count;
+      o << "<rect class=\"bar\" x=\"" << F("%.1f", left + b * bw + 1) << "\" y=\""
+        << F("%.1f", h - bottom - bh) << "\" width=\"" << F("%.1f", bw - 2) << "\" height=\""
+        << F("%.1f", bh) << "\" fill=\"" << series[k].colour << "\" fill-opacity=\"0.6\"/>";
+    }
+    o << "<rect x=\"" << w - right - 120 * (series.size() - k) << "\" y=\"6\" width=\"10\" "
+      << "height=\"10\" fill=\"" << series[k].colour << "\"/><text x=\""
+      << w - right - 120 * (series.size() - k) + 14 << "\" y=\"15\" class=\"lg\">"
+      << Escape(series[k].name) << "</text>";
+  }
+  o << "</svg>\n";
+  return o.str();
+}
+
 void StatsTable(std::ostringstream& out, const std::string& id, const std::string& title,
                 const ErrorStatistics& s) {
-  out << "<table id=\"" << id << "\"><caption>" << Escape(title) << " (" << s.count
-      << " poses, mm)</caption><tr><th>direction</th><th>max</th><th>SD</th><th>ave</th>"
-         "<th>AA</th></tr>";
+  out << "<table id=\"" << id << "\" class=\"stats\"><caption>" << Escape(title) << " ("
+      << s.count << " poses, model − reference, mm)</caption><tr><th>direction</th>"
+      << "<th>max</th><th>SD</th><th>ave</th><th>AA</th></tr>";
   const char* axis[3] = {"x", "y", "z"};
   for (int k = 0; k < 3; ++k) {
     const AxisStatistics& a = s.axis[k];
@@ -39,52 +186,282 @@ void StatsTable(std::ostringstream& out, const std::string& id, const std::strin
         << F("%.4f", a.sd) << "</td><td>" << F("%.4f", a.mean) << "</td><td>"
         << F("%.4f", a.mean_abs) << "</td></tr>";
   }
-  out << "<tr><td>3-D</td><td colspan=\"4\">RMS " << F("%.4f", s.rms_3d) << ", max "
-      << F("%.4f", s.max_3d) << ", p95 " << F("%.4f", s.p95_3d) << "</td></tr></table>\n";
+  out << "<tr><td>3-D</td><td colspan=\"4\">RMS " << F("%.4f", s.rms_3d) << " · max "
+      << F("%.4f", s.max_3d) << " · 95th percentile " << F("%.4f", s.p95_3d)
+      << "</td></tr></table>\n";
+}
+
+// Value with digits suited to its standard deviation.
+std::string WithDigits(double value, std::optional<double> sd) {
+  int digits = 4;
+  if (sd && *sd > 0) digits = std::clamp(2 - static_cast<int>(std::floor(std::log10(*sd))), 1, 9);
+  char b[64];
+  std::snprintf(b, sizeof(b), "%.*f", digits, value);
+  return b;
+}
+
+// Parameter table: estimate − nominal with a ±2σ bar, per row.
+std::string ParameterTable(const CalibrationResult& r) {
+  std::ostringstream o;
+  o << "<table id=\"parameter-table\"><tr><th>parameter</th><th>unit</th><th>nominal</th>"
+       "<th>estimate</th><th>estimate − nominal</th><th>σ</th><th>95 % interval</th>"
+       "<th>status</th><th>estimate − nominal ± 2σ (scaled per unit)</th></tr>\n";
+  double span_mm = 1e-9, span_deg = 1e-9;
+  for (const ParameterEstimate& p : r.parameters) {
+    const double extent = std::abs(p.estimate - p.nominal) + 2 * p.stddev.value_or(0.0);
+    (p.unit == "deg" ? span_deg : span_mm) = std::max(p.unit == "deg" ? span_deg : span_mm, extent);
+  }
+  for (const ParameterEstimate& p : r.parameters) {
+    const double span = p.unit == "deg" ? span_deg : span_mm;
+    const double bw = 220, mid = bw / 2, scale = (bw / 2 - 6) / span;
+    const double delta = p.estimate - p.nominal;
+    const double sd = p.stddev.value_or(0.0);
+    o << "<tr><td>" << p.name << "</td><td>" << p.unit << "</td><td>" << F("%.4f", p.nominal)
+      << "</td><td>" << WithDigits(p.estimate, p.stddev) << "</td><td>"
+      << WithDigits(delta, p.stddev) << "</td><td>"
+      << (p.stddev ? F("%.2g", *p.stddev) : std::string("–")) << "</td><td>"
+      << (p.ci95_low ? WithDigits(*p.ci95_low, p.stddev) + " … " + WithDigits(*p.ci95_high, p.stddev)
+                     : std::string("–"))
+      << "</td><td class=\"" << StatusName(p.status) << "\">" << StatusName(p.status)
+      << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
+      << bw << " 14\"><line x1=\"" << mid << "\" x2=\"" << mid
+      << "\" y1=\"0\" y2=\"14\" stroke=\"#999\"/>";
+    if (sd > 0) {
+      o << "<line x1=\"" << F("%.1f", mid + scale * (delta - 2 * sd)) << "\" x2=\""
+        << F("%.1f", mid + scale * (delta + 2 * sd))
+        << "\" y1=\"7\" y2=\"7\" stroke=\"#1f77b4\" stroke-width=\"2\"/>";
+    }
+    o << "<circle cx=\"" << F("%.1f", mid + scale * delta) << "\" cy=\"7\" r=\"3\" fill=\""
+      << (p.status == ParameterStatus::kEstimated ? "#1f77b4" : "#888") << "\"/></svg></td></tr>\n";
+  }
+  o << "</table>\n<p class=\"note\">Bars share one scale per unit: ±" << F("%.3g", span_mm)
+    << " mm and ±" << F("%.3g", span_deg) << " deg across the column.</p>\n";
+  return o.str();
+}
+
+std::string Heatmap(const CovarianceReport& cov) {
+  const int q = static_cast<int>(cov.names.size());
+  const double cell = 18, left = 60, top = 60;
+  const double size_w = left + cell * q + 10, size_h = top + cell * q + 10;
+  std::ostringstream o;
+  o << "<svg id=\"correlation-heatmap\" class=\"plot\" width=\"" << size_w << "\" height=\""
+    << size_h << "\" viewBox=\"0 0 " << size_w << " " << size_h
+    << "\" role=\"img\"><title>Correlation of the free parameters</title>";
+  for (int i = 0; i < q; ++i) {
+    o << "<text x=\"" << left - 4 << "\" y=\"" << top + cell * i + 13 << "\" class=\"yl\">"
+      << cov.names[i] << "</text>";
+    o << "<text x=\"" << left + cell * i + 12 << "\" y=\"" << top - 4 << "\" class=\"hl\" "
+      << "transform=\"rotate(-60 " << left + cell * i + 12 << " " << top - 4 << ")\">"
+      << cov.names[i] << "</text>";
+    for (int j = 0; j < q; ++j) {
+      const double rho = cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j));
+      const int shade = static_cast<int>(255 * (1 - std::min(1.0, std::abs(rho))));
+      char colour[16];
+      if (rho >= 0) std::snprintf(colour, sizeof(colour), "#ff%02x%02x", shade, shade);
+      else std::snprintf(colour, sizeof(colour), "#%02x%02xff", shade, shade);
+      o << "<rect class=\"cell\" x=\"" << left + cell * j << "\" y=\"" << top + cell * i
+        << "\" width=\"" << cell - 1 << "\" height=\"" << cell - 1 << "\" fill=\"" << colour
+        << "\"><title>" << cov.names[i] << " / " << cov.names[j] << ": ρ = " << F("%.3f", rho)
+        << "</title></rect>";
+    }
+  }
+  o << "</svg>\n";
+  return o.str();
+}
+
+std::string Spectrum(const std::vector<double>& values, double threshold) {
+  const double w = 640, h = 220, left = 60, right = 10, top = 24, bottom = 30;
+  const int n = static_cast<int>(values.size());
+  const double smax = n ? values[0] : 1;
+  double lo = -16;
+  for (double v : values) {
+    if (v > 0) lo = std::min(lo, std::floor(std::log10(v / smax)));
+  }
+  lo = std::max(lo, -18.0);
+  auto Y = [&](double v) {
+    const double l = v > 0 ? std::max(lo, std::log10(v / smax)) : lo;
+    return top + (h - top - bottom) * (-l) / (-lo);
+  };
+  const double bw = (w - left - right) / std::max(n, 1);
+  std::ostringstream o;
+  o << "<svg id=\"singular-values\" class=\"plot\" viewBox=\"0 0 " << w << " " << h
+    << "\" width=\"" << w << "\" height=\"" << h << "\" role=\"img\"><title>Singular values"
+    << "</title><text x=\"" << left << "\" y=\"15\" class=\"t\">Singular values σᵢ/σ₁ of the "
+    << "column-scaled Jacobian (log scale)</text>";
+  o << "<rect x=\"" << left << "\" y=\"" << top << "\" width=\"" << w - left - right
+    << "\" height=\"" << h - top - bottom << "\" class=\"frame\"/>";
+  for (double e = 0; e >= lo; e -= (lo < -8 ? 4 : 2)) {
+    o << "<text x=\"" << left - 4 << "\" y=\"" << F("%.1f", Y(smax * std::pow(10, e)) + 4)
+      << "\" class=\"yl\">1e" << static_cast<int>(e) << "</text>";
+  }
+  const double ty = Y(smax * threshold);
+  o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", ty)
+    << "\" y2=\"" << F("%.1f", ty) << "\" stroke=\"#d62728\" stroke-dasharray=\"4 3\"/>"
+    << "<text x=\"" << w - right - 4 << "\" y=\"" << F("%.1f", ty - 3)
+    << "\" class=\"yl\">rank threshold</text>";
+  for (int i = 0; i < n; ++i) {
+    const double y = Y(values[i]);
+    o << "<rect class=\"bar\" x=\"" << F("%.1f", left + i * bw + 1) << "\" y=\"" << F("%.1f", y)
+      << "\" width=\"" << F("%.1f", std::max(1.0, bw - 2)) << "\" height=\""
+      << F("%.1f", h - bottom - y) << "\" fill=\""
+      << (values[i] > threshold * smax ? "#1f77b4" : "#d62728") << "\"><title>σ" << i + 1
+      << " = " << F("%.3g", values[i]) << "</title></rect>";
+  }
+  o << "</svg>\n";
+  return o.str();
 }
 
 }  // namespace
 
 std::string HtmlReport(const CalibrationReport& report) {
   const CalibrationResult& r = *report.result;
+  const IdentifiabilityReport& id = r.identifiability;
+  const bool has_validation = report.validation_before && report.validation_after;
+  const std::vector<Eigen::Vector3d>& before =
+      has_validation ? report.validation_errors_before : report.identification_errors_before;
+  const std::vector<Eigen::Vector3d>& after =
+      has_validation ? report.validation_errors_after : report.identification_errors_after;
+  const std::string poses_word = has_validation ? "validation" : "identification";
+  const ErrorStatistics& b = has_validation ? *report.validation_before : report.identification_before;
+  const ErrorStatistics& a = has_validation ? *report.validation_after : report.identification_after;
+
   std::ostringstream out;
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-         "<title>armcal report: " << Escape(report.nominal->name) << "</title>\n"
-         "<style>body{font-family:sans-serif;margin:2em;max-width:70em}"
-         "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
-         "padding:2px 8px;text-align:right}caption{font-weight:bold;text-align:left}"
-         ".warn{color:#a40}</style></head><body>\n";
-  out << "<h1>armcal calibration report</h1>\n<section id=\"summary\"><h2>Summary</h2><p>"
-      << "Arm <b>" << Escape(report.nominal->name) << "</b>, " << r.model.num_joints()
-      << " joints; " << r.fit.num_poses << " identification poses from "
-      << Escape(report.poses_path) << "; rank " << r.identifiability.rank << " of "
-      << r.identifiability.num_parameters << "; RMS per coordinate "
-      << F("%.4f", report.identification_before.rms_3d / 1.7320508075688772) << " mm before, "
-      << F("%.4f", r.fit.rms_mm) << " mm after. armcal " << kVersion << ".</p></section>\n";
-  out << "<section id=\"errors\"><h2>Errors</h2>\n";
-  if (report.validation_before && report.validation_after) {
-    StatsTable(out, "validation-before", "Validation before calibration", *report.validation_before);
-    StatsTable(out, "validation-after", "Validation after calibration", *report.validation_after);
+         "<meta name=\"viewport\" content=\"width=device-width\">"
+         "<title>armcal report: " << Escape(report.nominal->name) << "</title>\n<style>"
+         "body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:72em;color:#222;"
+         "padding:0 1em}h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;"
+         "margin-top:1.6em}table{border-collapse:collapse;margin:.6em 1em .6em 0}"
+         "td,th{border:1px solid #ccc;padding:2px 7px;text-align:right;font-size:.9em}"
+         "th{background:#f3f3f3}caption{font-weight:600;text-align:left;padding:.2em 0}"
+         ".stats{display:inline-table}.warn{color:#a40}.note{color:#555;font-size:.85em}"
+         ".fixed_coupled,.fixed_user{color:#888}svg.plot{display:block;margin:.5em 0;"
+         "background:#fff}svg text{font-size:11px;fill:#333}svg .t{font-weight:600}"
+         "svg .yl{text-anchor:end}svg .xl{text-anchor:middle}svg .hl{text-anchor:start}"
+         "svg .grid{stroke:#eee}svg .frame{fill:none;stroke:#999}.kv td:first-child{"
+         "text-align:left}</style></head><body>\n";
+  out << "<h1>armcal calibration report — " << Escape(report.nominal->name) << "</h1>\n";
+
+  out << "<section id=\"summary\"><h2>Summary</h2><table class=\"kv\">"
+      << "<tr><td>arm</td><td>" << Escape(report.nominal->name) << " (" << r.model.num_joints()
+      << " joints), model " << Escape(report.model_path) << "</td></tr>"
+      << "<tr><td>identification data</td><td>" << r.fit.num_poses << " poses from "
+      << Escape(report.poses_path) << "</td></tr>"
+      << "<tr><td>validation data</td><td>"
+      << (has_validation ? std::to_string(report.validation_before->count) + " poses from " +
+                               Escape(report.validation_path)
+                         : std::string("none"))
+      << "</td></tr><tr><td>identifiability</td><td>rank " << id.rank << " of "
+      << id.num_parameters << " parameters (" << id.num_free << " free, "
+      << id.couplings.size() << " held by coupling or choice)</td></tr>"
+      << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>" << F("%.4f", b.rms_3d)
+      << " mm before → " << F("%.4f", a.rms_3d) << " mm after</td></tr>"
+      << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
+      << F("%.4f", r.fit.sigma_mm) << " mm, " << r.fit.degrees_of_freedom
+      << " degrees of freedom</td></tr>";
+  if (report.point_uncertainty.ok) {
+    out << "<tr><td>predicted point uncertainty (1σ)</td><td>mean "
+        << F("%.4f", report.point_uncertainty.mean_radius_mm) << " mm, max "
+        << F("%.4f", report.point_uncertainty.max_radius_mm) << " mm</td></tr>";
   }
-  StatsTable(out, "ident-before", "Identification poses before", report.identification_before);
-  StatsTable(out, "ident-after", "Identification poses after", report.identification_after);
-  out << "</section>\n<section id=\"parameters\"><h2>Parameters</h2><table><tr><th>name</th>"
-         "<th>unit</th><th>nominal</th><th>estimate</th><th>estimate − nominal</th>"
-         "<th>σ</th><th>status</th></tr>\n";
-  for (const ParameterEstimate& p : r.parameters) {
-    out << "<tr><td>" << p.name << "</td><td>" << p.unit << "</td><td>"
-        << F("%.5f", p.nominal) << "</td><td>" << F("%.5f", p.estimate) << "</td><td>"
-        << F("%+.5f", p.estimate - p.nominal) << "</td><td>"
-        << (p.stddev ? F("%.2e", *p.stddev) : "–") << "</td><td>" << StatusName(p.status)
-        << "</td></tr>\n";
+  out << "<tr><td>solver</td><td>" << Escape(r.summary.BriefReport()) << "</td></tr>"
+      << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";
+
+  out << "<section id=\"tables\"><h2>Error tables (seed Tables 2 and 4)</h2>\n";
+  StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
+  StatsTable(out, "table-after", "After calibration, " + poses_word + " poses", a);
+  if (has_validation) {
+    StatsTable(out, "table-ident-after", "After calibration, identification poses",
+               report.identification_after);
   }
-  out << "</table></section>\n<section id=\"couplings\"><h2>Couplings</h2><ul>\n";
-  for (const CouplingReport& c : r.identifiability.couplings) {
-    out << "<li>" << Escape(c.kind) << ": " << Escape(c.coupling.relation) << " — "
-        << Escape(c.coupling.held) << " held</li>\n";
+  out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
+         "AA is the mean of |e|.</p></section>\n";
+
+  out << "<section id=\"error-plots\"><h2>Errors per " << poses_word
+      << " pose (seed Figures 6–8)</h2>\n";
+  const char* axis[3] = {"x", "y", "z"};
+  for (int k = 0; k < 3; ++k) {
+    Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
+    for (const Eigen::Vector3d& e : before) sb.y.push_back(e[k]);
+    for (const Eigen::Vector3d& e : after) sa.y.push_back(e[k]);
+    out << SeriesPlot(std::string("error-plot-") + axis[k],
+                      std::string("Error in ") + axis[k] + ", before and after", "mm", {sb, sa});
+    out << SeriesPlot(std::string("error-plot-after-") + axis[k],
+                      std::string("Error in ") + axis[k] + " after calibration", "mm", {sa});
   }
-  out << "</ul></section>\n<section id=\"warnings\"><h2>Warnings</h2><ul>\n";
-  for (const std::string& w : AllWarnings(report)) out << "<li class=\"warn\">" << Escape(w) << "</li>\n";
+  out << "</section>\n";
+
+  out << "<section id=\"histogram\"><h2>Error histogram</h2>\n";
+  {
+    Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
+    for (const Eigen::Vector3d& e : before) sb.y.push_back(e.norm());
+    for (const Eigen::Vector3d& e : after) sa.y.push_back(e.norm());
+    out << Histogram("error-histogram-after", "3-D error after calibration", {sa});
+    out << Histogram("error-histogram", "3-D error before and after", {sb, sa});
+  }
+  out << "</section>\n";
+
+  out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r)
+      << "</section>\n";
+
+  out << "<section id=\"correlation\"><h2>Correlation of the free parameters</h2>\n";
+  if (r.covariance.ok) {
+    out << Heatmap(r.covariance);
+    const auto pairs = HighCorrelations(r.covariance);
+    out << "<p>" << pairs.size() << " pair" << (pairs.size() == 1 ? "" : "s")
+        << " with |ρ| &gt; 0.9";
+    for (size_t i = 0; i < pairs.size() && i < 30; ++i) {
+      out << (i ? ", " : ": ") << pairs[i].a << "/" << pairs[i].b << " (" << F("%.3f", pairs[i].rho)
+          << ")";
+    }
+    out << ".</p>";
+  } else {
+    out << "<p class=\"warn\">No covariance: " << Escape(r.covariance.failure) << "</p>";
+  }
+  out << "</section>\n";
+
+  out << "<section id=\"spectrum\"><h2>Singular value spectrum</h2>\n"
+      << Spectrum(id.singular_values, id.threshold)
+      << "<p class=\"note\">" << Escape(id.scaling) << "; threshold " << F("%.1e", id.threshold)
+      << " × σ₁; condition number " << F("%.4g", id.condition_number)
+      << "; of the free set " << F("%.4g", id.free_condition_number)
+      << ". Observability indices of the free set: O1 " << F("%.4g", id.o1) << ", O2 "
+      << F("%.4g", id.o2) << ", O3 " << F("%.4g", id.o3) << ", O4 " << F("%.4g", id.o4)
+      << ", O5 " << F("%.4g", id.o5) << ".</p></section>\n";
+
+  out << "<section id=\"couplings\"><h2>Couplings</h2>\n";
+  if (id.couplings.empty()) out << "<p>No parameter needed holding.</p>";
+  out << "<ul>";
+  for (const CouplingReport& c : id.couplings) {
+    out << "<li><b>" << Escape(c.coupling.held) << "</b> is held ("
+        << (c.kind == "structural" ? "a structural coupling of this arm and data type"
+            : c.kind == "user"     ? "held by the user, which resolves a coupling"
+                                   : "the poses do not excite it")
+        << "): " << Escape(c.coupling.relation)
+        << " — moving these together changes no prediction, so only their combination is "
+           "determined.</li>";
+  }
+  out << "</ul></section>\n";
+
+  out << "<section id=\"point-uncertainty\"><h2>Predicted point uncertainty</h2>\n";
+  if (report.point_uncertainty.ok) {
+    const PointUncertainty& u = report.point_uncertainty;
+    out << "<p>1-σ uncertainty that the calibration leaves in each " << poses_word
+        << " point, √trace(J Σ Jᵀ): mean " << F("%.4f", u.mean_radius_mm) << " mm, max "
+        << F("%.4f", u.max_radius_mm) << " mm; per axis mean x " << F("%.4f", u.mean_sigma_mm[0])
+        << ", y " << F("%.4f", u.mean_sigma_mm[1]) << ", z " << F("%.4f", u.mean_sigma_mm[2])
+        << " mm.</p>";
+    out << SeriesPlot("point-uncertainty-plot", "Predicted 1-σ point uncertainty per pose", "mm",
+                      {Series{"1-σ radius", "#2ca02c", u.radius_mm}});
+  } else {
+    out << "<p class=\"warn\">Not available: " << Escape(r.covariance.failure) << "</p>";
+  }
+  out << "</section>\n";
+
+  out << "<section id=\"warnings\"><h2>Warnings</h2><ul>\n";
+  const auto warnings = AllWarnings(report);
+  if (warnings.empty()) out << "<li>none</li>";
+  for (const std::string& w : warnings) out << "<li class=\"warn\">" << Escape(w) << "</li>\n";
   out << "</ul></section>\n</body></html>\n";
   return out.str();
 }

@@ -27,6 +27,19 @@ json StatsJson(const ErrorStatistics& s) {
 
 }  // namespace
 
+std::vector<CorrelatedPair> HighCorrelations(const CovarianceReport& cov, double threshold) {
+  std::vector<CorrelatedPair> pairs;
+  if (!cov.ok) return pairs;
+  const int q = static_cast<int>(cov.names.size());
+  for (int i = 0; i < q; ++i) {
+    for (int j = i + 1; j < q; ++j) {
+      const double rho = cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j));
+      if (std::abs(rho) > threshold) pairs.push_back({cov.names[i], cov.names[j], rho});
+    }
+  }
+  return pairs;
+}
+
 std::vector<std::string> AllWarnings(const CalibrationReport& report) {
   std::vector<std::string> all = report.input_warnings;
   all.insert(all.end(), report.result->warnings.begin(), report.result->warnings.end());
@@ -50,6 +63,8 @@ std::string JsonReport(const CalibrationReport& report) {
                   {"stddev", p.stddev ? Num(*p.stddev) : json(nullptr)},
                   {"status", StatusName(p.status)}};
     if (!p.hold_reason.empty()) entry["hold_reason"] = p.hold_reason;
+    entry["ci95"] = p.ci95_low ? json::array({Num(*p.ci95_low), Num(*p.ci95_high)})
+                               : json(nullptr);
     parameters.push_back(entry);
   }
   root["parameters"] = parameters;
@@ -80,7 +95,20 @@ std::string JsonReport(const CalibrationReport& report) {
                              {"free_condition_number", Num(id.free_condition_number)},
                              {"scaling", id.scaling},
                              {"couplings", couplings},
-                             {"unexcited", id.unexcited}};
+                             {"unexcited", id.unexcited},
+                             {"free_singular_values", [&] {
+                                json a = json::array();
+                                for (double v : id.free_singular_values) a.push_back(Num(v));
+                                return a;
+                              }()},
+                             {"observability",
+                              {{"O1", Num(id.o1)},
+                               {"O2", Num(id.o2)},
+                               {"O3", Num(id.o3)},
+                               {"O4", Num(id.o4)},
+                               {"O5", Num(id.o5)},
+                               {"computed_on", "singular values of the column-scaled Jacobian "
+                                               "of the free parameters"}}}};
   root["fit"] = {{"num_observations", r.fit.num_poses},
                  {"num_residuals", r.fit.num_residuals},
                  {"num_free", r.fit.num_free},
@@ -89,6 +117,13 @@ std::string JsonReport(const CalibrationReport& report) {
                  {"sigma_mm", Num(r.fit.sigma_mm)},
                  {"variance_factor", Num(r.fit.variance_factor)},
                  {"noise_known", r.fit.noise_known},
+                 {"chi2", r.fit.chi2_tested
+                              ? json{{"value", Num(r.fit.chi2)},
+                                     {"degrees_of_freedom", r.fit.degrees_of_freedom},
+                                     {"p_value", Num(r.fit.chi2_p_value)},
+                                     {"passed", r.fit.chi2_passed},
+                                     {"residual_ratio", Num(r.fit.residual_ratio)}}
+                              : json(nullptr)},
                  {"before", StatsJson(report.identification_before)},
                  {"after", StatsJson(report.identification_after)}};
   if (report.validation_before && report.validation_after) {
@@ -132,14 +167,35 @@ std::string JsonReport(const CalibrationReport& report) {
       }
       matrix.push_back(row);
     }
-    root["correlation"] = {{"names", cov.names}, {"matrix", matrix}};
+    json high = json::array();
+    for (const CorrelatedPair& pair : HighCorrelations(cov)) {
+      high.push_back({{"a", pair.a}, {"b", pair.b}, {"rho", Num(pair.rho)}});
+    }
+    root["correlation"] = {{"names", cov.names}, {"matrix", matrix}, {"above_0_9", high}};
   } else {
     root["correlation"] = nullptr;
   }
   root["covariance"] = {{"ok", cov.ok},
                         {"failure", cov.ok ? json(nullptr) : json(cov.failure)},
                         {"scale", Num(cov.scale)},
-                        {"method", "dense QR of the column-scaled Jacobian, (JᵀJ)⁻¹ scaled by s²"}};
+                        {"method", cov.method},
+                        {"scaled_by", r.fit.noise_known ? "stated sigma (--noise_mm)"
+                                                        : "residual variance 2*cost/(m-p)"}};
+  const PointUncertainty& u = report.point_uncertainty;
+  if (u.ok) {
+    json per_pose = json::array();
+    for (double v : u.radius_mm) per_pose.push_back(Num(v));
+    root["point_uncertainty"] = {
+        {"poses", report.validation_before ? "validation" : "identification"},
+        {"num_poses", u.radius_mm.size()},
+        {"mean_mm", Num(u.mean_radius_mm)},
+        {"max_mm", Num(u.max_radius_mm)},
+        {"mean_sigma_mm", {{"x", Num(u.mean_sigma_mm[0])}, {"y", Num(u.mean_sigma_mm[1])},
+                           {"z", Num(u.mean_sigma_mm[2])}}},
+        {"radius_mm", per_pose}};
+  } else {
+    root["point_uncertainty"] = nullptr;
+  }
   root["warnings"] = AllWarnings(report);
   return root.dump(2) + "\n";
 }

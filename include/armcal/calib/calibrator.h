@@ -28,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "armcal/calib/covariance.h"
 #include "armcal/calib/identifiability.h"
 #include "armcal/data/observations.h"
 #include "armcal/kinematics/arm_model.h"
@@ -64,6 +65,14 @@ struct CalibrationOptions {
   int max_passes = 3;
   // A joint whose readings span less than this (deg) is named in a warning.
   double min_joint_range_deg = 1.0;
+  // Hold one parameter of each structural coupling automatically. false
+  // solves the rank-deficient problem as it is (the covariance then fails
+  // and says why); for experts comparing with unmasked solvers.
+  bool auto_mask = true;
+  // How the covariance is computed (covariance.h).
+  CovarianceMethod covariance_method = CovarianceMethod::kDenseQr;
+  // Significance level of the two-sided χ² test when the noise is known.
+  double chi2_alpha = 0.05;
 
   bool IsValid(std::string* why) const;
 };
@@ -81,6 +90,9 @@ struct ParameterEstimate {
   double initial = 0.0;
   double estimate = 0.0;
   std::optional<double> stddev;  // 0 for held parameters
+  // 95 % interval estimate ± t·stddev (Student t with m − p degrees of
+  // freedom when σ is estimated, normal when it is known).
+  std::optional<double> ci95_low, ci95_high;
   ParameterStatus status = ParameterStatus::kEstimated;
   std::string hold_reason;       // "structural", "unexcited", "user", …
 };
@@ -102,6 +114,12 @@ struct IdentifiabilityReport {
   std::string scaling = "columns scaled to unit Euclidean norm";
   std::vector<CouplingReport> couplings;
   std::vector<std::string> unexcited;   // held because the poses miss them
+  // Singular values of the column-scaled Jacobian of the free parameters and
+  // the observability indices computed from them (docs/REPORT.md):
+  // O1 = (σ1⋯σp)^(1/p)/√m, O2 = σmin/σmax, O3 = σmin, O4 = σmin²/σmax,
+  // O5 = 1/Σ(1/σi).
+  std::vector<double> free_singular_values;
+  double o1 = 0.0, o2 = 0.0, o3 = 0.0, o4 = 0.0, o5 = 0.0;
 };
 
 struct SolvePass {
@@ -132,14 +150,13 @@ struct FitReport {
   double sigma_mm = 0.0;      // √(Σ e² / (m − p)), unweighted
   double variance_factor = 0.0;  // 2·cost/(m − p) of the whitened residuals
   bool noise_known = false;
-};
-
-struct CovarianceReport {
-  bool ok = false;
-  std::string failure;               // why not, when !ok
-  std::vector<std::string> names;    // free parameters, in order
-  Eigen::MatrixXd matrix;            // internal units (rad, mm)
-  double scale = 1.0;                // s² applied to (JᵀJ)⁻¹
+  // χ² goodness of fit, when the noise is known: χ² = 2·cost on m − p
+  // degrees of freedom; p_value = P(χ² ≥ observed).
+  bool chi2_tested = false;
+  double chi2 = 0.0;
+  double chi2_p_value = 0.0;
+  bool chi2_passed = true;
+  double residual_ratio = 0.0;   // √(variance factor): residuals / stated σ
 };
 
 struct CalibrationResult {
@@ -149,6 +166,7 @@ struct CalibrationResult {
   CalibrationSummary summary;
   FitReport fit;
   CovarianceReport covariance;
+  std::vector<std::string> held;  // every held counted parameter
   std::vector<std::string> warnings;
 };
 

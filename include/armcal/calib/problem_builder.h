@@ -96,9 +96,15 @@ class CalibrationProblem {
              const ceres::Solver::Options& solver_options,
              ceres::Solver::Summary* summary);
 
+  /// A ceres::Problem over this problem's values with that mask applied (for
+  /// ceres::Covariance). It refers to this object's memory: keep it alive.
+  std::unique_ptr<ceres::Problem> BuildMaskedProblem(const std::vector<bool>& held) const;
+
+  /// The parameter blocks in canonical order (links, then probe).
+  std::vector<double*> BlockPointers() const;
+
  private:
   void AddEntries(const Options& options);
-  std::vector<double*> BlockPointers() const;
   std::unique_ptr<ceres::Problem> BuildProblem() const;
 
   ArmModel base_model_;

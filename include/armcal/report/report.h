@@ -15,6 +15,7 @@
 
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/eval/point_uncertainty.h"
 
 namespace armcal::report {
 
@@ -27,7 +28,20 @@ struct CalibrationReport {
   std::optional<ErrorStatistics> validation_before, validation_after;
   std::vector<Eigen::Vector3d> validation_errors_before, validation_errors_after;
   std::vector<std::string> input_warnings;  // from the readers
+  // Identification errors per pose (for plots when there is no validation).
+  std::vector<Eigen::Vector3d> identification_errors_before, identification_errors_after;
+  // Predicted 1-σ uncertainty of the validation points (or, without
+  // validation, of the identification points).
+  PointUncertainty point_uncertainty;
 };
+
+/// Pairs of free parameters with |correlation| above `threshold`.
+struct CorrelatedPair {
+  std::string a, b;
+  double rho = 0.0;
+};
+std::vector<CorrelatedPair> HighCorrelations(const CovarianceReport& covariance,
+                                             double threshold = 0.9);
 
 /// report.json text (pretty-printed, no NaN or Inf: non-finite → null).
 std::string JsonReport(const CalibrationReport& report);

@@ -1,0 +1,60 @@
+// Covariance of the free parameters of a solved calibration problem.
+//
+//   Σ = s² · (JᵀJ)⁻¹
+//
+// where J is the Jacobian of the whitened residuals w.r.t. the free
+// parameters (the tangent space of the mask) at the solution, and s² is the
+// variance factor: 2·cost/(m − p) when the noise is estimated from the
+// residuals, 1 when the stated σ is trusted (--noise_mm).
+//
+// Two methods give the same matrix (tested against each other):
+//   kDenseQr       (default) the QR of the column-scaled Jacobian, R⁻¹R⁻ᵀ
+//                  unscaled — O(m·p²), no p×p normal matrix is squared;
+//   kCeresDenseSvd ceres::Covariance with DENSE_SVD on the masked problem
+//                  (null_space_rank 0: the mask leaves no null space).
+// bench/covariance_bench.cc compares their speed.
+//
+// Failure (a rank-deficient free set, non-finite values, a Ceres failure) is
+// reported in `failure`, never thrown: the calibration itself stands.
+//
+//   CovarianceOptions options;  options.scale = variance_factor;
+//   CovarianceReport cov = EstimateCovariance(problem, held, options);
+//   if (!cov.ok) warn(cov.failure);
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+#include "armcal/calib/problem_builder.h"
+
+namespace armcal {
+
+enum class CovarianceMethod { kDenseQr, kCeresDenseSvd };
+const char* CovarianceMethodName(CovarianceMethod method);
+
+struct CovarianceOptions {
+  CovarianceMethod method = CovarianceMethod::kDenseQr;
+  // s², the factor applied to (JᵀJ)⁻¹.
+  double scale = 1.0;
+  // Rank decision of the dense path (relative to σ_1 of the scaled Jacobian).
+  double rank_threshold = 1e-8;
+  int num_threads = 1;
+};
+
+struct CovarianceReport {
+  bool ok = false;
+  std::string failure;             // why not, when !ok
+  std::string method;              // CovarianceMethodName
+  std::vector<std::string> names;  // free parameters, in counted order
+  Eigen::MatrixXd matrix;          // internal units (rad, mm)
+  double scale = 1.0;              // s²
+};
+
+/// held[k] over problem.counted(); the problem's current values are the
+/// solution.
+CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
+                                    const std::vector<bool>& held,
+                                    const CovarianceOptions& options);
+
+}  // namespace armcal

@@ -1,0 +1,19 @@
+// The few distribution functions the uncertainty reports need.
+//
+//   ChiSquareUpperTail(x, k) = P(X ≥ x), X ~ χ²(k): the regularized upper
+//     incomplete gamma Q(k/2, x/2) (series below a+1, continued fraction
+//     above; Numerical Recipes §6.2), accurate to ~1e-12.
+//   NormalQuantile(p): Acklam's rational approximation refined by one Halley
+//     step (|error| < 1e-12).
+//   StudentTQuantile(p, ν): Cornish–Fisher expansion in 1/ν around the
+//     normal quantile (Abramowitz & Stegun 26.7.5); relative error < 1e-4
+//     for ν ≥ 5, the normal quantile for ν → ∞.
+#pragma once
+
+namespace armcal {
+
+double ChiSquareUpperTail(double x, double dof);
+double NormalQuantile(double p);
+double StudentTQuantile(double p, double dof);
+
+}  // namespace armcal

@@ -1,0 +1,131 @@
+#include "armcal/calib/covariance.h"
+
+#include <ceres/covariance.h>
+
+#include <map>
+
+#include "armcal/calib/identifiability.h"
+
+namespace armcal {
+
+const char* CovarianceMethodName(CovarianceMethod method) {
+  return method == CovarianceMethod::kDenseQr ? "dense_qr" : "ceres_dense_svd";
+}
+
+namespace {
+
+void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
+             const CovarianceOptions& options, CovarianceReport* report) {
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(&jacobian, nullptr, options.num_threads);
+  Eigen::MatrixXd jf(jacobian.rows(), free.size());
+  for (size_t k = 0; k < free.size(); ++k) jf.col(k) = jacobian.col(free[k]);
+  IdentifiabilityOptions analysis_options;
+  analysis_options.rank_threshold = options.rank_threshold;
+  const IdentifiabilityAnalysis a = AnalyzeJacobian(jf, report->names, {}, analysis_options);
+  const int q = static_cast<int>(free.size());
+  if (a.rank < q) {
+    report->failure = "the free parameters are rank deficient (rank " + std::to_string(a.rank) +
+                      " of " + std::to_string(q) +
+                      "): some combination of them is not determined by the data";
+    return;
+  }
+  const Eigen::MatrixXd rinv =
+      a.r.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(q, q));
+  const Eigen::VectorXd dinv = a.column_norms.cwiseInverse();
+  report->matrix = options.scale * dinv.asDiagonal() * (rinv * rinv.transpose()) *
+                   dinv.asDiagonal();
+}
+
+void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& held,
+                   const std::vector<int>& free, const CovarianceOptions& options,
+                   CovarianceReport* report) {
+  std::unique_ptr<ceres::Problem> masked = problem.BuildMaskedProblem(held);
+  const std::vector<double*> blocks = problem.BlockPointers();
+  // Tangent coordinates of each non-constant block, in block order.
+  std::vector<const double*> variable;
+  std::map<std::pair<int, int>, int> tangent_index;  // (block, index) → row
+  int rows = 0;
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    if (masked->IsParameterBlockConstant(blocks[b])) continue;
+    variable.push_back(blocks[b]);
+    std::vector<bool> constant(masked->ParameterBlockSize(blocks[b]), false);
+    for (const ParameterEntry& e : problem.entries()) {
+      if (e.block != static_cast<int>(b)) continue;
+      const auto it = std::find(problem.counted().begin(), problem.counted().end(),
+                                &e - &problem.entries()[0]);
+      const bool counted = it != problem.counted().end();
+      const bool is_held = !counted || held[it - problem.counted().begin()];
+      constant[e.index] = is_held;
+    }
+    for (size_t i = 0; i < constant.size(); ++i) {
+      if (!constant[i]) tangent_index[{static_cast<int>(b), static_cast<int>(i)}] = rows++;
+    }
+  }
+  ceres::Covariance::Options covariance_options;
+  covariance_options.algorithm_type = ceres::DENSE_SVD;
+  covariance_options.null_space_rank = 0;
+  covariance_options.num_threads = options.num_threads;
+  ceres::Covariance covariance(covariance_options);
+  if (!covariance.Compute(variable, masked.get())) {
+    report->failure =
+        "ceres::Covariance (DENSE_SVD) could not invert JᵀJ: the free parameters are "
+        "rank deficient or nearly so";
+    return;
+  }
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> tangent(rows, rows);
+  if (!covariance.GetCovarianceMatrixInTangentSpace(variable, tangent.data())) {
+    report->failure = "ceres::Covariance returned no covariance matrix";
+    return;
+  }
+  const int q = static_cast<int>(free.size());
+  report->matrix.resize(q, q);
+  std::vector<int> row_of(q);
+  for (int k = 0; k < q; ++k) {
+    const ParameterEntry& e = problem.entries()[problem.counted()[free[k]]];
+    row_of[k] = tangent_index.at({e.block, e.index});
+  }
+  for (int i = 0; i < q; ++i) {
+    for (int j = 0; j < q; ++j) {
+      report->matrix(i, j) = options.scale * tangent(row_of[i], row_of[j]);
+    }
+  }
+}
+
+}  // namespace
+
+CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
+                                    const std::vector<bool>& held,
+                                    const CovarianceOptions& options) {
+  CovarianceReport report;
+  report.method = CovarianceMethodName(options.method);
+  report.scale = options.scale;
+  std::vector<int> free;
+  for (int k = 0; k < problem.num_counted(); ++k) {
+    if (!held[k]) {
+      free.push_back(k);
+      report.names.push_back(problem.entries()[problem.counted()[k]].name);
+    }
+  }
+  if (free.empty()) {
+    report.failure = "no free parameters";
+    return report;
+  }
+  if (!(options.scale > 0.0) || !std::isfinite(options.scale)) {
+    report.failure = "the variance factor is not a positive finite number";
+    return report;
+  }
+  if (options.method == CovarianceMethod::kDenseQr) {
+    DenseQr(problem, free, options, &report);
+  } else {
+    CeresDenseSvd(problem, held, free, options, &report);
+  }
+  if (report.failure.empty() && !report.matrix.allFinite()) {
+    report.failure = "the covariance is not finite";
+  }
+  report.ok = report.failure.empty();
+  if (!report.ok) report.matrix.resize(0, 0);
+  return report;
+}
+
+}  // namespace armcal

@@ -1,0 +1,65 @@
+#include "armcal/eval/point_uncertainty.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "armcal/calib/problem_builder.h"
+
+namespace armcal {
+
+std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
+                                              const std::vector<ReferencePoint>& poses) {
+  std::vector<Eigen::Matrix3d> out;
+  const CovarianceReport& cov = result.covariance;
+  if (!cov.ok || poses.empty()) return out;
+  Observations data;
+  data.num_joints = result.model.num_joints();
+  for (const ReferencePoint& p : poses) {
+    ReferencePoint unweighted = p;
+    unweighted.has_sigma = false;  // the FK Jacobian itself, in mm
+    data.points.push_back(unweighted);
+  }
+  CalibrationProblem::Options options;
+  options.count_probe_xy =
+      std::find(cov.names.begin(), cov.names.end(), "probe_x") != cov.names.end() ||
+      std::find(cov.names.begin(), cov.names.end(), "probe_y") != cov.names.end();
+  CalibrationProblem problem(result.model, data, options);
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(&jacobian, nullptr, 1);
+  Eigen::MatrixXd jf(jacobian.rows(), cov.names.size());
+  for (size_t k = 0; k < cov.names.size(); ++k) {
+    const int entry = problem.Find(cov.names[k]);
+    const auto column =
+        std::find(problem.counted().begin(), problem.counted().end(), entry) -
+        problem.counted().begin();
+    jf.col(k) = jacobian.col(column);
+  }
+  out.reserve(poses.size());
+  for (size_t i = 0; i < poses.size(); ++i) {
+    const Eigen::MatrixXd j = jf.middleRows(3 * i, 3);
+    out.push_back(j * cov.matrix * j.transpose());
+  }
+  return out;
+}
+
+PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
+                                         const std::vector<ReferencePoint>& poses) {
+  PointUncertainty u;
+  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(result, poses);
+  if (covariances.empty()) return u;
+  u.ok = true;
+  for (const Eigen::Matrix3d& c : covariances) {
+    const Eigen::Vector3d sigma = c.diagonal().cwiseMax(0.0).cwiseSqrt();
+    const double radius = std::sqrt(std::max(0.0, c.trace()));
+    u.sigma_mm.push_back(sigma);
+    u.radius_mm.push_back(radius);
+    u.mean_radius_mm += radius;
+    u.mean_sigma_mm += sigma;
+    u.max_radius_mm = std::max(u.max_radius_mm, radius);
+  }
+  u.mean_radius_mm /= covariances.size();
+  u.mean_sigma_mm /= static_cast<double>(covariances.size());
+  return u;
+}
+
+}  // namespace armcal

@@ -1,0 +1,213 @@
+#include "armcal/calib/covariance.h"
+
+#include <gtest/gtest.h>
+
+#include "../testing/independent_fk.h"
+#include "../testing/test_arms.h"
+#include "armcal/calib/calibrator.h"
+#include "armcal/calib/distributions.h"
+#include "armcal/eval/point_uncertainty.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/sim/simulator.h"
+
+namespace armcal {
+namespace {
+
+using testing::SourcePath;
+
+struct SeedData {
+  ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
+  ArmModel table3 = io::LoadModel(SourcePath("config/gao2016_table3.yaml"));
+  Observations ident = io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), 6);
+  Observations valid = io::LoadPoses(SourcePath("datasets/gao2016_sim/valid_200.csv"), 6);
+};
+const SeedData& Seed() {
+  static const SeedData* data = new SeedData;
+  return *data;
+}
+
+TEST(Distributions, KnownValues) {
+  EXPECT_NEAR(ChiSquareUpperTail(3.841458820694124, 1), 0.05, 1e-10);
+  EXPECT_NEAR(ChiSquareUpperTail(18.307038053275146, 10), 0.05, 1e-10);
+  EXPECT_NEAR(ChiSquareUpperTail(124.34211340400407, 100), 0.05, 1e-9);
+  EXPECT_NEAR(ChiSquareUpperTail(2.0, 2), std::exp(-1.0), 1e-12);  // k = 2: e^{-x/2}
+  EXPECT_NEAR(NormalQuantile(0.975), 1.959963984540054, 1e-10);
+  EXPECT_NEAR(NormalQuantile(0.001), -3.090232306167813, 1e-9);
+  EXPECT_NEAR(StudentTQuantile(0.975, 10), 2.228138851986273, 2e-4);
+  EXPECT_NEAR(StudentTQuantile(0.975, 127), 1.978819535, 1e-6);
+}
+
+TEST(Covariance, DenseQrAndCeresDenseSvdAgree) {
+  std::string error;
+  CalibrationOptions qr, svd;
+  svd.covariance_method = CovarianceMethod::kCeresDenseSvd;
+  const auto a = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, qr, &error);
+  const auto b = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, svd, &error);
+  ASSERT_TRUE(a && b) << error;
+  ASSERT_TRUE(a->covariance.ok) << a->covariance.failure;
+  ASSERT_TRUE(b->covariance.ok) << b->covariance.failure;
+  EXPECT_EQ(a->covariance.method, "dense_qr");
+  EXPECT_EQ(b->covariance.method, "ceres_dense_svd");
+  EXPECT_EQ(a->covariance.names, b->covariance.names);
+  EXPECT_EQ(a->covariance.names.size(), 23u);
+  const double scale = a->covariance.matrix.cwiseAbs().maxCoeff();
+  EXPECT_LT((a->covariance.matrix - b->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
+}
+
+TEST(Covariance, HeldParametersHaveZeroStddevAndIntervalsBracketTheEstimate) {
+  std::string error;
+  const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  for (const ParameterEstimate& p : r->parameters) {
+    ASSERT_TRUE(p.stddev.has_value()) << p.name;
+    if (p.status != ParameterStatus::kEstimated) {
+      EXPECT_EQ(*p.stddev, 0.0) << p.name;
+      EXPECT_FALSE(p.ci95_low.has_value());
+    } else {
+      EXPECT_GT(*p.stddev, 0.0) << p.name;
+      // t(0.975, 127) ≈ 1.979.
+      EXPECT_NEAR(*p.ci95_high - p.estimate, 1.9788 * *p.stddev, 1e-3 * *p.stddev);
+      EXPECT_NEAR(p.estimate - *p.ci95_low, *p.ci95_high - p.estimate, 1e-9);
+    }
+  }
+}
+
+TEST(Covariance, FailurePathsKeepTheCalibration) {
+  std::string error;
+  // No mask on rank-deficient data: the solve runs, the covariance says why not.
+  CalibrationOptions unmasked;
+  unmasked.auto_mask = false;
+  for (CovarianceMethod method : {CovarianceMethod::kDenseQr, CovarianceMethod::kCeresDenseSvd}) {
+    unmasked.covariance_method = method;
+    const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, unmasked, &error);
+    ASSERT_TRUE(r) << error;
+    EXPECT_FALSE(r->covariance.ok);
+    EXPECT_NE(r->covariance.failure.find("rank deficient"), std::string::npos)
+        << r->covariance.failure;
+    EXPECT_LT(r->fit.rms_mm, 0.06);  // the model is still a good calibration
+    bool warned = false;
+    for (const std::string& w : r->warnings) warned |= w.find("no covariance: ") == 0;
+    EXPECT_TRUE(warned);
+    for (const ParameterEstimate& p : r->parameters) {
+      EXPECT_FALSE(p.stddev.has_value() && p.status == ParameterStatus::kEstimated) << p.name;
+    }
+  }
+  // Singular data: every pose identical; a problem with nothing held.
+  Observations same = Seed().ident;
+  for (ReferencePoint& p : same.points) p = Seed().ident.points[0];
+  CalibrationProblem problem(Seed().nominal, same, {});
+  const std::vector<bool> nothing_held(problem.num_counted(), false);
+  for (CovarianceMethod method : {CovarianceMethod::kDenseQr, CovarianceMethod::kCeresDenseSvd}) {
+    CovarianceOptions options;
+    options.method = method;
+    const CovarianceReport cov = EstimateCovariance(problem, nothing_held, options);
+    EXPECT_FALSE(cov.ok);
+    EXPECT_NE(cov.failure.find("rank deficient"), std::string::npos) << cov.failure;
+  }
+  // Identical poses through Calibrate: refused with the rank, or held.
+  EXPECT_FALSE(Calibrate(Seed().nominal, Seed().nominal, same, {}, &error));
+  EXPECT_NE(error.find("rank 3 of the 23"), std::string::npos) << error;
+}
+
+TEST(Covariance, ChiSquareTestWhenNoiseIsStated) {
+  std::string error;
+  CalibrationOptions options;
+  options.noise_mm = 0.05;  // the truth
+  auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, options, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_TRUE(r->fit.chi2_tested);
+  EXPECT_TRUE(r->fit.chi2_passed) << r->fit.chi2_p_value;
+  EXPECT_NEAR(r->covariance.scale, 1.0, 0.0);
+  options.noise_mm = 0.015;
+  r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, options, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_FALSE(r->fit.chi2_passed);
+  bool found = false;
+  for (const std::string& w : r->warnings) {
+    found |= w.find("× larger than the stated instrument σ: unmodelled errors or a wrong σ") !=
+             std::string::npos;
+  }
+  EXPECT_TRUE(found);
+  EXPECT_NEAR(r->fit.residual_ratio, 0.0515 / 0.015, 0.1);
+  options.noise_mm = 0.5;
+  r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, options, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_FALSE(r->fit.chi2_passed);
+  // Unknown noise: no test, covariance scaled by the variance factor.
+  r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_FALSE(r->fit.chi2_tested);
+  EXPECT_DOUBLE_EQ(r->covariance.scale, r->fit.variance_factor);
+}
+
+TEST(PointUncertainty, MatchesAnIndependentPropagation) {
+  std::string error;
+  const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  const std::vector<ReferencePoint> poses(Seed().valid.points.begin(),
+                                          Seed().valid.points.begin() + 5);
+  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(*r, poses);
+  ASSERT_EQ(covariances.size(), 5u);
+  // Finite-difference FK Jacobian w.r.t. the free parameters (independent FK).
+  const Eigen::VectorXd x = testing::Pack(r->model);
+  std::vector<int> free;
+  const std::vector<ParameterId> ids = KinematicParameters(6, false);
+  for (const std::string& name : r->covariance.names) {
+    for (size_t k = 0; k < ids.size(); ++k) {
+      if (ParameterName(ids[k]) == name) free.push_back(static_cast<int>(k));
+    }
+  }
+  for (size_t i = 0; i < poses.size(); ++i) {
+    const Eigen::MatrixXd j = testing::FiniteDifferenceJacobian(x, {poses[i]}, free);
+    const Eigen::Matrix3d expected = j * r->covariance.matrix * j.transpose();
+    EXPECT_LT((expected - covariances[i]).norm(), 1e-6 * expected.norm());
+  }
+  const PointUncertainty u = PredictPointUncertainty(*r, Seed().valid.points);
+  ASSERT_TRUE(u.ok);
+  EXPECT_GT(u.mean_radius_mm, 0.005);
+  EXPECT_LT(u.mean_radius_mm, 0.1);
+  EXPECT_GE(u.max_radius_mm, u.mean_radius_mm);
+}
+
+// Monte Carlo: the reported 95 % intervals cover the truth 92–98 % of the time.
+TEST(CovarianceMonteCarlo, NinetyFivePercentIntervalsCoverTheTruth) {
+  const ArmModel& truth = Seed().table3;
+  int inside = 0, total = 0;
+  for (uint64_t seed = 1000; seed < 1100; ++seed) {
+    sim::SimulationOptions sim_options;
+    sim_options.num_poses = 50;
+    sim_options.noise_mm = 0.05;
+    sim_options.seed = seed;
+    Observations data;
+    data.num_joints = 6;
+    for (const auto& p : sim::SimulatePoses(truth, sim_options)) {
+      ReferencePoint point;
+      point.joints_rad.resize(6);
+      for (int j = 0; j < 6; ++j) point.joints_rad[j] = DegToRad(p.joints_deg[j]);
+      point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
+      data.points.push_back(point);
+    }
+    std::string error;
+    const auto r = Calibrate(Seed().nominal, Seed().nominal, data, {}, &error);
+    ASSERT_TRUE(r) << error;
+    for (const ParameterEstimate& p : r->parameters) {
+      if (p.status != ParameterStatus::kEstimated) continue;
+      // theta6 and alpha6 are held at their Table 3 values, so every free
+      // parameter estimates its own true value.
+      const double t = ToFileUnits(p.id.kind, GetParameter(truth, p.id));
+      inside += (t >= *p.ci95_low && t <= *p.ci95_high) ? 1 : 0;
+      ++total;
+    }
+  }
+  const double coverage = static_cast<double>(inside) / total;
+  RecordProperty("coverage", std::to_string(coverage));
+  std::printf("95%% interval coverage: %d of %d = %.4f\n", inside, total, coverage);
+  EXPECT_EQ(total, 2300);
+  EXPECT_GE(coverage, 0.92);
+  EXPECT_LE(coverage, 0.98);
+}
+
+}  // namespace
+}  // namespace armcal
