@@ -25,12 +25,15 @@ configure_file(include/armcal/version.h.in
 add_library(armcal
   src/kinematics/arm_model.cc
   src/kinematics/parameters.cc
+  src/kinematics/batch_kinematics.cc
+  src/kinematics/probe_covariance.cc
   src/io/input_error.cc
   src/io/text_table.cc
   src/io/model_io.cc
   src/io/pose_csv.cc
   src/io/atomic_file.cc
   src/io/number_format.cc
+  src/io/pose_stream.cc
   src/sim/random.cc
   src/sim/simulator.cc
   src/calib/problem_builder.cc

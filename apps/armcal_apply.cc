@@ -1,103 +1,93 @@
 // armcal_apply: joint readings to compensated probe coordinates, streamed.
 #include <gflags/gflags.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
-#include <fstream>
-#include <iostream>
-#include <memory>
 
 #include "app_common.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
-#include "armcal/io/number_format.h"
-#include "armcal/io/pose_csv.h"
-#include "armcal/kinematics/forward_kinematics.h"
-#include "armcal/kinematics/parameters.h"
+#include "armcal/io/pose_stream.h"
 
 DEFINE_string(model, "", "Model YAML (usually a calibrated_model.yaml).");
 DEFINE_string(in, "-", "CSV with columns q1..qN in deg ('-' = stdin); other columns are "
               "kept.");
-DEFINE_string(out, "-", "CSV to write ('-' = stdout): the input columns, then x,y,z in mm.");
-DEFINE_int32(decimals, 6, "Decimals of the written coordinates (mm).");
+DEFINE_string(out, "-", "CSV to write ('-' = stdout): the input columns, then x,y,z in mm "
+              "(and sx,sy,sz with --with_sigma).");
+DEFINE_int32(decimals, 6, "Decimals of the written coordinates (mm), trailing zeros "
+             "dropped.");
+DEFINE_bool(with_sigma, false, "Append sx,sy,sz: the 1-σ uncertainty (mm) of each point "
+            "propagated from the covariance that armcal_calibrate writes into "
+            "calibrated_model.yaml.");
+DEFINE_bool(skip_bad_rows, false, "Skip rows that cannot be read (counted and reported at "
+            "the end) instead of stopping at the first.");
+DEFINE_string(progress, "auto", "Progress on stderr: on, off, or auto (on when stderr is a "
+              "terminal).");
 
 namespace {
 
 constexpr char kUsage[] =
     "armcal_apply: convert joint readings into probe coordinates with a model.\n\n"
-    "  armcal_apply --model=out/calibrated_model.yaml --in=joints.csv --out=points.csv\n\n"
-    "Streams the input row by row (constant memory). Input columns other than\n"
-    "q1..qN are copied; existing x,y,z columns are replaced by the computed ones.";
-
-std::string CsvField(const std::string& text) {
-  if (text.find_first_of(",\"") == std::string::npos) return text;
-  std::string out = "\"";
-  for (char c : text) out += (c == '"') ? std::string("\"\"") : std::string(1, c);
-  return out + "\"";
-}
+    "  armcal_apply --model=out/calibrated_model.yaml --in=joints.csv --out=points.csv\n"
+    "  reader | armcal_apply --model=m.yaml --with_sigma > points.csv\n\n"
+    "Streams the input in chunks (constant memory, any file size). Columns other\n"
+    "than q1..qN are copied; existing x,y,z (and sx,sy,sz) columns are replaced.\n"
+    "A file --out is written to a temporary name and renamed when complete; a bad\n"
+    "row stops the run (exit 1, no --out file) unless --skip_bad_rows.";
+constexpr char kProgram[] = "armcal_apply";
 
 int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
   if (FLAGS_in != "-" && FLAGS_out != "-" && armcal::io::SameFile(FLAGS_in, FLAGS_out)) {
     throw armcal::InputError(FLAGS_out, "refusing to write over the input file");
   }
+  if (FLAGS_out != "-" && armcal::io::SameFile(FLAGS_model, FLAGS_out)) {
+    throw armcal::InputError(FLAGS_out, "refusing to write over the model file");
+  }
   if (FLAGS_decimals < 0 || FLAGS_decimals > 15) {
     throw armcal::InputError("", "--decimals must be 0 to 15");
   }
+  if (FLAGS_progress != "on" && FLAGS_progress != "off" && FLAGS_progress != "auto") {
+    throw armcal::InputError("", "--progress must be on, off or auto");
+  }
   std::vector<std::string> warnings;
   const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);
-  armcal::io::CsvReader reader(FLAGS_in);
-  armcal::io::CsvRecord record;
-  if (!reader.Next(&record)) {
-    throw armcal::InputError(reader.path(), 1, 0, "empty file: expected a header line");
+  armcal::app::PrintWarnings(kProgram, warnings);
+  if (FLAGS_with_sigma && !model.covariance) {
+    throw armcal::InputError(FLAGS_model,
+                             "--with_sigma needs a model with a covariance: use the "
+                             "calibrated_model.yaml written by armcal_calibrate");
   }
-  const armcal::io::PoseColumns columns = armcal::io::ParsePoseHeader(
-      record, reader.path(), model.num_joints(), false, &warnings);
-  armcal::app::PrintWarnings("armcal_apply", warnings);
-  std::vector<int> kept;
-  for (int c = 0; c < columns.num_fields; ++c) {
-    if (c != columns.x && c != columns.y && c != columns.z) kept.push_back(c);
+  armcal::io::PoseStreamOptions options;
+  options.decimals = FLAGS_decimals;
+  options.with_sigma = FLAGS_with_sigma;
+  options.skip_bad_rows = FLAGS_skip_bad_rows;
+  const auto start = std::chrono::steady_clock::now();
+  const bool progress = FLAGS_progress == "on" || (FLAGS_progress == "auto" && isatty(2));
+  if (progress) {
+    auto last = start;
+    options.progress = [&last](size_t rows) {
+      const auto now = std::chrono::steady_clock::now();
+      if (now - last < std::chrono::milliseconds(500)) return;
+      last = now;
+      std::fprintf(stderr, "\r%s: %zu rows", kProgram, rows);
+    };
   }
-
-  std::unique_ptr<std::ofstream> file;
-  std::string temporary;
-  std::ostream* out = &std::cout;
+  const armcal::io::PoseStreamSummary summary =
+      armcal::io::ConvertPoseStream(model, FLAGS_in, FLAGS_out, options);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (progress) std::fprintf(stderr, "\r%s: %zu rows in %.2f s\n", kProgram, summary.rows, seconds);
+  armcal::app::PrintWarnings(kProgram, summary.warnings);
+  if (summary.bad_rows) {
+    std::fprintf(stderr, "%s: warning: skipped %zu bad row%s (first: %s)\n", kProgram,
+                 summary.bad_rows, summary.bad_rows == 1 ? "" : "s",
+                 summary.first_bad_row.c_str());
+  }
   if (FLAGS_out != "-") {
-    temporary = FLAGS_out + ".tmp.armcal_apply";
-    file = std::make_unique<std::ofstream>(temporary, std::ios::binary | std::ios::trunc);
-    if (!*file) throw armcal::InputError(FLAGS_out, "cannot open for writing");
-    out = file.get();
-  }
-  try {
-    for (int c : kept) *out << CsvField(columns.names[c]) << ",";
-    *out << "x,y,z\n";
-    std::vector<double> q(model.num_joints());
-    long rows = 0;
-    while (reader.Next(&record)) {
-      armcal::io::CheckFieldCount(&record, columns, reader.path());
-      for (int j = 0; j < model.num_joints(); ++j) {
-        q[j] = armcal::DegToRad(
-            armcal::io::ParseNumberField(record, columns, columns.joints[j], reader.path()));
-      }
-      const Eigen::Vector3d p = armcal::ProbePosition(model, q.data());
-      for (int c : kept) *out << CsvField(record.fields[c]) << ",";
-      *out << armcal::io::FormatFixed(p[0], FLAGS_decimals) << ","
-           << armcal::io::FormatFixed(p[1], FLAGS_decimals) << ","
-           << armcal::io::FormatFixed(p[2], FLAGS_decimals) << "\n";
-      ++rows;
-    }
-    out->flush();
-    if (!*out) throw armcal::InputError(FLAGS_out, "write error");
-    if (file) {
-      file->close();
-      if (std::rename(temporary.c_str(), FLAGS_out.c_str()) != 0) {
-        throw armcal::InputError(FLAGS_out, "cannot rename the output into place");
-      }
-      std::cerr << "armcal_apply: wrote " << rows << " rows to " << FLAGS_out << "\n";
-    }
-  } catch (...) {
-    if (file) std::remove(temporary.c_str());
-    throw;
+    std::fprintf(stderr, "%s: wrote %zu rows to %s\n", kProgram, summary.rows, FLAGS_out.c_str());
   }
   return 0;
 }
@@ -105,5 +95,5 @@ int Run() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  return armcal::app::RunMain("armcal_apply", kUsage, __FILE__, argc, argv, Run);
+  return armcal::app::RunMain(kProgram, kUsage, __FILE__, argc, argv, Run);
 }

@@ -1,17 +1,19 @@
 find_package(GTest REQUIRED)
+find_package(Threads REQUIRED)
 include(GoogleTest)
 
 set(ARMCAL_TEST_DATA_DIR ${PROJECT_SOURCE_DIR})
 function(armcal_test name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE armcal::armcal GTest::gtest_main GTest::gtest)
+  target_link_libraries(${name} PRIVATE armcal::armcal GTest::gtest_main GTest::gtest Threads::Threads)
   target_compile_definitions(${name} PRIVATE
     ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     ARMCAL_BINARY_DIR="${PROJECT_BINARY_DIR}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-armcal_test(kinematics_test kinematics/forward_kinematics_test.cc)
+armcal_test(kinematics_test kinematics/forward_kinematics_test.cc
+            kinematics/batch_kinematics_test.cc)
 armcal_test(io_test io/model_io_test.cc io/pose_csv_test.cc)
 armcal_test(sim_test sim/simulator_test.cc)
 armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc

@@ -571,6 +571,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   }
   const CovarianceReport& cov = result.covariance;
   if (!cov.ok) result.warnings.push_back("no covariance: " + cov.failure);
+  result.model.covariance.reset();
+  if (cov.ok) result.model.covariance = ParameterCovariance{cov.names, cov.matrix};
   const double t95 = fit.noise_known || fit.degrees_of_freedom <= 0
                          ? NormalQuantile(0.975)
                          : StudentTQuantile(0.975, fit.degrees_of_freedom);

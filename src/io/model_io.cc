@@ -96,7 +96,7 @@ class ModelParser {
     }
     CheckKeys(root, "model",
               {"name", "convention", "links", "probe", "joint_limits_deg",
-               "fixed", "comment"},
+               "fixed", "comment", "covariance"},
               {"links", "probe"});
     ArmModel model;
     if (root["name"]) {
@@ -175,9 +175,58 @@ class ModelParser {
         model.fixed.push_back(n);
       }
     }
+    if (const YAML::Node cov = root["covariance"]) ParseCovariance(cov, &model);
     std::string why;
     if (!model.IsValid(&why)) throw InputError(source_, why);
     return model;
+  }
+
+  // covariance: {parameters: [names], matrix: [[...]]}, file units (deg, mm).
+  void ParseCovariance(const YAML::Node& cov, ArmModel* model) {
+    CheckKeys(cov, "covariance", {"parameters", "matrix"}, {"parameters", "matrix"});
+    const YAML::Node names = cov["parameters"];
+    if (!names.IsSequence() || names.size() == 0) {
+      Fail(names, "covariance.parameters: expected a list of parameter names");
+    }
+    ParameterCovariance pc;
+    std::vector<ParameterKind> kinds;
+    std::set<std::string> seen;
+    for (size_t i = 0; i < names.size(); ++i) {
+      if (!names[i].IsScalar()) Fail(names[i], "covariance.parameters: expected a name");
+      const std::string n = names[i].Scalar();
+      const auto id = ParseParameterName(n, model->num_joints());
+      if (!id) Fail(names[i], "covariance.parameters: unknown parameter \"" + n + "\"");
+      if (!seen.insert(n).second) {
+        Fail(names[i], "covariance.parameters: \"" + n + "\" is listed twice");
+      }
+      pc.names.push_back(n);
+      kinds.push_back(id->kind);
+    }
+    const YAML::Node matrix = cov["matrix"];
+    const size_t q = pc.names.size();
+    if (!matrix.IsSequence() || matrix.size() != q) {
+      Fail(matrix, "covariance.matrix: expected " + std::to_string(q) + " rows");
+    }
+    pc.matrix.resize(q, q);
+    for (size_t i = 0; i < q; ++i) {
+      const YAML::Node row = matrix[i];
+      if (!row.IsSequence() || row.size() != q) {
+        Fail(row, "covariance.matrix row " + std::to_string(i + 1) + ": expected " +
+                      std::to_string(q) + " numbers");
+      }
+      for (size_t j = 0; j < q; ++j) {
+        const double v = Number(row[j], "covariance.matrix");
+        pc.matrix(i, j) = FromFileUnits(kinds[i], FromFileUnits(kinds[j], v));
+      }
+      if (!(pc.matrix(i, i) >= 0.0)) {
+        Fail(row, "covariance.matrix: negative variance for " + pc.names[i]);
+      }
+    }
+    const double scale = pc.matrix.cwiseAbs().maxCoeff();
+    if ((pc.matrix - pc.matrix.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale) {
+      Fail(matrix, "covariance.matrix: not symmetric");
+    }
+    model->covariance = pc;
   }
 
  private:
@@ -247,6 +296,25 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
     out << (i ? ", " : "") << model.fixed[i];
   }
   out << "]\n";
+  if (model.covariance) {
+    const ParameterCovariance& pc = *model.covariance;
+    out << "covariance:  # of the calibrated parameters, file units (deg, mm)\n"
+        << "  parameters: [";
+    std::vector<ParameterKind> kinds;
+    for (size_t i = 0; i < pc.names.size(); ++i) {
+      out << (i ? ", " : "") << pc.names[i];
+      kinds.push_back(ParseParameterName(pc.names[i], model.num_joints())->kind);
+    }
+    out << "]\n  matrix:\n";
+    for (size_t i = 0; i < pc.names.size(); ++i) {
+      out << "    - [";
+      for (size_t j = 0; j < pc.names.size(); ++j) {
+        out << (j ? ", " : "")
+            << FormatShortest(ToFileUnits(kinds[i], ToFileUnits(kinds[j], pc.matrix(i, j))));
+      }
+      out << "]\n";
+    }
+  }
   return out.str();
 }
 

@@ -6,16 +6,24 @@
 
 namespace armcal::io {
 
+char* AppendFixed(double value, int decimals, char* out, char* end) {
+  auto result = std::to_chars(out, end, value, std::chars_format::fixed, decimals);
+  if (result.ec != std::errc()) return out;
+  char* p = result.ptr;
+  if (decimals > 0) {
+    while (p[-1] == '0') --p;
+    if (p[-1] == '.') --p;
+  }
+  if (p - out == 2 && out[0] == '-' && out[1] == '0') {
+    out[0] = '0';
+    p = out + 1;
+  }
+  return p;
+}
+
 std::string FormatFixed(double value, int decimals) {
   char buffer[512];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", decimals, value);
-  std::string text(buffer);
-  if (text.find('.') != std::string::npos) {
-    while (!text.empty() && text.back() == '0') text.pop_back();
-    if (!text.empty() && text.back() == '.') text.pop_back();
-  }
-  if (text == "-0") text = "0";
-  return text;
+  return std::string(buffer, AppendFixed(value, decimals, buffer, buffer + sizeof(buffer)));
 }
 
 std::string FormatShortest(double value) {

@@ -1,8 +1,8 @@
 #include "armcal/io/text_table.h"
 
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
-#include <iostream>
 
 #include "armcal/io/input_error.h"
 
@@ -16,19 +16,58 @@ bool IsBlank(char c) { return c == ' ' || c == '\t'; }
 CsvReader::CsvReader(const std::string& path, size_t max_line_bytes)
     : path_(path == "-" ? "<stdin>" : path), max_line_bytes_(max_line_bytes) {
   if (path == "-") {
-    in_ = &std::cin;
-    return;
+    file_ = stdin;
+  } else {
+    file_ = std::fopen(path.c_str(), "rb");
+    if (!file_) {
+      throw InputError(path, std::string("cannot open for reading: ") +
+                                 std::strerror(errno));
+    }
+    owns_file_ = true;
   }
-  file_ = std::make_unique<std::ifstream>(path, std::ios::binary);
-  if (!*file_) {
-    throw InputError(path, std::string("cannot open for reading: ") +
-                               std::strerror(errno));
+  buffer_.resize(max_line_bytes_ + (64 << 10));
+}
+
+CsvReader::~CsvReader() {
+  if (owns_file_) std::fclose(file_);
+}
+
+bool CsvReader::ReadLine() {
+  while (true) {
+    const char* data = buffer_.data();
+    const void* newline = std::memchr(data + begin_, '\n', end_ - begin_);
+    if (newline) {
+      const size_t stop = static_cast<const char*>(newline) - data;
+      line_.assign(data + begin_, stop - begin_);
+      begin_ = stop + 1;
+      return true;
+    }
+    if (eof_) {
+      if (begin_ == end_) return false;
+      line_.assign(data + begin_, end_ - begin_);  // last line without LF
+      begin_ = end_;
+      return true;
+    }
+    if (end_ - begin_ > max_line_bytes_ + 1) {
+      throw InputError(path_, line_number_ + 1, 0,
+                       "line is longer than the limit of " + std::to_string(max_line_bytes_) +
+                           " bytes");
+    }
+    // Move the partial line to the front and read more.
+    std::memmove(buffer_.data(), buffer_.data() + begin_, end_ - begin_);
+    end_ -= begin_;
+    begin_ = 0;
+    const size_t got = std::fread(buffer_.data() + end_, 1, buffer_.size() - end_, file_);
+    if (got == 0) {
+      if (std::ferror(file_)) throw InputError(path_, line_number_ + 1, 0, "read error");
+      eof_ = true;
+    }
+    end_ += got;
   }
-  in_ = file_.get();
 }
 
 bool CsvReader::Next(CsvRecord* record) {
-  while (std::getline(*in_, line_)) {
+  while (ReadLine()) {
     ++line_number_;
     if (line_number_ == 1 && line_.compare(0, 3, "\xEF\xBB\xBF") == 0) {
       line_.erase(0, 3);
@@ -50,27 +89,34 @@ bool CsvReader::Next(CsvRecord* record) {
     SplitCsvLine(line_, path_, line_number_, record);
     return true;
   }
-  if (in_->bad()) {
-    throw InputError(path_, line_number_ + 1, 0, "read error");
-  }
   return false;
 }
 
 void SplitCsvLine(const std::string& line, const std::string& path,
                   int line_number, CsvRecord* record) {
+  // Fields are assigned into the record's existing strings so that a reader
+  // loop allocates nothing once the strings have grown.
   record->line = line_number;
-  record->fields.clear();
-  record->columns.clear();
+  size_t count = 0;
+  auto next_field = [record, &count]() -> std::string& {
+    if (count == record->fields.size()) {
+      record->fields.emplace_back();
+      record->columns.push_back(0);
+    }
+    return record->fields[count++];
+  };
   size_t i = 0;
   const size_t n = line.size();
   while (true) {
     while (i < n && IsBlank(line[i])) ++i;
-    record->columns.push_back(static_cast<int>(i + 1));
-    std::string field;
+    const int column = static_cast<int>(i + 1);
+    std::string& field = next_field();
+    record->columns[count - 1] = column;
     if (i < n && line[i] == '"') {
       const size_t open = i;
       ++i;
       bool closed = false;
+      field.clear();
       while (i < n) {
         if (line[i] == '"') {
           if (i + 1 < n && line[i + 1] == '"') {
@@ -100,17 +146,25 @@ void SplitCsvLine(const std::string& line, const std::string& path,
       while (i < n && line[i] != ',') ++i;
       size_t end = i;
       while (end > start && IsBlank(line[end - 1])) --end;
-      field = line.substr(start, end - start);
+      field.assign(line, start, end - start);
     }
-    record->fields.push_back(std::move(field));
     if (i >= n) break;
     ++i;  // the comma
   }
+  record->fields.resize(count);
+  record->columns.resize(count);
 }
 
 size_t FindInvalidUtf8(const std::string& text) {
   const size_t n = text.size();
   size_t i = 0;
+  // ASCII fast path, eight bytes at a time.
+  while (i + 8 <= n) {
+    uint64_t word;
+    std::memcpy(&word, text.data() + i, 8);
+    if (word & 0x8080808080808080ULL) break;
+    i += 8;
+  }
   while (i < n) {
     const unsigned char c = static_cast<unsigned char>(text[i]);
     int extra = 0;

@@ -206,5 +206,54 @@ TEST(Apps, SimulatePerturbedTruthAndApplyRoundTrip) {
   for (int k = 6; k < 9; ++k) EXPECT_NEAR(a[k], b[k], 2e-9);
 }
 
+TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
+  testing::TempDir dir;
+  const std::string out = dir.File("cal");
+  ASSERT_EQ(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                       " --out_dir=" + out + " --quiet").status, 0);
+  const std::string model = out + "/calibrated_model.yaml";
+  const std::string in = dir.Write("in.csv",
+                                   "# joints\nid,q1,q2,q3,q4,q5,q6,note\n"
+                                   "a,0,0,0,0,0,0,\"x, y\"\n"
+                                   "b,10,20,30,40,50,60,plain\n");
+  RunResult r = RunCommand("cat " + in + " | " + Bin("armcal_apply") + " --model=" + model +
+                           " --with_sigma --progress=off");
+  ASSERT_EQ(r.status, 0) << r.err;
+  std::istringstream lines(r.out);
+  std::string header, a, b;
+  std::getline(lines, header);
+  std::getline(lines, a);
+  std::getline(lines, b);
+  EXPECT_EQ(header, "id,q1,q2,q3,q4,q5,q6,note,x,y,z,sx,sy,sz");
+  EXPECT_EQ(a.rfind("a,0,0,0,0,0,0,\"x, y\",", 0), 0u) << a;
+  EXPECT_EQ(std::count(b.begin(), b.end(), ','), 13) << b;
+  // sx,sy,sz are positive and small (tens of micrometres).
+  const double sz = std::stod(b.substr(b.rfind(',') + 1));
+  EXPECT_GT(sz, 0.0);
+  EXPECT_LT(sz, 0.2);
+
+  // --with_sigma needs a covariance.
+  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model=" + kNominal + " --in=" + in +
+                              " --with_sigma"),
+                   "armcal_apply", "needs a model with a covariance");
+  // A bad row stops the run and leaves no --out file; --skip_bad_rows counts it.
+  const std::string bad = dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0\n1,2,x,4,5,6\n"
+                                               "1,2,3\n7,8,9,10,11,12\n");
+  const std::string dest = dir.File("points.csv");
+  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + bad +
+                              " --out=" + dest),
+                   "armcal_apply", "bad.csv:3:5: column q3: expected a finite number, got \"x\"");
+  EXPECT_FALSE(std::filesystem::exists(dest));
+  r = RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + bad + " --out=" + dest +
+                 " --skip_bad_rows");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("skipped 2 bad rows (first: " + bad + ":3:5"), std::string::npos) << r.err;
+  const std::string written = ReadFile(dest);
+  EXPECT_EQ(std::count(written.begin(), written.end(), '\n'), 3);  // header + 2 rows
+  for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
+    EXPECT_EQ(entry.path().string().find(".tmp."), std::string::npos) << entry.path();
+  }
+}
+
 }  // namespace
 }  // namespace armcal

@@ -9,7 +9,9 @@
 #include "armcal/eval/point_uncertainty.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
+#include "armcal/io/input_error.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/probe_covariance.h"
 #include "armcal/sim/simulator.h"
 
 namespace armcal {
@@ -207,6 +209,49 @@ TEST(CovarianceMonteCarlo, NinetyFivePercentIntervalsCoverTheTruth) {
   EXPECT_EQ(total, 2300);
   EXPECT_GE(coverage, 0.92);
   EXPECT_LE(coverage, 0.98);
+}
+
+}  // namespace
+}  // namespace armcal
+
+namespace armcal {
+namespace {
+
+TEST(ModelCovariance, CalibratedModelCarriesItAndItRoundTrips) {
+  std::string error;
+  const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  ASSERT_TRUE(r->model.covariance.has_value());
+  EXPECT_EQ(r->model.covariance->names, r->covariance.names);
+  const ArmModel back = io::ParseModel(io::ModelToYaml(r->model), "memory");
+  ASSERT_TRUE(back.covariance.has_value());
+  EXPECT_EQ(back.covariance->names, r->covariance.names);
+  const double scale = r->covariance.matrix.cwiseAbs().maxCoeff();
+  EXPECT_LT((back.covariance->matrix - r->covariance.matrix).cwiseAbs().maxCoeff(),
+            1e-12 * scale);
+  // The library's point covariance from the model equals the calibration's.
+  const ProbeCovariance uncertainty(back);
+  const std::vector<Eigen::Matrix3d> expected =
+      PointCovariances(*r, {Seed().valid.points.begin(), Seed().valid.points.begin() + 10});
+  for (size_t i = 0; i < expected.size(); ++i) {
+    const Eigen::Matrix3d c = uncertainty.Covariance(Seed().valid.points[i].joints_rad.data());
+    EXPECT_LT((c - expected[i]).norm(), 1e-9 * expected[i].norm());
+  }
+  EXPECT_THROW(ProbeCovariance{Seed().nominal}, std::invalid_argument);
+}
+
+TEST(ModelCovariance, BadCovarianceBlocksAreRejected) {
+  const std::string base =
+      "links:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\nprobe: {l: 9}\ncovariance:\n";
+  EXPECT_THROW(io::ParseModel(base + "  parameters: [d1, zz]\n  matrix: [[1, 0], [0, 1]]\n", "m"),
+               InputError);
+  EXPECT_THROW(io::ParseModel(base + "  parameters: [d1, a1]\n  matrix: [[1, 0]]\n", "m"),
+               InputError);
+  EXPECT_THROW(io::ParseModel(base + "  parameters: [d1, a1]\n  matrix: [[1, 2], [0, 1]]\n", "m"),
+               InputError);
+  EXPECT_THROW(io::ParseModel(base + "  parameters: [d1]\n  matrix: [[-1]]\n", "m"), InputError);
+  const ArmModel ok = io::ParseModel(base + "  parameters: [theta1]\n  matrix: [[1]]\n", "m");
+  EXPECT_NEAR(ok.covariance->matrix(0, 0), DegToRad(1) * DegToRad(1), 1e-18);
 }
 
 }  // namespace

@@ -11,6 +11,10 @@ namespace armcal::io {
 /// removed: 376 → "376", -89.986 → "-89.986". -0 prints as "0".
 std::string FormatFixed(double value, int decimals);
 
+/// FormatFixed into [out, end) (no terminator); returns the end of the text.
+/// 350 bytes always suffice for |value| < 1e300 and decimals ≤ 15.
+char* AppendFixed(double value, int decimals, char* out, char* end);
+
 /// Shortest text that parses back to exactly `value` (std::to_chars).
 std::string FormatShortest(double value);
 

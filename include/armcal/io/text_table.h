@@ -5,16 +5,16 @@
 // skipped; fields are separated by ',' and trimmed of blanks; a field may be
 // double-quoted ("a, b" and "" for a quote) but may not span lines; a line
 // longer than max_line_bytes or bytes that are not UTF-8 are errors. Memory is
-// constant in the length of the file.
+// constant in the length of the file (one block of max_line_bytes + 64 KiB).
+//
+// Thread safety: one reader per thread.
 //
 //   armcal::io::CsvReader reader("poses.csv");
 //   armcal::io::CsvRecord record;
 //   while (reader.Next(&record)) use(record.fields);
 #pragma once
 
-#include <fstream>
-#include <istream>
-#include <memory>
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -33,6 +33,9 @@ class CsvReader {
   /// Opens `path` ("-" is standard input); throws InputError when it cannot.
   explicit CsvReader(const std::string& path,
                      size_t max_line_bytes = kDefaultMaxLineBytes);
+  ~CsvReader();
+  CsvReader(const CsvReader&) = delete;
+  CsvReader& operator=(const CsvReader&) = delete;
 
   /// Reads the next non-blank, non-comment line; false at end of input.
   /// Throws InputError naming the line and column of a malformed line.
@@ -41,10 +44,16 @@ class CsvReader {
   const std::string& path() const { return path_; }
 
  private:
+  // Reads the next physical line (without its LF) into line_; false at end.
+  bool ReadLine();
+
   std::string path_;
   size_t max_line_bytes_;
-  std::unique_ptr<std::ifstream> file_;
-  std::istream* in_ = nullptr;
+  FILE* file_ = nullptr;
+  bool owns_file_ = false;
+  std::vector<char> buffer_;  // max_line_bytes + 64 KiB
+  size_t begin_ = 0, end_ = 0;
+  bool eof_ = false;
   int line_number_ = 0;
   std::string line_;
 };

@@ -18,6 +18,8 @@
 //   Eigen::Vector3d tip = armcal::ProbePosition(arm, q);    // millimetres
 #pragma once
 
+#include <Eigen/Core>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -48,12 +50,22 @@ struct JointLimit {
   double max = 0.0;
 };
 
+/// Covariance of calibrated parameters (internal units: rad, mm), carried by
+/// a calibrated model so that any consumer can propagate it to points.
+/// Invariant: matrix is names.size() square and symmetric.
+struct ParameterCovariance {
+  std::vector<std::string> names;  // parameter names (DESIGN.md §1)
+  Eigen::MatrixXd matrix;
+};
+
+/// Thread safety: a value type; concurrent reads of one ArmModel are safe.
 struct ArmModel {
   std::string name;
   std::vector<DhLink> links;           // base to probe
   ProbeOffset probe;
   std::vector<JointLimit> joint_limits;  // empty, or one per joint
   std::vector<std::string> fixed;      // parameter names held at their value
+  std::optional<ParameterCovariance> covariance;  // from a calibration
 
   int num_joints() const { return static_cast<int>(links.size()); }
 

@@ -1,0 +1,41 @@
+// The 3×3 covariance of a probe point from the parameter covariance that a
+// calibrated model carries (ArmModel::covariance):
+//
+//   Σ_p(q) = J(q) · Σ · J(q)ᵀ,   J = ∂FK(q)/∂(covariance's parameters),
+//
+// with J by automatic differentiation of the same FK code (ceres::Jet).
+//
+// Thread safety: immutable after construction; const methods may be called
+// from any number of threads at once.
+//
+//   armcal::ProbeCovariance uncertainty(calibrated);   // needs a covariance
+//   Eigen::Matrix3d cov = uncertainty.Covariance(q);    // mm²
+//   Eigen::Vector3d sigma = cov.diagonal().cwiseSqrt();
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "armcal/kinematics/arm_model.h"
+
+namespace armcal {
+
+class ProbeCovariance {
+ public:
+  /// Throws std::invalid_argument when the model has no covariance or names
+  /// a parameter it does not have.
+  explicit ProbeCovariance(const ArmModel& model);
+
+  /// Covariance (mm²) of the probe tip for N joint readings (rad).
+  Eigen::Matrix3d Covariance(const double* joints_rad) const;
+
+  /// ∂FK/∂p for the covariance's parameters (3 × p, mm per internal unit).
+  Eigen::MatrixXd Jacobian(const double* joints_rad) const;
+
+ private:
+  ArmModel model_;
+  std::vector<int> packed_index_;  // covariance parameter → packed FK index
+  Eigen::MatrixXd covariance_;
+};
+
+}  // namespace armcal

@@ -1,0 +1,172 @@
+#include "armcal/io/pose_stream.h"
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <optional>
+
+#include "armcal/io/input_error.h"
+#include "armcal/io/number_format.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/io/text_table.h"
+#include "armcal/kinematics/batch_kinematics.h"
+#include "armcal/kinematics/parameters.h"
+#include "armcal/kinematics/probe_covariance.h"
+
+namespace armcal::io {
+namespace {
+
+constexpr size_t kChunk = 4096;
+
+void AppendCsvField(const std::string& text, std::string* out) {
+  bool plain = true;
+  for (char c : text) plain &= c != ',' && c != '"';
+  if (plain) {
+    *out += text;
+    return;
+  }
+  *out += '"';
+  for (char c : text) {
+    if (c == '"') *out += '"';
+    *out += c;
+  }
+  *out += '"';
+}
+
+// A file written under a temporary name and renamed by Commit(), or stdout.
+class Output {
+ public:
+  explicit Output(const std::string& path) : path_(path) {
+    if (path == "-") {
+      file_ = stdout;
+      return;
+    }
+    temporary_ = path + ".tmp.XXXXXX";
+    const int fd = mkstemp(temporary_.data());
+    if (fd < 0) throw InputError(path, "cannot create the output file");
+    fchmod(fd, 0644);
+    file_ = fdopen(fd, "wb");
+  }
+  ~Output() {
+    if (!temporary_.empty() && !committed_) {
+      if (file_) std::fclose(file_);
+      std::remove(temporary_.c_str());
+    }
+  }
+  void Write(const std::string& data) {
+    if (std::fwrite(data.data(), 1, data.size(), file_) != data.size()) {
+      throw InputError(path_ == "-" ? "<stdout>" : path_, "write error");
+    }
+  }
+  void Commit() {
+    if (std::fflush(file_) != 0) throw InputError(path_, "write error");
+    if (temporary_.empty()) return;
+    fsync(fileno(file_));
+    const bool closed = std::fclose(file_) == 0;
+    file_ = nullptr;
+    if (!closed || std::rename(temporary_.c_str(), path_.c_str()) != 0) {
+      std::remove(temporary_.c_str());
+      throw InputError(path_, "cannot write the output into place");
+    }
+    committed_ = true;
+  }
+
+ private:
+  std::string path_, temporary_;
+  FILE* file_ = nullptr;
+  bool committed_ = false;
+};
+
+}  // namespace
+
+PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in_path,
+                                    const std::string& out_path,
+                                    const PoseStreamOptions& options) {
+  PoseStreamSummary summary;
+  std::optional<ProbeCovariance> uncertainty;
+  if (options.with_sigma) {
+    if (!model.covariance) {
+      throw InputError("", "sx,sy,sz need a model with a covariance: use the "
+                           "calibrated_model.yaml written by armcal_calibrate");
+    }
+    uncertainty.emplace(model);
+  }
+  const BatchKinematics fk(model);
+  const int nj = model.num_joints();
+  CsvReader reader(in_path);
+  CsvRecord record;
+  if (!reader.Next(&record)) {
+    throw InputError(reader.path(), 1, 0,
+                     "empty file: expected a header line naming q1..q" + std::to_string(nj));
+  }
+  const PoseColumns columns =
+      ParsePoseHeader(record, reader.path(), nj, false, &summary.warnings);
+  std::vector<int> kept;
+  for (int c = 0; c < columns.num_fields; ++c) {
+    if (c != columns.x && c != columns.y && c != columns.z && c != columns.sx &&
+        c != columns.sy && c != columns.sz) {
+      kept.push_back(c);
+    }
+  }
+  Output out(out_path);
+  std::string buffer;
+  for (int c : kept) {
+    AppendCsvField(columns.names[c], &buffer);
+    buffer += ',';
+  }
+  buffer += options.with_sigma ? "x,y,z,sx,sy,sz\n" : "x,y,z\n";
+
+  std::vector<double> joints(kChunk * nj), positions(kChunk * 3);
+  std::vector<std::string> prefixes(kChunk);
+  size_t in_chunk = 0;
+  char number[400];
+  auto append = [&](double value, char separator) {
+    buffer.append(number, AppendFixed(value, options.decimals, number, number + sizeof(number)));
+    buffer += separator;
+  };
+  auto flush = [&] {
+    fk.ProbePositions(joints.data(), in_chunk, positions.data());
+    for (size_t r = 0; r < in_chunk; ++r) {
+      buffer += prefixes[r];
+      append(positions[3 * r], ',');
+      append(positions[3 * r + 1], ',');
+      append(positions[3 * r + 2], options.with_sigma ? ',' : '\n');
+      if (options.with_sigma) {
+        const Eigen::Matrix3d cov = uncertainty->Covariance(&joints[r * nj]);
+        for (int k = 0; k < 3; ++k) append(std::sqrt(std::max(0.0, cov(k, k))), k < 2 ? ',' : '\n');
+      }
+    }
+    out.Write(buffer);
+    buffer.clear();
+    summary.rows += in_chunk;
+    in_chunk = 0;
+    if (options.progress) options.progress(summary.rows);
+  };
+  while (reader.Next(&record)) {
+    try {
+      CheckFieldCount(&record, columns, reader.path());
+      for (int j = 0; j < nj; ++j) {
+        joints[in_chunk * nj + j] =
+            DegToRad(ParseNumberField(record, columns, columns.joints[j], reader.path()));
+      }
+    } catch (const InputError& e) {
+      if (!options.skip_bad_rows) throw;
+      if (summary.bad_rows++ == 0) summary.first_bad_row = e.what();
+      continue;
+    }
+    std::string& prefix = prefixes[in_chunk];
+    prefix.clear();
+    for (int c : kept) {
+      AppendCsvField(record.fields[c], &prefix);
+      prefix += ',';
+    }
+    if (++in_chunk == kChunk) flush();
+  }
+  flush();
+  out.Commit();
+  return summary;
+}
+
+}  // namespace armcal::io
