@@ -9,6 +9,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(ARMCAL_BUILD_TESTS "Build the unit tests" ON)
+option(ARMCAL_SHARED "Build libarmcal as a shared library" ON)
 option(ARMCAL_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
 
 find_package(Ceres 2.1 REQUIRED)
@@ -22,7 +23,15 @@ add_compile_options(-Wall -Wextra)
 configure_file(include/armcal/version.h.in
                ${CMAKE_CURRENT_BINARY_DIR}/include/armcal/version.h @ONLY)
 
-add_library(armcal
+include(GNUInstallDirs)
+set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+if(ARMCAL_SHARED)
+  set(ARMCAL_LIBRARY_TYPE SHARED)
+else()
+  set(ARMCAL_LIBRARY_TYPE STATIC)
+endif()
+
+add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/kinematics/arm_model.cc
   src/kinematics/parameters.cc
   src/kinematics/batch_kinematics.cc
@@ -56,12 +65,47 @@ target_link_libraries(armcal
   PUBLIC Ceres::ceres Eigen3::Eigen
   PRIVATE yaml-cpp nlohmann_json::nlohmann_json)
 set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
-                                        SOVERSION ${PROJECT_VERSION_MAJOR})
+                                        SOVERSION ${PROJECT_VERSION_MAJOR}
+                                        EXPORT_NAME armcal)
 
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
   add_executable(${app} apps/${app}.cc apps/app_common.cc)
   target_link_libraries(${app} PRIVATE armcal::armcal gflags)
 endforeach()
+
+# Installation: headers, the versioned library, the programs, a CMake package
+# (find_package(armcal) → armcal::armcal) and a pkg-config file.
+include(CMakePackageConfigHelpers)
+install(TARGETS armcal EXPORT armcalTargets
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS armcal_calibrate armcal_simulate armcal_apply
+        RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY include/armcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+        FILES_MATCHING PATTERN "*.h")
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/include/armcal/version.h
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/armcal)
+install(EXPORT armcalTargets NAMESPACE armcal::
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/armcal)
+if(ARMCAL_SHARED)
+  set(ARMCAL_PRIVATE_DEPENDENCIES "")
+else()
+  set(ARMCAL_PRIVATE_DEPENDENCIES "find_dependency(yaml-cpp)\nfind_dependency(nlohmann_json 3)")
+endif()
+configure_package_config_file(cmake/armcalConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/armcalConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/armcal)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/armcalConfigVersion.cmake
+  COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/armcalConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/armcalConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/armcal)
+file(RELATIVE_PATH ARMCAL_PC_PREFIX_RELATIVE "/${CMAKE_INSTALL_LIBDIR}/pkgconfig" "/")
+string(REGEX REPLACE "/$" "" ARMCAL_PC_PREFIX_RELATIVE "${ARMCAL_PC_PREFIX_RELATIVE}")
+configure_file(cmake/armcal.pc.in ${CMAKE_CURRENT_BINARY_DIR}/armcal.pc @ONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/armcal.pc
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
 
 if(ARMCAL_BUILD_TESTS)
   enable_testing()

@@ -27,3 +27,8 @@ find_package(ZLIB REQUIRED)
 armcal_test(report_browser_test report/html_report_browser_test.cc)
 target_link_libraries(report_browser_test PRIVATE ZLIB::ZLIB)
 add_dependencies(report_browser_test armcal_calibrate)
+
+add_test(NAME install.consumer
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh
+                 ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(install.consumer PROPERTIES TIMEOUT 300)

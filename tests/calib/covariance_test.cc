@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <optional>
+#include <thread>
+
 #include "../testing/independent_fk.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
@@ -252,6 +255,49 @@ TEST(ModelCovariance, BadCovarianceBlocksAreRejected) {
   EXPECT_THROW(io::ParseModel(base + "  parameters: [d1]\n  matrix: [[-1]]\n", "m"), InputError);
   const ArmModel ok = io::ParseModel(base + "  parameters: [theta1]\n  matrix: [[1]]\n", "m");
   EXPECT_NEAR(ok.covariance->matrix(0, 0), DegToRad(1) * DegToRad(1), 1e-18);
+}
+
+}  // namespace
+}  // namespace armcal
+
+namespace armcal {
+namespace {
+
+TEST(ThreadSafety, ConcurrentCalibrationsAndPointCovariancesMatchSerial) {
+  std::string error;
+  const auto serial = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(serial) << error;
+  const ProbeCovariance uncertainty(serial->model);
+  std::vector<Eigen::Matrix3d> expected;
+  for (const ReferencePoint& p : Seed().valid.points) {
+    expected.push_back(uncertainty.Covariance(p.joints_rad.data()));
+  }
+  std::vector<std::optional<CalibrationResult>> results(3);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 3; ++t) {
+    threads.emplace_back([&, t] {
+      std::string e;
+      results[t] = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &e);
+    });
+  }
+  std::vector<int> mismatches(2, 0);
+  for (int t = 0; t < 2; ++t) {
+    threads.emplace_back([&, t] {
+      for (size_t i = 0; i < expected.size(); ++i) {
+        const Eigen::Matrix3d c = uncertainty.Covariance(Seed().valid.points[i].joints_rad.data());
+        mismatches[t] += c != expected[i];
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  for (const auto& r : results) {
+    ASSERT_TRUE(r.has_value());
+    for (size_t k = 0; k < r->parameters.size(); ++k) {
+      EXPECT_EQ(r->parameters[k].estimate, serial->parameters[k].estimate);
+      EXPECT_EQ(*r->parameters[k].stddev, *serial->parameters[k].stddev);
+    }
+  }
+  EXPECT_EQ(mismatches, std::vector<int>(2, 0));
 }
 
 }  // namespace

@@ -20,6 +20,9 @@
 //       armcal::Calibrate(nominal, nominal, data, options, &error);
 //   if (!result) { std::cerr << error; return 1; }
 //   std::cout << result->summary.BriefReport();
+//
+// Thread safety: Calibrate keeps no global state; concurrent calls on different
+// (or the same const) inputs are safe. Options and results are value types.
 #pragma once
 
 #include <Eigen/Core>

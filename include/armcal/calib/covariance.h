@@ -20,6 +20,9 @@
 //   CovarianceOptions options;  options.scale = variance_factor;
 //   CovarianceReport cov = EstimateCovariance(problem, held, options);
 //   if (!cov.ok) warn(cov.failure);
+//
+// Thread safety: EstimateCovariance only reads the problem; it may run
+// concurrently with other const uses of it.
 #pragma once
 
 #include <Eigen/Core>

@@ -8,6 +8,8 @@
 //   StudentTQuantile(p, ν): Cornish–Fisher expansion in 1/ν around the
 //     normal quantile (Abramowitz & Stegun 26.7.5); relative error < 1e-4
 //     for ν ≥ 5, the normal quantile for ν → ∞.
+//
+// Thread safety: pure functions.
 #pragma once
 
 namespace armcal {

@@ -22,6 +22,8 @@
 //
 //   IdentifiabilityAnalysis a = AnalyzeJacobian(J, names, units, {});
 //   std::vector<int> keep = SelectIndependent(a, order, {});
+//
+// Thread safety: pure functions of their arguments.
 #pragma once
 
 #include <Eigen/Core>

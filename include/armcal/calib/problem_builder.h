@@ -16,6 +16,9 @@
 //   Eigen::MatrixXd jacobian;  Eigen::VectorXd residuals;
 //   problem.Evaluate(&jacobian, &residuals, 1);       // columns = counted
 //   problem.Solve(held, solver_options, &summary);
+//
+// Thread safety: Solve and SetCountedValues mutate the problem; const methods
+// (Evaluate, CurrentModel) may run concurrently with each other only.
 #pragma once
 
 #include <ceres/ceres.h>

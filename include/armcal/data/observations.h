@@ -4,6 +4,8 @@
 // instrument: residual FK(q) − x, divided per axis by its standard deviation.
 // A seat touch is a pose in which the probe sat in a fixed physical seat
 // (cone, nest) whose position is unknown. Joint readings are radians.
+//
+// Thread safety: value types; concurrent reads are safe.
 #pragma once
 
 #include <Eigen/Core>

@@ -11,6 +11,8 @@
 //
 //   auto errors = armcal::PositionErrors(model, data.points);
 //   armcal::ErrorStatistics stats = armcal::ComputeErrorStatistics(errors);
+//
+// Thread safety: pure functions; safe to call concurrently.
 #pragma once
 
 #include <Eigen/Core>

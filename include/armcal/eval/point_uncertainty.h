@@ -11,6 +11,8 @@
 //
 //   PointUncertainty u = PredictPointUncertainty(result, validation.points);
 //   double worst = u.max_radius_mm;
+//
+// Thread safety: pure functions of their arguments; safe to call concurrently.
 #pragma once
 
 #include <Eigen/Core>

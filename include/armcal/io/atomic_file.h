@@ -7,6 +7,9 @@
 //   out.Add(dir + "/report.json", json_text);
 //   out.Add(dir + "/calibrated_model.yaml", yaml_text);
 //   out.Commit();                        // throws InputError on failure
+//
+// Thread safety: an AtomicOutputSet is one writer's; the free functions are
+// reentrant (concurrent writes to the same path race at the file system).
 #pragma once
 
 #include <string>

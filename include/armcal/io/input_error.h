@@ -5,6 +5,8 @@
 //
 //   try { model = armcal::io::LoadModel(path); }
 //   catch (const armcal::InputError& e) { std::cerr << e.what() << "\n"; }
+//
+// Thread safety: an immutable value.
 #pragma once
 
 #include <stdexcept>

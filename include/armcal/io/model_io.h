@@ -5,6 +5,8 @@
 //   std::vector<std::string> warnings;
 //   armcal::ArmModel arm = armcal::io::LoadModel("arm.yaml", &warnings);
 //   armcal::io::SaveModel(arm, "out/calibrated_model.yaml");
+//
+// Thread safety: reentrant; concurrent loads and saves of different files are safe.
 #pragma once
 
 #include <string>

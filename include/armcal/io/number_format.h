@@ -1,4 +1,6 @@
 // Number formatting and strict parsing shared by every writer and reader.
+//
+// Thread safety: pure functions (no locale dependence); safe to call concurrently.
 #pragma once
 
 #include <optional>

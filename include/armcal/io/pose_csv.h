@@ -8,6 +8,8 @@
 //
 //   std::vector<std::string> warnings;
 //   armcal::Observations data = armcal::io::LoadPoses("poses.csv", 6, &warnings);
+//
+// Thread safety: reentrant; each call uses its own reader.
 #pragma once
 
 #include <string>

@@ -13,6 +13,8 @@
 //
 //   const double* links[6] = {...};  double probe[3] = {0, 0, 98};
 //   Eigen::Vector3d tip = armcal::ProbePosition<double>(links, probe, q, 6);
+//
+// Thread safety: pure functions; safe to call concurrently.
 #pragma once
 
 #include <Eigen/Core>

@@ -7,6 +7,8 @@
 //
 //   auto id = armcal::ParseParameterName("alpha6", 6);   // {kAlpha, 6}
 //   double v = armcal::GetParameter(model, *id);          // radians
+//
+// Thread safety: pure functions; SetParameter writes only the model passed.
 #pragma once
 
 #include <optional>

@@ -6,6 +6,8 @@
 //   report.nominal = &nominal;  report.result = &*result;
 //   report.identification_before = ComputeErrorStatistics(...);
 //   std::string json = armcal::report::JsonReport(report);
+//
+// Thread safety: pure functions of their arguments; safe to call concurrently.
 #pragma once
 
 #include <Eigen/Core>

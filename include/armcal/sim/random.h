@@ -8,6 +8,8 @@
 //
 //   armcal::sim::Rng rng(42);
 //   double noise = 0.05 * rng.Normal();
+//
+// Thread safety: an Rng is mutable state; use one per thread.
 #pragma once
 
 #include <cstdint>

@@ -10,6 +10,9 @@
 //   armcal::sim::SimulationOptions options;
 //   options.num_poses = 50;  options.noise_mm = 0.05;  options.seed = 1;
 //   std::string csv = armcal::sim::SimulatePosesCsv(truth, options);
+//
+// Thread safety: the functions keep no state (each draws from its own Rng);
+// PerturbModel uses the caller's Rng, which must not be shared between threads.
 #pragma once
 
 #include <cstdint>
