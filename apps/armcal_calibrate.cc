@@ -32,6 +32,13 @@ DEFINE_double(noise_mm, 0.0, "Known measurement σ (mm) for rows without sigma c
 DEFINE_int32(max_iterations, 200, "Levenberg–Marquardt iterations per solve pass.");
 DEFINE_int32(num_threads, 1, "Threads for residual and Jacobian evaluation.");
 DEFINE_bool(quiet, false, "Do not print the console summary.");
+DEFINE_string(loss, "none", "Robust loss per pose: none (least squares), huber or cauchy.");
+DEFINE_double(loss_scale_mm, 0.0, "Scale a of the loss (mm); 0 = automatic: 2 × the robust σ "
+              "of the pose residual norms, re-estimated after each solve.");
+DEFINE_double(outlier_sigma, 4.0, "A pose whose residual norm exceeds this many robust σ is "
+              "listed as an outlier.");
+DEFINE_bool(reject_outliers, false, "Drop the outliers and solve again (one pose per round "
+            "without a loss, all at once with one).");
 DEFINE_string(covariance, "dense_qr", "Covariance method: dense_qr (QR of the scaled "
               "Jacobian) or ceres_dense_svd (ceres::Covariance, DENSE_SVD).");
 DEFINE_bool(auto_mask, true, "Hold one parameter of each structural coupling. "
@@ -88,6 +95,18 @@ int Run() {
   options.max_iterations = FLAGS_max_iterations;
   options.num_threads = FLAGS_num_threads;
   options.auto_mask = FLAGS_auto_mask;
+  if (FLAGS_loss == "none") {
+    options.loss = armcal::LossType::kNone;
+  } else if (FLAGS_loss == "huber") {
+    options.loss = armcal::LossType::kHuber;
+  } else if (FLAGS_loss == "cauchy") {
+    options.loss = armcal::LossType::kCauchy;
+  } else {
+    throw armcal::InputError("", "--loss must be none, huber or cauchy, got \"" + FLAGS_loss + "\"");
+  }
+  options.loss_scale_mm = FLAGS_loss_scale_mm;
+  options.outlier_sigma = FLAGS_outlier_sigma;
+  options.reject_outliers = FLAGS_reject_outliers;
   if (FLAGS_covariance == "dense_qr") {
     options.covariance_method = armcal::CovarianceMethod::kDenseQr;
   } else if (FLAGS_covariance == "ceres_dense_svd") {

@@ -52,7 +52,7 @@ class Session {
  public:
   Session(const ArmModel& initial, const Observations& data,
           const CalibrationOptions& options, std::string* error)
-      : data_(data), options_(options), error_(error) {
+      : options_(options), error_(error) {
     CalibrationProblem::Options problem_options;
     for (const std::string& name : options.free) {
       if (name == "probe_x" || name == "probe_y") problem_options.count_probe_xy = true;
@@ -64,6 +64,12 @@ class Session {
       names_.push_back(problem_->entries()[k].name);
       units_.push_back(problem_->entries()[k].unit);
     }
+  }
+
+  // A new problem over `data` starting from the current values.
+  void Rebuild(const Observations& data) {
+    const ArmModel current = problem_->CurrentModel();
+    problem_ = std::make_unique<CalibrationProblem>(current, data, problem_options_);
   }
 
   bool Fail(const std::string& message) {
@@ -164,7 +170,6 @@ class Session {
     return order;
   }
 
-  const Observations& data_;
   const CalibrationOptions& options_;
   std::string* error_;
   CalibrationProblem::Options problem_options_;
@@ -174,6 +179,10 @@ class Session {
   std::vector<int> user_held_;
   std::vector<int> free_first_;
 };
+
+// Median of the norm of a 3-D standard normal vector (χ with 3 degrees of
+// freedom): a robust σ is the median pose residual norm divided by it.
+constexpr double kChi3Median = 1.5381722;
 
 std::vector<int> Minus(const std::vector<int>& a, const std::vector<int>& b) {
   std::vector<int> out;
@@ -222,6 +231,14 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   if (num_threads < 1 || num_threads > 256) return fail("num_threads must be 1 to 256");
   if (max_passes < 1) return fail("max_passes must be at least 1");
   if (num_generic_poses < 1) return fail("num_generic_poses must be at least 1");
+  if (!std::isfinite(loss_scale_mm) || loss_scale_mm < 0.0) {
+    return fail("loss_scale_mm must be a finite number ≥ 0 (0: automatic)");
+  }
+  if (!(outlier_sigma > 0.0) || !std::isfinite(outlier_sigma)) {
+    return fail("outlier_sigma must be a positive number");
+  }
+  if (!(huber_factor > 0.0) || !(cauchy_factor > 0.0)) return fail("loss factors must be > 0");
+  if (max_scale_iterations < 1) return fail("max_scale_iterations must be at least 1");
   return true;
 }
 
@@ -385,7 +402,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   std::string reason = "initial mask";
   IdentifiabilityAnalysis final_data, final_generic;
   std::vector<int> free_columns;
-  for (int pass = 0; pass < options.max_passes; ++pass) {
+  // One Levenberg–Marquardt solve with the current mask, recorded as a pass.
+  auto solve_once = [&](const std::string& why) -> bool {
     std::vector<bool> mask(p, false);
     for (int c : held) mask[c] = true;
     ceres::Solver::Summary summary;
@@ -396,15 +414,20 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     solve_pass.initial_cost = summary.initial_cost;
     solve_pass.final_cost = summary.final_cost;
     solve_pass.time_s = summary.total_time_in_seconds;
-    solve_pass.reason = reason;
+    solve_pass.reason = why;
     std::vector<int> sorted_held = held;
     std::sort(sorted_held.begin(), sorted_held.end());
     for (int c : sorted_held) solve_pass.held.push_back(names[c]);
     result.summary.passes.push_back(solve_pass);
     if (summary.termination_type == ceres::FAILURE ||
         !session.problem_->CountedValues().allFinite()) {
-      return fail("the solver failed: " + summary.message);
+      if (error) *error = "the solver failed: " + summary.message;
+      return false;
     }
+    return true;
+  };
+  for (int pass = 0; pass < options.max_passes; ++pass) {
+    if (!solve_once(reason)) return std::nullopt;
 
     final_generic = session.AnalyzeGeneric();
     final_data = session.AnalyzeData();
@@ -428,6 +451,146 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     result.warnings.push_back("the rank dropped at the solution: holding " + Join(list) +
                               " and solving again");
   }
+  // Robust loss with a scale re-estimated from the residuals as the fit
+  // improves (docs/ROBUSTNESS.md), then the outlier list and, on request,
+  // a solve without the outliers.
+  const Observations* active = &data;
+  Observations kept_data;
+  RobustReport& robust = result.robust;
+  robust.loss = options.loss;
+  auto robust_sigma = [&]() {
+    std::vector<double> norms = session.problem_->PoseResidualNorms();
+    std::nth_element(norms.begin(), norms.begin() + norms.size() / 2, norms.end());
+    return norms[norms.size() / 2] / kChi3Median;
+  };
+  const double factor = options.loss == LossType::kHuber ? options.huber_factor
+                                                         : options.cauchy_factor;
+  const double mean_sigma = session.problem_->MeanSigmaMm();
+  if (options.loss != LossType::kNone) {
+    double sigma = robust_sigma();
+    for (int it = 0; it < options.max_scale_iterations; ++it) {
+      const double scale_mm =
+          options.loss_scale_mm > 0.0 ? options.loss_scale_mm : factor * sigma * mean_sigma;
+      session.problem_->SetLoss(options.loss, scale_mm);
+      robust.loss_scale_mm = scale_mm;
+      robust.scale_iterations = it + 1;
+      if (!solve_once(std::string(LossTypeName(options.loss)) + " loss, scale " +
+                      Format("%.4g", scale_mm) + " mm")) {
+        return std::nullopt;
+      }
+      if (options.loss_scale_mm > 0.0) break;
+      const double updated = robust_sigma();
+      const bool settled = std::abs(updated - sigma) <= 0.01 * sigma;
+      sigma = updated;
+      if (settled) break;
+    }
+  }
+  auto find_outliers = [&](const Observations& obs, double sigma) {
+    std::vector<OutlierReport> found;
+    const std::vector<double> norms = session.problem_->PoseResidualNorms();
+    const ArmModel current = session.problem_->CurrentModel();
+    for (size_t k = 0; k < norms.size(); ++k) {
+      const double z = sigma > 0.0 ? norms[k] / sigma : 0.0;
+      if (z > options.outlier_sigma) {
+        const ReferencePoint& point = obs.points[k];
+        OutlierReport o;
+        o.index = static_cast<int>(k);
+        o.id = point.id;
+        o.source = point.source;
+        o.normalized_residual = z;
+        o.residual_mm =
+            (ProbePosition(current, point.joints_rad.data()) - point.position_mm).norm();
+        found.push_back(o);
+      }
+    }
+    return found;
+  };
+  robust.robust_sigma_mm = robust_sigma() * mean_sigma;
+  robust.outliers = find_outliers(data, robust.robust_sigma_mm / mean_sigma);
+  if (options.reject_outliers && !robust.outliers.empty()) {
+    // Without a robust loss the fit is pulled towards the gross errors and
+    // their neighbours look bad too, so one pose (the worst) goes per round;
+    // with a loss the list is reliable and goes at once.
+    std::vector<int> original(data.points.size());
+    for (size_t k = 0; k < original.size(); ++k) original[k] = static_cast<int>(k);
+    kept_data = data;
+    std::vector<OutlierReport> rejected;
+    std::vector<OutlierReport> current = robust.outliers;
+    const int max_rounds = static_cast<int>(data.points.size()) / 4;
+    for (int round = 0; !current.empty() && round < max_rounds; ++round) {
+      if (options.loss == LossType::kNone) {
+        current = {*std::max_element(current.begin(), current.end(),
+                                     [](const OutlierReport& a, const OutlierReport& b) {
+                                       return a.normalized_residual < b.normalized_residual;
+                                     })};
+      }
+      std::vector<bool> drop(kept_data.points.size(), false);
+      for (OutlierReport o : current) {
+        drop[o.index] = true;
+        o.index = original[o.index];
+        o.rejected = true;
+        rejected.push_back(o);
+      }
+      Observations next;
+      next.num_joints = data.num_joints;
+      std::vector<int> next_original;
+      for (size_t k = 0; k < kept_data.points.size(); ++k) {
+        if (drop[k]) continue;
+        next.points.push_back(kept_data.points[k]);
+        next_original.push_back(original[k]);
+      }
+      kept_data = std::move(next);
+      original = std::move(next_original);
+      session.Rebuild(kept_data);
+      if (options.loss != LossType::kNone) {
+        session.problem_->SetLoss(options.loss, robust.loss_scale_mm);
+      }
+      const IdentifiabilityAnalysis after = session.AnalyzeData();
+      const std::vector<int> free_now = Minus(order, held);
+      if (static_cast<int>(SelectIndependent(after, free_now).size()) <
+          static_cast<int>(free_now.size())) {
+        return fail("after rejecting " + std::to_string(rejected.size()) +
+                    " outliers the remaining poses no longer determine the free parameters; "
+                    "rerun without --reject_outliers or add poses");
+      }
+      if (!solve_once("without " + std::to_string(rejected.size()) + " rejected outlier" +
+                      (rejected.size() == 1 ? "" : "s"))) {
+        return std::nullopt;
+      }
+      final_data = after;
+      current = find_outliers(kept_data, robust_sigma());
+    }
+    std::sort(rejected.begin(), rejected.end(),
+              [](const OutlierReport& a, const OutlierReport& b) { return a.index < b.index; });
+    robust.outliers = rejected;
+    robust.num_rejected = static_cast<int>(rejected.size());
+    robust.robust_sigma_mm = robust_sigma() * mean_sigma;
+    active = &kept_data;
+    result.warnings.push_back("rejected " + std::to_string(robust.num_rejected) +
+                              " outlier pose" + (robust.num_rejected == 1 ? "" : "s") +
+                              " (normalised residual > " + Format("%g", options.outlier_sigma) +
+                              ") and solved again");
+  } else if (!robust.outliers.empty()) {
+    std::string list;
+    for (size_t i = 0; i < robust.outliers.size() && i < 10; ++i) {
+      const OutlierReport& o = robust.outliers[i];
+      list += (i ? ", " : "") + std::string("line ") + std::to_string(o.source.line) +
+              (o.id.empty() ? "" : " (" + o.id + ")");
+    }
+    if (robust.outliers.size() > 10) list += ", …";
+    result.warnings.push_back(std::to_string(robust.outliers.size()) + " outlier pose" +
+                              (robust.outliers.size() == 1 ? "" : "s") +
+                              " (normalised residual > " + Format("%g", options.outlier_sigma) +
+                              "): " + list +
+                              (options.loss == LossType::kNone
+                                   ? "; consider --loss=cauchy or --reject_outliers"
+                                   : ""));
+  }
+  std::vector<bool> is_outlier(active->points.size(), false);
+  if (!options.reject_outliers) {
+    for (const OutlierReport& o : robust.outliers) is_outlier[o.index] = true;
+  }
+
   free_columns = Minus(order, held);
   std::sort(free_columns.begin(), free_columns.end());
   {
@@ -492,27 +655,39 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   session.problem_->Evaluate(&jacobian, &whitened, options.num_threads);
   result.model = session.problem_->CurrentModel();
   FitReport& fit = result.fit;
-  fit.num_poses = static_cast<int>(data.points.size());
+  fit.num_poses = static_cast<int>(active->points.size());
   fit.num_residuals = static_cast<int>(whitened.size());
   fit.num_free = static_cast<int>(free_columns.size());
   fit.degrees_of_freedom = fit.num_residuals - fit.num_free;
   fit.noise_known = options.noise_mm > 0.0;
-  double sum_sq = 0.0;
-  for (const ReferencePoint& point : data.points) {
-    sum_sq += (ProbePosition(result.model, point.joints_rad.data()) - point.position_mm)
-                  .squaredNorm();
+  // σ̂ and the variance factor come from the inliers (every pose when none
+  // is an outlier), so that gross errors do not inflate the covariance.
+  double sum_sq = 0.0, inlier_sq = 0.0, inlier_whitened = 0.0;
+  int inliers = 0;
+  for (size_t k = 0; k < active->points.size(); ++k) {
+    const ReferencePoint& point = active->points[k];
+    const double e2 =
+        (ProbePosition(result.model, point.joints_rad.data()) - point.position_mm).squaredNorm();
+    sum_sq += e2;
+    if (is_outlier[k]) continue;
+    inlier_sq += e2;
+    inlier_whitened += whitened.segment<3>(3 * k).squaredNorm();
+    ++inliers;
   }
   fit.rms_mm = std::sqrt(sum_sq / fit.num_residuals);
-  if (fit.degrees_of_freedom > 0) {
-    fit.sigma_mm = std::sqrt(sum_sq / fit.degrees_of_freedom);
-    fit.variance_factor = whitened.squaredNorm() / fit.degrees_of_freedom;
+  fit.num_inliers = inliers;
+  fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
+  const int inlier_dof = 3 * inliers - fit.num_free;
+  if (inlier_dof > 0) {
+    fit.sigma_mm = std::sqrt(inlier_sq / inlier_dof);
+    fit.variance_factor = inlier_whitened / inlier_dof;
   }
 
   // χ² test when the stated σ is trusted.
-  if (fit.noise_known && fit.degrees_of_freedom > 0) {
+  if (fit.noise_known && inlier_dof > 0) {
     fit.chi2_tested = true;
-    fit.chi2 = whitened.squaredNorm();
-    fit.chi2_p_value = ChiSquareUpperTail(fit.chi2, fit.degrees_of_freedom);
+    fit.chi2 = inlier_whitened;
+    fit.chi2_p_value = ChiSquareUpperTail(fit.chi2, inlier_dof);
     fit.residual_ratio = std::sqrt(fit.variance_factor);
     const double half = 0.5 * options.chi2_alpha;
     if (fit.chi2_p_value < half) {
@@ -561,7 +736,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   covariance_options.rank_threshold = options.rank_threshold;
   covariance_options.num_threads = options.num_threads;
   covariance_options.scale = fit.noise_known ? 1.0 : fit.variance_factor;
-  if (fit.degrees_of_freedom <= 0 && !fit.noise_known) {
+  if (inlier_dof <= 0 && !fit.noise_known) {
     result.covariance.failure = "no residual degrees of freedom to estimate the noise from (" +
                                 std::to_string(fit.num_residuals) + " residuals for " +
                                 std::to_string(fit.num_free) + " free parameters)";

@@ -17,7 +17,9 @@ namespace {
 void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
              const CovarianceOptions& options, CovarianceReport* report) {
   Eigen::MatrixXd jacobian;
-  problem.Evaluate(&jacobian, nullptr, options.num_threads);
+  // With a robust loss, Ceres's corrected Jacobian: down-weighted poses count
+  // less, as they do in the solve (and in ceres::Covariance).
+  problem.EvaluateRobust(&jacobian, nullptr, options.num_threads);
   Eigen::MatrixXd jf(jacobian.rows(), free.size());
   for (size_t k = 0; k < free.size(); ++k) jf.col(k) = jacobian.col(free[k]);
   IdentifiabilityOptions analysis_options;

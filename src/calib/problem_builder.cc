@@ -76,6 +76,41 @@ ceres::CostFunction* CreateReferencePointCost(int num_joints,
   }
 }
 
+const char* LossTypeName(LossType type) {
+  switch (type) {
+    case LossType::kNone: return "none";
+    case LossType::kHuber: return "huber";
+    case LossType::kCauchy: return "cauchy";
+  }
+  return "?";
+}
+
+void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
+  loss_type_ = type;
+  losses_.clear();
+  if (type == LossType::kNone) return;
+  for (const Whitening& w : whitening_) {
+    const double a = scale_mm * w.inv_sigma.mean();
+    if (type == LossType::kHuber) losses_.emplace_back(new ceres::HuberLoss(a));
+    else losses_.emplace_back(new ceres::CauchyLoss(a));
+  }
+}
+
+double CalibrationProblem::MeanSigmaMm() const {
+  if (whitening_.empty()) return 1.0;
+  double sum = 0.0;
+  for (const Whitening& w : whitening_) sum += 1.0 / w.inv_sigma.mean();
+  return sum / whitening_.size();
+}
+
+std::vector<double> CalibrationProblem::PoseResidualNorms() const {
+  Eigen::VectorXd r;
+  Evaluate(nullptr, &r, 1);
+  std::vector<double> norms(targets_.size());
+  for (size_t k = 0; k < norms.size(); ++k) norms[k] = r.segment<3>(3 * k).norm();
+  return norms;
+}
+
 CalibrationProblem::CalibrationProblem(const ArmModel& model,
                                        const Observations& data,
                                        const Options& options)
@@ -169,28 +204,39 @@ ArmModel CalibrationProblem::CurrentModel() const {
   return model;
 }
 
-std::unique_ptr<ceres::Problem> CalibrationProblem::BuildProblem() const {
+std::unique_ptr<ceres::Problem> CalibrationProblem::BuildProblem(bool with_loss) const {
   ceres::Problem::Options problem_options;
   problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   auto problem = std::make_unique<ceres::Problem>(problem_options);
   const std::vector<double*> blocks = BlockPointers();
   for (size_t b = 0; b < links_.size(); ++b) {
     problem->AddParameterBlock(blocks[b], kLinkBlockSize);
   }
   problem->AddParameterBlock(blocks.back(), kProbeBlockSize);
-  for (const auto& cost : costs_) {
-    problem->AddResidualBlock(cost.get(), nullptr, blocks);
+  for (size_t k = 0; k < costs_.size(); ++k) {
+    ceres::LossFunction* loss = with_loss && !losses_.empty() ? losses_[k].get() : nullptr;
+    problem->AddResidualBlock(costs_[k].get(), loss, blocks);
   }
   return problem;
 }
 
-void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian,
-                                  Eigen::VectorXd* residuals,
+void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
                                   int num_threads) const {
-  std::unique_ptr<ceres::Problem> problem = BuildProblem();
+  EvaluateImpl(jacobian, residuals, num_threads, false);
+}
+
+void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
+                                        int num_threads) const {
+  EvaluateImpl(jacobian, residuals, num_threads, true);
+}
+
+void CalibrationProblem::EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
+                                      int num_threads, bool apply_loss) const {
+  std::unique_ptr<ceres::Problem> problem = BuildProblem(apply_loss);
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = BlockPointers();
-  options.apply_loss_function = false;
+  options.apply_loss_function = apply_loss;
   options.num_threads = num_threads;
   ceres::CRSMatrix crs;
   std::vector<double> r;

@@ -1,3 +1,4 @@
+#include <cmath>
 #include <cstdio>
 #include <sstream>
 
@@ -7,6 +8,7 @@ namespace armcal::report {
 namespace {
 
 std::string F(const char* fmt, double v) {
+  if (!std::isfinite(v)) return "-";
   char b[64];
   std::snprintf(b, sizeof(b), fmt, v);
   return b;
@@ -77,6 +79,16 @@ std::string ConsoleReport(const CalibrationReport& report) {
   } else {
     ErrorTable(out, "Identification poses before calibration", report.identification_before);
     ErrorTable(out, "Identification poses after calibration", report.identification_after);
+  }
+  if (!r.robust.outliers.empty()) {
+    out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)
+        << " mm):";
+    for (const OutlierReport& o : r.robust.outliers) {
+      out << "\n  line " << o.source.line << (o.id.empty() ? "" : " (" + o.id + ")") << ": "
+          << F("%.4f", o.residual_mm) << " mm, " << F("%.1f", o.normalized_residual) << " σ"
+          << (o.rejected ? ", rejected" : "");
+    }
+    out << "\n";
   }
   out << r.summary.BriefReport() << "\n";
   for (const std::string& w : AllWarnings(report)) out << "warning: " << w << "\n";

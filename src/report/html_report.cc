@@ -12,6 +12,7 @@ namespace armcal::report {
 namespace {
 
 std::string F(const char* fmt, double v) {
+  if (!std::isfinite(v)) return "–";
   char b[64];
   std::snprintf(b, sizeof(b), fmt, v);
   return b;
@@ -455,6 +456,28 @@ std::string HtmlReport(const CalibrationReport& report) {
                       {Series{"1-σ radius", "#2ca02c", u.radius_mm}});
   } else {
     out << "<p class=\"warn\">Not available: " << Escape(r.covariance.failure) << "</p>";
+  }
+  out << "</section>\n";
+
+  out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: "
+      << LossTypeName(r.robust.loss);
+  if (r.robust.loss != LossType::kNone) {
+    out << ", scale " << F("%.4g", r.robust.loss_scale_mm) << " mm after "
+        << r.robust.scale_iterations << " re-estimation" << (r.robust.scale_iterations == 1 ? "" : "s");
+  }
+  out << "; robust σ of the pose residual norms " << F("%.4g", r.robust.robust_sigma_mm)
+      << " mm.</p>";
+  if (r.robust.outliers.empty()) {
+    out << "<p>No pose is an outlier.</p>";
+  } else {
+    out << "<table id=\"outlier-table\"><tr><th>line</th><th>id</th><th>|residual| (mm)</th>"
+           "<th>normalised</th><th>rejected</th></tr>";
+    for (const OutlierReport& o : r.robust.outliers) {
+      out << "<tr><td>" << o.source.line << "</td><td>" << Escape(o.id) << "</td><td>"
+          << F("%.4f", o.residual_mm) << "</td><td>" << F("%.1f", o.normalized_residual)
+          << "</td><td>" << (o.rejected ? "yes" : "no") << "</td></tr>";
+    }
+    out << "</table>";
   }
   out << "</section>\n";
 

@@ -196,6 +196,26 @@ std::string JsonReport(const CalibrationReport& report) {
   } else {
     root["point_uncertainty"] = nullptr;
   }
+  const RobustReport& robust = r.robust;
+  json outliers = json::array();
+  for (const OutlierReport& o : robust.outliers) {
+    outliers.push_back({{"line", o.source.line},
+                        {"file", o.source.file},
+                        {"id", o.id},
+                        {"normalized_residual", Num(o.normalized_residual)},
+                        {"residual_mm", Num(o.residual_mm)},
+                        {"rejected", o.rejected}});
+  }
+  root["outliers"] = outliers;
+  root["robust"] = {{"loss", LossTypeName(robust.loss)},
+                    {"loss_scale_mm", robust.loss == LossType::kNone ? json(nullptr)
+                                                                     : Num(robust.loss_scale_mm)},
+                    {"scale_iterations", robust.scale_iterations},
+                    {"robust_sigma_mm", Num(robust.robust_sigma_mm)},
+                    {"num_outliers", robust.outliers.size()},
+                    {"num_rejected", robust.num_rejected}};
+  root["fit"]["num_inliers"] = r.fit.num_inliers;
+  root["fit"]["rms_inliers_mm"] = Num(r.fit.rms_inliers_mm);
   root["warnings"] = AllWarnings(report);
   return root.dump(2) + "\n";
 }

@@ -85,7 +85,7 @@ TEST_F(BrowserReport, EverySectionIsInTheRenderedDom) {
   ASSERT_GT(dom_->size(), 10000u);
   for (const char* id : {"summary", "tables", "error-plots", "histogram", "parameters",
                          "correlation", "spectrum", "couplings", "point-uncertainty",
-                         "warnings"}) {
+                         "outliers", "warnings"}) {
     EXPECT_FALSE(Element(id, "section").empty()) << id;
   }
   EXPECT_NE(Element("table-before", "table").find("1.6267"), std::string::npos);

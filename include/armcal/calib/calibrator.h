@@ -76,6 +76,18 @@ struct CalibrationOptions {
   CovarianceMethod covariance_method = CovarianceMethod::kDenseQr;
   // Significance level of the two-sided χ² test when the noise is known.
   double chi2_alpha = 0.05;
+  // Robust loss per pose (problem_builder.h). With kNone, plain least squares.
+  LossType loss = LossType::kNone;
+  // Loss scale a (mm); 0: automatic, factor × the robust σ of the per-pose
+  // residual norms, re-estimated after each solve until it settles (1 %).
+  double loss_scale_mm = 0.0;
+  double huber_factor = 2.0;
+  double cauchy_factor = 2.0;
+  int max_scale_iterations = 10;
+  // A pose is an outlier when its residual norm exceeds this many robust σ.
+  double outlier_sigma = 4.0;
+  // Drop the outliers and solve again.
+  bool reject_outliers = false;
 
   bool IsValid(std::string* why) const;
 };
@@ -150,8 +162,10 @@ struct FitReport {
   int num_free = 0;           // p
   int degrees_of_freedom = 0; // m − p
   double rms_mm = 0.0;        // RMS over all residual components, unweighted
-  double sigma_mm = 0.0;      // √(Σ e² / (m − p)), unweighted
-  double variance_factor = 0.0;  // 2·cost/(m − p) of the whitened residuals
+  int num_inliers = 0;        // poses that are not outliers
+  double rms_inliers_mm = 0.0;
+  double sigma_mm = 0.0;      // √(Σ e² / (3·inliers − p)), unweighted, inliers
+  double variance_factor = 0.0;  // Σ r²/(3·inliers − p) of the whitened residuals
   bool noise_known = false;
   // χ² goodness of fit, when the noise is known: χ² = 2·cost on m − p
   // degrees of freedom; p_value = P(χ² ≥ observed).
@@ -162,6 +176,25 @@ struct FitReport {
   double residual_ratio = 0.0;   // √(variance factor): residuals / stated σ
 };
 
+/// A pose whose residual norm exceeds outlier_sigma robust standard deviations.
+struct OutlierReport {
+  int index = 0;                    // into the poses given to Calibrate
+  std::string id;
+  SourceLocation source;
+  double normalized_residual = 0.0; // |r| / robust σ
+  double residual_mm = 0.0;         // |FK(q) − x| at the solution
+  bool rejected = false;
+};
+
+struct RobustReport {
+  LossType loss = LossType::kNone;
+  double loss_scale_mm = 0.0;       // the final scale a
+  int scale_iterations = 0;
+  double robust_sigma_mm = 0.0;     // median residual norm / 1.538
+  std::vector<OutlierReport> outliers;
+  int num_rejected = 0;
+};
+
 struct CalibrationResult {
   ArmModel model;                 // calibrated
   std::vector<ParameterEstimate> parameters;
@@ -169,6 +202,7 @@ struct CalibrationResult {
   CalibrationSummary summary;
   FitReport fit;
   CovarianceReport covariance;
+  RobustReport robust;
   std::vector<std::string> held;  // every held counted parameter
   std::vector<std::string> warnings;
 };

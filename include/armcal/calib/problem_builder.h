@@ -37,6 +37,12 @@ namespace armcal {
 
 enum class ParameterUnit { kMillimetre, kRadian };
 
+/// Robust loss applied per pose to the squared norm s of its whitened residual
+/// triple (Ceres applies a block's loss to the block's squared norm):
+/// Huber ρ(s) = s for s ≤ a², 2a√s − a² beyond; Cauchy ρ(s) = a²·log(1 + s/a²).
+enum class LossType { kNone, kHuber, kCauchy };
+const char* LossTypeName(LossType type);
+
 /// One scalar parameter of the problem.
 struct ParameterEntry {
   std::string name;
@@ -99,6 +105,22 @@ class CalibrationProblem {
              const ceres::Solver::Options& solver_options,
              ceres::Solver::Summary* summary);
 
+  /// Sets the loss of every pose; `scale_mm` is a in millimetres, converted
+  /// per pose to whitened units by that pose's mean 1/σ. kNone removes it.
+  void SetLoss(LossType type, double scale_mm);
+  LossType loss_type() const { return loss_type_; }
+
+  /// Mean over poses of the per-axis mean σ (mm): converts whitened norms to mm.
+  double MeanSigmaMm() const;
+
+  /// Norm of each pose's whitened residual triple at the current values.
+  std::vector<double> PoseResidualNorms() const;
+
+  /// Like Evaluate, with the loss applied to residuals and Jacobian (Ceres's
+  /// corrected, down-weighted values).
+  void EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
+                      int num_threads) const;
+
   /// A ceres::Problem over this problem's values with that mask applied (for
   /// ceres::Covariance). It refers to this object's memory: keep it alive.
   std::unique_ptr<ceres::Problem> BuildMaskedProblem(const std::vector<bool>& held) const;
@@ -108,7 +130,9 @@ class CalibrationProblem {
 
  private:
   void AddEntries(const Options& options);
-  std::unique_ptr<ceres::Problem> BuildProblem() const;
+  std::unique_ptr<ceres::Problem> BuildProblem(bool with_loss = true) const;
+  void EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads,
+                    bool apply_loss) const;
 
   ArmModel base_model_;
   std::vector<std::array<double, 4>> links_;
@@ -119,6 +143,8 @@ class CalibrationProblem {
   std::vector<Eigen::Vector3d> targets_;
   std::vector<Whitening> whitening_;
   std::vector<std::unique_ptr<ceres::CostFunction>> costs_;
+  LossType loss_type_ = LossType::kNone;
+  std::vector<std::unique_ptr<ceres::LossFunction>> losses_;  // one per pose
 };
 
 /// The autodiff cost of one reference point for an arm of num_joints joints,
