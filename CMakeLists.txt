@@ -39,6 +39,7 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/io/input_error.cc
   src/io/text_table.cc
   src/io/model_io.cc
+  src/io/artifacts.cc
   src/io/pose_csv.cc
   src/io/atomic_file.cc
   src/io/number_format.cc

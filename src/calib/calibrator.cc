@@ -397,7 +397,12 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   solver_options.function_tolerance = options.function_tolerance;
   solver_options.gradient_tolerance = options.gradient_tolerance;
   solver_options.parameter_tolerance = options.parameter_tolerance;
-  solver_options.num_threads = options.num_threads;
+  // Ceres sums cost and gradient per thread, so with several threads the
+  // iterates depend on the thread count in the last bits. The solve stays on
+  // one thread so that results are the same bit for bit whatever
+  // --num_threads is; the analyses and the covariance evaluate their
+  // Jacobians row by row in parallel, which is deterministic.
+  solver_options.num_threads = 1;
   solver_options.logging_type = ceres::SILENT;
   std::string reason = "initial mask";
   IdentifiabilityAnalysis final_data, final_generic;

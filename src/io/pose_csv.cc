@@ -180,9 +180,27 @@ double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
   return RowParser{columns, path, row}.Number(index);
 }
 
+namespace {
+
+Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings);
+
+}  // namespace
+
 Observations LoadPoses(const std::string& path, int num_joints,
                        std::vector<std::string>* warnings) {
   CsvReader reader(path);
+  return ReadPoses(reader, num_joints, warnings);
+}
+
+Observations ParsePoses(const std::string& text, const std::string& source, int num_joints,
+                        std::vector<std::string>* warnings) {
+  CsvReader reader = CsvReader::FromText(text, source);
+  return ReadPoses(reader, num_joints, warnings);
+}
+
+namespace {
+
+Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings) {
   CsvRecord record;
   if (!reader.Next(&record)) {
     throw InputError(reader.path(), 1, 0,
@@ -261,4 +279,5 @@ Observations LoadPoses(const std::string& path, int num_joints,
   return data;
 }
 
+}  // namespace
 }  // namespace armcal::io

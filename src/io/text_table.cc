@@ -28,6 +28,31 @@ CsvReader::CsvReader(const std::string& path, size_t max_line_bytes)
   buffer_.resize(max_line_bytes_ + (64 << 10));
 }
 
+CsvReader CsvReader::FromText(const std::string& text, const std::string& source,
+                             size_t max_line_bytes) {
+  CsvReader reader;
+  reader.path_ = source;
+  reader.max_line_bytes_ = max_line_bytes;
+  reader.buffer_.assign(text.begin(), text.end());
+  reader.end_ = reader.buffer_.size();
+  reader.eof_ = true;
+  return reader;
+}
+
+CsvReader::CsvReader(CsvReader&& other) noexcept
+    : path_(std::move(other.path_)),
+      max_line_bytes_(other.max_line_bytes_),
+      file_(other.file_),
+      owns_file_(other.owns_file_),
+      buffer_(std::move(other.buffer_)),
+      begin_(other.begin_),
+      end_(other.end_),
+      eof_(other.eof_),
+      line_number_(other.line_number_) {
+  other.file_ = nullptr;
+  other.owns_file_ = false;
+}
+
 CsvReader::~CsvReader() {
   if (owns_file_) std::fclose(file_);
 }

@@ -55,7 +55,9 @@ struct CalibrationOptions {
   double noise_mm = 0.0;
   // Levenberg–Marquardt iterations per pass.
   int max_iterations = 200;
-  // Threads for residual and Jacobian evaluation.
+  // Threads for the Jacobian evaluations of the identifiability analyses and
+  // the covariance. The solve itself runs on one thread so that the result
+  // is identical for every thread count.
   int num_threads = 1;
   // Solver tolerances (ceres::Solver::Options).
   double function_tolerance = 1e-15;

@@ -38,9 +38,18 @@ struct SeatTouch {
   SourceLocation source;
 };
 
+/// A calibrated length between two seats (ball bar, length artifact).
+struct ArtifactLength {
+  std::string from, to;   // seat identifiers
+  double length_mm = 0.0;
+  double sigma_mm = 0.0;  // > 0
+  SourceLocation source;
+};
+
 struct Observations {
   std::vector<ReferencePoint> points;
   std::vector<SeatTouch> seat_touches;
+  std::vector<ArtifactLength> lengths;
   int num_joints = 0;
 
   int num_poses() const {

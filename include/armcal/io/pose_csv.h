@@ -56,4 +56,8 @@ double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
 Observations LoadPoses(const std::string& path, int num_joints,
                        std::vector<std::string>* warnings = nullptr);
 
+/// The same for CSV text in memory; `source` names it in messages.
+Observations ParsePoses(const std::string& text, const std::string& source, int num_joints,
+                        std::vector<std::string>* warnings = nullptr);
+
 }  // namespace armcal::io

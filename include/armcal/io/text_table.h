@@ -33,8 +33,13 @@ class CsvReader {
   /// Opens `path` ("-" is standard input); throws InputError when it cannot.
   explicit CsvReader(const std::string& path,
                      size_t max_line_bytes = kDefaultMaxLineBytes);
+  /// Reads text in memory (copied); `source` names it in messages.
+  static CsvReader FromText(const std::string& text, const std::string& source,
+                            size_t max_line_bytes = kDefaultMaxLineBytes);
+  CsvReader(CsvReader&& other) noexcept;
   ~CsvReader();
   CsvReader(const CsvReader&) = delete;
+  CsvReader& operator=(CsvReader&&) = delete;
   CsvReader& operator=(const CsvReader&) = delete;
 
   /// Reads the next non-blank, non-comment line; false at end of input.
@@ -44,12 +49,13 @@ class CsvReader {
   const std::string& path() const { return path_; }
 
  private:
+  CsvReader() = default;
   // Reads the next physical line (without its LF) into line_; false at end.
   bool ReadLine();
 
   std::string path_;
-  size_t max_line_bytes_;
-  FILE* file_ = nullptr;
+  size_t max_line_bytes_ = kDefaultMaxLineBytes;
+  FILE* file_ = nullptr;  // null when reading text in memory
   bool owns_file_ = false;
   std::vector<char> buffer_;  // max_line_bytes + 64 KiB
   size_t begin_ = 0, end_ = 0;

@@ -1,0 +1,33 @@
+// Artifact files (YAML, DESIGN.md §2): calibrated lengths between seats.
+//
+//   lengths:
+//     - {from: A, to: B, length_mm: 500.0123, sigma_mm: 0.001}
+//
+// Rules: `lengths` is a non-empty list; each entry has from, to (distinct,
+// non-empty seat names), length_mm > 0 and sigma_mm > 0 (finite numbers);
+// unknown keys warn. With `known_seats`, a seat not among them is an error
+// naming file:line:column.
+//
+// Thread safety: reentrant.
+//
+//   auto lengths = armcal::io::LoadArtifacts("artifacts.yaml", &seats);
+#pragma once
+
+#include <set>
+#include <string>
+#include <vector>
+
+#include "armcal/data/observations.h"
+
+namespace armcal::io {
+
+std::vector<ArtifactLength> LoadArtifacts(const std::string& path,
+                                          const std::set<std::string>* known_seats = nullptr,
+                                          std::vector<std::string>* warnings = nullptr);
+
+std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
+                                           const std::string& source,
+                                           const std::set<std::string>* known_seats = nullptr,
+                                           std::vector<std::string>* warnings = nullptr);
+
+}  // namespace armcal::io

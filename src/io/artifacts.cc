@@ -1,0 +1,121 @@
+#include "armcal/io/artifacts.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "armcal/io/input_error.h"
+#include "armcal/io/number_format.h"
+
+namespace armcal::io {
+namespace {
+
+[[noreturn]] void Fail(const std::string& source, const YAML::Node& node,
+                       const std::string& message) {
+  const YAML::Mark mark = node.Mark();
+  if (mark.is_null()) throw InputError(source, message);
+  throw InputError(source, mark.line + 1, mark.column + 1, message);
+}
+
+std::string Text(const std::string& source, const YAML::Node& node, const std::string& what) {
+  if (!node.IsScalar() || node.Scalar().empty()) {
+    Fail(source, node, what + ": expected a seat name");
+  }
+  return node.Scalar();
+}
+
+double Positive(const std::string& source, const YAML::Node& node, const std::string& what) {
+  if (!node.IsScalar()) Fail(source, node, what + ": expected a number");
+  const auto value = ParseFiniteDouble(node.Scalar());
+  if (!value) {
+    Fail(source, node, what + ": expected a finite number, got " + QuoteForMessage(node.Scalar()));
+  }
+  if (!(*value > 0.0)) {
+    Fail(source, node, what + ": expected a number > 0, got " + node.Scalar());
+  }
+  return *value;
+}
+
+}  // namespace
+
+std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
+                                           const std::string& source,
+                                           const std::set<std::string>* known_seats,
+                                           std::vector<std::string>* warnings) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::ParserException& e) {
+    throw InputError(source, e.mark.line + 1, e.mark.column + 1, "not valid YAML: " + e.msg);
+  }
+  if (!root || root.IsNull()) {
+    throw InputError(source, "empty file: expected a list under \"lengths\"");
+  }
+  if (!root.IsMap()) Fail(source, root, "expected a mapping with the key \"lengths\"");
+  for (const auto& entry : root) {
+    if (!entry.first.IsScalar() || entry.first.Scalar() != "lengths") {
+      if (warnings) {
+        const YAML::Mark m = entry.first.Mark();
+        warnings->push_back(source + ":" + std::to_string(m.line + 1) + ":" +
+                            std::to_string(m.column + 1) + ": unknown key \"" +
+                            (entry.first.IsScalar() ? entry.first.Scalar() : "?") + "\" (ignored)");
+      }
+    }
+  }
+  const YAML::Node lengths = root["lengths"];
+  if (!lengths) Fail(source, root, "missing key \"lengths\"");
+  if (!lengths.IsSequence() || lengths.size() == 0) {
+    Fail(source, lengths, "lengths: expected a non-empty list of {from, to, length_mm, sigma_mm}");
+  }
+  std::vector<ArtifactLength> out;
+  for (size_t i = 0; i < lengths.size(); ++i) {
+    const YAML::Node entry = lengths[i];
+    const std::string what = "lengths[" + std::to_string(i + 1) + "]";
+    if (!entry.IsMap()) Fail(source, entry, what + ": expected {from, to, length_mm, sigma_mm}");
+    for (const char* key : {"from", "to", "length_mm", "sigma_mm"}) {
+      if (!entry[key]) Fail(source, entry, what + ": missing key \"" + key + "\"");
+    }
+    for (const auto& kv : entry) {
+      const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : "?";
+      if (key != "from" && key != "to" && key != "length_mm" && key != "sigma_mm" && warnings) {
+        const YAML::Mark m = kv.first.Mark();
+        warnings->push_back(source + ":" + std::to_string(m.line + 1) + ":" +
+                            std::to_string(m.column + 1) + ": " + what + ": unknown key \"" +
+                            key + "\" (ignored)");
+      }
+    }
+    ArtifactLength length;
+    length.from = Text(source, entry["from"], what + ".from");
+    length.to = Text(source, entry["to"], what + ".to");
+    if (length.from == length.to) {
+      Fail(source, entry["to"], what + ": from and to name the same seat \"" + length.from + "\"");
+    }
+    length.length_mm = Positive(source, entry["length_mm"], what + ".length_mm");
+    length.sigma_mm = Positive(source, entry["sigma_mm"], what + ".sigma_mm");
+    length.source = {source, entry.Mark().line + 1};
+    if (known_seats) {
+      for (const char* key : {"from", "to"}) {
+        const std::string seat = entry[key].Scalar();
+        if (!known_seats->count(seat)) {
+          Fail(source, entry[key], what + "." + key + ": unknown seat \"" + seat +
+                                       "\" (no pose touches it)");
+        }
+      }
+    }
+    out.push_back(length);
+  }
+  return out;
+}
+
+std::vector<ArtifactLength> LoadArtifacts(const std::string& path,
+                                          const std::set<std::string>* known_seats,
+                                          std::vector<std::string>* warnings) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "cannot open the artifact file for reading");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return ParseArtifacts(text.str(), path, known_seats, warnings);
+}
+
+}  // namespace armcal::io

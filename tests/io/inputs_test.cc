@@ -1,0 +1,104 @@
+// Runs every row of docs/INPUTS.md against its reader.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include "../testing/test_arms.h"
+#include "armcal/io/artifacts.h"
+#include "armcal/io/input_error.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+
+namespace armcal {
+namespace {
+
+struct Row {
+  std::string reader, rule, input, where, message;
+};
+
+std::string Unescape(const std::string& text) {
+  std::string out;
+  for (size_t i = 0; i < text.size(); ++i) {
+    if (text[i] != '\\' || i + 1 == text.size()) {
+      out += text[i];
+      continue;
+    }
+    const char c = text[++i];
+    if (c == 'n') out += '\n';
+    else if (c == 'r') out += '\r';
+    else if (c == 't') out += '\t';
+    else if (c == 'x') {
+      out += static_cast<char>(std::stoi(text.substr(i + 1, 2), nullptr, 16));
+      i += 2;
+    } else {
+      out += c;
+    }
+  }
+  const std::string long_marker = "{{LONG}}", links_marker = "{{13LINKS}}";
+  if (size_t p = out.find(long_marker); p != std::string::npos) {
+    out.replace(p, long_marker.size(), std::string(1048600, '7'));
+  }
+  if (size_t p = out.find(links_marker); p != std::string::npos) {
+    std::string links;
+    for (int i = 0; i < 13; ++i) links += "  - {theta: 0, d: 1, a: 2, alpha: 3}\n";
+    out.replace(p, links_marker.size(), links);
+  }
+  return out;
+}
+
+std::vector<Row> ReadTable() {
+  std::ifstream in(testing::SourcePath("docs/INPUTS.md"));
+  std::vector<Row> rows;
+  std::string line;
+  const std::regex row_re(
+      R"(^\| (poses|model|artifacts) \| ([^|]+) \| `(.*)` \| ([^|]+) \| `(.*)` \|$)");
+  while (std::getline(in, line)) {
+    std::smatch m;
+    if (!std::regex_match(line, m, row_re)) continue;
+    rows.push_back({m[1], m[2], Unescape(m[3]), m[4], m[5]});
+    auto trim = [](std::string& s) { s.erase(s.find_last_not_of(' ') + 1); };
+    trim(rows.back().rule);
+    trim(rows.back().where);
+  }
+  return rows;
+}
+
+TEST(Inputs, EveryDocumentedRuleHolds) {
+  const std::vector<Row> rows = ReadTable();
+  ASSERT_GE(rows.size(), 70u);
+  const std::set<std::string> seats = {"A", "B", "C"};
+  for (const Row& row : rows) {
+    SCOPED_TRACE(row.reader + ": " + row.rule);
+    std::vector<std::string> warnings;
+    try {
+      if (row.reader == "poses") io::ParsePoses(row.input, "p.csv", 2, &warnings);
+      else if (row.reader == "model") io::ParseModel(row.input, "m.yaml", &warnings);
+      else io::ParseArtifacts(row.input, "a.yaml", &seats, &warnings);
+      if (row.where == "accepted") {
+        EXPECT_TRUE(warnings.empty());
+      } else if (row.where == "warning") {
+        ASSERT_EQ(warnings.size(), 1u);
+        EXPECT_NE(warnings[0].find(row.message), std::string::npos) << warnings[0];
+      } else {
+        ADD_FAILURE() << "accepted, expected " << row.message;
+      }
+    } catch (const InputError& e) {
+      ASSERT_NE(row.where, "accepted") << e.what();
+      ASSERT_NE(row.where, "warning") << e.what();
+      const int line = std::stoi(row.where);
+      const size_t colon = row.where.find(':');
+      EXPECT_EQ(e.line(), line) << e.what();
+      if (colon != std::string::npos) {
+        EXPECT_EQ(e.column(), std::stoi(row.where.substr(colon + 1))) << e.what();
+      }
+      EXPECT_NE(e.message().find(row.message), std::string::npos) << e.what();
+      const std::string prefix = row.reader == "poses" ? "p.csv" : row.reader == "model" ? "m.yaml" : "a.yaml";
+      EXPECT_EQ(std::string(e.what()).rfind(prefix, 0), 0u) << e.what();
+    }
+  }
+}
+
+}  // namespace
+}  // namespace armcal
