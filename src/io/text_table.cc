@@ -60,7 +60,9 @@ CsvReader::~CsvReader() {
 bool CsvReader::ReadLine() {
   while (true) {
     const char* data = buffer_.data();
-    const void* newline = std::memchr(data + begin_, '\n', end_ - begin_);
+    // An empty buffer may have no storage at all: memchr must not see null.
+    const void* newline =
+        end_ > begin_ ? std::memchr(data + begin_, '\n', end_ - begin_) : nullptr;
     if (newline) {
       const size_t stop = static_cast<const char*>(newline) - data;
       line_.assign(data + begin_, stop - begin_);

@@ -1,6 +1,8 @@
 // The programs through their command lines (DESIGN.md §3).
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <filesystem>
@@ -253,6 +255,76 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
     EXPECT_EQ(entry.path().string().find(".tmp."), std::string::npos) << entry.path();
   }
+}
+
+// Starts `argv` and SIGKILLs it after `delay_ms`; returns after it is gone.
+void KillAfter(const std::vector<std::string>& argv, int delay_ms) {
+  std::vector<char*> args;
+  for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    freopen("/dev/null", "w", stderr);
+    freopen("/dev/null", "w", stdout);
+    execv(args[0], args.data());
+    _exit(127);
+  }
+  usleep(delay_ms * 1000);
+  kill(pid, SIGKILL);
+  int status = 0;
+  waitpid(pid, &status, 0);
+}
+
+TEST(Apps, KilledMidWriteLeavesNoTruncatedFileUnderTheFinalName) {
+  testing::TempDir dir;
+  const std::string big = dir.File("big.csv");
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                       " --num_poses=400000 --seed=3 --out=" + big).status, 0);
+  const std::string model = SourcePath(kNominal);
+  int killed_before_done = 0;
+  for (int delay : {40, 80, 120, 160, 200}) {
+    const std::string dest = dir.File("out" + std::to_string(delay) + ".csv");
+    KillAfter({Bin("armcal_apply"), "--model=" + model, "--in=" + big, "--out=" + dest,
+               "--progress=off"}, delay);
+    if (!std::filesystem::exists(dest)) {
+      ++killed_before_done;
+      continue;
+    }
+    // Present only when complete: header plus every row.
+    const std::string text = ReadFile(dest);
+    EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 400001) << delay;
+  }
+  EXPECT_GT(killed_before_done, 0);  // the kill did land mid-run
+  // Calibrations killed at random moments: a final file is complete or absent.
+  for (int delay : {1, 3, 5, 8, 12, 20}) {
+    const std::string out = dir.File("cal" + std::to_string(delay));
+    KillAfter({Bin("armcal_calibrate"), "--model=" + model, "--poses=" + SourcePath(kIdent),
+               "--validation=" + SourcePath(kValid), "--out_dir=" + out, "--quiet"}, delay);
+    if (std::filesystem::exists(out + "/report.json")) {
+      EXPECT_NO_THROW(nlohmann::json::parse(ReadFile(out + "/report.json")));
+      EXPECT_NO_THROW(io::LoadModel(out + "/calibrated_model.yaml"));
+    }
+  }
+}
+
+// The same inputs give the same report.json, timing aside, with 1 and 2 threads.
+TEST(Apps, ReportIsIdenticalForOneAndTwoThreads) {
+  testing::TempDir dir;
+  std::string reports[2];
+  for (int t = 1; t <= 2; ++t) {
+    const std::string out = dir.File("t" + std::to_string(t));
+    ASSERT_EQ(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                         " --validation=" + kValid + " --loss=huber --out_dir=" + out +
+                         " --quiet --num_threads=" + std::to_string(t)).status, 0);
+    auto json = nlohmann::json::parse(ReadFile(out + "/report.json"));
+    json["solver"].erase("time_s");
+    json["solver"].erase("total_time_s");
+    for (auto& pass : json["solver"]["passes"]) pass.erase("time_s");
+    reports[t - 1] = json.dump();
+    EXPECT_EQ(ReadFile(out + "/calibrated_model.yaml").size() > 0, true);
+  }
+  EXPECT_EQ(reports[0], reports[1]);
+  EXPECT_EQ(ReadFile(dir.File("t1/calibrated_model.yaml")), ReadFile(dir.File("t2/calibrated_model.yaml")));
 }
 
 }  // namespace

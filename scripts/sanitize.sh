@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Builds the whole project with AddressSanitizer and UndefinedBehaviorSanitizer
+# (gcc) in build-asan/ and runs every unit test there. The install test is
+# left out: an instrumented libarmcal cannot be linked into the plain example.
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
+armcal_install_packages
+asan="$ARMCAL_ROOT/build-asan"
+flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
+cmake -S "$ARMCAL_ROOT" -B "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DARMCAL_BUILD_TESTS=ON -DARMCAL_BUILD_BENCHMARKS=OFF \
+  -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
+  -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=address,undefined"
+cmake --build "$asan" -j2
+cd "$asan"
+ASAN_OPTIONS="detect_leaks=1:abort_on_error=1" UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
+  ctest --output-on-failure -j2 -E '^install\.' "$@"
