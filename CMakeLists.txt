@@ -46,9 +46,11 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/io/pose_stream.cc
   src/sim/random.cc
   src/sim/simulator.cc
+  src/sim/inverse_kinematics.cc
   src/calib/problem_builder.cc
   src/calib/identifiability.cc
   src/calib/covariance.cc
+  src/calib/frame_manifold.cc
   src/calib/distributions.cc
   src/calib/calibrator.cc
   src/eval/error_statistics.cc

@@ -7,7 +7,10 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/eval/point_uncertainty.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/atomic_file.h"
+
+#include <set>
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
@@ -17,6 +20,11 @@
 DEFINE_string(model, "", "Nominal model YAML; also the starting point of the solve.");
 DEFINE_string(poses, "", "Identification poses CSV (q1..qN in deg, x,y,z in mm).");
 DEFINE_string(validation, "", "Optional held-out poses CSV, evaluated before and after.");
+DEFINE_string(artifacts, "", "Optional artifact YAML: calibrated lengths between seats "
+              "(lengths: [{from, to, length_mm, sigma_mm}]).");
+DEFINE_bool(estimate_base_frame, false, "The reference points are in an instrument's own frame "
+            "(laser tracker): estimate the rigid transform base_* from the arm's base frame, "
+            "starting from a closed-form fit.");
 DEFINE_string(out_dir, "", "Output directory (created): calibrated_model.yaml, "
               "report.json, report.html.");
 DEFINE_string(fix, "", "Comma-separated parameters to hold at their model value, on top "
@@ -66,7 +74,7 @@ int Run() {
   const std::string model_out = FLAGS_out_dir + "/calibrated_model.yaml";
   const std::string json_out = FLAGS_out_dir + "/report.json";
   const std::string html_out = FLAGS_out_dir + "/report.html";
-  for (const std::string& input : {FLAGS_model, FLAGS_poses, FLAGS_validation}) {
+  for (const std::string& input : {FLAGS_model, FLAGS_poses, FLAGS_validation, FLAGS_artifacts}) {
     for (const std::string& output : {model_out, json_out, html_out}) {
       if (!input.empty() && armcal::io::SameFile(input, output)) {
         throw armcal::InputError(output, "refusing to overwrite the input file " + input);
@@ -76,8 +84,13 @@ int Run() {
 
   std::vector<std::string> input_warnings;
   const armcal::ArmModel nominal = armcal::io::LoadModel(FLAGS_model, &input_warnings);
-  const armcal::Observations data =
+  armcal::Observations data =
       armcal::io::LoadPoses(FLAGS_poses, nominal.num_joints(), &input_warnings);
+  if (!FLAGS_artifacts.empty()) {
+    std::set<std::string> seats;
+    for (const armcal::SeatTouch& t : data.seat_touches) seats.insert(t.seat);
+    data.lengths = armcal::io::LoadArtifacts(FLAGS_artifacts, &seats, &input_warnings);
+  }
   armcal::Observations validation;
   if (!FLAGS_validation.empty()) {
     validation = armcal::io::LoadPoses(FLAGS_validation, nominal.num_joints(), &input_warnings);
@@ -95,6 +108,7 @@ int Run() {
   options.max_iterations = FLAGS_max_iterations;
   options.num_threads = FLAGS_num_threads;
   options.auto_mask = FLAGS_auto_mask;
+  options.estimate_base_frame = FLAGS_estimate_base_frame;
   if (FLAGS_loss == "none") {
     options.loss = armcal::LossType::kNone;
   } else if (FLAGS_loss == "huber") {

@@ -6,7 +6,9 @@
 #include "app_common.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
+#include "armcal/io/number_format.h"
 #include "armcal/sim/simulator.h"
 #include "armcal/version.h"
 
@@ -24,6 +26,20 @@ DEFINE_double(perturb_length_mm, 0.0, "Make a perturbed truth first: add Gaussia
 DEFINE_double(perturb_angle_deg, 0.0, "Make a perturbed truth first: add Gaussian noise "
               "of this standard deviation (deg) to every theta and alpha.");
 DEFINE_string(out_model, "", "Write the (perturbed) truth to this model YAML.");
+DEFINE_string(seats, "", "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, base frame): "
+              "also write seat rows, each seat reached in --touches_per_seat articulations "
+              "by inverse kinematics from random starts within the joint limits.");
+DEFINE_int32(touches_per_seat, 20, "Articulations per seat (with --seats).");
+DEFINE_double(touch_noise_mm, 0.0, "Standard deviation of the touched point around the seat "
+              "centre (mm, each axis).");
+DEFINE_string(artifacts_out, "", "With --seats: write calibrated lengths between the seat "
+              "pairs of --lengths at their true distances (artifact YAML).");
+DEFINE_string(lengths, "", "Seat pairs for --artifacts_out, e.g. A-B,B-C (default: "
+              "consecutive seats in name order).");
+DEFINE_double(length_sigma_mm, 0.001, "sigma_mm written for each length (mm).");
+DEFINE_string(frame_rotation_deg, "", "Write the reference points in an instrument's frame "
+              "(laser tracker): x = R·p + T with R this rotation vector rx,ry,rz (deg).");
+DEFINE_string(frame_translation_mm, "", "T of the instrument frame: tx,ty,tz (mm).");
 
 namespace {
 
@@ -57,6 +73,35 @@ int Run() {
   options.noise_mm = FLAGS_noise_mm;
   options.joint_noise_deg = FLAGS_joint_noise_deg;
   options.seed = FLAGS_seed;
+  if (!FLAGS_seats.empty()) {
+    options.seats = armcal::io::LoadSeatPositions(FLAGS_seats);
+    options.touches_per_seat = FLAGS_touches_per_seat;
+    options.touch_noise_mm = FLAGS_touch_noise_mm;
+  }
+  auto vector3 = [](const std::string& flag, const std::string& text) {
+    const std::vector<std::string> parts = armcal::app::SplitList(text);
+    Eigen::Vector3d v;
+    for (int k = 0; k < 3 && parts.size() == 3; ++k) {
+      const auto value = armcal::io::ParseFiniteDouble(parts[k]);
+      if (!value) break;
+      v[k] = *value;
+      if (k == 2) return v;
+    }
+    throw armcal::InputError("", "--" + flag + " expects three numbers a,b,c, got \"" + text + "\"");
+  };
+  if (!FLAGS_frame_rotation_deg.empty() || !FLAGS_frame_translation_mm.empty()) {
+    options.instrument_frame = true;
+    if (!FLAGS_frame_rotation_deg.empty()) {
+      options.frame_rotation_deg = vector3("frame_rotation_deg", FLAGS_frame_rotation_deg);
+    }
+    if (!FLAGS_frame_translation_mm.empty()) {
+      options.frame_translation_mm = vector3("frame_translation_mm", FLAGS_frame_translation_mm);
+    }
+  }
+  if (!FLAGS_artifacts_out.empty() && options.seats.empty()) {
+    throw armcal::InputError("", "--artifacts_out needs --seats");
+  }
+  if (!(FLAGS_length_sigma_mm > 0.0)) throw armcal::InputError("", "--length_sigma_mm must be > 0");
   std::string why;
   if (!options.IsValid(&why)) throw armcal::InputError("", why);
 
@@ -71,17 +116,50 @@ int Run() {
   char comment[512];
   std::snprintf(comment, sizeof(comment),
                 "simulated by armcal_simulate %s from model \"%s\": %d poses, seed %llu,\n"
-                "noise %g mm on x,y,z, encoder noise %g deg%s",
+                "noise %g mm on x,y,z, encoder noise %g deg%s%s",
                 armcal::kVersion, truth.name.c_str(), options.num_poses,
                 static_cast<unsigned long long>(options.seed), options.noise_mm,
-                options.joint_noise_deg, perturb ? ", perturbed truth" : "");
-  const std::string csv = armcal::sim::SimulatePosesCsv(truth, options, comment);
+                options.joint_noise_deg, perturb ? ", perturbed truth" : "",
+                options.instrument_frame ? ", points in an instrument frame" : "");
+  std::string seat_comment;
+  if (!options.seats.empty()) {
+    seat_comment = "\n" + std::to_string(options.seats.size()) + " seats x " +
+                   std::to_string(options.touches_per_seat) + " touches, touch noise " +
+                   armcal::io::FormatShortest(options.touch_noise_mm) + " mm";
+  }
+  std::string csv;
+  try {
+    csv = armcal::sim::SimulatePosesCsv(truth, options, comment + seat_comment);
+  } catch (const std::runtime_error& e) {
+    throw armcal::InputError(FLAGS_seats, e.what());
+  }
 
   armcal::io::AtomicOutputSet outputs;
   if (!FLAGS_out_model.empty()) {
     outputs.Add(FLAGS_out_model,
                 armcal::io::ModelToYaml(truth, std::string("truth written by armcal_simulate ") +
                                                    armcal::kVersion));
+  }
+  if (!FLAGS_artifacts_out.empty()) {
+    std::vector<std::pair<std::string, std::string>> pairs;
+    if (FLAGS_lengths.empty()) {
+      for (auto it = options.seats.begin(); std::next(it) != options.seats.end(); ++it) {
+        pairs.emplace_back(it->first, std::next(it)->first);
+      }
+    } else {
+      for (const std::string& pair : armcal::app::SplitList(FLAGS_lengths)) {
+        const size_t dash = pair.find('-');
+        const std::string a = pair.substr(0, dash), b = dash == std::string::npos ? "" : pair.substr(dash + 1);
+        if (!options.seats.count(a) || !options.seats.count(b) || a == b) {
+          throw armcal::InputError("", "--lengths: \"" + pair + "\" is not a pair of two seats of " +
+                                           FLAGS_seats);
+        }
+        pairs.emplace_back(a, b);
+      }
+    }
+    if (pairs.empty()) throw armcal::InputError("", "--artifacts_out needs at least two seats");
+    outputs.Add(FLAGS_artifacts_out,
+                armcal::sim::LengthsYaml(options.seats, pairs, FLAGS_length_sigma_mm));
   }
   if (FLAGS_out == "-") {
     outputs.Commit();

@@ -11,6 +11,7 @@
 #include "armcal/calib/distributions.h"
 #include "armcal/calib/problem_builder.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/sim/inverse_kinematics.h"
 #include "armcal/sim/random.h"
 
 namespace armcal {
@@ -58,8 +59,16 @@ class Session {
       if (name == "probe_x" || name == "probe_y") problem_options.count_probe_xy = true;
     }
     problem_options.default_sigma_mm = options.noise_mm > 0.0 ? options.noise_mm : 1.0;
+    problem_options.estimate_base_frame = options.estimate_base_frame;
+    if (options.estimate_base_frame) {
+      // Closed-form start (Kabsch/Horn on the initial model).
+      problem_options.initial_frame = FitBaseFrame(initial, data.points);
+    }
     problem_options_ = problem_options;
     problem_ = std::make_unique<CalibrationProblem>(initial, data, problem_options);
+    initial_frame_ = problem_options.initial_frame;
+    initial_seats_ = problem_->CurrentSeats();
+    data_ = &data;
     for (int k : problem_->counted()) {
       names_.push_back(problem_->entries()[k].name);
       units_.push_back(problem_->entries()[k].unit);
@@ -69,7 +78,11 @@ class Session {
   // A new problem over `data` starting from the current values.
   void Rebuild(const Observations& data) {
     const ArmModel current = problem_->CurrentModel();
-    problem_ = std::make_unique<CalibrationProblem>(current, data, problem_options_);
+    CalibrationProblem::Options o = problem_options_;
+    o.initial_frame = problem_->CurrentFrame();
+    o.initial_seats = problem_->CurrentSeats();
+    problem_ = std::make_unique<CalibrationProblem>(current, data, o);
+    data_ = &data;
   }
 
   bool Fail(const std::string& message) {
@@ -96,14 +109,55 @@ class Session {
     return AnalyzeJacobian(jacobian, names_, units_, AnalysisOptions());
   }
 
+  // Generic data of the same types as the given ones, consistent with the
+  // current values by construction: random reference points (in the current
+  // frame), seat touches reached by inverse kinematics from random starts at
+  // the current seat positions, and the same lengths at their current values.
   IdentifiabilityAnalysis AnalyzeGeneric() const {
     const ArmModel current = problem_->CurrentModel();
-    const int count = std::max(options_.num_generic_poses,
-                               4 * static_cast<int>(names_.size()));
-    CalibrationProblem generic(current, GenericPoses(current, count, options_.generic_seed),
-                               problem_options_);
+    const BaseFrame frame = problem_->CurrentFrame();
+    const std::map<std::string, Eigen::Vector3d> seats = problem_->CurrentSeats();
+    Observations generic;
+    generic.num_joints = current.num_joints();
+    if (!data_->points.empty()) {
+      const int count = std::max(options_.num_generic_poses, 4 * static_cast<int>(names_.size()));
+      generic = GenericPoses(current, count, options_.generic_seed);
+      if (problem_options_.estimate_base_frame) {
+        for (ReferencePoint& p : generic.points) p.position_mm = frame.ToInstrument(p.position_mm);
+      }
+    }
+    sim::Rng rng(options_.generic_seed + 1);
+    std::map<std::string, int> touches_per_seat;
+    for (const SeatTouch& t : data_->seat_touches) ++touches_per_seat[t.seat];
+    for (const auto& [name, given] : touches_per_seat) {
+      const int wanted = std::max(given, 12);
+      int reached = 0;
+      for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
+        const auto q = sim::ReachPoint(current, seats.at(name), &rng, 1);
+        if (!q) continue;
+        SeatTouch touch;
+        touch.seat = name;
+        touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+        generic.seat_touches.push_back(touch);
+        ++reached;
+      }
+      if (reached < 3) {  // unreachable for the current model: use the real touches
+        for (const SeatTouch& t : data_->seat_touches) {
+          if (t.seat == name) generic.seat_touches.push_back(t);
+        }
+      }
+    }
+    for (const ArtifactLength& length : data_->lengths) {
+      ArtifactLength l = length;
+      l.length_mm = (seats.at(length.from) - seats.at(length.to)).norm();
+      generic.lengths.push_back(l);
+    }
+    CalibrationProblem::Options o = problem_options_;
+    o.initial_frame = frame;
+    o.initial_seats = seats;
+    const CalibrationProblem generic_problem(current, generic, o);
     Eigen::MatrixXd jacobian;
-    generic.Evaluate(&jacobian, nullptr, options_.num_threads);
+    generic_problem.Evaluate(&jacobian, nullptr, options_.num_threads);
     return AnalyzeJacobian(jacobian, names_, units_, AnalysisOptions());
   }
 
@@ -147,6 +201,9 @@ class Session {
   // Columns in the order of preference for staying free: the user's --free,
   // then lengths joint by joint (d, a), l, probe_x, probe_y, then angles
   // (theta, alpha) joint by joint. User holds are left out.
+  // Seats and the frame come first: where the data cannot tell them from the
+  // arm (seats alone: theta1, d1; a tracker frame: theta1 ↔ base_rz,
+  // d1 ↔ base_tz), the arm's own parameter is the one held.
   std::vector<int> PreferenceOrder() const {
     std::vector<int> order = free_first_;
     auto add = [&](int c) {
@@ -155,6 +212,16 @@ class Session {
       if (std::binary_search(user_held_.begin(), user_held_.end(), c)) return;
       order.push_back(c);
     };
+    for (size_t k = 0; k < names_.size(); ++k) {
+      const ParameterKind kind = problem_->entries()[problem_->counted()[k]].id.kind;
+      if (kind == ParameterKind::kSeat) add(static_cast<int>(k));
+    }
+    for (size_t k = 0; k < names_.size(); ++k) {
+      const ParameterKind kind = problem_->entries()[problem_->counted()[k]].id.kind;
+      if (kind == ParameterKind::kFrameTranslation || kind == ParameterKind::kFrameRotation) {
+        add(static_cast<int>(k));
+      }
+    }
     const int n = problem_->CurrentModel().num_joints();
     for (int j = 1; j <= n; ++j) {
       add(Column("d" + std::to_string(j)));
@@ -178,6 +245,9 @@ class Session {
   std::vector<ParameterUnit> units_;
   std::vector<int> user_held_;
   std::vector<int> free_first_;
+  const Observations* data_ = nullptr;
+  BaseFrame initial_frame_;
+  std::map<std::string, Eigen::Vector3d> initial_seats_;
 };
 
 // Median of the norm of a 3-D standard normal vector (χ with 3 degrees of
@@ -192,15 +262,47 @@ std::vector<int> Minus(const std::vector<int>& a, const std::vector<int>& b) {
   return out;
 }
 
+// Unweighted error of every pose (reference points, then seat touches) at the
+// problem's current values: model − measurement (mm).
+std::vector<Eigen::Vector3d> PoseErrors(const CalibrationProblem& problem,
+                                        const Observations& data) {
+  const ArmModel model = problem.CurrentModel();
+  const BaseFrame frame = problem.CurrentFrame();
+  const bool framed = problem.options().estimate_base_frame;
+  const auto seats = problem.CurrentSeats();
+  std::vector<Eigen::Vector3d> errors;
+  for (const ReferencePoint& p : data.points) {
+    const Eigen::Vector3d fk = ProbePosition(model, p.joints_rad.data());
+    errors.push_back((framed ? frame.ToInstrument(fk) : fk) - p.position_mm);
+  }
+  for (const SeatTouch& t : data.seat_touches) {
+    errors.push_back(ProbePosition(model, t.joints_rad.data()) - seats.at(t.seat));
+  }
+  return errors;
+}
+
+const SourceLocation& PoseSource(const Observations& data, size_t k, std::string* id) {
+  if (k < data.points.size()) {
+    *id = data.points[k].id;
+    return data.points[k].source;
+  }
+  *id = data.seat_touches[k - data.points.size()].id;
+  return data.seat_touches[k - data.points.size()].source;
+}
+
 std::string JointRangeWarnings(const Observations& data, double min_range_deg,
                                std::vector<std::string>* warnings) {
   std::string frozen;
   const int n = data.num_joints;
-  for (int j = 0; j < n && !data.points.empty(); ++j) {
+  for (int j = 0; j < n && data.num_poses() > 0; ++j) {
     double lo = INFINITY, hi = -INFINITY;
     for (const ReferencePoint& p : data.points) {
       lo = std::min(lo, p.joints_rad[j]);
       hi = std::max(hi, p.joints_rad[j]);
+    }
+    for (const SeatTouch& t : data.seat_touches) {
+      lo = std::min(lo, t.joints_rad[j]);
+      hi = std::max(hi, t.joints_rad[j]);
     }
     const double range_deg = (hi - lo) * 180.0 / kPi;
     if (range_deg < min_range_deg) {
@@ -300,16 +402,38 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     return fail("the poses have " + std::to_string(data.num_joints) +
                 " joints, the model " + std::to_string(initial.num_joints()));
   }
-  if (!data.seat_touches.empty()) {
-    return fail("seat rows are not supported by this version of armcal_calibrate; "
-                "use reference points (x,y,z)");
+  if (data.points.empty() && data.seat_touches.empty()) {
+    return fail("no reference points or seat touches to calibrate from");
   }
-  if (data.points.empty()) return fail("no reference points to calibrate from");
+  if (options.estimate_base_frame && data.points.size() < 3) {
+    return fail("--estimate_base_frame needs reference points (x,y,z) in the instrument's "
+                "frame; the poses have " + std::to_string(data.points.size()));
+  }
   for (const ReferencePoint& p : data.points) {
     if (p.joints_rad.size() != initial.num_joints() || !p.joints_rad.allFinite() ||
         !p.position_mm.allFinite() || !(p.sigma_mm.minCoeff() > 0.0)) {
       return fail(p.source.file + ":" + std::to_string(p.source.line) +
                   ": a pose with a non-finite value or σ ≤ 0");
+    }
+  }
+  std::set<std::string> seat_names;
+  for (const SeatTouch& t : data.seat_touches) {
+    if (t.joints_rad.size() != initial.num_joints() || !t.joints_rad.allFinite() ||
+        !(t.sigma_mm.minCoeff() > 0.0) || t.seat.empty()) {
+      return fail(t.source.file + ":" + std::to_string(t.source.line) +
+                  ": a seat touch with a non-finite value, σ ≤ 0 or no seat name");
+    }
+    seat_names.insert(t.seat);
+  }
+  for (const ArtifactLength& l : data.lengths) {
+    if (!seat_names.count(l.from) || !seat_names.count(l.to)) {
+      return fail(l.source.file + ":" + std::to_string(l.source.line) + ": the length " +
+                  l.from + "–" + l.to + " names a seat that no pose touches");
+    }
+    if (!(l.length_mm > 0.0) || !(l.sigma_mm > 0.0) || !std::isfinite(l.length_mm) ||
+        !std::isfinite(l.sigma_mm)) {
+      return fail(l.source.file + ":" + std::to_string(l.source.line) +
+                  ": a length needs length_mm > 0 and sigma_mm > 0");
     }
   }
 
@@ -331,6 +455,36 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   {
     const IdentifiabilityAnalysis generic = session.AnalyzeGeneric();
     structural_free = SelectIndependent(generic, order);
+    // The scale direction: every length, seat coordinate and translation
+    // grows in proportion, angles stay. Unobservable when J·s ≈ 0.
+    {
+      Eigen::VectorXd scale(p);
+      bool any_length = false;
+      for (int c = 0; c < p; ++c) {
+        const ParameterEntry& e = session.problem_->entries()[session.problem_->counted()[c]];
+        double value = 0.0;
+        if (e.id.kind == ParameterKind::kSeat) {
+          value = session.initial_seats_.at(e.name.substr(5, e.name.size() - 7))[e.index];
+        } else if (e.id.kind == ParameterKind::kFrameTranslation) {
+          value = session.initial_frame_.translation[e.index];
+        } else if (e.id.kind != ParameterKind::kFrameRotation && !IsAngle(e.id.kind)) {
+          value = GetParameter(initial, e.id);
+          any_length |= value != 0.0;
+        }
+        scale[c] = value * generic.column_norms[c];
+      }
+      const double norm = scale.norm();
+      const double smax = generic.singular_values.empty() ? 0.0 : generic.singular_values[0];
+      if (any_length && norm > 0.0 && smax > 0.0 &&
+          (generic.r * scale).norm() <= 10.0 * options.rank_threshold * smax * norm) {
+        result.identifiability.scale_observable = false;
+        result.warnings.push_back(
+            "the overall scale is not observable: these data cannot tell a larger arm from a "
+            "smaller one (seat touches fix shapes, not sizes), so a length of the arm is held at "
+            "its nominal value; a calibrated length (ball bar, --artifacts) is needed to "
+            "determine the scale");
+      }
+    }
     for (int c : session.free_first_) {
       if (std::find(structural_free.begin(), structural_free.end(), c) ==
           structural_free.end()) {
@@ -425,7 +579,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     for (int c : sorted_held) solve_pass.held.push_back(names[c]);
     result.summary.passes.push_back(solve_pass);
     if (summary.termination_type == ceres::FAILURE ||
-        !session.problem_->CountedValues().allFinite()) {
+        !session.problem_->AllFinite()) {
       if (error) *error = "the solver failed: " + summary.message;
       return false;
     }
@@ -493,18 +647,15 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   auto find_outliers = [&](const Observations& obs, double sigma) {
     std::vector<OutlierReport> found;
     const std::vector<double> norms = session.problem_->PoseResidualNorms();
-    const ArmModel current = session.problem_->CurrentModel();
+    const std::vector<Eigen::Vector3d> errors = PoseErrors(*session.problem_, obs);
     for (size_t k = 0; k < norms.size(); ++k) {
       const double z = sigma > 0.0 ? norms[k] / sigma : 0.0;
       if (z > options.outlier_sigma) {
-        const ReferencePoint& point = obs.points[k];
         OutlierReport o;
         o.index = static_cast<int>(k);
-        o.id = point.id;
-        o.source = point.source;
+        o.source = PoseSource(obs, k, &o.id);
         o.normalized_residual = z;
-        o.residual_mm =
-            (ProbePosition(current, point.joints_rad.data()) - point.position_mm).norm();
+        o.residual_mm = errors[k].norm();
         found.push_back(o);
       }
     }
@@ -516,12 +667,12 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     // Without a robust loss the fit is pulled towards the gross errors and
     // their neighbours look bad too, so one pose (the worst) goes per round;
     // with a loss the list is reliable and goes at once.
-    std::vector<int> original(data.points.size());
+    std::vector<int> original(data.num_poses());
     for (size_t k = 0; k < original.size(); ++k) original[k] = static_cast<int>(k);
     kept_data = data;
     std::vector<OutlierReport> rejected;
     std::vector<OutlierReport> current = robust.outliers;
-    const int max_rounds = static_cast<int>(data.points.size()) / 4;
+    const int max_rounds = data.num_poses() / 4;
     for (int round = 0; !current.empty() && round < max_rounds; ++round) {
       if (options.loss == LossType::kNone) {
         current = {*std::max_element(current.begin(), current.end(),
@@ -529,7 +680,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
                                        return a.normalized_residual < b.normalized_residual;
                                      })};
       }
-      std::vector<bool> drop(kept_data.points.size(), false);
+      std::vector<bool> drop(kept_data.num_poses(), false);
       for (OutlierReport o : current) {
         drop[o.index] = true;
         o.index = original[o.index];
@@ -538,10 +689,13 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
       }
       Observations next;
       next.num_joints = data.num_joints;
+      next.lengths = data.lengths;
       std::vector<int> next_original;
-      for (size_t k = 0; k < kept_data.points.size(); ++k) {
+      const size_t num_points = kept_data.points.size();
+      for (size_t k = 0; k < drop.size(); ++k) {
         if (drop[k]) continue;
-        next.points.push_back(kept_data.points[k]);
+        if (k < num_points) next.points.push_back(kept_data.points[k]);
+        else next.seat_touches.push_back(kept_data.seat_touches[k - num_points]);
         next_original.push_back(original[k]);
       }
       kept_data = std::move(next);
@@ -591,7 +745,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
                                    ? "; consider --loss=cauchy or --reject_outliers"
                                    : ""));
   }
-  std::vector<bool> is_outlier(active->points.size(), false);
+  std::vector<bool> is_outlier(active->num_poses(), false);
   if (!options.reject_outliers) {
     for (const OutlierReport& o : robust.outliers) is_outlier[o.index] = true;
   }
@@ -659,8 +813,10 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   Eigen::VectorXd whitened;
   session.problem_->Evaluate(&jacobian, &whitened, options.num_threads);
   result.model = session.problem_->CurrentModel();
+  result.seats = session.problem_->CurrentSeats();
+  if (options.estimate_base_frame) result.base_frame = session.problem_->CurrentFrame();
   FitReport& fit = result.fit;
-  fit.num_poses = static_cast<int>(active->points.size());
+  fit.num_poses = active->num_poses();
   fit.num_residuals = static_cast<int>(whitened.size());
   fit.num_free = static_cast<int>(free_columns.size());
   fit.degrees_of_freedom = fit.num_residuals - fit.num_free;
@@ -669,20 +825,24 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   // is an outlier), so that gross errors do not inflate the covariance.
   double sum_sq = 0.0, inlier_sq = 0.0, inlier_whitened = 0.0;
   int inliers = 0;
-  for (size_t k = 0; k < active->points.size(); ++k) {
-    const ReferencePoint& point = active->points[k];
-    const double e2 =
-        (ProbePosition(result.model, point.joints_rad.data()) - point.position_mm).squaredNorm();
+  const std::vector<Eigen::Vector3d> pose_errors = PoseErrors(*session.problem_, *active);
+  for (size_t k = 0; k < pose_errors.size(); ++k) {
+    const double e2 = pose_errors[k].squaredNorm();
     sum_sq += e2;
     if (is_outlier[k]) continue;
     inlier_sq += e2;
     inlier_whitened += whitened.segment<3>(3 * k).squaredNorm();
     ++inliers;
   }
-  fit.rms_mm = std::sqrt(sum_sq / fit.num_residuals);
+  // Length residuals (already whitened) count as inlier observations.
+  const int num_lengths = static_cast<int>(active->lengths.size());
+  for (int k = 0; k < num_lengths; ++k) {
+    inlier_whitened += whitened[3 * pose_errors.size() + k] * whitened[3 * pose_errors.size() + k];
+  }
+  fit.rms_mm = std::sqrt(sum_sq / std::max<size_t>(1, 3 * pose_errors.size()));
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
-  const int inlier_dof = 3 * inliers - fit.num_free;
+  const int inlier_dof = 3 * inliers + num_lengths - fit.num_free;
   if (inlier_dof > 0) {
     fit.sigma_mm = std::sqrt(inlier_sq / inlier_dof);
     fit.variance_factor = inlier_whitened / inlier_dof;
@@ -764,9 +924,25 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     est.name = e.name;
     est.id = e.id;
     est.unit = FileUnit(e.id.kind);
-    est.nominal = ToFileUnits(e.id.kind, GetParameter(nominal, e.id));
-    est.initial = ToFileUnits(e.id.kind, GetParameter(initial, e.id));
-    est.estimate = ToFileUnits(e.id.kind, GetParameter(result.model, e.id));
+    if (e.id.kind == ParameterKind::kSeat) {
+      // Seats start (and are "nominal") at the mean FK of their touches.
+      const std::string seat = e.name.substr(5, e.name.size() - 7);
+      est.nominal = est.initial = session.initial_seats_.at(seat)[e.index];
+      est.estimate = result.seats.at(seat)[e.index];
+    } else if (e.id.kind == ParameterKind::kFrameRotation) {
+      // Reported as the rotation vector of R (deg); the start is the
+      // closed-form (Kabsch) frame.
+      const Eigen::AngleAxisd a0(session.initial_frame_.rotation), a(result.base_frame->rotation);
+      est.nominal = est.initial = RadToDeg((a0.angle() * a0.axis())[e.index]);
+      est.estimate = RadToDeg((a.angle() * a.axis())[e.index]);
+    } else if (e.id.kind == ParameterKind::kFrameTranslation) {
+      est.nominal = est.initial = session.initial_frame_.translation[e.index];
+      est.estimate = result.base_frame->translation[e.index];
+    } else {
+      est.nominal = ToFileUnits(e.id.kind, GetParameter(nominal, e.id));
+      est.initial = ToFileUnits(e.id.kind, GetParameter(initial, e.id));
+      est.estimate = ToFileUnits(e.id.kind, GetParameter(result.model, e.id));
+    }
     const auto held_it = std::find(held.begin(), held.end(), c);
     if (held_it != held.end()) {
       est.status = hold_reason[c] == "user" ? ParameterStatus::kFixedUser

@@ -44,24 +44,27 @@ void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& h
                    CovarianceReport* report) {
   std::unique_ptr<ceres::Problem> masked = problem.BuildMaskedProblem(held);
   const std::vector<double*> blocks = problem.BlockPointers();
-  // Tangent coordinates of each non-constant block, in block order.
+  // Tangent coordinates of each non-constant block, in block order: the
+  // free (counted, not held) coordinates of the block by ascending index,
+  // which is how SubsetManifold and BaseFrameRotationManifold order them.
   std::vector<const double*> variable;
   std::map<std::pair<int, int>, int> tangent_index;  // (block, index) → row
+  std::map<std::pair<int, int>, bool> free_coordinate;
+  for (size_t k = 0; k < problem.counted().size(); ++k) {
+    const ParameterEntry& e = problem.entries()[problem.counted()[k]];
+    if (!held[k]) free_coordinate[{e.block, e.index}] = true;
+  }
   int rows = 0;
   for (size_t b = 0; b < blocks.size(); ++b) {
     if (masked->IsParameterBlockConstant(blocks[b])) continue;
     variable.push_back(blocks[b]);
-    std::vector<bool> constant(masked->ParameterBlockSize(blocks[b]), false);
-    for (const ParameterEntry& e : problem.entries()) {
-      if (e.block != static_cast<int>(b)) continue;
-      const auto it = std::find(problem.counted().begin(), problem.counted().end(),
-                                &e - &problem.entries()[0]);
-      const bool counted = it != problem.counted().end();
-      const bool is_held = !counted || held[it - problem.counted().begin()];
-      constant[e.index] = is_held;
-    }
-    for (size_t i = 0; i < constant.size(); ++i) {
-      if (!constant[i]) tangent_index[{static_cast<int>(b), static_cast<int>(i)}] = rows++;
+    const int tangent = masked->ParameterBlockTangentSize(blocks[b]);
+    int found = 0;
+    for (int i = 0; found < tangent && i < 4; ++i) {
+      if (free_coordinate.count({static_cast<int>(b), i})) {
+        tangent_index[{static_cast<int>(b), i}] = rows++;
+        ++found;
+      }
     }
   }
   ceres::Covariance::Options covariance_options;

@@ -1,30 +1,36 @@
 #include "armcal/calib/problem_builder.h"
 
+#include <ceres/rotation.h>
+
+#include <Eigen/SVD>
 #include <tuple>
 #include <type_traits>
 #include <utility>
 
+#include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/forward_kinematics.h"
 
 namespace armcal {
 namespace {
 
-// Residual of one reference point for an arm of N joints. Ceres calls it with
-// N link blocks, the probe block and the residual pointer.
+// Functors are called by Ceres with N link blocks, the probe block, `Extra`
+// further blocks and the residual pointer; Unpack gives them as an array.
+template <typename... Args>
+struct Unpacked {
+  using T = std::remove_const_t<std::remove_pointer_t<std::tuple_element_t<0, std::tuple<Args...>>>>;
+};
+
 template <int N>
 class ReferencePointCost {
  public:
-  ReferencePointCost(const double* joints_rad, const Eigen::Vector3d& target,
-                     const Eigen::Vector3d& inv_sigma)
-      : target_(target), inv_sigma_(inv_sigma) {
-    for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
+  ReferencePointCost(const double* q, const Eigen::Vector3d& target, const Eigen::Vector3d& w)
+      : target_(target), inv_sigma_(w) {
+    for (int j = 0; j < N; ++j) joints_[j] = q[j];
   }
-
   template <typename... Args>
   bool operator()(Args... args) const {
     static_assert(sizeof...(Args) == N + 2, "N links, probe, residual");
-    using T = std::remove_const_t<
-        std::remove_pointer_t<std::tuple_element_t<0, std::tuple<Args...>>>>;
+    using T = typename Unpacked<Args...>::T;
     const T* blocks[N + 2] = {args...};
     T* residual = std::get<N + 1>(std::forward_as_tuple(args...));
     const Eigen::Matrix<T, 3, 1> p = ProbePosition<T>(blocks, blocks[N], joints_, N);
@@ -34,46 +40,112 @@ class ReferencePointCost {
 
  private:
   double joints_[N];
-  Eigen::Vector3d target_;
+  Eigen::Vector3d target_, inv_sigma_;
+};
+
+// Reference point in an instrument frame: R(q)·(FK + t) − x.
+template <int N>
+class FramedReferencePointCost {
+ public:
+  FramedReferencePointCost(const double* q, const Eigen::Vector3d& target,
+                           const Eigen::Vector3d& w)
+      : target_(target), inv_sigma_(w) {
+    for (int j = 0; j < N; ++j) joints_[j] = q[j];
+  }
+  template <typename... Args>
+  bool operator()(Args... args) const {
+    static_assert(sizeof...(Args) == N + 4, "N links, probe, rotation, translation, residual");
+    using T = typename Unpacked<Args...>::T;
+    const T* blocks[N + 4] = {args...};
+    T* residual = std::get<N + 3>(std::forward_as_tuple(args...));
+    const Eigen::Matrix<T, 3, 1> p = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    const T shifted[3] = {p[0] + blocks[N + 2][0], p[1] + blocks[N + 2][1], p[2] + blocks[N + 2][2]};
+    T rotated[3];
+    ceres::UnitQuaternionRotatePoint(blocks[N + 1], shifted, rotated);
+    for (int k = 0; k < 3; ++k) residual[k] = (rotated[k] - target_[k]) * inv_sigma_[k];
+    return true;
+  }
+
+ private:
+  double joints_[N];
+  Eigen::Vector3d target_, inv_sigma_;
+};
+
+// Seat touch: FK(q) − c_seat.
+template <int N>
+class SeatTouchCost {
+ public:
+  SeatTouchCost(const double* q, const Eigen::Vector3d& w) : inv_sigma_(w) {
+    for (int j = 0; j < N; ++j) joints_[j] = q[j];
+  }
+  template <typename... Args>
+  bool operator()(Args... args) const {
+    static_assert(sizeof...(Args) == N + 3, "N links, probe, seat, residual");
+    using T = typename Unpacked<Args...>::T;
+    const T* blocks[N + 3] = {args...};
+    T* residual = std::get<N + 2>(std::forward_as_tuple(args...));
+    const Eigen::Matrix<T, 3, 1> p = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    for (int k = 0; k < 3; ++k) residual[k] = (p[k] - blocks[N + 1][k]) * inv_sigma_[k];
+    return true;
+  }
+
+ private:
+  double joints_[N];
   Eigen::Vector3d inv_sigma_;
 };
 
-template <int N, size_t... I>
-ceres::CostFunction* MakeCost(ReferencePointCost<N>* functor,
-                              std::index_sequence<I...>) {
-  return new ceres::AutoDiffCostFunction<ReferencePointCost<N>, 3,
-                                         (static_cast<void>(I), kLinkBlockSize)...,
-                                         kProbeBlockSize>(functor);
+// Calibrated length: (|c_A − c_B| − L) / σ_L.
+struct LengthCost {
+  LengthCost(double length, double sigma) : length_(length), inv_sigma_(1.0 / sigma) {}
+  template <typename T>
+  bool operator()(const T* a, const T* b, T* residual) const {
+    using std::sqrt;
+    const T dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+    residual[0] = (sqrt(dx * dx + dy * dy + dz * dz) - length_) * inv_sigma_;
+    return true;
+  }
+  double length_, inv_sigma_;
+};
+
+template <typename Functor, int... Extra, size_t... I>
+ceres::CostFunction* Wrap(Functor* functor, std::index_sequence<I...>) {
+  return new ceres::AutoDiffCostFunction<Functor, 3, (static_cast<void>(I), kLinkBlockSize)...,
+                                         kProbeBlockSize, Extra...>(functor);
 }
 
-template <int N>
-ceres::CostFunction* MakeCostFor(const double* q, const Eigen::Vector3d& target,
-                                 const Eigen::Vector3d& inv_sigma) {
-  return MakeCost<N>(new ReferencePointCost<N>(q, target, inv_sigma),
-                     std::make_index_sequence<N>());
+// Calls make.template operator()<N>() for the runtime joint count.
+template <typename Make>
+ceres::CostFunction* ForJoints(int n, Make&& make) {
+  switch (n) {
+    case 1: return make(std::integral_constant<int, 1>());
+    case 2: return make(std::integral_constant<int, 2>());
+    case 3: return make(std::integral_constant<int, 3>());
+    case 4: return make(std::integral_constant<int, 4>());
+    case 5: return make(std::integral_constant<int, 5>());
+    case 6: return make(std::integral_constant<int, 6>());
+    case 7: return make(std::integral_constant<int, 7>());
+    case 8: return make(std::integral_constant<int, 8>());
+    case 9: return make(std::integral_constant<int, 9>());
+    case 10: return make(std::integral_constant<int, 10>());
+    case 11: return make(std::integral_constant<int, 11>());
+    case 12: return make(std::integral_constant<int, 12>());
+    default: return nullptr;
+  }
+}
+
+Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma, double fallback) {
+  if (has_sigma) return sigma.cwiseInverse();
+  return Eigen::Vector3d::Constant(1.0 / fallback);
 }
 
 }  // namespace
 
-ceres::CostFunction* CreateReferencePointCost(int num_joints,
-                                              const double* q,
+ceres::CostFunction* CreateReferencePointCost(int n, const double* q,
                                               const Eigen::Vector3d& target,
                                               const Eigen::Vector3d& inv_sigma) {
-  switch (num_joints) {
-    case 1: return MakeCostFor<1>(q, target, inv_sigma);
-    case 2: return MakeCostFor<2>(q, target, inv_sigma);
-    case 3: return MakeCostFor<3>(q, target, inv_sigma);
-    case 4: return MakeCostFor<4>(q, target, inv_sigma);
-    case 5: return MakeCostFor<5>(q, target, inv_sigma);
-    case 6: return MakeCostFor<6>(q, target, inv_sigma);
-    case 7: return MakeCostFor<7>(q, target, inv_sigma);
-    case 8: return MakeCostFor<8>(q, target, inv_sigma);
-    case 9: return MakeCostFor<9>(q, target, inv_sigma);
-    case 10: return MakeCostFor<10>(q, target, inv_sigma);
-    case 11: return MakeCostFor<11>(q, target, inv_sigma);
-    case 12: return MakeCostFor<12>(q, target, inv_sigma);
-    default: return nullptr;
-  }
+  return ForJoints(n, [&](auto N) {
+    return Wrap(new ReferencePointCost<N()>(q, target, inv_sigma), std::make_index_sequence<N()>());
+  });
 }
 
 const char* LossTypeName(LossType type) {
@@ -85,62 +157,138 @@ const char* LossTypeName(LossType type) {
   return "?";
 }
 
-void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
-  loss_type_ = type;
-  losses_.clear();
-  if (type == LossType::kNone) return;
-  for (const Whitening& w : whitening_) {
-    const double a = scale_mm * w.inv_sigma.mean();
-    if (type == LossType::kHuber) losses_.emplace_back(new ceres::HuberLoss(a));
-    else losses_.emplace_back(new ceres::CauchyLoss(a));
+BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points) {
+  BaseFrame frame;
+  if (points.empty()) return frame;
+  Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(), mean_x = Eigen::Vector3d::Zero();
+  std::vector<Eigen::Vector3d> p(points.size());
+  for (size_t k = 0; k < points.size(); ++k) {
+    p[k] = ProbePosition(model, points[k].joints_rad.data());
+    mean_p += p[k];
+    mean_x += points[k].position_mm;
   }
+  mean_p /= points.size();
+  mean_x /= points.size();
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (size_t k = 0; k < points.size(); ++k) {
+    h += (p[k] - mean_p) * (points[k].position_mm - mean_x).transpose();
+  }
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  const Eigen::Matrix3d r = svd.matrixV() * d * svd.matrixU().transpose();
+  frame.rotation = Eigen::Quaterniond(r).normalized();
+  // x = R p + T  →  T = mean_x − R mean_p, and t = Rᵀ T in the base frame.
+  frame.translation = r.transpose() * (mean_x - r * mean_p);
+  return frame;
 }
 
-double CalibrationProblem::MeanSigmaMm() const {
-  if (whitening_.empty()) return 1.0;
-  double sum = 0.0;
-  for (const Whitening& w : whitening_) sum += 1.0 / w.inv_sigma.mean();
-  return sum / whitening_.size();
+std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
+                                                         const std::vector<SeatTouch>& touches) {
+  std::map<std::string, Eigen::Vector3d> sum;
+  std::map<std::string, int> count;
+  for (const SeatTouch& t : touches) {
+    auto [it, inserted] = sum.emplace(t.seat, Eigen::Vector3d::Zero());
+    it->second += ProbePosition(model, t.joints_rad.data());
+    ++count[t.seat];
+  }
+  for (auto& [name, s] : sum) s /= count[name];
+  return sum;
 }
 
-std::vector<double> CalibrationProblem::PoseResidualNorms() const {
-  Eigen::VectorXd r;
-  Evaluate(nullptr, &r, 1);
-  std::vector<double> norms(targets_.size());
-  for (size_t k = 0; k < norms.size(); ++k) norms[k] = r.segment<3>(3 * k).norm();
-  return norms;
-}
-
-CalibrationProblem::CalibrationProblem(const ArmModel& model,
-                                       const Observations& data,
+CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations& data,
                                        const Options& options)
-    : base_model_(model) {
-  for (const DhLink& link : model.links) {
-    links_.push_back({link.theta, link.d, link.a, link.alpha});
-  }
-  probe_ = {model.probe.x, model.probe.y, model.probe.l};
-  AddEntries(options);
+    : base_model_(model), options_(options) {
+  base_model_.covariance.reset();
   const int n = model.num_joints();
+  for (const DhLink& link : model.links) {
+    blocks_.push_back(std::make_unique<Block>(
+        Block{{link.theta, link.d, link.a, link.alpha}, ParameterKind::kTheta}));
+  }
+  probe_block_ = n;
+  blocks_.push_back(std::make_unique<Block>(
+      Block{{model.probe.x, model.probe.y, model.probe.l}, ParameterKind::kProbeL}));
+  // Seats in order of first appearance.
+  first_seat_block_ = static_cast<int>(blocks_.size());
+  std::map<std::string, int> seat_block;
+  const auto means = MeanSeatPositions(model, data.seat_touches);
+  for (const SeatTouch& t : data.seat_touches) {
+    if (seat_block.count(t.seat)) continue;
+    seat_block[t.seat] = static_cast<int>(blocks_.size());
+    seat_names_.push_back(t.seat);
+    const auto given = options.initial_seats.find(t.seat);
+    const Eigen::Vector3d c = given != options.initial_seats.end() ? given->second : means.at(t.seat);
+    blocks_.push_back(std::make_unique<Block>(Block{{c[0], c[1], c[2]}, ParameterKind::kSeat}));
+  }
+  if (options.estimate_base_frame) {
+    const Eigen::Quaterniond& q = options.initial_frame.rotation;
+    const Eigen::Vector3d& t = options.initial_frame.translation;
+    rotation_block_ = static_cast<int>(blocks_.size());
+    blocks_.push_back(std::make_unique<Block>(
+        Block{{q.w(), q.x(), q.y(), q.z()}, ParameterKind::kFrameRotation}));
+    translation_block_ = static_cast<int>(blocks_.size());
+    blocks_.push_back(
+        std::make_unique<Block>(Block{{t[0], t[1], t[2]}, ParameterKind::kFrameTranslation}));
+  }
+  AddEntries(seat_names_);
+
+  std::vector<int> arm_blocks;
+  for (int b = 0; b <= n; ++b) arm_blocks.push_back(b);
   for (const ReferencePoint& point : data.points) {
-    std::array<double, kMaxJoints> q{};
-    for (int j = 0; j < n; ++j) q[j] = point.joints_rad[j];
-    Whitening w;
-    const Eigen::Vector3d sigma =
-        point.has_sigma ? point.sigma_mm
-                        : Eigen::Vector3d::Constant(options.default_sigma_mm);
-    w.inv_sigma = sigma.cwiseInverse();
-    joints_.push_back(q);
-    targets_.push_back(point.position_mm);
-    whitening_.push_back(w);
-    costs_.emplace_back(CreateReferencePointCost(n, q.data(), point.position_mm,
-                                                 w.inv_sigma));
+    ResidualSpec spec;
+    const Eigen::Vector3d w = InverseSigma(point.sigma_mm, point.has_sigma, options.default_sigma_mm);
+    const double* q = point.joints_rad.data();
+    spec.blocks = arm_blocks;
+    if (options.estimate_base_frame) {
+      spec.cost.reset(ForJoints(n, [&](auto N) {
+        return Wrap<FramedReferencePointCost<N()>, 4, 3>(
+            new FramedReferencePointCost<N()>(q, point.position_mm, w),
+            std::make_index_sequence<N()>());
+      }));
+      spec.blocks.push_back(rotation_block_);
+      spec.blocks.push_back(translation_block_);
+    } else {
+      spec.cost.reset(CreateReferencePointCost(n, q, point.position_mm, w));
+    }
+    spec.inv_sigma_mean = w.mean();
+    pose_rows_.push_back(num_residuals_);
+    num_residuals_ += 3;
+    residuals_.push_back(std::move(spec));
+  }
+  for (const SeatTouch& touch : data.seat_touches) {
+    ResidualSpec spec;
+    const Eigen::Vector3d w = InverseSigma(touch.sigma_mm, touch.has_sigma, options.default_sigma_mm);
+    const double* q = touch.joints_rad.data();
+    spec.cost.reset(ForJoints(n, [&](auto N) {
+      return Wrap<SeatTouchCost<N()>, 3>(new SeatTouchCost<N()>(q, w),
+                                         std::make_index_sequence<N()>());
+    }));
+    spec.blocks = arm_blocks;
+    spec.blocks.push_back(seat_block.at(touch.seat));
+    spec.inv_sigma_mean = w.mean();
+    pose_rows_.push_back(num_residuals_);
+    num_residuals_ += 3;
+    residuals_.push_back(std::move(spec));
+  }
+  for (const ArtifactLength& length : data.lengths) {
+    ResidualSpec spec;
+    spec.cost.reset(new ceres::AutoDiffCostFunction<LengthCost, 1, 3, 3>(
+        new LengthCost(length.length_mm, length.sigma_mm)));
+    spec.blocks = {seat_block.at(length.from), seat_block.at(length.to)};
+    spec.is_pose = false;
+    num_residuals_ += 1;
+    residuals_.push_back(std::move(spec));
   }
 }
 
 CalibrationProblem::~CalibrationProblem() = default;
 
-void CalibrationProblem::AddEntries(const Options& options) {
+void CalibrationProblem::AddEntries(const std::vector<std::string>& seat_names) {
   const int n = base_model_.num_joints();
+  auto add = [this](ParameterEntry e) {
+    if (e.counted) counted_.push_back(static_cast<int>(entries_.size()));
+    entries_.push_back(std::move(e));
+  };
   for (const ParameterId& id : KinematicParameters(n, true)) {
     ParameterEntry e;
     e.id = id;
@@ -153,12 +301,41 @@ void CalibrationProblem::AddEntries(const Options& options) {
       case ParameterKind::kAlpha: e.block = id.joint - 1; e.index = 3; break;
       case ParameterKind::kProbeX: e.block = n; e.index = 0; break;
       case ParameterKind::kProbeY: e.block = n; e.index = 1; break;
-      case ParameterKind::kProbeL: e.block = n; e.index = 2; break;
+      default: e.block = n; e.index = 2; break;  // l
     }
     const bool xy = id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
-    e.counted = !xy || options.count_probe_xy;
-    if (e.counted) counted_.push_back(static_cast<int>(entries_.size()));
-    entries_.push_back(e);
+    e.counted = !xy || options_.count_probe_xy;
+    add(e);
+  }
+  for (size_t s = 0; s < seat_names.size(); ++s) {
+    const char* axis[3] = {"x", "y", "z"};
+    for (int k = 0; k < 3; ++k) {
+      ParameterEntry e;
+      e.id = {ParameterKind::kSeat, static_cast<int>(s)};
+      e.name = "seat_" + seat_names[s] + "_" + axis[k];
+      e.block = first_seat_block_ + static_cast<int>(s);
+      e.index = k;
+      add(e);
+    }
+  }
+  if (rotation_block_ >= 0) {
+    for (int k = 0; k < 3; ++k) {
+      ParameterEntry e;
+      e.id = {ParameterKind::kFrameRotation, k};
+      e.name = std::string("base_r") + "xyz"[k];
+      e.unit = ParameterUnit::kRadian;
+      e.block = rotation_block_;
+      e.index = k;
+      add(e);
+    }
+    for (int k = 0; k < 3; ++k) {
+      ParameterEntry e;
+      e.id = {ParameterKind::kFrameTranslation, k};
+      e.name = std::string("base_t") + "xyz"[k];
+      e.block = translation_block_;
+      e.index = k;
+      add(e);
+    }
   }
 }
 
@@ -170,53 +347,144 @@ int CalibrationProblem::Find(const std::string& name) const {
 }
 
 std::vector<double*> CalibrationProblem::BlockPointers() const {
-  std::vector<double*> blocks;
-  auto* self = const_cast<CalibrationProblem*>(this);
-  for (auto& link : self->links_) blocks.push_back(link.data());
-  blocks.push_back(self->probe_.data());
-  return blocks;
+  std::vector<double*> pointers;
+  for (const auto& b : blocks_) pointers.push_back(b->values.data());
+  return pointers;
+}
+
+int CalibrationProblem::TangentSize(int block) const {
+  return block == rotation_block_ ? 3 : static_cast<int>(blocks_[block]->values.size());
 }
 
 Eigen::VectorXd CalibrationProblem::CountedValues() const {
-  const std::vector<double*> blocks = BlockPointers();
   Eigen::VectorXd values(counted_.size());
   for (size_t k = 0; k < counted_.size(); ++k) {
     const ParameterEntry& e = entries_[counted_[k]];
-    values[k] = blocks[e.block][e.index];
+    values[k] = e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
   }
   return values;
 }
 
-void CalibrationProblem::SetCountedValues(const Eigen::VectorXd& values) {
-  const std::vector<double*> blocks = BlockPointers();
-  for (size_t k = 0; k < counted_.size(); ++k) {
-    const ParameterEntry& e = entries_[counted_[k]];
-    blocks[e.block][e.index] = values[k];
+bool CalibrationProblem::AllFinite() const {
+  for (const auto& b : blocks_) {
+    for (double v : b->values) {
+      if (!std::isfinite(v)) return false;
+    }
   }
+  return true;
 }
 
 ArmModel CalibrationProblem::CurrentModel() const {
   ArmModel model = base_model_;
-  for (size_t i = 0; i < links_.size(); ++i) {
-    model.links[i] = {links_[i][0], links_[i][1], links_[i][2], links_[i][3]};
+  for (int i = 0; i < model.num_joints(); ++i) {
+    const std::vector<double>& v = blocks_[i]->values;
+    model.links[i] = {v[0], v[1], v[2], v[3]};
   }
-  model.probe = {probe_[0], probe_[1], probe_[2]};
+  const std::vector<double>& probe = blocks_[probe_block_]->values;
+  model.probe = {probe[0], probe[1], probe[2]};
   return model;
 }
 
-std::unique_ptr<ceres::Problem> CalibrationProblem::BuildProblem(bool with_loss) const {
+std::map<std::string, Eigen::Vector3d> CalibrationProblem::CurrentSeats() const {
+  std::map<std::string, Eigen::Vector3d> seats;
+  for (size_t s = 0; s < seat_names_.size(); ++s) {
+    const std::vector<double>& v = blocks_[first_seat_block_ + s]->values;
+    seats[seat_names_[s]] = {v[0], v[1], v[2]};
+  }
+  return seats;
+}
+
+BaseFrame CalibrationProblem::CurrentFrame() const {
+  BaseFrame frame;
+  if (rotation_block_ < 0) return frame;
+  const std::vector<double>& q = blocks_[rotation_block_]->values;
+  const std::vector<double>& t = blocks_[translation_block_]->values;
+  frame.rotation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).normalized();
+  frame.translation = {t[0], t[1], t[2]};
+  return frame;
+}
+
+void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
+  loss_type_ = type;
+  losses_.clear();
+  if (type == LossType::kNone) return;
+  for (const ResidualSpec& spec : residuals_) {
+    if (!spec.is_pose) {
+      losses_.emplace_back(nullptr);
+      continue;
+    }
+    const double a = scale_mm * spec.inv_sigma_mean;
+    if (type == LossType::kHuber) losses_.emplace_back(new ceres::HuberLoss(a));
+    else losses_.emplace_back(new ceres::CauchyLoss(a));
+  }
+}
+
+double CalibrationProblem::MeanSigmaMm() const {
+  double sum = 0.0;
+  int count = 0;
+  for (const ResidualSpec& spec : residuals_) {
+    if (!spec.is_pose) continue;
+    sum += 1.0 / spec.inv_sigma_mean;
+    ++count;
+  }
+  return count ? sum / count : 1.0;
+}
+
+std::vector<double> CalibrationProblem::PoseResidualNorms() const {
+  Eigen::VectorXd r;
+  Evaluate(nullptr, &r, 1);
+  std::vector<double> norms(pose_rows_.size());
+  for (size_t k = 0; k < norms.size(); ++k) norms[k] = r.segment<3>(pose_rows_[k]).norm();
+  return norms;
+}
+
+std::unique_ptr<ceres::Problem> CalibrationProblem::BuildProblem(
+    bool with_loss, const std::vector<bool>* held) const {
   ceres::Problem::Options problem_options;
   problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   auto problem = std::make_unique<ceres::Problem>(problem_options);
-  const std::vector<double*> blocks = BlockPointers();
-  for (size_t b = 0; b < links_.size(); ++b) {
-    problem->AddParameterBlock(blocks[b], kLinkBlockSize);
+  const std::vector<double*> pointers = BlockPointers();
+  // Which coordinates of each block are constant.
+  std::vector<std::vector<bool>> constant(blocks_.size());
+  for (size_t b = 0; b < blocks_.size(); ++b) constant[b].assign(TangentSize(b), false);
+  for (const ParameterEntry& e : entries_) {
+    if (!e.counted) constant[e.block][e.index] = true;
   }
-  problem->AddParameterBlock(blocks.back(), kProbeBlockSize);
-  for (size_t k = 0; k < costs_.size(); ++k) {
+  if (held) {
+    for (size_t k = 0; k < counted_.size(); ++k) {
+      if ((*held)[k]) {
+        const ParameterEntry& e = entries_[counted_[k]];
+        constant[e.block][e.index] = true;
+      }
+    }
+  }
+  for (size_t b = 0; b < blocks_.size(); ++b) {
+    const int size = static_cast<int>(blocks_[b]->values.size());
+    problem->AddParameterBlock(pointers[b], size);
+    std::vector<int> fixed;
+    for (int i = 0; i < TangentSize(b); ++i) {
+      if (constant[b][i]) fixed.push_back(i);
+    }
+    if (static_cast<int>(b) == rotation_block_) {
+      if (fixed.size() == 3) {
+        problem->SetParameterBlockConstant(pointers[b]);
+      } else {
+        problem->SetManifold(pointers[b], new BaseFrameRotationManifold(
+                                              {!constant[b][0], !constant[b][1], !constant[b][2]}));
+      }
+    } else if (static_cast<int>(fixed.size()) == size) {
+      if (held) problem->SetParameterBlockConstant(pointers[b]);
+      else problem->SetManifold(pointers[b], new ceres::SubsetManifold(size, fixed));
+    } else if (!fixed.empty()) {
+      problem->SetManifold(pointers[b], new ceres::SubsetManifold(size, fixed));
+    }
+  }
+  for (size_t k = 0; k < residuals_.size(); ++k) {
+    std::vector<double*> blocks;
+    for (int b : residuals_[k].blocks) blocks.push_back(pointers[b]);
     ceres::LossFunction* loss = with_loss && !losses_.empty() ? losses_[k].get() : nullptr;
-    problem->AddResidualBlock(costs_[k].get(), loss, blocks);
+    problem->AddResidualBlock(residuals_[k].cost.get(), loss, blocks);
   }
   return problem;
 }
@@ -233,7 +501,9 @@ void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::Vector
 
 void CalibrationProblem::EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
                                       int num_threads, bool apply_loss) const {
-  std::unique_ptr<ceres::Problem> problem = BuildProblem(apply_loss);
+  // Uncounted coordinates (probe_x/y unless freed) are constant: the
+  // Jacobian has one tangent column per counted parameter.
+  std::unique_ptr<ceres::Problem> problem = BuildProblem(apply_loss, nullptr);
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = BlockPointers();
   options.apply_loss_function = apply_loss;
@@ -241,28 +511,30 @@ void CalibrationProblem::EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd
   ceres::CRSMatrix crs;
   std::vector<double> r;
   double cost = 0.0;
-  problem->Evaluate(options, &cost, residuals ? &r : nullptr, nullptr,
-                    jacobian ? &crs : nullptr);
+  problem->Evaluate(options, &cost, residuals ? &r : nullptr, nullptr, jacobian ? &crs : nullptr);
   if (residuals) *residuals = Eigen::Map<Eigen::VectorXd>(r.data(), r.size());
   if (!jacobian) return;
-  // Column of each (block, index) in the full Jacobian, then keep counted.
-  std::vector<int> block_offset;
-  int offset = 0;
-  for (size_t b = 0; b < links_.size(); ++b) {
-    block_offset.push_back(offset);
-    offset += kLinkBlockSize;
-  }
-  block_offset.push_back(offset);
-  std::vector<int> column_of(offset + kProbeBlockSize, -1);
+  // Tangent column of each (block, tangent index) of the counted parameters,
+  // in the order Ceres lays them out: block by block, free coordinates only.
+  std::vector<std::vector<int>> column_of(blocks_.size());
+  std::vector<std::vector<bool>> counted_coordinate(blocks_.size());
+  for (size_t b = 0; b < blocks_.size(); ++b) counted_coordinate[b].assign(TangentSize(b), false);
+  for (int k : counted_) counted_coordinate[entries_[k].block][entries_[k].index] = true;
+  std::map<std::pair<int, int>, int> counted_column;  // (block, index) → column
   for (size_t k = 0; k < counted_.size(); ++k) {
-    const ParameterEntry& e = entries_[counted_[k]];
-    column_of[block_offset[e.block] + e.index] = static_cast<int>(k);
+    counted_column[{entries_[counted_[k]].block, entries_[counted_[k]].index}] = static_cast<int>(k);
+  }
+  std::vector<int> full_column;  // Ceres column → counted column
+  for (size_t b = 0; b < blocks_.size(); ++b) {
+    for (int i = 0; i < TangentSize(b); ++i) {
+      if (counted_coordinate[b][i]) full_column.push_back(counted_column.at({static_cast<int>(b), i}));
+    }
   }
   jacobian->setZero(crs.num_rows, counted_.size());
   for (int row = 0; row < crs.num_rows; ++row) {
     for (int i = crs.rows[row]; i < crs.rows[row + 1]; ++i) {
-      const int c = column_of[crs.cols[i]];
-      if (c >= 0) (*jacobian)(row, c) = crs.values[i];
+      const int col = full_column[crs.cols[i]];
+      if (col >= 0) (*jacobian)(row, col) = crs.values[i];
     }
   }
 }
@@ -276,27 +548,7 @@ void CalibrationProblem::Solve(const std::vector<bool>& held,
 
 std::unique_ptr<ceres::Problem> CalibrationProblem::BuildMaskedProblem(
     const std::vector<bool>& held) const {
-  std::unique_ptr<ceres::Problem> problem = BuildProblem();
-  const std::vector<double*> blocks = BlockPointers();
-  std::vector<std::vector<int>> constant(blocks.size());
-  for (const ParameterEntry& e : entries_) {
-    if (!e.counted) constant[e.block].push_back(e.index);
-  }
-  for (size_t k = 0; k < counted_.size(); ++k) {
-    if (held[k]) {
-      const ParameterEntry& e = entries_[counted_[k]];
-      constant[e.block].push_back(e.index);
-    }
-  }
-  for (size_t b = 0; b < blocks.size(); ++b) {
-    const int size = problem->ParameterBlockSize(blocks[b]);
-    if (static_cast<int>(constant[b].size()) == size) {
-      problem->SetParameterBlockConstant(blocks[b]);
-    } else if (!constant[b].empty()) {
-      problem->SetManifold(blocks[b], new ceres::SubsetManifold(size, constant[b]));
-    }
-  }
-  return problem;
+  return BuildProblem(true, &held);
 }
 
 }  // namespace armcal

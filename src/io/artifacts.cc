@@ -108,6 +108,45 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
   return out;
 }
 
+std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yaml_text,
+                                                          const std::string& source) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::ParserException& e) {
+    throw InputError(source, e.mark.line + 1, e.mark.column + 1, "not valid YAML: " + e.msg);
+  }
+  if (!root || !root.IsMap() || !root["seats"] || !root["seats"].IsMap() ||
+      root["seats"].size() == 0) {
+    throw InputError(source, "expected \"seats: {A: [x, y, z], ...}\" with at least one seat");
+  }
+  std::map<std::string, Eigen::Vector3d> seats;
+  for (const auto& entry : root["seats"]) {
+    const std::string name = entry.first.IsScalar() ? entry.first.Scalar() : "";
+    if (name.empty()) Fail(source, entry.first, "seats: expected a seat name");
+    const YAML::Node xyz = entry.second;
+    if (!xyz.IsSequence() || xyz.size() != 3) {
+      Fail(source, xyz, "seats." + name + ": expected [x, y, z] in mm");
+    }
+    Eigen::Vector3d c;
+    for (int k = 0; k < 3; ++k) {
+      const auto v = xyz[k].IsScalar() ? ParseFiniteDouble(xyz[k].Scalar()) : std::nullopt;
+      if (!v) Fail(source, xyz[k], "seats." + name + ": expected a finite number");
+      c[k] = *v;
+    }
+    if (!seats.emplace(name, c).second) Fail(source, entry.first, "seats: " + name + " twice");
+  }
+  return seats;
+}
+
+std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "cannot open the seat file for reading");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return ParseSeatPositions(text.str(), path);
+}
+
 std::vector<ArtifactLength> LoadArtifacts(const std::string& path,
                                           const std::set<std::string>* known_seats,
                                           std::vector<std::string>* warnings) {

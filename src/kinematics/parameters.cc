@@ -7,6 +7,10 @@ namespace armcal {
 namespace {
 
 double* Slot(ArmModel* model, const ParameterId& id) {
+  if (id.kind == ParameterKind::kSeat || id.kind == ParameterKind::kFrameRotation ||
+      id.kind == ParameterKind::kFrameTranslation) {
+    throw std::invalid_argument("seat and frame parameters are not part of the arm model");
+  }
   switch (id.kind) {
     case ParameterKind::kProbeL: return &model->probe.l;
     case ParameterKind::kProbeX: return &model->probe.x;
@@ -38,6 +42,7 @@ std::string ParameterName(const ParameterId& id) {
     case ParameterKind::kProbeL: return "l";
     case ParameterKind::kProbeX: return "probe_x";
     case ParameterKind::kProbeY: return "probe_y";
+    default: break;
   }
   return "?";
 }
@@ -67,7 +72,8 @@ std::optional<ParameterId> ParseParameterName(const std::string& name,
 }
 
 bool IsAngle(ParameterKind kind) {
-  return kind == ParameterKind::kTheta || kind == ParameterKind::kAlpha;
+  return kind == ParameterKind::kTheta || kind == ParameterKind::kAlpha ||
+         kind == ParameterKind::kFrameRotation;
 }
 
 const char* FileUnit(ParameterKind kind) { return IsAngle(kind) ? "deg" : "mm"; }

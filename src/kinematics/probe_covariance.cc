@@ -20,6 +20,7 @@ int PackedIndex(const ParameterId& id, int num_joints) {
     case ParameterKind::kProbeX: return 4 * num_joints;
     case ParameterKind::kProbeY: return 4 * num_joints + 1;
     case ParameterKind::kProbeL: return 4 * num_joints + 2;
+    default: break;
   }
   return -1;
 }

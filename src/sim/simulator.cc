@@ -6,6 +6,10 @@
 #include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
+#include "armcal/sim/inverse_kinematics.h"
+
+#include <Eigen/Geometry>
+#include <stdexcept>
 
 namespace armcal::sim {
 namespace {
@@ -17,12 +21,29 @@ double AsWritten(double value, int decimals) {
 
 }  // namespace
 
+std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
+                        const std::vector<std::pair<std::string, std::string>>& pairs,
+                        double sigma_mm) {
+  std::ostringstream out;
+  out << "lengths:\n";
+  for (const auto& [a, b] : pairs) {
+    out << "  - {from: " << a << ", to: " << b << ", length_mm: "
+        << io::FormatFixed((seats.at(a) - seats.at(b)).norm(), 10)
+        << ", sigma_mm: " << io::FormatShortest(sigma_mm) << "}\n";
+  }
+  return out.str();
+}
+
 bool SimulationOptions::IsValid(std::string* why) const {
   auto fail = [why](const std::string& m) {
     if (why) *why = m;
     return false;
   };
-  if (num_poses < 1) return fail("num_poses must be at least 1");
+  if (num_poses < (seats.empty() ? 1 : 0)) return fail("num_poses must be at least 1");
+  if (!seats.empty() && touches_per_seat < 1) return fail("touches_per_seat must be at least 1");
+  if (!(touch_noise_mm >= 0.0) || !std::isfinite(touch_noise_mm)) {
+    return fail("touch_noise_mm must be a finite number ≥ 0");
+  }
   if (!(noise_mm >= 0.0) || !std::isfinite(noise_mm)) {
     return fail("noise_mm must be a finite number ≥ 0");
   }
@@ -62,10 +83,38 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
             options.joint_decimals);
       }
     }
-    const Eigen::Vector3d p = ProbePosition(truth, true_rad.data());
+    Eigen::Vector3d p = ProbePosition(truth, true_rad.data());
+    if (options.instrument_frame) {
+      const Eigen::Vector3d rv = options.frame_rotation_deg * (kPi / 180.0);
+      const Eigen::Matrix3d r =
+          rv.norm() > 0 ? Eigen::AngleAxisd(rv.norm(), rv.normalized()).toRotationMatrix()
+                        : Eigen::Matrix3d::Identity();
+      p = r * p + options.frame_translation_mm;
+    }
     for (int k = 0; k < 3; ++k) {
       const double noise = options.noise_mm * rng.Normal();
       pose.position_mm[k] = AsWritten(p[k] + noise, options.position_decimals);
+    }
+  }
+  // Seat touches: the touched point (seat + touch noise) reached by inverse
+  // kinematics, then encoder noise on the written reading.
+  Rng seat_rng(options.seed ^ 0x5ea75ea75ea7ULL);
+  for (const auto& [name, centre] : options.seats) {
+    for (int t = 0; t < options.touches_per_seat; ++t) {
+      Eigen::Vector3d target = centre;
+      for (int k = 0; k < 3; ++k) target[k] += options.touch_noise_mm * seat_rng.Normal();
+      const auto q = ReachPoint(truth, target, &seat_rng, 50);
+      if (!q) throw std::runtime_error("seat " + name + " cannot be reached by the arm");
+      SimulatedPose pose;
+      pose.seat = name;
+      pose.joints_deg.resize(n);
+      std::fill(std::begin(pose.position_mm), std::end(pose.position_mm), 0.0);
+      for (int j = 0; j < n; ++j) {
+        pose.joints_deg[j] =
+            AsWritten(RadToDeg((*q)[j]) + options.joint_noise_deg * seat_rng.Normal(),
+                      options.joint_decimals);
+      }
+      poses.push_back(pose);
     }
   }
   return poses;
@@ -80,16 +129,23 @@ std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
     std::string line;
     while (std::getline(lines, line)) out << "# " << line << "\n";
   }
+  bool seats = false;
+  for (const SimulatedPose& p : poses) seats |= !p.seat.empty();
   out << "id";
   for (int j = 1; j <= num_joints; ++j) out << ",q" << j;
-  out << ",x,y,z\n";
+  out << (seats ? ",x,y,z,seat\n" : ",x,y,z\n");
   for (size_t i = 0; i < poses.size(); ++i) {
-    out << "p" << (i + 1);
+    out << (poses[i].seat.empty() ? "p" : "s") << (i + 1);
     for (double q : poses[i].joints_deg) {
       out << "," << io::FormatFixed(q, options.joint_decimals);
     }
-    for (double x : poses[i].position_mm) {
-      out << "," << io::FormatFixed(x, options.position_decimals);
+    if (poses[i].seat.empty()) {
+      for (double x : poses[i].position_mm) {
+        out << "," << io::FormatFixed(x, options.position_decimals);
+      }
+      if (seats) out << ",";
+    } else {
+      out << ",,,," << poses[i].seat;
     }
     out << "\n";
   }

@@ -27,6 +27,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -90,6 +91,10 @@ struct CalibrationOptions {
   double outlier_sigma = 4.0;
   // Drop the outliers and solve again.
   bool reject_outliers = false;
+  // Reference points are in an instrument's frame (laser tracker): estimate
+  // the rigid transform base_* from the arm's base frame, starting from the
+  // closed-form (Kabsch/Horn) fit on the initial model.
+  bool estimate_base_frame = false;
 
   bool IsValid(std::string* why) const;
 };
@@ -131,6 +136,9 @@ struct IdentifiabilityReport {
   std::string scaling = "columns scaled to unit Euclidean norm";
   std::vector<CouplingReport> couplings;
   std::vector<std::string> unexcited;   // held because the poses miss them
+  // False when a uniform change of every length, seat and translation leaves
+  // the residuals unchanged (seat data without a calibrated length).
+  bool scale_observable = true;
   // Singular values of the column-scaled Jacobian of the free parameters and
   // the observability indices computed from them (docs/REPORT.md):
   // O1 = (σ1⋯σp)^(1/p)/√m, O2 = σmin/σmax, O3 = σmin, O4 = σmin²/σmax,
@@ -205,6 +213,8 @@ struct CalibrationResult {
   FitReport fit;
   CovarianceReport covariance;
   RobustReport robust;
+  std::map<std::string, Eigen::Vector3d> seats;   // calibrated seat positions (mm, base)
+  std::optional<BaseFrame> base_frame;           // with estimate_base_frame
   std::vector<std::string> held;  // every held counted parameter
   std::vector<std::string> warnings;
 };

@@ -13,6 +13,8 @@
 //   auto lengths = armcal::io::LoadArtifacts("artifacts.yaml", &seats);
 #pragma once
 
+#include <Eigen/Core>
+#include <map>
 #include <set>
 #include <string>
 #include <vector>
@@ -29,5 +31,11 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
                                            const std::string& source,
                                            const std::set<std::string>* known_seats = nullptr,
                                            std::vector<std::string>* warnings = nullptr);
+
+/// Seat positions (YAML, for the simulator): `seats: {A: [x, y, z], ...}`
+/// in mm; names non-empty, coordinates finite.
+std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path);
+std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yaml_text,
+                                                          const std::string& source);
 
 }  // namespace armcal::io

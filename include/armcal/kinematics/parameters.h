@@ -19,7 +19,12 @@
 
 namespace armcal {
 
-enum class ParameterKind { kTheta, kD, kA, kAlpha, kProbeL, kProbeX, kProbeY };
+enum class ParameterKind {
+  kTheta, kD, kA, kAlpha, kProbeL, kProbeX, kProbeY,
+  // Parameters of a calibration that are not part of the arm: seat positions
+  // (mm) and the instrument frame's rotation (rad) and translation (mm).
+  kSeat, kFrameRotation, kFrameTranslation
+};
 
 /// One kinematic parameter; joint is 1-based for link parameters, 0 for the
 /// probe.

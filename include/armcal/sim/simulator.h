@@ -15,7 +15,9 @@
 // PerturbModel uses the caller's Rng, which must not be shared between threads.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -25,27 +27,39 @@
 namespace armcal::sim {
 
 struct SimulationOptions {
-  int num_poses = 50;            // poses to draw, ≥ 1
+  int num_poses = 50;            // reference-point poses to draw (≥ 0 with seats)
   double noise_mm = 0.0;         // σ of Gaussian noise on x, y, z (mm)
   double joint_noise_deg = 0.0;  // σ of Gaussian encoder noise (deg)
   uint64_t seed = 1;             // seeds the generator of random.h
   int joint_decimals = 6;        // decimals of the written readings (deg)
   int position_decimals = 10;    // decimals of the written positions (mm)
+  // Seat touches: for each seat, touches_per_seat articulations reaching the
+  // seat (inverse kinematics from random starts within the limits), the
+  // touched point displaced by Gaussian touch noise.
+  std::map<std::string, Eigen::Vector3d> seats;  // mm, arm base frame
+  int touches_per_seat = 20;
+  double touch_noise_mm = 0.0;
+  // Reference points written in an instrument's frame: x = R·p_base + T.
+  bool instrument_frame = false;
+  Eigen::Vector3d frame_rotation_deg = Eigen::Vector3d::Zero();  // rotation vector
+  Eigen::Vector3d frame_translation_mm = Eigen::Vector3d::Zero();  // T
 
   bool IsValid(std::string* why) const;
 };
 
 struct SimulatedPose {
   std::vector<double> joints_deg;  // as written
-  double position_mm[3];           // as written (rounded)
+  double position_mm[3];           // as written (rounded); unused for seat rows
+  std::string seat;                // non-empty for a seat touch
 };
 
 /// Draws the poses (same options → same poses, bit for bit).
 std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
                                          const SimulationOptions& options);
 
-/// The poses as a pose CSV with header "id,q1..qN,x,y,z"; the comment lines
-/// (may be empty) come first.
+/// The poses as a pose CSV with header "id,q1..qN,x,y,z" (and ",seat" when
+/// there are seat touches); the comment lines (may be empty) come first.
+/// Throws std::runtime_error when a seat cannot be reached.
 std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
                        const SimulationOptions& options,
                        const std::string& comment);
@@ -57,6 +71,12 @@ std::string SimulatePosesCsv(const ArmModel& truth,
 
 /// A "true" arm: each length (d, a, l) moved by N(0, length_sigma_mm²) and each
 /// angle (theta, alpha) by N(0, angle_sigma_deg²). probe_x, probe_y unchanged.
+/// The artifact YAML for calibrated lengths between the given seat pairs,
+/// at their true distances.
+std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
+                        const std::vector<std::pair<std::string, std::string>>& pairs,
+                        double sigma_mm);
+
 ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm,
                       double angle_sigma_deg, Rng* rng);
 

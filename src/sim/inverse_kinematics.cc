@@ -1,0 +1,81 @@
+#include "armcal/sim/inverse_kinematics.h"
+
+#include <ceres/ceres.h>
+
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal::sim {
+namespace {
+
+// FK with the readings as parameters: q_i is folded into theta_i, so the same
+// templated FK serves (its joint readings are then zero).
+struct ProbeTargetCost {
+  ProbeTargetCost(const ArmModel& model, const Eigen::Vector3d& target)
+      : model(model), target(target) {}
+  template <typename T>
+  bool operator()(T const* const* parameters, T* residual) const {
+    const int n = model.num_joints();
+    T links[4 * kMaxJoints];
+    const T* blocks[kMaxJoints];
+    for (int i = 0; i < n; ++i) {
+      links[4 * i] = T(model.links[i].theta) + parameters[0][i];
+      links[4 * i + 1] = T(model.links[i].d);
+      links[4 * i + 2] = T(model.links[i].a);
+      links[4 * i + 3] = T(model.links[i].alpha);
+      blocks[i] = &links[4 * i];
+    }
+    const T probe[3] = {T(model.probe.x), T(model.probe.y), T(model.probe.l)};
+    static const double zeros[kMaxJoints] = {};
+    const Eigen::Matrix<T, 3, 1> p = ProbePosition<T>(blocks, probe, zeros, n);
+    for (int k = 0; k < 3; ++k) residual[k] = p[k] - T(target[k]);
+    return true;
+  }
+  const ArmModel& model;
+  Eigen::Vector3d target;
+};
+
+}  // namespace
+
+std::optional<std::vector<double>> SolveInverseKinematics(const ArmModel& model,
+                                                          const Eigen::Vector3d& target,
+                                                          const std::vector<double>& start,
+                                                          double tolerance_mm) {
+  const int n = model.num_joints();
+  std::vector<double> q = start;
+  auto* cost = new ceres::DynamicAutoDiffCostFunction<ProbeTargetCost, 4>(
+      new ProbeTargetCost(model, target));
+  cost->AddParameterBlock(n);
+  cost->SetNumResiduals(3);
+  ceres::Problem problem;
+  problem.AddResidualBlock(cost, nullptr, q.data());
+  for (int j = 0; j < n; ++j) {
+    problem.SetParameterLowerBound(q.data(), j, model.LimitOf(j).min);
+    problem.SetParameterUpperBound(q.data(), j, model.LimitOf(j).max);
+  }
+  ceres::Solver::Options options;
+  options.linear_solver_type = ceres::DENSE_QR;
+  options.max_num_iterations = 100;
+  options.function_tolerance = 1e-20;
+  options.gradient_tolerance = 1e-20;
+  options.parameter_tolerance = 1e-16;
+  options.logging_type = ceres::SILENT;
+  ceres::Solver::Summary summary;
+  ceres::Solve(options, &problem, &summary);
+  const Eigen::Vector3d reached = ProbePosition(model, q.data());
+  if (!((reached - target).norm() <= tolerance_mm)) return std::nullopt;
+  return q;
+}
+
+std::optional<std::vector<double>> ReachPoint(const ArmModel& model, const Eigen::Vector3d& target,
+                                              Rng* rng, int attempts) {
+  for (int a = 0; a < attempts; ++a) {
+    std::vector<double> start(model.num_joints());
+    for (int j = 0; j < model.num_joints(); ++j) {
+      start[j] = rng->Uniform(model.LimitOf(j).min, model.LimitOf(j).max);
+    }
+    if (auto q = SolveInverseKinematics(model, target, start)) return q;
+  }
+  return std::nullopt;
+}
+
+}  // namespace armcal::sim
