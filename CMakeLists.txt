@@ -55,6 +55,7 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/calib/calibrator.cc
   src/eval/error_statistics.cc
   src/eval/point_uncertainty.cc
+  src/eval/seat_statistics.cc
   src/report/json_report.cc
   src/report/console_report.cc
   src/report/html_report.cc

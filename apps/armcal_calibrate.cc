@@ -7,6 +7,8 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/eval/point_uncertainty.h"
+#include "armcal/eval/seat_statistics.h"
+#include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/io/artifacts.h"
 #include "armcal/io/atomic_file.h"
 
@@ -147,14 +149,51 @@ int Run() {
       armcal::ComputeErrorStatistics(report.identification_errors_before);
   report.identification_after =
       armcal::ComputeErrorStatistics(report.identification_errors_after);
-  if (!FLAGS_validation.empty()) {
+  if (!data.seat_touches.empty()) {
+    report.spat_before = armcal::ComputeSpat(nominal, data.seat_touches);
+    report.spat_after = armcal::ComputeSpat(result->model, data.seat_touches);
+  }
+  if (!data.lengths.empty()) {
+    report.lengths_before = armcal::ComputeLengthErrors(nominal, data.seat_touches, data.lengths);
+    report.lengths_after =
+        armcal::ComputeLengthErrors(result->model, data.seat_touches, data.lengths);
+  }
+  if (result->base_frame) {
+    // Reference points are in the instrument's frame: before uses the
+    // closed-form frame of the nominal model, after the calibrated one.
+    const armcal::BaseFrame start = armcal::FitBaseFrame(nominal, data.points);
+    auto framed = [](const armcal::ArmModel& model, const armcal::BaseFrame& frame,
+                     const std::vector<armcal::ReferencePoint>& points) {
+      std::vector<Eigen::Vector3d> errors;
+      for (const armcal::ReferencePoint& p : points) {
+        errors.push_back(frame.ToInstrument(armcal::ProbePosition(model, p.joints_rad.data())) -
+                         p.position_mm);
+      }
+      return errors;
+    };
+    report.identification_errors_before = framed(nominal, start, data.points);
+    report.identification_errors_after = framed(result->model, *result->base_frame, data.points);
+    report.identification_before =
+        armcal::ComputeErrorStatistics(report.identification_errors_before);
+    report.identification_after = armcal::ComputeErrorStatistics(report.identification_errors_after);
+    if (!FLAGS_validation.empty()) {
+      report.validation_errors_before = framed(nominal, start, validation.points);
+      report.validation_errors_after = framed(result->model, *result->base_frame, validation.points);
+    }
+  } else if (!FLAGS_validation.empty()) {
     report.validation_errors_before = armcal::PositionErrors(nominal, validation.points);
     report.validation_errors_after = armcal::PositionErrors(result->model, validation.points);
+  }
+  if (!FLAGS_validation.empty()) {
+    report.validation_after_aligned = armcal::ComputeErrorStatistics(
+        armcal::AlignedPositionErrors(result->model, validation.points));
     report.validation_before = armcal::ComputeErrorStatistics(report.validation_errors_before);
     report.validation_after = armcal::ComputeErrorStatistics(report.validation_errors_after);
   }
-  report.point_uncertainty = armcal::PredictPointUncertainty(
-      *result, FLAGS_validation.empty() ? data.points : validation.points);
+  if (!data.points.empty() || !FLAGS_validation.empty()) {
+    report.point_uncertainty = armcal::PredictPointUncertainty(
+        *result, FLAGS_validation.empty() ? data.points : validation.points);
+  }
 
   armcal::io::CreateDirectories(FLAGS_out_dir);
   armcal::io::AtomicOutputSet outputs;

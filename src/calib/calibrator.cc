@@ -912,7 +912,23 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   const CovarianceReport& cov = result.covariance;
   if (!cov.ok) result.warnings.push_back("no covariance: " + cov.failure);
   result.model.covariance.reset();
-  if (cov.ok) result.model.covariance = ParameterCovariance{cov.names, cov.matrix};
+  if (cov.ok) {
+    // The model carries the covariance of its own parameters only (seats and
+    // the instrument frame belong to this calibration, not to the arm).
+    std::vector<int> arm;
+    ParameterCovariance pc;
+    for (size_t k = 0; k < cov.names.size(); ++k) {
+      if (ParseParameterName(cov.names[k], initial.num_joints())) {
+        arm.push_back(static_cast<int>(k));
+        pc.names.push_back(cov.names[k]);
+      }
+    }
+    pc.matrix.resize(arm.size(), arm.size());
+    for (size_t i = 0; i < arm.size(); ++i) {
+      for (size_t j = 0; j < arm.size(); ++j) pc.matrix(i, j) = cov.matrix(arm[i], arm[j]);
+    }
+    if (!arm.empty()) result.model.covariance = pc;
+  }
   const double t95 = fit.noise_known || fit.degrees_of_freedom <= 0
                          ? NormalQuantile(0.975)
                          : StudentTQuantile(0.975, fit.degrees_of_freedom);

@@ -26,18 +26,25 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
   CalibrationProblem problem(result.model, data, options);
   Eigen::MatrixXd jacobian;
   problem.Evaluate(&jacobian, nullptr, 1);
-  Eigen::MatrixXd jf(jacobian.rows(), cov.names.size());
+  // The arm's parameters only: seats and an instrument frame do not move a
+  // point expressed in the arm's base frame.
+  std::vector<int> arm;
   for (size_t k = 0; k < cov.names.size(); ++k) {
-    const int entry = problem.Find(cov.names[k]);
-    const auto column =
-        std::find(problem.counted().begin(), problem.counted().end(), entry) -
-        problem.counted().begin();
-    jf.col(k) = jacobian.col(column);
+    if (problem.Find(cov.names[k]) >= 0) arm.push_back(static_cast<int>(k));
+  }
+  Eigen::MatrixXd jf(jacobian.rows(), arm.size());
+  Eigen::MatrixXd sub(arm.size(), arm.size());
+  for (size_t a = 0; a < arm.size(); ++a) {
+    const int entry = problem.Find(cov.names[arm[a]]);
+    const auto column = std::find(problem.counted().begin(), problem.counted().end(), entry) -
+                        problem.counted().begin();
+    jf.col(a) = jacobian.col(column);
+    for (size_t b = 0; b < arm.size(); ++b) sub(a, b) = cov.matrix(arm[a], arm[b]);
   }
   out.reserve(poses.size());
   for (size_t i = 0; i < poses.size(); ++i) {
     const Eigen::MatrixXd j = jf.middleRows(3 * i, 3);
-    out.push_back(j * cov.matrix * j.transpose());
+    out.push_back(j * sub * j.transpose());
   }
   return out;
 }

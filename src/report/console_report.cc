@@ -80,6 +80,26 @@ std::string ConsoleReport(const CalibrationReport& report) {
     ErrorTable(out, "Identification poses before calibration", report.identification_before);
     ErrorTable(out, "Identification poses after calibration", report.identification_after);
   }
+  if (report.validation_after_aligned) {
+    ErrorTable(out, "Validation after calibration and best-fit alignment",
+               *report.validation_after_aligned);
+  }
+  if (!report.spat_after.empty()) {
+    out << "SPAT (deviation from each seat's mean point, mm): seat, touches, max before -> after, "
+           "2·RMS before -> after\n";
+    for (size_t i = 0; i < report.spat_after.size(); ++i) {
+      out << "  " << report.spat_after[i].seat << "  " << report.spat_after[i].touches << "  "
+          << F("%.4f", report.spat_before[i].max_mm) << " -> " << F("%.4f", report.spat_after[i].max_mm)
+          << "  " << F("%.4f", report.spat_before[i].two_rms_mm) << " -> "
+          << F("%.4f", report.spat_after[i].two_rms_mm) << "\n";
+    }
+  }
+  if (report.lengths_after) {
+    out << "Lengths (measured − model, mm): max |e| " << F("%.4f", report.lengths_before->max_abs_mm)
+        << " -> " << F("%.4f", report.lengths_after->max_abs_mm) << ", RMS "
+        << F("%.4f", report.lengths_before->rms_mm) << " -> " << F("%.4f", report.lengths_after->rms_mm)
+        << "\n";
+  }
   if (!r.robust.outliers.empty()) {
     out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)
         << " mm):";

@@ -1,5 +1,6 @@
 // report.html: a single offline page (inline CSS and SVG, no scripts, nothing
 // fetched). Sections carry ids that tests and users can link to.
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -371,6 +372,11 @@ std::string HtmlReport(const CalibrationReport& report) {
   out << "<section id=\"tables\"><h2>Error tables (seed Tables 2 and 4)</h2>\n";
   StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
   StatsTable(out, "table-after", "After calibration, " + poses_word + " poses", a);
+  if (report.validation_after_aligned) {
+    StatsTable(out, "table-after-aligned",
+               "After calibration and a best-fit rigid alignment, validation poses",
+               *report.validation_after_aligned);
+  }
   if (has_validation) {
     StatsTable(out, "table-ident-after", "After calibration, identification poses",
                report.identification_after);
@@ -458,6 +464,49 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << "<p class=\"warn\">Not available: " << Escape(r.covariance.failure) << "</p>";
   }
   out << "</section>\n";
+
+  if (!report.spat_after.empty()) {
+    out << "<section id=\"spat\"><h2>Single-point articulation (SPAT)</h2>\n"
+           "<table id=\"spat-table\"><tr><th>seat</th><th>touches</th><th>max |d| before</th>"
+           "<th>max |d| after</th><th>2·RMS before</th><th>2·RMS after</th>"
+           "<th>(max−min)/2 x, y, z after</th></tr>";
+    for (size_t i = 0; i < report.spat_after.size(); ++i) {
+      const SeatSpat& sb = report.spat_before[i];
+      const SeatSpat& sa = report.spat_after[i];
+      out << "<tr><td>" << Escape(sa.seat) << "</td><td>" << sa.touches << "</td><td>"
+          << F("%.4f", sb.max_mm) << "</td><td>" << F("%.4f", sa.max_mm) << "</td><td>"
+          << F("%.4f", sb.two_rms_mm) << "</td><td>" << F("%.4f", sa.two_rms_mm) << "</td><td>"
+          << F("%.4f", sa.half_range_mm[0]) << ", " << F("%.4f", sa.half_range_mm[1]) << ", "
+          << F("%.4f", sa.half_range_mm[2]) << "</td></tr>";
+    }
+    out << "</table><p class=\"note\">Deviations of each touch from the seat's mean point, "
+           "mm. In the spirit of ASME B89.4.22 and ISO 10360-12; not a certified test.</p>"
+           "</section>\n";
+  }
+  if (report.lengths_after) {
+    out << "<section id=\"lengths\"><h2>Calibrated lengths</h2>\n<table id=\"length-table\">"
+           "<tr><th>from</th><th>to</th><th>measured</th><th>error before</th>"
+           "<th>error after</th></tr>";
+    for (size_t i = 0; i < report.lengths_after->lengths.size(); ++i) {
+      const LengthError& eb = report.lengths_before->lengths[i];
+      const LengthError& ea = report.lengths_after->lengths[i];
+      out << "<tr><td>" << Escape(ea.from) << "</td><td>" << Escape(ea.to) << "</td><td>"
+          << F("%.4f", ea.measured_mm) << "</td><td>" << F("%+.4f", eb.error_mm) << "</td><td>"
+          << F("%+.4f", ea.error_mm) << "</td></tr>";
+    }
+    out << "</table><p class=\"note\">e = L_measured − L_model (mm); after: max |e| "
+        << F("%.4f", report.lengths_after->max_abs_mm) << ", RMS "
+        << F("%.4f", report.lengths_after->rms_mm) << ".</p></section>\n";
+  }
+  if (r.base_frame) {
+    const Eigen::AngleAxisd aa(r.base_frame->rotation);
+    const Eigen::Vector3d big_t = r.base_frame->rotation * r.base_frame->translation;
+    out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "
+           "with R a rotation of " << F("%.4f", aa.angle() * 180 / M_PI) << "° about ("
+        << F("%.4f", aa.axis()[0]) << ", " << F("%.4f", aa.axis()[1]) << ", "
+        << F("%.4f", aa.axis()[2]) << ") and T = (" << F("%.3f", big_t[0]) << ", "
+        << F("%.3f", big_t[1]) << ", " << F("%.3f", big_t[2]) << ") mm.</p></section>\n";
+  }
 
   out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: "
       << LossTypeName(r.robust.loss);

@@ -1,3 +1,4 @@
+#include <Eigen/Geometry>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -130,6 +131,9 @@ std::string JsonReport(const CalibrationReport& report) {
     root["validation"] = {{"num_poses", report.validation_before->count},
                           {"before", StatsJson(*report.validation_before)},
                           {"after", StatsJson(*report.validation_after)}};
+    if (report.validation_after_aligned) {
+      root["validation"]["after_aligned"] = StatsJson(*report.validation_after_aligned);
+    }
   } else {
     root["validation"] = nullptr;
   }
@@ -216,6 +220,53 @@ std::string JsonReport(const CalibrationReport& report) {
                     {"num_rejected", robust.num_rejected}};
   root["fit"]["num_inliers"] = r.fit.num_inliers;
   root["fit"]["rms_inliers_mm"] = Num(r.fit.rms_inliers_mm);
+  auto spat_json = [](const std::vector<SeatSpat>& spat) {
+    json a = json::array();
+    for (const SeatSpat& s : spat) {
+      a.push_back({{"seat", s.seat},
+                   {"touches", s.touches},
+                   {"max_mm", Num(s.max_mm)},
+                   {"two_rms_mm", Num(s.two_rms_mm)},
+                   {"half_range_mm",
+                    {{"x", Num(s.half_range_mm[0])}, {"y", Num(s.half_range_mm[1])},
+                     {"z", Num(s.half_range_mm[2])}}}});
+    }
+    return a;
+  };
+  if (!report.spat_after.empty()) {
+    root["spat"] = {{"before", spat_json(report.spat_before)}, {"after", spat_json(report.spat_after)}};
+  }
+  auto lengths_json = [](const LengthSummary& l) {
+    json a = json::array();
+    for (const LengthError& e : l.lengths) {
+      a.push_back({{"from", e.from}, {"to", e.to}, {"measured_mm", Num(e.measured_mm)},
+                   {"model_mm", Num(e.model_mm)}, {"error_mm", Num(e.error_mm)}});
+    }
+    return json{{"lengths", a}, {"max_abs_mm", Num(l.max_abs_mm)}, {"rms_mm", Num(l.rms_mm)}};
+  };
+  if (report.lengths_after) {
+    root["lengths"] = {{"before", lengths_json(*report.lengths_before)},
+                       {"after", lengths_json(*report.lengths_after)}};
+  }
+  if (!r.seats.empty()) {
+    json seats = json::object();
+    for (const auto& [name, c] : r.seats) seats[name] = {Num(c[0]), Num(c[1]), Num(c[2])};
+    root["seats"] = seats;
+  }
+  if (r.base_frame) {
+    const Eigen::Quaterniond& q = r.base_frame->rotation;
+    const Eigen::AngleAxisd a(q);
+    const Eigen::Vector3d rv = a.angle() * a.axis() * 180.0 / M_PI;
+    const Eigen::Vector3d big_t = q * r.base_frame->translation;
+    root["base_frame"] = {
+        {"convention", "x_instrument = R·(p_base + t) = R·p_base + T"},
+        {"quaternion_wxyz", {Num(q.w()), Num(q.x()), Num(q.y()), Num(q.z())}},
+        {"rotation_vector_deg", {Num(rv[0]), Num(rv[1]), Num(rv[2])}},
+        {"t_base_mm", {Num(r.base_frame->translation[0]), Num(r.base_frame->translation[1]),
+                       Num(r.base_frame->translation[2])}},
+        {"T_instrument_mm", {Num(big_t[0]), Num(big_t[1]), Num(big_t[2])}}};
+  }
+  root["identifiability"]["scale_observable"] = r.identifiability.scale_observable;
   root["warnings"] = AllWarnings(report);
   return root.dump(2) + "\n";
 }

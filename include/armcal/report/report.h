@@ -18,6 +18,7 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/eval/point_uncertainty.h"
+#include "armcal/eval/seat_statistics.h"
 
 namespace armcal::report {
 
@@ -35,6 +36,11 @@ struct CalibrationReport {
   // Predicted 1-σ uncertainty of the validation points (or, without
   // validation, of the identification points).
   PointUncertainty point_uncertainty;
+  // Seat and length data: SPAT per seat and length errors, nominal and
+  // calibrated; validation after a best-fit rigid alignment.
+  std::vector<SeatSpat> spat_before, spat_after;
+  std::optional<LengthSummary> lengths_before, lengths_after;
+  std::optional<ErrorStatistics> validation_after_aligned;
 };
 
 /// Pairs of free parameters with |correlation| above `threshold`.

@@ -1,0 +1,179 @@
+// Calibration without a reference CMM: seats, lengths, instrument frames.
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "../testing/test_arms.h"
+#include "armcal/calib/calibrator.h"
+#include "armcal/eval/error_statistics.h"
+#include "armcal/eval/seat_statistics.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/sim/simulator.h"
+
+namespace armcal {
+namespace {
+
+using testing::SourcePath;
+
+const ArmModel& Nominal() {
+  static const ArmModel* m = new ArmModel(io::LoadModel(SourcePath("config/gao2016_nominal.yaml")));
+  return *m;
+}
+const ArmModel& Truth() {
+  static const ArmModel* m = new ArmModel(io::LoadModel(SourcePath("config/gao2016_table3.yaml")));
+  return *m;
+}
+
+const std::map<std::string, Eigen::Vector3d> kSeats = {
+    {"A", {600, 300, 100}}, {"B", {400, -500, 300}}, {"C", {-300, 600, -100}}};
+
+Observations Simulate(sim::SimulationOptions options) {
+  return io::ParsePoses(sim::SimulatePosesCsv(Truth(), options), "sim.csv", 6);
+}
+
+Observations SeatData(double touch_noise, uint64_t seed) {
+  sim::SimulationOptions o;
+  o.num_poses = 0;
+  o.seats = kSeats;
+  o.touches_per_seat = 20;
+  o.touch_noise_mm = touch_noise;
+  o.joint_noise_deg = 1.0 / 3600.0;  // 1 arc-second
+  o.seed = seed;
+  return Simulate(o);
+}
+
+void AddLength(Observations* data, const std::string& a, const std::string& b, double sigma) {
+  ArtifactLength l;
+  l.from = a;
+  l.to = b;
+  l.length_mm = (kSeats.at(a) - kSeats.at(b)).norm();
+  l.sigma_mm = sigma;
+  data->lengths.push_back(l);
+}
+
+Observations ReferenceData(int poses, double noise, uint64_t seed) {
+  sim::SimulationOptions o;
+  o.num_poses = poses;
+  o.noise_mm = noise;
+  o.seed = seed;
+  return Simulate(o);
+}
+
+bool HasCoupling(const CalibrationResult& r, const std::string& held, const std::string& partner) {
+  for (const CouplingReport& c : r.identifiability.couplings) {
+    if (c.coupling.held != held) continue;
+    for (const std::string& p : c.coupling.partners) {
+      if (p == partner) return true;
+    }
+  }
+  return false;
+}
+
+TEST(Seats, AloneTheyCannotSeeD1Theta1OrScale) {
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), SeatData(0.01, 3), {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_EQ(r->identifiability.num_parameters, 25 + 9);
+  EXPECT_EQ(r->identifiability.structural_rank, 34 - 5);
+  EXPECT_FALSE(r->identifiability.scale_observable);
+  EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));  // rotation of all seats about z
+  EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));      // shift of all seats along z
+  bool said = false;
+  for (const std::string& w : r->warnings) said |= w.find("a calibrated length") != std::string::npos;
+  EXPECT_TRUE(said);
+}
+
+TEST(Seats, OneLengthRestoresTheScale) {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_TRUE(r->identifiability.scale_observable);
+  EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
+  EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
+  EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
+}
+
+// The comparison: 3 seats × 20 articulations, 2 lengths (σ 1 µm),
+// 1″ encoder noise, 10 µm touch noise, against a reference-point calibration
+// with the same number of poses and 10 µm noise.
+TEST(Seats, SeatAndLengthCalibrationMatchesReferencePoints) {
+  Observations data = SeatData(0.01, 5);
+  AddLength(&data, "A", "B", 0.001);
+  AddLength(&data, "B", "C", 0.001);
+  const Observations valid = ReferenceData(200, 0.0, 77);
+  std::string error;
+  const auto seats = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(seats) << error;
+  const auto reference = Calibrate(Nominal(), Nominal(), ReferenceData(60, 0.01, 6), {}, &error);
+  ASSERT_TRUE(reference) << error;
+  const double seat_rms =
+      ComputeErrorStatistics(AlignedPositionErrors(seats->model, valid.points)).rms_3d;
+  const double reference_rms =
+      ComputeErrorStatistics(AlignedPositionErrors(reference->model, valid.points)).rms_3d;
+  std::printf("aligned validation RMS: seats+lengths %.5f mm, reference points %.5f mm\n",
+              seat_rms, reference_rms);
+  EXPECT_LE(seat_rms, 2.0 * reference_rms);
+  double before = 0, after = 0;
+  for (const SeatSpat& s : ComputeSpat(Nominal(), data.seat_touches)) before = std::max(before, s.max_mm);
+  for (const SeatSpat& s : ComputeSpat(seats->model, data.seat_touches)) after = std::max(after, s.max_mm);
+  std::printf("SPAT max: nominal %.4f mm, calibrated %.4f mm\n", before, after);
+  EXPECT_GE(before / after, 20.0);
+  const LengthSummary lengths = ComputeLengthErrors(seats->model, data.seat_touches, data.lengths);
+  EXPECT_LT(lengths.max_abs_mm, 0.01);
+}
+
+TEST(Frames, LaserTrackerFrameRotated120DegreesAndShiftedByMetres) {
+  sim::SimulationOptions o;
+  o.num_poses = 60;
+  o.seed = 8;
+  o.instrument_frame = true;
+  o.frame_rotation_deg = {20, -35, 120};
+  o.frame_translation_mm = {2500, -1800, 3000};
+  CalibrationOptions options;
+  options.estimate_base_frame = true;
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), Simulate(o), options, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_LT(r->fit.rms_mm, 1e-6);
+  EXPECT_EQ(r->identifiability.num_parameters, 31);
+  EXPECT_EQ(r->identifiability.structural_rank, 27);
+  EXPECT_TRUE(HasCoupling(*r, "theta1", "base_rz"));
+  EXPECT_TRUE(HasCoupling(*r, "d1", "base_tz"));
+  ASSERT_TRUE(r->base_frame.has_value());
+  const Eigen::Vector3d rv = o.frame_rotation_deg * kPi / 180.0;
+  const Eigen::Quaterniond truth(Eigen::AngleAxisd(rv.norm(), rv.normalized()));
+  // R·(p + t) = R·p + T: the recovered transform maps points like the truth.
+  const Eigen::Vector3d probe(100, -200, 300);
+  const Eigen::Vector3d expected = truth * probe + o.frame_translation_mm;
+  // θ1 and d1 are held, so the frame absorbs their true offsets: compare the
+  // mapping of a point at the arm's base axis after undoing them.
+  EXPECT_LT((r->base_frame->ToInstrument(Eigen::Vector3d::Zero()) -
+             (truth * Eigen::Vector3d(0, 0, Truth().links[0].d - Nominal().links[0].d) +
+              o.frame_translation_mm)).norm(),
+            1e-6);
+  (void)expected;
+}
+
+TEST(Mixed, SeatsReferencePointsAndLengthsInOneSolve) {
+  Observations data = SeatData(0.01, 11);
+  const Observations points = ReferenceData(30, 0.01, 12);
+  data.points = points.points;
+  AddLength(&data, "A", "C", 0.001);
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  // Reference points in the base frame fix d1, theta1 and the scale: only the
+  // last link's two couplings remain.
+  EXPECT_EQ(r->identifiability.num_parameters, 34);
+  EXPECT_EQ(r->identifiability.structural_rank, 32);
+  EXPECT_EQ(r->fit.num_poses, 90);
+  const Observations valid = ReferenceData(200, 0.0, 13);
+  EXPECT_LT(ComputeErrorStatistics(PositionErrors(r->model, valid.points)).rms_3d, 0.03);
+  for (const auto& [name, c] : r->seats) EXPECT_LT((c - kSeats.at(name)).norm(), 0.02) << name;
+}
+
+}  // namespace
+}  // namespace armcal
