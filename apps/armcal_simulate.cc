@@ -167,8 +167,9 @@ int Run() {
   } else {
     outputs.Add(FLAGS_out, csv);
     outputs.Commit();
-    std::cerr << "armcal_simulate: wrote " << options.num_poses << " poses to " << FLAGS_out
-              << "\n";
+    const int rows = options.num_poses + static_cast<int>(options.seats.size()) *
+                                             (options.seats.empty() ? 0 : options.touches_per_seat);
+    std::cerr << "armcal_simulate: wrote " << rows << " rows to " << FLAGS_out << "\n";
   }
   return 0;
 }

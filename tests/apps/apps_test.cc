@@ -174,6 +174,62 @@ TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
   ASSERT_EQ(b.status, 0) << b.err;
   EXPECT_EQ(ReadFile(dir.File("ident_50.csv")), ReadFile(SourcePath(kIdent)));
   EXPECT_EQ(ReadFile(dir.File("valid_200.csv")), ReadFile(SourcePath(kValid)));
+  const std::string sim = Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml";
+  const std::string frame = " --frame_rotation_deg=20,-35,120 --frame_translation_mm=2500,-1800,3000";
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {" --num_poses=0 --seats=datasets/gao2016_seats/seats.yaml --touches_per_seat=20"
+       " --touch_noise_mm=0.01 --joint_noise_deg=0.000277778 --seed=21 --lengths=A-B,B-C"
+       " --length_sigma_mm=0.001 --artifacts_out=" + dir.File("lengths.yaml") + " --out=",
+       "gao2016_seats/seats_60.csv"},
+      {" --num_poses=200 --seed=22 --out=", "gao2016_seats/valid_200.csv"},
+      {" --num_poses=50 --noise_mm=0.02 --seed=31" + frame + " --out=", "gao2016_tracker/ident_50.csv"},
+      {" --num_poses=200 --noise_mm=0.02 --seed=32" + frame + " --out=", "gao2016_tracker/valid_200.csv"}};
+  for (const auto& [args, file] : runs) {
+    const std::string out = dir.File("regenerated.csv");
+    const RunResult r = RunCommand(sim + args + out);
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_EQ(ReadFile(out), ReadFile(SourcePath("datasets/" + file))) << file;
+  }
+  EXPECT_EQ(ReadFile(dir.File("lengths.yaml")), ReadFile(SourcePath("datasets/gao2016_seats/lengths.yaml")));
+}
+
+TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
+  testing::TempDir dir;
+  RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                           " --poses=datasets/gao2016_seats/seats_60.csv"
+                           " --artifacts=datasets/gao2016_seats/lengths.yaml"
+                           " --validation=datasets/gao2016_seats/valid_200.csv --quiet --out_dir=" +
+                           dir.File("seats"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  auto json = nlohmann::json::parse(ReadFile(dir.File("seats/report.json")));
+  EXPECT_EQ(json["spat"]["after"].size(), 3u);
+  EXPECT_LT(json["spat"]["after"][0]["max_mm"].get<double>(),
+            json["spat"]["before"][0]["max_mm"].get<double>() / 20);
+  EXPECT_LT(json["lengths"]["after"]["max_abs_mm"].get<double>(), 0.01);
+  EXPECT_LT(json["validation"]["after_aligned"]["3d"]["rms"].get<double>(), 0.02);
+  EXPECT_TRUE(json["identifiability"]["scale_observable"].get<bool>());
+  EXPECT_NE(ReadFile(dir.File("seats/report.html")).find("id=\"spat\""), std::string::npos);
+  // An unknown seat in the artifacts is an error with file and line.
+  const std::string bad = dir.Write("bad.yaml", "lengths:\n  - {from: A, to: Q, length_mm: 5, sigma_mm: 1}\n");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=datasets/gao2016_seats/seats_60.csv --artifacts=" + bad +
+                              " --out_dir=" + dir.File("x")),
+                   "armcal_calibrate", "bad.yaml:2:19: lengths[1].to: unknown seat \"Q\"");
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                 " --poses=datasets/gao2016_tracker/ident_50.csv"
+                 " --validation=datasets/gao2016_tracker/valid_200.csv --estimate_base_frame"
+                 " --quiet --out_dir=" + dir.File("tracker"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  json = nlohmann::json::parse(ReadFile(dir.File("tracker/report.json")));
+  EXPECT_EQ(json["identifiability"]["rank"], 27);
+  EXPECT_EQ(json["identifiability"]["num_parameters"], 31);
+  EXPECT_LT(json["validation"]["after"]["3d"]["rms"].get<double>(), 0.05);
+  EXPECT_TRUE(json["base_frame"]["quaternion_wxyz"].is_array());
+  bool named = false;
+  for (const auto& c : json["identifiability"]["couplings"]) {
+    named |= c["fixed"] == "theta1" && c["relation"].get<std::string>().find("base_rz") != std::string::npos;
+  }
+  EXPECT_TRUE(named);
 }
 
 TEST(Apps, SimulatePerturbedTruthAndApplyRoundTrip) {
