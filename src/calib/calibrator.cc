@@ -546,7 +546,12 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   ceres::Solver::Options solver_options;
   solver_options.minimizer_type = ceres::TRUST_REGION;
   solver_options.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
-  solver_options.linear_solver_type = ceres::DENSE_QR;
+  // DENSE_QR is the most accurate; beyond 30,000 residuals the normal
+  // equations (p×p) are much cheaper, and the mask has removed the null space
+  // that would make them singular.
+  solver_options.linear_solver_type = session.problem_->num_residuals() > options.qr_residual_limit
+                                          ? ceres::DENSE_NORMAL_CHOLESKY
+                                          : ceres::DENSE_QR;
   solver_options.max_num_iterations = options.max_iterations;
   solver_options.function_tolerance = options.function_tolerance;
   solver_options.gradient_tolerance = options.gradient_tolerance;

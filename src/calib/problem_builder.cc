@@ -406,6 +406,8 @@ BaseFrame CalibrationProblem::CurrentFrame() const {
 
 void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
   loss_type_ = type;
+  evaluation_problem_[0].reset();
+  evaluation_problem_[1].reset();
   losses_.clear();
   if (type == LossType::kNone) return;
   for (const ResidualSpec& spec : residuals_) {
@@ -503,7 +505,8 @@ void CalibrationProblem::EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd
                                       int num_threads, bool apply_loss) const {
   // Uncounted coordinates (probe_x/y unless freed) are constant: the
   // Jacobian has one tangent column per counted parameter.
-  std::unique_ptr<ceres::Problem> problem = BuildProblem(apply_loss, nullptr);
+  std::unique_ptr<ceres::Problem>& problem = evaluation_problem_[apply_loss ? 1 : 0];
+  if (!problem) problem = BuildProblem(apply_loss, nullptr);
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = BlockPointers();
   options.apply_loss_function = apply_loss;

@@ -65,9 +65,17 @@ struct Series {
 };
 
 // Points over pose index, one polyline and markers per series (seed Fig. 6–8).
-std::string SeriesPlot(const std::string& id, const std::string& title,
-                       const std::string& y_label, const std::vector<Series>& series) {
+// At most kMaxPlotted points per series are drawn (every k-th pose), so that
+// a page of 100,000 poses stays small; the title says so.
+constexpr size_t kMaxPlotted = 2000;
+
+std::string SeriesPlot(const std::string& id, std::string title, const std::string& y_label,
+                       const std::vector<Series>& series) {
   const double w = 640, h = 220, left = 60, right = 10, top = 24, bottom = 36;
+  size_t total = 0;
+  for (const Series& s : series) total = std::max(total, s.y.size());
+  const size_t stride = (total + kMaxPlotted - 1) / kMaxPlotted;
+  if (stride > 1) title += " (every " + std::to_string(stride) + "th pose)";
   double lo = 0, hi = 0;
   size_t n = 0;
   for (const Series& s : series) {
@@ -112,11 +120,11 @@ std::string SeriesPlot(const std::string& id, const std::string& title,
   for (const Series& s : series) {
     o << "<polyline class=\"series\" fill=\"none\" stroke=\"" << s.colour
       << "\" stroke-width=\"1\" points=\"";
-    for (size_t i = 0; i < s.y.size(); ++i) {
+    for (size_t i = 0; i < s.y.size(); i += std::max<size_t>(stride, 1)) {
       o << F("%.1f", X(i)) << "," << F("%.1f", Y(s.y[i])) << " ";
     }
     o << "\"/>";
-    for (size_t i = 0; i < s.y.size(); ++i) {
+    for (size_t i = 0; i < s.y.size(); i += std::max<size_t>(stride, 1)) {
       o << "<circle cx=\"" << F("%.1f", X(i)) << "\" cy=\"" << F("%.1f", Y(s.y[i]))
         << "\" r=\"1.8\" fill=\"" << s.colour << "\"/>";
     }

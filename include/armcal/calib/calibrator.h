@@ -54,6 +54,9 @@ struct CalibrationOptions {
   // Known measurement σ (mm) for rows without one; <= 0: unknown, estimated
   // from the residuals. When known, the covariance is not rescaled.
   double noise_mm = 0.0;
+  // Linear solver of each LM step: DENSE_QR up to this many residuals,
+  // DENSE_NORMAL_CHOLESKY beyond (faster; the mask keeps it non-singular).
+  int qr_residual_limit = 30000;
   // Levenberg–Marquardt iterations per pass.
   int max_iterations = 200;
   // Threads for the Jacobian evaluations of the identifiability analyses and

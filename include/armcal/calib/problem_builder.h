@@ -19,8 +19,9 @@
 // DESIGN.md §1, probe_x/probe_y when freed, the seats and the frame; the
 // Jacobian's columns are the counted parameters in tangent space.
 //
-// Thread safety: Solve, SetLoss and the setters mutate the problem; const
-// methods (Evaluate, CurrentModel) may run concurrently with each other.
+// Thread safety: one thread at a time. (Evaluate caches the ceres::Problem
+// it evaluates, so even const calls must not overlap; separate
+// CalibrationProblem objects are independent.)
 //
 //   armcal::CalibrationProblem problem(model, data, {});
 //   Eigen::MatrixXd jacobian;  Eigen::VectorXd residuals;
@@ -192,6 +193,9 @@ class CalibrationProblem {
   int num_residuals_ = 0;
   LossType loss_type_ = LossType::kNone;
   std::vector<std::unique_ptr<ceres::LossFunction>> losses_;  // per residual spec
+  // Unmasked problems for Evaluate (without, with the loss), built on first
+  // use: building one costs as much as evaluating it.
+  mutable std::unique_ptr<ceres::Problem> evaluation_problem_[2];
 };
 
 /// The autodiff cost of one reference point for an arm of num_joints joints,
