@@ -5,6 +5,7 @@
 #include <set>
 
 #include "../testing/independent_fk.h"
+#include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/io/model_io.h"
@@ -17,35 +18,11 @@ namespace {
 
 using testing::SourcePath;
 
-struct SeedData {
-  ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
-  ArmModel table3 = io::LoadModel(SourcePath("config/gao2016_table3.yaml"));
-  Observations ident = io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), 6);
-  Observations valid = io::LoadPoses(SourcePath("datasets/gao2016_sim/valid_200.csv"), 6);
-};
-
-const SeedData& Seed() {
-  static const SeedData* data = new SeedData;
-  return *data;
-}
+using testing::Seed;
+using testing::SeedData;
 
 Observations Simulate(const ArmModel& truth, int poses, double noise, uint64_t seed) {
-  sim::SimulationOptions options;
-  options.num_poses = poses;
-  options.noise_mm = noise;
-  options.seed = seed;
-  Observations data;
-  data.num_joints = truth.num_joints();
-  int line = 0;
-  for (const sim::SimulatedPose& p : sim::SimulatePoses(truth, options)) {
-    ReferencePoint point;
-    point.joints_rad.resize(truth.num_joints());
-    for (int j = 0; j < truth.num_joints(); ++j) point.joints_rad[j] = DegToRad(p.joints_deg[j]);
-    point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
-    point.source = {"memory", ++line};
-    data.points.push_back(point);
-  }
-  return data;
+  return testing::SimulateObservations(truth, poses, noise, seed);
 }
 
 const ParameterEstimate& Find(const CalibrationResult& r, const std::string& name) {

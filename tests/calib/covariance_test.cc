@@ -6,6 +6,7 @@
 #include <thread>
 
 #include "../testing/independent_fk.h"
+#include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/distributions.h"
@@ -22,16 +23,7 @@ namespace {
 
 using testing::SourcePath;
 
-struct SeedData {
-  ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
-  ArmModel table3 = io::LoadModel(SourcePath("config/gao2016_table3.yaml"));
-  Observations ident = io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), 6);
-  Observations valid = io::LoadPoses(SourcePath("datasets/gao2016_sim/valid_200.csv"), 6);
-};
-const SeedData& Seed() {
-  static const SeedData* data = new SeedData;
-  return *data;
-}
+using testing::Seed;
 
 TEST(Distributions, KnownValues) {
   EXPECT_NEAR(ChiSquareUpperTail(3.841458820694124, 1), 0.05, 1e-10);
@@ -181,19 +173,7 @@ TEST(CovarianceMonteCarlo, NinetyFivePercentIntervalsCoverTheTruth) {
   const ArmModel& truth = Seed().table3;
   int inside = 0, total = 0;
   for (uint64_t seed = 1000; seed < 1100; ++seed) {
-    sim::SimulationOptions sim_options;
-    sim_options.num_poses = 50;
-    sim_options.noise_mm = 0.05;
-    sim_options.seed = seed;
-    Observations data;
-    data.num_joints = 6;
-    for (const auto& p : sim::SimulatePoses(truth, sim_options)) {
-      ReferencePoint point;
-      point.joints_rad.resize(6);
-      for (int j = 0; j < 6; ++j) point.joints_rad[j] = DegToRad(p.joints_deg[j]);
-      point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
-      data.points.push_back(point);
-    }
+    const Observations data = testing::SimulateObservations(truth, 50, 0.05, seed);
     std::string error;
     const auto r = Calibrate(Seed().nominal, Seed().nominal, data, {}, &error);
     ASSERT_TRUE(r) << error;

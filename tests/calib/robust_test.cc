@@ -3,6 +3,7 @@
 
 #include <cstdio>
 
+#include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
@@ -14,15 +15,7 @@ namespace {
 
 using testing::SourcePath;
 
-struct SeedData {
-  ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
-  Observations ident = io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), 6);
-  Observations valid = io::LoadPoses(SourcePath("datasets/gao2016_sim/valid_200.csv"), 6);
-};
-const SeedData& Seed() {
-  static const SeedData* data = new SeedData;
-  return *data;
-}
+using testing::Seed;
 
 double ValidationError(const CalibrationOptions& options, const Observations& data,
                        CalibrationResult* out = nullptr) {

@@ -3,6 +3,7 @@
 
 #include <set>
 
+#include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
@@ -28,8 +29,8 @@ const ArmModel& Truth() {
 const std::map<std::string, Eigen::Vector3d> kSeats = {
     {"A", {600, 300, 100}}, {"B", {400, -500, 300}}, {"C", {-300, 600, -100}}};
 
-Observations Simulate(sim::SimulationOptions options) {
-  return io::ParsePoses(sim::SimulatePosesCsv(Truth(), options), "sim.csv", 6);
+Observations Simulate(const sim::SimulationOptions& options) {
+  return testing::SimulateObservations(Truth(), options);
 }
 
 Observations SeatData(double touch_noise, uint64_t seed) {
@@ -53,11 +54,7 @@ void AddLength(Observations* data, const std::string& a, const std::string& b, d
 }
 
 Observations ReferenceData(int poses, double noise, uint64_t seed) {
-  sim::SimulationOptions o;
-  o.num_poses = poses;
-  o.noise_mm = noise;
-  o.seed = seed;
-  return Simulate(o);
+  return testing::SimulateObservations(Truth(), poses, noise, seed);
 }
 
 bool HasCoupling(const CalibrationResult& r, const std::string& held, const std::string& partner) {

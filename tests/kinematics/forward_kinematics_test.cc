@@ -3,23 +3,14 @@
 #include <ceres/jet.h>
 #include <gtest/gtest.h>
 
+#include "../testing/independent_fk.h"
 #include "../testing/test_arms.h"
 #include "armcal/kinematics/parameters.h"
 
 namespace armcal {
 namespace {
 
-// Seed eq. (1), written out entry by entry.
-Eigen::Matrix4d SeedEquation1(double theta, double d, double a, double alpha) {
-  const double ct = std::cos(theta), st = std::sin(theta);
-  const double ca = std::cos(alpha), sa = std::sin(alpha);
-  Eigen::Matrix4d t;
-  t << ct, -st * ca, st * sa, a * ct,  //
-      st, ct * ca, -ct * sa, a * st,   //
-      0, sa, ca, d,                    //
-      0, 0, 0, 1;
-  return t;
-}
+using testing::SeedEquation1;
 
 Eigen::Vector3d ByMatrixProduct(const ArmModel& arm, const double* q) {
   Eigen::Matrix4d t = Eigen::Matrix4d::Identity();

@@ -1,0 +1,39 @@
+// The seed arm's models and the shipped datasets, loaded once per test binary,
+// and simulated observations of a known arm.
+#pragma once
+
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/sim/simulator.h"
+#include "test_arms.h"
+
+namespace armcal::testing {
+
+struct SeedData {
+  ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
+  ArmModel table3 = io::LoadModel(SourcePath("config/gao2016_table3.yaml"));
+  Observations ident = io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), 6);
+  Observations valid = io::LoadPoses(SourcePath("datasets/gao2016_sim/valid_200.csv"), 6);
+};
+
+inline const SeedData& Seed() {
+  static const SeedData* data = new SeedData;
+  return *data;
+}
+
+/// Observations simulated from `truth`, through the CSV text a user would get.
+inline Observations SimulateObservations(const ArmModel& truth,
+                                         const sim::SimulationOptions& options) {
+  return io::ParsePoses(sim::SimulatePosesCsv(truth, options), "sim.csv", truth.num_joints());
+}
+
+inline Observations SimulateObservations(const ArmModel& truth, int poses, double noise_mm,
+                                         uint64_t seed) {
+  sim::SimulationOptions options;
+  options.num_poses = poses;
+  options.noise_mm = noise_mm;
+  options.seed = seed;
+  return SimulateObservations(truth, options);
+}
+
+}  // namespace armcal::testing
