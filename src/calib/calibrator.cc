@@ -622,10 +622,15 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   Observations kept_data;
   RobustReport& robust = result.robust;
   robust.loss = options.loss;
+  // Robust σ of the whitened pose residuals: median norm / 1.538, corrected
+  // for the residuals the fit itself absorbs, √(m / (m − p)).
   auto robust_sigma = [&]() {
     std::vector<double> norms = session.problem_->PoseResidualNorms();
     std::nth_element(norms.begin(), norms.begin() + norms.size() / 2, norms.end());
-    return norms[norms.size() / 2] / kChi3Median;
+    const double m = 3.0 * norms.size();
+    const double free_count = static_cast<double>(Minus(order, held).size());
+    const double dof = m > free_count + 1 ? std::sqrt(m / (m - free_count)) : 1.0;
+    return dof * norms[norms.size() / 2] / kChi3Median;
   };
   const double factor = options.loss == LossType::kHuber ? options.huber_factor
                                                          : options.cauchy_factor;
