@@ -48,6 +48,8 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/sim/simulator.cc
   src/sim/inverse_kinematics.cc
   src/calib/problem_builder.cc
+  src/calib/cost_functions_framed.cc
+  src/calib/cost_functions_seat.cc
   src/calib/identifiability.cc
   src/calib/covariance.cc
   src/calib/frame_manifold.cc

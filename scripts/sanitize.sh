@@ -7,7 +7,9 @@ source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 armcal_install_packages
 asan="$ARMCAL_ROOT/build-asan"
 flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
-cmake -S "$ARMCAL_ROOT" -B "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+# -O1 without debug information: the autodiff cost functions compile in
+# minutes rather than tens of minutes under ASan, and the tests stay fast.
+cmake -S "$ARMCAL_ROOT" -B "$asan" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1" \
   -DARMCAL_BUILD_TESTS=ON -DARMCAL_BUILD_BENCHMARKS=OFF \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
   -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=address,undefined"
