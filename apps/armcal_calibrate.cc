@@ -20,7 +20,8 @@
 #include "armcal/version.h"
 
 DEFINE_string(model, "", "Nominal model YAML; also the starting point of the solve.");
-DEFINE_string(poses, "", "Identification poses CSV (q1..qN in deg, x,y,z in mm).");
+DEFINE_string(poses, "", "Identification poses CSV: q1..qN in deg, and x,y,z in mm "
+              "(reference points) or seat (seat touches), optional id, sigma or sx,sy,sz.");
 DEFINE_string(validation, "", "Optional held-out poses CSV, evaluated before and after.");
 DEFINE_string(artifacts, "", "Optional artifact YAML: calibrated lengths between seats "
               "(lengths: [{from, to, length_mm, sigma_mm}]).");
@@ -40,7 +41,9 @@ DEFINE_bool(hold_unexcited, false, "Hold the parameters the poses do not excite 
 DEFINE_double(noise_mm, 0.0, "Known measurement σ (mm) for rows without sigma columns; "
               "0 = unknown, estimated from the residuals.");
 DEFINE_int32(max_iterations, 200, "Levenberg–Marquardt iterations per solve pass.");
-DEFINE_int32(num_threads, 1, "Threads for residual and Jacobian evaluation.");
+DEFINE_int32(num_threads, 1, "Threads for the Jacobian evaluations of the identifiability "
+             "analyses and the covariance; the solve runs on one thread, so results are the "
+             "same for every thread count.");
 DEFINE_bool(quiet, false, "Do not print the console summary.");
 DEFINE_string(loss, "none", "Robust loss per pose: none (least squares), huber or cauchy.");
 DEFINE_double(loss_scale_mm, 0.0, "Scale a of the loss (mm); 0 = automatic: 2 × the robust σ "
