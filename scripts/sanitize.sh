@@ -6,7 +6,15 @@ set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 armcal_install_packages
 asan="$ARMCAL_ROOT/build-asan"
+# Debian's Ceres is a prebuilt static library, linked into libarmcal and
+# sharing Eigen's inline templates with our objects. Under ASan, Eigen stops
+# assuming that malloc is 16-byte aligned and switches to its own aligned
+# allocator, so an Eigen buffer allocated by Ceres's code and freed by an
+# instrumented copy of the same template (or the reverse) would be a false
+# "free of a pointer not from malloc". ASan's malloc is 16-byte aligned on
+# x86-64, so our objects keep Ceres's setting.
 flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
+flags="$flags -DEIGEN_MALLOC_ALREADY_ALIGNED=1"
 # -O1 without debug information: the autodiff cost functions compile in
 # minutes rather than tens of minutes under ASan, and the tests stay fast.
 cmake -S "$ARMCAL_ROOT" -B "$asan" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1" \
