@@ -120,6 +120,14 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
 
   std::vector<int> arm_blocks;
   for (int b = 0; b <= n; ++b) arm_blocks.push_back(b);
+  // A pose contributes three whitened residuals; its row and mean weight are
+  // kept for the per-pose norms and the loss scale.
+  auto add_pose = [this](ResidualSpec spec, const Eigen::Vector3d& w) {
+    spec.inv_sigma_mean = w.mean();
+    pose_rows_.push_back(num_residuals_);
+    num_residuals_ += 3;
+    residuals_.push_back(std::move(spec));
+  };
   for (const ReferencePoint& point : data.points) {
     ResidualSpec spec;
     const Eigen::Vector3d w = InverseSigma(point.sigma_mm, point.has_sigma, options.default_sigma_mm);
@@ -132,10 +140,7 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
     } else {
       spec.cost.reset(CreateReferencePointCost(n, q, point.position_mm, w));
     }
-    spec.inv_sigma_mean = w.mean();
-    pose_rows_.push_back(num_residuals_);
-    num_residuals_ += 3;
-    residuals_.push_back(std::move(spec));
+    add_pose(std::move(spec), w);
   }
   for (const SeatTouch& touch : data.seat_touches) {
     ResidualSpec spec;
@@ -144,10 +149,7 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
     spec.cost.reset(internal::CreateSeatTouchCost(n, q, w));
     spec.blocks = arm_blocks;
     spec.blocks.push_back(seat_block.at(touch.seat));
-    spec.inv_sigma_mean = w.mean();
-    pose_rows_.push_back(num_residuals_);
-    num_residuals_ += 3;
-    residuals_.push_back(std::move(spec));
+    add_pose(std::move(spec), w);
   }
   for (const ArtifactLength& length : data.lengths) {
     ResidualSpec spec;
