@@ -17,6 +17,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(gflags REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
 
 add_compile_options(-Wall -Wextra)
 
@@ -48,8 +49,6 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/sim/simulator.cc
   src/sim/inverse_kinematics.cc
   src/calib/problem_builder.cc
-  src/calib/cost_functions_framed.cc
-  src/calib/cost_functions_seat.cc
   src/calib/identifiability.cc
   src/calib/covariance.cc
   src/calib/frame_manifold.cc
@@ -69,7 +68,7 @@ target_include_directories(armcal PUBLIC
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(armcal
   PUBLIC Ceres::ceres Eigen3::Eigen
-  PRIVATE yaml-cpp nlohmann_json::nlohmann_json)
+  PRIVATE yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
 set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
                                         SOVERSION ${PROJECT_VERSION_MAJOR}
                                         EXPORT_NAME armcal)
@@ -78,6 +77,7 @@ foreach(app armcal_calibrate armcal_simulate armcal_apply)
   add_executable(${app} apps/${app}.cc apps/app_common.cc)
   target_link_libraries(${app} PRIVATE armcal::armcal gflags)
 endforeach()
+target_sources(armcal_calibrate PRIVATE apps/calibrate_job.cc)
 
 # Installation: headers, the versioned library, the programs, a CMake package
 # (find_package(armcal) → armcal::armcal) and a pkg-config file.

@@ -103,10 +103,13 @@ class Session {
     return o;
   }
 
-  IdentifiabilityAnalysis AnalyzeData() const {
-    Eigen::MatrixXd jacobian;
-    problem_->Evaluate(&jacobian, nullptr, options_.num_threads);
-    return AnalyzeJacobian(jacobian, names_, units_, AnalysisOptions());
+  // The analysis of the data at the current values, from the streamed R
+  // factor of the Jacobian (kept in `factor` when given).
+  IdentifiabilityAnalysis AnalyzeData(JacobianFactor* factor = nullptr) const {
+    JacobianFactor f = problem_->Factor(false, options_.num_threads);
+    IdentifiabilityAnalysis a = AnalyzeFactor(f, names_, units_, AnalysisOptions());
+    if (factor) *factor = std::move(f);
+    return a;
   }
 
   // Generic data of the same types as the given ones, consistent with the
@@ -156,9 +159,8 @@ class Session {
     o.initial_frame = frame;
     o.initial_seats = seats;
     const CalibrationProblem generic_problem(current, generic, o);
-    Eigen::MatrixXd jacobian;
-    generic_problem.Evaluate(&jacobian, nullptr, options_.num_threads);
-    return AnalyzeJacobian(jacobian, names_, units_, AnalysisOptions());
+    return AnalyzeFactor(generic_problem.Factor(false, options_.num_threads), names_, units_,
+                         AnalysisOptions());
   }
 
   // Resolves user holds and frees into column sets; false on a bad name.
@@ -260,25 +262,6 @@ std::vector<int> Minus(const std::vector<int>& a, const std::vector<int>& b) {
     if (std::find(b.begin(), b.end(), x) == b.end()) out.push_back(x);
   }
   return out;
-}
-
-// Unweighted error of every pose (reference points, then seat touches) at the
-// problem's current values: model − measurement (mm).
-std::vector<Eigen::Vector3d> PoseErrors(const CalibrationProblem& problem,
-                                        const Observations& data) {
-  const ArmModel model = problem.CurrentModel();
-  const BaseFrame frame = problem.CurrentFrame();
-  const bool framed = problem.options().estimate_base_frame;
-  const auto seats = problem.CurrentSeats();
-  std::vector<Eigen::Vector3d> errors;
-  for (const ReferencePoint& p : data.points) {
-    const Eigen::Vector3d fk = ProbePosition(model, p.joints_rad.data());
-    errors.push_back((framed ? frame.ToInstrument(fk) : fk) - p.position_mm);
-  }
-  for (const SeatTouch& t : data.seat_touches) {
-    errors.push_back(ProbePosition(model, t.joints_rad.data()) - seats.at(t.seat));
-  }
-  return errors;
 }
 
 const SourceLocation& PoseSource(const Observations& data, size_t k, std::string* id) {
@@ -438,6 +421,20 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   }
 
   CalibrationResult result;
+  auto last_mark = start;
+  // Adds the time since the previous mark to `stage`.
+  auto mark = [&](const char* stage) {
+    const auto now = std::chrono::steady_clock::now();
+    const double seconds = std::chrono::duration<double>(now - last_mark).count();
+    last_mark = now;
+    for (StageTime& s : result.summary.stages) {
+      if (s.stage == stage) {
+        s.time_s += seconds;
+        return;
+      }
+    }
+    result.summary.stages.push_back({stage, seconds});
+  };
   Session session(initial, data, options, error);
   if (!session.ResolveUserChoices(initial)) return std::nullopt;
   const std::vector<std::string>& names = session.names_;
@@ -452,6 +449,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   std::vector<std::string> hold_reason(p);
   for (int c : held) hold_reason[c] = "user";
   std::vector<int> structural_free;
+  mark("setup");
   {
     const IdentifiabilityAnalysis generic = session.AnalyzeGeneric();
     structural_free = SelectIndependent(generic, order);
@@ -512,6 +510,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
           " and their partners are not determined by the data");
     }
   }
+  mark("structural analysis");
   {
     const IdentifiabilityAnalysis actual = session.AnalyzeData();
     const std::vector<int> data_free = SelectIndependent(actual, structural_free);
@@ -542,49 +541,39 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     }
   }
 
+  mark("data analysis");
   // 3–4. Solve, re-analyse at the solution, tighten if the rank dropped.
-  ceres::Solver::Options solver_options;
-  solver_options.minimizer_type = ceres::TRUST_REGION;
-  solver_options.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
-  // DENSE_QR is the most accurate; beyond 30,000 residuals the normal
-  // equations (p×p) are much cheaper, and the mask has removed the null space
-  // that would make them singular.
-  solver_options.linear_solver_type = session.problem_->num_residuals() > options.qr_residual_limit
-                                          ? ceres::DENSE_NORMAL_CHOLESKY
-                                          : ceres::DENSE_QR;
-  solver_options.max_num_iterations = options.max_iterations;
+  // Every evaluation is split into fixed chunks summed in order, so the
+  // result is the same bit for bit whatever --num_threads is.
+  SolverOptions solver_options;
+  solver_options.max_iterations = options.max_iterations;
   solver_options.function_tolerance = options.function_tolerance;
   solver_options.gradient_tolerance = options.gradient_tolerance;
   solver_options.parameter_tolerance = options.parameter_tolerance;
-  // Ceres sums cost and gradient per thread, so with several threads the
-  // iterates depend on the thread count in the last bits. The solve stays on
-  // one thread so that results are the same bit for bit whatever
-  // --num_threads is; the analyses and the covariance evaluate their
-  // Jacobians row by row in parallel, which is deterministic.
-  solver_options.num_threads = 1;
-  solver_options.logging_type = ceres::SILENT;
+  solver_options.num_threads = options.num_threads;
   std::string reason = "initial mask";
   IdentifiabilityAnalysis final_data, final_generic;
+  JacobianFactor solution_factor;        // R at solution_values
+  std::vector<double> solution_values;
   std::vector<int> free_columns;
   // One Levenberg–Marquardt solve with the current mask, recorded as a pass.
   auto solve_once = [&](const std::string& why) -> bool {
     std::vector<bool> mask(p, false);
     for (int c : held) mask[c] = true;
-    ceres::Solver::Summary summary;
-    session.problem_->Solve(mask, solver_options, &summary);
+    const SolverSummary summary = session.problem_->Solve(mask, solver_options);
     SolvePass solve_pass;
-    solve_pass.iterations = static_cast<int>(summary.iterations.size()) - 1;
-    solve_pass.termination = ceres::TerminationTypeToString(summary.termination_type);
+    solve_pass.iterations = summary.iterations;
+    solve_pass.jacobian_evaluations = summary.jacobian_evaluations;
+    solve_pass.termination = summary.termination;
     solve_pass.initial_cost = summary.initial_cost;
     solve_pass.final_cost = summary.final_cost;
-    solve_pass.time_s = summary.total_time_in_seconds;
+    solve_pass.time_s = summary.time_s;
     solve_pass.reason = why;
     std::vector<int> sorted_held = held;
     std::sort(sorted_held.begin(), sorted_held.end());
     for (int c : sorted_held) solve_pass.held.push_back(names[c]);
     result.summary.passes.push_back(solve_pass);
-    if (summary.termination_type == ceres::FAILURE ||
-        !session.problem_->AllFinite()) {
+    if (!summary.ok() || !session.problem_->AllFinite()) {
       if (error) *error = "the solver failed: " + summary.message;
       return false;
     }
@@ -592,9 +581,11 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   };
   for (int pass = 0; pass < options.max_passes; ++pass) {
     if (!solve_once(reason)) return std::nullopt;
-
+    mark("solve");
     final_generic = session.AnalyzeGeneric();
-    final_data = session.AnalyzeData();
+    final_data = session.AnalyzeData(&solution_factor);
+    solution_values = session.problem_->Values();
+    mark("analysis at the solution");
     free_columns = Minus(order, held);
     const std::vector<int> still_free = SelectIndependent(final_data, free_columns);
     const std::vector<int> dropped = Minus(free_columns, still_free);
@@ -625,7 +616,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   // Robust σ of the whitened pose residuals: median norm / 1.538, corrected
   // for the residuals the fit itself absorbs, √(m / (m − p)).
   auto robust_sigma = [&]() {
-    std::vector<double> norms = session.problem_->PoseResidualNorms();
+    std::vector<double> norms = session.problem_->PoseResidualNorms(options.num_threads);
     std::nth_element(norms.begin(), norms.begin() + norms.size() / 2, norms.end());
     const double m = 3.0 * norms.size();
     const double free_count = static_cast<double>(Minus(order, held).size());
@@ -656,8 +647,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   }
   auto find_outliers = [&](const Observations& obs, double sigma) {
     std::vector<OutlierReport> found;
-    const std::vector<double> norms = session.problem_->PoseResidualNorms();
-    const std::vector<Eigen::Vector3d> errors = PoseErrors(*session.problem_, obs);
+    const std::vector<double> norms = session.problem_->PoseResidualNorms(options.num_threads);
+    const std::vector<Eigen::Vector3d> errors = session.problem_->PoseErrors(options.num_threads);
     for (size_t k = 0; k < norms.size(); ++k) {
       const double z = sigma > 0.0 ? norms[k] / sigma : 0.0;
       if (z > options.outlier_sigma) {
@@ -755,6 +746,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
                                    ? "; consider --loss=cauchy or --reject_outliers"
                                    : ""));
   }
+  mark("robust loss and outliers");
   std::vector<bool> is_outlier(active->num_poses(), false);
   if (!options.reject_outliers) {
     for (const OutlierReport& o : robust.outliers) is_outlier[o.index] = true;
@@ -819,9 +811,15 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   }
 
   // Fit statistics (whitened cost and unweighted errors).
-  Eigen::MatrixXd jacobian;
   Eigen::VectorXd whitened;
-  session.problem_->Evaluate(&jacobian, &whitened, options.num_threads);
+  session.problem_->Evaluate(nullptr, &whitened, options.num_threads);
+  // R of the Jacobian at the final values (RᵀR = JᵀJ): the observability
+  // indices, and the covariance when no loss corrects the Jacobian.
+  // (Unchanged since the analysis at the solution unless a loss or a
+  // rejection moved the values.)
+  const JacobianFactor final_factor = session.problem_->Values() == solution_values
+                                          ? solution_factor
+                                          : session.problem_->Factor(false, options.num_threads);
   result.model = session.problem_->CurrentModel();
   result.seats = session.problem_->CurrentSeats();
   if (options.estimate_base_frame) result.base_frame = session.problem_->CurrentFrame();
@@ -835,7 +833,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   // is an outlier), so that gross errors do not inflate the covariance.
   double sum_sq = 0.0, inlier_sq = 0.0, inlier_whitened = 0.0;
   int inliers = 0;
-  const std::vector<Eigen::Vector3d> pose_errors = PoseErrors(*session.problem_, *active);
+  const std::vector<Eigen::Vector3d> pose_errors = session.problem_->PoseErrors(options.num_threads);
   for (size_t k = 0; k < pose_errors.size(); ++k) {
     const double e2 = pose_errors[k].squaredNorm();
     sum_sq += e2;
@@ -882,10 +880,10 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
 
   // Observability indices of the free set (Borm & Menq and successors).
   {
-    Eigen::MatrixXd jf(jacobian.rows(), free_columns.size());
-    for (size_t k = 0; k < free_columns.size(); ++k) jf.col(k) = jacobian.col(free_columns[k]);
+    Eigen::MatrixXd rf(final_factor.r.rows(), free_columns.size());
+    for (size_t k = 0; k < free_columns.size(); ++k) rf.col(k) = final_factor.r.col(free_columns[k]);
     const IdentifiabilityAnalysis fa =
-        AnalyzeJacobian(jf, {}, {}, session.AnalysisOptions());
+        AnalyzeFactor({rf, final_factor.num_rows}, {}, {}, session.AnalysisOptions());
     ident.free_singular_values = fa.singular_values;
     const int q = static_cast<int>(fa.singular_values.size());
     if (q > 0 && fa.singular_values.back() > 0.0) {
@@ -895,7 +893,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
         inverse_sum += 1.0 / sv;
       }
       const double smax = fa.singular_values.front(), smin = fa.singular_values.back();
-      ident.o1 = std::exp(log_sum / q) / std::sqrt(static_cast<double>(jf.rows()));
+      ident.o1 = std::exp(log_sum / q) / std::sqrt(static_cast<double>(final_factor.num_rows));
       ident.o2 = smin / smax;
       ident.o3 = smin;
       ident.o4 = smin * smin / smax;
@@ -903,6 +901,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     }
   }
 
+  mark("fit statistics");
   // 5. Covariance of the free parameters.
   std::vector<bool> held_mask(p, false);
   for (int c : held) held_mask[c] = true;
@@ -917,7 +916,9 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
                                 std::to_string(fit.num_free) + " free parameters)";
     for (int c : free_columns) result.covariance.names.push_back(names[c]);
   } else {
-    result.covariance = EstimateCovariance(*session.problem_, held_mask, covariance_options);
+    result.covariance =
+        EstimateCovariance(*session.problem_, held_mask, covariance_options,
+                           session.problem_->loss_type() == LossType::kNone ? &final_factor : nullptr);
   }
   const CovarianceReport& cov = result.covariance;
   if (!cov.ok) result.warnings.push_back("no covariance: " + cov.failure);
@@ -939,6 +940,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     }
     if (!arm.empty()) result.model.covariance = pc;
   }
+  mark("covariance");
   const double t95 = fit.noise_known || fit.degrees_of_freedom <= 0
                          ? NormalQuantile(0.975)
                          : StudentTQuantile(0.975, fit.degrees_of_freedom);

@@ -15,16 +15,17 @@ const char* CovarianceMethodName(CovarianceMethod method) {
 namespace {
 
 void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
-             const CovarianceOptions& options, CovarianceReport* report) {
-  Eigen::MatrixXd jacobian;
-  // With a robust loss, Ceres's corrected Jacobian: down-weighted poses count
+             const CovarianceOptions& options, const JacobianFactor* given,
+             CovarianceReport* report) {
+  // With a robust loss, the corrected Jacobian: down-weighted poses count
   // less, as they do in the solve (and in ceres::Covariance).
-  problem.EvaluateRobust(&jacobian, nullptr, options.num_threads);
-  Eigen::MatrixXd jf(jacobian.rows(), free.size());
-  for (size_t k = 0; k < free.size(); ++k) jf.col(k) = jacobian.col(free[k]);
+  const JacobianFactor factor = given ? *given : problem.Factor(true, options.num_threads);
+  Eigen::MatrixXd rf(factor.r.rows(), free.size());
+  for (size_t k = 0; k < free.size(); ++k) rf.col(k) = factor.r.col(free[k]);
   IdentifiabilityOptions analysis_options;
   analysis_options.rank_threshold = options.rank_threshold;
-  const IdentifiabilityAnalysis a = AnalyzeJacobian(jf, report->names, {}, analysis_options);
+  const IdentifiabilityAnalysis a =
+      AnalyzeFactor({rf, factor.num_rows}, report->names, {}, analysis_options);
   const int q = static_cast<int>(free.size());
   if (a.rank < q) {
     report->failure = "the free parameters are rank deficient (rank " + std::to_string(a.rank) +
@@ -101,7 +102,8 @@ void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& h
 
 CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
                                     const std::vector<bool>& held,
-                                    const CovarianceOptions& options) {
+                                    const CovarianceOptions& options,
+                                    const JacobianFactor* factor) {
   CovarianceReport report;
   report.method = CovarianceMethodName(options.method);
   report.scale = options.scale;
@@ -121,7 +123,7 @@ CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
     return report;
   }
   if (options.method == CovarianceMethod::kDenseQr) {
-    DenseQr(problem, free, options, &report);
+    DenseQr(problem, free, options, factor, &report);
   } else {
     CeresDenseSvd(problem, held, free, options, &report);
   }

@@ -31,19 +31,23 @@ bool IdentifiabilityOptions::IsValid(std::string* why) const {
   return true;
 }
 
-IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
-                                        const std::vector<std::string>& names,
-                                        const std::vector<ParameterUnit>& units,
-                                        const IdentifiabilityOptions& options) {
+namespace {
+
+// Column-scales `matrix` (J or its R factor: the same column norms) and
+// factors it; the rest of the analysis works on the p×p R of Js.
+IdentifiabilityAnalysis Analyze(const Eigen::MatrixXd& matrix, int num_residuals,
+                                const std::vector<std::string>& names,
+                                const std::vector<ParameterUnit>& units,
+                                const IdentifiabilityOptions& options) {
   IdentifiabilityAnalysis a;
-  const int p = static_cast<int>(jacobian.cols());
+  const int p = static_cast<int>(matrix.cols());
   a.num_parameters = p;
-  a.num_residuals = static_cast<int>(jacobian.rows());
+  a.num_residuals = num_residuals;
   a.threshold = options.rank_threshold;
   a.names = names;
   a.units = units;
-  a.column_norms = jacobian.colwise().norm().transpose();
-  Eigen::MatrixXd scaled = jacobian;
+  a.column_norms = matrix.colwise().norm().transpose();
+  Eigen::MatrixXd scaled = matrix;
   for (int j = 0; j < p; ++j) {
     // An all-zero column stays zero (its parameter is not excited at all).
     if (a.column_norms[j] > 0.0) scaled.col(j) /= a.column_norms[j];
@@ -67,6 +71,22 @@ IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
   }
   a.condition_number = a.rank > 0 ? smax / s[a.rank - 1] : INFINITY;
   return a;
+}
+
+}  // namespace
+
+IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
+                                        const std::vector<std::string>& names,
+                                        const std::vector<ParameterUnit>& units,
+                                        const IdentifiabilityOptions& options) {
+  return Analyze(jacobian, static_cast<int>(jacobian.rows()), names, units, options);
+}
+
+IdentifiabilityAnalysis AnalyzeFactor(const JacobianFactor& factor,
+                                      const std::vector<std::string>& names,
+                                      const std::vector<ParameterUnit>& units,
+                                      const IdentifiabilityOptions& options) {
+  return Analyze(factor.r, factor.num_rows, names, units, options);
 }
 
 double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,

@@ -1,52 +1,190 @@
 #include "armcal/calib/problem_builder.h"
 
-#include <ceres/rotation.h>
-
+#include <Eigen/Cholesky>
+#include <Eigen/QR>
 #include <Eigen/SVD>
-#include <tuple>
-#include <type_traits>
-#include <utility>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <thread>
 
 #include "armcal/calib/frame_manifold.h"
-#include "cost_functions.h"
+#include "armcal/kinematics/batch_kinematics.h"
 #include "armcal/kinematics/forward_kinematics.h"
 
 namespace armcal {
 namespace {
 
-using internal::ForJoints;
-using internal::LengthCost;
-using internal::ReferencePointCost;
-using internal::Wrap;
-
-Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma, double fallback) {
+Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma,
+                             double fallback) {
   if (has_sigma) return sigma.cwiseInverse();
   return Eigen::Vector3d::Constant(1.0 / fallback);
 }
 
+// Calls work(c) for c in [0, count) on up to num_threads threads. Each call
+// writes only its own output, so the results do not depend on the schedule.
+template <typename Work>
+void ForEachChunk(int count, int num_threads, Work&& work) {
+  const int threads = std::max(1, std::min(num_threads, count));
+  if (threads == 1) {
+    for (int c = 0; c < count; ++c) work(c);
+    return;
+  }
+  std::atomic<int> next{0};
+  auto run = [&]() {
+    for (int c = next++; c < count; c = next++) work(c);
+  };
+  std::vector<std::thread> pool;
+  pool.reserve(threads - 1);
+  for (int t = 1; t < threads; ++t) pool.emplace_back(run);
+  run();
+  for (std::thread& t : pool) t.join();
+}
+
+inline void Cross(const double* a, const double* b, double* out) {
+  out[0] = a[1] * b[2] - a[2] * b[1];
+  out[1] = a[2] * b[0] - a[0] * b[2];
+  out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+// ρ(s) and ρ'(s) of a pose's loss at its squared whitened norm s.
+inline void Loss(LossType type, double a, double s, double* rho, double* rho1) {
+  if (type == LossType::kHuber && s > a * a) {
+    const double root = std::sqrt(s);
+    *rho = 2.0 * a * root - a * a;
+    *rho1 = a / root;
+  } else if (type == LossType::kCauchy) {
+    const double b = a * a;
+    *rho = b * std::log1p(s / b);
+    *rho1 = 1.0 / (1.0 + s / b);
+  } else {
+    *rho = s;
+    *rho1 = 1.0;
+  }
+}
+
 }  // namespace
 
-ceres::CostFunction* CreateReferencePointCost(int n, const double* q,
-                                              const Eigen::Vector3d& target,
-                                              const Eigen::Vector3d& inv_sigma) {
-  return ForJoints(n, [&](auto N) {
-    return Wrap(new ReferencePointCost<N()>(q, target, inv_sigma), std::make_index_sequence<N()>());
-  });
+// Parameter values prepared for an evaluation: the sines and cosines of the
+// link angles, the frame's rotation matrix.
+struct CalibrationProblem::Point {
+  int n = 0;
+  double cos_theta[kMaxJoints], sin_theta[kMaxJoints], cos_alpha[kMaxJoints],
+      sin_alpha[kMaxJoints], a[kMaxJoints], d[kMaxJoints];
+  double probe[3] = {0, 0, 0};
+  bool framed = false;
+  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+  std::vector<Eigen::Vector3d> seats;
+
+  // From block values: links[i] = {theta, d, a, alpha}, probe = {x, y, l},
+  // quaternion (w, x, y, z) and translation when framed.
+  void Set(int num_joints, const double* const* links,
+           const double* probe_block, const double* quaternion,
+           const double* shift) {
+    n = num_joints;
+    for (int i = 0; i < n; ++i) {
+      cos_theta[i] = std::cos(links[i][0]);
+      sin_theta[i] = std::sin(links[i][0]);
+      d[i] = links[i][1];
+      a[i] = links[i][2];
+      cos_alpha[i] = std::cos(links[i][3]);
+      sin_alpha[i] = std::sin(links[i][3]);
+    }
+    for (int k = 0; k < 3; ++k) probe[k] = probe_block[k];
+    framed = quaternion != nullptr;
+    if (framed) {
+      rotation = Eigen::Quaterniond(quaternion[0], quaternion[1], quaternion[2],
+                                    quaternion[3])
+                     .normalized()
+                     .toRotationMatrix();
+      translation = Eigen::Vector3d(shift[0], shift[1], shift[2]);
+    }
+  }
+
+  // Probe tip (base frame) for the readings' cos/sin pairs; with `jacobian`
+  // (column-major 3 × (4n+3)) also ∂tip/∂(theta_i, d_i, a_i, alpha_i, …,
+  // probe_x, probe_y, l) by the formulas of the header.
+  void Tip(const double* cos_sin, double* tip, double* jacobian) const {
+    double x[3] = {1, 0, 0}, y[3] = {0, 1, 0}, z[3] = {0, 0, 1},
+           o[3] = {0, 0, 0};
+    double z_before[kMaxJoints][3], o_before[kMaxJoints][3],
+        x_axis[kMaxJoints][3], o_after[kMaxJoints][3];
+    for (int i = 0; i < n; ++i) {
+      const double cq = cos_sin[2 * i], sq = cos_sin[2 * i + 1];
+      const double cp = cq * cos_theta[i] - sq * sin_theta[i];
+      const double sp = sq * cos_theta[i] + cq * sin_theta[i];
+      const double ca = cos_alpha[i], sa = sin_alpha[i];
+      double xi[3], yt[3];
+      for (int k = 0; k < 3; ++k) {
+        z_before[i][k] = z[k];
+        o_before[i][k] = o[k];
+        xi[k] = cp * x[k] + sp * y[k];
+        yt[k] = cp * y[k] - sp * x[k];
+        o[k] += a[i] * xi[k] + d[i] * z[k];
+      }
+      for (int k = 0; k < 3; ++k) {
+        const double zk = z[k];
+        x[k] = xi[k];
+        y[k] = ca * yt[k] + sa * zk;
+        z[k] = ca * zk - sa * yt[k];
+        x_axis[i][k] = xi[k];
+        o_after[i][k] = o[k];
+      }
+    }
+    for (int k = 0; k < 3; ++k)
+      tip[k] = o[k] + probe[0] * x[k] + probe[1] * y[k] + probe[2] * z[k];
+    if (!jacobian) return;
+    for (int i = 0; i < n; ++i) {
+      double* col = jacobian + 12 * i;
+      double lever[3];
+      for (int k = 0; k < 3; ++k) lever[k] = tip[k] - o_before[i][k];
+      Cross(z_before[i], lever, col);                           // theta_i
+      for (int k = 0; k < 3; ++k) col[3 + k] = z_before[i][k];  // d_i
+      for (int k = 0; k < 3; ++k) col[6 + k] = x_axis[i][k];    // a_i
+      for (int k = 0; k < 3; ++k) lever[k] = tip[k] - o_after[i][k];
+      Cross(x_axis[i], lever, col + 9);  // alpha_i
+    }
+    double* probe_col = jacobian + 12 * n;
+    for (int k = 0; k < 3; ++k) {
+      probe_col[k] = x[k];
+      probe_col[3 + k] = y[k];
+      probe_col[6 + k] = z[k];
+    }
+  }
+};
+
+// Model − measurement (mm, unweighted) of a pose with probe tip `tip` (base
+// frame): R·(tip + t) − x for a point in an instrument frame, tip − x for
+// a point, tip − c_seat for a seat touch.
+Eigen::Vector3d CalibrationProblem::PoseError(const Point& point,
+                                              const Pose& pose,
+                                              const double* tip) {
+  const Eigen::Vector3d v(tip[0], tip[1], tip[2]);
+  if (pose.seat >= 0) return v - point.seats[pose.seat];
+  if (point.framed)
+    return point.rotation * (v + point.translation) - pose.target;
+  return v - pose.target;
 }
 
 const char* LossTypeName(LossType type) {
   switch (type) {
-    case LossType::kNone: return "none";
-    case LossType::kHuber: return "huber";
-    case LossType::kCauchy: return "cauchy";
+    case LossType::kNone:
+      return "none";
+    case LossType::kHuber:
+      return "huber";
+    case LossType::kCauchy:
+      return "cauchy";
   }
   return "?";
 }
 
-BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points) {
+BaseFrame FitBaseFrame(const ArmModel& model,
+                       const std::vector<ReferencePoint>& points) {
   BaseFrame frame;
   if (points.empty()) return frame;
-  Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(), mean_x = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(),
+                  mean_x = Eigen::Vector3d::Zero();
   std::vector<Eigen::Vector3d> p(points.size());
   for (size_t k = 0; k < points.size(); ++k) {
     p[k] = ProbePosition(model, points[k].joints_rad.data());
@@ -59,9 +197,11 @@ BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>&
   for (size_t k = 0; k < points.size(); ++k) {
     h += (p[k] - mean_p) * (points[k].position_mm - mean_x).transpose();
   }
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(
+      h, Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0
+                                                                          : 1.0;
   const Eigen::Matrix3d r = svd.matrixV() * d * svd.matrixU().transpose();
   frame.rotation = Eigen::Quaterniond(r).normalized();
   // x = R p + T  →  T = mean_x − R mean_p, and t = Rᵀ T in the base frame.
@@ -69,8 +209,8 @@ BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>&
   return frame;
 }
 
-std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
-                                                         const std::vector<SeatTouch>& touches) {
+std::map<std::string, Eigen::Vector3d> MeanSeatPositions(
+    const ArmModel& model, const std::vector<SeatTouch>& touches) {
   std::map<std::string, Eigen::Vector3d> sum;
   std::map<std::string, int> count;
   for (const SeatTouch& t : touches) {
@@ -82,29 +222,32 @@ std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
   return sum;
 }
 
-CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations& data,
+CalibrationProblem::CalibrationProblem(const ArmModel& model,
+                                       const Observations& data,
                                        const Options& options)
     : base_model_(model), options_(options) {
   base_model_.covariance.reset();
   const int n = model.num_joints();
   for (const DhLink& link : model.links) {
-    blocks_.push_back(std::make_unique<Block>(
-        Block{{link.theta, link.d, link.a, link.alpha}, ParameterKind::kTheta}));
+    blocks_.push_back(std::make_unique<Block>(Block{
+        {link.theta, link.d, link.a, link.alpha}, ParameterKind::kTheta}));
   }
   probe_block_ = n;
-  blocks_.push_back(std::make_unique<Block>(
-      Block{{model.probe.x, model.probe.y, model.probe.l}, ParameterKind::kProbeL}));
+  blocks_.push_back(std::make_unique<Block>(Block{
+      {model.probe.x, model.probe.y, model.probe.l}, ParameterKind::kProbeL}));
   // Seats in order of first appearance.
   first_seat_block_ = static_cast<int>(blocks_.size());
-  std::map<std::string, int> seat_block;
+  std::map<std::string, int> seat_index;
   const auto means = MeanSeatPositions(model, data.seat_touches);
   for (const SeatTouch& t : data.seat_touches) {
-    if (seat_block.count(t.seat)) continue;
-    seat_block[t.seat] = static_cast<int>(blocks_.size());
+    if (seat_index.count(t.seat)) continue;
+    seat_index[t.seat] = static_cast<int>(seat_names_.size());
     seat_names_.push_back(t.seat);
     const auto given = options.initial_seats.find(t.seat);
-    const Eigen::Vector3d c = given != options.initial_seats.end() ? given->second : means.at(t.seat);
-    blocks_.push_back(std::make_unique<Block>(Block{{c[0], c[1], c[2]}, ParameterKind::kSeat}));
+    const Eigen::Vector3d c =
+        given != options.initial_seats.end() ? given->second : means.at(t.seat);
+    blocks_.push_back(std::make_unique<Block>(
+        Block{{c[0], c[1], c[2]}, ParameterKind::kSeat}));
   }
   if (options.estimate_base_frame) {
     const Eigen::Quaterniond& q = options.initial_frame.rotation;
@@ -113,58 +256,60 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
     blocks_.push_back(std::make_unique<Block>(
         Block{{q.w(), q.x(), q.y(), q.z()}, ParameterKind::kFrameRotation}));
     translation_block_ = static_cast<int>(blocks_.size());
-    blocks_.push_back(
-        std::make_unique<Block>(Block{{t[0], t[1], t[2]}, ParameterKind::kFrameTranslation}));
+    blocks_.push_back(std::make_unique<Block>(
+        Block{{t[0], t[1], t[2]}, ParameterKind::kFrameTranslation}));
   }
   AddEntries(seat_names_);
 
-  std::vector<int> arm_blocks;
-  for (int b = 0; b <= n; ++b) arm_blocks.push_back(b);
-  // A pose contributes three whitened residuals; its row and mean weight are
-  // kept for the per-pose norms and the loss scale.
-  auto add_pose = [this](ResidualSpec spec, const Eigen::Vector3d& w) {
-    spec.inv_sigma_mean = w.mean();
-    pose_rows_.push_back(num_residuals_);
+  // Pose data: whitening, targets and the readings' cos/sin pairs, computed
+  // once for every evaluation to come.
+  poses_.reserve(data.num_poses());
+  std::vector<double> readings;
+  readings.reserve(static_cast<size_t>(n) * data.num_poses());
+  auto add_pose = [&](const Eigen::VectorXd& q,
+                      const Eigen::Vector3d& inv_sigma, int seat,
+                      const Eigen::Vector3d& target) {
+    Pose pose;
+    pose.cos_sin = static_cast<int>(2 * readings.size());
+    pose.seat = seat;
+    pose.target = target;
+    pose.inv_sigma = inv_sigma;
+    readings.insert(readings.end(), q.data(), q.data() + n);
+    poses_.push_back(pose);
     num_residuals_ += 3;
-    residuals_.push_back(std::move(spec));
   };
   for (const ReferencePoint& point : data.points) {
-    ResidualSpec spec;
-    const Eigen::Vector3d w = InverseSigma(point.sigma_mm, point.has_sigma, options.default_sigma_mm);
-    const double* q = point.joints_rad.data();
-    spec.blocks = arm_blocks;
-    if (options.estimate_base_frame) {
-      spec.cost.reset(internal::CreateFramedReferencePointCost(n, q, point.position_mm, w));
-      spec.blocks.push_back(rotation_block_);
-      spec.blocks.push_back(translation_block_);
-    } else {
-      spec.cost.reset(CreateReferencePointCost(n, q, point.position_mm, w));
-    }
-    add_pose(std::move(spec), w);
+    add_pose(
+        point.joints_rad,
+        InverseSigma(point.sigma_mm, point.has_sigma, options.default_sigma_mm),
+        -1, point.position_mm);
   }
   for (const SeatTouch& touch : data.seat_touches) {
-    ResidualSpec spec;
-    const Eigen::Vector3d w = InverseSigma(touch.sigma_mm, touch.has_sigma, options.default_sigma_mm);
-    const double* q = touch.joints_rad.data();
-    spec.cost.reset(internal::CreateSeatTouchCost(n, q, w));
-    spec.blocks = arm_blocks;
-    spec.blocks.push_back(seat_block.at(touch.seat));
-    add_pose(std::move(spec), w);
+    add_pose(
+        touch.joints_rad,
+        InverseSigma(touch.sigma_mm, touch.has_sigma, options.default_sigma_mm),
+        seat_index.at(touch.seat), Eigen::Vector3d::Zero());
+  }
+  {
+    std::vector<double> sines(readings.size()), cosines(readings.size());
+    SinCosBatch(readings.data(), readings.size(), sines.data(), cosines.data());
+    joint_cos_sin_.resize(2 * readings.size());
+    for (size_t i = 0; i < readings.size(); ++i) {
+      joint_cos_sin_[2 * i] = cosines[i];
+      joint_cos_sin_[2 * i + 1] = sines[i];
+    }
   }
   for (const ArtifactLength& length : data.lengths) {
-    ResidualSpec spec;
-    spec.cost.reset(new ceres::AutoDiffCostFunction<LengthCost, 1, 3, 3>(
-        new LengthCost(length.length_mm, length.sigma_mm)));
-    spec.blocks = {seat_block.at(length.from), seat_block.at(length.to)};
-    spec.is_pose = false;
+    lengths_.push_back({seat_index.at(length.from), seat_index.at(length.to),
+                        length.length_mm, 1.0 / length.sigma_mm});
     num_residuals_ += 1;
-    residuals_.push_back(std::move(spec));
   }
 }
 
 CalibrationProblem::~CalibrationProblem() = default;
 
-void CalibrationProblem::AddEntries(const std::vector<std::string>& seat_names) {
+void CalibrationProblem::AddEntries(
+    const std::vector<std::string>& seat_names) {
   const int n = base_model_.num_joints();
   auto add = [this](ParameterEntry e) {
     if (e.counted) counted_.push_back(static_cast<int>(entries_.size()));
@@ -174,17 +319,40 @@ void CalibrationProblem::AddEntries(const std::vector<std::string>& seat_names) 
     ParameterEntry e;
     e.id = id;
     e.name = ParameterName(id);
-    e.unit = IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
+    e.unit =
+        IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
     switch (id.kind) {
-      case ParameterKind::kTheta: e.block = id.joint - 1; e.index = 0; break;
-      case ParameterKind::kD: e.block = id.joint - 1; e.index = 1; break;
-      case ParameterKind::kA: e.block = id.joint - 1; e.index = 2; break;
-      case ParameterKind::kAlpha: e.block = id.joint - 1; e.index = 3; break;
-      case ParameterKind::kProbeX: e.block = n; e.index = 0; break;
-      case ParameterKind::kProbeY: e.block = n; e.index = 1; break;
-      default: e.block = n; e.index = 2; break;  // l
+      case ParameterKind::kTheta:
+        e.block = id.joint - 1;
+        e.index = 0;
+        break;
+      case ParameterKind::kD:
+        e.block = id.joint - 1;
+        e.index = 1;
+        break;
+      case ParameterKind::kA:
+        e.block = id.joint - 1;
+        e.index = 2;
+        break;
+      case ParameterKind::kAlpha:
+        e.block = id.joint - 1;
+        e.index = 3;
+        break;
+      case ParameterKind::kProbeX:
+        e.block = n;
+        e.index = 0;
+        break;
+      case ParameterKind::kProbeY:
+        e.block = n;
+        e.index = 1;
+        break;
+      default:
+        e.block = n;
+        e.index = 2;
+        break;  // l
     }
-    const bool xy = id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
+    const bool xy =
+        id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
     e.counted = !xy || options_.count_probe_xy;
     add(e);
   }
@@ -218,6 +386,13 @@ void CalibrationProblem::AddEntries(const std::vector<std::string>& seat_names) 
       add(e);
     }
   }
+  column_.resize(blocks_.size());
+  for (size_t b = 0; b < blocks_.size(); ++b)
+    column_[b].assign(TangentSize(b), -1);
+  for (size_t k = 0; k < counted_.size(); ++k) {
+    const ParameterEntry& e = entries_[counted_[k]];
+    column_[e.block][e.index] = static_cast<int>(k);
+  }
 }
 
 int CalibrationProblem::Find(const std::string& name) const {
@@ -234,14 +409,17 @@ std::vector<double*> CalibrationProblem::BlockPointers() const {
 }
 
 int CalibrationProblem::TangentSize(int block) const {
-  return block == rotation_block_ ? 3 : static_cast<int>(blocks_[block]->values.size());
+  return block == rotation_block_
+             ? 3
+             : static_cast<int>(blocks_[block]->values.size());
 }
 
 Eigen::VectorXd CalibrationProblem::CountedValues() const {
   Eigen::VectorXd values(counted_.size());
   for (size_t k = 0; k < counted_.size(); ++k) {
     const ParameterEntry& e = entries_[counted_[k]];
-    values[k] = e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
+    values[k] =
+        e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
   }
   return values;
 }
@@ -266,7 +444,8 @@ ArmModel CalibrationProblem::CurrentModel() const {
   return model;
 }
 
-std::map<std::string, Eigen::Vector3d> CalibrationProblem::CurrentSeats() const {
+std::map<std::string, Eigen::Vector3d> CalibrationProblem::CurrentSeats()
+    const {
   std::map<std::string, Eigen::Vector3d> seats;
   for (size_t s = 0; s < seat_names_.size(); ++s) {
     const std::vector<double>& v = blocks_[first_seat_block_ + s]->values;
@@ -287,152 +466,592 @@ BaseFrame CalibrationProblem::CurrentFrame() const {
 
 void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
   loss_type_ = type;
-  evaluation_problem_[0].reset();
-  evaluation_problem_[1].reset();
-  losses_.clear();
-  if (type == LossType::kNone) return;
-  for (const ResidualSpec& spec : residuals_) {
-    if (!spec.is_pose) {
-      losses_.emplace_back(nullptr);
-      continue;
-    }
-    const double a = scale_mm * spec.inv_sigma_mean;
-    if (type == LossType::kHuber) losses_.emplace_back(new ceres::HuberLoss(a));
-    else losses_.emplace_back(new ceres::CauchyLoss(a));
+  for (Pose& pose : poses_) {
+    pose.loss_scale =
+        type == LossType::kNone ? 0.0 : scale_mm * pose.inv_sigma.mean();
   }
 }
 
 double CalibrationProblem::MeanSigmaMm() const {
   double sum = 0.0;
-  int count = 0;
-  for (const ResidualSpec& spec : residuals_) {
-    if (!spec.is_pose) continue;
-    sum += 1.0 / spec.inv_sigma_mean;
-    ++count;
-  }
-  return count ? sum / count : 1.0;
+  for (const Pose& pose : poses_) sum += 1.0 / pose.inv_sigma.mean();
+  return poses_.empty() ? 1.0 : sum / poses_.size();
 }
 
-std::vector<double> CalibrationProblem::PoseResidualNorms() const {
-  Eigen::VectorXd r;
-  Evaluate(nullptr, &r, 1);
-  std::vector<double> norms(pose_rows_.size());
-  for (size_t k = 0; k < norms.size(); ++k) norms[k] = r.segment<3>(pose_rows_[k]).norm();
-  return norms;
+CalibrationProblem::Point CalibrationProblem::Prepare() const {
+  Point point;
+  const int n = base_model_.num_joints();
+  const double* links[kMaxJoints];
+  for (int i = 0; i < n; ++i) links[i] = blocks_[i]->values.data();
+  const bool framed = rotation_block_ >= 0;
+  point.Set(n, links, blocks_[probe_block_]->values.data(),
+            framed ? blocks_[rotation_block_]->values.data() : nullptr,
+            framed ? blocks_[translation_block_]->values.data() : nullptr);
+  for (size_t s = 0; s < seat_names_.size(); ++s) {
+    const std::vector<double>& v = blocks_[first_seat_block_ + s]->values;
+    point.seats.emplace_back(v[0], v[1], v[2]);
+  }
+  return point;
 }
 
-std::unique_ptr<ceres::Problem> CalibrationProblem::BuildProblem(
-    bool with_loss, const std::vector<bool>* held) const {
-  ceres::Problem::Options problem_options;
-  problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  auto problem = std::make_unique<ceres::Problem>(problem_options);
-  const std::vector<double*> pointers = BlockPointers();
-  // Which coordinates of each block are constant.
-  std::vector<std::vector<bool>> constant(blocks_.size());
-  for (size_t b = 0; b < blocks_.size(); ++b) constant[b].assign(TangentSize(b), false);
-  for (const ParameterEntry& e : entries_) {
-    if (!e.counted) constant[e.block][e.index] = true;
+int CalibrationProblem::num_chunks() const {
+  const int pose_chunks =
+      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  return pose_chunks + (lengths_.empty() ? 0 : 1);
+}
+
+double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end,
+                                        bool apply_loss, double* r,
+                                        Eigen::MatrixXd* j) const {
+  double cost = 0.0;
+  if (begin < 0) {  // the lengths
+    for (size_t k = 0; k < lengths_.size(); ++k) {
+      const Length& l = lengths_[k];
+      const Eigen::Vector3d diff = point.seats[l.from] - point.seats[l.to];
+      const double norm = diff.norm();
+      r[k] = (norm - l.length_mm) * l.inv_sigma;
+      cost += 0.5 * r[k] * r[k];
+      if (!j) continue;
+      const Eigen::Vector3d u =
+          norm > 0.0 ? Eigen::Vector3d(diff / norm) : Eigen::Vector3d::Zero();
+      for (int a = 0; a < 3; ++a) {
+        const int from = column_[first_seat_block_ + l.from][a];
+        const int to = column_[first_seat_block_ + l.to][a];
+        if (from >= 0) (*j)(k, from) += u[a] * l.inv_sigma;
+        if (to >= 0) (*j)(k, to) -= u[a] * l.inv_sigma;
+      }
+    }
+    return cost;
   }
-  if (held) {
-    for (size_t k = 0; k < counted_.size(); ++k) {
-      if ((*held)[k]) {
-        const ParameterEntry& e = entries_[counted_[k]];
-        constant[e.block][e.index] = true;
+  const int n = point.n;
+  const int arm_columns = 4 * n + 3;
+  double dtip[3 * (4 * kMaxJoints + 3)];
+  const bool apply = apply_loss && loss_type_ != LossType::kNone;
+  for (int k = begin; k < end; ++k) {
+    const Pose& pose = poses_[k];
+    double tip[3];
+    point.Tip(&joint_cos_sin_[pose.cos_sin], tip, j ? dtip : nullptr);
+    double* res = r + 3 * (k - begin);
+    const Eigen::Vector3d v = PoseError(point, pose, tip);
+    for (int a = 0; a < 3; ++a) res[a] = v[a] * pose.inv_sigma[a];
+    const double s = res[0] * res[0] + res[1] * res[1] + res[2] * res[2];
+    double scale = 1.0;
+    if (apply) {
+      double rho, rho1;
+      Loss(loss_type_, pose.loss_scale, s, &rho, &rho1);
+      cost += 0.5 * rho;
+      scale = std::sqrt(rho1);
+      for (int a = 0; a < 3; ++a) res[a] *= scale;
+    } else {
+      cost += 0.5 * s;
+    }
+    if (!j) continue;
+    const int row = 3 * (k - begin);
+    // Whitening and loss scaling of each of the three rows.
+    const double w[3] = {pose.inv_sigma[0] * scale, pose.inv_sigma[1] * scale,
+                         pose.inv_sigma[2] * scale};
+    auto put = [&](int column, const double* derivative) {
+      if (column < 0) return;
+      for (int a = 0; a < 3; ++a) (*j)(row + a, column) = derivative[a] * w[a];
+    };
+    if (point.framed && pose.seat < 0) {
+      const Eigen::Matrix3d& rot = point.rotation;
+      for (int c = 0; c < arm_columns; ++c) {
+        const Eigen::Vector3d d =
+            rot * Eigen::Map<const Eigen::Vector3d>(dtip + 3 * c);
+        put(column_[c < 4 * n ? c / 4 : probe_block_]
+                   [c < 4 * n ? c % 4 : c - 4 * n],
+            d.data());
+      }
+      const Eigen::Vector3d base =
+          Eigen::Vector3d(tip[0], tip[1], tip[2]) + point.translation;
+      for (int axis = 0; axis < 3; ++axis) {
+        const Eigen::Vector3d d_rotation =
+            rot * Eigen::Vector3d::Unit(axis).cross(base);
+        const Eigen::Vector3d d_translation = rot.col(axis);
+        put(column_[rotation_block_][axis], d_rotation.data());
+        put(column_[translation_block_][axis], d_translation.data());
+      }
+    } else {
+      for (int c = 0; c < 4 * n; ++c) put(column_[c / 4][c % 4], dtip + 3 * c);
+      for (int c = 0; c < 3; ++c)
+        put(column_[probe_block_][c], dtip + 3 * (4 * n + c));
+      if (pose.seat >= 0) {
+        for (int axis = 0; axis < 3; ++axis) {
+          const double d[3] = {axis == 0 ? -1.0 : 0.0, axis == 1 ? -1.0 : 0.0,
+                               axis == 2 ? -1.0 : 0.0};
+          put(column_[first_seat_block_ + pose.seat][axis], d);
+        }
       }
     }
   }
+  return cost;
+}
+
+void CalibrationProblem::EvaluateDense(Eigen::MatrixXd* jacobian,
+                                       Eigen::VectorXd* residuals,
+                                       int num_threads, bool apply_loss) const {
+  const Point point = Prepare();
+  const int m = num_residuals_, p = num_counted();
+  Eigen::VectorXd r(m);
+  if (jacobian) jacobian->setZero(m, p);
+  const int pose_chunks =
+      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  ForEachChunk(num_chunks(), num_threads, [&](int c) {
+    const bool lengths = c >= pose_chunks;
+    const int begin = lengths ? -1 : c * kPosesPerChunk;
+    const int end =
+        lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
+    const int first_row = lengths ? 3 * num_pose_blocks() : 3 * begin;
+    const int rows =
+        lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
+    Eigen::MatrixXd block;
+    if (jacobian) block.setZero(rows, p);
+    EvaluateRows(point, begin, end, apply_loss, r.data() + first_row,
+                 jacobian ? &block : nullptr);
+    if (jacobian) jacobian->middleRows(first_row, rows) = block;
+  });
+  if (residuals) *residuals = std::move(r);
+}
+
+void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian,
+                                  Eigen::VectorXd* residuals,
+                                  int num_threads) const {
+  EvaluateDense(jacobian, residuals, num_threads, false);
+}
+
+void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian,
+                                        Eigen::VectorXd* residuals,
+                                        int num_threads) const {
+  EvaluateDense(jacobian, residuals, num_threads, true);
+}
+
+double CalibrationProblem::Cost(int num_threads) const {
+  const Point point = Prepare();
+  const int count = num_chunks();
+  const int pose_chunks =
+      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  std::vector<double> costs(count, 0.0);
+  ForEachChunk(count, num_threads, [&](int c) {
+    double r[3 * kPosesPerChunk];
+    std::vector<double> length_rows;
+    if (c >= pose_chunks) {
+      length_rows.resize(lengths_.size());
+      costs[c] = EvaluateRows(point, -1, -1, true, length_rows.data(), nullptr);
+      return;
+    }
+    const int begin = c * kPosesPerChunk;
+    costs[c] = EvaluateRows(point, begin,
+                            std::min(num_pose_blocks(), begin + kPosesPerChunk),
+                            true, r, nullptr);
+  });
+  double cost = 0.0;
+  for (double c : costs) cost += c;  // in chunk order: deterministic
+  return cost;
+}
+
+std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
+    int num_threads) const {
+  const Point point = Prepare();
+  std::vector<Eigen::Vector3d> errors(poses_.size());
+  const int pose_chunks =
+      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  ForEachChunk(pose_chunks, num_threads, [&](int c) {
+    const int end = std::min(num_pose_blocks(), (c + 1) * kPosesPerChunk);
+    for (int k = c * kPosesPerChunk; k < end; ++k) {
+      double tip[3];
+      point.Tip(&joint_cos_sin_[poses_[k].cos_sin], tip, nullptr);
+      errors[k] = PoseError(point, poses_[k], tip);
+    }
+  });
+  return errors;
+}
+
+std::vector<double> CalibrationProblem::Values() const {
+  std::vector<double> values;
+  for (const auto& b : blocks_)
+    values.insert(values.end(), b->values.begin(), b->values.end());
+  return values;
+}
+
+std::vector<double> CalibrationProblem::PoseResidualNorms(
+    int num_threads) const {
+  Eigen::VectorXd r;
+  EvaluateDense(nullptr, &r, num_threads, false);
+  std::vector<double> norms(poses_.size());
+  for (size_t k = 0; k < norms.size(); ++k)
+    norms[k] = r.segment<3>(3 * k).norm();
+  return norms;
+}
+
+void CalibrationProblem::NormalEquations(int num_threads, Eigen::MatrixXd* jtj,
+                                         Eigen::VectorXd* jtr,
+                                         double* cost) const {
+  const Point point = Prepare();
+  const int p = num_counted();
+  const int count = num_chunks();
+  const int pose_chunks =
+      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  std::vector<Eigen::MatrixXd> chunk_jtj(count);
+  std::vector<Eigen::VectorXd> chunk_jtr(count);
+  std::vector<double> chunk_cost(count, 0.0);
+  ForEachChunk(count, num_threads, [&](int c) {
+    const bool lengths = c >= pose_chunks;
+    const int begin = lengths ? -1 : c * kPosesPerChunk;
+    const int end =
+        lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
+    const int rows =
+        lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
+    Eigen::MatrixXd j = Eigen::MatrixXd::Zero(rows, p);
+    Eigen::VectorXd r(rows);
+    chunk_cost[c] = EvaluateRows(point, begin, end, true, r.data(), &j);
+    chunk_jtj[c].setZero(p, p);
+    chunk_jtj[c].selfadjointView<Eigen::Lower>().rankUpdate(j.transpose());
+    chunk_jtr[c].noalias() = j.transpose() * r;
+  });
+  jtj->setZero(p, p);
+  jtr->setZero(p);
+  *cost = 0.0;
+  for (int c = 0; c < count; ++c) {  // in chunk order: deterministic
+    *jtj += chunk_jtj[c];
+    *jtr += chunk_jtr[c];
+    *cost += chunk_cost[c];
+  }
+  *jtj = jtj->selfadjointView<Eigen::Lower>();
+}
+
+JacobianFactor CalibrationProblem::Factor(bool apply_loss,
+                                          int num_threads) const {
+  const Point point = Prepare();
+  const int p = num_counted();
+  const int count = num_chunks();
+  const int pose_chunks =
+      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  // Each chunk's R (p×p; fewer rows than p are padded with zeros).
+  std::vector<Eigen::MatrixXd> chunk_r(count);
+  auto triangle = [p](const Eigen::MatrixXd& a) {
+    Eigen::MatrixXd r = Eigen::MatrixXd::Zero(p, p);
+    if (a.rows() >= p) {
+      const Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
+      r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
+    } else {
+      r.topRows(a.rows()) = a;
+    }
+    return r;
+  };
+  ForEachChunk(count, num_threads, [&](int c) {
+    const bool lengths = c >= pose_chunks;
+    const int begin = lengths ? -1 : c * kPosesPerChunk;
+    const int end =
+        lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
+    const int rows =
+        lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
+    Eigen::MatrixXd j = Eigen::MatrixXd::Zero(rows, p);
+    Eigen::VectorXd r(rows);
+    EvaluateRows(point, begin, end, apply_loss, r.data(), &j);
+    chunk_r[c] = triangle(j);
+  });
+  JacobianFactor factor;
+  factor.num_rows = num_residuals_;
+  factor.r = count > 0 ? chunk_r[0] : Eigen::MatrixXd::Zero(p, p);
+  Eigen::MatrixXd stacked(2 * p, p);
+  for (int c = 1; c < count; ++c) {  // merged in chunk order: deterministic
+    stacked.topRows(p) = factor.r;
+    stacked.bottomRows(p) = chunk_r[c];
+    factor.r = triangle(stacked);
+  }
+  return factor;
+}
+
+void CalibrationProblem::ApplyStep(const std::vector<int>& free,
+                                   const Eigen::VectorXd& step) {
+  double omega[3] = {0, 0, 0};
+  bool rotate = false;
+  for (size_t k = 0; k < free.size(); ++k) {
+    const ParameterEntry& e = entries_[counted_[free[k]]];
+    if (e.block == rotation_block_) {
+      omega[e.index] = step[k];
+      rotate = true;
+    } else {
+      blocks_[e.block]->values[e.index] += step[k];
+    }
+  }
+  if (rotate) {
+    std::vector<double>& q = blocks_[rotation_block_]->values;
+    double updated[4];
+    BaseFrameRotationManifold().Plus(q.data(), omega, updated);
+    q.assign(updated, updated + 4);
+  }
+}
+
+SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
+                                        const SolverOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  SolverSummary summary;
+  std::vector<int> free;
+  for (int k = 0; k < num_counted(); ++k) {
+    if (!held[k]) free.push_back(k);
+  }
+  const int q = static_cast<int>(free.size());
+  auto finish = [&](const char* termination, const std::string& message) {
+    summary.termination = termination;
+    summary.message = message;
+    summary.time_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start)
+            .count();
+    return summary;
+  };
+  Eigen::MatrixXd jtj_all;
+  Eigen::VectorXd jtr_all;
+  double cost = 0.0;
+  // The normal equations of the free columns at the current values.
+  Eigen::MatrixXd normal(q, q);
+  Eigen::VectorXd gradient(q);
+  auto linearise = [&]() {
+    NormalEquations(options.num_threads, &jtj_all, &jtr_all, &cost);
+    ++summary.jacobian_evaluations;
+    for (int a = 0; a < q; ++a) {
+      gradient[a] = jtr_all[free[a]];
+      for (int b = 0; b < q; ++b) normal(a, b) = jtj_all(free[a], free[b]);
+    }
+  };
+  linearise();
+  summary.initial_cost = summary.final_cost = cost;
+  if (!std::isfinite(cost))
+    return finish("FAILURE", "the cost at the start is not finite");
+  if (q == 0) return finish("CONVERGENCE", "no free parameters");
+  double radius = options.initial_trust_region_radius;
+  double decrease_factor = 2.0;
+  std::vector<std::vector<double>> saved(blocks_.size());
+  for (summary.iterations = 0; summary.iterations < options.max_iterations;) {
+    if (cost == 0.0) return finish("CONVERGENCE", "zero cost");
+    if (gradient.cwiseAbs().maxCoeff() <= options.gradient_tolerance) {
+      return finish("CONVERGENCE", "gradient tolerance reached");
+    }
+    // Jacobi scaling, then (Ns + diag(Ns)/radius)·y = −gs (Ceres's LM step,
+    // diagonal clamped to [1e-6, 1e32]).
+    Eigen::VectorXd scale(q);
+    for (int a = 0; a < q; ++a)
+      scale[a] = 1.0 / (1.0 + std::sqrt(std::max(0.0, normal(a, a))));
+    Eigen::MatrixXd lhs = scale.asDiagonal() * normal * scale.asDiagonal();
+    for (int a = 0; a < q; ++a) {
+      lhs(a, a) += std::min(std::max(lhs(a, a), 1e-6), 1e32) / radius;
+    }
+    const Eigen::VectorXd step =
+        scale.cwiseProduct(lhs.ldlt().solve(-scale.cwiseProduct(gradient)));
+    ++summary.iterations;
+    const double predicted =
+        -(gradient.dot(step) + 0.5 * step.dot(normal * step));
+    if (!step.allFinite() || !(predicted > 0.0)) {
+      radius /= decrease_factor;
+      decrease_factor *= 2.0;
+      if (radius < 1e-32)
+        return finish("CONVERGENCE", "minimum trust region radius reached");
+      continue;
+    }
+    double x_norm = 0.0;
+    for (int k : free) {
+      const ParameterEntry& e = entries_[counted_[k]];
+      const double v =
+          e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
+      x_norm += v * v;
+    }
+    if (step.norm() <= options.parameter_tolerance *
+                           (std::sqrt(x_norm) + options.parameter_tolerance)) {
+      return finish("CONVERGENCE", "parameter tolerance reached");
+    }
+    for (size_t b = 0; b < blocks_.size(); ++b) saved[b] = blocks_[b]->values;
+    ApplyStep(free, step);
+    // The cost alone first: a rejected step costs no derivatives.
+    const double trial = Cost(options.num_threads);
+    ++summary.residual_evaluations;
+    const double relative_decrease = (cost - trial) / predicted;
+    if (std::isfinite(trial) && relative_decrease > 1e-3) {
+      const double previous = cost;
+      radius = std::min(
+          1e16,
+          radius / std::max(1.0 / 3.0,
+                            1.0 - std::pow(2.0 * relative_decrease - 1.0, 3)));
+      decrease_factor = 2.0;
+      linearise();
+      summary.final_cost = cost;
+      if (std::abs(previous - cost) <= options.function_tolerance * previous) {
+        return finish("CONVERGENCE", "function tolerance reached");
+      }
+    } else {
+      for (size_t b = 0; b < blocks_.size(); ++b) blocks_[b]->values = saved[b];
+      radius /= decrease_factor;
+      decrease_factor *= 2.0;
+      if (radius < 1e-32)
+        return finish("CONVERGENCE", "minimum trust region radius reached");
+    }
+  }
+  return finish("NO_CONVERGENCE", "maximum number of iterations reached");
+}
+
+// One pose as a Ceres residual block, with the analytic Jacobian (ambient
+// coordinates; the quaternion's through 4·J_tangent·PlusJacobianᵀ, whose
+// product with PlusJacobian is J_tangent since PlusJacobianᵀ·PlusJacobian =
+// I/4).
+class PoseCostFunction final : public ceres::CostFunction {
+ public:
+  PoseCostFunction(const CalibrationProblem* problem, int pose)
+      : problem_(problem), pose_(pose) {
+    const int n = problem->base_model_.num_joints();
+    set_num_residuals(3);
+    for (int i = 0; i < n; ++i)
+      mutable_parameter_block_sizes()->push_back(kLinkBlockSize);
+    mutable_parameter_block_sizes()->push_back(kProbeBlockSize);
+    const CalibrationProblem::Pose& p = problem->poses_[pose];
+    if (p.seat >= 0) {
+      mutable_parameter_block_sizes()->push_back(3);
+    } else if (problem->rotation_block_ >= 0) {
+      mutable_parameter_block_sizes()->push_back(4);
+      mutable_parameter_block_sizes()->push_back(3);
+    }
+  }
+
+  bool Evaluate(const double* const* parameters, double* residuals,
+                double** jacobians) const override {
+    const CalibrationProblem& problem = *problem_;
+    const CalibrationProblem::Pose& pose = problem.poses_[pose_];
+    const int n = problem.base_model_.num_joints();
+    const bool framed = pose.seat < 0 && problem.rotation_block_ >= 0;
+    CalibrationProblem::Point point;
+    point.Set(n, parameters, parameters[n],
+              framed ? parameters[n + 1] : nullptr,
+              framed ? parameters[n + 2] : nullptr);
+    double tip[3], dtip[3 * (4 * kMaxJoints + 3)];
+    if (pose.seat >= 0)
+      point.seats.assign(problem.seat_names_.size(), Eigen::Vector3d::Zero());
+    if (pose.seat >= 0)
+      point.seats[pose.seat] =
+          Eigen::Map<const Eigen::Vector3d>(parameters[n + 1]);
+    point.Tip(&problem.joint_cos_sin_[pose.cos_sin], tip,
+              jacobians ? dtip : nullptr);
+    const Eigen::Vector3d v = CalibrationProblem::PoseError(point, pose, tip);
+    for (int a = 0; a < 3; ++a) residuals[a] = v[a] * pose.inv_sigma[a];
+    if (!jacobians) return true;
+    const Eigen::Matrix3d rot =
+        framed ? point.rotation : Eigen::Matrix3d::Identity();
+    auto row_major = [&](int block, int size, int column,
+                         const Eigen::Vector3d& d) {
+      if (!jacobians[block]) return;
+      for (int a = 0; a < 3; ++a)
+        jacobians[block][a * size + column] = d[a] * pose.inv_sigma[a];
+    };
+    for (int c = 0; c < 4 * n + 3; ++c) {
+      const Eigen::Vector3d d =
+          rot * Eigen::Map<const Eigen::Vector3d>(dtip + 3 * c);
+      if (c < 4 * n)
+        row_major(c / 4, 4, c % 4, d);
+      else
+        row_major(n, 3, c - 4 * n, d);
+    }
+    if (pose.seat >= 0) {
+      for (int axis = 0; axis < 3; ++axis)
+        row_major(n + 1, 3, axis, -Eigen::Vector3d::Unit(axis));
+    } else if (framed) {
+      const Eigen::Vector3d base =
+          Eigen::Vector3d(tip[0], tip[1], tip[2]) + point.translation;
+      Eigen::Matrix3d tangent;
+      for (int axis = 0; axis < 3; ++axis) {
+        tangent.col(axis) = rot * Eigen::Vector3d::Unit(axis).cross(base);
+        row_major(n + 2, 3, axis, rot.col(axis));
+      }
+      double plus[12];  // row-major 4×3
+      BaseFrameRotationManifold().PlusJacobian(parameters[n + 1], plus);
+      const Eigen::Map<const Eigen::Matrix<double, 4, 3, Eigen::RowMajor>>
+          plus_jacobian(plus);
+      const Eigen::Matrix<double, 3, 4> ambient =
+          4.0 * tangent * plus_jacobian.transpose();
+      for (int c = 0; c < 4; ++c) row_major(n + 1, 4, c, ambient.col(c));
+    }
+    return true;
+  }
+
+ private:
+  const CalibrationProblem* problem_;
+  int pose_;
+};
+
+namespace {
+
+// Calibrated length (|c_A − c_B| − L) / σ_L.
+class LengthCostFunction final : public ceres::SizedCostFunction<1, 3, 3> {
+ public:
+  LengthCostFunction(double length_mm, double inv_sigma)
+      : length_mm_(length_mm), inv_sigma_(inv_sigma) {}
+  bool Evaluate(const double* const* parameters, double* residuals,
+                double** jacobians) const override {
+    const Eigen::Vector3d diff =
+        Eigen::Map<const Eigen::Vector3d>(parameters[0]) -
+        Eigen::Map<const Eigen::Vector3d>(parameters[1]);
+    const double norm = diff.norm();
+    residuals[0] = (norm - length_mm_) * inv_sigma_;
+    if (!jacobians) return true;
+    const Eigen::Vector3d u =
+        norm > 0.0 ? Eigen::Vector3d(diff / norm) : Eigen::Vector3d::Zero();
+    for (int a = 0; a < 3; ++a) {
+      if (jacobians[0]) jacobians[0][a] = u[a] * inv_sigma_;
+      if (jacobians[1]) jacobians[1][a] = -u[a] * inv_sigma_;
+    }
+    return true;
+  }
+
+ private:
+  double length_mm_, inv_sigma_;
+};
+
+}  // namespace
+
+std::unique_ptr<ceres::Problem> CalibrationProblem::BuildMaskedProblem(
+    const std::vector<bool>& held) const {
+  auto problem = std::make_unique<ceres::Problem>();
+  const std::vector<double*> pointers = BlockPointers();
   for (size_t b = 0; b < blocks_.size(); ++b) {
     const int size = static_cast<int>(blocks_[b]->values.size());
     problem->AddParameterBlock(pointers[b], size);
     std::vector<int> fixed;
+    std::array<bool, 3> free_axes{};
     for (int i = 0; i < TangentSize(b); ++i) {
-      if (constant[b][i]) fixed.push_back(i);
+      const int column = column_[b][i];
+      const bool constant = column < 0 || held[column];
+      if (constant) fixed.push_back(i);
+      if (i < 3) free_axes[i] = !constant;
     }
-    if (static_cast<int>(b) == rotation_block_) {
-      if (fixed.size() == 3) {
-        problem->SetParameterBlockConstant(pointers[b]);
-      } else {
-        problem->SetManifold(pointers[b], new BaseFrameRotationManifold(
-                                              {!constant[b][0], !constant[b][1], !constant[b][2]}));
-      }
-    } else if (static_cast<int>(fixed.size()) == size) {
-      if (held) problem->SetParameterBlockConstant(pointers[b]);
-      else problem->SetManifold(pointers[b], new ceres::SubsetManifold(size, fixed));
+    if (static_cast<int>(fixed.size()) == TangentSize(b)) {
+      problem->SetParameterBlockConstant(pointers[b]);
+    } else if (static_cast<int>(b) == rotation_block_) {
+      problem->SetManifold(pointers[b],
+                           new BaseFrameRotationManifold(free_axes));
     } else if (!fixed.empty()) {
       problem->SetManifold(pointers[b], new ceres::SubsetManifold(size, fixed));
     }
   }
-  for (size_t k = 0; k < residuals_.size(); ++k) {
-    std::vector<double*> blocks;
-    for (int b : residuals_[k].blocks) blocks.push_back(pointers[b]);
-    ceres::LossFunction* loss = with_loss && !losses_.empty() ? losses_[k].get() : nullptr;
-    problem->AddResidualBlock(residuals_[k].cost.get(), loss, blocks);
+  const int n = base_model_.num_joints();
+  for (size_t k = 0; k < poses_.size(); ++k) {
+    std::vector<double*> blocks(pointers.begin(), pointers.begin() + n + 1);
+    if (poses_[k].seat >= 0) {
+      blocks.push_back(pointers[first_seat_block_ + poses_[k].seat]);
+    } else if (rotation_block_ >= 0) {
+      blocks.push_back(pointers[rotation_block_]);
+      blocks.push_back(pointers[translation_block_]);
+    }
+    ceres::LossFunction* loss = nullptr;
+    if (loss_type_ == LossType::kHuber)
+      loss = new ceres::HuberLoss(poses_[k].loss_scale);
+    if (loss_type_ == LossType::kCauchy)
+      loss = new ceres::CauchyLoss(poses_[k].loss_scale);
+    problem->AddResidualBlock(new PoseCostFunction(this, static_cast<int>(k)),
+                              loss, blocks);
+  }
+  for (const Length& l : lengths_) {
+    problem->AddResidualBlock(new LengthCostFunction(l.length_mm, l.inv_sigma),
+                              nullptr, pointers[first_seat_block_ + l.from],
+                              pointers[first_seat_block_ + l.to]);
   }
   return problem;
-}
-
-void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
-                                  int num_threads) const {
-  EvaluateImpl(jacobian, residuals, num_threads, false);
-}
-
-void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
-                                        int num_threads) const {
-  EvaluateImpl(jacobian, residuals, num_threads, true);
-}
-
-void CalibrationProblem::EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
-                                      int num_threads, bool apply_loss) const {
-  // Uncounted coordinates (probe_x/y unless freed) are constant: the
-  // Jacobian has one tangent column per counted parameter.
-  std::unique_ptr<ceres::Problem>& problem = evaluation_problem_[apply_loss ? 1 : 0];
-  if (!problem) problem = BuildProblem(apply_loss, nullptr);
-  ceres::Problem::EvaluateOptions options;
-  options.parameter_blocks = BlockPointers();
-  options.apply_loss_function = apply_loss;
-  options.num_threads = num_threads;
-  ceres::CRSMatrix crs;
-  std::vector<double> r;
-  double cost = 0.0;
-  problem->Evaluate(options, &cost, residuals ? &r : nullptr, nullptr, jacobian ? &crs : nullptr);
-  if (residuals) *residuals = Eigen::Map<Eigen::VectorXd>(r.data(), r.size());
-  if (!jacobian) return;
-  // Tangent column of each (block, tangent index) of the counted parameters,
-  // in the order Ceres lays them out: block by block, free coordinates only.
-  std::vector<std::vector<int>> column_of(blocks_.size());
-  std::vector<std::vector<bool>> counted_coordinate(blocks_.size());
-  for (size_t b = 0; b < blocks_.size(); ++b) counted_coordinate[b].assign(TangentSize(b), false);
-  for (int k : counted_) counted_coordinate[entries_[k].block][entries_[k].index] = true;
-  std::map<std::pair<int, int>, int> counted_column;  // (block, index) → column
-  for (size_t k = 0; k < counted_.size(); ++k) {
-    counted_column[{entries_[counted_[k]].block, entries_[counted_[k]].index}] = static_cast<int>(k);
-  }
-  std::vector<int> full_column;  // Ceres column → counted column
-  for (size_t b = 0; b < blocks_.size(); ++b) {
-    for (int i = 0; i < TangentSize(b); ++i) {
-      if (counted_coordinate[b][i]) full_column.push_back(counted_column.at({static_cast<int>(b), i}));
-    }
-  }
-  jacobian->setZero(crs.num_rows, counted_.size());
-  for (int row = 0; row < crs.num_rows; ++row) {
-    for (int i = crs.rows[row]; i < crs.rows[row + 1]; ++i) {
-      const int col = full_column[crs.cols[i]];
-      if (col >= 0) (*jacobian)(row, col) = crs.values[i];
-    }
-  }
-}
-
-void CalibrationProblem::Solve(const std::vector<bool>& held,
-                               const ceres::Solver::Options& solver_options,
-                               ceres::Solver::Summary* summary) {
-  std::unique_ptr<ceres::Problem> problem = BuildMaskedProblem(held);
-  ceres::Solve(solver_options, problem.get(), summary);
-}
-
-std::unique_ptr<ceres::Problem> CalibrationProblem::BuildMaskedProblem(
-    const std::vector<bool>& held) const {
-  return BuildProblem(true, &held);
 }
 
 }  // namespace armcal

@@ -3,16 +3,33 @@
 #include <algorithm>
 #include <cmath>
 
+#include "armcal/kinematics/batch_kinematics.h"
 #include "armcal/kinematics/forward_kinematics.h"
 
 namespace armcal {
 
-std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
-                                            const std::vector<ReferencePoint>& points) {
-  std::vector<Eigen::Vector3d> errors;
-  errors.reserve(points.size());
-  for (const ReferencePoint& p : points) {
-    errors.push_back(ProbePosition(model, p.joints_rad.data()) - p.position_mm);
+std::vector<Eigen::Vector3d> PositionErrors(
+    const ArmModel& model, const std::vector<ReferencePoint>& points) {
+  // Vectorised FK in chunks (BatchKinematics agrees with ProbePosition to
+  // 1e-9 mm).
+  std::vector<Eigen::Vector3d> errors(points.size());
+  const BatchKinematics fk(model);
+  const int n = model.num_joints();
+  constexpr size_t kChunk = 4096;
+  std::vector<double> joints(kChunk * n), positions(kChunk * 3);
+  for (size_t first = 0; first < points.size(); first += kChunk) {
+    const size_t count = std::min(kChunk, points.size() - first);
+    for (size_t i = 0; i < count; ++i) {
+      for (int j = 0; j < n; ++j)
+        joints[i * n + j] = points[first + i].joints_rad[j];
+    }
+    fk.ProbePositions(joints.data(), count, positions.data());
+    for (size_t i = 0; i < count; ++i) {
+      errors[first + i] =
+          Eigen::Vector3d(positions[3 * i], positions[3 * i + 1],
+                          positions[3 * i + 2]) -
+          points[first + i].position_mm;
+    }
   }
   return errors;
 }
@@ -26,7 +43,8 @@ double Quantile(std::vector<double> values, double p) {
   return values[lo] + (h - lo) * (values[hi] - values[lo]);
 }
 
-ErrorStatistics ComputeErrorStatistics(const std::vector<Eigen::Vector3d>& errors) {
+ErrorStatistics ComputeErrorStatistics(
+    const std::vector<Eigen::Vector3d>& errors) {
   ErrorStatistics stats;
   const int n = static_cast<int>(errors.size());
   stats.count = n;
@@ -42,7 +60,8 @@ ErrorStatistics ComputeErrorStatistics(const std::vector<Eigen::Vector3d>& error
     a.mean = sum / n;
     a.mean_abs = sum_abs / n;
     double ss = 0.0;
-    for (const Eigen::Vector3d& e : errors) ss += (e[k] - a.mean) * (e[k] - a.mean);
+    for (const Eigen::Vector3d& e : errors)
+      ss += (e[k] - a.mean) * (e[k] - a.mean);
     a.sd = n > 1 ? std::sqrt(ss / (n - 1)) : 0.0;
   }
   std::vector<double> lengths;

@@ -54,16 +54,13 @@ struct CalibrationOptions {
   // Known measurement σ (mm) for rows without one; <= 0: unknown, estimated
   // from the residuals. When known, the covariance is not rescaled.
   double noise_mm = 0.0;
-  // Linear solver of each LM step: DENSE_QR up to this many residuals,
-  // DENSE_NORMAL_CHOLESKY beyond (faster; the mask keeps it non-singular).
-  int qr_residual_limit = 30000;
   // Levenberg–Marquardt iterations per pass.
   int max_iterations = 200;
-  // Threads for the Jacobian evaluations of the identifiability analyses and
-  // the covariance. The solve itself runs on one thread so that the result
-  // is identical for every thread count.
+  // Threads of every evaluation (solve, analyses, covariance). Poses are
+  // processed in fixed chunks summed in order, so the result is identical
+  // for every thread count.
   int num_threads = 1;
-  // Solver tolerances (ceres::Solver::Options).
+  // Solver tolerances (SolverOptions in problem_builder.h).
   double function_tolerance = 1e-15;
   double gradient_tolerance = 1e-15;
   double parameter_tolerance = 1e-13;
@@ -152,6 +149,7 @@ struct IdentifiabilityReport {
 
 struct SolvePass {
   int iterations = 0;
+  int jacobian_evaluations = 0;
   std::string termination;
   double initial_cost = 0.0;
   double final_cost = 0.0;
@@ -160,8 +158,17 @@ struct SolvePass {
   std::string reason;             // why this pass ran
 };
 
+/// Wall time of one stage of Calibrate (summed over passes).
+struct StageTime {
+  std::string stage;
+  double time_s = 0.0;
+};
+
 struct CalibrationSummary {
   std::vector<SolvePass> passes;
+  // setup, structural analysis, data analysis, solve, analysis at the
+  // solution, robust loss and outliers, fit statistics, covariance.
+  std::vector<StageTime> stages;
   double total_time_s = 0.0;
   /// One line: passes, iterations, costs, termination.
   std::string BriefReport() const;

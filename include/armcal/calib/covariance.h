@@ -8,7 +8,8 @@
 // residuals, 1 when the stated σ is trusted (--noise_mm).
 //
 // Two methods give the same matrix (tested against each other):
-//   kDenseQr       (default) the QR of the column-scaled Jacobian, R⁻¹R⁻ᵀ
+//   kDenseQr       (default) the streamed QR of the Jacobian
+//                  (CalibrationProblem::Factor), column-scaled, R⁻¹R⁻ᵀ
 //                  unscaled — O(m·p²), no p×p normal matrix is squared;
 //   kCeresDenseSvd ceres::Covariance with DENSE_SVD on the masked problem
 //                  (null_space_rank 0: the mask leaves no null space).
@@ -55,9 +56,11 @@ struct CovarianceReport {
 };
 
 /// held[k] over problem.counted(); the problem's current values are the
-/// solution.
+/// solution. `factor`, when given, is the R factor of the (loss-corrected)
+/// Jacobian at these values, computed once by the caller for other uses.
 CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
                                     const std::vector<bool>& held,
-                                    const CovarianceOptions& options);
+                                    const CovarianceOptions& options,
+                                    const JacobianFactor* factor = nullptr);
 
 }  // namespace armcal

@@ -73,6 +73,14 @@ IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
                                         const std::vector<ParameterUnit>& units,
                                         const IdentifiabilityOptions& options);
 
+/// The same analysis from the R factor of J (JacobianFactor: RᵀR = JᵀJ),
+/// which has J's column norms and singular values; for large m this avoids
+/// the m×p matrix.
+IdentifiabilityAnalysis AnalyzeFactor(const JacobianFactor& factor,
+                                      const std::vector<std::string>& names,
+                                      const std::vector<ParameterUnit>& units,
+                                      const IdentifiabilityOptions& options);
+
 /// Greedy independent subset of the columns in `order` (columns not in
 /// `order` are never taken). Returns the taken columns in order.
 std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,

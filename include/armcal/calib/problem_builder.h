@@ -1,5 +1,5 @@
-// The calibration problem: named parameter blocks and one autodiff residual
-// block per observation.
+// The calibration problem: named parameter blocks, one residual triple per
+// pose with an analytic Jacobian, and its own Levenberg–Marquardt solver.
 //
 // Blocks: one of four per link {theta_i, d_i, a_i, alpha_i} (rad, mm, mm,
 // rad); the probe {probe_x, probe_y, l} (mm); one of three per seat
@@ -19,14 +19,28 @@
 // DESIGN.md §1, probe_x/probe_y when freed, the seats and the frame; the
 // Jacobian's columns are the counted parameters in tangent space.
 //
-// Thread safety: one thread at a time. (Evaluate caches the ceres::Problem
-// it evaluates, so even const calls must not overlap; separate
-// CalibrationProblem objects are independent.)
+// The Jacobian of the probe tip is analytic. With M_i, o_i the orientation
+// and origin of frame i (frame 0 the base), z and x their axes, and t the tip,
+//
+//   ∂t/∂theta_i = z_{i-1} × (t − o_{i-1}),  ∂t/∂d_i = z_{i-1},
+//   ∂t/∂a_i = x_i,  ∂t/∂alpha_i = x_i × (t − o_i),  ∂t/∂probe = M_N,
+//
+// and for an instrument frame ∂/∂t = R, ∂/∂δ = −R·[t_base + t]×. The joint
+// readings' sines and cosines are computed once, so an evaluation needs no
+// trigonometry per pose. Poses are processed in fixed chunks of
+// kPosesPerChunk whose results are summed in chunk order: every output is
+// identical, bit for bit, for any thread count. Large problems never form
+// the m×p Jacobian: the solver accumulates the p×p normal equations
+// (O(m·p²)), the analyses a streamed QR (TSQR: each chunk's R, merged in
+// order), which is as exact as a QR of the whole Jacobian.
+//
+// Thread safety: const members may run concurrently; Solve and SetLoss
+// modify the problem. Separate CalibrationProblem objects are independent.
 //
 //   armcal::CalibrationProblem problem(model, data, {});
 //   Eigen::MatrixXd jacobian;  Eigen::VectorXd residuals;
 //   problem.Evaluate(&jacobian, &residuals, 1);       // columns = counted
-//   problem.Solve(held, solver_options, &summary);
+//   armcal::SolverSummary summary = problem.Solve(held, {});
 #pragma once
 
 #include <ceres/ceres.h>
@@ -81,6 +95,43 @@ BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>&
 std::map<std::string, Eigen::Vector3d> MeanSeatPositions(
     const ArmModel& model, const std::vector<SeatTouch>& touches);
 
+/// Levenberg–Marquardt settings of CalibrationProblem::Solve (Ceres's
+/// trust-region rules: Jacobi-scaled damping, step-quality update).
+struct SolverOptions {
+  // Iterations (accepted or rejected steps) at most.
+  int max_iterations = 200;
+  // Convergence when |Δcost| ≤ function_tolerance·cost on an accepted step,
+  // when max |gradient| ≤ gradient_tolerance, or when the step is smaller
+  // than parameter_tolerance·(|x| + parameter_tolerance).
+  double function_tolerance = 1e-15;
+  double gradient_tolerance = 1e-15;
+  double parameter_tolerance = 1e-13;
+  // Trust-region radius at the start (1/damping of the scaled problem).
+  double initial_trust_region_radius = 1e4;
+  // Threads of each evaluation; the result does not depend on it.
+  int num_threads = 1;
+};
+
+struct SolverSummary {
+  int iterations = 0;             // steps tried, accepted or not
+  int jacobian_evaluations = 0;   // passes over the poses with derivatives
+  int residual_evaluations = 0;   // passes without
+  // "CONVERGENCE", "NO_CONVERGENCE" (iteration limit) or "FAILURE".
+  std::string termination = "NONE";
+  std::string message;            // why it stopped, in words
+  double initial_cost = 0.0;      // ½ Σ ρ(‖r‖²) (ρ = identity without a loss)
+  double final_cost = 0.0;
+  double time_s = 0.0;
+  bool ok() const { return termination != "FAILURE"; }
+};
+
+/// The R factor of the m×p Jacobian (QᵀJ = R, p×p upper triangular; with
+/// m < p the missing rows are zero), without forming J.
+struct JacobianFactor {
+  Eigen::MatrixXd r;
+  int num_rows = 0;  // m
+};
+
 class CalibrationProblem {
  public:
   struct Options {
@@ -96,6 +147,9 @@ class CalibrationProblem {
     // Starting seat positions; seats not listed start at their mean FK.
     std::map<std::string, Eigen::Vector3d> initial_seats;
   };
+
+  /// Poses per chunk of an evaluation (the unit of parallel work).
+  static constexpr int kPosesPerChunk = 512;
 
   /// Copies the model's values into the problem's blocks. Length
   /// observations must name seats that the touches contain (checked by the
@@ -114,7 +168,7 @@ class CalibrationProblem {
 
   int num_residuals() const { return num_residuals_; }
   int num_counted() const { return static_cast<int>(counted_.size()); }
-  int num_pose_blocks() const { return static_cast<int>(pose_rows_.size()); }
+  int num_pose_blocks() const { return static_cast<int>(poses_.size()); }
 
   /// Current values of the counted parameters (internal units; 0 for the
   /// rotation's tangent axes) and whether every block value is finite.
@@ -127,16 +181,22 @@ class CalibrationProblem {
   BaseFrame CurrentFrame() const;
   const Options& options() const { return options_; }
 
-  /// Whitened residuals and their Jacobian w.r.t. the counted parameters (in
-  /// counted() order, tangent space) at the current values, via
-  /// ceres::Problem::Evaluate with an explicit block order. Either output may
-  /// be null.
+  /// Whitened residuals (m) and their dense Jacobian (m × counted, tangent
+  /// space) at the current values. Either output may be null. The dense
+  /// Jacobian is for small problems and tests; large ones use Factor().
   void Evaluate(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads) const;
 
-  /// Like Evaluate, with the loss applied to residuals and Jacobian (Ceres's
-  /// corrected, down-weighted values).
+  /// Like Evaluate, with the loss applied (Ceres's corrector: residual and
+  /// Jacobian of a pose scaled by √ρ'(‖r‖²); Huber and Cauchy have ρ'' ≤ 0).
   void EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
                       int num_threads) const;
+
+  /// The R factor of the (loss-corrected when `apply_loss`) Jacobian by
+  /// streamed QR: same singular values and RᵀR = JᵀJ as a QR of J.
+  JacobianFactor Factor(bool apply_loss, int num_threads) const;
+
+  /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² at the current values.
+  double Cost(int num_threads) const;
 
   /// Sets the loss of every pose; `scale_mm` is a in millimetres, converted
   /// per pose to whitened units by that pose's mean 1/σ. kNone removes it.
@@ -148,32 +208,65 @@ class CalibrationProblem {
 
   /// Norm of each pose's whitened residual triple at the current values, in
   /// the order reference points, then seat touches.
-  std::vector<double> PoseResidualNorms() const;
+  std::vector<double> PoseResidualNorms(int num_threads = 1) const;
 
-  /// Solves with held[k] (k over counted()) held constant: a SubsetManifold
-  /// per partly held block (a reduced BaseFrameRotationManifold for the
-  /// rotation), SetParameterBlockConstant for whole blocks.
-  void Solve(const std::vector<bool>& held, const ceres::Solver::Options& solver_options,
-             ceres::Solver::Summary* summary);
+  /// Model − measurement (mm, unweighted) of every pose at the current
+  /// values: R·(FK + t) − x, FK − x or FK − c_seat; points, then touches.
+  std::vector<Eigen::Vector3d> PoseErrors(int num_threads = 1) const;
 
-  /// A ceres::Problem over this problem's values with that mask applied (for
-  /// ceres::Covariance). It refers to this object's memory: keep it alive.
+  /// Every block value, concatenated (to tell whether the values changed).
+  std::vector<double> Values() const;
+
+  /// Levenberg–Marquardt from the current values with held[k] (k over
+  /// counted()) constant, on the normal equations accumulated chunk by
+  /// chunk; the values are left at the best point found.
+  SolverSummary Solve(const std::vector<bool>& held, const SolverOptions& options);
+
+  /// The same problem as a ceres::Problem (one residual block per pose with
+  /// the analytic Jacobian, the loss as a ceres::LossFunction, the mask as
+  /// SubsetManifold / BaseFrameRotationManifold / constant blocks), for
+  /// ceres::Covariance and cross-checks. It refers to this object's memory:
+  /// keep it alive.
   std::unique_ptr<ceres::Problem> BuildMaskedProblem(const std::vector<bool>& held) const;
 
   /// The parameter blocks in canonical order (links, probe, seats, frame).
   std::vector<double*> BlockPointers() const;
+
+  /// Internal: one pose's data, public for the Ceres adapter.
+  struct Pose {
+    int cos_sin = 0;             // offset into joint_cos_sin_ (2N values)
+    int seat = -1;               // seat index for a touch, -1 for a point
+    Eigen::Vector3d target;      // measured position (points)
+    Eigen::Vector3d inv_sigma;   // whitening
+    double loss_scale = 0.0;     // a in whitened units (0: no loss)
+  };
+  struct Length {
+    int from = 0, to = 0;        // seat indices
+    double length_mm = 0.0, inv_sigma = 1.0;
+  };
 
  private:
   struct Block {
     std::vector<double> values;
     ParameterKind kind;
   };
+  struct Point;  // parameter values prepared for an evaluation
   void AddEntries(const std::vector<std::string>& seat_names);
-  std::unique_ptr<ceres::Problem> BuildProblem(bool with_loss,
-                                               const std::vector<bool>* held) const;
-  void EvaluateImpl(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads,
-                    bool apply_loss) const;
   int TangentSize(int block) const;
+  Point Prepare() const;
+  static Eigen::Vector3d PoseError(const Point& point, const Pose& pose, const double* tip);
+  // Rows of poses [begin, end) (3 per pose) or of the lengths (begin < 0):
+  // residuals into r, Jacobian (counted columns) into j when not null;
+  // returns the cost of those rows.
+  double EvaluateRows(const Point& point, int begin, int end, bool apply_loss, double* r,
+                      Eigen::MatrixXd* j) const;
+  int num_chunks() const;
+  void EvaluateDense(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads,
+                     bool apply_loss) const;
+  // Σ JᵀJ, Σ Jᵀr and the cost over all rows (loss applied).
+  void NormalEquations(int num_threads, Eigen::MatrixXd* jtj, Eigen::VectorXd* jtr,
+                       double* cost) const;
+  void ApplyStep(const std::vector<int>& free, const Eigen::VectorXd& step);
 
   ArmModel base_model_;
   Options options_;
@@ -182,26 +275,15 @@ class CalibrationProblem {
   std::vector<std::string> seat_names_;
   std::vector<ParameterEntry> entries_;
   std::vector<int> counted_;
-  struct ResidualSpec {
-    std::unique_ptr<ceres::CostFunction> cost;
-    std::vector<int> blocks;        // indices into blocks_
-    double inv_sigma_mean = 1.0;    // for the loss scale
-    bool is_pose = true;            // robust loss applies
-  };
-  std::vector<ResidualSpec> residuals_;
-  std::vector<int> pose_rows_;      // first residual row of each pose block
+  // column_[block][index]: the counted column of a coordinate, or -1.
+  std::vector<std::vector<int>> column_;
+  std::vector<Pose> poses_;                 // points, then seat touches
+  std::vector<double> joint_cos_sin_;       // cos q_1, sin q_1, … per pose
+  std::vector<Length> lengths_;
   int num_residuals_ = 0;
   LossType loss_type_ = LossType::kNone;
-  std::vector<std::unique_ptr<ceres::LossFunction>> losses_;  // per residual spec
-  // Unmasked problems for Evaluate (without, with the loss), built on first
-  // use: building one costs as much as evaluating it.
-  mutable std::unique_ptr<ceres::Problem> evaluation_problem_[2];
-};
 
-/// The autodiff cost of one reference point for an arm of num_joints joints,
-/// with parameter blocks (4, …, 4, 3). Owned by the caller.
-ceres::CostFunction* CreateReferencePointCost(int num_joints, const double* joints_rad,
-                                              const Eigen::Vector3d& target_mm,
-                                              const Eigen::Vector3d& inv_sigma);
+  friend class PoseCostFunction;
+};
 
 }  // namespace armcal

@@ -1,0 +1,412 @@
+#include "calibrate_job.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "app_common.h"
+#include "armcal/eval/error_statistics.h"
+#include "armcal/eval/point_uncertainty.h"
+#include "armcal/eval/seat_statistics.h"
+#include "armcal/io/artifacts.h"
+#include "armcal/io/atomic_file.h"
+#include "armcal/io/input_error.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/io/text_table.h"
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/report/report.h"
+#include "armcal/version.h"
+
+namespace armcal::app {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Adds the time since the previous call to a named stage.
+class StageClock {
+ public:
+  explicit StageClock(std::vector<StageTime>* stages) : stages_(stages) {}
+  void Mark(const std::string& stage) {
+    const Clock::time_point now = Clock::now();
+    stages_->push_back(
+        {stage, std::chrono::duration<double>(now - last_).count()});
+    last_ = now;
+  }
+
+ private:
+  std::vector<StageTime>* stages_;
+  Clock::time_point last_ = Clock::now();
+};
+
+double Rms(const std::vector<Eigen::Vector3d>& errors) {
+  double sum = 0.0;
+  for (const Eigen::Vector3d& e : errors) sum += e.squaredNorm();
+  return errors.empty() ? 0.0 : std::sqrt(sum / (3.0 * errors.size()));
+}
+
+std::string Fixed(double value, int digits) {
+  char text[64];
+  std::snprintf(text, sizeof(text), "%.*f", digits, value);
+  return text;
+}
+
+std::string CsvField(const std::string& text) {
+  if (text.find_first_of(",\"\n") == std::string::npos) return text;
+  std::string quoted = "\"";
+  for (char c : text) {
+    if (c == '\n') c = ' ';
+    quoted += c;
+    if (c == '"') quoted += '"';
+  }
+  return quoted + "\"";
+}
+
+}  // namespace
+
+ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
+                       std::ostream* console, bool quiet) {
+  const Clock::time_point start = Clock::now();
+  ArmJobResult outcome;
+  StageClock clock(&outcome.stages);
+  const std::string model_out = job.out_dir + "/calibrated_model.yaml";
+  const std::string json_out = job.out_dir + "/report.json";
+  const std::string html_out = job.out_dir + "/report.html";
+  for (const std::string& input :
+       {job.model, job.poses, job.validation, job.artifacts}) {
+    for (const std::string& output : {model_out, json_out, html_out}) {
+      if (!input.empty() && io::SameFile(input, output)) {
+        throw InputError(output,
+                         "refusing to overwrite the input file " + input);
+      }
+    }
+  }
+
+  std::vector<std::string> input_warnings;
+  const ArmModel nominal = io::LoadModel(job.model, &input_warnings);
+  Observations data =
+      io::LoadPoses(job.poses, nominal.num_joints(), &input_warnings);
+  if (!job.artifacts.empty()) {
+    std::set<std::string> seats;
+    for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
+    data.lengths = io::LoadArtifacts(job.artifacts, &seats, &input_warnings);
+  }
+  Observations validation;
+  if (!job.validation.empty()) {
+    validation =
+        io::LoadPoses(job.validation, nominal.num_joints(), &input_warnings);
+    if (validation.points.empty()) {
+      throw InputError(job.validation,
+                       "validation needs reference points (x,y,z)");
+    }
+  }
+  clock.Mark("read inputs");
+
+  std::string error;
+  const std::optional<CalibrationResult> result =
+      Calibrate(nominal, nominal, data, options, &error);
+  if (!result) throw InputError(job.poses, error);
+  clock.Mark("calibrate");
+
+  report::CalibrationReport report;
+  report.nominal = &nominal;
+  report.result = &*result;
+  report.model_path = job.model;
+  report.poses_path = job.poses;
+  report.validation_path = job.validation;
+  report.input_warnings = input_warnings;
+  report.identification_errors_before = PositionErrors(nominal, data.points);
+  report.identification_errors_after =
+      PositionErrors(result->model, data.points);
+  report.identification_before =
+      ComputeErrorStatistics(report.identification_errors_before);
+  report.identification_after =
+      ComputeErrorStatistics(report.identification_errors_after);
+  if (!data.seat_touches.empty()) {
+    report.spat_before = ComputeSpat(nominal, data.seat_touches);
+    report.spat_after = ComputeSpat(result->model, data.seat_touches);
+  }
+  if (!data.lengths.empty()) {
+    report.lengths_before =
+        ComputeLengthErrors(nominal, data.seat_touches, data.lengths);
+    report.lengths_after =
+        ComputeLengthErrors(result->model, data.seat_touches, data.lengths);
+  }
+  if (result->base_frame) {
+    // Reference points are in the instrument's frame: before uses the
+    // closed-form frame of the nominal model, after the calibrated one.
+    const BaseFrame initial_frame = FitBaseFrame(nominal, data.points);
+    auto framed = [](const ArmModel& model, const BaseFrame& frame,
+                     const std::vector<ReferencePoint>& points) {
+      std::vector<Eigen::Vector3d> errors;
+      errors.reserve(points.size());
+      for (const ReferencePoint& p : points) {
+        errors.push_back(
+            frame.ToInstrument(ProbePosition(model, p.joints_rad.data())) -
+            p.position_mm);
+      }
+      return errors;
+    };
+    report.identification_errors_before =
+        framed(nominal, initial_frame, data.points);
+    report.identification_errors_after =
+        framed(result->model, *result->base_frame, data.points);
+    report.identification_before =
+        ComputeErrorStatistics(report.identification_errors_before);
+    report.identification_after =
+        ComputeErrorStatistics(report.identification_errors_after);
+    if (!job.validation.empty()) {
+      report.validation_errors_before =
+          framed(nominal, initial_frame, validation.points);
+      report.validation_errors_after =
+          framed(result->model, *result->base_frame, validation.points);
+    }
+  } else if (!job.validation.empty()) {
+    report.validation_errors_before =
+        PositionErrors(nominal, validation.points);
+    report.validation_errors_after =
+        PositionErrors(result->model, validation.points);
+  }
+  if (!job.validation.empty()) {
+    report.validation_after_aligned = ComputeErrorStatistics(
+        AlignedPositionErrors(result->model, validation.points));
+    report.validation_before =
+        ComputeErrorStatistics(report.validation_errors_before);
+    report.validation_after =
+        ComputeErrorStatistics(report.validation_errors_after);
+  }
+  if (!data.points.empty() || !job.validation.empty()) {
+    report.point_uncertainty = PredictPointUncertainty(
+        *result, job.validation.empty() ? data.points : validation.points);
+  }
+  clock.Mark("evaluate");
+
+  io::AtomicOutputSet outputs;
+  outputs.Add(model_out,
+              io::ModelToYaml(result->model,
+                              std::string("calibrated by armcal_calibrate ") +
+                                  kVersion + " from " + job.poses));
+  outputs.Add(json_out, report::JsonReport(report));
+  outputs.Add(html_out, report::HtmlReport(report));
+  clock.Mark("render reports");
+  io::CreateDirectories(job.out_dir);
+  outputs.Commit();
+  clock.Mark("write files");
+  if (console) {
+    if (!quiet) *console << report::ConsoleReport(report);
+    if (quiet) PrintWarnings("armcal_calibrate", report::AllWarnings(report));
+    *console << "wrote " << model_out << ", " << json_out << ", " << html_out
+             << "\n";
+  }
+  outcome.ok = true;
+  outcome.num_poses = data.num_poses();
+  outcome.rank = result->identifiability.rank;
+  outcome.num_parameters = result->identifiability.num_parameters;
+  outcome.num_free = result->identifiability.num_free;
+  outcome.fit_rms_mm = result->fit.rms_mm;
+  if (!job.validation.empty())
+    outcome.validation_rms_mm = Rms(report.validation_errors_after);
+  outcome.num_warnings = static_cast<int>(report::AllWarnings(report).size());
+  // The calibration's own stages replace its single entry.
+  std::vector<StageTime> stages;
+  for (const StageTime& s : outcome.stages) {
+    if (s.stage != "calibrate") {
+      stages.push_back(s);
+      continue;
+    }
+    for (const StageTime& c : result->summary.stages)
+      stages.push_back({"  " + c.stage, c.time_s});
+  }
+  outcome.stages = stages;
+  outcome.time_s = std::chrono::duration<double>(Clock::now() - start).count();
+  return outcome;
+}
+
+std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
+  io::CsvReader reader(path);
+  io::CsvRecord header;
+  if (!reader.Next(&header)) {
+    throw InputError(
+        path, "empty manifest: expected a header naming model, poses, out_dir");
+  }
+  std::map<std::string, int> column;
+  const std::set<std::string> known = {"name",       "model",     "poses",
+                                       "validation", "artifacts", "out_dir"};
+  for (size_t k = 0; k < header.fields.size(); ++k) {
+    const std::string& field = header.fields[k];
+    if (!known.count(field)) {
+      throw InputError(path, header.line, header.columns[k],
+                       "unknown manifest column \"" + field +
+                           "\" (columns: name, model, poses, validation, "
+                           "artifacts, out_dir)");
+    }
+    if (!column.emplace(field, static_cast<int>(k)).second) {
+      throw InputError(path, header.line, header.columns[k],
+                       "column \"" + field + "\" is named twice");
+    }
+  }
+  for (const char* required : {"model", "poses", "out_dir"}) {
+    if (!column.count(required)) {
+      throw InputError(path, header.line, 1,
+                       std::string("the manifest header has no \"") + required +
+                           "\" column");
+    }
+  }
+  const size_t slash = path.find_last_of('/');
+  const std::string folder =
+      slash == std::string::npos ? "" : path.substr(0, slash + 1);
+  auto resolve = [&](const std::string& p) {
+    return p.empty() || p[0] == '/' ? p : folder + p;
+  };
+  std::vector<ArmJob> jobs;
+  std::set<std::string> out_dirs;
+  io::CsvRecord row;
+  while (reader.Next(&row)) {
+    if (row.fields.size() != header.fields.size()) {
+      throw InputError(
+          path, row.line, row.columns.empty() ? 1 : row.columns.back(),
+          "expected " + std::to_string(header.fields.size()) +
+              " fields, found " + std::to_string(row.fields.size()));
+    }
+    auto field = [&](const char* name) -> std::string {
+      const auto it = column.find(name);
+      return it == column.end() ? "" : row.fields[it->second];
+    };
+    for (const char* required : {"model", "poses", "out_dir"}) {
+      if (field(required).empty()) {
+        throw InputError(path, row.line, row.columns[column.at(required)],
+                         std::string("column ") + required + ": empty");
+      }
+    }
+    ArmJob job;
+    job.manifest_line = row.line;
+    job.model = resolve(field("model"));
+    job.poses = resolve(field("poses"));
+    job.validation = resolve(field("validation"));
+    job.artifacts = resolve(field("artifacts"));
+    job.out_dir = resolve(field("out_dir"));
+    job.name = field("name").empty() ? "line " + std::to_string(row.line)
+                                     : field("name");
+    if (!out_dirs.insert(job.out_dir).second) {
+      throw InputError(
+          path, row.line, row.columns[column.at("out_dir")],
+          "column out_dir: \"" + field("out_dir") +
+              "\" is used by an earlier arm; every arm needs its own folder");
+    }
+    jobs.push_back(job);
+  }
+  if (jobs.empty()) throw InputError(path, "the manifest lists no arms");
+  return jobs;
+}
+
+std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
+                                   const CalibrationOptions& options,
+                                   int jobs) {
+  std::vector<ArmJobResult> results(arms.size());
+  std::atomic<size_t> next{0};
+  std::mutex progress;
+  auto worker = [&]() {
+    for (size_t k = next++; k < arms.size(); k = next++) {
+      const Clock::time_point start = Clock::now();
+      try {
+        results[k] = RunArmJob(arms[k], options, nullptr, true);
+      } catch (const std::exception& e) {
+        results[k].ok = false;
+        results[k].error = e.what();
+        results[k].time_s =
+            std::chrono::duration<double>(Clock::now() - start).count();
+      }
+      const std::lock_guard<std::mutex> lock(progress);
+      std::cerr << "armcal_calibrate: " << arms[k].name << ": "
+                << (results[k].ok ? "done" : "FAILED: " + results[k].error)
+                << "\n";
+    }
+  };
+  const int threads =
+      std::max(1, std::min<int>(jobs, static_cast<int>(arms.size())));
+  std::vector<std::thread> pool;
+  for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
+  for (std::thread& t : pool) t.join();
+  return results;
+}
+
+std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
+                              const std::vector<ArmJobResult>& results,
+                              double wall_s) {
+  std::vector<std::vector<std::string>> rows = {
+      {"arm", "status", "poses", "rank", "free", "fit RMS mm", "valid. RMS mm",
+       "warnings", "time s", "output / error"}};
+  int failed = 0;
+  double cpu = 0.0;
+  for (size_t k = 0; k < arms.size(); ++k) {
+    const ArmJobResult& r = results[k];
+    cpu += r.time_s;
+    if (!r.ok) {
+      ++failed;
+      rows.push_back({arms[k].name, "FAILED", "", "", "", "", "", "",
+                      Fixed(r.time_s, 3), r.error});
+      continue;
+    }
+    rows.push_back(
+        {arms[k].name, "ok", std::to_string(r.num_poses),
+         std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
+         std::to_string(r.num_free), Fixed(r.fit_rms_mm, 4),
+         r.validation_rms_mm < 0 ? "-" : Fixed(r.validation_rms_mm, 4),
+         std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
+  }
+  std::vector<size_t> width(rows[0].size(), 0);
+  for (const auto& row : rows) {
+    for (size_t c = 0; c + 1 < row.size(); ++c)
+      width[c] = std::max(width[c], row[c].size());
+  }
+  std::ostringstream out;
+  for (const auto& row : rows) {
+    for (size_t c = 0; c < row.size(); ++c) {
+      out << row[c];
+      if (c + 1 < row.size())
+        out << std::string(width[c] - row[c].size() + 2, ' ');
+    }
+    out << "\n";
+  }
+  out << arms.size() << " arms: " << arms.size() - failed << " ok, " << failed
+      << " failed; " << Fixed(wall_s, 2) << " s wall, " << Fixed(cpu, 2)
+      << " s summed over the jobs\n";
+  return out.str();
+}
+
+std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
+                            const std::vector<ArmJobResult>& results) {
+  std::string csv =
+      "name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,warnings,time_"
+      "s,out_dir,error\n";
+  for (size_t k = 0; k < arms.size(); ++k) {
+    const ArmJobResult& r = results[k];
+    std::vector<std::string> f = {CsvField(arms[k].name),
+                                  r.ok ? "ok" : "failed"};
+    if (r.ok) {
+      f.insert(f.end(),
+               {std::to_string(r.num_poses), std::to_string(r.rank),
+                std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
+                r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
+                std::to_string(r.num_warnings)});
+    } else {
+      f.insert(f.end(), 6, "");
+    }
+    f.insert(f.end(), {Fixed(r.time_s, 4), CsvField(arms[k].out_dir),
+                       CsvField(r.error)});
+    for (size_t c = 0; c < f.size(); ++c) csv += (c ? "," : "") + f[c];
+    csv += "\n";
+  }
+  return csv;
+}
+
+}  // namespace armcal::app
