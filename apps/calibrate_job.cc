@@ -175,9 +175,12 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
     report.validation_errors_after =
         PositionErrors(result->model, validation.points);
   }
+  double aligned_rms = -1.0;
   if (!job.validation.empty()) {
-    report.validation_after_aligned = ComputeErrorStatistics(
-        AlignedPositionErrors(result->model, validation.points));
+    const std::vector<Eigen::Vector3d> aligned =
+        AlignedPositionErrors(result->model, validation.points);
+    aligned_rms = Rms(aligned);
+    report.validation_after_aligned = ComputeErrorStatistics(aligned);
     report.validation_before =
         ComputeErrorStatistics(report.validation_errors_before);
     report.validation_after =
@@ -212,8 +215,13 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   outcome.num_parameters = result->identifiability.num_parameters;
   outcome.num_free = result->identifiability.num_free;
   outcome.fit_rms_mm = result->fit.rms_mm;
-  if (!job.validation.empty())
+  if (!job.validation.empty()) {
     outcome.validation_rms_mm = Rms(report.validation_errors_after);
+    outcome.validation_aligned_rms_mm = aligned_rms;
+    // Seat touches alone do not fix the arm's base placement: only the
+    // aligned error says how good the calibration is.
+    outcome.base_observable = !data.points.empty();
+  }
   outcome.num_warnings = static_cast<int>(report::AllWarnings(report).size());
   // The calibration's own stages replace its single entry.
   std::vector<StageTime> stages;
@@ -360,7 +368,10 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
         {arms[k].name, "ok", std::to_string(r.num_poses),
          std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
          std::to_string(r.num_free), Fixed(r.fit_rms_mm, 4),
-         r.validation_rms_mm < 0 ? "-" : Fixed(r.validation_rms_mm, 4),
+         r.validation_rms_mm < 0 ? "-"
+         : r.base_observable
+             ? Fixed(r.validation_rms_mm, 4)
+             : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
          std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);
@@ -386,20 +397,22 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
 std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
                             const std::vector<ArmJobResult>& results) {
   std::string csv =
-      "name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,warnings,time_"
-      "s,out_dir,error\n";
+      "name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,"
+      "validation_aligned_rms_mm,warnings,time_s,out_dir,error\n";
   for (size_t k = 0; k < arms.size(); ++k) {
     const ArmJobResult& r = results[k];
     std::vector<std::string> f = {CsvField(arms[k].name),
                                   r.ok ? "ok" : "failed"};
     if (r.ok) {
-      f.insert(f.end(),
-               {std::to_string(r.num_poses), std::to_string(r.rank),
-                std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
-                r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
-                std::to_string(r.num_warnings)});
+      f.insert(
+          f.end(),
+          {std::to_string(r.num_poses), std::to_string(r.rank),
+           std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
+           r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
+           r.validation_rms_mm < 0 ? "" : Fixed(r.validation_aligned_rms_mm, 6),
+           std::to_string(r.num_warnings)});
     } else {
-      f.insert(f.end(), 6, "");
+      f.insert(f.end(), 7, "");
     }
     f.insert(f.end(), {Fixed(r.time_s, 4), CsvField(arms[k].out_dir),
                        CsvField(r.error)});

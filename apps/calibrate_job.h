@@ -29,7 +29,9 @@ struct ArmJobResult {
   int num_poses = 0;
   int rank = 0, num_parameters = 0, num_free = 0;
   double fit_rms_mm = 0.0;
-  double validation_rms_mm = -1.0;  // < 0: no validation
+  double validation_rms_mm = -1.0;          // < 0: no validation
+  double validation_aligned_rms_mm = -1.0;  // after a best-fit rigid alignment
+  bool base_observable = true;  // false: seat touches only (compare aligned)
   int num_warnings = 0;
   double time_s = 0.0;
   std::vector<StageTime>
@@ -59,7 +61,7 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                               double wall_s);
 
 /// The same as CSV (name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,
-/// warnings,time_s,out_dir,error).
+/// validation_aligned_rms_mm,warnings,time_s,out_dir,error).
 std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
                             const std::vector<ArmJobResult>& results);
 

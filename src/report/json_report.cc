@@ -145,6 +145,7 @@ std::string JsonReport(const CalibrationReport& report) {
     time_s += p.time_s;
     passes.push_back({{"iterations", p.iterations},
                       {"termination", p.termination},
+                      {"jacobian_evaluations", p.jacobian_evaluations},
                       {"initial_cost", Num(p.initial_cost)},
                       {"final_cost", Num(p.final_cost)},
                       {"time_s", Num(p.time_s)},
@@ -160,6 +161,11 @@ std::string JsonReport(const CalibrationReport& report) {
       {"time_s", Num(time_s)},
       {"total_time_s", Num(r.summary.total_time_s)},
       {"passes", passes}};
+  json stages = json::array();
+  for (const StageTime& s : r.summary.stages) {
+    stages.push_back({{"stage", s.stage}, {"time_s", Num(s.time_s)}});
+  }
+  root["solver"]["stages"] = stages;
   const CovarianceReport& cov = r.covariance;
   if (cov.ok) {
     const int q = static_cast<int>(cov.names.size());

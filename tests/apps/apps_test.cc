@@ -59,7 +59,8 @@ TEST(Apps, HelpExplainsEveryFlag) {
   const std::map<std::string, std::vector<std::string>> flags = {
       {"armcal_calibrate",
        {"--model", "--poses", "--validation", "--out_dir", "--fix", "--free", "--rank_threshold",
-        "--hold_unexcited", "--noise_mm", "--max_iterations", "--num_threads"}},
+        "--hold_unexcited", "--noise_mm", "--max_iterations", "--num_threads", "--batch",
+        "--jobs", "--batch_summary", "--timings"}},
       {"armcal_simulate",
        {"--model", "--num_poses", "--noise_mm", "--joint_noise_deg", "--seed", "--out",
         "--perturb_length_mm", "--perturb_angle_deg", "--out_model"}},
@@ -375,12 +376,94 @@ TEST(Apps, ReportIsIdenticalForOneAndTwoThreads) {
     auto json = nlohmann::json::parse(ReadFile(out + "/report.json"));
     json["solver"].erase("time_s");
     json["solver"].erase("total_time_s");
+    json["solver"].erase("stages");
     for (auto& pass : json["solver"]["passes"]) pass.erase("time_s");
     reports[t - 1] = json.dump();
     EXPECT_EQ(ReadFile(out + "/calibrated_model.yaml").size() > 0, true);
   }
   EXPECT_EQ(reports[0], reports[1]);
   EXPECT_EQ(ReadFile(dir.File("t1/calibrated_model.yaml")), ReadFile(dir.File("t2/calibrated_model.yaml")));
+}
+
+// --batch: independent arms in parallel; a failing arm is reported and does
+// not stop the others; the summary covers all; results do not depend on --jobs.
+TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
+  testing::TempDir dir;
+  const std::string src = std::string(ARMCAL_SOURCE_DIR) + "/";
+  // A second arm: the Table 3 arm as nominal, its own simulated poses.
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml "
+                       "--num_poses=60 --noise_mm=0.02 --seed=7 --perturb_length_mm=0.3 "
+                       "--perturb_angle_deg=0.05 --out=" + dir.File("arm2.csv") +
+                       " --out_model=" + dir.File("arm2_truth.yaml")).status, 0);
+  dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6,x,y,z\n0,0,0,0,0,0,1,2,3\n0,0,abc,0,0,0,1,2,3\n");
+  for (const int jobs : {1, 2}) {
+    const std::string tag = "j" + std::to_string(jobs);
+    const std::string manifest = dir.Write(
+        "arms_" + tag + ".csv",
+        "# name, model, poses, validation, artifacts, out_dir\n"
+        "name,model,poses,validation,artifacts,out_dir\n"
+        "seed-arm," + src + kNominal + "," + src + kIdent + "," + src + kValid + ",," + tag +
+            "/seed\n"
+        "broken," + src + kNominal + ",bad.csv,,," + tag + "/broken\n"
+        "arm-2," + src + "config/gao2016_table3.yaml,arm2.csv,,," + tag + "/arm2\n");
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest +
+                                   " --jobs=" + std::to_string(jobs) + " --batch_summary=" +
+                                   dir.File(tag + "_summary.csv"));
+    EXPECT_EQ(r.status, 1) << r.err;  // one arm failed
+    EXPECT_NE(r.out.find("3 arms: 2 ok, 1 failed"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("FAILED"), std::string::npos) << r.out;
+    // The failing arm names its file, line and column; it wrote nothing.
+    EXPECT_NE(r.out.find("bad.csv:3:"), std::string::npos) << r.out;
+    EXPECT_FALSE(std::filesystem::exists(dir.File(tag + "/broken/report.json")));
+    for (const char* arm : {"seed", "arm2"}) {
+      EXPECT_TRUE(std::filesystem::exists(dir.File(tag + "/" + arm + "/calibrated_model.yaml")));
+      EXPECT_TRUE(std::filesystem::exists(dir.File(tag + "/" + arm + "/report.html")));
+    }
+    const std::string summary = ReadFile(dir.File(tag + "_summary.csv"));
+    EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 4) << summary;
+    EXPECT_NE(summary.find("seed-arm,ok,50,23,23,"), std::string::npos) << summary;
+    EXPECT_NE(summary.find("broken,failed,"), std::string::npos) << summary;
+  }
+  for (const char* arm : {"seed", "arm2"}) {
+    EXPECT_EQ(ReadFile(dir.File(std::string("j1/") + arm + "/calibrated_model.yaml")),
+              ReadFile(dir.File(std::string("j2/") + arm + "/calibrated_model.yaml")))
+        << arm;
+  }
+  // The same arm alone gives the same model as in the batch.
+  ASSERT_EQ(RunCommand(Bin("armcal_calibrate") + " --model=" + src + kNominal + " --poses=" + src +
+                       kIdent + " --validation=" + src + kValid +
+                       " --quiet --out_dir=" + dir.File("alone"))
+                .status,
+            0);
+  EXPECT_EQ(ReadFile(dir.File("alone/calibrated_model.yaml")),
+            ReadFile(dir.File("j2/seed/calibrated_model.yaml")));
+}
+
+TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
+  testing::TempDir dir;
+  struct Case {
+    std::string text, fragment;
+  };
+  const std::vector<Case> cases = {
+      {"", "empty manifest"},
+      {"model,poses\n", "no \"out_dir\" column"},
+      {"model,poses,out_dir,colour\n", ":1:21: unknown manifest column \"colour\""},
+      {"model,poses,out_dir\na.yaml,b.csv\n", ":2:"},
+      {"model,poses,out_dir\na.yaml,,o\n", ":2:8: column poses: empty"},
+      {"model,poses,out_dir\na.yaml,b.csv,o\na.yaml,c.csv,o\n", ":3:14: column out_dir"},
+      {"model,poses,out_dir\n# nothing\n", "lists no arms"},
+  };
+  for (const Case& c : cases) {
+    const std::string manifest = dir.Write("m.csv", c.text);
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest);
+    ExpectCleanError(r, "armcal_calibrate", c.fragment);
+  }
+  // --batch replaces the per-arm flags; --jobs needs --batch.
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --batch=x.csv --model=" + kNominal),
+                   "armcal_calibrate", "--model cannot be combined with --batch");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
+                              kIdent + " --out_dir=" + dir.File("o") + " --jobs=2"),
+                   "armcal_calibrate", "need --batch");
 }
 
 }  // namespace
