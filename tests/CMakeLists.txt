@@ -18,7 +18,7 @@ armcal_test(io_test io/model_io_test.cc io/pose_csv_test.cc io/inputs_test.cc)
 armcal_test(sim_test sim/simulator_test.cc)
 armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
             calib/covariance_test.cc calib/robust_test.cc
-            calib/seats_frames_test.cc)
+            calib/seats_frames_test.cc calib/problem_test.cc)
 armcal_test(eval_test eval/error_statistics_test.cc)
 armcal_test(apps_test apps/apps_test.cc)
 add_dependencies(apps_test armcal_calibrate armcal_simulate armcal_apply)
