@@ -1,5 +1,6 @@
 #include "armcal/calib/identifiability.h"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 #include <Eigen/SVD>
 #include <cmath>
@@ -92,22 +93,53 @@ IdentifiabilityAnalysis AnalyzeFactor(const JacobianFactor& factor,
 double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
                                 const std::vector<int>& subset) {
   if (subset.empty() || analysis.singular_values.empty()) return 0.0;
-  Eigen::MatrixXd columns(analysis.r.rows(), subset.size());
-  for (size_t k = 0; k < subset.size(); ++k) columns.col(k) = analysis.r.col(subset[k]);
-  Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
   const double smax = analysis.singular_values[0];
   if (!(smax > 0.0)) return 0.0;
+  Eigen::MatrixXd columns(analysis.r.rows(), subset.size());
+  for (size_t k = 0; k < subset.size(); ++k) columns.col(k) = analysis.r.col(subset[k]);
+  // Fast path: the smallest eigenvalue of the k×k Gram matrix has an error
+  // of about ε·σ_1², so σ_min from it is exact to ~1e-4 relative or better
+  // once σ_min/σ_1 > 1e-6, far above any rank threshold. Smaller ones (the
+  // rank decisions themselves) take the Jacobi SVD of the columns.
+  const Eigen::MatrixXd gram = columns.transpose() * columns;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(gram, Eigen::EigenvaluesOnly);
+  if (eigen.info() == Eigen::Success) {
+    const double ratio = std::sqrt(std::max(0.0, eigen.eigenvalues()[0])) / smax;
+    if (ratio > 1e-6) return ratio;
+  }
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
   return svd.singularValues()[subset.size() - 1] / smax;
 }
 
 std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
                                    const std::vector<int>& order) {
+  // The greedy rule (a column joins while the set's smallest singular value
+  // stays above τ·σ_1) without one SVD per column: adding columns never
+  // raises the smallest singular value, so the first column that would fail
+  // is found by bisection over prefixes of the remaining order. Typical
+  // cost: one SVD when everything is independent, a few per held column.
   std::vector<int> selected;
-  for (int column : order) {
-    selected.push_back(column);
-    if (RelativeMinSingularValue(analysis, selected) <= analysis.threshold) {
-      selected.pop_back();
+  auto independent = [&](size_t begin, size_t end) {
+    std::vector<int> trial = selected;
+    trial.insert(trial.end(), order.begin() + begin, order.begin() + end);
+    return trial.empty() || RelativeMinSingularValue(analysis, trial) > analysis.threshold;
+  };
+  size_t next = 0;
+  while (next < order.size()) {
+    if (independent(next, order.size())) {
+      selected.insert(selected.end(), order.begin() + next, order.end());
+      break;
     }
+    // Smallest end in (next, size] whose prefix fails: order[end − 1] is
+    // the first column the greedy rule leaves out.
+    size_t good = next, bad = order.size();
+    while (bad - good > 1) {
+      const size_t mid = good + (bad - good) / 2;
+      if (independent(next, mid)) good = mid;
+      else bad = mid;
+    }
+    selected.insert(selected.end(), order.begin() + next, order.begin() + good);
+    next = bad;
   }
   return selected;
 }

@@ -729,10 +729,11 @@ JacobianFactor CalibrationProblem::Factor(bool apply_loss,
       (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   // Each chunk's R (p×p; fewer rows than p are padded with zeros).
   std::vector<Eigen::MatrixXd> chunk_r(count);
-  auto triangle = [p](const Eigen::MatrixXd& a) {
+  // (In place: the chunk's Jacobian is not needed afterwards.)
+  auto triangle = [p](Eigen::MatrixXd& a) {
     Eigen::MatrixXd r = Eigen::MatrixXd::Zero(p, p);
     if (a.rows() >= p) {
-      const Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
+      const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(a);
       r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
     } else {
       r.topRows(a.rows()) = a;
