@@ -133,7 +133,9 @@ class Session {
     std::map<std::string, int> touches_per_seat;
     for (const SeatTouch& t : data_->seat_touches) ++touches_per_seat[t.seat];
     for (const auto& [name, given] : touches_per_seat) {
-      const int wanted = std::max(given, 12);
+      // Enough generic touches to show the structure (a seat has three
+      // unknowns), not one inverse kinematics solve per real touch.
+      const int wanted = std::clamp(given, 12, 40);
       int reached = 0;
       for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
         const auto q = sim::ReachPoint(current, seats.at(name), &rng, 1);
