@@ -14,3 +14,4 @@ target_compile_definitions(kinematics_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT
 add_executable(apply_bench apply_bench.cc)
 target_link_libraries(apply_bench PRIVATE armcal::armcal benchmark::benchmark)
 target_compile_definitions(apply_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_executable(measure_process measure_process.cc)

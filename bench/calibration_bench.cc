@@ -1,55 +1,193 @@
-// End-to-end calibration of the seed arm (analysis, solve, re-analysis,
-// covariance) on simulated reference points.
+// End-to-end calibration of the seed arm (checks, structural and data
+// analysis, solve, analysis at the solution, fit statistics, covariance) on
+// simulated reference points and seat touches, and the evaluation kernels
+// the solver spends its time in.
+//
+//   build/bench/calibration_bench --benchmark_filter=Calibrate
+//   scripts/bench.sh            # the whole table, with process time and memory
 #include <benchmark/benchmark.h>
+#include <malloc.h>
+
+#include <map>
 
 #include "armcal/calib/calibrator.h"
+#include "armcal/calib/problem_builder.h"
 #include "armcal/io/model_io.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/sim/simulator.h"
 
 namespace {
 
-armcal::Observations Simulate(const armcal::ArmModel& truth, int poses) {
-  armcal::sim::SimulationOptions options;
-  options.num_poses = poses;
-  options.noise_mm = 0.05;
+const armcal::ArmModel& Nominal() {
+  static const armcal::ArmModel model =
+      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml");
+  return model;
+}
+const armcal::ArmModel& Truth() {
+  static const armcal::ArmModel model =
+      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_table3.yaml");
+  return model;
+}
+
+armcal::Observations ToObservations(const std::vector<armcal::sim::SimulatedPose>& poses) {
   armcal::Observations data;
-  data.num_joints = truth.num_joints();
-  for (const auto& p : armcal::sim::SimulatePoses(truth, options)) {
-    armcal::ReferencePoint point;
-    point.joints_rad.resize(truth.num_joints());
-    for (int j = 0; j < truth.num_joints(); ++j) {
-      point.joints_rad[j] = armcal::DegToRad(p.joints_deg[j]);
+  data.num_joints = Truth().num_joints();
+  for (const auto& p : poses) {
+    Eigen::VectorXd q(data.num_joints);
+    for (int j = 0; j < data.num_joints; ++j) q[j] = armcal::DegToRad(p.joints_deg[j]);
+    if (p.seat.empty()) {
+      armcal::ReferencePoint point;
+      point.joints_rad = q;
+      point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
+      data.points.push_back(point);
+    } else {
+      armcal::SeatTouch touch;
+      touch.joints_rad = q;
+      touch.seat = p.seat;
+      data.seat_touches.push_back(touch);
     }
-    point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
-    data.points.push_back(point);
   }
   return data;
 }
 
-void BM_CalibrateSeedArm(benchmark::State& state) {
-  const armcal::ArmModel nominal =
-      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml");
-  const armcal::ArmModel truth =
-      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_table3.yaml");
-  const armcal::Observations data = Simulate(truth, static_cast<int>(state.range(0)));
+// Simulated once per size and kept for the whole run.
+const armcal::Observations& ReferencePoints(int poses) {
+  static std::map<int, armcal::Observations> cache;
+  auto it = cache.find(poses);
+  if (it == cache.end()) {
+    armcal::sim::SimulationOptions options;
+    options.num_poses = poses;
+    options.noise_mm = 0.05;
+    it = cache.emplace(poses, ToObservations(armcal::sim::SimulatePoses(Truth(), options))).first;
+  }
+  return it->second;
+}
+
+// Three seats, touches found by inverse kinematics (about 4 s per 20,000),
+// and the two calibrated lengths A–B, B–C.
+const armcal::Observations& SeatPoses(int poses) {
+  static std::map<int, armcal::Observations> cache;
+  auto it = cache.find(poses);
+  if (it == cache.end()) {
+    armcal::sim::SimulationOptions options;
+    options.num_poses = 0;
+    options.seats = {{"A", {600, 300, 100}}, {"B", {400, -500, 300}}, {"C", {-300, 600, -100}}};
+    options.touches_per_seat = poses / 3;
+    options.touch_noise_mm = 0.01;
+    options.joint_noise_deg = 1.0 / 3600.0;
+    armcal::Observations data = ToObservations(armcal::sim::SimulatePoses(Truth(), options));
+    for (const auto& [from, to] : {std::pair<const char*, const char*>{"A", "B"}, {"B", "C"}}) {
+      data.lengths.push_back({from, to, (options.seats.at(from) - options.seats.at(to)).norm(),
+                              0.001, {}});
+    }
+    it = cache.emplace(poses, std::move(data)).first;
+  }
+  return it->second;
+}
+
+void RunCalibration(benchmark::State& state, const armcal::Observations& data) {
   armcal::CalibrationOptions options;
   options.num_threads = static_cast<int>(state.range(1));
+  int jacobian_evaluations = 0;
   for (auto _ : state) {
     std::string error;
-    auto result = armcal::Calibrate(nominal, nominal, data, options, &error);
-    if (!result) state.SkipWithError(error.c_str());
+    auto result = armcal::Calibrate(Nominal(), Nominal(), data, options, &error);
+    if (!result) {
+      state.SkipWithError(error.c_str());
+      break;
+    }
+    jacobian_evaluations = 0;
+    for (const auto& pass : result->summary.passes) jacobian_evaluations += pass.jacobian_evaluations;
     benchmark::DoNotOptimize(result);
   }
-  state.counters["poses"] = static_cast<double>(state.range(0));
-  state.SetItemsProcessed(state.iterations() * state.range(0));
+  state.counters["poses"] = static_cast<double>(data.num_poses());
+  state.counters["jacobian_evaluations"] = jacobian_evaluations;
+  state.SetItemsProcessed(state.iterations() * data.num_poses());
 }
-BENCHMARK(BM_CalibrateSeedArm)
+
+void BM_CalibrateReferencePoints(benchmark::State& state) {
+  RunCalibration(state, ReferencePoints(static_cast<int>(state.range(0))));
+}
+BENCHMARK(BM_CalibrateReferencePoints)
+    ->ArgNames({"poses", "threads"})
     ->Args({50, 1})
+    ->Args({1000, 1})
     ->Args({10000, 1})
     ->Args({10000, 2})
+    ->Args({100000, 1})
+    ->Args({100000, 2})
+    ->Unit(benchmark::kMillisecond);
+
+void BM_CalibrateSeatPoses(benchmark::State& state) {
+  RunCalibration(state, SeatPoses(static_cast<int>(state.range(0))));
+}
+BENCHMARK(BM_CalibrateSeatPoses)
+    ->ArgNames({"poses", "threads"})
+    ->Args({60000, 1})
+    ->Args({60000, 2})
+    ->Unit(benchmark::kMillisecond);
+
+// One pass of the solver over the poses: residuals, the analytic Jacobian
+// (3 × 25 per pose) and its accumulation into JᵀJ and Jᵀr.
+void BM_JacobianEvaluation(benchmark::State& state) {
+  const armcal::CalibrationProblem problem(Nominal(), ReferencePoints(static_cast<int>(state.range(0))),
+                                           {});
+  const int threads = static_cast<int>(state.range(1));
+  Eigen::MatrixXd jtj;
+  Eigen::VectorXd jtr;
+  double cost = 0.0;
+  for (auto _ : state) {
+    problem.NormalEquations(threads, &jtj, &jtr, &cost);
+    benchmark::DoNotOptimize(cost);
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));  // pose Jacobians
+  state.counters["jacobian_evaluations_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_JacobianEvaluation)
+    ->ArgNames({"poses", "threads"})
+    ->Args({100000, 1})
+    ->Args({100000, 2})
+    ->Unit(benchmark::kMillisecond);
+
+// The streamed QR of the analyses and the covariance.
+void BM_StreamedQr(benchmark::State& state) {
+  const armcal::CalibrationProblem problem(Nominal(), ReferencePoints(static_cast<int>(state.range(0))),
+                                           {});
+  const int threads = static_cast<int>(state.range(1));
+  for (auto _ : state) benchmark::DoNotOptimize(problem.Factor(false, threads));
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+BENCHMARK(BM_StreamedQr)
+    ->ArgNames({"poses", "threads"})
+    ->Args({100000, 1})
+    ->Args({100000, 2})
+    ->Unit(benchmark::kMillisecond);
+
+// Residuals only (the cost of a trial step).
+void BM_ResidualEvaluation(benchmark::State& state) {
+  const armcal::CalibrationProblem problem(Nominal(), ReferencePoints(static_cast<int>(state.range(0))),
+                                           {});
+  const int threads = static_cast<int>(state.range(1));
+  for (auto _ : state) benchmark::DoNotOptimize(problem.Cost(threads));
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+BENCHMARK(BM_ResidualEvaluation)
+    ->ArgNames({"poses", "threads"})
+    ->Args({100000, 1})
+    ->Args({100000, 2})
     ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  // As the armcal programs do (apps/app_common.cc): freed memory stays with
+  // the process instead of being unmapped and faulted in again.
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

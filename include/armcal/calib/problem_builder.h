@@ -195,6 +195,12 @@ class CalibrationProblem {
   /// streamed QR: same singular values and RᵀR = JᵀJ as a QR of J.
   JacobianFactor Factor(bool apply_loss, int num_threads) const;
 
+  /// The normal equations of the loss-corrected problem at the current
+  /// values, accumulated chunk by chunk without forming J: JᵀJ (p×p, all
+  /// counted columns), Jᵀr and the cost. One "Jacobian evaluation".
+  void NormalEquations(int num_threads, Eigen::MatrixXd* jtj, Eigen::VectorXd* jtr,
+                       double* cost) const;
+
   /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² at the current values.
   double Cost(int num_threads) const;
 
@@ -263,9 +269,6 @@ class CalibrationProblem {
   int num_chunks() const;
   void EvaluateDense(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads,
                      bool apply_loss) const;
-  // Σ JᵀJ, Σ Jᵀr and the cost over all rows (loss applied).
-  void NormalEquations(int num_threads, Eigen::MatrixXd* jtj, Eigen::VectorXd* jtr,
-                       double* cost) const;
   void ApplyStep(const std::vector<int>& free, const Eigen::VectorXd& step);
 
   ArmModel base_model_;
