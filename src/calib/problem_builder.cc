@@ -264,17 +264,22 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
   // Pose data: whitening, targets and the readings' cos/sin pairs, computed
   // once for every evaluation to come.
   poses_.reserve(data.num_poses());
-  std::vector<double> readings;
-  readings.reserve(static_cast<size_t>(n) * data.num_poses());
+  // The readings go into the even slots of joint_cos_sin_ first and are
+  // replaced by their cosines and sines below, in small batches: no
+  // temporary arrays the size of the data (fresh memory costs page faults).
+  joint_cos_sin_.reserve(static_cast<size_t>(2) * n * data.num_poses());
   auto add_pose = [&](const Eigen::VectorXd& q,
                       const Eigen::Vector3d& inv_sigma, int seat,
                       const Eigen::Vector3d& target) {
     Pose pose;
-    pose.cos_sin = static_cast<int>(2 * readings.size());
+    pose.cos_sin = static_cast<int>(joint_cos_sin_.size());
     pose.seat = seat;
     pose.target = target;
     pose.inv_sigma = inv_sigma;
-    readings.insert(readings.end(), q.data(), q.data() + n);
+    for (int j = 0; j < n; ++j) {
+      joint_cos_sin_.push_back(q[j]);
+      joint_cos_sin_.push_back(0.0);
+    }
     poses_.push_back(pose);
     num_residuals_ += 3;
   };
@@ -291,12 +296,17 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
         seat_index.at(touch.seat), Eigen::Vector3d::Zero());
   }
   {
-    std::vector<double> sines(readings.size()), cosines(readings.size());
-    SinCosBatch(readings.data(), readings.size(), sines.data(), cosines.data());
-    joint_cos_sin_.resize(2 * readings.size());
-    for (size_t i = 0; i < readings.size(); ++i) {
-      joint_cos_sin_[2 * i] = cosines[i];
-      joint_cos_sin_[2 * i + 1] = sines[i];
+    constexpr size_t kBatch = 1024;
+    double angles[kBatch], sines[kBatch], cosines[kBatch];
+    const size_t count = joint_cos_sin_.size() / 2;
+    for (size_t first = 0; first < count; first += kBatch) {
+      const size_t m = std::min(kBatch, count - first);
+      for (size_t i = 0; i < m; ++i) angles[i] = joint_cos_sin_[2 * (first + i)];
+      SinCosBatch(angles, m, sines, cosines);
+      for (size_t i = 0; i < m; ++i) {
+        joint_cos_sin_[2 * (first + i)] = cosines[i];
+        joint_cos_sin_[2 * (first + i) + 1] = sines[i];
+      }
     }
   }
   for (const ArtifactLength& length : data.lengths) {
