@@ -439,6 +439,27 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
             ReadFile(dir.File("j2/seed/calibrated_model.yaml")));
 }
 
+// The fleet example: one manifest row per scheduler array task.
+TEST(Apps, FleetJobArrayScriptRunsOneRowPerTask) {
+  testing::TempDir dir;
+  const std::string src = std::string(ARMCAL_SOURCE_DIR) + "/";
+  const std::string manifest = dir.Write(
+      "arms.csv", "# two arms\nname,model,poses,out_dir\n"
+                  "first," + src + kNominal + "," + src + kIdent + ",out/first\n"
+                  "second," + src + kNominal + "," + src + kIdent + ",out/second\n");
+  const std::string script = "ARMCAL_CALIBRATE=" + Bin("armcal_calibrate") +
+                             " bash examples/fleet/job_array.sh " + manifest;
+  const RunResult r = RunCommand("SLURM_ARRAY_TASK_ID=2 " + script);
+  ASSERT_EQ(r.status, 0) << r.err << r.out;
+  EXPECT_TRUE(std::filesystem::exists(dir.File("out/second/calibrated_model.yaml")));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("out/first")));
+  EXPECT_NE(ReadFile(dir.File("summary_2.csv")).find("second,ok,50,23,23,"), std::string::npos);
+  EXPECT_EQ(RunCommand("SLURM_ARRAY_TASK_ID=3 " + script).status, 1);  // no such row
+  for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
+    EXPECT_EQ(entry.path().filename().string().find(".armcal_task"), std::string::npos);
+  }
+}
+
 TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
   testing::TempDir dir;
   struct Case {
