@@ -1,5 +1,5 @@
 // Identification of an arm's structural parameters from measured poses: the
-// seed's method (§3) rebuilt on Ceres.
+// seed's method (§3), on CalibrationProblem's analytic, chunked evaluation.
 //
 //   1. Structural analysis: the Jacobian over many random poses within the
 //      joint limits (generic data of the same type) shows the couplings the
@@ -8,7 +8,8 @@
 //   2. Data analysis: the Jacobian of the given poses; parameters the poses do
 //      not excite beyond that are an error (too few poses, a frozen joint)
 //      unless Options::hold_unexcited holds them too.
-//   3. Levenberg–Marquardt solve with the mask (SubsetManifold per block).
+//   3. Levenberg–Marquardt solve with the mask (held columns left out of the
+//      normal equations; the frame's rotation on its manifold).
 //   4. Re-analysis at the solution; if the rank dropped the mask is tightened
 //      and the problem solved again.
 //   5. Covariance of the free parameters, Σ = s²·(JᵀJ)⁻¹ with s² the residual
@@ -21,8 +22,14 @@
 //   if (!result) { std::cerr << error; return 1; }
 //   std::cout << result->summary.BriefReport();
 //
+// Cost: linear in the poses, O(m·p²) per Jacobian evaluation, a few of them
+// per solve; the m×p Jacobian is never formed (docs/PERFORMANCE.md).
+// CalibrationSummary::stages gives the wall time of each step.
+//
 // Thread safety: Calibrate keeps no global state; concurrent calls on different
 // (or the same const) inputs are safe. Options and results are value types.
+// Options::num_threads threads work inside one call; the result does not
+// depend on their number.
 #pragma once
 
 #include <Eigen/Core>
