@@ -1,5 +1,6 @@
 #include "armcal/io/text_table.h"
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdint>
 #include <cstring>
@@ -25,7 +26,8 @@ CsvReader::CsvReader(const std::string& path, size_t max_line_bytes)
     }
     owns_file_ = true;
   }
-  buffer_.resize(max_line_bytes_ + (64 << 10));
+  // The buffer grows from 64 KiB as lines need it (ReadLine): a small file
+  // touches a few pages, not max_line_bytes of zeroed memory.
 }
 
 CsvReader CsvReader::FromText(const std::string& text, const std::string& source,
@@ -80,10 +82,16 @@ bool CsvReader::ReadLine() {
                        "line is longer than the limit of " + std::to_string(max_line_bytes_) +
                            " bytes");
     }
-    // Move the partial line to the front and read more.
-    std::memmove(buffer_.data(), buffer_.data() + begin_, end_ - begin_);
+    // Move the partial line to the front and read more; a full buffer
+    // doubles, up to max_line_bytes + 64 KiB (the check above stops a
+    // longer line before that).
+    if (end_ > begin_) std::memmove(buffer_.data(), buffer_.data() + begin_, end_ - begin_);
     end_ -= begin_;
     begin_ = 0;
+    if (end_ == buffer_.size()) {
+      const size_t limit = max_line_bytes_ + (64 << 10);
+      buffer_.resize(std::min(limit, std::max<size_t>(2 * buffer_.size(), 64 << 10)));
+    }
     const size_t got = std::fread(buffer_.data() + end_, 1, buffer_.size() - end_, file_);
     if (got == 0) {
       if (std::ferror(file_)) throw InputError(path_, line_number_ + 1, 0, "read error");

@@ -4,6 +4,7 @@
 
 #include "../testing/temp_files.h"
 #include "armcal/io/input_error.h"
+#include "armcal/io/text_table.h"
 #include "armcal/kinematics/parameters.h"
 
 namespace armcal {
@@ -118,6 +119,51 @@ TEST_F(PoseCsv, BothPointAndSeat) {
 }
 TEST_F(PoseCsv, MissingFile) {
   EXPECT_THROW(io::LoadPoses(dir_.File("absent.csv"), 2), InputError);
+}
+
+}  // namespace
+}  // namespace armcal
+
+namespace armcal {
+namespace {
+
+// The reader's buffer starts small and grows: lines longer than the first
+// block read whole, many lines across block boundaries keep their numbers,
+// and a line beyond the limit is an error naming it.
+TEST(CsvReader, LongLinesAcrossTheGrowingBuffer) {
+  testing::TempDir dir;
+  std::string text = "a,b\n";
+  const std::string wide(200 << 10, 'x');  // 200 KiB: beyond the first 64 KiB block
+  text += "1," + wide + "\n";
+  for (int k = 0; k < 20000; ++k) text += std::to_string(k) + ",y\n";
+  text += "last," + wide;  // no final newline
+  const std::string path = dir.Write("long.csv", text);
+  io::CsvReader reader(path);
+  io::CsvRecord record;
+  ASSERT_TRUE(reader.Next(&record));
+  ASSERT_TRUE(reader.Next(&record));
+  EXPECT_EQ(record.line, 2);
+  EXPECT_EQ(record.fields[1].size(), wide.size());
+  for (int k = 0; k < 20000; ++k) {
+    ASSERT_TRUE(reader.Next(&record));
+    ASSERT_EQ(record.fields[0], std::to_string(k));
+    ASSERT_EQ(record.line, k + 3);
+  }
+  ASSERT_TRUE(reader.Next(&record));
+  EXPECT_EQ(record.fields[0], "last");
+  EXPECT_EQ(record.fields[1].size(), wide.size());
+  EXPECT_FALSE(reader.Next(&record));
+
+  const std::string too_long = dir.Write("too_long.csv", "a\n" + std::string(3 << 20, 'z') + "\n");
+  io::CsvReader limited(too_long);
+  ASSERT_TRUE(limited.Next(&record));
+  try {
+    limited.Next(&record);
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(":2:"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("longer than the limit"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

@@ -5,7 +5,8 @@
 // skipped; fields are separated by ',' and trimmed of blanks; a field may be
 // double-quoted ("a, b" and "" for a quote) but may not span lines; a line
 // longer than max_line_bytes or bytes that are not UTF-8 are errors. Memory is
-// constant in the length of the file (one block of max_line_bytes + 64 KiB).
+// constant in the length of the file (one block of 64 KiB, growing to at most
+// max_line_bytes + 64 KiB for long lines).
 //
 // Thread safety: one reader per thread.
 //
@@ -57,7 +58,7 @@ class CsvReader {
   size_t max_line_bytes_ = kDefaultMaxLineBytes;
   FILE* file_ = nullptr;  // null when reading text in memory
   bool owns_file_ = false;
-  std::vector<char> buffer_;  // max_line_bytes + 64 KiB
+  std::vector<char> buffer_;  // grows from 64 KiB to max_line_bytes + 64 KiB
   size_t begin_ = 0, end_ = 0;
   bool eof_ = false;
   int line_number_ = 0;
