@@ -331,35 +331,17 @@ void CalibrationProblem::AddEntries(
     e.name = ParameterName(id);
     e.unit =
         IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
+    // Link i is the block {theta_i, d_i, a_i, alpha_i}; the probe block
+    // {probe_x, probe_y, l} follows the links.
+    const bool probe = id.kind == ParameterKind::kProbeX ||
+                       id.kind == ParameterKind::kProbeY ||
+                       id.kind == ParameterKind::kProbeL;
+    e.block = probe ? n : id.joint - 1;
     switch (id.kind) {
-      case ParameterKind::kTheta:
-        e.block = id.joint - 1;
-        e.index = 0;
-        break;
-      case ParameterKind::kD:
-        e.block = id.joint - 1;
-        e.index = 1;
-        break;
-      case ParameterKind::kA:
-        e.block = id.joint - 1;
-        e.index = 2;
-        break;
-      case ParameterKind::kAlpha:
-        e.block = id.joint - 1;
-        e.index = 3;
-        break;
-      case ParameterKind::kProbeX:
-        e.block = n;
-        e.index = 0;
-        break;
-      case ParameterKind::kProbeY:
-        e.block = n;
-        e.index = 1;
-        break;
-      default:
-        e.block = n;
-        e.index = 2;
-        break;  // l
+      case ParameterKind::kTheta: case ParameterKind::kProbeX: e.index = 0; break;
+      case ParameterKind::kD: case ParameterKind::kProbeY: e.index = 1; break;
+      case ParameterKind::kAlpha: e.index = 3; break;
+      default: e.index = 2; break;  // a_i, l
     }
     const bool xy =
         id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
