@@ -6,6 +6,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <thread>
 
 #include "armcal/calib/frame_manifold.h"
@@ -580,29 +581,46 @@ double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end,
   return cost;
 }
 
-void CalibrationProblem::EvaluateDense(Eigen::MatrixXd* jacobian,
-                                       Eigen::VectorXd* residuals,
-                                       int num_threads, bool apply_loss) const {
+void CalibrationProblem::EvaluateChunks(
+    int num_threads, bool apply_loss, bool with_jacobian,
+    const std::function<void(const ChunkRows&)>& use) const {
   const Point point = Prepare();
-  const int m = num_residuals_, p = num_counted();
-  Eigen::VectorXd r(m);
-  if (jacobian) jacobian->setZero(m, p);
   const int pose_chunks =
       (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   ForEachChunk(num_chunks(), num_threads, [&](int c) {
+    ChunkRows chunk;
+    chunk.index = c;
     const bool lengths = c >= pose_chunks;
     const int begin = lengths ? -1 : c * kPosesPerChunk;
     const int end =
         lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
-    const int first_row = lengths ? 3 * num_pose_blocks() : 3 * begin;
+    chunk.first_row = lengths ? 3 * num_pose_blocks() : 3 * begin;
     const int rows =
         lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
-    Eigen::MatrixXd block;
-    if (jacobian) block.setZero(rows, p);
-    EvaluateRows(point, begin, end, apply_loss, r.data() + first_row,
-                 jacobian ? &block : nullptr);
-    if (jacobian) jacobian->middleRows(first_row, rows) = block;
+    Eigen::MatrixXd j;
+    if (with_jacobian) j.setZero(rows, num_counted());
+    Eigen::VectorXd r(rows);
+    chunk.cost = EvaluateRows(point, begin, end, apply_loss, r.data(),
+                              with_jacobian ? &j : nullptr);
+    chunk.residuals = &r;
+    chunk.jacobian = with_jacobian ? &j : nullptr;
+    use(chunk);
   });
+}
+
+void CalibrationProblem::EvaluateDense(Eigen::MatrixXd* jacobian,
+                                       Eigen::VectorXd* residuals,
+                                       int num_threads, bool apply_loss) const {
+  Eigen::VectorXd r(num_residuals_);
+  if (jacobian) jacobian->setZero(num_residuals_, num_counted());
+  EvaluateChunks(num_threads, apply_loss, jacobian != nullptr,
+                 [&](const ChunkRows& chunk) {
+                   const int rows = static_cast<int>(chunk.residuals->size());
+                   r.segment(chunk.first_row, rows) = *chunk.residuals;
+                   if (jacobian) {
+                     jacobian->middleRows(chunk.first_row, rows) = *chunk.jacobian;
+                   }
+                 });
   if (residuals) *residuals = std::move(r);
 }
 
@@ -619,24 +637,9 @@ void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian,
 }
 
 double CalibrationProblem::Cost(int num_threads) const {
-  const Point point = Prepare();
-  const int count = num_chunks();
-  const int pose_chunks =
-      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
-  std::vector<double> costs(count, 0.0);
-  ForEachChunk(count, num_threads, [&](int c) {
-    double r[3 * kPosesPerChunk];
-    std::vector<double> length_rows;
-    if (c >= pose_chunks) {
-      length_rows.resize(lengths_.size());
-      costs[c] = EvaluateRows(point, -1, -1, true, length_rows.data(), nullptr);
-      return;
-    }
-    const int begin = c * kPosesPerChunk;
-    costs[c] = EvaluateRows(point, begin,
-                            std::min(num_pose_blocks(), begin + kPosesPerChunk),
-                            true, r, nullptr);
-  });
+  std::vector<double> costs(num_chunks(), 0.0);
+  EvaluateChunks(num_threads, true, false,
+                 [&](const ChunkRows& chunk) { costs[chunk.index] = chunk.cost; });
   double cost = 0.0;
   for (double c : costs) cost += c;  // in chunk order: deterministic
   return cost;
@@ -679,27 +682,18 @@ std::vector<double> CalibrationProblem::PoseResidualNorms(
 void CalibrationProblem::NormalEquations(int num_threads, Eigen::MatrixXd* jtj,
                                          Eigen::VectorXd* jtr,
                                          double* cost) const {
-  const Point point = Prepare();
   const int p = num_counted();
   const int count = num_chunks();
-  const int pose_chunks =
-      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   std::vector<Eigen::MatrixXd> chunk_jtj(count);
   std::vector<Eigen::VectorXd> chunk_jtr(count);
   std::vector<double> chunk_cost(count, 0.0);
-  ForEachChunk(count, num_threads, [&](int c) {
-    const bool lengths = c >= pose_chunks;
-    const int begin = lengths ? -1 : c * kPosesPerChunk;
-    const int end =
-        lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
-    const int rows =
-        lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
-    Eigen::MatrixXd j = Eigen::MatrixXd::Zero(rows, p);
-    Eigen::VectorXd r(rows);
-    chunk_cost[c] = EvaluateRows(point, begin, end, true, r.data(), &j);
+  EvaluateChunks(num_threads, true, true, [&](const ChunkRows& chunk) {
+    const int c = chunk.index;
+    chunk_cost[c] = chunk.cost;
     chunk_jtj[c].setZero(p, p);
-    chunk_jtj[c].selfadjointView<Eigen::Lower>().rankUpdate(j.transpose());
-    chunk_jtr[c].noalias() = j.transpose() * r;
+    chunk_jtj[c].selfadjointView<Eigen::Lower>().rankUpdate(
+        chunk.jacobian->transpose());
+    chunk_jtr[c].noalias() = chunk.jacobian->transpose() * *chunk.residuals;
   });
   jtj->setZero(p, p);
   jtr->setZero(p);
@@ -714,11 +708,8 @@ void CalibrationProblem::NormalEquations(int num_threads, Eigen::MatrixXd* jtj,
 
 JacobianFactor CalibrationProblem::Factor(bool apply_loss,
                                           int num_threads) const {
-  const Point point = Prepare();
   const int p = num_counted();
   const int count = num_chunks();
-  const int pose_chunks =
-      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   // Each chunk's R (p×p; fewer rows than p are padded with zeros).
   std::vector<Eigen::MatrixXd> chunk_r(count);
   // (In place: the chunk's Jacobian is not needed afterwards.)
@@ -732,17 +723,8 @@ JacobianFactor CalibrationProblem::Factor(bool apply_loss,
     }
     return r;
   };
-  ForEachChunk(count, num_threads, [&](int c) {
-    const bool lengths = c >= pose_chunks;
-    const int begin = lengths ? -1 : c * kPosesPerChunk;
-    const int end =
-        lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
-    const int rows =
-        lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
-    Eigen::MatrixXd j = Eigen::MatrixXd::Zero(rows, p);
-    Eigen::VectorXd r(rows);
-    EvaluateRows(point, begin, end, apply_loss, r.data(), &j);
-    chunk_r[c] = triangle(j);
+  EvaluateChunks(num_threads, apply_loss, true, [&](const ChunkRows& chunk) {
+    chunk_r[chunk.index] = triangle(*chunk.jacobian);
   });
   JacobianFactor factor;
   factor.num_rows = num_residuals_;

@@ -47,6 +47,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -267,6 +268,17 @@ class CalibrationProblem {
   double EvaluateRows(const Point& point, int begin, int end, bool apply_loss, double* r,
                       Eigen::MatrixXd* j) const;
   int num_chunks() const;
+  // One chunk's rows (poses [c·kPosesPerChunk, …), or the lengths last).
+  struct ChunkRows {
+    int index = 0, first_row = 0;
+    const Eigen::VectorXd* residuals = nullptr;
+    Eigen::MatrixXd* jacobian = nullptr;  // null unless requested
+    double cost = 0.0;
+  };
+  // Evaluates every chunk on num_threads threads and hands it to `use`
+  // (concurrently: `use` writes only chunk-indexed outputs).
+  void EvaluateChunks(int num_threads, bool apply_loss, bool with_jacobian,
+                      const std::function<void(const ChunkRows&)>& use) const;
   void EvaluateDense(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads,
                      bool apply_loss) const;
   void ApplyStep(const std::vector<int>& free, const Eigen::VectorXd& step);
