@@ -84,8 +84,9 @@ DEFINE_double(outlier_sigma, 4.0,
               "A pose whose residual norm exceeds this many robust σ is "
               "listed as an outlier.");
 DEFINE_bool(reject_outliers, false,
-            "Drop the outliers and solve again (one pose per round "
-            "without a loss, all at once with one).");
+            "Drop the outliers and solve again (without a loss in rounds, "
+            "the worst first: those above half the largest normalised "
+            "residual; with a loss all at once).");
 DEFINE_string(covariance, "dense_qr",
               "Covariance method: dense_qr (QR of the scaled "
               "Jacobian) or ceres_dense_svd (ceres::Covariance, DENSE_SVD).");

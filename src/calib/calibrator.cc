@@ -668,8 +668,11 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   robust.outliers = find_outliers(data, robust.robust_sigma_mm / mean_sigma);
   if (options.reject_outliers && !robust.outliers.empty()) {
     // Without a robust loss the fit is pulled towards the gross errors and
-    // their neighbours look bad too, so one pose (the worst) goes per round;
-    // with a loss the list is reliable and goes at once.
+    // their neighbours look bad too, so each round drops only the worst
+    // poses — those above half the largest normalised residual — and solves
+    // again: the rounds grow with the logarithm of the largest error, not
+    // with the number of outliers (no O(outliers × poses) on large data).
+    // With a loss the list is reliable and goes at once.
     std::vector<int> original(data.num_poses());
     for (size_t k = 0; k < original.size(); ++k) original[k] = static_cast<int>(k);
     kept_data = data;
@@ -678,10 +681,13 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     const int max_rounds = data.num_poses() / 4;
     for (int round = 0; !current.empty() && round < max_rounds; ++round) {
       if (options.loss == LossType::kNone) {
-        current = {*std::max_element(current.begin(), current.end(),
-                                     [](const OutlierReport& a, const OutlierReport& b) {
-                                       return a.normalized_residual < b.normalized_residual;
-                                     })};
+        double worst = 0.0;
+        for (const OutlierReport& o : current) worst = std::max(worst, o.normalized_residual);
+        std::vector<OutlierReport> worst_ones;
+        for (const OutlierReport& o : current) {
+          if (o.normalized_residual >= 0.5 * worst) worst_ones.push_back(o);
+        }
+        current = std::move(worst_ones);
       }
       std::vector<bool> drop(kept_data.num_poses(), false);
       for (OutlierReport o : current) {
