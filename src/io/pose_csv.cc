@@ -1,5 +1,7 @@
 #include "armcal/io/pose_csv.h"
 
+#include <algorithm>
+#include <filesystem>
 #include <map>
 
 #include "armcal/io/input_error.h"
@@ -182,25 +184,31 @@ double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
 
 namespace {
 
-Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings);
+Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
+                       size_t size_hint);
 
 }  // namespace
 
 Observations LoadPoses(const std::string& path, int num_joints,
                        std::vector<std::string>* warnings) {
   CsvReader reader(path);
-  return ReadPoses(reader, num_joints, warnings);
+  // The file's size estimates the rows, so that the pose vectors are
+  // allocated once (growing them copies every pose and touches fresh memory).
+  std::error_code error;
+  const std::uintmax_t bytes = path == "-" ? 0 : std::filesystem::file_size(path, error);
+  return ReadPoses(reader, num_joints, warnings, error ? 0 : static_cast<size_t>(bytes));
 }
 
 Observations ParsePoses(const std::string& text, const std::string& source, int num_joints,
                         std::vector<std::string>* warnings) {
   CsvReader reader = CsvReader::FromText(text, source);
-  return ReadPoses(reader, num_joints, warnings);
+  return ReadPoses(reader, num_joints, warnings, text.size());
 }
 
 namespace {
 
-Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings) {
+Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
+                       size_t size_hint) {
   CsvRecord record;
   if (!reader.Next(&record)) {
     throw InputError(reader.path(), 1, 0,
@@ -212,7 +220,21 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   Observations data;
   data.num_joints = num_joints;
   const int header_line = record.line;
+  bool reserved = false;
   while (reader.Next(&record)) {
+    if (!reserved && size_hint > 0) {
+      // Rows of about this one's length (its fields and separators), at
+      // most one per 8 bytes.
+      size_t length = record.fields.size();
+      for (const std::string& f : record.fields) length += f.size();
+      const size_t rows = size_hint / std::max<size_t>(8, length) + 1;
+      if (columns.seat >= 0 && !record.fields[columns.seat].empty()) {
+        data.seat_touches.reserve(rows);
+      } else {
+        data.points.reserve(rows);
+      }
+      reserved = true;
+    }
     CheckFieldCount(&record, columns, reader.path());
     RowParser parse{columns, reader.path(), record};
     Eigen::VectorXd q(num_joints);
@@ -244,7 +266,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
                    "(seat), not both");
       }
       ReferencePoint point;
-      point.joints_rad = q;
+      point.joints_rad = std::move(q);
       point.position_mm = {parse.Number(columns.x), parse.Number(columns.y),
                            parse.Number(columns.z)};
       point.sigma_mm = sigma;
@@ -254,7 +276,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       data.points.push_back(std::move(point));
     } else if (filled == 0 && has_seat) {
       SeatTouch touch;
-      touch.joints_rad = q;
+      touch.joints_rad = std::move(q);
       touch.seat = record.fields[columns.seat];
       touch.sigma_mm = sigma;
       touch.has_sigma = has_sigma;
