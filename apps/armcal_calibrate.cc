@@ -2,9 +2,11 @@
 // many arms at once (--batch).
 #include <gflags/gflags.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <thread>
 
 #include "app_common.h"
 #include "armcal/calib/calibrator.h"
@@ -50,11 +52,12 @@ DEFINE_double(noise_mm, 0.0,
               "0 = unknown, estimated from the residuals.");
 DEFINE_int32(max_iterations, 200,
              "Levenberg–Marquardt iterations per solve pass.");
-DEFINE_int32(num_threads, 1,
+DEFINE_int32(num_threads, 0,
              "Threads of each calibration's evaluations (solve, analyses, "
-             "covariance). Poses are split into fixed chunks summed in order, "
-             "so the results "
-             "are the same bit for bit for every thread count.");
+             "covariance); 0 = one per core (with --batch: the cores shared "
+             "among the --jobs). Poses are split into fixed chunks summed in "
+             "order, so the results are the same bit for bit for every "
+             "thread count.");
 DEFINE_string(
     batch, "",
     "Calibrate many arms: a CSV manifest with a header naming model, "
@@ -125,7 +128,16 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
   options.max_iterations = FLAGS_max_iterations;
-  options.num_threads = FLAGS_num_threads;
+  if (FLAGS_num_threads < 0 || FLAGS_num_threads > 256) {
+    throw armcal::InputError("", "--num_threads must be 0 (one per core) to 256");
+  }
+  if (FLAGS_num_threads > 0) {
+    options.num_threads = FLAGS_num_threads;
+  } else {
+    const int cores = std::max(1u, std::thread::hardware_concurrency());
+    const int jobs = FLAGS_batch.empty() ? 1 : std::max(1, FLAGS_jobs);
+    options.num_threads = std::max(1, std::min(256, cores / jobs));
+  }
   options.auto_mask = FLAGS_auto_mask;
   options.estimate_base_frame = FLAGS_estimate_base_frame;
   if (FLAGS_loss == "none") {

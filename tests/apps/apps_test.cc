@@ -485,6 +485,9 @@ TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
                               kIdent + " --out_dir=" + dir.File("o") + " --jobs=2"),
                    "armcal_calibrate", "need --batch");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
+                              kIdent + " --out_dir=" + dir.File("o") + " --num_threads=-1"),
+                   "armcal_calibrate", "--num_threads must be 0 (one per core) to 256");
 }
 
 }  // namespace
