@@ -13,7 +13,7 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/problem_builder.h"
 #include "armcal/io/model_io.h"
-#include "armcal/kinematics/parameters.h"
+#include "armcal/io/pose_csv.h"
 #include "armcal/sim/simulator.h"
 
 namespace {
@@ -29,25 +29,10 @@ const armcal::ArmModel& Truth() {
   return model;
 }
 
-armcal::Observations ToObservations(const std::vector<armcal::sim::SimulatedPose>& poses) {
-  armcal::Observations data;
-  data.num_joints = Truth().num_joints();
-  for (const auto& p : poses) {
-    Eigen::VectorXd q(data.num_joints);
-    for (int j = 0; j < data.num_joints; ++j) q[j] = armcal::DegToRad(p.joints_deg[j]);
-    if (p.seat.empty()) {
-      armcal::ReferencePoint point;
-      point.joints_rad = q;
-      point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
-      data.points.push_back(point);
-    } else {
-      armcal::SeatTouch touch;
-      touch.joints_rad = q;
-      touch.seat = p.seat;
-      data.seat_touches.push_back(touch);
-    }
-  }
-  return data;
+// Through the CSV text, so that the data are exactly what a file would hold.
+armcal::Observations Simulate(const armcal::sim::SimulationOptions& options) {
+  return armcal::io::ParsePoses(armcal::sim::SimulatePosesCsv(Truth(), options), "sim.csv",
+                                Truth().num_joints());
 }
 
 // Simulated once per size and kept for the whole run.
@@ -58,7 +43,7 @@ const armcal::Observations& ReferencePoints(int poses) {
     armcal::sim::SimulationOptions options;
     options.num_poses = poses;
     options.noise_mm = 0.05;
-    it = cache.emplace(poses, ToObservations(armcal::sim::SimulatePoses(Truth(), options))).first;
+    it = cache.emplace(poses, Simulate(options)).first;
   }
   return it->second;
 }
@@ -75,7 +60,7 @@ const armcal::Observations& SeatPoses(int poses) {
     options.touches_per_seat = poses / 3;
     options.touch_noise_mm = 0.01;
     options.joint_noise_deg = 1.0 / 3600.0;
-    armcal::Observations data = ToObservations(armcal::sim::SimulatePoses(Truth(), options));
+    armcal::Observations data = Simulate(options);
     for (const auto& [from, to] : {std::pair<const char*, const char*>{"A", "B"}, {"B", "C"}}) {
       data.lengths.push_back({from, to, (options.seats.at(from) - options.seats.at(to)).norm(),
                               0.001, {}});

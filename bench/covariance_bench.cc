@@ -8,7 +8,7 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/covariance.h"
 #include "armcal/io/model_io.h"
-#include "armcal/kinematics/parameters.h"
+#include "armcal/io/pose_csv.h"
 #include "armcal/sim/simulator.h"
 
 namespace {
@@ -28,14 +28,8 @@ Fixture Make(int poses) {
   options.num_poses = poses;
   options.noise_mm = 0.05;
   Fixture f;
-  f.data.num_joints = 6;
-  for (const auto& p : armcal::sim::SimulatePoses(truth, options)) {
-    armcal::ReferencePoint point;
-    point.joints_rad.resize(6);
-    for (int j = 0; j < 6; ++j) point.joints_rad[j] = armcal::DegToRad(p.joints_deg[j]);
-    point.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
-    f.data.points.push_back(point);
-  }
+  f.data = armcal::io::ParsePoses(armcal::sim::SimulatePosesCsv(truth, options), "sim.csv",
+                                  truth.num_joints());
   std::string error;
   const auto result = armcal::Calibrate(nominal, nominal, f.data, {}, &error);
   f.calibrated = result->model;
