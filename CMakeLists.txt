@@ -11,6 +11,8 @@ endif()
 option(ARMCAL_BUILD_TESTS "Build the unit tests" ON)
 option(ARMCAL_SHARED "Build libarmcal as a shared library" ON)
 option(ARMCAL_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+option(ARMCAL_STATIC_PROGRAMS
+       "Link the programs against static archives of libarmcal and its dependencies (faster start-up; falls back to shared when they do not link)" ON)
 
 find_package(Ceres 2.1 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -32,7 +34,8 @@ else()
   set(ARMCAL_LIBRARY_TYPE STATIC)
 endif()
 
-add_library(armcal ${ARMCAL_LIBRARY_TYPE}
+# Compiled once (position-independent) for the library and the programs.
+add_library(armcal_objects OBJECT
   src/kinematics/arm_model.cc
   src/kinematics/parameters.cc
   src/kinematics/batch_kinematics.cc
@@ -61,21 +64,46 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/report/console_report.cc
   src/report/html_report.cc
 )
+set_target_properties(armcal_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+add_library(armcal ${ARMCAL_LIBRARY_TYPE} $<TARGET_OBJECTS:armcal_objects>)
 add_library(armcal::armcal ALIAS armcal)
-target_include_directories(armcal PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
-  $<INSTALL_INTERFACE:include>)
-target_link_libraries(armcal
-  PUBLIC Ceres::ceres Eigen3::Eigen
-  PRIVATE yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
+function(armcal_usage_requirements target)
+  target_include_directories(${target} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+    $<INSTALL_INTERFACE:include>)
+  target_link_libraries(${target}
+    PUBLIC Ceres::ceres Eigen3::Eigen
+    PRIVATE yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
+endfunction()
+armcal_usage_requirements(armcal_objects)
+armcal_usage_requirements(armcal)
 set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
                                         SOVERSION ${PROJECT_VERSION_MAJOR}
                                         EXPORT_NAME armcal)
 
+# The programs: with ARMCAL_STATIC_PROGRAMS, libarmcal and the dependencies
+# come from static archives (cmake/StaticPrograms.cmake says why), and the
+# shared libraries the targets name are dropped by --as-needed.
+set(ARMCAL_PROGRAM_LIBRARY armcal::armcal)
+set(ARMCAL_PROGRAM_LINK_OPTIONS "")
+set(ARMCAL_PROGRAM_STATIC_ITEMS "")
+if(ARMCAL_STATIC_PROGRAMS)
+  include(cmake/StaticPrograms.cmake)
+  armcal_static_programs_link(ARMCAL_PROGRAM_STATIC_ITEMS
+                              TARGETS Ceres::ceres gflags yaml-cpp Threads::Threads)
+  if(ARMCAL_PROGRAM_STATIC_ITEMS)
+    add_library(armcal_static STATIC $<TARGET_OBJECTS:armcal_objects>)
+    armcal_usage_requirements(armcal_static)
+    set(ARMCAL_PROGRAM_LIBRARY armcal_static)
+    set(ARMCAL_PROGRAM_LINK_OPTIONS -static-libstdc++ -static-libgcc -Wl,--as-needed)
+  endif()
+endif()
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
   add_executable(${app} apps/${app}.cc apps/app_common.cc)
-  target_link_libraries(${app} PRIVATE armcal::armcal gflags)
+  target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
+  target_link_libraries(${app} PRIVATE ${ARMCAL_PROGRAM_LIBRARY}
+                        ${ARMCAL_PROGRAM_STATIC_ITEMS} gflags)
 endforeach()
 target_sources(armcal_calibrate PRIVATE apps/calibrate_job.cc)
 

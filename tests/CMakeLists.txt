@@ -33,3 +33,10 @@ add_test(NAME install.consumer
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh
                  ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(install.consumer PROPERTIES TIMEOUT 300)
+
+if(ARMCAL_PROGRAM_STATIC_ITEMS)
+  add_test(NAME programs.static_dependencies
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/static_dependencies_test.sh
+                   $<TARGET_FILE:armcal_calibrate> $<TARGET_FILE:armcal_simulate>
+                   $<TARGET_FILE:armcal_apply>)
+endif()
