@@ -1,8 +1,10 @@
 #include "armcal/io/number_format.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 
 namespace armcal::io {
 
@@ -30,6 +32,70 @@ std::string FormatShortest(double value) {
   char buffer[64];
   auto result = std::to_chars(buffer, buffer + sizeof(buffer), value);
   return std::string(buffer, result.ptr);
+}
+
+std::string FormatPrintf(const char* spec, double value) {
+  // Parse "%[+][width].<precision>(f|e|g)" exactly; anything else (or a
+  // non-finite value, which to_chars spells differently) goes to snprintf.
+  const char* p = spec;
+  bool plus = false;
+  int width = 0, precision = -1;
+  std::chars_format format = std::chars_format::general;
+  bool parsed = *p++ == '%';
+  if (parsed && *p == '+') plus = true, ++p;
+  if (*p == '0') parsed = false;  // zero padding: snprintf's
+  while (parsed && *p >= '0' && *p <= '9') width = width * 10 + (*p++ - '0');
+  if (parsed && *p == '.') {
+    ++p;
+    precision = 0;
+    while (*p >= '0' && *p <= '9') precision = precision * 10 + (*p++ - '0');
+  }
+  switch (parsed ? *p++ : 0) {
+    case 'f': format = std::chars_format::fixed; break;
+    case 'e': format = std::chars_format::scientific; break;
+    case 'g': format = std::chars_format::general; break;
+    default: parsed = false;
+  }
+  parsed = parsed && *p == '\0' && precision >= 0 && precision <= 40 && width <= 64 &&
+           std::isfinite(value);
+  char buffer[512];
+  if (!parsed) {
+    std::snprintf(buffer, sizeof(buffer), spec, value);
+    return buffer;
+  }
+  char* out = buffer;
+  if (plus && !std::signbit(value)) *out++ = '+';
+  const auto result = std::to_chars(out, buffer + sizeof(buffer), value, format, precision);
+  const size_t length = static_cast<size_t>(result.ptr - buffer);
+  if (static_cast<int>(length) >= width) return std::string(buffer, length);
+  return std::string(static_cast<size_t>(width) - length, ' ') + std::string(buffer, length);
+}
+
+namespace {
+
+class FastNumberPut : public std::num_put<char> {
+ protected:
+  iter_type do_put(iter_type out, std::ios_base& stream, char fill,
+                   double value) const override {
+    const auto special = std::ios_base::floatfield | std::ios_base::showpos |
+                         std::ios_base::showpoint | std::ios_base::uppercase;
+    if ((stream.flags() & special) || stream.width() != 0 || !std::isfinite(value) ||
+        stream.precision() > 40) {
+      return std::num_put<char>::do_put(out, stream, fill, value);
+    }
+    char buffer[128];
+    const auto result = std::to_chars(buffer, buffer + sizeof(buffer), value,
+                                      std::chars_format::general,
+                                      static_cast<int>(stream.precision()));
+    return std::copy(buffer, result.ptr, out);
+  }
+};
+
+}  // namespace
+
+const std::locale& FastNumberLocale() {
+  static const std::locale locale(std::locale::classic(), new FastNumberPut);
+  return locale;
 }
 
 std::optional<double> ParseFiniteDouble(std::string_view text) {

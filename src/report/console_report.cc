@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <sstream>
 
+#include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
 
 namespace armcal::report {
@@ -9,9 +10,7 @@ namespace {
 
 std::string F(const char* fmt, double v) {
   if (!std::isfinite(v)) return "-";
-  char b[64];
-  std::snprintf(b, sizeof(b), fmt, v);
-  return b;
+  return io::FormatPrintf(fmt, v);
 }
 
 const ParameterEstimate* FindParameter(const CalibrationResult& r, const std::string& name) {

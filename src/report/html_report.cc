@@ -4,8 +4,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <sstream>
+#include <ostream>
 
+#include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
 
@@ -14,10 +15,33 @@ namespace {
 
 std::string F(const char* fmt, double v) {
   if (!std::isfinite(v)) return "–";
-  char b[64];
-  std::snprintf(b, sizeof(b), fmt, v);
-  return b;
+  return io::FormatPrintf(fmt, v);
 }
+
+// The page is text appended to strings with room reserved up front (fresh
+// memory is slow to touch, and a stringstream copies as it grows and again
+// in str()); its thousands of numbers (plot coordinates) go through
+// std::to_chars, with the same text as the classic locale.
+struct PageBuffer : std::streambuf {
+  std::string text;
+  int_type overflow(int_type c) override {
+    if (!traits_type::eq_int_type(c, traits_type::eof())) text.push_back(traits_type::to_char_type(c));
+    return traits_type::not_eof(c);
+  }
+  std::streamsize xsputn(const char* s, std::streamsize n) override {
+    text.append(s, static_cast<size_t>(n));
+    return n;
+  }
+};
+
+class PageStream : private PageBuffer, public std::ostream {
+ public:
+  explicit PageStream(size_t reserve = 16384) : std::ostream(static_cast<PageBuffer*>(this)) {
+    text.reserve(reserve);
+    std::ostream::imbue(io::FastNumberLocale());
+  }
+  std::string str() { return std::move(text); }
+};
 
 std::string Escape(const std::string& text) {
   std::string out;
@@ -52,11 +76,7 @@ std::vector<double> Ticks(double lo, double hi, int target = 5) {
   return ticks;
 }
 
-std::string TickLabel(double v) {
-  char b[32];
-  std::snprintf(b, sizeof(b), "%g", v);
-  return b;
-}
+std::string TickLabel(double v) { return io::FormatPrintf("%g", v); }
 
 struct Series {
   std::string name;
@@ -91,7 +111,7 @@ std::string SeriesPlot(const std::string& id, std::string title, const std::stri
   hi += pad;
   auto X = [&](double i) { return left + (w - left - right) * (n > 1 ? i / (n - 1) : 0.5); };
   auto Y = [&](double v) { return top + (h - top - bottom) * (hi - v) / (hi - lo); };
-  std::ostringstream o;
+  PageStream o;
   o << "<svg id=\"" << id << "\" class=\"plot\" viewBox=\"0 0 " << w << " " << h
     << "\" width=\"" << w << "\" height=\"" << h << "\" role=\"img\"><title>" << Escape(title)
     << "</title>";
@@ -150,7 +170,7 @@ std::string Histogram(const std::string& id, const std::string& title,
     }
   }
   const double bw = (w - left - right) / bins;
-  std::ostringstream o;
+  PageStream o;
   o << "<svg id=\"" << id << "\" class=\"plot\" viewBox=\"0 0 " << w << " " << h << "\" width=\""
     << w << "\" height=\"" << h << "\" role=\"img\"><title>" << Escape(title) << "</title>";
   o << "<text x=\"" << left << "\" y=\"15\" class=\"t\">" << Escape(title) << "</text>";
@@ -184,7 +204,7 @@ std::string Histogram(const std::string& id, const std::string& title,
   return o.str();
 }
 
-void StatsTable(std::ostringstream& out, const std::string& id, const std::string& title,
+void StatsTable(std::ostream& out, const std::string& id, const std::string& title,
                 const ErrorStatistics& s) {
   out << "<table id=\"" << id << "\" class=\"stats\"><caption>" << Escape(title) << " ("
       << s.count << " poses, model − reference, mm)</caption><tr><th>direction</th>"
@@ -205,14 +225,12 @@ void StatsTable(std::ostringstream& out, const std::string& id, const std::strin
 std::string WithDigits(double value, std::optional<double> sd) {
   int digits = 4;
   if (sd && *sd > 0) digits = std::clamp(2 - static_cast<int>(std::floor(std::log10(*sd))), 1, 9);
-  char b[64];
-  std::snprintf(b, sizeof(b), "%.*f", digits, value);
-  return b;
+  return io::FormatPrintf(("%." + std::to_string(digits) + "f").c_str(), value);
 }
 
 // Parameter table: estimate − nominal with a ±2σ bar, per row.
 std::string ParameterTable(const CalibrationResult& r) {
-  std::ostringstream o;
+  PageStream o;
   o << "<table id=\"parameter-table\"><tr><th>parameter</th><th>unit</th><th>nominal</th>"
        "<th>estimate</th><th>estimate − nominal</th><th>σ</th><th>95 % interval</th>"
        "<th>status</th><th>estimate − nominal ± 2σ (scaled per unit)</th></tr>\n";
@@ -253,7 +271,7 @@ std::string Heatmap(const CovarianceReport& cov) {
   const int q = static_cast<int>(cov.names.size());
   const double cell = 18, left = 60, top = 60;
   const double size_w = left + cell * q + 10, size_h = top + cell * q + 10;
-  std::ostringstream o;
+  PageStream o;
   o << "<svg id=\"correlation-heatmap\" class=\"plot\" width=\"" << size_w << "\" height=\""
     << size_h << "\" viewBox=\"0 0 " << size_w << " " << size_h
     << "\" role=\"img\"><title>Correlation of the free parameters</title>";
@@ -266,9 +284,10 @@ std::string Heatmap(const CovarianceReport& cov) {
     for (int j = 0; j < q; ++j) {
       const double rho = cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j));
       const int shade = static_cast<int>(255 * (1 - std::min(1.0, std::abs(rho))));
-      char colour[16];
-      if (rho >= 0) std::snprintf(colour, sizeof(colour), "#ff%02x%02x", shade, shade);
-      else std::snprintf(colour, sizeof(colour), "#%02x%02xff", shade, shade);
+      static const char kHex[] = "0123456789abcdef";
+      const char s1 = kHex[(shade >> 4) & 15], s2 = kHex[shade & 15];
+      char colour[8] = {'#', 'f', 'f', s1, s2, s1, s2, '\0'};  // red: ρ ≥ 0
+      if (rho < 0) colour[1] = s1, colour[2] = s2, colour[5] = 'f', colour[6] = 'f';
       o << "<rect class=\"cell\" x=\"" << left + cell * j << "\" y=\"" << top + cell * i
         << "\" width=\"" << cell - 1 << "\" height=\"" << cell - 1 << "\" fill=\"" << colour
         << "\"><title>" << cov.names[i] << " / " << cov.names[j] << ": ρ = " << F("%.3f", rho)
@@ -293,7 +312,7 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
     return top + (h - top - bottom) * (-l) / (-lo);
   };
   const double bw = (w - left - right) / std::max(n, 1);
-  std::ostringstream o;
+  PageStream o;
   o << "<svg id=\"singular-values\" class=\"plot\" viewBox=\"0 0 " << w << " " << h
     << "\" width=\"" << w << "\" height=\"" << h << "\" role=\"img\"><title>Singular values"
     << "</title><text x=\"" << left << "\" y=\"15\" class=\"t\">Singular values σᵢ/σ₁ of the "
@@ -335,7 +354,7 @@ std::string HtmlReport(const CalibrationReport& report) {
   const ErrorStatistics& b = has_validation ? *report.validation_before : report.identification_before;
   const ErrorStatistics& a = has_validation ? *report.validation_after : report.identification_after;
 
-  std::ostringstream out;
+  PageStream out(1 << 18);
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
          "<meta name=\"viewport\" content=\"width=device-width\">"
          "<title>armcal report: " << Escape(report.nominal->name) << "</title>\n<style>"

@@ -3,6 +3,7 @@
 // Thread safety: pure functions (no locale dependence); safe to call concurrently.
 #pragma once
 
+#include <locale>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -19,6 +20,18 @@ char* AppendFixed(double value, int decimals, char* out, char* end);
 
 /// Shortest text that parses back to exactly `value` (std::to_chars).
 std::string FormatShortest(double value);
+
+/// `value` as std::snprintf(spec, value) prints it, for the specs the
+/// reports use, "%[+][width].<precision>(f|e|g)", through std::to_chars
+/// (the same correctly rounded digits, ~10× faster than glibc's printf);
+/// any other spec goes to snprintf.
+std::string FormatPrintf(const char* spec, double value);
+
+/// The classic "C" locale with doubles in the default float format ("%g" at
+/// the stream's precision, no width or flags) written by std::to_chars:
+/// imbue it into streams that write thousands of numbers (report pages).
+/// Output is identical to the classic locale's.
+const std::locale& FastNumberLocale();
 
 /// The whole of `text` (surrounding blanks allowed) as a finite double, or
 /// nullopt: no partial parses, no NaN or Inf, no hex.

@@ -1,0 +1,75 @@
+// FormatPrintf and FastNumberLocale promise the same text as printf and the
+// classic locale: checked on random and awkward values for every spec the
+// reports use.
+#include "armcal/io/number_format.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <random>
+#include <sstream>
+#include <vector>
+
+namespace armcal::io {
+namespace {
+
+std::vector<double> AwkwardValues() {
+  std::vector<double> values = {0.0,     -0.0,    1.0,     -1.0,     0.5,    0.05,
+                                0.15,    0.25,    2.5,     1e-300,   1e300,  123456789.0,
+                                1e-5,    9.9999,  99.995,  0.000125, -7.45,  5e-324,
+                                1.0 / 3, 2.0 / 3, 1e15,    1e16,     1e17,   -97.8661,
+                                std::numeric_limits<double>::max(),
+                                std::numeric_limits<double>::min()};
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> mantissa(-10.0, 10.0);
+  std::uniform_int_distribution<int> exponent(-20, 20);
+  for (int i = 0; i < 3000; ++i) values.push_back(mantissa(rng) * std::pow(10.0, exponent(rng)));
+  return values;
+}
+
+TEST(NumberFormat, FormatPrintfMatchesSnprintf) {
+  const char* specs[] = {"%.1f", "%.3f", "%.4f",  "%9.4f", "%+.4f", "%.1e", "%.2g",
+                         "%.3g", "%.4g", "%g",    "%.0f",  "%.17g", "%12.3e", "%+.2e"};
+  for (const char* spec : specs) {
+    for (double v : AwkwardValues()) {
+      char expected[512];
+      std::snprintf(expected, sizeof(expected), spec, v);
+      ASSERT_EQ(FormatPrintf(spec, v), expected) << spec << " of " << v;
+    }
+  }
+  // Not the supported shape: snprintf itself.
+  EXPECT_EQ(FormatPrintf("%08.2f", 3.14159), "00003.14");
+  EXPECT_EQ(FormatPrintf("%.2f", INFINITY), "inf");
+  EXPECT_EQ(FormatPrintf("%.2f", -NAN).substr(0, 4), "-nan");
+}
+
+TEST(NumberFormat, FastLocaleWritesWhatTheClassicLocaleWrites) {
+  for (int precision : {1, 3, 6, 10, 17}) {
+    std::ostringstream fast, classic;
+    fast.imbue(FastNumberLocale());
+    classic.imbue(std::locale::classic());
+    fast.precision(precision);
+    classic.precision(precision);
+    for (double v : AwkwardValues()) {
+      fast << v << ' ';
+      classic << v << ' ';
+    }
+    ASSERT_EQ(fast.str(), classic.str()) << "precision " << precision;
+  }
+  // Flags, widths and non-finite values take the classic path.
+  std::ostringstream fast, classic;
+  fast.imbue(FastNumberLocale());
+  classic.imbue(std::locale::classic());
+  for (std::ostringstream* o : {&fast, &classic}) {
+    *o << std::fixed << 2.5 << ' ' << std::scientific << 2.5 << ' ' << std::defaultfloat
+       << std::showpos << 2.5 << std::noshowpos << ' ' << INFINITY << ' ';
+    o->width(9);
+    *o << 1.25 << ' ' << 12 << ' ' << -3L << '\n';
+  }
+  EXPECT_EQ(fast.str(), classic.str());
+}
+
+}  // namespace
+}  // namespace armcal::io
