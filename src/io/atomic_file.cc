@@ -14,8 +14,14 @@
 namespace armcal::io {
 namespace {
 
-// Writes content to a fresh temporary beside `path`; returns its name.
-std::string WriteTemporary(const std::string& path, const std::string& content) {
+struct Temporary {
+  std::string name;
+  int fd = -1;
+};
+
+// Writes content to a fresh temporary beside `path` and starts its writeback
+// (so the files of a set reach the disk together); the caller syncs it.
+Temporary WriteTemporary(const std::string& path, const std::string& content) {
   std::string pattern = path + ".tmp.XXXXXX";
   std::vector<char> name(pattern.begin(), pattern.end());
   name.push_back('\0');
@@ -38,13 +44,22 @@ std::string WriteTemporary(const std::string& path, const std::string& content) 
     written += static_cast<size_t>(n);
   }
   fchmod(fd, 0644);
-  if (fsync(fd) != 0 || close(fd) != 0) {
-    const int error = errno;
-    unlink(name.data());
+#ifdef SYNC_FILE_RANGE_WRITE
+  sync_file_range(fd, 0, 0, SYNC_FILE_RANGE_WRITE);  // a hint; fsync decides
+#endif
+  return {std::string(name.data()), fd};
+}
+
+// Makes the temporary durable and closes it; throws naming `path`.
+void SyncTemporary(const std::string& path, Temporary& temporary) {
+  const bool ok = fsync(temporary.fd) == 0;
+  const int error = errno;
+  const bool closed = close(temporary.fd) == 0;
+  temporary.fd = -1;
+  if (!ok || !closed) {
     throw InputError(path, std::string("cannot write the output file: ") +
-                               std::strerror(error));
+                               std::strerror(ok ? errno : error));
   }
-  return std::string(name.data());
 }
 
 }  // namespace
@@ -60,19 +75,27 @@ void AtomicOutputSet::Add(std::string path, std::string content) {
 }
 
 void AtomicOutputSet::Commit() {
-  std::vector<std::string> temporaries;
+  // All temporaries are written before any is synced, so that their writeback
+  // overlaps; none is renamed before all are durable.
+  std::vector<Temporary> temporaries;
   try {
     for (const auto& [path, content] : files_) {
       temporaries.push_back(WriteTemporary(path, content));
     }
+    for (size_t i = 0; i < files_.size(); ++i) {
+      SyncTemporary(files_[i].first, temporaries[i]);
+    }
   } catch (...) {
-    for (const std::string& t : temporaries) unlink(t.c_str());
+    for (Temporary& t : temporaries) {
+      if (t.fd >= 0) close(t.fd);
+      unlink(t.name.c_str());
+    }
     throw;
   }
   for (size_t i = 0; i < files_.size(); ++i) {
-    if (std::rename(temporaries[i].c_str(), files_[i].first.c_str()) != 0) {
+    if (std::rename(temporaries[i].name.c_str(), files_[i].first.c_str()) != 0) {
       const int error = errno;
-      for (size_t k = i; k < temporaries.size(); ++k) unlink(temporaries[k].c_str());
+      for (size_t k = i; k < temporaries.size(); ++k) unlink(temporaries[k].name.c_str());
       throw InputError(files_[i].first,
                        std::string("cannot rename the output file into place: ") +
                            std::strerror(error));
