@@ -15,10 +15,11 @@ std::vector<Eigen::Vector3d> PositionErrors(
   std::vector<Eigen::Vector3d> errors(points.size());
   const BatchKinematics fk(model);
   const int n = model.num_joints();
-  constexpr size_t kChunk = 4096;
-  std::vector<double> joints(kChunk * n), positions(kChunk * 3);
-  for (size_t first = 0; first < points.size(); first += kChunk) {
-    const size_t count = std::min(kChunk, points.size() - first);
+  // No larger than the data: fresh pages are expensive on small runs.
+  const size_t chunk = std::min<size_t>(4096, points.size());
+  std::vector<double> joints(chunk * n), positions(chunk * 3);
+  for (size_t first = 0; first < points.size(); first += chunk) {
+    const size_t count = std::min(chunk, points.size() - first);
     for (size_t i = 0; i < count; ++i) {
       for (int j = 0; j < n; ++j)
         joints[i * n + j] = points[first + i].joints_rad[j];

@@ -16,7 +16,10 @@
 #pragma once
 
 #include <cstdio>
+#include <memory>
+#include <new>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace armcal::io {
@@ -58,7 +61,25 @@ class CsvReader {
   size_t max_line_bytes_ = kDefaultMaxLineBytes;
   FILE* file_ = nullptr;  // null when reading text in memory
   bool owns_file_ = false;
-  std::vector<char> buffer_;  // grows from 64 KiB to max_line_bytes + 64 KiB
+  // Growing leaves the new bytes uninitialised: fread writes them, and a
+  // short file touches only the pages it fills (fresh memory is slow).
+  template <typename T>
+  struct UninitialisedAllocator : std::allocator<T> {
+    template <typename U>
+    struct rebind {
+      using other = UninitialisedAllocator<U>;
+    };
+    template <typename U>
+    void construct(U* p) noexcept {
+      ::new (static_cast<void*>(p)) U;
+    }
+    template <typename U, typename... Args>
+    void construct(U* p, Args&&... args) {
+      ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+    }
+  };
+  // Grows from 64 KiB to max_line_bytes + 64 KiB.
+  std::vector<char, UninitialisedAllocator<char>> buffer_;
   size_t begin_ = 0, end_ = 0;
   bool eof_ = false;
   int line_number_ = 0;
