@@ -107,6 +107,32 @@ double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
     const double ratio = std::sqrt(std::max(0.0, eigen.eigenvalues()[0])) / smax;
     if (ratio > 1e-6) return ratio;
   }
+  // σ_min of the columns is σ_min of their k×k triangular factor T (a
+  // backward-stable QR: error ~ε·σ_1, far below any threshold), found by
+  // inverse iteration: 1/‖T⁻ᵀx‖ bounds σ_min from above and converges fast
+  // when σ_min is well below the next singular value — the rank decisions
+  // this path serves. A slow case takes the Jacobi SVD.
+  const int k = static_cast<int>(subset.size());
+  Eigen::HouseholderQR<Eigen::MatrixXd> qr(columns);
+  const Eigen::MatrixXd t = qr.matrixQR().topRows(std::min<int>(k, columns.rows()));
+  if (t.rows() < k) return 0.0;
+  for (int i = 0; i < k; ++i) {
+    if (t(i, i) == 0.0) return 0.0;  // exactly singular
+  }
+  const auto upper = t.triangularView<Eigen::Upper>();
+  Eigen::VectorXd x = Eigen::VectorXd::Constant(k, 1.0 / std::sqrt(static_cast<double>(k)));
+  double previous = INFINITY;
+  for (int iteration = 0; iteration < 60; ++iteration) {
+    const Eigen::VectorXd y = upper.transpose().solve(x);  // T⁻ᵀx
+    const double estimate = 1.0 / y.norm();                // ≥ σ_min
+    if (!std::isfinite(estimate)) break;
+    if (std::abs(previous - estimate) <= 1e-12 * estimate) return estimate / smax;
+    previous = estimate;
+    x = upper.solve(y);  // (TᵀT)⁻¹x
+    const double norm = x.norm();
+    if (!(norm > 0.0) || !std::isfinite(norm)) break;
+    x /= norm;
+  }
   Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
   return svd.singularValues()[subset.size() - 1] / smax;
 }

@@ -49,6 +49,42 @@ TEST(Identifiability, RankDecisionOnAKnownMatrix) {
   EXPECT_EQ(c.units[0], "mm/rad");
 }
 
+// The smallest singular value of a column subset, against a Jacobi SVD of
+// the same columns, from well-conditioned sets down to exact dependence
+// (σ_min/σ_1 from 1 to 1e-17): the rank decisions rest on it.
+TEST(Identifiability, RelativeMinSingularValueAgreesWithJacobiSvd) {
+  sim::Rng rng(11);
+  int checked_small = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    const int rows = 30, cols = 4 + trial % 20;
+    Eigen::MatrixXd j(rows, cols);
+    for (int r = 0; r < rows; ++r) {
+      for (int c = 0; c < cols; ++c) j(r, c) = rng.Uniform(-1.0, 1.0);
+    }
+    // Column 1 nearly (or, every tenth trial, exactly) a mix of columns 0, 2.
+    const double gap = trial % 10 == 0 ? 0.0 : std::pow(10.0, -rng.Uniform(0.0, 14.0));
+    j.col(1) = 0.7 * j.col(0) - 1.3 * j.col(2) + gap * j.col(3);
+    std::vector<std::string> names(cols, "x");
+    std::vector<ParameterUnit> units(cols, ParameterUnit::kMillimetre);
+    const IdentifiabilityAnalysis a = AnalyzeJacobian(j, names, units, {});
+    std::vector<int> subset;
+    for (int c = 0; c < cols; ++c) {
+      if (c != 3 || trial % 3 == 0) subset.push_back(c);
+    }
+    Eigen::MatrixXd columns(a.r.rows(), subset.size());
+    for (size_t k = 0; k < subset.size(); ++k) columns.col(k) = a.r.col(subset[k]);
+    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
+    const double expected = svd.singularValues()[subset.size() - 1] / a.singular_values[0];
+    const double got = RelativeMinSingularValue(a, subset);
+    // Above 1e-6 the Gram fast path is exact to 1e-4 relative (its header);
+    // below, both are exact to ~ε·σ_1.
+    const double tolerance = expected > 1e-6 ? 1e-4 * expected : 1e-14 + 1e-8 * expected;
+    EXPECT_NEAR(got, expected, tolerance) << "trial " << trial;
+    if (expected < 1e-6) ++checked_small;
+  }
+  EXPECT_GT(checked_small, 50);  // the exact path, not only the Gram one
+}
+
 // At the nominal arm (a6 = 0) the null space is exactly seed eq. (17). (Where
 // a6 ≠ 0, ∂p/∂θ6 = −l·∂p/∂a6 + a6·∂p/∂l and l joins the first set.)
 TEST(Identifiability, SeedArmHasRank23WithTheTwoCouplingsOfEquation17) {
