@@ -102,6 +102,12 @@ endif()
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
   add_executable(${app} apps/${app}.cc apps/app_common.cc)
   target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
+  if(ARMCAL_PROGRAM_STATIC_ITEMS)
+    # Nothing of the project's is loaded at run time. (CMake would write
+    # empty run-path entries for the system libraries, i.e. search the
+    # current directory for each of them.)
+    set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH "")
+  endif()
   target_link_libraries(${app} PRIVATE ${ARMCAL_PROGRAM_LIBRARY}
                         ${ARMCAL_PROGRAM_STATIC_ITEMS} gflags)
 endforeach()
