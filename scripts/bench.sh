@@ -34,29 +34,40 @@ done
 
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
-measure() {  # label poses args...: one table row
-  local label="$1" poses="$2"
-  shift 2
+# run_median command...: "<median wall s> <peak RSS KiB>" over $runs runs.
+run_median() {
   local walls=() rss=0
   for ((i = 0; i < runs; i++)); do
     local line
-    line="$("$bin/bench/measure_process" "$bin/armcal_calibrate" --model=config/gao2016_nominal.yaml \
-      --out_dir="$out/run" --quiet --num_threads="$threads" "$@" 2> /dev/null | tail -n 1)"
-    [[ "$line" == *"status=0"* ]] || { echo "bench: armcal_calibrate failed: $line" >&2; exit 1; }
+    line="$("$bin/bench/measure_process" "$@" 2> /dev/null | tail -n 1)"
+    [[ "$line" == *"status=0"* ]] || { echo "bench: $1 failed: $line" >&2; exit 1; }
     local w="${line#wall_s=}"; w="${w%% *}"
     local r="${line#*max_rss_kib=}"; r="${r%% *}"
     walls+=("$w")
     ((r > rss)) && rss=$r
   done
-  local median
-  median="$(printf '%s\n' "${walls[@]}" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}')"
+  echo "$(printf '%s\n' "${walls[@]}" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}') $rss"
+}
+measure() {  # label poses args...: one table row
+  local label="$1" poses="$2"
+  shift 2
+  local median rss
+  read -r median rss < <(run_median "$bin/armcal_calibrate" --model=config/gao2016_nominal.yaml \
+    --out_dir="$out/run" --quiet --num_threads="$threads" "$@")
   # Growth per pose: above the 50-pose run's peak (the program and its
-  # libraries, about 10 MB).
+  # libraries, about 7 MB).
   [ -z "${baseline_rss:-}" ] && { baseline_rss=$rss; baseline_poses=$poses; }
   awk -v l="$label" -v n="$poses" -v w="$median" -v r="$rss" -v b="$baseline_rss" \
       -v bn="$baseline_poses" 'BEGIN {
     growth = n > bn ? sprintf("%8.2f KB", (r - b) / (n - bn)) : "       -   "
     printf "| %-18s | %7d | %9.1f ms | %7.1f MB | %s |\n", l, n, w * 1000, r / 1024, growth }'
+}
+start_row() {  # label command...: what starting a process costs on this machine
+  local label="$1" median rss
+  shift
+  read -r median rss < <(run_median "$@")
+  awk -v l="$label" -v w="$median" -v r="$rss" \
+    'BEGIN { printf "| %-30s | %9.1f ms | %7.1f MB |\n", l, w * 1000, r / 1024 }'
 }
 
 echo "armcal_calibrate, whole process, --num_threads=$threads, median of $runs runs ($(nproc) cores)"
@@ -68,6 +79,13 @@ for n in 50 1000 10000 100000; do
 done
 measure "seats + 2 lengths" 60000 --poses="$data/seats_60000.csv" \
   --artifacts="$data/lengths_60000.yaml"
+echo
+echo "Starting a process (the floor under the 50-pose row), median of $runs:"
+echo
+echo "| process                        |  wall time   |  peak RSS  |"
+echo "|--------------------------------|--------------|------------|"
+start_row "empty process (/bin/true)" /bin/true
+start_row "armcal_calibrate --version" "$bin/armcal_calibrate" --version
 echo
 echo "Stages of the 100,000-pose run (--timings):"
 "$bin/armcal_calibrate" --model=config/gao2016_nominal.yaml --poses="$data/points_100000.csv" \
