@@ -137,6 +137,17 @@ function(armcal_static_programs_link result)
     return()
   endif()
   set(items -Wl,--start-group ${archives} -Wl,--end-group ${shared})
+  # The probe (a few seconds) runs again only when the libraries change.
+  if(DEFINED ARMCAL_STATIC_PROBE_ITEMS AND ARMCAL_STATIC_PROBE_ITEMS STREQUAL "${items}")
+    if(ARMCAL_STATIC_PROBE_OK)
+      list(LENGTH archives num_archives)
+      message(STATUS "armcal: programs link ${num_archives} static archives (probed before)")
+      set(${result} "${items}" PARENT_SCOPE)
+    else()
+      message(STATUS "armcal: programs link shared (the static probe failed before)")
+    endif()
+    return()
+  endif()
   set(probe_dir "${CMAKE_BINARY_DIR}/CMakeFiles/armcal_static_probe")
   file(WRITE "${probe_dir}/probe.cc" [=[
 #include <ceres/ceres.h>
@@ -163,12 +174,15 @@ int main(int argc, char** argv) {
           LINK_OPTIONS -static-libstdc++ -static-libgcc -Wl,--as-needed
           LINK_LIBRARIES ${items} ${ARG_TARGETS}
           COMPILE_OUTPUT_VARIABLE probe_output)
+  set(ARMCAL_STATIC_PROBE_ITEMS "${items}" CACHE INTERNAL "libraries the probe linked")
   if(NOT probe_linked OR NOT probe_ran EQUAL 0)
     message(STATUS "armcal: a program does not link or run with the static archives; "
                    "programs link shared (see ${probe_dir})")
     file(WRITE "${probe_dir}/output.txt" "${probe_output}")
+    set(ARMCAL_STATIC_PROBE_OK FALSE CACHE INTERNAL "the static probe linked and ran")
     return()
   endif()
+  set(ARMCAL_STATIC_PROBE_OK TRUE CACHE INTERNAL "the static probe linked and ran")
   list(LENGTH archives num_archives)
   message(STATUS "armcal: programs link ${num_archives} static archives; shared: ${shared}")
   set(${result} "${items}" PARENT_SCOPE)
