@@ -104,11 +104,16 @@ endif()
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
   add_executable(${app} apps/${app}.cc apps/app_common.cc)
   target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
+  # No empty run-path entries: CMake pads a build run path with them (room
+  # for the install path), and the loader reads an empty entry as the current
+  # directory, searching it for every library.
   if(ARMCAL_PROGRAM_STATIC_ITEMS)
-    # Nothing of the project's is loaded at run time. (CMake would write
-    # empty run-path entries for the system libraries, i.e. search the
-    # current directory for each of them.)
+    # Nothing of the project's is loaded at run time.
     set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH "")
+  else()
+    # libarmcal.so is beside the program in the build tree, in ../lib installed.
+    set_target_properties(${app} PROPERTIES BUILD_WITH_INSTALL_RPATH ON
+                          INSTALL_RPATH "$ORIGIN:$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
   endif()
   target_link_libraries(${app} PRIVATE ${ARMCAL_PROGRAM_LIBRARY}
                         ${ARMCAL_PROGRAM_STATIC_ITEMS} gflags)
