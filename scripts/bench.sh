@@ -3,10 +3,12 @@
 # (reading, calibration, evaluation, reports, writing) on simulated data of
 # the seed arm at 50, 1,000, 10,000 and 100,000 reference poses and 60,000
 # seat poses, with wall time (median of ARMCAL_BENCH_RUNS runs, default 5) and
-# peak resident memory, then the library benchmarks (bench/calibration_bench:
-# end-to-end Calibrate, Jacobian evaluations per second, streamed QR).
+# peak resident memory; what starting a process costs (an empty one and
+# armcal_calibrate --version); the stages of the 100,000-pose run; then the
+# library benchmarks (bench/calibration_bench: end-to-end Calibrate, Jacobian
+# evaluations per second, streamed QR).
 #
-#   bash scripts/bench.sh               # everything (~3 min; data cached)
+#   bash scripts/bench.sh               # everything (under a minute once data are cached)
 #   ARMCAL_BENCH_QUICK=1 bash scripts/bench.sh   # process table only
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
