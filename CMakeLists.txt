@@ -102,7 +102,7 @@ if(ARMCAL_STATIC_PROGRAMS)
   endif()
 endif()
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
-  add_executable(${app} apps/${app}.cc apps/app_common.cc)
+  add_executable(${app} apps/${app}.cc apps/app_common.cc apps/process_heap.cc)
   target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
   # No empty run-path entries: CMake pads a build run path with them (room
   # for the install path), and the loader reads an empty entry as the current

@@ -3,14 +3,13 @@
 #include <gflags/gflags.h>
 #include <glog/logging.h>
 
-#include <malloc.h>
-
 #include <cstring>
 #include <exception>
 #include <iostream>
 
 #include "armcal/io/input_error.h"
 #include "armcal/version.h"
+#include "process_heap.h"
 
 namespace armcal::app {
 namespace {
@@ -48,11 +47,8 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
       return 0;
     }
   }
-  // Freed memory stays with the process: the evaluations allocate and free
-  // buffers of the same sizes over and over, and on these machines a first
-  // touch of a fresh page costs about 10 µs (docs/PERFORMANCE.md).
-  mallopt(M_MMAP_THRESHOLD, 32 << 20);
-  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  // First touches of memory are slow on virtual machines: see process_heap.h.
+  ConfigureProcessHeap();
   // Ceres reports failures through glog as well as through return values; the
   // programs report them in words, so glog stays quiet below FATAL.
   FLAGS_minloglevel = google::GLOG_FATAL;

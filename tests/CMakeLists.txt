@@ -23,6 +23,8 @@ armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
 armcal_test(eval_test eval/error_statistics_test.cc)
 armcal_test(apps_test apps/apps_test.cc)
 add_dependencies(apps_test armcal_calibrate armcal_simulate armcal_apply)
+armcal_test(process_heap_test apps/process_heap_test.cc ${PROJECT_SOURCE_DIR}/apps/process_heap.cc)
+target_include_directories(process_heap_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 target_link_libraries(apps_test PRIVATE nlohmann_json::nlohmann_json)
 
 find_package(ZLIB REQUIRED)
