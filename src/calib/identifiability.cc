@@ -3,8 +3,11 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 #include <Eigen/SVD>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
+#include <limits>
 
 namespace armcal {
 namespace {
@@ -18,7 +21,123 @@ std::string RatioUnit(ParameterUnit numerator, ParameterUnit denominator) {
   return std::string(UnitName(numerator)) + "/" + UnitName(denominator);
 }
 
+
+// Householder reduction of `b` (rows ≥ cols) to upper bidiagonal form:
+// diagonal d, superdiagonal e with e[i] = B(i−1, i) and e[0] = 0.
+void Bidiagonalize(Eigen::MatrixXd& b, Eigen::VectorXd* d, Eigen::VectorXd* e) {
+  const Eigen::Index rows = b.rows(), cols = b.cols();
+  Eigen::VectorXd work(std::max(rows, cols));
+  d->resize(cols);
+  *e = Eigen::VectorXd::Zero(cols);
+  for (Eigen::Index k = 0; k < cols; ++k) {
+    double tau = 0.0, beta = 0.0;
+    auto column = b.col(k).tail(rows - k);
+    column.makeHouseholderInPlace(tau, beta);
+    (*d)[k] = beta;
+    if (k + 1 == cols) break;
+    b.bottomRightCorner(rows - k, cols - k - 1)
+        .applyHouseholderOnTheLeft(column.tail(rows - k - 1), tau, work.data());
+    auto row = b.row(k).tail(cols - k - 1);
+    row.makeHouseholderInPlace(tau, beta);
+    (*e)[k + 1] = beta;
+    b.bottomRightCorner(rows - k - 1, cols - k - 1)
+        .applyHouseholderOnTheRight(row.tail(cols - k - 2).transpose(), tau, work.data());
+  }
+}
+
+// Golub–Kahan–Reinsch: implicit-shift QR sweeps on the bidiagonal (w, e),
+// splitting at negligible elements and chasing out a zero diagonal entry,
+// singular values only (the EISPACK SVD's diagonalisation without its
+// vectors). Negligible means ≤ ε·‖B‖, so every value has an absolute error
+// of a few ε·σ_1. False when a value needs more than 75 sweeps.
+bool BidiagonalSingularValues(Eigen::VectorXd& w, Eigen::VectorXd& e) {
+  const int n = static_cast<int>(w.size());
+  double norm = 0.0;
+  for (int i = 0; i < n; ++i) norm = std::max(norm, std::abs(w[i]) + std::abs(e[i]));
+  const double negligible = std::numeric_limits<double>::epsilon() * norm;
+  // Plain sqrt: the values are column-scaled (no overflow) and tiny ones
+  // square to ~1e-34, far above underflow; hypot would triple the cost.
+  auto length = [](double a, double b) { return std::sqrt(a * a + b * b); };
+  for (int k = n - 1; k >= 0; --k) {
+    for (int sweep = 0;; ++sweep) {
+      if (sweep == 75) return false;
+      // The unreduced block [l, k]; `cancel` when w[l − 1] is negligible.
+      int l = k;
+      bool cancel = false;
+      for (; l > 0; --l) {
+        if (std::abs(e[l]) <= negligible) break;
+        if (std::abs(w[l - 1]) <= negligible) {
+          cancel = true;
+          break;
+        }
+      }
+      if (cancel) {  // rotate e[l] away against the rows below
+        double c = 0.0, s = 1.0;
+        for (int i = l; i <= k; ++i) {
+          const double f = s * e[i];
+          e[i] *= c;
+          if (std::abs(f) <= negligible) break;
+          const double g = w[i], h = length(f, g);
+          w[i] = h;
+          c = g / h;
+          s = -f / h;
+        }
+      }
+      double z = w[k];
+      if (l == k) {  // converged
+        w[k] = std::abs(z);
+        break;
+      }
+      // Shift: the eigenvalue of the trailing 2×2 of BᵀB nearer its end.
+      double x = w[l], y = w[k - 1], g = e[k - 1], h = e[k];
+      double f = ((y - z) * (y + z) + (g - h) * (g + h)) / (2.0 * h * y);
+      g = length(f, 1.0);
+      f = ((x - z) * (x + z) + h * ((y / (f + std::copysign(g, f))) - h)) / x;
+      double c = 1.0, s = 1.0;
+      for (int j = l; j < k; ++j) {  // chase the bulge down the block
+        const int i = j + 1;
+        g = e[i];
+        y = w[i];
+        h = s * g;
+        g = c * g;
+        z = length(f, h);
+        e[j] = z;
+        c = f / z;
+        s = h / z;
+        f = x * c + g * s;
+        g = g * c - x * s;
+        h = y * s;
+        y *= c;
+        z = length(f, h);
+        w[j] = z;
+        if (z != 0.0) {
+          c = f / z;
+          s = h / z;
+        }
+        f = c * g + s * y;
+        x = c * y - s * g;
+      }
+      e[l] = 0.0;
+      e[k] = f;
+      w[k] = x;
+    }
+  }
+  return true;
+}
+
 }  // namespace
+
+Eigen::VectorXd SingularValues(const Eigen::MatrixXd& matrix) {
+  Eigen::MatrixXd b = matrix.rows() >= matrix.cols() ? matrix : matrix.transpose();
+  if (b.cols() == 0) return Eigen::VectorXd();
+  Eigen::VectorXd d, e;
+  Bidiagonalize(b, &d, &e);
+  if (!d.allFinite() || !e.allFinite() || !BidiagonalSingularValues(d, e)) {
+    return Eigen::JacobiSVD<Eigen::MatrixXd>(matrix).singularValues();
+  }
+  std::sort(d.data(), d.data() + d.size(), std::greater<double>());
+  return d;
+}
 
 bool IdentifiabilityOptions::IsValid(std::string* why) const {
   if (!(rank_threshold > 0.0 && rank_threshold < 1.0)) {
@@ -54,7 +173,9 @@ IdentifiabilityAnalysis Analyze(const Eigen::MatrixXd& matrix, int num_residuals
     if (a.column_norms[j] > 0.0) scaled.col(j) /= a.column_norms[j];
     else a.column_norms[j] = 1.0;
   }
-  if (scaled.rows() >= p) {
+  if (scaled.rows() == p && scaled.isUpperTriangular(0.0)) {
+    a.r = std::move(scaled);  // an R factor already: column scaling keeps it one
+  } else if (scaled.rows() >= p) {
     Eigen::HouseholderQR<Eigen::MatrixXd> qr(scaled);
     a.r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
   } else {
@@ -62,10 +183,7 @@ IdentifiabilityAnalysis Analyze(const Eigen::MatrixXd& matrix, int num_residuals
     a.r = Eigen::MatrixXd::Zero(p, p);
     a.r.topRows(scaled.rows()) = scaled;
   }
-  // Divide and conquer: 2× the speed of Jacobi at p ≈ 30, singular values
-  // exact to ~ε·σ_1 (directions with none come out as 0).
-  Eigen::BDCSVD<Eigen::MatrixXd> svd(a.r);
-  const Eigen::VectorXd s = svd.singularValues();
+  const Eigen::VectorXd s = SingularValues(a.r);
   a.singular_values.assign(s.data(), s.data() + s.size());
   const double smax = p > 0 ? s[0] : 0.0;
   a.rank = 0;

@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+#include <cmath>
+
 #include "../testing/test_arms.h"
 #include "armcal/calib/problem_builder.h"
 #include "armcal/io/model_io.h"
@@ -83,6 +87,57 @@ TEST(Identifiability, RelativeMinSingularValueAgreesWithJacobiSvd) {
     if (expected < 1e-6) ++checked_small;
   }
   EXPECT_GT(checked_small, 50);  // the exact path, not only the Gram one
+}
+
+// SingularValues (bidiagonalisation + Golub–Kahan–Reinsch) against Eigen's
+// JacobiSVD: tall, wide, square and tiny shapes; exactly and nearly rank
+// deficient; graded columns down to 1e-17; zero rows and columns. Both are
+// backward stable, so they agree to a few ε·σ_1 in absolute terms.
+TEST(Identifiability, SingularValuesAgreeWithJacobiSvd) {
+  sim::Rng rng(29);
+  const int shapes[][2] = {{1, 1}, {2, 1}, {1, 3}, {5, 3}, {3, 5}, {40, 40},
+                           {200, 33}, {30, 25}, {7, 40}, {100, 2}};
+  int trials = 0;
+  for (const auto& shape : shapes) {
+    for (int variant = 0; variant < 12; ++variant) {
+      const int rows = shape[0], cols = shape[1];
+      Eigen::MatrixXd m(rows, cols);
+      for (int r = 0; r < rows; ++r) {
+        for (int c = 0; c < cols; ++c) m(r, c) = rng.Uniform(-1.0, 1.0);
+      }
+      if (variant % 4 == 1 && cols > 2) m.col(cols - 1) = 2.0 * m.col(0) - m.col(1);
+      if (variant % 4 == 2) {  // graded: column c scaled by 10^(−17·c/cols)
+        for (int c = 0; c < cols; ++c) m.col(c) *= std::pow(10.0, -17.0 * c / cols);
+      }
+      if (variant % 4 == 3) {
+        m.row(rows / 2).setZero();
+        m.col(cols / 2).setZero();
+      }
+      if (variant == 11) m.setZero();
+      const Eigen::VectorXd expected = Eigen::JacobiSVD<Eigen::MatrixXd>(m).singularValues();
+      const Eigen::VectorXd got = SingularValues(m);
+      ASSERT_EQ(got.size(), expected.size()) << rows << "×" << cols;
+      const double scale = std::max(expected.size() ? expected[0] : 0.0, 1e-300);
+      for (Eigen::Index i = 0; i < got.size(); ++i) {
+        EXPECT_NEAR(got[i], expected[i], 1e-13 * scale)
+            << rows << "×" << cols << " variant " << variant << " σ" << i;
+        if (i > 0) {
+          EXPECT_LE(got[i], got[i - 1]);
+        }
+        EXPECT_GE(got[i], 0.0);
+      }
+      ++trials;
+    }
+  }
+  EXPECT_EQ(trials, 120);
+  // Known values: diag(1, 3, 2) rotated.
+  const Eigen::Matrix3d q = Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  const Eigen::Vector3d values =
+      SingularValues(q * Eigen::Vector3d(1, 3, 2).asDiagonal() * q.transpose());
+  EXPECT_NEAR(values[0], 3.0, 1e-14);
+  EXPECT_NEAR(values[1], 2.0, 1e-14);
+  EXPECT_NEAR(values[2], 1.0, 1e-14);
+  EXPECT_EQ(SingularValues(Eigen::MatrixXd(0, 0)).size(), 0);
 }
 
 // At the nominal arm (a6 = 0) the null space is exactly seed eq. (17). (Where
