@@ -192,6 +192,9 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   }
   clock.Mark("evaluate");
 
+  // Each file is written as soon as it is rendered: the disk works on the
+  // model and report.json while the HTML page is rendered.
+  io::CreateDirectories(job.out_dir);
   io::AtomicOutputSet outputs;
   outputs.Add(model_out,
               io::ModelToYaml(result->model,
@@ -200,7 +203,6 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   outputs.Add(json_out, report::JsonReport(report));
   outputs.Add(html_out, report::HtmlReport(report));
   clock.Mark("render reports");
-  io::CreateDirectories(job.out_dir);
   outputs.Commit();
   clock.Mark("write files");
   if (console) {

@@ -15,7 +15,7 @@ endfunction()
 armcal_test(kinematics_test kinematics/forward_kinematics_test.cc
             kinematics/batch_kinematics_test.cc)
 armcal_test(io_test io/model_io_test.cc io/pose_csv_test.cc io/inputs_test.cc
-            io/number_format_test.cc)
+            io/number_format_test.cc io/atomic_file_test.cc)
 armcal_test(sim_test sim/simulator_test.cc)
 armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
             calib/covariance_test.cc calib/robust_test.cc

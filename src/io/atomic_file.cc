@@ -12,16 +12,11 @@
 #include "armcal/io/input_error.h"
 
 namespace armcal::io {
-namespace {
-
-struct Temporary {
-  std::string name;
-  int fd = -1;
-};
 
 // Writes content to a fresh temporary beside `path` and starts its writeback
 // (so the files of a set reach the disk together); the caller syncs it.
-Temporary WriteTemporary(const std::string& path, const std::string& content) {
+AtomicOutputSet::Temporary AtomicOutputSet::WriteTemporary(const std::string& path,
+                                                           const std::string& content) {
   std::string pattern = path + ".tmp.XXXXXX";
   std::vector<char> name(pattern.begin(), pattern.end());
   name.push_back('\0');
@@ -47,11 +42,12 @@ Temporary WriteTemporary(const std::string& path, const std::string& content) {
 #ifdef SYNC_FILE_RANGE_WRITE
   sync_file_range(fd, 0, 0, SYNC_FILE_RANGE_WRITE);  // a hint; fsync decides
 #endif
-  return {std::string(name.data()), fd};
+  return {path, std::string(name.data()), fd};
 }
 
-// Makes the temporary durable and closes it; throws naming `path`.
-void SyncTemporary(const std::string& path, Temporary& temporary) {
+// Makes the temporary durable and closes it; throws naming its final path.
+void AtomicOutputSet::SyncTemporary(Temporary& temporary) {
+  const std::string& path = temporary.path;
   const bool ok = fsync(temporary.fd) == 0;
   const int error = errno;
   const bool closed = close(temporary.fd) == 0;
@@ -62,46 +58,47 @@ void SyncTemporary(const std::string& path, Temporary& temporary) {
   }
 }
 
-}  // namespace
-
 void WriteFileAtomically(const std::string& path, const std::string& content) {
   AtomicOutputSet set;
   set.Add(path, content);
   set.Commit();
 }
 
-void AtomicOutputSet::Add(std::string path, std::string content) {
-  files_.emplace_back(std::move(path), std::move(content));
+AtomicOutputSet::~AtomicOutputSet() { Discard(); }
+
+void AtomicOutputSet::Discard() {
+  for (Temporary& t : temporaries_) {
+    if (t.fd >= 0) close(t.fd);
+    unlink(t.name.c_str());
+  }
+  temporaries_.clear();
+}
+
+void AtomicOutputSet::Add(const std::string& path, const std::string& content) {
+  temporaries_.push_back(WriteTemporary(path, content));
 }
 
 void AtomicOutputSet::Commit() {
-  // All temporaries are written before any is synced, so that their writeback
-  // overlaps; none is renamed before all are durable.
-  std::vector<Temporary> temporaries;
+  // All temporaries were written (their writeback started) before any is
+  // synced, so that the writes overlap; none is renamed before all are durable.
   try {
-    for (const auto& [path, content] : files_) {
-      temporaries.push_back(WriteTemporary(path, content));
-    }
-    for (size_t i = 0; i < files_.size(); ++i) {
-      SyncTemporary(files_[i].first, temporaries[i]);
-    }
+    for (Temporary& t : temporaries_) SyncTemporary(t);
   } catch (...) {
-    for (Temporary& t : temporaries) {
-      if (t.fd >= 0) close(t.fd);
-      unlink(t.name.c_str());
-    }
+    Discard();
     throw;
   }
-  for (size_t i = 0; i < files_.size(); ++i) {
-    if (std::rename(temporaries[i].name.c_str(), files_[i].first.c_str()) != 0) {
+  for (size_t i = 0; i < temporaries_.size(); ++i) {
+    const Temporary& t = temporaries_[i];
+    if (std::rename(t.name.c_str(), t.path.c_str()) != 0) {
       const int error = errno;
-      for (size_t k = i; k < temporaries.size(); ++k) unlink(temporaries[k].name.c_str());
-      throw InputError(files_[i].first,
-                       std::string("cannot rename the output file into place: ") +
-                           std::strerror(error));
+      const std::string path = t.path;
+      temporaries_.erase(temporaries_.begin(), temporaries_.begin() + i);
+      Discard();
+      throw InputError(path, std::string("cannot rename the output file into place: ") +
+                                 std::strerror(error));
     }
   }
-  files_.clear();
+  temporaries_.clear();
 }
 
 bool SameFile(const std::string& a, const std::string& b) {

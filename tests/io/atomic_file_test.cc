@@ -1,0 +1,82 @@
+// AtomicOutputSet: files appear only at Commit, all together; a failed Add
+// or a set destroyed without Commit leaves neither the files nor their
+// temporaries; a commit replaces the previous files.
+#include "armcal/io/atomic_file.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "../testing/temp_files.h"
+#include "armcal/io/input_error.h"
+
+namespace armcal::io {
+namespace {
+
+std::vector<std::string> Entries(const std::string& dir) {
+  std::vector<std::string> names;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    names.push_back(e.path().filename().string());
+  }
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+TEST(AtomicOutputSet, FilesAppearOnlyAtCommitAndReplaceThePreviousOnes) {
+  const testing::TempDir dir;
+  dir.Write("b.json", "old");
+  AtomicOutputSet set;
+  set.Add(dir.File("a.yaml"), "alpha");
+  set.Add(dir.File("b.json"), "beta");
+  // Written to temporaries already; the final names are untouched.
+  EXPECT_EQ(Entries(dir.path()).size(), 3u);
+  EXPECT_FALSE(std::filesystem::exists(dir.File("a.yaml")));
+  EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "old");
+  set.Commit();
+  EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"a.yaml", "b.json"}));
+  EXPECT_EQ(testing::ReadFile(dir.File("a.yaml")), "alpha");
+  EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "beta");
+}
+
+TEST(AtomicOutputSet, AFailedAddOrNoCommitLeavesNothing) {
+  const testing::TempDir dir;
+  dir.Write("b.json", "old");
+  {
+    AtomicOutputSet set;
+    set.Add(dir.File("a.yaml"), "alpha");
+    try {
+      set.Add(dir.File("missing/b.json"), "beta");
+      FAIL() << "no InputError";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("missing/b.json"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("cannot create the output file"), std::string::npos);
+    }
+  }  // destroyed without Commit
+  EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"b.json"}));
+  EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "old");
+  {
+    AtomicOutputSet set;
+    set.Add(dir.File("b.json"), "beta");
+  }
+  EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"b.json"}));
+  EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "old");
+}
+
+TEST(AtomicOutputSet, ARenameThatFailsRemovesTheRemainingTemporaries) {
+  const testing::TempDir dir;
+  std::filesystem::create_directory(dir.File("c.html"));  // a directory: rename fails
+  std::filesystem::create_directory(dir.File("c.html/inside"));
+  AtomicOutputSet set;
+  set.Add(dir.File("a.yaml"), "alpha");
+  set.Add(dir.File("c.html"), "gamma");
+  EXPECT_THROW(set.Commit(), InputError);
+  // The first was renamed before the failure; no temporary is left.
+  EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"a.yaml", "c.html"}));
+  EXPECT_TRUE(std::filesystem::is_directory(dir.File("c.html")));
+}
+
+}  // namespace
+}  // namespace armcal::io
