@@ -65,6 +65,7 @@ add_library(armcal_objects OBJECT
   src/report/html_report.cc
 )
 set_target_properties(armcal_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_include_directories(armcal_objects PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)  # private headers
 add_library(armcal ${ARMCAL_LIBRARY_TYPE} $<TARGET_OBJECTS:armcal_objects>)
 add_library(armcal::armcal ALIAS armcal)
 function(armcal_usage_requirements target)

@@ -188,7 +188,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   }
   if (!data.points.empty() || !job.validation.empty()) {
     report.point_uncertainty = PredictPointUncertainty(
-        *result, job.validation.empty() ? data.points : validation.points);
+        *result, job.validation.empty() ? data.points : validation.points,
+        options.num_threads);
   }
   clock.Mark("evaluate");
 

@@ -12,34 +12,17 @@
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/batch_kinematics.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "common/for_each_chunk.h"
 
 namespace armcal {
 namespace {
+
+using internal::ForEachChunk;
 
 Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma,
                              double fallback) {
   if (has_sigma) return sigma.cwiseInverse();
   return Eigen::Vector3d::Constant(1.0 / fallback);
-}
-
-// Calls work(c) for c in [0, count) on up to num_threads threads. Each call
-// writes only its own output, so the results do not depend on the schedule.
-template <typename Work>
-void ForEachChunk(int count, int num_threads, Work&& work) {
-  const int threads = std::max(1, std::min(num_threads, count));
-  if (threads == 1) {
-    for (int c = 0; c < count; ++c) work(c);
-    return;
-  }
-  std::atomic<int> next{0};
-  auto run = [&]() {
-    for (int c = next++; c < count; c = next++) work(c);
-  };
-  std::vector<std::thread> pool;
-  pool.reserve(threads - 1);
-  for (int t = 1; t < threads; ++t) pool.emplace_back(run);
-  run();
-  for (std::thread& t : pool) t.join();
 }
 
 inline void Cross(const double* a, const double* b, double* out) {

@@ -4,11 +4,13 @@
 #include <cmath>
 
 #include "armcal/calib/problem_builder.h"
+#include "common/for_each_chunk.h"
 
 namespace armcal {
 
-std::vector<Eigen::Matrix3d> PointCovariances(
-    const CalibrationResult& result, const std::vector<ReferencePoint>& poses) {
+std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
+                                              const std::vector<ReferencePoint>& poses,
+                                              int num_threads) {
   std::vector<Eigen::Matrix3d> out;
   const CovarianceReport& cov = result.covariance;
   if (!cov.ok || poses.empty()) return out;
@@ -17,13 +19,17 @@ std::vector<Eigen::Matrix3d> PointCovariances(
                                      "probe_x") != cov.names.end() ||
                            std::find(cov.names.begin(), cov.names.end(),
                                      "probe_y") != cov.names.end();
-  out.reserve(poses.size());
-  // In chunks, so that memory stays small however many poses there are.
+  out.resize(poses.size());
+  // In chunks, so that memory stays small however many poses there are; each
+  // chunk fills its own slice of `out`.
   constexpr size_t kChunk = 4096;
-  for (size_t first = 0; first < poses.size(); first += kChunk) {
+  const int num_chunks = static_cast<int>((poses.size() + kChunk - 1) / kChunk);
+  internal::ForEachChunk(num_chunks, num_threads, [&](int chunk) {
+    const size_t first = static_cast<size_t>(chunk) * kChunk;
+    const size_t last = std::min(poses.size(), first + kChunk);
     Observations data;
     data.num_joints = result.model.num_joints();
-    const size_t last = std::min(poses.size(), first + kChunk);
+    data.points.reserve(last - first);
     for (size_t i = first; i < last; ++i) {
       ReferencePoint unweighted = poses[i];
       unweighted.has_sigma = false;  // the FK Jacobian itself, in mm
@@ -52,20 +58,19 @@ std::vector<Eigen::Matrix3d> PointCovariances(
     // C_i = J_i Σ J_iᵀ: one product J·Σ for the chunk, then 3×3 per pose.
     const Eigen::MatrixXd js = jf * sub;
     for (size_t i = 0; i < last - first; ++i) {
-      Eigen::Matrix3d c;
-      c.noalias() =
+      out[first + i].noalias() =
           js.middleRows(3 * i, 3) * jf.middleRows(3 * i, 3).transpose();
-      out.push_back(c);
     }
-  }
+  });
   return out;
 }
 
-PointUncertainty PredictPointUncertainty(
-    const CalibrationResult& result, const std::vector<ReferencePoint>& poses) {
+PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
+                                         const std::vector<ReferencePoint>& poses,
+                                         int num_threads) {
   PointUncertainty u;
   const std::vector<Eigen::Matrix3d> covariances =
-      PointCovariances(result, poses);
+      PointCovariances(result, poses, num_threads);
   if (covariances.empty()) return u;
   u.ok = true;
   for (const Eigen::Matrix3d& c : covariances) {

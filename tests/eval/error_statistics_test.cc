@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <random>
+#include <vector>
 
 namespace armcal {
 namespace {
@@ -37,6 +40,27 @@ TEST(ErrorStatistics, Quantile) {
   EXPECT_DOUBLE_EQ(Quantile({3, 1, 2}, 0.5), 2.0);
   EXPECT_DOUBLE_EQ(Quantile({1, 2}, 0.25), 1.25);
   EXPECT_DOUBLE_EQ(Quantile({7}, 0.95), 7.0);
+  EXPECT_DOUBLE_EQ(Quantile({5, 1, 4, 2, 3}, 1.0), 5.0);
+  EXPECT_DOUBLE_EQ(Quantile({5, 1, 4, 2, 3}, 0.0), 1.0);
+}
+
+// Against the definition on the sorted values: random sizes (with ties),
+// every quantile the reports use and a few more.
+TEST(ErrorStatistics, QuantileEqualsInterpolationOfTheSortedValues) {
+  std::mt19937_64 rng(5);
+  for (int trial = 0; trial < 300; ++trial) {
+    std::vector<double> values(1 + rng() % 500);
+    for (double& v : values) v = static_cast<double>(rng() % 50) * 0.25;  // ties
+    std::vector<double> sorted = values;
+    std::sort(sorted.begin(), sorted.end());
+    for (const double p : {0.0, 0.05, 0.5, 0.9, 0.95, 0.99, 1.0}) {
+      const double h = p * (sorted.size() - 1);
+      const size_t lo = static_cast<size_t>(std::floor(h));
+      const size_t hi = std::min(lo + 1, sorted.size() - 1);
+      const double expected = sorted[lo] + (h - lo) * (sorted[hi] - sorted[lo]);
+      EXPECT_DOUBLE_EQ(Quantile(values, p), expected) << values.size() << " values, p " << p;
+    }
+  }
 }
 
 }  // namespace

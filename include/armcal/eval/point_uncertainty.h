@@ -31,11 +31,14 @@ struct PointUncertainty {
   Eigen::Vector3d mean_sigma_mm = Eigen::Vector3d::Zero();
 };
 
-/// The 3×3 covariance (mm²) of the probe point of `pose` for every pose.
+/// The 3×3 covariance (mm²) of the probe point of `pose` for every pose, on
+/// up to `num_threads` threads (the same values for any count).
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
-                                              const std::vector<ReferencePoint>& poses);
+                                              const std::vector<ReferencePoint>& poses,
+                                              int num_threads = 1);
 
 PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
-                                         const std::vector<ReferencePoint>& poses);
+                                         const std::vector<ReferencePoint>& poses,
+                                         int num_threads = 1);
 
 }  // namespace armcal
