@@ -7,7 +7,8 @@
 // transparent huge page costs about 0.2 ms and provides 512 pages' worth.
 //
 // ConfigureProcessHeap therefore
-//  1. keeps freed memory with the process (mmap threshold 32 MiB, no trimming),
+//  1. keeps freed memory with the process (mmap threshold 32 MiB; the heap is
+//     trimmed only beyond the reservation plus 256 MiB),
 //     since the evaluations free and reallocate buffers of the same sizes;
 //  2. extends glibc's main heap once by `reserve_bytes` of address space and
 //     marks its 2 MiB-aligned part MADV_HUGEPAGE;

@@ -21,8 +21,9 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
                                      "probe_y") != cov.names.end();
   out.resize(poses.size());
   // In chunks, so that memory stays small however many poses there are; each
-  // chunk fills its own slice of `out`.
-  constexpr size_t kChunk = 4096;
+  // chunk fills its own slice of `out`. Small ones (≈ 1 MB of Jacobian): a
+  // second thread's working memory is fresh pages, which are expensive.
+  constexpr size_t kChunk = 1024;
   const int num_chunks = static_cast<int>((poses.size() + kChunk - 1) / kChunk);
   internal::ForEachChunk(num_chunks, num_threads, [&](int chunk) {
     const size_t first = static_cast<size_t>(chunk) * kChunk;

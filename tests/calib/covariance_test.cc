@@ -139,7 +139,7 @@ TEST(Covariance, ChiSquareTestWhenNoiseIsStated) {
   EXPECT_DOUBLE_EQ(r->covariance.scale, r->fit.variance_factor);
 }
 
-// Several 4,096-pose chunks on two threads: the same matrices bit for bit,
+// Nine 1,024-pose chunks on two threads: the same matrices bit for bit,
 // in the order of the poses.
 TEST(PointUncertainty, TwoThreadsGiveTheSerialCovariances) {
   std::string error;
