@@ -22,19 +22,21 @@ void PrintHelp(const char* program, const std::string& usage, const char* flags_
     if (flag.filename != flags_file) continue;
     std::cout << "  --" << flag.name;
     if (flag.type != "bool") std::cout << "=<" << flag.type << ">";
-    std::cout << "\n      " << flag.description << "\n      (default: "
-              << (flag.default_value.empty() ? "none" : flag.default_value) << ")\n";
+    std::cout << "\n      " << flag.description
+              << "\n      (default: " << (flag.default_value.empty() ? "none" : flag.default_value)
+              << ")\n";
   }
   std::cout << "  --help\n      Print this text and exit.\n  --version\n"
                "      Print the version and exit.\n\n"
-            << program << " exits 0 on success and 1 on bad input or usage, with one "
+            << program
+            << " exits 0 on success and 1 on bad input or usage, with one "
                "line on stderr.\n";
 }
 
 }  // namespace
 
-int RunMain(const char* program, const std::string& usage, const char* flags_file,
-            int argc, char** argv, const std::function<int()>& body) {
+int RunMain(const char* program, const std::string& usage, const char* flags_file, int argc,
+            char** argv, const std::function<int()>& body) {
   for (int i = 1; i < argc; ++i) {
     const char* a = argv[i];
     if (!std::strcmp(a, "--help") || !std::strcmp(a, "-help") || !std::strcmp(a, "-h") ||
@@ -86,8 +88,10 @@ std::vector<std::string> SplitList(const std::string& list) {
     item.clear();
   };
   for (char c : list) {
-    if (c == ',') flush();
-    else item += c;
+    if (c == ',')
+      flush();
+    else
+      item += c;
   }
   flush();
   return items;

@@ -12,8 +12,8 @@ namespace armcal::app {
 /// Parses flags and runs `body`, turning every exception into one stderr line
 /// and exit status 1. `usage` is the text --help prints above the flags;
 /// `flags_file` is the app's __FILE__ (its flags are the ones listed).
-int RunMain(const char* program, const std::string& usage, const char* flags_file,
-            int argc, char** argv, const std::function<int()>& body);
+int RunMain(const char* program, const std::string& usage, const char* flags_file, int argc,
+            char** argv, const std::function<int()>& body);
 
 /// Throws a usage error unless `value` is non-empty.
 void RequireFlag(const char* name, const std::string& value);

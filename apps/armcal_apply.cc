@@ -12,18 +12,24 @@
 #include "armcal/io/pose_stream.h"
 
 DEFINE_string(model, "", "Model YAML (usually a calibrated_model.yaml).");
-DEFINE_string(in, "-", "CSV with columns q1..qN in deg ('-' = stdin); other columns are "
+DEFINE_string(in, "-",
+              "CSV with columns q1..qN in deg ('-' = stdin); other columns are "
               "kept.");
-DEFINE_string(out, "-", "CSV to write ('-' = stdout): the input columns, then x,y,z in mm "
+DEFINE_string(out, "-",
+              "CSV to write ('-' = stdout): the input columns, then x,y,z in mm "
               "(and sx,sy,sz with --with_sigma).");
-DEFINE_int32(decimals, 6, "Decimals of the written coordinates (mm), trailing zeros "
+DEFINE_int32(decimals, 6,
+             "Decimals of the written coordinates (mm), trailing zeros "
              "dropped.");
-DEFINE_bool(with_sigma, false, "Append sx,sy,sz: the 1-σ uncertainty (mm) of each point "
+DEFINE_bool(with_sigma, false,
+            "Append sx,sy,sz: the 1-σ uncertainty (mm) of each point "
             "propagated from the covariance that armcal_calibrate writes into "
             "calibrated_model.yaml.");
-DEFINE_bool(skip_bad_rows, false, "Skip rows that cannot be read (counted and reported at "
+DEFINE_bool(skip_bad_rows, false,
+            "Skip rows that cannot be read (counted and reported at "
             "the end) instead of stopping at the first.");
-DEFINE_string(progress, "auto", "Progress on stderr: on, off, or auto (on when stderr is a "
+DEFINE_string(progress, "auto",
+              "Progress on stderr: on, off, or auto (on when stderr is a "
               "terminal).");
 
 namespace {
@@ -83,8 +89,7 @@ int Run() {
   armcal::app::PrintWarnings(kProgram, summary.warnings);
   if (summary.bad_rows) {
     std::fprintf(stderr, "%s: warning: skipped %zu bad row%s (first: %s)\n", kProgram,
-                 summary.bad_rows, summary.bad_rows == 1 ? "" : "s",
-                 summary.first_bad_row.c_str());
+                 summary.bad_rows, summary.bad_rows == 1 ? "" : "s", summary.first_bad_row.c_str());
   }
   if (FLAGS_out != "-") {
     std::fprintf(stderr, "%s: wrote %zu rows to %s\n", kProgram, summary.rows, FLAGS_out.c_str());

@@ -14,14 +14,12 @@
 #include "armcal/io/input_error.h"
 #include "calibrate_job.h"
 
-DEFINE_string(model, "",
-              "Nominal model YAML; also the starting point of the solve.");
+DEFINE_string(model, "", "Nominal model YAML; also the starting point of the solve.");
 DEFINE_string(poses, "",
               "Identification poses CSV: q1..qN in deg, and x,y,z in mm "
               "(reference points) or seat (seat touches), optional id, sigma "
               "or sx,sy,sz.");
-DEFINE_string(validation, "",
-              "Optional held-out poses CSV, evaluated before and after.");
+DEFINE_string(validation, "", "Optional held-out poses CSV, evaluated before and after.");
 DEFINE_string(artifacts, "",
               "Optional artifact YAML: calibrated lengths between seats "
               "(lengths: [{from, to, length_mm, sigma_mm}]).");
@@ -36,50 +34,43 @@ DEFINE_string(out_dir, "",
 DEFINE_string(fix, "",
               "Comma-separated parameters to hold at their model value, on top "
               "of the model's fixed: list (overrides the automatic choice).");
-DEFINE_string(
-    free, "",
-    "Comma-separated parameters to keep free: preferred when one of "
-    "a coupled set must be held; probe_x, probe_y become parameters.");
-DEFINE_double(
-    rank_threshold, 1e-8,
-    "Relative singular-value threshold of the rank "
-    "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");
+DEFINE_string(free, "",
+              "Comma-separated parameters to keep free: preferred when one of "
+              "a coupled set must be held; probe_x, probe_y become parameters.");
+DEFINE_double(rank_threshold, 1e-8,
+              "Relative singular-value threshold of the rank "
+              "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");
 DEFINE_bool(hold_unexcited, false,
             "Hold the parameters the poses do not excite (and say "
             "so in the report) instead of refusing the data.");
 DEFINE_double(noise_mm, 0.0,
               "Known measurement σ (mm) for rows without sigma columns; "
               "0 = unknown, estimated from the residuals.");
-DEFINE_int32(max_iterations, 200,
-             "Levenberg–Marquardt iterations per solve pass.");
+DEFINE_int32(max_iterations, 200, "Levenberg–Marquardt iterations per solve pass.");
 DEFINE_int32(num_threads, 0,
              "Threads of each calibration's evaluations (solve, analyses, "
              "covariance); 0 = one per core (with --batch: the cores shared "
              "among the --jobs). Poses are split into fixed chunks summed in "
              "order, so the results are the same bit for bit for every "
              "thread count.");
-DEFINE_string(
-    batch, "",
-    "Calibrate many arms: a CSV manifest with a header naming model, "
-    "poses, out_dir and optionally name, validation, artifacts (one arm per "
-    "row; "
-    "relative paths from the manifest's folder). Replaces --model, --poses, "
-    "--validation, --artifacts and --out_dir; every other flag applies to each "
-    "arm.");
-DEFINE_int32(
-    jobs, 1,
-    "With --batch: arms calibrated in parallel (independent jobs; each "
-    "uses --num_threads threads).");
+DEFINE_string(batch, "",
+              "Calibrate many arms: a CSV manifest with a header naming model, "
+              "poses, out_dir and optionally name, validation, artifacts (one arm per "
+              "row; "
+              "relative paths from the manifest's folder). Replaces --model, --poses, "
+              "--validation, --artifacts and --out_dir; every other flag applies to each "
+              "arm.");
+DEFINE_int32(jobs, 1,
+             "With --batch: arms calibrated in parallel (independent jobs; each "
+             "uses --num_threads threads).");
 DEFINE_string(batch_summary, "",
               "With --batch: also write the summary table as CSV to this "
               "file.");
-DEFINE_bool(
-    timings, false,
-    "Print the wall time of each stage (reading, the calibration's "
-    "analyses, solve and covariance, evaluation, reports, writing) to stderr.");
+DEFINE_bool(timings, false,
+            "Print the wall time of each stage (reading, the calibration's "
+            "analyses, solve and covariance, evaluation, reports, writing) to stderr.");
 DEFINE_bool(quiet, false, "Do not print the console summary.");
-DEFINE_string(loss, "none",
-              "Robust loss per pose: none (least squares), huber or cauchy.");
+DEFINE_string(loss, "none", "Robust loss per pose: none (least squares), huber or cauchy.");
 DEFINE_double(loss_scale_mm, 0.0,
               "Scale a of the loss (mm); 0 = automatic: 2 × the robust σ "
               "of the pose residual norms, re-estimated after each solve.");
@@ -147,8 +138,8 @@ armcal::CalibrationOptions OptionsFromFlags() {
   } else if (FLAGS_loss == "cauchy") {
     options.loss = armcal::LossType::kCauchy;
   } else {
-    throw armcal::InputError(
-        "", "--loss must be none, huber or cauchy, got \"" + FLAGS_loss + "\"");
+    throw armcal::InputError("",
+                             "--loss must be none, huber or cauchy, got \"" + FLAGS_loss + "\"");
   }
   options.loss_scale_mm = FLAGS_loss_scale_mm;
   options.outlier_sigma = FLAGS_outlier_sigma;
@@ -159,22 +150,18 @@ armcal::CalibrationOptions OptionsFromFlags() {
     options.covariance_method = armcal::CovarianceMethod::kCeresDenseSvd;
   } else {
     throw armcal::InputError(
-        "", "--covariance must be dense_qr or ceres_dense_svd, got \"" +
-                FLAGS_covariance + "\"");
+        "", "--covariance must be dense_qr or ceres_dense_svd, got \"" + FLAGS_covariance + "\"");
   }
   std::string why;
   if (!options.IsValid(&why)) throw armcal::InputError("", why);
   return options;
 }
 
-void PrintTimings(const std::vector<armcal::StageTime>& stages,
-                  double total_s) {
+void PrintTimings(const std::vector<armcal::StageTime>& stages, double total_s) {
   for (const armcal::StageTime& s : stages) {
-    std::fprintf(stderr, "armcal_calibrate: timing: %-34s %9.4f s\n",
-                 s.stage.c_str(), s.time_s);
+    std::fprintf(stderr, "armcal_calibrate: timing: %-34s %9.4f s\n", s.stage.c_str(), s.time_s);
   }
-  std::fprintf(stderr, "armcal_calibrate: timing: %-34s %9.4f s\n", "total",
-               total_s);
+  std::fprintf(stderr, "armcal_calibrate: timing: %-34s %9.4f s\n", "total", total_s);
 }
 
 int RunBatchMode(const armcal::CalibrationOptions& options) {
@@ -185,31 +172,26 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
         {"artifacts", FLAGS_artifacts},
         {"out_dir", FLAGS_out_dir}}) {
     if (!value.empty()) {
-      throw armcal::InputError(
-          "", std::string("--") + name +
-                  " cannot be combined with --batch (the manifest names "
-                  "each arm's files)");
+      throw armcal::InputError("", std::string("--") + name +
+                                       " cannot be combined with --batch (the manifest names "
+                                       "each arm's files)");
     }
   }
-  if (FLAGS_jobs < 1 || FLAGS_jobs > 256)
-    throw armcal::InputError("", "--jobs must be 1 to 256");
-  const std::vector<armcal::app::ArmJob> arms =
-      armcal::app::LoadBatchManifest(FLAGS_batch);
+  if (FLAGS_jobs < 1 || FLAGS_jobs > 256) throw armcal::InputError("", "--jobs must be 1 to 256");
+  const std::vector<armcal::app::ArmJob> arms = armcal::app::LoadBatchManifest(FLAGS_batch);
   const auto start = std::chrono::steady_clock::now();
   const std::vector<armcal::app::ArmJobResult> results =
       armcal::app::RunBatch(arms, options, FLAGS_jobs);
   const double wall =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start)
-          .count();
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   std::cout << armcal::app::BatchSummaryTable(arms, results, wall);
   if (!FLAGS_batch_summary.empty()) {
-    armcal::io::WriteFileAtomically(
-        FLAGS_batch_summary, armcal::app::BatchSummaryCsv(arms, results));
+    armcal::io::WriteFileAtomically(FLAGS_batch_summary,
+                                    armcal::app::BatchSummaryCsv(arms, results));
   }
   if (FLAGS_timings) {
     for (size_t k = 0; k < arms.size(); ++k) {
-      std::fprintf(stderr, "armcal_calibrate: timing: arm %s\n",
-                   arms[k].name.c_str());
+      std::fprintf(stderr, "armcal_calibrate: timing: arm %s\n", arms[k].name.c_str());
       PrintTimings(results[k].stages, results[k].time_s);
     }
   }

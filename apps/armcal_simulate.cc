@@ -4,40 +4,50 @@
 #include <iostream>
 
 #include "app_common.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
-#include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/number_format.h"
 #include "armcal/sim/simulator.h"
 #include "armcal/version.h"
 
 DEFINE_string(model, "", "Model YAML the poses are simulated from (the truth).");
-DEFINE_int32(num_poses, 50, "Number of poses to draw (joint readings uniform within "
+DEFINE_int32(num_poses, 50,
+             "Number of poses to draw (joint readings uniform within "
              "the model's joint_limits_deg, else ±180 deg).");
 DEFINE_double(noise_mm, 0.0, "Standard deviation of Gaussian noise added to x, y, z (mm).");
-DEFINE_double(joint_noise_deg, 0.0, "Standard deviation of Gaussian encoder noise (deg): "
+DEFINE_double(joint_noise_deg, 0.0,
+              "Standard deviation of Gaussian encoder noise (deg): "
               "the written reading differs from the angle the position was computed at.");
-DEFINE_uint64(seed, 1, "Seed of the random generator (std::mt19937_64 with armcal's own "
+DEFINE_uint64(seed, 1,
+              "Seed of the random generator (std::mt19937_64 with armcal's own "
               "uniform and normal transforms): the same seed gives the same bytes.");
 DEFINE_string(out, "", "Pose CSV to write ('-' = stdout).");
-DEFINE_double(perturb_length_mm, 0.0, "Make a perturbed truth first: add Gaussian noise "
+DEFINE_double(perturb_length_mm, 0.0,
+              "Make a perturbed truth first: add Gaussian noise "
               "of this standard deviation (mm) to every d, a and l.");
-DEFINE_double(perturb_angle_deg, 0.0, "Make a perturbed truth first: add Gaussian noise "
+DEFINE_double(perturb_angle_deg, 0.0,
+              "Make a perturbed truth first: add Gaussian noise "
               "of this standard deviation (deg) to every theta and alpha.");
 DEFINE_string(out_model, "", "Write the (perturbed) truth to this model YAML.");
-DEFINE_string(seats, "", "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, base frame): "
+DEFINE_string(seats, "",
+              "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, base frame): "
               "also write seat rows, each seat reached in --touches_per_seat articulations "
               "by inverse kinematics from random starts within the joint limits.");
 DEFINE_int32(touches_per_seat, 20, "Articulations per seat (with --seats).");
-DEFINE_double(touch_noise_mm, 0.0, "Standard deviation of the touched point around the seat "
+DEFINE_double(touch_noise_mm, 0.0,
+              "Standard deviation of the touched point around the seat "
               "centre (mm, each axis).");
-DEFINE_string(artifacts_out, "", "With --seats: write calibrated lengths between the seat "
+DEFINE_string(artifacts_out, "",
+              "With --seats: write calibrated lengths between the seat "
               "pairs of --lengths at their true distances (artifact YAML).");
-DEFINE_string(lengths, "", "Seat pairs for --artifacts_out, e.g. A-B,B-C (default: "
+DEFINE_string(lengths, "",
+              "Seat pairs for --artifacts_out, e.g. A-B,B-C (default: "
               "consecutive seats in name order).");
 DEFINE_double(length_sigma_mm, 0.001, "sigma_mm written for each length (mm).");
-DEFINE_string(frame_rotation_deg, "", "Write the reference points in an instrument's frame "
+DEFINE_string(frame_rotation_deg, "",
+              "Write the reference points in an instrument's frame "
               "(laser tracker): x = R·p + T with R this rotation vector rx,ry,rz (deg).");
 DEFINE_string(frame_translation_mm, "", "T of the instrument frame: tx,ty,tz (mm).");
 
@@ -87,7 +97,8 @@ int Run() {
       v[k] = *value;
       if (k == 2) return v;
     }
-    throw armcal::InputError("", "--" + flag + " expects three numbers a,b,c, got \"" + text + "\"");
+    throw armcal::InputError("",
+                             "--" + flag + " expects three numbers a,b,c, got \"" + text + "\"");
   };
   if (!FLAGS_frame_rotation_deg.empty() || !FLAGS_frame_translation_mm.empty()) {
     options.instrument_frame = true;
@@ -109,8 +120,8 @@ int Run() {
   if (perturb) {
     // A stream of its own, so that perturbing does not change the poses.
     armcal::sim::Rng rng(FLAGS_seed ^ 0x9e3779b97f4a7c15ULL);
-    truth = armcal::sim::PerturbModel(truth, FLAGS_perturb_length_mm,
-                                      FLAGS_perturb_angle_deg, &rng);
+    truth =
+        armcal::sim::PerturbModel(truth, FLAGS_perturb_length_mm, FLAGS_perturb_angle_deg, &rng);
     truth.name += "-perturbed";
   }
   char comment[512];
@@ -137,8 +148,8 @@ int Run() {
   armcal::io::AtomicOutputSet outputs;
   if (!FLAGS_out_model.empty()) {
     outputs.Add(FLAGS_out_model,
-                armcal::io::ModelToYaml(truth, std::string("truth written by armcal_simulate ") +
-                                                   armcal::kVersion));
+                armcal::io::ModelToYaml(
+                    truth, std::string("truth written by armcal_simulate ") + armcal::kVersion));
   }
   if (!FLAGS_artifacts_out.empty()) {
     std::vector<std::pair<std::string, std::string>> pairs;
@@ -149,10 +160,11 @@ int Run() {
     } else {
       for (const std::string& pair : armcal::app::SplitList(FLAGS_lengths)) {
         const size_t dash = pair.find('-');
-        const std::string a = pair.substr(0, dash), b = dash == std::string::npos ? "" : pair.substr(dash + 1);
+        const std::string a = pair.substr(0, dash),
+                          b = dash == std::string::npos ? "" : pair.substr(dash + 1);
         if (!options.seats.count(a) || !options.seats.count(b) || a == b) {
-          throw armcal::InputError("", "--lengths: \"" + pair + "\" is not a pair of two seats of " +
-                                           FLAGS_seats);
+          throw armcal::InputError(
+              "", "--lengths: \"" + pair + "\" is not a pair of two seats of " + FLAGS_seats);
         }
         pairs.emplace_back(a, b);
       }

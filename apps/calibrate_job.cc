@@ -37,8 +37,7 @@ class StageClock {
   explicit StageClock(std::vector<StageTime>* stages) : stages_(stages) {}
   void Mark(const std::string& stage) {
     const Clock::time_point now = Clock::now();
-    stages_->push_back(
-        {stage, std::chrono::duration<double>(now - last_).count()});
+    stages_->push_back({stage, std::chrono::duration<double>(now - last_).count()});
     last_ = now;
   }
 
@@ -72,28 +71,25 @@ std::string CsvField(const std::string& text) {
 
 }  // namespace
 
-ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
-                       std::ostream* console, bool quiet) {
+ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
+                       bool quiet) {
   const Clock::time_point start = Clock::now();
   ArmJobResult outcome;
   StageClock clock(&outcome.stages);
   const std::string model_out = job.out_dir + "/calibrated_model.yaml";
   const std::string json_out = job.out_dir + "/report.json";
   const std::string html_out = job.out_dir + "/report.html";
-  for (const std::string& input :
-       {job.model, job.poses, job.validation, job.artifacts}) {
+  for (const std::string& input : {job.model, job.poses, job.validation, job.artifacts}) {
     for (const std::string& output : {model_out, json_out, html_out}) {
       if (!input.empty() && io::SameFile(input, output)) {
-        throw InputError(output,
-                         "refusing to overwrite the input file " + input);
+        throw InputError(output, "refusing to overwrite the input file " + input);
       }
     }
   }
 
   std::vector<std::string> input_warnings;
   const ArmModel nominal = io::LoadModel(job.model, &input_warnings);
-  Observations data =
-      io::LoadPoses(job.poses, nominal.num_joints(), &input_warnings);
+  Observations data = io::LoadPoses(job.poses, nominal.num_joints(), &input_warnings);
   if (!job.artifacts.empty()) {
     std::set<std::string> seats;
     for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
@@ -101,11 +97,9 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   }
   Observations validation;
   if (!job.validation.empty()) {
-    validation =
-        io::LoadPoses(job.validation, nominal.num_joints(), &input_warnings);
+    validation = io::LoadPoses(job.validation, nominal.num_joints(), &input_warnings);
     if (validation.points.empty()) {
-      throw InputError(job.validation,
-                       "validation needs reference points (x,y,z)");
+      throw InputError(job.validation, "validation needs reference points (x,y,z)");
     }
   }
   clock.Mark("read inputs");
@@ -124,21 +118,16 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   report.validation_path = job.validation;
   report.input_warnings = input_warnings;
   report.identification_errors_before = PositionErrors(nominal, data.points);
-  report.identification_errors_after =
-      PositionErrors(result->model, data.points);
-  report.identification_before =
-      ComputeErrorStatistics(report.identification_errors_before);
-  report.identification_after =
-      ComputeErrorStatistics(report.identification_errors_after);
+  report.identification_errors_after = PositionErrors(result->model, data.points);
+  report.identification_before = ComputeErrorStatistics(report.identification_errors_before);
+  report.identification_after = ComputeErrorStatistics(report.identification_errors_after);
   if (!data.seat_touches.empty()) {
     report.spat_before = ComputeSpat(nominal, data.seat_touches);
     report.spat_after = ComputeSpat(result->model, data.seat_touches);
   }
   if (!data.lengths.empty()) {
-    report.lengths_before =
-        ComputeLengthErrors(nominal, data.seat_touches, data.lengths);
-    report.lengths_after =
-        ComputeLengthErrors(result->model, data.seat_touches, data.lengths);
+    report.lengths_before = ComputeLengthErrors(nominal, data.seat_touches, data.lengths);
+    report.lengths_after = ComputeLengthErrors(result->model, data.seat_touches, data.lengths);
   }
   if (result->base_frame) {
     // Reference points are in the instrument's frame: before uses the
@@ -149,31 +138,23 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
       std::vector<Eigen::Vector3d> errors;
       errors.reserve(points.size());
       for (const ReferencePoint& p : points) {
-        errors.push_back(
-            frame.ToInstrument(ProbePosition(model, p.joints_rad.data())) -
-            p.position_mm);
+        errors.push_back(frame.ToInstrument(ProbePosition(model, p.joints_rad.data())) -
+                         p.position_mm);
       }
       return errors;
     };
-    report.identification_errors_before =
-        framed(nominal, initial_frame, data.points);
-    report.identification_errors_after =
-        framed(result->model, *result->base_frame, data.points);
-    report.identification_before =
-        ComputeErrorStatistics(report.identification_errors_before);
-    report.identification_after =
-        ComputeErrorStatistics(report.identification_errors_after);
+    report.identification_errors_before = framed(nominal, initial_frame, data.points);
+    report.identification_errors_after = framed(result->model, *result->base_frame, data.points);
+    report.identification_before = ComputeErrorStatistics(report.identification_errors_before);
+    report.identification_after = ComputeErrorStatistics(report.identification_errors_after);
     if (!job.validation.empty()) {
-      report.validation_errors_before =
-          framed(nominal, initial_frame, validation.points);
+      report.validation_errors_before = framed(nominal, initial_frame, validation.points);
       report.validation_errors_after =
           framed(result->model, *result->base_frame, validation.points);
     }
   } else if (!job.validation.empty()) {
-    report.validation_errors_before =
-        PositionErrors(nominal, validation.points);
-    report.validation_errors_after =
-        PositionErrors(result->model, validation.points);
+    report.validation_errors_before = PositionErrors(nominal, validation.points);
+    report.validation_errors_after = PositionErrors(result->model, validation.points);
   }
   double aligned_rms = -1.0;
   if (!job.validation.empty()) {
@@ -181,15 +162,12 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
         AlignedPositionErrors(result->model, validation.points);
     aligned_rms = Rms(aligned);
     report.validation_after_aligned = ComputeErrorStatistics(aligned);
-    report.validation_before =
-        ComputeErrorStatistics(report.validation_errors_before);
-    report.validation_after =
-        ComputeErrorStatistics(report.validation_errors_after);
+    report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
+    report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
   }
   if (!data.points.empty() || !job.validation.empty()) {
     report.point_uncertainty = PredictPointUncertainty(
-        *result, job.validation.empty() ? data.points : validation.points,
-        options.num_threads);
+        *result, job.validation.empty() ? data.points : validation.points, options.num_threads);
   }
   clock.Mark("evaluate");
 
@@ -198,9 +176,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   io::CreateDirectories(job.out_dir);
   io::AtomicOutputSet outputs;
   outputs.Add(model_out,
-              io::ModelToYaml(result->model,
-                              std::string("calibrated by armcal_calibrate ") +
-                                  kVersion + " from " + job.poses));
+              io::ModelToYaml(result->model, std::string("calibrated by armcal_calibrate ") +
+                                                 kVersion + " from " + job.poses));
   outputs.Add(json_out, report::JsonReport(report));
   outputs.Add(html_out, report::HtmlReport(report));
   clock.Mark("render reports");
@@ -209,8 +186,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
   if (console) {
     if (!quiet) *console << report::ConsoleReport(report);
     if (quiet) PrintWarnings("armcal_calibrate", report::AllWarnings(report));
-    *console << "wrote " << model_out << ", " << json_out << ", " << html_out
-             << "\n";
+    *console << "wrote " << model_out << ", " << json_out << ", " << html_out << "\n";
   }
   outcome.ok = true;
   outcome.num_poses = data.num_poses();
@@ -233,8 +209,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
       stages.push_back(s);
       continue;
     }
-    for (const StageTime& c : result->summary.stages)
-      stages.push_back({"  " + c.stage, c.time_s});
+    for (const StageTime& c : result->summary.stages) stages.push_back({"  " + c.stage, c.time_s});
   }
   outcome.stages = stages;
   outcome.time_s = std::chrono::duration<double>(Clock::now() - start).count();
@@ -245,8 +220,7 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
   io::CsvReader reader(path);
   io::CsvRecord header;
   if (!reader.Next(&header)) {
-    throw InputError(
-        path, "empty manifest: expected a header naming model, poses, out_dir");
+    throw InputError(path, "empty manifest: expected a header naming model, poses, out_dir");
   }
   std::map<std::string, int> column;
   const std::set<std::string> known = {"name",       "model",     "poses",
@@ -267,25 +241,20 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
   for (const char* required : {"model", "poses", "out_dir"}) {
     if (!column.count(required)) {
       throw InputError(path, header.line, 1,
-                       std::string("the manifest header has no \"") + required +
-                           "\" column");
+                       std::string("the manifest header has no \"") + required + "\" column");
     }
   }
   const size_t slash = path.find_last_of('/');
-  const std::string folder =
-      slash == std::string::npos ? "" : path.substr(0, slash + 1);
-  auto resolve = [&](const std::string& p) {
-    return p.empty() || p[0] == '/' ? p : folder + p;
-  };
+  const std::string folder = slash == std::string::npos ? "" : path.substr(0, slash + 1);
+  auto resolve = [&](const std::string& p) { return p.empty() || p[0] == '/' ? p : folder + p; };
   std::vector<ArmJob> jobs;
   std::set<std::string> out_dirs;
   io::CsvRecord row;
   while (reader.Next(&row)) {
     if (row.fields.size() != header.fields.size()) {
-      throw InputError(
-          path, row.line, row.columns.empty() ? 1 : row.columns.back(),
-          "expected " + std::to_string(header.fields.size()) +
-              " fields, found " + std::to_string(row.fields.size()));
+      throw InputError(path, row.line, row.columns.empty() ? 1 : row.columns.back(),
+                       "expected " + std::to_string(header.fields.size()) + " fields, found " +
+                           std::to_string(row.fields.size()));
     }
     auto field = [&](const char* name) -> std::string {
       const auto it = column.find(name);
@@ -304,13 +273,11 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
     job.validation = resolve(field("validation"));
     job.artifacts = resolve(field("artifacts"));
     job.out_dir = resolve(field("out_dir"));
-    job.name = field("name").empty() ? "line " + std::to_string(row.line)
-                                     : field("name");
+    job.name = field("name").empty() ? "line " + std::to_string(row.line) : field("name");
     if (!out_dirs.insert(job.out_dir).second) {
-      throw InputError(
-          path, row.line, row.columns[column.at("out_dir")],
-          "column out_dir: \"" + field("out_dir") +
-              "\" is used by an earlier arm; every arm needs its own folder");
+      throw InputError(path, row.line, row.columns[column.at("out_dir")],
+                       "column out_dir: \"" + field("out_dir") +
+                           "\" is used by an earlier arm; every arm needs its own folder");
     }
     jobs.push_back(job);
   }
@@ -319,8 +286,7 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
 }
 
 std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
-                                   const CalibrationOptions& options,
-                                   int jobs) {
+                                   const CalibrationOptions& options, int jobs) {
   std::vector<ArmJobResult> results(arms.size());
   std::atomic<size_t> next{0};
   std::mutex progress;
@@ -332,17 +298,14 @@ std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
       } catch (const std::exception& e) {
         results[k].ok = false;
         results[k].error = e.what();
-        results[k].time_s =
-            std::chrono::duration<double>(Clock::now() - start).count();
+        results[k].time_s = std::chrono::duration<double>(Clock::now() - start).count();
       }
       const std::lock_guard<std::mutex> lock(progress);
       std::cerr << "armcal_calibrate: " << arms[k].name << ": "
-                << (results[k].ok ? "done" : "FAILED: " + results[k].error)
-                << "\n";
+                << (results[k].ok ? "done" : "FAILED: " + results[k].error) << "\n";
     }
   };
-  const int threads =
-      std::max(1, std::min<int>(jobs, static_cast<int>(arms.size())));
+  const int threads = std::max(1, std::min<int>(jobs, static_cast<int>(arms.size())));
   std::vector<std::thread> pool;
   for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
   worker();
@@ -351,11 +314,10 @@ std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
 }
 
 std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
-                              const std::vector<ArmJobResult>& results,
-                              double wall_s) {
-  std::vector<std::vector<std::string>> rows = {
-      {"arm", "status", "poses", "rank", "free", "fit RMS mm", "valid. RMS mm",
-       "warnings", "time s", "output / error"}};
+                              const std::vector<ArmJobResult>& results, double wall_s) {
+  std::vector<std::vector<std::string>> rows = {{"arm", "status", "poses", "rank", "free",
+                                                 "fit RMS mm", "valid. RMS mm", "warnings",
+                                                 "time s", "output / error"}};
   int failed = 0;
   double cpu = 0.0;
   for (size_t k = 0; k < arms.size(); ++k) {
@@ -363,37 +325,31 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
     cpu += r.time_s;
     if (!r.ok) {
       ++failed;
-      rows.push_back({arms[k].name, "FAILED", "", "", "", "", "", "",
-                      Fixed(r.time_s, 3), r.error});
+      rows.push_back({arms[k].name, "FAILED", "", "", "", "", "", "", Fixed(r.time_s, 3), r.error});
       continue;
     }
-    rows.push_back(
-        {arms[k].name, "ok", std::to_string(r.num_poses),
-         std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
-         std::to_string(r.num_free), Fixed(r.fit_rms_mm, 4),
-         r.validation_rms_mm < 0 ? "-"
-         : r.base_observable
-             ? Fixed(r.validation_rms_mm, 4)
-             : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
-         std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
+    rows.push_back({arms[k].name, "ok", std::to_string(r.num_poses),
+                    std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
+                    std::to_string(r.num_free), Fixed(r.fit_rms_mm, 4),
+                    r.validation_rms_mm < 0 ? "-"
+                    : r.base_observable     ? Fixed(r.validation_rms_mm, 4)
+                                            : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
+                    std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);
   for (const auto& row : rows) {
-    for (size_t c = 0; c + 1 < row.size(); ++c)
-      width[c] = std::max(width[c], row[c].size());
+    for (size_t c = 0; c + 1 < row.size(); ++c) width[c] = std::max(width[c], row[c].size());
   }
   std::ostringstream out;
   for (const auto& row : rows) {
     for (size_t c = 0; c < row.size(); ++c) {
       out << row[c];
-      if (c + 1 < row.size())
-        out << std::string(width[c] - row[c].size() + 2, ' ');
+      if (c + 1 < row.size()) out << std::string(width[c] - row[c].size() + 2, ' ');
     }
     out << "\n";
   }
-  out << arms.size() << " arms: " << arms.size() - failed << " ok, " << failed
-      << " failed; " << Fixed(wall_s, 2) << " s wall, " << Fixed(cpu, 2)
-      << " s summed over the jobs\n";
+  out << arms.size() << " arms: " << arms.size() - failed << " ok, " << failed << " failed; "
+      << Fixed(wall_s, 2) << " s wall, " << Fixed(cpu, 2) << " s summed over the jobs\n";
   return out.str();
 }
 
@@ -404,21 +360,17 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
       "validation_aligned_rms_mm,warnings,time_s,out_dir,error\n";
   for (size_t k = 0; k < arms.size(); ++k) {
     const ArmJobResult& r = results[k];
-    std::vector<std::string> f = {CsvField(arms[k].name),
-                                  r.ok ? "ok" : "failed"};
+    std::vector<std::string> f = {CsvField(arms[k].name), r.ok ? "ok" : "failed"};
     if (r.ok) {
-      f.insert(
-          f.end(),
-          {std::to_string(r.num_poses), std::to_string(r.rank),
-           std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
-           r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
-           r.validation_rms_mm < 0 ? "" : Fixed(r.validation_aligned_rms_mm, 6),
-           std::to_string(r.num_warnings)});
+      f.insert(f.end(), {std::to_string(r.num_poses), std::to_string(r.rank),
+                         std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
+                         r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
+                         r.validation_rms_mm < 0 ? "" : Fixed(r.validation_aligned_rms_mm, 6),
+                         std::to_string(r.num_warnings)});
     } else {
       f.insert(f.end(), 7, "");
     }
-    f.insert(f.end(), {Fixed(r.time_s, 4), CsvField(arms[k].out_dir),
-                       CsvField(r.error)});
+    f.insert(f.end(), {Fixed(r.time_s, 4), CsvField(arms[k].out_dir), CsvField(r.error)});
     for (size_t c = 0; c < f.size(); ++c) csv += (c ? "," : "") + f[c];
     csv += "\n";
   }

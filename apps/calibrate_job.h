@@ -31,18 +31,17 @@ struct ArmJobResult {
   double fit_rms_mm = 0.0;
   double validation_rms_mm = -1.0;          // < 0: no validation
   double validation_aligned_rms_mm = -1.0;  // after a best-fit rigid alignment
-  bool base_observable = true;  // false: seat touches only (compare aligned)
+  bool base_observable = true;              // false: seat touches only (compare aligned)
   int num_warnings = 0;
   double time_s = 0.0;
-  std::vector<StageTime>
-      stages;  // reading, calibration stages, reports, writing
+  std::vector<StageTime> stages;  // reading, calibration stages, reports, writing
 };
 
 /// Runs one job; throws InputError (or another std::exception) on failure,
 /// leaving no output. With `console`, the summary table and warnings are
 /// printed there (warnings only when `quiet`).
-ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options,
-                       std::ostream* console, bool quiet);
+ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
+                       bool quiet);
 
 /// Reads a batch manifest: CSV with a header naming model, poses, out_dir
 /// and optionally name, validation, artifacts; relative paths are taken from
@@ -57,8 +56,7 @@ std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
 
 /// The summary table of a batch (one row per arm, then the totals).
 std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
-                              const std::vector<ArmJobResult>& results,
-                              double wall_s);
+                              const std::vector<ArmJobResult>& results, double wall_s);
 
 /// The same as CSV (name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,
 /// validation_aligned_rms_mm,warnings,time_s,out_dir,error).

@@ -17,12 +17,11 @@ constexpr uintptr_t kHugePage = uintptr_t{2} << 20;
 constexpr size_t kWord = sizeof(size_t);
 
 char* AlignUp(char* p) {
-  return reinterpret_cast<char*>(
-      (reinterpret_cast<uintptr_t>(p) + kHugePage - 1) & ~(kHugePage - 1));
+  return reinterpret_cast<char*>((reinterpret_cast<uintptr_t>(p) + kHugePage - 1) &
+                                 ~(kHugePage - 1));
 }
 char* AlignDown(char* p) {
-  return reinterpret_cast<char*>(reinterpret_cast<uintptr_t>(p) &
-                                 ~(kHugePage - 1));
+  return reinterpret_cast<char*>(reinterpret_cast<uintptr_t>(p) & ~(kHugePage - 1));
 }
 
 }  // namespace
@@ -34,13 +33,11 @@ ProcessHeap ConfigureProcessHeap(size_t reserve_bytes) {
   // cost shadow memory.
   return heap;
 #endif
-  reserve_bytes =
-      std::min(reserve_bytes, size_t{1} << 30);  // mallopt takes an int
-  mallopt(M_MMAP_THRESHOLD, 32 << 20);           // glibc's largest
+  reserve_bytes = std::min(reserve_bytes, size_t{1} << 30);  // mallopt takes an int
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);                       // glibc's largest
   // Free memory at the heap's top is returned only beyond the reservation
   // plus 256 MiB, so neither the reservation nor a big run's buffers are.
-  mallopt(M_TRIM_THRESHOLD,
-          static_cast<int>(reserve_bytes + (size_t{256} << 20)));
+  mallopt(M_TRIM_THRESHOLD, static_cast<int>(reserve_bytes + (size_t{256} << 20)));
   // With mmap off for a moment, a block of `reserve_bytes` can only come from
   // the heap, which glibc extends for it in one brk. Nothing inside the block
   // is touched; its end gets the top's header, outside the huge part.
@@ -53,8 +50,7 @@ ProcessHeap ConfigureProcessHeap(size_t reserve_bytes) {
   if (grow == nullptr) return heap;
   // Addresses as integers: the block is freed below, and the compiler may
   // not reason about a freed block's address.
-  char* const chunk =
-      reinterpret_cast<char*>(reinterpret_cast<uintptr_t>(grow) - 2 * kWord);
+  char* const chunk = reinterpret_cast<char*>(reinterpret_cast<uintptr_t>(grow) - 2 * kWord);
   std::free(grow);  // merges back into the top, which starts at `chunk` again
   // Only if the block came from the old top, in place (the heap can be
   // discontiguous, e.g. after a failed brk under RLIMIT_DATA).
@@ -69,18 +65,16 @@ ProcessHeap ConfigureProcessHeap(size_t reserve_bytes) {
   if (end <= begin) return heap;
   // Marked before anything in it is touched: a 4 KiB page already mapped in a
   // 2 MiB range keeps that range in small pages.
-  if (madvise(begin, static_cast<size_t>(end - begin), MADV_HUGEPAGE) != 0)
-    return heap;
+  if (madvise(begin, static_cast<size_t>(end - begin), MADV_HUGEPAGE) != 0) return heap;
   heap.huge_begin = begin;
   heap.huge_end = end;
   // The filler's chunk ends exactly at `begin`, where the top then starts.
-  char* volatile filler = static_cast<char*>(
-      std::malloc(static_cast<size_t>(begin - chunk) - kWord));
-  heap.top_moved = reinterpret_cast<uintptr_t>(filler) ==
-                   reinterpret_cast<uintptr_t>(chunk) + 2 * kWord;
-  if (!heap.top_moved)
-    std::free(filler);  // misplaced: leave the heap's order alone
-  return heap;  // the filler is never freed: its pages are never touched
+  char* volatile filler =
+      static_cast<char*>(std::malloc(static_cast<size_t>(begin - chunk) - kWord));
+  heap.top_moved =
+      reinterpret_cast<uintptr_t>(filler) == reinterpret_cast<uintptr_t>(chunk) + 2 * kWord;
+  if (!heap.top_moved) std::free(filler);  // misplaced: leave the heap's order alone
+  return heap;                             // the filler is never freed: its pages are never touched
 }
 
 }  // namespace armcal::app

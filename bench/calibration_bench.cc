@@ -62,8 +62,8 @@ const armcal::Observations& SeatPoses(int poses) {
     options.joint_noise_deg = 1.0 / 3600.0;
     armcal::Observations data = Simulate(options);
     for (const auto& [from, to] : {std::pair<const char*, const char*>{"A", "B"}, {"B", "C"}}) {
-      data.lengths.push_back({from, to, (options.seats.at(from) - options.seats.at(to)).norm(),
-                              0.001, {}});
+      data.lengths.push_back(
+          {from, to, (options.seats.at(from) - options.seats.at(to)).norm(), 0.001, {}});
     }
     it = cache.emplace(poses, std::move(data)).first;
   }
@@ -82,7 +82,8 @@ void RunCalibration(benchmark::State& state, const armcal::Observations& data) {
       break;
     }
     jacobian_evaluations = 0;
-    for (const auto& pass : result->summary.passes) jacobian_evaluations += pass.jacobian_evaluations;
+    for (const auto& pass : result->summary.passes)
+      jacobian_evaluations += pass.jacobian_evaluations;
     benchmark::DoNotOptimize(result);
   }
   state.counters["poses"] = static_cast<double>(data.num_poses());
@@ -115,8 +116,8 @@ BENCHMARK(BM_CalibrateSeatPoses)
 // One pass of the solver over the poses: residuals, the analytic Jacobian
 // (3 × 25 per pose) and its accumulation into JᵀJ and Jᵀr.
 void BM_JacobianEvaluation(benchmark::State& state) {
-  const armcal::CalibrationProblem problem(Nominal(), ReferencePoints(static_cast<int>(state.range(0))),
-                                           {});
+  const armcal::CalibrationProblem problem(Nominal(),
+                                           ReferencePoints(static_cast<int>(state.range(0))), {});
   const int threads = static_cast<int>(state.range(1));
   Eigen::MatrixXd jtj;
   Eigen::VectorXd jtr;
@@ -137,8 +138,8 @@ BENCHMARK(BM_JacobianEvaluation)
 
 // The streamed QR of the analyses and the covariance.
 void BM_StreamedQr(benchmark::State& state) {
-  const armcal::CalibrationProblem problem(Nominal(), ReferencePoints(static_cast<int>(state.range(0))),
-                                           {});
+  const armcal::CalibrationProblem problem(Nominal(),
+                                           ReferencePoints(static_cast<int>(state.range(0))), {});
   const int threads = static_cast<int>(state.range(1));
   for (auto _ : state) benchmark::DoNotOptimize(problem.Factor(false, threads));
   state.SetItemsProcessed(state.iterations() * state.range(0));
@@ -151,8 +152,8 @@ BENCHMARK(BM_StreamedQr)
 
 // Residuals only (the cost of a trial step).
 void BM_ResidualEvaluation(benchmark::State& state) {
-  const armcal::CalibrationProblem problem(Nominal(), ReferencePoints(static_cast<int>(state.range(0))),
-                                           {});
+  const armcal::CalibrationProblem problem(Nominal(),
+                                           ReferencePoints(static_cast<int>(state.range(0))), {});
   const int threads = static_cast<int>(state.range(1));
   for (auto _ : state) benchmark::DoNotOptimize(problem.Cost(threads));
   state.SetItemsProcessed(state.iterations() * state.range(0));

@@ -27,7 +27,7 @@ int main() {
     return 1;
   }
   const int trials = 20;
-  const double offsets[][2] = {{1, 0.5}, {5, 2}, {10, 5}, {20, 10}, {50, 20},
+  const double offsets[][2] = {{1, 0.5},  {5, 2},    {10, 5},   {20, 10}, {50, 20},
                                {100, 30}, {200, 45}, {300, 60}, {500, 90}};
   std::printf("| lengths ± (mm) | angles ± (deg) | converged | median iterations |\n");
   std::printf("|---|---|---|---|\n");
@@ -58,8 +58,9 @@ int main() {
       }
     }
     std::sort(iterations.begin(), iterations.end());
-    std::printf("| %g | %g | %d/%d | %s |\n", o[0], o[1], converged, trials,
-                iterations.empty() ? "-" : std::to_string(iterations[iterations.size() / 2]).c_str());
+    std::printf(
+        "| %g | %g | %d/%d | %s |\n", o[0], o[1], converged, trials,
+        iterations.empty() ? "-" : std::to_string(iterations[iterations.size() / 2]).c_str());
   }
   return 0;
 }

@@ -12,8 +12,7 @@
 namespace {
 
 struct Poses {
-  armcal::ArmModel model =
-      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_table3.yaml");
+  armcal::ArmModel model = armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_table3.yaml");
   std::vector<double> joints;
   size_t count = 1 << 16;
   Poses() {

@@ -7,7 +7,7 @@ ARMCAL_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 ARMCAL_BUILD="${ARMCAL_BUILD:-$ARMCAL_ROOT/build}"
 ARMCAL_PACKAGES=(cmake g++ make libceres-dev libeigen3-dev libgoogle-glog-dev libgflags-dev
                  libgtest-dev libbenchmark-dev libyaml-cpp-dev nlohmann-json3-dev
-                 zlib1g-dev chromium pkg-config
+                 zlib1g-dev chromium pkg-config clang-format
                  ${ARMCAL_EXTRA_PACKAGES:-})
 
 armcal_install_packages() {

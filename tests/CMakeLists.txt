@@ -37,6 +37,10 @@ add_test(NAME install.consumer
                  ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(install.consumer PROPERTIES TIMEOUT 300)
 
+add_test(NAME style.clang_format
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/clang_format_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(style.clang_format PROPERTIES SKIP_RETURN_CODE 77)
+
 if(ARMCAL_PROGRAM_STATIC_ITEMS)
   add_test(NAME programs.static_dependencies
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/static_dependencies_test.sh

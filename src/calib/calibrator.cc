@@ -51,8 +51,8 @@ Observations GenericPoses(const ArmModel& model, int count, uint64_t seed) {
 // State shared by the analysis steps of one calibration.
 class Session {
  public:
-  Session(const ArmModel& initial, const Observations& data,
-          const CalibrationOptions& options, std::string* error)
+  Session(const ArmModel& initial, const Observations& data, const CalibrationOptions& options,
+          std::string* error)
       : options_(options), error_(error) {
     CalibrationProblem::Options problem_options;
     for (const std::string& name : options.free) {
@@ -168,8 +168,7 @@ class Session {
   // Resolves user holds and frees into column sets; false on a bad name.
   bool ResolveUserChoices(const ArmModel& initial) {
     std::set<std::string> seen_fix, seen_free;
-    auto check = [&](const std::string& name, const char* flag,
-                     std::set<std::string>* seen) {
+    auto check = [&](const std::string& name, const char* flag, std::set<std::string>* seen) {
       if (!ParseParameterName(name, initial.num_joints())) {
         return Fail(std::string(flag) + ": unknown parameter \"" + name +
                     "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = 1.." +
@@ -292,8 +291,8 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
     const double range_deg = (hi - lo) * 180.0 / kPi;
     if (range_deg < min_range_deg) {
       const std::string w = "joint " + std::to_string(j + 1) + " barely moved (range " +
-                            Format("%.3g", range_deg) + " deg): theta" +
-                            std::to_string(j + 1) + " and its neighbours are not observable";
+                            Format("%.3g", range_deg) + " deg): theta" + std::to_string(j + 1) +
+                            " and its neighbours are not observable";
       warnings->push_back(w);
       frozen += (frozen.empty() ? "" : "; ") + w;
     }
@@ -331,9 +330,12 @@ bool CalibrationOptions::IsValid(std::string* why) const {
 
 const char* StatusName(ParameterStatus status) {
   switch (status) {
-    case ParameterStatus::kEstimated: return "estimated";
-    case ParameterStatus::kFixedCoupled: return "fixed_coupled";
-    case ParameterStatus::kFixedUser: return "fixed_user";
+    case ParameterStatus::kEstimated:
+      return "estimated";
+    case ParameterStatus::kFixedCoupled:
+      return "fixed_coupled";
+    case ParameterStatus::kFixedUser:
+      return "fixed_user";
   }
   return "?";
 }
@@ -342,12 +344,11 @@ std::string CalibrationSummary::BriefReport() const {
   std::ostringstream out;
   int iterations = 0;
   for (const SolvePass& p : passes) iterations += p.iterations;
-  out << "armcal: " << passes.size() << (passes.size() == 1 ? " pass, " : " passes, ")
-      << iterations << " iterations";
+  out << "armcal: " << passes.size() << (passes.size() == 1 ? " pass, " : " passes, ") << iterations
+      << " iterations";
   if (!passes.empty()) {
     out << ", cost " << Format("%.6g", passes.front().initial_cost) << " -> "
-        << Format("%.6g", passes.back().final_cost) << ", "
-        << passes.back().termination;
+        << Format("%.6g", passes.back().final_cost) << ", " << passes.back().termination;
   }
   out << ", " << Format("%.3f", total_time_s) << " s";
   return out.str();
@@ -358,20 +359,17 @@ std::string CalibrationSummary::FullReport() const {
   out << BriefReport() << "\n";
   for (size_t i = 0; i < passes.size(); ++i) {
     const SolvePass& p = passes[i];
-    out << "pass " << i + 1 << " (" << p.reason << "): " << p.iterations
-        << " iterations, cost " << Format("%.6g", p.initial_cost) << " -> "
-        << Format("%.6g", p.final_cost) << ", " << p.termination << ", "
-        << Format("%.4f", p.time_s) << " s\n  held: "
-        << (p.held.empty() ? "none" : Join(p.held)) << "\n";
+    out << "pass " << i + 1 << " (" << p.reason << "): " << p.iterations << " iterations, cost "
+        << Format("%.6g", p.initial_cost) << " -> " << Format("%.6g", p.final_cost) << ", "
+        << p.termination << ", " << Format("%.4f", p.time_s)
+        << " s\n  held: " << (p.held.empty() ? "none" : Join(p.held)) << "\n";
   }
   return out.str();
 }
 
-std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
-                                           const ArmModel& initial,
+std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmModel& initial,
                                            const Observations& data,
-                                           const CalibrationOptions& options,
-                                           std::string* error) {
+                                           const CalibrationOptions& options, std::string* error) {
   const auto start = std::chrono::steady_clock::now();
   auto fail = [error](const std::string& message) -> std::optional<CalibrationResult> {
     if (error) *error = message;
@@ -384,15 +382,17 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     return fail("the nominal and initial models have different joint counts");
   }
   if (data.num_joints != initial.num_joints()) {
-    return fail("the poses have " + std::to_string(data.num_joints) +
-                " joints, the model " + std::to_string(initial.num_joints()));
+    return fail("the poses have " + std::to_string(data.num_joints) + " joints, the model " +
+                std::to_string(initial.num_joints()));
   }
   if (data.points.empty() && data.seat_touches.empty()) {
     return fail("no reference points or seat touches to calibrate from");
   }
   if (options.estimate_base_frame && data.points.size() < 3) {
-    return fail("--estimate_base_frame needs reference points (x,y,z) in the instrument's "
-                "frame; the poses have " + std::to_string(data.points.size()));
+    return fail(
+        "--estimate_base_frame needs reference points (x,y,z) in the instrument's "
+        "frame; the poses have " +
+        std::to_string(data.points.size()));
   }
   for (const ReferencePoint& p : data.points) {
     if (p.joints_rad.size() != initial.num_joints() || !p.joints_rad.allFinite() ||
@@ -412,8 +412,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   }
   for (const ArtifactLength& l : data.lengths) {
     if (!seat_names.count(l.from) || !seat_names.count(l.to)) {
-      return fail(l.source.file + ":" + std::to_string(l.source.line) + ": the length " +
-                  l.from + "–" + l.to + " names a seat that no pose touches");
+      return fail(l.source.file + ":" + std::to_string(l.source.line) + ": the length " + l.from +
+                  "–" + l.to + " names a seat that no pose touches");
     }
     if (!(l.length_mm > 0.0) || !(l.sigma_mm > 0.0) || !std::isfinite(l.length_mm) ||
         !std::isfinite(l.sigma_mm)) {
@@ -486,15 +486,13 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
       }
     }
     for (int c : session.free_first_) {
-      if (std::find(structural_free.begin(), structural_free.end(), c) ==
-          structural_free.end()) {
+      if (std::find(structural_free.begin(), structural_free.end(), c) == structural_free.end()) {
         std::vector<int> others = structural_free;
-        const Coupling coupling =
-            DescribeCoupling(generic, c, others, session.AnalysisOptions());
+        const Coupling coupling = DescribeCoupling(generic, c, others, session.AnalysisOptions());
         return fail("--free: " + names[c] +
                     " cannot be free together with the other free parameters; "
-                    "the poses cannot tell them apart: " + coupling.relation +
-                    ". Free only one of each coupled set.");
+                    "the poses cannot tell them apart: " +
+                    coupling.relation + ". Free only one of each coupled set.");
       }
     }
     if (options.auto_mask) {
@@ -505,11 +503,10 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     } else if (structural_free.size() < order.size()) {
       std::vector<std::string> list;
       for (int c : Minus(order, structural_free)) list.push_back(names[c]);
-      result.warnings.push_back(
-          "automatic masking is off: the problem is rank deficient (" +
-          std::to_string(structural_free.size()) + " of " + std::to_string(order.size()) +
-          " free parameters identifiable); " + Join(list) +
-          " and their partners are not determined by the data");
+      result.warnings.push_back("automatic masking is off: the problem is rank deficient (" +
+                                std::to_string(structural_free.size()) + " of " +
+                                std::to_string(order.size()) + " free parameters identifiable); " +
+                                Join(list) + " and their partners are not determined by the data");
     }
   }
   mark("structural analysis");
@@ -521,18 +518,18 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
       std::vector<std::string> list;
       for (int c : unexcited) list.push_back(names[c]);
       const int m = session.problem_->num_residuals();
-      std::string message =
-          "the poses do not determine the parameters: rank " +
-          std::to_string(static_cast<int>(data_free.size())) + " of the " +
-          std::to_string(static_cast<int>(structural_free.size())) +
-          " identifiable ones (" + std::to_string(data.num_poses()) + " poses give " +
-          std::to_string(m) + " equations for " +
-          std::to_string(static_cast<int>(structural_free.size())) +
-          " free parameters); not excited: " + Join(list);
+      std::string message = "the poses do not determine the parameters: rank " +
+                            std::to_string(static_cast<int>(data_free.size())) + " of the " +
+                            std::to_string(static_cast<int>(structural_free.size())) +
+                            " identifiable ones (" + std::to_string(data.num_poses()) +
+                            " poses give " + std::to_string(m) + " equations for " +
+                            std::to_string(static_cast<int>(structural_free.size())) +
+                            " free parameters); not excited: " + Join(list);
       if (!frozen.empty()) message += "; " + frozen;
       if (!options.hold_unexcited) {
-        return fail(message + ". Add poses that move every joint, or pass "
-                              "--hold_unexcited to hold these parameters.");
+        return fail(message +
+                    ". Add poses that move every joint, or pass "
+                    "--hold_unexcited to hold these parameters.");
       }
       result.warnings.push_back(message + "; held at their initial values (--hold_unexcited)");
       for (int c : unexcited) {
@@ -555,7 +552,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   solver_options.num_threads = options.num_threads;
   std::string reason = "initial mask";
   IdentifiabilityAnalysis final_data, final_generic;
-  JacobianFactor solution_factor;        // R at solution_values
+  JacobianFactor solution_factor;  // R at solution_values
   std::vector<double> solution_values;
   std::vector<int> free_columns;
   // One Levenberg–Marquardt solve with the current mask, recorded as a pass.
@@ -625,8 +622,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     const double dof = m > free_count + 1 ? std::sqrt(m / (m - free_count)) : 1.0;
     return dof * norms[norms.size() / 2] / kChi3Median;
   };
-  const double factor = options.loss == LossType::kHuber ? options.huber_factor
-                                                         : options.cauchy_factor;
+  const double factor =
+      options.loss == LossType::kHuber ? options.huber_factor : options.cauchy_factor;
   const double mean_sigma = session.problem_->MeanSigmaMm();
   if (options.loss != LossType::kNone) {
     double sigma = robust_sigma();
@@ -703,8 +700,10 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
       const size_t num_points = kept_data.points.size();
       for (size_t k = 0; k < drop.size(); ++k) {
         if (drop[k]) continue;
-        if (k < num_points) next.points.push_back(kept_data.points[k]);
-        else next.seat_touches.push_back(kept_data.seat_touches[k - num_points]);
+        if (k < num_points)
+          next.points.push_back(kept_data.points[k]);
+        else
+          next.seat_touches.push_back(kept_data.seat_touches[k - num_points]);
         next_original.push_back(original[k]);
       }
       kept_data = std::move(next);
@@ -734,10 +733,9 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     robust.num_rejected = static_cast<int>(rejected.size());
     robust.robust_sigma_mm = robust_sigma() * mean_sigma;
     active = &kept_data;
-    result.warnings.push_back("rejected " + std::to_string(robust.num_rejected) +
-                              " outlier pose" + (robust.num_rejected == 1 ? "" : "s") +
-                              " (normalised residual > " + Format("%g", options.outlier_sigma) +
-                              ") and solved again");
+    result.warnings.push_back("rejected " + std::to_string(robust.num_rejected) + " outlier pose" +
+                              (robust.num_rejected == 1 ? "" : "s") + " (normalised residual > " +
+                              Format("%g", options.outlier_sigma) + ") and solved again");
   } else if (!robust.outliers.empty()) {
     std::string list;
     for (size_t i = 0; i < robust.outliers.size() && i < 10; ++i) {
@@ -746,13 +744,11 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
               (o.id.empty() ? "" : " (" + o.id + ")");
     }
     if (robust.outliers.size() > 10) list += ", …";
-    result.warnings.push_back(std::to_string(robust.outliers.size()) + " outlier pose" +
-                              (robust.outliers.size() == 1 ? "" : "s") +
-                              " (normalised residual > " + Format("%g", options.outlier_sigma) +
-                              "): " + list +
-                              (options.loss == LossType::kNone
-                                   ? "; consider --loss=cauchy or --reject_outliers"
-                                   : ""));
+    result.warnings.push_back(
+        std::to_string(robust.outliers.size()) + " outlier pose" +
+        (robust.outliers.size() == 1 ? "" : "s") + " (normalised residual > " +
+        Format("%g", options.outlier_sigma) + "): " + list +
+        (options.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
   }
   mark("robust loss and outliers");
   std::vector<bool> is_outlier(active->num_poses(), false);
@@ -785,20 +781,17 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     CouplingReport report;
     if (hold_reason[c] == "structural") {
       report.kind = "structural";
-      report.coupling = DescribeCoupling(final_generic, c, free_columns,
-                                         session.AnalysisOptions());
+      report.coupling = DescribeCoupling(final_generic, c, free_columns, session.AnalysisOptions());
     } else if (hold_reason[c] == "user") {
       // A user's hold is reported as a coupling when it resolves one.
       std::vector<int> with = free_columns;
       with.push_back(c);
       if (RelativeMinSingularValue(final_generic, with) > options.rank_threshold) continue;
       report.kind = "user";
-      report.coupling = DescribeCoupling(final_generic, c, free_columns,
-                                         session.AnalysisOptions());
+      report.coupling = DescribeCoupling(final_generic, c, free_columns, session.AnalysisOptions());
     } else {
       report.kind = "unexcited";
-      report.coupling = DescribeCoupling(final_data, c, free_columns,
-                                         session.AnalysisOptions());
+      report.coupling = DescribeCoupling(final_data, c, free_columns, session.AnalysisOptions());
     }
     ident.couplings.push_back(report);
   }
@@ -841,7 +834,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
   // is an outlier), so that gross errors do not inflate the covariance.
   double sum_sq = 0.0, inlier_sq = 0.0, inlier_whitened = 0.0;
   int inliers = 0;
-  const std::vector<Eigen::Vector3d> pose_errors = session.problem_->PoseErrors(options.num_threads);
+  const std::vector<Eigen::Vector3d> pose_errors =
+      session.problem_->PoseErrors(options.num_threads);
   for (size_t k = 0; k < pose_errors.size(); ++k) {
     const double e2 = pose_errors[k].squaredNorm();
     sum_sq += e2;
@@ -879,17 +873,17 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
           "× larger than the stated instrument σ: unmodelled errors or a wrong σ");
     } else if (fit.chi2_p_value > 1.0 - half) {
       fit.chi2_passed = false;
-      result.warnings.push_back(
-          "χ² test failed (p = " + Format("%.4g", fit.chi2_p_value) + "): residuals are only " +
-          Format("%.3g", fit.residual_ratio) +
-          "× the stated instrument σ: the stated σ is too pessimistic");
+      result.warnings.push_back("χ² test failed (p = " + Format("%.4g", fit.chi2_p_value) +
+                                "): residuals are only " + Format("%.3g", fit.residual_ratio) +
+                                "× the stated instrument σ: the stated σ is too pessimistic");
     }
   }
 
   // Observability indices of the free set (Borm & Menq and successors).
   {
     Eigen::MatrixXd rf(final_factor.r.rows(), free_columns.size());
-    for (size_t k = 0; k < free_columns.size(); ++k) rf.col(k) = final_factor.r.col(free_columns[k]);
+    for (size_t k = 0; k < free_columns.size(); ++k)
+      rf.col(k) = final_factor.r.col(free_columns[k]);
     const IdentifiabilityAnalysis fa =
         AnalyzeFactor({rf, final_factor.num_rows}, {}, {}, session.AnalysisOptions());
     ident.free_singular_values = fa.singular_values;
@@ -924,9 +918,9 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
                                 std::to_string(fit.num_free) + " free parameters)";
     for (int c : free_columns) result.covariance.names.push_back(names[c]);
   } else {
-    result.covariance =
-        EstimateCovariance(*session.problem_, held_mask, covariance_options,
-                           session.problem_->loss_type() == LossType::kNone ? &final_factor : nullptr);
+    result.covariance = EstimateCovariance(
+        *session.problem_, held_mask, covariance_options,
+        session.problem_->loss_type() == LossType::kNone ? &final_factor : nullptr);
   }
   const CovarianceReport& cov = result.covariance;
   if (!cov.ok) result.warnings.push_back("no covariance: " + cov.failure);
@@ -981,13 +975,12 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
     }
     const auto held_it = std::find(held.begin(), held.end(), c);
     if (held_it != held.end()) {
-      est.status = hold_reason[c] == "user" ? ParameterStatus::kFixedUser
-                                            : ParameterStatus::kFixedCoupled;
+      est.status =
+          hold_reason[c] == "user" ? ParameterStatus::kFixedUser : ParameterStatus::kFixedCoupled;
       est.hold_reason = hold_reason[c];
       est.stddev = 0.0;
     } else if (cov.ok) {
-      const auto k = std::find(free_columns.begin(), free_columns.end(), c) -
-                     free_columns.begin();
+      const auto k = std::find(free_columns.begin(), free_columns.end(), c) - free_columns.begin();
       est.stddev = ToFileUnits(e.id.kind, std::sqrt(cov.matrix(k, k)));
       est.ci95_low = est.estimate - t95 * *est.stddev;
       est.ci95_high = est.estimate + t95 * *est.stddev;

@@ -36,8 +36,8 @@ void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
   const Eigen::MatrixXd rinv =
       a.r.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(q, q));
   const Eigen::VectorXd dinv = a.column_norms.cwiseInverse();
-  report->matrix = options.scale * dinv.asDiagonal() * (rinv * rinv.transpose()) *
-                   dinv.asDiagonal();
+  report->matrix =
+      options.scale * dinv.asDiagonal() * (rinv * rinv.transpose()) * dinv.asDiagonal();
 }
 
 void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& held,
@@ -101,8 +101,7 @@ void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& h
 }  // namespace
 
 CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
-                                    const std::vector<bool>& held,
-                                    const CovarianceOptions& options,
+                                    const std::vector<bool>& held, const CovarianceOptions& options,
                                     const JacobianFactor* factor) {
   CovarianceReport report;
   report.method = CovarianceMethodName(options.method);

@@ -43,8 +43,9 @@ bool BaseFrameRotationManifold::Plus(const double* x, const double* delta,
     for (int k = 0; k < 3; ++k) dq[k + 1] = s * omega[k];
   }
   Multiply(x, dq, x_plus_delta);
-  const double norm = std::sqrt(x_plus_delta[0] * x_plus_delta[0] + x_plus_delta[1] * x_plus_delta[1] +
-                                x_plus_delta[2] * x_plus_delta[2] + x_plus_delta[3] * x_plus_delta[3]);
+  const double norm =
+      std::sqrt(x_plus_delta[0] * x_plus_delta[0] + x_plus_delta[1] * x_plus_delta[1] +
+                x_plus_delta[2] * x_plus_delta[2] + x_plus_delta[3] * x_plus_delta[3]);
   for (int k = 0; k < 4; ++k) x_plus_delta[k] /= norm;
   return true;
 }

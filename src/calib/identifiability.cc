@@ -12,15 +12,12 @@
 namespace armcal {
 namespace {
 
-const char* UnitName(ParameterUnit unit) {
-  return unit == ParameterUnit::kRadian ? "rad" : "mm";
-}
+const char* UnitName(ParameterUnit unit) { return unit == ParameterUnit::kRadian ? "rad" : "mm"; }
 
 std::string RatioUnit(ParameterUnit numerator, ParameterUnit denominator) {
   if (numerator == denominator) return "";
   return std::string(UnitName(numerator)) + "/" + UnitName(denominator);
 }
-
 
 // Householder reduction of `b` (rows ≥ cols) to upper bidiagonal form:
 // diagonal d, superdiagonal e with e[i] = B(i−1, i) and e[0] = 0.
@@ -170,8 +167,10 @@ IdentifiabilityAnalysis Analyze(const Eigen::MatrixXd& matrix, int num_residuals
   Eigen::MatrixXd scaled = matrix;
   for (int j = 0; j < p; ++j) {
     // An all-zero column stays zero (its parameter is not excited at all).
-    if (a.column_norms[j] > 0.0) scaled.col(j) /= a.column_norms[j];
-    else a.column_norms[j] = 1.0;
+    if (a.column_norms[j] > 0.0)
+      scaled.col(j) /= a.column_norms[j];
+    else
+      a.column_norms[j] = 1.0;
   }
   if (scaled.rows() == p && scaled.isUpperTriangular(0.0)) {
     a.r = std::move(scaled);  // an R factor already: column scaling keeps it one
@@ -281,8 +280,10 @@ std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
     size_t good = next, bad = order.size();
     while (bad - good > 1) {
       const size_t mid = good + (bad - good) / 2;
-      if (independent(next, mid)) good = mid;
-      else bad = mid;
+      if (independent(next, mid))
+        good = mid;
+      else
+        bad = mid;
     }
     selected.insert(selected.end(), order.begin() + next, order.begin() + good);
     next = bad;
@@ -306,8 +307,7 @@ Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
   const double largest = beta.size() ? beta.cwiseAbs().maxCoeff() : 0.0;
   std::string relation;
   for (int k = 0; k < beta.size(); ++k) {
-    if (!(std::abs(beta[k]) >= options.partner_threshold * largest) ||
-        largest == 0.0) {
+    if (!(std::abs(beta[k]) >= options.partner_threshold * largest) || largest == 0.0) {
       continue;
     }
     const int j = independent[k];
@@ -318,9 +318,8 @@ Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
     coupling.coefficients.push_back(c);
     coupling.units.push_back(unit);
     char text[256];
-    std::snprintf(text, sizeof(text), "Δ%s = %.6g%s%s · Δ%s",
-                  analysis.names[j].c_str(), c, unit.empty() ? "" : " ",
-                  unit.c_str(), coupling.held.c_str());
+    std::snprintf(text, sizeof(text), "Δ%s = %.6g%s%s · Δ%s", analysis.names[j].c_str(), c,
+                  unit.empty() ? "" : " ", unit.c_str(), coupling.held.c_str());
     relation += (relation.empty() ? "" : "; ") + std::string(text);
   }
   if (relation.empty()) {

@@ -19,8 +19,7 @@ namespace {
 
 using internal::ForEachChunk;
 
-Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma,
-                             double fallback) {
+Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma, double fallback) {
   if (has_sigma) return sigma.cwiseInverse();
   return Eigen::Vector3d::Constant(1.0 / fallback);
 }
@@ -53,8 +52,8 @@ inline void Loss(LossType type, double a, double s, double* rho, double* rho1) {
 // link angles, the frame's rotation matrix.
 struct CalibrationProblem::Point {
   int n = 0;
-  double cos_theta[kMaxJoints], sin_theta[kMaxJoints], cos_alpha[kMaxJoints],
-      sin_alpha[kMaxJoints], a[kMaxJoints], d[kMaxJoints];
+  double cos_theta[kMaxJoints], sin_theta[kMaxJoints], cos_alpha[kMaxJoints], sin_alpha[kMaxJoints],
+      a[kMaxJoints], d[kMaxJoints];
   double probe[3] = {0, 0, 0};
   bool framed = false;
   Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
@@ -63,9 +62,8 @@ struct CalibrationProblem::Point {
 
   // From block values: links[i] = {theta, d, a, alpha}, probe = {x, y, l},
   // quaternion (w, x, y, z) and translation when framed.
-  void Set(int num_joints, const double* const* links,
-           const double* probe_block, const double* quaternion,
-           const double* shift) {
+  void Set(int num_joints, const double* const* links, const double* probe_block,
+           const double* quaternion, const double* shift) {
     n = num_joints;
     for (int i = 0; i < n; ++i) {
       cos_theta[i] = std::cos(links[i][0]);
@@ -78,8 +76,7 @@ struct CalibrationProblem::Point {
     for (int k = 0; k < 3; ++k) probe[k] = probe_block[k];
     framed = quaternion != nullptr;
     if (framed) {
-      rotation = Eigen::Quaterniond(quaternion[0], quaternion[1], quaternion[2],
-                                    quaternion[3])
+      rotation = Eigen::Quaterniond(quaternion[0], quaternion[1], quaternion[2], quaternion[3])
                      .normalized()
                      .toRotationMatrix();
       translation = Eigen::Vector3d(shift[0], shift[1], shift[2]);
@@ -90,10 +87,9 @@ struct CalibrationProblem::Point {
   // (column-major 3 × (4n+3)) also ∂tip/∂(theta_i, d_i, a_i, alpha_i, …,
   // probe_x, probe_y, l) by the formulas of the header.
   void Tip(const double* cos_sin, double* tip, double* jacobian) const {
-    double x[3] = {1, 0, 0}, y[3] = {0, 1, 0}, z[3] = {0, 0, 1},
-           o[3] = {0, 0, 0};
-    double z_before[kMaxJoints][3], o_before[kMaxJoints][3],
-        x_axis[kMaxJoints][3], o_after[kMaxJoints][3];
+    double x[3] = {1, 0, 0}, y[3] = {0, 1, 0}, z[3] = {0, 0, 1}, o[3] = {0, 0, 0};
+    double z_before[kMaxJoints][3], o_before[kMaxJoints][3], x_axis[kMaxJoints][3],
+        o_after[kMaxJoints][3];
     for (int i = 0; i < n; ++i) {
       const double cq = cos_sin[2 * i], sq = cos_sin[2 * i + 1];
       const double cp = cq * cos_theta[i] - sq * sin_theta[i];
@@ -116,8 +112,7 @@ struct CalibrationProblem::Point {
         o_after[i][k] = o[k];
       }
     }
-    for (int k = 0; k < 3; ++k)
-      tip[k] = o[k] + probe[0] * x[k] + probe[1] * y[k] + probe[2] * z[k];
+    for (int k = 0; k < 3; ++k) tip[k] = o[k] + probe[0] * x[k] + probe[1] * y[k] + probe[2] * z[k];
     if (!jacobian) return;
     for (int i = 0; i < n; ++i) {
       double* col = jacobian + 12 * i;
@@ -141,13 +136,11 @@ struct CalibrationProblem::Point {
 // Model − measurement (mm, unweighted) of a pose with probe tip `tip` (base
 // frame): R·(tip + t) − x for a point in an instrument frame, tip − x for
 // a point, tip − c_seat for a seat touch.
-Eigen::Vector3d CalibrationProblem::PoseError(const Point& point,
-                                              const Pose& pose,
+Eigen::Vector3d CalibrationProblem::PoseError(const Point& point, const Pose& pose,
                                               const double* tip) {
   const Eigen::Vector3d v(tip[0], tip[1], tip[2]);
   if (pose.seat >= 0) return v - point.seats[pose.seat];
-  if (point.framed)
-    return point.rotation * (v + point.translation) - pose.target;
+  if (point.framed) return point.rotation * (v + point.translation) - pose.target;
   return v - pose.target;
 }
 
@@ -163,12 +156,10 @@ const char* LossTypeName(LossType type) {
   return "?";
 }
 
-BaseFrame FitBaseFrame(const ArmModel& model,
-                       const std::vector<ReferencePoint>& points) {
+BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points) {
   BaseFrame frame;
   if (points.empty()) return frame;
-  Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(),
-                  mean_x = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(), mean_x = Eigen::Vector3d::Zero();
   std::vector<Eigen::Vector3d> p(points.size());
   for (size_t k = 0; k < points.size(); ++k) {
     p[k] = ProbePosition(model, points[k].joints_rad.data());
@@ -181,11 +172,9 @@ BaseFrame FitBaseFrame(const ArmModel& model,
   for (size_t k = 0; k < points.size(); ++k) {
     h += (p[k] - mean_p) * (points[k].position_mm - mean_x).transpose();
   }
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(
-      h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0
-                                                                          : 1.0;
+  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
   const Eigen::Matrix3d r = svd.matrixV() * d * svd.matrixU().transpose();
   frame.rotation = Eigen::Quaterniond(r).normalized();
   // x = R p + T  →  T = mean_x − R mean_p, and t = Rᵀ T in the base frame.
@@ -193,8 +182,8 @@ BaseFrame FitBaseFrame(const ArmModel& model,
   return frame;
 }
 
-std::map<std::string, Eigen::Vector3d> MeanSeatPositions(
-    const ArmModel& model, const std::vector<SeatTouch>& touches) {
+std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
+                                                         const std::vector<SeatTouch>& touches) {
   std::map<std::string, Eigen::Vector3d> sum;
   std::map<std::string, int> count;
   for (const SeatTouch& t : touches) {
@@ -206,19 +195,18 @@ std::map<std::string, Eigen::Vector3d> MeanSeatPositions(
   return sum;
 }
 
-CalibrationProblem::CalibrationProblem(const ArmModel& model,
-                                       const Observations& data,
+CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations& data,
                                        const Options& options)
     : base_model_(model), options_(options) {
   base_model_.covariance.reset();
   const int n = model.num_joints();
   for (const DhLink& link : model.links) {
-    blocks_.push_back(std::make_unique<Block>(Block{
-        {link.theta, link.d, link.a, link.alpha}, ParameterKind::kTheta}));
+    blocks_.push_back(std::make_unique<Block>(
+        Block{{link.theta, link.d, link.a, link.alpha}, ParameterKind::kTheta}));
   }
   probe_block_ = n;
-  blocks_.push_back(std::make_unique<Block>(Block{
-      {model.probe.x, model.probe.y, model.probe.l}, ParameterKind::kProbeL}));
+  blocks_.push_back(std::make_unique<Block>(
+      Block{{model.probe.x, model.probe.y, model.probe.l}, ParameterKind::kProbeL}));
   // Seats in order of first appearance.
   first_seat_block_ = static_cast<int>(blocks_.size());
   std::map<std::string, int> seat_index;
@@ -230,8 +218,7 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
     const auto given = options.initial_seats.find(t.seat);
     const Eigen::Vector3d c =
         given != options.initial_seats.end() ? given->second : means.at(t.seat);
-    blocks_.push_back(std::make_unique<Block>(
-        Block{{c[0], c[1], c[2]}, ParameterKind::kSeat}));
+    blocks_.push_back(std::make_unique<Block>(Block{{c[0], c[1], c[2]}, ParameterKind::kSeat}));
   }
   if (options.estimate_base_frame) {
     const Eigen::Quaterniond& q = options.initial_frame.rotation;
@@ -240,8 +227,8 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
     blocks_.push_back(std::make_unique<Block>(
         Block{{q.w(), q.x(), q.y(), q.z()}, ParameterKind::kFrameRotation}));
     translation_block_ = static_cast<int>(blocks_.size());
-    blocks_.push_back(std::make_unique<Block>(
-        Block{{t[0], t[1], t[2]}, ParameterKind::kFrameTranslation}));
+    blocks_.push_back(
+        std::make_unique<Block>(Block{{t[0], t[1], t[2]}, ParameterKind::kFrameTranslation}));
   }
   AddEntries(seat_names_);
 
@@ -252,8 +239,7 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
   // replaced by their cosines and sines below, in small batches: no
   // temporary arrays the size of the data (fresh memory costs page faults).
   joint_cos_sin_.reserve(static_cast<size_t>(2) * n * data.num_poses());
-  auto add_pose = [&](const Eigen::VectorXd& q,
-                      const Eigen::Vector3d& inv_sigma, int seat,
+  auto add_pose = [&](const Eigen::VectorXd& q, const Eigen::Vector3d& inv_sigma, int seat,
                       const Eigen::Vector3d& target) {
     Pose pose;
     pose.cos_sin = static_cast<int>(joint_cos_sin_.size());
@@ -268,16 +254,14 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
     num_residuals_ += 3;
   };
   for (const ReferencePoint& point : data.points) {
-    add_pose(
-        point.joints_rad,
-        InverseSigma(point.sigma_mm, point.has_sigma, options.default_sigma_mm),
-        -1, point.position_mm);
+    add_pose(point.joints_rad,
+             InverseSigma(point.sigma_mm, point.has_sigma, options.default_sigma_mm), -1,
+             point.position_mm);
   }
   for (const SeatTouch& touch : data.seat_touches) {
-    add_pose(
-        touch.joints_rad,
-        InverseSigma(touch.sigma_mm, touch.has_sigma, options.default_sigma_mm),
-        seat_index.at(touch.seat), Eigen::Vector3d::Zero());
+    add_pose(touch.joints_rad,
+             InverseSigma(touch.sigma_mm, touch.has_sigma, options.default_sigma_mm),
+             seat_index.at(touch.seat), Eigen::Vector3d::Zero());
   }
   {
     constexpr size_t kBatch = 1024;
@@ -294,16 +278,15 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model,
     }
   }
   for (const ArtifactLength& length : data.lengths) {
-    lengths_.push_back({seat_index.at(length.from), seat_index.at(length.to),
-                        length.length_mm, 1.0 / length.sigma_mm});
+    lengths_.push_back({seat_index.at(length.from), seat_index.at(length.to), length.length_mm,
+                        1.0 / length.sigma_mm});
     num_residuals_ += 1;
   }
 }
 
 CalibrationProblem::~CalibrationProblem() = default;
 
-void CalibrationProblem::AddEntries(
-    const std::vector<std::string>& seat_names) {
+void CalibrationProblem::AddEntries(const std::vector<std::string>& seat_names) {
   const int n = base_model_.num_joints();
   auto add = [this](ParameterEntry e) {
     if (e.counted) counted_.push_back(static_cast<int>(entries_.size()));
@@ -313,22 +296,29 @@ void CalibrationProblem::AddEntries(
     ParameterEntry e;
     e.id = id;
     e.name = ParameterName(id);
-    e.unit =
-        IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
+    e.unit = IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
     // Link i is the block {theta_i, d_i, a_i, alpha_i}; the probe block
     // {probe_x, probe_y, l} follows the links.
-    const bool probe = id.kind == ParameterKind::kProbeX ||
-                       id.kind == ParameterKind::kProbeY ||
+    const bool probe = id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY ||
                        id.kind == ParameterKind::kProbeL;
     e.block = probe ? n : id.joint - 1;
     switch (id.kind) {
-      case ParameterKind::kTheta: case ParameterKind::kProbeX: e.index = 0; break;
-      case ParameterKind::kD: case ParameterKind::kProbeY: e.index = 1; break;
-      case ParameterKind::kAlpha: e.index = 3; break;
-      default: e.index = 2; break;  // a_i, l
+      case ParameterKind::kTheta:
+      case ParameterKind::kProbeX:
+        e.index = 0;
+        break;
+      case ParameterKind::kD:
+      case ParameterKind::kProbeY:
+        e.index = 1;
+        break;
+      case ParameterKind::kAlpha:
+        e.index = 3;
+        break;
+      default:
+        e.index = 2;
+        break;  // a_i, l
     }
-    const bool xy =
-        id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
+    const bool xy = id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
     e.counted = !xy || options_.count_probe_xy;
     add(e);
   }
@@ -363,8 +353,7 @@ void CalibrationProblem::AddEntries(
     }
   }
   column_.resize(blocks_.size());
-  for (size_t b = 0; b < blocks_.size(); ++b)
-    column_[b].assign(TangentSize(b), -1);
+  for (size_t b = 0; b < blocks_.size(); ++b) column_[b].assign(TangentSize(b), -1);
   for (size_t k = 0; k < counted_.size(); ++k) {
     const ParameterEntry& e = entries_[counted_[k]];
     column_[e.block][e.index] = static_cast<int>(k);
@@ -385,17 +374,14 @@ std::vector<double*> CalibrationProblem::BlockPointers() const {
 }
 
 int CalibrationProblem::TangentSize(int block) const {
-  return block == rotation_block_
-             ? 3
-             : static_cast<int>(blocks_[block]->values.size());
+  return block == rotation_block_ ? 3 : static_cast<int>(blocks_[block]->values.size());
 }
 
 Eigen::VectorXd CalibrationProblem::CountedValues() const {
   Eigen::VectorXd values(counted_.size());
   for (size_t k = 0; k < counted_.size(); ++k) {
     const ParameterEntry& e = entries_[counted_[k]];
-    values[k] =
-        e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
+    values[k] = e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
   }
   return values;
 }
@@ -420,8 +406,7 @@ ArmModel CalibrationProblem::CurrentModel() const {
   return model;
 }
 
-std::map<std::string, Eigen::Vector3d> CalibrationProblem::CurrentSeats()
-    const {
+std::map<std::string, Eigen::Vector3d> CalibrationProblem::CurrentSeats() const {
   std::map<std::string, Eigen::Vector3d> seats;
   for (size_t s = 0; s < seat_names_.size(); ++s) {
     const std::vector<double>& v = blocks_[first_seat_block_ + s]->values;
@@ -443,8 +428,7 @@ BaseFrame CalibrationProblem::CurrentFrame() const {
 void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
   loss_type_ = type;
   for (Pose& pose : poses_) {
-    pose.loss_scale =
-        type == LossType::kNone ? 0.0 : scale_mm * pose.inv_sigma.mean();
+    pose.loss_scale = type == LossType::kNone ? 0.0 : scale_mm * pose.inv_sigma.mean();
   }
 }
 
@@ -471,14 +455,12 @@ CalibrationProblem::Point CalibrationProblem::Prepare() const {
 }
 
 int CalibrationProblem::num_chunks() const {
-  const int pose_chunks =
-      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  const int pose_chunks = (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   return pose_chunks + (lengths_.empty() ? 0 : 1);
 }
 
-double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end,
-                                        bool apply_loss, double* r,
-                                        Eigen::MatrixXd* j) const {
+double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end, bool apply_loss,
+                                        double* r, Eigen::MatrixXd* j) const {
   double cost = 0.0;
   if (begin < 0) {  // the lengths
     for (size_t k = 0; k < lengths_.size(); ++k) {
@@ -488,8 +470,7 @@ double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end,
       r[k] = (norm - l.length_mm) * l.inv_sigma;
       cost += 0.5 * r[k] * r[k];
       if (!j) continue;
-      const Eigen::Vector3d u =
-          norm > 0.0 ? Eigen::Vector3d(diff / norm) : Eigen::Vector3d::Zero();
+      const Eigen::Vector3d u = norm > 0.0 ? Eigen::Vector3d(diff / norm) : Eigen::Vector3d::Zero();
       for (int a = 0; a < 3; ++a) {
         const int from = column_[first_seat_block_ + l.from][a];
         const int to = column_[first_seat_block_ + l.to][a];
@@ -533,25 +514,19 @@ double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end,
     if (point.framed && pose.seat < 0) {
       const Eigen::Matrix3d& rot = point.rotation;
       for (int c = 0; c < arm_columns; ++c) {
-        const Eigen::Vector3d d =
-            rot * Eigen::Map<const Eigen::Vector3d>(dtip + 3 * c);
-        put(column_[c < 4 * n ? c / 4 : probe_block_]
-                   [c < 4 * n ? c % 4 : c - 4 * n],
-            d.data());
+        const Eigen::Vector3d d = rot * Eigen::Map<const Eigen::Vector3d>(dtip + 3 * c);
+        put(column_[c < 4 * n ? c / 4 : probe_block_][c < 4 * n ? c % 4 : c - 4 * n], d.data());
       }
-      const Eigen::Vector3d base =
-          Eigen::Vector3d(tip[0], tip[1], tip[2]) + point.translation;
+      const Eigen::Vector3d base = Eigen::Vector3d(tip[0], tip[1], tip[2]) + point.translation;
       for (int axis = 0; axis < 3; ++axis) {
-        const Eigen::Vector3d d_rotation =
-            rot * Eigen::Vector3d::Unit(axis).cross(base);
+        const Eigen::Vector3d d_rotation = rot * Eigen::Vector3d::Unit(axis).cross(base);
         const Eigen::Vector3d d_translation = rot.col(axis);
         put(column_[rotation_block_][axis], d_rotation.data());
         put(column_[translation_block_][axis], d_translation.data());
       }
     } else {
       for (int c = 0; c < 4 * n; ++c) put(column_[c / 4][c % 4], dtip + 3 * c);
-      for (int c = 0; c < 3; ++c)
-        put(column_[probe_block_][c], dtip + 3 * (4 * n + c));
+      for (int c = 0; c < 3; ++c) put(column_[probe_block_][c], dtip + 3 * (4 * n + c));
       if (pose.seat >= 0) {
         for (int axis = 0; axis < 3; ++axis) {
           const double d[3] = {axis == 0 ? -1.0 : 0.0, axis == 1 ? -1.0 : 0.0,
@@ -564,57 +539,49 @@ double CalibrationProblem::EvaluateRows(const Point& point, int begin, int end,
   return cost;
 }
 
-void CalibrationProblem::EvaluateChunks(
-    int num_threads, bool apply_loss, bool with_jacobian,
-    const std::function<void(const ChunkRows&)>& use) const {
+void CalibrationProblem::EvaluateChunks(int num_threads, bool apply_loss, bool with_jacobian,
+                                        const std::function<void(const ChunkRows&)>& use) const {
   const Point point = Prepare();
-  const int pose_chunks =
-      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  const int pose_chunks = (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   ForEachChunk(num_chunks(), num_threads, [&](int c) {
     ChunkRows chunk;
     chunk.index = c;
     const bool lengths = c >= pose_chunks;
     const int begin = lengths ? -1 : c * kPosesPerChunk;
-    const int end =
-        lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
+    const int end = lengths ? -1 : std::min(num_pose_blocks(), begin + kPosesPerChunk);
     chunk.first_row = lengths ? 3 * num_pose_blocks() : 3 * begin;
-    const int rows =
-        lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
+    const int rows = lengths ? static_cast<int>(lengths_.size()) : 3 * (end - begin);
     Eigen::MatrixXd j;
     if (with_jacobian) j.setZero(rows, num_counted());
     Eigen::VectorXd r(rows);
-    chunk.cost = EvaluateRows(point, begin, end, apply_loss, r.data(),
-                              with_jacobian ? &j : nullptr);
+    chunk.cost =
+        EvaluateRows(point, begin, end, apply_loss, r.data(), with_jacobian ? &j : nullptr);
     chunk.residuals = &r;
     chunk.jacobian = with_jacobian ? &j : nullptr;
     use(chunk);
   });
 }
 
-void CalibrationProblem::EvaluateDense(Eigen::MatrixXd* jacobian,
-                                       Eigen::VectorXd* residuals,
+void CalibrationProblem::EvaluateDense(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
                                        int num_threads, bool apply_loss) const {
   Eigen::VectorXd r(num_residuals_);
   if (jacobian) jacobian->setZero(num_residuals_, num_counted());
-  EvaluateChunks(num_threads, apply_loss, jacobian != nullptr,
-                 [&](const ChunkRows& chunk) {
-                   const int rows = static_cast<int>(chunk.residuals->size());
-                   r.segment(chunk.first_row, rows) = *chunk.residuals;
-                   if (jacobian) {
-                     jacobian->middleRows(chunk.first_row, rows) = *chunk.jacobian;
-                   }
-                 });
+  EvaluateChunks(num_threads, apply_loss, jacobian != nullptr, [&](const ChunkRows& chunk) {
+    const int rows = static_cast<int>(chunk.residuals->size());
+    r.segment(chunk.first_row, rows) = *chunk.residuals;
+    if (jacobian) {
+      jacobian->middleRows(chunk.first_row, rows) = *chunk.jacobian;
+    }
+  });
   if (residuals) *residuals = std::move(r);
 }
 
-void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian,
-                                  Eigen::VectorXd* residuals,
+void CalibrationProblem::Evaluate(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
                                   int num_threads) const {
   EvaluateDense(jacobian, residuals, num_threads, false);
 }
 
-void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian,
-                                        Eigen::VectorXd* residuals,
+void CalibrationProblem::EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
                                         int num_threads) const {
   EvaluateDense(jacobian, residuals, num_threads, true);
 }
@@ -628,12 +595,10 @@ double CalibrationProblem::Cost(int num_threads) const {
   return cost;
 }
 
-std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
-    int num_threads) const {
+std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(int num_threads) const {
   const Point point = Prepare();
   std::vector<Eigen::Vector3d> errors(poses_.size());
-  const int pose_chunks =
-      (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
+  const int pose_chunks = (num_pose_blocks() + kPosesPerChunk - 1) / kPosesPerChunk;
   ForEachChunk(pose_chunks, num_threads, [&](int c) {
     const int end = std::min(num_pose_blocks(), (c + 1) * kPosesPerChunk);
     for (int k = c * kPosesPerChunk; k < end; ++k) {
@@ -647,24 +612,20 @@ std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
 
 std::vector<double> CalibrationProblem::Values() const {
   std::vector<double> values;
-  for (const auto& b : blocks_)
-    values.insert(values.end(), b->values.begin(), b->values.end());
+  for (const auto& b : blocks_) values.insert(values.end(), b->values.begin(), b->values.end());
   return values;
 }
 
-std::vector<double> CalibrationProblem::PoseResidualNorms(
-    int num_threads) const {
+std::vector<double> CalibrationProblem::PoseResidualNorms(int num_threads) const {
   Eigen::VectorXd r;
   EvaluateDense(nullptr, &r, num_threads, false);
   std::vector<double> norms(poses_.size());
-  for (size_t k = 0; k < norms.size(); ++k)
-    norms[k] = r.segment<3>(3 * k).norm();
+  for (size_t k = 0; k < norms.size(); ++k) norms[k] = r.segment<3>(3 * k).norm();
   return norms;
 }
 
 void CalibrationProblem::NormalEquations(int num_threads, Eigen::MatrixXd* jtj,
-                                         Eigen::VectorXd* jtr,
-                                         double* cost) const {
+                                         Eigen::VectorXd* jtr, double* cost) const {
   const int p = num_counted();
   const int count = num_chunks();
   std::vector<Eigen::MatrixXd> chunk_jtj(count);
@@ -674,8 +635,7 @@ void CalibrationProblem::NormalEquations(int num_threads, Eigen::MatrixXd* jtj,
     const int c = chunk.index;
     chunk_cost[c] = chunk.cost;
     chunk_jtj[c].setZero(p, p);
-    chunk_jtj[c].selfadjointView<Eigen::Lower>().rankUpdate(
-        chunk.jacobian->transpose());
+    chunk_jtj[c].selfadjointView<Eigen::Lower>().rankUpdate(chunk.jacobian->transpose());
     chunk_jtr[c].noalias() = chunk.jacobian->transpose() * *chunk.residuals;
   });
   jtj->setZero(p, p);
@@ -689,8 +649,7 @@ void CalibrationProblem::NormalEquations(int num_threads, Eigen::MatrixXd* jtj,
   *jtj = jtj->selfadjointView<Eigen::Lower>();
 }
 
-JacobianFactor CalibrationProblem::Factor(bool apply_loss,
-                                          int num_threads) const {
+JacobianFactor CalibrationProblem::Factor(bool apply_loss, int num_threads) const {
   const int p = num_counted();
   const int count = num_chunks();
   // Each chunk's R (p×p; fewer rows than p are padded with zeros).
@@ -706,9 +665,8 @@ JacobianFactor CalibrationProblem::Factor(bool apply_loss,
     }
     return r;
   };
-  EvaluateChunks(num_threads, apply_loss, true, [&](const ChunkRows& chunk) {
-    chunk_r[chunk.index] = triangle(*chunk.jacobian);
-  });
+  EvaluateChunks(num_threads, apply_loss, true,
+                 [&](const ChunkRows& chunk) { chunk_r[chunk.index] = triangle(*chunk.jacobian); });
   JacobianFactor factor;
   factor.num_rows = num_residuals_;
   factor.r = count > 0 ? chunk_r[0] : Eigen::MatrixXd::Zero(p, p);
@@ -721,8 +679,7 @@ JacobianFactor CalibrationProblem::Factor(bool apply_loss,
   return factor;
 }
 
-void CalibrationProblem::ApplyStep(const std::vector<int>& free,
-                                   const Eigen::VectorXd& step) {
+void CalibrationProblem::ApplyStep(const std::vector<int>& free, const Eigen::VectorXd& step) {
   double omega[3] = {0, 0, 0};
   bool rotate = false;
   for (size_t k = 0; k < free.size(); ++k) {
@@ -755,8 +712,7 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
     summary.termination = termination;
     summary.message = message;
     summary.time_s =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start)
-            .count();
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return summary;
   };
   Eigen::MatrixXd jtj_all;
@@ -775,8 +731,7 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
   };
   linearise();
   summary.initial_cost = summary.final_cost = cost;
-  if (!std::isfinite(cost))
-    return finish("FAILURE", "the cost at the start is not finite");
+  if (!std::isfinite(cost)) return finish("FAILURE", "the cost at the start is not finite");
   if (q == 0) return finish("CONVERGENCE", "no free parameters");
   double radius = options.initial_trust_region_radius;
   double decrease_factor = 2.0;
@@ -789,8 +744,7 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
     // Jacobi scaling, then (Ns + diag(Ns)/radius)·y = −gs (Ceres's LM step,
     // diagonal clamped to [1e-6, 1e32]).
     Eigen::VectorXd scale(q);
-    for (int a = 0; a < q; ++a)
-      scale[a] = 1.0 / (1.0 + std::sqrt(std::max(0.0, normal(a, a))));
+    for (int a = 0; a < q; ++a) scale[a] = 1.0 / (1.0 + std::sqrt(std::max(0.0, normal(a, a))));
     Eigen::MatrixXd lhs = scale.asDiagonal() * normal * scale.asDiagonal();
     for (int a = 0; a < q; ++a) {
       lhs(a, a) += std::min(std::max(lhs(a, a), 1e-6), 1e32) / radius;
@@ -798,24 +752,21 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
     const Eigen::VectorXd step =
         scale.cwiseProduct(lhs.ldlt().solve(-scale.cwiseProduct(gradient)));
     ++summary.iterations;
-    const double predicted =
-        -(gradient.dot(step) + 0.5 * step.dot(normal * step));
+    const double predicted = -(gradient.dot(step) + 0.5 * step.dot(normal * step));
     if (!step.allFinite() || !(predicted > 0.0)) {
       radius /= decrease_factor;
       decrease_factor *= 2.0;
-      if (radius < 1e-32)
-        return finish("CONVERGENCE", "minimum trust region radius reached");
+      if (radius < 1e-32) return finish("CONVERGENCE", "minimum trust region radius reached");
       continue;
     }
     double x_norm = 0.0;
     for (int k : free) {
       const ParameterEntry& e = entries_[counted_[k]];
-      const double v =
-          e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
+      const double v = e.block == rotation_block_ ? 0.0 : blocks_[e.block]->values[e.index];
       x_norm += v * v;
     }
-    if (step.norm() <= options.parameter_tolerance *
-                           (std::sqrt(x_norm) + options.parameter_tolerance)) {
+    if (step.norm() <=
+        options.parameter_tolerance * (std::sqrt(x_norm) + options.parameter_tolerance)) {
       return finish("CONVERGENCE", "parameter tolerance reached");
     }
     for (size_t b = 0; b < blocks_.size(); ++b) saved[b] = blocks_[b]->values;
@@ -827,9 +778,7 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
     if (std::isfinite(trial) && relative_decrease > 1e-3) {
       const double previous = cost;
       radius = std::min(
-          1e16,
-          radius / std::max(1.0 / 3.0,
-                            1.0 - std::pow(2.0 * relative_decrease - 1.0, 3)));
+          1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * relative_decrease - 1.0, 3)));
       decrease_factor = 2.0;
       linearise();
       summary.final_cost = cost;
@@ -840,8 +789,7 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
       for (size_t b = 0; b < blocks_.size(); ++b) blocks_[b]->values = saved[b];
       radius /= decrease_factor;
       decrease_factor *= 2.0;
-      if (radius < 1e-32)
-        return finish("CONVERGENCE", "minimum trust region radius reached");
+      if (radius < 1e-32) return finish("CONVERGENCE", "minimum trust region radius reached");
     }
   }
   return finish("NO_CONVERGENCE", "maximum number of iterations reached");
@@ -853,12 +801,10 @@ SolverSummary CalibrationProblem::Solve(const std::vector<bool>& held,
 // I/4).
 class PoseCostFunction final : public ceres::CostFunction {
  public:
-  PoseCostFunction(const CalibrationProblem* problem, int pose)
-      : problem_(problem), pose_(pose) {
+  PoseCostFunction(const CalibrationProblem* problem, int pose) : problem_(problem), pose_(pose) {
     const int n = problem->base_model_.num_joints();
     set_num_residuals(3);
-    for (int i = 0; i < n; ++i)
-      mutable_parameter_block_sizes()->push_back(kLinkBlockSize);
+    for (int i = 0; i < n; ++i) mutable_parameter_block_sizes()->push_back(kLinkBlockSize);
     mutable_parameter_block_sizes()->push_back(kProbeBlockSize);
     const CalibrationProblem::Pose& p = problem->poses_[pose];
     if (p.seat >= 0) {
@@ -876,42 +822,32 @@ class PoseCostFunction final : public ceres::CostFunction {
     const int n = problem.base_model_.num_joints();
     const bool framed = pose.seat < 0 && problem.rotation_block_ >= 0;
     CalibrationProblem::Point point;
-    point.Set(n, parameters, parameters[n],
-              framed ? parameters[n + 1] : nullptr,
+    point.Set(n, parameters, parameters[n], framed ? parameters[n + 1] : nullptr,
               framed ? parameters[n + 2] : nullptr);
     double tip[3], dtip[3 * (4 * kMaxJoints + 3)];
+    if (pose.seat >= 0) point.seats.assign(problem.seat_names_.size(), Eigen::Vector3d::Zero());
     if (pose.seat >= 0)
-      point.seats.assign(problem.seat_names_.size(), Eigen::Vector3d::Zero());
-    if (pose.seat >= 0)
-      point.seats[pose.seat] =
-          Eigen::Map<const Eigen::Vector3d>(parameters[n + 1]);
-    point.Tip(&problem.joint_cos_sin_[pose.cos_sin], tip,
-              jacobians ? dtip : nullptr);
+      point.seats[pose.seat] = Eigen::Map<const Eigen::Vector3d>(parameters[n + 1]);
+    point.Tip(&problem.joint_cos_sin_[pose.cos_sin], tip, jacobians ? dtip : nullptr);
     const Eigen::Vector3d v = CalibrationProblem::PoseError(point, pose, tip);
     for (int a = 0; a < 3; ++a) residuals[a] = v[a] * pose.inv_sigma[a];
     if (!jacobians) return true;
-    const Eigen::Matrix3d rot =
-        framed ? point.rotation : Eigen::Matrix3d::Identity();
-    auto row_major = [&](int block, int size, int column,
-                         const Eigen::Vector3d& d) {
+    const Eigen::Matrix3d rot = framed ? point.rotation : Eigen::Matrix3d::Identity();
+    auto row_major = [&](int block, int size, int column, const Eigen::Vector3d& d) {
       if (!jacobians[block]) return;
-      for (int a = 0; a < 3; ++a)
-        jacobians[block][a * size + column] = d[a] * pose.inv_sigma[a];
+      for (int a = 0; a < 3; ++a) jacobians[block][a * size + column] = d[a] * pose.inv_sigma[a];
     };
     for (int c = 0; c < 4 * n + 3; ++c) {
-      const Eigen::Vector3d d =
-          rot * Eigen::Map<const Eigen::Vector3d>(dtip + 3 * c);
+      const Eigen::Vector3d d = rot * Eigen::Map<const Eigen::Vector3d>(dtip + 3 * c);
       if (c < 4 * n)
         row_major(c / 4, 4, c % 4, d);
       else
         row_major(n, 3, c - 4 * n, d);
     }
     if (pose.seat >= 0) {
-      for (int axis = 0; axis < 3; ++axis)
-        row_major(n + 1, 3, axis, -Eigen::Vector3d::Unit(axis));
+      for (int axis = 0; axis < 3; ++axis) row_major(n + 1, 3, axis, -Eigen::Vector3d::Unit(axis));
     } else if (framed) {
-      const Eigen::Vector3d base =
-          Eigen::Vector3d(tip[0], tip[1], tip[2]) + point.translation;
+      const Eigen::Vector3d base = Eigen::Vector3d(tip[0], tip[1], tip[2]) + point.translation;
       Eigen::Matrix3d tangent;
       for (int axis = 0; axis < 3; ++axis) {
         tangent.col(axis) = rot * Eigen::Vector3d::Unit(axis).cross(base);
@@ -919,10 +855,8 @@ class PoseCostFunction final : public ceres::CostFunction {
       }
       double plus[12];  // row-major 4×3
       BaseFrameRotationManifold().PlusJacobian(parameters[n + 1], plus);
-      const Eigen::Map<const Eigen::Matrix<double, 4, 3, Eigen::RowMajor>>
-          plus_jacobian(plus);
-      const Eigen::Matrix<double, 3, 4> ambient =
-          4.0 * tangent * plus_jacobian.transpose();
+      const Eigen::Map<const Eigen::Matrix<double, 4, 3, Eigen::RowMajor>> plus_jacobian(plus);
+      const Eigen::Matrix<double, 3, 4> ambient = 4.0 * tangent * plus_jacobian.transpose();
       for (int c = 0; c < 4; ++c) row_major(n + 1, 4, c, ambient.col(c));
     }
     return true;
@@ -942,14 +876,12 @@ class LengthCostFunction final : public ceres::SizedCostFunction<1, 3, 3> {
       : length_mm_(length_mm), inv_sigma_(inv_sigma) {}
   bool Evaluate(const double* const* parameters, double* residuals,
                 double** jacobians) const override {
-    const Eigen::Vector3d diff =
-        Eigen::Map<const Eigen::Vector3d>(parameters[0]) -
-        Eigen::Map<const Eigen::Vector3d>(parameters[1]);
+    const Eigen::Vector3d diff = Eigen::Map<const Eigen::Vector3d>(parameters[0]) -
+                                 Eigen::Map<const Eigen::Vector3d>(parameters[1]);
     const double norm = diff.norm();
     residuals[0] = (norm - length_mm_) * inv_sigma_;
     if (!jacobians) return true;
-    const Eigen::Vector3d u =
-        norm > 0.0 ? Eigen::Vector3d(diff / norm) : Eigen::Vector3d::Zero();
+    const Eigen::Vector3d u = norm > 0.0 ? Eigen::Vector3d(diff / norm) : Eigen::Vector3d::Zero();
     for (int a = 0; a < 3; ++a) {
       if (jacobians[0]) jacobians[0][a] = u[a] * inv_sigma_;
       if (jacobians[1]) jacobians[1][a] = -u[a] * inv_sigma_;
@@ -981,8 +913,7 @@ std::unique_ptr<ceres::Problem> CalibrationProblem::BuildMaskedProblem(
     if (static_cast<int>(fixed.size()) == TangentSize(b)) {
       problem->SetParameterBlockConstant(pointers[b]);
     } else if (static_cast<int>(b) == rotation_block_) {
-      problem->SetManifold(pointers[b],
-                           new BaseFrameRotationManifold(free_axes));
+      problem->SetManifold(pointers[b], new BaseFrameRotationManifold(free_axes));
     } else if (!fixed.empty()) {
       problem->SetManifold(pointers[b], new ceres::SubsetManifold(size, fixed));
     }
@@ -997,16 +928,13 @@ std::unique_ptr<ceres::Problem> CalibrationProblem::BuildMaskedProblem(
       blocks.push_back(pointers[translation_block_]);
     }
     ceres::LossFunction* loss = nullptr;
-    if (loss_type_ == LossType::kHuber)
-      loss = new ceres::HuberLoss(poses_[k].loss_scale);
-    if (loss_type_ == LossType::kCauchy)
-      loss = new ceres::CauchyLoss(poses_[k].loss_scale);
-    problem->AddResidualBlock(new PoseCostFunction(this, static_cast<int>(k)),
-                              loss, blocks);
+    if (loss_type_ == LossType::kHuber) loss = new ceres::HuberLoss(poses_[k].loss_scale);
+    if (loss_type_ == LossType::kCauchy) loss = new ceres::CauchyLoss(poses_[k].loss_scale);
+    problem->AddResidualBlock(new PoseCostFunction(this, static_cast<int>(k)), loss, blocks);
   }
   for (const Length& l : lengths_) {
-    problem->AddResidualBlock(new LengthCostFunction(l.length_mm, l.inv_sigma),
-                              nullptr, pointers[first_seat_block_ + l.from],
+    problem->AddResidualBlock(new LengthCostFunction(l.length_mm, l.inv_sigma), nullptr,
+                              pointers[first_seat_block_ + l.from],
                               pointers[first_seat_block_ + l.to]);
   }
   return problem;

@@ -8,8 +8,8 @@
 
 namespace armcal {
 
-std::vector<Eigen::Vector3d> PositionErrors(
-    const ArmModel& model, const std::vector<ReferencePoint>& points) {
+std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
+                                            const std::vector<ReferencePoint>& points) {
   // Vectorised FK in chunks (BatchKinematics agrees with ProbePosition to
   // 1e-9 mm).
   std::vector<Eigen::Vector3d> errors(points.size());
@@ -21,14 +21,12 @@ std::vector<Eigen::Vector3d> PositionErrors(
   for (size_t first = 0; first < points.size(); first += chunk) {
     const size_t count = std::min(chunk, points.size() - first);
     for (size_t i = 0; i < count; ++i) {
-      for (int j = 0; j < n; ++j)
-        joints[i * n + j] = points[first + i].joints_rad[j];
+      for (int j = 0; j < n; ++j) joints[i * n + j] = points[first + i].joints_rad[j];
     }
     fk.ProbePositions(joints.data(), count, positions.data());
     for (size_t i = 0; i < count; ++i) {
       errors[first + i] =
-          Eigen::Vector3d(positions[3 * i], positions[3 * i + 1],
-                          positions[3 * i + 2]) -
+          Eigen::Vector3d(positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]) -
           points[first + i].position_mm;
     }
   }
@@ -48,8 +46,7 @@ double Quantile(std::vector<double> values, double p) {
   return low + (h - lo) * (high - low);
 }
 
-ErrorStatistics ComputeErrorStatistics(
-    const std::vector<Eigen::Vector3d>& errors) {
+ErrorStatistics ComputeErrorStatistics(const std::vector<Eigen::Vector3d>& errors) {
   ErrorStatistics stats;
   const int n = static_cast<int>(errors.size());
   stats.count = n;
@@ -65,8 +62,7 @@ ErrorStatistics ComputeErrorStatistics(
     a.mean = sum / n;
     a.mean_abs = sum_abs / n;
     double ss = 0.0;
-    for (const Eigen::Vector3d& e : errors)
-      ss += (e[k] - a.mean) * (e[k] - a.mean);
+    for (const Eigen::Vector3d& e : errors) ss += (e[k] - a.mean) * (e[k] - a.mean);
     a.sd = n > 1 ? std::sqrt(ss / (n - 1)) : 0.0;
   }
   std::vector<double> lengths;

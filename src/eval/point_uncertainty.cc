@@ -15,10 +15,9 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
   const CovarianceReport& cov = result.covariance;
   if (!cov.ok || poses.empty()) return out;
   CalibrationProblem::Options options;
-  options.count_probe_xy = std::find(cov.names.begin(), cov.names.end(),
-                                     "probe_x") != cov.names.end() ||
-                           std::find(cov.names.begin(), cov.names.end(),
-                                     "probe_y") != cov.names.end();
+  options.count_probe_xy =
+      std::find(cov.names.begin(), cov.names.end(), "probe_x") != cov.names.end() ||
+      std::find(cov.names.begin(), cov.names.end(), "probe_y") != cov.names.end();
   out.resize(poses.size());
   // In chunks, so that memory stays small however many poses there are; each
   // chunk fills its own slice of `out`. Small ones (≈ 1 MB of Jacobian): a
@@ -49,18 +48,15 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
     Eigen::MatrixXd sub(arm.size(), arm.size());
     for (size_t a = 0; a < arm.size(); ++a) {
       const int entry = problem.Find(cov.names[arm[a]]);
-      const auto column =
-          std::find(problem.counted().begin(), problem.counted().end(), entry) -
-          problem.counted().begin();
+      const auto column = std::find(problem.counted().begin(), problem.counted().end(), entry) -
+                          problem.counted().begin();
       jf.col(a) = jacobian.col(column);
-      for (size_t b = 0; b < arm.size(); ++b)
-        sub(a, b) = cov.matrix(arm[a], arm[b]);
+      for (size_t b = 0; b < arm.size(); ++b) sub(a, b) = cov.matrix(arm[a], arm[b]);
     }
     // C_i = J_i Σ J_iᵀ: one product J·Σ for the chunk, then 3×3 per pose.
     const Eigen::MatrixXd js = jf * sub;
     for (size_t i = 0; i < last - first; ++i) {
-      out[first + i].noalias() =
-          js.middleRows(3 * i, 3) * jf.middleRows(3 * i, 3).transpose();
+      out[first + i].noalias() = js.middleRows(3 * i, 3) * jf.middleRows(3 * i, 3).transpose();
     }
   });
   return out;
@@ -70,8 +66,7 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads) {
   PointUncertainty u;
-  const std::vector<Eigen::Matrix3d> covariances =
-      PointCovariances(result, poses, num_threads);
+  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(result, poses, num_threads);
   if (covariances.empty()) return u;
   u.ok = true;
   for (const Eigen::Matrix3d& c : covariances) {

@@ -39,8 +39,7 @@ double Positive(const std::string& source, const YAML::Node& node, const std::st
 
 }  // namespace
 
-std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
-                                           const std::string& source,
+std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const std::string& source,
                                            const std::set<std::string>* known_seats,
                                            std::vector<std::string>* warnings) {
   YAML::Node root;
@@ -81,8 +80,8 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
       if (key != "from" && key != "to" && key != "length_mm" && key != "sigma_mm" && warnings) {
         const YAML::Mark m = kv.first.Mark();
         warnings->push_back(source + ":" + std::to_string(m.line + 1) + ":" +
-                            std::to_string(m.column + 1) + ": " + what + ": unknown key \"" +
-                            key + "\" (ignored)");
+                            std::to_string(m.column + 1) + ": " + what + ": unknown key \"" + key +
+                            "\" (ignored)");
       }
     }
     ArtifactLength length;
@@ -98,8 +97,8 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
       for (const char* key : {"from", "to"}) {
         const std::string seat = entry[key].Scalar();
         if (!known_seats->count(seat)) {
-          Fail(source, entry[key], what + "." + key + ": unknown seat \"" + seat +
-                                       "\" (no pose touches it)");
+          Fail(source, entry[key],
+               what + "." + key + ": unknown seat \"" + seat + "\" (no pose touches it)");
         }
       }
     }

@@ -22,8 +22,7 @@ AtomicOutputSet::Temporary AtomicOutputSet::WriteTemporary(const std::string& pa
   name.push_back('\0');
   const int fd = mkstemp(name.data());
   if (fd < 0) {
-    throw InputError(path, std::string("cannot create the output file: ") +
-                               std::strerror(errno));
+    throw InputError(path, std::string("cannot create the output file: ") + std::strerror(errno));
   }
   size_t written = 0;
   while (written < content.size()) {
@@ -33,8 +32,7 @@ AtomicOutputSet::Temporary AtomicOutputSet::WriteTemporary(const std::string& pa
       const int error = errno;
       close(fd);
       unlink(name.data());
-      throw InputError(path, std::string("cannot write the output file: ") +
-                                 std::strerror(error));
+      throw InputError(path, std::string("cannot write the output file: ") + std::strerror(error));
     }
     written += static_cast<size_t>(n);
   }
@@ -53,8 +51,8 @@ void AtomicOutputSet::SyncTemporary(Temporary& temporary) {
   const bool closed = close(temporary.fd) == 0;
   temporary.fd = -1;
   if (!ok || !closed) {
-    throw InputError(path, std::string("cannot write the output file: ") +
-                               std::strerror(ok ? errno : error));
+    throw InputError(
+        path, std::string("cannot write the output file: ") + std::strerror(ok ? errno : error));
   }
 }
 
@@ -94,8 +92,8 @@ void AtomicOutputSet::Commit() {
       const std::string path = t.path;
       temporaries_.erase(temporaries_.begin(), temporaries_.begin() + i);
       Discard();
-      throw InputError(path, std::string("cannot rename the output file into place: ") +
-                                 std::strerror(error));
+      throw InputError(
+          path, std::string("cannot rename the output file into place: ") + std::strerror(error));
     }
   }
   temporaries_.clear();

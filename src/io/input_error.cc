@@ -5,8 +5,7 @@
 namespace armcal {
 namespace {
 
-std::string Locate(const std::string& file, int line, int column,
-                   const std::string& message) {
+std::string Locate(const std::string& file, int line, int column, const std::string& message) {
   std::string where = file;
   if (line > 0) where += ":" + std::to_string(line);
   if (line > 0 && column > 0) where += ":" + std::to_string(column);
@@ -15,8 +14,7 @@ std::string Locate(const std::string& file, int line, int column,
 
 }  // namespace
 
-InputError::InputError(std::string file, int line, int column,
-                       const std::string& message)
+InputError::InputError(std::string file, int line, int column, const std::string& message)
     : std::runtime_error(Locate(file, line, column, message)),
       file_(std::move(file)),
       line_(line),

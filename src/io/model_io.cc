@@ -33,19 +33,23 @@ class ModelParser {
     const YAML::Mark mark = node.Mark();
     std::string where = source_;
     if (!mark.is_null()) {
-      where += ":" + std::to_string(mark.line + 1) + ":" +
-               std::to_string(mark.column + 1);
+      where += ":" + std::to_string(mark.line + 1) + ":" + std::to_string(mark.column + 1);
     }
     warnings_->push_back(where + ": " + message);
   }
 
   static std::string Describe(const YAML::Node& node) {
     switch (node.Type()) {
-      case YAML::NodeType::Sequence: return "a list";
-      case YAML::NodeType::Map: return "a mapping";
-      case YAML::NodeType::Null: return "nothing";
-      case YAML::NodeType::Scalar: return QuoteForMessage(node.Scalar());
-      default: return "an undefined value";
+      case YAML::NodeType::Sequence:
+        return "a list";
+      case YAML::NodeType::Map:
+        return "a mapping";
+      case YAML::NodeType::Null:
+        return "nothing";
+      case YAML::NodeType::Scalar:
+        return QuoteForMessage(node.Scalar());
+      default:
+        return "an undefined value";
     }
   }
 
@@ -62,8 +66,7 @@ class ModelParser {
 
   // Checks that `map` is a mapping with no duplicate keys, warns about keys
   // outside `known`, and fails when a key of `required` is missing.
-  void CheckKeys(const YAML::Node& map, const std::string& what,
-                 const std::set<std::string>& known,
+  void CheckKeys(const YAML::Node& map, const std::string& what, const std::set<std::string>& known,
                  const std::vector<std::string>& required) {
     if (!map.IsMap()) Fail(map, what + ": expected a mapping, got " + Describe(map));
     std::set<std::string> seen;
@@ -87,16 +90,16 @@ class ModelParser {
     try {
       root = YAML::Load(text);
     } catch (const YAML::ParserException& e) {
-      throw InputError(source_, e.mark.line + 1, e.mark.column + 1,
-                       "not valid YAML: " + e.msg);
+      throw InputError(source_, e.mark.line + 1, e.mark.column + 1, "not valid YAML: " + e.msg);
     }
     if (!root || root.IsNull()) {
-      throw InputError(source_, "empty file: expected a model with keys name, "
-                                "convention, links and probe");
+      throw InputError(source_,
+                       "empty file: expected a model with keys name, "
+                       "convention, links and probe");
     }
     CheckKeys(root, "model",
-              {"name", "convention", "links", "probe", "joint_limits_deg",
-               "fixed", "comment", "covariance"},
+              {"name", "convention", "links", "probe", "joint_limits_deg", "fixed", "comment",
+               "covariance"},
               {"links", "probe"});
     ArmModel model;
     if (root["name"]) {
@@ -114,14 +117,13 @@ class ModelParser {
       Fail(links, "links: expected a list of links, got " + Describe(links));
     }
     if (links.size() < 1 || links.size() > static_cast<size_t>(kMaxJoints)) {
-      Fail(links, "links: expected 1 to " + std::to_string(kMaxJoints) +
-                      " links, got " + std::to_string(links.size()));
+      Fail(links, "links: expected 1 to " + std::to_string(kMaxJoints) + " links, got " +
+                      std::to_string(links.size()));
     }
     for (size_t i = 0; i < links.size(); ++i) {
       const YAML::Node link = links[i];
       const std::string what = "links[" + std::to_string(i + 1) + "]";
-      CheckKeys(link, what, {"theta", "d", "a", "alpha"},
-                {"theta", "d", "a", "alpha"});
+      CheckKeys(link, what, {"theta", "d", "a", "alpha"}, {"theta", "d", "a", "alpha"});
       DhLink dh;
       dh.theta = DegToRad(Number(link["theta"], what + ".theta"));
       dh.d = Number(link["d"], what + ".d");
@@ -139,8 +141,7 @@ class ModelParser {
       if (!limits.IsSequence() || limits.size() != links.size()) {
         Fail(limits, "joint_limits_deg: expected one [min, max] per joint (" +
                          std::to_string(links.size()) + "), got " +
-                         (limits.IsSequence() ? std::to_string(limits.size()) +
-                                                    " entries"
+                         (limits.IsSequence() ? std::to_string(limits.size()) + " entries"
                                               : Describe(limits)));
       }
       for (size_t i = 0; i < limits.size(); ++i) {
@@ -157,8 +158,7 @@ class ModelParser {
     }
     if (const YAML::Node fixed = root["fixed"]) {
       if (!fixed.IsSequence() && !fixed.IsNull()) {
-        Fail(fixed, "fixed: expected a list of parameter names, got " +
-                        Describe(fixed));
+        Fail(fixed, "fixed: expected a list of parameter names, got " + Describe(fixed));
       }
       std::set<std::string> seen;
       for (size_t i = 0; fixed.IsSequence() && i < fixed.size(); ++i) {
@@ -168,8 +168,8 @@ class ModelParser {
         if (!ParseParameterName(n, model.num_joints())) {
           Fail(name, "fixed: unknown parameter \"" + n +
                          "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = "
-                         "1.." + std::to_string(model.num_joints()) +
-                         ", l, probe_x, probe_y)");
+                         "1.." +
+                         std::to_string(model.num_joints()) + ", l, probe_x, probe_y)");
         }
         if (!seen.insert(n).second) Fail(name, "fixed: \"" + n + "\" is listed twice");
         model.fixed.push_back(n);
@@ -276,8 +276,7 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
   out << "links:  # theta, alpha in deg; d, a in mm\n";
   for (const DhLink& link : model.links) {
     out << "  - {theta: " << Yaml(RadToDeg(link.theta)) << ", d: " << Yaml(link.d)
-        << ", a: " << Yaml(link.a) << ", alpha: " << Yaml(RadToDeg(link.alpha))
-        << "}\n";
+        << ", a: " << Yaml(link.a) << ", alpha: " << Yaml(RadToDeg(link.alpha)) << "}\n";
   }
   out << "probe: {l: " << Yaml(model.probe.l);
   if (model.probe.x != 0.0 || model.probe.y != 0.0) {
@@ -287,8 +286,7 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
   if (!model.joint_limits.empty()) {
     out << "joint_limits_deg:\n";
     for (const JointLimit& limit : model.joint_limits) {
-      out << "  - [" << Yaml(RadToDeg(limit.min)) << ", "
-          << Yaml(RadToDeg(limit.max)) << "]\n";
+      out << "  - [" << Yaml(RadToDeg(limit.min)) << ", " << Yaml(RadToDeg(limit.max)) << "]\n";
     }
   }
   out << "fixed: [";
@@ -318,8 +316,7 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
   return out.str();
 }
 
-void SaveModel(const ArmModel& model, const std::string& path,
-               const std::string& comment) {
+void SaveModel(const ArmModel& model, const std::string& path, const std::string& comment) {
   WriteFileAtomically(path, ModelToYaml(model, comment));
 }
 

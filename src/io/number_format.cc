@@ -51,10 +51,17 @@ std::string FormatPrintf(const char* spec, double value) {
     while (*p >= '0' && *p <= '9') precision = precision * 10 + (*p++ - '0');
   }
   switch (parsed ? *p++ : 0) {
-    case 'f': format = std::chars_format::fixed; break;
-    case 'e': format = std::chars_format::scientific; break;
-    case 'g': format = std::chars_format::general; break;
-    default: parsed = false;
+    case 'f':
+      format = std::chars_format::fixed;
+      break;
+    case 'e':
+      format = std::chars_format::scientific;
+      break;
+    case 'g':
+      format = std::chars_format::general;
+      break;
+    default:
+      parsed = false;
   }
   parsed = parsed && *p == '\0' && precision >= 0 && precision <= 40 && width <= 64 &&
            std::isfinite(value);
@@ -75,8 +82,7 @@ namespace {
 
 class FastNumberPut : public std::num_put<char> {
  protected:
-  iter_type do_put(iter_type out, std::ios_base& stream, char fill,
-                   double value) const override {
+  iter_type do_put(iter_type out, std::ios_base& stream, char fill, double value) const override {
     const auto special = std::ios_base::floatfield | std::ios_base::showpos |
                          std::ios_base::showpoint | std::ios_base::uppercase;
     if ((stream.flags() & special) || stream.width() != 0 || !std::isfinite(value) ||
@@ -84,9 +90,9 @@ class FastNumberPut : public std::num_put<char> {
       return std::num_put<char>::do_put(out, stream, fill, value);
     }
     char buffer[128];
-    const auto result = std::to_chars(buffer, buffer + sizeof(buffer), value,
-                                      std::chars_format::general,
-                                      static_cast<int>(stream.precision()));
+    const auto result =
+        std::to_chars(buffer, buffer + sizeof(buffer), value, std::chars_format::general,
+                      static_cast<int>(stream.precision()));
     return std::copy(buffer, result.ptr, out);
   }
 };
@@ -112,8 +118,8 @@ std::optional<double> ParseFiniteDouble(std::string_view text) {
   const char c = text.front();
   if (!((c >= '0' && c <= '9') || c == '-' || c == '.')) return std::nullopt;
   double value = 0.0;
-  auto result = std::from_chars(text.data(), text.data() + text.size(), value,
-                                std::chars_format::general);
+  auto result =
+      std::from_chars(text.data(), text.data() + text.size(), value, std::chars_format::general);
   if (result.ec != std::errc() || result.ptr != text.data() + text.size()) {
     return std::nullopt;
   }

@@ -24,9 +24,8 @@ int JointIndexOf(const std::string& name) {
 
 }  // namespace
 
-PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
-                            int num_joints, bool require_positions,
-                            std::vector<std::string>* warnings) {
+PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, int num_joints,
+                            bool require_positions, std::vector<std::string>* warnings) {
   PoseColumns columns;
   std::vector<std::string> names = header.fields;
   if (names.size() > 1 && names.back().empty()) names.pop_back();
@@ -38,8 +37,7 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
   if (numeric == static_cast<int>(names.size())) {
     throw InputError(path, header.line, header.columns[0],
                      "expected a header line naming the columns (q1..q" +
-                         std::to_string(num_joints) +
-                         ", x, y, z or seat), found numbers");
+                         std::to_string(num_joints) + ", x, y, z or seat), found numbers");
   }
   std::map<std::string, int> position;
   std::map<int, int> joint_columns;  // joint index → column
@@ -51,9 +49,9 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
     }
     auto [it, inserted] = position.emplace(name, c);
     if (!inserted) {
-      throw InputError(path, header.line, header.columns[c],
-                       "duplicate column \"" + name + "\" (also column " +
-                           std::to_string(it->second + 1) + ")");
+      throw InputError(
+          path, header.line, header.columns[c],
+          "duplicate column \"" + name + "\" (also column " + std::to_string(it->second + 1) + ")");
     }
     if (int k = JointIndexOf(name)) {
       joint_columns[k] = c;
@@ -84,8 +82,7 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
     if (!joint_columns.count(k)) {
       if (k > num_joints) break;
       throw InputError(path, header.line, 0,
-                       "missing column q" + std::to_string(k) +
-                           ": expected joint columns q1..q" +
+                       "missing column q" + std::to_string(k) + ": expected joint columns q1..q" +
                            std::to_string(num_joints) + " for the model's " +
                            std::to_string(num_joints) + " joints");
     }
@@ -93,8 +90,7 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
   if (max_joint != num_joints) {
     throw InputError(path, header.line, header.columns[joint_columns.rbegin()->second],
                      "the file has joint columns q1..q" + std::to_string(max_joint) +
-                         " but the model has " + std::to_string(num_joints) +
-                         " joints");
+                         " but the model has " + std::to_string(num_joints) + " joints");
   }
   for (int k = 1; k <= num_joints; ++k) columns.joints.push_back(joint_columns[k]);
 
@@ -102,15 +98,13 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
   if (xyz_count != 0 && xyz_count != 3) {
     const char* missing = columns.x < 0 ? "x" : columns.y < 0 ? "y" : "z";
     throw InputError(path, header.line, 0,
-                     std::string("missing column ") + missing +
-                         ": x, y and z go together");
+                     std::string("missing column ") + missing + ": x, y and z go together");
   }
   const int s_count = (columns.sx >= 0) + (columns.sy >= 0) + (columns.sz >= 0);
   if (s_count != 0 && s_count != 3) {
     const char* missing = columns.sx < 0 ? "sx" : columns.sy < 0 ? "sy" : "sz";
     throw InputError(path, header.line, 0,
-                     std::string("missing column ") + missing +
-                         ": sx, sy and sz go together");
+                     std::string("missing column ") + missing + ": sx, sy and sz go together");
   }
   if (s_count == 3 && columns.sigma >= 0) {
     throw InputError(path, header.line, header.columns[columns.sigma],
@@ -124,16 +118,13 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
   if (warnings && !columns.unknown.empty()) {
     std::string list;
     for (int c : columns.unknown) list += (list.empty() ? "" : ", ") + names[c];
-    warnings->push_back(path + ":" + std::to_string(header.line) +
-                        ": unknown column" +
-                        (columns.unknown.size() > 1 ? "s " : " ") + list +
-                        " (ignored)");
+    warnings->push_back(path + ":" + std::to_string(header.line) + ": unknown column" +
+                        (columns.unknown.size() > 1 ? "s " : " ") + list + " (ignored)");
   }
   return columns;
 }
 
-void CheckFieldCount(CsvRecord* row, const PoseColumns& columns,
-                     const std::string& path) {
+void CheckFieldCount(CsvRecord* row, const PoseColumns& columns, const std::string& path) {
   if (static_cast<int>(row->fields.size()) == columns.num_fields + 1 &&
       row->fields.back().empty()) {
     row->fields.pop_back();
@@ -156,8 +147,7 @@ struct RowParser {
   const CsvRecord& row;
 
   [[noreturn]] void Fail(int c, const std::string& message) const {
-    throw InputError(path, row.line, row.columns[c],
-                     "column " + columns.names[c] + ": " + message);
+    throw InputError(path, row.line, row.columns[c], "column " + columns.names[c] + ": " + message);
   }
 
   double Number(int c) const {
@@ -177,8 +167,8 @@ struct RowParser {
 
 }  // namespace
 
-double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
-                        int index, const std::string& path) {
+double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int index,
+                        const std::string& path) {
   return RowParser{columns, path, row}.Number(index);
 }
 
@@ -213,10 +203,10 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   if (!reader.Next(&record)) {
     throw InputError(reader.path(), 1, 0,
                      "empty file: expected a header line naming the columns "
-                     "(q1..q" + std::to_string(num_joints) + ", x, y, z)");
+                     "(q1..q" +
+                         std::to_string(num_joints) + ", x, y, z)");
   }
-  const PoseColumns columns =
-      ParsePoseHeader(record, reader.path(), num_joints, true, warnings);
+  const PoseColumns columns = ParsePoseHeader(record, reader.path(), num_joints, true, warnings);
   Observations data;
   data.num_joints = num_joints;
   const int header_line = record.line;
@@ -247,8 +237,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       sigma.setConstant(parse.Sigma(columns.sigma));
       has_sigma = true;
     } else if (columns.sx >= 0) {
-      sigma = {parse.Sigma(columns.sx), parse.Sigma(columns.sy),
-               parse.Sigma(columns.sz)};
+      sigma = {parse.Sigma(columns.sx), parse.Sigma(columns.sy), parse.Sigma(columns.sz)};
       has_sigma = true;
     }
     const std::string id = columns.id >= 0 ? record.fields[columns.id] : "";
@@ -285,18 +274,17 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       data.seat_touches.push_back(std::move(touch));
     } else if (filled == 0) {
       const int c = columns.has_xyz() ? columns.x : columns.seat;
-      parse.Fail(c, columns.seat >= 0
-                        ? "expected x,y,z or a seat name, found neither"
-                        : "expected a number, got an empty field");
+      parse.Fail(c, columns.seat >= 0 ? "expected x,y,z or a seat name, found neither"
+                                      : "expected a number, got an empty field");
     } else {
       for (int c : {columns.x, columns.y, columns.z}) {
-        if (record.fields[c].empty()) parse.Fail(c, "expected a number, got an empty field (x, y and z go together)");
+        if (record.fields[c].empty())
+          parse.Fail(c, "expected a number, got an empty field (x, y and z go together)");
       }
     }
   }
   if (data.num_poses() == 0) {
-    throw InputError(reader.path(), header_line, 0,
-                     "no data rows after the header");
+    throw InputError(reader.path(), header_line, 0, "no data rows after the header");
   }
   return data;
 }

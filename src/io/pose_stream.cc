@@ -82,14 +82,14 @@ class Output {
 }  // namespace
 
 PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in_path,
-                                    const std::string& out_path,
-                                    const PoseStreamOptions& options) {
+                                    const std::string& out_path, const PoseStreamOptions& options) {
   PoseStreamSummary summary;
   std::optional<ProbeCovariance> uncertainty;
   if (options.with_sigma) {
     if (!model.covariance) {
-      throw InputError("", "sx,sy,sz need a model with a covariance: use the "
-                           "calibrated_model.yaml written by armcal_calibrate");
+      throw InputError("",
+                       "sx,sy,sz need a model with a covariance: use the "
+                       "calibrated_model.yaml written by armcal_calibrate");
     }
     uncertainty.emplace(model);
   }
@@ -101,12 +101,11 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
     throw InputError(reader.path(), 1, 0,
                      "empty file: expected a header line naming q1..q" + std::to_string(nj));
   }
-  const PoseColumns columns =
-      ParsePoseHeader(record, reader.path(), nj, false, &summary.warnings);
+  const PoseColumns columns = ParsePoseHeader(record, reader.path(), nj, false, &summary.warnings);
   std::vector<int> kept;
   for (int c = 0; c < columns.num_fields; ++c) {
-    if (c != columns.x && c != columns.y && c != columns.z && c != columns.sx &&
-        c != columns.sy && c != columns.sz) {
+    if (c != columns.x && c != columns.y && c != columns.z && c != columns.sx && c != columns.sy &&
+        c != columns.sz) {
       kept.push_back(c);
     }
   }

@@ -21,8 +21,7 @@ CsvReader::CsvReader(const std::string& path, size_t max_line_bytes)
   } else {
     file_ = std::fopen(path.c_str(), "rb");
     if (!file_) {
-      throw InputError(path, std::string("cannot open for reading: ") +
-                                 std::strerror(errno));
+      throw InputError(path, std::string("cannot open for reading: ") + std::strerror(errno));
     }
     owns_file_ = true;
   }
@@ -31,7 +30,7 @@ CsvReader::CsvReader(const std::string& path, size_t max_line_bytes)
 }
 
 CsvReader CsvReader::FromText(const std::string& text, const std::string& source,
-                             size_t max_line_bytes) {
+                              size_t max_line_bytes) {
   CsvReader reader;
   reader.path_ = source;
   reader.max_line_bytes_ = max_line_bytes;
@@ -63,8 +62,7 @@ bool CsvReader::ReadLine() {
   while (true) {
     const char* data = buffer_.data();
     // An empty buffer may have no storage at all: memchr must not see null.
-    const void* newline =
-        end_ > begin_ ? std::memchr(data + begin_, '\n', end_ - begin_) : nullptr;
+    const void* newline = end_ > begin_ ? std::memchr(data + begin_, '\n', end_ - begin_) : nullptr;
     if (newline) {
       const size_t stop = static_cast<const char*>(newline) - data;
       line_.assign(data + begin_, stop - begin_);
@@ -78,9 +76,9 @@ bool CsvReader::ReadLine() {
       return true;
     }
     if (end_ - begin_ > max_line_bytes_ + 1) {
-      throw InputError(path_, line_number_ + 1, 0,
-                       "line is longer than the limit of " + std::to_string(max_line_bytes_) +
-                           " bytes");
+      throw InputError(
+          path_, line_number_ + 1, 0,
+          "line is longer than the limit of " + std::to_string(max_line_bytes_) + " bytes");
     }
     // Move the partial line to the front and read more; a full buffer
     // doubles, up to max_line_bytes + 64 KiB (the check above stops a
@@ -115,8 +113,7 @@ bool CsvReader::Next(CsvRecord* record) {
                            std::to_string(max_line_bytes_));
     }
     if (size_t bad = FindInvalidUtf8(line_)) {
-      throw InputError(path_, line_number_, static_cast<int>(bad),
-                       "bytes that are not UTF-8 text");
+      throw InputError(path_, line_number_, static_cast<int>(bad), "bytes that are not UTF-8 text");
     }
     size_t first = 0;
     while (first < line_.size() && IsBlank(line_[first])) ++first;
@@ -127,8 +124,8 @@ bool CsvReader::Next(CsvRecord* record) {
   return false;
 }
 
-void SplitCsvLine(const std::string& line, const std::string& path,
-                  int line_number, CsvRecord* record) {
+void SplitCsvLine(const std::string& line, const std::string& path, int line_number,
+                  CsvRecord* record) {
   // Fields are assigned into the record's existing strings so that a reader
   // loop allocates nothing once the strings have grown.
   record->line = line_number;
@@ -172,9 +169,9 @@ void SplitCsvLine(const std::string& line, const std::string& path,
       }
       while (i < n && IsBlank(line[i])) ++i;
       if (i < n && line[i] != ',') {
-        throw InputError(path, line_number, static_cast<int>(i + 1),
-                         "expected ',' after a quoted field, got '" +
-                             std::string(1, line[i]) + "'");
+        throw InputError(
+            path, line_number, static_cast<int>(i + 1),
+            "expected ',' after a quoted field, got '" + std::string(1, line[i]) + "'");
       }
     } else {
       const size_t start = i;
@@ -226,8 +223,7 @@ size_t FindInvalidUtf8(const std::string& text) {
       code = (code << 6) | (cc & 0x3F);
     }
     static const unsigned int kMinCode[] = {0, 0x80, 0x800, 0x10000};
-    if (code < kMinCode[extra] || code > 0x10FFFF ||
-        (code >= 0xD800 && code <= 0xDFFF)) {
+    if (code < kMinCode[extra] || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF)) {
       return i + 1;
     }
     i += extra + 1;

@@ -51,14 +51,15 @@ BatchKinematics::BatchKinematics(const ArmModel& model)
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
-void SinCosBatch(const double* x, size_t n, double* sin_out, double* cos_out) {
+__attribute__((target_clones("avx512f", "avx2", "default"))) void SinCosBatch(const double* x,
+                                                                              size_t n,
+                                                                              double* sin_out,
+                                                                              double* cos_out) {
   for (size_t i = 0; i < n; ++i) SinCosLane(x[i], &sin_out[i], &cos_out[i]);
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
-void BatchKinematics::ProbePositions(const double* joints_rad, size_t num_poses,
-                                     double* positions_mm) const {
+__attribute__((target_clones("avx512f", "avx2", "default"))) void BatchKinematics::ProbePositions(
+    const double* joints_rad, size_t num_poses, double* positions_mm) const {
   const int nj = num_joints_;
   alignas(64) double phi[kMaxJoints][L];
   alignas(64) double sp[L], cp[L], x[L], y[L], z[L];

@@ -12,21 +12,28 @@ double* Slot(ArmModel* model, const ParameterId& id) {
     throw std::invalid_argument("seat and frame parameters are not part of the arm model");
   }
   switch (id.kind) {
-    case ParameterKind::kProbeL: return &model->probe.l;
-    case ParameterKind::kProbeX: return &model->probe.x;
-    case ParameterKind::kProbeY: return &model->probe.y;
-    default: break;
+    case ParameterKind::kProbeL:
+      return &model->probe.l;
+    case ParameterKind::kProbeX:
+      return &model->probe.x;
+    case ParameterKind::kProbeY:
+      return &model->probe.y;
+    default:
+      break;
   }
   if (id.joint < 1 || id.joint > model->num_joints()) {
-    throw std::out_of_range("parameter " + ParameterName(id) +
-                            " is outside the model's joints");
+    throw std::out_of_range("parameter " + ParameterName(id) + " is outside the model's joints");
   }
   DhLink& link = model->links[id.joint - 1];
   switch (id.kind) {
-    case ParameterKind::kTheta: return &link.theta;
-    case ParameterKind::kD: return &link.d;
-    case ParameterKind::kA: return &link.a;
-    default: return &link.alpha;
+    case ParameterKind::kTheta:
+      return &link.theta;
+    case ParameterKind::kD:
+      return &link.d;
+    case ParameterKind::kA:
+      return &link.a;
+    default:
+      return &link.alpha;
   }
 }
 
@@ -35,20 +42,27 @@ double* Slot(ArmModel* model, const ParameterId& id) {
 std::string ParameterName(const ParameterId& id) {
   const std::string j = std::to_string(id.joint);
   switch (id.kind) {
-    case ParameterKind::kTheta: return "theta" + j;
-    case ParameterKind::kD: return "d" + j;
-    case ParameterKind::kA: return "a" + j;
-    case ParameterKind::kAlpha: return "alpha" + j;
-    case ParameterKind::kProbeL: return "l";
-    case ParameterKind::kProbeX: return "probe_x";
-    case ParameterKind::kProbeY: return "probe_y";
-    default: break;
+    case ParameterKind::kTheta:
+      return "theta" + j;
+    case ParameterKind::kD:
+      return "d" + j;
+    case ParameterKind::kA:
+      return "a" + j;
+    case ParameterKind::kAlpha:
+      return "alpha" + j;
+    case ParameterKind::kProbeL:
+      return "l";
+    case ParameterKind::kProbeX:
+      return "probe_x";
+    case ParameterKind::kProbeY:
+      return "probe_y";
+    default:
+      break;
   }
   return "?";
 }
 
-std::optional<ParameterId> ParseParameterName(const std::string& name,
-                                              int num_joints) {
+std::optional<ParameterId> ParseParameterName(const std::string& name, int num_joints) {
   if (name == "l") return ParameterId{ParameterKind::kProbeL, 0};
   if (name == "probe_x") return ParameterId{ParameterKind::kProbeX, 0};
   if (name == "probe_y") return ParameterId{ParameterKind::kProbeY, 0};
@@ -86,12 +100,11 @@ double FromFileUnits(ParameterKind kind, double file_value) {
   return IsAngle(kind) ? DegToRad(file_value) : file_value;
 }
 
-std::vector<ParameterId> KinematicParameters(int num_joints,
-                                             bool include_probe_xy) {
+std::vector<ParameterId> KinematicParameters(int num_joints, bool include_probe_xy) {
   std::vector<ParameterId> ids;
   for (int j = 1; j <= num_joints; ++j) {
-    for (ParameterKind kind : {ParameterKind::kTheta, ParameterKind::kD,
-                               ParameterKind::kA, ParameterKind::kAlpha}) {
+    for (ParameterKind kind :
+         {ParameterKind::kTheta, ParameterKind::kD, ParameterKind::kA, ParameterKind::kAlpha}) {
       ids.push_back({kind, j});
     }
   }

@@ -13,14 +13,22 @@ namespace {
 // Packed layout: link i at 4i..4i+3 {theta, d, a, alpha}, then probe x, y, l.
 int PackedIndex(const ParameterId& id, int num_joints) {
   switch (id.kind) {
-    case ParameterKind::kTheta: return 4 * (id.joint - 1);
-    case ParameterKind::kD: return 4 * (id.joint - 1) + 1;
-    case ParameterKind::kA: return 4 * (id.joint - 1) + 2;
-    case ParameterKind::kAlpha: return 4 * (id.joint - 1) + 3;
-    case ParameterKind::kProbeX: return 4 * num_joints;
-    case ParameterKind::kProbeY: return 4 * num_joints + 1;
-    case ParameterKind::kProbeL: return 4 * num_joints + 2;
-    default: break;
+    case ParameterKind::kTheta:
+      return 4 * (id.joint - 1);
+    case ParameterKind::kD:
+      return 4 * (id.joint - 1) + 1;
+    case ParameterKind::kA:
+      return 4 * (id.joint - 1) + 2;
+    case ParameterKind::kAlpha:
+      return 4 * (id.joint - 1) + 3;
+    case ParameterKind::kProbeX:
+      return 4 * num_joints;
+    case ParameterKind::kProbeY:
+      return 4 * num_joints + 1;
+    case ParameterKind::kProbeL:
+      return 4 * num_joints + 2;
+    default:
+      break;
   }
   return -1;
 }
@@ -64,8 +72,9 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
 }
 
 Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
-  const Eigen::MatrixXd full = model_.num_joints() <= 6 ? FullJacobian<27>(model_, q)
-                                                        : FullJacobian<4 * kMaxJoints + 3>(model_, q);
+  const Eigen::MatrixXd full = model_.num_joints() <= 6
+                                   ? FullJacobian<27>(model_, q)
+                                   : FullJacobian<4 * kMaxJoints + 3>(model_, q);
   Eigen::MatrixXd j(3, packed_index_.size());
   for (size_t k = 0; k < packed_index_.size(); ++k) j.col(k) = full.col(packed_index_[k]);
   return j;

@@ -53,21 +53,19 @@ std::string ConsoleReport(const CalibrationReport& report) {
     const std::string s = std::to_string(j);
     char line[200];
     std::snprintf(line, sizeof(line), "  %2d  %12s  %13s  %12s  %12s\n", j,
-                  Cell(r, "a" + s).c_str(), Cell(r, "d" + s).c_str(),
-                  Cell(r, "theta" + s).c_str(), Cell(r, "alpha" + s).c_str());
+                  Cell(r, "a" + s).c_str(), Cell(r, "d" + s).c_str(), Cell(r, "theta" + s).c_str(),
+                  Cell(r, "alpha" + s).c_str());
     out << line;
   }
   out << "  l = " << Cell(r, "l") << " mm\n";
   for (const char* xy : {"probe_x", "probe_y"}) {
     if (FindParameter(r, xy)) out << "  " << xy << " = " << Cell(r, xy) << " mm\n";
   }
-  out << "Identifiability: rank " << id.rank << " of " << id.num_parameters
-      << " (structural " << id.structural_rank << "), " << id.num_free
-      << " free; condition number of the free set " << F("%.3g", id.free_condition_number)
-      << "\n";
+  out << "Identifiability: rank " << id.rank << " of " << id.num_parameters << " (structural "
+      << id.structural_rank << "), " << id.num_free << " free; condition number of the free set "
+      << F("%.3g", id.free_condition_number) << "\n";
   for (const CouplingReport& c : id.couplings) {
-    out << "  " << c.kind << ": " << c.coupling.relation << "  (held: " << c.coupling.held
-        << ")\n";
+    out << "  " << c.kind << ": " << c.coupling.relation << "  (held: " << c.coupling.held << ")\n";
   }
   out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
       << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";
@@ -88,16 +86,18 @@ std::string ConsoleReport(const CalibrationReport& report) {
            "2·RMS before -> after\n";
     for (size_t i = 0; i < report.spat_after.size(); ++i) {
       out << "  " << report.spat_after[i].seat << "  " << report.spat_after[i].touches << "  "
-          << F("%.4f", report.spat_before[i].max_mm) << " -> " << F("%.4f", report.spat_after[i].max_mm)
-          << "  " << F("%.4f", report.spat_before[i].two_rms_mm) << " -> "
+          << F("%.4f", report.spat_before[i].max_mm) << " -> "
+          << F("%.4f", report.spat_after[i].max_mm) << "  "
+          << F("%.4f", report.spat_before[i].two_rms_mm) << " -> "
           << F("%.4f", report.spat_after[i].two_rms_mm) << "\n";
     }
   }
   if (report.lengths_after) {
-    out << "Lengths (measured − model, mm): max |e| " << F("%.4f", report.lengths_before->max_abs_mm)
-        << " -> " << F("%.4f", report.lengths_after->max_abs_mm) << ", RMS "
-        << F("%.4f", report.lengths_before->rms_mm) << " -> " << F("%.4f", report.lengths_after->rms_mm)
-        << "\n";
+    out << "Lengths (measured − model, mm): max |e| "
+        << F("%.4f", report.lengths_before->max_abs_mm) << " -> "
+        << F("%.4f", report.lengths_after->max_abs_mm) << ", RMS "
+        << F("%.4f", report.lengths_before->rms_mm) << " -> "
+        << F("%.4f", report.lengths_after->rms_mm) << "\n";
   }
   if (!r.robust.outliers.empty()) {
     out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)

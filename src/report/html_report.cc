@@ -25,7 +25,8 @@ std::string F(const char* fmt, double v) {
 struct PageBuffer : std::streambuf {
   std::string text;
   int_type overflow(int_type c) override {
-    if (!traits_type::eq_int_type(c, traits_type::eof())) text.push_back(traits_type::to_char_type(c));
+    if (!traits_type::eq_int_type(c, traits_type::eof()))
+      text.push_back(traits_type::to_char_type(c));
     return traits_type::not_eof(c);
   }
   std::streamsize xsputn(const char* s, std::streamsize n) override {
@@ -47,11 +48,20 @@ std::string Escape(const std::string& text) {
   std::string out;
   for (char c : text) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -112,22 +122,22 @@ std::string SeriesPlot(const std::string& id, std::string title, const std::stri
   auto X = [&](double i) { return left + (w - left - right) * (n > 1 ? i / (n - 1) : 0.5); };
   auto Y = [&](double v) { return top + (h - top - bottom) * (hi - v) / (hi - lo); };
   PageStream o;
-  o << "<svg id=\"" << id << "\" class=\"plot\" viewBox=\"0 0 " << w << " " << h
-    << "\" width=\"" << w << "\" height=\"" << h << "\" role=\"img\"><title>" << Escape(title)
-    << "</title>";
+  o << "<svg id=\"" << id << "\" class=\"plot\" viewBox=\"0 0 " << w << " " << h << "\" width=\""
+    << w << "\" height=\"" << h << "\" role=\"img\"><title>" << Escape(title) << "</title>";
   o << "<text x=\"" << left << "\" y=\"15\" class=\"t\">" << Escape(title) << "</text>";
   for (double t : Ticks(lo, hi)) {
     o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", Y(t))
-      << "\" y2=\"" << F("%.1f", Y(t)) << "\" class=\"grid\"/><text x=\"" << left - 4
-      << "\" y=\"" << F("%.1f", Y(t) + 4) << "\" class=\"yl\">" << TickLabel(t) << "</text>";
+      << "\" y2=\"" << F("%.1f", Y(t)) << "\" class=\"grid\"/><text x=\"" << left - 4 << "\" y=\""
+      << F("%.1f", Y(t) + 4) << "\" class=\"yl\">" << TickLabel(t) << "</text>";
   }
   for (double t : Ticks(1, static_cast<double>(std::max<size_t>(n, 2)))) {
-    o << "<text x=\"" << F("%.1f", X(t - 1)) << "\" y=\"" << h - bottom + 14
-      << "\" class=\"xl\">" << TickLabel(t) << "</text>";
+    o << "<text x=\"" << F("%.1f", X(t - 1)) << "\" y=\"" << h - bottom + 14 << "\" class=\"xl\">"
+      << TickLabel(t) << "</text>";
   }
   o << "<text x=\"" << (w + left) / 2 << "\" y=\"" << h - 4 << "\" class=\"xl\">pose</text>";
-  o << "<text x=\"12\" y=\"" << (h - bottom + top) / 2 << "\" class=\"xl\" transform=\"rotate(-90 12 "
-    << (h - bottom + top) / 2 << ")\">" << Escape(y_label) << "</text>";
+  o << "<text x=\"12\" y=\"" << (h - bottom + top) / 2
+    << "\" class=\"xl\" transform=\"rotate(-90 12 " << (h - bottom + top) / 2 << ")\">"
+    << Escape(y_label) << "</text>";
   o << "<rect x=\"" << left << "\" y=\"" << top << "\" width=\"" << w - left - right
     << "\" height=\"" << h - top - bottom << "\" class=\"frame\"/>";
   double legend_x = w - right - 10;
@@ -206,8 +216,8 @@ std::string Histogram(const std::string& id, const std::string& title,
 
 void StatsTable(std::ostream& out, const std::string& id, const std::string& title,
                 const ErrorStatistics& s) {
-  out << "<table id=\"" << id << "\" class=\"stats\"><caption>" << Escape(title) << " ("
-      << s.count << " poses, model − reference, mm)</caption><tr><th>direction</th>"
+  out << "<table id=\"" << id << "\" class=\"stats\"><caption>" << Escape(title) << " (" << s.count
+      << " poses, model − reference, mm)</caption><tr><th>direction</th>"
       << "<th>max</th><th>SD</th><th>ave</th><th>AA</th></tr>";
   const char* axis[3] = {"x", "y", "z"};
   for (int k = 0; k < 3; ++k) {
@@ -248,8 +258,9 @@ std::string ParameterTable(const CalibrationResult& r) {
       << "</td><td>" << WithDigits(p.estimate, p.stddev) << "</td><td>"
       << WithDigits(delta, p.stddev) << "</td><td>"
       << (p.stddev ? F("%.2g", *p.stddev) : std::string("–")) << "</td><td>"
-      << (p.ci95_low ? WithDigits(*p.ci95_low, p.stddev) + " … " + WithDigits(*p.ci95_high, p.stddev)
-                     : std::string("–"))
+      << (p.ci95_low
+              ? WithDigits(*p.ci95_low, p.stddev) + " … " + WithDigits(*p.ci95_high, p.stddev)
+              : std::string("–"))
       << "</td><td class=\"" << StatusName(p.status) << "\">" << StatusName(p.status)
       << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
       << bw << " 14\"><line x1=\"" << mid << "\" x2=\"" << mid
@@ -313,8 +324,8 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
   };
   const double bw = (w - left - right) / std::max(n, 1);
   PageStream o;
-  o << "<svg id=\"singular-values\" class=\"plot\" viewBox=\"0 0 " << w << " " << h
-    << "\" width=\"" << w << "\" height=\"" << h << "\" role=\"img\"><title>Singular values"
+  o << "<svg id=\"singular-values\" class=\"plot\" viewBox=\"0 0 " << w << " " << h << "\" width=\""
+    << w << "\" height=\"" << h << "\" role=\"img\"><title>Singular values"
     << "</title><text x=\"" << left << "\" y=\"15\" class=\"t\">Singular values σᵢ/σ₁ of the "
     << "column-scaled Jacobian (log scale)</text>";
   o << "<rect x=\"" << left << "\" y=\"" << top << "\" width=\"" << w - left - right
@@ -324,8 +335,8 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
       << "\" class=\"yl\">1e" << static_cast<int>(e) << "</text>";
   }
   const double ty = Y(smax * threshold);
-  o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", ty)
-    << "\" y2=\"" << F("%.1f", ty) << "\" stroke=\"#d62728\" stroke-dasharray=\"4 3\"/>"
+  o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", ty) << "\" y2=\""
+    << F("%.1f", ty) << "\" stroke=\"#d62728\" stroke-dasharray=\"4 3\"/>"
     << "<text x=\"" << w - right - 4 << "\" y=\"" << F("%.1f", ty - 3)
     << "\" class=\"yl\">rank threshold</text>";
   for (int i = 0; i < n; ++i) {
@@ -333,8 +344,8 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
     o << "<rect class=\"bar\" x=\"" << F("%.1f", left + i * bw + 1) << "\" y=\"" << F("%.1f", y)
       << "\" width=\"" << F("%.1f", std::max(1.0, bw - 2)) << "\" height=\""
       << F("%.1f", h - bottom - y) << "\" fill=\""
-      << (values[i] > threshold * smax ? "#1f77b4" : "#d62728") << "\"><title>σ" << i + 1
-      << " = " << F("%.3g", values[i]) << "</title></rect>";
+      << (values[i] > threshold * smax ? "#1f77b4" : "#d62728") << "\"><title>σ" << i + 1 << " = "
+      << F("%.3g", values[i]) << "</title></rect>";
   }
   o << "</svg>\n";
   return o.str();
@@ -351,13 +362,17 @@ std::string HtmlReport(const CalibrationReport& report) {
   const std::vector<Eigen::Vector3d>& after =
       has_validation ? report.validation_errors_after : report.identification_errors_after;
   const std::string poses_word = has_validation ? "validation" : "identification";
-  const ErrorStatistics& b = has_validation ? *report.validation_before : report.identification_before;
-  const ErrorStatistics& a = has_validation ? *report.validation_after : report.identification_after;
+  const ErrorStatistics& b =
+      has_validation ? *report.validation_before : report.identification_before;
+  const ErrorStatistics& a =
+      has_validation ? *report.validation_after : report.identification_after;
 
   PageStream out(1 << 18);
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
          "<meta name=\"viewport\" content=\"width=device-width\">"
-         "<title>armcal report: " << Escape(report.nominal->name) << "</title>\n<style>"
+         "<title>armcal report: "
+      << Escape(report.nominal->name)
+      << "</title>\n<style>"
          "body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:72em;color:#222;"
          "padding:0 1em}h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;"
          "margin-top:1.6em}table{border-collapse:collapse;margin:.6em 1em .6em 0}"
@@ -380,9 +395,9 @@ std::string HtmlReport(const CalibrationReport& report) {
       << (has_validation ? std::to_string(report.validation_before->count) + " poses from " +
                                Escape(report.validation_path)
                          : std::string("none"))
-      << "</td></tr><tr><td>identifiability</td><td>rank " << id.rank << " of "
-      << id.num_parameters << " parameters (" << id.num_free << " free, "
-      << id.couplings.size() << " held by coupling or choice)</td></tr>"
+      << "</td></tr><tr><td>identifiability</td><td>rank " << id.rank << " of " << id.num_parameters
+      << " parameters (" << id.num_free << " free, " << id.couplings.size()
+      << " held by coupling or choice)</td></tr>"
       << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>" << F("%.4f", b.rms_3d)
       << " mm before → " << F("%.4f", a.rms_3d) << " mm after</td></tr>"
       << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
@@ -435,8 +450,7 @@ std::string HtmlReport(const CalibrationReport& report) {
   }
   out << "</section>\n";
 
-  out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r)
-      << "</section>\n";
+  out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r) << "</section>\n";
 
   out << "<section id=\"correlation\"><h2>Correlation of the free parameters</h2>\n";
   if (r.covariance.ok) {
@@ -455,13 +469,12 @@ std::string HtmlReport(const CalibrationReport& report) {
   out << "</section>\n";
 
   out << "<section id=\"spectrum\"><h2>Singular value spectrum</h2>\n"
-      << Spectrum(id.singular_values, id.threshold)
-      << "<p class=\"note\">" << Escape(id.scaling) << "; threshold " << F("%.1e", id.threshold)
-      << " × σ₁; condition number " << F("%.4g", id.condition_number)
-      << "; of the free set " << F("%.4g", id.free_condition_number)
-      << ". Observability indices of the free set: O1 " << F("%.4g", id.o1) << ", O2 "
-      << F("%.4g", id.o2) << ", O3 " << F("%.4g", id.o3) << ", O4 " << F("%.4g", id.o4)
-      << ", O5 " << F("%.4g", id.o5) << ".</p></section>\n";
+      << Spectrum(id.singular_values, id.threshold) << "<p class=\"note\">" << Escape(id.scaling)
+      << "; threshold " << F("%.1e", id.threshold) << " × σ₁; condition number "
+      << F("%.4g", id.condition_number) << "; of the free set "
+      << F("%.4g", id.free_condition_number) << ". Observability indices of the free set: O1 "
+      << F("%.4g", id.o1) << ", O2 " << F("%.4g", id.o2) << ", O3 " << F("%.4g", id.o3) << ", O4 "
+      << F("%.4g", id.o4) << ", O5 " << F("%.4g", id.o5) << ".</p></section>\n";
 
   out << "<section id=\"couplings\"><h2>Couplings</h2>\n";
   if (id.couplings.empty()) out << "<p>No parameter needed holding.</p>";
@@ -529,17 +542,18 @@ std::string HtmlReport(const CalibrationReport& report) {
     const Eigen::AngleAxisd aa(r.base_frame->rotation);
     const Eigen::Vector3d big_t = r.base_frame->rotation * r.base_frame->translation;
     out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "
-           "with R a rotation of " << F("%.4f", aa.angle() * 180 / M_PI) << "° about ("
-        << F("%.4f", aa.axis()[0]) << ", " << F("%.4f", aa.axis()[1]) << ", "
-        << F("%.4f", aa.axis()[2]) << ") and T = (" << F("%.3f", big_t[0]) << ", "
-        << F("%.3f", big_t[1]) << ", " << F("%.3f", big_t[2]) << ") mm.</p></section>\n";
+           "with R a rotation of "
+        << F("%.4f", aa.angle() * 180 / M_PI) << "° about (" << F("%.4f", aa.axis()[0]) << ", "
+        << F("%.4f", aa.axis()[1]) << ", " << F("%.4f", aa.axis()[2]) << ") and T = ("
+        << F("%.3f", big_t[0]) << ", " << F("%.3f", big_t[1]) << ", " << F("%.3f", big_t[2])
+        << ") mm.</p></section>\n";
   }
 
-  out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: "
-      << LossTypeName(r.robust.loss);
+  out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: " << LossTypeName(r.robust.loss);
   if (r.robust.loss != LossType::kNone) {
     out << ", scale " << F("%.4g", r.robust.loss_scale_mm) << " mm after "
-        << r.robust.scale_iterations << " re-estimation" << (r.robust.scale_iterations == 1 ? "" : "s");
+        << r.robust.scale_iterations << " re-estimation"
+        << (r.robust.scale_iterations == 1 ? "" : "s");
   }
   out << "; robust σ of the pose residual norms " << F("%.4g", r.robust.robust_sigma_mm)
       << " mm.</p>";

@@ -13,8 +13,8 @@ using nlohmann::json;
 json Num(double value) { return std::isfinite(value) ? json(value) : json(nullptr); }
 
 json AxisJson(const AxisStatistics& a) {
-  return {{"max", Num(a.max)}, {"sd", Num(a.sd)}, {"mean", Num(a.mean)},
-          {"mean_abs", Num(a.mean_abs)}};
+  return {
+      {"max", Num(a.max)}, {"sd", Num(a.sd)}, {"mean", Num(a.mean)}, {"mean_abs", Num(a.mean_abs)}};
 }
 
 json StatsJson(const ErrorStatistics& s) {
@@ -52,20 +52,21 @@ std::string JsonReport(const CalibrationReport& report) {
   json root;
   root["armcal_version"] = kVersion;
   root["model_name"] = report.nominal->name;
-  root["inputs"] = {{"model", report.model_path}, {"poses", report.poses_path},
-                    {"validation", report.validation_path.empty()
-                                       ? json(nullptr)
-                                       : json(report.validation_path)}};
+  root["inputs"] = {{"model", report.model_path},
+                    {"poses", report.poses_path},
+                    {"validation", report.validation_path.empty() ? json(nullptr)
+                                                                  : json(report.validation_path)}};
   json parameters = json::array();
   for (const ParameterEstimate& p : r.parameters) {
-    json entry = {{"name", p.name},         {"unit", p.unit},
-                  {"nominal", Num(p.nominal)}, {"initial", Num(p.initial)},
+    json entry = {{"name", p.name},
+                  {"unit", p.unit},
+                  {"nominal", Num(p.nominal)},
+                  {"initial", Num(p.initial)},
                   {"estimate", Num(p.estimate)},
                   {"stddev", p.stddev ? Num(*p.stddev) : json(nullptr)},
                   {"status", StatusName(p.status)}};
     if (!p.hold_reason.empty()) entry["hold_reason"] = p.hold_reason;
-    entry["ci95"] = p.ci95_low ? json::array({Num(*p.ci95_low), Num(*p.ci95_high)})
-                               : json(nullptr);
+    entry["ci95"] = p.ci95_low ? json::array({Num(*p.ci95_low), Num(*p.ci95_high)}) : json(nullptr);
     parameters.push_back(entry);
   }
   root["parameters"] = parameters;
@@ -97,7 +98,8 @@ std::string JsonReport(const CalibrationReport& report) {
                              {"scaling", id.scaling},
                              {"couplings", couplings},
                              {"unexcited", id.unexcited},
-                             {"free_singular_values", [&] {
+                             {"free_singular_values",
+                              [&] {
                                 json a = json::array();
                                 for (double v : id.free_singular_values) a.push_back(Num(v));
                                 return a;
@@ -108,8 +110,9 @@ std::string JsonReport(const CalibrationReport& report) {
                                {"O3", Num(id.o3)},
                                {"O4", Num(id.o4)},
                                {"O5", Num(id.o5)},
-                               {"computed_on", "singular values of the column-scaled Jacobian "
-                                               "of the free parameters"}}}};
+                               {"computed_on",
+                                "singular values of the column-scaled Jacobian "
+                                "of the free parameters"}}}};
   root["fit"] = {{"num_observations", r.fit.num_poses},
                  {"num_residuals", r.fit.num_residuals},
                  {"num_free", r.fit.num_free},
@@ -118,13 +121,12 @@ std::string JsonReport(const CalibrationReport& report) {
                  {"sigma_mm", Num(r.fit.sigma_mm)},
                  {"variance_factor", Num(r.fit.variance_factor)},
                  {"noise_known", r.fit.noise_known},
-                 {"chi2", r.fit.chi2_tested
-                              ? json{{"value", Num(r.fit.chi2)},
-                                     {"degrees_of_freedom", r.fit.degrees_of_freedom},
-                                     {"p_value", Num(r.fit.chi2_p_value)},
-                                     {"passed", r.fit.chi2_passed},
-                                     {"residual_ratio", Num(r.fit.residual_ratio)}}
-                              : json(nullptr)},
+                 {"chi2", r.fit.chi2_tested ? json{{"value", Num(r.fit.chi2)},
+                                                   {"degrees_of_freedom", r.fit.degrees_of_freedom},
+                                                   {"p_value", Num(r.fit.chi2_p_value)},
+                                                   {"passed", r.fit.chi2_passed},
+                                                   {"residual_ratio", Num(r.fit.residual_ratio)}}
+                                            : json(nullptr)},
                  {"before", StatsJson(report.identification_before)},
                  {"after", StatsJson(report.identification_after)}};
   if (report.validation_before && report.validation_after) {
@@ -200,8 +202,10 @@ std::string JsonReport(const CalibrationReport& report) {
         {"num_poses", u.radius_mm.size()},
         {"mean_mm", Num(u.mean_radius_mm)},
         {"max_mm", Num(u.max_radius_mm)},
-        {"mean_sigma_mm", {{"x", Num(u.mean_sigma_mm[0])}, {"y", Num(u.mean_sigma_mm[1])},
-                           {"z", Num(u.mean_sigma_mm[2])}}},
+        {"mean_sigma_mm",
+         {{"x", Num(u.mean_sigma_mm[0])},
+          {"y", Num(u.mean_sigma_mm[1])},
+          {"z", Num(u.mean_sigma_mm[2])}}},
         {"radius_mm", per_pose}};
   } else {
     root["point_uncertainty"] = nullptr;
@@ -217,13 +221,13 @@ std::string JsonReport(const CalibrationReport& report) {
                         {"rejected", o.rejected}});
   }
   root["outliers"] = outliers;
-  root["robust"] = {{"loss", LossTypeName(robust.loss)},
-                    {"loss_scale_mm", robust.loss == LossType::kNone ? json(nullptr)
-                                                                     : Num(robust.loss_scale_mm)},
-                    {"scale_iterations", robust.scale_iterations},
-                    {"robust_sigma_mm", Num(robust.robust_sigma_mm)},
-                    {"num_outliers", robust.outliers.size()},
-                    {"num_rejected", robust.num_rejected}};
+  root["robust"] = {
+      {"loss", LossTypeName(robust.loss)},
+      {"loss_scale_mm", robust.loss == LossType::kNone ? json(nullptr) : Num(robust.loss_scale_mm)},
+      {"scale_iterations", robust.scale_iterations},
+      {"robust_sigma_mm", Num(robust.robust_sigma_mm)},
+      {"num_outliers", robust.outliers.size()},
+      {"num_rejected", robust.num_rejected}};
   root["fit"]["num_inliers"] = r.fit.num_inliers;
   root["fit"]["rms_inliers_mm"] = Num(r.fit.rms_inliers_mm);
   auto spat_json = [](const std::vector<SeatSpat>& spat) {
@@ -234,19 +238,24 @@ std::string JsonReport(const CalibrationReport& report) {
                    {"max_mm", Num(s.max_mm)},
                    {"two_rms_mm", Num(s.two_rms_mm)},
                    {"half_range_mm",
-                    {{"x", Num(s.half_range_mm[0])}, {"y", Num(s.half_range_mm[1])},
+                    {{"x", Num(s.half_range_mm[0])},
+                     {"y", Num(s.half_range_mm[1])},
                      {"z", Num(s.half_range_mm[2])}}}});
     }
     return a;
   };
   if (!report.spat_after.empty()) {
-    root["spat"] = {{"before", spat_json(report.spat_before)}, {"after", spat_json(report.spat_after)}};
+    root["spat"] = {{"before", spat_json(report.spat_before)},
+                    {"after", spat_json(report.spat_after)}};
   }
   auto lengths_json = [](const LengthSummary& l) {
     json a = json::array();
     for (const LengthError& e : l.lengths) {
-      a.push_back({{"from", e.from}, {"to", e.to}, {"measured_mm", Num(e.measured_mm)},
-                   {"model_mm", Num(e.model_mm)}, {"error_mm", Num(e.error_mm)}});
+      a.push_back({{"from", e.from},
+                   {"to", e.to},
+                   {"measured_mm", Num(e.measured_mm)},
+                   {"model_mm", Num(e.model_mm)},
+                   {"error_mm", Num(e.error_mm)}});
     }
     return json{{"lengths", a}, {"max_abs_mm", Num(l.max_abs_mm)}, {"rms_mm", Num(l.rms_mm)}};
   };
@@ -264,13 +273,13 @@ std::string JsonReport(const CalibrationReport& report) {
     const Eigen::AngleAxisd a(q);
     const Eigen::Vector3d rv = a.angle() * a.axis() * 180.0 / M_PI;
     const Eigen::Vector3d big_t = q * r.base_frame->translation;
-    root["base_frame"] = {
-        {"convention", "x_instrument = R·(p_base + t) = R·p_base + T"},
-        {"quaternion_wxyz", {Num(q.w()), Num(q.x()), Num(q.y()), Num(q.z())}},
-        {"rotation_vector_deg", {Num(rv[0]), Num(rv[1]), Num(rv[2])}},
-        {"t_base_mm", {Num(r.base_frame->translation[0]), Num(r.base_frame->translation[1]),
-                       Num(r.base_frame->translation[2])}},
-        {"T_instrument_mm", {Num(big_t[0]), Num(big_t[1]), Num(big_t[2])}}};
+    root["base_frame"] = {{"convention", "x_instrument = R·(p_base + t) = R·p_base + T"},
+                          {"quaternion_wxyz", {Num(q.w()), Num(q.x()), Num(q.y()), Num(q.z())}},
+                          {"rotation_vector_deg", {Num(rv[0]), Num(rv[1]), Num(rv[2])}},
+                          {"t_base_mm",
+                           {Num(r.base_frame->translation[0]), Num(r.base_frame->translation[1]),
+                            Num(r.base_frame->translation[2])}},
+                          {"T_instrument_mm", {Num(big_t[0]), Num(big_t[1]), Num(big_t[2])}}};
   }
   root["identifiability"]["scale_observable"] = r.identifiability.scale_observable;
   root["warnings"] = AllWarnings(report);

@@ -4,9 +4,7 @@
 
 namespace armcal::sim {
 
-double Rng::Uniform() {
-  return static_cast<double>(engine_() >> 11) * 0x1.0p-53;
-}
+double Rng::Uniform() { return static_cast<double>(engine_() >> 11) * 0x1.0p-53; }
 
 double Rng::Normal() {
   const double u1 = Uniform();

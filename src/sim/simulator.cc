@@ -1,15 +1,14 @@
 #include "armcal/sim/simulator.h"
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <sstream>
+#include <stdexcept>
 
 #include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/sim/inverse_kinematics.h"
-
-#include <Eigen/Geometry>
-#include <stdexcept>
 
 namespace armcal::sim {
 namespace {
@@ -27,8 +26,8 @@ std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
   std::ostringstream out;
   out << "lengths:\n";
   for (const auto& [a, b] : pairs) {
-    out << "  - {from: " << a << ", to: " << b << ", length_mm: "
-        << io::FormatFixed((seats.at(a) - seats.at(b)).norm(), 10)
+    out << "  - {from: " << a << ", to: " << b
+        << ", length_mm: " << io::FormatFixed((seats.at(a) - seats.at(b)).norm(), 10)
         << ", sigma_mm: " << io::FormatShortest(sigma_mm) << "}\n";
   }
   return out.str();
@@ -57,8 +56,7 @@ bool SimulationOptions::IsValid(std::string* why) const {
   return true;
 }
 
-std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
-                                         const SimulationOptions& options) {
+std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options) {
   Rng rng(options.seed);
   const int n = truth.num_joints();
   std::vector<SimulatedPose> poses(options.num_poses);
@@ -68,8 +66,7 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
     for (int j = 0; j < n; ++j) {
       const JointLimit limit = truth.LimitOf(j);
       const double true_deg =
-          AsWritten(RadToDeg(rng.Uniform(limit.min, limit.max)),
-                    options.joint_decimals);
+          AsWritten(RadToDeg(rng.Uniform(limit.min, limit.max)), options.joint_decimals);
       true_rad[j] = DegToRad(true_deg);
       pose.joints_deg[j] = true_deg;
     }
@@ -78,9 +75,8 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
     for (int j = 0; j < n; ++j) {
       const double noise = rng.Normal();
       if (options.joint_noise_deg > 0.0) {
-        pose.joints_deg[j] = AsWritten(
-            pose.joints_deg[j] + options.joint_noise_deg * noise,
-            options.joint_decimals);
+        pose.joints_deg[j] =
+            AsWritten(pose.joints_deg[j] + options.joint_noise_deg * noise, options.joint_decimals);
       }
     }
     Eigen::Vector3d p = ProbePosition(truth, true_rad.data());
@@ -121,8 +117,7 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
 }
 
 std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
-                       const SimulationOptions& options,
-                       const std::string& comment) {
+                       const SimulationOptions& options, const std::string& comment) {
   std::ostringstream out;
   if (!comment.empty()) {
     std::istringstream lines(comment);
@@ -152,15 +147,13 @@ std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
   return out.str();
 }
 
-std::string SimulatePosesCsv(const ArmModel& truth,
-                             const SimulationOptions& options,
+std::string SimulatePosesCsv(const ArmModel& truth, const SimulationOptions& options,
                              const std::string& comment) {
-  return PosesToCsv(SimulatePoses(truth, options), truth.num_joints(), options,
-                    comment);
+  return PosesToCsv(SimulatePoses(truth, options), truth.num_joints(), options, comment);
 }
 
-ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm,
-                      double angle_sigma_deg, Rng* rng) {
+ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm, double angle_sigma_deg,
+                      Rng* rng) {
   ArmModel truth = nominal;
   const double angle_sigma = DegToRad(angle_sigma_deg);
   for (const ParameterId& id : KinematicParameters(nominal.num_joints(), false)) {

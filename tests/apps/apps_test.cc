@@ -47,8 +47,7 @@ const std::string kIdent = "datasets/gao2016_sim/ident_50.csv";
 const std::string kValid = "datasets/gao2016_sim/valid_200.csv";
 
 // One line on stderr, "<program>: error: ...", exit status 1.
-void ExpectCleanError(const RunResult& r, const std::string& program,
-                      const std::string& fragment) {
+void ExpectCleanError(const RunResult& r, const std::string& program, const std::string& fragment) {
   EXPECT_EQ(r.status, 1) << r.err;
   EXPECT_EQ(r.err.rfind(program + ": error: ", 0), 0u) << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
@@ -59,8 +58,8 @@ TEST(Apps, HelpExplainsEveryFlag) {
   const std::map<std::string, std::vector<std::string>> flags = {
       {"armcal_calibrate",
        {"--model", "--poses", "--validation", "--out_dir", "--fix", "--free", "--rank_threshold",
-        "--hold_unexcited", "--noise_mm", "--max_iterations", "--num_threads", "--batch",
-        "--jobs", "--batch_summary", "--timings"}},
+        "--hold_unexcited", "--noise_mm", "--max_iterations", "--num_threads", "--batch", "--jobs",
+        "--batch_summary", "--timings"}},
       {"armcal_simulate",
        {"--model", "--num_poses", "--noise_mm", "--joint_noise_deg", "--seed", "--out",
         "--perturb_length_mm", "--perturb_angle_deg", "--out_model"}},
@@ -78,8 +77,9 @@ TEST(Apps, HelpExplainsEveryFlag) {
 TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   testing::TempDir dir;
   const std::string out = dir.File("out");
-  const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
-                          " --validation=" + kValid + " --out_dir=" + out);
+  const RunResult r =
+      RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                 " --validation=" + kValid + " --out_dir=" + out);
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_NE(r.out.find("Validation after calibration (seed Table 4)"), std::string::npos);
   const ArmModel calibrated = io::LoadModel(out + "/calibrated_model.yaml");
@@ -100,8 +100,8 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   EXPECT_TRUE(std::filesystem::exists(out + "/report.html"));
   // The calibrated model is a valid --model: calibrating again from it works.
   const RunResult again = RunCommand(Bin("armcal_calibrate") + " --model=" + out +
-                              "/calibrated_model.yaml --poses=" + kIdent + " --out_dir=" +
-                              dir.File("again") + " --quiet");
+                                     "/calibrated_model.yaml --poses=" + kIdent +
+                                     " --out_dir=" + dir.File("again") + " --quiet");
   EXPECT_EQ(again.status, 0) << again.err;
 }
 
@@ -110,8 +110,9 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
   const std::string out = dir.File("out");
   const std::string bad = dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6,x,y,z\n1,2,abc,4,5,6,7,8,9\n");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + bad +
-                       " --out_dir=" + out),
-                   "armcal_calibrate", "bad.csv:2:5: column q3: expected a finite number, got \"abc\"");
+                              " --out_dir=" + out),
+                   "armcal_calibrate",
+                   "bad.csv:2:5: column q3: expected a finite number, got \"abc\"");
   EXPECT_FALSE(std::filesystem::exists(out));
 
   // Five poses cannot determine 23 parameters.
@@ -126,24 +127,24 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
   }
   const std::string few = dir.Write("five.csv", five);
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + few +
-                       " --out_dir=" + out),
+                              " --out_dir=" + out),
                    "armcal_calibrate", "rank 15 of the 23");
   EXPECT_FALSE(std::filesystem::exists(out));
 
-  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
-                       " --out_dir=" + out + " --fix=theta9"),
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + kIdent + " --out_dir=" + out + " --fix=theta9"),
                    "armcal_calibrate", "unknown parameter \"theta9\"");
-  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
-                       " --out_dir=" + out + " --fix=l,l"),
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + kIdent + " --out_dir=" + out + " --fix=l,l"),
                    "armcal_calibrate", "named twice");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --poses=" + kIdent + " --out_dir=" + out),
                    "armcal_calibrate", "--model is required");
-  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=/nonexistent.yaml --poses=" + kIdent +
-                       " --out_dir=" + out),
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") +
+                              " --model=/nonexistent.yaml --poses=" + kIdent + " --out_dir=" + out),
                    "armcal_calibrate", "/nonexistent.yaml: cannot open");
   EXPECT_FALSE(std::filesystem::exists(out));
-  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" +
-                       dir.File("s.csv") + " --num_poses=0"),
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                              " --out=" + dir.File("s.csv") + " --num_poses=0"),
                    "armcal_simulate", "num_poses must be at least 1");
   EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
 }
@@ -153,45 +154,55 @@ TEST(Apps, RefusesToWriteOverAnInput) {
   const std::string poses = dir.File("report.json");
   std::filesystem::copy_file(SourcePath(kIdent), poses);
   const std::string before = ReadFile(poses);
-  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + poses +
-                       " --out_dir=" + dir.path()),
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + poses + " --out_dir=" + dir.path()),
                    "armcal_calibrate", "refusing to overwrite the input file");
   EXPECT_EQ(ReadFile(poses), before);
-  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + kNominal),
-                   "armcal_simulate", "refusing to overwrite");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + kNominal),
+      "armcal_simulate", "refusing to overwrite");
 }
 
 // datasets/README.md gives these commands; they regenerate the shipped files
 // byte for byte.
 TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
   testing::TempDir dir;
-  const RunResult a = RunCommand(Bin("armcal_simulate") +
-                          " --model=config/gao2016_table3.yaml --num_poses=50 --noise_mm=0.05"
-                          " --seed=1 --out=" + dir.File("ident_50.csv"));
-  const RunResult b = RunCommand(Bin("armcal_simulate") +
-                          " --model=config/gao2016_table3.yaml --num_poses=200 --noise_mm=0.05"
-                          " --seed=2 --out=" + dir.File("valid_200.csv"));
+  const RunResult a =
+      RunCommand(Bin("armcal_simulate") +
+                 " --model=config/gao2016_table3.yaml --num_poses=50 --noise_mm=0.05"
+                 " --seed=1 --out=" +
+                 dir.File("ident_50.csv"));
+  const RunResult b =
+      RunCommand(Bin("armcal_simulate") +
+                 " --model=config/gao2016_table3.yaml --num_poses=200 --noise_mm=0.05"
+                 " --seed=2 --out=" +
+                 dir.File("valid_200.csv"));
   ASSERT_EQ(a.status, 0) << a.err;
   ASSERT_EQ(b.status, 0) << b.err;
   EXPECT_EQ(ReadFile(dir.File("ident_50.csv")), ReadFile(SourcePath(kIdent)));
   EXPECT_EQ(ReadFile(dir.File("valid_200.csv")), ReadFile(SourcePath(kValid)));
   const std::string sim = Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml";
-  const std::string frame = " --frame_rotation_deg=20,-35,120 --frame_translation_mm=2500,-1800,3000";
+  const std::string frame =
+      " --frame_rotation_deg=20,-35,120 --frame_translation_mm=2500,-1800,3000";
   const std::vector<std::pair<std::string, std::string>> runs = {
       {" --num_poses=0 --seats=datasets/gao2016_seats/seats.yaml --touches_per_seat=20"
        " --touch_noise_mm=0.01 --joint_noise_deg=0.000277778 --seed=21 --lengths=A-B,B-C"
-       " --length_sigma_mm=0.001 --artifacts_out=" + dir.File("lengths.yaml") + " --out=",
+       " --length_sigma_mm=0.001 --artifacts_out=" +
+           dir.File("lengths.yaml") + " --out=",
        "gao2016_seats/seats_60.csv"},
       {" --num_poses=200 --seed=22 --out=", "gao2016_seats/valid_200.csv"},
-      {" --num_poses=50 --noise_mm=0.02 --seed=31" + frame + " --out=", "gao2016_tracker/ident_50.csv"},
-      {" --num_poses=200 --noise_mm=0.02 --seed=32" + frame + " --out=", "gao2016_tracker/valid_200.csv"}};
+      {" --num_poses=50 --noise_mm=0.02 --seed=31" + frame + " --out=",
+       "gao2016_tracker/ident_50.csv"},
+      {" --num_poses=200 --noise_mm=0.02 --seed=32" + frame + " --out=",
+       "gao2016_tracker/valid_200.csv"}};
   for (const auto& [args, file] : runs) {
     const std::string out = dir.File("regenerated.csv");
     const RunResult r = RunCommand(sim + args + out);
     ASSERT_EQ(r.status, 0) << r.err;
     EXPECT_EQ(ReadFile(out), ReadFile(SourcePath("datasets/" + file))) << file;
   }
-  EXPECT_EQ(ReadFile(dir.File("lengths.yaml")), ReadFile(SourcePath("datasets/gao2016_seats/lengths.yaml")));
+  EXPECT_EQ(ReadFile(dir.File("lengths.yaml")),
+            ReadFile(SourcePath("datasets/gao2016_seats/lengths.yaml")));
 }
 
 TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
@@ -211,7 +222,8 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_TRUE(json["identifiability"]["scale_observable"].get<bool>());
   EXPECT_NE(ReadFile(dir.File("seats/report.html")).find("id=\"spat\""), std::string::npos);
   // An unknown seat in the artifacts is an error with file and line.
-  const std::string bad = dir.Write("bad.yaml", "lengths:\n  - {from: A, to: Q, length_mm: 5, sigma_mm: 1}\n");
+  const std::string bad =
+      dir.Write("bad.yaml", "lengths:\n  - {from: A, to: Q, length_mm: 5, sigma_mm: 1}\n");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                               " --poses=datasets/gao2016_seats/seats_60.csv --artifacts=" + bad +
                               " --out_dir=" + dir.File("x")),
@@ -219,7 +231,8 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                  " --poses=datasets/gao2016_tracker/ident_50.csv"
                  " --validation=datasets/gao2016_tracker/valid_200.csv --estimate_base_frame"
-                 " --quiet --out_dir=" + dir.File("tracker"));
+                 " --quiet --out_dir=" +
+                 dir.File("tracker"));
   ASSERT_EQ(r.status, 0) << r.err;
   json = nlohmann::json::parse(ReadFile(dir.File("tracker/report.json")));
   EXPECT_EQ(json["identifiability"]["rank"], 27);
@@ -228,7 +241,8 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_TRUE(json["base_frame"]["quaternion_wxyz"].is_array());
   bool named = false;
   for (const auto& c : json["identifiability"]["couplings"]) {
-    named |= c["fixed"] == "theta1" && c["relation"].get<std::string>().find("base_rz") != std::string::npos;
+    named |= c["fixed"] == "theta1" &&
+             c["relation"].get<std::string>().find("base_rz") != std::string::npos;
   }
   EXPECT_TRUE(named);
 }
@@ -236,16 +250,16 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
 TEST(Apps, SimulatePerturbedTruthAndApplyRoundTrip) {
   testing::TempDir dir;
   const RunResult r = RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
-                          " --num_poses=20 --seed=3 --perturb_length_mm=0.3 "
-                          "--perturb_angle_deg=0.05 --out_model=" + dir.File("truth.yaml") +
-                          " --out=" + dir.File("p.csv"));
+                                 " --num_poses=20 --seed=3 --perturb_length_mm=0.3 "
+                                 "--perturb_angle_deg=0.05 --out_model=" +
+                                 dir.File("truth.yaml") + " --out=" + dir.File("p.csv"));
   ASSERT_EQ(r.status, 0) << r.err;
   const ArmModel truth = io::LoadModel(dir.File("truth.yaml"));
   const ArmModel nominal = io::LoadModel(SourcePath(kNominal));
   EXPECT_NE(truth.links[2].d, nominal.links[2].d);
   // armcal_apply with the truth reproduces the simulated positions.
   const RunResult apply = RunCommand(Bin("armcal_apply") + " --model=" + dir.File("truth.yaml") +
-                              " --in=" + dir.File("p.csv") + " --decimals=9");
+                                     " --in=" + dir.File("p.csv") + " --decimals=9");
   ASSERT_EQ(apply.status, 0) << apply.err;
   EXPECT_EQ(apply.out.substr(0, apply.out.find('\n')), "id,q1,q2,q3,q4,q5,q6,x,y,z");
   const std::string simulated = ReadFile(dir.File("p.csv"));
@@ -269,7 +283,9 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   testing::TempDir dir;
   const std::string out = dir.File("cal");
   ASSERT_EQ(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
-                       " --out_dir=" + out + " --quiet").status, 0);
+                       " --out_dir=" + out + " --quiet")
+                .status,
+            0);
   const std::string model = out + "/calibrated_model.yaml";
   const std::string in = dir.Write("in.csv",
                                    "# joints\nid,q1,q2,q3,q4,q5,q6,note\n"
@@ -292,16 +308,17 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   EXPECT_LT(sz, 0.2);
 
   // --with_sigma needs a covariance.
-  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model=" + kNominal + " --in=" + in +
-                              " --with_sigma"),
-                   "armcal_apply", "needs a model with a covariance");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_apply") + " --model=" + kNominal + " --in=" + in + " --with_sigma"),
+      "armcal_apply", "needs a model with a covariance");
   // A bad row stops the run and leaves no --out file; --skip_bad_rows counts it.
-  const std::string bad = dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0\n1,2,x,4,5,6\n"
-                                               "1,2,3\n7,8,9,10,11,12\n");
+  const std::string bad = dir.Write("bad.csv",
+                                    "q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0\n1,2,x,4,5,6\n"
+                                    "1,2,3\n7,8,9,10,11,12\n");
   const std::string dest = dir.File("points.csv");
-  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + bad +
-                              " --out=" + dest),
-                   "armcal_apply", "bad.csv:3:5: column q3: expected a finite number, got \"x\"");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + bad + " --out=" + dest),
+      "armcal_apply", "bad.csv:3:5: column q3: expected a finite number, got \"x\"");
   EXPECT_FALSE(std::filesystem::exists(dest));
   r = RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + bad + " --out=" + dest +
                  " --skip_bad_rows");
@@ -336,13 +353,16 @@ TEST(Apps, KilledMidWriteLeavesNoTruncatedFileUnderTheFinalName) {
   testing::TempDir dir;
   const std::string big = dir.File("big.csv");
   ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
-                       " --num_poses=400000 --seed=3 --out=" + big).status, 0);
+                       " --num_poses=400000 --seed=3 --out=" + big)
+                .status,
+            0);
   const std::string model = SourcePath(kNominal);
   int killed_before_done = 0;
   for (int delay : {40, 80, 120, 160, 200}) {
     const std::string dest = dir.File("out" + std::to_string(delay) + ".csv");
-    KillAfter({Bin("armcal_apply"), "--model=" + model, "--in=" + big, "--out=" + dest,
-               "--progress=off"}, delay);
+    KillAfter(
+        {Bin("armcal_apply"), "--model=" + model, "--in=" + big, "--out=" + dest, "--progress=off"},
+        delay);
     if (!std::filesystem::exists(dest)) {
       ++killed_before_done;
       continue;
@@ -356,7 +376,8 @@ TEST(Apps, KilledMidWriteLeavesNoTruncatedFileUnderTheFinalName) {
   for (int delay : {1, 3, 5, 8, 12, 20}) {
     const std::string out = dir.File("cal" + std::to_string(delay));
     KillAfter({Bin("armcal_calibrate"), "--model=" + model, "--poses=" + SourcePath(kIdent),
-               "--validation=" + SourcePath(kValid), "--out_dir=" + out, "--quiet"}, delay);
+               "--validation=" + SourcePath(kValid), "--out_dir=" + out, "--quiet"},
+              delay);
     if (std::filesystem::exists(out + "/report.json")) {
       EXPECT_NO_THROW(nlohmann::json::parse(ReadFile(out + "/report.json")));
       EXPECT_NO_THROW(io::LoadModel(out + "/calibrated_model.yaml"));
@@ -372,7 +393,9 @@ TEST(Apps, ReportIsIdenticalForOneAndTwoThreads) {
     const std::string out = dir.File("t" + std::to_string(t));
     ASSERT_EQ(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
                          " --validation=" + kValid + " --loss=huber --out_dir=" + out +
-                         " --quiet --num_threads=" + std::to_string(t)).status, 0);
+                         " --quiet --num_threads=" + std::to_string(t))
+                  .status,
+              0);
     auto json = nlohmann::json::parse(ReadFile(out + "/report.json"));
     json["solver"].erase("time_s");
     json["solver"].erase("total_time_s");
@@ -382,7 +405,8 @@ TEST(Apps, ReportIsIdenticalForOneAndTwoThreads) {
     EXPECT_EQ(ReadFile(out + "/calibrated_model.yaml").size() > 0, true);
   }
   EXPECT_EQ(reports[0], reports[1]);
-  EXPECT_EQ(ReadFile(dir.File("t1/calibrated_model.yaml")), ReadFile(dir.File("t2/calibrated_model.yaml")));
+  EXPECT_EQ(ReadFile(dir.File("t1/calibrated_model.yaml")),
+            ReadFile(dir.File("t2/calibrated_model.yaml")));
 }
 
 // --batch: independent arms in parallel; a failing arm is reported and does
@@ -391,24 +415,31 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
   testing::TempDir dir;
   const std::string src = std::string(ARMCAL_SOURCE_DIR) + "/";
   // A second arm: the Table 3 arm as nominal, its own simulated poses.
-  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml "
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") +
+                       " --model=config/gao2016_table3.yaml "
                        "--num_poses=60 --noise_mm=0.02 --seed=7 --perturb_length_mm=0.3 "
-                       "--perturb_angle_deg=0.05 --out=" + dir.File("arm2.csv") +
-                       " --out_model=" + dir.File("arm2_truth.yaml")).status, 0);
+                       "--perturb_angle_deg=0.05 --out=" +
+                       dir.File("arm2.csv") + " --out_model=" + dir.File("arm2_truth.yaml"))
+                .status,
+            0);
   dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6,x,y,z\n0,0,0,0,0,0,1,2,3\n0,0,abc,0,0,0,1,2,3\n");
   for (const int jobs : {1, 2}) {
     const std::string tag = "j" + std::to_string(jobs);
-    const std::string manifest = dir.Write(
-        "arms_" + tag + ".csv",
-        "# name, model, poses, validation, artifacts, out_dir\n"
-        "name,model,poses,validation,artifacts,out_dir\n"
-        "seed-arm," + src + kNominal + "," + src + kIdent + "," + src + kValid + ",," + tag +
-            "/seed\n"
-        "broken," + src + kNominal + ",bad.csv,,," + tag + "/broken\n"
-        "arm-2," + src + "config/gao2016_table3.yaml,arm2.csv,,," + tag + "/arm2\n");
+    const std::string manifest =
+        dir.Write("arms_" + tag + ".csv",
+                  "# name, model, poses, validation, artifacts, out_dir\n"
+                  "name,model,poses,validation,artifacts,out_dir\n"
+                  "seed-arm," +
+                      src + kNominal + "," + src + kIdent + "," + src + kValid + ",," + tag +
+                      "/seed\n"
+                      "broken," +
+                      src + kNominal + ",bad.csv,,," + tag +
+                      "/broken\n"
+                      "arm-2," +
+                      src + "config/gao2016_table3.yaml,arm2.csv,,," + tag + "/arm2\n");
     const RunResult r = RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest +
-                                   " --jobs=" + std::to_string(jobs) + " --batch_summary=" +
-                                   dir.File(tag + "_summary.csv"));
+                                   " --jobs=" + std::to_string(jobs) +
+                                   " --batch_summary=" + dir.File(tag + "_summary.csv"));
     EXPECT_EQ(r.status, 1) << r.err;  // one arm failed
     EXPECT_NE(r.out.find("3 arms: 2 ok, 1 failed"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("FAILED"), std::string::npos) << r.out;
@@ -443,10 +474,13 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
 TEST(Apps, FleetJobArrayScriptRunsOneRowPerTask) {
   testing::TempDir dir;
   const std::string src = std::string(ARMCAL_SOURCE_DIR) + "/";
-  const std::string manifest = dir.Write(
-      "arms.csv", "# two arms\nname,model,poses,out_dir\n"
-                  "first," + src + kNominal + "," + src + kIdent + ",out/first\n"
-                  "second," + src + kNominal + "," + src + kIdent + ",out/second\n");
+  const std::string manifest = dir.Write("arms.csv",
+                                         "# two arms\nname,model,poses,out_dir\n"
+                                         "first," +
+                                             src + kNominal + "," + src + kIdent +
+                                             ",out/first\n"
+                                             "second," +
+                                             src + kNominal + "," + src + kIdent + ",out/second\n");
   const std::string script = "ARMCAL_CALIBRATE=" + Bin("armcal_calibrate") +
                              " bash examples/fleet/job_array.sh " + manifest;
   const RunResult r = RunCommand("SLURM_ARRAY_TASK_ID=2 " + script);
@@ -482,8 +516,8 @@ TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
   // --batch replaces the per-arm flags; --jobs needs --batch.
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --batch=x.csv --model=" + kNominal),
                    "armcal_calibrate", "--model cannot be combined with --batch");
-  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
-                              kIdent + " --out_dir=" + dir.File("o") + " --jobs=2"),
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + kIdent + " --out_dir=" + dir.File("o") + " --jobs=2"),
                    "armcal_calibrate", "need --batch");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
                               kIdent + " --out_dir=" + dir.File("o") + " --num_threads=-1"),

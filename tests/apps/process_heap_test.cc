@@ -39,8 +39,7 @@ std::string SmapsEntry(const void* address) {
     uintptr_t begin = 0, end = 0;
     char dash = 0;
     std::istringstream head(line);
-    if (head >> std::hex >> begin >> dash >> end && dash == '-' &&
-        line.find(':') > 12) {
+    if (head >> std::hex >> begin >> dash >> end && dash == '-' && line.find(':') > 12) {
       if (inside) break;
       inside = begin <= a && a < end;
     }
@@ -98,17 +97,14 @@ TEST(ProcessHeap, MovesTheTopIntoHugePagesAndFallsBackWhenTheHeapCannotGrow) {
   int status = 0;
   ASSERT_EQ(waitpid(child, &status, 0), child);
   ASSERT_TRUE(WIFEXITED(status));
-  EXPECT_EQ(WEXITSTATUS(status), 0)
-      << "with RLIMIT_DATA the heap must stay as it was";
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "with RLIMIT_DATA the heap must stay as it was";
 
-  const size_t reserve = size_t{256}
-                         << 20;  // the default, as the programs use it
+  const size_t reserve = size_t{256} << 20;  // the default, as the programs use it
   const ProcessHeap heap = ConfigureProcessHeap();
   ASSERT_NE(heap.huge_begin, nullptr);
   EXPECT_EQ(reinterpret_cast<uintptr_t>(heap.huge_begin) % kHugePage, 0u);
   EXPECT_EQ(reinterpret_cast<uintptr_t>(heap.huge_end) % kHugePage, 0u);
-  EXPECT_GE(static_cast<size_t>(heap.huge_end - heap.huge_begin),
-            reserve - 2 * kHugePage);
+  EXPECT_GE(static_cast<size_t>(heap.huge_end - heap.huge_begin), reserve - 2 * kHugePage);
   EXPECT_TRUE(heap.top_moved);
 
   // The next block comes from the moved top, at the start of the huge part.
@@ -120,8 +116,7 @@ TEST(ProcessHeap, MovesTheTopIntoHugePagesAndFallsBackWhenTheHeapCannotGrow) {
 
   const std::string smaps = SmapsEntry(block);
   ASSERT_FALSE(smaps.empty());
-  const std::string mode =
-      ReadFile("/sys/kernel/mm/transparent_hugepage/enabled");
+  const std::string mode = ReadFile("/sys/kernel/mm/transparent_hugepage/enabled");
   if (!mode.empty() && mode.find("[never]") == std::string::npos) {
     const size_t field = smaps.find("THPeligible:");
     ASSERT_NE(field, std::string::npos) << smaps;

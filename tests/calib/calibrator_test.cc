@@ -108,7 +108,8 @@ TEST(Calibrator, SeedDatasetMatchesIndependentLeastSquaresAndTable3) {
     // a6 and d6 are the identifiable combinations a6 ± l·θ6, d6 ∓ l·α6 of their
     // coupled sets: θ6 and α6 are held at the Table 3 values, so they compare
     // directly.
-    EXPECT_LT(std::abs(estimate[k] - truth[k]), 5.0 * se) << ParameterName(ids.size() > size_t(k) ? ids[k] : ParameterId{ParameterKind::kProbeL, 0});
+    EXPECT_LT(std::abs(estimate[k] - truth[k]), 5.0 * se)
+        << ParameterName(ids.size() > size_t(k) ? ids[k] : ParameterId{ParameterKind::kProbeL, 0});
     // The reported standard error agrees with the finite-difference one.
     const ParameterEstimate& p = Find(*result, ParameterName(ids[k]));
     ASSERT_TRUE(p.stddev.has_value());

@@ -11,9 +11,9 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/distributions.h"
 #include "armcal/eval/point_uncertainty.h"
+#include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
-#include "armcal/io/input_error.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/probe_covariance.h"
 #include "armcal/sim/simulator.h"
@@ -232,8 +232,7 @@ TEST(ModelCovariance, CalibratedModelCarriesItAndItRoundTrips) {
   ASSERT_TRUE(back.covariance.has_value());
   EXPECT_EQ(back.covariance->names, r->covariance.names);
   const double scale = r->covariance.matrix.cwiseAbs().maxCoeff();
-  EXPECT_LT((back.covariance->matrix - r->covariance.matrix).cwiseAbs().maxCoeff(),
-            1e-12 * scale);
+  EXPECT_LT((back.covariance->matrix - r->covariance.matrix).cwiseAbs().maxCoeff(), 1e-12 * scale);
   // The library's point covariance from the model equals the calibration's.
   const ProbeCovariance uncertainty(back);
   const std::vector<Eigen::Matrix3d> expected =

@@ -38,10 +38,9 @@ TEST(Identifiability, RankDecisionOnAKnownMatrix) {
       1, 0, 1,   //
       0, 1, 1,   //
       2, 2, 4;   // column 3 = column 1 + column 2
-  const auto a = AnalyzeJacobian(j, {"u", "v", "w"},
-                                 {ParameterUnit::kMillimetre, ParameterUnit::kMillimetre,
-                                  ParameterUnit::kRadian},
-                                 {});
+  const auto a = AnalyzeJacobian(
+      j, {"u", "v", "w"},
+      {ParameterUnit::kMillimetre, ParameterUnit::kMillimetre, ParameterUnit::kRadian}, {});
   EXPECT_EQ(a.rank, 2);
   EXPECT_EQ(SelectIndependent(a, {0, 1, 2}), (std::vector<int>{0, 1}));
   EXPECT_EQ(SelectIndependent(a, {2, 0, 1}), (std::vector<int>{2, 0}));
@@ -95,8 +94,8 @@ TEST(Identifiability, RelativeMinSingularValueAgreesWithJacobiSvd) {
 // backward stable, so they agree to a few ε·σ_1 in absolute terms.
 TEST(Identifiability, SingularValuesAgreeWithJacobiSvd) {
   sim::Rng rng(29);
-  const int shapes[][2] = {{1, 1}, {2, 1}, {1, 3}, {5, 3}, {3, 5}, {40, 40},
-                           {200, 33}, {30, 25}, {7, 40}, {100, 2}};
+  const int shapes[][2] = {{1, 1},   {2, 1},    {1, 3},   {5, 3},  {3, 5},
+                           {40, 40}, {200, 33}, {30, 25}, {7, 40}, {100, 2}};
   int trials = 0;
   for (const auto& shape : shapes) {
     for (int variant = 0; variant < 12; ++variant) {
@@ -131,7 +130,8 @@ TEST(Identifiability, SingularValuesAgreeWithJacobiSvd) {
   }
   EXPECT_EQ(trials, 120);
   // Known values: diag(1, 3, 2) rotated.
-  const Eigen::Matrix3d q = Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  const Eigen::Matrix3d q =
+      Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
   const Eigen::Vector3d values =
       SingularValues(q * Eigen::Vector3d(1, 3, 2).asDiagonal() * q.transpose());
   EXPECT_NEAR(values[0], 3.0, 1e-14);

@@ -35,7 +35,8 @@ Observations MixedData(const ArmModel& arm, int num_points, int touches, sim::Rn
     p.joints_rad = random_q();
     Eigen::Vector3d x = ProbePosition(arm, p.joints_rad.data());
     if (frame) x = frame->ToInstrument(x);
-    p.position_mm = x + Eigen::Vector3d(rng->Uniform(-1, 1), rng->Uniform(-1, 1), rng->Uniform(-1, 1));
+    p.position_mm =
+        x + Eigen::Vector3d(rng->Uniform(-1, 1), rng->Uniform(-1, 1), rng->Uniform(-1, 1));
     p.sigma_mm = {0.5, 1.0, 2.0};
     p.has_sigma = k % 2 == 0;
     data.points.push_back(p);
@@ -115,7 +116,8 @@ TEST(CalibrationProblem, AnalyticJacobianMatchesCentralDifferences) {
   for (const bool framed : {false, true}) {
     const ArmModel arm = testing::RandomArm(7, &rng);
     BaseFrame frame;
-    frame.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()));
+    frame.rotation =
+        Eigen::Quaterniond(Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()));
     frame.translation = {100, -200, 50};
     const Observations data = MixedData(arm, 5, 6, &rng, framed ? &frame : nullptr);
     CalibrationProblem::Options options;
@@ -139,7 +141,8 @@ TEST(CalibrationProblem, CeresAdapterEvaluatesTheSameJacobian) {
   sim::Rng rng(7);
   const ArmModel arm = testing::RandomArm(6, &rng);
   BaseFrame frame;
-  frame.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(-1.1, Eigen::Vector3d(0, 1, 1).normalized()));
+  frame.rotation =
+      Eigen::Quaterniond(Eigen::AngleAxisd(-1.1, Eigen::Vector3d(0, 1, 1).normalized()));
   const Observations data = MixedData(arm, 8, 6, &rng, &frame);
   CalibrationProblem::Options options;
   options.estimate_base_frame = true;
@@ -202,8 +205,8 @@ TEST(CalibrationProblem, EveryResultIsTheSameForAnyThreadCount) {
     CalibrationProblem problem(start, data, {});
     problem.SetLoss(LossType::kHuber, 1.0);
     std::vector<bool> held(problem.num_counted(), false);
-    held[problem.num_counted() - 1] = true;   // l
-    held[4 * 5] = held[4 * 5 + 3] = true;     // theta6, alpha6
+    held[problem.num_counted() - 1] = true;  // l
+    held[4 * 5] = held[4 * 5 + 3] = true;    // theta6, alpha6
     SolverOptions solver_options;
     solver_options.num_threads = threads;
     const SolverSummary summary = problem.Solve(held, solver_options);

@@ -77,10 +77,10 @@ TEST(Robust, GrossErrorsOnSixPercentOfThePoses) {
   }
   std::printf("corrupted listed %d/%d, clean listed %d/%d\n", corrupted_found, corrupted_total,
               clean_flagged, clean_total);
-  EXPECT_GT(sum[0] / draws, 1.5);         // plain least squares is spoiled
-  EXPECT_LT(sum[1] / draws, 1.15);        // Huber within 15 %
-  EXPECT_LT(sum[2] / draws, 1.05);        // Cauchy within 5 %
-  EXPECT_LT(sum[3] / draws, 1.05);        // rejection within 5 %
+  EXPECT_GT(sum[0] / draws, 1.5);   // plain least squares is spoiled
+  EXPECT_LT(sum[1] / draws, 1.15);  // Huber within 15 %
+  EXPECT_LT(sum[2] / draws, 1.05);  // Cauchy within 5 %
+  EXPECT_LT(sum[3] / draws, 1.05);  // rejection within 5 %
   EXPECT_GE(corrupted_found, 0.9 * corrupted_total);
   EXPECT_LT(clean_flagged, 0.05 * clean_total);
 }

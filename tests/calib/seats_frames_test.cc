@@ -77,7 +77,8 @@ TEST(Seats, AloneTheyCannotSeeD1Theta1OrScale) {
   EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));  // rotation of all seats about z
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));      // shift of all seats along z
   bool said = false;
-  for (const std::string& w : r->warnings) said |= w.find("a calibrated length") != std::string::npos;
+  for (const std::string& w : r->warnings)
+    said |= w.find("a calibrated length") != std::string::npos;
   EXPECT_TRUE(said);
 }
 
@@ -110,12 +111,14 @@ TEST(Seats, SeatAndLengthCalibrationMatchesReferencePoints) {
       ComputeErrorStatistics(AlignedPositionErrors(seats->model, valid.points)).rms_3d;
   const double reference_rms =
       ComputeErrorStatistics(AlignedPositionErrors(reference->model, valid.points)).rms_3d;
-  std::printf("aligned validation RMS: seats+lengths %.5f mm, reference points %.5f mm\n",
-              seat_rms, reference_rms);
+  std::printf("aligned validation RMS: seats+lengths %.5f mm, reference points %.5f mm\n", seat_rms,
+              reference_rms);
   EXPECT_LE(seat_rms, 2.0 * reference_rms);
   double before = 0, after = 0;
-  for (const SeatSpat& s : ComputeSpat(Nominal(), data.seat_touches)) before = std::max(before, s.max_mm);
-  for (const SeatSpat& s : ComputeSpat(seats->model, data.seat_touches)) after = std::max(after, s.max_mm);
+  for (const SeatSpat& s : ComputeSpat(Nominal(), data.seat_touches))
+    before = std::max(before, s.max_mm);
+  for (const SeatSpat& s : ComputeSpat(seats->model, data.seat_touches))
+    after = std::max(after, s.max_mm);
   std::printf("SPAT max: nominal %.4f mm, calibrated %.4f mm\n", before, after);
   EXPECT_GE(before / after, 20.0);
   const LengthSummary lengths = ComputeLengthErrors(seats->model, data.seat_touches, data.lengths);
@@ -149,7 +152,8 @@ TEST(Frames, LaserTrackerFrameRotated120DegreesAndShiftedByMetres) {
   // mapping of a point at the arm's base axis after undoing them.
   EXPECT_LT((r->base_frame->ToInstrument(Eigen::Vector3d::Zero()) -
              (truth * Eigen::Vector3d(0, 0, Truth().links[0].d - Nominal().links[0].d) +
-              o.frame_translation_mm)).norm(),
+              o.frame_translation_mm))
+                .norm(),
             1e-6);
   (void)expected;
 }

@@ -26,9 +26,12 @@ std::string Unescape(const std::string& text) {
       continue;
     }
     const char c = text[++i];
-    if (c == 'n') out += '\n';
-    else if (c == 'r') out += '\r';
-    else if (c == 't') out += '\t';
+    if (c == 'n')
+      out += '\n';
+    else if (c == 'r')
+      out += '\r';
+    else if (c == 't')
+      out += '\t';
     else if (c == 'x') {
       out += static_cast<char>(std::stoi(text.substr(i + 1, 2), nullptr, 16));
       i += 2;
@@ -73,9 +76,12 @@ TEST(Inputs, EveryDocumentedRuleHolds) {
     SCOPED_TRACE(row.reader + ": " + row.rule);
     std::vector<std::string> warnings;
     try {
-      if (row.reader == "poses") io::ParsePoses(row.input, "p.csv", 2, &warnings);
-      else if (row.reader == "model") io::ParseModel(row.input, "m.yaml", &warnings);
-      else io::ParseArtifacts(row.input, "a.yaml", &seats, &warnings);
+      if (row.reader == "poses")
+        io::ParsePoses(row.input, "p.csv", 2, &warnings);
+      else if (row.reader == "model")
+        io::ParseModel(row.input, "m.yaml", &warnings);
+      else
+        io::ParseArtifacts(row.input, "a.yaml", &seats, &warnings);
       if (row.where == "accepted") {
         EXPECT_TRUE(warnings.empty());
       } else if (row.where == "warning") {
@@ -94,7 +100,9 @@ TEST(Inputs, EveryDocumentedRuleHolds) {
         EXPECT_EQ(e.column(), std::stoi(row.where.substr(colon + 1))) << e.what();
       }
       EXPECT_NE(e.message().find(row.message), std::string::npos) << e.what();
-      const std::string prefix = row.reader == "poses" ? "p.csv" : row.reader == "model" ? "m.yaml" : "a.yaml";
+      const std::string prefix = row.reader == "poses"   ? "p.csv"
+                                 : row.reader == "model" ? "m.yaml"
+                                                         : "a.yaml";
       EXPECT_EQ(std::string(e.what()).rfind(prefix, 0), 0u) << e.what();
     }
   }

@@ -62,8 +62,7 @@ void ExpectModelError(const std::string& yaml, int line, const std::string& frag
   }
 }
 
-const char kGood[] =
-    "name: t\nlinks:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\nprobe: {l: 9}\n";
+const char kGood[] = "name: t\nlinks:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\nprobe: {l: 9}\n";
 
 TEST(ModelIo, RejectsBadModels) {
   ExpectModelError("", 0, "empty file");
@@ -89,8 +88,7 @@ TEST(ModelIo, RejectsBadModels) {
   ExpectModelError(std::string(kGood) + "convention: mdh\n", 5, "only \"dh\"");
   ExpectModelError(std::string(kGood) + "joint_limits_deg: [[0, 1], [0, 1]]\n", 5,
                    "one [min, max] per joint");
-  ExpectModelError(std::string(kGood) + "joint_limits_deg: [[5, 1]]\n", 5,
-                   "min must be below max");
+  ExpectModelError(std::string(kGood) + "joint_limits_deg: [[5, 1]]\n", 5, "min must be below max");
   ExpectModelError("links:\n  - {theta: 0, d: 1, a: 2, alpha: 3, d: 4}\nprobe: {l: 9}\n", 2,
                    "duplicate key \"d\"");
 }

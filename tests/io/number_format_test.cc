@@ -16,10 +16,30 @@ namespace armcal::io {
 namespace {
 
 std::vector<double> AwkwardValues() {
-  std::vector<double> values = {0.0,     -0.0,    1.0,     -1.0,     0.5,    0.05,
-                                0.15,    0.25,    2.5,     1e-300,   1e300,  123456789.0,
-                                1e-5,    9.9999,  99.995,  0.000125, -7.45,  5e-324,
-                                1.0 / 3, 2.0 / 3, 1e15,    1e16,     1e17,   -97.8661,
+  std::vector<double> values = {0.0,
+                                -0.0,
+                                1.0,
+                                -1.0,
+                                0.5,
+                                0.05,
+                                0.15,
+                                0.25,
+                                2.5,
+                                1e-300,
+                                1e300,
+                                123456789.0,
+                                1e-5,
+                                9.9999,
+                                99.995,
+                                0.000125,
+                                -7.45,
+                                5e-324,
+                                1.0 / 3,
+                                2.0 / 3,
+                                1e15,
+                                1e16,
+                                1e17,
+                                -97.8661,
                                 std::numeric_limits<double>::max(),
                                 std::numeric_limits<double>::min()};
   std::mt19937_64 rng(7);
@@ -30,8 +50,8 @@ std::vector<double> AwkwardValues() {
 }
 
 TEST(NumberFormat, FormatPrintfMatchesSnprintf) {
-  const char* specs[] = {"%.1f", "%.3f", "%.4f",  "%9.4f", "%+.4f", "%.1e", "%.2g",
-                         "%.3g", "%.4g", "%g",    "%.0f",  "%.17g", "%12.3e", "%+.2e"};
+  const char* specs[] = {"%.1f", "%.3f", "%.4f", "%9.4f", "%+.4f", "%.1e",   "%.2g",
+                         "%.3g", "%.4g", "%g",   "%.0f",  "%.17g", "%12.3e", "%+.2e"};
   for (const char* spec : specs) {
     for (double v : AwkwardValues()) {
       char expected[512];

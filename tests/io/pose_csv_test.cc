@@ -17,8 +17,8 @@ class PoseCsv : public ::testing::Test {
     return io::LoadPoses(dir_.Write("p.csv", text), joints, warnings);
   }
   // Expects an InputError at line (and column when > 0) naming `fragment`.
-  void ExpectError(const std::string& text, int line, int column,
-                   const std::string& fragment, int joints = 2) {
+  void ExpectError(const std::string& text, int line, int column, const std::string& fragment,
+                   int joints = 2) {
     try {
       Load(text, joints);
       ADD_FAILURE() << "accepted:\n" << text;
@@ -90,16 +90,19 @@ TEST_F(PoseCsv, NeitherPositionsNorSeats) {
   ExpectError("q1,q2,id\n1,2,a\n", 1, 0, "found neither");
 }
 TEST_F(PoseCsv, TooManyFields) {
-  ExpectError("q1,q2,x,y,z\n1,2,3,4,5\n1,2,3,4,5,6\n", 3, 11, "expected 5 fields as in the header, found 6");
+  ExpectError("q1,q2,x,y,z\n1,2,3,4,5\n1,2,3,4,5,6\n", 3, 11,
+              "expected 5 fields as in the header, found 6");
 }
 TEST_F(PoseCsv, TooFewFields) {
   ExpectError("q1,q2,x,y,z\n1,2,3,4\n", 2, 0, "expected 5 fields as in the header, found 4");
 }
 TEST_F(PoseCsv, NotANumber) {
-  ExpectError("q1,q2,x,y,z\n1,abc,3,4,5\n", 2, 3, "column q2: expected a finite number, got \"abc\"");
+  ExpectError("q1,q2,x,y,z\n1,abc,3,4,5\n", 2, 3,
+              "column q2: expected a finite number, got \"abc\"");
 }
 TEST_F(PoseCsv, PartialNumber) {
-  ExpectError("q1,q2,x,y,z\n1,2,3mm,4,5\n", 2, 5, "column x: expected a finite number, got \"3mm\"");
+  ExpectError("q1,q2,x,y,z\n1,2,3mm,4,5\n", 2, 5,
+              "column x: expected a finite number, got \"3mm\"");
 }
 TEST_F(PoseCsv, NaN) { ExpectError("q1,q2,x,y,z\n1,2,3,nan,5\n", 2, 7, "column y"); }
 TEST_F(PoseCsv, Inf) { ExpectError("q1,q2,x,y,z\n1,2,3,4,-inf\n", 2, 9, "column z"); }

@@ -46,7 +46,7 @@ TEST(ForwardKinematics, LinkTransformIsSeedEquation1) {
 ArmModel SeedNominal() {
   ArmModel arm;
   const double r = DegToRad(90.0);
-  arm.links = {{0, 376, 0, -r}, {0, 0, 62, -r}, {0, 751, 0, -r},
+  arm.links = {{0, 376, 0, -r}, {0, 0, 62, -r},  {0, 751, 0, -r},
                {0, 0, 62, -r},  {0, 500, 0, -r}, {0, 15, 0, r}};
   arm.probe.l = 98;
   return arm;

@@ -19,8 +19,8 @@ namespace {
 using testing::ReadFile;
 
 std::string Chromium() {
-  for (const char* candidate : {"/usr/bin/chromium", "/usr/bin/chromium-browser",
-                                "/usr/bin/google-chrome"}) {
+  for (const char* candidate :
+       {"/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome"}) {
     if (std::filesystem::exists(candidate)) return candidate;
   }
   return "";
@@ -35,19 +35,20 @@ class BrowserReport : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new testing::TempDir;
-    const std::string cmd = std::string(ARMCAL_BINARY_DIR) + "/armcal_calibrate --model=" +
-                            testing::SourcePath("config/gao2016_nominal.yaml") + " --poses=" +
-                            testing::SourcePath("datasets/gao2016_sim/ident_50.csv") +
-                            " --validation=" +
-                            testing::SourcePath("datasets/gao2016_sim/valid_200.csv") +
-                            " --out_dir=" + dir_->File("out") + " --quiet > /dev/null";
+    const std::string cmd =
+        std::string(ARMCAL_BINARY_DIR) +
+        "/armcal_calibrate --model=" + testing::SourcePath("config/gao2016_nominal.yaml") +
+        " --poses=" + testing::SourcePath("datasets/gao2016_sim/ident_50.csv") +
+        " --validation=" + testing::SourcePath("datasets/gao2016_sim/valid_200.csv") +
+        " --out_dir=" + dir_->File("out") + " --quiet > /dev/null";
     ASSERT_EQ(Shell(cmd), 0);
     chromium_ = Chromium();
     if (chromium_.empty()) return;
     const std::string flags =
         " --headless --no-sandbox --disable-gpu --disable-quic --no-first-run"
         " --disable-background-networking --disable-component-update --disable-sync"
-        " --user-data-dir=" + dir_->File("profile") + " ";
+        " --user-data-dir=" +
+        dir_->File("profile") + " ";
     const std::string url = "file://" + dir_->File("out/report.html");
     Shell("timeout 120 " + chromium_ + flags + "--dump-dom " + url + " > " +
           dir_->File("dom.html") + " 2>/dev/null");
@@ -83,9 +84,9 @@ std::string* BrowserReport::dom_ = nullptr;
 
 TEST_F(BrowserReport, EverySectionIsInTheRenderedDom) {
   ASSERT_GT(dom_->size(), 10000u);
-  for (const char* id : {"summary", "tables", "error-plots", "histogram", "parameters",
-                         "correlation", "spectrum", "couplings", "point-uncertainty",
-                         "outliers", "warnings"}) {
+  for (const char* id :
+       {"summary", "tables", "error-plots", "histogram", "parameters", "correlation", "spectrum",
+        "couplings", "point-uncertainty", "outliers", "warnings"}) {
     EXPECT_FALSE(Element(id, "section").empty()) << id;
   }
   EXPECT_NE(Element("table-before", "table").find("1.6267"), std::string::npos);

@@ -28,8 +28,7 @@ inline Eigen::VectorXd Pack(const ArmModel& arm) {
   const int n = arm.num_joints();
   Eigen::VectorXd x(4 * n + 1);
   for (int i = 0; i < n; ++i) {
-    x.segment<4>(4 * i) << arm.links[i].theta, arm.links[i].d, arm.links[i].a,
-        arm.links[i].alpha;
+    x.segment<4>(4 * i) << arm.links[i].theta, arm.links[i].d, arm.links[i].a, arm.links[i].alpha;
   }
   x[4 * n] = arm.probe.l;
   return x;

@@ -58,8 +58,8 @@ inline bool DecodePng(const std::string& data, Image* image, std::string* why) {
   const size_t stride = static_cast<size_t>(image->width) * channels;
   std::vector<uint8_t> raw((stride + 1) * image->height);
   uLongf raw_size = raw.size();
-  if (uncompress(raw.data(), &raw_size, reinterpret_cast<const Bytef*>(idat.data()),
-                 idat.size()) != Z_OK ||
+  if (uncompress(raw.data(), &raw_size, reinterpret_cast<const Bytef*>(idat.data()), idat.size()) !=
+          Z_OK ||
       raw_size != raw.size()) {
     *why = "bad IDAT stream";
     return false;
@@ -76,16 +76,25 @@ inline bool DecodePng(const std::string& data, Image* image, std::string* why) {
       const int c = (up && i >= static_cast<size_t>(channels)) ? up[i - channels] : 0;
       int v = in[i];
       switch (filter) {
-        case 0: break;
-        case 1: v += a; break;
-        case 2: v += b; break;
-        case 3: v += (a + b) / 2; break;
+        case 0:
+          break;
+        case 1:
+          v += a;
+          break;
+        case 2:
+          v += b;
+          break;
+        case 3:
+          v += (a + b) / 2;
+          break;
         case 4: {
           const int p = a + b - c, pa = std::abs(p - a), pb = std::abs(p - b), pc = std::abs(p - c);
           v += (pa <= pb && pa <= pc) ? a : (pb <= pc ? b : c);
           break;
         }
-        default: *why = "bad filter"; return false;
+        default:
+          *why = "bad filter";
+          return false;
       }
       out[i] = static_cast<uint8_t>(v);
     }

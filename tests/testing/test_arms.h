@@ -23,8 +23,8 @@ inline ArmModel RandomArm(int joints, sim::Rng* rng) {
   ArmModel arm;
   arm.name = "random-" + std::to_string(joints);
   for (int i = 0; i < joints; ++i) {
-    arm.links.push_back({rng->Uniform(-kPi, kPi), rng->Uniform(-500, 500),
-                         rng->Uniform(-500, 500), rng->Uniform(-kPi, kPi)});
+    arm.links.push_back({rng->Uniform(-kPi, kPi), rng->Uniform(-500, 500), rng->Uniform(-500, 500),
+                         rng->Uniform(-kPi, kPi)});
   }
   arm.probe = {rng->Uniform(-20, 20), rng->Uniform(-20, 20), rng->Uniform(50, 150)};
   return arm;
@@ -36,8 +36,8 @@ inline ArmModel SevenJointArm() {
   ArmModel arm;
   arm.name = "seven-joint";
   const double r = DegToRad(90.0);
-  arm.links = {{0, 400, 0, -r}, {0, 0, 60, r},  {0, 700, 0, -r}, {0, 0, 60, r},
-               {0, 550, 0, -r}, {0, 0, 40, r},  {0, 120, 20, -r}};
+  arm.links = {{0, 400, 0, -r}, {0, 0, 60, r}, {0, 700, 0, -r}, {0, 0, 60, r},
+               {0, 550, 0, -r}, {0, 0, 40, r}, {0, 120, 20, -r}};
   arm.probe = {0, 0, 110};
   for (int j = 0; j < 7; ++j) {
     const double lim = DegToRad(j % 2 == 0 ? 180.0 : 130.0);

@@ -123,7 +123,7 @@ struct ParameterEstimate {
   // freedom when σ is estimated, normal when it is known).
   std::optional<double> ci95_low, ci95_high;
   ParameterStatus status = ParameterStatus::kEstimated;
-  std::string hold_reason;       // "structural", "unexcited", "user", …
+  std::string hold_reason;  // "structural", "unexcited", "user", …
 };
 
 struct CouplingReport {
@@ -132,9 +132,9 @@ struct CouplingReport {
 };
 
 struct IdentifiabilityReport {
-  int num_parameters = 0;       // counted parameters
-  int rank = 0;                 // of the data Jacobian at the solution
-  int structural_rank = 0;      // of the generic Jacobian at the solution
+  int num_parameters = 0;   // counted parameters
+  int rank = 0;             // of the data Jacobian at the solution
+  int structural_rank = 0;  // of the generic Jacobian at the solution
   int num_free = 0;
   double threshold = 0.0;
   std::vector<double> singular_values;  // column-scaled data Jacobian
@@ -142,7 +142,7 @@ struct IdentifiabilityReport {
   double free_condition_number = 0.0;   // of the free columns alone
   std::string scaling = "columns scaled to unit Euclidean norm";
   std::vector<CouplingReport> couplings;
-  std::vector<std::string> unexcited;   // held because the poses miss them
+  std::vector<std::string> unexcited;  // held because the poses miss them
   // False when a uniform change of every length, seat and translation leaves
   // the residuals unchanged (seat data without a calibrated length).
   bool scale_observable = true;
@@ -185,13 +185,13 @@ struct CalibrationSummary {
 
 struct FitReport {
   int num_poses = 0;
-  int num_residuals = 0;      // m
-  int num_free = 0;           // p
-  int degrees_of_freedom = 0; // m − p
-  double rms_mm = 0.0;        // RMS over all residual components, unweighted
-  int num_inliers = 0;        // poses that are not outliers
+  int num_residuals = 0;       // m
+  int num_free = 0;            // p
+  int degrees_of_freedom = 0;  // m − p
+  double rms_mm = 0.0;         // RMS over all residual components, unweighted
+  int num_inliers = 0;         // poses that are not outliers
   double rms_inliers_mm = 0.0;
-  double sigma_mm = 0.0;      // √(Σ e² / (3·inliers − p)), unweighted, inliers
+  double sigma_mm = 0.0;         // √(Σ e² / (3·inliers − p)), unweighted, inliers
   double variance_factor = 0.0;  // Σ r²/(3·inliers − p) of the whitened residuals
   bool noise_known = false;
   // χ² goodness of fit, when the noise is known: χ² = 2·cost on m − p
@@ -200,39 +200,39 @@ struct FitReport {
   double chi2 = 0.0;
   double chi2_p_value = 0.0;
   bool chi2_passed = true;
-  double residual_ratio = 0.0;   // √(variance factor): residuals / stated σ
+  double residual_ratio = 0.0;  // √(variance factor): residuals / stated σ
 };
 
 /// A pose whose residual norm exceeds outlier_sigma robust standard deviations.
 struct OutlierReport {
-  int index = 0;                    // into the poses given to Calibrate
+  int index = 0;  // into the poses given to Calibrate
   std::string id;
   SourceLocation source;
-  double normalized_residual = 0.0; // |r| / robust σ
-  double residual_mm = 0.0;         // |FK(q) − x| at the solution
+  double normalized_residual = 0.0;  // |r| / robust σ
+  double residual_mm = 0.0;          // |FK(q) − x| at the solution
   bool rejected = false;
 };
 
 struct RobustReport {
   LossType loss = LossType::kNone;
-  double loss_scale_mm = 0.0;       // the final scale a
+  double loss_scale_mm = 0.0;  // the final scale a
   int scale_iterations = 0;
-  double robust_sigma_mm = 0.0;     // median residual norm / 1.538
+  double robust_sigma_mm = 0.0;  // median residual norm / 1.538
   std::vector<OutlierReport> outliers;
   int num_rejected = 0;
 };
 
 struct CalibrationResult {
-  ArmModel model;                 // calibrated
+  ArmModel model;  // calibrated
   std::vector<ParameterEstimate> parameters;
   IdentifiabilityReport identifiability;
   CalibrationSummary summary;
   FitReport fit;
   CovarianceReport covariance;
   RobustReport robust;
-  std::map<std::string, Eigen::Vector3d> seats;   // calibrated seat positions (mm, base)
+  std::map<std::string, Eigen::Vector3d> seats;  // calibrated seat positions (mm, base)
   std::optional<BaseFrame> base_frame;           // with estimate_base_frame
-  std::vector<std::string> held;  // every held counted parameter
+  std::vector<std::string> held;                 // every held counted parameter
   std::vector<std::string> warnings;
 };
 
@@ -240,10 +240,8 @@ struct CalibrationResult {
 /// reported. Returns nullopt with the reason in *error for data or options
 /// that cannot be calibrated (no observations, unknown names, poses that do
 /// not determine the parameters).
-std::optional<CalibrationResult> Calibrate(const ArmModel& nominal,
-                                           const ArmModel& initial,
+std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmModel& initial,
                                            const Observations& data,
-                                           const CalibrationOptions& options,
-                                           std::string* error);
+                                           const CalibrationOptions& options, std::string* error);
 
 }  // namespace armcal

@@ -59,8 +59,7 @@ struct CovarianceReport {
 /// solution. `factor`, when given, is the R factor of the (loss-corrected)
 /// Jacobian at these values, computed once by the caller for other uses.
 CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
-                                    const std::vector<bool>& held,
-                                    const CovarianceOptions& options,
+                                    const std::vector<bool>& held, const CovarianceOptions& options,
                                     const JacobianFactor* factor = nullptr);
 
 }  // namespace armcal

@@ -71,10 +71,10 @@ const char* LossTypeName(LossType type);
 /// One scalar parameter of the problem.
 struct ParameterEntry {
   std::string name;
-  ParameterId id;   // kSeat / kFrame* for non-arm parameters
+  ParameterId id;  // kSeat / kFrame* for non-arm parameters
   ParameterUnit unit = ParameterUnit::kMillimetre;
-  int block = 0;    // index into the problem's blocks
-  int index = 0;    // position inside the block (tangent axis for the rotation)
+  int block = 0;  // index into the problem's blocks
+  int index = 0;  // position inside the block (tangent axis for the rotation)
   bool counted = true;
 };
 
@@ -93,8 +93,8 @@ struct BaseFrame {
 BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points);
 
 /// The mean FK of each seat's touches (mm, base frame), by seat name.
-std::map<std::string, Eigen::Vector3d> MeanSeatPositions(
-    const ArmModel& model, const std::vector<SeatTouch>& touches);
+std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
+                                                         const std::vector<SeatTouch>& touches);
 
 /// Levenberg–Marquardt settings of CalibrationProblem::Solve (Ceres's
 /// trust-region rules: Jacobi-scaled damping, step-quality update).
@@ -114,13 +114,13 @@ struct SolverOptions {
 };
 
 struct SolverSummary {
-  int iterations = 0;             // steps tried, accepted or not
-  int jacobian_evaluations = 0;   // passes over the poses with derivatives
-  int residual_evaluations = 0;   // passes without
+  int iterations = 0;            // steps tried, accepted or not
+  int jacobian_evaluations = 0;  // passes over the poses with derivatives
+  int residual_evaluations = 0;  // passes without
   // "CONVERGENCE", "NO_CONVERGENCE" (iteration limit) or "FAILURE".
   std::string termination = "NONE";
-  std::string message;            // why it stopped, in words
-  double initial_cost = 0.0;      // ½ Σ ρ(‖r‖²) (ρ = identity without a loss)
+  std::string message;        // why it stopped, in words
+  double initial_cost = 0.0;  // ½ Σ ρ(‖r‖²) (ρ = identity without a loss)
   double final_cost = 0.0;
   double time_s = 0.0;
   bool ok() const { return termination != "FAILURE"; }
@@ -189,8 +189,7 @@ class CalibrationProblem {
 
   /// Like Evaluate, with the loss applied (Ceres's corrector: residual and
   /// Jacobian of a pose scaled by √ρ'(‖r‖²); Huber and Cauchy have ρ'' ≤ 0).
-  void EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals,
-                      int num_threads) const;
+  void EvaluateRobust(Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals, int num_threads) const;
 
   /// The R factor of the (loss-corrected when `apply_loss`) Jacobian by
   /// streamed QR: same singular values and RᵀR = JᵀJ as a QR of J.
@@ -241,14 +240,14 @@ class CalibrationProblem {
 
   /// Internal: one pose's data, public for the Ceres adapter.
   struct Pose {
-    int cos_sin = 0;             // offset into joint_cos_sin_ (2N values)
-    int seat = -1;               // seat index for a touch, -1 for a point
-    Eigen::Vector3d target;      // measured position (points)
-    Eigen::Vector3d inv_sigma;   // whitening
-    double loss_scale = 0.0;     // a in whitened units (0: no loss)
+    int cos_sin = 0;            // offset into joint_cos_sin_ (2N values)
+    int seat = -1;              // seat index for a touch, -1 for a point
+    Eigen::Vector3d target;     // measured position (points)
+    Eigen::Vector3d inv_sigma;  // whitening
+    double loss_scale = 0.0;    // a in whitened units (0: no loss)
   };
   struct Length {
-    int from = 0, to = 0;        // seat indices
+    int from = 0, to = 0;  // seat indices
     double length_mm = 0.0, inv_sigma = 1.0;
   };
 
@@ -292,8 +291,8 @@ class CalibrationProblem {
   std::vector<int> counted_;
   // column_[block][index]: the counted column of a coordinate, or -1.
   std::vector<std::vector<int>> column_;
-  std::vector<Pose> poses_;                 // points, then seat touches
-  std::vector<double> joint_cos_sin_;       // cos q_1, sin q_1, … per pose
+  std::vector<Pose> poses_;            // points, then seat touches
+  std::vector<double> joint_cos_sin_;  // cos q_1, sin q_1, … per pose
   std::vector<Length> lengths_;
   int num_residuals_ = 0;
   LossType loss_type_ = LossType::kNone;

@@ -21,17 +21,17 @@ struct SourceLocation {
 };
 
 struct ReferencePoint {
-  Eigen::VectorXd joints_rad;            // N encoder readings
-  Eigen::Vector3d position_mm;           // measured probe position
+  Eigen::VectorXd joints_rad;               // N encoder readings
+  Eigen::Vector3d position_mm;              // measured probe position
   Eigen::Vector3d sigma_mm{1.0, 1.0, 1.0};  // per-axis standard deviation
-  bool has_sigma = false;                // sigma came from the file
+  bool has_sigma = false;                   // sigma came from the file
   std::string id;
   SourceLocation source;
 };
 
 struct SeatTouch {
   Eigen::VectorXd joints_rad;
-  std::string seat;                      // seat identifier
+  std::string seat;  // seat identifier
   Eigen::Vector3d sigma_mm{1.0, 1.0, 1.0};
   bool has_sigma = false;
   std::string id;
@@ -40,7 +40,7 @@ struct SeatTouch {
 
 /// A calibrated length between two seats (ball bar, length artifact).
 struct ArtifactLength {
-  std::string from, to;   // seat identifiers
+  std::string from, to;  // seat identifiers
   double length_mm = 0.0;
   double sigma_mm = 0.0;  // > 0
   SourceLocation source;
@@ -52,9 +52,7 @@ struct Observations {
   std::vector<ArtifactLength> lengths;
   int num_joints = 0;
 
-  int num_poses() const {
-    return static_cast<int>(points.size() + seat_touches.size());
-  }
+  int num_poses() const { return static_cast<int>(points.size() + seat_touches.size()); }
 };
 
 }  // namespace armcal

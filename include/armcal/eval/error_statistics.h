@@ -24,16 +24,16 @@
 namespace armcal {
 
 struct AxisStatistics {
-  double max = 0.0;       // signed, largest magnitude
-  double sd = 0.0;        // n − 1
+  double max = 0.0;  // signed, largest magnitude
+  double sd = 0.0;   // n − 1
   double mean = 0.0;
   double mean_abs = 0.0;
 };
 
 struct ErrorStatistics {
   int count = 0;
-  AxisStatistics axis[3];   // x, y, z
-  double rms_3d = 0.0;      // √(mean |e|²)
+  AxisStatistics axis[3];  // x, y, z
+  double rms_3d = 0.0;     // √(mean |e|²)
   double max_3d = 0.0;
   double p95_3d = 0.0;
   /// (mean_abs_x + mean_abs_y + mean_abs_z) / 3.

@@ -23,9 +23,9 @@
 namespace armcal {
 
 struct PointUncertainty {
-  bool ok = false;                          // false without a covariance
-  std::vector<Eigen::Vector3d> sigma_mm;    // per pose, per axis
-  std::vector<double> radius_mm;            // per pose, √trace
+  bool ok = false;                        // false without a covariance
+  std::vector<Eigen::Vector3d> sigma_mm;  // per pose, per axis
+  std::vector<double> radius_mm;          // per pose, √trace
   double mean_radius_mm = 0.0;
   double max_radius_mm = 0.0;
   Eigen::Vector3d mean_sigma_mm = Eigen::Vector3d::Zero();

@@ -28,8 +28,8 @@ namespace armcal {
 struct SeatSpat {
   std::string seat;
   int touches = 0;
-  double max_mm = 0.0;          // max |d|
-  double two_rms_mm = 0.0;      // 2·RMS |d|
+  double max_mm = 0.0;                                      // max |d|
+  double two_rms_mm = 0.0;                                  // 2·RMS |d|
   Eigen::Vector3d half_range_mm = Eigen::Vector3d::Zero();  // (max − min)/2 per axis
 };
 
@@ -38,8 +38,8 @@ std::vector<SeatSpat> ComputeSpat(const ArmModel& model, const std::vector<SeatT
 struct LengthError {
   std::string from, to;
   double measured_mm = 0.0;
-  double model_mm = 0.0;   // |p̄_A − p̄_B| of the model
-  double error_mm = 0.0;   // measured − model
+  double model_mm = 0.0;  // |p̄_A − p̄_B| of the model
+  double error_mm = 0.0;  // measured − model
 };
 
 struct LengthSummary {

@@ -27,8 +27,7 @@ std::vector<ArtifactLength> LoadArtifacts(const std::string& path,
                                           const std::set<std::string>* known_seats = nullptr,
                                           std::vector<std::string>* warnings = nullptr);
 
-std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text,
-                                           const std::string& source,
+std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const std::string& source,
                                            const std::set<std::string>* known_seats = nullptr,
                                            std::vector<std::string>* warnings = nullptr);
 

@@ -18,8 +18,7 @@ namespace armcal::io {
 
 /// Reads and validates a model file. Throws InputError naming file:line:column
 /// for any problem; unknown keys add a warning (when warnings is not null).
-ArmModel LoadModel(const std::string& path,
-                   std::vector<std::string>* warnings = nullptr);
+ArmModel LoadModel(const std::string& path, std::vector<std::string>* warnings = nullptr);
 
 /// The same for YAML text; `source` names it in messages.
 ArmModel ParseModel(const std::string& yaml_text, const std::string& source,
@@ -30,7 +29,6 @@ ArmModel ParseModel(const std::string& yaml_text, const std::string& source,
 std::string ModelToYaml(const ArmModel& model, const std::string& comment = "");
 
 /// Writes ModelToYaml to `path` atomically (temporary file, then rename).
-void SaveModel(const ArmModel& model, const std::string& path,
-               const std::string& comment = "");
+void SaveModel(const ArmModel& model, const std::string& path, const std::string& comment = "");
 
 }  // namespace armcal::io

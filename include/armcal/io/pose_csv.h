@@ -28,8 +28,8 @@ struct PoseColumns {
   int id = -1;
   int sigma = -1;
   int sx = -1, sy = -1, sz = -1;
-  int num_fields = 0;             // header fields, a trailing empty one dropped
-  std::vector<int> unknown;       // columns not listed above
+  int num_fields = 0;        // header fields, a trailing empty one dropped
+  std::vector<int> unknown;  // columns not listed above
   std::vector<std::string> names;
 
   bool has_xyz() const { return x >= 0; }
@@ -38,19 +38,17 @@ struct PoseColumns {
 /// Reads the header of a pose file for an arm of num_joints joints. With
 /// require_positions, x,y,z or seat must be present (calibration input);
 /// without, only joints are required (joint readings to convert).
-PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path,
-                            int num_joints, bool require_positions,
-                            std::vector<std::string>* warnings);
+PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, int num_joints,
+                            bool require_positions, std::vector<std::string>* warnings);
 
 /// Checks the field count of a data row against the header, dropping one
 /// trailing empty field; throws InputError when it does not match.
-void CheckFieldCount(CsvRecord* row, const PoseColumns& columns,
-                     const std::string& path);
+void CheckFieldCount(CsvRecord* row, const PoseColumns& columns, const std::string& path);
 
 /// The finite number in field `index` of `row`; throws InputError naming
 /// path:line:column and the column's header name otherwise.
-double ParseNumberField(const CsvRecord& row, const PoseColumns& columns,
-                        int index, const std::string& path);
+double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int index,
+                        const std::string& path);
 
 /// Loads a whole pose file (angles converted to radians).
 Observations LoadPoses(const std::string& path, int num_joints,

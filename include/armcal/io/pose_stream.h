@@ -21,17 +21,17 @@
 namespace armcal::io {
 
 struct PoseStreamOptions {
-  int decimals = 6;           // of the written coordinates (mm)
-  bool with_sigma = false;    // append sx,sy,sz from the model's covariance
-  bool skip_bad_rows = false; // count bad rows instead of stopping
+  int decimals = 6;            // of the written coordinates (mm)
+  bool with_sigma = false;     // append sx,sy,sz from the model's covariance
+  bool skip_bad_rows = false;  // count bad rows instead of stopping
   // Called after every chunk with the rows written so far (may be empty).
   std::function<void(size_t rows)> progress;
 };
 
 struct PoseStreamSummary {
-  size_t rows = 0;              // rows written
-  size_t bad_rows = 0;          // rows skipped
-  std::string first_bad_row;    // the first skipped row's error
+  size_t rows = 0;            // rows written
+  size_t bad_rows = 0;        // rows skipped
+  std::string first_bad_row;  // the first skipped row's error
   std::vector<std::string> warnings;
 };
 
@@ -39,7 +39,6 @@ struct PoseStreamSummary {
 /// written to a temporary name and renamed when complete). Throws InputError
 /// for unreadable input (with file:line:column) or an unwritable output.
 PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in_path,
-                                    const std::string& out_path,
-                                    const PoseStreamOptions& options);
+                                    const std::string& out_path, const PoseStreamOptions& options);
 
 }  // namespace armcal::io

@@ -35,8 +35,7 @@ class CsvReader {
   static constexpr size_t kDefaultMaxLineBytes = 1 << 20;  // 1 MiB
 
   /// Opens `path` ("-" is standard input); throws InputError when it cannot.
-  explicit CsvReader(const std::string& path,
-                     size_t max_line_bytes = kDefaultMaxLineBytes);
+  explicit CsvReader(const std::string& path, size_t max_line_bytes = kDefaultMaxLineBytes);
   /// Reads text in memory (copied); `source` names it in messages.
   static CsvReader FromText(const std::string& text, const std::string& source,
                             size_t max_line_bytes = kDefaultMaxLineBytes);
@@ -88,8 +87,8 @@ class CsvReader {
 
 /// Splits one line into fields by the rules above; throws InputError naming
 /// `path`:`line_number` for an unterminated quote.
-void SplitCsvLine(const std::string& line, const std::string& path,
-                  int line_number, CsvRecord* record);
+void SplitCsvLine(const std::string& line, const std::string& path, int line_number,
+                  CsvRecord* record);
 
 /// 0 when `text` is valid UTF-8, else the 1-based byte offset of the first
 /// invalid byte.

@@ -61,10 +61,10 @@ struct ParameterCovariance {
 /// Thread safety: a value type; concurrent reads of one ArmModel are safe.
 struct ArmModel {
   std::string name;
-  std::vector<DhLink> links;           // base to probe
+  std::vector<DhLink> links;  // base to probe
   ProbeOffset probe;
-  std::vector<JointLimit> joint_limits;  // empty, or one per joint
-  std::vector<std::string> fixed;      // parameter names held at their value
+  std::vector<JointLimit> joint_limits;           // empty, or one per joint
+  std::vector<std::string> fixed;                 // parameter names held at their value
   std::optional<ParameterCovariance> covariance;  // from a calibration
 
   int num_joints() const { return static_cast<int>(links.size()); }

@@ -39,8 +39,7 @@ class BatchKinematics {
 
   /// joints_rad: num_poses × N readings (row-major); positions_mm: num_poses
   /// × 3 (row-major), written.
-  void ProbePositions(const double* joints_rad, size_t num_poses,
-                      double* positions_mm) const;
+  void ProbePositions(const double* joints_rad, size_t num_poses, double* positions_mm) const;
 
  private:
   ArmModel model_;

@@ -30,10 +30,8 @@ inline constexpr int kProbeBlockSize = 3;  // probe_x, probe_y, l
 /// Probe tip in the base frame (mm). link_blocks[i] points at the four link
 /// parameters of joint i+1; joint_rad holds the N encoder readings (rad).
 template <typename T>
-Eigen::Matrix<T, 3, 1> ProbePosition(const T* const* link_blocks,
-                                     const T* probe_block,
-                                     const double* joint_rad,
-                                     int num_joints) {
+Eigen::Matrix<T, 3, 1> ProbePosition(const T* const* link_blocks, const T* probe_block,
+                                     const double* joint_rad, int num_joints) {
   using std::cos;
   using std::sin;
   T x = probe_block[0];

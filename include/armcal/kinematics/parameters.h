@@ -20,10 +20,18 @@
 namespace armcal {
 
 enum class ParameterKind {
-  kTheta, kD, kA, kAlpha, kProbeL, kProbeX, kProbeY,
+  kTheta,
+  kD,
+  kA,
+  kAlpha,
+  kProbeL,
+  kProbeX,
+  kProbeY,
   // Parameters of a calibration that are not part of the arm: seat positions
   // (mm) and the instrument frame's rotation (rad) and translation (mm).
-  kSeat, kFrameRotation, kFrameTranslation
+  kSeat,
+  kFrameRotation,
+  kFrameTranslation
 };
 
 /// One kinematic parameter; joint is 1-based for link parameters, 0 for the
@@ -31,16 +39,13 @@ enum class ParameterKind {
 struct ParameterId {
   ParameterKind kind = ParameterKind::kTheta;
   int joint = 0;
-  bool operator==(const ParameterId& o) const {
-    return kind == o.kind && joint == o.joint;
-  }
+  bool operator==(const ParameterId& o) const { return kind == o.kind && joint == o.joint; }
 };
 
 std::string ParameterName(const ParameterId& id);
 
 /// The id named `name` for an arm of num_joints joints, or nullopt.
-std::optional<ParameterId> ParseParameterName(const std::string& name,
-                                              int num_joints);
+std::optional<ParameterId> ParseParameterName(const std::string& name, int num_joints);
 
 bool IsAngle(ParameterKind kind);
 
@@ -53,8 +58,7 @@ double FromFileUnits(ParameterKind kind, double file_value);
 
 /// The 4N+1 parameters of DESIGN.md §1 in canonical order; with
 /// include_probe_xy, probe_x and probe_y follow.
-std::vector<ParameterId> KinematicParameters(int num_joints,
-                                             bool include_probe_xy);
+std::vector<ParameterId> KinematicParameters(int num_joints, bool include_probe_xy);
 
 double GetParameter(const ArmModel& model, const ParameterId& id);
 void SetParameter(ArmModel* model, const ParameterId& id, double value);

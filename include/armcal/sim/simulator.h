@@ -41,7 +41,7 @@ struct SimulationOptions {
   double touch_noise_mm = 0.0;
   // Reference points written in an instrument's frame: x = R·p_base + T.
   bool instrument_frame = false;
-  Eigen::Vector3d frame_rotation_deg = Eigen::Vector3d::Zero();  // rotation vector
+  Eigen::Vector3d frame_rotation_deg = Eigen::Vector3d::Zero();    // rotation vector
   Eigen::Vector3d frame_translation_mm = Eigen::Vector3d::Zero();  // T
 
   bool IsValid(std::string* why) const;
@@ -54,19 +54,16 @@ struct SimulatedPose {
 };
 
 /// Draws the poses (same options → same poses, bit for bit).
-std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth,
-                                         const SimulationOptions& options);
+std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options);
 
 /// The poses as a pose CSV with header "id,q1..qN,x,y,z" (and ",seat" when
 /// there are seat touches); the comment lines (may be empty) come first.
 /// Throws std::runtime_error when a seat cannot be reached.
 std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
-                       const SimulationOptions& options,
-                       const std::string& comment);
+                       const SimulationOptions& options, const std::string& comment);
 
 /// SimulatePoses then PosesToCsv.
-std::string SimulatePosesCsv(const ArmModel& truth,
-                             const SimulationOptions& options,
+std::string SimulatePosesCsv(const ArmModel& truth, const SimulationOptions& options,
                              const std::string& comment = "");
 
 /// A "true" arm: each length (d, a, l) moved by N(0, length_sigma_mm²) and each
@@ -77,7 +74,7 @@ std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
                         const std::vector<std::pair<std::string, std::string>>& pairs,
                         double sigma_mm);
 
-ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm,
-                      double angle_sigma_deg, Rng* rng);
+ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm, double angle_sigma_deg,
+                      Rng* rng);
 
 }  // namespace armcal::sim
