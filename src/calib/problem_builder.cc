@@ -3,11 +3,9 @@
 #include <Eigen/Cholesky>
 #include <Eigen/QR>
 #include <Eigen/SVD>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <functional>
-#include <thread>
 
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/batch_kinematics.h"
