@@ -83,43 +83,52 @@ set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
                                         SOVERSION ${PROJECT_VERSION_MAJOR}
                                         EXPORT_NAME armcal)
 
-# The programs: with ARMCAL_STATIC_PROGRAMS, libarmcal and the dependencies
-# come from static archives (cmake/StaticPrograms.cmake says why), and the
-# shared libraries the targets name are dropped by --as-needed.
-set(ARMCAL_PROGRAM_LIBRARY armcal::armcal)
-set(ARMCAL_PROGRAM_LINK_OPTIONS "")
+# The programs: with ARMCAL_STATIC_PROGRAMS, static position-independent
+# executables (cmake/StaticPrograms.cmake says why); else linked against
+# libarmcal and the shared libraries.
 set(ARMCAL_PROGRAM_STATIC_ITEMS "")
 if(ARMCAL_STATIC_PROGRAMS)
   include(cmake/StaticPrograms.cmake)
-  armcal_static_programs_link(ARMCAL_PROGRAM_STATIC_ITEMS
-                              TARGETS Ceres::ceres gflags yaml-cpp Threads::Threads)
-  if(ARMCAL_PROGRAM_STATIC_ITEMS)
-    if(ARMCAL_SHARED)  # else libarmcal is the archive already
-      add_library(armcal_static STATIC $<TARGET_OBJECTS:armcal_objects>)
-      armcal_usage_requirements(armcal_static)
-      set(ARMCAL_PROGRAM_LIBRARY armcal_static)
-    endif()
-    set(ARMCAL_PROGRAM_LINK_OPTIONS -static-libstdc++ -static-libgcc -Wl,--as-needed)
-  endif()
+  armcal_static_programs_link(TARGETS Ceres::ceres gflags yaml-cpp Threads::Threads
+                              ITEMS ARMCAL_PROGRAM_STATIC_ITEMS
+                              OPTIONS ARMCAL_PROGRAM_LINK_OPTIONS
+                              SOURCES ARMCAL_STATIC_RUNTIME_SOURCES)
 endif()
+if(ARMCAL_PROGRAM_STATIC_ITEMS)
+  # libarmcal's objects and the replacements for libunwind and METIS, with no
+  # usage requirements: those would link the shared libraries.
+  add_library(armcal_program_archive STATIC $<TARGET_OBJECTS:armcal_objects>)
+  add_library(armcal_static_runtime OBJECT ${ARMCAL_STATIC_RUNTIME_SOURCES} apps/process_heap.cc)
+endif()
+set(ARMCAL_PROGRAM_SOURCES_armcal_calibrate apps/armcal_calibrate.cc apps/calibrate_job.cc)
+set(ARMCAL_PROGRAM_SOURCES_armcal_simulate apps/armcal_simulate.cc)
+set(ARMCAL_PROGRAM_SOURCES_armcal_apply apps/armcal_apply.cc)
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
-  add_executable(${app} apps/${app}.cc apps/app_common.cc apps/process_heap.cc)
-  target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
-  # No empty run-path entries: CMake pads a build run path with them (room
-  # for the install path), and the loader reads an empty entry as the current
-  # directory, searching it for every library.
+  set(sources ${ARMCAL_PROGRAM_SOURCES_${app}} apps/app_common.cc)
   if(ARMCAL_PROGRAM_STATIC_ITEMS)
-    # Nothing of the project's is loaded at run time.
-    set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH "")
+    # Compiled with the usage requirements of libarmcal and gflags, linked
+    # from archives only.
+    add_library(${app}_objects OBJECT ${sources})
+    target_link_libraries(${app}_objects PRIVATE armcal::armcal gflags)
+    add_executable(${app} $<TARGET_OBJECTS:${app}_objects>
+                   $<TARGET_OBJECTS:armcal_static_runtime>)
+    target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
+    target_link_libraries(${app} PRIVATE armcal_program_archive ${ARMCAL_PROGRAM_STATIC_ITEMS})
+    # No run path at all: nothing is loaded, and glibc's start-up code of a
+    # static PIE asserts that it has none.
+    set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH ""
+                          RULE_LAUNCH_LINK
+                          "sh ${CMAKE_CURRENT_SOURCE_DIR}/cmake/link_static_program.sh")
   else()
-    # libarmcal.so is beside the program in the build tree, in ../lib installed.
+    add_executable(${app} ${sources} apps/process_heap.cc)
+    # libarmcal.so is beside the program in the build tree, in ../lib
+    # installed. No empty run-path entries: CMake pads a build run path with
+    # them, and the loader reads an empty entry as the current directory.
     set_target_properties(${app} PROPERTIES BUILD_WITH_INSTALL_RPATH ON
                           INSTALL_RPATH "$ORIGIN:$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+    target_link_libraries(${app} PRIVATE armcal::armcal gflags)
   endif()
-  target_link_libraries(${app} PRIVATE ${ARMCAL_PROGRAM_LIBRARY}
-                        ${ARMCAL_PROGRAM_STATIC_ITEMS} gflags)
 endforeach()
-target_sources(armcal_calibrate PRIVATE apps/calibrate_job.cc)
 
 # Installation: headers, the versioned library, the programs, a CMake package
 # (find_package(armcal) → armcal::armcal) and a pkg-config file.

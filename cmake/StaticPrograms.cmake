@@ -1,25 +1,34 @@
-# Static dependencies for the programs (ARMCAL_STATIC_PROGRAMS).
+# Static programs (ARMCAL_STATIC_PROGRAMS): static position-independent
+# executables (`-static-pie`) that load nothing at run time.
 #
-# Why: on the 2-core VMs a program linked against the shared libraries of
-# Ceres's dependency tree (SuiteSparse, LAPACK/ATLAS, gfortran, glog, gflags,
-# yaml-cpp, libstdc++: about 28 objects) spends ~10 ms before main() mapping
-# and relocating them, which is most of a 50-pose calibration
-# (docs/PERFORMANCE.md#start-up). Debian ships the static archives of all of
-# them, so the programs link those instead and load only glibc, libunwind and
-# the libraries without an archive. The library libarmcal itself is unchanged.
+# Why: on the 2-core VMs every shared library costs start-up time — mapping,
+# relocating, binding symbols, and the page faults of its data — and page
+# faults are slow there. Linked against the shared libraries of Ceres's tree
+# (28 objects) a 50-pose calibration spent more time loading than
+# calibrating; with those from static archives but glibc, libunwind and
+# libmetis still shared, the loader was still ~20% of the process. A static
+# PIE keeps address-space randomisation (the programs read hostile files) and
+# has no loader at all (docs/PERFORMANCE.md#start-up). The library libarmcal
+# itself is unchanged.
 #
-# armcal_static_dependency_archives(<targets> ARCHIVES <var> SHARED <var>)
+# Two dependencies are served by apps/static_runtime/ instead of an archive:
+# libunwind (glog's stack traces; Debian's libunwind.a is not
+# position-independent) by unwind_backtrace.cc over the compiler's unwinder,
+# and METIS (Debian ships no libmetis.a; CHOLMOD refers to it, the programs
+# never reach it) by metis_identity.cc.
+#
+# armcal_static_dependency_archives(TARGETS <targets> ARCHIVES <var>
+#                                   RUNTIME <var> MISSING <var>)
 #   walks the link interface of <targets> (imported targets, files, the
 #   run-time dependencies of each shared library as `ldd` resolves them) and
-#   returns, for each library, its static archive when one exists next to it or
-#   in the compiler's directories, else the shared library itself.
+#   returns the static archive of each library (next to it or in the
+#   compiler's directories), the apps/static_runtime/ sources that replace
+#   libraries, the libraries that have neither, and (INCLUDES, DEFINITIONS)
+#   the targets' include directories and compile definitions.
 
-# Left to the compiler driver: glibc, and the C++ runtime (linked statically
-# through -static-libstdc++ -static-libgcc).
-set(_ARMCAL_SYSTEM_LIBRARIES "^(c|m|pthread|dl|rt|util|resolv|gcc_s|stdc\\+\\+)$")
-# Kept shared: libunwind (glog's), whose archive defines _Unwind_* again and
-# would replace the compiler's exception unwinder.
-set(_ARMCAL_KEEP_SHARED "^unwind")
+# Left to the compiler driver: glibc and the C/C++ runtime.
+set(_ARMCAL_SYSTEM_LIBRARIES "^(c|m|pthread|dl|rt|util|resolv|gcc|gcc_s|gcc_eh|stdc\\+\\+)$")
+set(_ARMCAL_STATIC_RUNTIME_DIR "${CMAKE_CURRENT_LIST_DIR}/../apps/static_runtime")
 
 function(_armcal_collect_library_files item)
   string(REGEX REPLACE "^\\$<LINK_ONLY:(.*)>$" "\\1" item "${item}")
@@ -49,6 +58,15 @@ function(_armcal_collect_library_files item)
         endif()
       endforeach()
     endif()
+    # What compiling against the target needs, for the probe program.
+    get_target_property(includes "${item}" INTERFACE_INCLUDE_DIRECTORIES)
+    if(includes)
+      set_property(GLOBAL APPEND PROPERTY _ARMCAL_INCLUDES ${includes})
+    endif()
+    get_target_property(definitions "${item}" INTERFACE_COMPILE_DEFINITIONS)
+    if(definitions)
+      set_property(GLOBAL APPEND PROPERTY _ARMCAL_DEFINITIONS ${definitions})
+    endif()
     get_target_property(interface "${item}" INTERFACE_LINK_LIBRARIES)
     if(interface)
       foreach(dependency IN LISTS interface)
@@ -61,9 +79,12 @@ function(_armcal_collect_library_files item)
 endfunction()
 
 function(armcal_static_dependency_archives)
-  cmake_parse_arguments(ARG "" "ARCHIVES;SHARED" "TARGETS" ${ARGN})
+  cmake_parse_arguments(ARG "" "ARCHIVES;RUNTIME;MISSING;INCLUDES;DEFINITIONS" "TARGETS"
+                        ${ARGN})
   set_property(GLOBAL PROPERTY _ARMCAL_SEEN "")
   set_property(GLOBAL PROPERTY _ARMCAL_FILES "")
+  set_property(GLOBAL PROPERTY _ARMCAL_INCLUDES "")
+  set_property(GLOBAL PROPERTY _ARMCAL_DEFINITIONS "")
   foreach(target IN LISTS ARG_TARGETS)
     _armcal_collect_library_files("${target}")
   endforeach()
@@ -85,7 +106,8 @@ function(armcal_static_dependency_archives)
     endif()
   endforeach()
   set(archives "")
-  set(shared "")
+  set(runtime "")
+  set(missing "")
   set(bases "")
   foreach(file IN LISTS all_files)
     get_filename_component(name "${file}" NAME)
@@ -100,8 +122,9 @@ function(armcal_static_dependency_archives)
     endif()
     list(APPEND bases "${base}")
     set(archive "")
-    if(base MATCHES "${_ARMCAL_KEEP_SHARED}")
-      # stays shared
+    if(base STREQUAL "unwind")
+      list(APPEND runtime "${_ARMCAL_STATIC_RUNTIME_DIR}/unwind_backtrace.cc")
+      continue()
     elseif(name MATCHES "\\.a$")
       set(archive "${file}")
     elseif(EXISTS "${directory}/lib${base}.a")
@@ -115,45 +138,93 @@ function(armcal_static_dependency_archives)
     endif()
     if(archive)
       list(APPEND archives "${archive}")
+    elseif(base STREQUAL "metis")
+      list(APPEND runtime "${_ARMCAL_STATIC_RUNTIME_DIR}/metis_identity.cc")
     else()
-      list(APPEND shared "${file}")
+      list(APPEND missing "${file}")
     endif()
   endforeach()
   set(${ARG_ARCHIVES} "${archives}" PARENT_SCOPE)
-  set(${ARG_SHARED} "${shared}" PARENT_SCOPE)
+  set(${ARG_RUNTIME} "${runtime}" PARENT_SCOPE)
+  set(${ARG_MISSING} "${missing}" PARENT_SCOPE)
+  if(ARG_INCLUDES)
+    get_property(includes GLOBAL PROPERTY _ARMCAL_INCLUDES)
+    list(REMOVE_DUPLICATES includes)
+    set(${ARG_INCLUDES} "${includes}" PARENT_SCOPE)
+  endif()
+  if(ARG_DEFINITIONS)
+    get_property(definitions GLOBAL PROPERTY _ARMCAL_DEFINITIONS)
+    list(REMOVE_DUPLICATES definitions)
+    set(${ARG_DEFINITIONS} "${definitions}" PARENT_SCOPE)
+  endif()
 endfunction()
 
-# armcal_static_programs_link(<result-var> TARGETS <targets>): the link items
-# that give a program its dependencies statically, or "" (with a status
-# message) when the archives are missing or a probe program using Ceres's
-# solver, glog, gflags and yaml-cpp does not link and run with them.
-function(armcal_static_programs_link result)
-  cmake_parse_arguments(ARG "" "" "TARGETS" ${ARGN})
+# glibc's threads functions that libstdc++, libgcc and libgfortran refer to
+# weakly (gthr-posix.h). In a static link a weak reference pulls nothing from
+# libc.a and stays null: libgfortran's exit handler then calls
+# pthread_mutex_destroy at address 0. Each is made a strong reference (-u).
+set(_ARMCAL_GTHREAD_FUNCTIONS
+    pthread_once pthread_getspecific pthread_setspecific pthread_create pthread_join
+    pthread_equal pthread_self pthread_detach pthread_cancel sched_yield
+    pthread_mutex_lock pthread_mutex_trylock pthread_mutex_timedlock pthread_mutex_unlock
+    pthread_mutex_init pthread_mutex_destroy pthread_cond_init pthread_cond_broadcast
+    pthread_cond_signal pthread_cond_wait pthread_cond_timedwait pthread_cond_destroy
+    pthread_key_create pthread_key_delete pthread_mutexattr_init pthread_mutexattr_settype
+    pthread_mutexattr_destroy)
+
+# armcal_static_programs_link(TARGETS <targets> ITEMS <var> OPTIONS <var>
+#                             SOURCES <var>): the link items, link options
+# and apps/static_runtime/ sources of a static program, or three empty lists
+# (with a status message) when an archive is missing or a probe program using
+# Ceres's solver, glog, gflags, yaml-cpp, threads and exceptions does not link
+# and run that way.
+function(armcal_static_programs_link)
+  cmake_parse_arguments(ARG "" "ITEMS;OPTIONS;SOURCES" "TARGETS" ${ARGN})
+  set(${ARG_ITEMS} "" PARENT_SCOPE)
+  set(${ARG_OPTIONS} "" PARENT_SCOPE)
+  set(${ARG_SOURCES} "" PARENT_SCOPE)
   armcal_static_dependency_archives(TARGETS ${ARG_TARGETS}
-                                    ARCHIVES archives SHARED shared)
-  set(${result} "" PARENT_SCOPE)
-  if(NOT archives)
-    message(STATUS "armcal: no static archives of the dependencies; programs link shared")
+                                    ARCHIVES archives RUNTIME runtime MISSING missing
+                                    INCLUDES includes DEFINITIONS definitions)
+  if(NOT archives OR missing)
+    message(STATUS "armcal: programs link shared (no static archive of: ${missing})")
     return()
   endif()
-  set(items -Wl,--start-group ${archives} -Wl,--end-group ${shared})
+  set(items -Wl,--start-group ${archives} -Wl,--end-group)
+  set(options -static-pie)
+  foreach(function IN LISTS _ARMCAL_GTHREAD_FUNCTIONS)
+    list(APPEND options "-Wl,-u,${function}")
+  endforeach()
+  list(LENGTH archives num_archives)
   # The probe (a few seconds) runs again only when the libraries change.
-  if(DEFINED ARMCAL_STATIC_PROBE_ITEMS AND ARMCAL_STATIC_PROBE_ITEMS STREQUAL "${items}")
+  set(probe_key "${items};${options};${runtime}")
+  if(DEFINED ARMCAL_STATIC_PROBE_KEY AND ARMCAL_STATIC_PROBE_KEY STREQUAL "${probe_key}")
     if(ARMCAL_STATIC_PROBE_OK)
-      list(LENGTH archives num_archives)
-      message(STATUS "armcal: programs link ${num_archives} static archives (probed before)")
-      set(${result} "${items}" PARENT_SCOPE)
+      message(STATUS "armcal: programs are static PIEs of ${num_archives} archives (probed before)")
+      set(${ARG_ITEMS} "${items}" PARENT_SCOPE)
+      set(${ARG_OPTIONS} "${options}" PARENT_SCOPE)
+      set(${ARG_SOURCES} "${runtime}" PARENT_SCOPE)
     else()
       message(STATUS "armcal: programs link shared (the static probe failed before)")
     endif()
     return()
   endif()
   set(probe_dir "${CMAKE_BINARY_DIR}/CMakeFiles/armcal_static_probe")
-  file(WRITE "${probe_dir}/probe.cc" [=[
+  set(definition_flags "")
+  foreach(definition IN LISTS definitions)
+    list(APPEND definition_flags "-D${definition}")
+  endforeach()
+  set(runtime_includes "")
+  foreach(source IN LISTS runtime)
+    string(APPEND runtime_includes "#include \"${source}\"\n")
+  endforeach()
+  file(WRITE "${probe_dir}/probe.cc" "${runtime_includes}" [=[
 #include <ceres/ceres.h>
 #include <gflags/gflags.h>
 #include <glog/logging.h>
 #include <yaml-cpp/yaml.h>
+#include <stdexcept>
+#include <thread>
 struct Residual {
   template <typename T> bool operator()(const T* x, T* r) const { r[0] = x[0] - 3.0; return true; }
 };
@@ -161,29 +232,36 @@ int main(int argc, char** argv) {
   google::InitGoogleLogging(argv[0]);
   gflags::ParseCommandLineFlags(&argc, &argv, true);
   double x = YAML::Load("x: 1.0")["x"].as<double>();
+  bool caught = false;
+  try { YAML::Load("[1, 2")["x"].as<double>(); } catch (const YAML::Exception&) { caught = true; }
   ceres::Problem problem;
   problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Residual, 1, 1>(new Residual), nullptr, &x);
   ceres::Solver::Options options;
+  options.linear_solver_type = ceres::DENSE_QR;
+  options.num_threads = 2;
   ceres::Solver::Summary summary;
-  ceres::Solve(options, &problem, &summary);
-  return std::abs(x - 3.0) < 1e-6 ? 0 : 1;
+  std::thread solver([&] { ceres::Solve(options, &problem, &summary); });
+  solver.join();
+  return caught && std::abs(x - 3.0) < 1e-6 ? 0 : 1;  // and exit cleanly (libgfortran's handler)
 }
 ]=])
   try_run(probe_ran probe_linked "${probe_dir}/build" "${probe_dir}/probe.cc"
-          CMAKE_FLAGS -DCMAKE_CXX_STANDARD=17
-          LINK_OPTIONS -static-libstdc++ -static-libgcc -Wl,--as-needed
-          LINK_LIBRARIES ${items} ${ARG_TARGETS}
+          CMAKE_FLAGS -DCMAKE_CXX_STANDARD=17 "-DINCLUDE_DIRECTORIES=${includes}"
+          LINK_OPTIONS ${options}
+          LINK_LIBRARIES ${items}
+          COMPILE_DEFINITIONS ${definition_flags}
           COMPILE_OUTPUT_VARIABLE probe_output)
-  set(ARMCAL_STATIC_PROBE_ITEMS "${items}" CACHE INTERNAL "libraries the probe linked")
+  set(ARMCAL_STATIC_PROBE_KEY "${probe_key}" CACHE INTERNAL "what the static probe linked")
   if(NOT probe_linked OR NOT probe_ran EQUAL 0)
-    message(STATUS "armcal: a program does not link or run with the static archives; "
-                   "programs link shared (see ${probe_dir})")
+    message(STATUS "armcal: a static program does not link or run; programs link shared "
+                   "(see ${probe_dir}/output.txt)")
     file(WRITE "${probe_dir}/output.txt" "${probe_output}")
     set(ARMCAL_STATIC_PROBE_OK FALSE CACHE INTERNAL "the static probe linked and ran")
     return()
   endif()
   set(ARMCAL_STATIC_PROBE_OK TRUE CACHE INTERNAL "the static probe linked and ran")
-  list(LENGTH archives num_archives)
-  message(STATUS "armcal: programs link ${num_archives} static archives; shared: ${shared}")
-  set(${result} "${items}" PARENT_SCOPE)
+  message(STATUS "armcal: programs are static PIEs of ${num_archives} archives")
+  set(${ARG_ITEMS} "${items}" PARENT_SCOPE)
+  set(${ARG_OPTIONS} "${options}" PARENT_SCOPE)
+  set(${ARG_SOURCES} "${runtime}" PARENT_SCOPE)
 endfunction()

@@ -25,6 +25,9 @@ armcal_test(apps_test apps/apps_test.cc)
 add_dependencies(apps_test armcal_calibrate armcal_simulate armcal_apply)
 armcal_test(process_heap_test apps/process_heap_test.cc ${PROJECT_SOURCE_DIR}/apps/process_heap.cc)
 target_include_directories(process_heap_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+armcal_test(static_runtime_test apps/static_runtime_test.cc
+            ${PROJECT_SOURCE_DIR}/apps/static_runtime/unwind_backtrace.cc
+            ${PROJECT_SOURCE_DIR}/apps/static_runtime/metis_identity.cc)
 target_link_libraries(apps_test PRIVATE nlohmann_json::nlohmann_json)
 
 find_package(ZLIB REQUIRED)

@@ -1,20 +1,28 @@
 #!/usr/bin/env bash
-# With ARMCAL_STATIC_PROGRAMS the programs load no shared library that has a
-# static archive (Ceres's tree, glog, gflags, yaml-cpp, the C++ runtime):
-# those cost ~10 ms of start-up (docs/PERFORMANCE.md#start-up). Each program
-# must also still start.
+# With ARMCAL_STATIC_PROGRAMS the programs are static position-independent
+# executables: no program interpreter, no shared library, no run path (the
+# loader was ~20% of a 50-pose run; docs/PERFORMANCE.md#start-up), and still
+# position-independent (type DYN: address-space randomisation). Each must
+# also still start.
 set -euo pipefail
 status=0
 for program in "$@"; do
-  loaded="$(ldd "$program")"
-  for library in libstdc++ libceres libglog libgflags libyaml-cpp libcholmod libspqr \
-                 libcxsparse liblapack libblas libatlas libgfortran libgomp; do
-    if grep -q "$library\.so" <<< "$loaded"; then
-      echo "$(basename "$program") loads $library at run time:" >&2
-      grep "$library\.so" <<< "$loaded" >&2
-      status=1
-    fi
-  done
-  "$program" --version > /dev/null || { echo "$(basename "$program") --version failed" >&2; status=1; }
+  name="$(basename "$program")"
+  headers="$(readelf -lhd "$program")"
+  if grep -q "INTERP" <<< "$headers"; then
+    echo "$name has a program interpreter (it is linked dynamically)" >&2
+    status=1
+  fi
+  if grep -qE "\((NEEDED|RPATH|RUNPATH)\)" <<< "$headers"; then
+    echo "$name names shared libraries or a run path:" >&2
+    grep -E "\((NEEDED|RPATH|RUNPATH)\)" <<< "$headers" >&2
+    status=1
+  fi
+  if ! grep -qE "Type: +DYN" <<< "$headers"; then
+    echo "$name is not position-independent:" >&2
+    grep -E "Type:" <<< "$headers" >&2
+    status=1
+  fi
+  "$program" --version > /dev/null || { echo "$name --version failed" >&2; status=1; }
 done
 exit $status
