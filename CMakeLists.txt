@@ -116,9 +116,7 @@ foreach(app armcal_calibrate armcal_simulate armcal_apply)
     target_link_libraries(${app} PRIVATE armcal_program_archive ${ARMCAL_PROGRAM_STATIC_ITEMS})
     # No run path at all: nothing is loaded, and glibc's start-up code of a
     # static PIE asserts that it has none.
-    set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH ""
-                          RULE_LAUNCH_LINK
-                          "sh ${CMAKE_CURRENT_SOURCE_DIR}/cmake/link_static_program.sh")
+    set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH "")
   else()
     add_executable(${app} ${sources} apps/process_heap.cc)
     # libarmcal.so is beside the program in the build tree, in ../lib

@@ -15,7 +15,10 @@
 # libunwind (glog's stack traces; Debian's libunwind.a is not
 # position-independent) by unwind_backtrace.cc over the compiler's unwinder,
 # and METIS (Debian ships no libmetis.a; CHOLMOD refers to it, the programs
-# never reach it) by metis_identity.cc.
+# never reach it) by metis_identity.cc. glibc's password database and
+# dlopen, which a static program should not use, are wrapped
+# (no_system_lookups.cc), and the relative relocations are packed (DT_RELR)
+# when the tool chain can.
 #
 # armcal_static_dependency_archives(TARGETS <targets> ARCHIVES <var>
 #                                   RUNTIME <var> MISSING <var>)
@@ -191,18 +194,21 @@ function(armcal_static_programs_link)
     return()
   endif()
   set(items -Wl,--start-group ${archives} -Wl,--end-group)
-  set(options -static-pie)
+  # glibc's password database and dynamic loading stay out of the programs
+  # (apps/static_runtime/no_system_lookups.cc says why).
+  list(APPEND runtime "${_ARMCAL_STATIC_RUNTIME_DIR}/no_system_lookups.cc")
+  set(options -static-pie -Wl,--wrap=getpwuid_r -Wl,--wrap=dlopen)
   foreach(function IN LISTS _ARMCAL_GTHREAD_FUNCTIONS)
     list(APPEND options "-Wl,-u,${function}")
   endforeach()
   list(LENGTH archives num_archives)
   # The probe (a few seconds) runs again only when the libraries change.
-  set(probe_key "${items};${options};${runtime}")
+  set(probe_key "2;${items};${options};${runtime}")  # 2: the probe also tries DT_RELR
   if(DEFINED ARMCAL_STATIC_PROBE_KEY AND ARMCAL_STATIC_PROBE_KEY STREQUAL "${probe_key}")
     if(ARMCAL_STATIC_PROBE_OK)
       message(STATUS "armcal: programs are static PIEs of ${num_archives} archives (probed before)")
       set(${ARG_ITEMS} "${items}" PARENT_SCOPE)
-      set(${ARG_OPTIONS} "${options}" PARENT_SCOPE)
+      set(${ARG_OPTIONS} "${ARMCAL_STATIC_PROBE_OPTIONS}" PARENT_SCOPE)
       set(${ARG_SOURCES} "${runtime}" PARENT_SCOPE)
     else()
       message(STATUS "armcal: programs link shared (the static probe failed before)")
@@ -245,12 +251,25 @@ int main(int argc, char** argv) {
   return caught && std::abs(x - 3.0) < 1e-6 ? 0 : 1;  // and exit cleanly (libgfortran's handler)
 }
 ]=])
-  try_run(probe_ran probe_linked "${probe_dir}/build" "${probe_dir}/probe.cc"
-          CMAKE_FLAGS -DCMAKE_CXX_STANDARD=17 "-DINCLUDE_DIRECTORIES=${includes}"
-          LINK_OPTIONS ${options}
-          LINK_LIBRARIES ${items}
-          COMPILE_DEFINITIONS ${definition_flags}
-          COMPILE_OUTPUT_VARIABLE probe_output)
+  # Relative relocations packed (DT_RELR, glibc 2.36): the start-up code
+  # reads ~1 KB instead of ~180 KB of relocation entries. Dropped when the
+  # tool chain cannot.
+  foreach(attempt RELR PLAIN)
+    set(attempt_options ${options})
+    if(attempt STREQUAL "RELR")
+      list(APPEND attempt_options -Wl,-z,pack-relative-relocs)
+    endif()
+    try_run(probe_ran probe_linked "${probe_dir}/build" "${probe_dir}/probe.cc"
+            CMAKE_FLAGS -DCMAKE_CXX_STANDARD=17 "-DINCLUDE_DIRECTORIES=${includes}"
+            LINK_OPTIONS ${attempt_options}
+            LINK_LIBRARIES ${items}
+            COMPILE_DEFINITIONS ${definition_flags}
+            COMPILE_OUTPUT_VARIABLE probe_output)
+    if(probe_linked AND probe_ran EQUAL 0)
+      set(options ${attempt_options})
+      break()
+    endif()
+  endforeach()
   set(ARMCAL_STATIC_PROBE_KEY "${probe_key}" CACHE INTERNAL "what the static probe linked")
   if(NOT probe_linked OR NOT probe_ran EQUAL 0)
     message(STATUS "armcal: a static program does not link or run; programs link shared "
@@ -259,6 +278,7 @@ int main(int argc, char** argv) {
     set(ARMCAL_STATIC_PROBE_OK FALSE CACHE INTERNAL "the static probe linked and ran")
     return()
   endif()
+  set(ARMCAL_STATIC_PROBE_OPTIONS "${options}" CACHE INTERNAL "the options the probe linked with")
   set(ARMCAL_STATIC_PROBE_OK TRUE CACHE INTERNAL "the static probe linked and ran")
   message(STATUS "armcal: programs are static PIEs of ${num_archives} archives")
   set(${ARG_ITEMS} "${items}" PARENT_SCOPE)
