@@ -98,7 +98,11 @@ std::vector<std::string> SplitList(const std::string& list) {
 }
 
 void PrintWarnings(const char* program, const std::vector<std::string>& warnings) {
-  for (const std::string& w : warnings) std::cerr << program << ": warning: " << w << "\n";
+  // One write per line: stderr is unbuffered, and each piece streamed to it
+  // would be a system call of its own.
+  for (const std::string& w : warnings) {
+    std::cerr << (std::string(program) + ": warning: " + w + "\n") << std::flush;
+  }
 }
 
 }  // namespace armcal::app

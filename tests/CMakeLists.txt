@@ -27,7 +27,8 @@ armcal_test(process_heap_test apps/process_heap_test.cc ${PROJECT_SOURCE_DIR}/ap
 target_include_directories(process_heap_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 armcal_test(static_runtime_test apps/static_runtime_test.cc
             ${PROJECT_SOURCE_DIR}/apps/static_runtime/unwind_backtrace.cc
-            ${PROJECT_SOURCE_DIR}/apps/static_runtime/metis_identity.cc)
+            ${PROJECT_SOURCE_DIR}/apps/static_runtime/metis_identity.cc
+            ${PROJECT_SOURCE_DIR}/apps/static_runtime/no_system_lookups.cc)
 target_link_libraries(apps_test PRIVATE nlohmann_json::nlohmann_json)
 
 find_package(ZLIB REQUIRED)

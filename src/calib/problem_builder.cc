@@ -262,7 +262,7 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
              seat_index.at(touch.seat), Eigen::Vector3d::Zero());
   }
   {
-    constexpr size_t kBatch = 1024;
+    constexpr size_t kBatch = 256;  // 6 KB of stack: fresh stack pages cost page faults too
     double angles[kBatch], sines[kBatch], cosines[kBatch];
     const size_t count = joint_cos_sin_.size() / 2;
     for (size_t first = 0; first < count; first += kBatch) {

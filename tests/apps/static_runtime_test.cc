@@ -1,15 +1,20 @@
 // apps/static_runtime/: the libunwind subset glog's stack traces use, over
-// the compiler's unwinder, and METIS's two entry points with their trivial
-// valid results. Linked here into an ordinary test program; glog's own calls
-// resolve to these definitions too (the program's symbols come first).
+// the compiler's unwinder; METIS's two entry points with their trivial valid
+// results; the wrapped getpwuid_r and dlopen. Linked here into an ordinary
+// test program; glog's own calls resolve to these definitions too (the
+// program's symbols come first).
 #define UNW_LOCAL_ONLY
 #include <glog/logging.h>
 #include <gtest/gtest.h>
 #include <libunwind.h>
+#include <pwd.h>
 
+#include <cerrno>
 #include <cstdint>
 #include <vector>
 
+extern "C" int __wrap_getpwuid_r(uid_t, passwd*, char*, size_t, passwd**);
+extern "C" void* __wrap_dlopen(const char*, int);
 extern "C" int METIS_NodeND(int32_t*, int32_t*, int32_t*, int32_t*, int32_t*, int32_t*, int32_t*);
 extern "C" int METIS_ComputeVertexSeparator(int32_t*, int32_t*, int32_t*, int32_t*, int32_t*,
                                             int32_t*, int32_t*);
@@ -108,6 +113,17 @@ TEST(MetisIdentity, SeparatorIsTheWholeGraph) {
                                          part.data()),
             1);
   EXPECT_EQ(weight, 3);
+}
+
+TEST(NoSystemLookups, NoUserAndNoLoading) {
+  passwd entry{};
+  char buffer[256];
+  passwd* result = &entry;
+  EXPECT_EQ(__wrap_getpwuid_r(0, &entry, buffer, sizeof(buffer), &result), 0);
+  EXPECT_EQ(result, nullptr);  // POSIX "not found"
+  errno = 0;
+  EXPECT_EQ(__wrap_dlopen("libm.so.6", 0), nullptr);
+  EXPECT_EQ(errno, ENOSYS);
 }
 
 }  // namespace
