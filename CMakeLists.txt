@@ -95,8 +95,9 @@ if(ARMCAL_STATIC_PROGRAMS)
                               SOURCES ARMCAL_STATIC_RUNTIME_SOURCES)
 endif()
 if(ARMCAL_PROGRAM_STATIC_ITEMS)
-  # libarmcal's objects and the replacements for libunwind and METIS, with no
-  # usage requirements: those would link the shared libraries.
+  # libarmcal's objects, and apps/static_runtime/ (libunwind's and METIS's
+  # replacements, the wrapped glibc functions) with the heap set-up, all
+  # without usage requirements: those would link the shared libraries.
   add_library(armcal_program_archive STATIC $<TARGET_OBJECTS:armcal_objects>)
   add_library(armcal_static_runtime OBJECT ${ARMCAL_STATIC_RUNTIME_SOURCES} apps/process_heap.cc)
 endif()
