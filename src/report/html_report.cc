@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdio>
 #include <ostream>
+#include <string>
+#include <vector>
 
 #include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
@@ -147,16 +149,22 @@ std::string SeriesPlot(const std::string& id, std::string title, const std::stri
       << "\"/><text x=\"" << legend_x + 14 << "\" y=\"15\" class=\"lg\">" << Escape(it->name)
       << "</text>";
   }
+  // Each point's coordinates, formatted once for the line and the marker.
+  std::vector<std::string> xs, ys;
   for (const Series& s : series) {
+    xs.clear();
+    ys.clear();
+    for (size_t i = 0; i < s.y.size(); i += std::max<size_t>(stride, 1)) {
+      xs.push_back(F("%.1f", X(i)));
+      ys.push_back(F("%.1f", Y(s.y[i])));
+    }
     o << "<polyline class=\"series\" fill=\"none\" stroke=\"" << s.colour
       << "\" stroke-width=\"1\" points=\"";
-    for (size_t i = 0; i < s.y.size(); i += std::max<size_t>(stride, 1)) {
-      o << F("%.1f", X(i)) << "," << F("%.1f", Y(s.y[i])) << " ";
-    }
+    for (size_t k = 0; k < xs.size(); ++k) o << xs[k] << "," << ys[k] << " ";
     o << "\"/>";
-    for (size_t i = 0; i < s.y.size(); i += std::max<size_t>(stride, 1)) {
-      o << "<circle cx=\"" << F("%.1f", X(i)) << "\" cy=\"" << F("%.1f", Y(s.y[i]))
-        << "\" r=\"1.8\" fill=\"" << s.colour << "\"/>";
+    for (size_t k = 0; k < xs.size(); ++k) {
+      o << "<circle cx=\"" << xs[k] << "\" cy=\"" << ys[k] << "\" r=\"1.8\" fill=\"" << s.colour
+        << "\"/>";
     }
   }
   o << "</svg>\n";
@@ -286,6 +294,13 @@ std::string Heatmap(const CovarianceReport& cov) {
   o << "<svg id=\"correlation-heatmap\" class=\"plot\" width=\"" << size_w << "\" height=\""
     << size_h << "\" viewBox=\"0 0 " << size_w << " " << size_h
     << "\" role=\"img\"><title>Correlation of the free parameters</title>";
+  // The cells' coordinates, formatted once (a cell is q² times the work).
+  std::vector<std::string> xs(q), ys(q);
+  for (int i = 0; i < q; ++i) {
+    xs[i] = "<rect class=\"cell\" x=\"" + F("%g", left + cell * i) + "\" y=\"";
+    ys[i] = F("%g", top + cell * i) + "\" width=\"" + F("%g", cell - 1) + "\" height=\"" +
+            F("%g", cell - 1) + "\" fill=\"";
+  }
   for (int i = 0; i < q; ++i) {
     o << "<text x=\"" << left - 4 << "\" y=\"" << top + cell * i + 13 << "\" class=\"yl\">"
       << cov.names[i] << "</text>";
@@ -299,10 +314,8 @@ std::string Heatmap(const CovarianceReport& cov) {
       const char s1 = kHex[(shade >> 4) & 15], s2 = kHex[shade & 15];
       char colour[8] = {'#', 'f', 'f', s1, s2, s1, s2, '\0'};  // red: ρ ≥ 0
       if (rho < 0) colour[1] = s1, colour[2] = s2, colour[5] = 'f', colour[6] = 'f';
-      o << "<rect class=\"cell\" x=\"" << left + cell * j << "\" y=\"" << top + cell * i
-        << "\" width=\"" << cell - 1 << "\" height=\"" << cell - 1 << "\" fill=\"" << colour
-        << "\"><title>" << cov.names[i] << " / " << cov.names[j] << ": ρ = " << F("%.3f", rho)
-        << "</title></rect>";
+      o << xs[j] << ys[i] << colour << "\"><title>" << cov.names[i] << " / " << cov.names[j]
+        << ": ρ = " << F("%.3f", rho) << "</title></rect>";
     }
   }
   o << "</svg>\n";

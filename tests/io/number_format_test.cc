@@ -46,12 +46,37 @@ std::vector<double> AwkwardValues() {
   std::uniform_real_distribution<double> mantissa(-10.0, 10.0);
   std::uniform_int_distribution<int> exponent(-20, 20);
   for (int i = 0; i < 3000; ++i) values.push_back(mantissa(rng) * std::pow(10.0, exponent(rng)));
+  // Decimal ties and their neighbours (…5 at the 1st to 8th decimal, or the
+  // 2nd to 9th significant digit), exact binary ties (k/2^j), and the
+  // values next to powers of ten, where the digit count and %g's style
+  // change: the cases where a scaled-and-rounded shortcut would go wrong.
+  std::uniform_int_distribution<int> digits(1, 8);
+  std::uniform_int_distribution<long long> integer(0, 99999999);
+  for (int i = 0; i < 2000; ++i) {
+    const int d = digits(rng);
+    const double tie = (static_cast<double>(integer(rng)) + 0.5) / std::pow(10.0, d);
+    for (double v : {tie, std::nextafter(tie, 0.0), std::nextafter(tie, 1e300)}) {
+      values.push_back(v);
+      values.push_back(-v);
+    }
+  }
+  for (int j = 1; j <= 12; ++j) {
+    for (int k = 1; k < 40; k += 2) values.push_back(k / std::pow(2.0, j));
+  }
+  for (int e = -12; e <= 18; ++e) {
+    const double power = std::pow(10.0, e);
+    for (double v : {power, std::nextafter(power, 0.0), std::nextafter(power, 1e300),
+                     power * (1 - 5e-7), power * (1 - 5e-5), power * 0.99995, power * 0.9995}) {
+      values.push_back(v);
+    }
+  }
   return values;
 }
 
 TEST(NumberFormat, FormatPrintfMatchesSnprintf) {
-  const char* specs[] = {"%.1f", "%.3f", "%.4f", "%9.4f", "%+.4f", "%.1e",   "%.2g",
-                         "%.3g", "%.4g", "%g",   "%.0f",  "%.17g", "%12.3e", "%+.2e"};
+  const char* specs[] = {"%.1f", "%.3f", "%.4f",  "%9.4f", "%+.4f",  "%.1e",  "%.2g",  "%.3g",
+                         "%.4g", "%g",   "%.0f",  "%.17g", "%12.3e", "%+.2e", "%.0g",  "%.0e",
+                         "%.8f", "%.9g", "%.15g", "%.16g", "%.22f",  "%.23f", "%.15e", "%.16e"};
   for (const char* spec : specs) {
     for (double v : AwkwardValues()) {
       char expected[512];
@@ -66,7 +91,7 @@ TEST(NumberFormat, FormatPrintfMatchesSnprintf) {
 }
 
 TEST(NumberFormat, FastLocaleWritesWhatTheClassicLocaleWrites) {
-  for (int precision : {1, 3, 6, 10, 17}) {
+  for (int precision : {0, 1, 3, 6, 10, 16, 17}) {
     std::ostringstream fast, classic;
     fast.imbue(FastNumberLocale());
     classic.imbue(std::locale::classic());
