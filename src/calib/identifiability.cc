@@ -1,5 +1,6 @@
 #include "armcal/calib/identifiability.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 #include <Eigen/SVD>
@@ -209,29 +210,24 @@ IdentifiabilityAnalysis AnalyzeFactor(const JacobianFactor& factor,
   return Analyze(factor.r, factor.num_rows, names, units, options);
 }
 
-double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
-                                const std::vector<int>& subset) {
-  if (subset.empty() || analysis.singular_values.empty()) return 0.0;
-  const double smax = analysis.singular_values[0];
-  if (!(smax > 0.0)) return 0.0;
+namespace {
+
+// The columns `subset` of the analysis's R factor.
+Eigen::MatrixXd SubsetColumns(const IdentifiabilityAnalysis& analysis,
+                              const std::vector<int>& subset) {
   Eigen::MatrixXd columns(analysis.r.rows(), subset.size());
   for (size_t k = 0; k < subset.size(); ++k) columns.col(k) = analysis.r.col(subset[k]);
-  // Fast path: the smallest eigenvalue of the k×k Gram matrix has an error
-  // of about ε·σ_1², so σ_min from it is exact to ~1e-4 relative or better
-  // once σ_min/σ_1 > 1e-6, far above any rank threshold. Smaller ones (the
-  // rank decisions themselves) take the Jacobi SVD of the columns.
-  const Eigen::MatrixXd gram = columns.transpose() * columns;
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(gram, Eigen::EigenvaluesOnly);
-  if (eigen.info() == Eigen::Success) {
-    const double ratio = std::sqrt(std::max(0.0, eigen.eigenvalues()[0])) / smax;
-    if (ratio > 1e-6) return ratio;
-  }
-  // σ_min of the columns is σ_min of their k×k triangular factor T (a
-  // backward-stable QR: error ~ε·σ_1, far below any threshold), found by
-  // inverse iteration: 1/‖T⁻ᵀx‖ bounds σ_min from above and converges fast
-  // when σ_min is well below the next singular value — the rank decisions
-  // this path serves. A slow case takes the Jacobi SVD.
-  const int k = static_cast<int>(subset.size());
+  return columns;
+}
+
+// σ_min of `columns` / smax to a few ε·σ_1 for any σ_min. σ_min of the
+// columns is σ_min of their k×k triangular factor T (a backward-stable QR:
+// error ~ε·σ_1, far below any threshold), found by inverse iteration:
+// 1/‖T⁻ᵀx‖ bounds σ_min from above and converges fast when σ_min is well
+// below the next singular value — the rank decisions this path serves. A
+// slow case takes the Jacobi SVD.
+double AccurateRelativeMin(const Eigen::MatrixXd& columns, double smax) {
+  const int k = static_cast<int>(columns.cols());
   Eigen::HouseholderQR<Eigen::MatrixXd> qr(columns);
   const Eigen::MatrixXd t = qr.matrixQR().topRows(std::min<int>(k, columns.rows()));
   if (t.rows() < k) return 0.0;
@@ -253,7 +249,54 @@ double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
     x /= norm;
   }
   Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
-  return svd.singularValues()[subset.size() - 1] / smax;
+  return svd.singularValues()[k - 1] / smax;
+}
+
+// Below this σ_min/σ_1 the Gram matrix CᵀC (error ~ε·σ_1²) no longer gives
+// σ_min to 1e-4 relative, and the accurate route is taken.
+constexpr double kGramLimit = 1e-6;
+
+// σ_min/σ_1 of `subset` > analysis.threshold, the question the greedy
+// choice asks many times: a Cholesky factorisation of CᵀC − (cσ_1)²I with
+// c = max(threshold, kGramLimit) succeeds exactly when every eigenvalue of
+// CᵀC exceeds (cσ_1)² (to its ~ε·σ_1² rounding), a third of the work of the
+// eigenvalues. When it fails, the answer is what RelativeMinSingularValue
+// would give: below kGramLimit, the accurate route; above, the eigenvalues.
+bool IsIndependent(const IdentifiabilityAnalysis& analysis, const std::vector<int>& subset) {
+  const double smax = analysis.singular_values.empty() ? 0.0 : analysis.singular_values[0];
+  if (subset.empty() || !(smax > 0.0)) return false;
+  const Eigen::MatrixXd columns = SubsetColumns(analysis, subset);
+  Eigen::MatrixXd shifted = columns.transpose() * columns;
+  if (shifted.allFinite()) {
+    const double screen = std::max(analysis.threshold, kGramLimit) * smax;
+    shifted.diagonal().array() -= screen * screen;
+    if (Eigen::LLT<Eigen::MatrixXd>(shifted).info() == Eigen::Success) return true;
+    if (analysis.threshold < kGramLimit) {
+      return AccurateRelativeMin(columns, smax) > analysis.threshold;
+    }
+  }
+  return RelativeMinSingularValue(analysis, subset) > analysis.threshold;
+}
+
+}  // namespace
+
+double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
+                                const std::vector<int>& subset) {
+  if (subset.empty() || analysis.singular_values.empty()) return 0.0;
+  const double smax = analysis.singular_values[0];
+  if (!(smax > 0.0)) return 0.0;
+  const Eigen::MatrixXd columns = SubsetColumns(analysis, subset);
+  // Fast path: the smallest eigenvalue of the k×k Gram matrix has an error
+  // of about ε·σ_1², so σ_min from it is exact to ~1e-4 relative or better
+  // once σ_min/σ_1 > kGramLimit, far above any rank threshold. Smaller ones
+  // (the rank decisions themselves) take the accurate route.
+  const Eigen::MatrixXd gram = columns.transpose() * columns;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(gram, Eigen::EigenvaluesOnly);
+  if (eigen.info() == Eigen::Success) {
+    const double ratio = std::sqrt(std::max(0.0, eigen.eigenvalues()[0])) / smax;
+    if (ratio > kGramLimit) return ratio;
+  }
+  return AccurateRelativeMin(columns, smax);
 }
 
 std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
@@ -267,7 +310,7 @@ std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
   auto independent = [&](size_t begin, size_t end) {
     std::vector<int> trial = selected;
     trial.insert(trial.end(), order.begin() + begin, order.begin() + end);
-    return trial.empty() || RelativeMinSingularValue(analysis, trial) > analysis.threshold;
+    return trial.empty() || IsIndependent(analysis, trial);
   };
   size_t next = 0;
   while (next < order.size()) {

@@ -88,6 +88,54 @@ TEST(Identifiability, RelativeMinSingularValueAgreesWithJacobiSvd) {
   EXPECT_GT(checked_small, 50);  // the exact path, not only the Gram one
 }
 
+// SelectIndependent against the greedy rule done literally (a Jacobi SVD
+// for every candidate column) on random matrices whose column 1 is, up to a
+// gap of 1 to 1e-15, a mix of columns 0 and 2, at the default threshold
+// (below the Gram screen's 1e-6) and at 1e-5 (above it). Cases within 1e-3
+// of the threshold are skipped: there rounding may decide either way.
+TEST(Identifiability, SelectIndependentFollowsTheGreedyRule) {
+  sim::Rng rng(23);
+  int held = 0, compared = 0;
+  for (double threshold : {1e-8, 1e-5}) {
+    for (int trial = 0; trial < 150; ++trial) {
+      const int rows = 40, cols = 5 + trial % 25;
+      Eigen::MatrixXd j(rows, cols);
+      for (int r = 0; r < rows; ++r) {
+        for (int c = 0; c < cols; ++c) j(r, c) = rng.Uniform(-1.0, 1.0);
+      }
+      const double gap = std::pow(10.0, -rng.Uniform(0.0, 15.0));
+      j.col(1) = 0.7 * j.col(0) - 1.3 * j.col(2) + gap * j.col(3);
+      IdentifiabilityOptions options;
+      options.rank_threshold = threshold;
+      const IdentifiabilityAnalysis a =
+          AnalyzeJacobian(j, std::vector<std::string>(cols, "x"),
+                          std::vector<ParameterUnit>(cols, ParameterUnit::kMillimetre), options);
+      std::vector<int> order(cols);
+      for (int c = 0; c < cols; ++c) order[c] = (c + trial) % cols;
+      std::vector<int> expected;
+      bool ambiguous = false;
+      for (int c : order) {
+        std::vector<int> trial_set = expected;
+        trial_set.push_back(c);
+        Eigen::MatrixXd columns(a.r.rows(), trial_set.size());
+        for (size_t k = 0; k < trial_set.size(); ++k) columns.col(k) = a.r.col(trial_set[k]);
+        const double ratio =
+            Eigen::JacobiSVD<Eigen::MatrixXd>(columns).singularValues().minCoeff() /
+            a.singular_values[0];
+        ambiguous |= std::abs(ratio / threshold - 1.0) < 1e-3;
+        if (ratio > threshold) expected = trial_set;
+      }
+      if (ambiguous) continue;
+      ++compared;
+      held += static_cast<int>(order.size() - expected.size());
+      EXPECT_EQ(SelectIndependent(a, order), expected)
+          << "threshold " << threshold << " trial " << trial << " gap " << gap;
+    }
+  }
+  EXPECT_GT(compared, 250);
+  EXPECT_GT(held, 100);  // dependent columns found, not only independent sets
+}
+
 // SingularValues (bidiagonalisation + Golub–Kahan–Reinsch) against Eigen's
 // JacobiSVD: tall, wide, square and tiny shapes; exactly and nearly rank
 // deficient; graded columns down to 1e-17; zero rows and columns. Both are
