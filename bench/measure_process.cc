@@ -32,7 +32,7 @@ int main(int argc, char** argv) {
   }
   const double wall =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::printf("wall_s=%.4f max_rss_kib=%ld status=%d\n", wall, usage.ru_maxrss,
+  std::printf("wall_s=%.6f max_rss_kib=%ld status=%d\n", wall, usage.ru_maxrss,
               WIFEXITED(status) ? WEXITSTATUS(status) : -1);
   return 0;
 }
