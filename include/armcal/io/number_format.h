@@ -22,9 +22,12 @@ char* AppendFixed(double value, int decimals, char* out, char* end);
 std::string FormatShortest(double value);
 
 /// `value` as std::snprintf(spec, value) prints it, for the specs the
-/// reports use, "%[+][width].<precision>(f|e|g)", through std::to_chars
-/// (the same correctly rounded digits, ~10× faster than glibc's printf);
-/// any other spec goes to snprintf.
+/// reports use, "%[+][width].<precision>(f|e|g)": one rounding of
+/// |value|·10^k when that rounding is certain (10^|k| ≤ 10^22 is exact, so
+/// the product carries half an ulp of error; values that close to a tie,
+/// or needing more than 15 digits, take std::to_chars). The same correctly
+/// rounded digits, ~10× faster than glibc's printf; any other spec goes to
+/// snprintf. FormatFixed and FastNumberLocale take the same path.
 std::string FormatPrintf(const char* spec, double value);
 
 /// The classic "C" locale with doubles in the default float format ("%g" at
