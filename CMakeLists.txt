@@ -13,6 +13,9 @@ option(ARMCAL_SHARED "Build libarmcal as a shared library" ON)
 option(ARMCAL_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
 option(ARMCAL_STATIC_PROGRAMS
        "Link the programs against static archives of libarmcal and its dependencies (faster start-up; falls back to shared when they do not link)" ON)
+option(ARMCAL_HOT_TEXT
+       "Static programs: link the code a typical run executes first (cmake/hot_text.ld; fewer page faults at start-up)" ON)
+option(ARMCAL_LINK_MAPS "Static programs: write a link map <program>.map (scripts/hot_text.sh)" OFF)
 
 find_package(Ceres 2.1 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -89,16 +92,24 @@ set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
 set(ARMCAL_PROGRAM_STATIC_ITEMS "")
 if(ARMCAL_STATIC_PROGRAMS)
   include(cmake/StaticPrograms.cmake)
+  set(ARMCAL_HOT_TEXT_SCRIPT "")
+  if(ARMCAL_HOT_TEXT)
+    set(ARMCAL_HOT_TEXT_SCRIPT "${CMAKE_CURRENT_SOURCE_DIR}/cmake/hot_text.ld")
+  endif()
   armcal_static_programs_link(TARGETS Ceres::ceres gflags yaml-cpp Threads::Threads
                               ITEMS ARMCAL_PROGRAM_STATIC_ITEMS
                               OPTIONS ARMCAL_PROGRAM_LINK_OPTIONS
-                              SOURCES ARMCAL_STATIC_RUNTIME_SOURCES)
+                              SOURCES ARMCAL_STATIC_RUNTIME_SOURCES
+                              HOT_TEXT "${ARMCAL_HOT_TEXT_SCRIPT}")
 endif()
 if(ARMCAL_PROGRAM_STATIC_ITEMS)
   # libarmcal's objects, and apps/static_runtime/ (libunwind's and METIS's
   # replacements, the wrapped glibc functions) with the heap set-up, all
   # without usage requirements: those would link the shared libraries.
   add_library(armcal_program_archive STATIC $<TARGET_OBJECTS:armcal_objects>)
+  # A section per function: cmake/hot_text.ld then moves single functions
+  # of armcal's own code, not whole files.
+  target_compile_options(armcal_objects PRIVATE -ffunction-sections)
   add_library(armcal_static_runtime OBJECT ${ARMCAL_STATIC_RUNTIME_SOURCES} apps/process_heap.cc)
 endif()
 set(ARMCAL_PROGRAM_SOURCES_armcal_calibrate apps/armcal_calibrate.cc apps/calibrate_job.cc)
@@ -113,7 +124,14 @@ foreach(app armcal_calibrate armcal_simulate armcal_apply)
     target_link_libraries(${app}_objects PRIVATE armcal::armcal gflags)
     add_executable(${app} $<TARGET_OBJECTS:${app}_objects>
                    $<TARGET_OBJECTS:armcal_static_runtime>)
+    target_compile_options(${app}_objects PRIVATE -ffunction-sections)
     target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
+    if(ARMCAL_HOT_TEXT_SCRIPT)
+      set_property(TARGET ${app} APPEND PROPERTY LINK_DEPENDS "${ARMCAL_HOT_TEXT_SCRIPT}")
+    endif()
+    if(ARMCAL_LINK_MAPS)
+      target_link_options(${app} PRIVATE "-Wl,-Map=$<TARGET_FILE:${app}>.map")
+    endif()
     target_link_libraries(${app} PRIVATE armcal_program_archive ${ARMCAL_PROGRAM_STATIC_ITEMS})
     # No run path at all: nothing is loaded, and glibc's start-up code of a
     # static PIE asserts that it has none.

@@ -17,8 +17,10 @@
 # and METIS (Debian ships no libmetis.a; CHOLMOD refers to it, the programs
 # never reach it) by metis_identity.cc. glibc's password database and
 # dlopen, which a static program should not use, are wrapped
-# (no_system_lookups.cc), and the relative relocations are packed (DT_RELR)
-# when the tool chain can.
+# (no_system_lookups.cc), the relative relocations are packed (DT_RELR)
+# when the tool chain can, and the code a typical run executes is linked
+# together ahead of the rest (cmake/hot_text.ld, a GNU ld script made by
+# scripts/hot_text.sh) when the linker takes the script.
 #
 # armcal_static_dependency_archives(TARGETS <targets> ARCHIVES <var>
 #                                   RUNTIME <var> MISSING <var>)
@@ -176,13 +178,15 @@ set(_ARMCAL_GTHREAD_FUNCTIONS
     pthread_mutexattr_destroy)
 
 # armcal_static_programs_link(TARGETS <targets> ITEMS <var> OPTIONS <var>
-#                             SOURCES <var>): the link items, link options
-# and apps/static_runtime/ sources of a static program, or three empty lists
-# (with a status message) when an archive is missing or a probe program using
-# Ceres's solver, glog, gflags, yaml-cpp, threads and exceptions does not link
-# and run that way.
+#                             SOURCES <var> [HOT_TEXT <ld script>]): the
+# link items, link options and apps/static_runtime/ sources of a static
+# program, or three empty lists (with a status message) when an archive is
+# missing or a probe program using Ceres's solver, glog, gflags, yaml-cpp,
+# threads and exceptions does not link and run that way. HOT_TEXT is tried
+# first (-Wl,-T,<script>, a script that INSERTs an output section), then
+# DT_RELR alone, then neither.
 function(armcal_static_programs_link)
-  cmake_parse_arguments(ARG "" "ITEMS;OPTIONS;SOURCES" "TARGETS" ${ARGN})
+  cmake_parse_arguments(ARG "" "ITEMS;OPTIONS;SOURCES;HOT_TEXT" "TARGETS" ${ARGN})
   set(${ARG_ITEMS} "" PARENT_SCOPE)
   set(${ARG_OPTIONS} "" PARENT_SCOPE)
   set(${ARG_SOURCES} "" PARENT_SCOPE)
@@ -203,7 +207,8 @@ function(armcal_static_programs_link)
   endforeach()
   list(LENGTH archives num_archives)
   # The probe (a few seconds) runs again only when the libraries change.
-  set(probe_key "2;${items};${options};${runtime}")  # 2: the probe also tries DT_RELR
+  # 3: the probe also tries DT_RELR (2) and the hot-code script (3).
+  set(probe_key "3;${items};${options};${runtime};${ARG_HOT_TEXT}")
   if(DEFINED ARMCAL_STATIC_PROBE_KEY AND ARMCAL_STATIC_PROBE_KEY STREQUAL "${probe_key}")
     if(ARMCAL_STATIC_PROBE_OK)
       message(STATUS "armcal: programs are static PIEs of ${num_archives} archives (probed before)")
@@ -252,11 +257,17 @@ int main(int argc, char** argv) {
 }
 ]=])
   # Relative relocations packed (DT_RELR, glibc 2.36): the start-up code
-  # reads ~1 KB instead of ~180 KB of relocation entries. Dropped when the
-  # tool chain cannot.
-  foreach(attempt RELR PLAIN)
+  # reads ~1 KB instead of ~180 KB of relocation entries. The hot code first:
+  # half the page faults on code. Each is dropped when the tool chain cannot.
+  set(attempts RELR PLAIN)
+  if(ARG_HOT_TEXT)
+    set(attempts HOT RELR PLAIN)
+  endif()
+  foreach(attempt IN LISTS attempts)
     set(attempt_options ${options})
-    if(attempt STREQUAL "RELR")
+    if(attempt STREQUAL "HOT")
+      list(APPEND attempt_options -Wl,-z,pack-relative-relocs "-Wl,-T,${ARG_HOT_TEXT}")
+    elseif(attempt STREQUAL "RELR")
       list(APPEND attempt_options -Wl,-z,pack-relative-relocs)
     endif()
     try_run(probe_ran probe_linked "${probe_dir}/build" "${probe_dir}/probe.cc"

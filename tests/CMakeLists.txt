@@ -50,4 +50,14 @@ if(ARMCAL_PROGRAM_STATIC_ITEMS)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/static_dependencies_test.sh
                    $<TARGET_FILE:armcal_calibrate> $<TARGET_FILE:armcal_simulate>
                    $<TARGET_FILE:armcal_apply>)
+  if(ARMCAL_PROGRAM_LINK_OPTIONS MATCHES "hot_text\\.ld")
+    set(hot_text_functions_armcal_calibrate _ZN6armcal9Calibrate _ZN6armcal3app9RunArmJob)
+    set(hot_text_functions_armcal_apply _ZN6armcal3app7RunMain)
+    set(hot_text_functions_armcal_simulate _ZN6armcal3app7RunMain)
+    foreach(program armcal_calibrate armcal_apply armcal_simulate)
+      add_test(NAME programs.hot_text.${program}
+               COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/hot_text_test.sh
+                       $<TARGET_FILE:${program}> ${hot_text_functions_${program}})
+    endforeach()
+  endif()
 endif()
