@@ -51,6 +51,7 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
   }
   // First touches of memory are slow on virtual machines: see process_heap.h.
   ConfigureProcessHeap();
+  PopulateStack();
   // Ceres reports failures through glog as well as through return values; the
   // programs report them in words, so glog stays quiet below FATAL.
   FLAGS_minloglevel = google::GLOG_FATAL;

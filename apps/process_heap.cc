@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstdint>
 #include <cstdlib>
 
@@ -75,6 +76,29 @@ ProcessHeap ConfigureProcessHeap(size_t reserve_bytes) {
       reinterpret_cast<uintptr_t>(filler) == reinterpret_cast<uintptr_t>(chunk) + 2 * kWord;
   if (!heap.top_moved) std::free(filler);  // misplaced: leave the heap's order alone
   return heap;                             // the filler is never freed: its pages are never touched
+}
+
+bool PopulateStack(size_t bytes) {
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  return false;  // the sanitizers' fake stacks and shadow: nothing to gain
+#endif
+#ifndef MADV_POPULATE_WRITE
+  constexpr int MADV_POPULATE_WRITE = 23;  // Linux 5.14; older headers lack it
+#endif
+  const long page = sysconf(_SC_PAGESIZE);
+  if (page <= 0) return false;
+  char here = 0;
+  const uintptr_t frame = reinterpret_cast<uintptr_t>(&here) & ~static_cast<uintptr_t>(page - 1);
+  // A range reaching below the stack's mapping fails as a whole (ENOMEM):
+  // then half as much, down to one page.
+  const size_t page_mask = ~static_cast<size_t>(page - 1);
+  for (size_t size = bytes & page_mask; size >= static_cast<size_t>(page);
+       size = (size / 2) & page_mask) {
+    if (size > frame) continue;
+    if (madvise(reinterpret_cast<void*>(frame - size), size, MADV_POPULATE_WRITE) == 0) return true;
+    if (errno != ENOMEM) return false;  // EINVAL: a kernel without it
+  }
+  return false;
 }
 
 }  // namespace armcal::app

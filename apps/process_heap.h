@@ -1,4 +1,5 @@
-// The programs' heap: freed memory kept, and most of it in 2 MiB pages.
+// The programs' heap: freed memory kept, and most of it in 2 MiB pages; and
+// their stack made resident at once (PopulateStack).
 //
 // On the virtual machines armcal is measured on, the first touch of a fresh
 // 4 KiB page costs about 10 µs (the host backs guest memory lazily) and a run
@@ -43,5 +44,14 @@ struct ProcessHeap {
 /// about 400,000 reference poses; beyond it the heap grows in 4 KiB pages.
 /// At most 1 GiB is reserved.
 ProcessHeap ConfigureProcessHeap(size_t reserve_bytes = size_t{256} << 20);
+
+/// Makes the `bytes` of stack below the caller's frame resident in one call
+/// (MADV_POPULATE_WRITE, Linux 5.14) instead of a page fault per 4 KiB page
+/// as the stack deepens: Eigen's products block on the stack, and a 50-pose
+/// run took 18 faults there. When the range reaches below the stack's
+/// mapping (the kernel maps 128 KiB or more at exec), half as much is tried,
+/// down to a page; false when nothing was populated (a kernel without
+/// MADV_POPULATE_WRITE, or under a sanitizer).
+bool PopulateStack(size_t bytes = size_t{96} << 10);
 
 }  // namespace armcal::app

@@ -5,16 +5,19 @@
 #include "process_heap.h"
 
 #include <gtest/gtest.h>
+#include <sys/mman.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace armcal::app {
@@ -124,6 +127,42 @@ TEST(ProcessHeap, MovesTheTopIntoHugePagesAndFallsBackWhenTheHeapCannotGrow) {
   }
   std::free(block);
   EXPECT_EQ(ExerciseAllocator(), expected_sum);
+}
+
+// Pages of [begin, begin + bytes) resident now (mincore).
+size_t ResidentPages(uintptr_t begin, size_t bytes) {
+  const size_t page = static_cast<size_t>(sysconf(_SC_PAGESIZE));
+  std::vector<unsigned char> resident(bytes / page);
+  if (mincore(reinterpret_cast<void*>(begin), bytes, resident.data()) != 0) return 0;
+  size_t count = 0;
+  for (unsigned char r : resident) count += r & 1;
+  return count;
+}
+
+TEST(ProcessHeap, PopulateStackMakesTheStackBelowTheCallerResident) {
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  GTEST_SKIP() << "PopulateStack does nothing under a sanitizer";
+#endif
+  const size_t page = static_cast<size_t>(sysconf(_SC_PAGESIZE));
+  const size_t bytes = 64 << 10;
+  // On a new thread's stack (fresh memory): not resident before, all after.
+  size_t before = 0, after = 0;
+  bool populated = false;
+  int error = 0;
+  std::thread([&] {
+    char here = 0;
+    const uintptr_t frame = reinterpret_cast<uintptr_t>(&here) & ~(page - 1);
+    before = ResidentPages(frame - bytes, bytes);
+    populated = PopulateStack(bytes);
+    error = errno;
+    after = ResidentPages(frame - bytes, bytes);
+  }).join();
+  if (!populated && error == EINVAL) GTEST_SKIP() << "no MADV_POPULATE_WRITE in this kernel";
+  ASSERT_TRUE(populated);
+  EXPECT_LT(before, bytes / page / 2);
+  EXPECT_EQ(after, bytes / page);
+  // More than the main thread's stack mapping holds: a part is populated.
+  EXPECT_TRUE(PopulateStack(size_t{1} << 30));
 }
 
 }  // namespace
