@@ -1,5 +1,6 @@
 // Which input sections of a program's code a run executed, as lines of a
-// GNU ld script (cmake/hot_text.ld), in the order callgrind lists them:
+// GNU ld script (cmake/hot_text.ld), in the order of the program's link
+// (so that a list made from a program linked with it comes out the same):
 //
 //   *libceres.a:problem_impl.cc.o(.text)
 //   *libarmcal_program_archive.a:calibrator.cc.o(.text._ZN6armcal9Calibrate…)
@@ -253,9 +254,6 @@ int main(int argc, char** argv) {
         bytes += s.size;
       }
     }
-    std::stable_sort(used.begin(), used.end(), [](const InputSection* a, const InputSection* b) {
-      return a->first_use < b->first_use;
-    });
     for (const InputSection* s : used) std::cout << FilePattern(s->file) << "(" << s->name << ")\n";
     std::fprintf(stderr,
                  "hot_text_layout: %zu of %zu input sections, %.0f KB of code; %zu of %zu "
