@@ -12,8 +12,9 @@
 # The runs: armcal_calibrate on reference points with validation and on
 # seat touches with lengths (datasets/), armcal_apply and armcal_simulate.
 set -euo pipefail
+ARMCAL_EXTRA_PACKAGES="valgrind binutils"
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
-ARMCAL_EXTRA_PACKAGES="valgrind binutils" armcal_install_packages
+armcal_install_packages
 build="${ARMCAL_HOT_BUILD:-$ARMCAL_ROOT/build-hot}"
 cmake -S "$ARMCAL_ROOT" -B "$build" -DCMAKE_BUILD_TYPE=Release -DARMCAL_BUILD_TESTS=OFF \
   -DARMCAL_BUILD_BENCHMARKS=ON -DARMCAL_LINK_MAPS=ON > /dev/null
