@@ -26,6 +26,7 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -37,7 +38,7 @@ struct InputSection {
   uint64_t address = 0;
   uint64_t size = 0;
   std::string file;  // "/usr/lib/…/libceres.a(problem_impl.cc.o)" or "….o"
-  size_t first_use = SIZE_MAX;
+  bool executed = false;
 };
 
 // Hexadecimal with or without 0x.
@@ -119,7 +120,7 @@ std::string FilePattern(const std::string& file) {
 // <function>-<variant>.o (strlen-avx2.o, strlen-evex.o, …), GCC's
 // target_clones are sections <name>.<target> beside <name>.resolver.
 void MarkVariants(std::vector<InputSection>* sections) {
-  std::map<std::string, size_t> families;  // family key → earliest use
+  std::set<std::string> families;  // keys of the families a run entered
   auto family = [](const InputSection& s) -> std::string {
     const std::string resolver = ".resolver";
     if (s.name.size() > resolver.size() &&
@@ -136,21 +137,18 @@ void MarkVariants(std::vector<InputSection>* sections) {
     return dash == std::string::npos ? "" : s.file.substr(0, open + 1) + member.substr(0, dash + 1);
   };
   for (const InputSection& s : *sections) {
-    if (s.first_use == SIZE_MAX) continue;
-    const std::string key = family(s);
-    if (!key.empty() && (!families.count(key) || families[key] > s.first_use)) {
-      families[key] = s.first_use;
-    }
+    const std::string key = s.executed ? family(s) : "";
+    if (!key.empty()) families.insert(key);
   }
   for (InputSection& s : *sections) {
-    if (s.first_use != SIZE_MAX) continue;
-    for (const auto& [key, use] : families) {
+    if (s.executed) continue;
+    for (const std::string& key : families) {
       const size_t bar = key.find('|');
       const bool match = bar != std::string::npos ? s.file == key.substr(0, bar) &&
                                                         s.name.rfind(key.substr(bar + 1), 0) == 0
                                                   : s.file.rfind(key, 0) == 0;
       if (match) {
-        s.first_use = use;
+        s.executed = true;
         break;
       }
     }
@@ -233,7 +231,7 @@ int main(int argc, char** argv) {
     std::vector<InputSection> sections = ReadMap(argv[1]);
     const std::vector<uint64_t> executed = ExecutedOffsets(argv[3], UniqueSymbols(argv[2]));
     if (executed.empty()) throw std::runtime_error("no executed instructions placed");
-    size_t index = 0, outside = 0;
+    size_t outside = 0;
     for (uint64_t offset : executed) {
       auto it =
           std::upper_bound(sections.begin(), sections.end(), offset,
@@ -242,14 +240,13 @@ int main(int argc, char** argv) {
         ++outside;  // not .text: .init, .plt, …
         continue;
       }
-      InputSection& s = *std::prev(it);
-      s.first_use = std::min(s.first_use, index++);
+      std::prev(it)->executed = true;
     }
     MarkVariants(&sections);
     std::vector<const InputSection*> used;
     uint64_t bytes = 0;
     for (const InputSection& s : sections) {
-      if (s.first_use != SIZE_MAX) {
+      if (s.executed) {
         used.push_back(&s);
         bytes += s.size;
       }

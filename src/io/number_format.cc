@@ -108,11 +108,10 @@ char* FastFormat(double value, char conversion, int precision, char* out) {
       }
     }
   }
+  char* const begin = out;  // after the sign
   if (conversion == 'g' && x >= -4 && x < significant) {
-    char* begin = out;
     return StripZeros(begin, WriteFixed(n, significant - 1 - x, out));
   }
-  char* begin = out;
   out = WriteFixed(n, significant - 1, out);
   if (conversion == 'g') out = StripZeros(begin, out);
   *out++ = 'e';
@@ -137,10 +136,7 @@ char* ToChars(double value, std::chars_format format, int precision, char* out, 
 char* AppendFixed(double value, int decimals, char* out, char* end) {
   char* p = ToChars(value, std::chars_format::fixed, decimals, out, end);
   if (p == nullptr) return out;
-  if (decimals > 0) {
-    while (p[-1] == '0') --p;
-    if (p[-1] == '.') --p;
-  }
+  p = StripZeros(out, p);
   if (p - out == 2 && out[0] == '-' && out[1] == '0') {
     out[0] = '0';
     p = out + 1;
