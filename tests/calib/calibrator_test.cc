@@ -156,6 +156,73 @@ TEST(Calibrator, RecoversPerturbedSevenJointArm) {
   }
 }
 
+// The structural analysis uses max(num_generic_poses, 4p) random poses; the
+// default count must already show the generic structure: eight times as many
+// poses, drawn from another seed, change no decision and no coupling.
+TEST(Calibrator, StructuralAnalysisDoesNotDependOnTheGenericPoses) {
+  struct Case {
+    std::string name;
+    ArmModel nominal;
+    Observations data;
+    bool base_frame;
+  };
+  std::vector<Case> cases;
+  cases.push_back({"seed arm", Seed().nominal, Seed().ident, false});
+  cases.push_back({"seven joints", testing::SevenJointArm(),
+                   Simulate(testing::SevenJointArm(), 80, 0.01, 5), false});
+  sim::Rng rng(91);
+  for (int joints : {4, 6}) {
+    const ArmModel arm = testing::RandomArm(joints, &rng);
+    cases.push_back({"random " + std::to_string(joints), arm, Simulate(arm, 60, 0.01, 6), false});
+  }
+  sim::SimulationOptions framed;
+  framed.num_poses = 60;
+  framed.seed = 9;
+  framed.instrument_frame = true;
+  framed.frame_rotation_deg = {10, -20, 75};
+  framed.frame_translation_mm = {1500, -800, 200};
+  cases.push_back({"instrument frame", Seed().nominal,
+                   testing::SimulateObservations(Seed().table3, framed), true});
+  for (const Case& c : cases) {
+    CalibrationOptions defaults;
+    defaults.estimate_base_frame = c.base_frame;
+    CalibrationOptions many = defaults;
+    many.num_generic_poses = 8 * defaults.num_generic_poses;
+    many.generic_seed = defaults.generic_seed + 12345;
+    std::string error;
+    const auto a = Calibrate(c.nominal, c.nominal, c.data, defaults, &error);
+    ASSERT_TRUE(a) << c.name << ": " << error;
+    const auto b = Calibrate(c.nominal, c.nominal, c.data, many, &error);
+    ASSERT_TRUE(b) << c.name << ": " << error;
+    const IdentifiabilityReport& ia = a->identifiability;
+    const IdentifiabilityReport& ib = b->identifiability;
+    EXPECT_EQ(ia.structural_rank, ib.structural_rank) << c.name;
+    EXPECT_EQ(ia.rank, ib.rank) << c.name;
+    ASSERT_EQ(a->parameters.size(), b->parameters.size()) << c.name;
+    for (size_t k = 0; k < a->parameters.size(); ++k) {
+      EXPECT_EQ(a->parameters[k].status, b->parameters[k].status)
+          << c.name << ": " << a->parameters[k].name;
+      EXPECT_NEAR(a->parameters[k].estimate, b->parameters[k].estimate,
+                  1e-9 * (1.0 + std::abs(a->parameters[k].estimate)))
+          << c.name << ": " << a->parameters[k].name;
+    }
+    ASSERT_EQ(ia.couplings.size(), ib.couplings.size()) << c.name;
+    EXPECT_GT(ia.couplings.size(), 0u) << c.name;
+    for (size_t k = 0; k < ia.couplings.size(); ++k) {
+      const Coupling& ca = ia.couplings[k].coupling;
+      const Coupling& cb = ib.couplings[k].coupling;
+      EXPECT_EQ(ca.held, cb.held) << c.name;
+      EXPECT_EQ(ca.partners, cb.partners) << c.name << ": " << ca.held;
+      ASSERT_EQ(ca.coefficients.size(), cb.coefficients.size()) << c.name << ": " << ca.held;
+      for (size_t j = 0; j < ca.coefficients.size(); ++j) {
+        EXPECT_NEAR(ca.coefficients[j], cb.coefficients[j],
+                    1e-6 * (1.0 + std::abs(ca.coefficients[j])))
+            << c.name << ": " << ca.held;
+      }
+    }
+  }
+}
+
 TEST(Calibrator, NinePosesRunFivePosesAreInsufficient) {
   const SeedData& s = Seed();
   Observations nine = s.ident;

@@ -71,8 +71,10 @@ struct CalibrationOptions {
   double function_tolerance = 1e-15;
   double gradient_tolerance = 1e-15;
   double parameter_tolerance = 1e-13;
-  // Random poses within the joint limits used for the structural analysis.
-  int num_generic_poses = 200;
+  // Random poses within the joint limits used for the structural analysis
+  // (4 per parameter when that is more): 3 rows each, so at least 12 rows per
+  // unknown, ample for the generic rank; more only cost time.
+  int num_generic_poses = 100;
   uint64_t generic_seed = 20160101;
   // Solve passes at most (the first plus re-solves after a rank drop).
   int max_passes = 3;
