@@ -45,6 +45,13 @@ add_test(NAME style.clang_format
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/clang_format_test.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(style.clang_format PROPERTIES SKIP_RETURN_CODE 77)
 
+if(ARMCAL_BUILD_BENCHMARKS)
+  add_test(NAME bench.measure_process
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench/measure_process_test.sh
+                   $<TARGET_FILE:measure_process>
+           WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+endif()
+
 if(ARMCAL_PROGRAM_STATIC_ITEMS)
   add_test(NAME programs.static_dependencies
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/static_dependencies_test.sh
