@@ -2,8 +2,8 @@
 # Performance table (docs/PERFORMANCE.md): the whole armcal_calibrate process
 # (reading, calibration, evaluation, reports, writing) on simulated data of
 # the seed arm at 50, 1,000, 10,000 and 100,000 reference poses and 60,000
-# seat poses, with wall time (median of ARMCAL_BENCH_RUNS runs, default 5) and
-# peak resident memory; what starting a process costs (an empty one and
+# seat poses, with wall time (median of ARMCAL_BENCH_RUNS runs, default 5,
+# after ARMCAL_BENCH_WARMUP uncounted runs, default 2) and peak resident memory; what starting a process costs (an empty one and
 # armcal_calibrate --version); the stages of the 100,000-pose run; then the
 # library benchmarks (bench/calibration_bench: end-to-end Calibrate, Jacobian
 # evaluations per second, streamed QR).
@@ -17,6 +17,7 @@ armcal_build armcal_calibrate armcal_simulate calibration_bench measure_process 
 bin="$ARMCAL_BUILD"
 data="$ARMCAL_BUILD/bench_data"
 runs="${ARMCAL_BENCH_RUNS:-5}"
+warmup="${ARMCAL_BENCH_WARMUP:-2}"
 threads="${ARMCAL_BENCH_THREADS:-2}"
 mkdir -p "$data"
 cd "$ARMCAL_ROOT"
@@ -36,12 +37,19 @@ done
 
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
-# run_median command...: "<median wall s> <peak RSS KiB>" over $runs runs.
+# run_median command...: "<median wall s> <peak RSS KiB>" over $runs runs,
+# after $warmup runs that are not counted, as benchmarks do (the first runs
+# after other work — the build, the previous row — find caches and memory
+# cold). measure_process writes to a file that the shell reads afterwards:
+# piped into `tail`, tail would start on the other core while the run is
+# measured (docs/PERFORMANCE.md#reproduce).
 run_median() {
   local walls=() rss=0
+  for ((i = 0; i < warmup; i++)); do "$@" > /dev/null 2>&1 || true; done
   for ((i = 0; i < runs; i++)); do
-    local line
-    line="$("$bin/bench/measure_process" "$@" 2> /dev/null | tail -n 1)"
+    local line="" last
+    "$bin/bench/measure_process" "$@" > "$out/measure.txt" 2> /dev/null || true
+    while IFS= read -r last; do line="$last"; done < "$out/measure.txt"
     [[ "$line" == *"status=0"* ]] || { echo "bench: $1 failed: $line" >&2; exit 1; }
     local w="${line#wall_s=}"; w="${w%% *}"
     local r="${line#*max_rss_kib=}"; r="${r%% *}"
@@ -72,7 +80,7 @@ start_row() {  # label command...: what starting a process costs on this machine
     'BEGIN { printf "| %-30s | %9.1f ms | %7.1f MB |\n", l, w * 1000, r / 1024 }'
 }
 
-echo "armcal_calibrate, whole process, --num_threads=$threads, median of $runs runs ($(nproc) cores)"
+echo "armcal_calibrate, whole process, --num_threads=$threads, median of $runs runs after $warmup uncounted ($(nproc) cores)"
 echo
 echo "| data               |   poses |  wall time   |  peak RSS  | growth/pose |"
 echo "|--------------------|---------|--------------|------------|-------------|"
