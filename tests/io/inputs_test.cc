@@ -2,7 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
-#include <regex>
+#include <optional>
 #include <sstream>
 
 #include "../testing/test_arms.h"
@@ -51,19 +51,54 @@ std::string Unescape(const std::string& text) {
   return out;
 }
 
+// A rule row: | reader | rule | `input` | where | `message` |. The rule and
+// where cells hold no '|'; the input and message may (the input is taken as
+// long as the rest still parses, as a greedy pattern would).
+std::optional<Row> ParseRow(const std::string& line) {
+  Row row;
+  for (const char* reader : {"poses", "model", "artifacts"}) {
+    const std::string prefix = std::string("| ") + reader + " | ";
+    if (line.compare(0, prefix.size(), prefix) == 0) row.reader = reader;
+  }
+  const std::string tail = "` |";
+  if (row.reader.empty() || line.size() < tail.size() ||
+      line.compare(line.size() - tail.size(), tail.size(), tail) != 0) {
+    return std::nullopt;
+  }
+  const size_t rule_begin = row.reader.size() + 5;  // after "| reader | "
+  const size_t rule_end = line.find(" | `", rule_begin);
+  if (rule_end == std::string::npos) return std::nullopt;
+  row.rule = line.substr(rule_begin, rule_end - rule_begin);
+  if (row.rule.empty() || row.rule.find('|') != std::string::npos) return std::nullopt;
+  const size_t input_begin = rule_end + 4;
+  const size_t message_end = line.size() - tail.size();
+  // The last "` | where | `" whose where holds no '|' ends the input.
+  for (size_t input_end = line.rfind("` | ", message_end);
+       input_end != std::string::npos && input_end >= input_begin;
+       input_end = input_end == 0 ? std::string::npos : line.rfind("` | ", input_end - 1)) {
+    const size_t where_begin = input_end + 4;
+    const size_t where_end = line.find('|', where_begin);
+    if (where_end == std::string::npos || where_end <= where_begin + 1 ||
+        line.compare(where_end - 1, 4, " | `") != 0 || where_end + 3 > message_end) {
+      continue;
+    }
+    row.input = Unescape(line.substr(input_begin, input_end - input_begin));
+    row.where = line.substr(where_begin, where_end - 1 - where_begin);
+    row.message = line.substr(where_end + 3, message_end - (where_end + 3));
+    auto trim = [](std::string& s) { s.erase(s.find_last_not_of(' ') + 1); };
+    trim(row.rule);
+    trim(row.where);
+    return row;
+  }
+  return std::nullopt;
+}
+
 std::vector<Row> ReadTable() {
   std::ifstream in(testing::SourcePath("docs/INPUTS.md"));
   std::vector<Row> rows;
   std::string line;
-  const std::regex row_re(
-      R"(^\| (poses|model|artifacts) \| ([^|]+) \| `(.*)` \| ([^|]+) \| `(.*)` \|$)");
   while (std::getline(in, line)) {
-    std::smatch m;
-    if (!std::regex_match(line, m, row_re)) continue;
-    rows.push_back({m[1], m[2], Unescape(m[3]), m[4], m[5]});
-    auto trim = [](std::string& s) { s.erase(s.find_last_not_of(' ') + 1); };
-    trim(rows.back().rule);
-    trim(rows.back().where);
+    if (std::optional<Row> row = ParseRow(line)) rows.push_back(*row);
   }
   return rows;
 }

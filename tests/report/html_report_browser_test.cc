@@ -6,7 +6,6 @@
 
 #include <cstdlib>
 #include <filesystem>
-#include <regex>
 #include <set>
 
 #include "../testing/png.h"
@@ -82,6 +81,16 @@ testing::TempDir* BrowserReport::dir_ = nullptr;
 std::string BrowserReport::chromium_;
 std::string* BrowserReport::dom_ = nullptr;
 
+// The value of the first name="…" at or after `from` in `text` ("" if none).
+std::string AttributeAfter(const std::string& text, size_t from, const std::string& name) {
+  const std::string key = name + "=\"";
+  const size_t begin = text.find(key, from);
+  if (begin == std::string::npos) return "";
+  const size_t value = begin + key.size();
+  const size_t end = text.find('"', value);
+  return end == std::string::npos ? "" : text.substr(value, end - value);
+}
+
 TEST_F(BrowserReport, EverySectionIsInTheRenderedDom) {
   ASSERT_GT(dom_->size(), 10000u);
   for (const char* id :
@@ -97,25 +106,23 @@ TEST_F(BrowserReport, EverySectionIsInTheRenderedDom) {
 }
 
 TEST_F(BrowserReport, EveryPlotHasGeometry) {
-  const std::regex points("points=\"([^\"]*)\"");
   for (const char* id : {"error-plot-x", "error-plot-y", "error-plot-z", "error-plot-after-x",
                          "point-uncertainty-plot"}) {
     const std::string svg = Element(id, "svg");
     ASSERT_FALSE(svg.empty()) << id;
-    std::smatch m;
-    ASSERT_TRUE(std::regex_search(svg, m, points)) << id;
-    const std::string coords = m[1];
+    const std::string coords = AttributeAfter(svg, 0, "points");
+    ASSERT_FALSE(coords.empty()) << id;
     EXPECT_GE(std::count(coords.begin(), coords.end(), ','), 50) << id;
     EXPECT_GE(std::count(svg.begin(), svg.end(), '<'), 100) << id;  // markers
   }
-  const std::regex bar("class=\"bar\"[^>]*height=\"([0-9.]+)\"");
   for (const char* id : {"error-histogram", "singular-values"}) {
     const std::string svg = Element(id, "svg");
     ASSERT_FALSE(svg.empty()) << id;
     int tall = 0;
-    for (auto it = std::sregex_iterator(svg.begin(), svg.end(), bar); it != std::sregex_iterator();
-         ++it) {
-      tall += std::stod((*it)[1]) > 0.5;
+    for (size_t p = svg.find("class=\"bar\""); p != std::string::npos;
+         p = svg.find("class=\"bar\"", p + 1)) {
+      const std::string height = AttributeAfter(svg.substr(0, svg.find('>', p)), p, "height");
+      tall += !height.empty() && std::stod(height) > 0.5;
     }
     EXPECT_GE(tall, 5) << id;
   }
