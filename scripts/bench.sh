@@ -3,7 +3,8 @@
 # (reading, calibration, evaluation, reports, writing) on simulated data of
 # the seed arm at 50, 1,000, 10,000 and 100,000 reference poses and 60,000
 # seat poses, with wall time (median of ARMCAL_BENCH_RUNS runs, default 5,
-# after ARMCAL_BENCH_WARMUP uncounted runs, default 2) and peak resident memory; what starting a process costs (an empty one and
+# after ARMCAL_BENCH_WARMUP uncounted runs, default 2) and peak resident
+# memory; what starting a process costs (an empty one and
 # armcal_calibrate --version); the stages of the 100,000-pose run; then the
 # library benchmarks (bench/calibration_bench: end-to-end Calibrate, Jacobian
 # evaluations per second, streamed QR).
