@@ -5,7 +5,7 @@
 // The command is started with posix_spawnp (glibc: clone with CLONE_VM and
 // CLONE_VFORK), so the time is the command's own — exec, run, exit — and not
 // the copy of this launcher's page tables that fork() would add: on the
-// project's VMs fork() costs about 0.7 ms even from a small C program, more
+// project's VMs fork() costs 0.5-0.9 ms even from a small C program, more
 // from a shell (docs/PERFORMANCE.md#reproduce).
 //
 //   measure_process [--fork] command [args...]
