@@ -51,14 +51,12 @@ std::string Unescape(const std::string& text) {
   return out;
 }
 
-// A rule row: | reader | rule | `input` | where | `message` |. The rule and
-// where cells hold no '|'; the input and message may (the input is taken as
-// long as the rest still parses, as a greedy pattern would).
+// A rule row: | reader | rule | `input` | where | `message` |, where the
+// rule and where cells hold no '|' (the input and message may).
 std::optional<Row> ParseRow(const std::string& line) {
   Row row;
   for (const char* reader : {"poses", "model", "artifacts"}) {
-    const std::string prefix = std::string("| ") + reader + " | ";
-    if (line.compare(0, prefix.size(), prefix) == 0) row.reader = reader;
+    if (line.rfind(std::string("| ") + reader + " | ", 0) == 0) row.reader = reader;
   }
   const std::string tail = "` |";
   if (row.reader.empty() || line.size() < tail.size() ||
@@ -67,30 +65,23 @@ std::optional<Row> ParseRow(const std::string& line) {
   }
   const size_t rule_begin = row.reader.size() + 5;  // after "| reader | "
   const size_t rule_end = line.find(" | `", rule_begin);
-  if (rule_end == std::string::npos) return std::nullopt;
-  row.rule = line.substr(rule_begin, rule_end - rule_begin);
-  if (row.rule.empty() || row.rule.find('|') != std::string::npos) return std::nullopt;
-  const size_t input_begin = rule_end + 4;
   const size_t message_end = line.size() - tail.size();
-  // The last "` | where | `" whose where holds no '|' ends the input.
-  for (size_t input_end = line.rfind("` | ", message_end);
-       input_end != std::string::npos && input_end >= input_begin;
-       input_end = input_end == 0 ? std::string::npos : line.rfind("` | ", input_end - 1)) {
-    const size_t where_begin = input_end + 4;
-    const size_t where_end = line.find('|', where_begin);
-    if (where_end == std::string::npos || where_end <= where_begin + 1 ||
-        line.compare(where_end - 1, 4, " | `") != 0 || where_end + 3 > message_end) {
-      continue;
-    }
-    row.input = Unescape(line.substr(input_begin, input_end - input_begin));
-    row.where = line.substr(where_begin, where_end - 1 - where_begin);
-    row.message = line.substr(where_end + 3, message_end - (where_end + 3));
-    auto trim = [](std::string& s) { s.erase(s.find_last_not_of(' ') + 1); };
-    trim(row.rule);
-    trim(row.where);
-    return row;
+  const size_t where_end = line.rfind(" | `", message_end);
+  const size_t input_end =
+      where_end == std::string::npos ? where_end : line.rfind("` | ", where_end);
+  if (rule_end == std::string::npos || input_end == std::string::npos || input_end < rule_end + 4 ||
+      where_end + 4 > message_end ||
+      line.substr(rule_begin, rule_end - rule_begin).find('|') != std::string::npos ||
+      line.substr(input_end + 4, where_end - input_end - 4).find('|') != std::string::npos) {
+    return std::nullopt;
   }
-  return std::nullopt;
+  auto trimmed = [](std::string s) { return s.erase(s.find_last_not_of(' ') + 1); };
+  row.rule = trimmed(line.substr(rule_begin, rule_end - rule_begin));
+  row.input = Unescape(line.substr(rule_end + 4, input_end - rule_end - 4));
+  row.where = trimmed(line.substr(input_end + 4, where_end - input_end - 4));
+  if (row.rule.empty() || row.where.empty()) return std::nullopt;
+  row.message = line.substr(where_end + 4, message_end - where_end - 4);
+  return row;
 }
 
 std::vector<Row> ReadTable() {
