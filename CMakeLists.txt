@@ -50,6 +50,7 @@ add_library(armcal_objects OBJECT
   src/io/pose_csv.cc
   src/io/atomic_file.cc
   src/io/number_format.cc
+  src/io/yaml_document.cc
   src/io/pose_stream.cc
   src/sim/random.cc
   src/sim/simulator.cc

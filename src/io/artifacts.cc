@@ -7,32 +7,27 @@
 
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
+#include "yaml_document.h"
 
 namespace armcal::io {
 namespace {
 
-[[noreturn]] void Fail(const std::string& source, const YAML::Node& node,
-                       const std::string& message) {
-  const YAML::Mark mark = node.Mark();
-  if (mark.is_null()) throw InputError(source, message);
-  throw InputError(source, mark.line + 1, mark.column + 1, message);
-}
-
 std::string Text(const std::string& source, const YAML::Node& node, const std::string& what) {
   if (!node.IsScalar() || node.Scalar().empty()) {
-    Fail(source, node, what + ": expected a seat name");
+    FailAt(source, node, what + ": expected a seat name");
   }
   return node.Scalar();
 }
 
 double Positive(const std::string& source, const YAML::Node& node, const std::string& what) {
-  if (!node.IsScalar()) Fail(source, node, what + ": expected a number");
+  if (!node.IsScalar()) FailAt(source, node, what + ": expected a number");
   const auto value = ParseFiniteDouble(node.Scalar());
   if (!value) {
-    Fail(source, node, what + ": expected a finite number, got " + QuoteForMessage(node.Scalar()));
+    FailAt(source, node,
+           what + ": expected a finite number, got " + QuoteForMessage(node.Scalar()));
   }
   if (!(*value > 0.0)) {
-    Fail(source, node, what + ": expected a number > 0, got " + node.Scalar());
+    FailAt(source, node, what + ": expected a number > 0, got " + node.Scalar());
   }
   return *value;
 }
@@ -42,16 +37,11 @@ double Positive(const std::string& source, const YAML::Node& node, const std::st
 std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const std::string& source,
                                            const std::set<std::string>* known_seats,
                                            std::vector<std::string>* warnings) {
-  YAML::Node root;
-  try {
-    root = YAML::Load(yaml_text);
-  } catch (const YAML::ParserException& e) {
-    throw InputError(source, e.mark.line + 1, e.mark.column + 1, "not valid YAML: " + e.msg);
-  }
+  const YAML::Node root = LoadYamlDocument(yaml_text, source);
   if (!root || root.IsNull()) {
     throw InputError(source, "empty file: expected a list under \"lengths\"");
   }
-  if (!root.IsMap()) Fail(source, root, "expected a mapping with the key \"lengths\"");
+  if (!root.IsMap()) FailAt(source, root, "expected a mapping with the key \"lengths\"");
   for (const auto& entry : root) {
     if (!entry.first.IsScalar() || entry.first.Scalar() != "lengths") {
       if (warnings) {
@@ -63,17 +53,18 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
     }
   }
   const YAML::Node lengths = root["lengths"];
-  if (!lengths) Fail(source, root, "missing key \"lengths\"");
+  if (!lengths) FailAt(source, root, "missing key \"lengths\"");
   if (!lengths.IsSequence() || lengths.size() == 0) {
-    Fail(source, lengths, "lengths: expected a non-empty list of {from, to, length_mm, sigma_mm}");
+    FailAt(source, lengths,
+           "lengths: expected a non-empty list of {from, to, length_mm, sigma_mm}");
   }
   std::vector<ArtifactLength> out;
   for (size_t i = 0; i < lengths.size(); ++i) {
     const YAML::Node entry = lengths[i];
     const std::string what = "lengths[" + std::to_string(i + 1) + "]";
-    if (!entry.IsMap()) Fail(source, entry, what + ": expected {from, to, length_mm, sigma_mm}");
+    if (!entry.IsMap()) FailAt(source, entry, what + ": expected {from, to, length_mm, sigma_mm}");
     for (const char* key : {"from", "to", "length_mm", "sigma_mm"}) {
-      if (!entry[key]) Fail(source, entry, what + ": missing key \"" + key + "\"");
+      if (!entry[key]) FailAt(source, entry, what + ": missing key \"" + key + "\"");
     }
     for (const auto& kv : entry) {
       const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : "?";
@@ -88,7 +79,8 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
     length.from = Text(source, entry["from"], what + ".from");
     length.to = Text(source, entry["to"], what + ".to");
     if (length.from == length.to) {
-      Fail(source, entry["to"], what + ": from and to name the same seat \"" + length.from + "\"");
+      FailAt(source, entry["to"],
+             what + ": from and to name the same seat \"" + length.from + "\"");
     }
     length.length_mm = Positive(source, entry["length_mm"], what + ".length_mm");
     length.sigma_mm = Positive(source, entry["sigma_mm"], what + ".sigma_mm");
@@ -97,8 +89,8 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
       for (const char* key : {"from", "to"}) {
         const std::string seat = entry[key].Scalar();
         if (!known_seats->count(seat)) {
-          Fail(source, entry[key],
-               what + "." + key + ": unknown seat \"" + seat + "\" (no pose touches it)");
+          FailAt(source, entry[key],
+                 what + "." + key + ": unknown seat \"" + seat + "\" (no pose touches it)");
         }
       }
     }
@@ -109,12 +101,7 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
 
 std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yaml_text,
                                                           const std::string& source) {
-  YAML::Node root;
-  try {
-    root = YAML::Load(yaml_text);
-  } catch (const YAML::ParserException& e) {
-    throw InputError(source, e.mark.line + 1, e.mark.column + 1, "not valid YAML: " + e.msg);
-  }
+  const YAML::Node root = LoadYamlDocument(yaml_text, source);
   if (!root || !root.IsMap() || !root["seats"] || !root["seats"].IsMap() ||
       root["seats"].size() == 0) {
     throw InputError(source, "expected \"seats: {A: [x, y, z], ...}\" with at least one seat");
@@ -122,18 +109,18 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yam
   std::map<std::string, Eigen::Vector3d> seats;
   for (const auto& entry : root["seats"]) {
     const std::string name = entry.first.IsScalar() ? entry.first.Scalar() : "";
-    if (name.empty()) Fail(source, entry.first, "seats: expected a seat name");
+    if (name.empty()) FailAt(source, entry.first, "seats: expected a seat name");
     const YAML::Node xyz = entry.second;
     if (!xyz.IsSequence() || xyz.size() != 3) {
-      Fail(source, xyz, "seats." + name + ": expected [x, y, z] in mm");
+      FailAt(source, xyz, "seats." + name + ": expected [x, y, z] in mm");
     }
     Eigen::Vector3d c;
     for (int k = 0; k < 3; ++k) {
       const auto v = xyz[k].IsScalar() ? ParseFiniteDouble(xyz[k].Scalar()) : std::nullopt;
-      if (!v) Fail(source, xyz[k], "seats." + name + ": expected a finite number");
+      if (!v) FailAt(source, xyz[k], "seats." + name + ": expected a finite number");
       c[k] = *v;
     }
-    if (!seats.emplace(name, c).second) Fail(source, entry.first, "seats: " + name + " twice");
+    if (!seats.emplace(name, c).second) FailAt(source, entry.first, "seats: " + name + " twice");
   }
   return seats;
 }

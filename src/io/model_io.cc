@@ -9,8 +9,10 @@
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
+#include "armcal/io/text_table.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/version.h"
+#include "yaml_document.h"
 
 namespace armcal::io {
 namespace {
@@ -23,9 +25,7 @@ class ModelParser {
       : source_(std::move(source)), warnings_(warnings) {}
 
   [[noreturn]] void Fail(const YAML::Node& node, const std::string& message) {
-    const YAML::Mark mark = node.Mark();
-    if (mark.is_null()) throw InputError(source_, message);
-    throw InputError(source_, mark.line + 1, mark.column + 1, message);
+    FailAt(source_, node, message);
   }
 
   void Warn(const YAML::Node& node, const std::string& message) {
@@ -86,12 +86,7 @@ class ModelParser {
   }
 
   ArmModel Parse(const std::string& text) {
-    YAML::Node root;
-    try {
-      root = YAML::Load(text);
-    } catch (const YAML::ParserException& e) {
-      throw InputError(source_, e.mark.line + 1, e.mark.column + 1, "not valid YAML: " + e.msg);
-    }
+    const YAML::Node root = LoadYamlDocument(text, source_);
     if (!root || root.IsNull()) {
       throw InputError(source_,
                        "empty file: expected a model with keys name, "
@@ -236,17 +231,16 @@ class ModelParser {
 
 std::string Yaml(double value) { return FormatFixed(value, kDecimals); }
 
+// A YAML double-quoted scalar that reads back as `text`: control characters
+// as \xNN escapes, and bytes that are not UTF-8 (which no parsed model holds)
+// as U+FFFD.
 std::string QuoteYaml(const std::string& text) {
-  std::string out = "\"";
-  for (char c : text) {
-    if (c == '"' || c == '\\') out += '\\';
-    if (c == '\n') {
-      out += "\\n";
-      continue;
-    }
-    out += c;
+  std::string quoted;
+  for (const char c : ReplaceInvalidUtf8(text)) {
+    if (c == '"' || c == '\\') quoted += '\\';
+    quoted += c;
   }
-  return out + "\"";
+  return "\"" + EscapeControlBytes(quoted) + "\"";
 }
 
 }  // namespace
@@ -266,10 +260,19 @@ ArmModel LoadModel(const std::string& path, std::vector<std::string>* warnings) 
 
 std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
   std::ostringstream out;
+  // The comment names input paths, which may hold any byte: each line break
+  // (LF, CR) starts a new comment line, and bytes that are not UTF-8 become
+  // U+FFFD, so that the file always loads again.
   if (!comment.empty()) {
-    std::istringstream lines(comment);
-    std::string line;
-    while (std::getline(lines, line)) out << "# " << line << "\n";
+    out << "# ";
+    for (const char c : ReplaceInvalidUtf8(comment)) {
+      if (c == '\n' || c == '\r') {
+        out << "\n# ";
+      } else {
+        out << c;
+      }
+    }
+    out << "\n";
   }
   out << "name: " << QuoteYaml(model.name) << "\n";
   out << "convention: dh\n";

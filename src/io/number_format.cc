@@ -250,22 +250,30 @@ std::optional<double> ParseFiniteDouble(std::string_view text) {
 }
 
 std::string QuoteForMessage(std::string_view text) {
-  std::string out = "\"";
   const size_t limit = 40;
-  for (size_t i = 0; i < text.size() && i < limit; ++i) {
-    const unsigned char c = static_cast<unsigned char>(text[i]);
-    if (c < 0x20 || c == 0x7f) {
-      char hex[8];
-      std::snprintf(hex, sizeof(hex), "\\x%02x", c);
-      out += hex;
-    } else if (c == '"') {
-      out += "\\\"";
+  std::string quoted;
+  for (const char c : text.substr(0, limit)) {
+    if (c == '"') quoted += '\\';
+    quoted += c;
+  }
+  return "\"" + EscapeControlBytes(quoted) + (text.size() > limit ? "...\"" : "\"");
+}
+
+std::string EscapeControlBytes(std::string_view text) {
+  static const char kHex[] = "0123456789abcdef";
+  std::string out;
+  out.reserve(text.size());
+  for (const char c : text) {
+    const unsigned char u = static_cast<unsigned char>(c);
+    if (u < 0x20 || u == 0x7f) {
+      out += "\\x";
+      out += kHex[u >> 4];
+      out += kHex[u & 15];
     } else {
-      out += static_cast<char>(c);
+      out += c;
     }
   }
-  if (text.size() > limit) out += "...";
-  return out + "\"";
+  return out;
 }
 
 }  // namespace armcal::io

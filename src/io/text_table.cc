@@ -187,7 +187,7 @@ void SplitCsvLine(const std::string& line, const std::string& path, int line_num
   record->columns.resize(count);
 }
 
-size_t FindInvalidUtf8(const std::string& text) {
+size_t FindInvalidUtf8(std::string_view text) {
   const size_t n = text.size();
   size_t i = 0;
   // ASCII fast path, eight bytes at a time.
@@ -229,6 +229,22 @@ size_t FindInvalidUtf8(const std::string& text) {
     i += extra + 1;
   }
   return 0;
+}
+
+std::string ReplaceInvalidUtf8(std::string text) {
+  size_t bad = FindInvalidUtf8(text);
+  if (bad == 0) return text;
+  std::string out;
+  out.reserve(text.size() + 8);
+  size_t begin = 0;  // the part of `text` not yet copied
+  while (bad != 0) {
+    out.append(text, begin, bad - 1);
+    out += "\xEF\xBF\xBD";  // U+FFFD
+    begin += bad;
+    bad = FindInvalidUtf8(std::string_view(text).substr(begin));
+  }
+  out.append(text, begin, std::string::npos);
+  return out;
 }
 
 }  // namespace armcal::io

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "armcal/io/number_format.h"
+#include "armcal/io/text_table.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
 
@@ -46,9 +47,17 @@ class PageStream : private PageBuffer, public std::ostream {
   std::string str() { return std::move(text); }
 };
 
-std::string Escape(const std::string& text) {
+// Also makes the text UTF-8 (the page says it is; paths are bytes), and
+// control characters, which HTML does not allow, U+FFFD.
+std::string Escape(const std::string& raw) {
+  const std::string text = io::ReplaceInvalidUtf8(raw);
   std::string out;
   for (char c : text) {
+    const unsigned char u = static_cast<unsigned char>(c);
+    if ((u < 0x20 && c != '\t' && c != '\n') || u == 0x7f) {
+      out += "\xEF\xBF\xBD";
+      continue;
+    }
     switch (c) {
       case '&':
         out += "&amp;";

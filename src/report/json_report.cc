@@ -283,7 +283,9 @@ std::string JsonReport(const CalibrationReport& report) {
   }
   root["identifiability"]["scale_observable"] = r.identifiability.scale_observable;
   root["warnings"] = AllWarnings(report);
-  return root.dump(2) + "\n";
+  // Paths are bytes on Linux; a byte that is not UTF-8 becomes U+FFFD rather
+  // than an exception (everything else in the report is UTF-8 already).
+  return root.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
 }
 
 }  // namespace armcal::report

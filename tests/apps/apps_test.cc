@@ -11,6 +11,7 @@
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
 #include "armcal/io/model_io.h"
+#include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
 
 namespace armcal {
@@ -161,6 +162,24 @@ TEST(Apps, RefusesToWriteOverAnInput) {
   ExpectCleanError(
       RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + kNominal),
       "armcal_simulate", "refusing to overwrite");
+}
+
+// Linux paths are bytes: a poses file whose name is not UTF-8 (or holds a
+// line break) still calibrates, and every output is UTF-8 that loads again.
+TEST(Apps, InputPathsThatAreNotUtf8GiveUtf8Outputs) {
+  testing::TempDir dir;
+  const std::string poses = dir.File("p\xff\nq.csv");
+  std::filesystem::copy_file(SourcePath(kIdent), poses);
+  const std::string out = dir.File("out");
+  const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses='" +
+                                 poses + "' --out_dir=" + out + " --quiet");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const std::string json_text = ReadFile(out + "/report.json");
+  const auto json = nlohmann::json::parse(json_text);  // throws on bytes that are not UTF-8
+  EXPECT_EQ(json["inputs"]["poses"], dir.File("p\xef\xbf\xbd\nq.csv"));
+  EXPECT_EQ(io::FindInvalidUtf8(ReadFile(out + "/report.html")), 0u);
+  EXPECT_EQ(io::FindInvalidUtf8(ReadFile(out + "/calibrated_model.yaml")), 0u);
+  EXPECT_NEAR(io::LoadModel(out + "/calibrated_model.yaml").probe.l, 97.866, 0.05);
 }
 
 // datasets/README.md gives these commands; they regenerate the shipped files

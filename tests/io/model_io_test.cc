@@ -5,6 +5,7 @@
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
 #include "armcal/io/input_error.h"
+#include "armcal/io/text_table.h"
 
 namespace armcal {
 namespace {
@@ -91,6 +92,53 @@ TEST(ModelIo, RejectsBadModels) {
   ExpectModelError(std::string(kGood) + "joint_limits_deg: [[5, 1]]\n", 5, "min must be below max");
   ExpectModelError("links:\n  - {theta: 0, d: 1, a: 2, alpha: 3, d: 4}\nprobe: {l: 9}\n", 2,
                    "duplicate key \"d\"");
+}
+
+void ExpectModelErrorAt(const std::string& yaml, int line, int column,
+                        const std::string& fragment) {
+  try {
+    io::ParseModel(yaml, "m.yaml");
+    ADD_FAILURE() << "accepted: " << yaml;
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.line(), line) << e.what();
+    EXPECT_EQ(e.column(), column) << e.what();
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    for (const char c : std::string(e.what())) {
+      EXPECT_GE(static_cast<unsigned char>(c), 0x20) << "a control byte in " << e.what();
+    }
+    EXPECT_EQ(io::FindInvalidUtf8(e.what()), 0u) << e.what();
+  }
+}
+
+TEST(ModelIo, BytesThatAreNotUtf8AreAnErrorAtTheirLineAndColumn) {
+  ExpectModelErrorAt("name: \"t\xff\"\nlinks: []\n", 1, 9, "not UTF-8");
+  ExpectModelErrorAt("name: t\nlinks:\n  - {theta: 0, d: 1, \xc3(a: 2, alpha: 3}\n", 3, 22,
+                     "not UTF-8");
+  // A UTF-16 file (its byte-order mark is not UTF-8).
+  ExpectModelErrorAt(std::string("\xff\xfen\0a\0", 6), 1, 1, "not UTF-8");
+  // yaml-cpp's own message quotes the character it refuses: escaped here.
+  ExpectModelErrorAt("name: \"a\\\x01\"\n", 1, 11, "unknown escape character: \\x01");
+  // Escapes that are not Unicode scalar values are refused by yaml-cpp.
+  ExpectModelErrorAt("name: \"t\\ud800\"\n", 1, 15, "not valid YAML");
+}
+
+TEST(ModelIo, WrittenModelsLoadAgainWhateverTheNameAndCommentHold) {
+  ArmModel arm = io::ParseModel(kGood, "m.yaml");
+  const std::string path_bytes = "/data/p\xff\r\nq.csv";  // a Linux path may hold any byte
+  for (const std::string& name :
+       {std::string("quote \" backslash \\ tab\t"), std::string("new\nline\rcr\x01\x7f"),
+        std::string("\0nul", 4), std::string("Messarm \xc3\xa9 \xe2\x84\x96 \xf0\x9f\x93\x90")}) {
+    arm.name = name;
+    const std::string text = io::ModelToYaml(arm, "from " + path_bytes + "\nsecond line");
+    EXPECT_EQ(io::FindInvalidUtf8(text), 0u) << text;
+    const ArmModel back = io::ParseModel(text, "written.yaml");
+    EXPECT_EQ(back.name, name) << text;
+    EXPECT_EQ(text.rfind("# from /data/p\xef\xbf\xbd\n# \n# q.csv\n# second line\nname: ", 0), 0u)
+        << text;
+  }
+  // A name that is not UTF-8 (set by a program, not read) is written as U+FFFD.
+  arm.name = "bad\xfe";
+  EXPECT_EQ(io::ParseModel(io::ModelToYaml(arm, ""), "written.yaml").name, "bad\xef\xbf\xbd");
 }
 
 TEST(ModelIo, UnknownKeysWarn) {

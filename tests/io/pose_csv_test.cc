@@ -117,6 +117,19 @@ TEST_F(PoseCsv, UnterminatedQuote) {
   ExpectError("q1,q2,x,y,z\n1,\"2,3,4,5\n", 2, 3, "unterminated quoted field");
 }
 TEST_F(PoseCsv, NotUtf8) { ExpectError("q1,q2,x,y,z\n1,2,3,4,\xff\n", 2, 9, "not UTF-8"); }
+TEST(Utf8, ReplaceInvalidUtf8ReplacesEachBadByteAndKeepsTheRest) {
+  EXPECT_EQ(io::ReplaceInvalidUtf8("plain \xc3\xa9"), "plain \xc3\xa9");
+  EXPECT_EQ(io::ReplaceInvalidUtf8("a\xff"
+                                   "b\xfe"),
+            "a\xef\xbf\xbd"
+            "b\xef\xbf\xbd");
+  // A truncated sequence, an overlong form and a surrogate.
+  EXPECT_EQ(io::ReplaceInvalidUtf8("\xe2\x84"), "\xef\xbf\xbd\xef\xbf\xbd");
+  EXPECT_EQ(io::ReplaceInvalidUtf8("\xc0\xafx"), "\xef\xbf\xbd\xef\xbf\xbdx");
+  EXPECT_EQ(io::FindInvalidUtf8(io::ReplaceInvalidUtf8("\xed\xa0\x80z")), 0u);
+  EXPECT_EQ(io::ReplaceInvalidUtf8(""), "");
+}
+
 TEST_F(PoseCsv, BothPointAndSeat) {
   ExpectError("q1,q2,x,y,z,seat\n1,2,3,4,5,A\n", 2, 11, "not both");
 }

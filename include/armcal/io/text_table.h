@@ -19,6 +19,7 @@
 #include <memory>
 #include <new>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -92,6 +93,11 @@ void SplitCsvLine(const std::string& line, const std::string& path, int line_num
 
 /// 0 when `text` is valid UTF-8, else the 1-based byte offset of the first
 /// invalid byte.
-size_t FindInvalidUtf8(const std::string& text);
+size_t FindInvalidUtf8(std::string_view text);
+
+/// `text` with every byte that is not part of valid UTF-8 replaced by U+FFFD:
+/// for file paths (bytes on Linux) written into UTF-8 reports. Valid text is
+/// returned unchanged.
+std::string ReplaceInvalidUtf8(std::string text);
 
 }  // namespace armcal::io

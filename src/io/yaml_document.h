@@ -1,0 +1,31 @@
+// The one way armcal's YAML readers (model, seats, artifacts) turn file text
+// into a document, and point at a node when it is wrong. Internal to the
+// library: public headers do not expose yaml-cpp.
+//
+//   const YAML::Node root = LoadYamlDocument(text, path);   // throws InputError
+//   if (!root["links"]) FailAt(path, root, "missing key \"links\"");
+//
+// YAML is UTF-8 text here (as armcal's CSV files are): bytes that are not
+// UTF-8 are an error at their line and column before yaml-cpp sees them, so
+// that no such byte reaches a message, report.json or a written model.
+// (yaml-cpp itself refuses escapes of surrogates and of code points beyond
+// U+10FFFF, so parsed scalars are UTF-8 too.)
+#pragma once
+
+#include <yaml-cpp/yaml.h>
+
+#include <string>
+
+namespace armcal::io {
+
+/// Parses `text`, the contents of `source`, as one YAML document. Throws
+/// InputError at the first byte that is not UTF-8, or at yaml-cpp's mark for
+/// a syntax error (its message with control bytes escaped).
+YAML::Node LoadYamlDocument(const std::string& text, const std::string& source);
+
+/// Throws InputError naming `source` and the node's line and column (just
+/// `source` when the node has no mark).
+[[noreturn]] void FailAt(const std::string& source, const YAML::Node& node,
+                         const std::string& message);
+
+}  // namespace armcal::io
