@@ -2,9 +2,6 @@
 
 #include <yaml-cpp/yaml.h>
 
-#include <fstream>
-#include <sstream>
-
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
 #include "yaml_document.h"
@@ -126,21 +123,13 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yam
 }
 
 std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "cannot open the seat file for reading");
-  std::ostringstream text;
-  text << in.rdbuf();
-  return ParseSeatPositions(text.str(), path);
+  return ParseSeatPositions(ReadYamlFile(path, "seat"), path);
 }
 
 std::vector<ArtifactLength> LoadArtifacts(const std::string& path,
                                           const std::set<std::string>* known_seats,
                                           std::vector<std::string>* warnings) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "cannot open the artifact file for reading");
-  std::ostringstream text;
-  text << in.rdbuf();
-  return ParseArtifacts(text.str(), path, known_seats, warnings);
+  return ParseArtifacts(ReadYamlFile(path, "artifact"), path, known_seats, warnings);
 }
 
 }  // namespace armcal::io

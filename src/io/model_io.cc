@@ -2,7 +2,6 @@
 
 #include <yaml-cpp/yaml.h>
 
-#include <fstream>
 #include <set>
 #include <sstream>
 
@@ -251,11 +250,7 @@ ArmModel ParseModel(const std::string& yaml_text, const std::string& source,
 }
 
 ArmModel LoadModel(const std::string& path, std::vector<std::string>* warnings) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "cannot open the model file for reading");
-  std::ostringstream text;
-  text << in.rdbuf();
-  return ParseModel(text.str(), path, warnings);
+  return ParseModel(ReadYamlFile(path, "model"), path, warnings);
 }
 
 std::string ModelToYaml(const ArmModel& model, const std::string& comment) {

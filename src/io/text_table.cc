@@ -1,5 +1,7 @@
 #include "armcal/io/text_table.h"
 
+#include <sys/stat.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <cstdint>
@@ -24,6 +26,12 @@ CsvReader::CsvReader(const std::string& path, size_t max_line_bytes)
       throw InputError(path, std::string("cannot open for reading: ") + std::strerror(errno));
     }
     owns_file_ = true;
+    struct stat info;
+    if (fstat(fileno(file_), &info) == 0 && S_ISDIR(info.st_mode)) {
+      std::fclose(file_);
+      file_ = nullptr;
+      throw InputError(path, "is a directory, expected a CSV file");
+    }
   }
   // The buffer grows from 64 KiB as lines need it (ReadLine): a small file
   // touches a few pages, not max_line_bytes of zeroed memory.
@@ -92,7 +100,10 @@ bool CsvReader::ReadLine() {
     }
     const size_t got = std::fread(buffer_.data() + end_, 1, buffer_.size() - end_, file_);
     if (got == 0) {
-      if (std::ferror(file_)) throw InputError(path_, line_number_ + 1, 0, "read error");
+      if (std::ferror(file_)) {
+        throw InputError(path_, line_number_ + 1, 0,
+                         std::string("cannot read: ") + std::strerror(errno));
+      }
       eof_ = true;
     }
     end_ += got;

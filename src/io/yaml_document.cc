@@ -1,12 +1,51 @@
 #include "yaml_document.h"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
 #include "armcal/io/text_table.h"
 
 namespace armcal::io {
+
+std::string ReadYamlFile(const std::string& path, const std::string& what) {
+  const int fd = open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
+    throw InputError(path,
+                     "cannot open the " + what + " file for reading: " + std::strerror(errno));
+  }
+  struct stat info;
+  if (fstat(fd, &info) == 0 && S_ISDIR(info.st_mode)) {
+    close(fd);
+    throw InputError(path, "is a directory, expected the " + what + " file");
+  }
+  std::string text;
+  char buffer[65536];
+  for (;;) {
+    const ssize_t n = read(fd, buffer, sizeof(buffer));
+    if (n == 0) break;
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int error = errno;
+      close(fd);
+      throw InputError(path, "cannot read the " + what + " file: " + std::strerror(error));
+    }
+    if (text.size() + static_cast<size_t>(n) > kMaxYamlFileBytes) {
+      close(fd);
+      throw InputError(path, "larger than " + std::to_string(kMaxYamlFileBytes >> 20) +
+                                 " MiB: not a " + what + " file");
+    }
+    text.append(buffer, static_cast<size_t>(n));
+  }
+  close(fd);
+  return text;
+}
 
 YAML::Node LoadYamlDocument(const std::string& text, const std::string& source) {
   if (const size_t bad = FindInvalidUtf8(text)) {

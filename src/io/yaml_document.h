@@ -18,6 +18,13 @@
 
 namespace armcal::io {
 
+/// The whole of the YAML file at `path`, `what` naming it in errors ("model",
+/// "seat", "artifact"). Throws InputError when it cannot be opened or read, is
+/// a directory, or is larger than kMaxYamlFileBytes (no model or artifact
+/// file is near that: a device or a wrong path is).
+constexpr size_t kMaxYamlFileBytes = 64 << 20;
+std::string ReadYamlFile(const std::string& path, const std::string& what);
+
 /// Parses `text`, the contents of `source`, as one YAML document. Throws
 /// InputError at the first byte that is not UTF-8, or at yaml-cpp's mark for
 /// a syntax error (its message with control bytes escaped).

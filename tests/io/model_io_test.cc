@@ -153,5 +153,23 @@ TEST(ModelIo, MissingFileIsAnInputError) {
   EXPECT_THROW(io::LoadModel("/nonexistent/arm.yaml"), InputError);
 }
 
+// What a wrong path can name instead of a model: each is a one-line error.
+TEST(ModelIo, DirectoriesAndEndlessDevicesAreNotModels) {
+  testing::TempDir dir;
+  auto message = [](const std::string& path) {
+    try {
+      io::LoadModel(path);
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_EQ(message(dir.path()), dir.path() + ": is a directory, expected the model file");
+  EXPECT_EQ(message("/dev/zero"), "/dev/zero: larger than 64 MiB: not a model file");
+  EXPECT_EQ(message("/nonexistent/arm.yaml"),
+            "/nonexistent/arm.yaml: cannot open the model file for reading: No such file or "
+            "directory");
+}
+
 }  // namespace
 }  // namespace armcal

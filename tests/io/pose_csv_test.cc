@@ -136,6 +136,14 @@ TEST_F(PoseCsv, BothPointAndSeat) {
 TEST_F(PoseCsv, MissingFile) {
   EXPECT_THROW(io::LoadPoses(dir_.File("absent.csv"), 2), InputError);
 }
+TEST_F(PoseCsv, DirectoryIsNotAFile) {
+  try {
+    io::LoadPoses(dir_.path(), 2);
+    ADD_FAILURE() << "a directory was read";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()), dir_.path() + ": is a directory, expected a CSV file");
+  }
+}
 
 }  // namespace
 }  // namespace armcal
