@@ -4,10 +4,11 @@
 # the seed arm at 50, 1,000, 10,000 and 100,000 reference poses and 60,000
 # seat poses, with wall time (median of ARMCAL_BENCH_RUNS runs, default 5,
 # after ARMCAL_BENCH_WARMUP uncounted runs, default 2) and peak resident
-# memory; what starting a process costs (an empty one and
-# armcal_calibrate --version); the stages of the 100,000-pose run; then the
-# library benchmarks (bench/calibration_bench: end-to-end Calibrate, Jacobian
-# evaluations per second, streamed QR).
+# memory, plus the 50-pose run writing to /dev/shm (what the disk adds) and
+# the file system the outputs went to; what starting a process costs (an
+# empty one and armcal_calibrate --version); the stages of the 100,000-pose
+# run; then the library benchmarks (bench/calibration_bench: end-to-end
+# Calibrate, Jacobian evaluations per second, streamed QR).
 #
 #   bash scripts/bench.sh               # everything (under a minute once data are cached)
 #   ARMCAL_BENCH_QUICK=1 bash scripts/bench.sh   # process table only
@@ -37,7 +38,10 @@ done
     --artifacts_out="$data/lengths_60000.yaml" --lengths=A-B,B-C --length_sigma_mm=0.001 > /dev/null
 
 out="$(mktemp -d)"
-trap 'rm -rf "$out"' EXIT
+# A folder in RAM for one extra 50-pose row: the same run without the disk's
+# syncs, so that each table shows what the disk adds (docs/PERFORMANCE.md).
+ram="$(mktemp -d -p /dev/shm 2> /dev/null || true)"
+trap 'rm -rf "$out" ${ram:+"$ram"}' EXIT
 # run_median command...: "<median wall s> <peak RSS KiB>" over $runs runs,
 # after $warmup runs that are not counted, as benchmarks do (the first runs
 # after other work — the build, the previous row — find caches and memory
@@ -59,12 +63,12 @@ run_median() {
   done
   echo "$(printf '%s\n' "${walls[@]}" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}') $rss"
 }
-measure() {  # label poses args...: one table row
+measure() {  # label poses args...: one table row, writing into ${run_dir:-$out/run}
   local label="$1" poses="$2"
   shift 2
   local median rss
   read -r median rss < <(run_median "$bin/armcal_calibrate" --model=config/gao2016_nominal.yaml \
-    --out_dir="$out/run" --quiet --num_threads="$threads" "$@")
+    --out_dir="${run_dir:-$out/run}" --quiet --num_threads="$threads" "$@")
   # Growth per pose: above the 50-pose run's peak (the program and its
   # libraries, about 7 MB).
   [ -z "${baseline_rss:-}" ] && { baseline_rss=$rss; baseline_poses=$poses; }
@@ -87,9 +91,15 @@ echo "| data               |   poses |  wall time   |  peak RSS  | growth/pose |
 echo "|--------------------|---------|--------------|------------|-------------|"
 for n in 50 1000 10000 100000; do
   measure "reference points" "$n" --poses="$data/points_$n.csv"
+  if [ "$n" = 50 ] && [ -n "$ram" ]; then
+    run_dir="$ram/run" measure "  outputs in RAM" 50 --poses="$data/points_50.csv"
+  fi
 done
 measure "seats + 2 lengths" 60000 --poses="$data/seats_60000.csv" \
   --artifacts="$data/lengths_60000.yaml"
+echo
+echo "Outputs written to $(findmnt -no SOURCE,FSTYPE,OPTIONS -T "$out" 2> /dev/null | head -1 |
+  tr -s ' ')${ram:+; those of the RAM row to tmpfs}"
 echo
 echo "Starting a process (the floor under the 50-pose row), median of $runs:"
 echo
