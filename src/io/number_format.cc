@@ -250,7 +250,13 @@ std::optional<double> ParseFiniteDouble(std::string_view text) {
 }
 
 std::string QuoteForMessage(std::string_view text) {
-  const size_t limit = 40;
+  // At most 40 bytes, cut before a UTF-8 continuation byte so that no
+  // character is split.
+  size_t limit = std::min<size_t>(40, text.size());
+  while (limit < text.size() && limit > 0 &&
+         (static_cast<unsigned char>(text[limit]) & 0xC0) == 0x80) {
+    --limit;
+  }
   std::string quoted;
   for (const char c : text.substr(0, limit)) {
     if (c == '"') quoted += '\\';

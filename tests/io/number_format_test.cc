@@ -12,6 +12,8 @@
 #include <sstream>
 #include <vector>
 
+#include "armcal/io/text_table.h"
+
 namespace armcal::io {
 namespace {
 
@@ -114,6 +116,19 @@ TEST(NumberFormat, FastLocaleWritesWhatTheClassicLocaleWrites) {
     *o << 1.25 << ' ' << 12 << ' ' << -3L << '\n';
   }
   EXPECT_EQ(fast.str(), classic.str());
+}
+
+TEST(NumberFormat, QuoteForMessageEscapesAndNeverSplitsACharacter) {
+  EXPECT_EQ(io::QuoteForMessage("abc"), "\"abc\"");
+  EXPECT_EQ(io::QuoteForMessage("a\"b\x01\x7f"), "\"a\\\"b\\x01\\x7f\"");
+  EXPECT_EQ(io::QuoteForMessage(std::string(45, 'x')), "\"" + std::string(40, 'x') + "...\"");
+  // 39 ASCII bytes, then a two-byte character across the 40-byte limit.
+  const std::string text = std::string(39, 'x') + "\xc3\xa9" + "tail";
+  EXPECT_EQ(io::QuoteForMessage(text), "\"" + std::string(39, 'x') + "...\"");
+  std::string accents;
+  for (int i = 0; i < 30; ++i) accents += "\xc3\xa9";
+  EXPECT_EQ(io::FindInvalidUtf8(io::QuoteForMessage(accents)), 0u);
+  EXPECT_EQ(io::EscapeControlBytes("tab\tnl\n\xc3\xa9"), "tab\\x09nl\\x0a\xc3\xa9");
 }
 
 }  // namespace
