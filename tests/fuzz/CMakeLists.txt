@@ -16,8 +16,8 @@ set(SANITIZE -fsanitize=address,undefined -fno-sanitize-recover=undefined
 add_library(armcal_readers STATIC
   ${ROOT}/src/io/input_error.cc ${ROOT}/src/io/text_table.cc ${ROOT}/src/io/number_format.cc
   ${ROOT}/src/io/model_io.cc ${ROOT}/src/io/pose_csv.cc ${ROOT}/src/io/artifacts.cc
-  ${ROOT}/src/io/atomic_file.cc ${ROOT}/src/kinematics/arm_model.cc
-  ${ROOT}/src/kinematics/parameters.cc)
+  ${ROOT}/src/io/atomic_file.cc ${ROOT}/src/io/yaml_document.cc
+  ${ROOT}/src/kinematics/arm_model.cc ${ROOT}/src/kinematics/parameters.cc)
 target_include_directories(armcal_readers PUBLIC ${ROOT}/include ${CMAKE_CURRENT_BINARY_DIR}/include)
 target_link_libraries(armcal_readers PUBLIC Eigen3::Eigen yaml-cpp)
 target_compile_options(armcal_readers PUBLIC ${SANITIZE} -fsanitize=fuzzer-no-link)
