@@ -5,6 +5,7 @@
 #include <map>
 
 #include "armcal/calib/identifiability.h"
+#include "common/symmetrized.h"
 
 namespace armcal {
 
@@ -126,6 +127,7 @@ CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
   } else {
     CeresDenseSvd(problem, held, free, options, &report);
   }
+  if (report.failure.empty()) report.matrix = internal::Symmetrized(report.matrix);
   if (report.failure.empty() && !report.matrix.allFinite()) {
     report.failure = "the covariance is not finite";
   }

@@ -5,6 +5,7 @@
 
 #include "armcal/calib/problem_builder.h"
 #include "common/for_each_chunk.h"
+#include "common/symmetrized.h"
 
 namespace armcal {
 
@@ -56,7 +57,8 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
     // C_i = J_i Σ J_iᵀ: one product J·Σ for the chunk, then 3×3 per pose.
     const Eigen::MatrixXd js = jf * sub;
     for (size_t i = 0; i < last - first; ++i) {
-      out[first + i].noalias() = js.middleRows(3 * i, 3) * jf.middleRows(3 * i, 3).transpose();
+      out[first + i] = internal::Symmetrized(
+          Eigen::Matrix3d(js.middleRows(3 * i, 3) * jf.middleRows(3 * i, 3).transpose()));
     }
   });
   return out;

@@ -11,6 +11,7 @@
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/version.h"
+#include "common/symmetrized.h"
 #include "yaml_document.h"
 
 namespace armcal::io {
@@ -220,6 +221,9 @@ class ModelParser {
     if ((pc.matrix - pc.matrix.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale) {
       Fail(matrix, "covariance.matrix: not symmetric");
     }
+    // What is left is rounding: averaged away, so the model's matrix is
+    // exactly symmetric (ParameterCovariance's invariant).
+    pc.matrix = internal::Symmetrized(pc.matrix);
     model->covariance = pc;
   }
 

@@ -6,6 +6,7 @@
 
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
+#include "common/symmetrized.h"
 
 namespace armcal {
 namespace {
@@ -82,7 +83,7 @@ Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
 
 Eigen::Matrix3d ProbeCovariance::Covariance(const double* q) const {
   const Eigen::MatrixXd j = Jacobian(q);
-  return j * covariance_ * j.transpose();
+  return internal::Symmetrized(Eigen::Matrix3d(j * covariance_ * j.transpose()));
 }
 
 }  // namespace armcal

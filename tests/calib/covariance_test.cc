@@ -51,6 +51,12 @@ TEST(Covariance, DenseQrAndCeresDenseSvdAgree) {
   EXPECT_EQ(a->covariance.names.size(), 23u);
   const double scale = a->covariance.matrix.cwiseAbs().maxCoeff();
   EXPECT_LT((a->covariance.matrix - b->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  // Exactly symmetric, to the last bit: a covariance read by other tools
+  // (a Cholesky factorisation, a symmetry check) must not differ between
+  // (i, j) and (j, i).
+  EXPECT_TRUE(a->covariance.matrix == a->covariance.matrix.transpose());
+  EXPECT_TRUE(b->covariance.matrix == b->covariance.matrix.transpose());
+  EXPECT_TRUE(a->model.covariance->matrix == a->model.covariance->matrix.transpose());
 }
 
 TEST(Covariance, HeldParametersHaveZeroStddevAndIntervalsBracketTheEstimate) {
@@ -240,6 +246,8 @@ TEST(ModelCovariance, CalibratedModelCarriesItAndItRoundTrips) {
   for (size_t i = 0; i < expected.size(); ++i) {
     const Eigen::Matrix3d c = uncertainty.Covariance(Seed().valid.points[i].joints_rad.data());
     EXPECT_LT((c - expected[i]).norm(), 1e-9 * expected[i].norm());
+    EXPECT_TRUE(c == c.transpose());
+    EXPECT_TRUE(expected[i] == expected[i].transpose());
   }
   EXPECT_THROW(ProbeCovariance{Seed().nominal}, std::invalid_argument);
 }
@@ -256,6 +264,13 @@ TEST(ModelCovariance, BadCovarianceBlocksAreRejected) {
   EXPECT_THROW(io::ParseModel(base + "  parameters: [d1]\n  matrix: [[-1]]\n", "m"), InputError);
   const ArmModel ok = io::ParseModel(base + "  parameters: [theta1]\n  matrix: [[1]]\n", "m");
   EXPECT_NEAR(ok.covariance->matrix(0, 0), DegToRad(1) * DegToRad(1), 1e-18);
+  // Within the tolerance of rounding, an asymmetry is accepted and averaged
+  // away: the loaded matrix is exactly symmetric.
+  const ArmModel rounded = io::ParseModel(
+      base + "  parameters: [theta1, d1]\n  matrix: [[4, 0.3000000000001], [0.3, 1]]\n", "m");
+  const Eigen::MatrixXd& m = rounded.covariance->matrix;
+  EXPECT_EQ(m(0, 1), m(1, 0));
+  EXPECT_NEAR(m(0, 1), DegToRad(0.30000000000005), 1e-15);
 }
 
 }  // namespace

@@ -19,6 +19,7 @@ add_library(armcal_readers STATIC
   ${ROOT}/src/io/atomic_file.cc ${ROOT}/src/io/yaml_document.cc
   ${ROOT}/src/kinematics/arm_model.cc ${ROOT}/src/kinematics/parameters.cc)
 target_include_directories(armcal_readers PUBLIC ${ROOT}/include ${CMAKE_CURRENT_BINARY_DIR}/include)
+target_include_directories(armcal_readers PRIVATE ${ROOT}/src)  # the library's private headers
 target_link_libraries(armcal_readers PUBLIC Eigen3::Eigen yaml-cpp)
 target_compile_options(armcal_readers PUBLIC ${SANITIZE} -fsanitize=fuzzer-no-link)
 target_link_options(armcal_readers PUBLIC -fsanitize=address,undefined)

@@ -51,7 +51,7 @@ struct CovarianceReport {
   std::string failure;             // why not, when !ok
   std::string method;              // CovarianceMethodName
   std::vector<std::string> names;  // free parameters, in counted order
-  Eigen::MatrixXd matrix;          // internal units (rad, mm)
+  Eigen::MatrixXd matrix;          // internal units (rad, mm); exactly symmetric
   double scale = 1.0;              // s²
 };
 
