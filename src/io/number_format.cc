@@ -199,6 +199,18 @@ std::string FormatPrintf(const char* spec, double value) {
   return std::string(static_cast<size_t>(width) - length, ' ') + std::string(buffer, length);
 }
 
+std::string FormatForDisplay(const char* spec, double value) {
+  std::string text = FormatPrintf(spec, value);
+  if (!std::signbit(value) || !std::isfinite(value)) return text;
+  // The digits before any exponent: all zero means the value rounded to 0.
+  const size_t sign = text.find('-');
+  if (sign == std::string::npos) return text;
+  for (size_t i = sign + 1; i < text.size() && text[i] != 'e' && text[i] != 'E'; ++i) {
+    if (text[i] >= '1' && text[i] <= '9') return text;
+  }
+  return FormatPrintf(spec, 0.0);
+}
+
 namespace {
 
 class FastNumberPut : public std::num_put<char> {

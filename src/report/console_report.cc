@@ -10,7 +10,7 @@ namespace {
 
 std::string F(const char* fmt, double v) {
   if (!std::isfinite(v)) return "-";
-  return io::FormatPrintf(fmt, v);
+  return io::FormatForDisplay(fmt, v);
 }
 
 const ParameterEstimate* FindParameter(const CalibrationResult& r, const std::string& name) {

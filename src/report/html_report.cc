@@ -18,7 +18,7 @@ namespace {
 
 std::string F(const char* fmt, double v) {
   if (!std::isfinite(v)) return "–";
-  return io::FormatPrintf(fmt, v);
+  return io::FormatForDisplay(fmt, v);
 }
 
 // The page is text appended to strings with room reserved up front (fresh
@@ -97,7 +97,7 @@ std::vector<double> Ticks(double lo, double hi, int target = 5) {
   return ticks;
 }
 
-std::string TickLabel(double v) { return io::FormatPrintf("%g", v); }
+std::string TickLabel(double v) { return io::FormatForDisplay("%g", v); }
 
 struct Series {
   std::string name;
@@ -252,7 +252,7 @@ void StatsTable(std::ostream& out, const std::string& id, const std::string& tit
 std::string WithDigits(double value, std::optional<double> sd) {
   int digits = 4;
   if (sd && *sd > 0) digits = std::clamp(2 - static_cast<int>(std::floor(std::log10(*sd))), 1, 9);
-  return io::FormatPrintf(("%." + std::to_string(digits) + "f").c_str(), value);
+  return io::FormatForDisplay(("%." + std::to_string(digits) + "f").c_str(), value);
 }
 
 // Parameter table: estimate − nominal with a ±2σ bar, per row.

@@ -92,6 +92,22 @@ TEST(NumberFormat, FormatPrintfMatchesSnprintf) {
   EXPECT_EQ(FormatPrintf("%.2f", -NAN).substr(0, 4), "-nan");
 }
 
+TEST(NumberFormat, DisplayedNumbersNeverShowANegativeZero) {
+  EXPECT_EQ(FormatForDisplay("%.4f", -1e-9), "0.0000");
+  EXPECT_EQ(FormatForDisplay("%.4f", -0.0), "0.0000");
+  EXPECT_EQ(FormatForDisplay("%9.4f", -0.00004), "   0.0000");
+  EXPECT_EQ(FormatForDisplay("%+.2f", -0.001), "+0.00");
+  EXPECT_EQ(FormatForDisplay("%g", -0.0), "0");
+  EXPECT_EQ(FormatForDisplay("%.0f", -0.4), "0");
+  // Values that do not round to zero keep their sign, exponents included.
+  EXPECT_EQ(FormatForDisplay("%.4f", -0.00006), "-0.0001");
+  EXPECT_EQ(FormatForDisplay("%.3e", -1e-300), "-1.000e-300");
+  EXPECT_EQ(FormatForDisplay("%.2g", -0.000123), "-0.00012");
+  EXPECT_EQ(FormatForDisplay("%.4f", -2.5), "-2.5000");
+  EXPECT_EQ(FormatForDisplay("%.4f", 1e-9), "0.0000");
+  EXPECT_EQ(FormatForDisplay("%.2f", -INFINITY), "-inf");
+}
+
 TEST(NumberFormat, FastLocaleWritesWhatTheClassicLocaleWrites) {
   for (int precision : {0, 1, 3, 6, 10, 16, 17}) {
     std::ostringstream fast, classic;

@@ -30,6 +30,12 @@ std::string FormatShortest(double value);
 /// snprintf. FormatFixed and FastNumberLocale take the same path.
 std::string FormatPrintf(const char* spec, double value);
 
+/// FormatPrintf for text people read (the console and HTML reports): a
+/// negative value that rounds to zero prints as zero does, "0.0000" rather
+/// than "-0.0000" (the mean error after a best-fit alignment is zero up to
+/// rounding, and a sign on it would claim a direction).
+std::string FormatForDisplay(const char* spec, double value);
+
 /// The classic "C" locale with doubles in the default float format ("%g" at
 /// the stream's precision, no width or flags) written by std::to_chars:
 /// imbue it into streams that write thousands of numbers (report pages).
