@@ -32,7 +32,8 @@ struct PointUncertainty {
 };
 
 /// The 3×3 covariance (mm²) of the probe point of `pose` for every pose, on
-/// up to `num_threads` threads (the same values for any count).
+/// up to `num_threads` threads (the same values for any count); each exactly
+/// symmetric.
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
                                               const std::vector<ReferencePoint>& poses,
                                               int num_threads = 1);

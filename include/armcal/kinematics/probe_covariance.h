@@ -26,7 +26,8 @@ class ProbeCovariance {
   /// a parameter it does not have.
   explicit ProbeCovariance(const ArmModel& model);
 
-  /// Covariance (mm²) of the probe tip for N joint readings (rad).
+  /// Covariance (mm²) of the probe tip for N joint readings (rad); exactly
+  /// symmetric.
   Eigen::Matrix3d Covariance(const double* joints_rad) const;
 
   /// ∂FK/∂p for the covariance's parameters (3 × p, mm per internal unit).
