@@ -33,6 +33,71 @@ void PrintHelp(const char* program, const std::string& usage, const char* flags_
                "line on stderr.\n";
 }
 
+// What a flag of gflags' `type` accepts, for the error line.
+std::string Expected(const std::string& type) {
+  if (type == "bool") return "true or false";
+  if (type == "int32") return "an integer from -2147483648 to 2147483647";
+  if (type == "uint32") return "an integer from 0 to 4294967295";
+  if (type == "int64") return "an integer from -9223372036854775808 to 9223372036854775807";
+  if (type == "uint64") return "an integer from 0 to 18446744073709551615";
+  if (type == "double") return "a number";
+  return "a value the flag accepts";
+}
+
+// gflags reports command-line mistakes in its own words ("ERROR: unknown
+// command line flag 'x'") and exits; the programs' rule is one
+// "<program>: error: ..." line. So the arguments are first walked the way
+// gflags walks them (gflags.cc, ParseNewCommandLineFlags: "-x" or "--x",
+// "=value" or the next argument as a non-bool flag's value, "--nox" for a
+// bool x, "--" ends the flags), each value tried with SetCommandLineOption
+// (gflags' own parsing and validators; gflags sets the same values again
+// afterwards). Returns the first mistake, or "" when gflags will accept the
+// line. --flagfile, --fromenv, --tryfromenv and --undefok change what is
+// allowed and are left to gflags.
+std::string CommandLineMistake(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    const char* name = argv[i];
+    if (name[0] != '-') continue;
+    name += name[1] == '-' ? 2 : 1;
+    if (!std::strncmp(name, "flagfile", 8) || !std::strncmp(name, "fromenv", 7) ||
+        !std::strncmp(name, "tryfromenv", 10) || !std::strncmp(name, "undefok", 7)) {
+      return "";
+    }
+  }
+  for (int i = 1; i < argc; ++i) {
+    const char* arg = argv[i];
+    if (arg[0] != '-' || arg[1] == '\0') continue;  // an argument, reported later
+    const std::string text = arg;
+    arg += arg[1] == '-' ? 2 : 1;
+    if (*arg == '\0') break;  // "--"
+    const char* equals = std::strchr(arg, '=');
+    const std::string key = equals ? std::string(arg, equals) : std::string(arg);
+    gflags::CommandLineFlagInfo info;
+    if (!gflags::GetCommandLineFlagInfo(key.c_str(), &info)) {
+      if (key.rfind("no", 0) == 0 && gflags::GetCommandLineFlagInfo(key.c_str() + 2, &info)) {
+        if (info.type == "bool") continue;  // --nox: x = false
+        return text + ": --" + info.name + " takes a value (--" + info.name + "=<" + info.type +
+               ">), it is not switched on or off";
+      }
+      return "unknown flag " + std::string(argv[i], arg - argv[i]) + key + " (see --help)";
+    }
+    std::string value;
+    if (equals) {
+      value = equals + 1;
+    } else if (info.type == "bool") {
+      continue;
+    } else if (i + 1 < argc) {
+      value = argv[++i];
+    } else {
+      return text + " needs a value (--" + info.name + "=<" + info.type + ">)";
+    }
+    if (gflags::SetCommandLineOption(info.name.c_str(), value.c_str()).empty()) {
+      return "--" + info.name + ": expected " + Expected(info.type) + ", got \"" + value + "\"";
+    }
+  }
+  return "";
+}
+
 }  // namespace
 
 int RunMain(const char* program, const std::string& usage, const char* flags_file, int argc,
@@ -59,6 +124,10 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
   google::InitGoogleLogging(program);
   gflags::SetUsageMessage(usage);
   gflags::SetVersionString(kVersion);
+  if (const std::string mistake = CommandLineMistake(argc, argv); !mistake.empty()) {
+    std::cerr << program << ": error: " << mistake << "\n";
+    return 1;
+  }
   gflags::ParseCommandLineFlags(&argc, &argv, true);
   if (argc > 1) {
     std::cerr << program << ": error: unexpected argument \"" << argv[1]

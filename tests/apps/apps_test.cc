@@ -75,6 +75,44 @@ TEST(Apps, HelpExplainsEveryFlag) {
   }
 }
 
+// gflags' own reports ("ERROR: unknown command line flag 'x'") are replaced
+// by the programs' one line, and every form gflags accepts still works.
+TEST(Apps, FlagMistakesAreOneLineInTheProgramsWords) {
+  testing::TempDir dir;
+  const std::string out = dir.File("out");
+  const std::string calibrate =
+      Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent + " --out_dir=" + out;
+  const std::vector<std::pair<std::string, std::string>> mistakes = {
+      {" --bogus", "unknown flag --bogus (see --help)"},
+      {" -bogus=3", "unknown flag -bogus (see --help)"},
+      {" --nobogus", "unknown flag --nobogus"},
+      {" --num_threads=abc",
+       "--num_threads: expected an integer from -2147483648 to "
+       "2147483647, got \"abc\""},
+      {" --max_iterations=99999999999", "--max_iterations: expected an integer"},
+      {" --quiet=maybe", "--quiet: expected true or false, got \"maybe\""},
+      {" --noise-mm=x", "--noise_mm: expected a number, got \"x\""},
+      {" --nofix", "--fix takes a value (--fix=<string>)"},
+      {" --num_threads", "--num_threads needs a value (--num_threads=<int32>)"}};
+  for (const auto& [flag, message] : mistakes) {
+    SCOPED_TRACE(flag);
+    ExpectCleanError(RunCommand(calibrate + flag), "armcal_calibrate", message);
+    EXPECT_FALSE(std::filesystem::exists(out));
+  }
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --seed=-"), "armcal_simulate",
+                   "--seed: expected an integer");
+  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model"), "armcal_apply",
+                   "--model needs a value");
+
+  // A value as the next argument, --nox and -x for bools, dashes for
+  // underscores, glog's flags.
+  const RunResult ok =
+      RunCommand(calibrate + " --num_threads 2 --noquiet -quiet --max-iterations=50 --v=0");
+  EXPECT_EQ(ok.status, 0) << ok.err;
+  EXPECT_TRUE(std::filesystem::exists(out + "/report.json"));
+  // -quiet, after --noquiet, wins: no summary table.
+  EXPECT_EQ(ok.out.find("Identified structural parameters"), std::string::npos) << ok.out;
+}
 TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   testing::TempDir dir;
   const std::string out = dir.File("out");
