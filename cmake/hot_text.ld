@@ -918,6 +918,7 @@ SECTIONS
     *libgfortran.a:unix.o(.text._gfortrani_output_stream)
     *libc.a:reg-printf.o(.text)
     *app_common.cc.o(.text._ZN6armcal3app7RunMainEPKcRKNSt7__cxx1112basic_stringIcSt11char_traitsIcESaIcEEES2_iPPcRKSt8functionIFivEE)
+    *app_common.cc.o(.text._ZN6armcal3app12_GLOBAL__N_118CommandLineMistakeEiPPc)
     *armcal_calibrate.cc.o(.text._ZN12_GLOBAL__N_13RunEv)
     *libstdc++.a:string-inst.o(.text._ZNKSt7__cxx1112basic_stringIcSt11char_traitsIcESaIcEE16find_last_not_ofEPKcmm)
     *libstdc++.a:fstream-inst.o(.text._ZNSt13basic_filebufIcSt11char_traitsIcEEC2Ev)
