@@ -55,10 +55,11 @@ std::string Expected(const std::string& type) {
 // line. --flagfile, --fromenv, --tryfromenv and --undefok change what is
 // allowed and are left to gflags.
 std::string CommandLineMistake(int argc, char** argv) {
+  // "-x" or "--x" → "x".
+  auto without_dashes = [](const char* arg) { return arg + (arg[1] == '-' ? 2 : 1); };
   for (int i = 1; i < argc; ++i) {
-    const char* name = argv[i];
-    if (name[0] != '-') continue;
-    name += name[1] == '-' ? 2 : 1;
+    if (argv[i][0] != '-') continue;
+    const char* name = without_dashes(argv[i]);
     if (!std::strncmp(name, "flagfile", 8) || !std::strncmp(name, "fromenv", 7) ||
         !std::strncmp(name, "tryfromenv", 10) || !std::strncmp(name, "undefok", 7)) {
       return "";
@@ -68,7 +69,7 @@ std::string CommandLineMistake(int argc, char** argv) {
     const char* arg = argv[i];
     if (arg[0] != '-' || arg[1] == '\0') continue;  // an argument, reported later
     const std::string text = arg;
-    arg += arg[1] == '-' ? 2 : 1;
+    arg = without_dashes(arg);
     if (*arg == '\0') break;  // "--"
     const char* equals = std::strchr(arg, '=');
     const std::string key = equals ? std::string(arg, equals) : std::string(arg);
