@@ -11,11 +11,6 @@ endif()
 option(ARMCAL_BUILD_TESTS "Build the unit tests" ON)
 option(ARMCAL_SHARED "Build libarmcal as a shared library" ON)
 option(ARMCAL_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
-option(ARMCAL_STATIC_PROGRAMS
-       "Link the programs against static archives of libarmcal and its dependencies (faster start-up; falls back to shared when they do not link)" ON)
-option(ARMCAL_HOT_TEXT
-       "Static programs: link the code a typical run executes first (cmake/hot_text.ld; fewer page faults at start-up)" ON)
-option(ARMCAL_LINK_MAPS "Static programs: write a link map <program>.map (scripts/hot_text.sh)" OFF)
 
 find_package(Ceres 2.1 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -30,15 +25,13 @@ configure_file(include/armcal/version.h.in
                ${CMAKE_CURRENT_BINARY_DIR}/include/armcal/version.h @ONLY)
 
 include(GNUInstallDirs)
-set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 if(ARMCAL_SHARED)
   set(ARMCAL_LIBRARY_TYPE SHARED)
 else()
   set(ARMCAL_LIBRARY_TYPE STATIC)
 endif()
 
-# Compiled once (position-independent) for the library and the programs.
-add_library(armcal_objects OBJECT
+add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/kinematics/arm_model.cc
   src/kinematics/parameters.cc
   src/kinematics/batch_kinematics.cc
@@ -55,7 +48,10 @@ add_library(armcal_objects OBJECT
   src/sim/random.cc
   src/sim/simulator.cc
   src/sim/inverse_kinematics.cc
-  src/calib/problem_builder.cc
+  src/calib/reference_point_cost.cc
+  src/calib/framed_reference_point_cost.cc
+  src/calib/seat_touch_cost.cc
+  src/calib/calibration_problem.cc
   src/calib/identifiability.cc
   src/calib/covariance.cc
   src/calib/frame_manifold.cc
@@ -68,84 +64,31 @@ add_library(armcal_objects OBJECT
   src/report/console_report.cc
   src/report/html_report.cc
 )
-set_target_properties(armcal_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
-target_include_directories(armcal_objects PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)  # private headers
-add_library(armcal ${ARMCAL_LIBRARY_TYPE} $<TARGET_OBJECTS:armcal_objects>)
 add_library(armcal::armcal ALIAS armcal)
-function(armcal_usage_requirements target)
-  target_include_directories(${target} PUBLIC
-    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-    $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
-    $<INSTALL_INTERFACE:include>)
-  target_link_libraries(${target}
-    PUBLIC Ceres::ceres Eigen3::Eigen
-    PRIVATE yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
-endfunction()
-armcal_usage_requirements(armcal_objects)
-armcal_usage_requirements(armcal)
+target_include_directories(armcal
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+         $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+         $<INSTALL_INTERFACE:include>
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)  # private headers
+target_link_libraries(armcal
+  PUBLIC Ceres::ceres Eigen3::Eigen
+  PRIVATE yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
 set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
                                         SOVERSION ${PROJECT_VERSION_MAJOR}
                                         EXPORT_NAME armcal)
 
-# The programs: with ARMCAL_STATIC_PROGRAMS, static position-independent
-# executables (cmake/StaticPrograms.cmake says why); else linked against
-# libarmcal and the shared libraries.
-set(ARMCAL_PROGRAM_STATIC_ITEMS "")
-if(ARMCAL_STATIC_PROGRAMS)
-  include(cmake/StaticPrograms.cmake)
-  set(ARMCAL_HOT_TEXT_SCRIPT "")
-  if(ARMCAL_HOT_TEXT)
-    set(ARMCAL_HOT_TEXT_SCRIPT "${CMAKE_CURRENT_SOURCE_DIR}/cmake/hot_text.ld")
-  endif()
-  armcal_static_programs_link(TARGETS Ceres::ceres gflags yaml-cpp Threads::Threads
-                              ITEMS ARMCAL_PROGRAM_STATIC_ITEMS
-                              OPTIONS ARMCAL_PROGRAM_LINK_OPTIONS
-                              SOURCES ARMCAL_STATIC_RUNTIME_SOURCES
-                              HOT_TEXT "${ARMCAL_HOT_TEXT_SCRIPT}")
-endif()
-if(ARMCAL_PROGRAM_STATIC_ITEMS)
-  # libarmcal's objects, and apps/static_runtime/ (libunwind's and METIS's
-  # replacements, the wrapped glibc functions) with the heap set-up, all
-  # without usage requirements: those would link the shared libraries.
-  add_library(armcal_program_archive STATIC $<TARGET_OBJECTS:armcal_objects>)
-  # A section per function: cmake/hot_text.ld then moves single functions
-  # of armcal's own code, not whole files.
-  target_compile_options(armcal_objects PRIVATE -ffunction-sections)
-  add_library(armcal_static_runtime OBJECT ${ARMCAL_STATIC_RUNTIME_SOURCES} apps/process_heap.cc)
-endif()
+# The programs: thin gflags front ends linked against libarmcal. libarmcal.so
+# is beside them in the build tree, in ../lib installed. One run path for
+# both, set at link time: CMake pads a build run path with empty entries,
+# which the loader reads as the current directory.
 set(ARMCAL_PROGRAM_SOURCES_armcal_calibrate apps/armcal_calibrate.cc apps/calibrate_job.cc)
 set(ARMCAL_PROGRAM_SOURCES_armcal_simulate apps/armcal_simulate.cc)
 set(ARMCAL_PROGRAM_SOURCES_armcal_apply apps/armcal_apply.cc)
 foreach(app armcal_calibrate armcal_simulate armcal_apply)
-  set(sources ${ARMCAL_PROGRAM_SOURCES_${app}} apps/app_common.cc)
-  if(ARMCAL_PROGRAM_STATIC_ITEMS)
-    # Compiled with the usage requirements of libarmcal and gflags, linked
-    # from archives only.
-    add_library(${app}_objects OBJECT ${sources})
-    target_link_libraries(${app}_objects PRIVATE armcal::armcal gflags)
-    add_executable(${app} $<TARGET_OBJECTS:${app}_objects>
-                   $<TARGET_OBJECTS:armcal_static_runtime>)
-    target_compile_options(${app}_objects PRIVATE -ffunction-sections)
-    target_link_options(${app} PRIVATE ${ARMCAL_PROGRAM_LINK_OPTIONS})
-    if(ARMCAL_HOT_TEXT_SCRIPT)
-      set_property(TARGET ${app} APPEND PROPERTY LINK_DEPENDS "${ARMCAL_HOT_TEXT_SCRIPT}")
-    endif()
-    if(ARMCAL_LINK_MAPS)
-      target_link_options(${app} PRIVATE "-Wl,-Map=$<TARGET_FILE:${app}>.map")
-    endif()
-    target_link_libraries(${app} PRIVATE armcal_program_archive ${ARMCAL_PROGRAM_STATIC_ITEMS})
-    # No run path at all: nothing is loaded, and glibc's start-up code of a
-    # static PIE asserts that it has none.
-    set_target_properties(${app} PROPERTIES SKIP_BUILD_RPATH ON INSTALL_RPATH "")
-  else()
-    add_executable(${app} ${sources} apps/process_heap.cc)
-    # libarmcal.so is beside the program in the build tree, in ../lib
-    # installed. No empty run-path entries: CMake pads a build run path with
-    # them, and the loader reads an empty entry as the current directory.
-    set_target_properties(${app} PROPERTIES BUILD_WITH_INSTALL_RPATH ON
-                          INSTALL_RPATH "$ORIGIN:$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
-    target_link_libraries(${app} PRIVATE armcal::armcal gflags)
-  endif()
+  add_executable(${app} ${ARMCAL_PROGRAM_SOURCES_${app}} apps/app_common.cc)
+  target_link_libraries(${app} PRIVATE armcal::armcal gflags)
+  set_target_properties(${app} PROPERTIES BUILD_WITH_INSTALL_RPATH ON
+                        INSTALL_RPATH "$ORIGIN:$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 endforeach()
 
 # Installation: headers, the versioned library, the programs, a CMake package

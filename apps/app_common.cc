@@ -9,7 +9,6 @@
 
 #include "armcal/io/input_error.h"
 #include "armcal/version.h"
-#include "process_heap.h"
 
 namespace armcal::app {
 namespace {
@@ -115,9 +114,6 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
       return 0;
     }
   }
-  // First touches of memory are slow on virtual machines: see process_heap.h.
-  ConfigureProcessHeap();
-  PopulateStack();
   // Ceres reports failures through glog as well as through return values; the
   // programs report them in words, so glog stays quiet below FATAL.
   FLAGS_minloglevel = google::GLOG_FATAL;

@@ -46,13 +46,15 @@ DEFINE_bool(hold_unexcited, false,
 DEFINE_double(noise_mm, 0.0,
               "Known measurement σ (mm) for rows without sigma columns; "
               "0 = unknown, estimated from the residuals.");
-DEFINE_int32(max_iterations, 200, "Levenberg–Marquardt iterations per solve pass.");
+DEFINE_int32(max_iterations, 200,
+             "Levenberg–Marquardt iterations per solve pass (ceres::Solve's "
+             "max_num_iterations).");
 DEFINE_int32(num_threads, 0,
-             "Threads of each calibration's evaluations (solve, analyses, "
-             "covariance); 0 = one per core (with --batch: the cores shared "
-             "among the --jobs). Poses are split into fixed chunks summed in "
-             "order, so the results are the same bit for bit for every "
-             "thread count.");
+             "Threads of each calibration (Ceres's solve and every evaluation "
+             "of the analyses and covariance); 0 = one per core (with --batch: "
+             "the cores shared among the --jobs). The same count gives the "
+             "same results bit for bit; different counts agree to rounding "
+             "(Ceres sums per-thread partial sums), about 1e-12 relative.");
 DEFINE_string(batch, "",
               "Calibrate many arms: a CSV manifest with a header naming model, "
               "poses, out_dir and optionally name, validation, artifacts (one arm per "
@@ -102,7 +104,7 @@ constexpr char kUsage[] =
     "each\n\n"
     "Finds which parameters the data cannot determine (couplings such as\n"
     "Δa6 = ±l·Δθ6), holds one of each coupled set, solves by "
-    "Levenberg–Marquardt,\n"
+    "Levenberg–Marquardt\n(Ceres Solver), "
     "and writes calibrated_model.yaml, report.json and report.html to "
     "--out_dir.\n"
     "On any error nothing is written and the exit status is 1 (in a batch: "
@@ -118,16 +120,16 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.rank_threshold = FLAGS_rank_threshold;
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
-  options.max_iterations = FLAGS_max_iterations;
+  options.solver.max_num_iterations = FLAGS_max_iterations;
   if (FLAGS_num_threads < 0 || FLAGS_num_threads > 256) {
     throw armcal::InputError("", "--num_threads must be 0 (one per core) to 256");
   }
   if (FLAGS_num_threads > 0) {
-    options.num_threads = FLAGS_num_threads;
+    options.solver.num_threads = FLAGS_num_threads;
   } else {
     const int cores = std::max(1u, std::thread::hardware_concurrency());
     const int jobs = FLAGS_batch.empty() ? 1 : std::max(1, FLAGS_jobs);
-    options.num_threads = std::max(1, std::min(256, cores / jobs));
+    options.solver.num_threads = std::max(1, std::min(256, cores / jobs));
   }
   options.auto_mask = FLAGS_auto_mask;
   options.estimate_base_frame = FLAGS_estimate_base_frame;

@@ -166,8 +166,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
   }
   if (!data.points.empty() || !job.validation.empty()) {
-    report.point_uncertainty = PredictPointUncertainty(
-        *result, job.validation.empty() ? data.points : validation.points, options.num_threads);
+    report.point_uncertainty =
+        PredictPointUncertainty(*result, job.validation.empty() ? data.points : validation.points);
   }
   clock.Mark("evaluate");
 

@@ -48,8 +48,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
 /// the manifest's folder. Throws InputError naming file:line:column.
 std::vector<ArmJob> LoadBatchManifest(const std::string& path);
 
-/// Runs the jobs on `jobs` threads (each calibration on options.num_threads
-/// threads); a failing job is recorded and does not stop the others.
+/// Runs the jobs on `jobs` threads (each calibration on
+/// options.solver.num_threads threads); a failing job is recorded and does not stop the others.
 /// Results are in manifest order.
 std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
                                    const CalibrationOptions& options, int jobs);

@@ -14,10 +14,3 @@ target_compile_definitions(kinematics_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT
 add_executable(apply_bench apply_bench.cc)
 target_link_libraries(apply_bench PRIVATE armcal::armcal benchmark::benchmark)
 target_compile_definitions(apply_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_executable(measure_process measure_process.cc)
-if(ARMCAL_PROGRAM_STATIC_ITEMS)
-  # Static where the programs are (glibc's archive is there): the launcher's
-  # resident memory is the floor of the peak it reports for the child.
-  target_link_options(measure_process PRIVATE -static)
-endif()
-add_executable(hot_text_layout hot_text_layout.cc)

@@ -1,17 +1,18 @@
 // End-to-end calibration of the seed arm (checks, structural and data
 // analysis, solve, analysis at the solution, fit statistics, covariance) on
-// simulated reference points and seat touches, and the evaluation kernels
-// the solver spends its time in.
+// simulated reference points and seat touches, against ceres::Solve alone on
+// the same problem (the engine's floor), and the evaluations the analyses
+// spend their time in.
 //
 //   build/bench/calibration_bench --benchmark_filter=Calibrate
 //   scripts/bench.sh            # the whole table, with process time and memory
 #include <benchmark/benchmark.h>
-#include <malloc.h>
 
+#include <algorithm>
 #include <map>
 
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
-#include "armcal/calib/problem_builder.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/sim/simulator.h"
@@ -72,7 +73,7 @@ const armcal::Observations& SeatPoses(int poses) {
 
 void RunCalibration(benchmark::State& state, const armcal::Observations& data) {
   armcal::CalibrationOptions options;
-  options.num_threads = static_cast<int>(state.range(1));
+  options.solver.num_threads = static_cast<int>(state.range(1));
   int jacobian_evaluations = 0;
   for (auto _ : state) {
     std::string error;
@@ -113,38 +114,60 @@ BENCHMARK(BM_CalibrateSeatPoses)
     ->Args({60000, 2})
     ->Unit(benchmark::kMillisecond);
 
-// One pass of the solver over the poses: residuals, the analytic Jacobian
-// (3 × 25 per pose) and its accumulation into JᵀJ and Jᵀr.
-void BM_JacobianEvaluation(benchmark::State& state) {
-  const armcal::CalibrationProblem problem(Nominal(),
-                                           ReferencePoints(static_cast<int>(state.range(0))), {});
-  const int threads = static_cast<int>(state.range(1));
-  Eigen::MatrixXd jtj;
-  Eigen::VectorXd jtr;
-  double cost = 0.0;
-  for (auto _ : state) {
-    problem.NormalEquations(threads, &jtj, &jtr, &cost);
-    benchmark::DoNotOptimize(cost);
+// ceres::Solve alone on the problem Calibrate solves (its first pass: the
+// same blocks, mask and solver options), from the same start each time.
+void BM_CeresSolveFloor(benchmark::State& state) {
+  const armcal::Observations& data = ReferencePoints(static_cast<int>(state.range(0)));
+  armcal::CalibrationOptions options;
+  options.solver.num_threads = static_cast<int>(state.range(1));
+  std::string error;
+  const auto result = armcal::Calibrate(Nominal(), Nominal(), data, options, &error);
+  if (!result) {
+    state.SkipWithError(error.c_str());
+    return;
   }
-  state.SetItemsProcessed(state.iterations() * state.range(0));  // pose Jacobians
-  state.counters["jacobian_evaluations_per_s"] =
-      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  armcal::CalibrationProblem problem(Nominal(), data, {});
+  std::vector<bool> held(problem.num_counted(), false);
+  for (const std::string& name : result->summary.passes.front().held) {
+    const int entry = problem.Find(name);
+    held[std::find(problem.counted().begin(), problem.counted().end(), entry) -
+         problem.counted().begin()] = true;
+  }
+  const ceres::Solver::Options solver = armcal::SolverOptionsFor(options, problem.num_residuals());
+  const std::vector<double> start = problem.Values();
+  const armcal::CalibrationProblem::ScopedMask mask(&problem, held);
+  for (auto _ : state) {
+    state.PauseTiming();
+    size_t offset = 0;
+    for (double* block : problem.BlockPointers()) {
+      const int size = problem.ceres_problem().ParameterBlockSize(block);
+      std::copy(start.begin() + offset, start.begin() + offset + size, block);
+      offset += size;
+    }
+    state.ResumeTiming();
+    ceres::Solver::Summary summary;
+    ceres::Solve(solver, &problem.ceres_problem(), &summary);
+    benchmark::DoNotOptimize(summary.final_cost);
+  }
+  state.SetItemsProcessed(state.iterations() * data.num_poses());
 }
-BENCHMARK(BM_JacobianEvaluation)
+BENCHMARK(BM_CeresSolveFloor)
     ->ArgNames({"poses", "threads"})
-    ->Args({100000, 1})
+    ->Args({50, 1})
+    ->Args({10000, 2})
     ->Args({100000, 2})
     ->Unit(benchmark::kMillisecond);
 
-// The streamed QR of the analyses and the covariance.
-void BM_StreamedQr(benchmark::State& state) {
+// One Jacobian of every pose by ceres::Problem::Evaluate (3 × 25 per pose),
+// as the analyses take it, factored into R (QR, chunk by chunk).
+void BM_JacobianFactor(benchmark::State& state) {
   const armcal::CalibrationProblem problem(Nominal(),
                                            ReferencePoints(static_cast<int>(state.range(0))), {});
   const int threads = static_cast<int>(state.range(1));
   for (auto _ : state) benchmark::DoNotOptimize(problem.Factor(false, threads));
-  state.SetItemsProcessed(state.iterations() * state.range(0));
+  state.SetItemsProcessed(state.iterations() * state.range(0));  // pose Jacobians
 }
-BENCHMARK(BM_StreamedQr)
+BENCHMARK(BM_JacobianFactor)
     ->ArgNames({"poses", "threads"})
     ->Args({100000, 1})
     ->Args({100000, 2})
@@ -166,14 +189,4 @@ BENCHMARK(BM_ResidualEvaluation)
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  // As the armcal programs do (apps/app_common.cc): freed memory stays with
-  // the process instead of being unmapped and faulted in again.
-  mallopt(M_MMAP_THRESHOLD, 32 << 20);
-  mallopt(M_TRIM_THRESHOLD, 256 << 20);
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}
+BENCHMARK_MAIN();

@@ -1,6 +1,9 @@
-// Forward-kinematics throughput on one core: the scalar ProbePosition() loop
-// against BatchKinematics (vectorised across poses), seed arm, random poses.
+// Forward-kinematics throughput on one core, seed arm, random poses: the
+// probe position (BatchKinematics, double) and the position with its
+// derivatives w.r.t. the 27 parameters (ceres::Jet, as the calibration's
+// cost functions and ProbeCovariance take them).
 #include <benchmark/benchmark.h>
+#include <ceres/jet.h>
 
 #include <vector>
 
@@ -22,23 +25,7 @@ struct Poses {
   }
 };
 
-void BM_ScalarFk(benchmark::State& state) {
-  static const Poses poses;
-  std::vector<double> out(poses.count * 3);
-  for (auto _ : state) {
-    for (size_t i = 0; i < poses.count; ++i) {
-      const Eigen::Vector3d p = armcal::ProbePosition(poses.model, &poses.joints[i * 6]);
-      out[3 * i] = p[0];
-      out[3 * i + 1] = p[1];
-      out[3 * i + 2] = p[2];
-    }
-    benchmark::DoNotOptimize(out.data());
-  }
-  state.SetItemsProcessed(state.iterations() * poses.count);
-}
-BENCHMARK(BM_ScalarFk);
-
-void BM_BatchFk(benchmark::State& state) {
+void BM_ProbePositions(benchmark::State& state) {
   static const Poses poses;
   const armcal::BatchKinematics fk(poses.model);
   std::vector<double> out(poses.count * 3);
@@ -48,7 +35,35 @@ void BM_BatchFk(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * poses.count);
 }
-BENCHMARK(BM_BatchFk);
+BENCHMARK(BM_ProbePositions);
+
+void BM_ProbePositionJacobians(benchmark::State& state) {
+  static const Poses poses;
+  using Jet = ceres::Jet<double, 27>;
+  const armcal::ArmModel& m = poses.model;
+  Jet values[27];
+  for (int i = 0; i < 6; ++i) {
+    values[4 * i] = Jet(m.links[i].theta, 4 * i);
+    values[4 * i + 1] = Jet(m.links[i].d, 4 * i + 1);
+    values[4 * i + 2] = Jet(m.links[i].a, 4 * i + 2);
+    values[4 * i + 3] = Jet(m.links[i].alpha, 4 * i + 3);
+  }
+  values[24] = Jet(m.probe.x, 24);
+  values[25] = Jet(m.probe.y, 25);
+  values[26] = Jet(m.probe.l, 26);
+  const Jet* links[6] = {&values[0], &values[4], &values[8], &values[12], &values[16], &values[20]};
+  double sum = 0.0;
+  for (auto _ : state) {
+    for (size_t i = 0; i < poses.count; ++i) {
+      const Eigen::Matrix<Jet, 3, 1> p =
+          armcal::ProbePosition<Jet>(links, &values[24], &poses.joints[i * 6], 6);
+      sum += p[0].v[0];
+    }
+    benchmark::DoNotOptimize(sum);
+  }
+  state.SetItemsProcessed(state.iterations() * poses.count);
+}
+BENCHMARK(BM_ProbePositionJacobians);
 
 }  // namespace
 

@@ -15,11 +15,9 @@ asan="$ARMCAL_ROOT/build-asan"
 # x86-64, so our objects keep Ceres's setting.
 flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
 flags="$flags -DEIGEN_MALLOC_ALREADY_ALIGNED=1"
-# -O1 without debug information keeps the build and the tests fast. The
-# programs link shared here: the sanitizer runtimes replace the allocator and
-# want the C++ runtime shared.
+# -O1 without debug information keeps the build and the tests fast.
 cmake -S "$ARMCAL_ROOT" -B "$asan" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1" \
-  -DARMCAL_BUILD_TESTS=ON -DARMCAL_BUILD_BENCHMARKS=OFF -DARMCAL_STATIC_PROGRAMS=OFF \
+  -DARMCAL_BUILD_TESTS=ON -DARMCAL_BUILD_BENCHMARKS=OFF \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
   -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=address,undefined"
 cmake --build "$asan" -j2

@@ -19,16 +19,10 @@ armcal_test(io_test io/model_io_test.cc io/pose_csv_test.cc io/inputs_test.cc
 armcal_test(sim_test sim/simulator_test.cc)
 armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
             calib/covariance_test.cc calib/robust_test.cc
-            calib/seats_frames_test.cc calib/problem_test.cc)
+            calib/seats_frames_test.cc calib/problem_test.cc calib/cost_functions_test.cc)
 armcal_test(eval_test eval/error_statistics_test.cc)
 armcal_test(apps_test apps/apps_test.cc)
 add_dependencies(apps_test armcal_calibrate armcal_simulate armcal_apply)
-armcal_test(process_heap_test apps/process_heap_test.cc ${PROJECT_SOURCE_DIR}/apps/process_heap.cc)
-target_include_directories(process_heap_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
-armcal_test(static_runtime_test apps/static_runtime_test.cc
-            ${PROJECT_SOURCE_DIR}/apps/static_runtime/unwind_backtrace.cc
-            ${PROJECT_SOURCE_DIR}/apps/static_runtime/metis_identity.cc
-            ${PROJECT_SOURCE_DIR}/apps/static_runtime/no_system_lookups.cc)
 target_link_libraries(apps_test PRIVATE nlohmann_json::nlohmann_json)
 
 find_package(ZLIB REQUIRED)
@@ -45,26 +39,3 @@ add_test(NAME style.clang_format
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/style/clang_format_test.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(style.clang_format PROPERTIES SKIP_RETURN_CODE 77)
 
-if(ARMCAL_BUILD_BENCHMARKS)
-  add_test(NAME bench.measure_process
-           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench/measure_process_test.sh
-                   $<TARGET_FILE:measure_process>
-           WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-endif()
-
-if(ARMCAL_PROGRAM_STATIC_ITEMS)
-  add_test(NAME programs.static_dependencies
-           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/static_dependencies_test.sh
-                   $<TARGET_FILE:armcal_calibrate> $<TARGET_FILE:armcal_simulate>
-                   $<TARGET_FILE:armcal_apply>)
-  if(ARMCAL_PROGRAM_LINK_OPTIONS MATCHES "hot_text\\.ld")
-    set(hot_text_functions_armcal_calibrate _ZN6armcal9Calibrate _ZN6armcal3app9RunArmJob)
-    set(hot_text_functions_armcal_apply _ZN6armcal3app7RunMain)
-    set(hot_text_functions_armcal_simulate _ZN6armcal3app7RunMain)
-    foreach(program armcal_calibrate armcal_apply armcal_simulate)
-      add_test(NAME programs.hot_text.${program}
-               COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/hot_text_test.sh
-                       $<TARGET_FILE:${program}> ${hot_text_functions_${program}})
-    endforeach()
-  endif()
-endif()

@@ -2,6 +2,7 @@
 
 #include <ceres/covariance.h>
 
+#include <algorithm>
 #include <map>
 
 #include "armcal/calib/identifiability.h"
@@ -41,40 +42,35 @@ void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
       options.scale * dinv.asDiagonal() * (rinv * rinv.transpose()) * dinv.asDiagonal();
 }
 
-void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& held,
+void CeresDenseSvd(CalibrationProblem& problem, const std::vector<bool>& held,
                    const std::vector<int>& free, const CovarianceOptions& options,
                    CovarianceReport* report) {
-  std::unique_ptr<ceres::Problem> masked = problem.BuildMaskedProblem(held);
-  const std::vector<double*> blocks = problem.BlockPointers();
-  // Tangent coordinates of each non-constant block, in block order: the
-  // free (counted, not held) coordinates of the block by ascending index,
-  // which is how SubsetManifold and BaseFrameRotationManifold order them.
+  const CalibrationProblem::ScopedMask mask(&problem, held);
+  ceres::Problem& masked = problem.ceres_problem();
+  // Tangent coordinates of each variable block, in block order: the free
+  // coordinates of the block by ascending index, which is how SubsetManifold
+  // and BaseFrameRotationManifold order them.
   std::vector<const double*> variable;
-  std::map<std::pair<int, int>, int> tangent_index;  // (block, index) → row
-  std::map<std::pair<int, int>, bool> free_coordinate;
-  for (size_t k = 0; k < problem.counted().size(); ++k) {
+  std::map<std::pair<int, int>, int> tangent_row;  // (block, index) → row
+  std::vector<std::vector<int>> free_indices(problem.BlockPointers().size());
+  for (int k : free) {
     const ParameterEntry& e = problem.entries()[problem.counted()[k]];
-    if (!held[k]) free_coordinate[{e.block, e.index}] = true;
+    free_indices[e.block].push_back(e.index);
   }
   int rows = 0;
-  for (size_t b = 0; b < blocks.size(); ++b) {
-    if (masked->IsParameterBlockConstant(blocks[b])) continue;
-    variable.push_back(blocks[b]);
-    const int tangent = masked->ParameterBlockTangentSize(blocks[b]);
-    int found = 0;
-    for (int i = 0; found < tangent && i < 4; ++i) {
-      if (free_coordinate.count({static_cast<int>(b), i})) {
-        tangent_index[{static_cast<int>(b), i}] = rows++;
-        ++found;
-      }
-    }
+  for (size_t b = 0; b < free_indices.size(); ++b) {
+    const double* block = problem.BlockPointers()[b];
+    if (masked.IsParameterBlockConstant(block)) continue;
+    variable.push_back(block);
+    std::sort(free_indices[b].begin(), free_indices[b].end());
+    for (int index : free_indices[b]) tangent_row[{static_cast<int>(b), index}] = rows++;
   }
   ceres::Covariance::Options covariance_options;
   covariance_options.algorithm_type = ceres::DENSE_SVD;
   covariance_options.null_space_rank = 0;
   covariance_options.num_threads = options.num_threads;
   ceres::Covariance covariance(covariance_options);
-  if (!covariance.Compute(variable, masked.get())) {
+  if (!covariance.Compute(variable, &masked)) {
     report->failure =
         "ceres::Covariance (DENSE_SVD) could not invert JᵀJ: the free parameters are "
         "rank deficient or nearly so";
@@ -86,12 +82,12 @@ void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& h
     return;
   }
   const int q = static_cast<int>(free.size());
-  report->matrix.resize(q, q);
   std::vector<int> row_of(q);
   for (int k = 0; k < q; ++k) {
     const ParameterEntry& e = problem.entries()[problem.counted()[free[k]]];
-    row_of[k] = tangent_index.at({e.block, e.index});
+    row_of[k] = tangent_row.at({e.block, e.index});
   }
+  report->matrix.resize(q, q);
   for (int i = 0; i < q; ++i) {
     for (int j = 0; j < q; ++j) {
       report->matrix(i, j) = options.scale * tangent(row_of[i], row_of[j]);
@@ -101,8 +97,8 @@ void CeresDenseSvd(const CalibrationProblem& problem, const std::vector<bool>& h
 
 }  // namespace
 
-CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
-                                    const std::vector<bool>& held, const CovarianceOptions& options,
+CovarianceReport EstimateCovariance(CalibrationProblem& problem, const std::vector<bool>& held,
+                                    const CovarianceOptions& options,
                                     const JacobianFactor* factor) {
   CovarianceReport report;
   report.method = CovarianceMethodName(options.method);

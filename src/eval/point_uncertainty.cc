@@ -3,72 +3,28 @@
 #include <algorithm>
 #include <cmath>
 
-#include "armcal/calib/problem_builder.h"
-#include "common/for_each_chunk.h"
-#include "common/symmetrized.h"
+#include "armcal/kinematics/probe_covariance.h"
 
 namespace armcal {
 
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
-                                              const std::vector<ReferencePoint>& poses,
-                                              int num_threads) {
+                                              const std::vector<ReferencePoint>& poses) {
   std::vector<Eigen::Matrix3d> out;
-  const CovarianceReport& cov = result.covariance;
-  if (!cov.ok || poses.empty()) return out;
-  CalibrationProblem::Options options;
-  options.count_probe_xy =
-      std::find(cov.names.begin(), cov.names.end(), "probe_x") != cov.names.end() ||
-      std::find(cov.names.begin(), cov.names.end(), "probe_y") != cov.names.end();
-  out.resize(poses.size());
-  // In chunks, so that memory stays small however many poses there are; each
-  // chunk fills its own slice of `out`. Small ones (≈ 1 MB of Jacobian): a
-  // second thread's working memory is fresh pages, which are expensive.
-  constexpr size_t kChunk = 1024;
-  const int num_chunks = static_cast<int>((poses.size() + kChunk - 1) / kChunk);
-  internal::ForEachChunk(num_chunks, num_threads, [&](int chunk) {
-    const size_t first = static_cast<size_t>(chunk) * kChunk;
-    const size_t last = std::min(poses.size(), first + kChunk);
-    Observations data;
-    data.num_joints = result.model.num_joints();
-    data.points.reserve(last - first);
-    for (size_t i = first; i < last; ++i) {
-      ReferencePoint unweighted = poses[i];
-      unweighted.has_sigma = false;  // the FK Jacobian itself, in mm
-      data.points.push_back(std::move(unweighted));
-    }
-    const CalibrationProblem problem(result.model, data, options);
-    Eigen::MatrixXd jacobian;
-    problem.Evaluate(&jacobian, nullptr, 1);
-    // The arm's parameters only: seats and an instrument frame do not move a
-    // point expressed in the arm's base frame.
-    std::vector<int> arm;
-    for (size_t k = 0; k < cov.names.size(); ++k) {
-      if (problem.Find(cov.names[k]) >= 0) arm.push_back(static_cast<int>(k));
-    }
-    Eigen::MatrixXd jf(jacobian.rows(), arm.size());
-    Eigen::MatrixXd sub(arm.size(), arm.size());
-    for (size_t a = 0; a < arm.size(); ++a) {
-      const int entry = problem.Find(cov.names[arm[a]]);
-      const auto column = std::find(problem.counted().begin(), problem.counted().end(), entry) -
-                          problem.counted().begin();
-      jf.col(a) = jacobian.col(column);
-      for (size_t b = 0; b < arm.size(); ++b) sub(a, b) = cov.matrix(arm[a], arm[b]);
-    }
-    // C_i = J_i Σ J_iᵀ: one product J·Σ for the chunk, then 3×3 per pose.
-    const Eigen::MatrixXd js = jf * sub;
-    for (size_t i = 0; i < last - first; ++i) {
-      out[first + i] = internal::Symmetrized(
-          Eigen::Matrix3d(js.middleRows(3 * i, 3) * jf.middleRows(3 * i, 3).transpose()));
-    }
-  });
+  // The calibrated model carries the covariance of the arm's parameters:
+  // seats and an instrument frame do not move a point in the base frame.
+  if (!result.covariance.ok || !result.model.covariance || poses.empty()) return out;
+  const ProbeCovariance uncertainty(result.model);
+  out.reserve(poses.size());
+  for (const ReferencePoint& pose : poses) {
+    out.push_back(uncertainty.Covariance(pose.joints_rad.data()));
+  }
   return out;
 }
 
 PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
-                                         const std::vector<ReferencePoint>& poses,
-                                         int num_threads) {
+                                         const std::vector<ReferencePoint>& poses) {
   PointUncertainty u;
-  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(result, poses, num_threads);
+  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(result, poses);
   if (covariances.empty()) return u;
   u.ok = true;
   for (const Eigen::Matrix3d& c : covariances) {

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <map>
 
-#include "armcal/calib/problem_builder.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/kinematics/forward_kinematics.h"
 
 namespace armcal {

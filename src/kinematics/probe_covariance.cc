@@ -34,8 +34,10 @@ int PackedIndex(const ParameterId& id, int num_joints) {
   return -1;
 }
 
+// ∂FK/∂(every link and probe parameter, packed), by forward-mode automatic
+// differentiation of the templated FK; kSize ≥ 4N + 3.
 template <int kSize>
-Eigen::MatrixXd FullJacobian(const ArmModel& model, const double* q) {
+Eigen::Matrix<double, 3, kSize> FullJacobian(const ArmModel& model, const double* q) {
   using Jet = ceres::Jet<double, kSize>;
   const int n = model.num_joints();
   Jet values[kSize];
@@ -51,10 +53,24 @@ Eigen::MatrixXd FullJacobian(const ArmModel& model, const double* q) {
   const Jet* links[kMaxJoints];
   for (int i = 0; i < n; ++i) links[i] = &values[4 * i];
   const Eigen::Matrix<Jet, 3, 1> p = ProbePosition<Jet>(links, &values[4 * n], q, n);
-  Eigen::MatrixXd j(3, 4 * n + 3);
-  for (int r = 0; r < 3; ++r) j.row(r) = p[r].v.head(4 * n + 3).transpose();
+  Eigen::Matrix<double, 3, kSize> j;
+  for (int r = 0; r < 3; ++r) j.row(r) = p[r].v.transpose();
   return j;
 }
+
+// J Σ Jᵀ with Σ in the packed layout (zero rows and columns for parameters
+// the covariance does not name): fixed-size products, no allocation.
+template <int kSize>
+Eigen::Matrix3d PackedCovariance(const ArmModel& model, const Eigen::MatrixXd& packed,
+                                 const double* q) {
+  const Eigen::Matrix<double, 3, kSize> j = FullJacobian<kSize>(model, q);
+  const Eigen::Map<const Eigen::Matrix<double, kSize, kSize>> sigma(packed.data());
+  return internal::Symmetrized(Eigen::Matrix3d(j * sigma * j.transpose()));
+}
+
+// The full layout's size for small arms (the seed's six joints), and for any.
+constexpr int kSmallSize = 4 * 6 + 3;
+constexpr int kLargeSize = 4 * kMaxJoints + 3;
 
 }  // namespace
 
@@ -70,20 +86,30 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
     packed_index_.push_back(PackedIndex(*id, model.num_joints()));
   }
   covariance_ = model.covariance->matrix;
+  const int size = model.num_joints() <= 6 ? kSmallSize : kLargeSize;
+  packed_covariance_ = Eigen::MatrixXd::Zero(size, size);
+  for (size_t a = 0; a < packed_index_.size(); ++a) {
+    for (size_t b = 0; b < packed_index_.size(); ++b) {
+      packed_covariance_(packed_index_[a], packed_index_[b]) = covariance_(a, b);
+    }
+  }
 }
 
 Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
-  const Eigen::MatrixXd full = model_.num_joints() <= 6
-                                   ? FullJacobian<27>(model_, q)
-                                   : FullJacobian<4 * kMaxJoints + 3>(model_, q);
+  Eigen::MatrixXd full;
+  if (model_.num_joints() <= 6) {
+    full = FullJacobian<kSmallSize>(model_, q);
+  } else {
+    full = FullJacobian<kLargeSize>(model_, q);
+  }
   Eigen::MatrixXd j(3, packed_index_.size());
   for (size_t k = 0; k < packed_index_.size(); ++k) j.col(k) = full.col(packed_index_[k]);
   return j;
 }
 
 Eigen::Matrix3d ProbeCovariance::Covariance(const double* q) const {
-  const Eigen::MatrixXd j = Jacobian(q);
-  return internal::Symmetrized(Eigen::Matrix3d(j * covariance_ * j.transpose()));
+  if (model_.num_joints() <= 6) return PackedCovariance<kSmallSize>(model_, packed_covariance_, q);
+  return PackedCovariance<kLargeSize>(model_, packed_covariance_, q);
 }
 
 }  // namespace armcal

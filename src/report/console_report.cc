@@ -65,7 +65,8 @@ std::string ConsoleReport(const CalibrationReport& report) {
       << id.structural_rank << "), " << id.num_free << " free; condition number of the free set "
       << F("%.3g", id.free_condition_number) << "\n";
   for (const CouplingReport& c : id.couplings) {
-    out << "  " << c.kind << ": " << c.coupling.relation << "  (held: " << c.coupling.held << ")\n";
+    out << "  " << HoldReasonName(c.kind) << ": " << c.coupling.relation
+        << "  (held: " << c.coupling.held << ")\n";
   }
   out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
       << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";

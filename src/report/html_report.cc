@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <locale>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -42,7 +43,7 @@ class PageStream : private PageBuffer, public std::ostream {
  public:
   explicit PageStream(size_t reserve = 16384) : std::ostream(static_cast<PageBuffer*>(this)) {
     text.reserve(reserve);
-    std::ostream::imbue(io::FastNumberLocale());
+    std::ostream::imbue(std::locale::classic());
   }
   std::string str() { return std::move(text); }
 };
@@ -503,9 +504,9 @@ std::string HtmlReport(const CalibrationReport& report) {
   out << "<ul>";
   for (const CouplingReport& c : id.couplings) {
     out << "<li><b>" << Escape(c.coupling.held) << "</b> is held ("
-        << (c.kind == "structural" ? "a structural coupling of this arm and data type"
-            : c.kind == "user"     ? "held by the user, which resolves a coupling"
-                                   : "the poses do not excite it")
+        << (c.kind == HoldReason::kStructural ? "a structural coupling of this arm and data type"
+            : c.kind == HoldReason::kUser     ? "held by the user, which resolves a coupling"
+                                              : "the poses do not excite it")
         << "): " << Escape(c.coupling.relation)
         << " — moving these together changes no prediction, so only their combination is "
            "determined.</li>";

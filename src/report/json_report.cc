@@ -1,3 +1,7 @@
+#include <ceres/solver.h>
+#include <ceres/types.h>
+#include <ceres/version.h>
+
 #include <Eigen/Geometry>
 #include <cmath>
 #include <nlohmann/json.hpp>
@@ -65,7 +69,7 @@ std::string JsonReport(const CalibrationReport& report) {
                   {"estimate", Num(p.estimate)},
                   {"stddev", p.stddev ? Num(*p.stddev) : json(nullptr)},
                   {"status", StatusName(p.status)}};
-    if (!p.hold_reason.empty()) entry["hold_reason"] = p.hold_reason;
+    if (p.hold_reason != HoldReason::kNone) entry["hold_reason"] = HoldReasonName(p.hold_reason);
     entry["ci95"] = p.ci95_low ? json::array({Num(*p.ci95_low), Num(*p.ci95_high)}) : json(nullptr);
     parameters.push_back(entry);
   }
@@ -83,7 +87,7 @@ std::string JsonReport(const CalibrationReport& report) {
                          {"partners", c.coupling.partners},
                          {"relation", c.coupling.relation},
                          {"coefficients", coefficients},
-                         {"kind", c.kind}});
+                         {"kind", HoldReasonName(c.kind)}});
   }
   json singular = json::array();
   for (double s : id.singular_values) singular.push_back(Num(s));
@@ -145,14 +149,16 @@ std::string JsonReport(const CalibrationReport& report) {
   for (const SolvePass& p : r.summary.passes) {
     iterations += p.iterations;
     time_s += p.time_s;
-    passes.push_back({{"iterations", p.iterations},
-                      {"termination", p.termination},
-                      {"jacobian_evaluations", p.jacobian_evaluations},
-                      {"initial_cost", Num(p.initial_cost)},
-                      {"final_cost", Num(p.final_cost)},
-                      {"time_s", Num(p.time_s)},
-                      {"held", p.held},
-                      {"reason", p.reason}});
+    passes.push_back(
+        {{"iterations", p.iterations},
+         {"linear_solver_type", ceres::LinearSolverTypeToString(p.summary.linear_solver_type_used)},
+         {"termination", p.termination},
+         {"jacobian_evaluations", p.jacobian_evaluations},
+         {"initial_cost", Num(p.initial_cost)},
+         {"final_cost", Num(p.final_cost)},
+         {"time_s", Num(p.time_s)},
+         {"held", p.held},
+         {"reason", p.reason}});
   }
   const SolvePass* last = r.summary.passes.empty() ? nullptr : &r.summary.passes.back();
   root["solver"] = {
@@ -162,7 +168,19 @@ std::string JsonReport(const CalibrationReport& report) {
       {"final_cost", Num(last ? last->final_cost : 0.0)},
       {"time_s", Num(time_s)},
       {"total_time_s", Num(r.summary.total_time_s)},
-      {"passes", passes}};
+      {"passes", passes},
+      {"engine", std::string("Ceres Solver ") + CERES_VERSION_STRING}};
+  if (last) {
+    const ceres::Solver::Summary& s = last->summary;
+    root["solver"]["minimizer"] = ceres::MinimizerTypeToString(s.minimizer_type);
+    root["solver"]["trust_region_strategy"] =
+        ceres::TrustRegionStrategyTypeToString(s.trust_region_strategy_type);
+    root["solver"]["linear_solver_type"] =
+        ceres::LinearSolverTypeToString(s.linear_solver_type_used);
+    root["solver"]["num_residual_blocks"] = s.num_residual_blocks;
+    root["solver"]["num_parameter_blocks"] = s.num_parameter_blocks;
+    root["solver"]["num_threads"] = s.num_threads_used;
+  }
   json stages = json::array();
   for (const StageTime& s : r.summary.stages) {
     stages.push_back({{"stage", s.stage}, {"time_s", Num(s.time_s)}});

@@ -262,6 +262,65 @@ TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
             ReadFile(SourcePath("datasets/gao2016_seats/lengths.yaml")));
 }
 
+// The answers on every shipped dataset are those recorded from the release
+// before the core moved onto Ceres (tests/apps/reference/): estimates to
+// 1e-6 mm / 1e-6 deg, standard errors to 1e-6 relative, validation tables to
+// 1e-6 mm; statuses, ranks, couplings and held parameters identical.
+TEST(Apps, ShippedDatasetsGiveTheRecordedAnswers) {
+  testing::TempDir dir;
+  const std::vector<std::pair<std::string, std::string>> datasets = {
+      {"gao2016_sim",
+       " --poses=datasets/gao2016_sim/ident_50.csv"
+       " --validation=datasets/gao2016_sim/valid_200.csv"},
+      {"gao2016_tracker",
+       " --estimate_base_frame --poses=datasets/gao2016_tracker/ident_50.csv"
+       " --validation=datasets/gao2016_tracker/valid_200.csv"},
+      {"gao2016_seats",
+       " --poses=datasets/gao2016_seats/seats_60.csv"
+       " --artifacts=datasets/gao2016_seats/lengths.yaml"
+       " --validation=datasets/gao2016_seats/valid_200.csv"}};
+  for (const auto& [name, args] : datasets) {
+    SCOPED_TRACE(name);
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + args +
+                                   " --quiet --out_dir=" + dir.File(name));
+    ASSERT_EQ(r.status, 0) << r.err;
+    const auto got = nlohmann::json::parse(ReadFile(dir.File(name + "/report.json")));
+    const auto want =
+        nlohmann::json::parse(ReadFile(SourcePath("tests/apps/reference/" + name + ".json")));
+    ASSERT_EQ(got["parameters"].size(), want["parameters"].size());
+    for (size_t k = 0; k < want["parameters"].size(); ++k) {
+      const auto& g = got["parameters"][k];
+      const auto& w = want["parameters"][k];
+      ASSERT_EQ(g["name"], w["name"]);
+      EXPECT_EQ(g["status"], w["status"]) << w["name"];
+      EXPECT_NEAR(g["estimate"].get<double>(), w["estimate"].get<double>(), 1e-6) << w["name"];
+      const double sd = w["stddev"].get<double>();
+      EXPECT_NEAR(g["stddev"].get<double>(), sd, 1e-6 * sd) << w["name"];
+    }
+    for (const char* key : {"rank", "structural_rank", "num_free", "num_parameters"}) {
+      EXPECT_EQ(got["identifiability"][key], want["identifiability"][key]) << key;
+    }
+    ASSERT_EQ(got["identifiability"]["couplings"].size(), want["couplings"].size());
+    for (size_t k = 0; k < want["couplings"].size(); ++k) {
+      for (const char* key : {"fixed", "partners", "kind"}) {
+        EXPECT_EQ(got["identifiability"]["couplings"][k][key], want["couplings"][k][key]) << key;
+      }
+    }
+    int compared = 0;
+    for (const char* table : {"before", "after", "after_aligned"}) {
+      for (const char* axis : {"x", "y", "z"}) {
+        for (const char* stat : {"max", "sd", "mean", "mean_abs"}) {
+          EXPECT_NEAR(got["validation"][table][axis][stat].get<double>(),
+                      want["validation"][table][axis][stat].get<double>(), 1e-6)
+              << table << " " << axis << " " << stat;
+          ++compared;
+        }
+      }
+    }
+    EXPECT_EQ(compared, 36);
+  }
+}
+
 TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   testing::TempDir dir;
   RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
@@ -442,28 +501,71 @@ TEST(Apps, KilledMidWriteLeavesNoTruncatedFileUnderTheFinalName) {
   }
 }
 
-// The same inputs give the same report.json, timing aside, with 1 and 2 threads.
-TEST(Apps, ReportIsIdenticalForOneAndTwoThreads) {
+// Every number of two reports agrees to `relative` (or 1e-12 absolute, for
+// values that are zero up to rounding); the rest is equal. Timings and the
+// solver's step counts are left out. Returns the number of numbers compared.
+int ExpectReportsAgree(const nlohmann::json& a, const nlohmann::json& b, double relative,
+                       const std::string& path = "") {
+  if (a.is_number() && b.is_number()) {
+    const double x = a.get<double>(), y = b.get<double>();
+    EXPECT_LE(std::abs(x - y), 1e-12 + relative * std::max(std::abs(x), std::abs(y))) << path;
+    return 1;
+  }
+  EXPECT_EQ(a.type(), b.type()) << path;
+  if (a.type() != b.type()) return 0;
+  int numbers = 0;
+  if (a.is_object()) {
+    EXPECT_EQ(a.size(), b.size()) << path;
+    for (auto it = a.begin(); it != a.end(); ++it) {
+      if (it.key() == "time_s" || it.key() == "total_time_s" || it.key() == "stages" ||
+          it.key() == "iterations" || it.key() == "jacobian_evaluations") {
+        continue;
+      }
+      if (!b.contains(it.key())) {
+        ADD_FAILURE() << path << "." << it.key() << " missing";
+        continue;
+      }
+      numbers += ExpectReportsAgree(it.value(), b[it.key()], relative, path + "." + it.key());
+    }
+  } else if (a.is_array()) {
+    EXPECT_EQ(a.size(), b.size()) << path;
+    for (size_t i = 0; i < std::min(a.size(), b.size()); ++i) {
+      numbers += ExpectReportsAgree(a[i], b[i], relative, path + "[" + std::to_string(i) + "]");
+    }
+  } else {
+    EXPECT_EQ(a, b) << path;
+  }
+  return numbers;
+}
+
+// One thread twice: the same files, byte for byte (report.json's timings
+// aside). One and two threads: Ceres sums per-thread partial sums, so the
+// reports agree to rounding, 1e-9 relative (the number of steps to get
+// there may differ).
+TEST(Apps, ThreadCountsGiveTheSameReports) {
   testing::TempDir dir;
-  std::string reports[2];
-  for (int t = 1; t <= 2; ++t) {
-    const std::string out = dir.File("t" + std::to_string(t));
+  nlohmann::json reports[3];
+  for (int run = 0; run < 3; ++run) {
+    const int threads = run < 2 ? 1 : 2;
+    const std::string out = dir.File("r" + std::to_string(run));
     ASSERT_EQ(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
                          " --validation=" + kValid + " --loss=huber --out_dir=" + out +
-                         " --quiet --num_threads=" + std::to_string(t))
+                         " --quiet --num_threads=" + std::to_string(threads))
                   .status,
               0);
-    auto json = nlohmann::json::parse(ReadFile(out + "/report.json"));
-    json["solver"].erase("time_s");
-    json["solver"].erase("total_time_s");
-    json["solver"].erase("stages");
-    for (auto& pass : json["solver"]["passes"]) pass.erase("time_s");
-    reports[t - 1] = json.dump();
-    EXPECT_EQ(ReadFile(out + "/calibrated_model.yaml").size() > 0, true);
+    reports[run] = nlohmann::json::parse(ReadFile(out + "/report.json"));
+    reports[run]["solver"].erase("time_s");
+    reports[run]["solver"].erase("total_time_s");
+    reports[run]["solver"].erase("stages");
+    for (auto& pass : reports[run]["solver"]["passes"]) pass.erase("time_s");
   }
-  EXPECT_EQ(reports[0], reports[1]);
-  EXPECT_EQ(ReadFile(dir.File("t1/calibrated_model.yaml")),
-            ReadFile(dir.File("t2/calibrated_model.yaml")));
+  EXPECT_EQ(reports[0].dump(), reports[1].dump());
+  for (const char* file : {"/calibrated_model.yaml", "/report.html"}) {
+    EXPECT_EQ(ReadFile(dir.File("r0") + file), ReadFile(dir.File("r1") + file)) << file;
+  }
+  EXPECT_EQ(reports[2]["solver"]["num_threads"], 2);
+  reports[2]["solver"]["num_threads"] = 1;
+  EXPECT_GT(ExpectReportsAgree(reports[0], reports[2], 1e-9), 1000);
 }
 
 // --batch: independent arms in parallel; a failing arm is reported and does

@@ -49,7 +49,7 @@ TEST(Calibrator, SeedArmRank23CouplingsAndStatuses) {
   EXPECT_EQ(id.couplings[1].coupling.held, "alpha6");
   EXPECT_EQ(id.couplings[1].coupling.partners, std::vector<std::string>{"d6"});
   EXPECT_NEAR(std::abs(id.couplings[1].coupling.coefficients[0]), l, 0.01 * l);
-  EXPECT_EQ(id.couplings[0].kind, "structural");
+  EXPECT_EQ(id.couplings[0].kind, HoldReason::kStructural);
   EXPECT_NE(id.couplings[0].coupling.relation.find("mm/rad"), std::string::npos);
   EXPECT_EQ(Find(*result, "theta6").status, ParameterStatus::kFixedCoupled);
   EXPECT_EQ(Find(*result, "alpha6").status, ParameterStatus::kFixedCoupled);
@@ -301,7 +301,7 @@ TEST(Calibrator, UserChoices) {
   // The user's hold is reported as the coupling it resolves.
   bool user_coupling = false;
   for (const CouplingReport& c : result->identifiability.couplings) {
-    user_coupling |= c.kind == "user" && c.coupling.held == "d6";
+    user_coupling |= c.kind == HoldReason::kUser && c.coupling.held == "d6";
   }
   EXPECT_TRUE(user_coupling);
 

@@ -7,7 +7,7 @@
 #include <cmath>
 
 #include "../testing/test_arms.h"
-#include "armcal/calib/problem_builder.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/io/model_io.h"
 #include "armcal/kinematics/forward_kinematics.h"
 
@@ -79,20 +79,18 @@ TEST(Identifiability, RelativeMinSingularValueAgreesWithJacobiSvd) {
     const Eigen::JacobiSVD<Eigen::MatrixXd> svd(columns);
     const double expected = svd.singularValues()[subset.size() - 1] / a.singular_values[0];
     const double got = RelativeMinSingularValue(a, subset);
-    // Above 1e-6 the Gram fast path is exact to 1e-4 relative (its header);
-    // below, both are exact to ~ε·σ_1.
-    const double tolerance = expected > 1e-6 ? 1e-4 * expected : 1e-14 + 1e-8 * expected;
-    EXPECT_NEAR(got, expected, tolerance) << "trial " << trial;
+    // Both SVDs are backward stable: they agree to a few ε·σ_1.
+    EXPECT_NEAR(got, expected, 1e-13 + 1e-10 * expected) << "trial " << trial;
     if (expected < 1e-6) ++checked_small;
   }
-  EXPECT_GT(checked_small, 50);  // the exact path, not only the Gram one
+  EXPECT_GT(checked_small, 50);  // nearly and exactly dependent sets, not only easy ones
 }
 
-// SelectIndependent against the greedy rule done literally (a Jacobi SVD
-// for every candidate column) on random matrices whose column 1 is, up to a
-// gap of 1 to 1e-15, a mix of columns 0 and 2, at the default threshold
-// (below the Gram screen's 1e-6) and at 1e-5 (above it). Cases within 1e-3
-// of the threshold are skipped: there rounding may decide either way.
+// SelectIndependent (bisection over the order) against the greedy rule done
+// literally (a Jacobi SVD for every candidate column) on random matrices
+// whose column 1 is, up to a gap of 1 to 1e-15, a mix of columns 0 and 2, at
+// the default threshold and at 1e-5. Cases within 1e-3 of the threshold are
+// skipped: there rounding may decide either way.
 TEST(Identifiability, SelectIndependentFollowsTheGreedyRule) {
   sim::Rng rng(23);
   int held = 0, compared = 0;
@@ -136,65 +134,13 @@ TEST(Identifiability, SelectIndependentFollowsTheGreedyRule) {
   EXPECT_GT(held, 100);  // dependent columns found, not only independent sets
 }
 
-// SingularValues (bidiagonalisation + Golub–Kahan–Reinsch) against Eigen's
-// JacobiSVD: tall, wide, square and tiny shapes; exactly and nearly rank
-// deficient; graded columns down to 1e-17; zero rows and columns. Both are
-// backward stable, so they agree to a few ε·σ_1 in absolute terms.
-TEST(Identifiability, SingularValuesAgreeWithJacobiSvd) {
-  sim::Rng rng(29);
-  const int shapes[][2] = {{1, 1},   {2, 1},    {1, 3},   {5, 3},  {3, 5},
-                           {40, 40}, {200, 33}, {30, 25}, {7, 40}, {100, 2}};
-  int trials = 0;
-  for (const auto& shape : shapes) {
-    for (int variant = 0; variant < 12; ++variant) {
-      const int rows = shape[0], cols = shape[1];
-      Eigen::MatrixXd m(rows, cols);
-      for (int r = 0; r < rows; ++r) {
-        for (int c = 0; c < cols; ++c) m(r, c) = rng.Uniform(-1.0, 1.0);
-      }
-      if (variant % 4 == 1 && cols > 2) m.col(cols - 1) = 2.0 * m.col(0) - m.col(1);
-      if (variant % 4 == 2) {  // graded: column c scaled by 10^(−17·c/cols)
-        for (int c = 0; c < cols; ++c) m.col(c) *= std::pow(10.0, -17.0 * c / cols);
-      }
-      if (variant % 4 == 3) {
-        m.row(rows / 2).setZero();
-        m.col(cols / 2).setZero();
-      }
-      if (variant == 11) m.setZero();
-      const Eigen::VectorXd expected = Eigen::JacobiSVD<Eigen::MatrixXd>(m).singularValues();
-      const Eigen::VectorXd got = SingularValues(m);
-      ASSERT_EQ(got.size(), expected.size()) << rows << "×" << cols;
-      const double scale = std::max(expected.size() ? expected[0] : 0.0, 1e-300);
-      for (Eigen::Index i = 0; i < got.size(); ++i) {
-        EXPECT_NEAR(got[i], expected[i], 1e-13 * scale)
-            << rows << "×" << cols << " variant " << variant << " σ" << i;
-        if (i > 0) {
-          EXPECT_LE(got[i], got[i - 1]);
-        }
-        EXPECT_GE(got[i], 0.0);
-      }
-      ++trials;
-    }
-  }
-  EXPECT_EQ(trials, 120);
-  // Known values: diag(1, 3, 2) rotated.
-  const Eigen::Matrix3d q =
-      Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
-  const Eigen::Vector3d values =
-      SingularValues(q * Eigen::Vector3d(1, 3, 2).asDiagonal() * q.transpose());
-  EXPECT_NEAR(values[0], 3.0, 1e-14);
-  EXPECT_NEAR(values[1], 2.0, 1e-14);
-  EXPECT_NEAR(values[2], 1.0, 1e-14);
-  EXPECT_EQ(SingularValues(Eigen::MatrixXd(0, 0)).size(), 0);
-}
-
 // At the nominal arm (a6 = 0) the null space is exactly seed eq. (17). (Where
 // a6 ≠ 0, ∂p/∂θ6 = −l·∂p/∂a6 + a6·∂p/∂l and l joins the first set.)
 TEST(Identifiability, SeedArmHasRank23WithTheTwoCouplingsOfEquation17) {
   const ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
   CalibrationProblem problem(arm, RandomPoses(arm, 200, 1), {});
   Eigen::MatrixXd jacobian;
-  problem.Evaluate(&jacobian, nullptr, 1);
+  problem.Evaluate(false, 1, &jacobian, nullptr);
   ASSERT_EQ(jacobian.cols(), 25);
   std::vector<std::string> names;
   std::vector<ParameterUnit> units;
@@ -234,7 +180,7 @@ TEST(Identifiability, SevenJointArmStructure) {
   const ArmModel arm = testing::SevenJointArm();
   CalibrationProblem problem(arm, RandomPoses(arm, 300, 2), {});
   Eigen::MatrixXd jacobian;
-  problem.Evaluate(&jacobian, nullptr, 1);
+  problem.Evaluate(false, 1, &jacobian, nullptr);
   const auto a = AnalyzeJacobian(jacobian, std::vector<std::string>(29, "p"),
                                  std::vector<ParameterUnit>(29), {});
   // As for the seed arm, the last link's theta/a and alpha/d pairs couple

@@ -1,7 +1,6 @@
-// The calibration problem's own evaluation and solver: analytic Jacobian
-// against central differences, the streamed QR against a dense one, the
-// Ceres adapter against the native evaluation, the native Levenberg–Marquardt
-// against ceres::Solve, and thread-count independence bit for bit.
+// The calibration problem on Ceres: whitened residuals, the autodiff
+// Jacobian (counted columns) against central differences, the chunked QR
+// against a dense one, the mask, the loss, and thread counts.
 #include <gtest/gtest.h>
 
 #include <Eigen/QR>
@@ -9,8 +8,8 @@
 
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/frame_manifold.h"
-#include "armcal/calib/problem_builder.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -86,7 +85,7 @@ Eigen::MatrixXd NumericJacobian(const ArmModel& arm, const Observations& data,
         SetParameter(&m, e.id, GetParameter(m, e.id) + h);
       }
       CalibrationProblem perturbed(m, data, o);
-      perturbed.Evaluate(nullptr, &side[s], 1);
+      perturbed.Evaluate(false, 1, nullptr, &side[s]);
     }
     jacobian.col(c) = (side[0] - side[1]) / 2e-6;
   }
@@ -101,17 +100,21 @@ TEST(CalibrationProblem, ResidualsAreWhitenedModelMinusMeasurement) {
   options.default_sigma_mm = 0.25;
   const CalibrationProblem problem(arm, data, options);
   Eigen::VectorXd r;
-  problem.Evaluate(nullptr, &r, 1);
+  problem.Evaluate(false, 1, nullptr, &r);
+  ASSERT_EQ(r.size(), problem.num_residuals());
+  const std::vector<Eigen::Vector3d> errors = problem.PoseErrors(r);
   for (size_t k = 0; k < data.points.size(); ++k) {
     const ReferencePoint& p = data.points[k];
     const Eigen::Vector3d sigma = p.has_sigma ? p.sigma_mm : Eigen::Vector3d::Constant(0.25);
     const Eigen::Vector3d expected =
         (ProbePosition(arm, p.joints_rad.data()) - p.position_mm).cwiseQuotient(sigma);
     EXPECT_LT((r.segment<3>(3 * k) - expected).norm(), 1e-9 * (1 + expected.norm())) << k;
+    EXPECT_LT((errors[k] - (ProbePosition(arm, p.joints_rad.data()) - p.position_mm)).norm(), 1e-9)
+        << k;
   }
 }
 
-TEST(CalibrationProblem, AnalyticJacobianMatchesCentralDifferences) {
+TEST(CalibrationProblem, AutoDiffJacobianMatchesCentralDifferences) {
   sim::Rng rng(5);
   for (const bool framed : {false, true}) {
     const ArmModel arm = testing::RandomArm(7, &rng);
@@ -127,7 +130,7 @@ TEST(CalibrationProblem, AnalyticJacobianMatchesCentralDifferences) {
     const CalibrationProblem problem(arm, data, options);
     EXPECT_EQ(problem.num_counted(), 4 * 7 + 3 + 6 + (framed ? 6 : 0));
     Eigen::MatrixXd analytic;
-    problem.Evaluate(&analytic, nullptr, 1);
+    problem.Evaluate(false, 1, &analytic, nullptr);
     const Eigen::MatrixXd numeric = NumericJacobian(arm, data, options);
     for (int c = 0; c < analytic.cols(); ++c) {
       const double scale = 1.0 + numeric.col(c).cwiseAbs().maxCoeff();
@@ -137,48 +140,57 @@ TEST(CalibrationProblem, AnalyticJacobianMatchesCentralDifferences) {
   }
 }
 
-TEST(CalibrationProblem, CeresAdapterEvaluatesTheSameJacobian) {
+// A loss is Ceres's: the corrected residuals and Jacobian of a pose are
+// those of ceres::CauchyLoss applied by hand to the plain ones.
+TEST(CalibrationProblem, LossIsAppliedPerPoseAsCeresDoes) {
   sim::Rng rng(7);
   const ArmModel arm = testing::RandomArm(6, &rng);
-  BaseFrame frame;
-  frame.rotation =
-      Eigen::Quaterniond(Eigen::AngleAxisd(-1.1, Eigen::Vector3d(0, 1, 1).normalized()));
-  const Observations data = MixedData(arm, 8, 6, &rng, &frame);
+  const Observations data = MixedData(arm, 8, 6, &rng);
   CalibrationProblem::Options options;
-  options.estimate_base_frame = true;
-  options.initial_frame = frame;
+  options.robust_loss = true;
   CalibrationProblem problem(arm, data, options);
-  problem.SetLoss(LossType::kCauchy, 0.5);
-  Eigen::MatrixXd native;
-  Eigen::VectorXd native_r;
-  problem.EvaluateRobust(&native, &native_r, 1);
-  const std::unique_ptr<ceres::Problem> ceres_problem =
-      problem.BuildMaskedProblem(std::vector<bool>(problem.num_counted(), false));
-  ceres::Problem::EvaluateOptions eval;
-  eval.parameter_blocks = problem.BlockPointers();
-  ceres::CRSMatrix crs;
-  std::vector<double> r;
-  double cost = 0;
-  ASSERT_TRUE(ceres_problem->Evaluate(eval, &cost, &r, nullptr, &crs));
-  ASSERT_EQ(crs.num_cols, problem.num_counted());
-  Eigen::MatrixXd dense = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
-  for (int row = 0; row < crs.num_rows; ++row) {
-    for (int i = crs.rows[row]; i < crs.rows[row + 1]; ++i) dense(row, crs.cols[i]) = crs.values[i];
+  Eigen::MatrixXd plain_j, robust_j;
+  Eigen::VectorXd plain_r, robust_r;
+  problem.Evaluate(false, 1, &plain_j, &plain_r);
+  problem.Evaluate(true, 1, &robust_j, &robust_r);
+  EXPECT_EQ(robust_r, plain_r);  // no loss set yet: the same values
+  const double a_mm = 0.5;
+  problem.SetLoss(LossType::kCauchy, a_mm);
+  EXPECT_EQ(problem.loss_type(), LossType::kCauchy);
+  problem.Evaluate(true, 1, &robust_j, &robust_r);
+  const int num_points = static_cast<int>(data.points.size());
+  double cost = 0.0;
+  for (int k = 0; k < problem.num_poses(); ++k) {
+    const Eigen::Vector3d sigma =
+        k < num_points
+            ? (data.points[k].has_sigma ? data.points[k].sigma_mm : Eigen::Vector3d::Ones())
+            : data.seat_touches[k - num_points].sigma_mm;
+    double rho[3];
+    ceres::CauchyLoss(a_mm * sigma.cwiseInverse().mean())
+        .Evaluate(plain_r.segment<3>(3 * k).squaredNorm(), rho);
+    cost += 0.5 * rho[0];
+    EXPECT_NE(robust_r.segment<3>(3 * k), plain_r.segment<3>(3 * k)) << k;
   }
-  EXPECT_LT((dense - native).cwiseAbs().maxCoeff(), 1e-9 * (1 + native.cwiseAbs().maxCoeff()));
-  EXPECT_LT((Eigen::Map<Eigen::VectorXd>(r.data(), r.size()) - native_r).norm(),
-            1e-9 * (1 + native_r.norm()));
-  EXPECT_NEAR(cost, problem.Cost(1), 1e-9 * cost);
+  for (int k = 0; k < static_cast<int>(data.lengths.size()); ++k) {
+    const double r = plain_r[3 * problem.num_poses() + k];
+    cost += 0.5 * r * r;  // lengths are not robustified
+    EXPECT_EQ(robust_r[3 * problem.num_poses() + k], r);
+  }
+  EXPECT_NEAR(problem.Cost(1), cost, 1e-12 * cost);
+  problem.SetLoss(LossType::kNone, 0.0);
+  problem.Evaluate(true, 1, &robust_j, &robust_r);
+  EXPECT_EQ(robust_r, plain_r);
+  EXPECT_EQ(robust_j, plain_j);
 }
 
 TEST(CalibrationProblem, StreamedQrMatchesTheDenseJacobian) {
   sim::Rng rng(11);
   const ArmModel arm = testing::RandomArm(6, &rng);
-  // Several chunks of poses plus the lengths.
-  const Observations data = MixedData(arm, 2000, 700, &rng);
+  // Two chunks of residual blocks (poses, then the length).
+  const Observations data = MixedData(arm, CalibrationProblem::kResidualBlocksPerChunk, 700, &rng);
   const CalibrationProblem problem(arm, data, {});
   Eigen::MatrixXd jacobian;
-  problem.Evaluate(&jacobian, nullptr, 1);
+  problem.Evaluate(false, 2, &jacobian, nullptr);
   const JacobianFactor factor = problem.Factor(false, 2);
   EXPECT_EQ(factor.num_rows, jacobian.rows());
   const Eigen::MatrixXd jtj = jacobian.transpose() * jacobian;
@@ -191,7 +203,10 @@ TEST(CalibrationProblem, StreamedQrMatchesTheDenseJacobian) {
   }
 }
 
-TEST(CalibrationProblem, EveryResultIsTheSameForAnyThreadCount) {
+// Evaluations and factors are the same bit for bit for any thread count
+// (Ceres writes each block's rows on its own); a solve's cost is a sum of
+// per-thread partial sums, so solutions agree to rounding.
+TEST(CalibrationProblem, ThreadCountsAgree) {
   sim::Rng rng(13);
   const ArmModel truth = testing::RandomArm(6, &rng);
   const Observations data = MixedData(truth, 3000, 0, &rng);
@@ -200,54 +215,83 @@ TEST(CalibrationProblem, EveryResultIsTheSameForAnyThreadCount) {
     link.d += 0.5;
     link.alpha += 0.002;
   }
-  std::vector<double> values[3];
+  std::vector<double> solved[3];
+  Eigen::MatrixXd factors[3];
   for (int threads : {1, 2, 3}) {
-    CalibrationProblem problem(start, data, {});
+    CalibrationProblem::Options options;
+    options.robust_loss = true;
+    CalibrationProblem problem(start, data, options);
+    factors[threads - 1] = problem.Factor(false, threads).r;
     problem.SetLoss(LossType::kHuber, 1.0);
     std::vector<bool> held(problem.num_counted(), false);
     held[problem.num_counted() - 1] = true;  // l
     held[4 * 5] = held[4 * 5 + 3] = true;    // theta6, alpha6
-    SolverOptions solver_options;
-    solver_options.num_threads = threads;
-    const SolverSummary summary = problem.Solve(held, solver_options);
-    EXPECT_EQ(summary.termination, "CONVERGENCE") << summary.message;
-    values[threads - 1] = problem.Values();
-    values[threads - 1].push_back(problem.Cost(threads));
-    const JacobianFactor f = problem.Factor(true, threads);
-    values[threads - 1].insert(values[threads - 1].end(), f.r.data(), f.r.data() + f.r.size());
+    ceres::Solver::Options solver;
+    solver.num_threads = threads;
+    solver.function_tolerance = solver.gradient_tolerance = 1e-15;
+    solver.parameter_tolerance = 1e-13;
+    solver.max_num_iterations = 200;
+    const ceres::Solver::Summary summary = problem.Solve(held, solver);
+    EXPECT_EQ(summary.termination_type, ceres::CONVERGENCE) << summary.message;
+    solved[threads - 1] = problem.Values();
   }
-  EXPECT_EQ(values[0], values[1]);  // bit for bit
-  EXPECT_EQ(values[0], values[2]);
+  EXPECT_EQ(factors[0], factors[1]);  // bit for bit
+  EXPECT_EQ(factors[0], factors[2]);
+  for (int t = 1; t < 3; ++t) {
+    for (size_t k = 0; k < solved[0].size(); ++k) {
+      EXPECT_NEAR(solved[t][k], solved[0][k], 1e-9 * (1 + std::abs(solved[0][k]))) << k;
+    }
+  }
 }
 
-TEST(CalibrationProblem, LevenbergMarquardtAgreesWithCeresSolve) {
-  const ArmModel nominal = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
-  const Observations data =
-      io::LoadPoses(SourcePath("datasets/gao2016_sim/ident_50.csv"), nominal.num_joints());
-  CalibrationProblem native(nominal, data, {});
-  CalibrationProblem reference(nominal, data, {});
-  std::vector<bool> held(native.num_counted(), false);
-  held[4 * 5] = held[4 * 5 + 3] = true;  // theta6, alpha6: the seed's couplings
-  const SolverSummary summary = native.Solve(held, {});
-  EXPECT_EQ(summary.termination, "CONVERGENCE") << summary.message;
-  EXPECT_LT(summary.iterations, 20);
-  EXPECT_LT(summary.final_cost, 0.01 * summary.initial_cost);  // 76 → 0.17
-  const std::unique_ptr<ceres::Problem> problem = reference.BuildMaskedProblem(held);
-  ceres::Solver::Options options;
-  options.linear_solver_type = ceres::DENSE_QR;
-  options.function_tolerance = 1e-15;
-  options.gradient_tolerance = 1e-15;
-  options.parameter_tolerance = 1e-13;
-  options.max_num_iterations = 200;
-  ceres::Solver::Summary ceres_summary;
-  ceres::Solve(options, problem.get(), &ceres_summary);
-  ASSERT_TRUE(ceres_summary.IsSolutionUsable());
-  EXPECT_NEAR(summary.final_cost, ceres_summary.final_cost, 1e-9 * ceres_summary.final_cost);
-  const Eigen::VectorXd a = native.CountedValues(), b = reference.CountedValues();
-  for (int k = 0; k < a.size(); ++k) {
-    EXPECT_NEAR(a[k], b[k], 1e-7 * (1 + std::abs(b[k])))
-        << native.entries()[native.counted()[k]].name;
+// The mask: held coordinates keep their values to the last bit, on partly
+// held blocks (SubsetManifold), wholly held ones (constant blocks) and the
+// frame's rotation; the resting mask is back after the solve.
+TEST(CalibrationProblem, HeldParametersDoNotMove) {
+  sim::Rng rng(17);
+  const ArmModel truth = testing::RandomArm(6, &rng);
+  BaseFrame frame;
+  frame.rotation =
+      Eigen::Quaterniond(Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, -1, 2).normalized()));
+  frame.translation = {30, 40, -50};
+  const Observations data = MixedData(truth, 200, 0, &rng, &frame);
+  ArmModel start = truth;
+  for (DhLink& link : start.links) link.a += 5.0;
+  CalibrationProblem::Options options;
+  options.estimate_base_frame = true;
+  options.initial_frame = frame;
+  CalibrationProblem problem(start, data, options);
+  std::vector<bool> held(problem.num_counted(), false);
+  std::vector<std::string> names;
+  for (const std::string name : {"theta2", "d2", "a2", "alpha2", "d4", "base_rz", "base_tx"}) {
+    held[std::find(problem.counted().begin(), problem.counted().end(), problem.Find(name)) -
+         problem.counted().begin()] = true;
+    names.push_back(name);
   }
+  const ArmModel before = problem.CurrentModel();
+  const BaseFrame frame_before = problem.CurrentFrame();
+  ceres::Solver::Options solver;
+  solver.max_num_iterations = 50;
+  const ceres::Solver::Summary summary = problem.Solve(held, solver);
+  ASSERT_TRUE(summary.IsSolutionUsable()) << summary.message;
+  EXPECT_LT(summary.final_cost, 0.5 * summary.initial_cost);
+  const ArmModel after = problem.CurrentModel();
+  EXPECT_EQ(after.links[1].theta, before.links[1].theta);  // the whole block: constant
+  EXPECT_EQ(after.links[1].a, before.links[1].a);
+  EXPECT_EQ(after.links[3].d, before.links[3].d);  // one coordinate: SubsetManifold
+  EXPECT_NE(after.links[3].a, before.links[3].a);
+  EXPECT_EQ(problem.CurrentFrame().translation.x(), frame_before.translation.x());
+  EXPECT_NE(problem.CurrentFrame().translation.y(), frame_before.translation.y());
+  // Rotation about base z held: every step turns about x and y only, so the
+  // whole change has a z part of second order at most (steps do not commute).
+  const Eigen::AngleAxisd change(frame_before.rotation.inverse() * problem.CurrentFrame().rotation);
+  EXPECT_GT(change.angle(), 1e-6);
+  EXPECT_LE(std::abs((change.angle() * change.axis()).z()), change.angle() * change.angle());
+  // At rest nothing is held: the Jacobian has every counted column.
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(false, 1, &jacobian, nullptr);
+  EXPECT_EQ(jacobian.cols(), problem.num_counted());
+  EXPECT_GT(jacobian.col(held.size() - 1).norm(), 0.0);
 }
 
 }  // namespace

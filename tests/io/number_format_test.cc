@@ -1,15 +1,14 @@
-// FormatPrintf and FastNumberLocale promise the same text as printf and the
-// classic locale: checked on random and awkward values for every spec the
-// reports use.
+// The writers' number formats (std::to_chars, snprintf) and the strict
+// reader, on random and awkward values.
 #include "armcal/io/number_format.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <limits>
 #include <random>
-#include <sstream>
 #include <vector>
 
 #include "armcal/io/text_table.h"
@@ -75,21 +74,27 @@ std::vector<double> AwkwardValues() {
   return values;
 }
 
-TEST(NumberFormat, FormatPrintfMatchesSnprintf) {
-  const char* specs[] = {"%.1f", "%.3f", "%.4f",  "%9.4f", "%+.4f",  "%.1e",  "%.2g",  "%.3g",
-                         "%.4g", "%g",   "%.0f",  "%.17g", "%12.3e", "%+.2e", "%.0g",  "%.0e",
-                         "%.8f", "%.9g", "%.15g", "%.16g", "%.22f",  "%.23f", "%.15e", "%.16e"};
-  for (const char* spec : specs) {
+// FormatFixed is printf's "%.<d>f" without trailing zeros (nor "-0"), and
+// parses back to the value rounded to d decimals.
+TEST(NumberFormat, FormatFixedIsPrintfWithoutTrailingZeros) {
+  for (int decimals : {0, 1, 4, 6, 9, 12}) {
     for (double v : AwkwardValues()) {
-      char expected[512];
-      std::snprintf(expected, sizeof(expected), spec, v);
-      ASSERT_EQ(FormatPrintf(spec, v), expected) << spec << " of " << v;
+      if (std::abs(v) > 1e20) continue;
+      char text[512];
+      std::snprintf(text, sizeof(text), "%.*f", decimals, v);
+      std::string expected = text;
+      if (expected.find('.') != std::string::npos) {
+        while (expected.back() == '0') expected.pop_back();
+        if (expected.back() == '.') expected.pop_back();
+      }
+      if (expected == "-0") expected = "0";
+      ASSERT_EQ(FormatFixed(v, decimals), expected) << decimals << " decimals of " << v;
+      ASSERT_EQ(*ParseFiniteDouble(expected), std::strtod(expected.c_str(), nullptr));
     }
   }
-  // Not the supported shape: snprintf itself.
-  EXPECT_EQ(FormatPrintf("%08.2f", 3.14159), "00003.14");
-  EXPECT_EQ(FormatPrintf("%.2f", INFINITY), "inf");
-  EXPECT_EQ(FormatPrintf("%.2f", -NAN).substr(0, 4), "-nan");
+  EXPECT_EQ(FormatFixed(376.0, 9), "376");
+  EXPECT_EQ(FormatFixed(-89.986, 9), "-89.986");
+  EXPECT_EQ(FormatFixed(-1e-12, 6), "0");
 }
 
 TEST(NumberFormat, DisplayedNumbersNeverShowANegativeZero) {
@@ -106,32 +111,6 @@ TEST(NumberFormat, DisplayedNumbersNeverShowANegativeZero) {
   EXPECT_EQ(FormatForDisplay("%.4f", -2.5), "-2.5000");
   EXPECT_EQ(FormatForDisplay("%.4f", 1e-9), "0.0000");
   EXPECT_EQ(FormatForDisplay("%.2f", -INFINITY), "-inf");
-}
-
-TEST(NumberFormat, FastLocaleWritesWhatTheClassicLocaleWrites) {
-  for (int precision : {0, 1, 3, 6, 10, 16, 17}) {
-    std::ostringstream fast, classic;
-    fast.imbue(FastNumberLocale());
-    classic.imbue(std::locale::classic());
-    fast.precision(precision);
-    classic.precision(precision);
-    for (double v : AwkwardValues()) {
-      fast << v << ' ';
-      classic << v << ' ';
-    }
-    ASSERT_EQ(fast.str(), classic.str()) << "precision " << precision;
-  }
-  // Flags, widths and non-finite values take the classic path.
-  std::ostringstream fast, classic;
-  fast.imbue(FastNumberLocale());
-  classic.imbue(std::locale::classic());
-  for (std::ostringstream* o : {&fast, &classic}) {
-    *o << std::fixed << 2.5 << ' ' << std::scientific << 2.5 << ' ' << std::defaultfloat
-       << std::showpos << 2.5 << std::noshowpos << ' ' << INFINITY << ' ';
-    o->width(9);
-    *o << 1.25 << ' ' << 12 << ' ' << -3L << '\n';
-  }
-  EXPECT_EQ(fast.str(), classic.str());
 }
 
 TEST(NumberFormat, QuoteForMessageEscapesAndNeverSplitsACharacter) {

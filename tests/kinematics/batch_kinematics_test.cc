@@ -10,26 +10,9 @@
 namespace armcal {
 namespace {
 
-TEST(SinCosBatch, WithinAFewUlpOfTheStandardLibrary) {
-  sim::Rng rng(5);
-  std::vector<double> x(100000), s(x.size()), c(x.size());
-  for (size_t i = 0; i < x.size(); ++i) {
-    x[i] = i < 50000 ? rng.Uniform(-7, 7) : rng.Uniform(-99999, 99999);
-  }
-  x[0] = 0.0;
-  x[1] = kPi / 4;
-  x[2] = -kPi / 2;
-  SinCosBatch(x.data(), x.size(), s.data(), c.data());
-  double worst = 0.0;
-  for (size_t i = 0; i < x.size(); ++i) {
-    worst = std::max({worst, std::abs(s[i] - std::sin(x[i])), std::abs(c[i] - std::cos(x[i]))});
-  }
-  EXPECT_LT(worst, 5e-16);
-}
-
 class BatchKinematicsTest : public ::testing::TestWithParam<int> {};
 
-TEST_P(BatchKinematicsTest, AgreesWithTheScalarPathTo1e9Millimetre) {
+TEST_P(BatchKinematicsTest, AgreesWithTheScalarPath) {
   const int n = GetParam();
   sim::Rng rng(40 + n);
   for (int trial = 0; trial < 20; ++trial) {
@@ -39,13 +22,13 @@ TEST_P(BatchKinematicsTest, AgreesWithTheScalarPathTo1e9Millimetre) {
     for (size_t i = 0; i < q.size(); ++i) {
       q[i] = i % 97 == 0 ? rng.Uniform(-1000, 1000) : rng.Uniform(-2 * kPi, 2 * kPi);
     }
-    q[5] = 3e5;  // beyond the vector path's range: scalar fallback
+    q[5] = 3e5;  // a large reading
     BatchKinematics fk(arm);
     fk.ProbePositions(q.data(), poses, out.data());
     for (size_t i = 0; i < poses; ++i) {
       const Eigen::Vector3d p = ProbePosition(arm, &q[i * n]);
       const Eigen::Vector3d b(out[3 * i], out[3 * i + 1], out[3 * i + 2]);
-      ASSERT_LT((p - b).norm(), 1e-9) << "pose " << i << " trial " << trial;
+      ASSERT_EQ(p, b) << "pose " << i << " trial " << trial;
     }
   }
 }

@@ -1,19 +1,25 @@
 // Identification of an arm's structural parameters from measured poses: the
-// seed's method (§3), on CalibrationProblem's analytic, chunked evaluation.
+// seed's method (§3) on a ceres::Problem (calibration_problem.h).
 //
 //   1. Structural analysis: the Jacobian over many random poses within the
-//      joint limits (generic data of the same type) shows the couplings the
+//      joint limits (generic data of the same types) shows the couplings the
 //      model itself has (seed eq. 17); one parameter of each coupled set is
 //      held (identifiability.h says which, deterministically).
 //   2. Data analysis: the Jacobian of the given poses; parameters the poses do
 //      not excite beyond that are an error (too few poses, a frozen joint)
 //      unless Options::hold_unexcited holds them too.
-//   3. Levenberg–Marquardt solve with the mask (held columns left out of the
-//      normal equations; the frame's rotation on its manifold).
-//   4. Re-analysis at the solution; if the rank dropped the mask is tightened
-//      and the problem solved again.
-//   5. Covariance of the free parameters, Σ = s²·(JᵀJ)⁻¹ with s² the residual
-//      variance factor 2·cost/(m − p), or 1 when the noise is known.
+//   3. Mask and solve: the held parameters are constant coordinates of their
+//      blocks (ceres::SubsetManifold, constant blocks), ceres::Solve by
+//      Levenberg–Marquardt.
+//   4. Re-analysis at the solution (one Jacobian, shared with step 6); if the
+//      rank dropped the mask is tightened and the problem solved again.
+//   5. With a robust loss, solves with the loss scale re-estimated from the
+//      residuals; the outliers, dropped on request.
+//   6. Covariance of the free parameters, Σ = s²·(JᵀJ)⁻¹ with s² the residual
+//      variance factor, or 1 when the noise is known (covariance.h).
+//
+// Jacobians come from ceres::Problem::Evaluate; rank, null space and
+// covariance from Eigen's QR and SVD of the column-scaled Jacobian.
 //
 //   armcal::CalibrationOptions options;          // documented defaults
 //   std::string error;
@@ -22,15 +28,19 @@
 //   if (!result) { std::cerr << error; return 1; }
 //   std::cout << result->summary.BriefReport();
 //
-// Cost: linear in the poses, O(m·p²) per Jacobian evaluation, a few of them
-// per solve; the m×p Jacobian is never formed (docs/PERFORMANCE.md).
-// CalibrationSummary::stages gives the wall time of each step.
+// Cost: linear in the poses; the m×p Jacobian is never kept whole
+// (docs/PERFORMANCE.md). CalibrationSummary::stages gives the wall time of
+// each step.
 //
 // Thread safety: Calibrate keeps no global state; concurrent calls on different
 // (or the same const) inputs are safe. Options and results are value types.
-// Options::num_threads threads work inside one call; the result does not
-// depend on their number.
+// options.solver.num_threads threads work inside one call. Ceres sums
+// per-thread partial costs and gradients, so results for different thread
+// counts agree to rounding (about 1e-12 relative), not bit for bit; the same
+// count gives the same bits.
 #pragma once
+
+#include <ceres/solver.h>
 
 #include <Eigen/Core>
 #include <cstdint>
@@ -47,6 +57,9 @@
 namespace armcal {
 
 struct CalibrationOptions {
+  // Sets `solver` to armcal's defaults (the comment on `solver` lists them).
+  CalibrationOptions();
+
   // Parameters to hold at their initial value, on top of the model's `fixed:`
   // list. A user's hold replaces the automatic choice where they overlap.
   std::vector<std::string> fix;
@@ -61,16 +74,22 @@ struct CalibrationOptions {
   // Known measurement σ (mm) for rows without one; <= 0: unknown, estimated
   // from the residuals. When known, the covariance is not rescaled.
   double noise_mm = 0.0;
-  // Levenberg–Marquardt iterations per pass.
-  int max_iterations = 200;
-  // Threads of every evaluation (solve, analyses, covariance). Poses are
-  // processed in fixed chunks summed in order, so the result is identical
-  // for every thread count.
-  int num_threads = 1;
-  // Solver tolerances (SolverOptions in problem_builder.h).
-  double function_tolerance = 1e-15;
-  double gradient_tolerance = 1e-15;
-  double parameter_tolerance = 1e-13;
+  // Every solve pass: ceres::Solve with these options. armcal's defaults
+  // (set by the constructor; Ceres's own where not listed):
+  //   minimizer TRUST_REGION with LEVENBERG_MARQUARDT (Ceres's defaults);
+  //   max_num_iterations 200;
+  //   function_tolerance 1e-15, gradient_tolerance 1e-15,
+  //   parameter_tolerance 1e-13: solved to the last digits, since the
+  //   report's standard errors and couplings are taken at the solution;
+  //   num_threads 1 (also the threads of every other evaluation);
+  //   logging_type SILENT;
+  //   linear_solver_type chosen by size (dense_qr_max_residuals).
+  ceres::Solver::Options solver;
+  // DENSE_QR up to this many residuals, DENSE_NORMAL_CHOLESKY above: the
+  // normal equations cost half the QR's work and no copy of the Jacobian,
+  // and lose nothing on these well-scaled problems (crossover measured in
+  // docs/PERFORMANCE.md). 0: use solver.linear_solver_type as set.
+  int dense_qr_max_residuals = 3000;
   // Random poses within the joint limits used for the structural analysis
   // (4 per parameter when that is more): 3 rows each, so at least 12 rows per
   // unknown, ample for the generic rank; more only cost time.
@@ -88,7 +107,7 @@ struct CalibrationOptions {
   CovarianceMethod covariance_method = CovarianceMethod::kDenseQr;
   // Significance level of the two-sided χ² test when the noise is known.
   double chi2_alpha = 0.05;
-  // Robust loss per pose (problem_builder.h). With kNone, plain least squares.
+  // Robust loss per pose (calibration_problem.h). With kNone, plain least squares.
   LossType loss = LossType::kNone;
   // Loss scale a (mm); 0: automatic, factor × the robust σ of the per-pose
   // residual norms, re-estimated after each solve until it settles (1 %).
@@ -112,6 +131,17 @@ enum class ParameterStatus { kEstimated, kFixedCoupled, kFixedUser };
 /// "estimated", "fixed_coupled", "fixed_user" (DESIGN.md §4).
 const char* StatusName(ParameterStatus status);
 
+/// Why a parameter is held.
+enum class HoldReason {
+  kNone,
+  kUser,         // --fix or the model's fixed: list
+  kStructural,   // coupled with others for any data of these types
+  kUnexcited,    // the poses do not excite it (--hold_unexcited)
+  kRankDropped,  // the rank dropped at the solution
+};
+/// "", "user", "structural", "unexcited", "rank dropped at the solution".
+const char* HoldReasonName(HoldReason reason);
+
 /// One counted parameter, in file units (deg, mm).
 struct ParameterEstimate {
   std::string name;
@@ -125,12 +155,12 @@ struct ParameterEstimate {
   // freedom when σ is estimated, normal when it is known).
   std::optional<double> ci95_low, ci95_high;
   ParameterStatus status = ParameterStatus::kEstimated;
-  std::string hold_reason;  // "structural", "unexcited", "user", …
+  HoldReason hold_reason = HoldReason::kNone;
 };
 
 struct CouplingReport {
   Coupling coupling;
-  std::string kind;  // "structural", "unexcited", "user"
+  HoldReason kind = HoldReason::kStructural;  // kStructural, kUnexcited or kUser
 };
 
 struct IdentifiabilityReport {
@@ -157,9 +187,10 @@ struct IdentifiabilityReport {
 };
 
 struct SolvePass {
-  int iterations = 0;
+  ceres::Solver::Summary summary;  // of this pass's ceres::Solve
+  int iterations = 0;              // steps tried, accepted or not
   int jacobian_evaluations = 0;
-  std::string termination;
+  std::string termination;  // ceres::TerminationTypeToString
   double initial_cost = 0.0;
   double final_cost = 0.0;
   double time_s = 0.0;
@@ -179,9 +210,9 @@ struct CalibrationSummary {
   // solution, robust loss and outliers, fit statistics, covariance.
   std::vector<StageTime> stages;
   double total_time_s = 0.0;
-  /// One line: passes, iterations, costs, termination.
+  /// One line per pass: its reason and Ceres's BriefReport().
   std::string BriefReport() const;
-  /// Every pass with its mask.
+  /// Every pass with its mask and Ceres's FullReport().
   std::string FullReport() const;
 };
 
@@ -237,6 +268,11 @@ struct CalibrationResult {
   std::vector<std::string> held;                 // every held counted parameter
   std::vector<std::string> warnings;
 };
+
+/// options.solver with the linear solver chosen for a problem of
+/// `num_residuals` residuals (CalibrationOptions::dense_qr_max_residuals):
+/// what every solve pass of Calibrate uses.
+ceres::Solver::Options SolverOptionsFor(const CalibrationOptions& options, int num_residuals);
 
 /// Calibrates from `initial` (usually the nominal model); `nominal` is only
 /// reported. Returns nullopt with the reason in *error for data or options

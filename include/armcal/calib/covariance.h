@@ -8,9 +8,10 @@
 // residuals, 1 when the stated σ is trusted (--noise_mm).
 //
 // Two methods give the same matrix (tested against each other):
-//   kDenseQr       (default) the streamed QR of the Jacobian
-//                  (CalibrationProblem::Factor), column-scaled, R⁻¹R⁻ᵀ
-//                  unscaled — O(m·p²), no p×p normal matrix is squared;
+//   kDenseQr       (default) the R factor of the Jacobian from
+//                  ceres::Problem::Evaluate (CalibrationProblem::Factor), its
+//                  free columns QR-factored again (Eigen), column-scaled,
+//                  R⁻¹R⁻ᵀ unscaled: O(m·p²), JᵀJ is never formed;
 //   kCeresDenseSvd ceres::Covariance with DENSE_SVD on the masked problem
 //                  (null_space_rank 0: the mask leaves no null space).
 // bench/covariance_bench.cc compares their speed.
@@ -22,15 +23,15 @@
 //   CovarianceReport cov = EstimateCovariance(problem, held, options);
 //   if (!cov.ok) warn(cov.failure);
 //
-// Thread safety: EstimateCovariance only reads the problem; it may run
-// concurrently with other const uses of it.
+// Thread safety: EstimateCovariance applies the mask to the problem for
+// kCeresDenseSvd (and restores it): one thread at a time per problem.
 #pragma once
 
 #include <Eigen/Core>
 #include <string>
 #include <vector>
 
-#include "armcal/calib/problem_builder.h"
+#include "armcal/calib/calibration_problem.h"
 
 namespace armcal {
 
@@ -58,8 +59,8 @@ struct CovarianceReport {
 /// held[k] over problem.counted(); the problem's current values are the
 /// solution. `factor`, when given, is the R factor of the (loss-corrected)
 /// Jacobian at these values, computed once by the caller for other uses.
-CovarianceReport EstimateCovariance(const CalibrationProblem& problem,
-                                    const std::vector<bool>& held, const CovarianceOptions& options,
+CovarianceReport EstimateCovariance(CalibrationProblem& problem, const std::vector<bool>& held,
+                                    const CovarianceOptions& options,
                                     const JacobianFactor* factor = nullptr);
 
 }  // namespace armcal

@@ -6,14 +6,16 @@
 //   Js = J · D⁻¹,   D = diag(‖J_1‖, …, ‖J_p‖),
 //
 // so that the rank does not depend on units (mm against rad). With the thin
-// QR Js = Q·R (R is p×p, same singular values as Js) and its SVD, the
-// numerical rank is the number of singular values σ_i > τ·σ_1 (τ =
-// rank_threshold, default 1e-8), the condition number σ_1/σ_r.
+// QR Js = Q·R (R is p×p, same singular values as Js; Eigen's
+// HouseholderQR) and the SVD of R (Eigen's BDCSVD), the numerical rank is the
+// number of singular values σ_i > τ·σ_1 (τ = rank_threshold, default 1e-8),
+// the condition number σ_1/σ_r.
 //
 // Which parameters to hold: columns are taken greedily in a preference order;
 // a column joins the independent set when the set's smallest singular value
-// stays above τ·σ_1. Every column left out is *dependent*; for each such h,
-// least squares R_S·β = R_h gives the unobservable direction
+// stays above τ·σ_1 (found by bisection over the order, since adding columns
+// never raises the smallest singular value: a few SVDs per held column). Every column left out is
+// *dependent*; for each such h, least squares R_S·β = R_h gives the unobservable direction
 //
 //   Δx_h = 1,   Δx_j = −β_j · D_h / D_j   (j in the independent set S),
 //
@@ -30,7 +32,7 @@
 #include <string>
 #include <vector>
 
-#include "armcal/calib/problem_builder.h"
+#include "armcal/calib/calibration_problem.h"
 
 namespace armcal {
 
@@ -91,13 +93,6 @@ std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
 Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
                           const std::vector<int>& independent,
                           const IdentifiabilityOptions& options);
-
-/// Singular values of any matrix, descending: Householder bidiagonalisation,
-/// then Golub–Kahan–Reinsch implicit-shift QR on the bidiagonal, values
-/// only. Absolute error a few ε·σ_1, as for any backward-stable SVD; about
-/// 5× faster than Eigen's BDCSVD and 7× JacobiSVD at p ≈ 30–40 (Jacobi is
-/// the fallback should the iteration not converge).
-Eigen::VectorXd SingularValues(const Eigen::MatrixXd& matrix);
 
 /// Smallest singular value of the columns `subset`, relative to σ_1 of all.
 double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,

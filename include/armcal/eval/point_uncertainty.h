@@ -1,7 +1,8 @@
 // Predicted uncertainty of probe points from the parameter covariance.
 //
-// For a pose q, with J_q the 3×p Jacobian of FK(q) w.r.t. the free
-// parameters and Σ their covariance,
+// For a pose q, with J_q the 3×p Jacobian of FK(q) w.r.t. the free arm
+// parameters (automatic differentiation, probe_covariance.h) and Σ their
+// covariance,
 //
 //   Σ_p(q) = J_q · Σ · J_qᵀ   (3×3, mm²),
 //
@@ -31,15 +32,13 @@ struct PointUncertainty {
   Eigen::Vector3d mean_sigma_mm = Eigen::Vector3d::Zero();
 };
 
-/// The 3×3 covariance (mm²) of the probe point of `pose` for every pose, on
-/// up to `num_threads` threads (the same values for any count); each exactly
-/// symmetric.
+/// The 3×3 covariance (mm²) of the probe point of every pose, each exactly
+/// symmetric: ProbeCovariance of the calibrated model (which carries the
+/// arm's part of the covariance). Empty without a covariance.
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
-                                              const std::vector<ReferencePoint>& poses,
-                                              int num_threads = 1);
+                                              const std::vector<ReferencePoint>& poses);
 
 PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
-                                         const std::vector<ReferencePoint>& poses,
-                                         int num_threads = 1);
+                                         const std::vector<ReferencePoint>& poses);
 
 }  // namespace armcal

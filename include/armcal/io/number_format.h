@@ -3,7 +3,6 @@
 // Thread safety: pure functions (no locale dependence); safe to call concurrently.
 #pragma once
 
-#include <locale>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -21,13 +20,7 @@ char* AppendFixed(double value, int decimals, char* out, char* end);
 /// Shortest text that parses back to exactly `value` (std::to_chars).
 std::string FormatShortest(double value);
 
-/// `value` as std::snprintf(spec, value) prints it, for the specs the
-/// reports use, "%[+][width].<precision>(f|e|g)": one rounding of
-/// |value|·10^k when that rounding is certain (10^|k| ≤ 10^22 is exact, so
-/// the product carries half an ulp of error; values that close to a tie,
-/// or needing more than 15 digits, take std::to_chars). The same correctly
-/// rounded digits, ~10× faster than glibc's printf; any other spec goes to
-/// snprintf. FormatFixed and FastNumberLocale take the same path.
+/// `value` as std::snprintf(spec, value) prints it (one double conversion).
 std::string FormatPrintf(const char* spec, double value);
 
 /// FormatPrintf for text people read (the console and HTML reports): a
@@ -35,12 +28,6 @@ std::string FormatPrintf(const char* spec, double value);
 /// than "-0.0000" (the mean error after a best-fit alignment is zero up to
 /// rounding, and a sign on it would claim a direction).
 std::string FormatForDisplay(const char* spec, double value);
-
-/// The classic "C" locale with doubles in the default float format ("%g" at
-/// the stream's precision, no width or flags) written by std::to_chars:
-/// imbue it into streams that write thousands of numbers (report pages).
-/// Output is identical to the classic locale's.
-const std::locale& FastNumberLocale();
 
 /// The whole of `text` (surrounding blanks allowed) as a finite double, or
 /// nullopt: no partial parses, no NaN or Inf, no hex.

@@ -37,6 +37,9 @@ class ProbeCovariance {
   ArmModel model_;
   std::vector<int> packed_index_;  // covariance parameter → packed FK index
   Eigen::MatrixXd covariance_;
+  // covariance_ in the packed FK layout (link i at 4i..4i+3, then probe x,
+  // y, l), zero where it names no parameter.
+  Eigen::MatrixXd packed_covariance_;
 };
 
 }  // namespace armcal

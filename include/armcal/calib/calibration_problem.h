@@ -1,0 +1,241 @@
+// The calibration as a ceres::Problem: named parameter blocks, one
+// autodiff residual block per observation (cost_functions.h), the mask as
+// manifolds and constant blocks.
+//
+// Blocks: one of four per link {theta_i, d_i, a_i, alpha_i} (rad, mm, mm,
+// rad); the probe {probe_x, probe_y, l} (mm); one of three per seat
+// {seat_<id>_x, _y, _z} (mm, arm base frame); with an instrument frame, its
+// rotation (unit quaternion on BaseFrameRotationManifold; tangent
+// {base_rx, base_ry, base_rz}, rad) and translation {base_tx, base_ty,
+// base_tz} (mm, base frame): p_instrument = R·(p_base + t).
+//
+// Residual blocks, each whitened by its σ (from the file, else
+// Options::default_sigma_mm), in this order: the reference points, the seat
+// touches (3 residuals each), the lengths (1 each). A robust loss, when set,
+// is applied to each pose's block (ceres::HuberLoss / ceres::CauchyLoss on
+// the block's squared norm); lengths are never robustified.
+//
+// The registry maps every parameter name to (block, index); for the rotation
+// the index is the tangent axis. The *counted* parameters are the 4N+1 of
+// DESIGN.md §1, probe_x/probe_y when freed, the seats and the frame. Every
+// Jacobian this class returns has the counted parameters as columns, in
+// counted() order (tangent space for the rotation).
+//
+// The mask: a held parameter is a constant coordinate of its block
+// (ceres::SubsetManifold, or BaseFrameRotationManifold without that axis), a
+// block with every coordinate held is constant (SetParameterBlockConstant).
+// The problem rests with nothing held (only probe_x/probe_y when they are not
+// counted); Solve and ScopedMask apply a mask for their duration.
+//
+//   armcal::CalibrationProblem problem(model, data, {});
+//   armcal::JacobianFactor r = problem.Factor(/*apply_loss=*/false, 2);   // analyses
+//   ceres::Solver::Summary summary = problem.Solve(held, solver_options);
+//
+// Thread safety: one thread at a time (Ceres's own threads work inside
+// Evaluate, Factor and Solve). Separate problems are independent.
+#pragma once
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "armcal/data/observations.h"
+#include "armcal/kinematics/arm_model.h"
+#include "armcal/kinematics/parameters.h"
+
+namespace armcal {
+
+enum class ParameterUnit { kMillimetre, kRadian };
+
+/// The robust loss of each pose: Huber ρ(s) = s for s ≤ a², 2a√s − a²
+/// beyond; Cauchy ρ(s) = a²·log(1 + s/a²), s the squared norm of the pose's
+/// whitened residuals (ceres::HuberLoss, ceres::CauchyLoss).
+enum class LossType { kNone, kHuber, kCauchy };
+const char* LossTypeName(LossType type);
+
+/// One scalar parameter of the problem.
+struct ParameterEntry {
+  std::string name;
+  ParameterId id;  // kSeat / kFrame* for non-arm parameters
+  ParameterUnit unit = ParameterUnit::kMillimetre;
+  int block = 0;  // index into the problem's blocks
+  int index = 0;  // position inside the block (tangent axis for the rotation)
+  bool counted = true;
+};
+
+/// The rigid transform from the arm's base frame to an instrument's frame.
+struct BaseFrame {
+  Eigen::Quaterniond rotation = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();  // base frame, mm
+  /// p_instrument = R·(p_base + t).
+  Eigen::Vector3d ToInstrument(const Eigen::Vector3d& p) const {
+    return rotation * (p + translation);
+  }
+};
+
+/// Closed-form start for the frame: Kabsch/Horn on the model's FK of the
+/// points against their measured positions (least squares, proper rotation).
+BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points);
+
+/// The mean FK of each seat's touches (mm, base frame), by seat name.
+std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
+                                                         const std::vector<SeatTouch>& touches);
+
+/// The R factor of the m×p Jacobian (QᵀJ = R, p×p upper triangular; with
+/// m < p the missing rows are zero): the same singular values, column norms
+/// and RᵀR = JᵀJ as J, without keeping J.
+struct JacobianFactor {
+  Eigen::MatrixXd r;
+  int num_rows = 0;    // m
+  bool finite = true;  // false when a residual or derivative was not finite
+};
+
+class CalibrationProblem {
+ public:
+  struct Options {
+    // Make probe_x and probe_y counted parameters (they are constants of the
+    // model otherwise).
+    bool count_probe_xy = false;
+    // σ (mm) of the rows that do not give one in the file.
+    double default_sigma_mm = 1.0;
+    // Reference points are in an instrument frame whose transform is
+    // estimated (base_*), starting from `initial_frame`.
+    bool estimate_base_frame = false;
+    BaseFrame initial_frame;
+    // Starting seat positions; seats not listed start at their mean FK.
+    std::map<std::string, Eigen::Vector3d> initial_seats;
+    // Give every pose a ceres::LossFunctionWrapper, so that SetLoss can set
+    // and change its loss later (Ceres cannot add one to an existing block).
+    bool robust_loss = false;
+  };
+
+  /// Residual blocks per ceres::Problem::Evaluate call of Factor(): memory
+  /// stays flat however many poses there are (about 40 MB at most). Large,
+  /// because each call also walks every block of the problem.
+  static constexpr int kResidualBlocksPerChunk = 16384;
+
+  /// Copies the model's values into the problem's blocks. Length
+  /// observations must name seats that the touches contain, and every pose
+  /// must have model.num_joints() readings (checked by the caller).
+  CalibrationProblem(const ArmModel& model, const Observations& data, const Options& options);
+  ~CalibrationProblem();
+  CalibrationProblem(const CalibrationProblem&) = delete;
+  CalibrationProblem& operator=(const CalibrationProblem&) = delete;
+
+  /// Every scalar parameter, counted or not, in canonical order.
+  const std::vector<ParameterEntry>& entries() const { return entries_; }
+  /// Indices into entries() of the counted parameters: the Jacobian columns.
+  const std::vector<int>& counted() const { return counted_; }
+  /// Index into entries() of `name`, or -1.
+  int Find(const std::string& name) const;
+
+  int num_residuals() const { return num_residuals_; }
+  int num_counted() const { return static_cast<int>(counted_.size()); }
+  int num_poses() const { return static_cast<int>(poses_.size()); }
+
+  /// The model, seats and frame with the problem's current values.
+  ArmModel CurrentModel() const;
+  std::map<std::string, Eigen::Vector3d> CurrentSeats() const;
+  BaseFrame CurrentFrame() const;
+  /// Every block value, concatenated (to tell whether the values changed).
+  std::vector<double> Values() const;
+  bool AllFinite() const;
+  const Options& options() const { return options_; }
+
+  /// The parameter blocks in canonical order (links, probe, seats, frame):
+  /// the order of every Evaluate call.
+  const std::vector<double*>& BlockPointers() const { return block_pointers_; }
+  /// The problem itself, for ceres::Covariance and cross-checks.
+  ceres::Problem& ceres_problem() { return *problem_; }
+
+  /// Whitened residuals (m) and their Jacobian (m × counted) at the current
+  /// values by ceres::Problem::Evaluate, with or without the loss (Ceres's
+  /// corrected residuals and Jacobian). Either output may be null. The dense
+  /// Jacobian is for small problems and tests; analyses use Factor().
+  void Evaluate(bool apply_loss, int num_threads, Eigen::MatrixXd* jacobian,
+                Eigen::VectorXd* residuals) const;
+
+  /// The R factor of the (loss-corrected when `apply_loss`) Jacobian:
+  /// kResidualBlocksPerChunk residual blocks per ceres::Problem::Evaluate,
+  /// each chunk's QR merged into R in order (the same R, up to rounding, as
+  /// a QR of the whole J; the same for every thread count).
+  JacobianFactor Factor(bool apply_loss, int num_threads) const;
+
+  /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² at the current values.
+  double Cost(int num_threads) const;
+
+  /// From whitened residuals without the loss (Evaluate's, in its order):
+  /// the norm of each pose's residuals, and each pose's model − measurement
+  /// (mm, unweighted: R·(FK + t) − x, FK − x or FK − c_seat); points first,
+  /// then seat touches.
+  std::vector<double> PoseResidualNorms(const Eigen::VectorXd& residuals) const;
+  std::vector<Eigen::Vector3d> PoseErrors(const Eigen::VectorXd& residuals) const;
+
+  /// Sets the loss of every pose (Options::robust_loss must be set);
+  /// `scale_mm` is a in millimetres, converted per pose to whitened units by
+  /// that pose's mean 1/σ. kNone removes it.
+  void SetLoss(LossType type, double scale_mm);
+  LossType loss_type() const { return loss_type_; }
+
+  /// Mean over poses of the per-axis mean σ (mm): converts whitened norms to mm.
+  double MeanSigmaMm() const;
+
+  /// ceres::Solve from the current values with held[k] (k over counted())
+  /// constant; the values are left at the solution.
+  ceres::Solver::Summary Solve(const std::vector<bool>& held,
+                               const ceres::Solver::Options& options);
+
+  /// Applies the mask held[k] (k over counted()) to the blocks while alive,
+  /// and the resting mask again when destroyed.
+  class ScopedMask {
+   public:
+    ScopedMask(CalibrationProblem* problem, const std::vector<bool>& held);
+    ~ScopedMask();
+    ScopedMask(const ScopedMask&) = delete;
+    ScopedMask& operator=(const ScopedMask&) = delete;
+
+   private:
+    CalibrationProblem* problem_;
+  };
+
+ private:
+  struct Pose {
+    Eigen::Vector3d inv_sigma;
+    ceres::LossFunctionWrapper* loss = nullptr;  // owned by the problem
+  };
+  void AddBlocks(const ArmModel& model, const Observations& data);
+  void AddEntries();
+  void AddResidualBlocks(const Observations& data);
+  int TangentSize(int block) const;
+  void ApplyMask(const std::vector<bool>& held);
+  // The Jacobian of residual blocks [begin, end) as a dense matrix (counted
+  // columns) and their residuals.
+  void EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
+                     Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals) const;
+
+  ArmModel base_model_;
+  Options options_;
+  std::vector<std::vector<double>> blocks_;  // values; each block's storage never moves
+  std::vector<double*> block_pointers_;
+  int probe_block_ = 0, first_seat_block_ = 0, rotation_block_ = -1, translation_block_ = -1;
+  std::vector<std::string> seat_names_;
+  std::vector<ParameterEntry> entries_;
+  std::vector<int> counted_;
+  // column_[block][index]: the counted column of a block coordinate, or -1.
+  std::vector<std::vector<int>> column_;
+  std::vector<Pose> poses_;                              // points, then seat touches
+  std::vector<ceres::ResidualBlockId> residual_blocks_;  // poses, then lengths
+  int num_residuals_ = 0;
+  LossType loss_type_ = LossType::kNone;
+  // Manifolds of the current and earlier masks (the problem does not own
+  // them); declared before problem_, so destroyed after it.
+  std::vector<std::unique_ptr<ceres::Manifold>> manifolds_;
+  std::unique_ptr<ceres::Problem> problem_;
+};
+
+}  // namespace armcal

@@ -1,0 +1,242 @@
+// The residuals of a calibration: one small functor per observation type,
+// each a few lines of templated code over the forward kinematics of
+// forward_kinematics.h, differentiated by Ceres (ceres::AutoDiffCostFunction).
+//
+// With FK(q) the probe tip in the arm's base frame for the readings q and
+// w = 1/σ the whitening of the observation (per axis):
+//
+//   reference point             r = w ⊙ (FK(q) − x)                   3 residuals
+//   point in an instrument frame r = w ⊙ (R(ρ)·(FK(q) + t) − x)        3
+//   seat touch                  r = w ⊙ (FK(q) − c)                   3
+//   calibrated length           r = (‖c_A − c_B‖ − L) / σ_L           1
+//
+// Parameter blocks, in the order Ceres passes them: the N link blocks
+// {theta_i, d_i, a_i, alpha_i} (rad, mm, mm, rad), the probe block {probe_x,
+// probe_y, l} (mm), then the unit quaternion ρ = (w, x, y, z) and the
+// translation t (mm, base frame) of the instrument frame, or the seat c (mm,
+// base frame). A length takes the two seats.
+//
+// Each functor has a static Create(...) returning the ceres::CostFunction
+// (COLMAP's and Ceres's examples do the same); the Create*Cost functions
+// below choose the joint count N (1..kMaxJoints) at run time.
+//
+//   ceres::Problem problem;
+//   problem.AddResidualBlock(
+//       armcal::ReferencePointCost<6>::Create(q_rad, x_mm, inv_sigma), nullptr,
+//       {link1, link2, link3, link4, link5, link6, probe});
+//
+// Thread safety: cost functions are immutable; Ceres may evaluate one from
+// several threads at once.
+#pragma once
+
+#include <ceres/autodiff_cost_function.h>
+#include <ceres/rotation.h>
+
+#include <Eigen/Core>
+#include <tuple>
+#include <type_traits>
+#include <utility>
+
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal {
+
+namespace internal {
+
+// Ceres calls a fixed-size functor as f(block_1, …, block_k, residuals). The
+// scalar type of those pointers (double or a ceres::Jet):
+template <typename... Args>
+using ScalarOf =
+    std::remove_const_t<std::remove_pointer_t<std::tuple_element_t<0, std::tuple<Args...>>>>;
+
+// The last argument: the residuals.
+template <typename... Args>
+auto* ResidualsOf(Args... args) {
+  return std::get<sizeof...(Args) - 1>(std::forward_as_tuple(args...));
+}
+
+// ceres::AutoDiffCostFunction<Functor, kResiduals, 4 (N times), 3, Extra...>.
+template <typename Functor, int kResiduals, int N, int... Extra>
+struct ArmCostFunction {
+  template <size_t... I>
+  static auto Type(std::index_sequence<I...>)
+      -> ceres::AutoDiffCostFunction<Functor, kResiduals, (static_cast<void>(I), kLinkBlockSize)...,
+                                     kProbeBlockSize, Extra...>;
+  using type = decltype(Type(std::make_index_sequence<N>()));
+};
+
+// Cost<N>::Create(args...) for the joint count known at run time.
+template <template <int> class Cost, typename... Args>
+ceres::CostFunction* CreateForJoints(int num_joints, const Args&... args) {
+  switch (num_joints) {
+    case 1:
+      return Cost<1>::Create(args...);
+    case 2:
+      return Cost<2>::Create(args...);
+    case 3:
+      return Cost<3>::Create(args...);
+    case 4:
+      return Cost<4>::Create(args...);
+    case 5:
+      return Cost<5>::Create(args...);
+    case 6:
+      return Cost<6>::Create(args...);
+    case 7:
+      return Cost<7>::Create(args...);
+    case 8:
+      return Cost<8>::Create(args...);
+    case 9:
+      return Cost<9>::Create(args...);
+    case 10:
+      return Cost<10>::Create(args...);
+    case 11:
+      return Cost<11>::Create(args...);
+    case 12:
+      return Cost<12>::Create(args...);
+    default:
+      return nullptr;
+  }
+}
+
+}  // namespace internal
+
+/// A reference point measured in the arm's base frame.
+template <int N>
+class ReferencePointCost {
+ public:
+  ReferencePointCost(const double* joints_rad, const Eigen::Vector3d& position_mm,
+                     const Eigen::Vector3d& inv_sigma)
+      : position_(position_mm), inv_sigma_(inv_sigma) {
+    for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
+  }
+
+  static ceres::CostFunction* Create(const double* joints_rad, const Eigen::Vector3d& position_mm,
+                                     const Eigen::Vector3d& inv_sigma) {
+    using CostFunction = typename internal::ArmCostFunction<ReferencePointCost, 3, N>::type;
+    return new CostFunction(new ReferencePointCost(joints_rad, position_mm, inv_sigma));
+  }
+
+  // N link blocks, the probe block, the residuals.
+  template <typename... Args>
+  bool operator()(Args... args) const {
+    static_assert(sizeof...(Args) == N + 2);
+    using T = internal::ScalarOf<Args...>;
+    const T* blocks[] = {args...};
+    T* residuals = internal::ResidualsOf(args...);
+    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    for (int k = 0; k < 3; ++k) residuals[k] = (tip[k] - position_[k]) * inv_sigma_[k];
+    return true;
+  }
+
+ private:
+  double joints_[N];
+  Eigen::Vector3d position_, inv_sigma_;
+};
+
+/// A reference point measured in an instrument's own frame (laser tracker):
+/// p_instrument = R·(p_base + t).
+template <int N>
+class FramedReferencePointCost {
+ public:
+  FramedReferencePointCost(const double* joints_rad, const Eigen::Vector3d& position_mm,
+                           const Eigen::Vector3d& inv_sigma)
+      : position_(position_mm), inv_sigma_(inv_sigma) {
+    for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
+  }
+
+  static ceres::CostFunction* Create(const double* joints_rad, const Eigen::Vector3d& position_mm,
+                                     const Eigen::Vector3d& inv_sigma) {
+    using CostFunction =
+        typename internal::ArmCostFunction<FramedReferencePointCost, 3, N, 4, 3>::type;
+    return new CostFunction(new FramedReferencePointCost(joints_rad, position_mm, inv_sigma));
+  }
+
+  // N link blocks, the probe block, the rotation, the translation, the residuals.
+  template <typename... Args>
+  bool operator()(Args... args) const {
+    static_assert(sizeof...(Args) == N + 4);
+    using T = internal::ScalarOf<Args...>;
+    const T* blocks[] = {args...};
+    T* residuals = internal::ResidualsOf(args...);
+    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    const T* translation = blocks[N + 2];
+    const T shifted[3] = {tip[0] + translation[0], tip[1] + translation[1],
+                          tip[2] + translation[2]};
+    T rotated[3];
+    ceres::UnitQuaternionRotatePoint(blocks[N + 1], shifted, rotated);
+    for (int k = 0; k < 3; ++k) residuals[k] = (rotated[k] - position_[k]) * inv_sigma_[k];
+    return true;
+  }
+
+ private:
+  double joints_[N];
+  Eigen::Vector3d position_, inv_sigma_;
+};
+
+/// A touch of a seat (cone, nest) whose position c is a parameter.
+template <int N>
+class SeatTouchCost {
+ public:
+  SeatTouchCost(const double* joints_rad, const Eigen::Vector3d& inv_sigma)
+      : inv_sigma_(inv_sigma) {
+    for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
+  }
+
+  static ceres::CostFunction* Create(const double* joints_rad, const Eigen::Vector3d& inv_sigma) {
+    using CostFunction = typename internal::ArmCostFunction<SeatTouchCost, 3, N, 3>::type;
+    return new CostFunction(new SeatTouchCost(joints_rad, inv_sigma));
+  }
+
+  // N link blocks, the probe block, the seat, the residuals.
+  template <typename... Args>
+  bool operator()(Args... args) const {
+    static_assert(sizeof...(Args) == N + 3);
+    using T = internal::ScalarOf<Args...>;
+    const T* blocks[] = {args...};
+    T* residuals = internal::ResidualsOf(args...);
+    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    const T* seat = blocks[N + 1];
+    for (int k = 0; k < 3; ++k) residuals[k] = (tip[k] - seat[k]) * inv_sigma_[k];
+    return true;
+  }
+
+ private:
+  double joints_[N];
+  Eigen::Vector3d inv_sigma_;
+};
+
+/// A calibrated length between two seats (ball bar).
+class LengthCost {
+ public:
+  LengthCost(double length_mm, double sigma_mm) : length_(length_mm), inv_sigma_(1.0 / sigma_mm) {}
+
+  static ceres::CostFunction* Create(double length_mm, double sigma_mm) {
+    return new ceres::AutoDiffCostFunction<LengthCost, 1, 3, 3>(
+        new LengthCost(length_mm, sigma_mm));
+  }
+
+  template <typename T>
+  bool operator()(const T* from, const T* to, T* residual) const {
+    using std::sqrt;
+    const T dx = from[0] - to[0], dy = from[1] - to[1], dz = from[2] - to[2];
+    residual[0] = (sqrt(dx * dx + dy * dy + dz * dz) - length_) * inv_sigma_;
+    return true;
+  }
+
+ private:
+  double length_, inv_sigma_;
+};
+
+/// The functors above for a joint count known only at run time (1 ≤
+/// num_joints ≤ kMaxJoints; nullptr otherwise). `joints_rad` holds
+/// num_joints readings.
+ceres::CostFunction* CreateReferencePointCost(int num_joints, const double* joints_rad,
+                                              const Eigen::Vector3d& position_mm,
+                                              const Eigen::Vector3d& inv_sigma);
+ceres::CostFunction* CreateFramedReferencePointCost(int num_joints, const double* joints_rad,
+                                                    const Eigen::Vector3d& position_mm,
+                                                    const Eigen::Vector3d& inv_sigma);
+ceres::CostFunction* CreateSeatTouchCost(int num_joints, const double* joints_rad,
+                                         const Eigen::Vector3d& inv_sigma);
+
+}  // namespace armcal

@@ -1,0 +1,472 @@
+#include "armcal/calib/calibration_problem.h"
+
+#include <glog/logging.h>
+
+#include <Eigen/QR>
+#include <Eigen/SVD>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+
+#include "armcal/calib/cost_functions.h"
+#include "armcal/calib/frame_manifold.h"
+#include "armcal/kinematics/forward_kinematics.h"
+
+namespace armcal {
+namespace {
+
+Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma, double fallback) {
+  if (has_sigma) return sigma.cwiseInverse();
+  return Eigen::Vector3d::Constant(1.0 / fallback);
+}
+
+// The p×p R of a QR of `a` (in place: `a` is not needed afterwards); fewer
+// rows than p are padded with zero rows.
+Eigen::MatrixXd TriangularFactor(Eigen::MatrixXd& a, int p) {
+  Eigen::MatrixXd r = Eigen::MatrixXd::Zero(p, p);
+  if (a.rows() >= p) {
+    const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(a);
+    r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
+  } else {
+    r.topRows(a.rows()) = a;
+  }
+  return r;
+}
+
+}  // namespace
+
+const char* LossTypeName(LossType type) {
+  switch (type) {
+    case LossType::kNone:
+      return "none";
+    case LossType::kHuber:
+      return "huber";
+    case LossType::kCauchy:
+      return "cauchy";
+  }
+  return "?";
+}
+
+BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points) {
+  BaseFrame frame;
+  if (points.empty()) return frame;
+  Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(), mean_x = Eigen::Vector3d::Zero();
+  std::vector<Eigen::Vector3d> p(points.size());
+  for (size_t k = 0; k < points.size(); ++k) {
+    p[k] = ProbePosition(model, points[k].joints_rad.data());
+    mean_p += p[k];
+    mean_x += points[k].position_mm;
+  }
+  mean_p /= points.size();
+  mean_x /= points.size();
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (size_t k = 0; k < points.size(); ++k) {
+    h += (p[k] - mean_p) * (points[k].position_mm - mean_x).transpose();
+  }
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  const Eigen::Matrix3d r = svd.matrixV() * d * svd.matrixU().transpose();
+  frame.rotation = Eigen::Quaterniond(r).normalized();
+  // x = R p + T  →  T = mean_x − R mean_p, and t = Rᵀ T in the base frame.
+  frame.translation = r.transpose() * (mean_x - r * mean_p);
+  return frame;
+}
+
+std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
+                                                         const std::vector<SeatTouch>& touches) {
+  std::map<std::string, Eigen::Vector3d> sum;
+  std::map<std::string, int> count;
+  for (const SeatTouch& t : touches) {
+    auto [it, inserted] = sum.emplace(t.seat, Eigen::Vector3d::Zero());
+    it->second += ProbePosition(model, t.joints_rad.data());
+    ++count[t.seat];
+  }
+  for (auto& [name, s] : sum) s /= count[name];
+  return sum;
+}
+
+CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations& data,
+                                       const Options& options)
+    : base_model_(model), options_(options) {
+  base_model_.covariance.reset();
+  ceres::Problem::Options problem_options;
+  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;  // manifolds_ owns them
+  problem_ = std::make_unique<ceres::Problem>(problem_options);
+  AddBlocks(model, data);
+  AddEntries();
+  AddResidualBlocks(data);
+  ApplyMask(std::vector<bool>(counted_.size(), false));
+}
+
+CalibrationProblem::~CalibrationProblem() = default;
+
+void CalibrationProblem::AddBlocks(const ArmModel& model, const Observations& data) {
+  for (const DhLink& link : model.links)
+    blocks_.push_back({link.theta, link.d, link.a, link.alpha});
+  probe_block_ = static_cast<int>(blocks_.size());
+  blocks_.push_back({model.probe.x, model.probe.y, model.probe.l});
+  // Seats in order of first appearance.
+  first_seat_block_ = static_cast<int>(blocks_.size());
+  const auto means = MeanSeatPositions(model, data.seat_touches);
+  for (const SeatTouch& t : data.seat_touches) {
+    if (std::find(seat_names_.begin(), seat_names_.end(), t.seat) != seat_names_.end()) continue;
+    seat_names_.push_back(t.seat);
+    const auto given = options_.initial_seats.find(t.seat);
+    const Eigen::Vector3d c =
+        given != options_.initial_seats.end() ? given->second : means.at(t.seat);
+    blocks_.push_back({c[0], c[1], c[2]});
+  }
+  if (options_.estimate_base_frame) {
+    const Eigen::Quaterniond& q = options_.initial_frame.rotation;
+    const Eigen::Vector3d& t = options_.initial_frame.translation;
+    rotation_block_ = static_cast<int>(blocks_.size());
+    blocks_.push_back({q.w(), q.x(), q.y(), q.z()});
+    translation_block_ = static_cast<int>(blocks_.size());
+    blocks_.push_back({t[0], t[1], t[2]});
+  }
+  // blocks_ is complete: its elements' storage no longer moves.
+  for (std::vector<double>& block : blocks_) {
+    block_pointers_.push_back(block.data());
+    problem_->AddParameterBlock(block.data(), static_cast<int>(block.size()));
+  }
+}
+
+void CalibrationProblem::AddEntries() {
+  const int n = base_model_.num_joints();
+  auto add = [this](ParameterEntry e) {
+    if (e.counted) counted_.push_back(static_cast<int>(entries_.size()));
+    entries_.push_back(std::move(e));
+  };
+  for (const ParameterId& id : KinematicParameters(n, true)) {
+    ParameterEntry e;
+    e.id = id;
+    e.name = ParameterName(id);
+    e.unit = IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
+    // Link i is the block {theta_i, d_i, a_i, alpha_i}; the probe block
+    // {probe_x, probe_y, l} follows the links.
+    const bool xy = id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
+    const bool probe = xy || id.kind == ParameterKind::kProbeL;
+    e.block = probe ? probe_block_ : id.joint - 1;
+    switch (id.kind) {
+      case ParameterKind::kTheta:
+      case ParameterKind::kProbeX:
+        e.index = 0;
+        break;
+      case ParameterKind::kD:
+      case ParameterKind::kProbeY:
+        e.index = 1;
+        break;
+      case ParameterKind::kAlpha:
+        e.index = 3;
+        break;
+      default:  // a_i, l
+        e.index = 2;
+        break;
+    }
+    e.counted = !xy || options_.count_probe_xy;
+    add(e);
+  }
+  for (size_t s = 0; s < seat_names_.size(); ++s) {
+    for (int k = 0; k < 3; ++k) {
+      ParameterEntry e;
+      e.id = {ParameterKind::kSeat, static_cast<int>(s)};
+      e.name = "seat_" + seat_names_[s] + "_" + "xyz"[k];
+      e.block = first_seat_block_ + static_cast<int>(s);
+      e.index = k;
+      add(e);
+    }
+  }
+  if (rotation_block_ >= 0) {
+    for (int k = 0; k < 3; ++k) {
+      ParameterEntry e;
+      e.id = {ParameterKind::kFrameRotation, k};
+      e.name = std::string("base_r") + "xyz"[k];
+      e.unit = ParameterUnit::kRadian;
+      e.block = rotation_block_;
+      e.index = k;
+      add(e);
+    }
+    for (int k = 0; k < 3; ++k) {
+      ParameterEntry e;
+      e.id = {ParameterKind::kFrameTranslation, k};
+      e.name = std::string("base_t") + "xyz"[k];
+      e.block = translation_block_;
+      e.index = k;
+      add(e);
+    }
+  }
+  column_.resize(blocks_.size());
+  for (size_t b = 0; b < blocks_.size(); ++b) column_[b].assign(TangentSize(b), -1);
+  for (size_t k = 0; k < counted_.size(); ++k) {
+    const ParameterEntry& e = entries_[counted_[k]];
+    column_[e.block][e.index] = static_cast<int>(k);
+  }
+}
+
+void CalibrationProblem::AddResidualBlocks(const Observations& data) {
+  const int n = base_model_.num_joints();
+  const std::vector<double*>& b = block_pointers_;
+  const std::vector<double*> arm(b.begin(), b.begin() + n + 1);  // links, probe
+  poses_.reserve(data.num_poses());
+  residual_blocks_.reserve(data.num_poses() + data.lengths.size());
+  auto add_pose = [&](ceres::CostFunction* cost, const Eigen::Vector3d& inv_sigma,
+                      std::vector<double*> blocks) {
+    Pose pose;
+    pose.inv_sigma = inv_sigma;
+    if (options_.robust_loss) {
+      pose.loss = new ceres::LossFunctionWrapper(nullptr, ceres::TAKE_OWNERSHIP);
+    }
+    residual_blocks_.push_back(problem_->AddResidualBlock(cost, pose.loss, blocks));
+    poses_.push_back(pose);
+    num_residuals_ += 3;
+  };
+  for (const ReferencePoint& point : data.points) {
+    const Eigen::Vector3d w =
+        InverseSigma(point.sigma_mm, point.has_sigma, options_.default_sigma_mm);
+    const double* q = point.joints_rad.data();
+    if (rotation_block_ >= 0) {
+      std::vector<double*> blocks = arm;
+      blocks.push_back(b[rotation_block_]);
+      blocks.push_back(b[translation_block_]);
+      add_pose(CreateFramedReferencePointCost(n, q, point.position_mm, w), w, blocks);
+    } else {
+      add_pose(CreateReferencePointCost(n, q, point.position_mm, w), w, arm);
+    }
+  }
+  for (const SeatTouch& touch : data.seat_touches) {
+    const Eigen::Vector3d w =
+        InverseSigma(touch.sigma_mm, touch.has_sigma, options_.default_sigma_mm);
+    const auto seat = std::find(seat_names_.begin(), seat_names_.end(), touch.seat);
+    std::vector<double*> blocks = arm;
+    blocks.push_back(b[first_seat_block_ + (seat - seat_names_.begin())]);
+    add_pose(CreateSeatTouchCost(n, touch.joints_rad.data(), w), w, blocks);
+  }
+  auto seat_block = [&](const std::string& name) {
+    return b[first_seat_block_ +
+             (std::find(seat_names_.begin(), seat_names_.end(), name) - seat_names_.begin())];
+  };
+  for (const ArtifactLength& length : data.lengths) {
+    residual_blocks_.push_back(
+        problem_->AddResidualBlock(LengthCost::Create(length.length_mm, length.sigma_mm), nullptr,
+                                   seat_block(length.from), seat_block(length.to)));
+    num_residuals_ += 1;
+  }
+}
+
+int CalibrationProblem::Find(const std::string& name) const {
+  for (size_t i = 0; i < entries_.size(); ++i) {
+    if (entries_[i].name == name) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+int CalibrationProblem::TangentSize(int block) const {
+  return block == rotation_block_ ? 3 : static_cast<int>(blocks_[block].size());
+}
+
+void CalibrationProblem::ApplyMask(const std::vector<bool>& held) {
+  std::vector<std::unique_ptr<ceres::Manifold>> manifolds;
+  for (size_t b = 0; b < blocks_.size(); ++b) {
+    double* values = block_pointers_[b];
+    std::vector<int> constant;
+    std::array<bool, 3> free_axes{};
+    for (int i = 0; i < TangentSize(b); ++i) {
+      const int column = column_[b][i];
+      const bool is_constant = column < 0 || held[column];
+      if (is_constant) constant.push_back(i);
+      if (i < 3) free_axes[i] = !is_constant;
+    }
+    const bool all_constant = static_cast<int>(constant.size()) == TangentSize(b);
+    ceres::Manifold* manifold = nullptr;
+    if (static_cast<int>(b) == rotation_block_) {
+      // A held rotation is a constant block; its manifold keeps all axes.
+      if (all_constant) free_axes = {true, true, true};
+      manifolds.push_back(std::make_unique<BaseFrameRotationManifold>(free_axes));
+      manifold = manifolds.back().get();
+    } else if (!constant.empty() && !all_constant) {
+      manifolds.push_back(
+          std::make_unique<ceres::SubsetManifold>(static_cast<int>(blocks_[b].size()), constant));
+      manifold = manifolds.back().get();
+    }
+    problem_->SetManifold(values, manifold);
+    if (all_constant) {
+      problem_->SetParameterBlockConstant(values);
+    } else {
+      problem_->SetParameterBlockVariable(values);
+    }
+  }
+  manifolds_ = std::move(manifolds);  // the previous mask's are no longer referred to
+}
+
+CalibrationProblem::ScopedMask::ScopedMask(CalibrationProblem* problem,
+                                           const std::vector<bool>& held)
+    : problem_(problem) {
+  problem_->ApplyMask(held);
+}
+
+CalibrationProblem::ScopedMask::~ScopedMask() {
+  problem_->ApplyMask(std::vector<bool>(problem_->counted_.size(), false));
+}
+
+ArmModel CalibrationProblem::CurrentModel() const {
+  ArmModel model = base_model_;
+  for (int i = 0; i < model.num_joints(); ++i) {
+    const std::vector<double>& v = blocks_[i];
+    model.links[i] = {v[0], v[1], v[2], v[3]};
+  }
+  const std::vector<double>& probe = blocks_[probe_block_];
+  model.probe = {probe[0], probe[1], probe[2]};
+  return model;
+}
+
+std::map<std::string, Eigen::Vector3d> CalibrationProblem::CurrentSeats() const {
+  std::map<std::string, Eigen::Vector3d> seats;
+  for (size_t s = 0; s < seat_names_.size(); ++s) {
+    const std::vector<double>& v = blocks_[first_seat_block_ + s];
+    seats[seat_names_[s]] = {v[0], v[1], v[2]};
+  }
+  return seats;
+}
+
+BaseFrame CalibrationProblem::CurrentFrame() const {
+  BaseFrame frame;
+  if (rotation_block_ < 0) return frame;
+  const std::vector<double>& q = blocks_[rotation_block_];
+  const std::vector<double>& t = blocks_[translation_block_];
+  frame.rotation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).normalized();
+  frame.translation = {t[0], t[1], t[2]};
+  return frame;
+}
+
+std::vector<double> CalibrationProblem::Values() const {
+  std::vector<double> values;
+  for (const std::vector<double>& b : blocks_) values.insert(values.end(), b.begin(), b.end());
+  return values;
+}
+
+bool CalibrationProblem::AllFinite() const {
+  for (const std::vector<double>& b : blocks_) {
+    for (double v : b) {
+      if (!std::isfinite(v)) return false;
+    }
+  }
+  return true;
+}
+
+void CalibrationProblem::EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
+                                       Eigen::MatrixXd* jacobian,
+                                       Eigen::VectorXd* residuals) const {
+  ceres::Problem::EvaluateOptions options;
+  options.parameter_blocks = block_pointers_;
+  options.residual_blocks.assign(residual_blocks_.begin() + begin, residual_blocks_.begin() + end);
+  options.apply_loss_function = apply_loss;
+  options.num_threads = num_threads;
+  std::vector<double> r;
+  ceres::CRSMatrix crs;
+  const bool ok = problem_->Evaluate(options, nullptr, &r, nullptr, jacobian ? &crs : nullptr);
+  if (!ok) {  // a cost was not finite: Ceres leaves the outputs unset
+    const size_t rows = std::max(r.size(), static_cast<size_t>(3 * (end - begin)));
+    r.assign(rows, std::numeric_limits<double>::quiet_NaN());
+  }
+  if (residuals) *residuals = Eigen::Map<const Eigen::VectorXd>(r.data(), r.size());
+  if (!jacobian) return;
+  // Ceres's columns are the tangent coordinates of each block in
+  // block_pointers_ order; counted() order puts l before probe_x/probe_y.
+  std::vector<int> counted_column;
+  for (size_t b = 0; b < blocks_.size(); ++b) {
+    for (int column : column_[b]) {
+      if (column >= 0) counted_column.push_back(column);
+    }
+  }
+  jacobian->setZero(r.size(), num_counted());
+  if (!ok) {
+    jacobian->setConstant(std::numeric_limits<double>::quiet_NaN());
+    return;
+  }
+  for (int row = 0; row < crs.num_rows; ++row) {
+    for (int k = crs.rows[row]; k < crs.rows[row + 1]; ++k) {
+      (*jacobian)(row, counted_column[crs.cols[k]]) = crs.values[k];
+    }
+  }
+}
+
+void CalibrationProblem::Evaluate(bool apply_loss, int num_threads, Eigen::MatrixXd* jacobian,
+                                  Eigen::VectorXd* residuals) const {
+  EvaluateRange(0, residual_blocks_.size(), apply_loss, num_threads, jacobian, residuals);
+}
+
+JacobianFactor CalibrationProblem::Factor(bool apply_loss, int num_threads) const {
+  const int p = num_counted();
+  JacobianFactor factor;
+  factor.num_rows = num_residuals_;
+  factor.r = Eigen::MatrixXd::Zero(p, p);
+  Eigen::MatrixXd jacobian, stacked(2 * p, p);
+  for (size_t begin = 0; begin < residual_blocks_.size(); begin += kResidualBlocksPerChunk) {
+    const size_t end = std::min(residual_blocks_.size(), begin + kResidualBlocksPerChunk);
+    EvaluateRange(begin, end, apply_loss, num_threads, &jacobian, nullptr);
+    if (!jacobian.allFinite()) factor.finite = false;
+    const Eigen::MatrixXd r = TriangularFactor(jacobian, p);
+    if (begin == 0) {
+      factor.r = r;
+      continue;
+    }
+    stacked.topRows(p) = factor.r;  // merged in order: the same R for any thread count
+    stacked.bottomRows(p) = r;
+    factor.r = TriangularFactor(stacked, p);
+  }
+  return factor;
+}
+
+double CalibrationProblem::Cost(int num_threads) const {
+  ceres::Problem::EvaluateOptions options;
+  options.parameter_blocks = block_pointers_;
+  options.num_threads = num_threads;
+  double cost = 0.0;
+  if (!problem_->Evaluate(options, &cost, nullptr, nullptr, nullptr)) return INFINITY;
+  return cost;
+}
+
+std::vector<double> CalibrationProblem::PoseResidualNorms(const Eigen::VectorXd& residuals) const {
+  std::vector<double> norms(poses_.size());
+  for (size_t k = 0; k < norms.size(); ++k) norms[k] = residuals.segment<3>(3 * k).norm();
+  return norms;
+}
+
+std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
+    const Eigen::VectorXd& residuals) const {
+  std::vector<Eigen::Vector3d> errors(poses_.size());
+  for (size_t k = 0; k < errors.size(); ++k) {
+    errors[k] = residuals.segment<3>(3 * k).cwiseQuotient(poses_[k].inv_sigma);
+  }
+  return errors;
+}
+
+void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
+  CHECK(options_.robust_loss) << "SetLoss needs Options::robust_loss";
+  loss_type_ = type;
+  for (Pose& pose : poses_) {
+    const double a = scale_mm * pose.inv_sigma.mean();
+    ceres::LossFunction* loss = nullptr;
+    if (type == LossType::kHuber) loss = new ceres::HuberLoss(a);
+    if (type == LossType::kCauchy) loss = new ceres::CauchyLoss(a);
+    pose.loss->Reset(loss, ceres::TAKE_OWNERSHIP);
+  }
+}
+
+double CalibrationProblem::MeanSigmaMm() const {
+  double sum = 0.0;
+  for (const Pose& pose : poses_) sum += 1.0 / pose.inv_sigma.mean();
+  return poses_.empty() ? 1.0 : sum / poses_.size();
+}
+
+ceres::Solver::Summary CalibrationProblem::Solve(const std::vector<bool>& held,
+                                                 const ceres::Solver::Options& options) {
+  const ScopedMask mask(this, held);
+  ceres::Solver::Summary summary;
+  ceres::Solve(options, problem_.get(), &summary);
+  return summary;
+}
+
+}  // namespace armcal

@@ -1,0 +1,11 @@
+// The run-time dispatch of cost_functions.h (see reference_point_cost.cc).
+#include "armcal/calib/cost_functions.h"
+
+namespace armcal {
+
+ceres::CostFunction* CreateSeatTouchCost(int num_joints, const double* joints_rad,
+                                         const Eigen::Vector3d& inv_sigma) {
+  return internal::CreateForJoints<SeatTouchCost>(num_joints, joints_rad, inv_sigma);
+}
+
+}  // namespace armcal
