@@ -167,7 +167,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   if (!data.points.empty() || !job.validation.empty()) {
     report.point_uncertainty =
-        PredictPointUncertainty(*result, job.validation.empty() ? data.points : validation.points);
+        PredictPointUncertainty(*result, job.validation.empty() ? data.points : validation.points,
+                                options.solver.num_threads);
   }
   clock.Mark("evaluate");
 

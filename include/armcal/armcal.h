@@ -18,8 +18,8 @@
 //   double q[6] = {0.1, -0.4, 0.0, 1.2, 0.3, -0.2};              // radians
 //   Eigen::Vector3d tip = armcal::ProbePosition(model, q);        // mm
 //
-//   // 3. Many poses at once: contiguous arrays in and out, vectorised, no
-//   //    allocation per pose (~40 M poses/s on one core for six joints).
+//   // 3. Many poses at once: contiguous arrays in and out, no allocation
+//   //    per pose (about 4 M poses/s on one core for six joints).
 //   armcal::BatchKinematics fk(model);
 //   std::vector<double> joints(n * 6), tips(n * 3);               // row-major
 //   fk.ProbePositions(joints.data(), n, tips.data());
@@ -44,7 +44,9 @@
 // Calibrate may run concurrently on different inputs.
 #pragma once
 
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
+#include "armcal/calib/cost_functions.h"
 #include "armcal/calib/covariance.h"
 #include "armcal/data/observations.h"
 #include "armcal/eval/error_statistics.h"

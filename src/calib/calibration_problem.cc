@@ -21,19 +21,6 @@ Eigen::Vector3d InverseSigma(const Eigen::Vector3d& sigma, bool has_sigma, doubl
   return Eigen::Vector3d::Constant(1.0 / fallback);
 }
 
-// The p×p R of a QR of `a` (in place: `a` is not needed afterwards); fewer
-// rows than p are padded with zero rows.
-Eigen::MatrixXd TriangularFactor(Eigen::MatrixXd& a, int p) {
-  Eigen::MatrixXd r = Eigen::MatrixXd::Zero(p, p);
-  if (a.rows() >= p) {
-    const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(a);
-    r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
-  } else {
-    r.topRows(a.rows()) = a;
-  }
-  return r;
-}
-
 }  // namespace
 
 const char* LossTypeName(LossType type) {
@@ -91,8 +78,12 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
                                        const Options& options)
     : base_model_(model), options_(options) {
   base_model_.covariance.reset();
+  // This object owns what the problem refers to: the problem would keep a
+  // map of every cost and loss function it owns (about 70 bytes per pose).
   ceres::Problem::Options problem_options;
-  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;  // manifolds_ owns them
+  problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_ = std::make_unique<ceres::Problem>(problem_options);
   AddBlocks(model, data);
   AddEntries();
@@ -203,6 +194,11 @@ void CalibrationProblem::AddEntries() {
     const ParameterEntry& e = entries_[counted_[k]];
     column_[e.block][e.index] = static_cast<int>(k);
   }
+  for (const std::vector<int>& block : column_) {
+    for (int column : block) {
+      if (column >= 0) counted_column_.push_back(column);
+    }
+  }
 }
 
 void CalibrationProblem::AddResidualBlocks(const Observations& data) {
@@ -210,13 +206,17 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
   const std::vector<double*>& b = block_pointers_;
   const std::vector<double*> arm(b.begin(), b.begin() + n + 1);  // links, probe
   poses_.reserve(data.num_poses());
+  cost_functions_.reserve(data.num_poses() + data.lengths.size());
   residual_blocks_.reserve(data.num_poses() + data.lengths.size());
   auto add_pose = [&](ceres::CostFunction* cost, const Eigen::Vector3d& inv_sigma,
                       std::vector<double*> blocks) {
     Pose pose;
     pose.inv_sigma = inv_sigma;
+    cost_functions_.emplace_back(cost);
     if (options_.robust_loss) {
-      pose.loss = new ceres::LossFunctionWrapper(nullptr, ceres::TAKE_OWNERSHIP);
+      loss_functions_.push_back(
+          std::make_unique<ceres::LossFunctionWrapper>(nullptr, ceres::TAKE_OWNERSHIP));
+      pose.loss = loss_functions_.back().get();
     }
     residual_blocks_.push_back(problem_->AddResidualBlock(cost, pose.loss, blocks));
     poses_.push_back(pose);
@@ -248,9 +248,9 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
              (std::find(seat_names_.begin(), seat_names_.end(), name) - seat_names_.begin())];
   };
   for (const ArtifactLength& length : data.lengths) {
-    residual_blocks_.push_back(
-        problem_->AddResidualBlock(LengthCost::Create(length.length_mm, length.sigma_mm), nullptr,
-                                   seat_block(length.from), seat_block(length.to)));
+    cost_functions_.emplace_back(LengthCost::Create(length.length_mm, length.sigma_mm));
+    residual_blocks_.push_back(problem_->AddResidualBlock(
+        cost_functions_.back().get(), nullptr, seat_block(length.from), seat_block(length.to)));
     num_residuals_ += 1;
   }
 }
@@ -355,66 +355,69 @@ bool CalibrationProblem::AllFinite() const {
   return true;
 }
 
-void CalibrationProblem::EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
-                                       Eigen::MatrixXd* jacobian,
-                                       Eigen::VectorXd* residuals) const {
+bool CalibrationProblem::EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
+                                       std::vector<double>* residuals,
+                                       ceres::CRSMatrix* jacobian) const {
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = block_pointers_;
   options.residual_blocks.assign(residual_blocks_.begin() + begin, residual_blocks_.begin() + end);
   options.apply_loss_function = apply_loss;
   options.num_threads = num_threads;
-  std::vector<double> r;
-  ceres::CRSMatrix crs;
-  const bool ok = problem_->Evaluate(options, nullptr, &r, nullptr, jacobian ? &crs : nullptr);
-  if (!ok) {  // a cost was not finite: Ceres leaves the outputs unset
-    const size_t rows = std::max(r.size(), static_cast<size_t>(3 * (end - begin)));
-    r.assign(rows, std::numeric_limits<double>::quiet_NaN());
-  }
-  if (residuals) *residuals = Eigen::Map<const Eigen::VectorXd>(r.data(), r.size());
-  if (!jacobian) return;
-  // Ceres's columns are the tangent coordinates of each block in
-  // block_pointers_ order; counted() order puts l before probe_x/probe_y.
-  std::vector<int> counted_column;
-  for (size_t b = 0; b < blocks_.size(); ++b) {
-    for (int column : column_[b]) {
-      if (column >= 0) counted_column.push_back(column);
-    }
-  }
-  jacobian->setZero(r.size(), num_counted());
-  if (!ok) {
-    jacobian->setConstant(std::numeric_limits<double>::quiet_NaN());
-    return;
-  }
-  for (int row = 0; row < crs.num_rows; ++row) {
-    for (int k = crs.rows[row]; k < crs.rows[row + 1]; ++k) {
-      (*jacobian)(row, counted_column[crs.cols[k]]) = crs.values[k];
+  return problem_->Evaluate(options, nullptr, residuals, nullptr, jacobian);
+}
+
+void CalibrationProblem::CopyRows(const ceres::CRSMatrix& jacobian, int first, int count,
+                                  Eigen::Ref<Eigen::MatrixXd> rows) const {
+  rows.setZero();
+  for (int i = 0; i < count; ++i) {
+    for (int k = jacobian.rows[first + i]; k < jacobian.rows[first + i + 1]; ++k) {
+      rows(i, counted_column_[jacobian.cols[k]]) = jacobian.values[k];
     }
   }
 }
 
 void CalibrationProblem::Evaluate(bool apply_loss, int num_threads, Eigen::MatrixXd* jacobian,
                                   Eigen::VectorXd* residuals) const {
-  EvaluateRange(0, residual_blocks_.size(), apply_loss, num_threads, jacobian, residuals);
+  std::vector<double> r;
+  ceres::CRSMatrix crs;
+  const bool ok = EvaluateRange(0, residual_blocks_.size(), apply_loss, num_threads, &r,
+                                jacobian ? &crs : nullptr);
+  // Ceres leaves the outputs unset when a value was not finite.
+  if (!ok) r.assign(num_residuals_, std::numeric_limits<double>::quiet_NaN());
+  if (residuals) *residuals = Eigen::Map<const Eigen::VectorXd>(r.data(), r.size());
+  if (!jacobian) return;
+  jacobian->resize(num_residuals_, num_counted());
+  if (ok) {
+    CopyRows(crs, 0, num_residuals_, *jacobian);
+  } else {
+    jacobian->setConstant(std::numeric_limits<double>::quiet_NaN());
+  }
 }
 
 JacobianFactor CalibrationProblem::Factor(bool apply_loss, int num_threads) const {
+  // Rows merged into R per QR: a few hundred kB, which stay in cache.
+  constexpr int kRowsPerQr = 1024;
   const int p = num_counted();
   JacobianFactor factor;
   factor.num_rows = num_residuals_;
   factor.r = Eigen::MatrixXd::Zero(p, p);
-  Eigen::MatrixXd jacobian, stacked(2 * p, p);
+  Eigen::MatrixXd stacked(p + kRowsPerQr, p);
+  ceres::CRSMatrix crs;
   for (size_t begin = 0; begin < residual_blocks_.size(); begin += kResidualBlocksPerChunk) {
     const size_t end = std::min(residual_blocks_.size(), begin + kResidualBlocksPerChunk);
-    EvaluateRange(begin, end, apply_loss, num_threads, &jacobian, nullptr);
-    if (!jacobian.allFinite()) factor.finite = false;
-    const Eigen::MatrixXd r = TriangularFactor(jacobian, p);
-    if (begin == 0) {
-      factor.r = r;
+    if (!EvaluateRange(begin, end, apply_loss, num_threads, nullptr, &crs)) {
+      factor.finite = false;
       continue;
     }
-    stacked.topRows(p) = factor.r;  // merged in order: the same R for any thread count
-    stacked.bottomRows(p) = r;
-    factor.r = TriangularFactor(stacked, p);
+    // R of [R; next rows], in order: the same R for any thread count.
+    for (int first = 0; first < crs.num_rows; first += kRowsPerQr) {
+      const int count = std::min(kRowsPerQr, crs.num_rows - first);
+      stacked.topRows(p) = factor.r;
+      CopyRows(crs, first, count, stacked.middleRows(p, count));
+      Eigen::Ref<Eigen::MatrixXd> block = stacked.topRows(p + count);
+      const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(block);
+      factor.r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
+    }
   }
   return factor;
 }

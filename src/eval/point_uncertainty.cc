@@ -2,29 +2,40 @@
 
 #include <algorithm>
 #include <cmath>
+#include <thread>
 
 #include "armcal/kinematics/probe_covariance.h"
 
 namespace armcal {
 
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
-                                              const std::vector<ReferencePoint>& poses) {
-  std::vector<Eigen::Matrix3d> out;
+                                              const std::vector<ReferencePoint>& poses,
+                                              int num_threads) {
   // The calibrated model carries the covariance of the arm's parameters:
   // seats and an instrument frame do not move a point in the base frame.
-  if (!result.covariance.ok || !result.model.covariance || poses.empty()) return out;
+  if (!result.covariance.ok || !result.model.covariance || poses.empty()) return {};
   const ProbeCovariance uncertainty(result.model);
-  out.reserve(poses.size());
-  for (const ReferencePoint& pose : poses) {
-    out.push_back(uncertainty.Covariance(pose.joints_rad.data()));
+  std::vector<Eigen::Matrix3d> out(poses.size());
+  // Each thread fills its own contiguous share.
+  auto fill = [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k)
+      out[k] = uncertainty.Covariance(poses[k].joints_rad.data());
+  };
+  const size_t threads = std::clamp<size_t>(num_threads, 1, poses.size());
+  std::vector<std::thread> helpers;
+  for (size_t t = 1; t < threads; ++t) {
+    helpers.emplace_back(fill, t * poses.size() / threads, (t + 1) * poses.size() / threads);
   }
+  fill(0, poses.size() / threads);
+  for (std::thread& helper : helpers) helper.join();
   return out;
 }
 
 PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
-                                         const std::vector<ReferencePoint>& poses) {
+                                         const std::vector<ReferencePoint>& poses,
+                                         int num_threads) {
   PointUncertainty u;
-  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(result, poses);
+  const std::vector<Eigen::Matrix3d> covariances = PointCovariances(result, poses, num_threads);
   if (covariances.empty()) return u;
   u.ok = true;
   for (const Eigen::Matrix3d& c : covariances) {

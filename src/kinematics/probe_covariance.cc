@@ -2,6 +2,7 @@
 
 #include <ceres/jet.h>
 
+#include <Eigen/Eigenvalues>
 #include <stdexcept>
 
 #include "armcal/kinematics/forward_kinematics.h"
@@ -34,38 +35,38 @@ int PackedIndex(const ParameterId& id, int num_joints) {
   return -1;
 }
 
-// ∂FK/∂(every link and probe parameter, packed), by forward-mode automatic
-// differentiation of the templated FK; kSize ≥ 4N + 3.
+// The probe tip as Jets over every link and probe parameter (packed
+// layout; kSize ≥ 4N + 3) whose derivative parts start as `seeds`' rows:
+// by forward-mode automatic differentiation of the templated FK, the tip's
+// derivative parts are then ∂FK/∂p · seeds.
 template <int kSize>
-Eigen::Matrix<double, 3, kSize> FullJacobian(const ArmModel& model, const double* q) {
+Eigen::Matrix<double, 3, kSize> SeededJacobian(const ArmModel& model, const double* q,
+                                               const Eigen::MatrixXd* seeds) {
   using Jet = ceres::Jet<double, kSize>;
   const int n = model.num_joints();
-  Jet values[kSize];
+  Jet values[kSize];  // zero values and derivatives
   for (int i = 0; i < n; ++i) {
-    values[4 * i] = Jet(model.links[i].theta, 4 * i);
-    values[4 * i + 1] = Jet(model.links[i].d, 4 * i + 1);
-    values[4 * i + 2] = Jet(model.links[i].a, 4 * i + 2);
-    values[4 * i + 3] = Jet(model.links[i].alpha, 4 * i + 3);
+    values[4 * i].a = model.links[i].theta;
+    values[4 * i + 1].a = model.links[i].d;
+    values[4 * i + 2].a = model.links[i].a;
+    values[4 * i + 3].a = model.links[i].alpha;
   }
-  values[4 * n] = Jet(model.probe.x, 4 * n);
-  values[4 * n + 1] = Jet(model.probe.y, 4 * n + 1);
-  values[4 * n + 2] = Jet(model.probe.l, 4 * n + 2);
+  values[4 * n].a = model.probe.x;
+  values[4 * n + 1].a = model.probe.y;
+  values[4 * n + 2].a = model.probe.l;
+  for (int k = 0; k < 4 * n + 3; ++k) {
+    if (seeds) {
+      values[k].v = seeds->row(k).transpose().head<kSize>();
+    } else {
+      values[k].v[k] = 1.0;
+    }
+  }
   const Jet* links[kMaxJoints];
   for (int i = 0; i < n; ++i) links[i] = &values[4 * i];
   const Eigen::Matrix<Jet, 3, 1> p = ProbePosition<Jet>(links, &values[4 * n], q, n);
   Eigen::Matrix<double, 3, kSize> j;
   for (int r = 0; r < 3; ++r) j.row(r) = p[r].v.transpose();
   return j;
-}
-
-// J Σ Jᵀ with Σ in the packed layout (zero rows and columns for parameters
-// the covariance does not name): fixed-size products, no allocation.
-template <int kSize>
-Eigen::Matrix3d PackedCovariance(const ArmModel& model, const Eigen::MatrixXd& packed,
-                                 const double* q) {
-  const Eigen::Matrix<double, 3, kSize> j = FullJacobian<kSize>(model, q);
-  const Eigen::Map<const Eigen::Matrix<double, kSize, kSize>> sigma(packed.data());
-  return internal::Symmetrized(Eigen::Matrix3d(j * sigma * j.transpose()));
 }
 
 // The full layout's size for small arms (the seed's six joints), and for any.
@@ -85,22 +86,25 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
     if (!id) throw std::invalid_argument("covariance names unknown parameter " + name);
     packed_index_.push_back(PackedIndex(*id, model.num_joints()));
   }
-  covariance_ = model.covariance->matrix;
+  // A square root S (Σ = S·Sᵀ) from Σ's eigenvectors, each scaled by the
+  // root of its eigenvalue (negative rounding noise taken as zero), in the
+  // packed layout: zero rows for parameters Σ does not name.
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(model.covariance->matrix);
+  const Eigen::MatrixXd root =
+      eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
   const int size = model.num_joints() <= 6 ? kSmallSize : kLargeSize;
-  packed_covariance_ = Eigen::MatrixXd::Zero(size, size);
+  packed_root_ = Eigen::MatrixXd::Zero(size, size);
   for (size_t a = 0; a < packed_index_.size(); ++a) {
-    for (size_t b = 0; b < packed_index_.size(); ++b) {
-      packed_covariance_(packed_index_[a], packed_index_[b]) = covariance_(a, b);
-    }
+    packed_root_.row(packed_index_[a]).head(root.cols()) = root.row(a);
   }
 }
 
 Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
   Eigen::MatrixXd full;
   if (model_.num_joints() <= 6) {
-    full = FullJacobian<kSmallSize>(model_, q);
+    full = SeededJacobian<kSmallSize>(model_, q, nullptr);
   } else {
-    full = FullJacobian<kLargeSize>(model_, q);
+    full = SeededJacobian<kLargeSize>(model_, q, nullptr);
   }
   Eigen::MatrixXd j(3, packed_index_.size());
   for (size_t k = 0; k < packed_index_.size(); ++k) j.col(k) = full.col(packed_index_[k]);
@@ -108,8 +112,18 @@ Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
 }
 
 Eigen::Matrix3d ProbeCovariance::Covariance(const double* q) const {
-  if (model_.num_joints() <= 6) return PackedCovariance<kSmallSize>(model_, packed_covariance_, q);
-  return PackedCovariance<kLargeSize>(model_, packed_covariance_, q);
+  // J·Σ·Jᵀ = (J·S)(J·S)ᵀ, with J·S the derivatives of the FK seeded by S.
+  Eigen::Matrix3d c;
+  if (model_.num_joints() <= 6) {
+    const Eigen::Matrix<double, 3, kSmallSize> js =
+        SeededJacobian<kSmallSize>(model_, q, &packed_root_);
+    c = js.lazyProduct(js.transpose());
+  } else {
+    const Eigen::Matrix<double, 3, kLargeSize> js =
+        SeededJacobian<kLargeSize>(model_, q, &packed_root_);
+    c = js.lazyProduct(js.transpose());
+  }
+  return internal::Symmetrized(c);
 }
 
 }  // namespace armcal

@@ -115,7 +115,7 @@ class CalibrationProblem {
   };
 
   /// Residual blocks per ceres::Problem::Evaluate call of Factor(): memory
-  /// stays flat however many poses there are (about 40 MB at most). Large,
+  /// stays flat however many poses there are (about 35 MB at most). Large,
   /// because each call also walks every block of the problem.
   static constexpr int kResidualBlocksPerChunk = 16384;
 
@@ -162,8 +162,9 @@ class CalibrationProblem {
 
   /// The R factor of the (loss-corrected when `apply_loss`) Jacobian:
   /// kResidualBlocksPerChunk residual blocks per ceres::Problem::Evaluate,
-  /// each chunk's QR merged into R in order (the same R, up to rounding, as
-  /// a QR of the whole J; the same for every thread count).
+  /// their rows merged into R a thousand at a time by Householder QR
+  /// (Eigen), in order: the same R, up to rounding, as a QR of the whole J,
+  /// and the same bits for every thread count.
   JacobianFactor Factor(bool apply_loss, int num_threads) const;
 
   /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² at the current values.
@@ -206,17 +207,21 @@ class CalibrationProblem {
  private:
   struct Pose {
     Eigen::Vector3d inv_sigma;
-    ceres::LossFunctionWrapper* loss = nullptr;  // owned by the problem
+    ceres::LossFunctionWrapper* loss = nullptr;  // in loss_functions_
   };
   void AddBlocks(const ArmModel& model, const Observations& data);
   void AddEntries();
   void AddResidualBlocks(const Observations& data);
   int TangentSize(int block) const;
   void ApplyMask(const std::vector<bool>& held);
-  // The Jacobian of residual blocks [begin, end) as a dense matrix (counted
-  // columns) and their residuals.
-  void EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
-                     Eigen::MatrixXd* jacobian, Eigen::VectorXd* residuals) const;
+  // ceres::Problem::Evaluate of residual blocks [begin, end): residuals, and
+  // the Jacobian (Ceres's columns) when `jacobian` is given. False when a
+  // value was not finite (Ceres then leaves the outputs unset).
+  bool EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
+                     std::vector<double>* residuals, ceres::CRSMatrix* jacobian) const;
+  // Rows [first, first + count) of `jacobian` with counted() columns, dense.
+  void CopyRows(const ceres::CRSMatrix& jacobian, int first, int count,
+                Eigen::Ref<Eigen::MatrixXd> rows) const;
 
   ArmModel base_model_;
   Options options_;
@@ -228,12 +233,18 @@ class CalibrationProblem {
   std::vector<int> counted_;
   // column_[block][index]: the counted column of a block coordinate, or -1.
   std::vector<std::vector<int>> column_;
+  // The counted column of each of Ceres's Jacobian columns at rest (the
+  // tangent coordinates of the blocks in order; l comes before probe_x/y
+  // in counted() order).
+  std::vector<int> counted_column_;
   std::vector<Pose> poses_;                              // points, then seat touches
   std::vector<ceres::ResidualBlockId> residual_blocks_;  // poses, then lengths
   int num_residuals_ = 0;
   LossType loss_type_ = LossType::kNone;
-  // Manifolds of the current and earlier masks (the problem does not own
-  // them); declared before problem_, so destroyed after it.
+  // What the problem refers to and does not own; declared before problem_,
+  // so destroyed after it. manifolds_ are the current mask's.
+  std::vector<std::unique_ptr<ceres::CostFunction>> cost_functions_;
+  std::vector<std::unique_ptr<ceres::LossFunctionWrapper>> loss_functions_;
   std::vector<std::unique_ptr<ceres::Manifold>> manifolds_;
   std::unique_ptr<ceres::Problem> problem_;
 };

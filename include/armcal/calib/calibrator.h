@@ -85,11 +85,13 @@ struct CalibrationOptions {
   //   logging_type SILENT;
   //   linear_solver_type chosen by size (dense_qr_max_residuals).
   ceres::Solver::Options solver;
-  // DENSE_QR up to this many residuals, DENSE_NORMAL_CHOLESKY above: the
-  // normal equations cost half the QR's work and no copy of the Jacobian,
-  // and lose nothing on these well-scaled problems (crossover measured in
-  // docs/PERFORMANCE.md). 0: use solver.linear_solver_type as set.
-  int dense_qr_max_residuals = 3000;
+  // DENSE_QR up to this many residuals, DENSE_NORMAL_CHOLESKY above. QR
+  // works on J itself (its conditioning, not JᵀJ's squared one) and costs
+  // 2–3× the normal equations' linear-solver time, which stays under 1 ms
+  // per solve up to about 1,000 residuals (docs/PERFORMANCE.md); beyond, the
+  // normal equations save 10–15 % of a solve. 0: use
+  // solver.linear_solver_type as set.
+  int dense_qr_max_residuals = 1000;
   // Random poses within the joint limits used for the structural analysis
   // (4 per parameter when that is more): 3 rows each, so at least 12 rows per
   // unknown, ample for the generic rank; more only cost time.

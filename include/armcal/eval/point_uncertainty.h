@@ -34,11 +34,14 @@ struct PointUncertainty {
 
 /// The 3×3 covariance (mm²) of the probe point of every pose, each exactly
 /// symmetric: ProbeCovariance of the calibrated model (which carries the
-/// arm's part of the covariance). Empty without a covariance.
+/// arm's part of the covariance), on `num_threads` threads (the same values
+/// for any count). Empty without a covariance.
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
-                                              const std::vector<ReferencePoint>& poses);
+                                              const std::vector<ReferencePoint>& poses,
+                                              int num_threads = 1);
 
 PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
-                                         const std::vector<ReferencePoint>& poses);
+                                         const std::vector<ReferencePoint>& poses,
+                                         int num_threads = 1);
 
 }  // namespace armcal

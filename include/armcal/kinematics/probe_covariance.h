@@ -1,9 +1,11 @@
 // The 3×3 covariance of a probe point from the parameter covariance that a
 // calibrated model carries (ArmModel::covariance):
 //
-//   Σ_p(q) = J(q) · Σ · J(q)ᵀ,   J = ∂FK(q)/∂(covariance's parameters),
+//   Σ_p(q) = J(q) · Σ · J(q)ᵀ = (J·S)(J·S)ᵀ,   J = ∂FK(q)/∂(Σ's parameters),
 //
-// with J by automatic differentiation of the same FK code (ceres::Jet).
+// with J·S by automatic differentiation of the same FK code (ceres::Jet),
+// the Jets seeded with a square root S of Σ (Σ = S·Sᵀ) instead of the unit
+// vectors: the same cost as J alone, and no 3×p·p×p product per point.
 //
 // Thread safety: immutable after construction; const methods may be called
 // from any number of threads at once.
@@ -36,10 +38,10 @@ class ProbeCovariance {
  private:
   ArmModel model_;
   std::vector<int> packed_index_;  // covariance parameter → packed FK index
-  Eigen::MatrixXd covariance_;
-  // covariance_ in the packed FK layout (link i at 4i..4i+3, then probe x,
-  // y, l), zero where it names no parameter.
-  Eigen::MatrixXd packed_covariance_;
+  // A square root S of covariance_ (Σ = S·Sᵀ) with its rows in the packed
+  // FK layout (link i at 4i..4i+3, then probe x, y, l), zero rows where Σ
+  // names no parameter: Covariance() propagates it through the FK.
+  Eigen::MatrixXd packed_root_;
 };
 
 }  // namespace armcal
