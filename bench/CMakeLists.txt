@@ -14,3 +14,6 @@ target_compile_definitions(kinematics_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT
 add_executable(apply_bench apply_bench.cc)
 target_link_libraries(apply_bench PRIVATE armcal::armcal benchmark::benchmark)
 target_compile_definitions(apply_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_executable(ceres_floor ceres_floor.cc)
+target_link_libraries(ceres_floor PRIVATE armcal::armcal benchmark::benchmark)
+target_compile_definitions(ceres_floor PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,14 +1,12 @@
 // End-to-end calibration of the seed arm (checks, structural and data
 // analysis, solve, analysis at the solution, fit statistics, covariance) on
-// simulated reference points and seat touches, against ceres::Solve alone on
-// the same problem (the engine's floor), and the evaluations the analyses
-// spend their time in.
+// simulated reference points and seat touches, and the evaluations the
+// analyses spend their time in (bench/ceres_floor times ceres::Solve alone).
 //
 //   build/bench/calibration_bench --benchmark_filter=Calibrate
 //   scripts/bench.sh            # the whole table, with process time and memory
 #include <benchmark/benchmark.h>
 
-#include <algorithm>
 #include <map>
 
 #include "armcal/calib/calibration_problem.h"
@@ -112,50 +110,6 @@ BENCHMARK(BM_CalibrateSeatPoses)
     ->ArgNames({"poses", "threads"})
     ->Args({60000, 1})
     ->Args({60000, 2})
-    ->Unit(benchmark::kMillisecond);
-
-// ceres::Solve alone on the problem Calibrate solves (its first pass: the
-// same blocks, mask and solver options), from the same start each time.
-void BM_CeresSolveFloor(benchmark::State& state) {
-  const armcal::Observations& data = ReferencePoints(static_cast<int>(state.range(0)));
-  armcal::CalibrationOptions options;
-  options.solver.num_threads = static_cast<int>(state.range(1));
-  std::string error;
-  const auto result = armcal::Calibrate(Nominal(), Nominal(), data, options, &error);
-  if (!result) {
-    state.SkipWithError(error.c_str());
-    return;
-  }
-  armcal::CalibrationProblem problem(Nominal(), data, {});
-  std::vector<bool> held(problem.num_counted(), false);
-  for (const std::string& name : result->summary.passes.front().held) {
-    const int entry = problem.Find(name);
-    held[std::find(problem.counted().begin(), problem.counted().end(), entry) -
-         problem.counted().begin()] = true;
-  }
-  const ceres::Solver::Options solver = armcal::SolverOptionsFor(options, problem.num_residuals());
-  const std::vector<double> start = problem.Values();
-  const armcal::CalibrationProblem::ScopedMask mask(&problem, held);
-  for (auto _ : state) {
-    state.PauseTiming();
-    size_t offset = 0;
-    for (double* block : problem.BlockPointers()) {
-      const int size = problem.ceres_problem().ParameterBlockSize(block);
-      std::copy(start.begin() + offset, start.begin() + offset + size, block);
-      offset += size;
-    }
-    state.ResumeTiming();
-    ceres::Solver::Summary summary;
-    ceres::Solve(solver, &problem.ceres_problem(), &summary);
-    benchmark::DoNotOptimize(summary.final_cost);
-  }
-  state.SetItemsProcessed(state.iterations() * data.num_poses());
-}
-BENCHMARK(BM_CeresSolveFloor)
-    ->ArgNames({"poses", "threads"})
-    ->Args({50, 1})
-    ->Args({10000, 2})
-    ->Args({100000, 2})
     ->Unit(benchmark::kMillisecond);
 
 // One Jacobian of every pose by ceres::Problem::Evaluate (3 × 25 per pose),

@@ -52,14 +52,12 @@ void BM_ProbePositionJacobians(benchmark::State& state) {
   values[25] = Jet(m.probe.y, 25);
   values[26] = Jet(m.probe.l, 26);
   const Jet* links[6] = {&values[0], &values[4], &values[8], &values[12], &values[16], &values[20]};
-  double sum = 0.0;
   for (auto _ : state) {
     for (size_t i = 0; i < poses.count; ++i) {
-      const Eigen::Matrix<Jet, 3, 1> p =
+      Eigen::Matrix<Jet, 3, 1> p =
           armcal::ProbePosition<Jet>(links, &values[24], &poses.joints[i * 6], 6);
-      sum += p[0].v[0];
+      benchmark::DoNotOptimize(p);  // every derivative, not only those read
     }
-    benchmark::DoNotOptimize(sum);
   }
   state.SetItemsProcessed(state.iterations() * poses.count);
 }
