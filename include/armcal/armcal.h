@@ -46,7 +46,6 @@
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
-#include "armcal/calib/cost_functions.h"
 #include "armcal/calib/covariance.h"
 #include "armcal/data/observations.h"
 #include "armcal/eval/error_statistics.h"

@@ -9,7 +9,7 @@
 #include <cmath>
 #include <limits>
 
-#include "armcal/calib/cost_functions.h"
+#include "calib/cost_functions.h"
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/forward_kinematics.h"
 

@@ -1,6 +1,6 @@
 // The run-time dispatch of cost_functions.h, one observation type per file
 // so that the twelve instantiations of each compile in parallel.
-#include "armcal/calib/cost_functions.h"
+#include "calib/cost_functions.h"
 
 namespace armcal {
 

@@ -1,5 +1,5 @@
 // The run-time dispatch of cost_functions.h (see reference_point_cost.cc).
-#include "armcal/calib/cost_functions.h"
+#include "calib/cost_functions.h"
 
 namespace armcal {
 

@@ -1,7 +1,7 @@
 // The cost functors: residuals are the whitened formulas of their header,
 // and their autodiff Jacobians match central differences, for every joint
 // count the run-time dispatch covers.
-#include "armcal/calib/cost_functions.h"
+#include "calib/cost_functions.h"
 
 #include <gtest/gtest.h>
 

@@ -145,6 +145,29 @@ TEST(Covariance, ChiSquareTestWhenNoiseIsStated) {
   EXPECT_DOUBLE_EQ(r->covariance.scale, r->fit.variance_factor);
 }
 
+// Two threads, each with its own share of 9,000 poses: the same matrices,
+// bit for bit, in the order of the poses.
+TEST(PointUncertainty, TwoThreadsGiveTheSerialCovariances) {
+  std::string error;
+  const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  std::vector<ReferencePoint> poses;
+  while (poses.size() < 9000) {
+    poses.insert(poses.end(), Seed().valid.points.begin(), Seed().valid.points.end());
+  }
+  poses.resize(9000);
+  const std::vector<Eigen::Matrix3d> serial = PointCovariances(*r, poses, 1);
+  const std::vector<Eigen::Matrix3d> parallel = PointCovariances(*r, poses, 2);
+  ASSERT_EQ(serial.size(), poses.size());
+  ASSERT_EQ(parallel.size(), poses.size());
+  for (size_t i = 0; i < poses.size(); ++i) {
+    ASSERT_EQ(serial[i], parallel[i]) << "pose " << i;
+  }
+  // The copies of one pose (200 apart) have the same covariance.
+  EXPECT_EQ(serial[7], serial[7 + 200 * 30]);
+  EXPECT_EQ(PointCovariances(*r, {}, 2).size(), 0u);
+}
+
 TEST(PointUncertainty, MatchesAnIndependentPropagation) {
   std::string error;
   const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);

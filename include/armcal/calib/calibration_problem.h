@@ -1,5 +1,5 @@
-// The calibration as a ceres::Problem: named parameter blocks, one
-// autodiff residual block per observation (cost_functions.h), the mask as
+// The calibration as a ceres::Problem: named parameter blocks, one autodiff
+// residual block per observation (src/calib/cost_functions.h), the mask as
 // manifolds and constant blocks.
 //
 // Blocks: one of four per link {theta_i, d_i, a_i, alpha_i} (rad, mm, mm,

@@ -1,4 +1,5 @@
-// The residuals of a calibration: one small functor per observation type,
+// The residuals of a calibration (private to the library: the calibration
+// problem's residual blocks): one small functor per observation type,
 // each a few lines of templated code over the forward kinematics of
 // forward_kinematics.h, differentiated by Ceres (ceres::AutoDiffCostFunction).
 //
