@@ -29,15 +29,9 @@ inline constexpr int kProbeBlockSize = 3;  // probe_x, probe_y, l
 
 /// Probe tip in the base frame (mm). link_blocks[i] points at the four link
 /// parameters of joint i+1; joint_rad holds the N encoder readings (rad).
-///
-/// flatten: every Jet operation inlined into the loop. A file that
-/// instantiates the cost functions for 12 joint counts exceeds GCC's inlining
-/// budget otherwise, and a call per Jet product made a solve 20 % slower
-/// (bench/ceres_floor, 10,000 poses).
 template <typename T>
-[[gnu::flatten]] Eigen::Matrix<T, 3, 1> ProbePosition(const T* const* link_blocks,
-                                                      const T* probe_block, const double* joint_rad,
-                                                      int num_joints) {
+Eigen::Matrix<T, 3, 1> ProbePosition(const T* const* link_blocks, const T* probe_block,
+                                     const double* joint_rad, int num_joints) {
   using std::cos;
   using std::sin;
   T x = probe_block[0];
