@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <thread>
@@ -12,6 +13,7 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
+#include "armcal/kinematics/parameters.h"
 #include "calibrate_job.h"
 
 DEFINE_string(model, "", "Nominal model YAML; also the starting point of the solve.");
@@ -43,6 +45,18 @@ DEFINE_double(rank_threshold, 1e-8,
 DEFINE_bool(hold_unexcited, false,
             "Hold the parameters the poses do not excite (and say "
             "so in the report) instead of refusing the data.");
+DEFINE_double(prior_length_mm, 0.0,
+              "Prior: 1-σ tolerance (mm) of every d, a and l (and probe_x, "
+              "probe_y when freed) around the model's values; sets or "
+              "replaces the model's prior.length_mm. 0 = the model's.");
+DEFINE_double(prior_angle_deg, 0.0,
+              "Prior: 1-σ tolerance (deg) of every theta and alpha around the "
+              "model's values; sets or replaces the model's prior.angle_deg. "
+              "0 = the model's.");
+DEFINE_bool(prior, true,
+            "Use the model file's prior: block (maximum a posteriori "
+            "calibration). --noprior ignores it (--prior_length_mm and "
+            "--prior_angle_deg still apply).");
 DEFINE_double(noise_mm, 0.0,
               "Known measurement σ (mm) for rows without sigma columns; "
               "0 = unknown, estimated from the residuals.");
@@ -120,6 +134,15 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.rank_threshold = FLAGS_rank_threshold;
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
+  options.use_model_prior = FLAGS_prior;
+  if (FLAGS_prior_length_mm < 0.0 || !std::isfinite(FLAGS_prior_length_mm)) {
+    throw armcal::InputError("", "--prior_length_mm must be a finite σ > 0 mm (0: the model's)");
+  }
+  if (FLAGS_prior_angle_deg < 0.0 || !std::isfinite(FLAGS_prior_angle_deg)) {
+    throw armcal::InputError("", "--prior_angle_deg must be a finite σ > 0 deg (0: the model's)");
+  }
+  options.prior_length_mm = FLAGS_prior_length_mm;
+  options.prior_angle_rad = armcal::DegToRad(FLAGS_prior_angle_deg);
   options.solver.max_num_iterations = FLAGS_max_iterations;
   if (FLAGS_num_threads < 0 || FLAGS_num_threads > 256) {
     throw armcal::InputError("", "--num_threads must be 0 (one per core) to 256");

@@ -9,9 +9,9 @@
 #include <cmath>
 #include <limits>
 
-#include "calib/cost_functions.h"
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "calib/cost_functions.h"
 
 namespace armcal {
 namespace {
@@ -88,6 +88,7 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
   AddBlocks(model, data);
   AddEntries();
   AddResidualBlocks(data);
+  SetPriors(options.priors);
   ApplyMask(std::vector<bool>(counted_.size(), false));
 }
 
@@ -253,6 +254,52 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
         cost_functions_.back().get(), nullptr, seat_block(length.from), seat_block(length.to)));
     num_residuals_ += 1;
   }
+}
+
+void CalibrationProblem::SetPriors(const ParameterPriors& priors) {
+  CHECK(prior_blocks_.empty()) << "the priors are set once";
+  options_.priors = priors;
+  if (priors.empty()) return;
+  for (size_t b = 0; b < blocks_.size(); ++b) {
+    double inv_sigma[4] = {0, 0, 0, 0};
+    double center[4] = {0, 0, 0, 0};
+    bool any = false;
+    for (size_t i = 0; i < column_[b].size(); ++i) {
+      if (column_[b][i] < 0) continue;
+      const std::string& name = entries_[counted_[column_[b][i]]].name;
+      const auto sigma = priors.sigma.find(name);
+      if (sigma == priors.sigma.end()) continue;
+      inv_sigma[i] = 1.0 / sigma->second;
+      any = true;
+      const auto c = priors.center.find(name);
+      center[i] = c != priors.center.end() ? c->second : blocks_[b][i];
+    }
+    if (!any) continue;
+    ceres::CostFunction* cost = nullptr;
+    if (static_cast<int>(b) == rotation_block_) {
+      const Eigen::Quaterniond& q = priors.rotation_center;
+      const double rotation[4] = {q.w(), q.x(), q.y(), q.z()};
+      cost = RotationPriorCost::Create(rotation, inv_sigma, &prior_scale_);
+    } else if (blocks_[b].size() == 4) {
+      cost = PriorCost<4>::Create(center, inv_sigma, &prior_scale_);
+    } else {
+      cost = PriorCost<3>::Create(center, inv_sigma, &prior_scale_);
+    }
+    cost_functions_.emplace_back(cost);
+    prior_blocks_.push_back(problem_->AddResidualBlock(cost, nullptr, block_pointers_[b]));
+  }
+}
+
+Eigen::MatrixXd CalibrationProblem::PriorJacobian() const {
+  if (prior_blocks_.empty()) return Eigen::MatrixXd(0, num_counted());
+  ceres::Problem::EvaluateOptions options;
+  options.parameter_blocks = block_pointers_;
+  options.residual_blocks = prior_blocks_;
+  ceres::CRSMatrix crs;
+  problem_->Evaluate(options, nullptr, nullptr, nullptr, &crs);
+  Eigen::MatrixXd jacobian(crs.num_rows, num_counted());
+  CopyRows(crs, 0, crs.num_rows, jacobian);
+  return jacobian;
 }
 
 int CalibrationProblem::Find(const std::string& name) const {

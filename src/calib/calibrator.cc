@@ -111,6 +111,37 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
   return frozen;
 }
 
+// theta and alpha of every link to (−π, π]: the same arm, the angle as
+// people write it (a solve may end many turns away).
+void WrapAngles(ArmModel* model) {
+  auto wrap = [](double angle) {
+    const double wrapped = std::remainder(angle, 2.0 * kPi);  // [−π, π]
+    return wrapped <= -kPi ? wrapped + 2.0 * kPi : wrapped;
+  };
+  for (DhLink& link : model->links) {
+    link.theta = wrap(link.theta);
+    link.alpha = wrap(link.alpha);
+  }
+}
+
+// What would let the data decide a parameter its prior now sets.
+std::string PriorAdvice(const ParameterEntry& e, int num_joints) {
+  switch (e.id.kind) {
+    case ParameterKind::kSeat:
+      return "touch that seat in more varied articulations";
+    case ParameterKind::kFrameRotation:
+    case ParameterKind::kFrameTranslation:
+      return "measure points spread over more of the instrument's volume";
+    case ParameterKind::kProbeL:
+    case ParameterKind::kProbeX:
+    case ParameterKind::kProbeY:
+      return "measure poses that move joint " + std::to_string(num_joints) + " more";
+    default:  // link i: its axes move with joint i − 1
+      return "measure poses that move joint " + std::to_string(std::max(1, e.id.joint - 1)) +
+             " more";
+  }
+}
+
 // Everything Ceres would CHECK, and what no calibration can use, as an error
 // in words.
 bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Observations& data,
@@ -183,6 +214,7 @@ class Calibration {
   bool AnalyzeStructure(std::string* error);
   bool AnalyzeData(std::string* error);
   bool SolveAndReanalyze(std::string* error);
+  bool WeighPriors(std::string* error);
   bool ApplyRobustLoss(std::string* error);
   void ReportIdentifiability();
   void ReportFit();
@@ -201,6 +233,17 @@ class Calibration {
     return problem_->entries()[problem_->counted()[column]];
   }
   std::vector<int> PreferenceOrder() const;
+  void ResolvePriors();
+  bool HasPrior(int column) const { return prior_sigma_[column] > 0.0; }
+  // The columns of `columns` without a prior (those the data must determine).
+  std::vector<int> WithoutPrior(const std::vector<int>& columns) const;
+  // p_eff = trace((JᵀJ + JpᵀJp)⁻¹·JᵀJ) over the free columns, from the data
+  // Jacobian's R factor and the priors' Jacobian: the data's share of the
+  // free parameters (their number without priors).
+  double EffectiveParameters(const JacobianFactor& factor) const;
+  // The R factor at the final values: the analysis at the solution's unless
+  // a solve moved the values since.
+  const JacobianFactor& FinalFactor();
   void Hold(int column, HoldReason reason);
   std::vector<bool> HeldMask() const;
   std::vector<std::string> HeldNames() const;
@@ -248,7 +291,10 @@ class Calibration {
   std::vector<double> solution_values_;
   std::vector<bool> is_outlier_;     // per active pose, when outliers are kept
   Eigen::VectorXd final_residuals_;  // whitened, without the loss, at the final values
-  int inlier_dof_ = 0;
+  JacobianFactor final_factor_;      // see FinalFactor()
+  std::vector<double> final_factor_values_;
+  std::vector<double> prior_sigma_;  // per column, internal units; 0: no prior
+  double inlier_dof_ = 0.0;
 };
 
 Calibration::Calibration(const ArmModel& nominal, const ArmModel& initial, const Observations& data,
@@ -364,8 +410,104 @@ bool Calibration::ResolveUserChoices(std::string* error) {
   for (int c : user_held) Hold(c, HoldReason::kUser);
   for (const std::string& name : options_.free) free_first_.push_back(Column(name));
   order_ = PreferenceOrder();
+  ResolvePriors();
   Mark("setup");
   return true;
+}
+
+// The prior's σ of every column (the model's defaults and overrides, with
+// the options'), centred on the nominal values (seats: the mean of their
+// touches; the frame: its closed-form fit), and the problem's prior blocks.
+void Calibration::ResolvePriors() {
+  prior_sigma_.assign(names_.size(), 0.0);
+  std::optional<ParameterPrior> prior;
+  if (options_.use_model_prior && nominal_.prior) prior = nominal_.prior;
+  if (options_.prior_length_mm > 0.0 || options_.prior_angle_rad > 0.0) {
+    if (!prior) prior = ParameterPrior{};
+    if (options_.prior_length_mm > 0.0) prior->length_mm = options_.prior_length_mm;
+    if (options_.prior_angle_rad > 0.0) prior->angle_rad = options_.prior_angle_rad;
+  }
+  if (!prior) return;
+  result_.prior = prior;
+  for (size_t c = 0; c < names_.size(); ++c) {
+    switch (Entry(static_cast<int>(c)).id.kind) {
+      case ParameterKind::kD:
+      case ParameterKind::kA:
+      case ParameterKind::kProbeL:
+      case ParameterKind::kProbeX:
+      case ParameterKind::kProbeY:
+        prior_sigma_[c] = prior->length_mm.value_or(0.0);
+        break;
+      case ParameterKind::kTheta:
+      case ParameterKind::kAlpha:
+        prior_sigma_[c] = prior->angle_rad.value_or(0.0);
+        break;
+      default:  // seats and the frame: only where named
+        break;
+    }
+  }
+  for (const ParameterPrior::Entry& entry : prior->parameters) {
+    const int c = Column(entry.name);
+    if (c >= 0) {
+      prior_sigma_[c] = entry.sigma;
+      continue;
+    }
+    std::string where = prior->source;
+    if (entry.line > 0) {
+      where += ":" + std::to_string(entry.line) + ":" + std::to_string(entry.column);
+    }
+    result_.warnings.push_back((where.empty() ? "" : where + ": ") +
+                               "prior.parameters: " + entry.name +
+                               " is not a parameter of this calibration; its prior is ignored");
+  }
+  ParameterPriors priors;
+  priors.rotation_center = initial_frame_.rotation;
+  for (size_t c = 0; c < names_.size(); ++c) {
+    if (!HasPrior(static_cast<int>(c))) continue;
+    const ParameterEntry& e = Entry(static_cast<int>(c));
+    priors.sigma[e.name] = prior_sigma_[c];
+    if (e.id.kind == ParameterKind::kSeat) {
+      priors.center[e.name] = initial_seats_.at(e.name.substr(5, e.name.size() - 7))[e.index];
+    } else if (e.id.kind == ParameterKind::kFrameTranslation) {
+      priors.center[e.name] = initial_frame_.translation[e.index];
+    } else if (e.id.kind != ParameterKind::kFrameRotation) {
+      priors.center[e.name] = GetParameter(nominal_, e.id);
+    }
+  }
+  problem_options_.priors = priors;
+  problem_->SetPriors(priors);
+}
+
+std::vector<int> Calibration::WithoutPrior(const std::vector<int>& columns) const {
+  std::vector<int> out;
+  for (int c : columns) {
+    if (!HasPrior(c)) out.push_back(c);
+  }
+  return out;
+}
+
+double Calibration::EffectiveParameters(const JacobianFactor& factor) const {
+  std::vector<int> free = Minus(order_, held_);
+  if (!problem_->has_priors()) return static_cast<double>(free.size());
+  const Eigen::MatrixXd prior = problem_->PriorJacobian();
+  Eigen::MatrixXd r(factor.r.rows(), free.size()), p(prior.rows(), free.size());
+  for (size_t k = 0; k < free.size(); ++k) {
+    r.col(k) = factor.r.col(free[k]);
+    p.col(k) = prior.col(free[k]);
+  }
+  const Eigen::MatrixXd data = r.transpose() * r;
+  const Eigen::MatrixXd information = data + p.transpose() * p;
+  return information.ldlt().solve(data).trace();
+}
+
+const JacobianFactor& Calibration::FinalFactor() {
+  const std::vector<double> values = problem_->Values();
+  if (values == solution_values_) return solution_factor_;
+  if (values != final_factor_values_) {
+    final_factor_ = problem_->Factor(false, num_threads());
+    final_factor_values_ = values;
+  }
+  return final_factor_;
 }
 
 // Columns in the order of preference for staying free: the user's --free,
@@ -507,7 +649,8 @@ bool Calibration::AnalyzeStructure(std::string* error) {
         "determine the scale");
   }
   for (int c : free_first_) {
-    if (!Contains(structural_free_, c)) {
+    // A prior determines what the data cannot: such a --free stands.
+    if (!Contains(structural_free_, c) && !HasPrior(c)) {
       const Coupling coupling = DescribeCoupling(generic, c, structural_free_, AnalysisOptions());
       return Fail(error, "--free: " + names_[c] +
                              " cannot be free together with the other free parameters; "
@@ -515,7 +658,10 @@ bool Calibration::AnalyzeStructure(std::string* error) {
                              coupling.relation + ". Free only one of each coupled set.");
     }
   }
-  const std::vector<int> coupled = Minus(order_, structural_free_);
+  std::vector<int> coupled;
+  for (int c : Minus(order_, structural_free_)) {
+    if (!(Contains(free_first_, c) && HasPrior(c))) coupled.push_back(c);
+  }
   if (options_.auto_mask) {
     for (int c : coupled) Hold(c, HoldReason::kStructural);
   } else if (!coupled.empty()) {
@@ -535,7 +681,9 @@ bool Calibration::AnalyzeData(std::string* error) {
   IdentifiabilityAnalysis actual;
   if (!AnalyzeCurrent(&actual, error)) return false;
   const std::vector<int> data_free = SelectIndependent(actual, structural_free_);
-  const std::vector<int> unexcited = Minus(structural_free_, data_free);
+  // What the poses do not excite but a prior covers stays free: the prior
+  // determines it (its data_fraction says how much).
+  const std::vector<int> unexcited = WithoutPrior(Minus(structural_free_, data_free));
   if (!unexcited.empty()) {
     std::vector<std::string> list;
     for (int c : unexcited) list.push_back(names_[c]);
@@ -596,7 +744,7 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
     Mark("analysis at the solution");
     const std::vector<int> free_columns = Minus(order_, held_);
     const std::vector<int> dropped =
-        Minus(free_columns, SelectIndependent(final_data_, free_columns));
+        WithoutPrior(Minus(free_columns, SelectIndependent(final_data_, free_columns)));
     if (dropped.empty() || !options_.auto_mask) break;
     if (pass + 1 == options_.max_passes) {
       result_.warnings.push_back("the rank dropped again at the solution after " +
@@ -613,6 +761,31 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
     result_.warnings.push_back("the rank dropped at the solution: holding " + Join(list) +
                                " and solving again");
   }
+  return true;
+}
+
+// 5. With priors and an unknown σ: the data's σ is ŝ times the stated one,
+// ŝ² = Σr²/(m − p_eff), so the prior's weight relative to the whitened data
+// is ŝ (docs/CALIBRATION.md). Solved again until ŝ settles.
+bool Calibration::WeighPriors(std::string* error) {
+  if (!problem_->has_priors() || options_.noise_mm > 0.0) return true;
+  const double mean_sigma = problem_->MeanSigmaMm();
+  for (int it = 0; it < options_.max_prior_weight_iterations; ++it) {
+    const double dof = problem_->num_residuals() - EffectiveParameters(solution_factor_);
+    if (!(dof > 0.0)) break;
+    const double s = std::sqrt(Residuals().squaredNorm() / dof);
+    if (!(s > 0.0) || std::abs(s - problem_->prior_scale()) <= 0.01 * problem_->prior_scale()) {
+      break;
+    }
+    problem_->SetPriorScale(s);
+    if (!SolveOnce("prior weighted for the data's σ̂ = " + Format("%.4g", s * mean_sigma) + " mm",
+                   error) ||
+        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
+      return false;
+    }
+    solution_values_ = problem_->Values();
+  }
+  Mark("prior weight");
   return true;
 }
 
@@ -759,7 +932,7 @@ bool Calibration::RejectOutliers(std::string* error) {
     IdentifiabilityAnalysis after;
     if (!AnalyzeCurrent(&after, error)) return false;
     const std::vector<int> free_now = Minus(order_, held_);
-    if (SelectIndependent(after, free_now).size() < free_now.size()) {
+    if (!WithoutPrior(Minus(free_now, SelectIndependent(after, free_now))).empty()) {
       return Fail(error, "after rejecting " + std::to_string(rejected.size()) +
                              " outliers the remaining poses no longer determine the free "
                              "parameters; rerun without --reject_outliers or add poses");
@@ -826,16 +999,23 @@ void Calibration::ReportIdentifiability() {
                                  c.coupling.held + " is held at its initial value");
     }
   }
-  if (ident.free_condition_number > 1e6) {
-    result_.warnings.push_back("the free parameters are nearly dependent (condition number " +
-                               Format("%.3g", ident.free_condition_number) +
-                               " of the scaled Jacobian): their estimates are fragile");
+  // Fragile: nearly dependent in the data, and no prior to steady them.
+  const std::vector<int> unsupported = WithoutPrior(free_columns);
+  const double smin_unsupported = RelativeMinSingularValue(final_data_, unsupported);
+  if (!unsupported.empty() && !(smin_unsupported > 1e-6)) {
+    const double condition = smin_unsupported > 0.0 ? 1.0 / smin_unsupported : INFINITY;
+    result_.warnings.push_back(
+        std::string("the free parameters") +
+        (unsupported.size() < free_columns.size() ? " without a prior" : "") +
+        " are nearly dependent (condition number " + Format("%.3g", condition) +
+        " of the scaled Jacobian): their estimates are fragile");
   }
 }
 
 void Calibration::ReportFit() {
   const std::vector<int> free_columns = Minus(order_, held_);
   result_.model = problem_->CurrentModel();
+  WrapAngles(&result_.model);
   result_.seats = problem_->CurrentSeats();
   if (options_.estimate_base_frame) result_.base_frame = problem_->CurrentFrame();
   const Eigen::VectorXd& whitened = final_residuals_;
@@ -844,6 +1024,7 @@ void Calibration::ReportFit() {
   fit.num_residuals = static_cast<int>(whitened.size());
   fit.num_free = static_cast<int>(free_columns.size());
   fit.degrees_of_freedom = fit.num_residuals - fit.num_free;
+  fit.effective_parameters = EffectiveParameters(FinalFactor());
   fit.noise_known = options_.noise_mm > 0.0;
   // σ̂ and the variance factor come from the inliers (every pose when none
   // is an outlier), so that gross errors do not inflate the covariance.
@@ -865,7 +1046,7 @@ void Calibration::ReportFit() {
   fit.rms_mm = std::sqrt(sum_sq / std::max<size_t>(1, 3 * pose_errors.size()));
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
-  inlier_dof_ = 3 * inliers + num_lengths - fit.num_free;
+  inlier_dof_ = 3 * inliers + num_lengths - fit.effective_parameters;
   if (inlier_dof_ > 0) {
     fit.sigma_mm = std::sqrt(inlier_sq / inlier_dof_);
     fit.variance_factor = inlier_whitened / inlier_dof_;
@@ -900,9 +1081,7 @@ void Calibration::ReportFit() {
 void Calibration::EstimateCovariance() {
   std::vector<int> free_columns = Minus(order_, held_);
   std::sort(free_columns.begin(), free_columns.end());
-  const JacobianFactor final_factor = problem_->Values() == solution_values_
-                                          ? solution_factor_
-                                          : problem_->Factor(false, num_threads());
+  const JacobianFactor& final_factor = FinalFactor();
   IdentifiabilityReport& ident = result_.identifiability;
   {
     Eigen::MatrixXd rf(final_factor.r.rows(), free_columns.size());
@@ -933,6 +1112,7 @@ void Calibration::EstimateCovariance() {
   covariance_options.rank_threshold = options_.rank_threshold;
   covariance_options.num_threads = num_threads();
   covariance_options.scale = fit.noise_known ? 1.0 : fit.variance_factor;
+  covariance_options.prior_jacobian = problem_->PriorJacobian();
   if (inlier_dof_ <= 0 && !fit.noise_known) {
     result_.covariance.failure = "no residual degrees of freedom to estimate the noise from (" +
                                  std::to_string(fit.num_residuals) + " residuals for " +
@@ -973,9 +1153,9 @@ void Calibration::ReportParameters() {
   const CovarianceReport& cov = result_.covariance;
   std::vector<int> free_columns = Minus(order_, held_);
   std::sort(free_columns.begin(), free_columns.end());
-  const double t95 = fit.noise_known || fit.degrees_of_freedom <= 0
-                         ? NormalQuantile(0.975)
-                         : StudentTQuantile(0.975, fit.degrees_of_freedom);
+  const double dof = fit.num_residuals - fit.effective_parameters;
+  const double t95 =
+      fit.noise_known || dof <= 0.0 ? NormalQuantile(0.975) : StudentTQuantile(0.975, dof);
   for (int c = 0; c < static_cast<int>(names_.size()); ++c) {
     const ParameterEntry& e = Entry(c);
     ParameterEstimate est;
@@ -1001,6 +1181,7 @@ void Calibration::ReportParameters() {
       est.initial = ToFileUnits(e.id.kind, GetParameter(initial_, e.id));
       est.estimate = ToFileUnits(e.id.kind, GetParameter(result_.model, e.id));
     }
+    if (HasPrior(c)) est.prior_sigma = ToFileUnits(e.id.kind, prior_sigma_[c]);
     if (Contains(held_, c)) {
       est.status = hold_reason_[c] == HoldReason::kUser ? ParameterStatus::kFixedUser
                                                         : ParameterStatus::kFixedCoupled;
@@ -1011,6 +1192,15 @@ void Calibration::ReportParameters() {
       est.stddev = ToFileUnits(e.id.kind, std::sqrt(cov.matrix(k, k)));
       est.ci95_low = est.estimate - t95 * *est.stddev;
       est.ci95_high = est.estimate + t95 * *est.stddev;
+      if (HasPrior(c)) {
+        est.data_fraction =
+            std::max(0.0, 1.0 - cov.matrix(k, k) / (prior_sigma_[c] * prior_sigma_[c]));
+        if (*est.data_fraction < 0.5) {
+          result_.warnings.push_back(est.name + " is set by its prior (data " +
+                                     Format("%.0f", 100.0 * *est.data_fraction) +
+                                     " %): " + PriorAdvice(e, initial_.num_joints()));
+        }
+      }
     }
     result_.parameters.push_back(est);
   }
@@ -1069,6 +1259,13 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   }
   if (!(huber_factor > 0.0) || !(cauchy_factor > 0.0)) return fail("loss factors must be > 0");
   if (max_scale_iterations < 1) return fail("max_scale_iterations must be at least 1");
+  if (!std::isfinite(prior_length_mm) || prior_length_mm < 0.0 || !std::isfinite(prior_angle_rad) ||
+      prior_angle_rad < 0.0) {
+    return fail("prior σ must be a finite number > 0 (0: the model's)");
+  }
+  if (max_prior_weight_iterations < 1) {
+    return fail("max_prior_weight_iterations must be at least 1");
+  }
   return true;
 }
 
@@ -1130,7 +1327,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   Calibration calibration(nominal, initial, data, options, &result);
   if (!calibration.ResolveUserChoices(error) || !calibration.AnalyzeStructure(error) ||
       !calibration.AnalyzeData(error) || !calibration.SolveAndReanalyze(error) ||
-      !calibration.ApplyRobustLoss(error)) {
+      !calibration.WeighPriors(error) || !calibration.ApplyRobustLoss(error)) {
     return std::nullopt;
   }
   calibration.ReportIdentifiability();

@@ -228,6 +228,70 @@ class LengthCost {
   double length_, inv_sigma_;
 };
 
+/// A prior on a block of K coordinates: r = scale · w ⊙ (x − center), with
+/// w = 1/σ per coordinate (0 where there is none). `scale` is read at each
+/// evaluation (CalibrationProblem::SetPriorScale).
+template <int K>
+class PriorCost {
+ public:
+  PriorCost(const double* center, const double* inv_sigma, const double* scale) : scale_(scale) {
+    for (int k = 0; k < K; ++k) {
+      center_[k] = center[k];
+      inv_sigma_[k] = inv_sigma[k];
+    }
+  }
+
+  static ceres::CostFunction* Create(const double* center, const double* inv_sigma,
+                                     const double* scale) {
+    return new ceres::AutoDiffCostFunction<PriorCost, K, K>(
+        new PriorCost(center, inv_sigma, scale));
+  }
+
+  template <typename T>
+  bool operator()(const T* x, T* residuals) const {
+    for (int k = 0; k < K; ++k) residuals[k] = (x[k] - center_[k]) * (inv_sigma_[k] * *scale_);
+    return true;
+  }
+
+ private:
+  double center_[K], inv_sigma_[K];
+  const double* scale_;
+};
+
+/// A prior on the instrument frame's rotation q (unit quaternion w, x, y, z):
+/// r = scale · w ⊙ ω with ω the rotation vector of center⁻¹ ⊗ q, the
+/// tangent of BaseFrameRotationManifold (rotations about the base axes).
+class RotationPriorCost {
+ public:
+  RotationPriorCost(const double* center, const double* inv_sigma, const double* scale)
+      : scale_(scale) {
+    center_inverse_[0] = center[0];
+    for (int k = 1; k < 4; ++k) center_inverse_[k] = -center[k];
+    for (int k = 0; k < 3; ++k) inv_sigma_[k] = inv_sigma[k];
+  }
+
+  static ceres::CostFunction* Create(const double* center, const double* inv_sigma,
+                                     const double* scale) {
+    return new ceres::AutoDiffCostFunction<RotationPriorCost, 3, 4>(
+        new RotationPriorCost(center, inv_sigma, scale));
+  }
+
+  template <typename T>
+  bool operator()(const T* q, T* residuals) const {
+    const T inverse[4] = {T(center_inverse_[0]), T(center_inverse_[1]), T(center_inverse_[2]),
+                          T(center_inverse_[3])};
+    T change[4], omega[3];
+    ceres::QuaternionProduct(inverse, q, change);
+    ceres::QuaternionToAngleAxis(change, omega);
+    for (int k = 0; k < 3; ++k) residuals[k] = omega[k] * (inv_sigma_[k] * *scale_);
+    return true;
+  }
+
+ private:
+  double center_inverse_[4], inv_sigma_[3];
+  const double* scale_;
+};
+
 /// The functors above for a joint count known only at run time (1 ≤
 /// num_joints ≤ kMaxJoints; nullptr otherwise). `joints_rad` holds
 /// num_joints readings.

@@ -22,8 +22,12 @@ void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
   // With a robust loss, the corrected Jacobian: down-weighted poses count
   // less, as they do in the solve (and in ceres::Covariance).
   const JacobianFactor factor = given ? *given : problem.Factor(true, options.num_threads);
-  Eigen::MatrixXd rf(factor.r.rows(), free.size());
-  for (size_t k = 0; k < free.size(); ++k) rf.col(k) = factor.r.col(free[k]);
+  const Eigen::MatrixXd& prior = options.prior_jacobian;
+  Eigen::MatrixXd rf(factor.r.rows() + prior.rows(), free.size());
+  for (size_t k = 0; k < free.size(); ++k) {
+    rf.col(k).head(factor.r.rows()) = factor.r.col(free[k]);
+    if (prior.rows() > 0) rf.col(k).tail(prior.rows()) = prior.col(free[k]);
+  }
   IdentifiabilityOptions analysis_options;
   analysis_options.rank_threshold = options.rank_threshold;
   const IdentifiabilityAnalysis a =

@@ -2,6 +2,8 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
+#include <cctype>
 #include <set>
 #include <sstream>
 
@@ -94,7 +96,7 @@ class ModelParser {
     }
     CheckKeys(root, "model",
               {"name", "convention", "links", "probe", "joint_limits_deg", "fixed", "comment",
-               "covariance"},
+               "covariance", "prior"},
               {"links", "probe"});
     ArmModel model;
     if (root["name"]) {
@@ -171,9 +173,58 @@ class ModelParser {
       }
     }
     if (const YAML::Node cov = root["covariance"]) ParseCovariance(cov, &model);
+    if (const YAML::Node prior = root["prior"]) ParsePrior(prior, &model);
     std::string why;
     if (!model.IsValid(&why)) throw InputError(source_, why);
     return model;
+  }
+
+  // A σ of the prior: a finite number > 0 in `unit`.
+  double Sigma(const YAML::Node& node, const std::string& what, const char* unit) {
+    const double sigma = Number(node, what);
+    if (!(sigma > 0.0)) {
+      Fail(node, what + ": expected a standard deviation > 0 " + unit + ", got " + Describe(node));
+    }
+    return sigma;
+  }
+
+  // prior: {length_mm, angle_deg, parameters: {name: σ}}, file units.
+  void ParsePrior(const YAML::Node& node, ArmModel* model) {
+    CheckKeys(node, "prior", {"length_mm", "angle_deg", "parameters"}, {});
+    ParameterPrior prior;
+    prior.source = source_;
+    if (node["length_mm"]) prior.length_mm = Sigma(node["length_mm"], "prior.length_mm", "mm");
+    if (node["angle_deg"]) {
+      prior.angle_rad = DegToRad(Sigma(node["angle_deg"], "prior.angle_deg", "deg"));
+    }
+    if (const YAML::Node parameters = node["parameters"]) {
+      if (!parameters.IsMap()) {
+        Fail(parameters, "prior.parameters: expected a mapping of parameter names to σ, got " +
+                             Describe(parameters));
+      }
+      std::set<std::string> seen;
+      for (const auto& entry : parameters) {
+        if (!entry.first.IsScalar()) Fail(entry.first, "prior.parameters: keys must be names");
+        const std::string name = entry.first.Scalar();
+        const auto kind = CalibrationParameterKind(name, model->num_joints());
+        if (!kind) {
+          Fail(entry.first, "prior.parameters: unknown parameter \"" + name +
+                                "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = 1.." +
+                                std::to_string(model->num_joints()) +
+                                ", l, probe_x, probe_y, seat_<id>_x|y|z, base_rx|ry|rz, "
+                                "base_tx|ty|tz)");
+        }
+        if (!seen.insert(name).second) {
+          Fail(entry.first, "prior.parameters: \"" + name + "\" is named twice");
+        }
+        const std::string what = "prior.parameters." + name;
+        const double sigma = FromFileUnits(*kind, Sigma(entry.second, what, FileUnit(*kind)));
+        const YAML::Mark mark = entry.first.Mark();
+        prior.parameters.push_back({name, sigma, mark.is_null() ? 0 : mark.line + 1,
+                                    mark.is_null() ? 0 : mark.column + 1});
+      }
+    }
+    model->prior = std::move(prior);
   }
 
   // covariance: {parameters: [names], matrix: [[...]]}, file units (deg, mm).
@@ -296,6 +347,25 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
     out << (i ? ", " : "") << model.fixed[i];
   }
   out << "]\n";
+  if (model.prior) {
+    const ParameterPrior& prior = *model.prior;
+    out << "prior:  # 1-sigma tolerances around the nominal values (deg, mm)\n";
+    if (prior.length_mm) out << "  length_mm: " << Yaml(*prior.length_mm) << "\n";
+    if (prior.angle_rad) out << "  angle_deg: " << Yaml(RadToDeg(*prior.angle_rad)) << "\n";
+    if (!prior.parameters.empty()) {
+      out << "  parameters: {";
+      for (size_t i = 0; i < prior.parameters.size(); ++i) {
+        const ParameterPrior::Entry& e = prior.parameters[i];
+        const auto kind = CalibrationParameterKind(e.name, model.num_joints());
+        const bool plain = std::all_of(e.name.begin(), e.name.end(), [](char c) {
+          return std::isalnum(static_cast<unsigned char>(c)) || c == '_';
+        });
+        out << (i ? ", " : "") << (plain ? e.name : QuoteYaml(e.name)) << ": "
+            << Yaml(kind ? ToFileUnits(*kind, e.sigma) : e.sigma);
+      }
+      out << "}\n";
+    }
+  }
   if (model.covariance) {
     const ParameterCovariance& pc = *model.covariance;
     out << "covariance:  # of the calibrated parameters, file units (deg, mm)\n"

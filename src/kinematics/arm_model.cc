@@ -45,6 +45,17 @@ bool ArmModel::IsValid(std::string* why) const {
       }
     }
   }
+  if (prior) {
+    auto valid = [](const std::optional<double>& sigma) {
+      return !sigma || (std::isfinite(*sigma) && *sigma > 0.0);
+    };
+    if (!valid(prior->length_mm) || !valid(prior->angle_rad)) {
+      return fail("a prior's σ must be a finite number > 0");
+    }
+    for (const ParameterPrior::Entry& e : prior->parameters) {
+      if (!valid(e.sigma)) return fail("the prior of " + e.name + " must be a finite number > 0");
+    }
+  }
   return true;
 }
 

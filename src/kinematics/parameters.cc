@@ -85,6 +85,22 @@ std::optional<ParameterId> ParseParameterName(const std::string& name, int num_j
   return std::nullopt;
 }
 
+std::optional<ParameterKind> CalibrationParameterKind(const std::string& name, int num_joints) {
+  if (const auto id = ParseParameterName(name, num_joints)) return id->kind;
+  const bool axis =
+      !name.empty() && (name.back() == 'x' || name.back() == 'y' || name.back() == 'z');
+  if (name.size() > 7 && name.compare(0, 5, "seat_") == 0 && name[name.size() - 2] == '_' && axis) {
+    return ParameterKind::kSeat;  // seat_<id>_x|y|z, id not empty
+  }
+  if (name.size() == 7 && name.compare(0, 6, "base_r") == 0 && axis) {
+    return ParameterKind::kFrameRotation;
+  }
+  if (name.size() == 7 && name.compare(0, 6, "base_t") == 0 && axis) {
+    return ParameterKind::kFrameTranslation;
+  }
+  return std::nullopt;
+}
+
 bool IsAngle(ParameterKind kind) {
   return kind == ParameterKind::kTheta || kind == ParameterKind::kAlpha ||
          kind == ParameterKind::kFrameRotation;

@@ -68,6 +68,19 @@ std::string ConsoleReport(const CalibrationReport& report) {
     out << "  " << HoldReasonName(c.kind) << ": " << c.coupling.relation
         << "  (held: " << c.coupling.held << ")\n";
   }
+  if (r.prior) {
+    std::string dominated;
+    for (const ParameterEstimate& p : r.parameters) {
+      if (p.data_fraction && *p.data_fraction < 0.5) {
+        dominated += (dominated.empty() ? "" : ", ") + p.name + " (data " +
+                     F("%.0f", 100.0 * *p.data_fraction) + " %)";
+      }
+    }
+    out << "Prior (maximum a posteriori): "
+        << (dominated.empty() ? "the data decide every parameter more than its prior"
+                              : "set mostly by their priors: " + dominated)
+        << "\n";
+  }
   out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
       << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";
   out << "\n";

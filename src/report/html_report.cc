@@ -259,9 +259,11 @@ std::string WithDigits(double value, std::optional<double> sd) {
 // Parameter table: estimate − nominal with a ±2σ bar, per row.
 std::string ParameterTable(const CalibrationResult& r) {
   PageStream o;
+  const bool prior = r.prior.has_value();
   o << "<table id=\"parameter-table\"><tr><th>parameter</th><th>unit</th><th>nominal</th>"
        "<th>estimate</th><th>estimate − nominal</th><th>σ</th><th>95 % interval</th>"
-       "<th>status</th><th>estimate − nominal ± 2σ (scaled per unit)</th></tr>\n";
+    << (prior ? "<th>prior σ</th><th>data share</th>" : "")
+    << "<th>status</th><th>estimate − nominal ± 2σ (scaled per unit)</th></tr>\n";
   double span_mm = 1e-9, span_deg = 1e-9;
   for (const ParameterEstimate& p : r.parameters) {
     const double extent = std::abs(p.estimate - p.nominal) + 2 * p.stddev.value_or(0.0);
@@ -278,8 +280,13 @@ std::string ParameterTable(const CalibrationResult& r) {
       << (p.stddev ? F("%.2g", *p.stddev) : std::string("–")) << "</td><td>"
       << (p.ci95_low
               ? WithDigits(*p.ci95_low, p.stddev) + " … " + WithDigits(*p.ci95_high, p.stddev)
-              : std::string("–"))
-      << "</td><td class=\"" << StatusName(p.status) << "\">" << StatusName(p.status)
+              : std::string("–"));
+    if (prior) {
+      o << "</td><td>" << (p.prior_sigma ? F("%.3g", *p.prior_sigma) : std::string("–"))
+        << "</td><td>"
+        << (p.data_fraction ? F("%.0f", 100.0 * *p.data_fraction) + " %" : std::string("–"));
+    }
+    o << "</td><td class=\"" << StatusName(p.status) << "\">" << StatusName(p.status)
       << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
       << bw << " 14\"><line x1=\"" << mid << "\" x2=\"" << mid
       << "\" y1=\"0\" y2=\"14\" stroke=\"#999\"/>";
@@ -293,6 +300,23 @@ std::string ParameterTable(const CalibrationResult& r) {
   }
   o << "</table>\n<p class=\"note\">Bars share one scale per unit: ±" << F("%.3g", span_mm)
     << " mm and ±" << F("%.3g", span_deg) << " deg across the column.</p>\n";
+  if (prior) {
+    o << "<p class=\"note\" id=\"prior-note\">Maximum a posteriori: a parameter with a prior σ "
+         "is pulled towards its nominal value by that tolerance; its data share is 1 − "
+         "posterior variance / prior variance (100 %: the data alone decide it, 0 %: the prior "
+         "alone).";
+    std::string dominated;
+    for (const ParameterEstimate& p : r.parameters) {
+      if (p.data_fraction && *p.data_fraction < 0.5) {
+        dominated += (dominated.empty() ? "" : ", ") + p.name + " (" +
+                     F("%.0f", 100.0 * *p.data_fraction) + " %)";
+      }
+    }
+    o << (dominated.empty() ? " The data decide every parameter more than its prior."
+                            : " Set mostly by their priors: " + Escape(dominated) +
+                                  " (what to measure: see the warnings).")
+      << "</p>\n";
+  }
   return o.str();
 }
 

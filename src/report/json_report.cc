@@ -70,6 +70,8 @@ std::string JsonReport(const CalibrationReport& report) {
                   {"stddev", p.stddev ? Num(*p.stddev) : json(nullptr)},
                   {"status", StatusName(p.status)}};
     if (p.hold_reason != HoldReason::kNone) entry["hold_reason"] = HoldReasonName(p.hold_reason);
+    entry["prior_sigma"] = p.prior_sigma ? Num(*p.prior_sigma) : json(nullptr);
+    entry["data_fraction"] = p.data_fraction ? Num(*p.data_fraction) : json(nullptr);
     entry["ci95"] = p.ci95_low ? json::array({Num(*p.ci95_low), Num(*p.ci95_high)}) : json(nullptr);
     parameters.push_back(entry);
   }
@@ -117,22 +119,40 @@ std::string JsonReport(const CalibrationReport& report) {
                                {"computed_on",
                                 "singular values of the column-scaled Jacobian "
                                 "of the free parameters"}}}};
-  root["fit"] = {{"num_observations", r.fit.num_poses},
-                 {"num_residuals", r.fit.num_residuals},
-                 {"num_free", r.fit.num_free},
-                 {"degrees_of_freedom", r.fit.degrees_of_freedom},
-                 {"rms_mm", Num(r.fit.rms_mm)},
-                 {"sigma_mm", Num(r.fit.sigma_mm)},
-                 {"variance_factor", Num(r.fit.variance_factor)},
-                 {"noise_known", r.fit.noise_known},
-                 {"chi2", r.fit.chi2_tested ? json{{"value", Num(r.fit.chi2)},
-                                                   {"degrees_of_freedom", r.fit.degrees_of_freedom},
-                                                   {"p_value", Num(r.fit.chi2_p_value)},
-                                                   {"passed", r.fit.chi2_passed},
-                                                   {"residual_ratio", Num(r.fit.residual_ratio)}}
-                                            : json(nullptr)},
-                 {"before", StatsJson(report.identification_before)},
-                 {"after", StatsJson(report.identification_after)}};
+  root["fit"] = {
+      {"num_observations", r.fit.num_poses},
+      {"num_residuals", r.fit.num_residuals},
+      {"num_free", r.fit.num_free},
+      {"degrees_of_freedom", r.fit.degrees_of_freedom},
+      {"rms_mm", Num(r.fit.rms_mm)},
+      {"sigma_mm", Num(r.fit.sigma_mm)},
+      {"variance_factor", Num(r.fit.variance_factor)},
+      {"noise_known", r.fit.noise_known},
+      {"chi2", r.fit.chi2_tested ? json{{"value", Num(r.fit.chi2)},
+                                        {"degrees_of_freedom", r.fit.degrees_of_freedom},
+                                        {"p_value", Num(r.fit.chi2_p_value)},
+                                        {"passed", r.fit.chi2_passed},
+                                        {"residual_ratio", Num(r.fit.residual_ratio)}}
+                                 : json(nullptr)},
+      {"effective_parameters", Num(r.fit.effective_parameters)},
+      // Of the reference points; seat touches and lengths have none.
+      {"before", report.identification_before.count > 0 ? StatsJson(report.identification_before)
+                                                        : json(nullptr)},
+      {"after", report.identification_after.count > 0 ? StatsJson(report.identification_after)
+                                                      : json(nullptr)}};
+  if (r.prior) {
+    json parameters = json::object();
+    for (const ParameterPrior::Entry& e : r.prior->parameters) {
+      const auto kind = CalibrationParameterKind(e.name, r.model.num_joints());
+      parameters[e.name] = Num(kind ? ToFileUnits(*kind, e.sigma) : e.sigma);
+    }
+    root["prior"] = {
+        {"length_mm", r.prior->length_mm ? Num(*r.prior->length_mm) : json(nullptr)},
+        {"angle_deg", r.prior->angle_rad ? Num(RadToDeg(*r.prior->angle_rad)) : json(nullptr)},
+        {"parameters", parameters}};
+  } else {
+    root["prior"] = nullptr;
+  }
   if (report.validation_before && report.validation_after) {
     root["validation"] = {{"num_poses", report.validation_before->count},
                           {"before", StatsJson(*report.validation_before)},

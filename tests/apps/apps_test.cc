@@ -60,7 +60,7 @@ TEST(Apps, HelpExplainsEveryFlag) {
       {"armcal_calibrate",
        {"--model", "--poses", "--validation", "--out_dir", "--fix", "--free", "--rank_threshold",
         "--hold_unexcited", "--noise_mm", "--max_iterations", "--num_threads", "--batch", "--jobs",
-        "--batch_summary", "--timings"}},
+        "--batch_summary", "--timings", "--prior_length_mm", "--prior_angle_deg", "--prior"}},
       {"armcal_simulate",
        {"--model", "--num_poses", "--noise_mm", "--joint_noise_deg", "--seed", "--out",
         "--perturb_length_mm", "--perturb_angle_deg", "--out_model"}},
@@ -321,6 +321,65 @@ TEST(Apps, ShippedDatasetsGiveTheRecordedAnswers) {
   }
 }
 
+// A model with a prior: the report says what it used and how much the data
+// decide each parameter; the calibrated model keeps the prior and loads
+// again; the flags set, replace or drop it; a bad σ is one line, status 1.
+TEST(Apps, PriorsFromTheModelAndTheFlags) {
+  testing::TempDir dir;
+  std::string model = ReadFile(SourcePath(kNominal));
+  model += "prior:\n  length_mm: 0.5\n  angle_deg: 0.1\n  parameters: {d3: 0.2}\n";
+  const std::string path = dir.Write("prior.yaml", model);
+  RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + path + " --poses=" + kIdent +
+                           " --quiet --out_dir=" + dir.File("a"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  auto json = nlohmann::json::parse(ReadFile(dir.File("a/report.json")));
+  EXPECT_DOUBLE_EQ(json["prior"]["length_mm"].get<double>(), 0.5);
+  EXPECT_NEAR(json["prior"]["angle_deg"].get<double>(), 0.1, 1e-12);
+  EXPECT_NEAR(json["prior"]["parameters"]["d3"].get<double>(), 0.2, 1e-12);
+  int with_fraction = 0;
+  for (const auto& p : json["parameters"]) {
+    if (p["status"] != "estimated") continue;
+    ASSERT_FALSE(p["prior_sigma"].is_null()) << p["name"];
+    const double f = p["data_fraction"].get<double>();
+    EXPECT_GE(f, 0.0);
+    EXPECT_LE(f, 1.0);
+    ++with_fraction;
+  }
+  EXPECT_EQ(with_fraction, 23);
+  EXPECT_LT(json["fit"]["effective_parameters"].get<double>(), 23.0);
+  const ArmModel calibrated = io::LoadModel(dir.File("a/calibrated_model.yaml"));
+  ASSERT_TRUE(calibrated.prior.has_value());
+  EXPECT_DOUBLE_EQ(*calibrated.prior->length_mm, 0.5);
+  ASSERT_EQ(calibrated.prior->parameters.size(), 1u);
+  EXPECT_EQ(calibrated.prior->parameters[0].name, "d3");
+  EXPECT_NE(ReadFile(dir.File("a/report.html")).find("id=\"prior-note\""), std::string::npos);
+  // The flag replaces the file's default; --noprior drops the file's block.
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + path + " --poses=" + kIdent +
+                 " --prior_length_mm=2 --quiet --out_dir=" + dir.File("b"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  json = nlohmann::json::parse(ReadFile(dir.File("b/report.json")));
+  EXPECT_DOUBLE_EQ(json["prior"]["length_mm"].get<double>(), 2.0);
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + path + " --poses=" + kIdent +
+                 " --noprior --quiet --out_dir=" + dir.File("c"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  json = nlohmann::json::parse(ReadFile(dir.File("c/report.json")));
+  EXPECT_TRUE(json["prior"].is_null());
+  EXPECT_TRUE(json["parameters"][0]["data_fraction"].is_null());
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
+                              kIdent + " --prior_angle_deg=-0.1 --out_dir=" + dir.File("d")),
+                   "armcal_calibrate", "--prior_angle_deg must be a finite σ > 0 deg");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("d")));
+  const std::string zero =
+      dir.Write("zero.yaml", ReadFile(SourcePath(kNominal)) + "prior: {length_mm: 0}\n");
+  const RunResult bad = RunCommand(Bin("armcal_calibrate") + " --model=" + zero +
+                                   " --poses=" + kIdent + " --out_dir=" + dir.File("e"));
+  EXPECT_EQ(bad.status, 1);
+  EXPECT_NE(bad.err.find("zero.yaml:"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("prior.length_mm: expected a standard deviation > 0 mm"),
+            std::string::npos)
+      << bad.err;
+}
+
 TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   testing::TempDir dir;
   RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
@@ -336,6 +395,10 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_LT(json["lengths"]["after"]["max_abs_mm"].get<double>(), 0.01);
   EXPECT_LT(json["validation"]["after_aligned"]["3d"]["rms"].get<double>(), 0.02);
   EXPECT_TRUE(json["identifiability"]["scale_observable"].get<bool>());
+  // No reference points: the fit has no reference-point statistics.
+  EXPECT_TRUE(json["fit"]["before"].is_null());
+  EXPECT_TRUE(json["fit"]["after"].is_null());
+  EXPECT_TRUE(json["prior"].is_null());
   EXPECT_NE(ReadFile(dir.File("seats/report.html")).find("id=\"spat\""), std::string::npos);
   // An unknown seat in the artifacts is an error with file and line.
   const std::string bad =

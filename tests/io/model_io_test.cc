@@ -52,6 +52,35 @@ TEST(ModelIo, RoundTripIsExactToPrintedPrecision) {
   }
 }
 
+// A prior reads back as written, in internal units, with its entries'
+// places in the file.
+TEST(ModelIo, PriorRoundTrips) {
+  ArmModel arm = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
+  ParameterPrior prior;
+  prior.length_mm = 0.5;
+  prior.angle_rad = DegToRad(0.1);
+  prior.parameters = {
+      {"d3", 0.2}, {"theta1", DegToRad(1.0)}, {"seat_A-1_x", 2.0}, {"base_rz", DegToRad(0.5)}};
+  arm.prior = prior;
+  const std::string text = io::ModelToYaml(arm, "");
+  EXPECT_NE(text.find("prior:"), std::string::npos);
+  const ArmModel back = io::ParseModel(text, "m.yaml");
+  ASSERT_TRUE(back.prior.has_value());
+  EXPECT_NEAR(*back.prior->length_mm, 0.5, 1e-12);
+  EXPECT_NEAR(*back.prior->angle_rad, DegToRad(0.1), 1e-12);
+  ASSERT_EQ(back.prior->parameters.size(), 4u);
+  for (size_t k = 0; k < 4; ++k) {
+    EXPECT_EQ(back.prior->parameters[k].name, prior.parameters[k].name);
+    EXPECT_NEAR(back.prior->parameters[k].sigma, prior.parameters[k].sigma, 1e-12);
+    EXPECT_GT(back.prior->parameters[k].line, 0);
+  }
+  EXPECT_EQ(back.prior->source, "m.yaml");
+  EXPECT_EQ(io::ModelToYaml(back, ""), text);
+  // Without a prior, none is written.
+  arm.prior.reset();
+  EXPECT_EQ(io::ModelToYaml(arm, "").find("prior:"), std::string::npos);
+}
+
 void ExpectModelError(const std::string& yaml, int line, const std::string& fragment) {
   try {
     io::ParseModel(yaml, "m.yaml");

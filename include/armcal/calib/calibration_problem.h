@@ -13,7 +13,9 @@
 // Options::default_sigma_mm), in this order: the reference points, the seat
 // touches (3 residuals each), the lengths (1 each). A robust loss, when set,
 // is applied to each pose's block (ceres::HuberLoss / ceres::CauchyLoss on
-// the block's squared norm); lengths are never robustified.
+// the block's squared norm); lengths are never robustified. Priors, when
+// given, are residual blocks of their own: ceres::Solve minimises the data
+// and the prior together, the analyses (Evaluate, Factor) see the data only.
 //
 // The registry maps every parameter name to (block, index); for the rotation
 // the index is the tangent axis. The *counted* parameters are the 4N+1 of
@@ -95,6 +97,15 @@ struct JacobianFactor {
   bool finite = true;  // false when a residual or derivative was not finite
 };
 
+/// A prior on some counted parameters (maximum a posteriori): each pulled
+/// towards its center with weight 1/σ by a residual (x − center)/σ.
+struct ParameterPriors {
+  std::map<std::string, double> sigma;   // by parameter name (internal units, > 0)
+  std::map<std::string, double> center;  // of the linear ones (every name but base_r*)
+  Eigen::Quaterniond rotation_center = Eigen::Quaterniond::Identity();  // for base_r*
+  bool empty() const { return sigma.empty(); }
+};
+
 class CalibrationProblem {
  public:
   struct Options {
@@ -112,6 +123,8 @@ class CalibrationProblem {
     // Give every pose a ceres::LossFunctionWrapper, so that SetLoss can set
     // and change its loss later (Ceres cannot add one to an existing block).
     bool robust_loss = false;
+    // Priors (see SetPriors), added at construction.
+    ParameterPriors priors;
   };
 
   /// Residual blocks per ceres::Problem::Evaluate call of Factor(): memory
@@ -167,7 +180,8 @@ class CalibrationProblem {
   /// and the same bits for every thread count.
   JacobianFactor Factor(bool apply_loss, int num_threads) const;
 
-  /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² at the current values.
+  /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² + ½ Σ r_prior², the solver's
+  /// objective, at the current values.
   double Cost(int num_threads) const;
 
   /// From whitened residuals without the loss (Evaluate's, in its order):
@@ -185,6 +199,24 @@ class CalibrationProblem {
 
   /// Mean over poses of the per-axis mean σ (mm): converts whitened norms to mm.
   double MeanSigmaMm() const;
+
+  /// Adds the priors: one residual block per parameter block with a prior,
+  /// w ⊙ (x − center) over the block's coordinates (w = 1/σ, 0 where there
+  /// is none; for the rotation, w ⊙ Log(center⁻¹ ⊗ q) on the base axes).
+  /// Names the problem does not have are left out. At most once.
+  void SetPriors(const ParameterPriors& priors);
+
+  /// Multiplies every prior residual by `scale` (1 at construction): the
+  /// prior's weight relative to the data, ŝ when the data's σ is the
+  /// variance factor ŝ² times the stated one (docs/CALIBRATION.md).
+  void SetPriorScale(double scale) { prior_scale_ = scale; }
+  double prior_scale() const { return prior_scale_; }
+  bool has_priors() const { return !prior_blocks_.empty(); }
+
+  /// The prior residuals' Jacobian (counted columns; rows of the blocks with
+  /// priors, zero rows where a coordinate has none) at the current values,
+  /// with the current scale. Empty without priors.
+  Eigen::MatrixXd PriorJacobian() const;
 
   /// ceres::Solve from the current values with held[k] (k over counted())
   /// constant; the values are left at the solution.
@@ -212,6 +244,7 @@ class CalibrationProblem {
   void AddBlocks(const ArmModel& model, const Observations& data);
   void AddEntries();
   void AddResidualBlocks(const Observations& data);
+
   int TangentSize(int block) const;
   void ApplyMask(const std::vector<bool>& held);
   // ceres::Problem::Evaluate of residual blocks [begin, end): residuals, and
@@ -239,6 +272,8 @@ class CalibrationProblem {
   std::vector<int> counted_column_;
   std::vector<Pose> poses_;                              // points, then seat touches
   std::vector<ceres::ResidualBlockId> residual_blocks_;  // poses, then lengths
+  std::vector<ceres::ResidualBlockId> prior_blocks_;     // not in residual_blocks_
+  double prior_scale_ = 1.0;                             // read by the prior cost functions
   int num_residuals_ = 0;
   LossType loss_type_ = LossType::kNone;
   // What the problem refers to and does not own; declared before problem_,

@@ -7,16 +7,20 @@
 //      held (identifiability.h says which, deterministically).
 //   2. Data analysis: the Jacobian of the given poses; parameters the poses do
 //      not excite beyond that are an error (too few poses, a frozen joint)
-//      unless Options::hold_unexcited holds them too.
+//      unless Options::hold_unexcited holds them too, or a prior determines
+//      them.
 //   3. Mask and solve: the held parameters are constant coordinates of their
 //      blocks (ceres::SubsetManifold, constant blocks), ceres::Solve by
 //      Levenberg–Marquardt.
-//   4. Re-analysis at the solution (one Jacobian, shared with step 6); if the
+//   4. Re-analysis at the solution (one Jacobian, shared with step 7); if the
 //      rank dropped the mask is tightened and the problem solved again.
-//   5. With a robust loss, solves with the loss scale re-estimated from the
+//   5. With priors and an unknown σ, solves with the prior weighted by the
+//      data's variance factor until it settles.
+//   6. With a robust loss, solves with the loss scale re-estimated from the
 //      residuals; the outliers, dropped on request.
-//   6. Covariance of the free parameters, Σ = s²·(JᵀJ)⁻¹ with s² the residual
-//      variance factor, or 1 when the noise is known (covariance.h).
+//   7. Covariance of the free parameters, Σ = s²·(JᵀJ + s²·W)⁻¹ with s² the
+//      residual variance factor, or 1 when the noise is known, and W the
+//      priors' weights (0 without; covariance.h).
 //
 // Jacobians come from ceres::Problem::Evaluate; rank, null space and
 // covariance from Eigen's QR and SVD of the column-scaled Jacobian.
@@ -65,7 +69,7 @@ struct CalibrationOptions {
   std::vector<std::string> fix;
   // Parameters to keep free: preferred when one of a coupled set must be
   // held; naming probe_x or probe_y makes them parameters. Freeing two
-  // parameters of one coupled set is refused.
+  // parameters of one coupled set is refused, unless a prior covers them.
   std::vector<std::string> free;
   // Relative singular-value threshold of the rank decision (identifiability.h).
   double rank_threshold = 1e-8;
@@ -74,6 +78,17 @@ struct CalibrationOptions {
   // Known measurement σ (mm) for rows without one; <= 0: unknown, estimated
   // from the residuals. When known, the covariance is not rescaled.
   double noise_mm = 0.0;
+  // Priors (maximum a posteriori; docs/CALIBRATION.md): the nominal model's
+  // `prior:` unless use_model_prior is false, with its default σ of every
+  // length (d, a, l, and probe_x, probe_y when freed; mm) and every angle
+  // (theta, alpha; rad) set or replaced by these when > 0.
+  bool use_model_prior = true;
+  double prior_length_mm = 0.0;
+  double prior_angle_rad = 0.0;
+  // With priors and an unknown σ: the prior's weight follows the variance
+  // factor ŝ² of the data, re-estimated after each solve until it settles
+  // (1 %), this many solves at most.
+  int max_prior_weight_iterations = 10;
   // Every solve pass: ceres::Solve with these options. armcal's defaults
   // (set by the constructor; Ceres's own where not listed):
   //   minimizer TRUST_REGION with LEVENBERG_MARQUARDT (Ceres's defaults);
@@ -158,6 +173,11 @@ struct ParameterEstimate {
   std::optional<double> ci95_low, ci95_high;
   ParameterStatus status = ParameterStatus::kEstimated;
   HoldReason hold_reason = HoldReason::kNone;
+  // The prior's σ (file units), when the parameter has one; and, for a free
+  // one, how much the data decide it: 1 − posterior variance / prior
+  // variance (1: the data alone; 0: the prior alone).
+  std::optional<double> prior_sigma;
+  std::optional<double> data_fraction;
 };
 
 struct CouplingReport {
@@ -220,14 +240,18 @@ struct CalibrationSummary {
 
 struct FitReport {
   int num_poses = 0;
-  int num_residuals = 0;       // m
+  int num_residuals = 0;       // m (data only)
   int num_free = 0;            // p
   int degrees_of_freedom = 0;  // m − p
-  double rms_mm = 0.0;         // RMS over all residual components, unweighted
-  int num_inliers = 0;         // poses that are not outliers
+  // p_eff = trace(H), the data's share of the free parameters (p without
+  // priors; docs/CALIBRATION.md); σ̂, the variance factor and the χ² test use
+  // m − p_eff degrees of freedom.
+  double effective_parameters = 0.0;
+  double rms_mm = 0.0;  // RMS over all residual components, unweighted
+  int num_inliers = 0;  // poses that are not outliers
   double rms_inliers_mm = 0.0;
-  double sigma_mm = 0.0;         // √(Σ e² / (3·inliers − p)), unweighted, inliers
-  double variance_factor = 0.0;  // Σ r²/(3·inliers − p) of the whitened residuals
+  double sigma_mm = 0.0;         // √(Σ e² / (3·inliers − p_eff)), unweighted, inliers
+  double variance_factor = 0.0;  // Σ r²/(3·inliers − p_eff) of the whitened residuals
   bool noise_known = false;
   // χ² goodness of fit, when the noise is known: χ² = 2·cost on m − p
   // degrees of freedom; p_value = P(χ² ≥ observed).
@@ -268,6 +292,9 @@ struct CalibrationResult {
   std::map<std::string, Eigen::Vector3d> seats;  // calibrated seat positions (mm, base)
   std::optional<BaseFrame> base_frame;           // with estimate_base_frame
   std::vector<std::string> held;                 // every held counted parameter
+  // The prior the calibration used (the model's with the options'
+  // overrides), or none.
+  std::optional<ParameterPrior> prior;
   std::vector<std::string> warnings;
 };
 

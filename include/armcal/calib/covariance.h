@@ -1,11 +1,12 @@
 // Covariance of the free parameters of a solved calibration problem.
 //
-//   Σ = s² · (JᵀJ)⁻¹
+//   Σ = s² · (JᵀJ + JpᵀJp)⁻¹
 //
 // where J is the Jacobian of the whitened residuals w.r.t. the free
-// parameters (the tangent space of the mask) at the solution, and s² is the
-// variance factor: 2·cost/(m − p) when the noise is estimated from the
-// residuals, 1 when the stated σ is trusted (--noise_mm).
+// parameters (the tangent space of the mask) at the solution, Jp that of the
+// priors' residuals (none without priors), and s² is the variance factor:
+// Σr²/(m − p_eff) when the noise is estimated from the residuals, 1 when the
+// stated σ is trusted (--noise_mm).
 //
 // Two methods give the same matrix (tested against each other):
 //   kDenseQr       (default) the R factor of the Jacobian from
@@ -42,6 +43,10 @@ struct CovarianceOptions {
   CovarianceMethod method = CovarianceMethod::kDenseQr;
   // s², the factor applied to (JᵀJ)⁻¹.
   double scale = 1.0;
+  // kDenseQr: rows appended to J (counted columns), the priors' residuals'
+  // Jacobian (CalibrationProblem::PriorJacobian): Σ = s²·(JᵀJ + JpᵀJp)⁻¹, the
+  // posterior covariance. kCeresDenseSvd takes them from the problem itself.
+  Eigen::MatrixXd prior_jacobian;
   // Rank decision of the dense path (relative to σ_1 of the scaled Jacobian).
   double rank_threshold = 1e-8;
   int num_threads = 1;

@@ -58,6 +58,26 @@ struct ParameterCovariance {
   Eigen::MatrixXd matrix;
 };
 
+/// What is known of the parameters before measuring: 1σ tolerances around
+/// the nominal values (internal units: mm, rad), for a maximum a posteriori
+/// calibration (calib/calibrator.h). A parameter no σ covers has no prior.
+/// Invariant: every σ is finite and > 0.
+struct ParameterPrior {
+  std::optional<double> length_mm;  // every d, a, l (and probe_x, probe_y when freed)
+  std::optional<double> angle_rad;  // every theta, alpha
+  /// One parameter's own σ, overriding the defaults: an arm parameter, or a
+  /// seat (seat_<id>_x|y|z, mm) or the instrument frame (base_rx|ry|rz, rad;
+  /// base_tx|ty|tz, mm) of a calibration. line and column place it in
+  /// `source` for messages (0 when not from a file).
+  struct Entry {
+    std::string name;
+    double sigma = 0.0;
+    int line = 0, column = 0;
+  };
+  std::vector<Entry> parameters;
+  std::string source;  // the file it was read from, or ""
+};
+
 /// Thread safety: a value type; concurrent reads of one ArmModel are safe.
 struct ArmModel {
   std::string name;
@@ -66,6 +86,7 @@ struct ArmModel {
   std::vector<JointLimit> joint_limits;           // empty, or one per joint
   std::vector<std::string> fixed;                 // parameter names held at their value
   std::optional<ParameterCovariance> covariance;  // from a calibration
+  std::optional<ParameterPrior> prior;            // tolerances of the design
 
   int num_joints() const { return static_cast<int>(links.size()); }
 

@@ -47,6 +47,11 @@ std::string ParameterName(const ParameterId& id);
 /// The id named `name` for an arm of num_joints joints, or nullopt.
 std::optional<ParameterId> ParseParameterName(const std::string& name, int num_joints);
 
+/// The kind of any parameter a calibration can have: the arm's
+/// (ParseParameterName), seat_<id>_x|y|z (kSeat) or base_rx|ry|rz,
+/// base_tx|ty|tz (kFrameRotation, kFrameTranslation); nullopt otherwise.
+std::optional<ParameterKind> CalibrationParameterKind(const std::string& name, int num_joints);
+
 bool IsAngle(ParameterKind kind);
 
 /// "deg" for angles, "mm" for lengths.
