@@ -373,7 +373,9 @@ void Calibration::Rebuild(const Observations& data) {
   CalibrationProblem::Options o = problem_options_;
   o.initial_frame = problem_->CurrentFrame();
   o.initial_seats = problem_->CurrentSeats();
+  const double prior_scale = problem_->prior_scale();
   problem_ = std::make_unique<CalibrationProblem>(problem_->CurrentModel(), data, o);
+  problem_->SetPriorScale(prior_scale);
   active_ = &data;
 }
 

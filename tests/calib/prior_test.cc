@@ -251,6 +251,40 @@ TEST(Priors, WhatTheDataCannotSeeIsSetByThePrior) {
   EXPECT_TRUE(r->covariance.ok) << r->covariance.failure;
 }
 
+// The posterior covariance by ceres::Covariance on the problem with its
+// prior blocks is the one from the R factor with the prior rows; and a
+// robust loss with outlier rejection keeps the priors and their weight.
+TEST(Priors, BothCovarianceMethodsAgreeAndRejectionKeepsThePriors) {
+  sim::Rng rng(21);
+  Eigen::VectorXd center(6);
+  center << -0.2, 0.4, -0.3, 0.8, 0.5, -0.6;
+  Observations data = Poses(Seed().table3, center, DegToRad(30), 30, 0.05, &rng);
+  data.points[4].position_mm.x() += 3.0;  // a gross error
+  CalibrationOptions options;
+  options.prior_length_mm = 0.3;
+  options.prior_angle_rad = DegToRad(0.05);
+  std::string error;
+  const auto qr = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  ASSERT_TRUE(qr) << error;
+  options.covariance_method = CovarianceMethod::kCeresDenseSvd;
+  const auto svd = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  ASSERT_TRUE(svd) << error;
+  ASSERT_TRUE(qr->covariance.ok && svd->covariance.ok);
+  const double scale = qr->covariance.matrix.cwiseAbs().maxCoeff();
+  EXPECT_LT((qr->covariance.matrix - svd->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  options.covariance_method = CovarianceMethod::kDenseQr;
+  options.loss = LossType::kCauchy;
+  options.reject_outliers = true;
+  const auto robust = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  ASSERT_TRUE(robust) << error;
+  EXPECT_EQ(robust->robust.num_rejected, 1);
+  EXPECT_EQ(robust->robust.outliers[0].index, 4);
+  int with_prior = 0;
+  for (const ParameterEstimate& p : robust->parameters) with_prior += p.data_fraction.has_value();
+  EXPECT_EQ(with_prior, 23);
+  EXPECT_LT(robust->fit.effective_parameters, 23.0);
+}
+
 TEST(Priors, PerParameterOverridesAndUnknownNames) {
   ArmModel nominal = Seed().nominal;
   ParameterPrior prior;
