@@ -57,12 +57,14 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/calib/frame_manifold.cc
   src/calib/distributions.cc
   src/calib/calibrator.cc
+  src/plan/planner.cc
   src/eval/error_statistics.cc
   src/eval/point_uncertainty.cc
   src/eval/seat_statistics.cc
   src/report/json_report.cc
   src/report/console_report.cc
   src/report/html_report.cc
+  src/report/plan_report.cc
 )
 add_library(armcal::armcal ALIAS armcal)
 target_include_directories(armcal
@@ -84,7 +86,8 @@ set_target_properties(armcal PROPERTIES VERSION ${PROJECT_VERSION}
 set(ARMCAL_PROGRAM_SOURCES_armcal_calibrate apps/armcal_calibrate.cc apps/calibrate_job.cc)
 set(ARMCAL_PROGRAM_SOURCES_armcal_simulate apps/armcal_simulate.cc)
 set(ARMCAL_PROGRAM_SOURCES_armcal_apply apps/armcal_apply.cc)
-foreach(app armcal_calibrate armcal_simulate armcal_apply)
+set(ARMCAL_PROGRAM_SOURCES_armcal_plan apps/armcal_plan.cc)
+foreach(app armcal_calibrate armcal_simulate armcal_apply armcal_plan)
   add_executable(${app} ${ARMCAL_PROGRAM_SOURCES_${app}} apps/app_common.cc)
   target_link_libraries(${app} PRIVATE armcal::armcal gflags)
   set_target_properties(${app} PROPERTIES BUILD_WITH_INSTALL_RPATH ON
@@ -98,7 +101,7 @@ install(TARGETS armcal EXPORT armcalTargets
         LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(TARGETS armcal_calibrate armcal_simulate armcal_apply
+install(TARGETS armcal_calibrate armcal_simulate armcal_apply armcal_plan
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY include/armcal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
         FILES_MATCHING PATTERN "*.h")

@@ -17,3 +17,6 @@ target_compile_definitions(apply_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOUR
 add_executable(ceres_floor ceres_floor.cc)
 target_link_libraries(ceres_floor PRIVATE armcal::armcal benchmark::benchmark)
 target_compile_definitions(ceres_floor PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_executable(plan_bench plan_bench.cc)
+target_link_libraries(plan_bench PRIVATE armcal::armcal benchmark::benchmark)
+target_compile_definitions(plan_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -5,8 +5,9 @@
 # (GNU time); ceres::Solve alone on the same problems (bench/ceres_floor: the
 # engine's floor); the 50-pose calibration by scipy's least_squares
 # (bench/peer_scipy.py, interpreter start included); the stages of the
-# 100,000-pose run; then the library benchmarks. Wall times are medians of
-# ARMCAL_BENCH_RUNS runs (default 5) after one uncounted run.
+# 100,000-pose run; then the library benchmarks and the pose planner. Wall
+# times are medians of ARMCAL_BENCH_RUNS runs (default 5) after one uncounted
+# run.
 #
 #   bash scripts/bench.sh                        # everything (a few minutes)
 #   ARMCAL_BENCH_QUICK=1 bash scripts/bench.sh   # the table only
@@ -14,7 +15,7 @@ set -euo pipefail
 ARMCAL_EXTRA_PACKAGES="time python3-scipy python3-yaml"
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 armcal_install_packages
-armcal_build armcal_calibrate armcal_simulate ceres_floor calibration_bench > /dev/null
+armcal_build armcal_calibrate armcal_simulate ceres_floor calibration_bench plan_bench > /dev/null
 bin="$ARMCAL_BUILD"
 data="$ARMCAL_BUILD/bench_data"
 runs="${ARMCAL_BENCH_RUNS:-5}"
@@ -104,4 +105,7 @@ if [ -z "${ARMCAL_BENCH_QUICK:-}" ]; then
   echo
   echo "Library benchmarks (bench/calibration_bench):"
   "$bin/bench/calibration_bench" --benchmark_min_time=0.5 2>&1 | grep -v '^\*\*\*'
+  echo
+  echo "Pose planning (bench/plan_bench: 30 poses of 5,000 and 50,000 candidates):"
+  "$bin/bench/plan_bench" 2>&1 | grep -v '^\*\*\*'
 fi

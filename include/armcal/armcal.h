@@ -59,4 +59,5 @@
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/kinematics/probe_covariance.h"
+#include "armcal/plan/planner.h"
 #include "armcal/version.h"

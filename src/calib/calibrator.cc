@@ -220,6 +220,7 @@ class Calibration {
   void ReportFit();
   void EstimateCovariance();
   void ReportParameters();
+  StructuralMask Mask() const { return {names_, HeldNames()}; }
 
  private:
   // Adds the time since the previous mark to `stage`.
@@ -1318,6 +1319,18 @@ std::string CalibrationSummary::FullReport() const {
   }
   out << "total " << Format("%.4f", total_time_s) << " s\n";
   return out.str();
+}
+
+std::optional<StructuralMask> AnalyzeStructure(const ArmModel& model, const Observations& data,
+                                               const CalibrationOptions& options,
+                                               std::string* error) {
+  if (!ValidateInputs(model, model, data, options, error)) return std::nullopt;
+  CalibrationResult result;
+  Calibration calibration(model, model, data, options, &result);
+  if (!calibration.ResolveUserChoices(error) || !calibration.AnalyzeStructure(error)) {
+    return std::nullopt;
+  }
+  return calibration.Mask();
 }
 
 std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmModel& initial,

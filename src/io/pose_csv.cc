@@ -189,6 +189,50 @@ Observations LoadPoses(const std::string& path, int num_joints,
   return ReadPoses(reader, num_joints, warnings, error ? 0 : static_cast<size_t>(bytes));
 }
 
+namespace {
+
+std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
+                                             std::vector<std::string>* warnings) {
+  const std::string& path = reader.path();
+  CsvRecord record;
+  if (!reader.Next(&record)) {
+    throw InputError(path, 1, 0,
+                     "empty file: expected a header line naming the columns (q1..q" +
+                         std::to_string(num_joints) + ")");
+  }
+  const PoseColumns columns = ParsePoseHeader(record, path, num_joints, false, warnings);
+  const int header_line = record.line;
+  std::vector<JointReadings> rows;
+  while (reader.Next(&record)) {
+    CheckFieldCount(&record, columns, path);
+    const RowParser parse{columns, path, record};
+    JointReadings row;
+    row.joints_rad.resize(num_joints);
+    for (int j = 0; j < num_joints; ++j) {
+      row.joints_rad[j] = DegToRad(parse.Number(columns.joints[j]));
+    }
+    if (columns.id >= 0) row.id = record.fields[columns.id];
+    row.source = {path, record.line};
+    rows.push_back(std::move(row));
+  }
+  if (rows.empty()) throw InputError(path, header_line, 0, "no data rows after the header");
+  return rows;
+}
+
+}  // namespace
+
+std::vector<JointReadings> LoadJointReadings(const std::string& path, int num_joints,
+                                             std::vector<std::string>* warnings) {
+  CsvReader reader(path);
+  return ReadJointReadings(reader, num_joints, warnings);
+}
+
+std::vector<JointReadings> ParseJointReadings(const std::string& text, const std::string& source,
+                                              int num_joints, std::vector<std::string>* warnings) {
+  CsvReader reader = CsvReader::FromText(text, source);
+  return ReadJointReadings(reader, num_joints, warnings);
+}
+
 Observations ParsePoses(const std::string& text, const std::string& source, int num_joints,
                         std::vector<std::string>* warnings) {
   CsvReader reader = CsvReader::FromText(text, source);

@@ -6,13 +6,17 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
+#include "armcal/sim/random.h"
 
 namespace armcal {
 namespace {
@@ -64,7 +68,10 @@ TEST(Apps, HelpExplainsEveryFlag) {
       {"armcal_simulate",
        {"--model", "--num_poses", "--noise_mm", "--joint_noise_deg", "--seed", "--out",
         "--perturb_length_mm", "--perturb_angle_deg", "--out_model"}},
-      {"armcal_apply", {"--model", "--in", "--out"}}};
+      {"armcal_apply", {"--model", "--in", "--out"}},
+      {"armcal_plan",
+       {"--model", "--num_poses", "--out", "--candidates", "--num_candidates", "--seed",
+        "--existing", "--criterion", "--estimate_base_frame", "--report", "--noise_mm"}}};
   for (const auto& [program, names] : flags) {
     const RunResult r = RunCommand(Bin(program) + " --help");
     EXPECT_EQ(r.status, 0) << program;
@@ -424,6 +431,138 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
              c["relation"].get<std::string>().find("base_rz") != std::string::npos;
   }
   EXPECT_TRUE(named);
+}
+
+// The CSV rows of `path` after the header, split at commas.
+std::vector<std::vector<std::string>> CsvRows(const std::string& path) {
+  std::vector<std::vector<std::string>> rows;
+  std::stringstream text(ReadFile(path));
+  std::string line;
+  std::getline(text, line);
+  while (std::getline(text, line)) {
+    std::vector<std::string> fields;
+    std::stringstream s(line);
+    std::string f;
+    while (std::getline(s, f, ',')) fields.push_back(f);
+    rows.push_back(fields);
+  }
+  return rows;
+}
+
+TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {
+  testing::TempDir dir;
+  const std::string plan = Bin("armcal_plan") + " --model=" + kNominal + " --num_candidates=800";
+  const RunResult r = RunCommand(plan + " --num_poses=12 --out=" + dir.File("a.csv") +
+                                 " --report=" + dir.File("plan.json"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("point uncertainty (RMS over the workspace)"), std::string::npos) << r.out;
+  EXPECT_EQ(ReadFile(dir.File("a.csv")).substr(0, 21), "id,q1,q2,q3,q4,q5,q6\n");
+  const ArmModel nominal = io::LoadModel(SourcePath(kNominal));
+  const auto rows = CsvRows(dir.File("a.csv"));
+  ASSERT_EQ(rows.size(), 12u);
+  for (const auto& row : rows) {
+    ASSERT_EQ(row.size(), 7u);
+    for (int j = 0; j < 6; ++j) {
+      EXPECT_GE(std::stod(row[j + 1]), RadToDeg(nominal.joint_limits[j].min) - 1e-6);
+      EXPECT_LE(std::stod(row[j + 1]), RadToDeg(nominal.joint_limits[j].max) + 1e-6);
+    }
+  }
+  const auto report = nlohmann::json::parse(ReadFile(dir.File("plan.json")));
+  EXPECT_EQ(report["num_poses"], 12);
+  EXPECT_EQ(report["criterion"], "v");
+  EXPECT_LT(report["plan"]["point_rms_mm"].get<double>(),
+            report["random"]["point_rms_mm"].get<double>());
+  EXPECT_EQ(report["parameters"].size(), 23u);
+  EXPECT_TRUE(report["existing"].is_null());
+
+  // The same seed: the same bytes; another seed: other poses.
+  ASSERT_EQ(RunCommand(plan + " --num_poses=12 --quiet --out=" + dir.File("b.csv")).status, 0);
+  EXPECT_EQ(ReadFile(dir.File("a.csv")), ReadFile(dir.File("b.csv")));
+  ASSERT_EQ(RunCommand(plan + " --num_poses=12 --quiet --seed=2 --out=" + dir.File("c.csv")).status,
+            0);
+  EXPECT_NE(ReadFile(dir.File("a.csv")), ReadFile(dir.File("c.csv")));
+
+  // Adding to poses already measured: the report compares the two.
+  const RunResult more =
+      RunCommand(plan + " --num_poses=5 --existing=" + kIdent + " --out=" + dir.File("more.csv") +
+                 " --report=" + dir.File("more.json"));
+  ASSERT_EQ(more.status, 0) << more.err;
+  const auto added = nlohmann::json::parse(ReadFile(dir.File("more.json")));
+  EXPECT_LT(added["plan"]["point_rms_mm"].get<double>(),
+            added["existing"]["point_rms_mm"].get<double>());
+  EXPECT_NE(more.out.find("existing poses"), std::string::npos);
+}
+
+TEST(Apps, PlanChoosesOnlyFromTheCandidateFile) {
+  testing::TempDir dir;
+  std::string candidates = "id,q1,q2,q3,q4,q5,q6,note\n";
+  sim::Rng rng(4);
+  std::map<std::string, std::vector<std::string>> by_id;
+  for (int i = 1; i <= 150; ++i) {
+    std::vector<std::string> row = {"c" + std::to_string(i)};
+    for (int j = 0; j < 6; ++j) row.push_back(std::to_string(std::round(rng.Uniform(-100, 100))));
+    by_id[row[0]] = row;
+    for (const std::string& f : row) candidates += f + ",";
+    candidates += "x\n";
+  }
+  candidates += "far,0,170,0,0,0,0,outside the limit of joint 2\n";
+  const std::string file = dir.Write("candidates.csv", candidates);
+  const RunResult r =
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --candidates=" + file +
+                 " --num_poses=20 --out=" + dir.File("plan.csv"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("1 candidate poses outside the model's joint limits were left out (the "
+                       "first at line 152)"),
+            std::string::npos)
+      << r.err;
+  const auto rows = CsvRows(dir.File("plan.csv"));
+  ASSERT_EQ(rows.size(), 20u);
+  std::set<std::string> seen;
+  for (const auto& row : rows) {
+    ASSERT_TRUE(by_id.count(row[0])) << row[0];
+    EXPECT_TRUE(seen.insert(row[0]).second) << row[0] << " twice";
+    for (int j = 1; j <= 6; ++j) EXPECT_DOUBLE_EQ(std::stod(row[j]), std::stod(by_id[row[0]][j]));
+  }
+}
+
+TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
+  testing::TempDir dir;
+  const std::string out = dir.File("plan.csv");
+  const std::string report = dir.File("plan.json");
+  const std::string outputs = " --out=" + out + " --report=" + report;
+  std::string no_limits = ReadFile(SourcePath(kNominal));
+  no_limits = no_limits.substr(0, no_limits.find("joint_limits_deg:"));
+  const std::string model = dir.Write("no_limits.yaml", no_limits);
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + model + outputs), "armcal_plan",
+                   "no_limits.yaml: the model has no joint_limits_deg");
+  const std::string few = dir.Write("few.csv", "q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0\n1,2,3,4,5,6\n");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --candidates=" + few +
+                              " --num_poses=3" + outputs),
+                   "armcal_plan", "few.csv: --num_poses=3 is more than the 2 candidate poses");
+  const std::string bad = dir.Write("bad.csv", "q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0\n1,2,x3,4,5,6\n");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --candidates=" + bad +
+                              " --num_poses=1" + outputs),
+                   "armcal_plan", "bad.csv:3:5: column q3: expected a finite number, got \"x3\"");
+  const std::string short_row = dir.Write("short.csv", "q1,q2,q3,q4,q5,q6\n0,0,0,0,0\n");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --candidates=" + short_row + " --num_poses=1" + outputs),
+                   "armcal_plan", "short.csv:2:");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --existing=" + bad + outputs),
+      "armcal_plan", "bad.csv:3:5");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --num_candidates=10 --num_poses=30" + outputs),
+                   "armcal_plan", "--num_candidates=10 is less than --num_poses=30");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --criterion=e" + outputs),
+      "armcal_plan", "--criterion must be d, a or v");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --fix=theta9" + outputs),
+      "armcal_plan", "unknown parameter \"theta9\"");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal), "armcal_plan",
+                   "--out is required");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  EXPECT_FALSE(std::filesystem::exists(report));
 }
 
 TEST(Apps, SimulatePerturbedTruthAndApplyRoundTrip) {

@@ -298,6 +298,20 @@ struct CalibrationResult {
   std::vector<std::string> warnings;
 };
 
+/// Step 1 of Calibrate alone: for data of the types in `data` (reference
+/// points, in an instrument's frame with options.estimate_base_frame; seat
+/// touches; lengths; their values are not used beyond that) and the choices
+/// of `options` (fix, free, auto_mask), the counted parameters and those
+/// Calibrate holds from the start (the user's and the structural couplings).
+/// nullopt with the reason where Calibrate would refuse them.
+struct StructuralMask {
+  std::vector<std::string> parameters;  // counted, in order
+  std::vector<std::string> held;        // of those, in the same order
+};
+std::optional<StructuralMask> AnalyzeStructure(const ArmModel& model, const Observations& data,
+                                               const CalibrationOptions& options,
+                                               std::string* error);
+
 /// options.solver with the linear solver chosen for a problem of
 /// `num_residuals` residuals (CalibrationOptions::dense_qr_max_residuals):
 /// what every solve pass of Calibrate uses.

@@ -50,6 +50,24 @@ void CheckFieldCount(CsvRecord* row, const PoseColumns& columns, const std::stri
 double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int index,
                         const std::string& path);
 
+/// The joint readings of one row of a pose file.
+struct JointReadings {
+  Eigen::VectorXd joints_rad;
+  std::string id;  // the row's id, or ""
+  SourceLocation source;
+};
+
+/// The joint readings of every row of a pose file: q1..qN required (degrees,
+/// converted to radians), id kept; positions, seats and sigmas, when present,
+/// are not read, other columns warned about. Candidate poses of a plan, or
+/// poses already measured.
+std::vector<JointReadings> LoadJointReadings(const std::string& path, int num_joints,
+                                             std::vector<std::string>* warnings = nullptr);
+/// The same from text; `source` names it in errors.
+std::vector<JointReadings> ParseJointReadings(const std::string& text, const std::string& source,
+                                              int num_joints,
+                                              std::vector<std::string>* warnings = nullptr);
+
 /// Loads a whole pose file (angles converted to radians).
 Observations LoadPoses(const std::string& path, int num_joints,
                        std::vector<std::string>* warnings = nullptr);

@@ -1,0 +1,205 @@
+// armcal_plan: which poses to measure, and what they will buy.
+#include <gflags/gflags.h>
+
+#include <cmath>
+#include <iostream>
+
+#include "app_common.h"
+#include "armcal/io/atomic_file.h"
+#include "armcal/io/input_error.h"
+#include "armcal/io/model_io.h"
+#include "armcal/io/number_format.h"
+#include "armcal/io/pose_csv.h"
+#include "armcal/kinematics/parameters.h"
+#include "armcal/plan/planner.h"
+#include "armcal/report/plan_report.h"
+
+DEFINE_string(model, "",
+              "Nominal model YAML: the plan is made for it (its joint limits bound the "
+              "random candidates).");
+DEFINE_int32(num_poses, 30, "Poses to plan (added to --existing, when given).");
+DEFINE_string(out, "",
+              "Plan CSV to write: id,q1..qN (deg), in the order to measure; the first k "
+              "rows are a good plan of k poses.");
+DEFINE_string(candidates, "",
+              "Candidate poses CSV (q1..qN in deg, optional id; other columns ignored): "
+              "poses the arm can reach and that clear the fixtures. Default: "
+              "--num_candidates random poses within the model's joint limits.");
+DEFINE_int32(num_candidates, 5000, "Random candidates within the joint limits (no --candidates).");
+DEFINE_uint64(seed, 1,
+              "Seed of the random candidates, the workspace sample and the random "
+              "poses compared with the plan: the same seed gives the same plan, byte "
+              "for byte.");
+DEFINE_string(existing, "",
+              "Poses already measured (a pose CSV; only q1..qN are read): the plan "
+              "adds --num_poses to them.");
+DEFINE_string(criterion, "v",
+              "d (D-optimal: log det of the scaled information), a (A-optimal: sum of "
+              "the scaled variances) or v (V-optimal: mean predicted variance of a "
+              "point over the workspace).");
+DEFINE_bool(estimate_base_frame, false,
+            "The points will be measured in an instrument's own frame (laser "
+            "tracker): plan for its six parameters too.");
+DEFINE_double(noise_mm, 0.05, "σ of the planned measurements (mm): the predictions scale with it.");
+DEFINE_string(fix, "",
+              "Comma-separated parameters the calibration will hold (as armcal_calibrate).");
+DEFINE_string(free, "", "Comma-separated parameters to keep free (as armcal_calibrate).");
+DEFINE_string(report, "", "Also write the plan's report (JSON) to this file.");
+DEFINE_bool(quiet, false, "Do not print the console summary.");
+
+namespace {
+
+constexpr char kProgram[] = "armcal_plan";
+constexpr char kUsage[] =
+    "armcal_plan: which poses to measure for a calibration, and what they will buy.\n\n"
+    "  armcal_plan --model=config/gao2016_nominal.yaml --num_poses=30 --out=plan.csv\n"
+    "      [--candidates=C.csv | --num_candidates=5000 --seed=K] [--existing=P.csv]\n"
+    "      [--criterion=d|a|v] [--estimate_base_frame] [--report=plan.json]\n\n"
+    "Chooses the poses from the candidates (greedy, then exchanges) that minimise the\n"
+    "criterion for the parameters armcal_calibrate will estimate, and predicts their\n"
+    "standard errors and the point uncertainty over the workspace, against as many\n"
+    "random poses (and the existing ones). On any error nothing is written and the\n"
+    "exit status is 1.";
+
+armcal::PlanCriterion CriterionFromFlag() {
+  if (FLAGS_criterion == "d") return armcal::PlanCriterion::kD;
+  if (FLAGS_criterion == "a") return armcal::PlanCriterion::kA;
+  if (FLAGS_criterion == "v") return armcal::PlanCriterion::kV;
+  throw armcal::InputError("", "--criterion must be d, a or v, got \"" + FLAGS_criterion + "\"");
+}
+
+int Run() {
+  armcal::app::RequireFlag("model", FLAGS_model);
+  armcal::app::RequireFlag("out", FLAGS_out);
+  for (const std::string* output : {&FLAGS_out, &FLAGS_report}) {
+    for (const std::string* input : {&FLAGS_model, &FLAGS_candidates, &FLAGS_existing}) {
+      if (!output->empty() && !input->empty() && armcal::io::SameFile(*output, *input)) {
+        throw armcal::InputError(*output, "refusing to overwrite the input file " + *input);
+      }
+    }
+  }
+  armcal::PlanOptions options;
+  options.num_poses = FLAGS_num_poses;
+  options.criterion = CriterionFromFlag();
+  options.noise_mm = FLAGS_noise_mm;
+  options.estimate_base_frame = FLAGS_estimate_base_frame;
+  options.fix = armcal::app::SplitList(FLAGS_fix);
+  options.free = armcal::app::SplitList(FLAGS_free);
+  options.seed = FLAGS_seed;
+  if (FLAGS_num_poses < 1) throw armcal::InputError("", "--num_poses must be at least 1");
+  if (!(FLAGS_noise_mm > 0.0) || !std::isfinite(FLAGS_noise_mm)) {
+    throw armcal::InputError("", "--noise_mm must be a finite σ > 0 mm");
+  }
+  std::vector<std::string> warnings;
+  const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);
+  const int n = model.num_joints();
+
+  // Candidates: the user's file (those within the joint limits), or random.
+  std::vector<Eigen::VectorXd> candidates;
+  std::vector<std::string> ids;
+  std::string candidates_source;
+  if (!FLAGS_candidates.empty()) {
+    int outside = 0;
+    std::string first_outside;
+    for (const armcal::io::JointReadings& row :
+         armcal::io::LoadJointReadings(FLAGS_candidates, n, &warnings)) {
+      bool within = true;
+      for (int j = 0; j < n && !model.joint_limits.empty(); ++j) {
+        within &= row.joints_rad[j] >= model.joint_limits[j].min &&
+                  row.joints_rad[j] <= model.joint_limits[j].max;
+      }
+      if (!within) {
+        if (outside++ == 0) first_outside = std::to_string(row.source.line);
+        continue;
+      }
+      candidates.push_back(row.joints_rad);
+      ids.push_back(row.id);
+    }
+    if (outside > 0) {
+      warnings.push_back(FLAGS_candidates + ": " + std::to_string(outside) +
+                         " candidate poses outside the model's joint limits were left out "
+                         "(the first at line " +
+                         first_outside + ")");
+    }
+    if (static_cast<int>(candidates.size()) < FLAGS_num_poses) {
+      throw armcal::InputError(FLAGS_candidates, "--num_poses=" + std::to_string(FLAGS_num_poses) +
+                                                     " is more than the " +
+                                                     std::to_string(candidates.size()) +
+                                                     " candidate poses within the joint limits");
+    }
+    candidates_source = FLAGS_candidates;
+  } else {
+    if (model.joint_limits.empty()) {
+      throw armcal::InputError(FLAGS_model,
+                               "the model has no joint_limits_deg to draw candidate poses "
+                               "within: give --candidates=FILE (poses the arm can reach) or "
+                               "joint limits in the model");
+    }
+    if (FLAGS_num_candidates < FLAGS_num_poses) {
+      throw armcal::InputError("",
+                               "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
+                                   " is less than --num_poses=" + std::to_string(FLAGS_num_poses));
+    }
+    candidates = armcal::RandomCandidates(model, FLAGS_num_candidates, FLAGS_seed);
+    ids.assign(candidates.size(), "");
+    candidates_source = std::to_string(FLAGS_num_candidates) +
+                        " random poses within the joint limits, seed " + std::to_string(FLAGS_seed);
+  }
+  if (!FLAGS_existing.empty()) {
+    for (const armcal::io::JointReadings& row :
+         armcal::io::LoadJointReadings(FLAGS_existing, n, &warnings)) {
+      options.existing.push_back(row.joints_rad);
+    }
+  }
+
+  std::string error;
+  const std::optional<armcal::PlanResult> plan =
+      armcal::PlanPoses(model, candidates, options, &error);
+  if (!plan) throw armcal::InputError("", error);
+
+  armcal::report::PlanReport report;
+  report.result = &*plan;
+  report.model_path = FLAGS_model;
+  report.candidates = candidates_source;
+  report.existing_path = FLAGS_existing;
+  report.num_candidates = static_cast<int>(candidates.size());
+  report.noise_mm = FLAGS_noise_mm;
+  report.warnings = warnings;
+  report.warnings.insert(report.warnings.end(), plan->warnings.begin(), plan->warnings.end());
+  std::string csv = "id";
+  for (int j = 1; j <= n; ++j) csv += ",q" + std::to_string(j);
+  csv += "\n";
+  for (size_t k = 0; k < plan->poses.size(); ++k) {
+    const int c = plan->poses[k];
+    const std::string id = ids[c].empty() ? "p" + std::to_string(k + 1) : ids[c];
+    report.ids.push_back(id);
+    report.joints_rad.push_back(candidates[c]);
+    if (id.find_first_of(",\"\r\n") == std::string::npos) {
+      csv += id;
+    } else {  // quoted, quotes doubled (RFC 4180)
+      csv += '"';
+      for (char ch : id) csv += ch == '"' ? std::string("\"\"") : std::string(1, ch);
+      csv += '"';
+    }
+    for (int j = 0; j < n; ++j) {
+      csv += "," + armcal::io::FormatFixed(armcal::RadToDeg(candidates[c][j]), 6);
+    }
+    csv += "\n";
+  }
+  armcal::io::AtomicOutputSet outputs;
+  outputs.Add(FLAGS_out, csv);
+  if (!FLAGS_report.empty()) outputs.Add(FLAGS_report, armcal::report::PlanJson(report));
+  outputs.Commit();
+  if (!FLAGS_quiet) std::cout << armcal::report::PlanConsole(report);
+  armcal::app::PrintWarnings(kProgram, report.warnings);
+  if (!FLAGS_quiet) {
+    std::cout << "wrote " << FLAGS_out << (FLAGS_report.empty() ? "" : ", " + FLAGS_report) << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return armcal::app::RunMain(kProgram, kUsage, __FILE__, argc, argv, Run);
+}

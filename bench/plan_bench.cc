@@ -1,0 +1,44 @@
+// Planning time: 30 poses of the seed arm from 5,000 and 50,000 random
+// candidates, each criterion (greedy, exchange passes, predictions).
+//
+//   build/bench/plan_bench
+#include <benchmark/benchmark.h>
+
+#include "armcal/io/model_io.h"
+#include "armcal/plan/planner.h"
+
+namespace {
+
+void BM_PlanPoses(benchmark::State& state) {
+  static const armcal::ArmModel model =
+      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml");
+  const auto candidates =
+      armcal::RandomCandidates(model, static_cast<int>(state.range(0)), /*seed=*/1);
+  armcal::PlanOptions options;
+  options.criterion = static_cast<armcal::PlanCriterion>(state.range(1));
+  int swaps = 0, passes = 0;
+  for (auto _ : state) {
+    std::string error;
+    const auto plan = armcal::PlanPoses(model, candidates, options, &error);
+    if (!plan) {
+      state.SkipWithError(error.c_str());
+      break;
+    }
+    swaps = plan->summary.swaps;
+    passes = plan->summary.exchange_passes;
+  }
+  state.counters["swaps"] = swaps;
+  state.counters["exchange_passes"] = passes;
+  state.SetLabel(armcal::PlanCriterionName(options.criterion));
+}
+BENCHMARK(BM_PlanPoses)
+    ->ArgNames({"candidates", "criterion"})
+    ->Args({5000, 0})
+    ->Args({5000, 1})
+    ->Args({5000, 2})
+    ->Args({50000, 2})
+    ->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();

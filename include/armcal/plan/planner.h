@@ -1,0 +1,123 @@
+// Which poses to measure: an optimal design of the calibration before anything
+// is measured, and what it will achieve.
+//
+// With J_i the 3×q Jacobian of candidate pose i's probe point w.r.t. the q
+// free parameters (the same structural analysis and mask as Calibrate, the
+// nominal model, rows whitened by the planned σ: ceres::Problem::Evaluate of
+// the calibration problem), a set S of poses has the information
+//
+//   M(S) = M₀ + Σ_{i∈S} J_iᵀ J_i          (M₀: the poses already measured)
+//
+// and, when M is invertible, the predicted covariance M⁻¹ of the estimates.
+// The criteria (each minimised):
+//   D-optimal  −log det(D·M·D), D = diag(1/√m̄_kk) of the mean candidate
+//              information: the volume of the confidence ellipsoid;
+//   A-optimal  trace(D⁻¹·M⁻¹·D⁻¹): the sum of the scaled variances;
+//   V-optimal  trace(M⁻¹·A), A = mean over a workspace sample of the
+//              probe points' (unwhitened) Jᵀ J w.r.t. the arm's parameters:
+//              the mean predicted variance (mm²) of a point measured with
+//              the calibrated arm anywhere in its joint limits.
+// Selection: greedy (each step adds the candidate that lowers the criterion
+// most; a tiny ridge keeps M invertible before q/3 poses), then exchange
+// passes (Fedorov: swap a chosen pose for a candidate while that lowers the
+// criterion), then the chosen poses ordered greedily, so that the first k of
+// the plan are a good plan of k. Deterministic: ties go to the lower index;
+// the seed drives only the workspace sample and the random comparison.
+//
+//   armcal::PlanOptions options;                   // 30 poses, V-optimal
+//   auto candidates = armcal::RandomCandidates(model, 5000, /*seed=*/1);
+//   std::string error;
+//   std::optional<armcal::PlanResult> plan =
+//       armcal::PlanPoses(model, candidates, options, &error);
+//   for (int i : plan->poses) measure(candidates[i]);
+//
+// Thread safety: PlanPoses keeps no global state; concurrent calls are safe.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "armcal/kinematics/arm_model.h"
+
+namespace armcal {
+
+enum class PlanCriterion { kD, kA, kV };
+/// "d", "a", "v".
+const char* PlanCriterionName(PlanCriterion criterion);
+
+struct PlanOptions {
+  // Poses to plan (after those already measured).
+  int num_poses = 30;
+  // V-optimal predicted the lowest workspace error in the tests
+  // (docs/CALIBRATION.md), hence the default.
+  PlanCriterion criterion = PlanCriterion::kV;
+  // σ (mm) of the planned measurements: the predictions scale with it.
+  double noise_mm = 0.05;
+  // Points in an instrument's frame (laser tracker): the frame's six
+  // parameters are estimated too.
+  bool estimate_base_frame = false;
+  // As for Calibrate (calibrator.h): held, and preferred free, parameters.
+  std::vector<std::string> fix, free;
+  // Joint readings (rad) of poses already measured: the plan adds to them.
+  std::vector<Eigen::VectorXd> existing;
+  // Poses within the joint limits of the V-optimal criterion's workspace
+  // sample and the point uncertainty reported.
+  int num_workspace_poses = 1000;
+  // Seeds the workspace sample and the random poses compared with the plan.
+  uint64_t seed = 1;
+  // Exchange passes at most; each tries every chosen pose once. Four passes
+  // reach all but ~0.3 % of the criterion's fall that more passes reach
+  // (seed arm, V-optimal), at half their time.
+  int max_exchange_passes = 4;
+  // A joint the candidates move less than this (deg) is named in a warning.
+  double min_joint_range_deg = 2.0;
+
+  bool IsValid(std::string* why) const;
+};
+
+/// What a set of poses will achieve, from its information alone.
+struct PlanPrediction {
+  int num_poses = 0;
+  bool determined = false;        // M invertible: every free parameter determined
+  std::vector<double> stddev;     // per free parameter (file units: deg, mm)
+  double point_rms_mm = 0.0;      // √(mean trace Σ_p) over the workspace sample
+  double condition_number = 0.0;  // √(λmax/λmin) of the self-scaled M
+  double criterion = 0.0;         // of PlanOptions::criterion (lower is better)
+};
+
+struct PlanSummary {
+  int greedy_steps = 0;
+  int exchange_passes = 0;
+  int swaps = 0;
+  double time_s = 0.0;
+  /// One line: criterion, poses, swaps, time.
+  std::string BriefReport() const;
+};
+
+struct PlanResult {
+  std::vector<int> poses;                  // into the candidates, in the order to measure
+  std::vector<std::string> parameters;     // the free ones, in order
+  std::vector<std::string> units;          // of each: "deg" or "mm" (PlanPrediction::stddev)
+  std::vector<std::string> held;           // held by the mask (couplings, --fix)
+  PlanPrediction plan;                     // the plan, with the existing poses
+  PlanPrediction random;                   // as many random candidates, with the existing poses
+  std::optional<PlanPrediction> existing;  // the existing poses alone
+  PlanCriterion criterion = PlanCriterion::kV;
+  PlanSummary summary;
+  std::vector<std::string> warnings;
+};
+
+/// `count` poses uniform within the model's joint limits (rad).
+std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed);
+
+/// Plans options.num_poses poses from `candidates` (joint readings, rad).
+/// nullopt with the reason in *error for options or inputs that cannot be
+/// planned (fewer candidates than poses, readings of the wrong size, …).
+std::optional<PlanResult> PlanPoses(const ArmModel& model,
+                                    const std::vector<Eigen::VectorXd>& candidates,
+                                    const PlanOptions& options, std::string* error);
+
+}  // namespace armcal

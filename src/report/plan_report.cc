@@ -1,0 +1,119 @@
+#include "armcal/report/plan_report.h"
+
+#include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "armcal/kinematics/parameters.h"
+#include "armcal/version.h"
+
+namespace armcal::report {
+namespace {
+
+using json = nlohmann::json;
+
+json Num(double value) { return std::isfinite(value) ? json(value) : json(nullptr); }
+
+std::string F(const char* fmt, double value) {
+  if (!std::isfinite(value)) return "–";
+  char text[64];
+  std::snprintf(text, sizeof(text), fmt, value);
+  return text;
+}
+
+json PredictionJson(const PlanPrediction& p) {
+  return {{"num_poses", p.num_poses},
+          {"determined", p.determined},
+          {"point_rms_mm", Num(p.point_rms_mm)},
+          {"condition_number", Num(p.condition_number)},
+          {"criterion", Num(p.criterion)}};
+}
+
+// The prediction's standard error of parameter k, or NaN.
+double Stddev(const PlanPrediction& p, size_t k) { return k < p.stddev.size() ? p.stddev[k] : NAN; }
+
+}  // namespace
+
+std::string PlanJson(const PlanReport& report) {
+  const PlanResult& r = *report.result;
+  json root;
+  root["armcal_version"] = kVersion;
+  root["inputs"] = {
+      {"model", report.model_path},
+      {"candidates", report.candidates},
+      {"existing", report.existing_path.empty() ? json(nullptr) : json(report.existing_path)}};
+  root["criterion"] = PlanCriterionName(r.criterion);
+  root["noise_mm"] = Num(report.noise_mm);
+  root["num_candidates"] = report.num_candidates;
+  root["num_poses"] = r.poses.size();
+  json parameters = json::array();
+  for (size_t k = 0; k < r.parameters.size(); ++k) {
+    parameters.push_back(
+        {{"name", r.parameters[k]},
+         {"unit", r.units[k]},
+         {"planned_stddev", Num(Stddev(r.plan, k))},
+         {"random_stddev", Num(Stddev(r.random, k))},
+         {"existing_stddev", r.existing ? Num(Stddev(*r.existing, k)) : json(nullptr)}});
+  }
+  root["parameters"] = parameters;
+  root["held"] = r.held;
+  root["plan"] = PredictionJson(r.plan);
+  root["random"] = PredictionJson(r.random);
+  root["existing"] = r.existing ? PredictionJson(*r.existing) : json(nullptr);
+  json poses = json::array();
+  for (size_t i = 0; i < report.ids.size(); ++i) {
+    json q = json::array();
+    for (Eigen::Index j = 0; j < report.joints_rad[i].size(); ++j) {
+      q.push_back(Num(RadToDeg(report.joints_rad[i][j])));
+    }
+    poses.push_back({{"id", report.ids[i]}, {"q_deg", q}});
+  }
+  root["poses"] = poses;
+  root["summary"] = {{"greedy_steps", r.summary.greedy_steps},
+                     {"exchange_passes", r.summary.exchange_passes},
+                     {"swaps", r.summary.swaps},
+                     {"time_s", Num(r.summary.time_s)}};
+  root["warnings"] = report.warnings;
+  return root.dump(2) + "\n";
+}
+
+std::string PlanConsole(const PlanReport& report) {
+  const PlanResult& r = *report.result;
+  std::ostringstream out;
+  const std::string n = std::to_string(r.poses.size());
+  out << "Pose plan: " << n << " poses (" << PlanCriterionName(r.criterion) << "-optimal) from "
+      << report.num_candidates << " candidates, σ = " << F("%g", report.noise_mm) << " mm\n";
+  out << "Predicted standard errors (deg, mm)\n";
+  char line[160];
+  std::snprintf(line, sizeof(line), "  %-10s %12s %12s%s\n", "parameter", ("plan " + n).c_str(),
+                ("random " + n).c_str(), r.existing ? "     existing" : "");
+  out << line;
+  for (size_t k = 0; k < r.parameters.size(); ++k) {
+    std::snprintf(line, sizeof(line), "  %-10s %12s %12s", r.parameters[k].c_str(),
+                  F("%.4g", Stddev(r.plan, k)).c_str(), F("%.4g", Stddev(r.random, k)).c_str());
+    out << line;
+    if (r.existing) {
+      std::snprintf(line, sizeof(line), " %12s", F("%.4g", Stddev(*r.existing, k)).c_str());
+      out << line;
+    }
+    out << "\n";
+  }
+  auto summary = [&](const char* label, const PlanPrediction& p) {
+    out << "  " << label << ": point uncertainty (RMS over the workspace) "
+        << F("%.4f", p.point_rms_mm) << " mm, condition number " << F("%.3g", p.condition_number)
+        << (p.determined ? "" : " (not every parameter determined)") << "\n";
+  };
+  summary(("plan of " + n).c_str(), r.plan);
+  summary(("random " + n).c_str(), r.random);
+  if (r.existing) summary("existing poses", *r.existing);
+  if (!r.held.empty()) {
+    out << "  held (as armcal_calibrate will):";
+    for (const std::string& h : r.held) out << " " << h;
+    out << "\n";
+  }
+  out << r.summary.BriefReport() << "\n";
+  return out.str();
+}
+
+}  // namespace armcal::report

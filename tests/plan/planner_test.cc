@@ -1,0 +1,331 @@
+// Pose planning on simulated truth: planned poses calibrate an arm as well as
+// more random ones, their predicted standard errors are what calibrations
+// at those poses scatter by, and the plan is deterministic.
+#include "armcal/plan/planner.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "../testing/seed_data.h"
+#include "armcal/calib/calibrator.h"
+#include "armcal/eval/error_statistics.h"
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
+#include "armcal/sim/random.h"
+
+namespace armcal {
+namespace {
+
+using testing::Seed;
+
+// The model's lengths moved by up to ±length_mm, angles by ±angle_deg.
+ArmModel Perturbed(const ArmModel& nominal, double length_mm, double angle_deg, sim::Rng* rng) {
+  ArmModel truth = nominal;
+  for (const ParameterId& id : KinematicParameters(nominal.num_joints(), false)) {
+    const double step = IsAngle(id.kind) ? DegToRad(angle_deg) : length_mm;
+    SetParameter(&truth, id, GetParameter(truth, id) + rng->Uniform(-step, step));
+  }
+  return truth;
+}
+
+// Measurements of `truth` at `poses`, N(0, noise²) on each axis.
+Observations Measure(const ArmModel& truth, const std::vector<Eigen::VectorXd>& poses, double noise,
+                     sim::Rng* rng) {
+  Observations data;
+  data.num_joints = truth.num_joints();
+  for (const Eigen::VectorXd& q : poses) {
+    ReferencePoint p;
+    p.joints_rad = q;
+    p.position_mm = ProbePosition(truth, q.data());
+    for (int a = 0; a < 3; ++a) p.position_mm[a] += noise * rng->Normal();
+    data.points.push_back(p);
+  }
+  return data;
+}
+
+std::vector<Eigen::VectorXd> Pick(const std::vector<Eigen::VectorXd>& all,
+                                  const std::vector<int>& indices) {
+  std::vector<Eigen::VectorXd> out;
+  for (int i : indices) out.push_back(all[i]);
+  return out;
+}
+
+double Median(std::vector<double> v) {
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+// 3-D RMS model error over noise-free validation poses within the limits.
+double WorkspaceError(const ArmModel& model, const ArmModel& truth,
+                      const std::vector<Eigen::VectorXd>& validation) {
+  double sum = 0.0;
+  for (const Eigen::VectorXd& q : validation) {
+    sum += (ProbePosition(model, q.data()) - ProbePosition(truth, q.data())).squaredNorm();
+  }
+  return std::sqrt(sum / validation.size());
+}
+
+// What a set of poses predicts (PlanResult::existing of a plan that adds
+// one of a few candidates to them; its point RMS does not depend on them).
+PlanPrediction Predicted(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses) {
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(model, 10, 1);
+  PlanOptions options;
+  options.num_poses = 1;
+  options.max_exchange_passes = 0;
+  options.existing = poses;
+  std::string error;
+  const auto plan = PlanPoses(model, candidates, options, &error);
+  EXPECT_TRUE(plan && plan->existing) << error;
+  return plan && plan->existing ? *plan->existing : PlanPrediction{};
+}
+
+// The predicted workspace RMS (noise-free: the expectation of what
+// calibrations from those poses achieve; PredictedStandardErrorsAre… shows
+// that it is) of 30 planned poses against that of 30 and 50 random poses,
+// averaged in the square over 40 random sets of each.
+void ExpectPlannedPosesBeatRandomInExpectation(const ArmModel& nominal) {
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 5000, 3);
+  PlanOptions options;
+  options.num_poses = 30;
+  std::string error;
+  const auto plan = PlanPoses(nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  double random_30 = 0.0, random_50 = 0.0;
+  for (uint64_t set = 0; set < 40; ++set) {
+    random_30 +=
+        std::pow(Predicted(nominal, RandomCandidates(nominal, 30, 100 + set)).point_rms_mm, 2);
+    random_50 +=
+        std::pow(Predicted(nominal, RandomCandidates(nominal, 50, 200 + set)).point_rms_mm, 2);
+  }
+  random_30 = std::sqrt(random_30 / 40);
+  random_50 = std::sqrt(random_50 / 40);
+  std::printf(
+      "%s: predicted workspace RMS: 30 planned %.4f mm, 30 random %.4f mm, 50 random %.4f mm\n",
+      nominal.name.c_str(), plan->plan.point_rms_mm, random_30, random_50);
+  EXPECT_LE(plan->plan.point_rms_mm, 0.85 * random_30);
+  // Not 1.05× of 50 random: the best 30 of these candidates cannot
+  // (PlannedPosesAreNearTheBestDesign); measured 1.16 and 1.17.
+  EXPECT_LE(plan->plan.point_rms_mm, 1.20 * random_50);
+}
+
+TEST(Planner, ThirtyPlannedPosesBeatThirtyRandomOnesOnTheSeedArm) {
+  ExpectPlannedPosesBeatRandomInExpectation(Seed().nominal);
+}
+
+TEST(Planner, ThirtyPlannedPosesBeatThirtyRandomOnesOnASevenJointArm) {
+  ExpectPlannedPosesBeatRandomInExpectation(testing::SevenJointArm());
+}
+
+// Realised: over 40 simulated arms (the nominal moved by up to 0.3 mm /
+// 0.05°, σ = 0.05 mm), the workspace errors of calibrations from the 30
+// planned poses and from 30 and 50 random ones. One calibration's error
+// scatters by ±25 % (a median of 10 by ±10 %): 40 draws, and the RMS over
+// them, whose expectation is the prediction above.
+TEST(Planner, CalibrationsFromPlannedPosesHaveTheSmallerWorkspaceError) {
+  for (const ArmModel& nominal : {Seed().nominal, testing::SevenJointArm()}) {
+    const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 5000, 3);
+    PlanOptions options;
+    options.num_poses = 30;
+    std::string error;
+    const auto plan = PlanPoses(nominal, candidates, options, &error);
+    ASSERT_TRUE(plan) << error;
+    const std::vector<Eigen::VectorXd> planned = Pick(candidates, plan->poses);
+    std::vector<double> with_plan, with_30, with_50;
+    for (uint64_t draw = 0; draw < 40; ++draw) {
+      sim::Rng rng(900 + draw);
+      const ArmModel truth = Perturbed(nominal, 0.3, 0.05, &rng);
+      const std::vector<Eigen::VectorXd> validation = RandomCandidates(nominal, 300, 4000 + draw);
+      auto calibrate = [&](const std::vector<Eigen::VectorXd>& poses) {
+        const auto r = Calibrate(nominal, nominal, Measure(truth, poses, 0.05, &rng), {}, &error);
+        EXPECT_TRUE(r) << error;
+        return r ? WorkspaceError(r->model, truth, validation) : INFINITY;
+      };
+      with_plan.push_back(calibrate(planned));
+      with_30.push_back(calibrate(RandomCandidates(nominal, 30, 6000 + draw)));
+      with_50.push_back(calibrate(RandomCandidates(nominal, 50, 5000 + draw)));
+    }
+    auto rms = [](const std::vector<double>& v) {
+      double sum = 0.0;
+      for (double x : v) sum += x * x;
+      return std::sqrt(sum / v.size());
+    };
+    std::printf(
+        "%s: workspace error of 40 calibrations, RMS (median): 30 planned %.4f (%.4f) mm, "
+        "30 random %.4f (%.4f) mm, 50 random %.4f (%.4f) mm; predicted for the plan %.4f mm\n",
+        nominal.name.c_str(), rms(with_plan), Median(with_plan), rms(with_30), Median(with_30),
+        rms(with_50), Median(with_50), plan->plan.point_rms_mm);
+    EXPECT_LE(rms(with_plan), 0.90 * rms(with_30)) << nominal.name;
+    EXPECT_NEAR(rms(with_plan) / plan->plan.point_rms_mm, 1.0, 0.15) << nominal.name;
+  }
+}
+
+// The plan against the best any design from the same candidates can do:
+// the optimum of the convex relaxation (weights w_i ≥ 0 with Σw = 30 on
+// the candidates, repeats allowed), a lower bound of every set of 30 of
+// them, by the multiplicative algorithm w_i ← w_i·√(tr(J_i·M⁻¹·A·M⁻¹·J_iᵀ))
+// (normalised). Jacobians by central differences, A from a workspace sample
+// of the test's own: nothing here is the planner's.
+TEST(Planner, PlannedPosesAreNearTheBestDesign) {
+  const ArmModel& nominal = Seed().nominal;
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 1000, 21);
+  PlanOptions options;
+  options.num_poses = 30;
+  std::string error;
+  const auto plan = PlanPoses(nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  std::vector<ParameterId> ids;
+  for (const std::string& name : plan->parameters) {
+    ids.push_back(*ParseParameterName(name, nominal.num_joints()));
+  }
+  const int q = static_cast<int>(ids.size());
+  auto jacobian = [&](const Eigen::VectorXd& joints) {
+    Eigen::MatrixXd j(3, q);
+    for (int k = 0; k < q; ++k) {
+      ArmModel plus = nominal, minus = nominal;
+      const double h = 1e-6, value = GetParameter(nominal, ids[k]);
+      SetParameter(&plus, ids[k], value + h);
+      SetParameter(&minus, ids[k], value - h);
+      j.col(k) =
+          (ProbePosition(plus, joints.data()) - ProbePosition(minus, joints.data())) / (2 * h);
+    }
+    return j;
+  };
+  Eigen::MatrixXd workspace = Eigen::MatrixXd::Zero(q, q);
+  for (const Eigen::VectorXd& joints : RandomCandidates(nominal, 1000, 22)) {
+    const Eigen::MatrixXd j = jacobian(joints);
+    workspace += j.transpose() * j / 1000.0;
+  }
+  std::vector<Eigen::MatrixXd> rows;
+  for (const Eigen::VectorXd& joints : candidates) rows.push_back(jacobian(joints));
+  auto information = [&](const std::vector<double>& weights) {
+    Eigen::MatrixXd m = Eigen::MatrixXd::Zero(q, q);
+    for (size_t i = 0; i < rows.size(); ++i) m += weights[i] * rows[i].transpose() * rows[i];
+    return m;
+  };
+  std::vector<double> weights(rows.size(), 30.0 / rows.size());
+  double relaxed = 0.0;
+  for (int iteration = 0; iteration < 400; ++iteration) {
+    const Eigen::MatrixXd p = information(weights).inverse();
+    relaxed = (p * workspace).trace();
+    const Eigen::MatrixXd b = p * workspace * p;
+    double total = 0.0;
+    for (size_t i = 0; i < rows.size(); ++i) {
+      weights[i] *= std::sqrt((rows[i] * b * rows[i].transpose()).trace());
+      total += weights[i];
+    }
+    for (double& w : weights) w *= 30.0 / total;
+  }
+  std::vector<double> chosen(rows.size(), 0.0);
+  for (int i : plan->poses) chosen[i] = 1.0;
+  const double planned = (information(chosen).inverse() * workspace).trace();
+  std::printf("trace(M⁻¹A): 30 planned %.5g, relaxed optimum %.5g (ratio %.4f)\n", planned, relaxed,
+              planned / relaxed);
+  EXPECT_GE(planned, relaxed * (1 - 1e-9));  // a bound: else the test is wrong
+  EXPECT_LE(planned, 1.05 * relaxed);
+}
+
+// The predicted standard errors are the scatter of calibrations from
+// simulated measurements at the planned poses (1,000 of them, σ known).
+TEST(Planner, PredictedStandardErrorsAreTheMonteCarloScatter) {
+  PlanOptions options;
+  options.num_poses = 30;
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 2000, 8);
+  std::string error;
+  const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->plan.determined);
+  const std::vector<Eigen::VectorXd> planned = Pick(candidates, plan->poses);
+  const int runs = 1000;
+  const size_t q = plan->parameters.size();
+  std::vector<double> sum(q, 0.0), sum_sq(q, 0.0);
+  sim::Rng rng(31);
+  CalibrationOptions calibration;
+  calibration.noise_mm = 0.05;
+  for (int run = 0; run < runs; ++run) {
+    const auto r = Calibrate(Seed().nominal, Seed().nominal,
+                             Measure(Seed().table3, planned, 0.05, &rng), calibration, &error);
+    ASSERT_TRUE(r) << error;
+    for (size_t k = 0; k < q; ++k) {
+      for (const ParameterEstimate& p : r->parameters) {
+        if (p.name != plan->parameters[k]) continue;
+        sum[k] += p.estimate;
+        sum_sq[k] += p.estimate * p.estimate;
+      }
+    }
+  }
+  for (size_t k = 0; k < q; ++k) {
+    const double mean = sum[k] / runs;
+    const double scatter = std::sqrt((sum_sq[k] - runs * mean * mean) / (runs - 1));
+    EXPECT_NEAR(scatter / plan->plan.stddev[k], 1.0, 0.10) << plan->parameters[k];
+  }
+}
+
+TEST(Planner, ThePlanRespectsTheCandidatesAndTheSeed) {
+  PlanOptions options;
+  options.num_poses = 12;
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 400, 5);
+  std::string error;
+  const auto a = PlanPoses(Seed().nominal, candidates, options, &error);
+  const auto b = PlanPoses(Seed().nominal, candidates, options, &error);
+  ASSERT_TRUE(a && b) << error;
+  EXPECT_EQ(a->poses, b->poses);
+  std::vector<int> sorted = a->poses;
+  std::sort(sorted.begin(), sorted.end());
+  EXPECT_EQ(std::adjacent_find(sorted.begin(), sorted.end()), sorted.end());  // each once
+  for (int i : a->poses) {
+    ASSERT_GE(i, 0);
+    ASSERT_LT(i, 400);
+    for (int j = 0; j < 6; ++j) {
+      EXPECT_GE(candidates[i][j], Seed().nominal.joint_limits[j].min);
+      EXPECT_LE(candidates[i][j], Seed().nominal.joint_limits[j].max);
+    }
+  }
+  // Every criterion beats as many random poses on its own measure.
+  for (PlanCriterion criterion : {PlanCriterion::kD, PlanCriterion::kA, PlanCriterion::kV}) {
+    options.criterion = criterion;
+    const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
+    ASSERT_TRUE(plan) << error;
+    EXPECT_LT(plan->plan.criterion, plan->random.criterion) << PlanCriterionName(criterion);
+  }
+  EXPECT_FALSE(
+      PlanPoses(Seed().nominal, std::vector<Eigen::VectorXd>(5, candidates[0]), options, &error));
+  EXPECT_NE(error.find("more than the 5 candidate poses"), std::string::npos) << error;
+}
+
+// Poses already measured: the planned additions lower the criterion more
+// than as many random additions.
+TEST(Planner, PlannedAdditionsToExistingPosesBeatRandomAdditions) {
+  PlanOptions options;
+  options.num_poses = 10;
+  options.existing = RandomCandidates(Seed().nominal, 20, 11);
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 3000, 12);
+  std::string error;
+  const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->existing.has_value());
+  EXPECT_LT(plan->plan.criterion, plan->random.criterion);
+  EXPECT_LT(plan->random.criterion, plan->existing->criterion);
+  EXPECT_LT(plan->plan.point_rms_mm, plan->random.point_rms_mm);
+  EXPECT_EQ(plan->existing->num_poses, 0);  // the existing poses alone
+}
+
+TEST(Planner, CandidatesThatFreezeAJointAreNamed) {
+  std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 500, 13);
+  for (Eigen::VectorXd& q : candidates) q[3] = 0.4;
+  PlanOptions options;
+  std::string error;
+  const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  EXPECT_NE(std::find(plan->warnings.begin(), plan->warnings.end(),
+                      "no candidate moves joint 4 more than 2°"),
+            plan->warnings.end());
+  bool cannot = false;
+  for (const std::string& w : plan->warnings)
+    cannot |= w.find("cannot determine") != std::string::npos;
+  EXPECT_TRUE(cannot);
+}
+
+}  // namespace
+}  // namespace armcal
