@@ -39,6 +39,9 @@ DEFINE_string(fix, "",
 DEFINE_string(free, "",
               "Comma-separated parameters to keep free: preferred when one of "
               "a coupled set must be held; probe_x, probe_y become parameters.");
+DEFINE_double(near_parallel_deg, 3.0,
+              "Consecutive joint axes of a dh model closer than this to parallel (deg), on a link "
+              "without beta, are named with the advice to add beta (Hayati); 0 turns it off.");
 DEFINE_double(rank_threshold, 1e-8,
               "Relative singular-value threshold of the rank "
               "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");
@@ -50,7 +53,7 @@ DEFINE_double(prior_length_mm, 0.0,
               "probe_y when freed) around the model's values; sets or "
               "replaces the model's prior.length_mm. 0 = the model's.");
 DEFINE_double(prior_angle_deg, 0.0,
-              "Prior: 1-σ tolerance (deg) of every theta and alpha around the "
+              "Prior: 1-σ tolerance (deg) of every theta, alpha and beta around the "
               "model's values; sets or replaces the model's prior.angle_deg. "
               "0 = the model's.");
 DEFINE_bool(prior, true,
@@ -132,6 +135,7 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.fix = armcal::app::SplitList(FLAGS_fix);
   options.free = armcal::app::SplitList(FLAGS_free);
   options.rank_threshold = FLAGS_rank_threshold;
+  options.near_parallel_deg = FLAGS_near_parallel_deg;
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
   options.use_model_prior = FLAGS_prior;

@@ -160,6 +160,7 @@ int Run() {
   armcal::report::PlanReport report;
   report.result = &*plan;
   report.model_path = FLAGS_model;
+  report.convention = model.convention;
   report.candidates = candidates_source;
   report.existing_path = FLAGS_existing;
   report.num_candidates = static_cast<int>(candidates.size());

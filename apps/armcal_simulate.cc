@@ -29,7 +29,7 @@ DEFINE_double(perturb_length_mm, 0.0,
               "of this standard deviation (mm) to every d, a and l.");
 DEFINE_double(perturb_angle_deg, 0.0,
               "Make a perturbed truth first: add Gaussian noise "
-              "of this standard deviation (deg) to every theta and alpha.");
+              "of this standard deviation (deg) to every theta, alpha and beta.");
 DEFINE_string(out_model, "", "Write the (perturbed) truth to this model YAML.");
 DEFINE_string(seats, "",
               "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, base frame): "

@@ -20,7 +20,7 @@ armcal_test(sim_test sim/simulator_test.cc)
 armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
             calib/covariance_test.cc calib/robust_test.cc
             calib/seats_frames_test.cc calib/problem_test.cc calib/cost_functions_test.cc
-            calib/prior_test.cc)
+            calib/prior_test.cc calib/conventions_test.cc)
 # cost_functions_test tests the library's private cost functors.
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 armcal_test(eval_test eval/error_statistics_test.cc)

@@ -95,8 +95,11 @@ CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations
 CalibrationProblem::~CalibrationProblem() = default;
 
 void CalibrationProblem::AddBlocks(const ArmModel& model, const Observations& data) {
-  for (const DhLink& link : model.links)
+  const bool beta = FormOf(model).beta;
+  for (const DhLink& link : model.links) {
     blocks_.push_back({link.theta, link.d, link.a, link.alpha});
+    if (beta) blocks_.back().push_back(link.beta);  // 0 and held where the link has none
+  }
   probe_block_ = static_cast<int>(blocks_.size());
   blocks_.push_back({model.probe.x, model.probe.y, model.probe.l});
   // Seats in order of first appearance.
@@ -126,18 +129,17 @@ void CalibrationProblem::AddBlocks(const ArmModel& model, const Observations& da
 }
 
 void CalibrationProblem::AddEntries() {
-  const int n = base_model_.num_joints();
   auto add = [this](ParameterEntry e) {
     if (e.counted) counted_.push_back(static_cast<int>(entries_.size()));
     entries_.push_back(std::move(e));
   };
-  for (const ParameterId& id : KinematicParameters(n, true)) {
+  for (const ParameterId& id : KinematicParameters(base_model_, true)) {
     ParameterEntry e;
     e.id = id;
     e.name = ParameterName(id);
     e.unit = IsAngle(id.kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre;
-    // Link i is the block {theta_i, d_i, a_i, alpha_i}; the probe block
-    // {probe_x, probe_y, l} follows the links.
+    // Link i is the block {theta_i, d_i, a_i, alpha_i[, beta_i]}; the probe
+    // block {probe_x, probe_y, l} follows the links.
     const bool xy = id.kind == ParameterKind::kProbeX || id.kind == ParameterKind::kProbeY;
     const bool probe = xy || id.kind == ParameterKind::kProbeL;
     e.block = probe ? probe_block_ : id.joint - 1;
@@ -152,6 +154,9 @@ void CalibrationProblem::AddEntries() {
         break;
       case ParameterKind::kAlpha:
         e.index = 3;
+        break;
+      case ParameterKind::kBeta:
+        e.index = 4;
         break;
       default:  // a_i, l
         e.index = 2;
@@ -204,6 +209,7 @@ void CalibrationProblem::AddEntries() {
 
 void CalibrationProblem::AddResidualBlocks(const Observations& data) {
   const int n = base_model_.num_joints();
+  const LinkForm form = FormOf(base_model_);
   const std::vector<double*>& b = block_pointers_;
   const std::vector<double*> arm(b.begin(), b.begin() + n + 1);  // links, probe
   poses_.reserve(data.num_poses());
@@ -231,9 +237,9 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
       std::vector<double*> blocks = arm;
       blocks.push_back(b[rotation_block_]);
       blocks.push_back(b[translation_block_]);
-      add_pose(CreateFramedReferencePointCost(n, q, point.position_mm, w), w, blocks);
+      add_pose(CreateFramedReferencePointCost(n, form, q, point.position_mm, w), w, blocks);
     } else {
-      add_pose(CreateReferencePointCost(n, q, point.position_mm, w), w, arm);
+      add_pose(CreateReferencePointCost(n, form, q, point.position_mm, w), w, arm);
     }
   }
   for (const SeatTouch& touch : data.seat_touches) {
@@ -242,7 +248,7 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
     const auto seat = std::find(seat_names_.begin(), seat_names_.end(), touch.seat);
     std::vector<double*> blocks = arm;
     blocks.push_back(b[first_seat_block_ + (seat - seat_names_.begin())]);
-    add_pose(CreateSeatTouchCost(n, touch.joints_rad.data(), w), w, blocks);
+    add_pose(CreateSeatTouchCost(n, form, touch.joints_rad.data(), w), w, blocks);
   }
   auto seat_block = [&](const std::string& name) {
     return b[first_seat_block_ +
@@ -261,8 +267,8 @@ void CalibrationProblem::SetPriors(const ParameterPriors& priors) {
   options_.priors = priors;
   if (priors.empty()) return;
   for (size_t b = 0; b < blocks_.size(); ++b) {
-    double inv_sigma[4] = {0, 0, 0, 0};
-    double center[4] = {0, 0, 0, 0};
+    double inv_sigma[5] = {0, 0, 0, 0, 0};
+    double center[5] = {0, 0, 0, 0, 0};
     bool any = false;
     for (size_t i = 0; i < column_[b].size(); ++i) {
       if (column_[b][i] < 0) continue;
@@ -280,6 +286,8 @@ void CalibrationProblem::SetPriors(const ParameterPriors& priors) {
       const Eigen::Quaterniond& q = priors.rotation_center;
       const double rotation[4] = {q.w(), q.x(), q.y(), q.z()};
       cost = RotationPriorCost::Create(rotation, inv_sigma, &prior_scale_);
+    } else if (blocks_[b].size() == 5) {
+      cost = PriorCost<5>::Create(center, inv_sigma, &prior_scale_);
     } else if (blocks_[b].size() == 4) {
       cost = PriorCost<4>::Create(center, inv_sigma, &prior_scale_);
     } else {
@@ -361,7 +369,12 @@ ArmModel CalibrationProblem::CurrentModel() const {
   ArmModel model = base_model_;
   for (int i = 0; i < model.num_joints(); ++i) {
     const std::vector<double>& v = blocks_[i];
-    model.links[i] = {v[0], v[1], v[2], v[3]};
+    DhLink& link = model.links[i];
+    link.theta = v[0];
+    link.d = v[1];
+    link.a = v[2];
+    link.alpha = v[3];
+    if (link.has_beta) link.beta = v[4];
   }
   const std::vector<double>& probe = blocks_[probe_block_];
   model.probe = {probe[0], probe[1], probe[2]};

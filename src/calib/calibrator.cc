@@ -156,6 +156,15 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
   if (nominal.num_joints() != initial.num_joints()) {
     return fail("the nominal and initial models have different joint counts");
   }
+  if (nominal.convention != initial.convention) {
+    return fail("the nominal and initial models have different conventions");
+  }
+  for (int i = 0; i < initial.num_joints(); ++i) {
+    if (nominal.links[i].has_beta != initial.links[i].has_beta) {
+      return fail("link " + std::to_string(i + 1) +
+                  " has beta in one of the nominal and initial models only");
+    }
+  }
   if (data.num_joints != initial.num_joints()) {
     return fail("the poses have " + std::to_string(data.num_joints) + " joints, the model " +
                 std::to_string(initial.num_joints()));
@@ -220,6 +229,7 @@ class Calibration {
   void ReportFit();
   void EstimateCovariance();
   void ReportParameters();
+  void ReportNearParallel();
   StructuralMask Mask() const { return {names_, HeldNames()}; }
 
  private:
@@ -383,10 +393,9 @@ void Calibration::Rebuild(const Observations& data) {
 bool Calibration::ResolveUserChoices(std::string* error) {
   std::set<std::string> seen_fix, seen_free;
   auto check = [&](const std::string& name, const char* flag, std::set<std::string>* seen) {
-    if (!ParseParameterName(name, initial_.num_joints())) {
-      return Fail(error, std::string(flag) + ": unknown parameter \"" + name +
-                             "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = 1.." +
-                             std::to_string(initial_.num_joints()) + ", l, probe_x, probe_y)");
+    if (!ParseParameterName(name, initial_)) {
+      return Fail(error, std::string(flag) + ": unknown parameter \"" + name + "\" (names are " +
+                             ParameterNamesHelp(initial_) + ")");
     }
     if (!seen->insert(name).second) {
       return Fail(error, std::string(flag) + ": \"" + name + "\" is named twice");
@@ -443,6 +452,7 @@ void Calibration::ResolvePriors() {
         break;
       case ParameterKind::kTheta:
       case ParameterKind::kAlpha:
+      case ParameterKind::kBeta:
         prior_sigma_[c] = prior->angle_rad.value_or(0.0);
         break;
       default:  // seats and the frame: only where named
@@ -517,8 +527,10 @@ const JacobianFactor& Calibration::FinalFactor() {
 // then the seats and the frame (where the data cannot tell them from the
 // arm — seats alone: theta1, d1; a tracker frame: theta1 ↔ base_rz, d1 ↔
 // base_tz — the arm's own parameter is the one held), lengths joint by joint
-// (d, a), l, probe_x, probe_y, then angles (theta, alpha) joint by joint.
-// User holds are left out.
+// (d, a), l, probe_x, probe_y, then angles (theta, alpha, beta) joint by
+// joint, and last the d of each link with beta (Hayati: beta replaces d
+// where the next axis is parallel, so d is the one held). User holds are
+// left out.
 std::vector<int> Calibration::PreferenceOrder() const {
   std::vector<int> order = free_first_;
   auto add = [&](int c) {
@@ -535,7 +547,7 @@ std::vector<int> Calibration::PreferenceOrder() const {
   }
   const int n = initial_.num_joints();
   for (int j = 1; j <= n; ++j) {
-    add(Column("d" + std::to_string(j)));
+    if (!initial_.links[j - 1].has_beta) add(Column("d" + std::to_string(j)));
     add(Column("a" + std::to_string(j)));
   }
   add(Column("l"));
@@ -544,7 +556,9 @@ std::vector<int> Calibration::PreferenceOrder() const {
   for (int j = 1; j <= n; ++j) {
     add(Column("theta" + std::to_string(j)));
     add(Column("alpha" + std::to_string(j)));
+    add(Column("beta" + std::to_string(j)));
   }
+  for (int j = 1; j <= n; ++j) add(Column("d" + std::to_string(j)));
   return order;
 }
 
@@ -1136,7 +1150,7 @@ void Calibration::EstimateCovariance() {
     std::vector<int> arm;
     ParameterCovariance pc;
     for (size_t k = 0; k < cov.names.size(); ++k) {
-      if (ParseParameterName(cov.names[k], initial_.num_joints())) {
+      if (ParseParameterName(cov.names[k], initial_)) {
         arm.push_back(static_cast<int>(k));
         pc.names.push_back(cov.names[k]);
       }
@@ -1151,6 +1165,47 @@ void Calibration::EstimateCovariance() {
 }
 
 // The parameter table in file units, with standard errors and 95 % intervals.
+// Consecutive axes i, i + 1 of a standard-DH model that are nearly
+// parallel (|alpha_i| or |alpha_i ± 180°| small) on a link without beta.
+void Calibration::ReportNearParallel() {
+  if (initial_.convention != DhConvention::kStandard || !(options_.near_parallel_deg > 0.0)) return;
+  const ArmModel& model = result_.model;
+  for (int i = 1; i < model.num_joints(); ++i) {
+    if (initial_.links[i - 1].has_beta) continue;
+    const double angle_deg = RadToDeg(std::abs(std::remainder(model.links[i - 1].alpha, kPi)));
+    if (!(angle_deg <= options_.near_parallel_deg)) continue;
+    NearParallelAxes axes;
+    axes.link = i;
+    axes.angle_deg = angle_deg;
+    std::string offsets;
+    for (int j : {i, i + 1}) {
+      const std::string name = "d" + std::to_string(j);
+      axes.offsets.push_back(name);
+      for (const ParameterEstimate& p : result_.parameters) {
+        if (p.name != name) continue;
+        offsets += offsets.empty() ? "" : ", ";
+        if (p.status != ParameterStatus::kEstimated) {
+          offsets += name + " " + Format("%.4f", p.estimate) + " mm held (" +
+                     (p.status == ParameterStatus::kFixedUser ? "by you" : "coupled") + ")";
+        } else if (p.stddev) {
+          offsets +=
+              name + " " + Format("%.4f", p.estimate) + " ± " + Format("%.3g", *p.stddev) + " mm";
+        } else {
+          offsets += name + " " + Format("%.4f", p.estimate) + " mm";
+        }
+      }
+    }
+    const std::string link = std::to_string(i);
+    axes.message = "axes " + link + " and " + std::to_string(i + 1) + " are " +
+                   Format("%.2f", angle_deg) + "° from parallel: d" + link +
+                   " is ill-conditioned (" + offsets + "); add beta: 0 to link " + link +
+                   " (Hayati), which describes a small tilt of axis " + std::to_string(i + 1) +
+                   " where the common normal, and with it d" + link + ", would move far";
+    result_.warnings.push_back(axes.message);
+    result_.identifiability.near_parallel.push_back(axes);
+  }
+}
+
 void Calibration::ReportParameters() {
   const FitReport& fit = result_.fit;
   const CovarianceReport& cov = result_.covariance;
@@ -1252,6 +1307,9 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   std::string solver_error;
   if (!solver.IsValid(&solver_error)) return fail("solver options: " + solver_error);
   if (dense_qr_max_residuals < 0) return fail("dense_qr_max_residuals must be ≥ 0");
+  if (!(near_parallel_deg >= 0.0 && near_parallel_deg < 90.0)) {
+    return fail("near_parallel_deg must be in [0, 90)");
+  }
   if (max_passes < 1) return fail("max_passes must be at least 1");
   if (num_generic_poses < 1) return fail("num_generic_poses must be at least 1");
   if (!std::isfinite(loss_scale_mm) || loss_scale_mm < 0.0) {
@@ -1349,6 +1407,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   calibration.ReportFit();
   calibration.EstimateCovariance();
   calibration.ReportParameters();
+  calibration.ReportNearParallel();
   result.summary.total_time_s = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
 }

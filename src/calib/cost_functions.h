@@ -12,7 +12,8 @@
 //   calibrated length           r = (‖c_A − c_B‖ − L) / σ_L           1
 //
 // Parameter blocks, in the order Ceres passes them: the N link blocks
-// {theta_i, d_i, a_i, alpha_i} (rad, mm, mm, rad), the probe block {probe_x,
+// {theta_i, d_i, a_i, alpha_i[, beta_i]} (rad, mm, mm, rad[, rad]; the form
+// of forward_kinematics.h, DH or MDH), the probe block {probe_x,
 // probe_y, l} (mm), then the unit quaternion ρ = (w, x, y, z) and the
 // translation t (mm, base frame) of the instrument frame, or the seat c (mm,
 // base frame). A length takes the two seats.
@@ -23,7 +24,7 @@
 //
 //   ceres::Problem problem;
 //   problem.AddResidualBlock(
-//       armcal::ReferencePointCost<6>::Create(q_rad, x_mm, inv_sigma), nullptr,
+//       armcal::ReferencePointCost<6>::Create(form, q_rad, x_mm, inv_sigma), nullptr,
 //       {link1, link2, link3, link4, link5, link6, probe});
 //
 // Thread safety: cost functions are immutable; Ceres may evaluate one from
@@ -56,15 +57,27 @@ auto* ResidualsOf(Args... args) {
   return std::get<sizeof...(Args) - 1>(std::forward_as_tuple(args...));
 }
 
-// ceres::AutoDiffCostFunction<Functor, kResiduals, 4 (N times), 3, Extra...>.
-template <typename Functor, int kResiduals, int N, int... Extra>
+// ceres::AutoDiffCostFunction<Functor, kResiduals, L (N times), 3, Extra...>.
+template <typename Functor, int kResiduals, int N, int L, int... Extra>
 struct ArmCostFunction {
   template <size_t... I>
   static auto Type(std::index_sequence<I...>)
-      -> ceres::AutoDiffCostFunction<Functor, kResiduals, (static_cast<void>(I), kLinkBlockSize)...,
+      -> ceres::AutoDiffCostFunction<Functor, kResiduals, (static_cast<void>(I), L)...,
                                      kProbeBlockSize, Extra...>;
   using type = decltype(Type(std::make_index_sequence<N>()));
 };
+
+// The cost function of `functor` for link blocks of the functor's form: four
+// entries, or five with beta.
+template <typename Functor, int kResiduals, int N, int... Extra>
+ceres::CostFunction* MakeArmCost(Functor* functor) {
+  if (functor->form().beta) {
+    return new typename ArmCostFunction<Functor, kResiduals, N, kBetaLinkBlockSize, Extra...>::type(
+        functor);
+  }
+  return new
+      typename ArmCostFunction<Functor, kResiduals, N, kLinkBlockSize, Extra...>::type(functor);
+}
 
 // Cost<N>::Create(args...) for the joint count known at run time.
 template <template <int> class Cost, typename... Args>
@@ -105,17 +118,19 @@ ceres::CostFunction* CreateForJoints(int num_joints, const Args&... args) {
 template <int N>
 class ReferencePointCost {
  public:
-  ReferencePointCost(const double* joints_rad, const Eigen::Vector3d& position_mm,
-                     const Eigen::Vector3d& inv_sigma)
-      : position_(position_mm), inv_sigma_(inv_sigma) {
+  ReferencePointCost(const LinkForm& form, const double* joints_rad,
+                     const Eigen::Vector3d& position_mm, const Eigen::Vector3d& inv_sigma)
+      : form_(form), position_(position_mm), inv_sigma_(inv_sigma) {
     for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
   }
 
-  static ceres::CostFunction* Create(const double* joints_rad, const Eigen::Vector3d& position_mm,
+  static ceres::CostFunction* Create(const LinkForm& form, const double* joints_rad,
+                                     const Eigen::Vector3d& position_mm,
                                      const Eigen::Vector3d& inv_sigma) {
-    using CostFunction = typename internal::ArmCostFunction<ReferencePointCost, 3, N>::type;
-    return new CostFunction(new ReferencePointCost(joints_rad, position_mm, inv_sigma));
+    return internal::MakeArmCost<ReferencePointCost, 3, N>(
+        new ReferencePointCost(form, joints_rad, position_mm, inv_sigma));
   }
+  const LinkForm& form() const { return form_; }
 
   // N link blocks, the probe block, the residuals.
   template <typename... Args>
@@ -124,12 +139,13 @@ class ReferencePointCost {
     using T = internal::ScalarOf<Args...>;
     const T* blocks[] = {args...};
     T* residuals = internal::ResidualsOf(args...);
-    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N, form_);
     for (int k = 0; k < 3; ++k) residuals[k] = (tip[k] - position_[k]) * inv_sigma_[k];
     return true;
   }
 
  private:
+  LinkForm form_;
   double joints_[N];
   Eigen::Vector3d position_, inv_sigma_;
 };
@@ -139,18 +155,19 @@ class ReferencePointCost {
 template <int N>
 class FramedReferencePointCost {
  public:
-  FramedReferencePointCost(const double* joints_rad, const Eigen::Vector3d& position_mm,
-                           const Eigen::Vector3d& inv_sigma)
-      : position_(position_mm), inv_sigma_(inv_sigma) {
+  FramedReferencePointCost(const LinkForm& form, const double* joints_rad,
+                           const Eigen::Vector3d& position_mm, const Eigen::Vector3d& inv_sigma)
+      : form_(form), position_(position_mm), inv_sigma_(inv_sigma) {
     for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
   }
 
-  static ceres::CostFunction* Create(const double* joints_rad, const Eigen::Vector3d& position_mm,
+  static ceres::CostFunction* Create(const LinkForm& form, const double* joints_rad,
+                                     const Eigen::Vector3d& position_mm,
                                      const Eigen::Vector3d& inv_sigma) {
-    using CostFunction =
-        typename internal::ArmCostFunction<FramedReferencePointCost, 3, N, 4, 3>::type;
-    return new CostFunction(new FramedReferencePointCost(joints_rad, position_mm, inv_sigma));
+    return internal::MakeArmCost<FramedReferencePointCost, 3, N, 4, 3>(
+        new FramedReferencePointCost(form, joints_rad, position_mm, inv_sigma));
   }
+  const LinkForm& form() const { return form_; }
 
   // N link blocks, the probe block, the rotation, the translation, the residuals.
   template <typename... Args>
@@ -159,7 +176,7 @@ class FramedReferencePointCost {
     using T = internal::ScalarOf<Args...>;
     const T* blocks[] = {args...};
     T* residuals = internal::ResidualsOf(args...);
-    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N, form_);
     const T* translation = blocks[N + 2];
     const T shifted[3] = {tip[0] + translation[0], tip[1] + translation[1],
                           tip[2] + translation[2]};
@@ -170,6 +187,7 @@ class FramedReferencePointCost {
   }
 
  private:
+  LinkForm form_;
   double joints_[N];
   Eigen::Vector3d position_, inv_sigma_;
 };
@@ -178,15 +196,17 @@ class FramedReferencePointCost {
 template <int N>
 class SeatTouchCost {
  public:
-  SeatTouchCost(const double* joints_rad, const Eigen::Vector3d& inv_sigma)
-      : inv_sigma_(inv_sigma) {
+  SeatTouchCost(const LinkForm& form, const double* joints_rad, const Eigen::Vector3d& inv_sigma)
+      : form_(form), inv_sigma_(inv_sigma) {
     for (int j = 0; j < N; ++j) joints_[j] = joints_rad[j];
   }
 
-  static ceres::CostFunction* Create(const double* joints_rad, const Eigen::Vector3d& inv_sigma) {
-    using CostFunction = typename internal::ArmCostFunction<SeatTouchCost, 3, N, 3>::type;
-    return new CostFunction(new SeatTouchCost(joints_rad, inv_sigma));
+  static ceres::CostFunction* Create(const LinkForm& form, const double* joints_rad,
+                                     const Eigen::Vector3d& inv_sigma) {
+    return internal::MakeArmCost<SeatTouchCost, 3, N, 3>(
+        new SeatTouchCost(form, joints_rad, inv_sigma));
   }
+  const LinkForm& form() const { return form_; }
 
   // N link blocks, the probe block, the seat, the residuals.
   template <typename... Args>
@@ -195,13 +215,14 @@ class SeatTouchCost {
     using T = internal::ScalarOf<Args...>;
     const T* blocks[] = {args...};
     T* residuals = internal::ResidualsOf(args...);
-    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N);
+    const Eigen::Matrix<T, 3, 1> tip = ProbePosition<T>(blocks, blocks[N], joints_, N, form_);
     const T* seat = blocks[N + 1];
     for (int k = 0; k < 3; ++k) residuals[k] = (tip[k] - seat[k]) * inv_sigma_[k];
     return true;
   }
 
  private:
+  LinkForm form_;
   double joints_[N];
   Eigen::Vector3d inv_sigma_;
 };
@@ -294,14 +315,17 @@ class RotationPriorCost {
 
 /// The functors above for a joint count known only at run time (1 ≤
 /// num_joints ≤ kMaxJoints; nullptr otherwise). `joints_rad` holds
-/// num_joints readings.
-ceres::CostFunction* CreateReferencePointCost(int num_joints, const double* joints_rad,
+/// num_joints readings; the link blocks have form.block_size() entries.
+ceres::CostFunction* CreateReferencePointCost(int num_joints, const LinkForm& form,
+                                              const double* joints_rad,
                                               const Eigen::Vector3d& position_mm,
                                               const Eigen::Vector3d& inv_sigma);
-ceres::CostFunction* CreateFramedReferencePointCost(int num_joints, const double* joints_rad,
+ceres::CostFunction* CreateFramedReferencePointCost(int num_joints, const LinkForm& form,
+                                                    const double* joints_rad,
                                                     const Eigen::Vector3d& position_mm,
                                                     const Eigen::Vector3d& inv_sigma);
-ceres::CostFunction* CreateSeatTouchCost(int num_joints, const double* joints_rad,
+ceres::CostFunction* CreateSeatTouchCost(int num_joints, const LinkForm& form,
+                                         const double* joints_rad,
                                          const Eigen::Vector3d& inv_sigma);
 
 }  // namespace armcal

@@ -6,10 +6,11 @@ namespace armcal {
 
 static_assert(kMaxJoints == 12, "CreateForJoints covers 1..12 joints");
 
-ceres::CostFunction* CreateReferencePointCost(int num_joints, const double* joints_rad,
+ceres::CostFunction* CreateReferencePointCost(int num_joints, const LinkForm& form,
+                                              const double* joints_rad,
                                               const Eigen::Vector3d& position_mm,
                                               const Eigen::Vector3d& inv_sigma) {
-  return internal::CreateForJoints<ReferencePointCost>(num_joints, joints_rad, position_mm,
+  return internal::CreateForJoints<ReferencePointCost>(num_joints, form, joints_rad, position_mm,
                                                        inv_sigma);
 }
 

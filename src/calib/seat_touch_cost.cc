@@ -3,9 +3,10 @@
 
 namespace armcal {
 
-ceres::CostFunction* CreateSeatTouchCost(int num_joints, const double* joints_rad,
+ceres::CostFunction* CreateSeatTouchCost(int num_joints, const LinkForm& form,
+                                         const double* joints_rad,
                                          const Eigen::Vector3d& inv_sigma) {
-  return internal::CreateForJoints<SeatTouchCost>(num_joints, joints_rad, inv_sigma);
+  return internal::CreateForJoints<SeatTouchCost>(num_joints, form, joints_rad, inv_sigma);
 }
 
 }  // namespace armcal

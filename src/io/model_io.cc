@@ -67,9 +67,10 @@ class ModelParser {
   }
 
   // Checks that `map` is a mapping with no duplicate keys, warns about keys
-  // outside `known`, and fails when a key of `required` is missing.
+  // outside `known` (fails, with unknown_is_error), and fails when a key of
+  // `required` is missing.
   void CheckKeys(const YAML::Node& map, const std::string& what, const std::set<std::string>& known,
-                 const std::vector<std::string>& required) {
+                 const std::vector<std::string>& required, bool unknown_is_error = false) {
     if (!map.IsMap()) Fail(map, what + ": expected a mapping, got " + Describe(map));
     std::set<std::string> seen;
     for (const auto& entry : map) {
@@ -79,6 +80,11 @@ class ModelParser {
         Fail(entry.first, what + ": duplicate key \"" + key + "\"");
       }
       if (!known.count(key)) {
+        std::string keys;
+        for (const std::string& k : known) keys += (keys.empty() ? "" : ", ") + k;
+        if (unknown_is_error) {
+          Fail(entry.first, what + ": unknown key \"" + key + "\" (expected " + keys + ")");
+        }
         Warn(entry.first, what + ": unknown key \"" + key + "\" (ignored)");
       }
     }
@@ -105,8 +111,11 @@ class ModelParser {
     }
     if (root["convention"]) {
       const YAML::Node c = root["convention"];
-      if (!c.IsScalar() || c.Scalar() != "dh") {
-        Fail(c, "convention: only \"dh\" is supported, got " + Describe(c));
+      if (c.IsScalar() && c.Scalar() == "mdh") {
+        model.convention = DhConvention::kModified;
+      } else if (!c.IsScalar() || c.Scalar() != "dh") {
+        Fail(c, "convention: expected dh (standard, seed eq. 1) or mdh (Craig's modified), got " +
+                    Describe(c));
       }
     }
     const YAML::Node links = root["links"];
@@ -120,12 +129,21 @@ class ModelParser {
     for (size_t i = 0; i < links.size(); ++i) {
       const YAML::Node link = links[i];
       const std::string what = "links[" + std::to_string(i + 1) + "]";
-      CheckKeys(link, what, {"theta", "d", "a", "alpha"}, {"theta", "d", "a", "alpha"});
+      // A misspelt key in a link changes the kinematics: an error, not a warning.
+      CheckKeys(link, what, {"theta", "d", "a", "alpha", "beta"}, {"theta", "d", "a", "alpha"},
+                /*unknown_is_error=*/true);
       DhLink dh;
       dh.theta = DegToRad(Number(link["theta"], what + ".theta"));
       dh.d = Number(link["d"], what + ".d");
       dh.a = Number(link["a"], what + ".a");
       dh.alpha = DegToRad(Number(link["alpha"], what + ".alpha"));
+      if (const YAML::Node beta = link["beta"]) {
+        if (model.convention == DhConvention::kStandard && i + 1 == links.size()) {
+          Fail(FindKey(link, "beta"), what + ": " + kBetaOnLastLink);
+        }
+        dh.beta = DegToRad(Number(beta, what + ".beta"));
+        dh.has_beta = true;
+      }
       model.links.push_back(dh);
     }
     const YAML::Node probe = root["probe"];
@@ -162,11 +180,9 @@ class ModelParser {
         const YAML::Node name = fixed[i];
         if (!name.IsScalar()) Fail(name, "fixed: expected a parameter name");
         const std::string n = name.Scalar();
-        if (!ParseParameterName(n, model.num_joints())) {
-          Fail(name, "fixed: unknown parameter \"" + n +
-                         "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = "
-                         "1.." +
-                         std::to_string(model.num_joints()) + ", l, probe_x, probe_y)");
+        if (!ParseParameterName(n, model)) {
+          Fail(name, "fixed: unknown parameter \"" + n + "\" (names are " +
+                         ParameterNamesHelp(model) + ")");
         }
         if (!seen.insert(n).second) Fail(name, "fixed: \"" + n + "\" is listed twice");
         model.fixed.push_back(n);
@@ -177,6 +193,14 @@ class ModelParser {
     std::string why;
     if (!model.IsValid(&why)) throw InputError(source_, why);
     return model;
+  }
+
+  // The key node named `key` of `map` (for its position in messages).
+  static YAML::Node FindKey(const YAML::Node& map, const std::string& key) {
+    for (const auto& entry : map) {
+      if (entry.first.IsScalar() && entry.first.Scalar() == key) return entry.first;
+    }
+    return map;
   }
 
   // A σ of the prior: a finite number > 0 in `unit`.
@@ -206,13 +230,11 @@ class ModelParser {
       for (const auto& entry : parameters) {
         if (!entry.first.IsScalar()) Fail(entry.first, "prior.parameters: keys must be names");
         const std::string name = entry.first.Scalar();
-        const auto kind = CalibrationParameterKind(name, model->num_joints());
+        const auto kind = CalibrationParameterKind(name, *model);
         if (!kind) {
-          Fail(entry.first, "prior.parameters: unknown parameter \"" + name +
-                                "\" (names are theta<i>, d<i>, a<i>, alpha<i> for i = 1.." +
-                                std::to_string(model->num_joints()) +
-                                ", l, probe_x, probe_y, seat_<id>_x|y|z, base_rx|ry|rz, "
-                                "base_tx|ty|tz)");
+          Fail(entry.first, "prior.parameters: unknown parameter \"" + name + "\" (names are " +
+                                ParameterNamesHelp(*model) +
+                                ", seat_<id>_x|y|z, base_rx|ry|rz, base_tx|ty|tz)");
         }
         if (!seen.insert(name).second) {
           Fail(entry.first, "prior.parameters: \"" + name + "\" is named twice");
@@ -240,7 +262,7 @@ class ModelParser {
     for (size_t i = 0; i < names.size(); ++i) {
       if (!names[i].IsScalar()) Fail(names[i], "covariance.parameters: expected a name");
       const std::string n = names[i].Scalar();
-      const auto id = ParseParameterName(n, model->num_joints());
+      const auto id = ParseParameterName(n, *model);
       if (!id) Fail(names[i], "covariance.parameters: unknown parameter \"" + n + "\"");
       if (!seen.insert(n).second) {
         Fail(names[i], "covariance.parameters: \"" + n + "\" is listed twice");
@@ -325,11 +347,22 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
     out << "\n";
   }
   out << "name: " << QuoteYaml(model.name) << "\n";
-  out << "convention: dh\n";
-  out << "links:  # theta, alpha in deg; d, a in mm\n";
+  const bool mdh = model.convention == DhConvention::kModified;
+  out << "convention: " << DhConventionName(model.convention) << "\n";
+  out << (model.HasBeta() ? "links:  # theta, alpha, beta in deg; d, a in mm"
+                          : "links:  # theta, alpha in deg; d, a in mm");
+  out << (mdh ? "; row i: alpha_(i-1), a_(i-1), theta_i, d_i\n" : "\n");
   for (const DhLink& link : model.links) {
-    out << "  - {theta: " << Yaml(RadToDeg(link.theta)) << ", d: " << Yaml(link.d)
-        << ", a: " << Yaml(link.a) << ", alpha: " << Yaml(RadToDeg(link.alpha)) << "}\n";
+    // Each convention's own order: dh {theta, d, a, alpha}, mdh {alpha, a, theta, d}.
+    const std::string theta = "theta: " + Yaml(RadToDeg(link.theta));
+    const std::string d = "d: " + Yaml(link.d);
+    const std::string a = "a: " + Yaml(link.a);
+    const std::string alpha = "alpha: " + Yaml(RadToDeg(link.alpha));
+    out << "  - {"
+        << (mdh ? alpha + ", " + a + ", " + theta + ", " + d
+                : theta + ", " + d + ", " + a + ", " + alpha);
+    if (link.has_beta) out << ", beta: " << Yaml(RadToDeg(link.beta));
+    out << "}\n";
   }
   out << "probe: {l: " << Yaml(model.probe.l);
   if (model.probe.x != 0.0 || model.probe.y != 0.0) {
@@ -356,7 +389,7 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
       out << "  parameters: {";
       for (size_t i = 0; i < prior.parameters.size(); ++i) {
         const ParameterPrior::Entry& e = prior.parameters[i];
-        const auto kind = CalibrationParameterKind(e.name, model.num_joints());
+        const auto kind = CalibrationParameterKind(e.name, model);
         const bool plain = std::all_of(e.name.begin(), e.name.end(), [](char c) {
           return std::isalnum(static_cast<unsigned char>(c)) || c == '_';
         });
@@ -373,7 +406,7 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
     std::vector<ParameterKind> kinds;
     for (size_t i = 0; i < pc.names.size(); ++i) {
       out << (i ? ", " : "") << pc.names[i];
-      kinds.push_back(ParseParameterName(pc.names[i], model.num_joints())->kind);
+      kinds.push_back(ParseParameterName(pc.names[i], model)->kind);
     }
     out << "]\n  matrix:\n";
     for (size_t i = 0; i < pc.names.size(); ++i) {

@@ -2,12 +2,24 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <cstddef>
 #include <string>
 
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 
 namespace armcal {
+
+const char* DhConventionName(DhConvention convention) {
+  return convention == DhConvention::kModified ? "mdh" : "dh";
+}
+
+bool ArmModel::HasBeta() const {
+  for (const DhLink& link : links) {
+    if (link.has_beta) return true;
+  }
+  return false;
+}
 
 JointLimit ArmModel::LimitOf(int j) const {
   if (joint_limits.empty()) return {-kPi, kPi};
@@ -26,9 +38,15 @@ bool ArmModel::IsValid(std::string* why) const {
   for (int i = 0; i < num_joints(); ++i) {
     const DhLink& link = links[i];
     if (!std::isfinite(link.theta) || !std::isfinite(link.d) || !std::isfinite(link.a) ||
-        !std::isfinite(link.alpha)) {
+        !std::isfinite(link.alpha) || !std::isfinite(link.beta)) {
       return fail("link " + std::to_string(i + 1) + " has a non-finite value");
     }
+    if (!link.has_beta && link.beta != 0.0) {
+      return fail("link " + std::to_string(i + 1) + " has a beta value but no beta parameter");
+    }
+  }
+  if (convention == DhConvention::kStandard && links.back().has_beta) {
+    return fail(kBetaOnLastLink);
   }
   if (!std::isfinite(probe.x) || !std::isfinite(probe.y) || !std::isfinite(probe.l)) {
     return fail("the probe has a non-finite value");
@@ -62,21 +80,33 @@ bool ArmModel::IsValid(std::string* why) const {
 Eigen::Vector3d ProbePosition(const ArmModel& model, const double* joint_rad) {
   const double* blocks[kMaxJoints];
   for (int i = 0; i < model.num_joints(); ++i) {
-    blocks[i] = &model.links[i].theta;  // DhLink is {theta, d, a, alpha}
+    blocks[i] = &model.links[i].theta;  // DhLink starts {theta, d, a, alpha, beta}
   }
-  return ProbePosition<double>(blocks, &model.probe.x, joint_rad, model.num_joints());
+  return ProbePosition<double>(blocks, &model.probe.x, joint_rad, model.num_joints(),
+                               FormOf(model));
 }
 
-static_assert(sizeof(DhLink) == 4 * sizeof(double),
-              "DhLink must be laid out as the FK's block of four");
+static_assert(offsetof(DhLink, d) == sizeof(double) && offsetof(DhLink, a) == 2 * sizeof(double) &&
+                  offsetof(DhLink, alpha) == 3 * sizeof(double) &&
+                  offsetof(DhLink, beta) == 4 * sizeof(double),
+              "DhLink must start with the FK's link block");
 static_assert(sizeof(ProbeOffset) == 3 * sizeof(double),
               "ProbeOffset must be laid out as the FK's probe block");
 
-Eigen::Matrix4d LinkTransform(const DhLink& link, double joint_rad) {
-  Eigen::Affine3d t = Eigen::AngleAxisd(joint_rad + link.theta, Eigen::Vector3d::UnitZ()) *
-                      Eigen::Translation3d(0.0, 0.0, link.d) *
-                      Eigen::Translation3d(link.a, 0.0, 0.0) *
-                      Eigen::AngleAxisd(link.alpha, Eigen::Vector3d::UnitX());
+LinkForm FormOf(const ArmModel& model) { return {model.convention, model.HasBeta()}; }
+
+Eigen::Matrix4d LinkTransform(const DhLink& link, double joint_rad, DhConvention convention) {
+  const Eigen::AngleAxisd joint(joint_rad + link.theta, Eigen::Vector3d::UnitZ());
+  const Eigen::AngleAxisd twist(link.alpha, Eigen::Vector3d::UnitX());
+  const Eigen::AngleAxisd beta(link.beta, Eigen::Vector3d::UnitY());
+  Eigen::Affine3d t;
+  if (convention == DhConvention::kModified) {
+    t = twist * beta * Eigen::Translation3d(link.a, 0.0, 0.0) * joint *
+        Eigen::Translation3d(0.0, 0.0, link.d);
+  } else {
+    t = joint * Eigen::Translation3d(0.0, 0.0, link.d) * Eigen::Translation3d(link.a, 0.0, 0.0) *
+        twist * beta;
+  }
   return t.matrix();
 }
 

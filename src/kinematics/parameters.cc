@@ -32,6 +32,11 @@ double* Slot(ArmModel* model, const ParameterId& id) {
       return &link.d;
     case ParameterKind::kA:
       return &link.a;
+    case ParameterKind::kBeta:
+      if (!link.has_beta) {
+        throw std::invalid_argument("link " + std::to_string(id.joint) + " has no beta");
+      }
+      return &link.beta;
     default:
       return &link.alpha;
   }
@@ -50,6 +55,8 @@ std::string ParameterName(const ParameterId& id) {
       return "a" + j;
     case ParameterKind::kAlpha:
       return "alpha" + j;
+    case ParameterKind::kBeta:
+      return "beta" + j;
     case ParameterKind::kProbeL:
       return "l";
     case ParameterKind::kProbeX:
@@ -62,13 +69,15 @@ std::string ParameterName(const ParameterId& id) {
   return "?";
 }
 
-std::optional<ParameterId> ParseParameterName(const std::string& name, int num_joints) {
+std::optional<ParameterId> ParseParameterName(const std::string& name, const ArmModel& model) {
+  const int num_joints = model.num_joints();
   if (name == "l") return ParameterId{ParameterKind::kProbeL, 0};
   if (name == "probe_x") return ParameterId{ParameterKind::kProbeX, 0};
   if (name == "probe_y") return ParameterId{ParameterKind::kProbeY, 0};
   static const std::pair<const char*, ParameterKind> kPrefixes[] = {
       {"theta", ParameterKind::kTheta},
       {"alpha", ParameterKind::kAlpha},
+      {"beta", ParameterKind::kBeta},
       {"d", ParameterKind::kD},
       {"a", ParameterKind::kA}};
   for (const auto& [prefix, kind] : kPrefixes) {
@@ -80,13 +89,27 @@ std::optional<ParameterId> ParseParameterName(const std::string& name, int num_j
     for (char c : digits) all_digits = all_digits && c >= '0' && c <= '9';
     if (!all_digits) continue;
     const int joint = std::atoi(digits.c_str());
-    if (joint >= 1 && joint <= num_joints) return ParameterId{kind, joint};
+    if (joint < 1 || joint > num_joints) continue;
+    if (kind == ParameterKind::kBeta && !model.links[joint - 1].has_beta) continue;
+    return ParameterId{kind, joint};
   }
   return std::nullopt;
 }
 
-std::optional<ParameterKind> CalibrationParameterKind(const std::string& name, int num_joints) {
-  if (const auto id = ParseParameterName(name, num_joints)) return id->kind;
+std::string ParameterNamesHelp(const ArmModel& model) {
+  std::string help =
+      "theta<i>, d<i>, a<i>, alpha<i> for i = 1.." + std::to_string(model.num_joints());
+  std::string betas;
+  for (int j = 1; j <= model.num_joints(); ++j) {
+    if (model.links[j - 1].has_beta) betas += (betas.empty() ? "" : ", ") + std::to_string(j);
+  }
+  if (!betas.empty()) help += ", beta<i> for i = " + betas;
+  return help + ", l, probe_x, probe_y";
+}
+
+std::optional<ParameterKind> CalibrationParameterKind(const std::string& name,
+                                                      const ArmModel& model) {
+  if (const auto id = ParseParameterName(name, model)) return id->kind;
   const bool axis =
       !name.empty() && (name.back() == 'x' || name.back() == 'y' || name.back() == 'z');
   if (name.size() > 7 && name.compare(0, 5, "seat_") == 0 && name[name.size() - 2] == '_' && axis) {
@@ -103,7 +126,7 @@ std::optional<ParameterKind> CalibrationParameterKind(const std::string& name, i
 
 bool IsAngle(ParameterKind kind) {
   return kind == ParameterKind::kTheta || kind == ParameterKind::kAlpha ||
-         kind == ParameterKind::kFrameRotation;
+         kind == ParameterKind::kBeta || kind == ParameterKind::kFrameRotation;
 }
 
 const char* FileUnit(ParameterKind kind) { return IsAngle(kind) ? "deg" : "mm"; }
@@ -116,13 +139,14 @@ double FromFileUnits(ParameterKind kind, double file_value) {
   return IsAngle(kind) ? DegToRad(file_value) : file_value;
 }
 
-std::vector<ParameterId> KinematicParameters(int num_joints, bool include_probe_xy) {
+std::vector<ParameterId> KinematicParameters(const ArmModel& model, bool include_probe_xy) {
   std::vector<ParameterId> ids;
-  for (int j = 1; j <= num_joints; ++j) {
+  for (int j = 1; j <= model.num_joints(); ++j) {
     for (ParameterKind kind :
          {ParameterKind::kTheta, ParameterKind::kD, ParameterKind::kA, ParameterKind::kAlpha}) {
       ids.push_back({kind, j});
     }
+    if (model.links[j - 1].has_beta) ids.push_back({ParameterKind::kBeta, j});
   }
   ids.push_back({ParameterKind::kProbeL, 0});
   if (include_probe_xy) {
@@ -130,6 +154,12 @@ std::vector<ParameterId> KinematicParameters(int num_joints, bool include_probe_
     ids.push_back({ParameterKind::kProbeY, 0});
   }
   return ids;
+}
+
+std::vector<ParameterId> KinematicParameters(int num_joints, bool include_probe_xy) {
+  ArmModel arm;
+  arm.links.resize(num_joints);
+  return KinematicParameters(arm, include_probe_xy);
 }
 
 double GetParameter(const ArmModel& model, const ParameterId& id) {

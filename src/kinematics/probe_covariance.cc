@@ -12,23 +12,26 @@
 namespace armcal {
 namespace {
 
-// Packed layout: link i at 4i..4i+3 {theta, d, a, alpha}, then probe x, y, l.
-int PackedIndex(const ParameterId& id, int num_joints) {
+// Packed layout: link i at s·i .. s·i + s − 1 {theta, d, a, alpha[, beta]}
+// (s = the form's block size), then probe x, y, l.
+int PackedIndex(const ParameterId& id, int num_joints, int s) {
   switch (id.kind) {
     case ParameterKind::kTheta:
-      return 4 * (id.joint - 1);
+      return s * (id.joint - 1);
     case ParameterKind::kD:
-      return 4 * (id.joint - 1) + 1;
+      return s * (id.joint - 1) + 1;
     case ParameterKind::kA:
-      return 4 * (id.joint - 1) + 2;
+      return s * (id.joint - 1) + 2;
     case ParameterKind::kAlpha:
-      return 4 * (id.joint - 1) + 3;
+      return s * (id.joint - 1) + 3;
+    case ParameterKind::kBeta:
+      return s * (id.joint - 1) + 4;
     case ParameterKind::kProbeX:
-      return 4 * num_joints;
+      return s * num_joints;
     case ParameterKind::kProbeY:
-      return 4 * num_joints + 1;
+      return s * num_joints + 1;
     case ParameterKind::kProbeL:
-      return 4 * num_joints + 2;
+      return s * num_joints + 2;
     default:
       break;
   }
@@ -36,7 +39,7 @@ int PackedIndex(const ParameterId& id, int num_joints) {
 }
 
 // The probe tip as Jets over every link and probe parameter (packed
-// layout; kSize ≥ 4N + 3) whose derivative parts start as `seeds`' rows:
+// layout; kSize ≥ s·N + 3) whose derivative parts start as `seeds`' rows:
 // by forward-mode automatic differentiation of the templated FK, the tip's
 // derivative parts are then ∂FK/∂p · seeds.
 template <int kSize>
@@ -44,17 +47,18 @@ Eigen::Matrix<double, 3, kSize> SeededJacobian(const ArmModel& model, const doub
                                                const Eigen::MatrixXd* seeds) {
   using Jet = ceres::Jet<double, kSize>;
   const int n = model.num_joints();
+  const LinkForm form = FormOf(model);
+  const int s = form.block_size();
   Jet values[kSize];  // zero values and derivatives
   for (int i = 0; i < n; ++i) {
-    values[4 * i].a = model.links[i].theta;
-    values[4 * i + 1].a = model.links[i].d;
-    values[4 * i + 2].a = model.links[i].a;
-    values[4 * i + 3].a = model.links[i].alpha;
+    const DhLink& link = model.links[i];
+    const double link_values[] = {link.theta, link.d, link.a, link.alpha, link.beta};
+    for (int k = 0; k < s; ++k) values[s * i + k].a = link_values[k];
   }
-  values[4 * n].a = model.probe.x;
-  values[4 * n + 1].a = model.probe.y;
-  values[4 * n + 2].a = model.probe.l;
-  for (int k = 0; k < 4 * n + 3; ++k) {
+  values[s * n].a = model.probe.x;
+  values[s * n + 1].a = model.probe.y;
+  values[s * n + 2].a = model.probe.l;
+  for (int k = 0; k < s * n + 3; ++k) {
     if (seeds) {
       values[k].v = seeds->row(k).transpose().head<kSize>();
     } else {
@@ -62,16 +66,20 @@ Eigen::Matrix<double, 3, kSize> SeededJacobian(const ArmModel& model, const doub
     }
   }
   const Jet* links[kMaxJoints];
-  for (int i = 0; i < n; ++i) links[i] = &values[4 * i];
-  const Eigen::Matrix<Jet, 3, 1> p = ProbePosition<Jet>(links, &values[4 * n], q, n);
+  for (int i = 0; i < n; ++i) links[i] = &values[s * i];
+  const Eigen::Matrix<Jet, 3, 1> p = ProbePosition<Jet>(links, &values[s * n], q, n, form);
   Eigen::Matrix<double, 3, kSize> j;
   for (int r = 0; r < 3; ++r) j.row(r) = p[r].v.transpose();
   return j;
 }
 
 // The full layout's size for small arms (the seed's six joints), and for any.
-constexpr int kSmallSize = 4 * 6 + 3;
-constexpr int kLargeSize = 4 * kMaxJoints + 3;
+constexpr int kSmallSize = kLinkBlockSize * 6 + kProbeBlockSize;
+constexpr int kLargeSize = kBetaLinkBlockSize * kMaxJoints + kProbeBlockSize;
+
+bool IsSmall(const ArmModel& model) {
+  return FormOf(model).block_size() * model.num_joints() + kProbeBlockSize <= kSmallSize;
+}
 
 }  // namespace
 
@@ -82,9 +90,9 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
         "armcal_calibrate)");
   }
   for (const std::string& name : model.covariance->names) {
-    const auto id = ParseParameterName(name, model.num_joints());
+    const auto id = ParseParameterName(name, model);
     if (!id) throw std::invalid_argument("covariance names unknown parameter " + name);
-    packed_index_.push_back(PackedIndex(*id, model.num_joints()));
+    packed_index_.push_back(PackedIndex(*id, model.num_joints(), FormOf(model).block_size()));
   }
   // A square root S (Σ = S·Sᵀ) from Σ's eigenvectors, each scaled by the
   // root of its eigenvalue (negative rounding noise taken as zero), in the
@@ -92,7 +100,7 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(model.covariance->matrix);
   const Eigen::MatrixXd root =
       eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
-  const int size = model.num_joints() <= 6 ? kSmallSize : kLargeSize;
+  const int size = IsSmall(model) ? kSmallSize : kLargeSize;
   packed_root_ = Eigen::MatrixXd::Zero(size, size);
   for (size_t a = 0; a < packed_index_.size(); ++a) {
     packed_root_.row(packed_index_[a]).head(root.cols()) = root.row(a);
@@ -101,7 +109,7 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
 
 Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
   Eigen::MatrixXd full;
-  if (model_.num_joints() <= 6) {
+  if (IsSmall(model_)) {
     full = SeededJacobian<kSmallSize>(model_, q, nullptr);
   } else {
     full = SeededJacobian<kLargeSize>(model_, q, nullptr);
@@ -114,7 +122,7 @@ Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
 Eigen::Matrix3d ProbeCovariance::Covariance(const double* q) const {
   // J·Σ·Jᵀ = (J·S)(J·S)ᵀ, with J·S the derivatives of the FK seeded by S.
   Eigen::Matrix3d c;
-  if (model_.num_joints() <= 6) {
+  if (IsSmall(model_)) {
     const Eigen::Matrix<double, 3, kSmallSize> js =
         SeededJacobian<kSmallSize>(model_, q, &packed_root_);
     c = js.lazyProduct(js.transpose());

@@ -426,7 +426,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   for (const std::string& name : mask->parameters) {
     if (std::find(mask->held.begin(), mask->held.end(), name) == mask->held.end()) {
       result.parameters.push_back(name);
-      const auto kind = CalibrationParameterKind(name, model.num_joints());
+      const auto kind = CalibrationParameterKind(name, model);
       result.units.push_back(kind ? FileUnit(*kind) : "mm");
     }
   }
@@ -464,7 +464,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   {
     std::vector<ParameterUnit> units;
     for (const std::string& name : names) {
-      const auto kind = CalibrationParameterKind(name, n);
+      const auto kind = CalibrationParameterKind(name, model);
       units.push_back(kind && IsAngle(*kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre);
     }
     const IdentifiabilityAnalysis all = AnalyzeJacobian(candidate_jacobian, names, units, {});
@@ -537,7 +537,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
       return prediction;
     }
     for (int k = 0; k < q; ++k) {
-      const auto kind = CalibrationParameterKind(names[k], n);
+      const auto kind = CalibrationParameterKind(names[k], model);
       const double sd = std::sqrt((*covariance)(k, k));
       prediction.stddev.push_back(kind ? ToFileUnits(*kind, sd) : sd);
     }

@@ -46,16 +46,26 @@ std::string ConsoleReport(const CalibrationReport& report) {
   const CalibrationResult& r = *report.result;
   std::ostringstream out;
   const IdentifiabilityReport& id = r.identifiability;
-  out << "Identified structural parameters of " << report.nominal->name
-      << " (seed Table 3 layout; * = held)\n";
-  out << "   i      a_i [mm]       d_i [mm]    Δθ_i [deg]     α_i [deg]\n";
+  const bool beta = r.model.HasBeta();
+  out << "Identified structural parameters of " << report.nominal->name << " (convention "
+      << DhConventionName(r.model.convention)
+      << (r.model.convention == DhConvention::kModified ? ", row i: α_{i-1}, a_{i-1}, θ_i, d_i"
+                                                        : ", seed Table 3 layout")
+      << "; * = held)\n";
+  out << "   i      a_i [mm]       d_i [mm]    Δθ_i [deg]     α_i [deg]"
+      << (beta ? "     β_i [deg]" : "") << "\n";
   for (int j = 1; j <= r.model.num_joints(); ++j) {
     const std::string s = std::to_string(j);
     char line[200];
-    std::snprintf(line, sizeof(line), "  %2d  %12s  %13s  %12s  %12s\n", j,
-                  Cell(r, "a" + s).c_str(), Cell(r, "d" + s).c_str(), Cell(r, "theta" + s).c_str(),
+    std::snprintf(line, sizeof(line), "  %2d  %12s  %13s  %12s  %12s", j, Cell(r, "a" + s).c_str(),
+                  Cell(r, "d" + s).c_str(), Cell(r, "theta" + s).c_str(),
                   Cell(r, "alpha" + s).c_str());
     out << line;
+    if (beta) {
+      std::snprintf(line, sizeof(line), "  %12s", Cell(r, "beta" + s).c_str());
+      out << line;
+    }
+    out << "\n";
   }
   out << "  l = " << Cell(r, "l") << " mm\n";
   for (const char* xy : {"probe_x", "probe_y"}) {

@@ -435,7 +435,8 @@ std::string HtmlReport(const CalibrationReport& report) {
 
   out << "<section id=\"summary\"><h2>Summary</h2><table class=\"kv\">"
       << "<tr><td>arm</td><td>" << Escape(report.nominal->name) << " (" << r.model.num_joints()
-      << " joints), model " << Escape(report.model_path) << "</td></tr>"
+      << " joints, convention " << DhConventionName(r.model.convention) << "), model "
+      << Escape(report.model_path) << "</td></tr>"
       << "<tr><td>identification data</td><td>" << r.fit.num_poses << " poses from "
       << Escape(report.poses_path) << "</td></tr>"
       << "<tr><td>validation data</td><td>"

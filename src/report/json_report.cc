@@ -56,6 +56,7 @@ std::string JsonReport(const CalibrationReport& report) {
   json root;
   root["armcal_version"] = kVersion;
   root["model_name"] = report.nominal->name;
+  root["convention"] = DhConventionName(r.model.convention);
   root["inputs"] = {{"model", report.model_path},
                     {"poses", report.poses_path},
                     {"validation", report.validation_path.empty() ? json(nullptr)
@@ -143,7 +144,7 @@ std::string JsonReport(const CalibrationReport& report) {
   if (r.prior) {
     json parameters = json::object();
     for (const ParameterPrior::Entry& e : r.prior->parameters) {
-      const auto kind = CalibrationParameterKind(e.name, r.model.num_joints());
+      const auto kind = CalibrationParameterKind(e.name, r.model);
       parameters[e.name] = Num(kind ? ToFileUnits(*kind, e.sigma) : e.sigma);
     }
     root["prior"] = {
@@ -320,6 +321,25 @@ std::string JsonReport(const CalibrationReport& report) {
                           {"T_instrument_mm", {Num(big_t[0]), Num(big_t[1]), Num(big_t[2])}}};
   }
   root["identifiability"]["scale_observable"] = r.identifiability.scale_observable;
+  json near_parallel = json::array();
+  for (const NearParallelAxes& axes : r.identifiability.near_parallel) {
+    json offsets = json::array();
+    for (const std::string& name : axes.offsets) {
+      for (const ParameterEstimate& p : r.parameters) {
+        if (p.name != name) continue;
+        offsets.push_back({{"name", name},
+                           {"estimate", Num(p.estimate)},
+                           {"stddev", p.stddev ? Num(*p.stddev) : json()},
+                           {"status", StatusName(p.status)}});
+      }
+    }
+    near_parallel.push_back({{"axes", {axes.link, axes.link + 1}},
+                             {"angle_deg", Num(axes.angle_deg)},
+                             {"offsets", offsets},
+                             {"suggestion", "add beta: 0 to link " + std::to_string(axes.link)},
+                             {"message", axes.message}});
+  }
+  root["identifiability"]["near_parallel"] = near_parallel;
   root["warnings"] = AllWarnings(report);
   // Paths are bytes on Linux; a byte that is not UTF-8 becomes U+FFFD rather
   // than an exception (everything else in the report is UTF-8 already).

@@ -43,6 +43,7 @@ std::string PlanJson(const PlanReport& report) {
       {"model", report.model_path},
       {"candidates", report.candidates},
       {"existing", report.existing_path.empty() ? json(nullptr) : json(report.existing_path)}};
+  root["convention"] = DhConventionName(report.convention);
   root["criterion"] = PlanCriterionName(r.criterion);
   root["noise_mm"] = Num(report.noise_mm);
   root["num_candidates"] = report.num_candidates;
@@ -83,7 +84,8 @@ std::string PlanConsole(const PlanReport& report) {
   std::ostringstream out;
   const std::string n = std::to_string(r.poses.size());
   out << "Pose plan: " << n << " poses (" << PlanCriterionName(r.criterion) << "-optimal) from "
-      << report.num_candidates << " candidates, σ = " << F("%g", report.noise_mm) << " mm\n";
+      << report.num_candidates << " candidates, σ = " << F("%g", report.noise_mm)
+      << " mm (convention " << DhConventionName(report.convention) << ")\n";
   out << "Predicted standard errors (deg, mm)\n";
   char line[160];
   std::snprintf(line, sizeof(line), "  %-10s %12s %12s%s\n", "parameter", ("plan " + n).c_str(),

@@ -15,18 +15,22 @@ struct ProbeTargetCost {
   template <typename T>
   bool operator()(T const* const* parameters, T* residual) const {
     const int n = model.num_joints();
-    T links[4 * kMaxJoints];
+    T links[kBetaLinkBlockSize * kMaxJoints];
     const T* blocks[kMaxJoints];
     for (int i = 0; i < n; ++i) {
-      links[4 * i] = T(model.links[i].theta) + parameters[0][i];
-      links[4 * i + 1] = T(model.links[i].d);
-      links[4 * i + 2] = T(model.links[i].a);
-      links[4 * i + 3] = T(model.links[i].alpha);
-      blocks[i] = &links[4 * i];
+      const DhLink& link = model.links[i];
+      T* block = &links[kBetaLinkBlockSize * i];
+      block[0] = T(link.theta) + parameters[0][i];
+      block[1] = T(link.d);
+      block[2] = T(link.a);
+      block[3] = T(link.alpha);
+      block[4] = T(link.beta);
+      blocks[i] = block;
     }
     const T probe[3] = {T(model.probe.x), T(model.probe.y), T(model.probe.l)};
     static const double zeros[kMaxJoints] = {};
-    const Eigen::Matrix<T, 3, 1> p = ProbePosition<T>(blocks, probe, zeros, n);
+    const LinkForm form{model.convention, true};  // blocks of five; beta is 0 where absent
+    const Eigen::Matrix<T, 3, 1> p = ProbePosition<T>(blocks, probe, zeros, n, form);
     for (int k = 0; k < 3; ++k) residual[k] = p[k] - T(target[k]);
     return true;
   }

@@ -156,7 +156,7 @@ ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm, double an
                       Rng* rng) {
   ArmModel truth = nominal;
   const double angle_sigma = DegToRad(angle_sigma_deg);
-  for (const ParameterId& id : KinematicParameters(nominal.num_joints(), false)) {
+  for (const ParameterId& id : KinematicParameters(nominal, false)) {
     const double sigma = IsAngle(id.kind) ? angle_sigma : length_sigma_mm;
     SetParameter(&truth, id, GetParameter(truth, id) + sigma * rng->Normal());
   }

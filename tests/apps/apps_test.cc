@@ -259,6 +259,18 @@ TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
        "gao2016_tracker/ident_50.csv"},
       {" --num_poses=200 --noise_mm=0.02 --seed=32" + frame + " --out=",
        "gao2016_tracker/valid_200.csv"}};
+  const std::string industrial =
+      Bin("armcal_simulate") + " --model=datasets/industrial6_tracker/truth.yaml" +
+      " --frame_rotation_deg=5,-3,150 --frame_translation_mm=3000,1500,-800 --noise_mm=0.05";
+  const std::vector<std::pair<std::string, std::string>> industrial_runs = {
+      {" --num_poses=60 --seed=42 --out=", "industrial6_tracker/ident_60.csv"},
+      {" --num_poses=200 --seed=43 --out=", "industrial6_tracker/valid_200.csv"}};
+  for (const auto& [args, file] : industrial_runs) {
+    const std::string out = dir.File("regenerated.csv");
+    const RunResult r = RunCommand(industrial + args + out);
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_EQ(ReadFile(out), ReadFile(SourcePath("datasets/" + file))) << file;
+  }
   for (const auto& [args, file] : runs) {
     const std::string out = dir.File("regenerated.csv");
     const RunResult r = RunCommand(sim + args + out);
@@ -447,6 +459,74 @@ std::vector<std::vector<std::string>> CsvRows(const std::string& path) {
     rows.push_back(fields);
   }
   return rows;
+}
+
+// The industrial arm's tracker data: the dh model with beta and the mdh
+// model (probe_x, probe_y freed: they carry dh's a6 and alpha6) reach the
+// noise floor (σ√3 = 0.0866 mm 3-D RMS) and say their convention
+// everywhere; the plain dh model (no beta) is told about axes 2 and 3.
+TEST(Apps, IndustrialArmInDhWithBetaAndInMdh) {
+  testing::TempDir dir;
+  const std::string data =
+      " --poses=datasets/industrial6_tracker/ident_60.csv"
+      " --validation=datasets/industrial6_tracker/valid_200.csv --estimate_base_frame --quiet";
+  std::string text = ReadFile(SourcePath("config/industrial6_nominal.yaml"));
+  text.replace(text.find(", beta: 0}"), 10, "}");
+  const std::string plain = dir.Write("plain.yaml", text);
+  struct Run {
+    std::string name, args, convention;
+  };
+  for (const Run& run : {Run{"dh", " --model=config/industrial6_nominal.yaml", "dh"},
+                         Run{"mdh",
+                             " --model=config/industrial6_nominal_mdh.yaml"
+                             " --free=probe_x,probe_y",
+                             "mdh"},
+                         Run{"plain", " --model=" + plain, "dh"}}) {
+    SCOPED_TRACE(run.name);
+    const std::string out = dir.File(run.name);
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + run.args + data + " --out_dir=" + out);
+    ASSERT_EQ(r.status, 0) << r.err;
+    const auto report = nlohmann::json::parse(ReadFile(out + "/report.json"));
+    EXPECT_EQ(report["convention"], run.convention);
+    const std::string model = ReadFile(out + "/calibrated_model.yaml");
+    EXPECT_NE(model.find("\nconvention: " + run.convention + "\n"), std::string::npos);
+    EXPECT_NE(ReadFile(out + "/report.html").find("convention " + run.convention),
+              std::string::npos);
+    const double rms = report["validation"]["after"]["3d"]["rms"].get<double>();
+    const auto& near_parallel = report["identifiability"]["near_parallel"];
+    if (run.name == "plain") {
+      EXPECT_GT(rms, 2.0 * 0.0866);
+      ASSERT_EQ(near_parallel.size(), 1u);
+      EXPECT_EQ(near_parallel[0]["axes"], nlohmann::json::array({2, 3}));
+      EXPECT_EQ(near_parallel[0]["suggestion"], "add beta: 0 to link 2");
+      EXPECT_EQ(near_parallel[0]["offsets"][0]["name"], "d2");
+      EXPECT_TRUE(near_parallel[0]["offsets"][0]["stddev"].is_number());
+      EXPECT_NE(report["warnings"].dump().find("axes 2 and 3 are"), std::string::npos);
+    } else {
+      EXPECT_LT(rms, 1.25 * 0.0866);
+      EXPECT_TRUE(near_parallel.empty());
+      const std::string beta = run.name == "dh" ? "beta2" : "beta3";
+      bool found = false;
+      for (const auto& p : report["parameters"]) {
+        if (p["name"] == beta) found = p["status"] == "estimated" && p["unit"] == "deg";
+      }
+      EXPECT_TRUE(found) << beta;
+      EXPECT_NE(model.find("beta: "), std::string::npos);
+      // The calibrated model converts joint readings (armcal_apply).
+      const RunResult apply = RunCommand(Bin("armcal_apply") + " --model=" + out +
+                                         "/calibrated_model.yaml --in=datasets/"
+                                         "industrial6_tracker/valid_200.csv --out=" +
+                                         out + "/xyz.csv");
+      EXPECT_EQ(apply.status, 0) << apply.err;
+    }
+  }
+  // A plan for the mdh model names its convention too.
+  const RunResult plan = RunCommand(Bin("armcal_plan") +
+                                    " --model=config/industrial6_nominal_mdh.yaml --num_poses=30 "
+                                    "--num_candidates=500 --out=" +
+                                    dir.File("plan.csv") + " --report=" + dir.File("plan.json"));
+  ASSERT_EQ(plan.status, 0) << plan.err;
+  EXPECT_EQ(nlohmann::json::parse(ReadFile(dir.File("plan.json")))["convention"], "mdh");
 }
 
 TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {

@@ -7,6 +7,7 @@
 
 #include <Eigen/Geometry>
 #include <memory>
+#include <tuple>
 #include <vector>
 
 #include "../testing/test_arms.h"
@@ -28,7 +29,10 @@ struct Blocks {
 
 Blocks ArmBlocks(const ArmModel& arm) {
   Blocks b;
-  for (const DhLink& l : arm.links) b.values.push_back({l.theta, l.d, l.a, l.alpha});
+  for (const DhLink& l : arm.links) {
+    b.values.push_back({l.theta, l.d, l.a, l.alpha});
+    if (arm.HasBeta()) b.values.back().push_back(l.beta);
+  }
   b.values.push_back({arm.probe.x, arm.probe.y, arm.probe.l});
   return b;
 }
@@ -77,12 +81,22 @@ void ExpectJacobianMatchesCentralDifferences(const ceres::CostFunction& cost, Bl
   }
 }
 
-class CostFunctionsTest : public ::testing::TestWithParam<int> {};
+// (joints, form): form 0 dh, 1 dh with beta, 2 mdh, 3 mdh with beta.
+class CostFunctionsTest : public ::testing::TestWithParam<std::tuple<int, int>> {
+ protected:
+  int Joints() const { return std::get<0>(GetParam()); }
+  ArmModel Arm(sim::Rng* rng) const {
+    const int form = std::get<1>(GetParam());
+    return testing::RandomArmWithForm(
+        Joints(), rng, form / 2 ? DhConvention::kModified : DhConvention::kStandard, form % 2);
+  }
+};
 
 TEST_P(CostFunctionsTest, ResidualsAreTheWhitenedFormulas) {
-  const int n = GetParam();
+  const int n = Joints();
   sim::Rng rng(100 + n);
-  const ArmModel arm = testing::RandomArm(n, &rng);
+  const ArmModel arm = Arm(&rng);
+  const LinkForm form = FormOf(arm);
   std::vector<double> q(n);
   for (double& v : q) v = rng.Uniform(-kPi, kPi);
   const Eigen::Vector3d tip = ProbePosition(arm, q.data());
@@ -90,7 +104,7 @@ TEST_P(CostFunctionsTest, ResidualsAreTheWhitenedFormulas) {
 
   Blocks point = ArmBlocks(arm);
   const std::unique_ptr<ceres::CostFunction> point_cost(
-      CreateReferencePointCost(n, q.data(), x, w));
+      CreateReferencePointCost(n, form, q.data(), x, w));
   ASSERT_NE(point_cost, nullptr);
   const Eigen::Vector3d expected_point = (tip - x).cwiseProduct(w);
   const std::vector<double> r_point = Evaluate(*point_cost, point);
@@ -102,7 +116,7 @@ TEST_P(CostFunctionsTest, ResidualsAreTheWhitenedFormulas) {
   framed.values.push_back({rotation.w(), rotation.x(), rotation.y(), rotation.z()});
   framed.values.push_back({t.x(), t.y(), t.z()});
   const std::unique_ptr<ceres::CostFunction> framed_cost(
-      CreateFramedReferencePointCost(n, q.data(), x, w));
+      CreateFramedReferencePointCost(n, form, q.data(), x, w));
   const Eigen::Vector3d expected_framed = (rotation * (tip + t) - x).cwiseProduct(w);
   const std::vector<double> r_framed = Evaluate(*framed_cost, framed);
   for (int k = 0; k < 3; ++k) EXPECT_NEAR(r_framed[k], expected_framed[k], 1e-9) << k;
@@ -110,41 +124,45 @@ TEST_P(CostFunctionsTest, ResidualsAreTheWhitenedFormulas) {
   const Eigen::Vector3d seat(-5, 15, 25);
   Blocks touch = ArmBlocks(arm);
   touch.values.push_back({seat.x(), seat.y(), seat.z()});
-  const std::unique_ptr<ceres::CostFunction> touch_cost(CreateSeatTouchCost(n, q.data(), w));
+  const std::unique_ptr<ceres::CostFunction> touch_cost(CreateSeatTouchCost(n, form, q.data(), w));
   const Eigen::Vector3d expected_touch = (tip - seat).cwiseProduct(w);
   const std::vector<double> r_touch = Evaluate(*touch_cost, touch);
   for (int k = 0; k < 3; ++k) EXPECT_NEAR(r_touch[k], expected_touch[k], 1e-9) << k;
 
   for (const ceres::CostFunction* cost : {point_cost.get(), framed_cost.get(), touch_cost.get()}) {
     EXPECT_EQ(cost->num_residuals(), 3);
-    for (int i = 0; i < n; ++i) EXPECT_EQ(cost->parameter_block_sizes()[i], kLinkBlockSize);
+    for (int i = 0; i < n; ++i) EXPECT_EQ(cost->parameter_block_sizes()[i], form.block_size());
     EXPECT_EQ(cost->parameter_block_sizes()[n], kProbeBlockSize);
   }
 }
 
 TEST_P(CostFunctionsTest, AutoDiffJacobiansMatchCentralDifferences) {
-  const int n = GetParam();
+  const int n = Joints();
   sim::Rng rng(200 + n);
-  const ArmModel arm = testing::RandomArm(n, &rng);
+  const ArmModel arm = Arm(&rng);
+  const LinkForm form = FormOf(arm);
   std::vector<double> q(n);
   for (double& v : q) v = rng.Uniform(-kPi, kPi);
   const Eigen::Vector3d x(1, 2, 3), w(1.0, 2.0, 0.5);
-  const std::unique_ptr<ceres::CostFunction> point(CreateReferencePointCost(n, q.data(), x, w));
+  const std::unique_ptr<ceres::CostFunction> point(
+      CreateReferencePointCost(n, form, q.data(), x, w));
   ExpectJacobianMatchesCentralDifferences(*point, ArmBlocks(arm), "point");
   Blocks framed = ArmBlocks(arm);
   const Eigen::Quaterniond rotation(Eigen::AngleAxisd(-0.4, Eigen::Vector3d(3, 1, 2).normalized()));
   framed.values.push_back({rotation.w(), rotation.x(), rotation.y(), rotation.z()});
   framed.values.push_back({50, -60, 70});
   const std::unique_ptr<ceres::CostFunction> framed_cost(
-      CreateFramedReferencePointCost(n, q.data(), x, w));
+      CreateFramedReferencePointCost(n, form, q.data(), x, w));
   ExpectJacobianMatchesCentralDifferences(*framed_cost, framed, "framed point");
   Blocks touch = ArmBlocks(arm);
   touch.values.push_back({7, 8, 9});
-  const std::unique_ptr<ceres::CostFunction> touch_cost(CreateSeatTouchCost(n, q.data(), w));
+  const std::unique_ptr<ceres::CostFunction> touch_cost(CreateSeatTouchCost(n, form, q.data(), w));
   ExpectJacobianMatchesCentralDifferences(*touch_cost, touch, "seat touch");
 }
 
-INSTANTIATE_TEST_SUITE_P(JointCounts, CostFunctionsTest, ::testing::Range(1, kMaxJoints + 1));
+INSTANTIATE_TEST_SUITE_P(JointCountsAndForms, CostFunctionsTest,
+                         ::testing::Combine(::testing::Range(1, kMaxJoints + 1),
+                                            ::testing::Range(0, 4)));
 
 TEST(CostFunctions, LengthIsTheWhitenedDistanceError) {
   const std::unique_ptr<ceres::CostFunction> cost(LengthCost::Create(500.0, 0.002));
@@ -158,10 +176,11 @@ TEST(CostFunctions, LengthIsTheWhitenedDistanceError) {
 TEST(CostFunctions, JointCountsOutsideTheRangeHaveNoCostFunction) {
   const double q[kMaxJoints + 1] = {};
   const Eigen::Vector3d one = Eigen::Vector3d::Ones();
-  EXPECT_EQ(CreateReferencePointCost(0, q, one, one), nullptr);
-  EXPECT_EQ(CreateReferencePointCost(kMaxJoints + 1, q, one, one), nullptr);
-  EXPECT_EQ(CreateFramedReferencePointCost(kMaxJoints + 1, q, one, one), nullptr);
-  EXPECT_EQ(CreateSeatTouchCost(0, q, one), nullptr);
+  const LinkForm form;
+  EXPECT_EQ(CreateReferencePointCost(0, form, q, one, one), nullptr);
+  EXPECT_EQ(CreateReferencePointCost(kMaxJoints + 1, form, q, one, one), nullptr);
+  EXPECT_EQ(CreateFramedReferencePointCost(kMaxJoints + 1, form, q, one, one), nullptr);
+  EXPECT_EQ(CreateSeatTouchCost(0, form, q, one), nullptr);
 }
 
 }  // namespace

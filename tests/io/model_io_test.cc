@@ -6,6 +6,7 @@
 #include "../testing/test_arms.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/text_table.h"
+#include "armcal/kinematics/forward_kinematics.h"
 
 namespace armcal {
 namespace {
@@ -49,6 +50,50 @@ TEST(ModelIo, RoundTripIsExactToPrintedPrecision) {
     }
     // Saving the loaded model again gives the same text.
     EXPECT_EQ(io::ModelToYaml(back, "a comment"), text);
+  }
+}
+
+// Both conventions, with and without beta: the convention, which links carry
+// beta, and every value read back; an mdh model is written as mdh.
+TEST(ModelIo, ConventionsAndBetaRoundTrip) {
+  sim::Rng rng(4);
+  for (int form = 0; form < 4; ++form) {
+    const DhConvention convention = form / 2 ? DhConvention::kModified : DhConvention::kStandard;
+    for (int n : {1, 6, 12}) {
+      const ArmModel arm = testing::RandomArmWithForm(n, &rng, convention, form % 2 == 1);
+      const std::string text = io::ModelToYaml(arm, "");
+      EXPECT_NE(text.find(std::string("convention: ") + DhConventionName(convention) + "\n"),
+                std::string::npos);
+      const ArmModel back = io::ParseModel(text, "memory");
+      EXPECT_EQ(back.convention, convention);
+      for (int j = 0; j < n; ++j) EXPECT_EQ(back.links[j].has_beta, arm.links[j].has_beta);
+      for (const ParameterId& id : KinematicParameters(arm, true)) {
+        const double tolerance = IsAngle(id.kind) ? DegToRad(1e-9) : 1e-9;
+        EXPECT_NEAR(GetParameter(back, id), GetParameter(arm, id), tolerance) << ParameterName(id);
+      }
+      EXPECT_EQ(io::ModelToYaml(back, ""), text);
+    }
+  }
+}
+
+// The shipped industrial arm in dh with beta and in mdh: the same probe
+// points, and the same points as the test's own dh-to-mdh conversion.
+TEST(ModelIo, IndustrialArmInDhAndMdhPredictsTheSamePoints) {
+  const ArmModel dh = io::LoadModel(SourcePath("config/industrial6_nominal.yaml"));
+  const ArmModel mdh = io::LoadModel(SourcePath("config/industrial6_nominal_mdh.yaml"));
+  EXPECT_EQ(dh.convention, DhConvention::kStandard);
+  EXPECT_EQ(mdh.convention, DhConvention::kModified);
+  EXPECT_TRUE(ParseParameterName("beta2", dh));
+  EXPECT_TRUE(ParseParameterName("beta3", mdh));
+  ArmModel tilted = dh;
+  tilted.links[1].beta = DegToRad(0.05);  // the conversion with a beta that is not zero
+  const ArmModel tilted_mdh = testing::ToModifiedDh(tilted);
+  sim::Rng rng(5);
+  for (int trial = 0; trial < 500; ++trial) {
+    double q[6];
+    for (int j = 0; j < 6; ++j) q[j] = rng.Uniform(dh.LimitOf(j).min, dh.LimitOf(j).max);
+    EXPECT_LT((ProbePosition(dh, q) - ProbePosition(mdh, q)).norm(), 1e-9) << trial;
+    EXPECT_LT((ProbePosition(tilted, q) - ProbePosition(tilted_mdh, q)).norm(), 1e-9) << trial;
   }
 }
 
@@ -115,7 +160,7 @@ TEST(ModelIo, RejectsBadModels) {
   ExpectModelError(std::string(kGood) + "fixed: [theta1, bogus]\n", 5,
                    "fixed: unknown parameter \"bogus\"");
   ExpectModelError(std::string(kGood) + "fixed: [l, l]\n", 5, "listed twice");
-  ExpectModelError(std::string(kGood) + "convention: mdh\n", 5, "only \"dh\"");
+  ExpectModelError(std::string(kGood) + "convention: MDH\n", 5, "expected dh (standard");
   ExpectModelError(std::string(kGood) + "joint_limits_deg: [[0, 1], [0, 1]]\n", 5,
                    "one [min, max] per joint");
   ExpectModelError(std::string(kGood) + "joint_limits_deg: [[5, 1]]\n", 5, "min must be below max");

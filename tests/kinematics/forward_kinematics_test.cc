@@ -3,6 +3,8 @@
 #include <ceres/jet.h>
 #include <gtest/gtest.h>
 
+#include <tuple>
+
 #include "../testing/independent_fk.h"
 #include "../testing/test_arms.h"
 #include "armcal/kinematics/parameters.h"
@@ -122,17 +124,67 @@ TEST(ForwardKinematics, JetValueAndDerivativesMatchDoubleAndFiniteDifferences) {
 }
 
 TEST(Parameters, NamesParseBack) {
-  for (const ParameterId& id : KinematicParameters(12, true)) {
-    const auto parsed = ParseParameterName(ParameterName(id), 12);
+  ArmModel twelve;
+  twelve.links.resize(12);
+  twelve.links[1].has_beta = twelve.links[10].has_beta = true;
+  const std::vector<ParameterId> ids = KinematicParameters(twelve, true);
+  EXPECT_EQ(ids.size(), 4u * 12 + 2 + 3);
+  for (const ParameterId& id : ids) {
+    const auto parsed = ParseParameterName(ParameterName(id), twelve);
     ASSERT_TRUE(parsed.has_value()) << ParameterName(id);
     EXPECT_TRUE(*parsed == id);
   }
-  EXPECT_FALSE(ParseParameterName("theta7", 6));
-  EXPECT_FALSE(ParseParameterName("theta0", 6));
-  EXPECT_FALSE(ParseParameterName("d01", 6));
-  EXPECT_FALSE(ParseParameterName("beta1", 6));
+  EXPECT_TRUE(ParseParameterName("beta2", twelve));
+  EXPECT_TRUE(ParseParameterName("beta11", twelve));
+  EXPECT_FALSE(ParseParameterName("beta1", twelve));  // link 1 carries no beta
+  ArmModel six;
+  six.links.resize(6);
+  EXPECT_FALSE(ParseParameterName("theta7", six));
+  EXPECT_FALSE(ParseParameterName("theta0", six));
+  EXPECT_FALSE(ParseParameterName("d01", six));
+  EXPECT_FALSE(ParseParameterName("beta1", six));
   EXPECT_EQ(KinematicParameters(6, false).size(), 25u);
+  EXPECT_EQ(ParameterNamesHelp(twelve),
+            "theta<i>, d<i>, a<i>, alpha<i> for i = 1..12, beta<i> for i = 2, 11, l, probe_x, "
+            "probe_y");
 }
+
+using testing::ByLiteralProduct;
+
+class ForwardKinematicsForms : public ::testing::TestWithParam<std::tuple<int, int>> {};
+
+// Every convention with and without beta, 1 to 12 joints: the FK, the 4×4
+// LinkTransform product and the literal product agree; the MDH form of a
+// DH arm predicts the same points.
+TEST_P(ForwardKinematicsForms, AgreeWithTheLiteralProduct) {
+  const int n = std::get<0>(GetParam());
+  const int form = std::get<1>(GetParam());
+  const DhConvention convention = form / 2 ? DhConvention::kModified : DhConvention::kStandard;
+  sim::Rng rng(1000 + 10 * n + form);
+  for (int trial = 0; trial < 50; ++trial) {
+    const ArmModel arm = testing::RandomArmWithForm(n, &rng, convention, form % 2 == 1);
+    std::string why;
+    ASSERT_TRUE(arm.IsValid(&why)) << why;
+    std::vector<double> q(n);
+    for (double& v : q) v = rng.Uniform(-kPi, kPi);
+    const Eigen::Vector3d expected = ByLiteralProduct(arm, q.data());
+    EXPECT_LT((ProbePosition(arm, q.data()) - expected).norm(), 1e-9) << "trial " << trial;
+    Eigen::Matrix4d t = Eigen::Matrix4d::Identity();
+    for (int i = 0; i < n; ++i) t = t * LinkTransform(arm.links[i], q[i], arm.convention);
+    const Eigen::Vector3d by_transforms =
+        (t * Eigen::Vector4d(arm.probe.x, arm.probe.y, arm.probe.l, 1.0)).head<3>();
+    EXPECT_LT((by_transforms - expected).norm(), 1e-9) << "trial " << trial;
+    if (convention == DhConvention::kStandard) {
+      const ArmModel mdh = testing::ToModifiedDh(arm);
+      EXPECT_LT((ProbePosition(mdh, q.data()) - expected).norm(), 1e-9) << "trial " << trial;
+    }
+  }
+}
+
+// dh, dh with beta, mdh, mdh with beta.
+INSTANTIATE_TEST_SUITE_P(JointCountsAndForms, ForwardKinematicsForms,
+                         ::testing::Combine(::testing::Range(1, kMaxJoints + 1),
+                                            ::testing::Range(0, 4)));
 
 TEST(ArmModel, ValidityChecks) {
   ArmModel arm;

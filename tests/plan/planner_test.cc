@@ -177,7 +177,7 @@ TEST(Planner, PlannedPosesAreNearTheBestDesign) {
   ASSERT_TRUE(plan) << error;
   std::vector<ParameterId> ids;
   for (const std::string& name : plan->parameters) {
-    ids.push_back(*ParseParameterName(name, nominal.num_joints()));
+    ids.push_back(*ParseParameterName(name, nominal));
   }
   const int q = static_cast<int>(ids.size());
   auto jacobian = [&](const Eigen::VectorXd& joints) {

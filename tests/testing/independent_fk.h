@@ -23,6 +23,43 @@ inline Eigen::Matrix4d SeedEquation1(double theta, double d, double a, double al
   return t;
 }
 
+// Elementary homogeneous transforms, entry by entry.
+inline Eigen::Matrix4d Rx(double t) {
+  Eigen::Matrix4d m;
+  m << 1, 0, 0, 0, 0, std::cos(t), -std::sin(t), 0, 0, std::sin(t), std::cos(t), 0, 0, 0, 0, 1;
+  return m;
+}
+inline Eigen::Matrix4d Ry(double t) {
+  Eigen::Matrix4d m;
+  m << std::cos(t), 0, std::sin(t), 0, 0, 1, 0, 0, -std::sin(t), 0, std::cos(t), 0, 0, 0, 0, 1;
+  return m;
+}
+inline Eigen::Matrix4d Rz(double t) {
+  Eigen::Matrix4d m;
+  m << std::cos(t), -std::sin(t), 0, 0, std::sin(t), std::cos(t), 0, 0, 0, 0, 1, 0, 0, 0, 0, 1;
+  return m;
+}
+inline Eigen::Matrix4d Trans(double x, double y, double z) {
+  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+  m.col(3) << x, y, z, 1;
+  return m;
+}
+
+// The probe tip by the model header's products, literally: dh
+// Rz·Tz·Tx·Rx·Ry, mdh Rx·Ry·Tx·Rz·Tz (beta is 0 on links without it).
+inline Eigen::Vector3d ByLiteralProduct(const ArmModel& arm, const double* q) {
+  Eigen::Matrix4d t = Eigen::Matrix4d::Identity();
+  for (int i = 0; i < arm.num_joints(); ++i) {
+    const DhLink& l = arm.links[i];
+    if (arm.convention == DhConvention::kModified) {
+      t = t * Rx(l.alpha) * Ry(l.beta) * Trans(l.a, 0, 0) * Rz(q[i] + l.theta) * Trans(0, 0, l.d);
+    } else {
+      t = t * Rz(q[i] + l.theta) * Trans(0, 0, l.d) * Trans(l.a, 0, 0) * Rx(l.alpha) * Ry(l.beta);
+    }
+  }
+  return (t * Eigen::Vector4d(arm.probe.x, arm.probe.y, arm.probe.l, 1.0)).head<3>();
+}
+
 // Parameters packed as {theta_i, d_i, a_i, alpha_i} per joint, then l.
 inline Eigen::VectorXd Pack(const ArmModel& arm) {
   const int n = arm.num_joints();

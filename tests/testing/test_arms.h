@@ -30,6 +30,49 @@ inline ArmModel RandomArm(int joints, sim::Rng* rng) {
   return arm;
 }
 
+/// RandomArm in `convention`, with beta (random, up to ±40°) on every link
+/// that may carry it when `beta` is set (not the last link of a dh arm).
+inline ArmModel RandomArmWithForm(int joints, sim::Rng* rng, DhConvention convention, bool beta) {
+  ArmModel arm = RandomArm(joints, rng);
+  arm.convention = convention;
+  for (int i = 0; i < joints && beta; ++i) {
+    if (convention == DhConvention::kStandard && i + 1 == joints) break;
+    arm.links[i].has_beta = true;
+    arm.links[i].beta = rng->Uniform(-0.7, 0.7);
+  }
+  return arm;
+}
+
+/// The same arm in Craig's modified convention: a dh link i's Tx(a)·Rx(alpha)
+/// ·Ry(beta) becomes row i + 1's Rx(alpha)·Ry(beta)·Tx(a·cos beta) and
+/// Tz(a·sin beta) moves into row i + 1's d; row 1 is {0, 0, theta_1, d_1};
+/// the last link's Tx(a)·Rx(alpha) goes into the probe offset.
+inline ArmModel ToModifiedDh(const ArmModel& dh) {
+  ArmModel mdh = dh;
+  mdh.convention = DhConvention::kModified;
+  const int n = dh.num_joints();
+  for (int i = 0; i < n; ++i) {
+    DhLink& row = mdh.links[i];
+    row = DhLink{};
+    row.theta = dh.links[i].theta;
+    row.d = dh.links[i].d;
+    if (i > 0) {
+      const DhLink& prev = dh.links[i - 1];
+      row.alpha = prev.alpha;
+      row.a = prev.a * std::cos(prev.beta);
+      row.d += prev.a * std::sin(prev.beta);
+      row.beta = prev.beta;
+      row.has_beta = prev.has_beta;
+    }
+  }
+  const DhLink& last = dh.links[n - 1];
+  const double ca = std::cos(last.alpha), sa = std::sin(last.alpha);
+  mdh.probe = {last.a + dh.probe.x, ca * dh.probe.y - sa * dh.probe.l,
+               sa * dh.probe.y + ca * dh.probe.l};
+  mdh.fixed.clear();
+  return mdh;
+}
+
 /// A 7-joint AACMM-like arm (roll/hinge alternating, roll last, with the
 /// probe off the last axis).
 inline ArmModel SevenJointArm() {

@@ -3,8 +3,9 @@
 // manifolds and constant blocks.
 //
 // Blocks: one of four per link {theta_i, d_i, a_i, alpha_i} (rad, mm, mm,
-// rad); the probe {probe_x, probe_y, l} (mm); one of three per seat
-// {seat_<id>_x, _y, _z} (mm, arm base frame); with an instrument frame, its
+// rad), of five {…, beta_i} when the model has beta on some link (a link
+// without it holds 0 there, constant; forward_kinematics.h); the probe {probe_x, probe_y, l} (mm);
+// one of three per seat {seat_<id>_x, _y, _z} (mm, arm base frame); with an instrument frame, its
 // rotation (unit quaternion on BaseFrameRotationManifold; tangent
 // {base_rx, base_ry, base_rz}, rad) and translation {base_tx, base_ty,
 // base_tz} (mm, base frame): p_instrument = R·(p_base + t).
@@ -19,7 +20,8 @@
 //
 // The registry maps every parameter name to (block, index); for the rotation
 // the index is the tangent axis. The *counted* parameters are the 4N+1 of
-// DESIGN.md §1, probe_x/probe_y when freed, the seats and the frame. Every
+// DESIGN.md §1 (and beta_i where given), probe_x/probe_y when freed, the
+// seats and the frame. Every
 // Jacobian this class returns has the counted parameters as columns, in
 // counted() order (tangent space for the rotation).
 //

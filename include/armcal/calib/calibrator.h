@@ -81,7 +81,7 @@ struct CalibrationOptions {
   // Priors (maximum a posteriori; docs/CALIBRATION.md): the nominal model's
   // `prior:` unless use_model_prior is false, with its default σ of every
   // length (d, a, l, and probe_x, probe_y when freed; mm) and every angle
-  // (theta, alpha; rad) set or replaced by these when > 0.
+  // (theta, alpha, beta; rad) set or replaced by these when > 0.
   bool use_model_prior = true;
   double prior_length_mm = 0.0;
   double prior_angle_rad = 0.0;
@@ -140,6 +140,10 @@ struct CalibrationOptions {
   // the rigid transform base_* from the arm's base frame, starting from the
   // closed-form (Kabsch/Horn) fit on the initial model.
   bool estimate_base_frame = false;
+  // Consecutive axes of a standard-DH model closer than this to parallel
+  // (deg), on a link without beta, are named with a suggestion to add beta
+  // (identifiability.near_parallel). 0 turns the check off.
+  double near_parallel_deg = 3.0;
 
   bool IsValid(std::string* why) const;
 };
@@ -185,6 +189,17 @@ struct CouplingReport {
   HoldReason kind = HoldReason::kStructural;  // kStructural, kUnexcited or kUser
 };
 
+/// Consecutive joint axes of a standard-DH model within
+/// CalibrationOptions::near_parallel_deg of parallel, on a link without beta:
+/// the common normal is ill-defined there, so a small error of the axes'
+/// directions moves d far (Hayati). The remedy: beta on that link.
+struct NearParallelAxes {
+  int link = 0;                      // i: axes i and i + 1, link i's twist alpha_i
+  double angle_deg = 0.0;            // between the axes at the solution, in [0, 90]
+  std::vector<std::string> offsets;  // d_i, d_{i+1}: the offsets along them
+  std::string message;               // in words, with the offsets' estimates and errors
+};
+
 struct IdentifiabilityReport {
   int num_parameters = 0;   // counted parameters
   int rank = 0;             // of the data Jacobian at the solution
@@ -206,6 +221,7 @@ struct IdentifiabilityReport {
   // O5 = 1/Σ(1/σi).
   std::vector<double> free_singular_values;
   double o1 = 0.0, o2 = 0.0, o3 = 0.0, o4 = 0.0, o5 = 0.0;
+  std::vector<NearParallelAxes> near_parallel;
 };
 
 struct SolvePass {

@@ -1,17 +1,26 @@
-// The serial arm: standard Denavit–Hartenberg links plus a probe offset.
+// The serial arm: Denavit–Hartenberg links plus a probe offset.
 //
-// Joint i (1-based) with encoder reading q_i contributes, seed eq. (1),
+// Joint i (1-based) with encoder reading q_i contributes, in the standard
+// convention (seed eq. 1; `convention: dh`),
 //
-//   T_i = Rot(z, q_i + theta_i) · Trans(0, 0, d_i) · Trans(a_i, 0, 0)
-//         · Rot(x, alpha_i)
+//   T_i = Rz(q_i + theta_i) · Tz(d_i) · Tx(a_i) · Rx(alpha_i) [· Ry(beta_i)]
 //
-// and the probe tip in the base frame is, seed eq. (2),
+// and in Craig's modified convention (`convention: mdh`, row i holds
+// alpha_{i-1}, a_{i-1}, theta_i, d_i under the names alpha<i>, a<i>, ...),
+//
+//   T_i = Rx(alpha_i) [· Ry(beta_i)] · Tx(a_i) · Rz(q_i + theta_i) · Tz(d_i).
+//
+// beta_i (Hayati) exists only on links that carry it (DhLink::has_beta): it
+// keeps a small error of nearly parallel axes small where d_i would jump.
+// The probe tip in the base frame is, seed eq. (2),
 //
 //   p = T_1 · … · T_N · [probe.x, probe.y, probe.l, 1]^T.
 //
 // Invariants: angles are radians, lengths millimetres (files use degrees and
 // are converted by armcal::io only); 1 ≤ links.size() ≤ kMaxJoints;
-// joint_limits is empty or has one entry per joint.
+// joint_limits is empty or has one entry per joint; in the standard
+// convention the last link carries no beta (there is no next joint axis: a
+// tilt of the probe is probe_x and l).
 //
 //   armcal::ArmModel arm = armcal::io::LoadModel("config/gao2016_nominal.yaml");
 //   double q[6] = {0, 0.5, 0, -0.3, 0, 0.2};               // radians
@@ -28,12 +37,27 @@ namespace armcal {
 /// Largest joint count a model may have (files with more are rejected).
 inline constexpr int kMaxJoints = 12;
 
-/// One DH link. theta is the zero offset added to the encoder reading.
+/// The link convention of a model file (`convention: dh | mdh`).
+enum class DhConvention { kStandard, kModified };
+
+/// "dh" or "mdh".
+const char* DhConventionName(DhConvention convention);
+
+/// Why a standard-DH model may not carry beta on its last link.
+inline constexpr const char* kBetaOnLastLink =
+    "beta is not allowed on the last link of a dh model: Hayati's beta aligns the next joint "
+    "axis, and the last link has none (a tilt of the probe is probe_x and l)";
+
+/// One DH link. theta is the zero offset added to the encoder reading. The
+/// doubles are laid out as the forward kinematics' link block (theta, d, a,
+/// alpha, beta).
 struct DhLink {
   double theta = 0.0;  // rad
   double d = 0.0;      // mm
   double a = 0.0;      // mm
   double alpha = 0.0;  // rad
+  double beta = 0.0;   // rad, Hayati's twist about y; 0 unless has_beta
+  bool has_beta = false;
 };
 
 /// Probe tip in the last frame: (x, y, l). x and y are constants of the model
@@ -64,7 +88,7 @@ struct ParameterCovariance {
 /// Invariant: every σ is finite and > 0.
 struct ParameterPrior {
   std::optional<double> length_mm;  // every d, a, l (and probe_x, probe_y when freed)
-  std::optional<double> angle_rad;  // every theta, alpha
+  std::optional<double> angle_rad;  // every theta, alpha (and beta)
   /// One parameter's own σ, overriding the defaults: an arm parameter, or a
   /// seat (seat_<id>_x|y|z, mm) or the instrument frame (base_rx|ry|rz, rad;
   /// base_tx|ty|tz, mm) of a calibration. line and column place it in
@@ -81,6 +105,7 @@ struct ParameterPrior {
 /// Thread safety: a value type; concurrent reads of one ArmModel are safe.
 struct ArmModel {
   std::string name;
+  DhConvention convention = DhConvention::kStandard;
   std::vector<DhLink> links;  // base to probe
   ProbeOffset probe;
   std::vector<JointLimit> joint_limits;           // empty, or one per joint
@@ -89,6 +114,9 @@ struct ArmModel {
   std::optional<ParameterPrior> prior;            // tolerances of the design
 
   int num_joints() const { return static_cast<int>(links.size()); }
+
+  /// True when some link carries beta.
+  bool HasBeta() const;
 
   /// Limits of joint j (0-based): the model's, or [-pi, pi] when it has none.
   JointLimit LimitOf(int j) const;

@@ -1,11 +1,12 @@
 // Names of the kinematic parameters (DESIGN.md §1) and access by name.
 //
-// Names: theta<i>, d<i>, a<i>, alpha<i> for joint i = 1..N, then l, probe_x,
-// probe_y. The canonical order is joint by joint {theta, d, a, alpha}, then l,
-// then (only where freed) probe_x, probe_y. Values are internal units (rad,
+// Names: theta<i>, d<i>, a<i>, alpha<i> (and beta<i> on links that carry
+// it) for joint i = 1..N, then l, probe_x, probe_y. The canonical order is
+// joint by joint {theta, d, a, alpha[, beta]}, then l, then (only where
+// freed) probe_x, probe_y. Values are internal units (rad,
 // mm); FileUnit/ToFileUnits convert for files and reports.
 //
-//   auto id = armcal::ParseParameterName("alpha6", 6);   // {kAlpha, 6}
+//   auto id = armcal::ParseParameterName("alpha6", model);  // {kAlpha, 6}
 //   double v = armcal::GetParameter(model, *id);          // radians
 //
 // Thread safety: pure functions; SetParameter writes only the model passed.
@@ -24,6 +25,7 @@ enum class ParameterKind {
   kD,
   kA,
   kAlpha,
+  kBeta,  // Hayati's twist about y, only on links with DhLink::has_beta
   kProbeL,
   kProbeX,
   kProbeY,
@@ -44,13 +46,19 @@ struct ParameterId {
 
 std::string ParameterName(const ParameterId& id);
 
-/// The id named `name` for an arm of num_joints joints, or nullopt.
-std::optional<ParameterId> ParseParameterName(const std::string& name, int num_joints);
+/// The id named `name` for `model`, or nullopt: beta<i> only where link i
+/// carries beta.
+std::optional<ParameterId> ParseParameterName(const std::string& name, const ArmModel& model);
 
-/// The kind of any parameter a calibration can have: the arm's
+/// The kind of any parameter a calibration of `model` can have: the arm's
 /// (ParseParameterName), seat_<id>_x|y|z (kSeat) or base_rx|ry|rz,
 /// base_tx|ty|tz (kFrameRotation, kFrameTranslation); nullopt otherwise.
-std::optional<ParameterKind> CalibrationParameterKind(const std::string& name, int num_joints);
+std::optional<ParameterKind> CalibrationParameterKind(const std::string& name,
+                                                      const ArmModel& model);
+
+/// "theta<i>, d<i>, a<i>, alpha<i> for i = 1..N[, beta<i> for i in {…}], l,
+/// probe_x, probe_y": the names of `model`'s parameters, for messages.
+std::string ParameterNamesHelp(const ArmModel& model);
 
 bool IsAngle(ParameterKind kind);
 
@@ -61,10 +69,15 @@ const char* FileUnit(ParameterKind kind);
 double ToFileUnits(ParameterKind kind, double internal_value);
 double FromFileUnits(ParameterKind kind, double file_value);
 
-/// The 4N+1 parameters of DESIGN.md §1 in canonical order; with
-/// include_probe_xy, probe_x and probe_y follow.
+/// The parameters of DESIGN.md §1 in canonical order (4N+1, one more per
+/// link with beta); with include_probe_xy, probe_x and probe_y follow.
+std::vector<ParameterId> KinematicParameters(const ArmModel& model, bool include_probe_xy);
+/// The same for an arm of num_joints joints without beta.
 std::vector<ParameterId> KinematicParameters(int num_joints, bool include_probe_xy);
 
+/// The parameter's value; std::out_of_range for a joint outside the model,
+/// std::invalid_argument for seat and frame parameters and for beta on a
+/// link without it.
 double GetParameter(const ArmModel& model, const ParameterId& id);
 void SetParameter(ArmModel* model, const ParameterId& id, double value);
 

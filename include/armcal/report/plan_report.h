@@ -20,7 +20,8 @@ namespace armcal::report {
 struct PlanReport {
   const PlanResult* result = nullptr;
   std::string model_path;
-  std::string candidates;  // the candidate file, or how they were drawn
+  DhConvention convention = DhConvention::kStandard;  // the model's
+  std::string candidates;                             // the candidate file, or how they were drawn
   std::string existing_path;
   int num_candidates = 0;
   double noise_mm = 0.0;

@@ -66,14 +66,15 @@ std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
 std::string SimulatePosesCsv(const ArmModel& truth, const SimulationOptions& options,
                              const std::string& comment = "");
 
-/// A "true" arm: each length (d, a, l) moved by N(0, length_sigma_mm²) and each
-/// angle (theta, alpha) by N(0, angle_sigma_deg²). probe_x, probe_y unchanged.
 /// The artifact YAML for calibrated lengths between the given seat pairs,
 /// at their true distances.
 std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
                         const std::vector<std::pair<std::string, std::string>>& pairs,
                         double sigma_mm);
 
+/// A "true" arm: each length (d, a, l) moved by N(0, length_sigma_mm²) and each
+/// angle (theta, alpha, and beta where given) by N(0, angle_sigma_deg²), in
+/// canonical order. probe_x, probe_y unchanged.
 ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm, double angle_sigma_deg,
                       Rng* rng);
 

@@ -1,0 +1,248 @@
+// Industrial arms: Hayati's beta for nearly parallel axes and Craig's
+// modified DH, on simulated truth.
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+
+#include "../testing/independent_fk.h"
+#include "../testing/seed_data.h"
+#include "../testing/test_arms.h"
+#include "armcal/calib/calibrator.h"
+#include "armcal/eval/error_statistics.h"
+#include "armcal/eval/point_uncertainty.h"
+#include "armcal/eval/seat_statistics.h"
+#include "armcal/io/model_io.h"
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/probe_covariance.h"
+#include "armcal/sim/simulator.h"
+
+namespace armcal {
+namespace {
+
+using testing::SourcePath;
+
+const ParameterEstimate& Find(const CalibrationResult& r, const std::string& name) {
+  for (const ParameterEstimate& p : r.parameters) {
+    if (p.name == name) return p;
+  }
+  throw std::runtime_error("no parameter " + name);
+}
+
+double Rms(const ArmModel& model, const Observations& data) {
+  return ComputeErrorStatistics(PositionErrors(model, data.points)).rms_3d;
+}
+
+ArmModel Industrial() { return io::LoadModel(SourcePath("config/industrial6_nominal.yaml")); }
+
+// The industrial arm with axis 3 tilted 0.05° about y from parallel to axis
+// 2, and its other parameters off by about 0.1 mm / 0.02°.
+ArmModel IndustrialTruth() {
+  sim::Rng rng(23);
+  ArmModel truth = sim::PerturbModel(Industrial(), 0.1, 0.02, &rng);
+  truth.links[1].beta = DegToRad(0.05);
+  return truth;
+}
+
+struct BetaCase {
+  Observations ident, valid;
+  ArmModel truth = IndustrialTruth();
+  BetaCase() {
+    ident = testing::SimulateObservations(truth, 60, 0.05, 71);
+    valid = testing::SimulateObservations(truth, 300, 0.05, 72);
+  }
+};
+const BetaCase& Beta() {
+  static const BetaCase c;
+  return c;
+}
+
+TEST(Beta, HeldDOfTheBetaLinkAndCalibratesToTheNoiseFloor) {
+  const ArmModel nominal = Industrial();
+  std::string error;
+  const auto r = Calibrate(nominal, nominal, Beta().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  // Identifiability finds d2 coupled (with d3, axes 2 and 3 parallel) and holds it.
+  EXPECT_EQ(Find(*r, "d2").status, ParameterStatus::kFixedCoupled);
+  bool d2_coupled_with_d3 = false;
+  for (const CouplingReport& c : r->identifiability.couplings) {
+    if (c.coupling.held == "d2") {
+      d2_coupled_with_d3 = std::find(c.coupling.partners.begin(), c.coupling.partners.end(),
+                                     "d3") != c.coupling.partners.end();
+    }
+  }
+  EXPECT_TRUE(d2_coupled_with_d3);
+  const ParameterEstimate& beta2 = Find(*r, "beta2");
+  EXPECT_EQ(beta2.status, ParameterStatus::kEstimated);
+  EXPECT_EQ(beta2.unit, "deg");
+  EXPECT_NEAR(beta2.estimate, 0.05, 4 * *beta2.stddev);
+  EXPECT_TRUE(r->identifiability.near_parallel.empty());
+  // The noise floor: the truth's own error on the (noisy) validation poses.
+  const double floor = Rms(Beta().truth, Beta().valid);
+  const double calibrated = Rms(r->model, Beta().valid);
+  EXPECT_LE(calibrated, 1.25 * floor) << "floor " << floor;
+
+  // The standard errors against an independent reference: σ̂²(JᵀJ)⁻¹ with J
+  // by central differences of the literal matrix product, over the free
+  // parameters at armcal's estimate.
+  std::vector<ParameterId> free;
+  for (const ParameterEstimate& p : r->parameters) {
+    if (p.status == ParameterStatus::kEstimated) free.push_back(p.id);
+  }
+  const std::vector<ReferencePoint>& points = Beta().ident.points;
+  auto residuals = [&](const ArmModel& m) {
+    Eigen::VectorXd res(3 * points.size());
+    for (size_t k = 0; k < points.size(); ++k) {
+      res.segment<3>(3 * k) =
+          testing::ByLiteralProduct(m, points[k].joints_rad.data()) - points[k].position_mm;
+    }
+    return res;
+  };
+  Eigen::MatrixXd j(3 * points.size(), free.size());
+  for (size_t c = 0; c < free.size(); ++c) {
+    ArmModel plus = r->model, minus = r->model;
+    const double h = 1e-6;
+    SetParameter(&plus, free[c], GetParameter(r->model, free[c]) + h);
+    SetParameter(&minus, free[c], GetParameter(r->model, free[c]) - h);
+    j.col(c) = (residuals(plus) - residuals(minus)) / (2 * h);
+  }
+  const double dof = static_cast<double>(j.rows() - j.cols());
+  const double s2 = residuals(r->model).squaredNorm() / dof;
+  const Eigen::MatrixXd cov = s2 * (j.transpose() * j).inverse();
+  for (size_t c = 0; c < free.size(); ++c) {
+    const double reference = ToFileUnits(free[c].kind, std::sqrt(cov(c, c)));
+    const ParameterEstimate& p = Find(*r, ParameterName(free[c]));
+    EXPECT_NEAR(*p.stddev, reference, 0.05 * reference) << p.name;
+  }
+  // The calibrated model carries beta back to its file and its covariance
+  // to the points.
+  const ArmModel back = io::ParseModel(io::ModelToYaml(r->model), "memory");
+  EXPECT_TRUE(back.links[1].has_beta);
+  EXPECT_NEAR(back.links[1].beta, r->model.links[1].beta, DegToRad(1e-9));
+  const ProbeCovariance uncertainty(back);
+  const std::vector<Eigen::Matrix3d> expected =
+      PointCovariances(*r, {Beta().valid.points.begin(), Beta().valid.points.begin() + 5});
+  for (size_t i = 0; i < expected.size(); ++i) {
+    const Eigen::Matrix3d c = uncertainty.Covariance(Beta().valid.points[i].joints_rad.data());
+    EXPECT_LT((c - expected[i]).norm(), 1e-9 * expected[i].norm());
+  }
+}
+
+TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
+  ArmModel plain = Industrial();
+  plain.links[1].has_beta = false;
+  std::string error;
+  const auto r = Calibrate(plain, plain, Beta().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
+  const NearParallelAxes& axes = r->identifiability.near_parallel[0];
+  EXPECT_EQ(axes.link, 2);
+  EXPECT_LT(axes.angle_deg, 0.5);
+  EXPECT_EQ(axes.offsets, (std::vector<std::string>{"d2", "d3"}));
+  EXPECT_NE(axes.message.find("axes 2 and 3 are"), std::string::npos) << axes.message;
+  EXPECT_NE(axes.message.find("add beta: 0 to link 2 (Hayati)"), std::string::npos);
+  EXPECT_NE(std::find(r->warnings.begin(), r->warnings.end(), axes.message), r->warnings.end());
+  // What the warning is about: the plain model cannot reach the floor.
+  const double floor = Rms(Beta().truth, Beta().valid);
+  EXPECT_GT(Rms(r->model, Beta().valid), 2.0 * floor);
+  // Axes that are not nearly parallel are not named (the seed arm).
+  const auto seed = Calibrate(testing::Seed().nominal, testing::Seed().nominal,
+                              testing::Seed().ident, {}, &error);
+  ASSERT_TRUE(seed) << error;
+  EXPECT_TRUE(seed->identifiability.near_parallel.empty());
+}
+
+// A 7-joint arm given in MDH calibrates to the validation error of its DH
+// form. Its DH form places axis 1 on the base z axis, so the MDH form holds
+// row 1's alpha1 and a1 there too; its last twist is -90°, so probe_x and
+// probe_y (which carry the DH arm's a7 and alpha7) are freed.
+TEST(Mdh, SevenJointArmCalibratesLikeItsDhForm) {
+  const ArmModel dh = testing::SevenJointArm();
+  ArmModel mdh = testing::ToModifiedDh(dh);
+  mdh.fixed = {"alpha1", "a1"};
+  sim::Rng rng(17);
+  const ArmModel truth = sim::PerturbModel(dh, 0.2, 0.03, &rng);
+  const Observations ident = testing::SimulateObservations(truth, 60, 0.05, 81);
+  const Observations valid = testing::SimulateObservations(truth, 300, 0.0, 82);
+  std::string error;
+  const auto by_dh = Calibrate(dh, dh, ident, {}, &error);
+  ASSERT_TRUE(by_dh) << error;
+  CalibrationOptions options;
+  options.free = {"probe_x", "probe_y"};
+  const auto by_mdh = Calibrate(mdh, mdh, ident, options, &error);
+  ASSERT_TRUE(by_mdh) << error;
+  EXPECT_EQ(by_mdh->model.convention, DhConvention::kModified);
+  const double e_dh = Rms(by_dh->model, valid), e_mdh = Rms(by_mdh->model, valid);
+  EXPECT_NEAR(e_mdh / e_dh, 1.0, 0.02) << "dh " << e_dh << " mdh " << e_mdh;
+  EXPECT_EQ(by_mdh->identifiability.num_free, by_dh->identifiability.num_free);
+}
+
+// Seats with lengths, priors, a robust loss and both covariance methods on
+// the beta (dh) and the mdh forms of the industrial arm, from its truth.
+TEST(Conventions, EveryDataTypeAndOptionWorksWithBetaAndMdh) {
+  ArmModel mdh_truth = testing::ToModifiedDh(Beta().truth);
+  mdh_truth.fixed.clear();
+  ArmModel mdh_nominal = io::LoadModel(SourcePath("config/industrial6_nominal_mdh.yaml"));
+  const std::vector<std::pair<ArmModel, ArmModel>> forms = {{Industrial(), Beta().truth},
+                                                            {mdh_nominal, mdh_truth}};
+  for (const auto& [nominal, truth] : forms) {
+    SCOPED_TRACE(DhConventionName(nominal.convention));
+    // Seats where the truth reaches: three probe positions of random poses.
+    sim::SimulationOptions o;
+    o.num_poses = 0;
+    o.touches_per_seat = 20;
+    o.touch_noise_mm = 0.01;
+    o.seed = 5;
+    const double reach[3][6] = {
+        {10, -60, 20, 30, 40, 50}, {-40, -80, 60, -20, -50, 10}, {70, -30, -10, 90, 30, -60}};
+    for (int s = 0; s < 3; ++s) {
+      double q[6];
+      for (int j = 0; j < 6; ++j) q[j] = DegToRad(reach[s][j]);
+      o.seats[std::string(1, "ABC"[s])] = ProbePosition(truth, q);
+    }
+    Observations seats = testing::SimulateObservations(truth, o);
+    for (const auto& [from, to] : {std::pair{"A", "B"}, std::pair{"B", "C"}}) {
+      ArtifactLength l;
+      l.from = from;
+      l.to = to;
+      l.length_mm = (o.seats.at(from) - o.seats.at(to)).norm();
+      l.sigma_mm = 0.001;
+      seats.lengths.push_back(l);
+    }
+    CalibrationOptions free_probe;
+    free_probe.free = nominal.convention == DhConvention::kModified
+                          ? std::vector<std::string>{"probe_x", "probe_y"}
+                          : std::vector<std::string>{};
+    std::string error;
+    const auto by_seats = Calibrate(nominal, nominal, seats, free_probe, &error);
+    ASSERT_TRUE(by_seats) << error;
+    const double aligned =
+        ComputeErrorStatistics(AlignedPositionErrors(by_seats->model, Beta().valid.points)).rms_3d;
+    EXPECT_LT(aligned, 1.25 * Rms(Beta().truth, Beta().valid)) << aligned;
+
+    // Priors and a Cauchy loss with reference points; the covariance by
+    // ceres::Covariance agrees with armcal's own.
+    CalibrationOptions options = free_probe;
+    options.prior_length_mm = 0.5;
+    options.prior_angle_rad = DegToRad(0.1);
+    options.loss = LossType::kCauchy;
+    const Observations points = testing::SimulateObservations(truth, 60, 0.05, 91);
+    const auto robust = Calibrate(nominal, nominal, points, options, &error);
+    ASSERT_TRUE(robust) << error;
+    EXPECT_LT(Rms(robust->model, Beta().valid), 1.25 * Rms(Beta().truth, Beta().valid));
+    const std::string beta = nominal.convention == DhConvention::kModified ? "beta3" : "beta2";
+    EXPECT_TRUE(Find(*robust, beta).prior_sigma.has_value());
+    CalibrationOptions plain = free_probe;
+    const auto qr = Calibrate(nominal, nominal, points, plain, &error);
+    ASSERT_TRUE(qr) << error;
+    plain.covariance_method = CovarianceMethod::kCeresDenseSvd;
+    const auto svd = Calibrate(nominal, nominal, points, plain, &error);
+    ASSERT_TRUE(svd) << error;
+    for (size_t k = 0; k < qr->parameters.size(); ++k) {
+      const ParameterEstimate& a = qr->parameters[k];
+      EXPECT_NEAR(*svd->parameters[k].stddev, *a.stddev, 1e-6 * *a.stddev + 1e-12) << a.name;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace armcal
