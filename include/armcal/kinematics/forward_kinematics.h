@@ -79,14 +79,17 @@ Eigen::Matrix<T, 3, 1> ProbePosition(const T* const* link_blocks, const T* probe
     y = sp * x + cp * y;
     x = xr;
   };
-  for (int i = num_joints - 1; i >= 0; --i) {
-    const T* link = link_blocks[i];
-    if (form.convention == DhConvention::kModified) {
+  if (form.convention == DhConvention::kModified) {
+    for (int i = num_joints - 1; i >= 0; --i) {
+      const T* link = link_blocks[i];
       z += link[1];
       joint(link, joint_rad[i]);
       x += link[2];
       twist(link);
-    } else {
+    }
+  } else {
+    for (int i = num_joints - 1; i >= 0; --i) {
+      const T* link = link_blocks[i];
       twist(link);
       x += link[2];
       z += link[1];
