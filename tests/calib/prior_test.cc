@@ -8,6 +8,7 @@
 
 #include "../testing/independent_fk.h"
 #include "../testing/seed_data.h"
+#include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/io/model_io.h"
@@ -46,16 +47,7 @@ Observations Poses(const ArmModel& truth, const Eigen::VectorXd& center, double 
   return data;
 }
 
-// The nominal arm with every length moved by up to ±length_mm and every
-// angle by up to ±angle_deg (uniform).
-ArmModel Perturbed(const ArmModel& nominal, double length_mm, double angle_deg, sim::Rng* rng) {
-  ArmModel truth = nominal;
-  for (const ParameterId& id : KinematicParameters(nominal.num_joints(), false)) {
-    const double step = IsAngle(id.kind) ? DegToRad(angle_deg) : length_mm;
-    SetParameter(&truth, id, GetParameter(truth, id) + rng->Uniform(-step, step));
-  }
-  return truth;
-}
+using testing::Perturbed;
 
 TEST(Priors, VeryWidePriorsGiveTheNoPriorResult) {
   std::string error;

@@ -9,6 +9,7 @@
 #include <cmath>
 
 #include "../testing/seed_data.h"
+#include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -20,15 +21,7 @@ namespace {
 
 using testing::Seed;
 
-// The model's lengths moved by up to ±length_mm, angles by ±angle_deg.
-ArmModel Perturbed(const ArmModel& nominal, double length_mm, double angle_deg, sim::Rng* rng) {
-  ArmModel truth = nominal;
-  for (const ParameterId& id : KinematicParameters(nominal.num_joints(), false)) {
-    const double step = IsAngle(id.kind) ? DegToRad(angle_deg) : length_mm;
-    SetParameter(&truth, id, GetParameter(truth, id) + rng->Uniform(-step, step));
-  }
-  return truth;
-}
+using testing::Perturbed;
 
 // Measurements of `truth` at `poses`, N(0, noise²) on each axis.
 Observations Measure(const ArmModel& truth, const std::vector<Eigen::VectorXd>& poses, double noise,

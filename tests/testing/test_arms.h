@@ -30,6 +30,18 @@ inline ArmModel RandomArm(int joints, sim::Rng* rng) {
   return arm;
 }
 
+/// The nominal arm with every length moved by up to ±length_mm and every
+/// angle by up to ±angle_deg (uniform), in canonical order.
+inline ArmModel Perturbed(const ArmModel& nominal, double length_mm, double angle_deg,
+                          sim::Rng* rng) {
+  ArmModel truth = nominal;
+  for (const ParameterId& id : KinematicParameters(nominal, false)) {
+    const double step = IsAngle(id.kind) ? DegToRad(angle_deg) : length_mm;
+    SetParameter(&truth, id, GetParameter(truth, id) + rng->Uniform(-step, step));
+  }
+  return truth;
+}
+
 /// RandomArm in `convention`, with beta (random, up to ±40°) on every link
 /// that may carry it when `beta` is set (not the last link of a dh arm).
 inline ArmModel RandomArmWithForm(int joints, sim::Rng* rng, DhConvention convention, bool beta) {
