@@ -4,6 +4,7 @@
 
 #include <set>
 
+#include "../testing/calibration_results.h"
 #include "../testing/independent_fk.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
@@ -25,12 +26,7 @@ Observations Simulate(const ArmModel& truth, int poses, double noise, uint64_t s
   return testing::SimulateObservations(truth, poses, noise, seed);
 }
 
-const ParameterEstimate& Find(const CalibrationResult& r, const std::string& name) {
-  for (const ParameterEstimate& p : r.parameters) {
-    if (p.name == name) return p;
-  }
-  throw std::runtime_error("no parameter " + name);
-}
+using testing::Find;
 
 TEST(Calibrator, SeedArmRank23CouplingsAndStatuses) {
   std::string error;

@@ -4,6 +4,7 @@
 
 #include <Eigen/Dense>
 
+#include "../testing/calibration_results.h"
 #include "../testing/independent_fk.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
@@ -21,12 +22,7 @@ namespace {
 
 using testing::SourcePath;
 
-const ParameterEstimate& Find(const CalibrationResult& r, const std::string& name) {
-  for (const ParameterEstimate& p : r.parameters) {
-    if (p.name == name) return p;
-  }
-  throw std::runtime_error("no parameter " + name);
-}
+using testing::Find;
 
 double Rms(const ArmModel& model, const Observations& data) {
   return ComputeErrorStatistics(PositionErrors(model, data.points)).rms_3d;

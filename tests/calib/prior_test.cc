@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "../testing/calibration_results.h"
 #include "../testing/independent_fk.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
@@ -20,12 +21,7 @@ namespace {
 
 using testing::Seed;
 
-const ParameterEstimate& Find(const CalibrationResult& r, const std::string& name) {
-  for (const ParameterEstimate& p : r.parameters) {
-    if (p.name == name) return p;
-  }
-  throw std::runtime_error("no parameter " + name);
-}
+using testing::Find;
 
 // `count` poses within ±spread of `center` (rad; joint `frozen` stays at
 // its center), the truth's tips with N(0, noise²) on each axis.
