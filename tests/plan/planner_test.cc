@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "../testing/design_bound.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
@@ -155,11 +156,9 @@ TEST(Planner, CalibrationsFromPlannedPosesHaveTheSmallerWorkspaceError) {
 }
 
 // The plan against the best any design from the same candidates can do:
-// the optimum of the convex relaxation (weights w_i ≥ 0 with Σw = 30 on
-// the candidates, repeats allowed), a lower bound of every set of 30 of
-// them, by the multiplicative algorithm w_i ← w_i·√(tr(J_i·M⁻¹·A·M⁻¹·J_iᵀ))
-// (normalised). Jacobians by central differences, A from a workspace sample
-// of the test's own: nothing here is the planner's.
+// the convex relaxation (design_bound.h) and the lower bound it proves for
+// every set of 30 of them. Jacobians by central differences, A from a
+// workspace sample of the test's own: nothing here is the planner's.
 TEST(Planner, PlannedPosesAreNearTheBestDesign) {
   const ArmModel& nominal = Seed().nominal;
   const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 1000, 21);
@@ -172,51 +171,23 @@ TEST(Planner, PlannedPosesAreNearTheBestDesign) {
   for (const std::string& name : plan->parameters) {
     ids.push_back(*ParseParameterName(name, nominal));
   }
-  const int q = static_cast<int>(ids.size());
-  auto jacobian = [&](const Eigen::VectorXd& joints) {
-    Eigen::MatrixXd j(3, q);
-    for (int k = 0; k < q; ++k) {
-      ArmModel plus = nominal, minus = nominal;
-      const double h = 1e-6, value = GetParameter(nominal, ids[k]);
-      SetParameter(&plus, ids[k], value + h);
-      SetParameter(&minus, ids[k], value - h);
-      j.col(k) =
-          (ProbePosition(plus, joints.data()) - ProbePosition(minus, joints.data())) / (2 * h);
-    }
-    return j;
-  };
-  Eigen::MatrixXd workspace = Eigen::MatrixXd::Zero(q, q);
-  for (const Eigen::VectorXd& joints : RandomCandidates(nominal, 1000, 22)) {
-    const Eigen::MatrixXd j = jacobian(joints);
-    workspace += j.transpose() * j / 1000.0;
-  }
+  const Eigen::MatrixXd workspace =
+      testing::MeanInformation(nominal, ids, RandomCandidates(nominal, 1000, 22));
   std::vector<Eigen::MatrixXd> rows;
-  for (const Eigen::VectorXd& joints : candidates) rows.push_back(jacobian(joints));
-  auto information = [&](const std::vector<double>& weights) {
-    Eigen::MatrixXd m = Eigen::MatrixXd::Zero(q, q);
-    for (size_t i = 0; i < rows.size(); ++i) m += weights[i] * rows[i].transpose() * rows[i];
-    return m;
-  };
-  std::vector<double> weights(rows.size(), 30.0 / rows.size());
-  double relaxed = 0.0;
-  for (int iteration = 0; iteration < 400; ++iteration) {
-    const Eigen::MatrixXd p = information(weights).inverse();
-    relaxed = (p * workspace).trace();
-    const Eigen::MatrixXd b = p * workspace * p;
-    double total = 0.0;
-    for (size_t i = 0; i < rows.size(); ++i) {
-      weights[i] *= std::sqrt((rows[i] * b * rows[i].transpose()).trace());
-      total += weights[i];
-    }
-    for (double& w : weights) w *= 30.0 / total;
+  for (const Eigen::VectorXd& joints : candidates) {
+    rows.push_back(testing::FiniteDifferenceJacobian(nominal, ids, joints));
   }
-  std::vector<double> chosen(rows.size(), 0.0);
-  for (int i : plan->poses) chosen[i] = 1.0;
-  const double planned = (information(chosen).inverse() * workspace).trace();
-  std::printf("trace(M⁻¹A): 30 planned %.5g, relaxed optimum %.5g (ratio %.4f)\n", planned, relaxed,
-              planned / relaxed);
-  EXPECT_GE(planned, relaxed * (1 - 1e-9));  // a bound: else the test is wrong
-  EXPECT_LE(planned, 1.05 * relaxed);
+  const testing::RelaxedDesign relaxed = testing::RelaxedOptimum(rows, workspace, 30, 400);
+  const double planned =
+      (testing::Information(nominal, ids, Pick(candidates, plan->poses)).inverse() * workspace)
+          .trace();
+  std::printf(
+      "trace(M⁻¹A): 30 planned %.5g; relaxation %.5g, its lower bound %.5g (planned / bound "
+      "%.4f)\n",
+      planned, relaxed.criterion, relaxed.lower_bound, planned / relaxed.lower_bound);
+  EXPECT_GE(planned, relaxed.lower_bound);  // a bound: else the test is wrong
+  EXPECT_LE(relaxed.lower_bound, relaxed.criterion);
+  EXPECT_LE(planned, 1.05 * relaxed.lower_bound);
 }
 
 // The predicted standard errors are the scatter of calibrations from
