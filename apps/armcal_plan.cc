@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <iostream>
+#include <map>
 
 #include "app_common.h"
 #include "armcal/io/atomic_file.h"
@@ -99,10 +100,18 @@ int Run() {
   std::vector<std::string> ids;
   std::string candidates_source;
   if (!FLAGS_candidates.empty()) {
-    int outside = 0;
-    std::string first_outside;
+    int outside = 0, repeated = 0;
+    std::string first_outside, first_repeated;
+    std::map<std::string, int> line_of_id;  // plan.csv names the poses by these
     for (const armcal::io::JointReadings& row :
          armcal::io::LoadJointReadings(FLAGS_candidates, n, &warnings)) {
+      if (!row.id.empty()) {
+        const auto [it, is_new] = line_of_id.emplace(row.id, row.source.line);
+        if (!is_new && repeated++ == 0) {
+          first_repeated = "\"" + row.id + "\" at lines " + std::to_string(it->second) + " and " +
+                           std::to_string(row.source.line);
+        }
+      }
       bool within = true;
       for (int j = 0; j < n && !model.joint_limits.empty(); ++j) {
         within &= row.joints_rad[j] >= model.joint_limits[j].min &&
@@ -117,9 +126,15 @@ int Run() {
     }
     if (outside > 0) {
       warnings.push_back(FLAGS_candidates + ": " + std::to_string(outside) +
-                         " candidate poses outside the model's joint limits were left out "
-                         "(the first at line " +
+                         (outside == 1 ? " candidate pose" : " candidate poses") +
+                         " outside the model's joint limits left out (the first at line " +
                          first_outside + ")");
+    }
+    if (repeated > 0) {
+      warnings.push_back(FLAGS_candidates + ": " + std::to_string(repeated) +
+                         (repeated == 1 ? " id names" : " ids name") +
+                         " a candidate pose already named (the first, " + first_repeated +
+                         "): plan.csv names its poses by these ids");
     }
     if (static_cast<int>(candidates.size()) < FLAGS_num_poses) {
       throw armcal::InputError(FLAGS_candidates, "--num_poses=" + std::to_string(FLAGS_num_poses) +

@@ -586,13 +586,18 @@ TEST(Apps, PlanChoosesOnlyFromTheCandidateFile) {
     candidates += "x\n";
   }
   candidates += "far,0,170,0,0,0,0,outside the limit of joint 2\n";
+  candidates += "c7,0,0,0,0,0,0,a second c7\n";
   const std::string file = dir.Write("candidates.csv", candidates);
   const RunResult r =
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --candidates=" + file +
                  " --num_poses=20 --out=" + dir.File("plan.csv"));
   ASSERT_EQ(r.status, 0) << r.err;
-  EXPECT_NE(r.err.find("1 candidate poses outside the model's joint limits were left out (the "
-                       "first at line 152)"),
+  EXPECT_NE(r.err.find("1 candidate pose outside the model's joint limits left out (the first "
+                       "at line 152)"),
+            std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("candidates.csv: 1 id names a candidate pose already named (the first, "
+                       "\"c7\" at lines 8 and 153)"),
             std::string::npos)
       << r.err;
   const auto rows = CsvRows(dir.File("plan.csv"));
