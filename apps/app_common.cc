@@ -3,6 +3,7 @@
 #include <gflags/gflags.h>
 #include <glog/logging.h>
 
+#include <cmath>
 #include <cstring>
 #include <exception>
 #include <iostream>
@@ -143,6 +144,14 @@ void RequireFlag(const char* name, const std::string& value) {
   if (value.empty()) {
     throw InputError("", std::string("--") + name + " is required (see --help)");
   }
+}
+
+double PriorSigmaFlag(const char* name, double value, const char* unit) {
+  if (value < 0.0 || !std::isfinite(value)) {
+    throw InputError(
+        "", std::string("--") + name + " must be a finite σ > 0 " + unit + " (0: the model's)");
+  }
+  return value;
 }
 
 std::vector<std::string> SplitList(const std::string& list) {

@@ -18,6 +18,10 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
 /// Throws a usage error unless `value` is non-empty.
 void RequireFlag(const char* name, const std::string& value);
 
+/// The value of a prior σ flag (--prior_length_mm, --prior_angle_deg):
+/// `value` if finite and ≥ 0 (0: the model's), else a usage error naming it.
+double PriorSigmaFlag(const char* name, double value, const char* unit);
+
 /// "a,b, c" → {"a", "b", "c"}; empty items dropped.
 std::vector<std::string> SplitList(const std::string& list);
 

@@ -139,14 +139,10 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
   options.use_model_prior = FLAGS_prior;
-  if (FLAGS_prior_length_mm < 0.0 || !std::isfinite(FLAGS_prior_length_mm)) {
-    throw armcal::InputError("", "--prior_length_mm must be a finite σ > 0 mm (0: the model's)");
-  }
-  if (FLAGS_prior_angle_deg < 0.0 || !std::isfinite(FLAGS_prior_angle_deg)) {
-    throw armcal::InputError("", "--prior_angle_deg must be a finite σ > 0 deg (0: the model's)");
-  }
-  options.prior_length_mm = FLAGS_prior_length_mm;
-  options.prior_angle_rad = armcal::DegToRad(FLAGS_prior_angle_deg);
+  options.prior_length_mm =
+      armcal::app::PriorSigmaFlag("prior_length_mm", FLAGS_prior_length_mm, "mm");
+  options.prior_angle_rad = armcal::DegToRad(
+      armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
   options.solver.max_num_iterations = FLAGS_max_iterations;
   if (FLAGS_num_threads < 0 || FLAGS_num_threads > 256) {
     throw armcal::InputError("", "--num_threads must be 0 (one per core) to 256");

@@ -45,6 +45,14 @@ DEFINE_double(noise_mm, 0.05, "σ of the planned measurements (mm): the predicti
 DEFINE_string(fix, "",
               "Comma-separated parameters the calibration will hold (as armcal_calibrate).");
 DEFINE_string(free, "", "Comma-separated parameters to keep free (as armcal_calibrate).");
+DEFINE_bool(prior, true,
+            "Use the model file's prior: block, as armcal_calibrate will: the "
+            "predictions are then the MAP calibration's. --noprior: the data alone.");
+DEFINE_double(prior_length_mm, 0.0,
+              "Prior σ (mm) of every d, a and l, as armcal_calibrate's (0 = the model's).");
+DEFINE_double(prior_angle_deg, 0.0,
+              "Prior σ (deg) of every theta, alpha and beta, as armcal_calibrate's (0 = the "
+              "model's).");
 DEFINE_string(report, "", "Also write the plan's report (JSON) to this file.");
 DEFINE_bool(quiet, false, "Do not print the console summary.");
 
@@ -59,8 +67,9 @@ constexpr char kUsage[] =
     "Chooses the poses from the candidates (greedy, then exchanges) that minimise the\n"
     "criterion for the parameters armcal_calibrate will estimate, and predicts their\n"
     "standard errors and the point uncertainty over the workspace, against as many\n"
-    "random poses (and the existing ones). On any error nothing is written and the\n"
-    "exit status is 1.";
+    "random poses (and the existing ones). A prior: block in the model counts as\n"
+    "armcal_calibrate counts it (--noprior: the data alone). On any error nothing is\n"
+    "written and the exit status is 1.";
 
 armcal::PlanCriterion CriterionFromFlag() {
   if (FLAGS_criterion == "d") return armcal::PlanCriterion::kD;
@@ -87,6 +96,11 @@ int Run() {
   options.fix = armcal::app::SplitList(FLAGS_fix);
   options.free = armcal::app::SplitList(FLAGS_free);
   options.seed = FLAGS_seed;
+  options.use_model_prior = FLAGS_prior;
+  options.prior_length_mm =
+      armcal::app::PriorSigmaFlag("prior_length_mm", FLAGS_prior_length_mm, "mm");
+  options.prior_angle_rad = armcal::DegToRad(
+      armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
   if (FLAGS_num_poses < 1) throw armcal::InputError("", "--num_poses must be at least 1");
   if (!(FLAGS_noise_mm > 0.0) || !std::isfinite(FLAGS_noise_mm)) {
     throw armcal::InputError("", "--noise_mm must be a finite σ > 0 mm");

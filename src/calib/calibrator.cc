@@ -230,7 +230,7 @@ class Calibration {
   void EstimateCovariance();
   void ReportParameters();
   void ReportNearParallel();
-  StructuralMask Mask() const { return {names_, HeldNames()}; }
+  StructuralMask Mask() const { return {names_, HeldNames(), prior_sigma_, result_.warnings}; }
 
  private:
   // Adds the time since the previous mark to `stage`.

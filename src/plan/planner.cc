@@ -364,6 +364,10 @@ bool PlanOptions::IsValid(std::string* why) const {
   if (num_workspace_poses < 1) return fail("num_workspace_poses must be at least 1");
   if (max_exchange_passes < 0) return fail("max_exchange_passes must be ≥ 0");
   if (!(min_joint_range_deg >= 0.0)) return fail("min_joint_range_deg must be ≥ 0");
+  if (!(prior_length_mm >= 0.0) || !(prior_angle_rad >= 0.0) || !std::isfinite(prior_length_mm) ||
+      !std::isfinite(prior_angle_rad)) {
+    return fail("prior σ must be a finite number > 0 (0: the model's)");
+  }
   return true;
 }
 
@@ -416,6 +420,9 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   calibration.fix = options.fix;
   calibration.free = options.free;
   calibration.estimate_base_frame = options.estimate_base_frame;
+  calibration.use_model_prior = options.use_model_prior;
+  calibration.prior_length_mm = options.prior_length_mm;
+  calibration.prior_angle_rad = options.prior_angle_rad;
   const std::vector<Eigen::VectorXd> few(
       candidates.begin(), candidates.begin() + std::min<size_t>(3, candidates.size()));
   const auto mask = AnalyzeStructure(model, AsPoints(model, few), calibration, error);
@@ -423,11 +430,17 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   PlanResult result;
   result.criterion = options.criterion;
   result.held = mask->held;
-  for (const std::string& name : mask->parameters) {
+  result.warnings = mask->warnings;
+  std::vector<double> prior_precision;  // 1/σ² per free parameter, internal units
+  for (size_t c = 0; c < mask->parameters.size(); ++c) {
+    const std::string& name = mask->parameters[c];
     if (std::find(mask->held.begin(), mask->held.end(), name) == mask->held.end()) {
       result.parameters.push_back(name);
       const auto kind = CalibrationParameterKind(name, model);
       result.units.push_back(kind ? FileUnit(*kind) : "mm");
+      const double sigma = mask->prior_sigma[c];
+      result.prior_sigma.push_back(kind ? ToFileUnits(*kind, sigma) : sigma);
+      prior_precision.push_back(sigma > 0.0 ? 1.0 / (sigma * sigma) : 0.0);
     }
   }
   const std::vector<std::string>& names = result.parameters;
@@ -447,7 +460,9 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
       workspace_rows.transpose() * workspace_rows / options.num_workspace_poses;
   const Eigen::VectorXd mean_information = candidate_jacobian.colwise().squaredNorm().transpose() /
                                            static_cast<double>(candidates.size());
-  const Eigen::MatrixXd base = existing_rows.transpose() * existing_rows;
+  const Eigen::MatrixXd base =
+      existing_rows.transpose() * existing_rows +
+      Eigen::MatrixXd(Eigen::Map<const Eigen::VectorXd>(prior_precision.data(), q).asDiagonal());
 
   // What the candidates cannot do.
   for (int j = 0; j < n; ++j) {

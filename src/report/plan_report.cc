@@ -33,6 +33,11 @@ json PredictionJson(const PlanPrediction& p) {
 // The prediction's standard error of parameter k, or NaN.
 double Stddev(const PlanPrediction& p, size_t k) { return k < p.stddev.size() ? p.stddev[k] : NAN; }
 
+// The prior σ of parameter k (file units), 0 for none.
+double PriorSigma(const PlanResult& r, size_t k) {
+  return k < r.prior_sigma.size() ? r.prior_sigma[k] : 0.0;
+}
+
 }  // namespace
 
 std::string PlanJson(const PlanReport& report) {
@@ -55,7 +60,8 @@ std::string PlanJson(const PlanReport& report) {
          {"unit", r.units[k]},
          {"planned_stddev", Num(Stddev(r.plan, k))},
          {"random_stddev", Num(Stddev(r.random, k))},
-         {"existing_stddev", r.existing ? Num(Stddev(*r.existing, k)) : json(nullptr)}});
+         {"existing_stddev", r.existing ? Num(Stddev(*r.existing, k)) : json(nullptr)},
+         {"prior_sigma", PriorSigma(r, k) > 0.0 ? json(PriorSigma(r, k)) : json(nullptr)}});
   }
   root["parameters"] = parameters;
   root["held"] = r.held;
@@ -87,9 +93,12 @@ std::string PlanConsole(const PlanReport& report) {
       << report.num_candidates << " candidates, σ = " << F("%g", report.noise_mm)
       << " mm (convention " << DhConventionName(report.convention) << ")\n";
   out << "Predicted standard errors (deg, mm)\n";
+  bool any_prior = false;
+  for (size_t k = 0; k < r.parameters.size(); ++k) any_prior |= PriorSigma(r, k) > 0.0;
   char line[160];
-  std::snprintf(line, sizeof(line), "  %-10s %12s %12s%s\n", "parameter", ("plan " + n).c_str(),
-                ("random " + n).c_str(), r.existing ? "     existing" : "");
+  std::snprintf(line, sizeof(line), "  %-10s %12s %12s%s%s\n", "parameter", ("plan " + n).c_str(),
+                ("random " + n).c_str(), r.existing ? "     existing" : "",
+                any_prior ? "      prior σ" : "");
   out << line;
   for (size_t k = 0; k < r.parameters.size(); ++k) {
     std::snprintf(line, sizeof(line), "  %-10s %12s %12s", r.parameters[k].c_str(),
@@ -97,6 +106,11 @@ std::string PlanConsole(const PlanReport& report) {
     out << line;
     if (r.existing) {
       std::snprintf(line, sizeof(line), " %12s", F("%.4g", Stddev(*r.existing, k)).c_str());
+      out << line;
+    }
+    if (any_prior) {
+      const double sigma = PriorSigma(r, k);
+      std::snprintf(line, sizeof(line), " %12s", sigma > 0.0 ? F("%.4g", sigma).c_str() : "–");
       out << line;
     }
     out << "\n";

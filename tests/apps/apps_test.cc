@@ -573,6 +573,39 @@ TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {
   EXPECT_NE(more.out.find("existing poses"), std::string::npos);
 }
 
+// The model's prior: block counts in the plan as in armcal_calibrate;
+// --noprior leaves the data alone.
+TEST(Apps, PlanCountsTheModelsPrior) {
+  testing::TempDir dir;
+  const std::string model = dir.Write(
+      "prior.yaml", ReadFile(SourcePath(kNominal)) +
+                        "prior: {length_mm: 0.02, angle_deg: 0.01, parameters: {l: 0.5}}\n");
+  const std::string plan = Bin("armcal_plan") + " --model=" + model +
+                           " --num_candidates=800 --num_poses=12 --out=" + dir.File("plan.csv");
+  const RunResult with = RunCommand(plan + " --report=" + dir.File("with.json"));
+  ASSERT_EQ(with.status, 0) << with.err;
+  EXPECT_NE(with.out.find("prior σ"), std::string::npos) << with.out;
+  const RunResult without = RunCommand(plan + " --noprior --report=" + dir.File("without.json"));
+  ASSERT_EQ(without.status, 0) << without.err;
+  EXPECT_EQ(without.out.find("prior σ"), std::string::npos) << without.out;
+  const auto a = nlohmann::json::parse(ReadFile(dir.File("with.json")));
+  const auto b = nlohmann::json::parse(ReadFile(dir.File("without.json")));
+  ASSERT_EQ(a["parameters"].size(), b["parameters"].size());
+  for (size_t k = 0; k < a["parameters"].size(); ++k) {
+    const auto& p = a["parameters"][k];
+    const std::string name = p["name"];
+    const bool angle = name.rfind("theta", 0) == 0 || name.rfind("alpha", 0) == 0;
+    EXPECT_DOUBLE_EQ(p["prior_sigma"].get<double>(), name == "l" ? 0.5
+                                                     : angle     ? 0.01
+                                                                 : 0.02)
+        << name;
+    EXPECT_TRUE(b["parameters"][k]["prior_sigma"].is_null()) << name;
+    EXPECT_LT(p["random_stddev"].get<double>(), b["parameters"][k]["random_stddev"].get<double>())
+        << name;
+  }
+  EXPECT_LT(a["random"]["point_rms_mm"].get<double>(), b["random"]["point_rms_mm"].get<double>());
+}
+
 TEST(Apps, PlanChoosesOnlyFromTheCandidateFile) {
   testing::TempDir dir;
   std::string candidates = "id,q1,q2,q3,q4,q5,q6,note\n";
@@ -644,6 +677,9 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --fix=theta9" + outputs),
       "armcal_plan", "unknown parameter \"theta9\"");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --prior_length_mm=-1" + outputs),
+      "armcal_plan", "--prior_length_mm must be a finite σ > 0 mm (0: the model's)");
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal), "armcal_plan",
                    "--out is required");
   EXPECT_FALSE(std::filesystem::exists(out));

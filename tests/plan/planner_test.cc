@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "../testing/calibration_results.h"
 #include "../testing/design_bound.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
@@ -289,6 +290,47 @@ TEST(Planner, CandidatesThatFreezeAJointAreNamed) {
   for (const std::string& w : plan->warnings)
     cannot |= w.find("cannot determine") != std::string::npos;
   EXPECT_TRUE(cannot);
+}
+
+// With priors the plan predicts the MAP calibration's covariance,
+// (JᵀJ/σ² + W)⁻¹: what Calibrate with the same priors reports from
+// measurements at the planned poses, even where the candidates alone cannot
+// determine every parameter (joint 4 frozen).
+TEST(Planner, WithPriorsThePredictionIsTheMapCalibrations) {
+  std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 500, 13);
+  for (Eigen::VectorXd& q : candidates) q[3] = 0.4;
+  PlanOptions options;
+  options.prior_length_mm = 0.3;
+  options.prior_angle_rad = DegToRad(0.05);
+  std::string error;
+  const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->plan.determined);
+  PlanOptions data_alone = options;
+  data_alone.use_model_prior = false;
+  data_alone.prior_length_mm = data_alone.prior_angle_rad = 0.0;
+  const auto without = PlanPoses(Seed().nominal, candidates, data_alone, &error);
+  ASSERT_TRUE(without) << error;
+  EXPECT_FALSE(without->random.determined);
+
+  CalibrationOptions calibration;
+  calibration.noise_mm = options.noise_mm;
+  calibration.prior_length_mm = options.prior_length_mm;
+  calibration.prior_angle_rad = options.prior_angle_rad;
+  sim::Rng rng(14);
+  const auto r =
+      Calibrate(Seed().nominal, Seed().nominal,
+                Measure(Seed().nominal, Pick(candidates, plan->poses), options.noise_mm, &rng),
+                calibration, &error);
+  ASSERT_TRUE(r) << error;
+  ASSERT_EQ(plan->prior_sigma.size(), plan->parameters.size());
+  for (size_t k = 0; k < plan->parameters.size(); ++k) {
+    const ParameterEstimate& p = testing::Find(*r, plan->parameters[k]);
+    ASSERT_TRUE(p.stddev && p.prior_sigma) << p.name;
+    EXPECT_NEAR(plan->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+    EXPECT_NEAR(plan->prior_sigma[k], *p.prior_sigma, 1e-12) << p.name;
+    EXPECT_LE(plan->plan.stddev[k], plan->prior_sigma[k]) << p.name;
+  }
 }
 
 }  // namespace

@@ -323,6 +323,11 @@ struct CalibrationResult {
 struct StructuralMask {
   std::vector<std::string> parameters;  // counted, in order
   std::vector<std::string> held;        // of those, in the same order
+  // Per parameter, the σ of the prior Calibrate would give it (internal
+  // units: mm, rad; the model's prior with the options'), 0 for none.
+  std::vector<double> prior_sigma;
+  // Warnings of the choices (a prior entry naming no parameter, …).
+  std::vector<std::string> warnings;
 };
 std::optional<StructuralMask> AnalyzeStructure(const ArmModel& model, const Observations& data,
                                                const CalibrationOptions& options,

@@ -6,7 +6,8 @@
 // nominal model, rows whitened by the planned σ: ceres::Problem::Evaluate of
 // the calibration problem), a set S of poses has the information
 //
-//   M(S) = M₀ + Σ_{i∈S} J_iᵀ J_i          (M₀: the poses already measured)
+//   M(S) = M₀ + W + Σ_{i∈S} J_iᵀ J_i      (M₀: the poses already measured;
+//                                          W = diag(1/σ_k²): the priors)
 //
 // and, when M is invertible, the predicted covariance M⁻¹ of the estimates.
 // The criteria (each minimised):
@@ -61,6 +62,13 @@ struct PlanOptions {
   bool estimate_base_frame = false;
   // As for Calibrate (calibrator.h): held, and preferred free, parameters.
   std::vector<std::string> fix, free;
+  // Priors, as CalibrationOptions (calibrator.h): the model's `prior:`
+  // unless use_model_prior is false, with every length's and angle's σ
+  // replaced by these when > 0 (mm, rad). The plan predicts the MAP
+  // calibration's covariance, as armcal_calibrate will report it.
+  bool use_model_prior = true;
+  double prior_length_mm = 0.0;
+  double prior_angle_rad = 0.0;
   // Joint readings (rad) of poses already measured: the plan adds to them.
   std::vector<Eigen::VectorXd> existing;
   // Poses within the joint limits of the V-optimal criterion's workspace
@@ -102,6 +110,7 @@ struct PlanResult {
   std::vector<std::string> parameters;     // the free ones, in order
   std::vector<std::string> units;          // of each: "deg" or "mm" (PlanPrediction::stddev)
   std::vector<std::string> held;           // held by the mask (couplings, --fix)
+  std::vector<double> prior_sigma;         // of each parameter (file units), 0: no prior
   PlanPrediction plan;                     // the plan, with the existing poses
   PlanPrediction random;                   // as many random candidates, with the existing poses
   std::optional<PlanPrediction> existing;  // the existing poses alone
