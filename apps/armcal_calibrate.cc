@@ -40,8 +40,9 @@ DEFINE_string(free, "",
               "Comma-separated parameters to keep free: preferred when one of "
               "a coupled set must be held; probe_x, probe_y become parameters.");
 DEFINE_double(near_parallel_deg, 3.0,
-              "Consecutive joint axes of a dh model closer than this to parallel (deg), on a link "
-              "without beta, are named with the advice to add beta (Hayati); 0 turns it off.");
+              "Consecutive joint axes closer than this to parallel (deg), where no beta "
+              "describes their tilt, are named with the advice to add beta (Hayati) to the "
+              "link of their twist (dh: link i, mdh: row i + 1); 0 turns it off.");
 DEFINE_double(rank_threshold, 1e-8,
               "Relative singular-value threshold of the rank "
               "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");

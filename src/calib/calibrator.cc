@@ -1165,17 +1165,22 @@ void Calibration::EstimateCovariance() {
 }
 
 // The parameter table in file units, with standard errors and 95 % intervals.
-// Consecutive axes i, i + 1 of a standard-DH model that are nearly
-// parallel (|alpha_i| or |alpha_i ± 180°| small) on a link without beta.
+// Consecutive joint axes i, i + 1 that are nearly parallel (their twist
+// near 0 or ±180°) where no beta describes the tilt. The twist is alpha of
+// link i in dh, of link i + 1 in mdh (Craig's row i + 1 places axis i + 1
+// relative to frame i); that link is the one to give beta.
 void Calibration::ReportNearParallel() {
-  if (initial_.convention != DhConvention::kStandard || !(options_.near_parallel_deg > 0.0)) return;
+  if (!(options_.near_parallel_deg > 0.0)) return;
   const ArmModel& model = result_.model;
+  const int shift = model.convention == DhConvention::kModified ? 1 : 0;
   for (int i = 1; i < model.num_joints(); ++i) {
-    if (initial_.links[i - 1].has_beta) continue;
-    const double angle_deg = RadToDeg(std::abs(std::remainder(model.links[i - 1].alpha, kPi)));
+    const int link = i + shift;
+    if (initial_.links[link - 1].has_beta) continue;
+    const double angle_deg = RadToDeg(std::abs(std::remainder(model.links[link - 1].alpha, kPi)));
     if (!(angle_deg <= options_.near_parallel_deg)) continue;
     NearParallelAxes axes;
-    axes.link = i;
+    axes.axis = i;
+    axes.link = link;
     axes.angle_deg = angle_deg;
     std::string offsets;
     for (int j : {i, i + 1}) {
@@ -1195,12 +1200,13 @@ void Calibration::ReportNearParallel() {
         }
       }
     }
-    const std::string link = std::to_string(i);
-    axes.message = "axes " + link + " and " + std::to_string(i + 1) + " are " +
-                   Format("%.2f", angle_deg) + "° from parallel: d" + link +
-                   " is ill-conditioned (" + offsets + "); add beta: 0 to link " + link +
-                   " (Hayati), which describes a small tilt of axis " + std::to_string(i + 1) +
-                   " where the common normal, and with it d" + link + ", would move far";
+    const std::string axis = std::to_string(i);
+    axes.message = "axes " + axis + " and " + std::to_string(i + 1) + " are " +
+                   Format("%.2f", angle_deg) + "° from parallel: d" + axis +
+                   " is ill-conditioned (" + offsets + "); add beta: 0 to link " +
+                   std::to_string(link) + " (Hayati), which describes a small tilt of axis " +
+                   std::to_string(i + 1) + " where the common normal, and with it d" + axis +
+                   ", would move far";
     result_.warnings.push_back(axes.message);
     result_.identifiability.near_parallel.push_back(axes);
   }

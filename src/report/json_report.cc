@@ -333,7 +333,7 @@ std::string JsonReport(const CalibrationReport& report) {
                            {"status", StatusName(p.status)}});
       }
     }
-    near_parallel.push_back({{"axes", {axes.link, axes.link + 1}},
+    near_parallel.push_back({{"axes", {axes.axis, axes.axis + 1}},
                              {"angle_deg", Num(axes.angle_deg)},
                              {"offsets", offsets},
                              {"suggestion", "add beta: 0 to link " + std::to_string(axes.link)},

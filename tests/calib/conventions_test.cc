@@ -131,6 +131,7 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
   ASSERT_TRUE(r) << error;
   ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
   const NearParallelAxes& axes = r->identifiability.near_parallel[0];
+  EXPECT_EQ(axes.axis, 2);
   EXPECT_EQ(axes.link, 2);
   EXPECT_LT(axes.angle_deg, 0.5);
   EXPECT_EQ(axes.offsets, (std::vector<std::string>{"d2", "d3"}));
@@ -140,6 +141,25 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
   // What the warning is about: the plain model cannot reach the floor.
   const double floor = Rms(Beta().truth, Beta().valid);
   EXPECT_GT(Rms(r->model, Beta().valid), 2.0 * floor);
+  // The same arm in mdh: the twist of axes 2 and 3 is row 3's alpha, and
+  // row 3 is the one to take beta.
+  const auto mdh = Calibrate(testing::ToModifiedDh(plain), testing::ToModifiedDh(plain),
+                             Beta().ident, {}, &error);
+  ASSERT_TRUE(mdh) << error;
+  ASSERT_EQ(mdh->identifiability.near_parallel.size(), 1u);
+  const NearParallelAxes& rows = mdh->identifiability.near_parallel[0];
+  EXPECT_EQ(rows.axis, 2);
+  EXPECT_EQ(rows.link, 3);
+  EXPECT_LT(rows.angle_deg, 0.5);
+  EXPECT_EQ(rows.offsets, (std::vector<std::string>{"d2", "d3"}));
+  EXPECT_NE(rows.message.find("add beta: 0 to link 3 (Hayati)"), std::string::npos) << rows.message;
+  EXPECT_GT(Rms(mdh->model, Beta().valid), 2.0 * floor);
+  // With beta on row 3 (the mdh form of the dh model with beta2) there is
+  // nothing to name.
+  const auto mdh_beta = Calibrate(testing::ToModifiedDh(Industrial()),
+                                  testing::ToModifiedDh(Industrial()), Beta().ident, {}, &error);
+  ASSERT_TRUE(mdh_beta) << error;
+  EXPECT_TRUE(mdh_beta->identifiability.near_parallel.empty());
   // Axes that are not nearly parallel are not named (the seed arm).
   const auto seed = Calibrate(testing::Seed().nominal, testing::Seed().nominal,
                               testing::Seed().ident, {}, &error);

@@ -140,8 +140,8 @@ struct CalibrationOptions {
   // the rigid transform base_* from the arm's base frame, starting from the
   // closed-form (Kabsch/Horn) fit on the initial model.
   bool estimate_base_frame = false;
-  // Consecutive axes of a standard-DH model closer than this to parallel
-  // (deg), on a link without beta, are named with a suggestion to add beta
+  // Consecutive joint axes closer than this to parallel (deg), where no beta
+  // describes their tilt, are named with a suggestion to add beta
   // (identifiability.near_parallel). 0 turns the check off.
   double near_parallel_deg = 3.0;
 
@@ -189,13 +189,14 @@ struct CouplingReport {
   HoldReason kind = HoldReason::kStructural;  // kStructural, kUnexcited or kUser
 };
 
-/// Consecutive joint axes of a standard-DH model within
-/// CalibrationOptions::near_parallel_deg of parallel, on a link without beta:
-/// the common normal is ill-defined there, so a small error of the axes'
-/// directions moves d far (Hayati). The remedy: beta on that link.
+/// Consecutive joint axes within CalibrationOptions::near_parallel_deg of
+/// parallel where no beta describes their tilt: the common normal is
+/// ill-defined there, so a small error of the axes' directions moves d far
+/// (Hayati). The remedy: beta on the link of their twist.
 struct NearParallelAxes {
-  int link = 0;                      // i: axes i and i + 1, link i's twist alpha_i
-  double angle_deg = 0.0;            // between the axes at the solution, in [0, 90]
+  int axis = 0;            // i: joint axes i and i + 1
+  int link = 0;            // whose alpha is their twist, to take beta: i (dh), i + 1 (mdh)
+  double angle_deg = 0.0;  // between the axes at the solution, in [0, 90]
   std::vector<std::string> offsets;  // d_i, d_{i+1}: the offsets along them
   std::string message;               // in words, with the offsets' estimates and errors
 };
