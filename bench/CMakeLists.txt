@@ -20,8 +20,8 @@ target_compile_definitions(ceres_floor PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOUR
 add_executable(plan_bench plan_bench.cc)
 target_link_libraries(plan_bench PRIVATE armcal::armcal benchmark::benchmark)
 target_compile_definitions(plan_bench PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-# Includes tests/testing/ (the planner test's independent design bound).
-add_executable(plan_bound_study plan_bound_study.cc)
-target_link_libraries(plan_bound_study PRIVATE armcal::armcal)
-target_compile_definitions(plan_bound_study PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+# Includes tests/testing/ (the planner tests' design bound and simulated arms).
+add_executable(plan_study plan_study.cc)
+target_link_libraries(plan_study PRIVATE armcal::armcal)
+target_compile_definitions(plan_study PRIVATE ARMCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                     ARMCAL_BINARY_DIR="${PROJECT_BINARY_DIR}")

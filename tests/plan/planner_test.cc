@@ -10,6 +10,7 @@
 
 #include "../testing/calibration_results.h"
 #include "../testing/design_bound.h"
+#include "../testing/plan_trials.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
@@ -23,44 +24,10 @@ namespace {
 
 using testing::Seed;
 
+using testing::Measure;
+using testing::Median;
 using testing::Perturbed;
-
-// Measurements of `truth` at `poses`, N(0, noise²) on each axis.
-Observations Measure(const ArmModel& truth, const std::vector<Eigen::VectorXd>& poses, double noise,
-                     sim::Rng* rng) {
-  Observations data;
-  data.num_joints = truth.num_joints();
-  for (const Eigen::VectorXd& q : poses) {
-    ReferencePoint p;
-    p.joints_rad = q;
-    p.position_mm = ProbePosition(truth, q.data());
-    for (int a = 0; a < 3; ++a) p.position_mm[a] += noise * rng->Normal();
-    data.points.push_back(p);
-  }
-  return data;
-}
-
-std::vector<Eigen::VectorXd> Pick(const std::vector<Eigen::VectorXd>& all,
-                                  const std::vector<int>& indices) {
-  std::vector<Eigen::VectorXd> out;
-  for (int i : indices) out.push_back(all[i]);
-  return out;
-}
-
-double Median(std::vector<double> v) {
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
-
-// 3-D RMS model error over noise-free validation poses within the limits.
-double WorkspaceError(const ArmModel& model, const ArmModel& truth,
-                      const std::vector<Eigen::VectorXd>& validation) {
-  double sum = 0.0;
-  for (const Eigen::VectorXd& q : validation) {
-    sum += (ProbePosition(model, q.data()) - ProbePosition(truth, q.data())).squaredNorm();
-  }
-  return std::sqrt(sum / validation.size());
-}
+using testing::Pick;
 
 // What a set of poses predicts (PlanResult::existing of a plan that adds
 // one of a few candidates to them; its point RMS does not depend on them).
@@ -126,33 +93,20 @@ TEST(Planner, CalibrationsFromPlannedPosesHaveTheSmallerWorkspaceError) {
     std::string error;
     const auto plan = PlanPoses(nominal, candidates, options, &error);
     ASSERT_TRUE(plan) << error;
-    const std::vector<Eigen::VectorXd> planned = Pick(candidates, plan->poses);
-    std::vector<double> with_plan, with_30, with_50;
-    for (uint64_t draw = 0; draw < 40; ++draw) {
-      sim::Rng rng(900 + draw);
-      const ArmModel truth = Perturbed(nominal, 0.3, 0.05, &rng);
-      const std::vector<Eigen::VectorXd> validation = RandomCandidates(nominal, 300, 4000 + draw);
-      auto calibrate = [&](const std::vector<Eigen::VectorXd>& poses) {
-        const auto r = Calibrate(nominal, nominal, Measure(truth, poses, 0.05, &rng), {}, &error);
-        EXPECT_TRUE(r) << error;
-        return r ? WorkspaceError(r->model, truth, validation) : INFINITY;
-      };
-      with_plan.push_back(calibrate(planned));
-      with_30.push_back(calibrate(RandomCandidates(nominal, 30, 6000 + draw)));
-      with_50.push_back(calibrate(RandomCandidates(nominal, 50, 5000 + draw)));
+    const testing::RealisedErrors e =
+        testing::CalibrateSimulatedArms(nominal, Pick(candidates, plan->poses), 40);
+    using testing::RootMeanSquare;
+    for (const std::vector<double>* errors : {&e.planned, &e.random_30, &e.random_50}) {
+      for (double x : *errors) ASSERT_TRUE(std::isfinite(x)) << "a calibration failed";
     }
-    auto rms = [](const std::vector<double>& v) {
-      double sum = 0.0;
-      for (double x : v) sum += x * x;
-      return std::sqrt(sum / v.size());
-    };
     std::printf(
         "%s: workspace error of 40 calibrations, RMS (median): 30 planned %.4f (%.4f) mm, "
         "30 random %.4f (%.4f) mm, 50 random %.4f (%.4f) mm; predicted for the plan %.4f mm\n",
-        nominal.name.c_str(), rms(with_plan), Median(with_plan), rms(with_30), Median(with_30),
-        rms(with_50), Median(with_50), plan->plan.point_rms_mm);
-    EXPECT_LE(rms(with_plan), 0.90 * rms(with_30)) << nominal.name;
-    EXPECT_NEAR(rms(with_plan) / plan->plan.point_rms_mm, 1.0, 0.15) << nominal.name;
+        nominal.name.c_str(), RootMeanSquare(e.planned), Median(e.planned),
+        RootMeanSquare(e.random_30), Median(e.random_30), RootMeanSquare(e.random_50),
+        Median(e.random_50), plan->plan.point_rms_mm);
+    EXPECT_LE(RootMeanSquare(e.planned), 0.90 * RootMeanSquare(e.random_30)) << nominal.name;
+    EXPECT_NEAR(RootMeanSquare(e.planned) / plan->plan.point_rms_mm, 1.0, 0.15) << nominal.name;
   }
 }
 

@@ -1,20 +1,28 @@
-// Can 30 planned poses do the work of 50 random ones (issue 22)? The best
-// any 30 poses within the joint limits can do under the V criterion, against
-// the plan and random sets, for the seed arm and the 7-joint test arm.
-// Predicted workspace point RMS √(σ²·trace(M⁻¹A)), σ = 0.05 mm, A over 4,000
-// random poses; the bounds are design_bound.h's:
-//   - the relaxation on the planner's 5,000 candidates and the lower bound it
-//     proves for every 30 of them;
-//   - the lower bound 2·trace(M⁻¹A) − 30·max_x d(x) over every pose x within
-//     the joint limits, max_x by pattern search from the 40 candidates of
-//     largest d and 40 random poses; the poses found join the candidates and
-//     the relaxation is solved again (3 rounds).
-// Prints a table for docs/CALIBRATION.md. About a minute per arm.
+// What 30 planned poses can do (issue 22), for the seed arm and the 7-joint
+// test arm: the best any 30 poses within the joint limits can do, and what
+// calibrations of 400 simulated arms realise.
+//
+// 1. Predicted workspace point RMS √(σ²·trace(M⁻¹A)), σ = 0.05 mm, A over
+//    4,000 random poses, of the plan (V, 5,000 candidates), of random sets
+//    (mean over 40) and the bounds of design_bound.h:
+//    - the relaxation on the 5,000 candidates and the lower bound it proves
+//      for every 30 of them;
+//    - the lower bound 2·trace(M⁻¹A) − 30·max_x d(x) over every pose x
+//      within the joint limits, max_x by pattern search from the 40
+//      candidates of largest d and 40 random poses; the poses found join
+//      the candidates and the relaxation is solved again (3 rounds).
+// 2. Realised (plan_trials.h): the workspace error of calibrations from the
+//    plan and from 30 and 50 random poses over 400 simulated arms, RMS and
+//    median, and in how many of the 40 blocks of 10 arms the issue's
+//    measure (medians over 10) meets its two targets.
+// Prints the tables of docs/CALIBRATION.md. About 1.5 minutes per arm.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <string>
 
 #include "../tests/testing/design_bound.h"
+#include "../tests/testing/plan_trials.h"
 #include "../tests/testing/test_arms.h"
 #include "armcal/io/model_io.h"
 #include "armcal/plan/planner.h"
@@ -59,7 +67,36 @@ Eigen::VectorXd LocalMaximum(const ArmModel& arm, const std::vector<ParameterId>
   return x;
 }
 
-void Study(const ArmModel& arm) {
+// One row of the realised table.
+std::string Realised(const ArmModel& arm, const std::vector<Eigen::VectorXd>& planned) {
+  constexpr int kDraws = 400, kBlock = 10;
+  const testing::RealisedErrors e = testing::CalibrateSimulatedArms(arm, planned, kDraws);
+  using testing::Median;
+  using testing::RootMeanSquare;
+  int beats_30 = 0, near_50 = 0;
+  for (int block = 0; block < kDraws / kBlock; ++block) {
+    auto part = [&](const std::vector<double>& v) {
+      return Median(
+          std::vector<double>(v.begin() + block * kBlock, v.begin() + (block + 1) * kBlock));
+    };
+    beats_30 += part(e.planned) <= 0.85 * part(e.random_30);
+    near_50 += part(e.planned) <= 1.05 * part(e.random_50);
+  }
+  char row[400];
+  std::snprintf(row, sizeof(row),
+                "| %s | %.4f (%.4f) | %.4f (%.4f) | %.4f (%.4f) | %.3f (%.3f) | %.3f (%.3f) | "
+                "%d of %d | %d of %d |\n",
+                arm.name.c_str(), RootMeanSquare(e.planned), Median(e.planned),
+                RootMeanSquare(e.random_30), Median(e.random_30), RootMeanSquare(e.random_50),
+                Median(e.random_50), RootMeanSquare(e.planned) / RootMeanSquare(e.random_30),
+                Median(e.planned) / Median(e.random_30),
+                RootMeanSquare(e.planned) / RootMeanSquare(e.random_50),
+                Median(e.planned) / Median(e.random_50), beats_30, kDraws / kBlock, near_50,
+                kDraws / kBlock);
+  return row;
+}
+
+void Study(const ArmModel& arm, std::string* realised) {
   std::vector<Eigen::VectorXd> candidates = RandomCandidates(arm, 5000, 1);
   PlanOptions options;
   options.num_poses = kPoses;
@@ -120,6 +157,7 @@ void Study(const ArmModel& arm) {
               PointRms(on_candidates.lower_bound), PointRms(bound_everywhere),
               PointRms(bound_everywhere) / random50);
   std::fflush(stdout);
+  *realised += Realised(arm, chosen);
 }
 
 }  // namespace
@@ -131,6 +169,14 @@ int main() {
       "best 30 of all poses within the limits, at least | that / 50 random |\n"
       "|---|---|---|---|---|---|---|\n",
       kNoiseMm);
-  Study(io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml"));
-  Study(testing::SevenJointArm());
+  std::string realised;
+  Study(io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml"), &realised);
+  Study(testing::SevenJointArm(), &realised);
+  std::printf(
+      "\nRealised workspace error (mm) of calibrations of 400 simulated arms (Table 1 moved by "
+      "up to 0.3 mm / 0.05°, σ = 0.05 mm): RMS (median)\n\n"
+      "| arm | 30 planned | 30 random | 50 random | planned ÷ 30 random | planned ÷ 50 random | "
+      "blocks of 10 with planned ≤ 0.85× 30 random | with planned ≤ 1.05× 50 random |\n"
+      "|---|---|---|---|---|---|---|---|\n%s",
+      realised.c_str());
 }
