@@ -127,33 +127,27 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
   ArmModel plain = Industrial();
   plain.links[1].has_beta = false;
   std::string error;
-  const auto r = Calibrate(plain, plain, Beta().ident, {}, &error);
-  ASSERT_TRUE(r) << error;
-  ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
-  const NearParallelAxes& axes = r->identifiability.near_parallel[0];
-  EXPECT_EQ(axes.axis, 2);
-  EXPECT_EQ(axes.link, 2);
-  EXPECT_LT(axes.angle_deg, 0.5);
-  EXPECT_EQ(axes.offsets, (std::vector<std::string>{"d2", "d3"}));
-  EXPECT_NE(axes.message.find("axes 2 and 3 are"), std::string::npos) << axes.message;
-  EXPECT_NE(axes.message.find("add beta: 0 to link 2 (Hayati)"), std::string::npos);
-  EXPECT_NE(std::find(r->warnings.begin(), r->warnings.end(), axes.message), r->warnings.end());
-  // What the warning is about: the plain model cannot reach the floor.
   const double floor = Rms(Beta().truth, Beta().valid);
-  EXPECT_GT(Rms(r->model, Beta().valid), 2.0 * floor);
-  // The same arm in mdh: the twist of axes 2 and 3 is row 3's alpha, and
-  // row 3 is the one to take beta.
-  const auto mdh = Calibrate(testing::ToModifiedDh(plain), testing::ToModifiedDh(plain),
-                             Beta().ident, {}, &error);
-  ASSERT_TRUE(mdh) << error;
-  ASSERT_EQ(mdh->identifiability.near_parallel.size(), 1u);
-  const NearParallelAxes& rows = mdh->identifiability.near_parallel[0];
-  EXPECT_EQ(rows.axis, 2);
-  EXPECT_EQ(rows.link, 3);
-  EXPECT_LT(rows.angle_deg, 0.5);
-  EXPECT_EQ(rows.offsets, (std::vector<std::string>{"d2", "d3"}));
-  EXPECT_NE(rows.message.find("add beta: 0 to link 3 (Hayati)"), std::string::npos) << rows.message;
-  EXPECT_GT(Rms(mdh->model, Beta().valid), 2.0 * floor);
+  // In dh the twist of axes 2 and 3 is link 2's alpha; in mdh it is row
+  // 3's, and row 3 is the one to take beta.
+  for (const auto& [model, link] : {std::pair{plain, 2}, {testing::ToModifiedDh(plain), 3}}) {
+    const std::string form = DhConventionName(model.convention);
+    const auto r = Calibrate(model, model, Beta().ident, {}, &error);
+    ASSERT_TRUE(r) << form << ": " << error;
+    ASSERT_EQ(r->identifiability.near_parallel.size(), 1u) << form;
+    const NearParallelAxes& axes = r->identifiability.near_parallel[0];
+    EXPECT_EQ(axes.axis, 2) << form;
+    EXPECT_EQ(axes.link, link) << form;
+    EXPECT_LT(axes.angle_deg, 0.5) << form;
+    EXPECT_EQ(axes.offsets, (std::vector<std::string>{"d2", "d3"})) << form;
+    EXPECT_NE(axes.message.find("axes 2 and 3 are"), std::string::npos) << axes.message;
+    EXPECT_NE(axes.message.find("add beta: 0 to link " + std::to_string(link) + " (Hayati)"),
+              std::string::npos)
+        << axes.message;
+    EXPECT_NE(std::find(r->warnings.begin(), r->warnings.end(), axes.message), r->warnings.end());
+    // What the warning is about: the plain model cannot reach the floor.
+    EXPECT_GT(Rms(r->model, Beta().valid), 2.0 * floor) << form;
+  }
   // With beta on row 3 (the mdh form of the dh model with beta2) there is
   // nothing to name.
   const auto mdh_beta = Calibrate(testing::ToModifiedDh(Industrial()),

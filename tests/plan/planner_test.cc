@@ -43,17 +43,25 @@ PlanPrediction Predicted(const ArmModel& model, const std::vector<Eigen::VectorX
   return plan && plan->existing ? *plan->existing : PlanPrediction{};
 }
 
+// The default plan (V-optimal) of 30 poses from `candidates`.
+std::optional<PlanResult> ThirtyPoses(const ArmModel& nominal,
+                                      const std::vector<Eigen::VectorXd>& candidates) {
+  PlanOptions options;
+  options.num_poses = 30;
+  std::string error;
+  auto plan = PlanPoses(nominal, candidates, options, &error);
+  EXPECT_TRUE(plan) << error;
+  return plan;
+}
+
 // The predicted workspace RMS (noise-free: the expectation of what
 // calibrations from those poses achieve; PredictedStandardErrorsAre… shows
 // that it is) of 30 planned poses against that of 30 and 50 random poses,
 // averaged in the square over 40 random sets of each.
 void ExpectPlannedPosesBeatRandomInExpectation(const ArmModel& nominal) {
   const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 5000, 3);
-  PlanOptions options;
-  options.num_poses = 30;
-  std::string error;
-  const auto plan = PlanPoses(nominal, candidates, options, &error);
-  ASSERT_TRUE(plan) << error;
+  const auto plan = ThirtyPoses(nominal, candidates);
+  ASSERT_TRUE(plan);
   double random_30 = 0.0, random_50 = 0.0;
   for (uint64_t set = 0; set < 40; ++set) {
     random_30 +=
@@ -88,11 +96,8 @@ TEST(Planner, ThirtyPlannedPosesBeatThirtyRandomOnesOnASevenJointArm) {
 TEST(Planner, CalibrationsFromPlannedPosesHaveTheSmallerWorkspaceError) {
   for (const ArmModel& nominal : {Seed().nominal, testing::SevenJointArm()}) {
     const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 5000, 3);
-    PlanOptions options;
-    options.num_poses = 30;
-    std::string error;
-    const auto plan = PlanPoses(nominal, candidates, options, &error);
-    ASSERT_TRUE(plan) << error;
+    const auto plan = ThirtyPoses(nominal, candidates);
+    ASSERT_TRUE(plan);
     const testing::RealisedErrors e =
         testing::CalibrateSimulatedArms(nominal, Pick(candidates, plan->poses), 40);
     using testing::RootMeanSquare;
@@ -117,11 +122,8 @@ TEST(Planner, CalibrationsFromPlannedPosesHaveTheSmallerWorkspaceError) {
 TEST(Planner, PlannedPosesAreNearTheBestDesign) {
   const ArmModel& nominal = Seed().nominal;
   const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 1000, 21);
-  PlanOptions options;
-  options.num_poses = 30;
-  std::string error;
-  const auto plan = PlanPoses(nominal, candidates, options, &error);
-  ASSERT_TRUE(plan) << error;
+  const auto plan = ThirtyPoses(nominal, candidates);
+  ASSERT_TRUE(plan);
   std::vector<ParameterId> ids;
   for (const std::string& name : plan->parameters) {
     ids.push_back(*ParseParameterName(name, nominal));
@@ -148,12 +150,10 @@ TEST(Planner, PlannedPosesAreNearTheBestDesign) {
 // The predicted standard errors are the scatter of calibrations from
 // simulated measurements at the planned poses (1,000 of them, σ known).
 TEST(Planner, PredictedStandardErrorsAreTheMonteCarloScatter) {
-  PlanOptions options;
-  options.num_poses = 30;
   const std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 2000, 8);
+  const auto plan = ThirtyPoses(Seed().nominal, candidates);
+  ASSERT_TRUE(plan);
   std::string error;
-  const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
-  ASSERT_TRUE(plan) << error;
   ASSERT_TRUE(plan->plan.determined);
   const std::vector<Eigen::VectorXd> planned = Pick(candidates, plan->poses);
   const int runs = 1000;
