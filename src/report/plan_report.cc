@@ -82,7 +82,9 @@ std::string PlanJson(const PlanReport& report) {
                      {"swaps", r.summary.swaps},
                      {"time_s", Num(r.summary.time_s)}};
   root["warnings"] = report.warnings;
-  return root.dump(2) + "\n";
+  // Paths are bytes on Linux: one that is not UTF-8 becomes U+FFFD, as in
+  // report.json.
+  return root.dump(2, ' ', false, json::error_handler_t::replace) + "\n";
 }
 
 std::string PlanConsole(const PlanReport& report) {

@@ -225,6 +225,15 @@ TEST(Apps, InputPathsThatAreNotUtf8GiveUtf8Outputs) {
   EXPECT_EQ(io::FindInvalidUtf8(ReadFile(out + "/report.html")), 0u);
   EXPECT_EQ(io::FindInvalidUtf8(ReadFile(out + "/calibrated_model.yaml")), 0u);
   EXPECT_NEAR(io::LoadModel(out + "/calibrated_model.yaml").probe.l, 97.866, 0.05);
+
+  // The same for armcal_plan's plan.json (its existing poses' path).
+  const RunResult plan =
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --existing='" + poses +
+                 "' --num_poses=5 --num_candidates=200 --quiet --out=" + dir.File("plan.csv") +
+                 " --report=" + dir.File("plan.json"));
+  ASSERT_EQ(plan.status, 0) << plan.err;
+  EXPECT_EQ(nlohmann::json::parse(ReadFile(dir.File("plan.json")))["inputs"]["existing"],
+            dir.File("p\xef\xbf\xbd\nq.csv"));
 }
 
 // datasets/README.md gives these commands; they regenerate the shipped files
