@@ -4,8 +4,10 @@
 #include <cmath>
 #include <iostream>
 #include <map>
+#include <set>
 
 #include "app_common.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
@@ -32,8 +34,14 @@ DEFINE_uint64(seed, 1,
               "poses compared with the plan: the same seed gives the same plan, byte "
               "for byte.");
 DEFINE_string(existing, "",
-              "Poses already measured (a pose CSV; only q1..qN are read): the plan "
-              "adds --num_poses to them.");
+              "Poses already measured (a pose CSV, as armcal_calibrate reads it: reference "
+              "points and seat touches count as it will count them, with their sigma or "
+              "sx,sy,sz, else --noise_mm; the measured values do not matter), or planned "
+              "and not yet measured (id,q1..qN, e.g. an earlier plan.csv: reference points "
+              "at --noise_mm). The plan adds --num_poses to them.");
+DEFINE_string(artifacts, "",
+              "Calibrated lengths between the seats that --existing touches (YAML, as "
+              "armcal_calibrate's --artifacts): they count too.");
 DEFINE_string(criterion, "v",
               "d (D-optimal: log det of the scaled information), a (A-optimal: sum of "
               "the scaled variances) or v (V-optimal: mean predicted variance of a "
@@ -63,11 +71,13 @@ constexpr char kUsage[] =
     "armcal_plan: which poses to measure for a calibration, and what they will buy.\n\n"
     "  armcal_plan --model=config/gao2016_nominal.yaml --num_poses=30 --out=plan.csv\n"
     "      [--candidates=C.csv | --num_candidates=5000 --seed=K] [--existing=P.csv]\n"
-    "      [--criterion=d|a|v] [--estimate_base_frame] [--report=plan.json]\n\n"
+    "      [--artifacts=A.yaml] [--criterion=d|a|v] [--estimate_base_frame]\n"
+    "      [--report=plan.json]\n\n"
     "Chooses the poses from the candidates (greedy, then exchanges) that minimise the\n"
     "criterion for the parameters armcal_calibrate will estimate, and predicts their\n"
     "standard errors and the point uncertainty over the workspace, against as many\n"
-    "random poses (and the existing ones). A prior: block in the model counts as\n"
+    "random poses (and the existing ones: measured, their seat touches and lengths\n"
+    "count as armcal_calibrate counts them). A prior: block in the model counts as\n"
     "armcal_calibrate counts it (--noprior: the data alone). On any error nothing is\n"
     "written and the exit status is 1.";
 
@@ -82,7 +92,8 @@ int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
   armcal::app::RequireFlag("out", FLAGS_out);
   for (const std::string* output : {&FLAGS_out, &FLAGS_report}) {
-    for (const std::string* input : {&FLAGS_model, &FLAGS_candidates, &FLAGS_existing}) {
+    for (const std::string* input :
+         {&FLAGS_model, &FLAGS_candidates, &FLAGS_existing, &FLAGS_artifacts}) {
       if (!output->empty() && !input->empty() && armcal::io::SameFile(*output, *input)) {
         throw armcal::InputError(*output, "refusing to overwrite the input file " + *input);
       }
@@ -175,10 +186,12 @@ int Run() {
                         " random poses within the joint limits, seed " + std::to_string(FLAGS_seed);
   }
   if (!FLAGS_existing.empty()) {
-    for (const armcal::io::JointReadings& row :
-         armcal::io::LoadJointReadings(FLAGS_existing, n, &warnings)) {
-      options.existing.push_back(row.joints_rad);
-    }
+    options.existing = armcal::io::LoadExistingPoses(FLAGS_existing, n, &warnings);
+  }
+  if (!FLAGS_artifacts.empty()) {
+    std::set<std::string> seats;
+    for (const armcal::SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
+    options.existing.lengths = armcal::io::LoadArtifacts(FLAGS_artifacts, &seats, &warnings);
   }
 
   std::string error;
@@ -192,6 +205,7 @@ int Run() {
   report.convention = model.convention;
   report.candidates = candidates_source;
   report.existing_path = FLAGS_existing;
+  report.artifacts_path = FLAGS_artifacts;
   report.num_candidates = static_cast<int>(candidates.size());
   report.noise_mm = FLAGS_noise_mm;
   report.warnings = warnings;

@@ -1,6 +1,7 @@
 #include "armcal/io/pose_csv.h"
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <map>
 
@@ -174,8 +175,16 @@ double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int in
 
 namespace {
 
+// positions_optional: a header with neither x,y,z nor seat makes every row a
+// reference point still to be measured (position NaN).
 Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
-                       size_t size_hint);
+                       size_t size_hint, bool positions_optional = false);
+
+size_t FileSize(const std::string& path) {
+  std::error_code error;
+  const std::uintmax_t bytes = path == "-" ? 0 : std::filesystem::file_size(path, error);
+  return error ? 0 : static_cast<size_t>(bytes);
+}
 
 }  // namespace
 
@@ -184,9 +193,19 @@ Observations LoadPoses(const std::string& path, int num_joints,
   CsvReader reader(path);
   // The file's size estimates the rows, so that the pose vectors are
   // allocated once (growing them copies every pose and touches fresh memory).
-  std::error_code error;
-  const std::uintmax_t bytes = path == "-" ? 0 : std::filesystem::file_size(path, error);
-  return ReadPoses(reader, num_joints, warnings, error ? 0 : static_cast<size_t>(bytes));
+  return ReadPoses(reader, num_joints, warnings, FileSize(path));
+}
+
+Observations LoadExistingPoses(const std::string& path, int num_joints,
+                               std::vector<std::string>* warnings) {
+  CsvReader reader(path);
+  return ReadPoses(reader, num_joints, warnings, FileSize(path), true);
+}
+
+Observations ParseExistingPoses(const std::string& text, const std::string& source, int num_joints,
+                                std::vector<std::string>* warnings) {
+  CsvReader reader = CsvReader::FromText(text, source);
+  return ReadPoses(reader, num_joints, warnings, text.size(), true);
 }
 
 namespace {
@@ -242,7 +261,7 @@ Observations ParsePoses(const std::string& text, const std::string& source, int 
 namespace {
 
 Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
-                       size_t size_hint) {
+                       size_t size_hint, bool positions_optional) {
   CsvRecord record;
   if (!reader.Next(&record)) {
     throw InputError(reader.path(), 1, 0,
@@ -250,7 +269,9 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
                      "(q1..q" +
                          std::to_string(num_joints) + ", x, y, z)");
   }
-  const PoseColumns columns = ParsePoseHeader(record, reader.path(), num_joints, true, warnings);
+  const PoseColumns columns =
+      ParsePoseHeader(record, reader.path(), num_joints, !positions_optional, warnings);
+  const bool planned = !columns.has_xyz() && columns.seat < 0;  // only when optional
   Observations data;
   data.num_joints = num_joints;
   const int header_line = record.line;
@@ -292,7 +313,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
                !record.fields[columns.z].empty();
     }
     const bool has_seat = columns.seat >= 0 && !record.fields[columns.seat].empty();
-    if (filled == 3) {
+    if (filled == 3 || planned) {
       if (has_seat) {
         parse.Fail(columns.seat,
                    "a row is either a reference point (x,y,z) or a seat touch "
@@ -300,8 +321,10 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       }
       ReferencePoint point;
       point.joints_rad = std::move(q);
-      point.position_mm = {parse.Number(columns.x), parse.Number(columns.y),
-                           parse.Number(columns.z)};
+      point.position_mm = planned
+                              ? Eigen::Vector3d::Constant(NAN)
+                              : Eigen::Vector3d(parse.Number(columns.x), parse.Number(columns.y),
+                                                parse.Number(columns.z));
       point.sigma_mm = sigma;
       point.has_sigma = has_sigma;
       point.id = id;

@@ -45,30 +45,83 @@ Observations AsPoints(const ArmModel& model, const std::vector<Eigen::VectorXd>&
   return data;
 }
 
-// The Jacobian (3 rows per pose) of the poses' residuals whitened by
-// sigma_mm w.r.t. the named parameters (columns in that order; a name the
-// problem does not have, such as a frame parameter without a frame, is a
-// zero column), by ceres::Problem::Evaluate of the calibration problem.
-Eigen::MatrixXd JacobianOf(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses,
-                           const std::vector<std::string>& names, bool framed, double sigma_mm) {
+CalibrationProblem::Options ProblemOptions(const std::vector<std::string>& names, bool framed,
+                                           double sigma_mm) {
   CalibrationProblem::Options options;
   options.default_sigma_mm = sigma_mm;
   options.estimate_base_frame = framed;
   for (const std::string& name : names) {
     if (name == "probe_x" || name == "probe_y") options.count_probe_xy = true;
   }
-  Eigen::MatrixXd out = Eigen::MatrixXd::Zero(3 * poses.size(), names.size());
-  if (poses.empty()) return out;
-  const CalibrationProblem problem(model, AsPoints(model, poses), options);
-  Eigen::MatrixXd jacobian;
-  problem.Evaluate(false, 1, &jacobian, nullptr);
-  for (size_t k = 0; k < names.size(); ++k) {
-    const int entry = problem.Find(names[k]);
+  return options;
+}
+
+// For each name, its column in the problem's Jacobians (counted() order), or
+// -1 for a name the problem does not count (a frame parameter without a
+// frame): a zero column.
+std::vector<Eigen::Index> ColumnsOf(const CalibrationProblem& problem,
+                                    const std::vector<std::string>& names) {
+  std::vector<Eigen::Index> columns;
+  for (const std::string& name : names) {
+    const int entry = problem.Find(name);
     const auto column = std::find(problem.counted().begin(), problem.counted().end(), entry) -
                         problem.counted().begin();
-    if (entry >= 0 && column < problem.num_counted()) out.col(k) = jacobian.col(column);
+    columns.push_back(entry >= 0 && column < problem.num_counted() ? column : -1);
+  }
+  return columns;
+}
+
+// The columns `columns` of `matrix` (zero where -1).
+Eigen::MatrixXd Columns(const Eigen::MatrixXd& matrix, const std::vector<Eigen::Index>& columns) {
+  Eigen::MatrixXd out = Eigen::MatrixXd::Zero(matrix.rows(), columns.size());
+  for (size_t k = 0; k < columns.size(); ++k) {
+    if (columns[k] >= 0) out.col(k) = matrix.col(columns[k]);
   }
   return out;
+}
+
+// The Jacobian (3 rows per pose) of the poses' residuals whitened by
+// sigma_mm w.r.t. the named parameters (columns in that order), by
+// ceres::Problem::Evaluate of the calibration problem.
+Eigen::MatrixXd JacobianOf(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses,
+                           const std::vector<std::string>& names, bool framed, double sigma_mm) {
+  if (poses.empty()) return Eigen::MatrixXd::Zero(0, names.size());
+  const CalibrationProblem problem(model, AsPoints(model, poses),
+                                   ProblemOptions(names, framed, sigma_mm));
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(false, 1, &jacobian, nullptr);
+  return Columns(jacobian, ColumnsOf(problem, names));
+}
+
+// The information that observations already made give the named
+// parameters: JᵀJ of their whitened residuals (σ from the file, else
+// sigma_mm) at the nominal model, by the calibration problem's Factor, with
+// the positions of the free seats (`seats`, prior precisions
+// `seat_precision`) marginalised (Schur complement). A seat's position is
+// unknown: its touches inform the arm only by how they differ, and by the
+// lengths between seats.
+Eigen::MatrixXd InformationOf(const ArmModel& model, const Observations& data,
+                              const std::vector<std::string>& names,
+                              const std::vector<std::string>& seats,
+                              const std::vector<double>& seat_precision, bool framed,
+                              double sigma_mm) {
+  if (data.num_poses() == 0) return Eigen::MatrixXd::Zero(names.size(), names.size());
+  const CalibrationProblem problem(model, data, ProblemOptions(names, framed, sigma_mm));
+  const JacobianFactor factor = problem.Factor(false, 1);  // RᵀR = JᵀJ
+  const Eigen::MatrixXd r_arm = Columns(factor.r, ColumnsOf(problem, names));
+  const Eigen::MatrixXd information = r_arm.transpose() * r_arm;
+  if (seats.empty()) return information;
+  const Eigen::MatrixXd r_seats = Columns(factor.r, ColumnsOf(problem, seats));
+  const Eigen::MatrixXd cross = r_arm.transpose() * r_seats;
+  Eigen::MatrixXd seat_information = r_seats.transpose() * r_seats;
+  seat_information.diagonal() +=
+      Eigen::Map<const Eigen::VectorXd>(seat_precision.data(), seat_precision.size());
+  // Positive definite: every seat is touched, each touch informs it fully.
+  return information - cross * seat_information.ldlt().solve(cross.transpose());
+}
+
+bool Contains(const std::vector<std::string>& list, const std::string& name) {
+  return std::find(list.begin(), list.end(), name) != list.end();
 }
 
 // M⁻¹ of a symmetric positive definite M, or nullopt.
@@ -405,17 +458,34 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
                 std::to_string(candidates.size()) + " candidate poses");
   }
   const int n = model.num_joints();
-  for (const std::vector<Eigen::VectorXd>* set : {&candidates, &options.existing}) {
-    for (const Eigen::VectorXd& q : *set) {
-      if (q.size() != n || !q.allFinite()) {
-        return fail("a pose with " + std::to_string(q.size()) +
-                    " readings or a non-finite one, for a model of " + std::to_string(n) +
-                    " joints");
-      }
+  auto invalid = [n](const Eigen::VectorXd& q, const std::string& what) {
+    return q.size() != n || !q.allFinite() ? what + " with " + std::to_string(q.size()) +
+                                                 " readings or a non-finite one, for a model of " +
+                                                 std::to_string(n) + " joints"
+                                           : std::string();
+  };
+  for (const Eigen::VectorXd& q : candidates) {
+    if (const std::string e = invalid(q, "a candidate pose"); !e.empty()) return fail(e);
+  }
+  // The existing observations, at the model's FK: their measured values do
+  // not count (AnalyzeStructure checks the rest).
+  Observations existing = options.existing;
+  if (existing.num_poses() > 0 && existing.num_joints != n) {
+    return fail("the existing poses have " + std::to_string(existing.num_joints) +
+                " joints, the model " + std::to_string(n));
+  }
+  for (ReferencePoint& p : existing.points) {
+    if (const std::string e = invalid(p.joints_rad, "an existing pose"); !e.empty()) return fail(e);
+    p.position_mm = ProbePosition(model, p.joints_rad.data());
+  }
+  for (const SeatTouch& t : existing.seat_touches) {
+    if (const std::string e = invalid(t.joints_rad, "an existing seat touch"); !e.empty()) {
+      return fail(e);
     }
   }
 
-  // The same structural analysis and mask as Calibrate, for reference points.
+  // The same structural analysis and mask as Calibrate, for the existing
+  // observations with reference points added (it checks the observations).
   CalibrationOptions calibration;
   calibration.fix = options.fix;
   calibration.free = options.free;
@@ -425,34 +495,52 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   calibration.prior_angle_rad = options.prior_angle_rad;
   const std::vector<Eigen::VectorXd> few(
       candidates.begin(), candidates.begin() + std::min<size_t>(3, candidates.size()));
-  const auto mask = AnalyzeStructure(model, AsPoints(model, few), calibration, error);
+  Observations combined = AsPoints(model, few);
+  combined.points.insert(combined.points.end(), existing.points.begin(), existing.points.end());
+  combined.seat_touches = existing.seat_touches;
+  combined.lengths = existing.lengths;
+  const auto mask = AnalyzeStructure(model, combined, calibration, error);
   if (!mask) return std::nullopt;
   PlanResult result;
   result.criterion = options.criterion;
   result.held = mask->held;
   result.warnings = mask->warnings;
   std::vector<double> prior_precision;  // 1/σ² per free parameter, internal units
+  std::vector<std::string> seats;       // the free seat coordinates, marginalised
+  std::vector<double> seat_precision;
   for (size_t c = 0; c < mask->parameters.size(); ++c) {
     const std::string& name = mask->parameters[c];
-    if (std::find(mask->held.begin(), mask->held.end(), name) == mask->held.end()) {
-      result.parameters.push_back(name);
-      const auto kind = CalibrationParameterKind(name, model);
-      result.units.push_back(kind ? FileUnit(*kind) : "mm");
-      const double sigma = mask->prior_sigma[c];
-      result.prior_sigma.push_back(kind ? ToFileUnits(*kind, sigma) : sigma);
-      prior_precision.push_back(sigma > 0.0 ? 1.0 / (sigma * sigma) : 0.0);
+    if (Contains(mask->held, name)) continue;
+    const auto kind = CalibrationParameterKind(name, model);
+    const double sigma = mask->prior_sigma[c];
+    const double precision = sigma > 0.0 ? 1.0 / (sigma * sigma) : 0.0;
+    if (kind == ParameterKind::kSeat) {
+      seats.push_back(name);
+      seat_precision.push_back(precision);
+      continue;
     }
+    result.parameters.push_back(name);
+    result.units.push_back(kind ? FileUnit(*kind) : "mm");
+    result.prior_sigma.push_back(kind ? ToFileUnits(*kind, sigma) : sigma);
+    prior_precision.push_back(precision);
   }
   const std::vector<std::string>& names = result.parameters;
   const int q = static_cast<int>(names.size());
 
-  // Whitened rows of every candidate and existing pose; the workspace's
-  // unwhitened JᵀJ w.r.t. the arm's parameters (frame columns zero).
+  // Whitened rows of every candidate; the existing observations'
+  // information; the workspace's unwhitened JᵀJ w.r.t. the arm's parameters
+  // (frame columns zero).
   const Eigen::MatrixXd candidate_jacobian =
       JacobianOf(model, candidates, names, options.estimate_base_frame, options.noise_mm);
   const CandidateRows rows(candidate_jacobian);
-  const Eigen::MatrixXd existing_rows =
-      JacobianOf(model, options.existing, names, options.estimate_base_frame, options.noise_mm);
+  const Eigen::MatrixXd existing_information = InformationOf(
+      model, existing, names, seats, seat_precision, options.estimate_base_frame, options.noise_mm);
+  if (!existing_information.allFinite()) {
+    const SourceLocation& from =
+        existing.points.empty() ? existing.seat_touches[0].source : existing.points[0].source;
+    return fail((from.file.empty() ? "" : from.file + ": ") +
+                "the information of the existing poses is not finite: is a σ far too small?");
+  }
   const Eigen::MatrixXd workspace_rows =
       JacobianOf(model, RandomCandidates(model, options.num_workspace_poses, 2 * options.seed + 1),
                  names, false, 1.0);
@@ -461,7 +549,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   const Eigen::VectorXd mean_information = candidate_jacobian.colwise().squaredNorm().transpose() /
                                            static_cast<double>(candidates.size());
   const Eigen::MatrixXd base =
-      existing_rows.transpose() * existing_rows +
+      existing_information +
       Eigen::MatrixXd(Eigen::Map<const Eigen::VectorXd>(prior_precision.data(), q).asDiagonal());
 
   // What the candidates cannot do.
@@ -539,18 +627,21 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   }
 
   // The predictions: the plan, as many random candidates, the existing poses.
-  auto predict = [&](const std::vector<int>& poses) {
+  // (structurally: false when the poses' kinds cannot determine every free
+  // parameter, whatever M's rounding says.)
+  auto predict = [&](const std::vector<int>& poses, bool structurally = true) {
     PlanPrediction prediction;
     prediction.num_poses = static_cast<int>(poses.size());
     const Eigen::MatrixXd information = Information(base, rows, poses);
-    prediction.criterion = criterion.Value(information);
-    const auto covariance = Inverse(information);
+    const auto covariance = structurally ? Inverse(information) : std::nullopt;
     prediction.determined = covariance.has_value();
     if (!covariance) {
+      prediction.criterion = INFINITY;
       prediction.point_rms_mm = INFINITY;
       prediction.condition_number = INFINITY;
       return prediction;
     }
+    prediction.criterion = criterion.Value(information);
     for (int k = 0; k < q; ++k) {
       const auto kind = CalibrationParameterKind(names[k], model);
       const double sd = std::sqrt((*covariance)(k, k));
@@ -574,7 +665,19 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   }
   shuffled.resize(options.num_poses);
   result.random = predict(shuffled);
-  if (!options.existing.empty()) result.existing = predict({});
+  if (existing.num_poses() > 0) {
+    // Alone, the existing observations may be of kinds that cannot determine
+    // the plan's parameters (seat touches: theta1, d1, and the scale without
+    // a length): Calibrate's structural analysis of them says.
+    std::string ignored;
+    const auto alone = AnalyzeStructure(model, existing, calibration, &ignored);
+    bool structurally = alone.has_value();
+    for (const std::string& name : names) {
+      structurally =
+          structurally && !Contains(alone->held, name) && Contains(alone->parameters, name);
+    }
+    result.existing = predict({}, structurally);
+  }
   if (!result.plan.determined) {
     result.warnings.push_back(
         "the planned poses do not determine every free parameter: plan more poses, or give "

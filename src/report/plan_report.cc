@@ -47,7 +47,8 @@ std::string PlanJson(const PlanReport& report) {
   root["inputs"] = {
       {"model", report.model_path},
       {"candidates", report.candidates},
-      {"existing", report.existing_path.empty() ? json(nullptr) : json(report.existing_path)}};
+      {"existing", report.existing_path.empty() ? json(nullptr) : json(report.existing_path)},
+      {"artifacts", report.artifacts_path.empty() ? json(nullptr) : json(report.artifacts_path)}};
   root["convention"] = DhConventionName(report.convention);
   root["criterion"] = PlanCriterionName(r.criterion);
   root["noise_mm"] = Num(report.noise_mm);

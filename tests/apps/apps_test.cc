@@ -50,6 +50,8 @@ std::string Bin(const std::string& name) { return BinaryPath(name); }
 const std::string kNominal = "config/gao2016_nominal.yaml";
 const std::string kIdent = "datasets/gao2016_sim/ident_50.csv";
 const std::string kValid = "datasets/gao2016_sim/valid_200.csv";
+const std::string kSeats = "datasets/gao2016_seats/seats_60.csv";
+const std::string kLengths = "datasets/gao2016_seats/lengths.yaml";
 
 // One line on stderr, "<program>: error: ...", exit status 1.
 void ExpectCleanError(const RunResult& r, const std::string& program, const std::string& fragment) {
@@ -71,7 +73,8 @@ TEST(Apps, HelpExplainsEveryFlag) {
       {"armcal_apply", {"--model", "--in", "--out"}},
       {"armcal_plan",
        {"--model", "--num_poses", "--out", "--candidates", "--num_candidates", "--seed",
-        "--existing", "--criterion", "--estimate_base_frame", "--report", "--noise_mm"}}};
+        "--existing", "--artifacts", "--criterion", "--estimate_base_frame", "--report",
+        "--noise_mm"}}};
   for (const auto& [program, names] : flags) {
     const RunResult r = RunCommand(Bin(program) + " --help");
     EXPECT_EQ(r.status, 0) << program;
@@ -580,6 +583,27 @@ TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {
   EXPECT_LT(added["plan"]["point_rms_mm"].get<double>(),
             added["existing"]["point_rms_mm"].get<double>());
   EXPECT_NE(more.out.find("existing poses"), std::string::npos);
+
+  // Seat touches and the lengths between their seats count as
+  // armcal_calibrate counts them; alone they cannot fix theta1 and d1.
+  const RunResult seats =
+      RunCommand(plan + " --num_poses=5 --quiet --existing=" + kSeats + " --artifacts=" + kLengths +
+                 " --out=" + dir.File("s.csv") + " --report=" + dir.File("s.json"));
+  ASSERT_EQ(seats.status, 0) << seats.err;
+  const auto with_seats = nlohmann::json::parse(ReadFile(dir.File("s.json")));
+  EXPECT_TRUE(with_seats["plan"]["determined"].get<bool>());
+  EXPECT_FALSE(with_seats["existing"]["determined"].get<bool>());
+  EXPECT_EQ(with_seats["inputs"]["artifacts"], kLengths);
+  // An earlier plan, not yet measured (id,q1..qN), counts as the reference
+  // points it will be: the existing poses predict what that plan did.
+  const RunResult again =
+      RunCommand(plan + " --num_poses=5 --quiet --existing=" + dir.File("a.csv") +
+                 " --out=" + dir.File("again.csv") + " --report=" + dir.File("again.json"));
+  ASSERT_EQ(again.status, 0) << again.err;
+  EXPECT_NEAR(nlohmann::json::parse(ReadFile(dir.File("again.json")))["existing"]["point_rms_mm"]
+                      .get<double>() /
+                  report["plan"]["point_rms_mm"].get<double>(),
+              1.0, 1e-6);
 }
 
 // The model's prior: block counts in the plan as in armcal_calibrate;
@@ -677,6 +701,14 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --existing=" + bad + outputs),
       "armcal_plan", "bad.csv:3:5");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --existing=" + kIdent + " --artifacts=" + kLengths + outputs),
+                   "armcal_plan", "lengths.yaml:2:12: lengths[1].from: unknown seat \"A\"");
+  const std::string tiny =
+      dir.Write("tiny.csv", "id,q1,q2,q3,q4,q5,q6,sigma\np1,0,10,20,30,40,50,1e-200\n");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --existing=" + tiny + outputs),
+      "armcal_plan", "tiny.csv: the information of the existing poses is not finite");
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
                               " --num_candidates=10 --num_poses=30" + outputs),
                    "armcal_plan", "--num_candidates=10 is less than --num_poses=30");

@@ -1,5 +1,6 @@
-// Pose CSV reader: any input either parses or throws armcal::InputError;
-// anything else (crash, other exception, sanitizer report) is a bug.
+// Pose CSV readers (calibration poses; a plan's existing poses): any input
+// either parses or throws armcal::InputError; anything else (crash, other
+// exception, sanitizer report) is a bug.
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -16,6 +17,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const armcal::Observations obs = armcal::io::ParsePoses(text, "fuzz.csv", joints, &warnings);
     for (const armcal::ReferencePoint& p : obs.points) {
       if (p.joints_rad.size() != joints || !p.position_mm.allFinite()) __builtin_trap();
+    }
+  } catch (const armcal::InputError&) {
+  }
+  try {  // armcal_plan --existing: the same rules, positions optional
+    const armcal::Observations obs = armcal::io::ParseExistingPoses(text, "fuzz.csv", joints);
+    for (const armcal::ReferencePoint& p : obs.points) {
+      if (p.joints_rad.size() != joints || !p.joints_rad.allFinite()) __builtin_trap();
+    }
+    for (const armcal::SeatTouch& t : obs.seat_touches) {
+      if (t.joints_rad.size() != joints || t.seat.empty()) __builtin_trap();
     }
   } catch (const armcal::InputError&) {
   }

@@ -55,7 +55,7 @@ std::string Unescape(const std::string& text) {
 // rule and where cells hold no '|' (the input and message may).
 std::optional<Row> ParseRow(const std::string& line) {
   Row row;
-  for (const char* reader : {"poses", "joints", "model", "artifacts"}) {
+  for (const char* reader : {"poses", "joints", "existing", "model", "artifacts"}) {
     if (line.rfind(std::string("| ") + reader + " | ", 0) == 0) row.reader = reader;
   }
   const std::string tail = "` |";
@@ -106,6 +106,8 @@ TEST(Inputs, EveryDocumentedRuleHolds) {
         io::ParsePoses(row.input, "p.csv", 2, &warnings);
       else if (row.reader == "joints")
         io::ParseJointReadings(row.input, "j.csv", 2, &warnings);
+      else if (row.reader == "existing")
+        io::ParseExistingPoses(row.input, "e.csv", 2, &warnings);
       else if (row.reader == "model")
         io::ParseModel(row.input, "m.yaml", &warnings);
       else
@@ -128,10 +130,11 @@ TEST(Inputs, EveryDocumentedRuleHolds) {
         EXPECT_EQ(e.column(), std::stoi(row.where.substr(colon + 1))) << e.what();
       }
       EXPECT_NE(e.message().find(row.message), std::string::npos) << e.what();
-      const std::string prefix = row.reader == "poses"    ? "p.csv"
-                                 : row.reader == "joints" ? "j.csv"
-                                 : row.reader == "model"  ? "m.yaml"
-                                                          : "a.yaml";
+      const std::string prefix = row.reader == "poses"      ? "p.csv"
+                                 : row.reader == "joints"   ? "j.csv"
+                                 : row.reader == "existing" ? "e.csv"
+                                 : row.reader == "model"    ? "m.yaml"
+                                                            : "a.yaml";
       EXPECT_EQ(std::string(e.what()).rfind(prefix, 0), 0u) << e.what();
     }
   }

@@ -17,6 +17,7 @@
 #include "armcal/eval/error_statistics.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
+#include "armcal/sim/inverse_kinematics.h"
 #include "armcal/sim/random.h"
 
 namespace armcal {
@@ -29,6 +30,20 @@ using testing::Median;
 using testing::Perturbed;
 using testing::Pick;
 
+// Poses still to be measured, as PlanOptions::existing (and as a plan.csv
+// given to --existing reads): reference points without positions.
+Observations ToBeMeasured(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses) {
+  Observations data;
+  data.num_joints = model.num_joints();
+  for (const Eigen::VectorXd& q : poses) {
+    ReferencePoint p;
+    p.joints_rad = q;
+    p.position_mm.setConstant(NAN);
+    data.points.push_back(p);
+  }
+  return data;
+}
+
 // What a set of poses predicts (PlanResult::existing of a plan that adds
 // one of a few candidates to them; its point RMS does not depend on them).
 PlanPrediction Predicted(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses) {
@@ -36,7 +51,7 @@ PlanPrediction Predicted(const ArmModel& model, const std::vector<Eigen::VectorX
   PlanOptions options;
   options.num_poses = 1;
   options.max_exchange_passes = 0;
-  options.existing = poses;
+  options.existing = ToBeMeasured(model, poses);
   std::string error;
   const auto plan = PlanPoses(model, candidates, options, &error);
   EXPECT_TRUE(plan && plan->existing) << error;
@@ -218,7 +233,7 @@ TEST(Planner, ThePlanRespectsTheCandidatesAndTheSeed) {
 TEST(Planner, PlannedAdditionsToExistingPosesBeatRandomAdditions) {
   PlanOptions options;
   options.num_poses = 10;
-  options.existing = RandomCandidates(Seed().nominal, 20, 11);
+  options.existing = ToBeMeasured(Seed().nominal, RandomCandidates(Seed().nominal, 20, 11));
   const std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 3000, 12);
   std::string error;
   const auto plan = PlanPoses(Seed().nominal, candidates, options, &error);
@@ -285,6 +300,99 @@ TEST(Planner, WithPriorsThePredictionIsTheMapCalibrations) {
     EXPECT_NEAR(plan->prior_sigma[k], *p.prior_sigma, 1e-12) << p.name;
     EXPECT_LE(plan->plan.stddev[k], plan->prior_sigma[k]) << p.name;
   }
+}
+
+// Observations already made count as Calibrate will count them: seat
+// touches (their seats' unknown positions marginalised), a length between
+// two seats, and each row's own σ. The plan's predicted standard errors are
+// those Calibrate reports from the existing data with measurements at the
+// planned poses added; and a seat's touches are worth less than reference
+// points at the same poses.
+TEST(Planner, ExistingSeatTouchesAndSigmasCountAsInTheCalibration) {
+  const ArmModel& nominal = Seed().nominal;
+  sim::Rng rng(41);
+  Observations existing = ToBeMeasured(nominal, RandomCandidates(nominal, 8, 42));
+  for (ReferencePoint& p : existing.points) {
+    p.sigma_mm = {0.1, 0.1, 0.2};
+    p.has_sigma = true;
+  }
+  const std::vector<Eigen::VectorXd> seat_poses = RandomCandidates(nominal, 3, 43);
+  std::vector<Eigen::VectorXd> touched;
+  for (size_t s = 0; s < seat_poses.size(); ++s) {
+    const Eigen::Vector3d seat = ProbePosition(nominal, seat_poses[s].data());
+    for (int k = 0; k < 12; ++k) {
+      const auto q = sim::ReachPoint(nominal, seat, &rng);
+      ASSERT_TRUE(q);
+      SeatTouch touch;
+      touch.seat = std::string(1, static_cast<char>('A' + s));
+      touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+      touch.sigma_mm.setConstant(0.02);
+      touch.has_sigma = true;
+      existing.seat_touches.push_back(touch);
+      touched.push_back(touch.joints_rad);
+    }
+  }
+  ArtifactLength length;
+  length.from = "A";
+  length.to = "B";
+  length.length_mm =
+      (ProbePosition(nominal, seat_poses[0].data()) - ProbePosition(nominal, seat_poses[1].data()))
+          .norm();
+  length.sigma_mm = 0.005;
+  existing.lengths.push_back(length);
+
+  PlanOptions options;
+  options.num_poses = 15;
+  options.use_model_prior = false;
+  options.existing = existing;
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 1000, 44);
+  std::string error;
+  const auto plan = PlanPoses(nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->plan.determined);
+
+  // The calibration from the existing data (at their true, here nominal,
+  // values) and measurements at the planned poses.
+  Observations data = Measure(nominal, Pick(candidates, plan->poses), options.noise_mm, &rng);
+  for (const ReferencePoint& p : existing.points) {
+    ReferencePoint measured = p;
+    measured.position_mm = ProbePosition(nominal, p.joints_rad.data());
+    data.points.push_back(measured);
+  }
+  data.seat_touches = existing.seat_touches;
+  data.lengths = existing.lengths;
+  CalibrationOptions calibration;
+  calibration.noise_mm = options.noise_mm;
+  calibration.use_model_prior = false;
+  const auto r = Calibrate(nominal, nominal, data, calibration, &error);
+  ASSERT_TRUE(r) << error;
+  for (size_t k = 0; k < plan->parameters.size(); ++k) {
+    const ParameterEstimate& p = testing::Find(*r, plan->parameters[k]);
+    ASSERT_TRUE(p.stddev) << p.name;
+    EXPECT_NEAR(plan->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+  }
+  std::vector<std::string> estimated;  // the arm's free parameters: the same mask
+  for (const ParameterEstimate& p : r->parameters) {
+    if (p.status == ParameterStatus::kEstimated && p.id.kind != ParameterKind::kSeat) {
+      estimated.push_back(p.name);
+    }
+  }
+  EXPECT_EQ(estimated, plan->parameters);
+
+  // The touches as reference points (σ 0.02 mm) would determine the arm
+  // better than touches of seats whose positions are unknown.
+  PlanOptions as_points = options;
+  as_points.existing.seat_touches.clear();
+  as_points.existing.lengths.clear();
+  const Observations points = ToBeMeasured(nominal, touched);
+  for (ReferencePoint p : points.points) {
+    p.sigma_mm.setConstant(0.02);
+    p.has_sigma = true;
+    as_points.existing.points.push_back(p);
+  }
+  const auto overstated = PlanPoses(nominal, candidates, as_points, &error);
+  ASSERT_TRUE(overstated && overstated->existing && plan->existing) << error;
+  EXPECT_LT(overstated->existing->point_rms_mm, 0.5 * plan->existing->point_rms_mm);
 }
 
 }  // namespace

@@ -76,4 +76,13 @@ Observations LoadPoses(const std::string& path, int num_joints,
 Observations ParsePoses(const std::string& text, const std::string& source, int num_joints,
                         std::vector<std::string>* warnings = nullptr);
 
+/// Poses measured or still to be (armcal_plan --existing): LoadPoses's
+/// rules, and a file whose header names neither x,y,z nor seat (a plan.csv)
+/// is read too, each row a reference point still to be measured: position
+/// NaN, id and σ as given.
+Observations LoadExistingPoses(const std::string& path, int num_joints,
+                               std::vector<std::string>* warnings = nullptr);
+Observations ParseExistingPoses(const std::string& text, const std::string& source, int num_joints,
+                                std::vector<std::string>* warnings = nullptr);
+
 }  // namespace armcal::io

@@ -6,8 +6,13 @@
 // nominal model, rows whitened by the planned σ: ceres::Problem::Evaluate of
 // the calibration problem), a set S of poses has the information
 //
-//   M(S) = M₀ + W + Σ_{i∈S} J_iᵀ J_i      (M₀: the poses already measured;
-//                                          W = diag(1/σ_k²): the priors)
+//   M(S) = M₀ + W + Σ_{i∈S} J_iᵀ J_i      (M₀: the observations already
+//                                          made; W = diag(1/σ_k²): the priors)
+//
+// M₀ counts what was measured as Calibrate will: reference points and seat
+// touches whitened by their own σ (else the planned σ), lengths between
+// seats, and the unknown seat positions marginalised (Schur complement), so
+// that a seat's touches inform the arm only by how they differ.
 //
 // and, when M is invertible, the predicted covariance M⁻¹ of the estimates.
 // The criteria (each minimised):
@@ -41,6 +46,7 @@
 #include <string>
 #include <vector>
 
+#include "armcal/data/observations.h"
 #include "armcal/kinematics/arm_model.h"
 
 namespace armcal {
@@ -69,8 +75,10 @@ struct PlanOptions {
   bool use_model_prior = true;
   double prior_length_mm = 0.0;
   double prior_angle_rad = 0.0;
-  // Joint readings (rad) of poses already measured: the plan adds to them.
-  std::vector<Eigen::VectorXd> existing;
+  // Observations already made (reference points, seat touches, lengths;
+  // num_joints set when there are any): the plan adds to them. Only their
+  // joint readings, σ, seats and lengths count, not the measured values.
+  Observations existing;
   // Poses within the joint limits of the V-optimal criterion's workspace
   // sample and the point uncertainty reported.
   int num_workspace_poses = 1000;

@@ -23,6 +23,7 @@ struct PlanReport {
   DhConvention convention = DhConvention::kStandard;  // the model's
   std::string candidates;                             // the candidate file, or how they were drawn
   std::string existing_path;
+  std::string artifacts_path;  // lengths between the existing poses' seats
   int num_candidates = 0;
   double noise_mm = 0.0;
   // The planned poses in the order to measure: ids and readings (rad).
