@@ -72,7 +72,29 @@ void AtomicOutputSet::Discard() {
   temporaries_.clear();
 }
 
+namespace {
+
+// The path with symbolic links and "." / ".." resolved as far as it exists.
+std::filesystem::path Resolved(const std::string& path) {
+  std::error_code error;
+  const std::filesystem::path absolute = std::filesystem::absolute(path, error);
+  if (error) return std::filesystem::path(path).lexically_normal();
+  const std::filesystem::path resolved = std::filesystem::weakly_canonical(absolute, error);
+  return error ? absolute.lexically_normal() : resolved;
+}
+
+}  // namespace
+
 void AtomicOutputSet::Add(const std::string& path, const std::string& content) {
+  // Two outputs of one set at one file: the later would silently replace
+  // the earlier (--out and --report given the same name, say).
+  for (const Temporary& t : temporaries_) {
+    if (Resolved(t.path) == Resolved(path) || SameFile(t.path, path)) {
+      throw InputError(path, "named for two outputs" +
+                                 (t.path == path ? std::string() : " (also as " + t.path + ")") +
+                                 ": give each output its own file");
+    }
+  }
   temporaries_.push_back(WriteTemporary(path, content));
 }
 

@@ -721,6 +721,9 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --prior_length_mm=-1" + outputs),
       "armcal_plan", "--prior_length_mm must be a finite σ > 0 mm (0: the model's)");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --num_poses=5" +
+                              " --num_candidates=100 --out=" + out + " --report=" + out),
+                   "armcal_plan", "named for two outputs: give each output its own file");
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal), "armcal_plan",
                    "--out is required");
   EXPECT_FALSE(std::filesystem::exists(out));

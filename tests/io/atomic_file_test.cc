@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "../testing/temp_files.h"
@@ -63,6 +64,41 @@ TEST(AtomicOutputSet, AFailedAddOrNoCommitLeavesNothing) {
   }
   EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"b.json"}));
   EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "old");
+}
+
+// Two outputs named for one file (by the same name, another spelling of it,
+// or a link to it): refused at the second Add, before anything is written.
+TEST(AtomicOutputSet, TwoOutputsAtOneFileAreRefused) {
+  const testing::TempDir dir;
+  dir.Write("b.json", "old");
+  std::filesystem::create_hard_link(dir.File("b.json"), dir.File("hard.json"));
+  std::filesystem::create_symlink(dir.File("b.json"), dir.File("soft.json"));
+  std::filesystem::create_directory(dir.File("sub"));
+  const std::vector<std::pair<std::string, std::string>> pairs = {
+      {dir.File("b.json"), dir.File("b.json")},
+      {dir.File("b.json"), dir.path() + "/./b.json"},
+      {dir.File("b.json"), dir.File("soft.json")},
+      {dir.File("b.json"), dir.File("hard.json")},
+      {dir.File("new.csv"), dir.File("sub/../new.csv")},
+      {"relative.csv", "./relative.csv"}};
+  for (const auto& [first, second] : pairs) {
+    AtomicOutputSet set;
+    set.Add(first, "beta");
+    try {
+      set.Add(second, "gamma");
+      ADD_FAILURE() << "no InputError for " << first << " and " << second;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("named for two outputs"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "old");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("new.csv")));
+  EXPECT_FALSE(std::filesystem::exists("relative.csv"));
+  AtomicOutputSet set;  // different files are fine
+  set.Add(dir.File("b.json"), "beta");
+  set.Add(dir.File("c.json"), "gamma");
+  set.Commit();
+  EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "beta");
 }
 
 TEST(AtomicOutputSet, ARenameThatFailsRemovesTheRemainingTemporaries) {

@@ -35,8 +35,8 @@ class AtomicOutputSet {
   ~AtomicOutputSet();
 
   /// Writes `content` to a temporary beside `path`; throws InputError naming
-  /// `path` when it cannot (the set's other temporaries stay until Commit or
-  /// destruction).
+  /// `path` when it cannot, or when an earlier Add named the same file (the
+  /// set's other temporaries stay until Commit or destruction).
   void Add(const std::string& path, const std::string& content);
   /// Syncs all temporaries, then renames them; on any failure removes the
   /// temporaries not yet renamed and throws InputError.
