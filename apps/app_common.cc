@@ -7,6 +7,7 @@
 #include <cstring>
 #include <exception>
 #include <iostream>
+#include <new>
 
 #include "armcal/io/input_error.h"
 #include "armcal/version.h"
@@ -134,6 +135,9 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
   }
   try {
     return body();
+  } catch (const std::bad_alloc&) {
+    std::cerr << program << ": error: out of memory: the inputs are too large for this machine\n";
+    return 1;
   } catch (const std::exception& e) {
     std::cerr << program << ": error: " << e.what() << "\n";
     return 1;

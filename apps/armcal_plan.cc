@@ -28,7 +28,9 @@ DEFINE_string(candidates, "",
               "Candidate poses CSV (q1..qN in deg, optional id; other columns ignored): "
               "poses the arm can reach and that clear the fixtures. Default: "
               "--num_candidates random poses within the model's joint limits.");
-DEFINE_int32(num_candidates, 5000, "Random candidates within the joint limits (no --candidates).");
+DEFINE_int32(num_candidates, 5000,
+             "Random candidates within the joint limits (no --candidates); at most 1000000 "
+             "(about 3 KB and 0.2 ms each).");
 DEFINE_uint64(seed, 1,
               "Seed of the random candidates, the workspace sample and the random "
               "poses compared with the plan: the same seed gives the same plan, byte "
@@ -67,6 +69,10 @@ DEFINE_bool(quiet, false, "Do not print the console summary.");
 namespace {
 
 constexpr char kProgram[] = "armcal_plan";
+// Candidates at most, from a file or drawn: the plan keeps about 3 KB per
+// candidate (its rows and their products with M⁻¹), so that 10⁶ need 3 GB
+// and a few minutes; more would exhaust a workstation.
+constexpr int kMaxCandidates = 1000000;
 constexpr char kUsage[] =
     "armcal_plan: which poses to measure for a calibration, and what they will buy.\n\n"
     "  armcal_plan --model=config/gao2016_nominal.yaml --num_poses=30 --out=plan.csv\n"
@@ -161,6 +167,11 @@ int Run() {
                          " a candidate pose already named (the first, " + first_repeated +
                          "): plan.csv names its poses by these ids");
     }
+    if (candidates.size() > static_cast<size_t>(kMaxCandidates)) {
+      throw armcal::InputError(FLAGS_candidates, std::to_string(candidates.size()) +
+                                                     " candidate poses within the joint limits "
+                                                     "are more than the 1000000 a plan takes");
+    }
     if (static_cast<int>(candidates.size()) < FLAGS_num_poses) {
       throw armcal::InputError(FLAGS_candidates, "--num_poses=" + std::to_string(FLAGS_num_poses) +
                                                      " is more than the " +
@@ -174,6 +185,10 @@ int Run() {
                                "the model has no joint_limits_deg to draw candidate poses "
                                "within: give --candidates=FILE (poses the arm can reach) or "
                                "joint limits in the model");
+    }
+    if (FLAGS_num_candidates > kMaxCandidates) {
+      throw armcal::InputError("", "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
+                                       " is more than the 1000000 a plan takes");
     }
     if (FLAGS_num_candidates < FLAGS_num_poses) {
       throw armcal::InputError("",

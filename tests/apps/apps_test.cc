@@ -712,6 +712,9 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
                               " --num_candidates=10 --num_poses=30" + outputs),
                    "armcal_plan", "--num_candidates=10 is less than --num_poses=30");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --num_candidates=2000000000" + outputs),
+                   "armcal_plan", "--num_candidates=2000000000 is more than the 1000000");
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --criterion=e" + outputs),
       "armcal_plan", "--criterion must be d, a or v");
