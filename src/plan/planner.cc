@@ -590,7 +590,8 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   result.summary.greedy_steps = static_cast<int>(chosen.size());
   if (static_cast<int>(chosen.size()) < options.num_poses) {
     return fail("could not plan " + std::to_string(options.num_poses) +
-                " poses: the candidates' information is not finite");
+                " poses: the candidates' information is not finite (is noise_mm far too small or "
+                "large?)");
   }
   for (int c : chosen) allowed[c] = false;
   Design design(criterion, rows, Information(ridge, rows, chosen));
