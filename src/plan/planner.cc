@@ -30,9 +30,10 @@ std::string Format(const char* fmt, double value) {
 }
 
 // The probe points of `poses` as reference points of the calibration problem
-// (noise-free, at the model's own FK; in an identity instrument frame when
-// framed), σ = sigma_mm.
-Observations AsPoints(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses) {
+// (noise-free, at the model's own FK; in the instrument `frame` when not
+// null).
+Observations AsPoints(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses,
+                      const BaseFrame* frame) {
   Observations data;
   data.num_joints = model.num_joints();
   data.points.reserve(poses.size());
@@ -40,16 +41,20 @@ Observations AsPoints(const ArmModel& model, const std::vector<Eigen::VectorXd>&
     ReferencePoint p;
     p.joints_rad = q;
     p.position_mm = ProbePosition(model, q.data());
+    if (frame) p.position_mm = frame->ToInstrument(p.position_mm);
     data.points.push_back(std::move(p));
   }
   return data;
 }
 
-CalibrationProblem::Options ProblemOptions(const std::vector<std::string>& names, bool framed,
-                                           double sigma_mm) {
+// The calibration problem's options for the named parameters, with the
+// instrument `frame` estimated from its value when not null.
+CalibrationProblem::Options ProblemOptions(const std::vector<std::string>& names,
+                                           const BaseFrame* frame, double sigma_mm) {
   CalibrationProblem::Options options;
   options.default_sigma_mm = sigma_mm;
-  options.estimate_base_frame = framed;
+  options.estimate_base_frame = frame != nullptr;
+  if (frame) options.initial_frame = *frame;
   for (const std::string& name : names) {
     if (name == "probe_x" || name == "probe_y") options.count_probe_xy = true;
   }
@@ -84,10 +89,11 @@ Eigen::MatrixXd Columns(const Eigen::MatrixXd& matrix, const std::vector<Eigen::
 // sigma_mm w.r.t. the named parameters (columns in that order), by
 // ceres::Problem::Evaluate of the calibration problem.
 Eigen::MatrixXd JacobianOf(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses,
-                           const std::vector<std::string>& names, bool framed, double sigma_mm) {
+                           const std::vector<std::string>& names, const BaseFrame* frame,
+                           double sigma_mm) {
   if (poses.empty()) return Eigen::MatrixXd::Zero(0, names.size());
-  const CalibrationProblem problem(model, AsPoints(model, poses),
-                                   ProblemOptions(names, framed, sigma_mm));
+  const CalibrationProblem problem(model, AsPoints(model, poses, frame),
+                                   ProblemOptions(names, frame, sigma_mm));
   Eigen::MatrixXd jacobian;
   problem.Evaluate(false, 1, &jacobian, nullptr);
   return Columns(jacobian, ColumnsOf(problem, names));
@@ -103,10 +109,10 @@ Eigen::MatrixXd JacobianOf(const ArmModel& model, const std::vector<Eigen::Vecto
 Eigen::MatrixXd InformationOf(const ArmModel& model, const Observations& data,
                               const std::vector<std::string>& names,
                               const std::vector<std::string>& seats,
-                              const std::vector<double>& seat_precision, bool framed,
+                              const std::vector<double>& seat_precision, const BaseFrame* frame,
                               double sigma_mm) {
   if (data.num_poses() == 0) return Eigen::MatrixXd::Zero(names.size(), names.size());
-  const CalibrationProblem problem(model, data, ProblemOptions(names, framed, sigma_mm));
+  const CalibrationProblem problem(model, data, ProblemOptions(names, frame, sigma_mm));
   const JacobianFactor factor = problem.Factor(false, 1);  // RᵀR = JᵀJ
   const Eigen::MatrixXd r_arm = Columns(factor.r, ColumnsOf(problem, names));
   const Eigen::MatrixXd information = r_arm.transpose() * r_arm;
@@ -467,16 +473,29 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   for (const Eigen::VectorXd& q : candidates) {
     if (const std::string e = invalid(q, "a candidate pose"); !e.empty()) return fail(e);
   }
-  // The existing observations, at the model's FK: their measured values do
-  // not count (AnalyzeStructure checks the rest).
   Observations existing = options.existing;
   if (existing.num_poses() > 0 && existing.num_joints != n) {
     return fail("the existing poses have " + std::to_string(existing.num_joints) +
                 " joints, the model " + std::to_string(n));
   }
-  for (ReferencePoint& p : existing.points) {
+  std::vector<ReferencePoint> measured;  // existing points with positions
+  for (const ReferencePoint& p : existing.points) {
     if (const std::string e = invalid(p.joints_rad, "an existing pose"); !e.empty()) return fail(e);
+    if (p.position_mm.allFinite()) measured.push_back(p);
+  }
+  // The instrument's frame: where Calibrate will start, fitted to the
+  // existing points measured in it; else the arm's base frame (then the
+  // frame's predictions are for an instrument there, the arm's for any).
+  std::optional<BaseFrame> frame;
+  if (options.estimate_base_frame) {
+    frame = measured.size() >= 3 ? FitBaseFrame(model, measured) : BaseFrame();
+  }
+  const BaseFrame* instrument = frame ? &*frame : nullptr;
+  // The existing observations at the model's FK: their measured values do
+  // not count (AnalyzeStructure checks the rest).
+  for (ReferencePoint& p : existing.points) {
     p.position_mm = ProbePosition(model, p.joints_rad.data());
+    if (frame) p.position_mm = frame->ToInstrument(p.position_mm);
   }
   for (const SeatTouch& t : existing.seat_touches) {
     if (const std::string e = invalid(t.joints_rad, "an existing seat touch"); !e.empty()) {
@@ -495,7 +514,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   calibration.prior_angle_rad = options.prior_angle_rad;
   const std::vector<Eigen::VectorXd> few(
       candidates.begin(), candidates.begin() + std::min<size_t>(3, candidates.size()));
-  Observations combined = AsPoints(model, few);
+  Observations combined = AsPoints(model, few, instrument);
   combined.points.insert(combined.points.end(), existing.points.begin(), existing.points.end());
   combined.seat_touches = existing.seat_touches;
   combined.lengths = existing.lengths;
@@ -531,10 +550,10 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   // information; the workspace's unwhitened JᵀJ w.r.t. the arm's parameters
   // (frame columns zero).
   const Eigen::MatrixXd candidate_jacobian =
-      JacobianOf(model, candidates, names, options.estimate_base_frame, options.noise_mm);
+      JacobianOf(model, candidates, names, instrument, options.noise_mm);
   const CandidateRows rows(candidate_jacobian);
-  const Eigen::MatrixXd existing_information = InformationOf(
-      model, existing, names, seats, seat_precision, options.estimate_base_frame, options.noise_mm);
+  const Eigen::MatrixXd existing_information =
+      InformationOf(model, existing, names, seats, seat_precision, instrument, options.noise_mm);
   if (!existing_information.allFinite()) {
     const SourceLocation& from =
         existing.points.empty() ? existing.seat_touches[0].source : existing.points[0].source;
@@ -543,7 +562,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   }
   const Eigen::MatrixXd workspace_rows =
       JacobianOf(model, RandomCandidates(model, options.num_workspace_poses, 2 * options.seed + 1),
-                 names, false, 1.0);
+                 names, nullptr, 1.0);
   const Eigen::MatrixXd workspace =
       workspace_rows.transpose() * workspace_rows / options.num_workspace_poses;
   const Eigen::VectorXd mean_information = candidate_jacobian.colwise().squaredNorm().transpose() /
@@ -678,6 +697,12 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
           structurally && !Contains(alone->held, name) && Contains(alone->parameters, name);
     }
     result.existing = predict({}, structurally);
+  }
+  if (frame && measured.size() < 3) {
+    result.warnings.push_back(
+        "the instrument's placement is not known from measured existing points: the "
+        "standard errors of base_* are for an instrument at the arm's base frame (those of the "
+        "arm hold wherever it stands)");
   }
   if (!result.plan.determined) {
     result.warnings.push_back(

@@ -13,6 +13,7 @@
 #include "../testing/plan_trials.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -393,6 +394,78 @@ TEST(Planner, ExistingSeatTouchesAndSigmasCountAsInTheCalibration) {
   const auto overstated = PlanPoses(nominal, candidates, as_points, &error);
   ASSERT_TRUE(overstated && overstated->existing && plan->existing) << error;
   EXPECT_LT(overstated->existing->point_rms_mm, 0.5 * plan->existing->point_rms_mm);
+}
+
+// Points in an instrument's frame (a laser tracker placed anywhere, σ per
+// instrument axis): the plan predicts what Calibrate with the frame
+// estimated reports, for the arm's parameters and for the frame's six.
+TEST(Planner, InAnInstrumentsFrameThePredictionIsTheFramedCalibrations) {
+  const ArmModel& nominal = Seed().nominal;
+  BaseFrame frame;
+  frame.rotation = Eigen::AngleAxisd(0.45, Eigen::Vector3d(1, 2, 3).normalized());
+  frame.translation = {800.0, -300.0, 150.0};
+  sim::Rng rng(51);
+  auto measured = [&](const std::vector<Eigen::VectorXd>& poses, const Eigen::Vector3d& sigma) {
+    Observations data = Measure(nominal, poses, 0.0, &rng);
+    for (ReferencePoint& p : data.points) {
+      p.position_mm = frame.ToInstrument(p.position_mm);
+      for (int a = 0; a < 3; ++a) p.position_mm[a] += sigma[a] * rng.Normal();
+      p.sigma_mm = sigma;
+      p.has_sigma = true;
+    }
+    return data;
+  };
+  PlanOptions options;
+  options.num_poses = 20;
+  options.estimate_base_frame = true;
+  options.use_model_prior = false;
+  options.existing = measured(RandomCandidates(nominal, 10, 52), {0.02, 0.02, 0.1});
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 1000, 53);
+  std::string error;
+  const auto plan = PlanPoses(nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->plan.determined);
+  ASSERT_NE(std::find(plan->parameters.begin(), plan->parameters.end(), "base_rz"),
+            plan->parameters.end());
+
+  Observations data = measured(Pick(candidates, plan->poses), Eigen::Vector3d::Constant(0.05));
+  data.points.insert(data.points.end(), options.existing.points.begin(),
+                     options.existing.points.end());
+  CalibrationOptions calibration;
+  calibration.estimate_base_frame = true;
+  calibration.noise_mm = options.noise_mm;
+  calibration.use_model_prior = false;
+  const auto r = Calibrate(nominal, nominal, data, calibration, &error);
+  ASSERT_TRUE(r) << error;
+  for (size_t k = 0; k < plan->parameters.size(); ++k) {
+    const ParameterEstimate& p = testing::Find(*r, plan->parameters[k]);
+    ASSERT_TRUE(p.stddev) << p.name;
+    EXPECT_NEAR(plan->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+  }
+
+  // Without measured points the placement is unknown: the arm's standard
+  // errors (σ the same on every axis) hold wherever the instrument stands.
+  PlanOptions unplaced = options;
+  unplaced.num_poses = 30;
+  unplaced.existing = {};
+  const auto blind = PlanPoses(nominal, candidates, unplaced, &error);
+  ASSERT_TRUE(blind) << error;
+  EXPECT_NE(std::find_if(blind->warnings.begin(), blind->warnings.end(),
+                         [](const std::string& w) {
+                           return w.find("placement is not known") != std::string::npos;
+                         }),
+            blind->warnings.end());
+  const auto from_blind = Calibrate(
+      nominal, nominal,
+      measured(Pick(candidates, blind->poses), Eigen::Vector3d::Constant(options.noise_mm)),
+      calibration, &error);
+  ASSERT_TRUE(from_blind) << error;
+  for (size_t k = 0; k < blind->parameters.size(); ++k) {
+    if (blind->parameters[k].rfind("base_", 0) == 0) continue;
+    const ParameterEstimate& p = testing::Find(*from_blind, blind->parameters[k]);
+    ASSERT_TRUE(p.stddev) << p.name;
+    EXPECT_NEAR(blind->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+  }
 }
 
 }  // namespace

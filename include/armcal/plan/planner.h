@@ -64,7 +64,8 @@ struct PlanOptions {
   // σ (mm) of the planned measurements: the predictions scale with it.
   double noise_mm = 0.05;
   // Points in an instrument's frame (laser tracker): the frame's six
-  // parameters are estimated too.
+  // parameters are estimated too, linearised at the frame fitted to the
+  // existing measured points (at least 3), else at the arm's base frame.
   bool estimate_base_frame = false;
   // As for Calibrate (calibrator.h): held, and preferred free, parameters.
   std::vector<std::string> fix, free;
