@@ -70,6 +70,27 @@ std::optional<PlanResult> ThirtyPoses(const ArmModel& nominal,
   return plan;
 }
 
+// The plan predicts what Calibrate reports (`r`, from measurements at the
+// planned poses and any existing ones): the same free parameters (seats
+// aside: the plan marginalises them), each standard error within 1 %; the
+// frame's too unless `with_frame` is false.
+void ExpectTheCalibrationsStandardErrors(const PlanResult& plan, const CalibrationResult& r,
+                                         bool with_frame = true) {
+  std::vector<std::string> estimated;
+  for (const ParameterEstimate& p : r.parameters) {
+    if (p.status == ParameterStatus::kEstimated && p.id.kind != ParameterKind::kSeat) {
+      estimated.push_back(p.name);
+    }
+  }
+  EXPECT_EQ(estimated, plan.parameters);
+  for (size_t k = 0; k < plan.parameters.size(); ++k) {
+    if (!with_frame && plan.parameters[k].rfind("base_", 0) == 0) continue;
+    const ParameterEstimate& p = testing::Find(r, plan.parameters[k]);
+    ASSERT_TRUE(p.stddev) << p.name;
+    EXPECT_NEAR(plan.plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+  }
+}
+
 // The predicted workspace RMS (noise-free: the expectation of what
 // calibrations from those poses achieve; PredictedStandardErrorsAre… shows
 // that it is) of 30 planned poses against that of 30 and 50 random poses,
@@ -293,11 +314,11 @@ TEST(Planner, WithPriorsThePredictionIsTheMapCalibrations) {
                 Measure(Seed().nominal, Pick(candidates, plan->poses), options.noise_mm, &rng),
                 calibration, &error);
   ASSERT_TRUE(r) << error;
+  ExpectTheCalibrationsStandardErrors(*plan, *r);
   ASSERT_EQ(plan->prior_sigma.size(), plan->parameters.size());
   for (size_t k = 0; k < plan->parameters.size(); ++k) {
     const ParameterEstimate& p = testing::Find(*r, plan->parameters[k]);
-    ASSERT_TRUE(p.stddev && p.prior_sigma) << p.name;
-    EXPECT_NEAR(plan->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+    ASSERT_TRUE(p.prior_sigma) << p.name;
     EXPECT_NEAR(plan->prior_sigma[k], *p.prior_sigma, 1e-12) << p.name;
     EXPECT_LE(plan->plan.stddev[k], plan->prior_sigma[k]) << p.name;
   }
@@ -367,18 +388,7 @@ TEST(Planner, ExistingSeatTouchesAndSigmasCountAsInTheCalibration) {
   calibration.use_model_prior = false;
   const auto r = Calibrate(nominal, nominal, data, calibration, &error);
   ASSERT_TRUE(r) << error;
-  for (size_t k = 0; k < plan->parameters.size(); ++k) {
-    const ParameterEstimate& p = testing::Find(*r, plan->parameters[k]);
-    ASSERT_TRUE(p.stddev) << p.name;
-    EXPECT_NEAR(plan->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
-  }
-  std::vector<std::string> estimated;  // the arm's free parameters: the same mask
-  for (const ParameterEstimate& p : r->parameters) {
-    if (p.status == ParameterStatus::kEstimated && p.id.kind != ParameterKind::kSeat) {
-      estimated.push_back(p.name);
-    }
-  }
-  EXPECT_EQ(estimated, plan->parameters);
+  ExpectTheCalibrationsStandardErrors(*plan, *r);
 
   // The touches as reference points (σ 0.02 mm) would determine the arm
   // better than touches of seats whose positions are unknown.
@@ -437,11 +447,7 @@ TEST(Planner, InAnInstrumentsFrameThePredictionIsTheFramedCalibrations) {
   calibration.use_model_prior = false;
   const auto r = Calibrate(nominal, nominal, data, calibration, &error);
   ASSERT_TRUE(r) << error;
-  for (size_t k = 0; k < plan->parameters.size(); ++k) {
-    const ParameterEstimate& p = testing::Find(*r, plan->parameters[k]);
-    ASSERT_TRUE(p.stddev) << p.name;
-    EXPECT_NEAR(plan->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
-  }
+  ExpectTheCalibrationsStandardErrors(*plan, *r);
 
   // Without measured points the placement is unknown: the arm's standard
   // errors (σ the same on every axis) hold wherever the instrument stands.
@@ -460,12 +466,39 @@ TEST(Planner, InAnInstrumentsFrameThePredictionIsTheFramedCalibrations) {
       measured(Pick(candidates, blind->poses), Eigen::Vector3d::Constant(options.noise_mm)),
       calibration, &error);
   ASSERT_TRUE(from_blind) << error;
-  for (size_t k = 0; k < blind->parameters.size(); ++k) {
-    if (blind->parameters[k].rfind("base_", 0) == 0) continue;
-    const ParameterEstimate& p = testing::Find(*from_blind, blind->parameters[k]);
-    ASSERT_TRUE(p.stddev) << p.name;
-    EXPECT_NEAR(blind->plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+  ExpectTheCalibrationsStandardErrors(*blind, *from_blind, /*with_frame=*/false);
+}
+
+// --fix and --free (probe_x made a parameter) give the plan Calibrate's
+// mask, and the predictions are what Calibrate with them reports.
+TEST(Planner, FixAndFreeAreCalibratesMask) {
+  const ArmModel& nominal = Seed().nominal;
+  PlanOptions options;
+  options.num_poses = 25;
+  options.use_model_prior = false;
+  options.fix = {"a2", "theta3"};
+  options.free = {"probe_x"};
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(nominal, 1000, 61);
+  std::string error;
+  const auto plan = PlanPoses(nominal, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->plan.determined);
+  for (const char* name : {"a2", "theta3"}) {
+    EXPECT_NE(std::find(plan->held.begin(), plan->held.end(), name), plan->held.end()) << name;
   }
+  CalibrationOptions calibration;
+  calibration.noise_mm = options.noise_mm;
+  calibration.use_model_prior = false;
+  calibration.fix = options.fix;
+  calibration.free = options.free;
+  sim::Rng rng(62);
+  const auto r = Calibrate(nominal, nominal,
+                           Measure(nominal, Pick(candidates, plan->poses), options.noise_mm, &rng),
+                           calibration, &error);
+  ASSERT_TRUE(r) << error;
+  ExpectTheCalibrationsStandardErrors(*plan, *r);
+  EXPECT_NE(std::find(plan->parameters.begin(), plan->parameters.end(), "probe_x"),
+            plan->parameters.end());
 }
 
 }  // namespace
