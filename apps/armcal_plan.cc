@@ -23,7 +23,8 @@ DEFINE_string(model, "",
 DEFINE_int32(num_poses, 30, "Poses to plan (added to --existing, when given).");
 DEFINE_string(out, "",
               "Plan CSV to write: id,q1..qN (deg), in the order to measure; the first k "
-              "rows are a good plan of k poses.");
+              "rows are a good plan of k poses. Ids are the candidate file's, else p1, p2, … "
+              "skipping the ids of --existing.");
 DEFINE_string(candidates, "",
               "Candidate poses CSV (q1..qN in deg, optional id; other columns ignored): "
               "poses the arm can reach and that clear the fixtures. Default: "
@@ -228,9 +229,21 @@ int Run() {
   std::string csv = "id";
   for (int j = 1; j <= n; ++j) csv += ",q" + std::to_string(j);
   csv += "\n";
+  // Poses without an id are p1, p2, …, skipping the existing poses' ids, so
+  // that the files can be merged (an earlier plan's p1..p30: these p31, …).
+  std::set<std::string> taken;
+  for (const armcal::ReferencePoint& p : options.existing.points) taken.insert(p.id);
+  for (const armcal::SeatTouch& t : options.existing.seat_touches) taken.insert(t.id);
+  int next_id = 1;
+  auto fresh_id = [&] {
+    std::string id;
+    do id = "p" + std::to_string(next_id++);
+    while (taken.count(id));
+    return id;
+  };
   for (size_t k = 0; k < plan->poses.size(); ++k) {
     const int c = plan->poses[k];
-    const std::string id = ids[c].empty() ? "p" + std::to_string(k + 1) : ids[c];
+    const std::string id = ids[c].empty() ? fresh_id() : ids[c];
     report.ids.push_back(id);
     report.joints_rad.push_back(candidates[c]);
     if (id.find_first_of(",\"\r\n") == std::string::npos) {

@@ -600,6 +600,10 @@ TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {
       RunCommand(plan + " --num_poses=5 --quiet --existing=" + dir.File("a.csv") +
                  " --out=" + dir.File("again.csv") + " --report=" + dir.File("again.json"));
   ASSERT_EQ(again.status, 0) << again.err;
+  const auto next_rows = CsvRows(dir.File("again.csv"));  // named after the existing p1..p12
+  ASSERT_EQ(next_rows.size(), 5u);
+  EXPECT_EQ(next_rows[0][0], "p13");
+  EXPECT_EQ(next_rows[4][0], "p17");
   EXPECT_NEAR(nlohmann::json::parse(ReadFile(dir.File("again.json")))["existing"]["point_rms_mm"]
                       .get<double>() /
                   report["plan"]["point_rms_mm"].get<double>(),
