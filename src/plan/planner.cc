@@ -689,14 +689,21 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     // Alone, the existing observations may be of kinds that cannot determine
     // the plan's parameters (seat touches: theta1, d1, and the scale without
     // a length): Calibrate's structural analysis of them says.
-    std::string ignored;
-    const auto alone = AnalyzeStructure(model, existing, calibration, &ignored);
-    bool structurally = alone.has_value();
+    std::string why;
+    const auto alone = AnalyzeStructure(model, existing, calibration, &why);
+    std::string missing;
     for (const std::string& name : names) {
-      structurally =
-          structurally && !Contains(alone->held, name) && Contains(alone->parameters, name);
+      if (alone && (Contains(alone->held, name) || !Contains(alone->parameters, name))) {
+        missing += (missing.empty() ? "" : ", ") + name;
+      }
     }
-    result.existing = predict({}, structurally);
+    if (!alone) {
+      result.warnings.push_back("the existing observations alone cannot be calibrated: " + why);
+    } else if (!missing.empty()) {
+      result.warnings.push_back("the existing observations alone cannot determine " + missing +
+                                " (a calibration from them would hold these)");
+    }
+    result.existing = predict({}, alone && missing.empty());
   }
   if (frame && measured.size() < 3) {
     result.warnings.push_back(

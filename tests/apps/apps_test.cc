@@ -593,6 +593,9 @@ TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {
   const auto with_seats = nlohmann::json::parse(ReadFile(dir.File("s.json")));
   EXPECT_TRUE(with_seats["plan"]["determined"].get<bool>());
   EXPECT_FALSE(with_seats["existing"]["determined"].get<bool>());
+  EXPECT_NE(seats.err.find("the existing observations alone cannot determine theta1, d1 ("),
+            std::string::npos)
+      << seats.err;
   EXPECT_EQ(with_seats["inputs"]["artifacts"], kLengths);
   // An earlier plan, not yet measured (id,q1..qN), counts as the reference
   // points it will be: the existing poses predict what that plan did.
