@@ -26,7 +26,8 @@ DEFINE_string(out, "",
               "rows are a good plan of k poses. Ids are the candidate file's, else p1, p2, … "
               "skipping the ids of --existing.");
 DEFINE_string(candidates, "",
-              "Candidate poses CSV (q1..qN in deg, optional id; other columns ignored): "
+              "Candidate poses CSV (q1..qN in deg, optional id; other columns ignored, and a seat "
+              "touch row is planned as a reference point, with a warning): "
               "poses the arm can reach and that clear the fixtures. Default: "
               "--num_candidates random poses within the model's joint limits.");
 DEFINE_int32(num_candidates, 5000,
@@ -132,8 +133,8 @@ int Run() {
   std::vector<std::string> ids;
   std::string candidates_source;
   if (!FLAGS_candidates.empty()) {
-    int outside = 0, repeated = 0;
-    std::string first_outside, first_repeated;
+    int outside = 0, repeated = 0, touches = 0;
+    std::string first_outside, first_repeated, first_touch;
     std::map<std::string, int> line_of_id;  // plan.csv names the poses by these
     for (const armcal::io::JointReadings& row :
          armcal::io::LoadJointReadings(FLAGS_candidates, n, &warnings)) {
@@ -144,6 +145,7 @@ int Run() {
                            std::to_string(row.source.line);
         }
       }
+      if (!row.seat.empty() && touches++ == 0) first_touch = std::to_string(row.source.line);
       bool within = true;
       for (int j = 0; j < n && !model.joint_limits.empty(); ++j) {
         within &= row.joints_rad[j] >= model.joint_limits[j].min &&
@@ -161,6 +163,14 @@ int Run() {
                          (outside == 1 ? " candidate pose" : " candidate poses") +
                          " outside the model's joint limits left out (the first at line " +
                          first_outside + ")");
+    }
+    if (touches > 0) {
+      warnings.push_back(
+          FLAGS_candidates + ": " + std::to_string(touches) +
+          (touches == 1 ? " candidate pose is a seat touch" : " candidate poses are seat touches") +
+          " (the first at line " + first_touch +
+          "): the plan is for reference points (x,y,z) measured there by an "
+          "instrument, not for seat touches");
     }
     if (repeated > 0) {
       warnings.push_back(FLAGS_candidates + ": " + std::to_string(repeated) +

@@ -231,6 +231,7 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
       row.joints_rad[j] = DegToRad(parse.Number(columns.joints[j]));
     }
     if (columns.id >= 0) row.id = record.fields[columns.id];
+    if (columns.seat >= 0) row.seat = record.fields[columns.seat];
     row.source = {path, record.line};
     rows.push_back(std::move(row));
   }

@@ -681,6 +681,16 @@ TEST(Apps, PlanChoosesOnlyFromTheCandidateFile) {
     EXPECT_TRUE(seen.insert(row[0]).second) << row[0] << " twice";
     for (int j = 1; j <= 6; ++j) EXPECT_DOUBLE_EQ(std::stod(row[j]), std::stod(by_id[row[0]][j]));
   }
+
+  // Seat touches as candidates: planned as reference points, and said so.
+  const RunResult seats =
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --candidates=" + kSeats +
+                 " --num_poses=20 --quiet --out=" + dir.File("seats.csv"));
+  ASSERT_EQ(seats.status, 0) << seats.err;
+  EXPECT_NE(seats.err.find("candidate poses are seat touches (the first at line 5): the plan is "
+                           "for reference points"),
+            std::string::npos)
+      << seats.err;
 }
 
 TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {

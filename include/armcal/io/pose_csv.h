@@ -53,13 +53,14 @@ double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int in
 /// The joint readings of one row of a pose file.
 struct JointReadings {
   Eigen::VectorXd joints_rad;
-  std::string id;  // the row's id, or ""
+  std::string id;    // the row's id, or ""
+  std::string seat;  // the row's seat (a seat touch in a pose file), or ""
   SourceLocation source;
 };
 
 /// The joint readings of every row of a pose file: q1..qN required (degrees,
-/// converted to radians), id kept; positions, seats and sigmas, when present,
-/// are not read, other columns warned about. Candidate poses of a plan, or
+/// converted to radians), id and seat kept; positions and sigmas, when
+/// present, are not read, other columns warned about. Candidate poses of a plan, or
 /// poses already measured.
 std::vector<JointReadings> LoadJointReadings(const std::string& path, int num_joints,
                                              std::vector<std::string>* warnings = nullptr);
