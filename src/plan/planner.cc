@@ -545,6 +545,11 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   }
   const std::vector<std::string>& names = result.parameters;
   const int q = static_cast<int>(names.size());
+  if (q == 0) {
+    return fail(
+        "every parameter is held (--fix and the couplings): the calibration will "
+        "estimate nothing, so there is nothing to plan for");
+  }
 
   // Whitened rows of every candidate; the existing observations'
   // information; the workspace's unwhitened JᵀJ w.r.t. the arm's parameters

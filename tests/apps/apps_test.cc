@@ -744,6 +744,11 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --num_poses=5" +
                               " --num_candidates=100 --out=" + out + " --report=" + out),
                    "armcal_plan", "named for two outputs: give each output its own file");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --fix=theta1,d1,a1,alpha1,theta2,d2,a2,alpha2,theta3,d3,a3,alpha3,"
+                              "theta4,d4,a4,alpha4,theta5,d5,a5,alpha5,theta6,d6,a6,alpha6,l" +
+                              outputs),
+                   "armcal_plan", "every parameter is held");
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal), "armcal_plan",
                    "--out is required");
   EXPECT_FALSE(std::filesystem::exists(out));
