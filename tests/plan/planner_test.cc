@@ -70,6 +70,19 @@ std::optional<PlanResult> ThirtyPoses(const ArmModel& nominal,
   return plan;
 }
 
+// The calibration the plan is made for: its mask, priors and σ.
+CalibrationOptions CalibrationFor(const PlanOptions& plan) {
+  CalibrationOptions calibration;
+  calibration.noise_mm = plan.noise_mm;
+  calibration.estimate_base_frame = plan.estimate_base_frame;
+  calibration.fix = plan.fix;
+  calibration.free = plan.free;
+  calibration.use_model_prior = plan.use_model_prior;
+  calibration.prior_length_mm = plan.prior_length_mm;
+  calibration.prior_angle_rad = plan.prior_angle_rad;
+  return calibration;
+}
+
 // The plan predicts what Calibrate reports (`r`, from measurements at the
 // planned poses and any existing ones): the same free parameters (seats
 // aside: the plan marginalises them), each standard error within 1 %; the
@@ -304,10 +317,7 @@ TEST(Planner, WithPriorsThePredictionIsTheMapCalibrations) {
   ASSERT_TRUE(without) << error;
   EXPECT_FALSE(without->random.determined);
 
-  CalibrationOptions calibration;
-  calibration.noise_mm = options.noise_mm;
-  calibration.prior_length_mm = options.prior_length_mm;
-  calibration.prior_angle_rad = options.prior_angle_rad;
+  const CalibrationOptions calibration = CalibrationFor(options);
   sim::Rng rng(14);
   const auto r =
       Calibrate(Seed().nominal, Seed().nominal,
@@ -383,10 +393,7 @@ TEST(Planner, ExistingSeatTouchesAndSigmasCountAsInTheCalibration) {
   }
   data.seat_touches = existing.seat_touches;
   data.lengths = existing.lengths;
-  CalibrationOptions calibration;
-  calibration.noise_mm = options.noise_mm;
-  calibration.use_model_prior = false;
-  const auto r = Calibrate(nominal, nominal, data, calibration, &error);
+  const auto r = Calibrate(nominal, nominal, data, CalibrationFor(options), &error);
   ASSERT_TRUE(r) << error;
   ExpectTheCalibrationsStandardErrors(*plan, *r);
 
@@ -441,10 +448,7 @@ TEST(Planner, InAnInstrumentsFrameThePredictionIsTheFramedCalibrations) {
   Observations data = measured(Pick(candidates, plan->poses), Eigen::Vector3d::Constant(0.05));
   data.points.insert(data.points.end(), options.existing.points.begin(),
                      options.existing.points.end());
-  CalibrationOptions calibration;
-  calibration.estimate_base_frame = true;
-  calibration.noise_mm = options.noise_mm;
-  calibration.use_model_prior = false;
+  const CalibrationOptions calibration = CalibrationFor(options);
   const auto r = Calibrate(nominal, nominal, data, calibration, &error);
   ASSERT_TRUE(r) << error;
   ExpectTheCalibrationsStandardErrors(*plan, *r);
@@ -486,11 +490,7 @@ TEST(Planner, FixAndFreeAreCalibratesMask) {
   for (const char* name : {"a2", "theta3"}) {
     EXPECT_NE(std::find(plan->held.begin(), plan->held.end(), name), plan->held.end()) << name;
   }
-  CalibrationOptions calibration;
-  calibration.noise_mm = options.noise_mm;
-  calibration.use_model_prior = false;
-  calibration.fix = options.fix;
-  calibration.free = options.free;
+  const CalibrationOptions calibration = CalibrationFor(options);
   sim::Rng rng(62);
   const auto r = Calibrate(nominal, nominal,
                            Measure(nominal, Pick(candidates, plan->poses), options.noise_mm, &rng),
