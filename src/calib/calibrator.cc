@@ -178,7 +178,10 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
         "frame; the poses have " +
         std::to_string(data.points.size()));
   }
-  auto where = [](const SourceLocation& s) { return s.file + ":" + std::to_string(s.line); };
+  // file:line, or "observation" for one not from a file (a library caller's).
+  auto where = [](const SourceLocation& s) {
+    return s.file.empty() ? std::string("observation") : s.file + ":" + std::to_string(s.line);
+  };
   for (const ReferencePoint& p : data.points) {
     if (p.joints_rad.size() != initial.num_joints() || !p.joints_rad.allFinite() ||
         !p.position_mm.allFinite() || !(p.sigma_mm.minCoeff() > 0.0) || !p.sigma_mm.allFinite()) {
