@@ -1,6 +1,7 @@
 // armcal_plan: which poses to measure, and what they will buy.
 #include <gflags/gflags.h>
 
+#include <algorithm>
 #include <cmath>
 #include <iostream>
 #include <map>
@@ -22,17 +23,25 @@ DEFINE_string(model, "",
               "random candidates).");
 DEFINE_int32(num_poses, 30, "Poses to plan (added to --existing, when given).");
 DEFINE_string(out, "",
-              "Plan CSV to write: id,q1..qN (deg), in the order to measure; the first k "
-              "rows are a good plan of k poses. Ids are the candidate file's, else p1, p2, … "
-              "skipping the ids of --existing.");
+              "Plan CSV to write: id,q1..qN (deg), and seat when seat touches are planned, in "
+              "the order to measure; the first k rows are a good plan of k poses. Ids are the "
+              "candidate file's, else p1, p2, … skipping the ids of --existing.");
 DEFINE_string(candidates, "",
-              "Candidate poses CSV (q1..qN in deg, optional id; other columns ignored, and a seat "
-              "touch row is planned as a reference point, with a warning): "
-              "poses the arm can reach and that clear the fixtures. Default: "
-              "--num_candidates random poses within the model's joint limits.");
+              "Candidate poses CSV (q1..qN in deg, optional id and seat; other columns "
+              "ignored): poses the arm can reach and that clear the fixtures. A row with a seat "
+              "is a seat touch (the probe held in that seat, in that articulation), the others "
+              "reference points. Default: --num_candidates random poses within the model's "
+              "joint limits, or with --seats touches of the seats.");
 DEFINE_int32(num_candidates, 5000,
              "Random candidates within the joint limits (no --candidates); at most 1000000 "
-             "(about 3 KB and 0.2 ms each).");
+             "(about 3 KB and 0.2 ms each; a seat touch also needs an inverse kinematics "
+             "solve of about 0.6 ms).");
+DEFINE_string(seats, "",
+              "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, the arm's base frame; as "
+              "armcal_simulate's): plan seat touches instead of reference points, the "
+              "candidates --num_candidates articulations reaching the seats in turn (inverse "
+              "kinematics from random starts within the joint limits). The plan is for the "
+              "articulations; the positions only place the seats.");
 DEFINE_uint64(seed, 1,
               "Seed of the random candidates, the workspace sample and the random "
               "poses compared with the plan: the same seed gives the same plan, byte "
@@ -44,8 +53,9 @@ DEFINE_string(existing, "",
               "and not yet measured (id,q1..qN, e.g. an earlier plan.csv: reference points "
               "at --noise_mm). The plan adds --num_poses to them.");
 DEFINE_string(artifacts, "",
-              "Calibrated lengths between the seats that --existing touches (YAML, as "
-              "armcal_calibrate's --artifacts): they count too.");
+              "Calibrated lengths between the seats that --existing or the candidates touch "
+              "(YAML, as armcal_calibrate's --artifacts): they count too (without one, seat "
+              "touches cannot determine the arm's scale).");
 DEFINE_string(criterion, "v",
               "d (D-optimal: log det of the scaled information), a (A-optimal: sum of "
               "the scaled variances) or v (V-optimal: mean predicted variance of a "
@@ -78,16 +88,25 @@ constexpr int kMaxCandidates = 1000000;
 constexpr char kUsage[] =
     "armcal_plan: which poses to measure for a calibration, and what they will buy.\n\n"
     "  armcal_plan --model=config/gao2016_nominal.yaml --num_poses=30 --out=plan.csv\n"
-    "      [--candidates=C.csv | --num_candidates=5000 --seed=K] [--existing=P.csv]\n"
-    "      [--artifacts=A.yaml] [--criterion=d|a|v] [--estimate_base_frame]\n"
-    "      [--report=plan.json]\n\n"
+    "      [--candidates=C.csv | --num_candidates=5000 [--seats=S.yaml] --seed=K]\n"
+    "      [--existing=P.csv] [--artifacts=A.yaml] [--criterion=d|a|v]\n"
+    "      [--estimate_base_frame] [--report=plan.json]\n\n"
     "Chooses the poses from the candidates (greedy, then exchanges) that minimise the\n"
-    "criterion for the parameters armcal_calibrate will estimate, and predicts their\n"
+    "criterion for the parameters armcal_calibrate will estimate: reference points, or\n"
+    "with --seats (or a seat column in --candidates) seat touches. Predicts their\n"
     "standard errors and the point uncertainty over the workspace, against as many\n"
     "random poses (and the existing ones: measured, their seat touches and lengths\n"
     "count as armcal_calibrate counts them). A prior: block in the model counts as\n"
     "armcal_calibrate counts it (--noprior: the data alone). On any error nothing is\n"
     "written and the exit status is 1.";
+
+// A CSV field: quoted, quotes doubled, when it holds a separator (RFC 4180).
+std::string CsvField(const std::string& text) {
+  if (text.find_first_of(",\"\r\n") == std::string::npos) return text;
+  std::string quoted = "\"";
+  for (char ch : text) quoted += ch == '"' ? std::string("\"\"") : std::string(1, ch);
+  return quoted + '"';
+}
 
 armcal::PlanCriterion CriterionFromFlag() {
   if (FLAGS_criterion == "d") return armcal::PlanCriterion::kD;
@@ -101,7 +120,7 @@ int Run() {
   armcal::app::RequireFlag("out", FLAGS_out);
   for (const std::string* output : {&FLAGS_out, &FLAGS_report}) {
     for (const std::string* input :
-         {&FLAGS_model, &FLAGS_candidates, &FLAGS_existing, &FLAGS_artifacts}) {
+         {&FLAGS_model, &FLAGS_candidates, &FLAGS_existing, &FLAGS_artifacts, &FLAGS_seats}) {
       if (!output->empty() && !input->empty() && armcal::io::SameFile(*output, *input)) {
         throw armcal::InputError(*output, "refusing to overwrite the input file " + *input);
       }
@@ -129,12 +148,15 @@ int Run() {
   const int n = model.num_joints();
 
   // Candidates: the user's file (those within the joint limits), or random.
-  std::vector<Eigen::VectorXd> candidates;
+  std::vector<armcal::PlanCandidate> candidates;
   std::vector<std::string> ids;
   std::string candidates_source;
+  if (!FLAGS_candidates.empty() && !FLAGS_seats.empty()) {
+    throw armcal::InputError("", "--seats draws the candidates: give it or --candidates, not both");
+  }
   if (!FLAGS_candidates.empty()) {
-    int outside = 0, repeated = 0, touches = 0;
-    std::string first_outside, first_repeated, first_touch;
+    int outside = 0, repeated = 0;
+    std::string first_outside, first_repeated;
     std::map<std::string, int> line_of_id;  // plan.csv names the poses by these
     for (const armcal::io::JointReadings& row :
          armcal::io::LoadJointReadings(FLAGS_candidates, n, &warnings)) {
@@ -145,7 +167,6 @@ int Run() {
                            std::to_string(row.source.line);
         }
       }
-      if (!row.seat.empty() && touches++ == 0) first_touch = std::to_string(row.source.line);
       bool within = true;
       for (int j = 0; j < n && !model.joint_limits.empty(); ++j) {
         within &= row.joints_rad[j] >= model.joint_limits[j].min &&
@@ -155,7 +176,7 @@ int Run() {
         if (outside++ == 0) first_outside = std::to_string(row.source.line);
         continue;
       }
-      candidates.push_back(row.joints_rad);
+      candidates.push_back({row.joints_rad, row.seat});
       ids.push_back(row.id);
     }
     if (outside > 0) {
@@ -163,14 +184,6 @@ int Run() {
                          (outside == 1 ? " candidate pose" : " candidate poses") +
                          " outside the model's joint limits left out (the first at line " +
                          first_outside + ")");
-    }
-    if (touches > 0) {
-      warnings.push_back(
-          FLAGS_candidates + ": " + std::to_string(touches) +
-          (touches == 1 ? " candidate pose is a seat touch" : " candidate poses are seat touches") +
-          " (the first at line " + first_touch +
-          "): the plan is for reference points (x,y,z) measured there by an "
-          "instrument, not for seat touches");
     }
     if (repeated > 0) {
       warnings.push_back(FLAGS_candidates + ": " + std::to_string(repeated) +
@@ -206,10 +219,26 @@ int Run() {
                                "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
                                    " is less than --num_poses=" + std::to_string(FLAGS_num_poses));
     }
-    candidates = armcal::RandomCandidates(model, FLAGS_num_candidates, FLAGS_seed);
+    if (FLAGS_seats.empty()) {
+      for (Eigen::VectorXd& q : armcal::RandomCandidates(model, FLAGS_num_candidates, FLAGS_seed)) {
+        candidates.push_back({std::move(q), ""});
+      }
+      candidates_source = std::to_string(FLAGS_num_candidates) +
+                          " random poses within the joint limits, seed " +
+                          std::to_string(FLAGS_seed);
+    } else {
+      const std::map<std::string, Eigen::Vector3d> seats =
+          armcal::io::LoadSeatPositions(FLAGS_seats);
+      std::string error;
+      auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error);
+      if (!touches) throw armcal::InputError(FLAGS_seats, error);
+      candidates = std::move(*touches);
+      candidates_source = std::to_string(FLAGS_num_candidates) + " touches of the " +
+                          std::to_string(seats.size()) + " seats of " + FLAGS_seats +
+                          " (inverse kinematics from random starts, seed " +
+                          std::to_string(FLAGS_seed) + ")";
+    }
     ids.assign(candidates.size(), "");
-    candidates_source = std::to_string(FLAGS_num_candidates) +
-                        " random poses within the joint limits, seed " + std::to_string(FLAGS_seed);
   }
   if (!FLAGS_existing.empty()) {
     options.existing = armcal::io::LoadExistingPoses(FLAGS_existing, n, &warnings);
@@ -217,6 +246,9 @@ int Run() {
   if (!FLAGS_artifacts.empty()) {
     std::set<std::string> seats;
     for (const armcal::SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
+    for (const armcal::PlanCandidate& c : candidates) {
+      if (!c.seat.empty()) seats.insert(c.seat);
+    }
     options.existing.lengths = armcal::io::LoadArtifacts(FLAGS_artifacts, &seats, &warnings);
   }
 
@@ -236,9 +268,11 @@ int Run() {
   report.noise_mm = FLAGS_noise_mm;
   report.warnings = warnings;
   report.warnings.insert(report.warnings.end(), plan->warnings.begin(), plan->warnings.end());
+  const bool touches = std::any_of(candidates.begin(), candidates.end(),
+                                   [](const armcal::PlanCandidate& c) { return !c.seat.empty(); });
   std::string csv = "id";
   for (int j = 1; j <= n; ++j) csv += ",q" + std::to_string(j);
-  csv += "\n";
+  csv += touches ? ",seat\n" : "\n";
   // Poses without an id are p1, p2, …, skipping the existing poses' ids, so
   // that the files can be merged (an earlier plan's p1..p30: these p31, …).
   std::set<std::string> taken;
@@ -255,17 +289,13 @@ int Run() {
     const int c = plan->poses[k];
     const std::string id = ids[c].empty() ? fresh_id() : ids[c];
     report.ids.push_back(id);
-    report.joints_rad.push_back(candidates[c]);
-    if (id.find_first_of(",\"\r\n") == std::string::npos) {
-      csv += id;
-    } else {  // quoted, quotes doubled (RFC 4180)
-      csv += '"';
-      for (char ch : id) csv += ch == '"' ? std::string("\"\"") : std::string(1, ch);
-      csv += '"';
-    }
+    report.joints_rad.push_back(candidates[c].joints_rad);
+    report.seats.push_back(candidates[c].seat);
+    csv += CsvField(id);
     for (int j = 0; j < n; ++j) {
-      csv += "," + armcal::io::FormatFixed(armcal::RadToDeg(candidates[c][j]), 6);
+      csv += "," + armcal::io::FormatFixed(armcal::RadToDeg(candidates[c].joints_rad[j]), 6);
     }
+    if (touches) csv += "," + CsvField(candidates[c].seat);
     csv += "\n";
   }
   armcal::io::AtomicOutputSet outputs;

@@ -1,9 +1,14 @@
 // Planning time: 30 poses of the seed arm from 5,000 and 50,000 random
-// candidates, each criterion (greedy, exchange passes, predictions).
+// candidates, each criterion (greedy, exchange passes, predictions); and 60
+// seat touches from 5,000 articulations reaching the shipped three seats,
+// with their two lengths (the candidates' inverse kinematics not timed).
 //
 //   build/bench/plan_bench
 #include <benchmark/benchmark.h>
 
+#include <set>
+
+#include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
 #include "armcal/plan/planner.h"
 
@@ -38,6 +43,32 @@ BENCHMARK(BM_PlanPoses)
     ->Args({5000, 2})
     ->Args({50000, 2})
     ->Unit(benchmark::kMillisecond);
+
+void BM_PlanSeatTouches(benchmark::State& state) {
+  static const armcal::ArmModel model =
+      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml");
+  const std::string seats_dir = ARMCAL_SOURCE_DIR "/datasets/gao2016_seats/";
+  std::string error;
+  const auto candidates = armcal::SeatCandidates(
+      model, armcal::io::LoadSeatPositions(seats_dir + "seats.yaml"), 5000, 1, &error);
+  if (!candidates) {
+    state.SkipWithError(error.c_str());
+    return;
+  }
+  armcal::PlanOptions options;
+  options.num_poses = 60;
+  std::set<std::string> seats = {"A", "B", "C"};
+  options.existing.lengths = armcal::io::LoadArtifacts(seats_dir + "lengths.yaml", &seats);
+  options.existing.num_joints = model.num_joints();
+  for (auto _ : state) {
+    const auto plan = armcal::PlanPoses(model, *candidates, options, &error);
+    if (!plan) {
+      state.SkipWithError(error.c_str());
+      break;
+    }
+  }
+}
+BENCHMARK(BM_PlanSeatTouches)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

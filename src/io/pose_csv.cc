@@ -175,8 +175,8 @@ double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int in
 
 namespace {
 
-// positions_optional: a header with neither x,y,z nor seat makes every row a
-// reference point still to be measured (position NaN).
+// positions_optional: in a file without x,y,z columns (a plan.csv) a row
+// without a seat is a reference point still to be measured (position NaN).
 Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
                        size_t size_hint, bool positions_optional = false);
 
@@ -272,7 +272,9 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   }
   const PoseColumns columns =
       ParsePoseHeader(record, reader.path(), num_joints, !positions_optional, warnings);
-  const bool planned = !columns.has_xyz() && columns.seat < 0;  // only when optional
+  // Still to be measured (a plan.csv): rows without a seat are reference
+  // points without positions.
+  const bool planned = positions_optional && !columns.has_xyz();
   Observations data;
   data.num_joints = num_joints;
   const int header_line = record.line;
@@ -314,7 +316,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
                !record.fields[columns.z].empty();
     }
     const bool has_seat = columns.seat >= 0 && !record.fields[columns.seat].empty();
-    if (filled == 3 || planned) {
+    if (filled == 3 || (planned && !has_seat)) {
       if (has_seat) {
         parse.Fail(columns.seat,
                    "a row is either a reference point (x,y,z) or a seat touch "

@@ -8,12 +8,14 @@
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <set>
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/identifiability.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
+#include "armcal/sim/inverse_kinematics.h"
 #include "armcal/sim/random.h"
 
 namespace armcal {
@@ -29,22 +31,34 @@ std::string Format(const char* fmt, double value) {
   return buffer;
 }
 
-// The probe points of `poses` as reference points of the calibration problem
-// (noise-free, at the model's own FK; in the instrument `frame` when not
-// null).
-Observations AsPoints(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses,
-                      const BaseFrame* frame) {
+// The candidates as observations of the calibration problem: reference
+// points (noise-free, at the model's own FK; in the instrument `frame` when
+// not null) and seat touches (the seat where the model puts the probe).
+Observations AsObservations(const ArmModel& model, const std::vector<PlanCandidate>& candidates,
+                            const BaseFrame* frame) {
   Observations data;
   data.num_joints = model.num_joints();
-  data.points.reserve(poses.size());
-  for (const Eigen::VectorXd& q : poses) {
+  for (const PlanCandidate& c : candidates) {
+    if (!c.seat.empty()) {
+      SeatTouch t;
+      t.joints_rad = c.joints_rad;
+      t.seat = c.seat;
+      data.seat_touches.push_back(std::move(t));
+      continue;
+    }
     ReferencePoint p;
-    p.joints_rad = q;
-    p.position_mm = ProbePosition(model, q.data());
+    p.joints_rad = c.joints_rad;
+    p.position_mm = ProbePosition(model, c.joints_rad.data());
     if (frame) p.position_mm = frame->ToInstrument(p.position_mm);
     data.points.push_back(std::move(p));
   }
   return data;
+}
+
+std::vector<PlanCandidate> AsCandidates(const std::vector<Eigen::VectorXd>& poses) {
+  std::vector<PlanCandidate> candidates(poses.size());
+  for (size_t k = 0; k < poses.size(); ++k) candidates[k].joints_rad = poses[k];
+  return candidates;
 }
 
 // The calibration problem's options for the named parameters, with the
@@ -85,45 +99,71 @@ Eigen::MatrixXd Columns(const Eigen::MatrixXd& matrix, const std::vector<Eigen::
   return out;
 }
 
-// The Jacobian (3 rows per pose) of the poses' residuals whitened by
-// sigma_mm w.r.t. the named parameters (columns in that order), by
-// ceres::Problem::Evaluate of the calibration problem.
-Eigen::MatrixXd JacobianOf(const ArmModel& model, const std::vector<Eigen::VectorXd>& poses,
+// The Jacobian (3 rows per candidate, in their order) of the candidates'
+// residuals whitened by sigma_mm w.r.t. the named parameters (columns in
+// that order; a seat's coordinates among them), by ceres::Problem::Evaluate
+// of the calibration problem.
+Eigen::MatrixXd JacobianOf(const ArmModel& model, const std::vector<PlanCandidate>& candidates,
                            const std::vector<std::string>& names, const BaseFrame* frame,
                            double sigma_mm) {
-  if (poses.empty()) return Eigen::MatrixXd::Zero(0, names.size());
-  const CalibrationProblem problem(model, AsPoints(model, poses, frame),
-                                   ProblemOptions(names, frame, sigma_mm));
+  if (candidates.empty()) return Eigen::MatrixXd::Zero(0, names.size());
+  const Observations data = AsObservations(model, candidates, frame);
+  const CalibrationProblem problem(model, data, ProblemOptions(names, frame, sigma_mm));
   Eigen::MatrixXd jacobian;
   problem.Evaluate(false, 1, &jacobian, nullptr);
-  return Columns(jacobian, ColumnsOf(problem, names));
+  Eigen::MatrixXd columns = Columns(jacobian, ColumnsOf(problem, names));
+  if (data.seat_touches.empty()) return columns;
+  // The problem's rows are the points', then the touches'.
+  Eigen::MatrixXd ordered(columns.rows(), columns.cols());
+  Eigen::Index point = 0, touch = static_cast<Eigen::Index>(data.points.size());
+  for (size_t c = 0; c < candidates.size(); ++c) {
+    const Eigen::Index from = candidates[c].seat.empty() ? point++ : touch++;
+    ordered.middleRows<3>(3 * c) = columns.middleRows<3>(3 * from);
+  }
+  return ordered;
 }
 
-// The information that observations already made give the named
-// parameters: JᵀJ of their whitened residuals (σ from the file, else
-// sigma_mm) at the nominal model, by the calibration problem's Factor, with
-// the positions of the free seats (`seats`, prior precisions
-// `seat_precision`) marginalised (Schur complement). A seat's position is
-// unknown: its touches inform the arm only by how they differ, and by the
-// lengths between seats.
-Eigen::MatrixXd InformationOf(const ArmModel& model, const Observations& data,
-                              const std::vector<std::string>& names,
-                              const std::vector<std::string>& seats,
-                              const std::vector<double>& seat_precision, const BaseFrame* frame,
-                              double sigma_mm) {
-  if (data.num_poses() == 0) return Eigen::MatrixXd::Zero(names.size(), names.size());
+// The whitened rows (R, RᵀR = JᵀJ) of the observations already made,
+// w.r.t. the named parameters (a seat's coordinates among them): σ from the
+// file, else sigma_mm, at the nominal model, by the calibration problem's
+// Factor. A length may join a seat that only candidates touch: a touch
+// among `candidates` places it, and its rows are left out.
+Eigen::MatrixXd FactorOf(const ArmModel& model, const Observations& existing,
+                         const std::vector<PlanCandidate>& candidates,
+                         const std::vector<std::string>& names, const BaseFrame* frame,
+                         double sigma_mm) {
+  if (existing.num_poses() == 0 && existing.lengths.empty()) {
+    return Eigen::MatrixXd::Zero(0, names.size());
+  }
+  Observations data = existing;
+  std::set<std::string> touched;
+  for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
+  std::vector<PlanCandidate> placing;  // a touch of each seat only candidates touch
+  for (const ArtifactLength& length : data.lengths) {
+    for (const std::string& seat : {length.from, length.to}) {
+      if (touched.count(seat)) continue;
+      const auto touch = std::find_if(candidates.begin(), candidates.end(),
+                                      [&](const PlanCandidate& c) { return c.seat == seat; });
+      if (touch == candidates.end()) continue;  // AnalyzeStructure has refused it
+      placing.push_back(*touch);
+      touched.insert(seat);
+    }
+  }
+  const Observations placed = AsObservations(model, placing, frame);
+  data.seat_touches.insert(data.seat_touches.end(), placed.seat_touches.begin(),
+                           placed.seat_touches.end());
   const CalibrationProblem problem(model, data, ProblemOptions(names, frame, sigma_mm));
-  const JacobianFactor factor = problem.Factor(false, 1);  // RᵀR = JᵀJ
-  const Eigen::MatrixXd r_arm = Columns(factor.r, ColumnsOf(problem, names));
-  const Eigen::MatrixXd information = r_arm.transpose() * r_arm;
-  if (seats.empty()) return information;
-  const Eigen::MatrixXd r_seats = Columns(factor.r, ColumnsOf(problem, seats));
-  const Eigen::MatrixXd cross = r_arm.transpose() * r_seats;
-  Eigen::MatrixXd seat_information = r_seats.transpose() * r_seats;
-  seat_information.diagonal() +=
-      Eigen::Map<const Eigen::VectorXd>(seat_precision.data(), seat_precision.size());
-  // Positive definite: every seat is touched, each touch informs it fully.
-  return information - cross * seat_information.ldlt().solve(cross.transpose());
+  if (placing.empty()) return Columns(problem.Factor(false, 1).r, ColumnsOf(problem, names));
+  // The problem's rows: the points', the touches' (the placing ones last),
+  // the lengths'.
+  Eigen::MatrixXd jacobian;
+  problem.Evaluate(false, 1, &jacobian, nullptr);
+  const Eigen::MatrixXd columns = Columns(jacobian, ColumnsOf(problem, names));
+  const Eigen::Index kept = 3 * static_cast<Eigen::Index>(existing.num_poses());
+  const Eigen::Index lengths = static_cast<Eigen::Index>(data.lengths.size());
+  Eigen::MatrixXd rows(kept + lengths, columns.cols());
+  rows << columns.topRows(kept), columns.bottomRows(lengths);
+  return rows;
 }
 
 bool Contains(const std::vector<std::string>& list, const std::string& name) {
@@ -141,10 +181,12 @@ std::optional<Eigen::MatrixXd> Inverse(const Eigen::MatrixXd& m) {
 
 // The whitened rows of every candidate, grouped by axis: rows a·n … a·n+n−1
 // of `all` are the residuals a of the n candidates (3n × q), so that one
-// product serves every candidate and axis.
+// product serves every candidate and axis; and the seat each touches.
 struct CandidateRows {
-  explicit CandidateRows(const Eigen::MatrixXd& jacobian)
-      : n(jacobian.rows() / 3), all(jacobian.rows(), jacobian.cols()) {
+  // seat: per candidate, the first of its seat's columns after the arm's
+  // (Criterion), −1 for a point.
+  CandidateRows(const Eigen::MatrixXd& jacobian, std::vector<int> seat)
+      : n(jacobian.rows() / 3), all(jacobian.rows(), jacobian.cols()), seat(std::move(seat)) {
     for (Eigen::Index c = 0; c < n; ++c) {
       for (int a = 0; a < 3; ++a) all.row(a * n + c) = jacobian.row(3 * c + a);
     }
@@ -163,6 +205,7 @@ struct CandidateRows {
   Eigen::Index size() const { return n; }
   Eigen::Index n;
   Eigen::MatrixXd all;
+  std::vector<int> seat;
 };
 
 // The criterion of planner.h: Value of an information matrix, and for every
@@ -170,21 +213,56 @@ struct CandidateRows {
 class Criterion {
  public:
   // mean_information: m̄_kk, the mean diagonal of one candidate's JᵀJ;
-  // workspace: A of the V-optimal criterion.
+  // workspace: A of the V-optimal criterion; num_arm: the columns of the
+  // arm's parameters, the first (the rest: seat coordinates, 3 per seat).
   Criterion(PlanCriterion kind, const Eigen::VectorXd& mean_information,
-            const Eigen::MatrixXd& workspace)
-      : kind_(kind), weight_(mean_information), workspace_(workspace) {}
+            const Eigen::MatrixXd& workspace, Eigen::Index num_arm)
+      : kind_(kind), weight_(mean_information), workspace_(workspace), num_arm_(num_arm) {
+    weight_.tail(weight_.size() - num_arm_).setZero();  // the seats' variances do not count
+  }
 
   double Value(const Eigen::MatrixXd& m) const {
     if (kind_ == PlanCriterion::kD) {
-      const Eigen::VectorXd d = weight_.cwiseSqrt().cwiseInverse();
-      const Eigen::LLT<Eigen::MatrixXd> llt(d.asDiagonal() * m * d.asDiagonal());
+      // log det of the arm's Schur complement = log det M − log det M_ss.
+      const Eigen::VectorXd d = Scaling();
+      const Eigen::MatrixXd scaled = d.asDiagonal() * m * d.asDiagonal();
+      const Eigen::LLT<Eigen::MatrixXd> llt(scaled);
       if (llt.info() != Eigen::Success) return INFINITY;
-      return -2.0 * llt.matrixLLT().diagonal().array().log().sum();
+      double value = -2.0 * llt.matrixLLT().diagonal().array().log().sum();
+      if (const Eigen::Index k = m.rows() - num_arm_; k > 0) {
+        const Eigen::LLT<Eigen::MatrixXd> seats(scaled.bottomRightCorner(k, k));
+        if (seats.info() != Eigen::Success) return INFINITY;
+        value += 2.0 * seats.matrixLLT().diagonal().array().log().sum();
+      }
+      return value;
     }
     const auto inverse = Inverse(m);
     if (!inverse) return INFINITY;
     return (*inverse * Weight()).trace();
+  }
+
+  // D: Gains counts the growth of log det M, the seats' own block M_ss
+  // too; this subtracts, per seat touch, how much log det M_ss grows,
+  // log det(I + J_s·(M_ss)⁻¹_s·J_sᵀ) (J_s: its seat block, the same for every
+  // touch at the planned σ), so that a gain is the arm's alone.
+  void SubtractSeatGrowth(const Eigen::MatrixXd& m, const CandidateRows& rows,
+                          Eigen::ArrayXd* gains) const {
+    const Eigen::Index k = m.rows() - num_arm_;
+    if (kind_ != PlanCriterion::kD || k == 0) return;
+    const Eigen::MatrixXd inverse =
+        m.bottomRightCorner(k, k).ldlt().solve(Eigen::MatrixXd::Identity(k, k));
+    std::vector<double> growth(k, NAN);  // per seat, at its first column
+    for (Eigen::Index c = 0; c < rows.n; ++c) {
+      const int s = rows.seat[c];
+      if (s < 0) continue;
+      if (std::isnan(growth[s])) {
+        const Eigen::Matrix3d j = rows.Of(c).middleCols<3>(num_arm_ + s);
+        growth[s] =
+            std::log((Eigen::Matrix3d::Identity() + j * inverse.block<3, 3>(s, s) * j.transpose())
+                         .determinant());
+      }
+      (*gains)[c] -= growth[s];
+    }
   }
 
   // Every candidate's rows times M⁻¹ (and G = M⁻¹·Λ·M⁻¹): the products
@@ -326,10 +404,19 @@ class Criterion {
     if (kind_ == PlanCriterion::kA) return weight_.asDiagonal();
     return workspace_;
   }
+  // D of the D criterion: 1/√m̄_kk (1 where no candidate informs column k).
+  Eigen::VectorXd Scaling() const {
+    Eigen::VectorXd d(weight_.size());
+    for (Eigen::Index k = 0; k < d.size(); ++k) {
+      d[k] = k < num_arm_ && weight_[k] > 0.0 ? 1.0 / std::sqrt(weight_[k]) : 1.0;
+    }
+    return d;
+  }
 
   PlanCriterion kind_;
   Eigen::VectorXd weight_;
   Eigen::MatrixXd workspace_;
+  Eigen::Index num_arm_;
 };
 
 // The information of the chosen candidates on top of `base`.
@@ -373,7 +460,17 @@ class Design {
     m_ += sign * rows_.Information(c);
     if (++updates_ < kUpdatesPerPrepare) criterion_.Update(rows_, c, sign, &scan_);
   }
-  const Criterion::Scan& scan() const { return scan_; }
+  // Criterion::Gains and GainsWithout(c) of M (after Current()).
+  Eigen::ArrayXd Gains() const {
+    Eigen::ArrayXd gains = criterion_.Gains(scan_);
+    criterion_.SubtractSeatGrowth(m_, rows_, &gains);
+    return gains;
+  }
+  Eigen::ArrayXd GainsWithout(int c) const {
+    Eigen::ArrayXd gains = criterion_.GainsWithout(scan_, rows_, c);
+    criterion_.SubtractSeatGrowth(m_ - rows_.Information(c), rows_, &gains);
+    return gains;
+  }
 
  private:
   const Criterion& criterion_;
@@ -390,7 +487,7 @@ std::vector<int> Greedy(const Criterion& criterion, const Eigen::MatrixXd& start
   std::vector<int> chosen;
   Design design(criterion, rows, start);
   for (int step = 0; step < count && design.Current(); ++step) {
-    const int best = Best(criterion.Gains(design.scan()), allowed);
+    const int best = Best(design.Gains(), allowed);
     if (best < 0) break;
     chosen.push_back(best);
     allowed[best] = false;
@@ -448,8 +545,41 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
   return poses;
 }
 
+std::optional<std::vector<PlanCandidate>> SeatCandidates(
+    const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
+    uint64_t seed, std::string* error) {
+  std::vector<PlanCandidate> candidates;
+  if (seats_mm.empty() || count < 1) return candidates;
+  sim::Rng rng(seed);
+  std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(), seats_mm.end());
+  for (size_t k = 0; static_cast<int>(candidates.size()) < count; ++k) {
+    const auto& [name, position] = seats[k % seats.size()];
+    const auto q = sim::ReachPoint(model, position, &rng);
+    if (!q) {
+      if (error) {
+        *error = "seat " + name + " at (" + Format("%g", position.x()) + ", " +
+                 Format("%g", position.y()) + ", " + Format("%g", position.z()) +
+                 ") mm: no articulation within the joint limits reaches it (inverse "
+                 "kinematics of the nominal model from 20 random starts)";
+      }
+      return std::nullopt;
+    }
+    PlanCandidate touch;
+    touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+    touch.seat = name;
+    candidates.push_back(std::move(touch));
+  }
+  return candidates;
+}
+
 std::optional<PlanResult> PlanPoses(const ArmModel& model,
                                     const std::vector<Eigen::VectorXd>& candidates,
+                                    const PlanOptions& options, std::string* error) {
+  return PlanPoses(model, AsCandidates(candidates), options, error);
+}
+
+std::optional<PlanResult> PlanPoses(const ArmModel& model,
+                                    const std::vector<PlanCandidate>& candidates,
                                     const PlanOptions& options, std::string* error) {
   const auto start = std::chrono::steady_clock::now();
   auto fail = [error](const std::string& message) -> std::optional<PlanResult> {
@@ -470,8 +600,8 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
                                                  std::to_string(n) + " joints"
                                            : std::string();
   };
-  for (const Eigen::VectorXd& q : candidates) {
-    if (const std::string e = invalid(q, "a candidate pose"); !e.empty()) return fail(e);
+  for (const PlanCandidate& c : candidates) {
+    if (const std::string e = invalid(c.joints_rad, "a candidate pose"); !e.empty()) return fail(e);
   }
   Observations existing = options.existing;
   if (existing.num_poses() > 0 && existing.num_joints != n) {
@@ -512,11 +642,18 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   calibration.use_model_prior = options.use_model_prior;
   calibration.prior_length_mm = options.prior_length_mm;
   calibration.prior_angle_rad = options.prior_angle_rad;
-  const std::vector<Eigen::VectorXd> few(
-      candidates.begin(), candidates.begin() + std::min<size_t>(3, candidates.size()));
-  Observations combined = AsPoints(model, few, instrument);
+  // (The analysis is generic: a few candidates of each kind show it.)
+  std::vector<PlanCandidate> few;
+  {
+    std::map<std::string, int> taken;  // per seat ("": points)
+    for (const PlanCandidate& c : candidates) {
+      if (taken[c.seat]++ < 3) few.push_back(c);
+    }
+  }
+  Observations combined = AsObservations(model, few, instrument);
   combined.points.insert(combined.points.end(), existing.points.begin(), existing.points.end());
-  combined.seat_touches = existing.seat_touches;
+  combined.seat_touches.insert(combined.seat_touches.end(), existing.seat_touches.begin(),
+                               existing.seat_touches.end());
   combined.lengths = existing.lengths;
   const auto mask = AnalyzeStructure(model, combined, calibration, error);
   if (!mask) return std::nullopt;
@@ -524,8 +661,8 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   result.criterion = options.criterion;
   result.held = mask->held;
   result.warnings = mask->warnings;
-  std::vector<double> prior_precision;  // 1/σ² per free parameter, internal units
-  std::vector<std::string> seats;       // the free seat coordinates, marginalised
+  std::vector<double> prior_precision;        // 1/σ² per free parameter, internal units
+  std::vector<std::string> seat_coordinates;  // the free ones: columns after the arm's
   std::vector<double> seat_precision;
   for (size_t c = 0; c < mask->parameters.size(); ++c) {
     const std::string& name = mask->parameters[c];
@@ -534,7 +671,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     const double sigma = mask->prior_sigma[c];
     const double precision = sigma > 0.0 ? 1.0 / (sigma * sigma) : 0.0;
     if (kind == ParameterKind::kSeat) {
-      seats.push_back(name);
+      seat_coordinates.push_back(name);
       seat_precision.push_back(precision);
       continue;
     }
@@ -551,37 +688,61 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
         "estimate nothing, so there is nothing to plan for");
   }
 
+  // The columns: the arm's parameters, then the seats' free coordinates.
+  std::vector<std::string> columns = names;
+  columns.insert(columns.end(), seat_coordinates.begin(), seat_coordinates.end());
+  const int q_all = static_cast<int>(columns.size());
+  // Per candidate, the first of its seat's three columns after the arm's, −1
+  // for a point.
+  std::vector<int> seat_of(candidates.size(), -1);
+  for (size_t c = 0; c < candidates.size(); ++c) {
+    if (candidates[c].seat.empty()) continue;
+    const std::string seat = "seat_" + candidates[c].seat + "_";
+    const auto x = std::find(seat_coordinates.begin(), seat_coordinates.end(), seat + "x");
+    if (x == seat_coordinates.end() || x + 2 >= seat_coordinates.end() || x[1] != seat + "y" ||
+        x[2] != seat + "z") {
+      return fail("--fix holds a coordinate of seat " + candidates[c].seat +
+                  ": the plan is for touches of seats whose coordinates are all free");
+    }
+    seat_of[c] = static_cast<int>(x - seat_coordinates.begin());
+  }
+
   // Whitened rows of every candidate; the existing observations'
   // information; the workspace's unwhitened JᵀJ w.r.t. the arm's parameters
-  // (frame columns zero).
+  // (frame and seat columns zero).
   const Eigen::MatrixXd candidate_jacobian =
-      JacobianOf(model, candidates, names, instrument, options.noise_mm);
-  const CandidateRows rows(candidate_jacobian);
-  const Eigen::MatrixXd existing_information =
-      InformationOf(model, existing, names, seats, seat_precision, instrument, options.noise_mm);
+      JacobianOf(model, candidates, columns, instrument, options.noise_mm);
+  const CandidateRows rows(candidate_jacobian, seat_of);
+  const Eigen::MatrixXd existing_factor =
+      FactorOf(model, existing, candidates, columns, instrument, options.noise_mm);
+  const Eigen::MatrixXd existing_information = existing_factor.transpose() * existing_factor;
   if (!existing_information.allFinite()) {
-    const SourceLocation& from =
-        existing.points.empty() ? existing.seat_touches[0].source : existing.points[0].source;
+    const SourceLocation& from = !existing.points.empty()         ? existing.points[0].source
+                                 : !existing.seat_touches.empty() ? existing.seat_touches[0].source
+                                                                  : existing.lengths[0].source;
     return fail((from.file.empty() ? "" : from.file + ": ") +
                 "the information of the existing poses is not finite: is a σ far too small?");
   }
-  const Eigen::MatrixXd workspace_rows =
-      JacobianOf(model, RandomCandidates(model, options.num_workspace_poses, 2 * options.seed + 1),
-                 names, nullptr, 1.0);
+  const Eigen::MatrixXd workspace_rows = JacobianOf(
+      model,
+      AsCandidates(RandomCandidates(model, options.num_workspace_poses, 2 * options.seed + 1)),
+      columns, nullptr, 1.0);
   const Eigen::MatrixXd workspace =
       workspace_rows.transpose() * workspace_rows / options.num_workspace_poses;
   const Eigen::VectorXd mean_information = candidate_jacobian.colwise().squaredNorm().transpose() /
                                            static_cast<double>(candidates.size());
+  prior_precision.insert(prior_precision.end(), seat_precision.begin(), seat_precision.end());
   const Eigen::MatrixXd base =
       existing_information +
-      Eigen::MatrixXd(Eigen::Map<const Eigen::VectorXd>(prior_precision.data(), q).asDiagonal());
+      Eigen::MatrixXd(
+          Eigen::Map<const Eigen::VectorXd>(prior_precision.data(), q_all).asDiagonal());
 
   // What the candidates cannot do.
   for (int j = 0; j < n; ++j) {
     double lo = INFINITY, hi = -INFINITY;
-    for (const Eigen::VectorXd& c : candidates) {
-      lo = std::min(lo, c[j]);
-      hi = std::max(hi, c[j]);
+    for (const PlanCandidate& c : candidates) {
+      lo = std::min(lo, c.joints_rad[j]);
+      hi = std::max(hi, c.joints_rad[j]);
     }
     if (RadToDeg(hi - lo) < options.min_joint_range_deg) {
       result.warnings.push_back("no candidate moves joint " + std::to_string(j + 1) +
@@ -589,14 +750,20 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     }
   }
   {
+    // With the existing observations (their lengths fix the scale of
+    // touches), the seats' coordinates first (they absorb what touches
+    // cannot tell the arm).
     std::vector<ParameterUnit> units;
-    for (const std::string& name : names) {
+    for (const std::string& name : columns) {
       const auto kind = CalibrationParameterKind(name, model);
       units.push_back(kind && IsAngle(*kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre);
     }
-    const IdentifiabilityAnalysis all = AnalyzeJacobian(candidate_jacobian, names, units, {});
-    std::vector<int> order(q);
-    for (int k = 0; k < q; ++k) order[k] = k;
+    Eigen::MatrixXd stacked(candidate_jacobian.rows() + existing_factor.rows(), q_all);
+    stacked << candidate_jacobian, existing_factor;
+    const IdentifiabilityAnalysis all = AnalyzeJacobian(stacked, columns, units, {});
+    std::vector<int> order;
+    for (int k = q; k < q_all; ++k) order.push_back(k);
+    for (int k = 0; k < q; ++k) order.push_back(k);
     const std::vector<int> determined = SelectIndependent(all, order);
     for (int k = 0; k < q; ++k) {
       if (std::find(determined.begin(), determined.end(), k) == determined.end()) {
@@ -607,10 +774,17 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   }
 
   // Greedy from the existing poses (with a ridge), exchange, reorder.
-  const Criterion criterion(options.criterion, mean_information, workspace);
+  const Criterion criterion(options.criterion, mean_information, workspace, q);
   const Eigen::MatrixXd ridge = base + Eigen::MatrixXd(kRidge * mean_information.asDiagonal());
+  // Greedy steps see one pose ahead, but a seat's first touch is worth
+  // nothing alone (its position absorbs it), nor a length until both its
+  // seats are touched: the greedy steps count each seat as touched once
+  // already, at no articulation (a precision of 1/σ² on its coordinates),
+  // so that they take seats up. The exchanges judge by the criterion itself.
+  Eigen::MatrixXd greedy_start = ridge;
+  greedy_start.diagonal().tail(q_all - q).array() += 1.0 / (options.noise_mm * options.noise_mm);
   std::vector<bool> allowed(candidates.size(), true);
-  std::vector<int> chosen = Greedy(criterion, ridge, rows, allowed, options.num_poses);
+  std::vector<int> chosen = Greedy(criterion, greedy_start, rows, allowed, options.num_poses);
   result.summary.greedy_steps = static_cast<int>(chosen.size());
   if (static_cast<int>(chosen.size()) < options.num_poses) {
     return fail("could not plan " + std::to_string(options.num_poses) +
@@ -624,7 +798,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     bool improved = false;
     for (int& pose : chosen) {
       if (!design.Current()) break;
-      const Eigen::ArrayXd gains = criterion.GainsWithout(design.scan(), rows, pose);
+      const Eigen::ArrayXd gains = design.GainsWithout(pose);
       const int best = Best(gains, allowed);
       // Swap only for a clear improvement: rounding must not cycle.
       if (best < 0 || !(gains[best] > gains[pose] + 1e-9 * std::abs(gains[pose]) + 1e-15)) {
@@ -641,12 +815,14 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     if (!improved) break;
   }
   {
-    Eigen::MatrixXd chosen_jacobian(3 * chosen.size(), q);
+    Eigen::MatrixXd chosen_jacobian(3 * chosen.size(), q_all);
+    std::vector<int> chosen_seat;
     for (size_t k = 0; k < chosen.size(); ++k) {
       chosen_jacobian.middleRows<3>(3 * k) = candidate_jacobian.middleRows<3>(3 * chosen[k]);
+      chosen_seat.push_back(seat_of[chosen[k]]);
     }
     const std::vector<int> order =
-        Greedy(criterion, ridge, CandidateRows(chosen_jacobian),
+        Greedy(criterion, greedy_start, CandidateRows(chosen_jacobian, chosen_seat),
                std::vector<bool>(chosen.size(), true), options.num_poses);
     for (int k : order) result.poses.push_back(chosen[k]);
   }
@@ -657,7 +833,28 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   auto predict = [&](const std::vector<int>& poses, bool structurally = true) {
     PlanPrediction prediction;
     prediction.num_poses = static_cast<int>(poses.size());
-    const Eigen::MatrixXd information = Information(base, rows, poses);
+    Eigen::MatrixXd information = Information(base, rows, poses);
+    // A seat that no pose touches is free to satisfy any length to it, so
+    // that the length tells the arm nothing: its block becomes I, which
+    // leaves the arm's block of M⁻¹ as it is.
+    std::vector<bool> touched(q_all - q, false);
+    for (const SeatTouch& t : existing.seat_touches) {
+      const auto x =
+          std::find(seat_coordinates.begin(), seat_coordinates.end(), "seat_" + t.seat + "_x");
+      if (x != seat_coordinates.end()) touched[x - seat_coordinates.begin()] = true;
+    }
+    for (int c : poses) {
+      if (seat_of[c] >= 0) touched[seat_of[c]] = true;
+    }
+    for (size_t k = 0; k < seat_coordinates.size(); ++k) {
+      const std::string& name = seat_coordinates[k];
+      const std::string x = name.substr(0, name.size() - 1) + "x";
+      const auto first = std::find(seat_coordinates.begin(), seat_coordinates.end(), x);
+      if (first != seat_coordinates.end() && touched[first - seat_coordinates.begin()]) continue;
+      information.row(q + k).setZero();
+      information.col(q + k).setZero();
+      information(q + k, q + k) = 1.0;
+    }
     const auto covariance = structurally ? Inverse(information) : std::nullopt;
     prediction.determined = covariance.has_value();
     if (!covariance) {
@@ -673,15 +870,80 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
       prediction.stddev.push_back(kind ? ToFileUnits(*kind, sd) : sd);
     }
     prediction.point_rms_mm = std::sqrt(std::max(0.0, (*covariance * workspace).trace()));
-    const Eigen::VectorXd d = information.diagonal().cwiseSqrt().cwiseInverse();
+    // The arm's information: M itself, or with seats its Schur complement.
+    const Eigen::MatrixXd arm =
+        q == q_all ? information : Eigen::MatrixXd(covariance->topLeftCorner(q, q).inverse());
+    const Eigen::VectorXd d = arm.diagonal().cwiseSqrt().cwiseInverse();
     const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(
-        d.asDiagonal() * information * d.asDiagonal(), Eigen::EigenvaluesOnly);
+        d.asDiagonal() * arm * d.asDiagonal(), Eigen::EigenvaluesOnly);
     const Eigen::VectorXd& values = eigen.eigenvalues();
     prediction.condition_number =
         values[0] > 0.0 ? std::sqrt(values[values.size() - 1] / values[0]) : INFINITY;
     return prediction;
   };
-  result.plan = predict(result.poses);
+  // With seat touches planned, which seats the poses touch decides what they
+  // determine (a length counts only between touched seats; armcal_calibrate
+  // refuses one to an untouched seat): Calibrate's structural analysis of
+  // them says, for the existing observations alone too. `missing`: the
+  // free parameters it would hold, "" when none; false when it refuses them.
+  // The analysis is generic (calibrator.h): it depends on the kinds of
+  // observation, the seats touched and the lengths, not on the articulations,
+  // so each such signature is analysed once; the mask's own is known.
+  struct Analysis {
+    bool accepted;
+    std::string missing, why;
+  };
+  std::map<std::string, Analysis> analysed;
+  auto signature = [](const Observations& data) {
+    std::set<std::string> seats;
+    for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
+    std::string key = data.points.empty() ? "-" : "points";
+    for (const std::string& seat : seats) key += "|" + seat;
+    for (const ArtifactLength& l : data.lengths) key += "|" + l.from + "~" + l.to;
+    return key;
+  };
+  analysed[signature(combined)] = {true, "", ""};
+  auto held_of = [&](const std::vector<int>& poses, std::string* missing,
+                     std::string* why) -> bool {
+    Observations data = existing;
+    data.num_joints = n;
+    std::vector<PlanCandidate> chosen;
+    for (int c : poses) chosen.push_back(candidates[c]);
+    const Observations planned = AsObservations(model, chosen, instrument);
+    data.points.insert(data.points.end(), planned.points.begin(), planned.points.end());
+    data.seat_touches.insert(data.seat_touches.end(), planned.seat_touches.begin(),
+                             planned.seat_touches.end());
+    std::set<std::string> touched;
+    for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
+    data.lengths.clear();
+    for (const ArtifactLength& l : existing.lengths) {
+      if (touched.count(l.from) && touched.count(l.to)) data.lengths.push_back(l);
+    }
+    const std::string key = signature(data);
+    auto known = analysed.find(key);
+    if (known == analysed.end()) {
+      Analysis analysis{false, "", ""};
+      if (const auto mask = AnalyzeStructure(model, data, calibration, &analysis.why)) {
+        analysis.accepted = true;
+        for (const std::string& name : names) {
+          if (Contains(mask->held, name) || !Contains(mask->parameters, name)) {
+            analysis.missing += (analysis.missing.empty() ? "" : ", ") + name;
+          }
+        }
+      }
+      known = analysed.emplace(key, analysis).first;
+    }
+    *missing = known->second.missing;
+    if (why) *why = known->second.why;
+    return known->second.accepted;
+  };
+  const bool plans_touches =
+      std::any_of(seat_of.begin(), seat_of.end(), [](int s) { return s >= 0; });
+  auto determined = [&](const std::vector<int>& poses) {
+    std::string missing;
+    return !plans_touches || (held_of(poses, &missing, nullptr) && missing.empty());
+  };
+  result.plan = predict(result.poses, determined(result.poses));
   std::vector<int> shuffled(candidates.size());
   for (size_t k = 0; k < shuffled.size(); ++k) shuffled[k] = static_cast<int>(k);
   sim::Rng rng(2 * options.seed + 2);
@@ -689,19 +951,13 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     std::swap(shuffled[k], shuffled[static_cast<size_t>(rng.Uniform() * (k + 1)) % (k + 1)]);
   }
   shuffled.resize(options.num_poses);
-  result.random = predict(shuffled);
+  result.random = predict(shuffled, determined(shuffled));
   if (existing.num_poses() > 0) {
     // Alone, the existing observations may be of kinds that cannot determine
     // the plan's parameters (seat touches: theta1, d1, and the scale without
-    // a length): Calibrate's structural analysis of them says.
-    std::string why;
-    const auto alone = AnalyzeStructure(model, existing, calibration, &why);
-    std::string missing;
-    for (const std::string& name : names) {
-      if (alone && (Contains(alone->held, name) || !Contains(alone->parameters, name))) {
-        missing += (missing.empty() ? "" : ", ") + name;
-      }
-    }
+    // a length).
+    std::string why, missing;
+    const bool alone = held_of({}, &missing, &why);
     if (!alone) {
       result.warnings.push_back("the existing observations alone cannot be calibrated: " + why);
     } else if (!missing.empty()) {
@@ -716,10 +972,29 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
         "standard errors of base_* are for an instrument at the arm's base frame (those of the "
         "arm hold wherever it stands)");
   }
+  if (plans_touches) {
+    std::set<std::string> touched;
+    for (const SeatTouch& t : existing.seat_touches) touched.insert(t.seat);
+    for (int c : result.poses) touched.insert(candidates[c].seat);
+    for (const ArtifactLength& l : existing.lengths) {
+      for (const std::string& seat : {l.from, l.to}) {
+        if (touched.count(seat)) continue;
+        result.warnings.push_back("the plan touches no seat " + seat + ": the length " + l.from +
+                                  "–" + l.to +
+                                  " cannot count (leave it out of armcal_calibrate's "
+                                  "--artifacts, which refuses a length to a seat no pose touches)");
+        break;
+      }
+    }
+  }
   if (!result.plan.determined) {
+    std::string missing;
     result.warnings.push_back(
-        "the planned poses do not determine every free parameter: plan more poses, or give "
-        "candidates that move every joint");
+        "the planned poses do not determine every free parameter" +
+        (plans_touches && held_of(result.poses, &missing, nullptr) && !missing.empty()
+             ? " (" + missing + ": touch more seats, or seats with a length between them)"
+             : std::string()) +
+        ": plan more poses, or give candidates that move every joint");
   }
   result.summary.time_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

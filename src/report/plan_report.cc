@@ -75,7 +75,9 @@ std::string PlanJson(const PlanReport& report) {
     for (Eigen::Index j = 0; j < report.joints_rad[i].size(); ++j) {
       q.push_back(Num(RadToDeg(report.joints_rad[i][j])));
     }
-    poses.push_back({{"id", report.ids[i]}, {"q_deg", q}});
+    json pose = {{"id", report.ids[i]}, {"q_deg", q}};
+    if (i < report.seats.size() && !report.seats[i].empty()) pose["seat"] = report.seats[i];
+    poses.push_back(pose);
   }
   root["poses"] = poses;
   root["summary"] = {{"greedy_steps", r.summary.greedy_steps},

@@ -12,6 +12,7 @@
 
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -682,15 +683,95 @@ TEST(Apps, PlanChoosesOnlyFromTheCandidateFile) {
     for (int j = 1; j <= 6; ++j) EXPECT_DOUBLE_EQ(std::stod(row[j]), std::stod(by_id[row[0]][j]));
   }
 
-  // Seat touches as candidates: planned as reference points, and said so.
-  const RunResult seats =
-      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --candidates=" + kSeats +
-                 " --num_poses=20 --quiet --out=" + dir.File("seats.csv"));
+  // Seat touches as candidates: planned as seat touches, their seats named.
+  const RunResult seats = RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                                     " --candidates=" + kSeats + " --artifacts=" + kLengths +
+                                     " --num_poses=20 --quiet --out=" + dir.File("seats.csv"));
   ASSERT_EQ(seats.status, 0) << seats.err;
-  EXPECT_NE(seats.err.find("candidate poses are seat touches (the first at line 5): the plan is "
-                           "for reference points"),
-            std::string::npos)
-      << seats.err;
+  EXPECT_EQ(ReadFile(dir.File("seats.csv")).substr(0, 26), "id,q1,q2,q3,q4,q5,q6,seat\n");
+  for (const auto& row : CsvRows(dir.File("seats.csv"))) {
+    ASSERT_EQ(row.size(), 8u);
+    EXPECT_TRUE(row[7] == "A" || row[7] == "B" || row[7] == "C") << row[7];
+  }
+}
+
+// --seats: the candidates are articulations that reach the seats, and the
+// plan is of seat touches; measured (simulated), they calibrate the arm
+// with the standard errors the plan predicted; as --existing they count as
+// the touches they will be.
+TEST(Apps, PlanPlansSeatTouches) {
+  testing::TempDir dir;
+  const std::string seats_yaml = "datasets/gao2016_seats/seats.yaml";
+  const std::string plan = Bin("armcal_plan") + " --model=" + kNominal + " --seats=" + seats_yaml +
+                           " --artifacts=" + kLengths + " --num_candidates=300 --noprior";
+  const RunResult r = RunCommand(plan + " --num_poses=40 --out=" + dir.File("plan.csv") +
+                                 " --report=" + dir.File("plan.json"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(ReadFile(dir.File("plan.csv")).substr(0, 26), "id,q1,q2,q3,q4,q5,q6,seat\n");
+  const ArmModel nominal = io::LoadModel(SourcePath(kNominal));
+  const auto seat_positions = io::LoadSeatPositions(SourcePath(seats_yaml));
+  const auto rows = CsvRows(dir.File("plan.csv"));
+  ASSERT_EQ(rows.size(), 40u);
+  std::set<std::string> touched;
+  for (const auto& row : rows) {
+    ASSERT_EQ(row.size(), 8u);
+    Eigen::VectorXd q(6);
+    for (int j = 0; j < 6; ++j) q[j] = DegToRad(std::stod(row[j + 1]));
+    ASSERT_TRUE(seat_positions.count(row[7])) << row[7];
+    touched.insert(row[7]);
+    // Readings rounded to 1e-6°: the probe within a few µm of the seat.
+    EXPECT_LT((ProbePosition(nominal, q.data()) - seat_positions.at(row[7])).norm(), 1e-3);
+  }
+  EXPECT_GE(touched.size(), 2u);
+  const auto report = nlohmann::json::parse(ReadFile(dir.File("plan.json")));
+  EXPECT_TRUE(report["plan"]["determined"].get<bool>());
+  EXPECT_LT(report["plan"]["point_rms_mm"].get<double>(),
+            report["random"]["point_rms_mm"].get<double>());
+  EXPECT_EQ(report["poses"][0]["seat"], rows[0][7]);
+  for (const char* held : {"theta1", "d1"}) {
+    const auto& list = report["held"];
+    EXPECT_NE(std::find(list.begin(), list.end(), held), list.end()) << held;
+  }
+
+  // The touches, measured (the plan.csv is a pose file: id, q, seat), and
+  // calibrated with the plan's σ: the standard errors it predicted.
+  const RunResult calibrated = RunCommand(
+      Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + dir.File("plan.csv") +
+      " --artifacts=" + kLengths + " --noise_mm=0.05 --noprior --out_dir=" + dir.File("cal"));
+  ASSERT_EQ(calibrated.status, 0) << calibrated.err;
+  const auto cal = nlohmann::json::parse(ReadFile(dir.File("cal") + "/report.json"));
+  int compared = 0;
+  for (const auto& p : report["parameters"]) {
+    for (const auto& c : cal["parameters"]) {
+      if (c["name"] != p["name"]) continue;
+      ASSERT_TRUE(c["stddev"].is_number()) << c["name"];
+      EXPECT_NEAR(p["planned_stddev"].get<double>() / c["stddev"].get<double>(), 1.0, 0.02)
+          << p["name"];
+      ++compared;
+    }
+  }
+  EXPECT_EQ(compared, static_cast<int>(report["parameters"].size()));
+
+  // The plan as --existing: its touches count (the next plan predicts them).
+  const RunResult more =
+      RunCommand(plan + " --num_poses=5 --quiet --existing=" + dir.File("plan.csv") +
+                 " --report=" + dir.File("more.json") + " --out=" + dir.File("more.csv"));
+  ASSERT_EQ(more.status, 0) << more.err;
+  EXPECT_NEAR(nlohmann::json::parse(ReadFile(dir.File("more.json")))["existing"]["point_rms_mm"]
+                      .get<double>() /
+                  report["plan"]["point_rms_mm"].get<double>(),
+              1.0, 1e-6);
+
+  // A seat beyond the arm's reach: one line, exit 1, nothing written.
+  const std::string far =
+      dir.Write("far.yaml", "seats:\n  A: [600, 300, 100]\n  F: [9000, 0, 0]\n");
+  const RunResult unreachable =
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --seats=" + far +
+                 " --num_candidates=50 --num_poses=5 --out=" + dir.File("far.csv"));
+  EXPECT_EQ(unreachable.status, 1);
+  EXPECT_NE(unreachable.err.find("seat F at (9000, 0, 0) mm: no articulation"), std::string::npos)
+      << unreachable.err;
+  EXPECT_FALSE(std::filesystem::exists(dir.File("far.csv")));
 }
 
 TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {

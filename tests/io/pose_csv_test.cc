@@ -55,6 +55,22 @@ TEST_F(PoseCsv, ReadsReferencePointsSeatsCommentsAndWeights) {
   EXPECT_TRUE(warnings.empty());
 }
 
+// armcal_plan --existing reads a plan.csv not yet measured: without x,y,z
+// columns, a row with a seat is a seat touch and any other a reference
+// point still to be measured; a pose file (LoadPoses) must have x,y,z for it.
+TEST_F(PoseCsv, ExistingPlanOfSeatTouchesAndPoints) {
+  const std::string plan = "id,q1,q2,seat\np1,10,20,A\np2,30,40,\np3,50,60,B\n";
+  const Observations data = io::ParseExistingPoses(plan, "plan.csv", 2);
+  ASSERT_EQ(data.seat_touches.size(), 2u);
+  ASSERT_EQ(data.points.size(), 1u);
+  EXPECT_EQ(data.seat_touches[1].seat, "B");
+  EXPECT_EQ(data.seat_touches[1].id, "p3");
+  EXPECT_DOUBLE_EQ(data.seat_touches[1].joints_rad[1], DegToRad(60));
+  EXPECT_EQ(data.points[0].id, "p2");
+  EXPECT_TRUE(data.points[0].position_mm.array().isNaN().all());
+  ExpectError(plan, 3, 0, "expected x,y,z or a seat name, found neither");
+}
+
 TEST_F(PoseCsv, PerAxisSigmaBomCrlfQuotesTrailingComma) {
   const Observations data =
       Load("\xEF\xBB\xBFq1,q2,x,y,z,sx,sy,sz,\r\n\"1\",2,3,4,5,0.1,0.2,0.3,\r\n");

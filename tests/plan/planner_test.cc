@@ -7,6 +7,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
+#include <set>
 
 #include "../testing/calibration_results.h"
 #include "../testing/design_bound.h"
@@ -85,8 +87,8 @@ CalibrationOptions CalibrationFor(const PlanOptions& plan) {
 
 // The plan predicts what Calibrate reports (`r`, from measurements at the
 // planned poses and any existing ones): the same free parameters (seats
-// aside: the plan marginalises them), each standard error within 1 %; the
-// frame's too unless `with_frame` is false.
+// aside: the plan does not report them), each standard error within 1 %;
+// the frame's too unless `with_frame` is false.
 void ExpectTheCalibrationsStandardErrors(const PlanResult& plan, const CalibrationResult& r,
                                          bool with_frame = true) {
   std::vector<std::string> estimated;
@@ -499,6 +501,197 @@ TEST(Planner, FixAndFreeAreCalibratesMask) {
   ExpectTheCalibrationsStandardErrors(*plan, *r);
   EXPECT_NE(std::find(plan->parameters.begin(), plan->parameters.end(), "probe_x"),
             plan->parameters.end());
+}
+
+// Seats in reach of the arm (probe points of `count` random poses), named
+// A, B, ….
+std::map<std::string, Eigen::Vector3d> SeatsInReach(const ArmModel& model, int count,
+                                                    uint64_t seed) {
+  std::map<std::string, Eigen::Vector3d> seats;
+  const std::vector<Eigen::VectorXd> poses = RandomCandidates(model, count, seed);
+  for (int s = 0; s < count; ++s) {
+    seats[std::string(1, static_cast<char>('A' + s))] = ProbePosition(model, poses[s].data());
+  }
+  return seats;
+}
+
+// The touches of `candidates` at `poses`, as a calibration reads them.
+Observations Touches(const std::vector<PlanCandidate>& candidates, const std::vector<int>& poses,
+                     int num_joints) {
+  Observations data;
+  data.num_joints = num_joints;
+  for (int c : poses) {
+    SeatTouch t;
+    t.joints_rad = candidates[c].joints_rad;
+    t.seat = candidates[c].seat;
+    data.seat_touches.push_back(t);
+  }
+  return data;
+}
+
+// Seat touches planned (an AACMM with cones and a ball bar, no tracker): the
+// seats' positions are unknowns shared by their touches, planned and
+// existing. The predicted standard errors are what Calibrate reports from
+// touches at the planned articulations; the plan beats as many random
+// touches; and each criterion's gains, seat terms included, rate a touch as
+// the criterion does.
+TEST(Planner, PlannedSeatTouchesPredictTheCalibrationsStandardErrors) {
+  const ArmModel& nominal = Seed().nominal;
+  const auto seats = SeatsInReach(nominal, 3, 71);
+  std::string error;
+  const auto candidates = SeatCandidates(nominal, seats, 600, 72, &error);
+  ASSERT_TRUE(candidates) << error;
+  ASSERT_EQ(candidates->size(), 600u);
+  for (const PlanCandidate& c : *candidates) {
+    EXPECT_LT((ProbePosition(nominal, c.joints_rad.data()) - seats.at(c.seat)).norm(), 1e-6);
+  }
+  PlanOptions options;
+  options.num_poses = 45;
+  options.use_model_prior = false;
+  // Existing: a ball bar between A and B, and 10 touches of C.
+  ArtifactLength bar;
+  bar.from = "A";
+  bar.to = "B";
+  bar.length_mm = (seats.at("A") - seats.at("B")).norm();
+  bar.sigma_mm = 0.002;
+  options.existing = Touches(*candidates, {2, 5, 8, 11, 14, 17, 20, 23, 26, 29}, 6);
+  options.existing.lengths.push_back(bar);
+  const auto plan = PlanPoses(nominal, *candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  ASSERT_TRUE(plan->plan.determined);
+  for (const char* held : {"theta1", "d1"}) {
+    EXPECT_NE(std::find(plan->held.begin(), plan->held.end(), held), plan->held.end()) << held;
+  }
+  std::printf("planned touches: workspace RMS %.4f mm, random %.4f mm\n", plan->plan.point_rms_mm,
+              plan->random.point_rms_mm);
+  EXPECT_LT(plan->plan.point_rms_mm, 0.9 * plan->random.point_rms_mm);  // seen: 0.855
+
+  Observations data = Touches(*candidates, plan->poses, 6);
+  data.seat_touches.insert(data.seat_touches.end(), options.existing.seat_touches.begin(),
+                           options.existing.seat_touches.end());
+  data.lengths = options.existing.lengths;
+  const auto r = Calibrate(nominal, nominal, data, CalibrationFor(options), &error);
+  ASSERT_TRUE(r) << error;
+  ExpectTheCalibrationsStandardErrors(*plan, *r);
+
+  // The best single touch to add to existing ones (30 of B and of C, a
+  // bar between them): one exchange from any start finds it, by the
+  // criterion's gains, and it must be the candidate whose addition the
+  // criterion itself rates best: of B or C, as a first touch of A tells
+  // nothing. (Fewer candidates and workspace poses: each rating is a plan.)
+  std::vector<int> spread;
+  for (int c = 150; c < 600; ++c) {  // (the candidates take A, B, C in turn)
+    if (c % 3 != 0 && (c / 3) % 5 == 0) spread.push_back(c);
+  }
+  ArtifactLength b_to_c = bar;
+  b_to_c.from = "B";
+  b_to_c.to = "C";
+  b_to_c.length_mm = (seats.at("B") - seats.at("C")).norm();
+  const std::vector<PlanCandidate> few(candidates->begin(), candidates->begin() + 40);
+  for (PlanCriterion criterion : {PlanCriterion::kD, PlanCriterion::kV}) {
+    PlanOptions one = options;
+    one.criterion = criterion;
+    one.num_poses = 1;
+    one.num_workspace_poses = 200;
+    one.existing = Touches(*candidates, spread, 6);
+    one.existing.lengths = {b_to_c};
+    const auto best = PlanPoses(nominal, few, one, &error);
+    ASSERT_TRUE(best && best->plan.determined) << error;
+    int argmin = -1;
+    double min = INFINITY;
+    for (int c = 0; c < 40; ++c) {
+      PlanOptions rated = one;
+      rated.max_exchange_passes = 0;
+      const Observations added = Touches(few, {c}, 6);
+      rated.existing.seat_touches.push_back(added.seat_touches[0]);
+      const auto with = PlanPoses(nominal, few, rated, &error);
+      ASSERT_TRUE(with && with->existing) << error;
+      if (with->existing->criterion < min) {
+        min = with->existing->criterion;
+        argmin = c;
+      }
+    }
+    EXPECT_EQ(best->poses[0], argmin) << PlanCriterionName(criterion);
+    EXPECT_NE(few[argmin].seat, "A") << PlanCriterionName(criterion);
+    EXPECT_NEAR(best->plan.criterion, min, 1e-9 * std::abs(min)) << PlanCriterionName(criterion);
+  }
+}
+
+// Realised: over 20 simulated arms (the nominal moved by up to 0.3 mm /
+// 0.05°; theta1 and d1 kept, as touches cannot tell them from the seats'
+// positions), an engineer holds the probe in each seat near each planned
+// articulation (the true arm's inverse kinematics from it; the probe within
+// σ = 0.05 mm of the seat centre), with the two ball-bar lengths: the
+// workspace errors of calibrations from the 45 planned touches and from 45
+// random ones.
+TEST(Planner, CalibrationsFromPlannedTouchesHaveTheSmallerWorkspaceError) {
+  const ArmModel& nominal = Seed().nominal;
+  const auto seats = SeatsInReach(nominal, 3, 81);
+  std::string error;
+  const auto candidates = SeatCandidates(nominal, seats, 2000, 82, &error);
+  ASSERT_TRUE(candidates) << error;
+  PlanOptions options;
+  options.num_poses = 45;
+  for (const auto& [from, to] : {std::pair<std::string, std::string>{"A", "B"}, {"B", "C"}}) {
+    ArtifactLength bar;
+    bar.from = from;
+    bar.to = to;
+    bar.length_mm = (seats.at(from) - seats.at(to)).norm();
+    bar.sigma_mm = 0.001;
+    options.existing.lengths.push_back(bar);
+  }
+  options.existing.num_joints = nominal.num_joints();
+  const auto plan = PlanPoses(nominal, *candidates, options, &error);
+  ASSERT_TRUE(plan && plan->plan.determined) << error;
+  sim::Rng rng(83);
+  std::vector<double> planned, random;
+  for (int draw = 0; draw < 20; ++draw) {
+    ArmModel truth = Perturbed(nominal, 0.3, 0.05, &rng);
+    truth.links[0].theta = nominal.links[0].theta;
+    truth.links[0].d = nominal.links[0].d;
+    const std::vector<Eigen::VectorXd> validation = RandomCandidates(nominal, 300, 8000 + draw);
+    // (A length counts only between touched seats: the plan warns of one
+    // that it leaves out, and armcal_calibrate refuses it.)
+    auto calibrate = [&](const std::vector<int>& poses) -> double {
+      Observations data;
+      data.num_joints = nominal.num_joints();
+      std::set<std::string> touched;
+      for (int c : poses) touched.insert((*candidates)[c].seat);
+      for (const ArtifactLength& l : options.existing.lengths) {
+        if (touched.count(l.from) && touched.count(l.to)) data.lengths.push_back(l);
+      }
+      for (int c : poses) {
+        const PlanCandidate& planned_touch = (*candidates)[c];
+        Eigen::Vector3d centre = seats.at(planned_touch.seat);
+        for (int a = 0; a < 3; ++a) centre[a] += 0.05 * rng.Normal();
+        const Eigen::VectorXd& start = planned_touch.joints_rad;
+        const auto q = sim::SolveInverseKinematics(
+            truth, centre, std::vector<double>(start.data(), start.data() + start.size()));
+        if (!q) return INFINITY;
+        SeatTouch t;
+        t.seat = planned_touch.seat;
+        t.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+        data.seat_touches.push_back(t);
+      }
+      std::string why;
+      const auto r = Calibrate(nominal, nominal, data, {}, &why);
+      EXPECT_TRUE(r) << why;
+      return r ? testing::WorkspaceError(r->model, truth, validation) : INFINITY;
+    };
+    std::vector<int> drawn(45);
+    for (int& c : drawn) c = static_cast<int>(rng.Uniform() * 2000) % 2000;
+    planned.push_back(calibrate(plan->poses));
+    random.push_back(calibrate(drawn));
+  }
+  for (double x : planned) ASSERT_TRUE(std::isfinite(x)) << "a calibration failed";
+  for (double x : random) ASSERT_TRUE(std::isfinite(x)) << "a calibration failed";
+  using testing::RootMeanSquare;
+  std::printf(
+      "touches: workspace error of 20 calibrations, RMS (median): 45 planned %.4f (%.4f) mm, 45 "
+      "random %.4f (%.4f) mm; predicted %.4f and %.4f mm\n",
+      RootMeanSquare(planned), Median(planned), RootMeanSquare(random), Median(random),
+      plan->plan.point_rms_mm, plan->random.point_rms_mm);
+  EXPECT_LE(RootMeanSquare(planned), 0.9 * RootMeanSquare(random));
 }
 
 }  // namespace

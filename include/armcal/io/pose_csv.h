@@ -78,9 +78,9 @@ Observations ParsePoses(const std::string& text, const std::string& source, int 
                         std::vector<std::string>* warnings = nullptr);
 
 /// Poses measured or still to be (armcal_plan --existing): LoadPoses's
-/// rules, and a file whose header names neither x,y,z nor seat (a plan.csv)
-/// is read too, each row a reference point still to be measured: position
-/// NaN, id and σ as given.
+/// rules, and a file whose header names no x,y,z (a plan.csv) is read too:
+/// a row with a seat is a seat touch, any other a reference point still to
+/// be measured (position NaN); id and σ as given.
 Observations LoadExistingPoses(const std::string& path, int num_joints,
                                std::vector<std::string>* warnings = nullptr);
 Observations ParseExistingPoses(const std::string& text, const std::string& source, int num_joints,

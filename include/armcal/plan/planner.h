@@ -10,14 +10,20 @@
 //                                          made; W = diag(1/σ_k²): the priors)
 //
 // M₀ counts what was measured as Calibrate will: reference points and seat
-// touches whitened by their own σ (else the planned σ), lengths between
-// seats, and the unknown seat positions marginalised (Schur complement), so
-// that a seat's touches inform the arm only by how they differ.
+// touches whitened by their own σ (else the planned σ), and lengths between
+// seats. A candidate is a reference point (an instrument measures the probe
+// there) or a seat touch (the probe held in a cone, in that articulation).
+// A seat's position is unknown: its three coordinates are columns of M too,
+// shared by every touch of that seat, planned or existing, and the arm's
+// predicted covariance is the arm's block of M⁻¹ (the inverse of the Schur
+// complement), so that a seat's touches inform the arm only by how they
+// differ.
 //
-// and, when M is invertible, the predicted covariance M⁻¹ of the estimates.
+// When M is invertible, M⁻¹ is the predicted covariance of the estimates.
 // The criteria (each minimised):
-//   D-optimal  −log det(D·M·D), D = diag(1/√m̄_kk) of the mean candidate
-//              information: the volume of the confidence ellipsoid;
+//   D-optimal  −log det(D·M·D) of the arm's Schur complement, D =
+//              diag(1/√m̄_kk) of the mean candidate information: the volume
+//              of the confidence ellipsoid;
 //   A-optimal  trace(D⁻¹·M⁻¹·D⁻¹): the sum of the scaled variances;
 //   V-optimal  trace(M⁻¹·A), A = mean over a workspace sample of the
 //              probe points' (unwhitened) Jᵀ J w.r.t. the arm's parameters:
@@ -42,6 +48,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -128,12 +135,33 @@ struct PlanResult {
   std::vector<std::string> warnings;
 };
 
+/// A pose the plan may choose: joint readings (rad), and for a seat touch
+/// the seat the probe is held in (empty: a reference point, measured there
+/// by an instrument).
+struct PlanCandidate {
+  Eigen::VectorXd joints_rad;
+  std::string seat;
+};
+
 /// `count` poses uniform within the model's joint limits (rad).
 std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed);
+
+/// `count` seat touches, taking the seats in turn (name order): for each, an
+/// articulation of the nominal model that puts the probe on the seat
+/// (inverse kinematics from random starts within the joint limits, as
+/// armcal_simulate). nullopt with the reason in *error when a seat cannot
+/// be reached.
+std::optional<std::vector<PlanCandidate>> SeatCandidates(
+    const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
+    uint64_t seed, std::string* error);
 
 /// Plans options.num_poses poses from `candidates` (joint readings, rad).
 /// nullopt with the reason in *error for options or inputs that cannot be
 /// planned (fewer candidates than poses, readings of the wrong size, …).
+std::optional<PlanResult> PlanPoses(const ArmModel& model,
+                                    const std::vector<PlanCandidate>& candidates,
+                                    const PlanOptions& options, std::string* error);
+/// The same for reference-point candidates only.
 std::optional<PlanResult> PlanPoses(const ArmModel& model,
                                     const std::vector<Eigen::VectorXd>& candidates,
                                     const PlanOptions& options, std::string* error);

@@ -26,9 +26,11 @@ struct PlanReport {
   std::string artifacts_path;  // lengths between the existing poses' seats
   int num_candidates = 0;
   double noise_mm = 0.0;
-  // The planned poses in the order to measure: ids and readings (rad).
+  // The planned poses in the order to measure: ids, readings (rad) and
+  // seats ("" for a reference point).
   std::vector<std::string> ids;
   std::vector<Eigen::VectorXd> joints_rad;
+  std::vector<std::string> seats;
   std::vector<std::string> warnings;  // the readers' and the plan's
 };
 
