@@ -337,7 +337,7 @@ TEST(Planner, WithPriorsThePredictionIsTheMapCalibrations) {
 }
 
 // Observations already made count as Calibrate will count them: seat
-// touches (their seats' unknown positions marginalised), a length between
+// touches (their seats' unknown positions estimated with the arm), a length between
 // two seats, and each row's own σ. The plan's predicted standard errors are
 // those Calibrate reports from the existing data with measurements at the
 // planned poses added; and a seat's touches are worth less than reference
