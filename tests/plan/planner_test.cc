@@ -515,6 +515,17 @@ std::map<std::string, Eigen::Vector3d> SeatsInReach(const ArmModel& model, int c
   return seats;
 }
 
+// A calibrated length between two of `seats`, at their distance.
+ArtifactLength BallBar(const std::map<std::string, Eigen::Vector3d>& seats, const std::string& from,
+                       const std::string& to, double sigma_mm) {
+  ArtifactLength bar;
+  bar.from = from;
+  bar.to = to;
+  bar.length_mm = (seats.at(from) - seats.at(to)).norm();
+  bar.sigma_mm = sigma_mm;
+  return bar;
+}
+
 // The touches of `candidates` at `poses`, as a calibration reads them.
 Observations Touches(const std::vector<PlanCandidate>& candidates, const std::vector<int>& poses,
                      int num_joints) {
@@ -549,11 +560,7 @@ TEST(Planner, PlannedSeatTouchesPredictTheCalibrationsStandardErrors) {
   options.num_poses = 45;
   options.use_model_prior = false;
   // Existing: a ball bar between A and B, and 10 touches of C.
-  ArtifactLength bar;
-  bar.from = "A";
-  bar.to = "B";
-  bar.length_mm = (seats.at("A") - seats.at("B")).norm();
-  bar.sigma_mm = 0.002;
+  const ArtifactLength bar = BallBar(seats, "A", "B", 0.002);
   options.existing = Touches(*candidates, {2, 5, 8, 11, 14, 17, 20, 23, 26, 29}, 6);
   options.existing.lengths.push_back(bar);
   const auto plan = PlanPoses(nominal, *candidates, options, &error);
@@ -583,10 +590,7 @@ TEST(Planner, PlannedSeatTouchesPredictTheCalibrationsStandardErrors) {
   for (int c = 150; c < 600; ++c) {  // (the candidates take A, B, C in turn)
     if (c % 3 != 0 && (c / 3) % 5 == 0) spread.push_back(c);
   }
-  ArtifactLength b_to_c = bar;
-  b_to_c.from = "B";
-  b_to_c.to = "C";
-  b_to_c.length_mm = (seats.at("B") - seats.at("C")).norm();
+  const ArtifactLength b_to_c = BallBar(seats, "B", "C", 0.002);
   const std::vector<PlanCandidate> few(candidates->begin(), candidates->begin() + 40);
   for (PlanCriterion criterion : {PlanCriterion::kD, PlanCriterion::kV}) {
     PlanOptions one = options;
@@ -633,12 +637,7 @@ TEST(Planner, CalibrationsFromPlannedTouchesHaveTheSmallerWorkspaceError) {
   PlanOptions options;
   options.num_poses = 45;
   for (const auto& [from, to] : {std::pair<std::string, std::string>{"A", "B"}, {"B", "C"}}) {
-    ArtifactLength bar;
-    bar.from = from;
-    bar.to = to;
-    bar.length_mm = (seats.at(from) - seats.at(to)).norm();
-    bar.sigma_mm = 0.001;
-    options.existing.lengths.push_back(bar);
+    options.existing.lengths.push_back(BallBar(seats, from, to, 0.001));
   }
   options.existing.num_joints = nominal.num_joints();
   const auto plan = PlanPoses(nominal, *candidates, options, &error);
