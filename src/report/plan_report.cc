@@ -1,5 +1,6 @@
 #include "armcal/report/plan_report.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -94,9 +95,13 @@ std::string PlanConsole(const PlanReport& report) {
   const PlanResult& r = *report.result;
   std::ostringstream out;
   const std::string n = std::to_string(r.poses.size());
-  out << "Pose plan: " << n << " poses (" << PlanCriterionName(r.criterion) << "-optimal) from "
-      << report.num_candidates << " candidates, σ = " << F("%g", report.noise_mm)
-      << " mm (convention " << DhConventionName(report.convention) << ")\n";
+  const auto touches = std::count_if(report.seats.begin(), report.seats.end(),
+                                     [](const std::string& seat) { return !seat.empty(); });
+  out << "Pose plan: " << n << " poses ("
+      << (touches > 0 ? std::to_string(touches) + " of them seat touches, " : std::string())
+      << PlanCriterionName(r.criterion) << "-optimal) from " << report.num_candidates
+      << " candidates, σ = " << F("%g", report.noise_mm) << " mm (convention "
+      << DhConventionName(report.convention) << ")\n";
   out << "Predicted standard errors (deg, mm)\n";
   bool any_prior = false;
   for (size_t k = 0; k < r.parameters.size(); ++k) any_prior |= PriorSigma(r, k) > 0.0;

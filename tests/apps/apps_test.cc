@@ -708,6 +708,10 @@ TEST(Apps, PlanPlansSeatTouches) {
                                  " --report=" + dir.File("plan.json"));
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_EQ(ReadFile(dir.File("plan.csv")).substr(0, 26), "id,q1,q2,q3,q4,q5,q6,seat\n");
+  EXPECT_NE(r.out.find("Pose plan: 40 poses (40 of them seat touches, v-optimal) from 300 "
+                       "candidates"),
+            std::string::npos)
+      << r.out;
   const ArmModel nominal = io::LoadModel(SourcePath(kNominal));
   const auto seat_positions = io::LoadSeatPositions(SourcePath(seats_yaml));
   const auto rows = CsvRows(dir.File("plan.csv"));
