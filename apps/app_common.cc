@@ -9,6 +9,7 @@
 #include <iostream>
 #include <new>
 
+#include "armcal/data/observations.h"
 #include "armcal/io/input_error.h"
 #include "armcal/version.h"
 
@@ -151,9 +152,9 @@ void RequireFlag(const char* name, const std::string& value) {
 }
 
 double PriorSigmaFlag(const char* name, double value, const char* unit) {
-  if (value < 0.0 || !std::isfinite(value)) {
+  if (value != 0.0 && !IsSigmaMm(value)) {  // the same numbers in deg for an angle
     throw InputError(
-        "", std::string("--") + name + " must be a finite σ > 0 " + unit + " (0: the model's)");
+        "", std::string("--") + name + " must be a σ of 1e-6 to 1e6 " + unit + " (0: the model's)");
   }
   return value;
 }

@@ -62,7 +62,7 @@ DEFINE_bool(prior, true,
             "calibration). --noprior ignores it (--prior_length_mm and "
             "--prior_angle_deg still apply).");
 DEFINE_double(noise_mm, 0.0,
-              "Known measurement σ (mm) for rows without sigma columns; "
+              "Known measurement σ (mm, 1e-6 to 1e6) for rows without sigma columns; "
               "0 = unknown, estimated from the residuals.");
 DEFINE_int32(max_iterations, 200,
              "Levenberg–Marquardt iterations per solve pass (ceres::Solve's "

@@ -63,7 +63,8 @@ DEFINE_string(criterion, "v",
 DEFINE_bool(estimate_base_frame, false,
             "The points will be measured in an instrument's own frame (laser "
             "tracker): plan for its six parameters too.");
-DEFINE_double(noise_mm, 0.05, "σ of the planned measurements (mm): the predictions scale with it.");
+DEFINE_double(noise_mm, 0.05,
+              "σ of the planned measurements (mm, 1e-6 to 1e6): the predictions scale with it.");
 DEFINE_string(fix, "",
               "Comma-separated parameters the calibration will hold (as armcal_calibrate).");
 DEFINE_string(free, "", "Comma-separated parameters to keep free (as armcal_calibrate).");
@@ -140,8 +141,9 @@ int Run() {
   options.prior_angle_rad = armcal::DegToRad(
       armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
   if (FLAGS_num_poses < 1) throw armcal::InputError("", "--num_poses must be at least 1");
-  if (!(FLAGS_noise_mm > 0.0) || !std::isfinite(FLAGS_noise_mm)) {
-    throw armcal::InputError("", "--noise_mm must be a finite σ > 0 mm");
+  if (!armcal::IsSigmaMm(FLAGS_noise_mm)) {
+    throw armcal::InputError("", std::string("--noise_mm must be a σ of ") + armcal::kSigmaMmRange +
+                                     ", got " + armcal::io::FormatShortest(FLAGS_noise_mm));
   }
   std::vector<std::string> warnings;
   const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);

@@ -184,16 +184,18 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
   };
   for (const ReferencePoint& p : data.points) {
     if (p.joints_rad.size() != initial.num_joints() || !p.joints_rad.allFinite() ||
-        !p.position_mm.allFinite() || !(p.sigma_mm.minCoeff() > 0.0) || !p.sigma_mm.allFinite()) {
-      return fail(where(p.source) + ": a pose with a non-finite value or σ ≤ 0");
+        !p.position_mm.allFinite() || !IsSigmaMm(p.sigma_mm.minCoeff()) ||
+        !IsSigmaMm(p.sigma_mm.maxCoeff())) {
+      return fail(where(p.source) + ": a pose with a non-finite value or a σ outside " +
+                  kSigmaMmRange);
     }
   }
   std::set<std::string> seat_names;
   for (const SeatTouch& t : data.seat_touches) {
     if (t.joints_rad.size() != initial.num_joints() || !t.joints_rad.allFinite() ||
-        !(t.sigma_mm.minCoeff() > 0.0) || !t.sigma_mm.allFinite() || t.seat.empty()) {
-      return fail(where(t.source) +
-                  ": a seat touch with a non-finite value, σ ≤ 0 or no seat name");
+        !IsSigmaMm(t.sigma_mm.minCoeff()) || !IsSigmaMm(t.sigma_mm.maxCoeff()) || t.seat.empty()) {
+      return fail(where(t.source) + ": a seat touch with a non-finite value, a σ outside " +
+                  kSigmaMmRange + " or no seat name");
     }
     seat_names.insert(t.seat);
   }
@@ -206,9 +208,9 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
       return fail(where(l.source) + ": the length " + l.from + "–" + l.to +
                   " joins a seat to itself");
     }
-    if (!(l.length_mm > 0.0) || !(l.sigma_mm > 0.0) || !std::isfinite(l.length_mm) ||
-        !std::isfinite(l.sigma_mm)) {
-      return fail(where(l.source) + ": a length needs length_mm > 0 and sigma_mm > 0");
+    if (!(l.length_mm > 0.0) || !std::isfinite(l.length_mm) || !IsSigmaMm(l.sigma_mm)) {
+      return fail(where(l.source) + ": a length needs length_mm > 0 and a sigma_mm of " +
+                  kSigmaMmRange);
     }
   }
   return true;
@@ -1306,8 +1308,8 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   if (!(rank_threshold > 0.0 && rank_threshold < 1.0)) {
     return fail("rank_threshold must be in (0, 1)");
   }
-  if (!std::isfinite(noise_mm) || noise_mm < 0.0) {
-    return fail("noise_mm must be a finite number ≥ 0 (0: estimate it)");
+  if (noise_mm != 0.0 && !IsSigmaMm(noise_mm)) {
+    return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange + ", or 0 (estimate it)");
   }
   if (solver.max_num_iterations < 1) return fail("max_iterations must be at least 1");
   if (solver.num_threads < 1 || solver.num_threads > 256) {

@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "armcal/data/observations.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
 #include "yaml_document.h"
@@ -81,6 +82,11 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
     }
     length.length_mm = Positive(source, entry["length_mm"], what + ".length_mm");
     length.sigma_mm = Positive(source, entry["sigma_mm"], what + ".sigma_mm");
+    if (!IsSigmaMm(length.sigma_mm)) {
+      FailAt(source, entry["sigma_mm"],
+             what + ".sigma_mm: expected a standard deviation of " + kSigmaMmRange + ", got " +
+                 entry["sigma_mm"].Scalar());
+    }
     length.source = {source, entry.Mark().line + 1};
     if (known_seats) {
       for (const char* key : {"from", "to"}) {

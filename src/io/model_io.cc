@@ -7,6 +7,7 @@
 #include <set>
 #include <sstream>
 
+#include "armcal/data/observations.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
@@ -203,11 +204,16 @@ class ModelParser {
     return map;
   }
 
-  // A σ of the prior: a finite number > 0 in `unit`.
+  // A σ of the prior: a finite number > 0 in `unit`, within the range of a
+  // measurement's σ (observations.h; the same numbers in deg for an angle).
   double Sigma(const YAML::Node& node, const std::string& what, const char* unit) {
     const double sigma = Number(node, what);
     if (!(sigma > 0.0)) {
       Fail(node, what + ": expected a standard deviation > 0 " + unit + ", got " + Describe(node));
+    }
+    if (!IsSigmaMm(sigma)) {
+      Fail(node, what + ": expected a standard deviation of 1e-6 to 1e6 " + unit + ", got " +
+                     Describe(node));
     }
     return sigma;
   }

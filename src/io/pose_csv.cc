@@ -162,6 +162,10 @@ struct RowParser {
   double Sigma(int c) const {
     const double s = Number(c);
     if (!(s > 0.0)) Fail(c, "expected a standard deviation > 0 mm, got " + row.fields[c]);
+    if (!IsSigmaMm(s)) {
+      Fail(c, std::string("expected a standard deviation of ") + kSigmaMmRange + ", got " +
+                  row.fields[c]);
+    }
     return s;
   }
 };

@@ -516,7 +516,7 @@ bool PlanOptions::IsValid(std::string* why) const {
     return false;
   };
   if (num_poses < 1) return fail("num_poses must be at least 1");
-  if (!(noise_mm > 0.0) || !std::isfinite(noise_mm)) return fail("noise_mm must be a σ > 0 mm");
+  if (!IsSigmaMm(noise_mm)) return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange);
   if (num_workspace_poses < 1) return fail("num_workspace_poses must be at least 1");
   if (max_exchange_passes < 0) return fail("max_exchange_passes must be ≥ 0");
   if (!(min_joint_range_deg >= 0.0)) return fail("min_joint_range_deg must be ≥ 0");

@@ -399,7 +399,7 @@ TEST(Apps, PriorsFromTheModelAndTheFlags) {
   EXPECT_TRUE(json["parameters"][0]["data_fraction"].is_null());
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
                               kIdent + " --prior_angle_deg=-0.1 --out_dir=" + dir.File("d")),
-                   "armcal_calibrate", "--prior_angle_deg must be a finite σ > 0 deg");
+                   "armcal_calibrate", "--prior_angle_deg must be a σ of 1e-6 to 1e6 deg");
   EXPECT_FALSE(std::filesystem::exists(dir.File("d")));
   const std::string zero =
       dir.Write("zero.yaml", ReadFile(SourcePath(kNominal)) + "prior: {length_mm: 0}\n");
@@ -810,7 +810,15 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
       dir.Write("tiny.csv", "id,q1,q2,q3,q4,q5,q6,sigma\np1,0,10,20,30,40,50,1e-200\n");
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --existing=" + tiny + outputs),
-      "armcal_plan", "tiny.csv: the information of the existing poses is not finite");
+      "armcal_plan",
+      "tiny.csv:2:21: column sigma: expected a standard deviation of 1e-6 to 1e6 mm (a "
+      "nanometre to a kilometre), got 1e-200");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
+                              kIdent + " --noise_mm=1e300 --out_dir=" + dir.File("noise")),
+                   "armcal_calibrate", "noise_mm must be a σ of 1e-6 to 1e6 mm");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --noise_mm=1e-300" + outputs),
+      "armcal_plan", "--noise_mm must be a σ of 1e-6 to 1e6 mm (a nanometre to a kilometre), got");
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
                               " --num_candidates=10 --num_poses=30" + outputs),
                    "armcal_plan", "--num_candidates=10 is less than --num_poses=30");
@@ -825,7 +833,7 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
       "armcal_plan", "unknown parameter \"theta9\"");
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --prior_length_mm=-1" + outputs),
-      "armcal_plan", "--prior_length_mm must be a finite σ > 0 mm (0: the model's)");
+      "armcal_plan", "--prior_length_mm must be a σ of 1e-6 to 1e6 mm (0: the model's)");
   ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --num_poses=5" +
                               " --num_candidates=100 --out=" + out + " --report=" + out),
                    "armcal_plan", "named for two outputs: give each output its own file");

@@ -46,6 +46,18 @@ struct ArtifactLength {
   SourceLocation source;
 };
 
+/// The measurement standard deviations armcal takes (mm): a nanometre to a
+/// kilometre. Beyond them the whitened residuals and their squares overflow
+/// or lose every digit (σ = 1e-200 mm left every parameter "not excited"),
+/// and no instrument measures so.
+inline constexpr double kMinSigmaMm = 1e-6;
+inline constexpr double kMaxSigmaMm = 1e6;
+inline bool IsSigmaMm(double sigma_mm) {
+  return sigma_mm >= kMinSigmaMm && sigma_mm <= kMaxSigmaMm;
+}
+/// "1e-6 to 1e6 mm (a nanometre to a kilometre)", for messages.
+inline constexpr char kSigmaMmRange[] = "1e-6 to 1e6 mm (a nanometre to a kilometre)";
+
 struct Observations {
   std::vector<ReferencePoint> points;
   std::vector<SeatTouch> seat_touches;
