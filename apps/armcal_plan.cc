@@ -50,8 +50,9 @@ DEFINE_string(existing, "",
               "Poses already measured (a pose CSV, as armcal_calibrate reads it: reference "
               "points and seat touches count as it will count them, with their sigma or "
               "sx,sy,sz, else --noise_mm; the measured values do not matter), or planned "
-              "and not yet measured (id,q1..qN, e.g. an earlier plan.csv: reference points "
-              "at --noise_mm). The plan adds --num_poses to them.");
+              "and not yet measured (id,q1..qN and maybe seat, e.g. an earlier plan.csv: "
+              "seat touches where a seat is given, else reference points, at --noise_mm). The "
+              "plan adds --num_poses to them.");
 DEFINE_string(artifacts, "",
               "Calibrated lengths between the seats that --existing or the candidates touch "
               "(YAML, as armcal_calibrate's --artifacts): they count too (without one, seat "
