@@ -830,6 +830,15 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   // The predictions: the plan, as many random candidates, the existing poses.
   // (structurally: false when the poses' kinds cannot determine every free
   // parameter, whatever M's rounding says.)
+  // The seats that the existing observations and `poses` touch.
+  auto touched_by = [&](const std::vector<int>& poses) {
+    std::set<std::string> touched;
+    for (const SeatTouch& t : existing.seat_touches) touched.insert(t.seat);
+    for (int c : poses) {
+      if (!candidates[c].seat.empty()) touched.insert(candidates[c].seat);
+    }
+    return touched;
+  };
   auto predict = [&](const std::vector<int>& poses, bool structurally = true) {
     PlanPrediction prediction;
     prediction.num_poses = static_cast<int>(poses.size());
@@ -837,20 +846,10 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     // A seat that no pose touches is free to satisfy any length to it, so
     // that the length tells the arm nothing: its block becomes I, which
     // leaves the arm's block of M⁻¹ as it is.
-    std::vector<bool> touched(q_all - q, false);
-    for (const SeatTouch& t : existing.seat_touches) {
-      const auto x =
-          std::find(seat_coordinates.begin(), seat_coordinates.end(), "seat_" + t.seat + "_x");
-      if (x != seat_coordinates.end()) touched[x - seat_coordinates.begin()] = true;
-    }
-    for (int c : poses) {
-      if (seat_of[c] >= 0) touched[seat_of[c]] = true;
-    }
+    const std::set<std::string> touched = touched_by(poses);
     for (size_t k = 0; k < seat_coordinates.size(); ++k) {
-      const std::string& name = seat_coordinates[k];
-      const std::string x = name.substr(0, name.size() - 1) + "x";
-      const auto first = std::find(seat_coordinates.begin(), seat_coordinates.end(), x);
-      if (first != seat_coordinates.end() && touched[first - seat_coordinates.begin()]) continue;
+      const std::string& name = seat_coordinates[k];  // seat_<id>_x|y|z
+      if (touched.count(name.substr(5, name.size() - 7))) continue;
       information.row(q + k).setZero();
       information.col(q + k).setZero();
       information(q + k, q + k) = 1.0;
@@ -973,9 +972,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
         "arm hold wherever it stands)");
   }
   if (plans_touches) {
-    std::set<std::string> touched;
-    for (const SeatTouch& t : existing.seat_touches) touched.insert(t.seat);
-    for (int c : result.poses) touched.insert(candidates[c].seat);
+    const std::set<std::string> touched = touched_by(result.poses);
     for (const ArtifactLength& l : existing.lengths) {
       for (const std::string& seat : {l.from, l.to}) {
         if (touched.count(seat)) continue;
