@@ -4,6 +4,7 @@
 #include <iostream>
 
 #include "app_common.h"
+#include "armcal/data/observations.h"
 #include "armcal/io/artifacts.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
@@ -16,9 +17,10 @@ DEFINE_string(model, "", "Model YAML the poses are simulated from (the truth).")
 DEFINE_int32(num_poses, 50,
              "Number of poses to draw (joint readings uniform within "
              "the model's joint_limits_deg, else ±180 deg).");
-DEFINE_double(noise_mm, 0.0, "Standard deviation of Gaussian noise added to x, y, z (mm).");
+DEFINE_double(noise_mm, 0.0,
+              "Standard deviation of Gaussian noise added to x, y, z (mm, 0 or 1e-6 to 1e6).");
 DEFINE_double(joint_noise_deg, 0.0,
-              "Standard deviation of Gaussian encoder noise (deg): "
+              "Standard deviation of Gaussian encoder noise (deg, 0 or 1e-6 to 1e6): "
               "the written reading differs from the angle the position was computed at.");
 DEFINE_uint64(seed, 1,
               "Seed of the random generator (std::mt19937_64 with armcal's own "
@@ -26,10 +28,10 @@ DEFINE_uint64(seed, 1,
 DEFINE_string(out, "", "Pose CSV to write ('-' = stdout).");
 DEFINE_double(perturb_length_mm, 0.0,
               "Make a perturbed truth first: add Gaussian noise "
-              "of this standard deviation (mm) to every d, a and l.");
+              "of this standard deviation (mm, 0 or 1e-6 to 1e6) to every d, a and l.");
 DEFINE_double(perturb_angle_deg, 0.0,
               "Make a perturbed truth first: add Gaussian noise "
-              "of this standard deviation (deg) to every theta, alpha and beta.");
+              "of this standard deviation (deg, 0 or 1e-6 to 1e6) to every theta, alpha and beta.");
 DEFINE_string(out_model, "", "Write the (perturbed) truth to this model YAML.");
 DEFINE_string(seats, "",
               "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, base frame): "
@@ -38,14 +40,14 @@ DEFINE_string(seats, "",
 DEFINE_int32(touches_per_seat, 20, "Articulations per seat (with --seats).");
 DEFINE_double(touch_noise_mm, 0.0,
               "Standard deviation of the touched point around the seat "
-              "centre (mm, each axis).");
+              "centre (mm, each axis; 0 or 1e-6 to 1e6).");
 DEFINE_string(artifacts_out, "",
               "With --seats: write calibrated lengths between the seat "
               "pairs of --lengths at their true distances (artifact YAML).");
 DEFINE_string(lengths, "",
               "Seat pairs for --artifacts_out, e.g. A-B,B-C (default: "
               "consecutive seats in name order).");
-DEFINE_double(length_sigma_mm, 0.001, "sigma_mm written for each length (mm).");
+DEFINE_double(length_sigma_mm, 0.001, "sigma_mm written for each length (mm, 1e-6 to 1e6).");
 DEFINE_string(frame_rotation_deg, "",
               "Write the reference points in an instrument's frame "
               "(laser tracker): x = R·p + T with R this rotation vector rx,ry,rz (deg).");
@@ -71,8 +73,14 @@ int Run() {
   if (!FLAGS_out_model.empty() && armcal::io::SameFile(FLAGS_out_model, FLAGS_model)) {
     throw armcal::InputError(FLAGS_out_model, "refusing to overwrite the input model");
   }
-  if (!(FLAGS_perturb_length_mm >= 0.0) || !(FLAGS_perturb_angle_deg >= 0.0)) {
-    throw armcal::InputError("", "--perturb_length_mm and --perturb_angle_deg must be ≥ 0");
+  // 0 (none) or a σ the readers take: an infinite one made a model of inf.
+  for (const auto& [flag, sigma] : {std::pair{"perturb_length_mm", FLAGS_perturb_length_mm},
+                                    std::pair{"perturb_angle_deg", FLAGS_perturb_angle_deg}}) {
+    if (sigma != 0.0 && !armcal::IsSigmaMm(sigma)) {
+      throw armcal::InputError("", std::string("--") + flag +
+                                       " must be 0 or a σ of 1e-6 to 1e6 (mm or deg), got " +
+                                       armcal::io::FormatShortest(sigma));
+    }
   }
   std::vector<std::string> warnings;
   armcal::ArmModel truth = armcal::io::LoadModel(FLAGS_model, &warnings);
@@ -112,7 +120,10 @@ int Run() {
   if (!FLAGS_artifacts_out.empty() && options.seats.empty()) {
     throw armcal::InputError("", "--artifacts_out needs --seats");
   }
-  if (!(FLAGS_length_sigma_mm > 0.0)) throw armcal::InputError("", "--length_sigma_mm must be > 0");
+  if (!armcal::IsSigmaMm(FLAGS_length_sigma_mm)) {
+    throw armcal::InputError(
+        "", std::string("--length_sigma_mm must be a σ of ") + armcal::kSigmaMmRange);
+  }
   std::string why;
   if (!options.IsValid(&why)) throw armcal::InputError("", why);
 
@@ -141,6 +152,8 @@ int Run() {
   std::string csv;
   try {
     csv = armcal::sim::SimulatePosesCsv(truth, options, comment + seat_comment);
+  } catch (const std::overflow_error& e) {
+    throw armcal::InputError(FLAGS_model, e.what());
   } catch (const std::runtime_error& e) {
     throw armcal::InputError(FLAGS_seats, e.what());
   }

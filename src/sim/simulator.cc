@@ -5,6 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "armcal/data/observations.h"
 #include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
@@ -14,8 +15,15 @@ namespace armcal::sim {
 namespace {
 
 // The value a reader gets back from the text written with `decimals`.
+// Throws std::overflow_error for a value no reader takes (a model with
+// lengths near 1e308 mm overflows the forward kinematics).
 double AsWritten(double value, int decimals) {
-  return *io::ParseFiniteDouble(io::FormatFixed(value, decimals));
+  const auto written = io::ParseFiniteDouble(io::FormatFixed(value, decimals));
+  if (!written) {
+    throw std::overflow_error(
+        "the simulated values are not finite numbers: are the model's lengths far too large?");
+  }
+  return *written;
 }
 
 }  // namespace
@@ -40,14 +48,18 @@ bool SimulationOptions::IsValid(std::string* why) const {
   };
   if (num_poses < (seats.empty() ? 1 : 0)) return fail("num_poses must be at least 1");
   if (!seats.empty() && touches_per_seat < 1) return fail("touches_per_seat must be at least 1");
-  if (!(touch_noise_mm >= 0.0) || !std::isfinite(touch_noise_mm)) {
-    return fail("touch_noise_mm must be a finite number ≥ 0");
+  // 0 (none) up to the largest σ the readers take.
+  auto noise = [](double sigma) { return sigma == 0.0 || IsSigmaMm(sigma); };
+  if (!noise(touch_noise_mm)) {
+    return fail(std::string("touch_noise_mm must be 0 or a σ of ") + kSigmaMmRange);
   }
-  if (!(noise_mm >= 0.0) || !std::isfinite(noise_mm)) {
-    return fail("noise_mm must be a finite number ≥ 0");
+  if (!noise(noise_mm)) return fail(std::string("noise_mm must be 0 or a σ of ") + kSigmaMmRange);
+  if (!noise(joint_noise_deg)) {
+    return fail("joint_noise_deg must be 0 or a σ of 1e-6 to 1e6 deg");
   }
-  if (!(joint_noise_deg >= 0.0) || !std::isfinite(joint_noise_deg)) {
-    return fail("joint_noise_deg must be a finite number ≥ 0");
+  if (!frame_rotation_deg.allFinite()) return fail("frame_rotation_deg must be finite");
+  if (!(frame_translation_mm.array().abs() <= kMaxSigmaMm).all()) {
+    return fail("frame_translation_mm must lie within ±1e6 mm");
   }
   if (joint_decimals < 0 || joint_decimals > 15 || position_decimals < 0 ||
       position_decimals > 15) {

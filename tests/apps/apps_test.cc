@@ -196,7 +196,13 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
   ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
                               " --out=" + dir.File("s.csv") + " --num_poses=0"),
                    "armcal_simulate", "num_poses must be at least 1");
+  // An infinite perturbation made a model of inf, and positions of 0.
+  ExpectCleanError(
+      RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + dir.File("s.csv") +
+                 " --out_model=" + dir.File("t.yaml") + " --perturb_length_mm=inf"),
+      "armcal_simulate", "--perturb_length_mm must be 0 or a σ of 1e-6 to 1e6");
   EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
 }
 
 TEST(Apps, RefusesToWriteOverAnInput) {

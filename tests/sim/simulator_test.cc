@@ -120,5 +120,31 @@ TEST(Simulator, PerturbationHasTheRequestedSize) {
   EXPECT_NEAR(std::sqrt(ang_sq / ang_n), 0.1, 0.01);
 }
 
+// Bad options are refused in words, and a model whose kinematics overflow
+// throws instead of writing numbers no reader takes.
+TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
+  sim::SimulationOptions options;
+  std::string why;
+  EXPECT_TRUE(options.IsValid(&why)) << why;
+  for (double sigma : {-1.0, 1e300, double{INFINITY}, double{NAN}}) {
+    options.noise_mm = sigma;
+    EXPECT_FALSE(options.IsValid(&why)) << sigma;
+    EXPECT_NE(why.find("noise_mm must be 0 or a σ of 1e-6 to 1e6 mm"), std::string::npos) << why;
+  }
+  options.noise_mm = 1e6;
+  EXPECT_TRUE(options.IsValid(&why)) << why;
+  options.frame_translation_mm.x() = 1e300;
+  EXPECT_FALSE(options.IsValid(&why));
+  EXPECT_NE(why.find("frame_translation_mm"), std::string::npos) << why;
+
+  // Parallel joint axes (alpha 0): the d's add up along z to 3.4e308 = inf.
+  ArmModel arm;
+  arm.links.resize(2);
+  for (DhLink& link : arm.links) link.d = 1.7e308;
+  ASSERT_TRUE(arm.IsValid(&why)) << why;
+  options = sim::SimulationOptions();
+  EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
+}
+
 }  // namespace
 }  // namespace armcal
