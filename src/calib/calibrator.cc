@@ -184,10 +184,10 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
   };
   for (const ReferencePoint& p : data.points) {
     if (p.joints_rad.size() != initial.num_joints() || !p.joints_rad.allFinite() ||
-        !p.position_mm.allFinite() || !IsSigmaMm(p.sigma_mm.minCoeff()) ||
-        !IsSigmaMm(p.sigma_mm.maxCoeff())) {
-      return fail(where(p.source) + ": a pose with a non-finite value or a σ outside " +
-                  kSigmaMmRange);
+        !p.position_mm.allFinite() || !IsLengthMm(p.position_mm.cwiseAbs().maxCoeff()) ||
+        !IsSigmaMm(p.sigma_mm.minCoeff()) || !IsSigmaMm(p.sigma_mm.maxCoeff())) {
+      return fail(where(p.source) + ": a pose with a non-finite value, a coordinate not " +
+                  kLengthMmRange + " or a σ outside " + kSigmaMmRange);
     }
   }
   std::set<std::string> seat_names;
@@ -208,9 +208,9 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
       return fail(where(l.source) + ": the length " + l.from + "–" + l.to +
                   " joins a seat to itself");
     }
-    if (!(l.length_mm > 0.0) || !std::isfinite(l.length_mm) || !IsSigmaMm(l.sigma_mm)) {
-      return fail(where(l.source) + ": a length needs length_mm > 0 and a sigma_mm of " +
-                  kSigmaMmRange);
+    if (!(l.length_mm > 0.0) || !IsLengthMm(l.length_mm) || !IsSigmaMm(l.sigma_mm)) {
+      return fail(where(l.source) + ": a length needs length_mm > 0 and " + kLengthMmRange +
+                  ", and a sigma_mm of " + kSigmaMmRange);
     }
   }
   return true;

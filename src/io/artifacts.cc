@@ -5,6 +5,7 @@
 #include "armcal/data/observations.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
+#include "armcal/kinematics/arm_model.h"
 #include "yaml_document.h"
 
 namespace armcal::io {
@@ -81,6 +82,11 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
              what + ": from and to name the same seat \"" + length.from + "\"");
     }
     length.length_mm = Positive(source, entry["length_mm"], what + ".length_mm");
+    if (!IsLengthMm(length.length_mm)) {
+      FailAt(source, entry["length_mm"],
+             what + ".length_mm: expected a length " + kLengthMmRange + ", got " +
+                 entry["length_mm"].Scalar());
+    }
     length.sigma_mm = Positive(source, entry["sigma_mm"], what + ".sigma_mm");
     if (!IsSigmaMm(length.sigma_mm)) {
       FailAt(source, entry["sigma_mm"],
@@ -121,6 +127,11 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yam
     for (int k = 0; k < 3; ++k) {
       const auto v = xyz[k].IsScalar() ? ParseFiniteDouble(xyz[k].Scalar()) : std::nullopt;
       if (!v) FailAt(source, xyz[k], "seats." + name + ": expected a finite number");
+      if (!IsLengthMm(*v)) {
+        FailAt(source, xyz[k],
+               "seats." + name + ": expected a coordinate " + kLengthMmRange + ", got " +
+                   xyz[k].Scalar());
+      }
       c[k] = *v;
     }
     if (!seats.emplace(name, c).second) FailAt(source, entry.first, "seats: " + name + " twice");

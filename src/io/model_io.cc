@@ -66,6 +66,13 @@ class ModelParser {
     }
     return *value;
   }
+  double Length(const YAML::Node& node, const std::string& what) {
+    const double value = Number(node, what);
+    if (!IsLengthMm(value)) {
+      Fail(node, what + ": expected a length " + kLengthMmRange + ", got " + Describe(node));
+    }
+    return value;
+  }
 
   // Checks that `map` is a mapping with no duplicate keys, warns about keys
   // outside `known` (fails, with unknown_is_error), and fails when a key of
@@ -135,8 +142,8 @@ class ModelParser {
                 /*unknown_is_error=*/true);
       DhLink dh;
       dh.theta = DegToRad(Number(link["theta"], what + ".theta"));
-      dh.d = Number(link["d"], what + ".d");
-      dh.a = Number(link["a"], what + ".a");
+      dh.d = Length(link["d"], what + ".d");
+      dh.a = Length(link["a"], what + ".a");
       dh.alpha = DegToRad(Number(link["alpha"], what + ".alpha"));
       if (const YAML::Node beta = link["beta"]) {
         if (model.convention == DhConvention::kStandard && i + 1 == links.size()) {
@@ -149,9 +156,9 @@ class ModelParser {
     }
     const YAML::Node probe = root["probe"];
     CheckKeys(probe, "probe", {"l", "x", "y"}, {"l"});
-    model.probe.l = Number(probe["l"], "probe.l");
-    if (probe["x"]) model.probe.x = Number(probe["x"], "probe.x");
-    if (probe["y"]) model.probe.y = Number(probe["y"], "probe.y");
+    model.probe.l = Length(probe["l"], "probe.l");
+    if (probe["x"]) model.probe.x = Length(probe["x"], "probe.x");
+    if (probe["y"]) model.probe.y = Length(probe["y"], "probe.y");
 
     if (const YAML::Node limits = root["joint_limits_deg"]) {
       if (!limits.IsSequence() || limits.size() != links.size()) {

@@ -159,6 +159,14 @@ struct RowParser {
     Fail(c, "expected a finite number, got " + QuoteForMessage(text));
   }
 
+  double Coordinate(int c) const {
+    const double x = Number(c);
+    if (!IsLengthMm(x)) {
+      Fail(c, std::string("expected a coordinate ") + kLengthMmRange + ", got " + row.fields[c]);
+    }
+    return x;
+  }
+
   double Sigma(int c) const {
     const double s = Number(c);
     if (!(s > 0.0)) Fail(c, "expected a standard deviation > 0 mm, got " + row.fields[c]);
@@ -328,10 +336,10 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       }
       ReferencePoint point;
       point.joints_rad = std::move(q);
-      point.position_mm = planned
-                              ? Eigen::Vector3d::Constant(NAN)
-                              : Eigen::Vector3d(parse.Number(columns.x), parse.Number(columns.y),
-                                                parse.Number(columns.z));
+      point.position_mm =
+          planned ? Eigen::Vector3d::Constant(NAN)
+                  : Eigen::Vector3d(parse.Coordinate(columns.x), parse.Coordinate(columns.y),
+                                    parse.Coordinate(columns.z));
       point.sigma_mm = sigma;
       point.has_sigma = has_sigma;
       point.id = id;

@@ -41,6 +41,9 @@ bool ArmModel::IsValid(std::string* why) const {
         !std::isfinite(link.alpha) || !std::isfinite(link.beta)) {
       return fail("link " + std::to_string(i + 1) + " has a non-finite value");
     }
+    if (!IsLengthMm(link.d) || !IsLengthMm(link.a)) {
+      return fail("link " + std::to_string(i + 1) + " has a d or a not " + kLengthMmRange);
+    }
     if (!link.has_beta && link.beta != 0.0) {
       return fail("link " + std::to_string(i + 1) + " has a beta value but no beta parameter");
     }
@@ -50,6 +53,9 @@ bool ArmModel::IsValid(std::string* why) const {
   }
   if (!std::isfinite(probe.x) || !std::isfinite(probe.y) || !std::isfinite(probe.l)) {
     return fail("the probe has a non-finite value");
+  }
+  if (!IsLengthMm(probe.x) || !IsLengthMm(probe.y) || !IsLengthMm(probe.l)) {
+    return fail(std::string("the probe has an offset not ") + kLengthMmRange);
   }
   if (!joint_limits.empty()) {
     if (static_cast<int>(joint_limits.size()) != num_joints()) {

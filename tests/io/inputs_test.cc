@@ -55,7 +55,7 @@ std::string Unescape(const std::string& text) {
 // rule and where cells hold no '|' (the input and message may).
 std::optional<Row> ParseRow(const std::string& line) {
   Row row;
-  for (const char* reader : {"poses", "joints", "existing", "model", "artifacts"}) {
+  for (const char* reader : {"poses", "joints", "existing", "model", "artifacts", "seats"}) {
     if (line.rfind(std::string("| ") + reader + " | ", 0) == 0) row.reader = reader;
   }
   const std::string tail = "` |";
@@ -110,6 +110,8 @@ TEST(Inputs, EveryDocumentedRuleHolds) {
         io::ParseExistingPoses(row.input, "e.csv", 2, &warnings);
       else if (row.reader == "model")
         io::ParseModel(row.input, "m.yaml", &warnings);
+      else if (row.reader == "seats")
+        io::ParseSeatPositions(row.input, "s.yaml");
       else
         io::ParseArtifacts(row.input, "a.yaml", &seats, &warnings);
       if (row.where == "accepted") {
@@ -134,6 +136,7 @@ TEST(Inputs, EveryDocumentedRuleHolds) {
                                  : row.reader == "joints"   ? "j.csv"
                                  : row.reader == "existing" ? "e.csv"
                                  : row.reader == "model"    ? "m.yaml"
+                                 : row.reader == "seats"    ? "s.yaml"
                                                             : "a.yaml";
       EXPECT_EQ(std::string(e.what()).rfind(prefix, 0), 0u) << e.what();
     }

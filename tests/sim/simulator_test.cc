@@ -138,10 +138,13 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
   EXPECT_NE(why.find("frame_translation_mm"), std::string::npos) << why;
 
   // Parallel joint axes (alpha 0): the d's add up along z to 3.4e308 = inf.
+  // No reader makes such a model (lengths lie within ±1e6 mm), but a
+  // library caller may.
   ArmModel arm;
   arm.links.resize(2);
   for (DhLink& link : arm.links) link.d = 1.7e308;
-  ASSERT_TRUE(arm.IsValid(&why)) << why;
+  EXPECT_FALSE(arm.IsValid(&why));
+  EXPECT_EQ(why, "link 1 has a d or a not within ±1e6 mm (a kilometre)");
   options = sim::SimulationOptions();
   EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
 }

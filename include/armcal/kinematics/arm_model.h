@@ -37,6 +37,16 @@ namespace armcal {
 /// Largest joint count a model may have (files with more are rejected).
 inline constexpr int kMaxJoints = 12;
 
+/// The largest length (d, a, probe) and coordinate armcal takes, in mm: a
+/// kilometre. No arm or instrument measures beyond it, and within it the
+/// kinematics cannot overflow (d = 1e308 mm made a probe position of inf).
+inline constexpr double kMaxLengthMm = 1e6;
+inline bool IsLengthMm(double value_mm) {
+  return value_mm >= -kMaxLengthMm && value_mm <= kMaxLengthMm;
+}
+/// "within ±1e6 mm (a kilometre)", for messages.
+inline constexpr char kLengthMmRange[] = "within ±1e6 mm (a kilometre)";
+
 /// The link convention of a model file (`convention: dh | mdh`).
 enum class DhConvention { kStandard, kModified };
 
