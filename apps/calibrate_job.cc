@@ -349,8 +349,9 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
     }
     out << "\n";
   }
-  out << arms.size() << " arms: " << arms.size() - failed << " ok, " << failed << " failed; "
-      << Fixed(wall_s, 2) << " s wall, " << Fixed(cpu, 2) << " s summed over the jobs\n";
+  out << arms.size() << (arms.size() == 1 ? " arm: " : " arms: ") << arms.size() - failed << " ok, "
+      << failed << " failed; " << Fixed(wall_s, 2) << " s wall, " << Fixed(cpu, 2)
+      << " s summed over the jobs\n";
   return out.str();
 }
 
