@@ -151,6 +151,13 @@ void RequireFlag(const char* name, const std::string& value) {
   }
 }
 
+void ThrowInvalidOptions(const std::string& why) {
+  const std::string word = why.substr(0, why.find(' '));
+  gflags::CommandLineFlagInfo flag;
+  const bool is_flag = !word.empty() && gflags::GetCommandLineFlagInfo(word.c_str(), &flag);
+  throw InputError("", (is_flag ? "--" : "") + why);
+}
+
 double PriorSigmaFlag(const char* name, double value, const char* unit) {
   if (value != 0.0 && !IsSigmaMm(value)) {  // the same numbers in deg for an angle
     throw InputError(

@@ -18,6 +18,11 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
 /// Throws a usage error unless `value` is non-empty.
 void RequireFlag(const char* name, const std::string& value);
 
+/// Throws a usage error with an Options::IsValid message, whose first word,
+/// when it is one of the program's flags, becomes "--word" (the options'
+/// fields are named as the flags that set them).
+[[noreturn]] void ThrowInvalidOptions(const std::string& why);
+
 /// The value of a prior σ flag (--prior_length_mm, --prior_angle_deg):
 /// `value` if finite and ≥ 0 (0: the model's), else a usage error naming it.
 double PriorSigmaFlag(const char* name, double value, const char* unit);

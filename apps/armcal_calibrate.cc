@@ -179,7 +179,7 @@ armcal::CalibrationOptions OptionsFromFlags() {
         "", "--covariance must be dense_qr or ceres_dense_svd, got \"" + FLAGS_covariance + "\"");
   }
   std::string why;
-  if (!options.IsValid(&why)) throw armcal::InputError("", why);
+  if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);
   return options;
 }
 

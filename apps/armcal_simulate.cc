@@ -125,7 +125,7 @@ int Run() {
         "", std::string("--length_sigma_mm must be a σ of ") + armcal::kSigmaMmRange);
   }
   std::string why;
-  if (!options.IsValid(&why)) throw armcal::InputError("", why);
+  if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);
 
   const bool perturb = FLAGS_perturb_length_mm > 0.0 || FLAGS_perturb_angle_deg > 0.0;
   if (perturb) {

@@ -195,7 +195,7 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
   EXPECT_FALSE(std::filesystem::exists(out));
   ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
                               " --out=" + dir.File("s.csv") + " --num_poses=0"),
-                   "armcal_simulate", "num_poses must be at least 1");
+                   "armcal_simulate", "error: --num_poses must be at least 1");
   // An infinite perturbation made a model of inf, and positions of 0.
   ExpectCleanError(
       RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + dir.File("s.csv") +
@@ -824,7 +824,7 @@ TEST(Apps, PlanBadInputIsOneLineExitOneAndNoOutput) {
       "nanometre to a kilometre), got 1e-200");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
                               kIdent + " --noise_mm=1e300 --out_dir=" + dir.File("noise")),
-                   "armcal_calibrate", "noise_mm must be a σ of 1e-6 to 1e6 mm");
+                   "armcal_calibrate", "error: --noise_mm must be a σ of 1e-6 to 1e6 mm");
   ExpectCleanError(
       RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --noise_mm=1e-300" + outputs),
       "armcal_plan", "--noise_mm must be a σ of 1e-6 to 1e6 mm (a nanometre to a kilometre), got");
