@@ -134,6 +134,11 @@ int Run() {
     truth =
         armcal::sim::PerturbModel(truth, FLAGS_perturb_length_mm, FLAGS_perturb_angle_deg, &rng);
     truth.name += "-perturbed";
+    if (!truth.IsValid(&why)) {  // --out_model must load again
+      throw armcal::InputError(
+          "", "--perturb_length_mm=" + armcal::io::FormatShortest(FLAGS_perturb_length_mm) +
+                  " is too large: in the perturbed truth, " + why);
+    }
   }
   char comment[512];
   std::snprintf(comment, sizeof(comment),
@@ -152,8 +157,6 @@ int Run() {
   std::string csv;
   try {
     csv = armcal::sim::SimulatePosesCsv(truth, options, comment + seat_comment);
-  } catch (const std::overflow_error& e) {
-    throw armcal::InputError(FLAGS_model, e.what());
   } catch (const std::runtime_error& e) {
     throw armcal::InputError(FLAGS_seats, e.what());
   }

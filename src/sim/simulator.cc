@@ -58,8 +58,10 @@ bool SimulationOptions::IsValid(std::string* why) const {
     return fail("joint_noise_deg must be 0 or a σ of 1e-6 to 1e6 deg");
   }
   if (!frame_rotation_deg.allFinite()) return fail("frame_rotation_deg must be finite");
-  if (!(frame_translation_mm.array().abs() <= kMaxSigmaMm).all()) {
-    return fail("frame_translation_mm must lie within ±1e6 mm");
+  for (int k = 0; k < 3; ++k) {
+    if (!IsLengthMm(frame_translation_mm[k])) {
+      return fail(std::string("frame_translation_mm must lie ") + kLengthMmRange);
+    }
   }
   if (joint_decimals < 0 || joint_decimals > 15 || position_decimals < 0 ||
       position_decimals > 15) {

@@ -203,6 +203,12 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
       "armcal_simulate", "--perturb_length_mm must be 0 or a σ of 1e-6 to 1e6");
   EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
   EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
+  // A truth that --out_model could not load again.
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                              " --out=" + dir.File("s.csv") + " --out_model=" +
+                              dir.File("t.yaml") + " --perturb_length_mm=1e6"),
+                   "armcal_simulate", "is too large: in the perturbed truth, link");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
 }
 
 TEST(Apps, RefusesToWriteOverAnInput) {
