@@ -204,10 +204,10 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
   EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
   EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
   // A truth that --out_model could not load again.
-  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
-                              " --out=" + dir.File("s.csv") + " --out_model=" +
-                              dir.File("t.yaml") + " --perturb_length_mm=1e6"),
-                   "armcal_simulate", "is too large: in the perturbed truth, link");
+  ExpectCleanError(
+      RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + dir.File("s.csv") +
+                 " --out_model=" + dir.File("t.yaml") + " --perturb_length_mm=1e6"),
+      "armcal_simulate", "is too large: in the perturbed truth, link");
   EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
 }
 
