@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <numeric>
 #include <set>
 
 #include "armcal/calib/calibration_problem.h"
@@ -245,8 +246,10 @@ class Criterion {
   // too; this subtracts, per seat touch, how much log det M_ss grows,
   // log det(I + J_s·(M_ss)⁻¹_s·J_sᵀ) (J_s: its seat block, the same for every
   // touch at the planned σ), so that a gain is the arm's alone.
+  // With sign −1, for Losses: a touch leaving M shrinks log det M_ss by
+  // −log det(I − J_s·(M_ss)⁻¹_s·J_sᵀ), which its loss gives back.
   void SubtractSeatGrowth(const Eigen::MatrixXd& m, const CandidateRows& rows,
-                          Eigen::ArrayXd* gains) const {
+                          Eigen::ArrayXd* gains, double sign = 1.0) const {
     const Eigen::Index k = m.rows() - num_arm_;
     if (kind_ != PlanCriterion::kD || k == 0) return;
     const Eigen::MatrixXd inverse =
@@ -257,9 +260,9 @@ class Criterion {
       if (s < 0) continue;
       if (std::isnan(growth[s])) {
         const Eigen::Matrix3d j = rows.Of(c).middleCols<3>(num_arm_ + s);
-        growth[s] =
-            std::log((Eigen::Matrix3d::Identity() + j * inverse.block<3, 3>(s, s) * j.transpose())
-                         .determinant());
+        growth[s] = sign * std::log((Eigen::Matrix3d::Identity() +
+                                     sign * j * inverse.block<3, 3>(s, s) * j.transpose())
+                                        .determinant());
       }
       (*gains)[c] -= growth[s];
     }
@@ -297,6 +300,18 @@ class Criterion {
   // trace(S⁻¹·K), K = J_c·P·Λ·P·J_cᵀ (Woodbury). All candidates at once:
   // products of the scan, then the 3×3 algebra on columns of numbers.
   Eigen::ArrayXd Gains(const Scan& scan) const { return FromPairs(scan.s, scan.k); }
+
+  // For every candidate c in M: the increase of Value when its rows leave
+  // M. With I − J_c·P·J_cᵀ = 2I − S: −log det M rises by −log det(2I − S),
+  // trace(P·Λ) by trace((2I − S)⁻¹·K) (Woodbury).
+  Eigen::ArrayXd Losses(const Scan& scan) const {
+    Pairs s = scan.s;
+    for (int a = 0; a < 3; ++a) {
+      for (int b = a; b < 3; ++b) s[a][b] = (a == b ? 2.0 : 0.0) - s[a][b];
+    }
+    const Eigen::ArrayXd change = FromPairs(s, scan.k);
+    return kind_ == PlanCriterion::kD ? Eigen::ArrayXd(-change) : change;
+  }
 
   // The same for M without chosen candidate `without`.
   Eigen::ArrayXd GainsWithout(const Scan& scan, const CandidateRows& rows,
@@ -466,6 +481,12 @@ class Design {
     criterion_.SubtractSeatGrowth(m_, rows_, &gains);
     return gains;
   }
+  // Criterion::Losses of M (after Current()): of the candidates in M.
+  Eigen::ArrayXd Losses() const {
+    Eigen::ArrayXd losses = criterion_.Losses(scan_);
+    criterion_.SubtractSeatGrowth(m_, rows_, &losses, -1.0);
+    return losses;
+  }
   Eigen::ArrayXd GainsWithout(int c) const {
     Eigen::ArrayXd gains = criterion_.GainsWithout(scan_, rows_, c);
     criterion_.SubtractSeatGrowth(m_ - rows_.Information(c), rows_, &gains);
@@ -494,6 +515,33 @@ std::vector<int> Greedy(const Criterion& criterion, const Eigen::MatrixXd& start
     design.Change(best, +1.0);
   }
   return chosen;
+}
+
+// The order to measure all of `rows`: the reverse of taking them from
+// `start` plus all, one at a time, each the one whose loss raises the
+// criterion least. (Unlike a greedy order it sees that a seat's first touch
+// is worth nothing alone: taking away the second last touch of a seat costs
+// little once its last one is gone.)
+std::vector<int> BackwardOrder(const Criterion& criterion, const Eigen::MatrixXd& start,
+                               const CandidateRows& rows) {
+  std::vector<int> all(rows.size());
+  std::iota(all.begin(), all.end(), 0);
+  std::vector<bool> in(rows.size(), true);
+  Design design(criterion, rows, Information(start, rows, all));
+  std::vector<int> order;
+  while (order.size() < all.size() && design.Current()) {
+    const Eigen::ArrayXd losses = -design.Losses();
+    const int least = Best(losses, in);
+    if (least < 0) break;
+    order.push_back(least);
+    in[least] = false;
+    design.Change(least, -1.0);
+  }
+  for (int c : all) {
+    if (in[c]) order.push_back(c);  // (M singular: in their own order)
+  }
+  std::reverse(order.begin(), order.end());
+  return order;
 }
 
 }  // namespace
@@ -773,7 +821,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     }
   }
 
-  // Greedy from the existing poses (with a ridge), exchange, reorder.
+  // Greedy from the existing poses (with a ridge), exchange, order.
   const Criterion criterion(options.criterion, mean_information, workspace, q);
   const Eigen::MatrixXd ridge = base + Eigen::MatrixXd(kRidge * mean_information.asDiagonal());
   // Greedy steps see one pose ahead, but a seat's first touch is worth
@@ -822,8 +870,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
       chosen_seat.push_back(seat_of[chosen[k]]);
     }
     const std::vector<int> order =
-        Greedy(criterion, greedy_start, CandidateRows(chosen_jacobian, chosen_seat),
-               std::vector<bool>(chosen.size(), true), options.num_poses);
+        BackwardOrder(criterion, ridge, CandidateRows(chosen_jacobian, chosen_seat));
     for (int k : order) result.poses.push_back(chosen[k]);
   }
 

@@ -621,6 +621,80 @@ TEST(Planner, PlannedSeatTouchesPredictTheCalibrationsStandardErrors) {
   }
 }
 
+// The order to measure: each prefix of the plan ends with the pose whose
+// removal from it raises the criterion least, as the criterion itself rates
+// the prefix without each of its poses (seat terms included), for touches
+// and for points. So the first k rows are a good plan of k, and a seat's
+// first touch is not taken long before its second.
+TEST(Planner, EachPrefixOfThePlanEndsWithItsLeastValuablePose) {
+  const ArmModel& nominal = Seed().nominal;
+  const auto seats = SeatsInReach(nominal, 3, 91);
+  std::string error;
+  const auto touches = SeatCandidates(nominal, seats, 150, 92, &error);
+  ASSERT_TRUE(touches) << error;
+  std::vector<PlanCandidate> points;
+  for (const Eigen::VectorXd& q : RandomCandidates(nominal, 150, 93)) points.push_back({q, ""});
+  const std::vector<PlanCandidate>* const kinds[] = {&*touches, &points};
+  for (const std::vector<PlanCandidate>* candidates : kinds) {
+    for (PlanCriterion criterion : {PlanCriterion::kD, PlanCriterion::kV}) {
+      const bool seat_plan = candidates == kinds[0];
+      SCOPED_TRACE(std::string(seat_plan ? "touches, " : "points, ") +
+                   PlanCriterionName(criterion));
+      PlanOptions options;
+      options.criterion = criterion;
+      options.num_poses = 30;
+      options.num_workspace_poses = 200;
+      options.use_model_prior = false;
+      options.existing.num_joints = nominal.num_joints();
+      if (seat_plan) options.existing.lengths = {BallBar(seats, "A", "B", 0.002)};
+      const auto plan = PlanPoses(nominal, *candidates, options, &error);
+      ASSERT_TRUE(plan && plan->plan.determined) << error;
+      for (int k : {30, 27, 24}) {
+        // The criterion of the first k rows without row r, by a plan of
+        // one pose with them as existing observations.
+        auto without = [&](int r) {
+          PlanOptions rated = options;
+          rated.num_poses = 1;
+          rated.max_exchange_passes = 0;
+          for (int i = 0; i < k; ++i) {
+            if (i == r) continue;
+            const PlanCandidate& c = (*candidates)[plan->poses[i]];
+            if (seat_plan) {
+              SeatTouch t;
+              t.joints_rad = c.joints_rad;
+              t.seat = c.seat;
+              rated.existing.seat_touches.push_back(t);
+            } else {
+              ReferencePoint p;
+              p.joints_rad = c.joints_rad;
+              rated.existing.points.push_back(p);
+            }
+          }
+          if (seat_plan) {  // (a length counts only between touched seats)
+            std::set<std::string> touched;
+            for (const SeatTouch& t : rated.existing.seat_touches) touched.insert(t.seat);
+            if (!touched.count("A") || !touched.count("B")) rated.existing.lengths.clear();
+          }
+          const auto with = PlanPoses(nominal, *candidates, rated, &error);
+          EXPECT_TRUE(with && with->existing) << error;
+          return with && with->existing && with->existing->determined ? with->existing->criterion
+                                                                      : INFINITY;
+        };
+        int least = -1;
+        double lowest = INFINITY;
+        for (int r = 0; r < k; ++r) {
+          const double value = without(r);
+          if (value < lowest) {
+            lowest = value;
+            least = r;
+          }
+        }
+        EXPECT_EQ(least, k - 1) << "prefix of " << k;
+      }
+    }
+  }
+}
+
 // Realised: over 20 simulated arms (the nominal moved by up to 0.3 mm /
 // 0.05°; theta1 and d1 kept, as touches cannot tell them from the seats'
 // positions), an engineer holds the probe in each seat near each planned

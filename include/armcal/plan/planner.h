@@ -32,8 +32,9 @@
 // Selection: greedy (each step adds the candidate that lowers the criterion
 // most; a tiny ridge keeps M invertible before q/3 poses), then exchange
 // passes (Fedorov: swap a chosen pose for a candidate while that lowers the
-// criterion), then the chosen poses ordered greedily, so that the first k of
-// the plan are a good plan of k. Deterministic: ties go to the lower index;
+// criterion), then the chosen poses ordered backwards (the last is the one
+// whose removal raises the criterion least, and so on), so that the first k
+// of the plan are a good plan of k. Deterministic: ties go to the lower index;
 // the seed drives only the workspace sample and the random comparison.
 //
 //   armcal::PlanOptions options;                   // 30 poses, V-optimal
