@@ -886,14 +886,36 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     }
     return touched;
   };
-  auto predict = [&](const std::vector<int>& poses, bool structurally = true) {
+  // The base of poses that touch the seats `touched`: a seat that no pose
+  // touches is free to satisfy any length to it, so that the length tells
+  // the arm nothing (armcal_calibrate refuses it): the existing information
+  // without such lengths. Once per touched set.
+  std::map<std::set<std::string>, Eigen::MatrixXd> bases;
+  auto base_for = [&](const std::set<std::string>& touched) -> const Eigen::MatrixXd& {
+    auto known = bases.find(touched);
+    if (known != bases.end()) return known->second;
+    Observations kept = existing;
+    kept.lengths.clear();
+    for (const ArtifactLength& l : existing.lengths) {
+      if (touched.count(l.from) && touched.count(l.to)) kept.lengths.push_back(l);
+    }
+    Eigen::MatrixXd kept_base = base;
+    if (kept.lengths.size() != existing.lengths.size()) {
+      const Eigen::MatrixXd factor =
+          FactorOf(model, kept, candidates, columns, instrument, options.noise_mm);
+      kept_base = base - existing_information + factor.transpose() * factor;
+    }
+    return bases.emplace(touched, std::move(kept_base)).first->second;
+  };
+  // The prediction of M = base_for(touched) + `rows_information` (of the
+  // `num_poses` poses that touch the seats `touched`).
+  auto predict_from = [&](const Eigen::MatrixXd& rows_information,
+                          const std::set<std::string>& touched, int num_poses, bool structurally) {
     PlanPrediction prediction;
-    prediction.num_poses = static_cast<int>(poses.size());
-    Eigen::MatrixXd information = Information(base, rows, poses);
-    // A seat that no pose touches is free to satisfy any length to it, so
-    // that the length tells the arm nothing: its block becomes I, which
+    prediction.num_poses = num_poses;
+    Eigen::MatrixXd information = base_for(touched) + rows_information;
+    // An untouched seat's block (its prior alone, if any) becomes I, which
     // leaves the arm's block of M⁻¹ as it is.
-    const std::set<std::string> touched = touched_by(poses);
     for (size_t k = 0; k < seat_coordinates.size(); ++k) {
       const std::string& name = seat_coordinates[k];  // seat_<id>_x|y|z
       if (touched.count(name.substr(5, name.size() - 7))) continue;
@@ -926,6 +948,10 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     prediction.condition_number =
         values[0] > 0.0 ? std::sqrt(values[values.size() - 1] / values[0]) : INFINITY;
     return prediction;
+  };
+  auto predict = [&](const std::vector<int>& poses, bool structurally = true) {
+    return predict_from(Information(Eigen::MatrixXd::Zero(q_all, q_all), rows, poses),
+                        touched_by(poses), static_cast<int>(poses.size()), structurally);
   };
   // With seat touches planned, which seats the poses touch decides what they
   // determine (a length counts only between touched seats; armcal_calibrate
@@ -990,6 +1016,31 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     return !plans_touches || (held_of(poses, &missing, nullptr) && missing.empty());
   };
   result.plan = predict(result.poses, determined(result.poses));
+  // What stopping early buys: the first k rows of the plan, k = 1….
+  {
+    Eigen::MatrixXd information = Eigen::MatrixXd::Zero(q_all, q_all);
+    std::set<std::string> touched = touched_by({});
+    std::vector<int> first;
+    bool any_point = false, structurally = false;
+    for (int c : result.poses) {
+      information += rows.Information(c);
+      first.push_back(c);
+      const size_t before = touched.size();
+      const bool had_point = any_point;
+      if (candidates[c].seat.empty()) {
+        any_point = true;
+      } else {
+        touched.insert(candidates[c].seat);
+      }
+      // (The structural answer changes only with the kinds and seats.)
+      if (first.size() == 1 || touched.size() != before || any_point != had_point) {
+        structurally = determined(first);
+      }
+      result.prefix_point_rms_mm.push_back(
+          predict_from(information, touched, static_cast<int>(first.size()), structurally)
+              .point_rms_mm);
+    }
+  }
   std::vector<int> shuffled(candidates.size());
   for (size_t k = 0; k < shuffled.size(); ++k) shuffled[k] = static_cast<int>(k);
   sim::Rng rng(2 * options.seed + 2);

@@ -68,6 +68,9 @@ std::string PlanJson(const PlanReport& report) {
   root["parameters"] = parameters;
   root["held"] = r.held;
   root["plan"] = PredictionJson(r.plan);
+  json prefix = json::array();
+  for (double rms : r.prefix_point_rms_mm) prefix.push_back(Num(rms));
+  root["prefix_point_rms_mm"] = prefix;
   root["random"] = PredictionJson(r.random);
   root["existing"] = r.existing ? PredictionJson(*r.existing) : json(nullptr);
   json poses = json::array();
@@ -131,6 +134,23 @@ std::string PlanConsole(const PlanReport& report) {
         << (p.determined ? "" : " (not every parameter determined)") << "\n";
   };
   summary(("plan of " + n).c_str(), r.plan);
+  // Stopping early: the first k rows, from the first k that determines
+  // every parameter, at about a quarter, a half and three quarters.
+  const int count = static_cast<int>(r.prefix_point_rms_mm.size());
+  int first = 0;
+  while (first < count && !std::isfinite(r.prefix_point_rms_mm[first])) ++first;
+  std::vector<int> shown;
+  for (int k : {first + 1, (count + 2) / 4, (count + 1) / 2, (3 * count + 2) / 4}) {
+    if (k > first && k < count && (shown.empty() || k > shown.back())) shown.push_back(k);
+  }
+  if (!shown.empty()) {
+    out << "  stopping early, the first";
+    for (size_t i = 0; i < shown.size(); ++i) {
+      out << (i ? ", " : " ") << shown[i]
+          << " rows: " << F("%.4f", r.prefix_point_rms_mm[shown[i] - 1]) << " mm";
+    }
+    out << "\n";
+  }
   summary(("random " + n).c_str(), r.random);
   if (r.existing) summary("existing poses", *r.existing);
   if (!r.held.empty()) {

@@ -579,6 +579,16 @@ TEST(Apps, PlanWritesPosesWithinTheLimitsTheSameForTheSameSeed) {
             report["random"]["point_rms_mm"].get<double>());
   EXPECT_EQ(report["parameters"].size(), 23u);
   EXPECT_TRUE(report["existing"].is_null());
+  // Stopping early: null until the first rows determine the 23 parameters
+  // (8 poses, 24 equations), then falling to the plan's.
+  const auto& prefix = report["prefix_point_rms_mm"];
+  ASSERT_EQ(prefix.size(), 12u);
+  for (int k = 0; k < 7; ++k) EXPECT_TRUE(prefix[k].is_null()) << k;
+  for (int k = 8; k < 12; ++k) {
+    EXPECT_LE(prefix[k].get<double>(), prefix[k - 1].get<double>()) << k;
+  }
+  EXPECT_EQ(prefix[11], report["plan"]["point_rms_mm"]);
+  EXPECT_NE(r.out.find("stopping early, the first 8 rows: "), std::string::npos) << r.out;
 
   // The same seed: the same bytes; another seed: other poses.
   ASSERT_EQ(RunCommand(plan + " --num_poses=12 --quiet --out=" + dir.File("b.csv")).status, 0);

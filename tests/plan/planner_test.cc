@@ -621,6 +621,40 @@ TEST(Planner, PlannedSeatTouchesPredictTheCalibrationsStandardErrors) {
   }
 }
 
+// A length to a seat that no pose touches tells the arm nothing (the seat
+// is free to satisfy it; armcal_calibrate refuses it): the predictions are
+// those without it. It used to leave information on the other seat's
+// position along the bar, as if that seat were partly known.
+TEST(Planner, ALengthToAnUntouchedSeatCountsForNothing) {
+  const ArmModel& nominal = Seed().nominal;
+  const auto seats = SeatsInReach(nominal, 3, 95);
+  std::string error;
+  const auto candidates = SeatCandidates(nominal, seats, 150, 96, &error);
+  ASSERT_TRUE(candidates) << error;
+  std::vector<int> of_b_and_c;  // the candidates take A, B, C in turn
+  for (int c = 0; c < 150; ++c) {
+    if (c % 3 != 0) of_b_and_c.push_back(c);
+  }
+  PlanOptions options;
+  options.num_poses = 10;
+  options.use_model_prior = false;
+  options.existing = Touches(*candidates, of_b_and_c, nominal.num_joints());
+  options.existing.lengths = {BallBar(seats, "B", "C", 0.001)};
+  const auto without_a = PlanPoses(nominal, *candidates, options, &error);
+  ASSERT_TRUE(without_a && without_a->existing && without_a->existing->determined) << error;
+  options.existing.lengths.push_back(BallBar(seats, "A", "B", 0.001));
+  const auto with_a = PlanPoses(nominal, *candidates, options, &error);
+  ASSERT_TRUE(with_a && with_a->existing && with_a->existing->determined) << error;
+  ASSERT_EQ(with_a->existing->stddev.size(), without_a->existing->stddev.size());
+  for (size_t k = 0; k < with_a->existing->stddev.size(); ++k) {
+    EXPECT_NEAR(with_a->existing->stddev[k], without_a->existing->stddev[k],
+                1e-9 * without_a->existing->stddev[k])
+        << with_a->parameters[k];
+  }
+  EXPECT_NEAR(with_a->existing->point_rms_mm, without_a->existing->point_rms_mm,
+              1e-9 * without_a->existing->point_rms_mm);
+}
+
 // The order to measure: each prefix of the plan ends with the pose whose
 // removal from it raises the criterion least, as the criterion itself rates
 // the prefix without each of its poses (seat terms included), for touches
@@ -649,10 +683,12 @@ TEST(Planner, EachPrefixOfThePlanEndsWithItsLeastValuablePose) {
       if (seat_plan) options.existing.lengths = {BallBar(seats, "A", "B", 0.002)};
       const auto plan = PlanPoses(nominal, *candidates, options, &error);
       ASSERT_TRUE(plan && plan->plan.determined) << error;
+      ASSERT_EQ(plan->prefix_point_rms_mm.size(), 30u);
+      EXPECT_EQ(plan->prefix_point_rms_mm.back(), plan->plan.point_rms_mm);
       for (int k : {30, 27, 24}) {
-        // The criterion of the first k rows without row r, by a plan of
-        // one pose with them as existing observations.
-        auto without = [&](int r) {
+        // The prediction of the first k rows without row r (−1: none), by a
+        // plan of one pose with them as existing observations.
+        auto without = [&](int r) -> std::optional<PlanPrediction> {
           PlanOptions rated = options;
           rated.num_poses = 1;
           rated.max_exchange_passes = 0;
@@ -677,13 +713,20 @@ TEST(Planner, EachPrefixOfThePlanEndsWithItsLeastValuablePose) {
           }
           const auto with = PlanPoses(nominal, *candidates, rated, &error);
           EXPECT_TRUE(with && with->existing) << error;
-          return with && with->existing && with->existing->determined ? with->existing->criterion
-                                                                      : INFINITY;
+          if (!with || !with->existing) return std::nullopt;
+          return with->existing;
         };
+        // The plan's prefix prediction is the first k rows'.
+        const auto first = without(-1);
+        ASSERT_TRUE(first && first->determined);
+        EXPECT_NEAR(plan->prefix_point_rms_mm[k - 1], first->point_rms_mm,
+                    1e-9 * first->point_rms_mm);
         int least = -1;
         double lowest = INFINITY;
         for (int r = 0; r < k; ++r) {
-          const double value = without(r);
+          const auto prediction = without(r);
+          const double value =
+              prediction && prediction->determined ? prediction->criterion : INFINITY;
           if (value < lowest) {
             lowest = value;
             least = r;

@@ -123,12 +123,16 @@ struct PlanSummary {
 };
 
 struct PlanResult {
-  std::vector<int> poses;                  // into the candidates, in the order to measure
-  std::vector<std::string> parameters;     // the free ones, in order
-  std::vector<std::string> units;          // of each: "deg" or "mm" (PlanPrediction::stddev)
-  std::vector<std::string> held;           // held by the mask (couplings, --fix)
-  std::vector<double> prior_sigma;         // of each parameter (file units), 0: no prior
-  PlanPrediction plan;                     // the plan, with the existing poses
+  std::vector<int> poses;               // into the candidates, in the order to measure
+  std::vector<std::string> parameters;  // the free ones, in order
+  std::vector<std::string> units;       // of each: "deg" or "mm" (PlanPrediction::stddev)
+  std::vector<std::string> held;        // held by the mask (couplings, --fix)
+  std::vector<double> prior_sigma;      // of each parameter (file units), 0: no prior
+  PlanPrediction plan;                  // the plan, with the existing poses
+  // point_rms_mm of the first k poses of the plan (with the existing ones),
+  // k = 1…num_poses: what stopping early buys; ∞ where they do not
+  // determine every free parameter.
+  std::vector<double> prefix_point_rms_mm;
   PlanPrediction random;                   // as many random candidates, with the existing poses
   std::optional<PlanPrediction> existing;  // the existing poses alone
   PlanCriterion criterion = PlanCriterion::kV;
