@@ -146,8 +146,8 @@ std::string PlanConsole(const PlanReport& report) {
   if (!shown.empty()) {
     out << "  stopping early, the first";
     for (size_t i = 0; i < shown.size(); ++i) {
-      out << (i ? ", " : " ") << shown[i]
-          << " rows: " << F("%.4f", r.prefix_point_rms_mm[shown[i] - 1]) << " mm";
+      out << (i ? ", " : " ") << shown[i] << (shown[i] == 1 ? " row: " : " rows: ")
+          << F("%.4f", r.prefix_point_rms_mm[shown[i] - 1]) << " mm";
     }
     out << "\n";
   }
