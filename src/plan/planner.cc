@@ -167,6 +167,17 @@ Eigen::MatrixXd FactorOf(const ArmModel& model, const Observations& existing,
   return rows;
 }
 
+// The lengths between two seats of `touched` (armcal_calibrate refuses the
+// others).
+std::vector<ArtifactLength> LengthsBetween(const std::vector<ArtifactLength>& lengths,
+                                           const std::set<std::string>& touched) {
+  std::vector<ArtifactLength> between;
+  for (const ArtifactLength& l : lengths) {
+    if (touched.count(l.from) && touched.count(l.to)) between.push_back(l);
+  }
+  return between;
+}
+
 bool Contains(const std::vector<std::string>& list, const std::string& name) {
   return std::find(list.begin(), list.end(), name) != list.end();
 }
@@ -895,10 +906,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     auto known = bases.find(touched);
     if (known != bases.end()) return known->second;
     Observations kept = existing;
-    kept.lengths.clear();
-    for (const ArtifactLength& l : existing.lengths) {
-      if (touched.count(l.from) && touched.count(l.to)) kept.lengths.push_back(l);
-    }
+    kept.lengths = LengthsBetween(existing.lengths, touched);
     Eigen::MatrixXd kept_base = base;
     if (kept.lengths.size() != existing.lengths.size()) {
       const Eigen::MatrixXd factor =
@@ -987,10 +995,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
                              planned.seat_touches.end());
     std::set<std::string> touched;
     for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
-    data.lengths.clear();
-    for (const ArtifactLength& l : existing.lengths) {
-      if (touched.count(l.from) && touched.count(l.to)) data.lengths.push_back(l);
-    }
+    data.lengths = LengthsBetween(existing.lengths, touched);
     const std::string key = signature(data);
     auto known = analysed.find(key);
     if (known == analysed.end()) {
