@@ -135,9 +135,15 @@ int Run() {
         armcal::sim::PerturbModel(truth, FLAGS_perturb_length_mm, FLAGS_perturb_angle_deg, &rng);
     truth.name += "-perturbed";
     if (!truth.IsValid(&why)) {  // --out_model must load again
-      throw armcal::InputError(
-          "", "--perturb_length_mm=" + armcal::io::FormatShortest(FLAGS_perturb_length_mm) +
-                  " is too large: in the perturbed truth, " + why);
+      std::string flags;
+      if (FLAGS_perturb_length_mm > 0.0) {
+        flags = "--perturb_length_mm=" + armcal::io::FormatShortest(FLAGS_perturb_length_mm);
+      }
+      if (FLAGS_perturb_angle_deg > 0.0) {
+        flags += (flags.empty() ? "" : " or ") + std::string("--perturb_angle_deg=") +
+                 armcal::io::FormatShortest(FLAGS_perturb_angle_deg);
+      }
+      throw armcal::InputError("", flags + " is too large: in the perturbed truth, " + why);
     }
   }
   char comment[512];

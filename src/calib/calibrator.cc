@@ -183,19 +183,20 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
     return s.file.empty() ? std::string("observation") : s.file + ":" + std::to_string(s.line);
   };
   for (const ReferencePoint& p : data.points) {
-    if (p.joints_rad.size() != initial.num_joints() || !p.joints_rad.allFinite() ||
-        !p.position_mm.allFinite() || !IsLengthMm(p.position_mm.cwiseAbs().maxCoeff()) ||
-        !IsSigmaMm(p.sigma_mm.minCoeff()) || !IsSigmaMm(p.sigma_mm.maxCoeff())) {
-      return fail(where(p.source) + ": a pose with a non-finite value, a coordinate not " +
-                  kLengthMmRange + " or a σ outside " + kSigmaMmRange);
+    if (!initial.AreJointReadings(p.joints_rad) || !p.position_mm.allFinite() ||
+        !IsLengthMm(p.position_mm.cwiseAbs().maxCoeff()) || !IsSigmaMm(p.sigma_mm.minCoeff()) ||
+        !IsSigmaMm(p.sigma_mm.maxCoeff())) {
+      return fail(where(p.source) + ": a pose with a non-finite value, a joint reading not " +
+                  kAngleDegRange + ", a coordinate not " + kLengthMmRange + " or a σ outside " +
+                  kSigmaMmRange);
     }
   }
   std::set<std::string> seat_names;
   for (const SeatTouch& t : data.seat_touches) {
-    if (t.joints_rad.size() != initial.num_joints() || !t.joints_rad.allFinite() ||
-        !IsSigmaMm(t.sigma_mm.minCoeff()) || !IsSigmaMm(t.sigma_mm.maxCoeff()) || t.seat.empty()) {
-      return fail(where(t.source) + ": a seat touch with a non-finite value, a σ outside " +
-                  kSigmaMmRange + " or no seat name");
+    if (!initial.AreJointReadings(t.joints_rad) || !IsSigmaMm(t.sigma_mm.minCoeff()) ||
+        !IsSigmaMm(t.sigma_mm.maxCoeff()) || t.seat.empty()) {
+      return fail(where(t.source) + ": a seat touch with a non-finite value, a joint reading not " +
+                  kAngleDegRange + ", a σ outside " + kSigmaMmRange + " or no seat name");
     }
     seat_names.insert(t.seat);
   }

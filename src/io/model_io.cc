@@ -74,6 +74,14 @@ class ModelParser {
     return value;
   }
 
+  double Angle(const YAML::Node& node, const std::string& what) {
+    const double value = Number(node, what);
+    if (!IsAngleDeg(value)) {
+      Fail(node, what + ": expected an angle " + kAngleDegRange + ", got " + Describe(node));
+    }
+    return DegToRad(value);
+  }
+
   // Checks that `map` is a mapping with no duplicate keys, warns about keys
   // outside `known` (fails, with unknown_is_error), and fails when a key of
   // `required` is missing.
@@ -141,15 +149,15 @@ class ModelParser {
       CheckKeys(link, what, {"theta", "d", "a", "alpha", "beta"}, {"theta", "d", "a", "alpha"},
                 /*unknown_is_error=*/true);
       DhLink dh;
-      dh.theta = DegToRad(Number(link["theta"], what + ".theta"));
+      dh.theta = Angle(link["theta"], what + ".theta");
       dh.d = Length(link["d"], what + ".d");
       dh.a = Length(link["a"], what + ".a");
-      dh.alpha = DegToRad(Number(link["alpha"], what + ".alpha"));
+      dh.alpha = Angle(link["alpha"], what + ".alpha");
       if (const YAML::Node beta = link["beta"]) {
         if (model.convention == DhConvention::kStandard && i + 1 == links.size()) {
           Fail(FindKey(link, "beta"), what + ": " + kBetaOnLastLink);
         }
-        dh.beta = DegToRad(Number(beta, what + ".beta"));
+        dh.beta = Angle(beta, what + ".beta");
         dh.has_beta = true;
       }
       model.links.push_back(dh);
@@ -173,8 +181,7 @@ class ModelParser {
         if (!pair.IsSequence() || pair.size() != 2) {
           Fail(pair, what + ": expected [min, max], got " + Describe(pair));
         }
-        JointLimit limit{DegToRad(Number(pair[0], what + ".min")),
-                         DegToRad(Number(pair[1], what + ".max"))};
+        JointLimit limit{Angle(pair[0], what + ".min"), Angle(pair[1], what + ".max")};
         if (!(limit.min < limit.max)) Fail(pair, what + ": min must be below max");
         model.joint_limits.push_back(limit);
       }

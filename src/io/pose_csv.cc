@@ -167,6 +167,15 @@ struct RowParser {
     return x;
   }
 
+  // In radians, from the file's degrees.
+  double JointReading(int c) const {
+    const double q = Number(c);
+    if (!IsAngleDeg(q)) {
+      Fail(c, std::string("expected a joint reading ") + kAngleDegRange + ", got " + row.fields[c]);
+    }
+    return DegToRad(q);
+  }
+
   double Sigma(int c) const {
     const double s = Number(c);
     if (!(s > 0.0)) Fail(c, "expected a standard deviation > 0 mm, got " + row.fields[c]);
@@ -180,9 +189,9 @@ struct RowParser {
 
 }  // namespace
 
-double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int index,
-                        const std::string& path) {
-  return RowParser{columns, path, row}.Number(index);
+double ParseJointReading(const CsvRecord& row, const PoseColumns& columns, int index,
+                         const std::string& path) {
+  return RowParser{columns, path, row}.JointReading(index);
 }
 
 namespace {
@@ -240,7 +249,7 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
     JointReadings row;
     row.joints_rad.resize(num_joints);
     for (int j = 0; j < num_joints; ++j) {
-      row.joints_rad[j] = DegToRad(parse.Number(columns.joints[j]));
+      row.joints_rad[j] = parse.JointReading(columns.joints[j]);
     }
     if (columns.id >= 0) row.id = record.fields[columns.id];
     if (columns.seat >= 0) row.seat = record.fields[columns.seat];
@@ -309,7 +318,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
     RowParser parse{columns, reader.path(), record};
     Eigen::VectorXd q(num_joints);
     for (int j = 0; j < num_joints; ++j) {
-      q[j] = DegToRad(parse.Number(columns.joints[j]));
+      q[j] = parse.JointReading(columns.joints[j]);
     }
     Eigen::Vector3d sigma(1.0, 1.0, 1.0);
     bool has_sigma = false;

@@ -148,7 +148,7 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
       CheckFieldCount(&record, columns, reader.path());
       for (int j = 0; j < nj; ++j) {
         joints[in_chunk * nj + j] =
-            DegToRad(ParseNumberField(record, columns, columns.joints[j], reader.path()));
+            ParseJointReading(record, columns, columns.joints[j], reader.path());
       }
     } catch (const InputError& e) {
       if (!options.skip_bad_rows) throw;

@@ -1,6 +1,7 @@
 #include "armcal/kinematics/arm_model.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <string>
@@ -26,6 +27,10 @@ JointLimit ArmModel::LimitOf(int j) const {
   return joint_limits.at(j);
 }
 
+bool ArmModel::AreJointReadings(const Eigen::VectorXd& q) const {
+  return q.size() == num_joints() && std::all_of(q.begin(), q.end(), IsAngleRad);
+}
+
 bool ArmModel::IsValid(std::string* why) const {
   auto fail = [why](const std::string& message) {
     if (why) *why = message;
@@ -43,6 +48,10 @@ bool ArmModel::IsValid(std::string* why) const {
     }
     if (!IsLengthMm(link.d) || !IsLengthMm(link.a)) {
       return fail("link " + std::to_string(i + 1) + " has a d or a not " + kLengthMmRange);
+    }
+    if (!IsAngleRad(link.theta) || !IsAngleRad(link.alpha) || !IsAngleRad(link.beta)) {
+      return fail("link " + std::to_string(i + 1) + " has a theta, alpha or beta not " +
+                  kAngleDegRange);
     }
     if (!link.has_beta && link.beta != 0.0) {
       return fail("link " + std::to_string(i + 1) + " has a beta value but no beta parameter");
@@ -64,8 +73,9 @@ bool ArmModel::IsValid(std::string* why) const {
     }
     for (int i = 0; i < num_joints(); ++i) {
       const JointLimit& limit = joint_limits[i];
-      if (!std::isfinite(limit.min) || !std::isfinite(limit.max) || !(limit.min < limit.max)) {
-        return fail("joint " + std::to_string(i + 1) + " limits must be finite with min < max");
+      if (!IsAngleRad(limit.min) || !IsAngleRad(limit.max) || !(limit.min < limit.max)) {
+        return fail("joint " + std::to_string(i + 1) + " limits must be " + kAngleDegRange +
+                    " with min < max");
       }
     }
   }

@@ -653,11 +653,11 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
                 std::to_string(candidates.size()) + " candidate poses");
   }
   const int n = model.num_joints();
-  auto invalid = [n](const Eigen::VectorXd& q, const std::string& what) {
-    return q.size() != n || !q.allFinite() ? what + " with " + std::to_string(q.size()) +
-                                                 " readings or a non-finite one, for a model of " +
-                                                 std::to_string(n) + " joints"
-                                           : std::string();
+  auto invalid = [&model, n](const Eigen::VectorXd& q, const std::string& what) {
+    return !model.AreJointReadings(q)
+               ? what + " with " + std::to_string(q.size()) + " readings or one not " +
+                     kAngleDegRange + ", for a model of " + std::to_string(n) + " joints"
+               : std::string();
   };
   for (const PlanCandidate& c : candidates) {
     if (const std::string e = invalid(c.joints_rad, "a candidate pose"); !e.empty()) return fail(e);

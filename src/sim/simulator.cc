@@ -1,6 +1,7 @@
 #include "armcal/sim/simulator.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -24,6 +25,17 @@ double AsWritten(double value, int decimals) {
         "the simulated values are not finite numbers: are the model's lengths far too large?");
   }
   return *written;
+}
+
+// A joint reading (deg) as written; std::overflow_error beyond the bound
+// the readers take.
+double JointAsWritten(double value_deg, int decimals) {
+  const double written = AsWritten(value_deg, decimals);
+  if (!IsAngleDeg(written)) {
+    throw std::overflow_error(std::string("a simulated joint reading is not ") + kAngleDegRange +
+                              ": is the encoder noise far too large?");
+  }
+  return written;
 }
 
 }  // namespace
@@ -57,7 +69,9 @@ bool SimulationOptions::IsValid(std::string* why) const {
   if (!noise(joint_noise_deg)) {
     return fail("joint_noise_deg must be 0 or a σ of 1e-6 to 1e6 deg");
   }
-  if (!frame_rotation_deg.allFinite()) return fail("frame_rotation_deg must be finite");
+  if (!std::all_of(frame_rotation_deg.begin(), frame_rotation_deg.end(), IsAngleDeg)) {
+    return fail(std::string("frame_rotation_deg must lie ") + kAngleDegRange);
+  }
   for (int k = 0; k < 3; ++k) {
     if (!IsLengthMm(frame_translation_mm[k])) {
       return fail(std::string("frame_translation_mm must lie ") + kLengthMmRange);
@@ -80,7 +94,7 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
     for (int j = 0; j < n; ++j) {
       const JointLimit limit = truth.LimitOf(j);
       const double true_deg =
-          AsWritten(RadToDeg(rng.Uniform(limit.min, limit.max)), options.joint_decimals);
+          JointAsWritten(RadToDeg(rng.Uniform(limit.min, limit.max)), options.joint_decimals);
       true_rad[j] = DegToRad(true_deg);
       pose.joints_deg[j] = true_deg;
     }
@@ -89,8 +103,8 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
     for (int j = 0; j < n; ++j) {
       const double noise = rng.Normal();
       if (options.joint_noise_deg > 0.0) {
-        pose.joints_deg[j] =
-            AsWritten(pose.joints_deg[j] + options.joint_noise_deg * noise, options.joint_decimals);
+        pose.joints_deg[j] = JointAsWritten(pose.joints_deg[j] + options.joint_noise_deg * noise,
+                                            options.joint_decimals);
       }
     }
     Eigen::Vector3d p = ProbePosition(truth, true_rad.data());
@@ -121,8 +135,8 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
       std::fill(std::begin(pose.position_mm), std::end(pose.position_mm), 0.0);
       for (int j = 0; j < n; ++j) {
         pose.joints_deg[j] =
-            AsWritten(RadToDeg((*q)[j]) + options.joint_noise_deg * seat_rng.Normal(),
-                      options.joint_decimals);
+            JointAsWritten(RadToDeg((*q)[j]) + options.joint_noise_deg * seat_rng.Normal(),
+                           options.joint_decimals);
       }
       poses.push_back(pose);
     }

@@ -209,6 +209,16 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
                  " --out_model=" + dir.File("t.yaml") + " --perturb_length_mm=1e6"),
       "armcal_simulate", "is too large: in the perturbed truth, link");
   EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
+  ExpectCleanError(
+      RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + dir.File("s.csv") +
+                 " --out_model=" + dir.File("t.yaml") + " --perturb_angle_deg=1e6"),
+      "armcal_simulate", "--perturb_angle_deg=1e+06 is too large: in the perturbed truth, link");
+  // Encoder noise that takes the readings beyond what the readers take.
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                              " --out=" + dir.File("s.csv") + " --joint_noise_deg=1e6"),
+                   "armcal_simulate", "a simulated joint reading is not within ±1e6 deg");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
 }
 
 TEST(Apps, RefusesToWriteOverAnInput) {

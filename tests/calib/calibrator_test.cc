@@ -243,6 +243,19 @@ TEST(Calibrator, NinePosesRunFivePosesAreInsufficient) {
   EXPECT_EQ(held->identifiability.unexcited.size(), 8u);
 }
 
+// A library caller's joint reading beyond the readers' bound is refused
+// before it reaches Ceres: at 1e300 deg sin and cos are noise.
+TEST(Calibrator, RefusesAJointReadingBeyondTheAngleBound) {
+  const SeedData& s = Seed();
+  Observations data = s.ident;
+  data.points[4].joints_rad[2] = DegToRad(1e300);
+  std::string error;
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, {}, &error));
+  EXPECT_NE(error.find("a joint reading not within ±1e6 deg"), std::string::npos) << error;
+  data.points[4].joints_rad[2] = DegToRad(-1e6);  // the bound itself is taken
+  EXPECT_TRUE(Calibrate(s.nominal, s.nominal, data, {}, &error)) << error;
+}
+
 TEST(Calibrator, FrozenJointIsNamed) {
   const SeedData& s = Seed();
   Observations frozen = s.ident;

@@ -149,5 +149,39 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
   EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
 }
 
+// Angles lie within ±1e6 deg: the model's, its joint limits (the bound
+// itself converts exactly) and the simulated readings.
+TEST(Simulator, KeepsAnglesWithinTheBoundTheReadersTake) {
+  ArmModel arm;
+  arm.links.resize(2);
+  arm.probe.l = 10.0;
+  std::string why;
+  ASSERT_TRUE(arm.IsValid(&why)) << why;
+  arm.links[1].alpha = DegToRad(2e6);
+  EXPECT_FALSE(arm.IsValid(&why));
+  EXPECT_EQ(why, "link 2 has a theta, alpha or beta not within ±1e6 deg");
+  arm.links[1].alpha = 0.0;
+  arm.joint_limits = {{DegToRad(-1e6), DegToRad(1e6)}, {0.0, DegToRad(1e300)}};
+  EXPECT_FALSE(arm.IsValid(&why));
+  EXPECT_EQ(why, "joint 2 limits must be within ±1e6 deg with min < max");
+  arm.joint_limits[1].max = 1.0;
+  EXPECT_TRUE(arm.IsValid(&why)) << why;
+  EXPECT_TRUE(arm.AreJointReadings(Eigen::Vector2d(DegToRad(-1e6), 0.0)));
+  EXPECT_FALSE(arm.AreJointReadings(Eigen::Vector2d(DegToRad(1.000001e6), 0.0)));
+  EXPECT_FALSE(arm.AreJointReadings(Eigen::Vector2d(NAN, 0.0)));
+  EXPECT_FALSE(arm.AreJointReadings(Eigen::Vector3d::Zero()));
+
+  // Encoder noise of 1e6 deg takes readings beyond the bound.
+  sim::SimulationOptions options;
+  options.joint_noise_deg = 1e6;
+  ASSERT_TRUE(options.IsValid(&why)) << why;
+  EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
+  options.joint_noise_deg = 1.0;
+  EXPECT_NO_THROW(sim::SimulatePoses(arm, options));
+  options.frame_rotation_deg.z() = -2e6;
+  EXPECT_FALSE(options.IsValid(&why));
+  EXPECT_EQ(why, "frame_rotation_deg must lie within ±1e6 deg");
+}
+
 }  // namespace
 }  // namespace armcal

@@ -45,10 +45,11 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, in
 /// trailing empty field; throws InputError when it does not match.
 void CheckFieldCount(CsvRecord* row, const PoseColumns& columns, const std::string& path);
 
-/// The finite number in field `index` of `row`; throws InputError naming
-/// path:line:column and the column's header name otherwise.
-double ParseNumberField(const CsvRecord& row, const PoseColumns& columns, int index,
-                        const std::string& path);
+/// The joint reading in field `index` of `row` (degrees in the file), in
+/// radians; throws InputError naming path:line:column and the column's
+/// header name unless it is a number within ±kMaxAngleDeg.
+double ParseJointReading(const CsvRecord& row, const PoseColumns& columns, int index,
+                         const std::string& path);
 
 /// The joint readings of one row of a pose file.
 struct JointReadings {

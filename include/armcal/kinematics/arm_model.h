@@ -134,6 +134,10 @@ struct ArmModel {
   /// True when the invariants above hold and every value is finite; otherwise
   /// false with the reason in *why.
   bool IsValid(std::string* why) const;
+
+  /// True when q (radians) has one reading per joint, each within
+  /// ±kMaxAngleDeg (parameters.h), as the pose readers require.
+  bool AreJointReadings(const Eigen::VectorXd& q) const;
 };
 
 }  // namespace armcal

@@ -86,4 +86,20 @@ inline constexpr double kPi = 3.14159265358979323846;
 inline double DegToRad(double deg) { return deg * (kPi / 180.0); }
 inline double RadToDeg(double rad) { return rad * (180.0 / kPi); }
 
+/// The largest angle armcal takes, in degrees: a joint reading, a joint
+/// limit, theta, alpha, beta (2,778 turns). Beyond it a double cannot
+/// resolve a calibration's step (at theta = 1e300 deg the spacing of doubles
+/// is 1e284 deg: calibration could not move it), and random poses within
+/// limits of ±1e300 deg are as meaningless.
+inline constexpr double kMaxAngleDeg = 1e6;
+inline bool IsAngleDeg(double value_deg) {
+  return value_deg >= -kMaxAngleDeg && value_deg <= kMaxAngleDeg;
+}
+/// The same bound in radians (the file's 1e6 deg converts to exactly it).
+inline bool IsAngleRad(double value_rad) {
+  return value_rad >= -DegToRad(kMaxAngleDeg) && value_rad <= DegToRad(kMaxAngleDeg);
+}
+/// "within ±1e6 deg", for messages.
+inline constexpr char kAngleDegRange[] = "within ±1e6 deg";
+
 }  // namespace armcal
