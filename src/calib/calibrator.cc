@@ -1074,6 +1074,16 @@ void Calibration::ReportFit() {
     fit.sigma_mm = std::sqrt(inlier_sq / inlier_dof_);
     fit.variance_factor = inlier_whitened / inlier_dof_;
   }
+  // Ceres's NO_CONVERGENCE is easy to miss in solver.termination; the
+  // estimates then need not be the least-squares solution.
+  const SolvePass& last = result_.summary.passes.back();
+  if (last.summary.termination_type == ceres::NO_CONVERGENCE) {
+    result_.warnings.push_back(
+        "the solver stopped at --max_iterations=" +
+        std::to_string(options_.solver.max_num_iterations) +
+        " before converging: the estimates need not minimise the residuals (fit RMS " +
+        Format("%.4g", fit.rms_mm) + " mm); check the data, or raise --max_iterations");
+  }
   // χ² test when the stated σ is trusted.
   if (fit.noise_known && inlier_dof_ > 0) {
     fit.chi2_tested = true;

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <set>
 
 #include "../testing/calibration_results.h"
@@ -254,6 +255,27 @@ TEST(Calibrator, RefusesAJointReadingBeyondTheAngleBound) {
   EXPECT_NE(error.find("a joint reading not within ±1e6 deg"), std::string::npos) << error;
   data.points[4].joints_rad[2] = DegToRad(-1e6);  // the bound itself is taken
   EXPECT_TRUE(Calibrate(s.nominal, s.nominal, data, {}, &error)) << error;
+}
+
+// Stopping at the iteration limit is said in words, not only in
+// solver.termination.
+TEST(Calibrator, WarnsWhenTheSolverStopsAtTheIterationLimit) {
+  const SeedData& s = Seed();
+  std::string error;
+  const auto converged = Calibrate(s.nominal, s.nominal, s.ident, {}, &error);
+  ASSERT_TRUE(converged) << error;
+  auto stopped_early = [](const CalibrationResult& r) {
+    return std::any_of(r.warnings.begin(), r.warnings.end(), [](const std::string& w) {
+      return w.find("the solver stopped at --max_iterations=") != std::string::npos;
+    });
+  };
+  EXPECT_FALSE(stopped_early(*converged));
+  CalibrationOptions options;
+  options.solver.max_num_iterations = 2;
+  const auto result = Calibrate(s.nominal, s.nominal, s.ident, options, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_EQ(result->summary.passes.back().termination, "NO_CONVERGENCE");
+  EXPECT_TRUE(stopped_early(*result));
 }
 
 TEST(Calibrator, FrozenJointIsNamed) {
