@@ -16,7 +16,8 @@
 DEFINE_string(model, "", "Model YAML the poses are simulated from (the truth).");
 DEFINE_int32(num_poses, 50,
              "Number of poses to draw (joint readings uniform within "
-             "the model's joint_limits_deg, else ±180 deg).");
+             "the model's joint_limits_deg, else ±180 deg); with the seat touches at "
+             "most 10,000,000 rows.");
 DEFINE_double(noise_mm, 0.0,
               "Standard deviation of Gaussian noise added to x, y, z (mm, 0 or 1e-6 to 1e6).");
 DEFINE_double(joint_noise_deg, 0.0,

@@ -60,6 +60,13 @@ bool SimulationOptions::IsValid(std::string* why) const {
   };
   if (num_poses < (seats.empty() ? 1 : 0)) return fail("num_poses must be at least 1");
   if (!seats.empty() && touches_per_seat < 1) return fail("touches_per_seat must be at least 1");
+  const double rows = double{num_poses} + double(seats.size()) * touches_per_seat;
+  if (rows > kMaxSimulatedRows) {
+    return fail(
+        std::string(seats.empty() ? "num_poses asks" : "num_poses and touches_per_seat ask") +
+        " for " + std::to_string(static_cast<long long>(rows)) + " rows, more than the " +
+        std::to_string(kMaxSimulatedRows) + " a simulation writes");
+  }
   // 0 (none) up to the largest σ the readers take.
   auto noise = [](double sigma) { return sigma == 0.0 || IsSigmaMm(sigma); };
   if (!noise(touch_noise_mm)) {

@@ -133,6 +133,19 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
   }
   options.noise_mm = 1e6;
   EXPECT_TRUE(options.IsValid(&why)) << why;
+  options.num_poses = sim::kMaxSimulatedRows;
+  EXPECT_TRUE(options.IsValid(&why)) << why;
+  options.seats["A"] = Eigen::Vector3d(500, 0, 0);
+  options.touches_per_seat = 1;
+  EXPECT_FALSE(options.IsValid(&why));
+  EXPECT_EQ(why,
+            "num_poses and touches_per_seat ask for 10000001 rows, more than the 10000000 a "
+            "simulation writes");
+  options.num_poses = 50;
+  options.touches_per_seat = 2'000'000'000;  // their product overflows an int
+  EXPECT_FALSE(options.IsValid(&why));
+  options = sim::SimulationOptions();
+  options.noise_mm = 1e6;
   options.frame_translation_mm.x() = 1e300;
   EXPECT_FALSE(options.IsValid(&why));
   EXPECT_NE(why.find("frame_translation_mm"), std::string::npos) << why;

@@ -26,6 +26,11 @@
 
 namespace armcal::sim {
 
+/// The most rows one simulation writes (poses and touches): ten million
+/// rows are about 1.2 GB of CSV and 4 GB of memory; 2e9 filled 24 GiB and
+/// were killed after 5 minutes.
+inline constexpr int kMaxSimulatedRows = 10'000'000;
+
 struct SimulationOptions {
   int num_poses = 50;            // reference-point poses to draw (≥ 0 with seats)
   double noise_mm = 0.0;         // σ of Gaussian noise on x, y, z (mm)
