@@ -90,16 +90,11 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
   std::string frozen;
   const int n = data.num_joints;
   for (int j = 0; j < n && data.num_poses() > 0; ++j) {
-    double lo = INFINITY, hi = -INFINITY;
-    for (const ReferencePoint& p : data.points) {
-      lo = std::min(lo, p.joints_rad[j]);
-      hi = std::max(hi, p.joints_rad[j]);
-    }
-    for (const SeatTouch& t : data.seat_touches) {
-      lo = std::min(lo, t.joints_rad[j]);
-      hi = std::max(hi, t.joints_rad[j]);
-    }
-    const double range_deg = (hi - lo) * 180.0 / kPi;
+    std::vector<double> readings;
+    readings.reserve(data.num_poses());
+    for (const ReferencePoint& p : data.points) readings.push_back(p.joints_rad[j]);
+    for (const SeatTouch& t : data.seat_touches) readings.push_back(t.joints_rad[j]);
+    const double range_deg = RadToDeg(JointTravelRad(std::move(readings)));
     if (range_deg < min_range_deg) {
       const std::string w = "joint " + std::to_string(j + 1) + " barely moved (range " +
                             Format("%.3g", range_deg) + " deg): theta" + std::to_string(j + 1) +

@@ -1,5 +1,7 @@
 #include "armcal/kinematics/parameters.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <stdexcept>
 
@@ -168,6 +170,18 @@ double GetParameter(const ArmModel& model, const ParameterId& id) {
 
 void SetParameter(ArmModel* model, const ParameterId& id, double value) {
   *Slot(model, id) = value;
+}
+
+double JointTravelRad(std::vector<double> readings_rad) {
+  if (readings_rad.size() < 2) return 0.0;
+  for (double& q : readings_rad) q = std::remainder(q, 2.0 * kPi);  // [−π, π]
+  std::sort(readings_rad.begin(), readings_rad.end());
+  // The circle less its largest empty arc (the one across ±π included).
+  double largest_gap = readings_rad.front() + 2.0 * kPi - readings_rad.back();
+  for (size_t i = 1; i < readings_rad.size(); ++i) {
+    largest_gap = std::max(largest_gap, readings_rad[i] - readings_rad[i - 1]);
+  }
+  return std::max(0.0, 2.0 * kPi - largest_gap);
 }
 
 }  // namespace armcal

@@ -798,12 +798,10 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
 
   // What the candidates cannot do.
   for (int j = 0; j < n; ++j) {
-    double lo = INFINITY, hi = -INFINITY;
-    for (const PlanCandidate& c : candidates) {
-      lo = std::min(lo, c.joints_rad[j]);
-      hi = std::max(hi, c.joints_rad[j]);
-    }
-    if (RadToDeg(hi - lo) < options.min_joint_range_deg) {
+    std::vector<double> readings;
+    readings.reserve(candidates.size());
+    for (const PlanCandidate& c : candidates) readings.push_back(c.joints_rad[j]);
+    if (RadToDeg(JointTravelRad(std::move(readings))) < options.min_joint_range_deg) {
       result.warnings.push_back("no candidate moves joint " + std::to_string(j + 1) +
                                 " more than " + Format("%g", options.min_joint_range_deg) + "°");
     }

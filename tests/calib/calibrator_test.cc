@@ -281,7 +281,10 @@ TEST(Calibrator, WarnsWhenTheSolverStopsAtTheIterationLimit) {
 TEST(Calibrator, FrozenJointIsNamed) {
   const SeedData& s = Seed();
   Observations frozen = s.ident;
-  for (ReferencePoint& p : frozen.points) p.joints_rad[3] = DegToRad(10.0);
+  // A multi-turn encoder: 10° and 370° are one articulation.
+  for (size_t k = 0; k < frozen.points.size(); ++k) {
+    frozen.points[k].joints_rad[3] = DegToRad(k % 2 ? 370.0 : 10.0);
+  }
   for (ReferencePoint& p : frozen.points) {
     p.position_mm = ProbePosition(s.table3, p.joints_rad.data());
   }

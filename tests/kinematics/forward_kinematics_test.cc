@@ -149,6 +149,21 @@ TEST(Parameters, NamesParseBack) {
             "probe_y");
 }
 
+// The travel of a joint is an arc of the circle, not max − min.
+TEST(Parameters, JointTravelIsTheShortestArcHoldingEveryReading) {
+  auto travel_deg = [](std::vector<double> deg) {
+    for (double& q : deg) q = DegToRad(q);
+    return RadToDeg(JointTravelRad(deg));
+  };
+  EXPECT_EQ(travel_deg({}), 0.0);
+  EXPECT_EQ(travel_deg({42.0}), 0.0);
+  EXPECT_NEAR(travel_deg({-30.0, 10.0, 50.0}), 80.0, 1e-9);
+  EXPECT_NEAR(travel_deg({179.0, -179.0}), 2.0, 1e-9);               // across ±180°
+  EXPECT_NEAR(travel_deg({10.0, 370.0, -350.0, 730.0}), 0.0, 1e-9);  // turns
+  EXPECT_NEAR(travel_deg({0.0, 120.0, 240.0}), 240.0, 1e-9);
+  EXPECT_NEAR(travel_deg({-180.0, -90.0, 0.0, 90.0}), 270.0, 1e-9);
+}
+
 using testing::ByLiteralProduct;
 
 class ForwardKinematicsForms : public ::testing::TestWithParam<std::tuple<int, int>> {};

@@ -102,4 +102,9 @@ inline bool IsAngleRad(double value_rad) {
 /// "within ±1e6 deg", for messages.
 inline constexpr char kAngleDegRange[] = "within ±1e6 deg";
 
+/// How far a joint moved over its readings (rad): the shortest arc of the
+/// circle that holds them all, so that readings of 179° and −179°, or 10°
+/// and 370° (a multi-turn encoder), count as the 2° and 0° they are.
+double JointTravelRad(std::vector<double> readings_rad);
+
 }  // namespace armcal

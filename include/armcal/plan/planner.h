@@ -97,7 +97,8 @@ struct PlanOptions {
   // reach all but ~0.3 % of the criterion's fall that more passes reach
   // (seed arm, V-optimal), at half their time.
   int max_exchange_passes = 4;
-  // A joint the candidates move less than this (deg) is named in a warning.
+  // A joint the candidates move less than this (deg, an arc of the circle as
+  // in CalibrationOptions) is named in a warning.
   double min_joint_range_deg = 2.0;
 
   bool IsValid(std::string* why) const;
