@@ -73,8 +73,8 @@ int Run() {
   const auto start = std::chrono::steady_clock::now();
   const bool progress = FLAGS_progress == "on" || (FLAGS_progress == "auto" && isatty(2));
   if (progress) {
-    auto last = start;
-    options.progress = [&last](size_t rows) {
+    // The callback outlives this block: it keeps its own copy of `last`.
+    options.progress = [last = start](size_t rows) mutable {
       const auto now = std::chrono::steady_clock::now();
       if (now - last < std::chrono::milliseconds(500)) return;
       last = now;

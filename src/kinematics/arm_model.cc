@@ -94,12 +94,22 @@ bool ArmModel::IsValid(std::string* why) const {
 }
 
 Eigen::Vector3d ProbePosition(const ArmModel& model, const double* joint_rad) {
+  // The FK's blocks, copied: a pointer to one member of a struct may not
+  // step to the next (cppcheck: objectIndex).
+  double values[kBetaLinkBlockSize * kMaxJoints];
   const double* blocks[kMaxJoints];
   for (int i = 0; i < model.num_joints(); ++i) {
-    blocks[i] = &model.links[i].theta;  // DhLink starts {theta, d, a, alpha, beta}
+    const DhLink& link = model.links[i];
+    double* block = &values[kBetaLinkBlockSize * i];
+    block[0] = link.theta;
+    block[1] = link.d;
+    block[2] = link.a;
+    block[3] = link.alpha;
+    block[4] = link.beta;
+    blocks[i] = block;
   }
-  return ProbePosition<double>(blocks, &model.probe.x, joint_rad, model.num_joints(),
-                               FormOf(model));
+  const double probe[kProbeBlockSize] = {model.probe.x, model.probe.y, model.probe.l};
+  return ProbePosition<double>(blocks, probe, joint_rad, model.num_joints(), FormOf(model));
 }
 
 static_assert(offsetof(DhLink, d) == sizeof(double) && offsetof(DhLink, a) == 2 * sizeof(double) &&

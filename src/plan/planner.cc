@@ -757,13 +757,14 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   for (size_t c = 0; c < candidates.size(); ++c) {
     if (candidates[c].seat.empty()) continue;
     const std::string seat = "seat_" + candidates[c].seat + "_";
-    const auto x = std::find(seat_coordinates.begin(), seat_coordinates.end(), seat + "x");
-    if (x == seat_coordinates.end() || x + 2 >= seat_coordinates.end() || x[1] != seat + "y" ||
-        x[2] != seat + "z") {
+    const size_t x = std::find(seat_coordinates.begin(), seat_coordinates.end(), seat + "x") -
+                     seat_coordinates.begin();
+    if (x + 2 >= seat_coordinates.size() || seat_coordinates[x + 1] != seat + "y" ||
+        seat_coordinates[x + 2] != seat + "z") {
       return fail("--fix holds a coordinate of seat " + candidates[c].seat +
                   ": the plan is for touches of seats whose coordinates are all free");
     }
-    seat_of[c] = static_cast<int>(x - seat_coordinates.begin());
+    seat_of[c] = static_cast<int>(x);
   }
 
   // Whitened rows of every candidate; the existing observations'

@@ -60,7 +60,8 @@ bool SimulationOptions::IsValid(std::string* why) const {
   };
   if (num_poses < (seats.empty() ? 1 : 0)) return fail("num_poses must be at least 1");
   if (!seats.empty() && touches_per_seat < 1) return fail("touches_per_seat must be at least 1");
-  const double rows = double{num_poses} + double(seats.size()) * touches_per_seat;
+  const double rows =
+      static_cast<double>(num_poses) + static_cast<double>(seats.size()) * touches_per_seat;
   if (rows > kMaxSimulatedRows) {
     return fail(
         std::string(seats.empty() ? "num_poses asks" : "num_poses and touches_per_seat ask") +

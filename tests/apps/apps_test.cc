@@ -930,6 +930,13 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   RunResult r = RunCommand("cat " + in + " | " + Bin("armcal_apply") + " --model=" + model +
                            " --with_sigma --progress=off");
   ASSERT_EQ(r.status, 0) << r.err;
+  // The progress callback outlives the block that made it (it held a
+  // reference to a variable of that block; the sanitizer run checks it).
+  const RunResult shown = RunCommand("cat " + in + " | " + Bin("armcal_apply") +
+                                     " --model=" + model + " --with_sigma --progress=on");
+  ASSERT_EQ(shown.status, 0) << shown.err;
+  EXPECT_EQ(shown.out, r.out);
+  EXPECT_NE(shown.err.find("armcal_apply: 2 rows in "), std::string::npos) << shown.err;
   std::istringstream lines(r.out);
   std::string header, a, b;
   std::getline(lines, header);

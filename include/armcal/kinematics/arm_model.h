@@ -59,8 +59,8 @@ inline constexpr const char* kBetaOnLastLink =
     "axis, and the last link has none (a tilt of the probe is probe_x and l)";
 
 /// One DH link. theta is the zero offset added to the encoder reading. The
-/// doubles are laid out as the forward kinematics' link block (theta, d, a,
-/// alpha, beta).
+/// doubles are in the order of the forward kinematics' link block (theta, d,
+/// a, alpha, beta).
 struct DhLink {
   double theta = 0.0;  // rad
   double d = 0.0;      // mm
