@@ -2,8 +2,10 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cctype>
+#include <cstdio>
 #include <set>
 #include <sstream>
 
@@ -269,6 +271,12 @@ class ModelParser {
     model->prior = std::move(prior);
   }
 
+  static std::string ShortNumber(double value) {
+    char text[32];
+    std::snprintf(text, sizeof(text), "%.3g", value);
+    return text;
+  }
+
   // covariance: {parameters: [names], matrix: [[...]]}, file units (deg, mm).
   void ParseCovariance(const YAML::Node& cov, ArmModel* model) {
     CheckKeys(cov, "covariance", {"parameters", "matrix"}, {"parameters", "matrix"});
@@ -305,6 +313,13 @@ class ModelParser {
       for (size_t j = 0; j < q; ++j) {
         const double v = Number(row[j], "covariance.matrix");
         pc.matrix(i, j) = FromFileUnits(kinds[i], FromFileUnits(kinds[j], v));
+        // A σ beyond the readers' bound would overflow the points' σ.
+        if (i == j && v > kMaxSigmaMm * kMaxSigmaMm) {
+          const char* unit = FileUnit(kinds[i]);
+          Fail(row[j], "covariance.matrix: the variance of " + pc.names[i] + " is " +
+                           Describe(row[j]) + ": expected at most 1e12 " + unit + "² (a σ of 1e6 " +
+                           unit + ")");
+        }
       }
       if (!(pc.matrix(i, i) >= 0.0)) {
         Fail(row, "covariance.matrix: negative variance for " + pc.names[i]);
@@ -317,6 +332,23 @@ class ModelParser {
     // What is left is rounding: averaged away, so the model's matrix is
     // exactly symmetric (ParameterCovariance's invariant).
     pc.matrix = internal::Symmetrized(pc.matrix);
+    // Positive semidefinite, as every covariance is: on the correlation scale
+    // (each σ to 1), so that the test is independent of units; the margin
+    // is far above the rounding of a written matrix.
+    const Eigen::VectorXd sigma = pc.matrix.diagonal().cwiseSqrt();
+    const Eigen::VectorXd inverse =
+        sigma.unaryExpr([](double s) { return s > 0.0 ? 1.0 / s : 1.0; });
+    const Eigen::MatrixXd correlation = inverse.asDiagonal() * pc.matrix * inverse.asDiagonal();
+    const double smallest =
+        Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(correlation, Eigen::EigenvaluesOnly)
+            .eigenvalues()
+            .minCoeff();
+    if (smallest < -1e-6) {
+      Fail(matrix,
+           "covariance.matrix: not positive semidefinite (its correlation matrix has the "
+           "eigenvalue " +
+               ShortNumber(smallest) + "): not a covariance");
+    }
     model->covariance = pc;
   }
 
