@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <map>
 #include <mutex>
@@ -249,7 +250,7 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
   const std::string folder = slash == std::string::npos ? "" : path.substr(0, slash + 1);
   auto resolve = [&](const std::string& p) { return p.empty() || p[0] == '/' ? p : folder + p; };
   std::vector<ArmJob> jobs;
-  std::set<std::string> out_dirs;
+  std::set<std::string> out_dirs, names;
   io::CsvRecord row;
   while (reader.Next(&row)) {
     if (row.fields.size() != header.fields.size()) {
@@ -275,7 +276,20 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
     job.artifacts = resolve(field("artifacts"));
     job.out_dir = resolve(field("out_dir"));
     job.name = field("name").empty() ? "line " + std::to_string(row.line) : field("name");
-    if (!out_dirs.insert(job.out_dir).second) {
+    if (!field("name").empty() && !names.insert(job.name).second) {
+      throw InputError(path, row.line, row.columns[column.at("name")],
+                       "column name: \"" + job.name +
+                           "\" is used by an earlier arm; the names tell the arms apart in the "
+                           "summary");
+    }
+    // One folder however it is spelt ("out", "./out/", a symlink to it).
+    std::error_code error;
+    std::filesystem::path folder_path =
+        std::filesystem::weakly_canonical(std::filesystem::absolute(job.out_dir, error), error);
+    if (error) folder_path = job.out_dir;
+    std::string folder_key = folder_path.lexically_normal().string();
+    while (folder_key.size() > 1 && folder_key.back() == '/') folder_key.pop_back();
+    if (!out_dirs.insert(folder_key).second) {
       throw InputError(path, row.line, row.columns[column.at("out_dir")],
                        "column out_dir: \"" + field("out_dir") +
                            "\" is used by an earlier arm; every arm needs its own folder");

@@ -1192,8 +1192,14 @@ TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
       {"model,poses,out_dir\na.yaml,b.csv\n", ":2:"},
       {"model,poses,out_dir\na.yaml,,o\n", ":2:8: column poses: empty"},
       {"model,poses,out_dir\na.yaml,b.csv,o\na.yaml,c.csv,o\n", ":3:14: column out_dir"},
+      // One folder spelt two ways: both arms wrote into it at once.
+      {"model,poses,out_dir\na.yaml,b.csv,o\na.yaml,c.csv,./x/../o/\n",
+       ":3:14: column out_dir: \"./x/../o/\" is used by an earlier arm"},
+      {"name,model,poses,out_dir\narm,a.yaml,b.csv,o\narm,a.yaml,c.csv,p\n",
+       ":3:1: column name: \"arm\" is used by an earlier arm"},
       {"model,poses,out_dir\n# nothing\n", "lists no arms"},
   };
+  std::filesystem::create_directory(dir.File("x"));
   for (const Case& c : cases) {
     const std::string manifest = dir.Write("m.csv", c.text);
     const RunResult r = RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest);
