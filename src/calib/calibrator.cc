@@ -3,13 +3,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <memory>
 #include <set>
 #include <sstream>
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/distributions.h"
+#include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/sim/inverse_kinematics.h"
 #include "armcal/sim/random.h"
@@ -23,12 +23,6 @@ std::string Join(const std::vector<std::string>& items, const char* sep = ", ") 
   std::string out;
   for (const std::string& s : items) out += (out.empty() ? "" : sep) + s;
   return out;
-}
-
-std::string Format(const char* fmt, double value) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), fmt, value);
-  return buffer;
 }
 
 std::string Plural(size_t count, const std::string& word) {
@@ -97,8 +91,8 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
     const double range_deg = RadToDeg(JointTravelRad(std::move(readings)));
     if (range_deg < min_range_deg) {
       const std::string w = "joint " + std::to_string(j + 1) + " barely moved (range " +
-                            Format("%.3g", range_deg) + " deg): theta" + std::to_string(j + 1) +
-                            " and its neighbours are not observable";
+                            io::FormatPrintf("%.3g", range_deg) + " deg): theta" +
+                            std::to_string(j + 1) + " and its neighbours are not observable";
       warnings->push_back(w);
       frozen += (frozen.empty() ? "" : "; ") + w;
     }
@@ -796,8 +790,9 @@ bool Calibration::WeighPriors(std::string* error) {
       break;
     }
     problem_->SetPriorScale(s);
-    if (!SolveOnce("prior weighted for the data's σ̂ = " + Format("%.4g", s * mean_sigma) + " mm",
-                   error) ||
+    if (!SolveOnce(
+            "prior weighted for the data's σ̂ = " + io::FormatPrintf("%.4g", s * mean_sigma) + " mm",
+            error) ||
         !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
       return false;
     }
@@ -861,7 +856,7 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
       robust.loss_scale_mm = scale_mm;
       robust.scale_iterations = it + 1;
       if (!SolveOnce(std::string(LossTypeName(options_.loss)) + " loss, scale " +
-                         Format("%.4g", scale_mm) + " mm",
+                         io::FormatPrintf("%.4g", scale_mm) + " mm",
                      error)) {
         return false;
       }
@@ -887,7 +882,7 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
     if (robust.outliers.size() > 10) list += ", …";
     result_.warnings.push_back(
         Plural(robust.outliers.size(), "outlier pose") + " (normalised residual > " +
-        Format("%g", options_.outlier_sigma) + "): " + list +
+        io::FormatPrintf("%g", options_.outlier_sigma) + "): " + list +
         (options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
   }
   Mark("robust loss and outliers");
@@ -967,8 +962,8 @@ bool Calibration::RejectOutliers(std::string* error) {
   final_residuals_ = Residuals();
   robust.robust_sigma_mm = RobustSigma(final_residuals_) * mean_sigma;
   result_.warnings.push_back("rejected " + Plural(robust.num_rejected, "outlier pose") +
-                             " (normalised residual > " + Format("%g", options_.outlier_sigma) +
-                             ") and solved again");
+                             " (normalised residual > " +
+                             io::FormatPrintf("%g", options_.outlier_sigma) + ") and solved again");
   return true;
 }
 
@@ -1025,7 +1020,7 @@ void Calibration::ReportIdentifiability() {
     result_.warnings.push_back(
         std::string("the free parameters") +
         (unsupported.size() < free_columns.size() ? " without a prior" : "") +
-        " are nearly dependent (condition number " + Format("%.3g", condition) +
+        " are nearly dependent (condition number " + io::FormatPrintf("%.3g", condition) +
         " of the scaled Jacobian): their estimates are fragile");
   }
 }
@@ -1077,7 +1072,7 @@ void Calibration::ReportFit() {
         "the solver stopped at --max_iterations=" +
         std::to_string(options_.solver.max_num_iterations) +
         " before converging: the estimates need not minimise the residuals (fit RMS " +
-        Format("%.4g", fit.rms_mm) + " mm); check the data, or raise --max_iterations");
+        io::FormatPrintf("%.4g", fit.rms_mm) + " mm); check the data, or raise --max_iterations");
   }
   // χ² test when the stated σ is trusted.
   if (fit.noise_known && inlier_dof_ > 0) {
@@ -1089,14 +1084,15 @@ void Calibration::ReportFit() {
     if (fit.chi2_p_value < half) {
       fit.chi2_passed = false;
       result_.warnings.push_back(
-          "χ² test failed (p = " + Format("%.2g", fit.chi2_p_value) + "): residuals are " +
-          Format("%.3g", fit.residual_ratio) +
+          "χ² test failed (p = " + io::FormatPrintf("%.2g", fit.chi2_p_value) +
+          "): residuals are " + io::FormatPrintf("%.3g", fit.residual_ratio) +
           "× larger than the stated instrument σ: unmodelled errors or a wrong σ");
     } else if (fit.chi2_p_value > 1.0 - half) {
       fit.chi2_passed = false;
-      result_.warnings.push_back("χ² test failed (p = " + Format("%.4g", fit.chi2_p_value) +
-                                 "): residuals are only " + Format("%.3g", fit.residual_ratio) +
-                                 "× the stated instrument σ: the stated σ is too pessimistic");
+      result_.warnings.push_back(
+          "χ² test failed (p = " + io::FormatPrintf("%.4g", fit.chi2_p_value) +
+          "): residuals are only " + io::FormatPrintf("%.3g", fit.residual_ratio) +
+          "× the stated instrument σ: the stated σ is too pessimistic");
     }
   }
   Mark("fit statistics");
@@ -1201,19 +1197,19 @@ void Calibration::ReportNearParallel() {
         if (p.name != name) continue;
         offsets += offsets.empty() ? "" : ", ";
         if (p.status != ParameterStatus::kEstimated) {
-          offsets += name + " " + Format("%.4f", p.estimate) + " mm held (" +
+          offsets += name + " " + io::FormatPrintf("%.4f", p.estimate) + " mm held (" +
                      (p.status == ParameterStatus::kFixedUser ? "by you" : "coupled") + ")";
         } else if (p.stddev) {
-          offsets +=
-              name + " " + Format("%.4f", p.estimate) + " ± " + Format("%.3g", *p.stddev) + " mm";
+          offsets += name + " " + io::FormatPrintf("%.4f", p.estimate) + " ± " +
+                     io::FormatPrintf("%.3g", *p.stddev) + " mm";
         } else {
-          offsets += name + " " + Format("%.4f", p.estimate) + " mm";
+          offsets += name + " " + io::FormatPrintf("%.4f", p.estimate) + " mm";
         }
       }
     }
     const std::string axis = std::to_string(i);
     axes.message = "axes " + axis + " and " + std::to_string(i + 1) + " are " +
-                   Format("%.2f", angle_deg) + "° from parallel: d" + axis +
+                   io::FormatPrintf("%.2f", angle_deg) + "° from parallel: d" + axis +
                    " is ill-conditioned (" + offsets + "); add beta: 0 to link " +
                    std::to_string(link) + " (Hayati), which describes a small tilt of axis " +
                    std::to_string(i + 1) + " where the common normal, and with it d" + axis +
@@ -1272,7 +1268,7 @@ void Calibration::ReportParameters() {
             std::max(0.0, 1.0 - cov.matrix(k, k) / (prior_sigma_[c] * prior_sigma_[c]));
         if (*est.data_fraction < 0.5) {
           result_.warnings.push_back(est.name + " is set by its prior (data " +
-                                     Format("%.0f", 100.0 * *est.data_fraction) +
+                                     io::FormatPrintf("%.0f", 100.0 * *est.data_fraction) +
                                      " %): " + PriorAdvice(e, initial_.num_joints()));
         }
       }
@@ -1392,7 +1388,7 @@ std::string CalibrationSummary::FullReport() const {
         << "), held: " << (p.held.empty() ? "none" : Join(p.held)) << "\n"
         << p.summary.FullReport() << "\n";
   }
-  out << "total " << Format("%.4f", total_time_s) << " s\n";
+  out << "total " << io::FormatPrintf("%.4f", total_time_s) << " s\n";
   return out.str();
 }
 

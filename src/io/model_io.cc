@@ -5,7 +5,6 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cctype>
-#include <cstdio>
 #include <set>
 #include <sstream>
 
@@ -271,12 +270,6 @@ class ModelParser {
     model->prior = std::move(prior);
   }
 
-  static std::string ShortNumber(double value) {
-    char text[32];
-    std::snprintf(text, sizeof(text), "%.3g", value);
-    return text;
-  }
-
   // covariance: {parameters: [names], matrix: [[...]]}, file units (deg, mm).
   void ParseCovariance(const YAML::Node& cov, ArmModel* model) {
     CheckKeys(cov, "covariance", {"parameters", "matrix"}, {"parameters", "matrix"});
@@ -347,7 +340,7 @@ class ModelParser {
       Fail(matrix,
            "covariance.matrix: not positive semidefinite (its correlation matrix has the "
            "eigenvalue " +
-               ShortNumber(smallest) + "): not a covariance");
+               FormatPrintf("%.3g", smallest) + "): not a covariance");
     }
     model->covariance = pc;
   }

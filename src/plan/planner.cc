@@ -6,7 +6,6 @@
 #include <array>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <map>
 #include <numeric>
 #include <set>
@@ -14,6 +13,7 @@
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/identifiability.h"
+#include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/sim/inverse_kinematics.h"
@@ -25,12 +25,6 @@ namespace {
 // Relative size of the ridge that keeps M invertible before the poses
 // determine every parameter (a fraction of the mean information of one pose).
 constexpr double kRidge = 1e-6;
-
-std::string Format(const char* fmt, double value) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), fmt, value);
-  return buffer;
-}
 
 // The candidates as observations of the calibration problem: reference
 // points (noise-free, at the model's own FK; in the instrument `frame` when
@@ -589,7 +583,7 @@ bool PlanOptions::IsValid(std::string* why) const {
 std::string PlanSummary::BriefReport() const {
   return "armcal_plan: " + std::to_string(greedy_steps) + " greedy steps, " +
          std::to_string(exchange_passes) + " exchange passes, " + std::to_string(swaps) +
-         " swaps, " + Format("%.3f", time_s) + " s";
+         " swaps, " + io::FormatPrintf("%.3f", time_s) + " s";
 }
 
 std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed) {
@@ -616,8 +610,9 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const auto q = sim::ReachPoint(model, position, &rng);
     if (!q) {
       if (error) {
-        *error = "seat " + name + " at (" + Format("%g", position.x()) + ", " +
-                 Format("%g", position.y()) + ", " + Format("%g", position.z()) +
+        *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
+                 io::FormatPrintf("%g", position.y()) + ", " +
+                 io::FormatPrintf("%g", position.z()) +
                  ") mm: no articulation within the joint limits reaches it (inverse "
                  "kinematics of the nominal model from 20 random starts)";
       }
@@ -804,7 +799,8 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     for (const PlanCandidate& c : candidates) readings.push_back(c.joints_rad[j]);
     if (RadToDeg(JointTravelRad(std::move(readings))) < options.min_joint_range_deg) {
       result.warnings.push_back("no candidate moves joint " + std::to_string(j + 1) +
-                                " more than " + Format("%g", options.min_joint_range_deg) + "°");
+                                " more than " +
+                                io::FormatPrintf("%g", options.min_joint_range_deg) + "°");
     }
   }
   {
