@@ -34,8 +34,8 @@ DEFINE_string(candidates, "",
               "joint limits, or with --seats touches of the seats.");
 DEFINE_int32(num_candidates, 5000,
              "Random candidates within the joint limits (no --candidates); at most 1000000 "
-             "(about 3 KB and 0.2 ms each; a seat touch also needs an inverse kinematics "
-             "solve of about 0.5 ms).");
+             "(about 3 KB and 0.2 ms each; a seat touch also needs inverse kinematics, "
+             "about 0.1 ms).");
 DEFINE_string(seats, "",
               "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, the arm's base frame; as "
               "armcal_simulate's): plan seat touches instead of reference points, the "

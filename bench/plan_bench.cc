@@ -1,7 +1,9 @@
 // Planning time: 30 poses of the seed arm from 5,000 and 50,000 random
 // candidates, each criterion (greedy, exchange passes, predictions); and 60
 // seat touches from 5,000 articulations reaching the shipped three seats,
-// with their two lengths (the candidates' inverse kinematics not timed).
+// with their two lengths (the candidates' inverse kinematics not timed); and
+// that inverse kinematics, 1,000 articulations reaching the three seats, free
+// solves turned into the joint limits against the limits as bounds.
 //
 //   build/bench/plan_bench
 #include <benchmark/benchmark.h>
@@ -11,6 +13,7 @@
 #include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
 #include "armcal/plan/planner.h"
+#include "armcal/sim/inverse_kinematics.h"
 
 namespace {
 
@@ -69,6 +72,30 @@ void BM_PlanSeatTouches(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PlanSeatTouches)->Unit(benchmark::kMillisecond);
+
+void BM_ReachSeats(benchmark::State& state) {
+  static const armcal::ArmModel model =
+      armcal::io::LoadModel(ARMCAL_SOURCE_DIR "/config/gao2016_nominal.yaml");
+  std::vector<Eigen::Vector3d> seats;
+  for (const auto& [name, position] :
+       armcal::io::LoadSeatPositions(ARMCAL_SOURCE_DIR "/datasets/gao2016_seats/seats.yaml")) {
+    seats.push_back(position);
+  }
+  const auto handling = static_cast<armcal::sim::JointLimitHandling>(state.range(0));
+  int reached = 0;
+  for (auto _ : state) {
+    armcal::sim::Rng rng(1);
+    reached = 0;
+    for (int k = 0; k < 1000; ++k) {
+      reached +=
+          armcal::sim::ReachPoint(model, seats[k % seats.size()], &rng, 20, handling).has_value();
+    }
+  }
+  state.counters["reached"] = reached;
+  state.SetLabel(handling == armcal::sim::JointLimitHandling::kBounds ? "limits as bounds"
+                                                                      : "turns after solve");
+}
+BENCHMARK(BM_ReachSeats)->ArgName("handling")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -58,11 +58,7 @@ Observations GenericPoses(const ArmModel& model, int count, uint64_t seed) {
   generic.num_joints = model.num_joints();
   for (int i = 0; i < count; ++i) {
     ReferencePoint point;
-    point.joints_rad.resize(model.num_joints());
-    for (int j = 0; j < model.num_joints(); ++j) {
-      const JointLimit limit = model.LimitOf(j);
-      point.joints_rad[j] = rng.Uniform(limit.min, limit.max);
-    }
+    point.joints_rad = sim::RandomJointReadings(model, &rng);
     point.position_mm = ProbePosition(model, point.joints_rad.data());
     generic.points.push_back(point);
   }
@@ -592,7 +588,9 @@ bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string*
     const int wanted = std::clamp(given, 12, 40);
     int reached = 0;
     for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
-      const auto q = sim::ReachPoint(current, seats.at(name), &rng, 1);
+      const Eigen::VectorXd start = sim::RandomJointReadings(current, &rng);
+      const auto q =
+          sim::SolveInverseKinematics(current, seats.at(name), {start.begin(), start.end()});
       if (!q) continue;
       SeatTouch touch;
       touch.seat = name;

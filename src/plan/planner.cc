@@ -588,13 +588,8 @@ std::string PlanSummary::BriefReport() const {
 
 std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed) {
   sim::Rng rng(seed);
-  std::vector<Eigen::VectorXd> poses(std::max(0, count), Eigen::VectorXd(model.num_joints()));
-  for (Eigen::VectorXd& q : poses) {
-    for (int j = 0; j < model.num_joints(); ++j) {
-      const JointLimit limit = model.LimitOf(j);
-      q[j] = rng.Uniform(limit.min, limit.max);
-    }
-  }
+  std::vector<Eigen::VectorXd> poses(std::max(0, count));
+  for (Eigen::VectorXd& q : poses) q = sim::RandomJointReadings(model, &rng);
   return poses;
 }
 
@@ -614,7 +609,8 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
                  io::FormatPrintf("%g", position.y()) + ", " +
                  io::FormatPrintf("%g", position.z()) +
                  ") mm: no articulation within the joint limits reaches it (inverse "
-                 "kinematics of the nominal model from 20 random starts)";
+                 "kinematics of the nominal model from 20 random starts, and 20 with the limits "
+                 "as bounds of the solve)";
       }
       return std::nullopt;
     }

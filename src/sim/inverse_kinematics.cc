@@ -2,7 +2,10 @@
 
 #include <ceres/ceres.h>
 
+#include <cmath>
+
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
 
 namespace armcal::sim {
 namespace {
@@ -38,11 +41,22 @@ struct ProbeTargetCost {
   Eigen::Vector3d target;
 };
 
+// The reading as the same angle plus whole turns within [min, max], if any.
+std::optional<double> TurnedInto(double q, const JointLimit& limit) {
+  constexpr double kTurn = 2.0 * kPi;
+  if (!std::isfinite(q)) return std::nullopt;
+  if (q > limit.max) q -= kTurn * std::ceil((q - limit.max) / kTurn);
+  if (q < limit.min) q += kTurn * std::ceil((limit.min - q) / kTurn);
+  if (q < limit.min || q > limit.max) return std::nullopt;
+  return q;
+}
+
 }  // namespace
 
 std::optional<std::vector<double>> SolveInverseKinematics(const ArmModel& model,
                                                           const Eigen::Vector3d& target,
                                                           const std::vector<double>& start,
+                                                          JointLimitHandling limits,
                                                           double tolerance_mm) {
   const int n = model.num_joints();
   std::vector<double> q = start;
@@ -52,9 +66,11 @@ std::optional<std::vector<double>> SolveInverseKinematics(const ArmModel& model,
   cost->SetNumResiduals(3);
   ceres::Problem problem;
   problem.AddResidualBlock(cost, nullptr, q.data());
-  for (int j = 0; j < n; ++j) {
-    problem.SetParameterLowerBound(q.data(), j, model.LimitOf(j).min);
-    problem.SetParameterUpperBound(q.data(), j, model.LimitOf(j).max);
+  if (limits == JointLimitHandling::kBounds) {
+    for (int j = 0; j < n; ++j) {
+      problem.SetParameterLowerBound(q.data(), j, model.LimitOf(j).min);
+      problem.SetParameterUpperBound(q.data(), j, model.LimitOf(j).max);
+    }
   }
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_QR;
@@ -65,21 +81,32 @@ std::optional<std::vector<double>> SolveInverseKinematics(const ArmModel& model,
   options.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
   ceres::Solve(options, &problem, &summary);
+  if (limits == JointLimitHandling::kTurnsAfterSolve) {
+    for (int j = 0; j < n; ++j) {
+      const std::optional<double> turned = TurnedInto(q[j], model.LimitOf(j));
+      if (!turned) return std::nullopt;
+      q[j] = *turned;
+    }
+  }
   const Eigen::Vector3d reached = ProbePosition(model, q.data());
   if (!((reached - target).norm() <= tolerance_mm)) return std::nullopt;
   return q;
 }
 
 std::optional<std::vector<double>> ReachPoint(const ArmModel& model, const Eigen::Vector3d& target,
-                                              Rng* rng, int attempts) {
-  for (int a = 0; a < attempts; ++a) {
-    std::vector<double> start(model.num_joints());
-    for (int j = 0; j < model.num_joints(); ++j) {
-      start[j] = rng->Uniform(model.LimitOf(j).min, model.LimitOf(j).max);
+                                              Rng* rng, int attempts, JointLimitHandling limits) {
+  auto from_random_starts = [&](JointLimitHandling handling) -> std::optional<std::vector<double>> {
+    for (int a = 0; a < attempts; ++a) {
+      const Eigen::VectorXd start = RandomJointReadings(model, rng);
+      if (auto q = SolveInverseKinematics(model, target, {start.begin(), start.end()}, handling)) {
+        return q;
+      }
     }
-    if (auto q = SolveInverseKinematics(model, target, start)) return q;
-  }
-  return std::nullopt;
+    return std::nullopt;
+  };
+  if (auto q = from_random_starts(limits)) return q;
+  if (limits == JointLimitHandling::kBounds) return std::nullopt;
+  return from_random_starts(JointLimitHandling::kBounds);
 }
 
 }  // namespace armcal::sim

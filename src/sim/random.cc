@@ -12,4 +12,12 @@ double Rng::Normal() {
   return std::sqrt(-2.0 * std::log(1.0 - u1)) * std::cos(2.0 * M_PI * u2);
 }
 
+Eigen::VectorXd RandomJointReadings(const ArmModel& model, Rng* rng) {
+  Eigen::VectorXd q(model.num_joints());
+  for (int j = 0; j < model.num_joints(); ++j) {
+    q[j] = rng->Uniform(model.LimitOf(j).min, model.LimitOf(j).max);
+  }
+  return q;
+}
+
 }  // namespace armcal::sim

@@ -99,10 +99,9 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
   std::vector<double> true_rad(n);
   for (SimulatedPose& pose : poses) {
     pose.joints_deg.resize(n);
+    const Eigen::VectorXd drawn = RandomJointReadings(truth, &rng);
     for (int j = 0; j < n; ++j) {
-      const JointLimit limit = truth.LimitOf(j);
-      const double true_deg =
-          JointAsWritten(RadToDeg(rng.Uniform(limit.min, limit.max)), options.joint_decimals);
+      const double true_deg = JointAsWritten(RadToDeg(drawn[j]), options.joint_decimals);
       true_rad[j] = DegToRad(true_deg);
       pose.joints_deg[j] = true_deg;
     }
@@ -129,13 +128,14 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
     }
   }
   // Seat touches: the touched point (seat + touch noise) reached by inverse
-  // kinematics, then encoder noise on the written reading.
+  // kinematics, then encoder noise on the written reading. (The limits bound
+  // the solve, as they always have here: the shipped seat data regenerate.)
   Rng seat_rng(options.seed ^ 0x5ea75ea75ea7ULL);
   for (const auto& [name, centre] : options.seats) {
     for (int t = 0; t < options.touches_per_seat; ++t) {
       Eigen::Vector3d target = centre;
       for (int k = 0; k < 3; ++k) target[k] += options.touch_noise_mm * seat_rng.Normal();
-      const auto q = ReachPoint(truth, target, &seat_rng, 50);
+      const auto q = ReachPoint(truth, target, &seat_rng, 50, JointLimitHandling::kBounds);
       if (!q) throw std::runtime_error("seat " + name + " cannot be reached by the arm");
       SimulatedPose pose;
       pose.seat = name;

@@ -9,6 +9,7 @@
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/sim/inverse_kinematics.h"
 
 namespace armcal {
 namespace {
@@ -194,6 +195,64 @@ TEST(Simulator, KeepsAnglesWithinTheBoundTheReadersTake) {
   options.frame_rotation_deg.z() = -2e6;
   EXPECT_FALSE(options.IsValid(&why));
   EXPECT_EQ(why, "frame_rotation_deg must lie within ±1e6 deg");
+}
+
+// The free solve turned into the limits reaches the target with every
+// reading within its limits, also limits that do not contain the solve's own
+// turn (joint 1 in [200°, 500°]).
+TEST(InverseKinematics, FreeSolveTurnedIntoTheLimitsReachesTheTarget) {
+  ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  arm.joint_limits[0] = {DegToRad(200.0), DegToRad(500.0)};
+  sim::Rng rng(3);
+  int reached = 0;
+  const int targets = 200;
+  for (int t = 0; t < targets; ++t) {
+    const Eigen::VectorXd pose = sim::RandomJointReadings(arm, &rng);
+    const Eigen::VectorXd start = sim::RandomJointReadings(arm, &rng);
+    const Eigen::Vector3d target = ProbePosition(arm, pose.data());
+    const auto q = sim::SolveInverseKinematics(arm, target, {start.begin(), start.end()});
+    if (!q) continue;
+    ++reached;
+    EXPECT_LE((ProbePosition(arm, q->data()) - target).norm(), 1e-9);
+    for (int j = 0; j < 6; ++j) {
+      EXPECT_GE((*q)[j], arm.LimitOf(j).min) << "joint " << j + 1;
+      EXPECT_LE((*q)[j], arm.LimitOf(j).max) << "joint " << j + 1;
+    }
+  }
+  // Seen: 129 of 200 (the other starts' solutions need a hinge beyond its limit).
+  EXPECT_GE(reached, targets / 2);
+}
+
+// Joint 2 within [30°, 35°]: few free solves turn into so narrow a window,
+// so ReachPoint, having tried them, bounds the solve by the limits.
+TEST(InverseKinematics, ReachPointBoundsTheSolveWhereFreeSolvesMissTheLimits) {
+  ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  arm.joint_limits[1] = {DegToRad(30.0), DegToRad(35.0)};
+  const std::vector<double> pose = {0.3, DegToRad(32.5), -0.4, 0.8, 0.2, 0.5};
+  const Eigen::Vector3d target = ProbePosition(arm, pose.data());
+  sim::Rng starts(5);
+  int free = 0, bounded = 0;
+  for (int a = 0; a < 100; ++a) {
+    const Eigen::VectorXd drawn = sim::RandomJointReadings(arm, &starts);
+    const std::vector<double> start(drawn.begin(), drawn.end());
+    free += sim::SolveInverseKinematics(arm, target, start).has_value();
+    bounded += sim::SolveInverseKinematics(arm, target, start, sim::JointLimitHandling::kBounds)
+                   .has_value();
+  }
+  // Seen: 3 and 25 of 100: 20 free starts alone would miss about half the time.
+  EXPECT_LE(free, 6);
+  EXPECT_GE(bounded, 15);
+  int reached = 0;
+  for (uint64_t seed = 1; seed <= 20; ++seed) {
+    sim::Rng rng(seed);
+    const auto q = sim::ReachPoint(arm, target, &rng);
+    if (!q) continue;
+    ++reached;
+    EXPECT_LE((ProbePosition(arm, q->data()) - target).norm(), 1e-9);
+    EXPECT_GE((*q)[1], arm.LimitOf(1).min);
+    EXPECT_LE((*q)[1], arm.LimitOf(1).max);
+  }
+  EXPECT_GE(reached, 18);  // seen: 19 of 20
 }
 
 }  // namespace

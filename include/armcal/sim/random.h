@@ -12,8 +12,11 @@
 // Thread safety: an Rng is mutable state; use one per thread.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <random>
+
+#include "armcal/kinematics/arm_model.h"
 
 namespace armcal::sim {
 
@@ -31,5 +34,10 @@ class Rng {
  private:
   std::mt19937_64 engine_;
 };
+
+/// Joint readings (rad), each uniform within its limit (LimitOf): a random
+/// pose, or a start for inverse kinematics. Draws one Uniform per joint, in
+/// joint order.
+Eigen::VectorXd RandomJointReadings(const ArmModel& model, Rng* rng);
 
 }  // namespace armcal::sim
