@@ -97,9 +97,12 @@ std::string ConsoleReport(const CalibrationReport& report) {
   if (report.validation_before && report.validation_after) {
     ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);
     ErrorTable(out, "Validation after calibration (seed Table 4)", *report.validation_after);
-  } else {
+  } else if (report.identification_before.count > 0) {
     ErrorTable(out, "Identification poses before calibration", report.identification_before);
     ErrorTable(out, "Identification poses after calibration", report.identification_after);
+  } else {
+    out << "No reference points and no --validation: the seats' SPAT below shows the "
+           "calibration.\n";
   }
   if (report.validation_after_aligned) {
     ErrorTable(out, "Validation after calibration and best-fit alignment",

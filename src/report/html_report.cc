@@ -398,6 +398,34 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
   return o.str();
 }
 
+// The error-plots and histogram sections: per axis the errors of each pose
+// before and after (seed Figures 6–8), and the 3-D error lengths.
+void ErrorPlotSections(std::ostream& out, const std::string& poses_word,
+                       const std::vector<Eigen::Vector3d>& before,
+                       const std::vector<Eigen::Vector3d>& after) {
+  out << "<section id=\"error-plots\"><h2>Errors per " << poses_word
+      << " pose (seed Figures 6–8)</h2>\n";
+  const char* axis[3] = {"x", "y", "z"};
+  for (int k = 0; k < 3; ++k) {
+    Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
+    for (const Eigen::Vector3d& e : before) sb.y.push_back(e[k]);
+    for (const Eigen::Vector3d& e : after) sa.y.push_back(e[k]);
+    out << SeriesPlot(std::string("error-plot-") + axis[k],
+                      std::string("Error in ") + axis[k] + ", before and after", "mm", {sb, sa});
+    out << SeriesPlot(std::string("error-plot-after-") + axis[k],
+                      std::string("Error in ") + axis[k] + " after calibration", "mm", {sa});
+  }
+  out << "</section>\n";
+
+  out << "<section id=\"histogram\"><h2>Error histogram</h2>\n";
+  Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
+  for (const Eigen::Vector3d& e : before) sb.y.push_back(e.norm());
+  for (const Eigen::Vector3d& e : after) sa.y.push_back(e.norm());
+  out << Histogram("error-histogram-after", "3-D error after calibration", {sa});
+  out << Histogram("error-histogram", "3-D error before and after", {sb, sa});
+  out << "</section>\n";
+}
+
 }  // namespace
 
 std::string HtmlReport(const CalibrationReport& report) {
@@ -413,6 +441,13 @@ std::string HtmlReport(const CalibrationReport& report) {
       has_validation ? *report.validation_before : report.identification_before;
   const ErrorStatistics& a =
       has_validation ? *report.validation_after : report.identification_after;
+  // Seat touches alone, without validation poses, have no point errors:
+  // SPAT and the lengths judge them, and empty tables and plots would not.
+  const bool has_point_errors = b.count > 0;
+  const char* kNoPointErrors =
+      "No reference points among the identification data and no validation poses: the seat "
+      "touches' single-point articulation (SPAT) below shows the calibration, with the lengths "
+      "when given.";
 
   PageStream out(1 << 18);
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
@@ -446,9 +481,31 @@ std::string HtmlReport(const CalibrationReport& report) {
       << "</td></tr><tr><td>identifiability</td><td>rank " << id.rank << " of " << id.num_parameters
       << " parameters (" << id.num_free << " free, " << id.couplings.size()
       << " held by coupling or choice)</td></tr>"
-      << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>" << F("%.4f", b.rms_3d)
-      << " mm before → " << F("%.4f", a.rms_3d) << " mm after</td></tr>"
-      << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
+      << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>"
+      << (has_point_errors
+              ? F("%.4f", b.rms_3d) + " mm before → " + F("%.4f", a.rms_3d) + " mm after"
+              : std::string("none (no reference points; see SPAT)"))
+      << "</td></tr>";
+  if (report.validation_after_aligned) {
+    out << "<tr><td>3-D RMS error after a best-fit rigid alignment, validation poses</td><td>"
+        << F("%.4f", report.validation_after_aligned->rms_3d) << " mm</td></tr>";
+  }
+  if (!report.spat_after.empty()) {
+    auto largest = [](const std::vector<SeatSpat>& spat) {
+      double m = 0.0;
+      for (const SeatSpat& seat : spat) m = std::max(m, seat.max_mm);
+      return m;
+    };
+    out << "<tr><td>SPAT, largest max |d| of the " << report.spat_after.size() << " seats</td><td>"
+        << F("%.4f", largest(report.spat_before)) << " mm before → "
+        << F("%.4f", largest(report.spat_after)) << " mm after</td></tr>";
+  }
+  if (report.lengths_after) {
+    out << "<tr><td>lengths, max |measured − model|</td><td>"
+        << F("%.4f", report.lengths_before->max_abs_mm) << " mm before → "
+        << F("%.4f", report.lengths_after->max_abs_mm) << " mm after</td></tr>";
+  }
+  out << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
       << F("%.4f", r.fit.sigma_mm) << " mm, " << r.fit.degrees_of_freedom
       << " degrees of freedom</td></tr>";
   if (report.point_uncertainty.ok) {
@@ -460,43 +517,24 @@ std::string HtmlReport(const CalibrationReport& report) {
       << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";
 
   out << "<section id=\"tables\"><h2>Error tables (seed Tables 2 and 4)</h2>\n";
-  StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
-  StatsTable(out, "table-after", "After calibration, " + poses_word + " poses", a);
-  if (report.validation_after_aligned) {
-    StatsTable(out, "table-after-aligned",
-               "After calibration and a best-fit rigid alignment, validation poses",
-               *report.validation_after_aligned);
+  if (!has_point_errors) {
+    out << "<p>" << kNoPointErrors << "</p></section>\n";
+  } else {
+    StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
+    StatsTable(out, "table-after", "After calibration, " + poses_word + " poses", a);
+    if (report.validation_after_aligned) {
+      StatsTable(out, "table-after-aligned",
+                 "After calibration and a best-fit rigid alignment, validation poses",
+                 *report.validation_after_aligned);
+    }
+    if (has_validation && report.identification_after.count > 0) {
+      StatsTable(out, "table-ident-after", "After calibration, identification poses",
+                 report.identification_after);
+    }
+    out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
+           "AA is the mean of |e|.</p></section>\n";
+    ErrorPlotSections(out, poses_word, before, after);
   }
-  if (has_validation) {
-    StatsTable(out, "table-ident-after", "After calibration, identification poses",
-               report.identification_after);
-  }
-  out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
-         "AA is the mean of |e|.</p></section>\n";
-
-  out << "<section id=\"error-plots\"><h2>Errors per " << poses_word
-      << " pose (seed Figures 6–8)</h2>\n";
-  const char* axis[3] = {"x", "y", "z"};
-  for (int k = 0; k < 3; ++k) {
-    Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
-    for (const Eigen::Vector3d& e : before) sb.y.push_back(e[k]);
-    for (const Eigen::Vector3d& e : after) sa.y.push_back(e[k]);
-    out << SeriesPlot(std::string("error-plot-") + axis[k],
-                      std::string("Error in ") + axis[k] + ", before and after", "mm", {sb, sa});
-    out << SeriesPlot(std::string("error-plot-after-") + axis[k],
-                      std::string("Error in ") + axis[k] + " after calibration", "mm", {sa});
-  }
-  out << "</section>\n";
-
-  out << "<section id=\"histogram\"><h2>Error histogram</h2>\n";
-  {
-    Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
-    for (const Eigen::Vector3d& e : before) sb.y.push_back(e.norm());
-    for (const Eigen::Vector3d& e : after) sa.y.push_back(e.norm());
-    out << Histogram("error-histogram-after", "3-D error after calibration", {sa});
-    out << Histogram("error-histogram", "3-D error before and after", {sb, sa});
-  }
-  out << "</section>\n";
 
   out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r) << "</section>\n";
 

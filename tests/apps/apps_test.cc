@@ -453,7 +453,35 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_TRUE(json["fit"]["before"].is_null());
   EXPECT_TRUE(json["fit"]["after"].is_null());
   EXPECT_TRUE(json["prior"].is_null());
-  EXPECT_NE(ReadFile(dir.File("seats/report.html")).find("id=\"spat\""), std::string::npos);
+  const std::string html = ReadFile(dir.File("seats/report.html"));
+  EXPECT_NE(html.find("id=\"spat\""), std::string::npos);
+  // The summary gives the aligned validation error, SPAT and the lengths;
+  // no table of the identification data's (no) reference points.
+  EXPECT_NE(html.find("best-fit rigid alignment, validation poses</td><td>0.0101 mm"),
+            std::string::npos);
+  EXPECT_NE(html.find("SPAT, largest max |d| of the 3 seats</td><td>2.0879 mm before → 0.0409"),
+            std::string::npos);
+  EXPECT_NE(html.find("lengths, max |measured − model|</td><td>0.3563 mm before → 0.0006"),
+            std::string::npos);
+  EXPECT_EQ(html.find("id=\"table-ident-after\""), std::string::npos);
+  EXPECT_EQ(html.find("(0 poses"), std::string::npos);
+  // Without validation poses, nothing has point errors: a sentence says what
+  // shows the calibration instead of tables and plots of zeros.
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                 " --poses=datasets/gao2016_seats/seats_60.csv"
+                 " --artifacts=datasets/gao2016_seats/lengths.yaml --out_dir=" +
+                 dir.File("seats_alone"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.out.find("(0 poses"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("No reference points and no --validation: the seats' SPAT below"),
+            std::string::npos)
+      << r.out;
+  const std::string alone = ReadFile(dir.File("seats_alone/report.html"));
+  EXPECT_EQ(alone.find("(0 poses"), std::string::npos);
+  EXPECT_EQ(alone.find("id=\"error-plots\""), std::string::npos);
+  EXPECT_EQ(alone.find("id=\"histogram\""), std::string::npos);
+  EXPECT_NE(alone.find("No reference points among the identification data"), std::string::npos);
+  EXPECT_NE(alone.find("id=\"spat\""), std::string::npos);
   // An unknown seat in the artifacts is an error with file and line.
   const std::string bad =
       dir.Write("bad.yaml", "lengths:\n  - {from: A, to: Q, length_mm: 5, sigma_mm: 1}\n");
