@@ -482,6 +482,12 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_EQ(alone.find("id=\"histogram\""), std::string::npos);
   EXPECT_NE(alone.find("No reference points among the identification data"), std::string::npos);
   EXPECT_NE(alone.find("id=\"spat\""), std::string::npos);
+  // The point uncertainty at the touches' articulations (it said "Not available").
+  const auto alone_json = nlohmann::json::parse(ReadFile(dir.File("seats_alone/report.json")));
+  ASSERT_TRUE(alone_json["point_uncertainty"].is_object());
+  EXPECT_EQ(alone_json["point_uncertainty"]["num_poses"].get<int>(), 60);
+  EXPECT_GT(alone_json["point_uncertainty"]["mean_mm"].get<double>(), 0.0);
+  EXPECT_EQ(alone.find("Not available"), std::string::npos);
   // An unknown seat in the artifacts is an error with file and line.
   const std::string bad =
       dir.Write("bad.yaml", "lengths:\n  - {from: A, to: Q, length_mm: 5, sigma_mm: 1}\n");
