@@ -35,7 +35,7 @@ DEFINE_string(candidates, "",
 DEFINE_int32(num_candidates, 5000,
              "Random candidates within the joint limits (no --candidates); at most 1000000 "
              "(about 3 KB and 0.2 ms each; a seat touch also needs inverse kinematics, "
-             "about 0.1 ms).");
+             "about 0.1 ms on each core).");
 DEFINE_string(seats, "",
               "Seat positions YAML (seats: {A: [x, y, z], ...}, mm, the arm's base frame; as "
               "armcal_simulate's): plan seat touches instead of reference points, the "

@@ -2,9 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <thread>
 
 #include "armcal/kinematics/probe_covariance.h"
+#include "common/parallel.h"
 
 namespace armcal {
 
@@ -16,18 +16,11 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
   if (!result.covariance.ok || !result.model.covariance || poses.empty()) return {};
   const ProbeCovariance uncertainty(result.model);
   std::vector<Eigen::Matrix3d> out(poses.size());
-  // Each thread fills its own contiguous share.
-  auto fill = [&](size_t begin, size_t end) {
-    for (size_t k = begin; k < end; ++k)
+  internal::ForEachShare(poses.size(), std::max(1, num_threads), [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
       out[k] = uncertainty.Covariance(poses[k].joints_rad.data());
-  };
-  const size_t threads = std::clamp<size_t>(num_threads, 1, poses.size());
-  std::vector<std::thread> helpers;
-  for (size_t t = 1; t < threads; ++t) {
-    helpers.emplace_back(fill, t * poses.size() / threads, (t + 1) * poses.size() / threads);
-  }
-  fill(0, poses.size() / threads);
-  for (std::thread& helper : helpers) helper.join();
+    }
+  });
   return out;
 }
 

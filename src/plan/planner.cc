@@ -4,6 +4,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <map>
@@ -18,6 +19,7 @@
 #include "armcal/kinematics/parameters.h"
 #include "armcal/sim/inverse_kinematics.h"
 #include "armcal/sim/random.h"
+#include "common/parallel.h"
 
 namespace armcal {
 namespace {
@@ -595,31 +597,48 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
-    uint64_t seed, std::string* error) {
+    uint64_t seed, std::string* error, int num_threads) {
   std::vector<PlanCandidate> candidates;
   if (seats_mm.empty() || count < 1) return candidates;
-  sim::Rng rng(seed);
-  std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(), seats_mm.end());
-  for (size_t k = 0; static_cast<int>(candidates.size()) < count; ++k) {
+  const std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(),
+                                                                   seats_mm.end());
+  candidates.resize(count);
+  enum : char { kNotTried, kReached, kUnreached };
+  std::vector<char> outcome(count, kNotTried);
+  std::atomic<bool> unreached{false};
+  auto reach = [&](int k) {
     const auto& [name, position] = seats[k % seats.size()];
+    sim::Rng rng(seed ^ (0x9E3779B97F4A7C15ULL * static_cast<uint64_t>(k + 1)));
     const auto q = sim::ReachPoint(model, position, &rng);
     if (!q) {
-      if (error) {
-        *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
-                 io::FormatPrintf("%g", position.y()) + ", " +
-                 io::FormatPrintf("%g", position.z()) +
-                 ") mm: no articulation within the joint limits reaches it (inverse "
-                 "kinematics of the nominal model from 20 random starts, and 20 with the limits "
-                 "as bounds of the solve)";
-      }
-      return std::nullopt;
+      outcome[k] = kUnreached;
+      unreached = true;
+      return;
     }
-    PlanCandidate touch;
-    touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
-    touch.seat = name;
-    candidates.push_back(std::move(touch));
+    candidates[k].joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+    candidates[k].seat = name;
+    outcome[k] = kReached;
+  };
+  // Each seat once first, so that one out of reach fails at once (40 starts)
+  // rather than once per touch.
+  const int first = std::min<int>(count, seats.size());
+  for (int k = 0; k < first && !unreached; ++k) reach(k);
+  if (!unreached) {
+    internal::ForEachShare(count - first, num_threads, [&](size_t begin, size_t end) {
+      for (size_t k = first + begin; k < first + end && !unreached; ++k) reach(k);
+    });
   }
-  return candidates;
+  const auto failed = std::find(outcome.begin(), outcome.end(), kUnreached);
+  if (failed == outcome.end()) return candidates;
+  if (error) {
+    const auto& [name, position] = seats[(failed - outcome.begin()) % seats.size()];
+    *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
+             io::FormatPrintf("%g", position.y()) + ", " + io::FormatPrintf("%g", position.z()) +
+             ") mm: no articulation within the joint limits reaches it (inverse kinematics of "
+             "the nominal model from 20 random starts, and 20 with the limits as bounds of the "
+             "solve)";
+  }
+  return std::nullopt;
 }
 
 std::optional<PlanResult> PlanPoses(const ArmModel& model,

@@ -540,6 +540,43 @@ Observations Touches(const std::vector<PlanCandidate>& candidates, const std::ve
   return data;
 }
 
+// Each touch draws from a random stream of its own: the same articulations
+// on 1, 2 or 3 threads, each on its seat and within the joint limits, the
+// seats in turn; a seat out of reach is named at once.
+TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
+  const ArmModel& nominal = Seed().nominal;
+  const auto seats = SeatsInReach(nominal, 3, 71);
+  std::string error;
+  const auto one = SeatCandidates(nominal, seats, 200, 5, &error, 1);
+  ASSERT_TRUE(one) << error;
+  ASSERT_EQ(one->size(), 200u);
+  for (int threads : {2, 3}) {
+    const auto other = SeatCandidates(nominal, seats, 200, 5, &error, threads);
+    ASSERT_TRUE(other) << error;
+    ASSERT_EQ(other->size(), one->size());
+    for (size_t k = 0; k < one->size(); ++k) {
+      EXPECT_EQ((*other)[k].seat, (*one)[k].seat) << k;
+      EXPECT_EQ((*other)[k].joints_rad, (*one)[k].joints_rad) << k;
+    }
+  }
+  std::vector<std::string> names;
+  for (const auto& [name, position] : seats) names.push_back(name);
+  for (size_t k = 0; k < one->size(); ++k) {
+    const PlanCandidate& c = (*one)[k];
+    EXPECT_EQ(c.seat, names[k % names.size()]);
+    EXPECT_LT((ProbePosition(nominal, c.joints_rad.data()) - seats.at(c.seat)).norm(), 1e-9);
+    EXPECT_TRUE(nominal.AreJointReadings(c.joints_rad));
+    for (int j = 0; j < nominal.num_joints(); ++j) {
+      EXPECT_GE(c.joints_rad[j], nominal.LimitOf(j).min);
+      EXPECT_LE(c.joints_rad[j], nominal.LimitOf(j).max);
+    }
+  }
+  auto far = seats;
+  far["Z"] = Eigen::Vector3d(9000.0, 0.0, 0.0);
+  EXPECT_FALSE(SeatCandidates(nominal, far, 5000, 5, &error, 2));
+  EXPECT_EQ(error.rfind("seat Z at (9000, 0, 0) mm: no articulation", 0), 0u) << error;
+}
+
 // Seat touches planned (an AACMM with cones and a ball bar, no tracker): the
 // seats' positions are unknowns shared by their touches, planned and
 // existing. The predicted standard errors are what Calibrate reports from
@@ -780,9 +817,16 @@ TEST(Planner, CalibrationsFromPlannedTouchesHaveTheSmallerWorkspaceError) {
         const PlanCandidate& planned_touch = (*candidates)[c];
         Eigen::Vector3d centre = seats.at(planned_touch.seat);
         for (int a = 0; a < 3; ++a) centre[a] += 0.05 * rng.Normal();
-        const Eigen::VectorXd& start = planned_touch.joints_rad;
-        const auto q = sim::SolveInverseKinematics(
-            truth, centre, std::vector<double>(start.data(), start.data() + start.size()));
+        const Eigen::VectorXd& near = planned_touch.joints_rad;
+        const std::vector<double> start(near.begin(), near.end());
+        // (Near a joint limit the true arm's articulation may lie beyond it:
+        // then the one at the limit, to 1e-6 mm, as the bounded solve
+        // converges only linearly along it; σ is 0.05 mm.)
+        auto q = sim::SolveInverseKinematics(truth, centre, start);
+        if (!q) {
+          q = sim::SolveInverseKinematics(truth, centre, start, sim::JointLimitHandling::kBounds,
+                                          1e-6);
+        }
         if (!q) return INFINITY;
         SeatTouch t;
         t.seat = planned_touch.seat;
