@@ -585,18 +585,24 @@ bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string*
   for (const auto& [name, given] : touches_per_seat) {
     // Enough generic touches to show the structure (a seat has three
     // unknowns), not one inverse kinematics solve per real touch.
+    // Free solves first (fast); where too few of them turn into the joint
+    // limits (narrow ones), the limits as bounds of the solve (see
+    // sim/inverse_kinematics.h).
     const int wanted = std::clamp(given, 12, 40);
     int reached = 0;
-    for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
-      const Eigen::VectorXd start = sim::RandomJointReadings(current, &rng);
-      const auto q =
-          sim::SolveInverseKinematics(current, seats.at(name), {start.begin(), start.end()});
-      if (!q) continue;
-      SeatTouch touch;
-      touch.seat = name;
-      touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
-      generic.seat_touches.push_back(touch);
-      ++reached;
+    for (const auto limits :
+         {sim::JointLimitHandling::kTurnsAfterSolve, sim::JointLimitHandling::kBounds}) {
+      for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
+        const Eigen::VectorXd start = sim::RandomJointReadings(current, &rng);
+        const auto q = sim::SolveInverseKinematics(current, seats.at(name),
+                                                   {start.begin(), start.end()}, limits);
+        if (!q) continue;
+        SeatTouch touch;
+        touch.seat = name;
+        touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+        generic.seat_touches.push_back(touch);
+        ++reached;
+      }
     }
     if (reached < 3) {  // unreachable for the current model: use the real touches
       for (const SeatTouch& t : active_->seat_touches) {

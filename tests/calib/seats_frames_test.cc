@@ -10,6 +10,7 @@
 #include "armcal/eval/seat_statistics.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
+#include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/sim/simulator.h"
 
 namespace armcal {
@@ -92,6 +93,46 @@ TEST(Seats, OneLengthRestoresTheScale) {
   EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
   EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
+}
+
+// Joint 2 within [30°, 35°]: few free inverse-kinematics solves turn into
+// so narrow a window, so the structural analysis reaches its generic touches
+// with the limits as bounds; it must still find every coupling (with the real
+// touches instead, misfit at the nominal model hid one: rank 31).
+TEST(Seats, NarrowJointLimitsStillShowTheStructure) {
+  ArmModel arm = Nominal();
+  arm.joint_limits[1] = {DegToRad(30.0), DegToRad(35.0)};
+  ArmModel truth = Truth();
+  truth.joint_limits = arm.joint_limits;
+  const std::vector<std::vector<double>> placed = {
+      {20, 32.5, -30, 40, 10, 30}, {-60, 32.5, 50, -70, 30, -40}, {120, 32.5, 10, 100, -60, 20}};
+  sim::SimulationOptions o;
+  o.num_poses = 0;
+  for (size_t s = 0; s < placed.size(); ++s) {
+    Eigen::VectorXd q(6);
+    for (int j = 0; j < 6; ++j) q[j] = DegToRad(placed[s][j]);
+    o.seats[std::string(1, static_cast<char>('A' + s))] = ProbePosition(arm, q.data());
+  }
+  o.touches_per_seat = 20;
+  o.touch_noise_mm = 0.01;
+  o.seed = 3;
+  Observations data = testing::SimulateObservations(truth, o);
+  for (const auto& [a, b] : {std::pair<std::string, std::string>{"A", "B"}, {"B", "C"}}) {
+    ArtifactLength l;
+    l.from = a;
+    l.to = b;
+    l.length_mm = (o.seats.at(a) - o.seats.at(b)).norm();
+    l.sigma_mm = 0.001;
+    data.lengths.push_back(l);
+  }
+  std::string error;
+  const auto r = Calibrate(arm, arm, data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
+  EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
+  EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
+  // Seen: 1.87e4, and 1.61e7 with the real touches.
+  EXPECT_LT(r->identifiability.free_condition_number, 1e5);
 }
 
 // The comparison: 3 seats × 20 articulations, 2 lengths (σ 1 µm),
