@@ -235,8 +235,14 @@ int Run() {
       std::string error;
       auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error);
       if (!touches) throw armcal::InputError(FLAGS_seats, error);
+      if (const int missed = FLAGS_num_candidates - static_cast<int>(touches->size())) {
+        warnings.push_back(FLAGS_seats + ": " + std::to_string(missed) + " of the " +
+                           std::to_string(FLAGS_num_candidates) +
+                           " candidate touches left out: no articulation within the joint limits "
+                           "from 40 random starts each (narrow joint limits?)");
+      }
       candidates = std::move(*touches);
-      candidates_source = std::to_string(FLAGS_num_candidates) + " touches of the " +
+      candidates_source = std::to_string(candidates.size()) + " touches of the " +
                           std::to_string(seats.size()) + " seats of " + FLAGS_seats +
                           " (inverse kinematics from random starts, seed " +
                           std::to_string(FLAGS_seed) + ")";

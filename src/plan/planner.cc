@@ -4,7 +4,6 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <map>
@@ -598,47 +597,42 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
     uint64_t seed, std::string* error, int num_threads) {
-  std::vector<PlanCandidate> candidates;
-  if (seats_mm.empty() || count < 1) return candidates;
+  if (seats_mm.empty() || count < 1) return std::vector<PlanCandidate>();
   const std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(),
                                                                    seats_mm.end());
-  candidates.resize(count);
-  enum : char { kNotTried, kReached, kUnreached };
-  std::vector<char> outcome(count, kNotTried);
-  std::atomic<bool> unreached{false};
+  std::vector<std::optional<PlanCandidate>> touches(count);
   auto reach = [&](int k) {
     const auto& [name, position] = seats[k % seats.size()];
     sim::Rng rng(seed ^ (0x9E3779B97F4A7C15ULL * static_cast<uint64_t>(k + 1)));
-    const auto q = sim::ReachPoint(model, position, &rng);
-    if (!q) {
-      outcome[k] = kUnreached;
-      unreached = true;
-      return;
+    if (const auto q = sim::ReachPoint(model, position, &rng)) {
+      touches[k] = PlanCandidate{Eigen::Map<const Eigen::VectorXd>(q->data(), q->size()), name};
     }
-    candidates[k].joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
-    candidates[k].seat = name;
-    outcome[k] = kReached;
+    return touches[k].has_value();
   };
-  // Each seat once first, so that one out of reach fails at once (40 starts)
-  // rather than once per touch.
+  // Each seat once first: one out of reach fails at once (40 starts) rather
+  // than once per touch. Later, a touch whose starts all miss (narrow joint
+  // limits) is left out: its seat is reachable.
   const int first = std::min<int>(count, seats.size());
-  for (int k = 0; k < first && !unreached; ++k) reach(k);
-  if (!unreached) {
-    internal::ForEachShare(count - first, num_threads, [&](size_t begin, size_t end) {
-      for (size_t k = first + begin; k < first + end && !unreached; ++k) reach(k);
-    });
+  for (int k = 0; k < first; ++k) {
+    if (reach(k)) continue;
+    if (error) {
+      const auto& [name, position] = seats[k];
+      *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
+               io::FormatPrintf("%g", position.y()) + ", " + io::FormatPrintf("%g", position.z()) +
+               ") mm: no articulation within the joint limits reaches it (inverse kinematics of "
+               "the nominal model from 20 random starts, and 20 with the limits as bounds of "
+               "the solve)";
+    }
+    return std::nullopt;
   }
-  const auto failed = std::find(outcome.begin(), outcome.end(), kUnreached);
-  if (failed == outcome.end()) return candidates;
-  if (error) {
-    const auto& [name, position] = seats[(failed - outcome.begin()) % seats.size()];
-    *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
-             io::FormatPrintf("%g", position.y()) + ", " + io::FormatPrintf("%g", position.z()) +
-             ") mm: no articulation within the joint limits reaches it (inverse kinematics of "
-             "the nominal model from 20 random starts, and 20 with the limits as bounds of the "
-             "solve)";
+  internal::ForEachShare(count - first, num_threads, [&](size_t begin, size_t end) {
+    for (size_t k = first + begin; k < first + end; ++k) reach(k);
+  });
+  std::vector<PlanCandidate> reached;
+  for (std::optional<PlanCandidate>& touch : touches) {
+    if (touch) reached.push_back(std::move(*touch));
   }
-  return std::nullopt;
+  return reached;
 }
 
 std::optional<PlanResult> PlanPoses(const ArmModel& model,

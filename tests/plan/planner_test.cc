@@ -542,7 +542,8 @@ Observations Touches(const std::vector<PlanCandidate>& candidates, const std::ve
 
 // Each touch draws from a random stream of its own: the same articulations
 // on 1, 2 or 3 threads, each on its seat and within the joint limits, the
-// seats in turn; a seat out of reach is named at once.
+// seats in turn; a touch that misses is left out; a seat out of reach is
+// named at once.
 TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
   const ArmModel& nominal = Seed().nominal;
   const auto seats = SeatsInReach(nominal, 3, 71);
@@ -570,6 +571,28 @@ TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
       EXPECT_GE(c.joints_rad[j], nominal.LimitOf(j).min);
       EXPECT_LE(c.joints_rad[j], nominal.LimitOf(j).max);
     }
+  }
+  // Joint 2 within [30°, 35°]: the seats are reachable, but now and then a
+  // touch's 40 starts all miss; it is left out, not taken for a seat out of
+  // reach.
+  ArmModel narrow = nominal;
+  narrow.joint_limits[1] = {DegToRad(30.0), DegToRad(35.0)};
+  std::map<std::string, Eigen::Vector3d> placed;
+  for (const auto& [name, q_deg] :
+       {std::pair<std::string, std::vector<double>>{"A", {20, 32.5, -30, 40, 10, 30}},
+        {"B", {-60, 32.5, 50, -70, 30, -40}}}) {
+    Eigen::VectorXd q(6);
+    for (int j = 0; j < 6; ++j) q[j] = DegToRad(q_deg[j]);
+    placed[name] = ProbePosition(narrow, q.data());
+  }
+  const auto sparse = SeatCandidates(narrow, placed, 2000, 1, &error);
+  ASSERT_TRUE(sparse) << error;
+  EXPECT_LT(sparse->size(), 2000u);  // seen: 1999
+  EXPECT_GT(sparse->size(), 1900u);
+  for (const PlanCandidate& c : *sparse) {
+    EXPECT_LT((ProbePosition(narrow, c.joints_rad.data()) - placed.at(c.seat)).norm(), 1e-9);
+    EXPECT_GE(c.joints_rad[1], narrow.LimitOf(1).min);
+    EXPECT_LE(c.joints_rad[1], narrow.LimitOf(1).max);
   }
   auto far = seats;
   far["Z"] = Eigen::Vector3d(9000.0, 0.0, 0.0);
