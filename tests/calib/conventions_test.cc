@@ -210,14 +210,8 @@ TEST(Conventions, EveryDataTypeAndOptionWorksWithBetaAndMdh) {
       o.seats[std::string(1, "ABC"[s])] = ProbePosition(truth, q);
     }
     Observations seats = testing::SimulateObservations(truth, o);
-    for (const auto& [from, to] : {std::pair{"A", "B"}, std::pair{"B", "C"}}) {
-      ArtifactLength l;
-      l.from = from;
-      l.to = to;
-      l.length_mm = (o.seats.at(from) - o.seats.at(to)).norm();
-      l.sigma_mm = 0.001;
-      seats.lengths.push_back(l);
-    }
+    seats.lengths = {testing::BallBar(o.seats, "A", "B", 0.001),
+                     testing::BallBar(o.seats, "B", "C", 0.001)};
     CalibrationOptions free_probe;
     free_probe.free = nominal.convention == DhConvention::kModified
                           ? std::vector<std::string>{"probe_x", "probe_y"}

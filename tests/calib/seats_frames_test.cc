@@ -46,12 +46,7 @@ Observations SeatData(double touch_noise, uint64_t seed) {
 }
 
 void AddLength(Observations* data, const std::string& a, const std::string& b, double sigma) {
-  ArtifactLength l;
-  l.from = a;
-  l.to = b;
-  l.length_mm = (kSeats.at(a) - kSeats.at(b)).norm();
-  l.sigma_mm = sigma;
-  data->lengths.push_back(l);
+  data->lengths.push_back(testing::BallBar(kSeats, a, b, sigma));
 }
 
 Observations ReferenceData(int poses, double noise, uint64_t seed) {
@@ -117,14 +112,8 @@ TEST(Seats, NarrowJointLimitsStillShowTheStructure) {
   o.touch_noise_mm = 0.01;
   o.seed = 3;
   Observations data = testing::SimulateObservations(truth, o);
-  for (const auto& [a, b] : {std::pair<std::string, std::string>{"A", "B"}, {"B", "C"}}) {
-    ArtifactLength l;
-    l.from = a;
-    l.to = b;
-    l.length_mm = (o.seats.at(a) - o.seats.at(b)).norm();
-    l.sigma_mm = 0.001;
-    data.lengths.push_back(l);
-  }
+  data.lengths = {testing::BallBar(o.seats, "A", "B", 0.001),
+                  testing::BallBar(o.seats, "B", "C", 0.001)};
   std::string error;
   const auto r = Calibrate(arm, arm, data, {}, &error);
   ASSERT_TRUE(r) << error;

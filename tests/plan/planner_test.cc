@@ -26,6 +26,7 @@
 namespace armcal {
 namespace {
 
+using testing::BallBar;
 using testing::Seed;
 
 using testing::Measure;
@@ -513,17 +514,6 @@ std::map<std::string, Eigen::Vector3d> SeatsInReach(const ArmModel& model, int c
     seats[std::string(1, static_cast<char>('A' + s))] = ProbePosition(model, poses[s].data());
   }
   return seats;
-}
-
-// A calibrated length between two of `seats`, at their distance.
-ArtifactLength BallBar(const std::map<std::string, Eigen::Vector3d>& seats, const std::string& from,
-                       const std::string& to, double sigma_mm) {
-  ArtifactLength bar;
-  bar.from = from;
-  bar.to = to;
-  bar.length_mm = (seats.at(from) - seats.at(to)).norm();
-  bar.sigma_mm = sigma_mm;
-  return bar;
 }
 
 // The touches of `candidates` at `poses`, as a calibration reads them.

@@ -2,6 +2,9 @@
 // and simulated observations of a known arm.
 #pragma once
 
+#include <map>
+#include <string>
+
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/sim/simulator.h"
@@ -34,6 +37,17 @@ inline Observations SimulateObservations(const ArmModel& truth, int poses, doubl
   options.noise_mm = noise_mm;
   options.seed = seed;
   return SimulateObservations(truth, options);
+}
+
+/// A calibrated length between two of `seats`, at their distance.
+inline ArtifactLength BallBar(const std::map<std::string, Eigen::Vector3d>& seats,
+                              const std::string& from, const std::string& to, double sigma_mm) {
+  ArtifactLength bar;
+  bar.from = from;
+  bar.to = to;
+  bar.length_mm = (seats.at(from) - seats.at(to)).norm();
+  bar.sigma_mm = sigma_mm;
+  return bar;
 }
 
 }  // namespace armcal::testing
