@@ -157,9 +157,9 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 /// (sim::ReachPoint: inverse kinematics from random starts within the joint
 /// limits). nullopt with the reason in *error when a seat cannot be reached
 /// (its first touch finds no articulation); a later touch that finds none
-/// (narrow joint limits) is left out, so there may be fewer. Touch k draws its starts from a random
-/// stream of its own (seed, k), on `num_threads` threads (0: one per core): the same touches on any
-/// number.
+/// (narrow joint limits) is left out, so there may be fewer. Touch k draws
+/// its starts from a random stream of its own (seed, k), on `num_threads`
+/// threads (0: one per core): the same touches on any number.
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
     uint64_t seed, std::string* error, int num_threads = 0);
