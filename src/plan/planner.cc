@@ -601,32 +601,36 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
   const std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(),
                                                                    seats_mm.end());
   std::vector<std::optional<PlanCandidate>> touches(count);
-  auto reach = [&](int k) {
+  auto reach = [&](int k, int attempts) {
     const auto& [name, position] = seats[k % seats.size()];
     sim::Rng rng(seed ^ (0x9E3779B97F4A7C15ULL * static_cast<uint64_t>(k + 1)));
-    if (const auto q = sim::ReachPoint(model, position, &rng)) {
+    if (const auto q = sim::ReachPoint(model, position, &rng, attempts)) {
       touches[k] = PlanCandidate{Eigen::Map<const Eigen::VectorXd>(q->data(), q->size()), name};
     }
     return touches[k].has_value();
   };
-  // Each seat once first: one out of reach fails at once (40 starts) rather
-  // than once per touch. Later, a touch whose starts all miss (narrow joint
-  // limits) is left out: its seat is reachable.
+  // Each seat once first: one out of reach fails at once rather than once per
+  // touch. Before a seat is called out of reach, its first touch gets ten
+  // times the starts: within joint limits 2° wide, 2 % of reachable seats
+  // miss 20 + 20 starts, and 200 + 200 recover nearly all. Later, a touch
+  // whose starts all miss is left out: its seat is reachable.
+  constexpr int kAttempts = 20, kFirstTouchAttempts = 200;
   const int first = std::min<int>(count, seats.size());
   for (int k = 0; k < first; ++k) {
-    if (reach(k)) continue;
+    if (reach(k, kAttempts) || reach(k, kFirstTouchAttempts)) continue;
     if (error) {
       const auto& [name, position] = seats[k];
       *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
                io::FormatPrintf("%g", position.y()) + ", " + io::FormatPrintf("%g", position.z()) +
                ") mm: no articulation within the joint limits reaches it (inverse kinematics of "
-               "the nominal model from 20 random starts, and 20 with the limits as bounds of "
-               "the solve)";
+               "the nominal model from " +
+               std::to_string(kFirstTouchAttempts) + " random starts, and " +
+               std::to_string(kFirstTouchAttempts) + " with the limits as bounds of the solve)";
     }
     return std::nullopt;
   }
   internal::ForEachShare(count - first, num_threads, [&](size_t begin, size_t end) {
-    for (size_t k = first + begin; k < first + end; ++k) reach(k);
+    for (size_t k = first + begin; k < first + end; ++k) reach(k, kAttempts);
   });
   std::vector<PlanCandidate> reached;
   for (std::optional<PlanCandidate>& touch : touches) {

@@ -584,6 +584,24 @@ TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
     EXPECT_GE(c.joints_rad[1], narrow.LimitOf(1).min);
     EXPECT_LE(c.joints_rad[1], narrow.LimitOf(1).max);
   }
+  // Joint 2 within [0°, 2°]: a seat whose first touch misses 20 + 20 starts
+  // for 9 of these 20 seeds, reached with ten times the starts.
+  ArmModel narrower = nominal;
+  narrower.joint_limits[1] = {0.0, DegToRad(2.0)};
+  const double hard_deg[] = {179.5625, 0.1971, -125.3543, 41.5375, 76.6859, -3.4232};
+  Eigen::VectorXd hard(6);
+  for (int j = 0; j < 6; ++j) hard[j] = DegToRad(hard_deg[j]);
+  const std::map<std::string, Eigen::Vector3d> hard_seat{
+      {"H", ProbePosition(narrower, hard.data())}};
+  for (uint64_t seed = 1; seed <= 20; ++seed) {
+    const auto touch = SeatCandidates(narrower, hard_seat, 1, seed, &error, 1);
+    ASSERT_TRUE(touch) << seed << ": " << error;
+    ASSERT_EQ(touch->size(), 1u);
+    EXPECT_LT((ProbePosition(narrower, (*touch)[0].joints_rad.data()) - hard_seat.at("H")).norm(),
+              1e-9);
+    EXPECT_GE((*touch)[0].joints_rad[1], 0.0);
+    EXPECT_LE((*touch)[0].joints_rad[1], DegToRad(2.0));
+  }
   auto far = seats;
   far["Z"] = Eigen::Vector3d(9000.0, 0.0, 0.0);
   EXPECT_FALSE(SeatCandidates(nominal, far, 5000, 5, &error, 2));

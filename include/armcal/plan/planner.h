@@ -156,8 +156,9 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 /// articulation of the nominal model that puts the probe on the seat
 /// (sim::ReachPoint: inverse kinematics from random starts within the joint
 /// limits). nullopt with the reason in *error when a seat cannot be reached
-/// (its first touch finds no articulation); a later touch that finds none
-/// (narrow joint limits) is left out, so there may be fewer. Touch k draws
+/// (its first touch finds no articulation, with ten times the starts of the
+/// others); a later touch that finds none (narrow joint limits) is left out,
+/// so there may be fewer. Touch k draws
 /// its starts from a random stream of its own (seed, k), on `num_threads`
 /// threads (0: one per core): the same touches on any number.
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
