@@ -129,14 +129,24 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
   }
   // Seat touches: the touched point (seat + touch noise) reached by inverse
   // kinematics, then encoder noise on the written reading. (The limits bound
-  // the solve, as they always have here: the shipped seat data regenerate.)
+  // the first 50 solves, as they always have here: the shipped seat data
+  // regenerate. Narrow joint limits can miss them all; then 200 free and 200
+  // bounded starts.)
   Rng seat_rng(options.seed ^ 0x5ea75ea75ea7ULL);
   for (const auto& [name, centre] : options.seats) {
     for (int t = 0; t < options.touches_per_seat; ++t) {
       Eigen::Vector3d target = centre;
       for (int k = 0; k < 3; ++k) target[k] += options.touch_noise_mm * seat_rng.Normal();
-      const auto q = ReachPoint(truth, target, &seat_rng, 50, JointLimitHandling::kBounds);
-      if (!q) throw std::runtime_error("seat " + name + " cannot be reached by the arm");
+      auto q = ReachPoint(truth, target, &seat_rng, 50, JointLimitHandling::kBounds);
+      if (!q) q = ReachPoint(truth, target, &seat_rng, 200);
+      if (!q) {
+        throw std::runtime_error("seat " + name + " at (" + io::FormatPrintf("%g", centre.x()) +
+                                 ", " + io::FormatPrintf("%g", centre.y()) + ", " +
+                                 io::FormatPrintf("%g", centre.z()) + ") mm, touch " +
+                                 std::to_string(t + 1) +
+                                 ": no articulation of the arm within its joint limits reaches "
+                                 "it (inverse kinematics from 450 random starts)");
+      }
       SimulatedPose pose;
       pose.seat = name;
       pose.joints_deg.resize(n);

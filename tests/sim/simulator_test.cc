@@ -163,6 +163,38 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
   EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
 }
 
+// Joint 2 within [0°, 2°]: 50 bounded starts miss some touches of these
+// seats (seat A's first, for seed 3); more starts reach them all. A seat out
+// of reach is an error that names it.
+TEST(Simulator, SeatTouchesReachSeatsThatNarrowJointLimitsMakeHard) {
+  ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  arm.joint_limits[1] = {0.0, DegToRad(2.0)};
+  sim::SimulationOptions options;
+  options.num_poses = 0;
+  options.seed = 3;
+  options.seats = {{"A", {-158.5492, -140.6543, 197.8508}},
+                   {"B", {-270.0697, 295.9776, 102.0866}},
+                   {"C", {-368.7091, 57.0262, 109.9636}}};
+  const std::vector<sim::SimulatedPose> touches = sim::SimulatePoses(arm, options);
+  ASSERT_EQ(touches.size(), 60u);
+  for (const sim::SimulatedPose& touch : touches) {
+    std::vector<double> q(6);
+    for (int j = 0; j < 6; ++j) q[j] = DegToRad(touch.joints_deg[j]);
+    EXPECT_LT((ProbePosition(arm, q.data()) - options.seats.at(touch.seat)).norm(), 1e-4);
+    EXPECT_GE(touch.joints_deg[1], 0.0);
+    EXPECT_LE(touch.joints_deg[1], 2.0);
+  }
+  options.seats["Z"] = Eigen::Vector3d(9000.0, 0.0, 0.0);
+  try {
+    sim::SimulatePoses(arm, options);
+    ADD_FAILURE() << "seat Z at 9 m was reached";
+  } catch (const std::runtime_error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "seat Z at (9000, 0, 0) mm, touch 1: no articulation of the arm within its joint "
+              "limits reaches it (inverse kinematics from 450 random starts)");
+  }
+}
+
 // Angles lie within ±1e6 deg: the model's, its joint limits (the bound
 // itself converts exactly) and the simulated readings.
 TEST(Simulator, KeepsAnglesWithinTheBoundTheReadersTake) {

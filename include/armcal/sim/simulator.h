@@ -58,12 +58,13 @@ struct SimulatedPose {
   std::string seat;                // non-empty for a seat touch
 };
 
-/// Draws the poses (same options → same poses, bit for bit).
+/// Draws the poses (same options → same poses, bit for bit). Throws
+/// std::runtime_error when no articulation within the joint limits reaches a
+/// seat touch (50 bounded, then 200 free and 200 bounded random starts).
 std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options);
 
 /// The poses as a pose CSV with header "id,q1..qN,x,y,z" (and ",seat" when
 /// there are seat touches); the comment lines (may be empty) come first.
-/// Throws std::runtime_error when a seat cannot be reached.
 std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
                        const SimulationOptions& options, const std::string& comment);
 
