@@ -587,22 +587,31 @@ bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string*
     // unknowns), not one inverse kinematics solve per real touch.
     // Free solves first (fast); where too few of them turn into the joint
     // limits (narrow ones), the limits as bounds of the solve (see
-    // sim/inverse_kinematics.h).
+    // sim/inverse_kinematics.h); where still too few reach the seat, solves
+    // that start from the real touches, which lie within the limits and near
+    // the seat. (The real touches themselves misfit the current model, and
+    // misfit hides couplings: joint 2 within [0°, 2°] hid theta1's.)
     const int wanted = std::clamp(given, 12, 40);
     int reached = 0;
+    auto add_solved = [&](const Eigen::VectorXd& start, sim::JointLimitHandling limits) {
+      const auto q = sim::SolveInverseKinematics(current, seats.at(name),
+                                                 {start.begin(), start.end()}, limits);
+      if (!q) return;
+      SeatTouch touch;
+      touch.seat = name;
+      touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
+      generic.seat_touches.push_back(touch);
+      ++reached;
+    };
     for (const auto limits :
          {sim::JointLimitHandling::kTurnsAfterSolve, sim::JointLimitHandling::kBounds}) {
       for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
-        const Eigen::VectorXd start = sim::RandomJointReadings(current, &rng);
-        const auto q = sim::SolveInverseKinematics(current, seats.at(name),
-                                                   {start.begin(), start.end()}, limits);
-        if (!q) continue;
-        SeatTouch touch;
-        touch.seat = name;
-        touch.joints_rad = Eigen::Map<const Eigen::VectorXd>(q->data(), q->size());
-        generic.seat_touches.push_back(touch);
-        ++reached;
+        add_solved(sim::RandomJointReadings(current, &rng), limits);
       }
+    }
+    for (size_t k = 0; k < active_->seat_touches.size() && reached < wanted; ++k) {
+      const SeatTouch& t = active_->seat_touches[k];
+      if (t.seat == name) add_solved(t.joints_rad, sim::JointLimitHandling::kBounds);
     }
     if (reached < 3) {  // unreachable for the current model: use the real touches
       for (const SeatTouch& t : active_->seat_touches) {

@@ -92,36 +92,56 @@ TEST(Seats, OneLengthRestoresTheScale) {
 
 // Joint 2 within [30°, 35°]: few free inverse-kinematics solves turn into
 // so narrow a window, so the structural analysis reaches its generic touches
-// with the limits as bounds; it must still find every coupling (with the real
-// touches instead, misfit at the nominal model hid one: rank 31).
+// with the limits as bounds. Within [0°, 2°], even those reach seat A from 1
+// start in 120, so it solves from the real touches. Either way it must find
+// every coupling: with the real touches themselves, misfit at the nominal
+// model hid theta1's (rank 31).
 TEST(Seats, NarrowJointLimitsStillShowTheStructure) {
-  ArmModel arm = Nominal();
-  arm.joint_limits[1] = {DegToRad(30.0), DegToRad(35.0)};
-  ArmModel truth = Truth();
-  truth.joint_limits = arm.joint_limits;
-  const std::vector<std::vector<double>> placed = {
-      {20, 32.5, -30, 40, 10, 30}, {-60, 32.5, 50, -70, 30, -40}, {120, 32.5, 10, 100, -60, 20}};
-  sim::SimulationOptions o;
-  o.num_poses = 0;
-  for (size_t s = 0; s < placed.size(); ++s) {
+  struct Case {
+    double min_deg, max_deg;
+    std::vector<Eigen::Vector3d> seats;  // on the nominal arm within the limits
+  };
+  auto probe_at = [](const std::vector<double>& q_deg) {
     Eigen::VectorXd q(6);
-    for (int j = 0; j < 6; ++j) q[j] = DegToRad(placed[s][j]);
-    o.seats[std::string(1, static_cast<char>('A' + s))] = ProbePosition(arm, q.data());
+    for (int j = 0; j < 6; ++j) q[j] = DegToRad(q_deg[j]);
+    return ProbePosition(Nominal(), q.data());  // joint limits play no part
+  };
+  const std::vector<Case> cases = {
+      {30,
+       35,
+       {probe_at({20, 32.5, -30, 40, 10, 30}), probe_at({-60, 32.5, 50, -70, 30, -40}),
+        probe_at({120, 32.5, 10, 100, -60, 20})}},
+      {0,
+       2,
+       {{-158.5492, -140.6543, 197.8508},
+        {-270.0697, 295.9776, 102.0866},
+        {-368.7091, 57.0262, 109.9636}}}};
+  for (const Case& c : cases) {
+    SCOPED_TRACE(std::to_string(c.min_deg) + " to " + std::to_string(c.max_deg) + " deg");
+    ArmModel arm = Nominal();
+    arm.joint_limits[1] = {DegToRad(c.min_deg), DegToRad(c.max_deg)};
+    ArmModel truth = Truth();
+    truth.joint_limits = arm.joint_limits;
+    sim::SimulationOptions o;
+    o.num_poses = 0;
+    for (size_t s = 0; s < c.seats.size(); ++s) {
+      o.seats[std::string(1, static_cast<char>('A' + s))] = c.seats[s];
+    }
+    o.touches_per_seat = 20;
+    o.touch_noise_mm = 0.01;
+    o.seed = 3;
+    Observations data = testing::SimulateObservations(truth, o);
+    data.lengths = {testing::BallBar(o.seats, "A", "B", 0.001),
+                    testing::BallBar(o.seats, "B", "C", 0.001)};
+    std::string error;
+    const auto r = Calibrate(arm, arm, data, {}, &error);
+    ASSERT_TRUE(r) << error;
+    EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
+    EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
+    EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
+    // Seen: 1.87e4 and 8.17e4; 1.2e7 from the real touches.
+    EXPECT_LT(r->identifiability.free_condition_number, 1e5);
   }
-  o.touches_per_seat = 20;
-  o.touch_noise_mm = 0.01;
-  o.seed = 3;
-  Observations data = testing::SimulateObservations(truth, o);
-  data.lengths = {testing::BallBar(o.seats, "A", "B", 0.001),
-                  testing::BallBar(o.seats, "B", "C", 0.001)};
-  std::string error;
-  const auto r = Calibrate(arm, arm, data, {}, &error);
-  ASSERT_TRUE(r) << error;
-  EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
-  EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
-  EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
-  // Seen: 1.87e4, and 1.61e7 with the real touches.
-  EXPECT_LT(r->identifiability.free_condition_number, 1e5);
 }
 
 // The comparison: 3 seats × 20 articulations, 2 lengths (σ 1 µm),
