@@ -609,9 +609,12 @@ bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string*
         add_solved(sim::RandomJointReadings(current, &rng), limits);
       }
     }
-    for (size_t k = 0; k < active_->seat_touches.size() && reached < wanted; ++k) {
-      const SeatTouch& t = active_->seat_touches[k];
-      if (t.seat == name) add_solved(t.joints_rad, sim::JointLimitHandling::kBounds);
+    int tried = 0;
+    for (const SeatTouch& t : active_->seat_touches) {
+      if (reached == wanted || tried == 3 * wanted) break;
+      if (t.seat != name) continue;
+      add_solved(t.joints_rad, sim::JointLimitHandling::kBounds);
+      ++tried;
     }
     if (reached < 3) {  // unreachable for the current model: use the real touches
       for (const SeatTouch& t : active_->seat_touches) {
