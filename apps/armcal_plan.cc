@@ -230,11 +230,13 @@ int Run() {
                           " random poses within the joint limits, seed " +
                           std::to_string(FLAGS_seed);
     } else {
+      std::map<std::string, armcal::io::SeatPlace> places;
       const std::map<std::string, Eigen::Vector3d> seats =
-          armcal::io::LoadSeatPositions(FLAGS_seats);
-      std::string error;
-      auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error);
-      if (!touches) throw armcal::InputError(FLAGS_seats, error);
+          armcal::io::LoadSeatPositions(FLAGS_seats, &places);
+      std::string error, unreachable;
+      auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error,
+                                            0, &unreachable);
+      if (!touches) throw armcal::io::SeatError(FLAGS_seats, places, unreachable, error);
       if (const int missed = FLAGS_num_candidates - static_cast<int>(touches->size())) {
         warnings.push_back(FLAGS_seats + ": " + std::to_string(missed) + " of the " +
                            std::to_string(FLAGS_num_candidates) +

@@ -88,12 +88,13 @@ int Run() {
   armcal::app::PrintWarnings("armcal_simulate", warnings);
 
   armcal::sim::SimulationOptions options;
+  std::map<std::string, armcal::io::SeatPlace> seat_places;
   options.num_poses = FLAGS_num_poses;
   options.noise_mm = FLAGS_noise_mm;
   options.joint_noise_deg = FLAGS_joint_noise_deg;
   options.seed = FLAGS_seed;
   if (!FLAGS_seats.empty()) {
-    options.seats = armcal::io::LoadSeatPositions(FLAGS_seats);
+    options.seats = armcal::io::LoadSeatPositions(FLAGS_seats, &seat_places);
     options.touches_per_seat = FLAGS_touches_per_seat;
     options.touch_noise_mm = FLAGS_touch_noise_mm;
   }
@@ -164,8 +165,8 @@ int Run() {
   std::string csv;
   try {
     csv = armcal::sim::SimulatePosesCsv(truth, options, comment + seat_comment);
-  } catch (const std::runtime_error& e) {
-    throw armcal::InputError(FLAGS_seats, e.what());
+  } catch (const armcal::sim::UnreachableSeat& e) {
+    throw armcal::io::SeatError(FLAGS_seats, seat_places, e.seat(), e.what());
   }
 
   armcal::io::AtomicOutputSet outputs;

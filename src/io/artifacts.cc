@@ -108,8 +108,9 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
   return out;
 }
 
-std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yaml_text,
-                                                          const std::string& source) {
+std::map<std::string, Eigen::Vector3d> ParseSeatPositions(
+    const std::string& yaml_text, const std::string& source,
+    std::map<std::string, SeatPlace>* places) {
   const YAML::Node root = LoadYamlDocument(yaml_text, source);
   if (!root || !root.IsMap() || !root["seats"] || !root["seats"].IsMap() ||
       root["seats"].size() == 0) {
@@ -135,12 +136,23 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yam
       c[k] = *v;
     }
     if (!seats.emplace(name, c).second) FailAt(source, entry.first, "seats: " + name + " twice");
+    if (const YAML::Mark mark = entry.first.Mark(); places && !mark.is_null()) {
+      (*places)[name] = SeatPlace{mark.line + 1, mark.column + 1};
+    }
   }
   return seats;
 }
 
-std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path) {
-  return ParseSeatPositions(ReadYamlFile(path, "seat"), path);
+std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path,
+                                                         std::map<std::string, SeatPlace>* places) {
+  return ParseSeatPositions(ReadYamlFile(path, "seat"), path, places);
+}
+
+InputError SeatError(const std::string& path, const std::map<std::string, SeatPlace>& places,
+                     const std::string& seat, const std::string& message) {
+  const auto place = places.find(seat);
+  if (place == places.end()) return InputError(path, message);
+  return InputError(path, place->second.line, place->second.column, message);
 }
 
 std::vector<ArtifactLength> LoadArtifacts(const std::string& path,

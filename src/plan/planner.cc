@@ -596,7 +596,7 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
-    uint64_t seed, std::string* error, int num_threads) {
+    uint64_t seed, std::string* error, int num_threads, std::string* unreachable_seat) {
   if (seats_mm.empty() || count < 1) return std::vector<PlanCandidate>();
   const std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(),
                                                                    seats_mm.end());
@@ -618,8 +618,9 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
   const int first = std::min<int>(count, seats.size());
   for (int k = 0; k < first; ++k) {
     if (reach(k, kAttempts) || reach(k, kFirstTouchAttempts)) continue;
+    const auto& [name, position] = seats[k];
+    if (unreachable_seat) *unreachable_seat = name;
     if (error) {
-      const auto& [name, position] = seats[k];
       *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
                io::FormatPrintf("%g", position.y()) + ", " + io::FormatPrintf("%g", position.z()) +
                ") mm: no articulation within the joint limits reaches it (inverse kinematics of "

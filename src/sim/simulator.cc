@@ -140,12 +140,12 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
       auto q = ReachPoint(truth, target, &seat_rng, 50, JointLimitHandling::kBounds);
       if (!q) q = ReachPoint(truth, target, &seat_rng, 200);
       if (!q) {
-        throw std::runtime_error("seat " + name + " at (" + io::FormatPrintf("%g", centre.x()) +
-                                 ", " + io::FormatPrintf("%g", centre.y()) + ", " +
-                                 io::FormatPrintf("%g", centre.z()) + ") mm, touch " +
-                                 std::to_string(t + 1) +
-                                 ": no articulation of the arm within its joint limits reaches "
-                                 "it (inverse kinematics from 450 random starts)");
+        throw UnreachableSeat(
+            name, "seat " + name + " at (" + io::FormatPrintf("%g", centre.x()) + ", " +
+                      io::FormatPrintf("%g", centre.y()) + ", " +
+                      io::FormatPrintf("%g", centre.z()) + ") mm, touch " + std::to_string(t + 1) +
+                      ": no articulation of the arm within its joint limits reaches "
+                      "it (inverse kinematics from 450 random starts)");
       }
       SimulatedPose pose;
       pose.seat = name;

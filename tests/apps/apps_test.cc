@@ -219,6 +219,17 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
                    "armcal_simulate", "a simulated joint reading is not within ±1e6 deg");
   EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
   EXPECT_FALSE(std::filesystem::exists(dir.File("t.yaml")));
+  // A seat out of the arm's reach: its line and column in the seat file.
+  const std::string seats =
+      dir.Write("seats.yaml", "seats:\n  A: [600, 300, 100]\n  Z: [9000, 0, 0]\n");
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                              " --out=" + dir.File("s.csv") + " --num_poses=0 --seats=" + seats),
+                   "armcal_simulate",
+                   seats + ":3:3: seat Z at (9000, 0, 0) mm, touch 1: no articulation");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --out=" + dir.File("s.csv") + " --num_poses=5 --seats=" + seats),
+                   "armcal_plan", seats + ":3:3: seat Z at (9000, 0, 0) mm: no articulation");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
 }
 
 TEST(Apps, RefusesToWriteOverAnInput) {

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "armcal/data/observations.h"
+#include "armcal/io/input_error.h"
 
 namespace armcal::io {
 
@@ -31,10 +32,24 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
                                            const std::set<std::string>* known_seats = nullptr,
                                            std::vector<std::string>* warnings = nullptr);
 
-/// Seat positions (YAML, for the simulator): `seats: {A: [x, y, z], ...}`
-/// in mm; names non-empty, coordinates finite.
-std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path);
-std::map<std::string, Eigen::Vector3d> ParseSeatPositions(const std::string& yaml_text,
-                                                          const std::string& source);
+/// Where a seat's name stands in its file (1-based), for messages about the
+/// seat rather than its syntax: one out of the arm's reach, say.
+struct SeatPlace {
+  int line = 0;
+  int column = 0;
+};
+
+/// Seat positions (YAML, for armcal_simulate and armcal_plan):
+/// `seats: {A: [x, y, z], ...}` in mm; names non-empty, coordinates finite.
+/// With `places`, where each seat is named.
+std::map<std::string, Eigen::Vector3d> LoadSeatPositions(
+    const std::string& path, std::map<std::string, SeatPlace>* places = nullptr);
+std::map<std::string, Eigen::Vector3d> ParseSeatPositions(
+    const std::string& yaml_text, const std::string& source,
+    std::map<std::string, SeatPlace>* places = nullptr);
+
+/// An InputError about seat `seat` of `path`, at its place when known.
+InputError SeatError(const std::string& path, const std::map<std::string, SeatPlace>& places,
+                     const std::string& seat, const std::string& message);
 
 }  // namespace armcal::io

@@ -18,7 +18,9 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <map>
+#include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "armcal/kinematics/arm_model.h"
@@ -58,8 +60,19 @@ struct SimulatedPose {
   std::string seat;                // non-empty for a seat touch
 };
 
+/// A seat touch that no articulation within the joint limits reaches.
+class UnreachableSeat : public std::runtime_error {
+ public:
+  UnreachableSeat(std::string seat, const std::string& message)
+      : std::runtime_error(message), seat_(std::move(seat)) {}
+  const std::string& seat() const { return seat_; }
+
+ private:
+  std::string seat_;
+};
+
 /// Draws the poses (same options → same poses, bit for bit). Throws
-/// std::runtime_error when no articulation within the joint limits reaches a
+/// UnreachableSeat when no articulation within the joint limits reaches a
 /// seat touch (50 bounded, then 200 free and 200 bounded random starts).
 std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options);
 
