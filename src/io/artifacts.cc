@@ -103,6 +103,22 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
         }
       }
     }
+    // The same bar written twice by mistake would count twice: its weight
+    // doubled. Two measurements of one bar differ in their digits.
+    for (size_t j = 0; j < out.size() && warnings; ++j) {
+      const ArtifactLength& o = out[j];
+      const bool same_pair = (o.from == length.from && o.to == length.to) ||
+                             (o.from == length.to && o.to == length.from);
+      if (same_pair && o.length_mm == length.length_mm && o.sigma_mm == length.sigma_mm) {
+        const YAML::Mark m = entry.Mark();
+        warnings->push_back(source + ":" + std::to_string(m.line + 1) + ":" +
+                            std::to_string(m.column + 1) + ": " + what + " repeats lengths[" +
+                            std::to_string(j + 1) + "] (" + length.from + "–" + length.to +
+                            ", the same length_mm and sigma_mm): counted as a second "
+                            "measurement; remove it if it is a copy");
+        break;
+      }
+    }
     out.push_back(length);
   }
   return out;
