@@ -14,6 +14,7 @@
 #include "armcal/io/model_io.h"
 #include "armcal/io/number_format.h"
 #include "armcal/io/pose_csv.h"
+#include "armcal/io/text_table.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/plan/planner.h"
 #include "armcal/report/plan_report.h"
@@ -101,14 +102,6 @@ constexpr char kUsage[] =
     "count as armcal_calibrate counts them). A prior: block in the model counts as\n"
     "armcal_calibrate counts it (--noprior: the data alone). On any error nothing is\n"
     "written and the exit status is 1.";
-
-// A CSV field: quoted, quotes doubled, when it holds a separator (RFC 4180).
-std::string CsvField(const std::string& text) {
-  if (text.find_first_of(",\"\r\n") == std::string::npos) return text;
-  std::string quoted = "\"";
-  for (char ch : text) quoted += ch == '"' ? std::string("\"\"") : std::string(1, ch);
-  return quoted + '"';
-}
 
 armcal::PlanCriterion CriterionFromFlag() {
   if (FLAGS_criterion == "d") return armcal::PlanCriterion::kD;
@@ -302,11 +295,11 @@ int Run() {
     report.ids.push_back(id);
     report.joints_rad.push_back(candidates[c].joints_rad);
     report.seats.push_back(candidates[c].seat);
-    csv += CsvField(id);
+    csv += armcal::io::CsvField(id);
     for (int j = 0; j < n; ++j) {
       csv += "," + armcal::io::FormatFixed(armcal::RadToDeg(candidates[c].joints_rad[j]), 6);
     }
-    if (touches) csv += "," + CsvField(candidates[c].seat);
+    if (touches) csv += "," + armcal::io::CsvField(candidates[c].seat);
     csv += "\n";
   }
   armcal::io::AtomicOutputSet outputs;

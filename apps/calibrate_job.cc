@@ -59,17 +59,6 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
-std::string CsvField(const std::string& text) {
-  if (text.find_first_of(",\"\n") == std::string::npos) return text;
-  std::string quoted = "\"";
-  for (char c : text) {
-    if (c == '\n') c = ' ';
-    quoted += c;
-    if (c == '"') quoted += '"';
-  }
-  return quoted + "\"";
-}
-
 }  // namespace
 
 ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
@@ -384,7 +373,7 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
       "validation_aligned_rms_mm,warnings,time_s,out_dir,error\n";
   for (size_t k = 0; k < arms.size(); ++k) {
     const ArmJobResult& r = results[k];
-    std::vector<std::string> f = {CsvField(arms[k].name), r.ok ? "ok" : "failed"};
+    std::vector<std::string> f = {io::CsvField(arms[k].name), r.ok ? "ok" : "failed"};
     if (r.ok) {
       f.insert(f.end(), {std::to_string(r.num_poses), std::to_string(r.rank),
                          std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
@@ -394,7 +383,7 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
     } else {
       f.insert(f.end(), 7, "");
     }
-    f.insert(f.end(), {Fixed(r.time_s, 4), CsvField(arms[k].out_dir), CsvField(r.error)});
+    f.insert(f.end(), {Fixed(r.time_s, 4), io::CsvField(arms[k].out_dir), io::CsvField(r.error)});
     for (size_t c = 0; c < f.size(); ++c) csv += (c ? "," : "") + f[c];
     csv += "\n";
   }

@@ -20,21 +20,6 @@ namespace {
 
 constexpr size_t kChunk = 4096;
 
-void AppendCsvField(const std::string& text, std::string* out) {
-  bool plain = true;
-  for (char c : text) plain &= c != ',' && c != '"';
-  if (plain) {
-    *out += text;
-    return;
-  }
-  *out += '"';
-  for (char c : text) {
-    if (c == '"') *out += '"';
-    *out += c;
-  }
-  *out += '"';
-}
-
 // A file written under a temporary name and renamed by Commit(), or stdout.
 class Output {
  public:

@@ -8,6 +8,7 @@
 
 #include "armcal/data/observations.h"
 #include "armcal/io/number_format.h"
+#include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/sim/inverse_kinematics.h"
@@ -186,7 +187,7 @@ std::string PosesToCsv(const std::vector<SimulatedPose>& poses, int num_joints,
       }
       if (seats) out << ",";
     } else {
-      out << ",,,," << poses[i].seat;
+      out << ",,,," << io::CsvField(poses[i].seat);
     }
     out << "\n";
   }

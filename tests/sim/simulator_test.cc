@@ -163,6 +163,24 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
   EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
 }
 
+// Seat names with a comma or a quote are quoted in the CSV (RFC 4180), so
+// that the file reads back: they were written bare, and the reader counted
+// one field too many.
+TEST(Simulator, SeatNamesWithSeparatorsReadBack) {
+  const ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  sim::SimulationOptions options;
+  options.num_poses = 2;
+  options.touches_per_seat = 2;
+  options.seats = {{"A,B", {600, 300, 100}}, {"cone \"C\"", {400, -500, 300}}};
+  testing::TempDir dir;
+  const std::string path = dir.Write("s.csv", sim::SimulatePosesCsv(arm, options));
+  const Observations data = io::LoadPoses(path, 6);
+  ASSERT_EQ(data.points.size(), 2u);
+  ASSERT_EQ(data.seat_touches.size(), 4u);
+  EXPECT_EQ(data.seat_touches[0].seat, "A,B");
+  EXPECT_EQ(data.seat_touches[3].seat, "cone \"C\"");
+}
+
 // Joint 2 within [0°, 2°]: 50 bounded starts miss some touches of these
 // seats (seat A's first, for seed 3); more starts reach them all. A seat out
 // of reach is an error that names it.

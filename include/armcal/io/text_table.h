@@ -91,6 +91,13 @@ class CsvReader {
 void SplitCsvLine(const std::string& line, const std::string& path, int line_number,
                   CsvRecord* record);
 
+/// `text` as one field that SplitCsvLine reads back: double-quoted, quotes
+/// doubled, when it holds a comma, a quote or blanks at either end (RFC
+/// 4180); a line break, which no field may span, becomes a space.
+std::string CsvField(std::string_view text);
+/// The same appended to *out (no allocation of its own).
+void AppendCsvField(std::string_view text, std::string* out);
+
 /// 0 when `text` is valid UTF-8, else the 1-based byte offset of the first
 /// invalid byte.
 size_t FindInvalidUtf8(std::string_view text);
