@@ -15,6 +15,10 @@ std::string Text(const std::string& source, const YAML::Node& node, const std::s
   if (!node.IsScalar() || node.Scalar().empty()) {
     FailAt(source, node, what + ": expected a seat name");
   }
+  if (HasControlBytes(node.Scalar())) {
+    FailAt(source, node,
+           what + ": seat name " + QuoteForMessage(node.Scalar()) + " holds a control character");
+  }
   return node.Scalar();
 }
 
@@ -136,6 +140,10 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(
   for (const auto& entry : root["seats"]) {
     const std::string name = entry.first.IsScalar() ? entry.first.Scalar() : "";
     if (name.empty()) FailAt(source, entry.first, "seats: expected a seat name");
+    if (HasControlBytes(name)) {
+      FailAt(source, entry.first,
+             "seats: seat name " + QuoteForMessage(name) + " holds a control character");
+    }
     const YAML::Node xyz = entry.second;
     if (!xyz.IsSequence() || xyz.size() != 3) {
       FailAt(source, xyz, "seats." + name + ": expected [x, y, z] in mm");

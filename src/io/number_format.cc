@@ -98,6 +98,13 @@ std::string QuoteForMessage(std::string_view text) {
   return "\"" + EscapeControlBytes(quoted) + (text.size() > limit ? "...\"" : "\"");
 }
 
+bool HasControlBytes(std::string_view text) {
+  return std::any_of(text.begin(), text.end(), [](char c) {
+    const unsigned char u = static_cast<unsigned char>(c);
+    return u < 0x20 || u == 0x7f;
+  });
+}
+
 std::string EscapeControlBytes(std::string_view text) {
   static const char kHex[] = "0123456789abcdef";
   std::string out;

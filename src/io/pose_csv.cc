@@ -159,6 +159,14 @@ struct RowParser {
     Fail(c, "expected a finite number, got " + QuoteForMessage(text));
   }
 
+  const std::string& SeatName(int c) const {
+    const std::string& name = row.fields[c];
+    if (HasControlBytes(name)) {
+      Fail(c, "seat name " + QuoteForMessage(name) + " holds a control character");
+    }
+    return name;
+  }
+
   double Coordinate(int c) const {
     const double x = Number(c);
     if (!IsLengthMm(x)) {
@@ -252,7 +260,7 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
       row.joints_rad[j] = parse.JointReading(columns.joints[j]);
     }
     if (columns.id >= 0) row.id = record.fields[columns.id];
-    if (columns.seat >= 0) row.seat = record.fields[columns.seat];
+    if (columns.seat >= 0) row.seat = parse.SeatName(columns.seat);
     row.source = {path, record.line};
     rows.push_back(std::move(row));
   }
@@ -357,7 +365,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
     } else if (filled == 0 && has_seat) {
       SeatTouch touch;
       touch.joints_rad = std::move(q);
-      touch.seat = record.fields[columns.seat];
+      touch.seat = parse.SeatName(columns.seat);
       touch.sigma_mm = sigma;
       touch.has_sigma = has_sigma;
       touch.id = id;

@@ -36,6 +36,10 @@ std::optional<double> ParseFiniteDouble(std::string_view text);
 /// Shortens `text` for quoting in a message (at most 40 characters).
 std::string QuoteForMessage(std::string_view text);
 
+/// Whether `text` holds a control byte (below 0x20, or 0x7f). Seat names
+/// may not: they appear in messages, reports and CSV fields, one line each.
+bool HasControlBytes(std::string_view text);
+
 /// `text` with each control byte (below 0x20, and 0x7f) written as \xNN, an
 /// escape that messages and YAML double-quoted scalars both read.
 std::string EscapeControlBytes(std::string_view text);
