@@ -135,18 +135,6 @@ bool CsvReader::Next(CsvRecord* record) {
   return false;
 }
 
-void AppendCsvField(std::string_view text, std::string* out) {
-  const bool quote = (!text.empty() && (IsBlank(text.front()) || IsBlank(text.back()))) ||
-                     text.find_first_of(",\"") != std::string_view::npos;
-  if (quote) *out += '"';
-  for (char c : text) {
-    if (c == '\n' || c == '\r') c = ' ';
-    *out += c;
-    if (c == '"') *out += '"';
-  }
-  if (quote) *out += '"';
-}
-
 std::string CsvField(std::string_view text) {
   std::string field;
   AppendCsvField(text, &field);

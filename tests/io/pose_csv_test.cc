@@ -206,5 +206,23 @@ TEST(CsvReader, LongLinesAcrossTheGrowingBuffer) {
   }
 }
 
+// What the writers put in a field, SplitCsvLine reads back (line breaks,
+// which no field may span, become spaces).
+TEST(CsvField, ReadsBackThroughSplitCsvLine) {
+  const std::vector<std::string> texts = {"p1",      "-108.066838", "A,B",  "cone \"C\"", " lead",
+                                          "trail\t", "in side",     "a\nb", "",           ","};
+  std::string line;
+  for (const std::string& text : texts) line += (line.empty() ? "" : ",") + io::CsvField(text);
+  EXPECT_EQ(io::CsvField("p1"), "p1");
+  EXPECT_EQ(io::CsvField("A,B"), "\"A,B\"");
+  EXPECT_EQ(io::CsvField("in side"), "in side");
+  io::CsvRecord record;
+  io::SplitCsvLine(line, "t.csv", 1, &record);
+  ASSERT_EQ(record.fields.size(), texts.size()) << line;
+  for (size_t k = 0; k < texts.size(); ++k) {
+    EXPECT_EQ(record.fields[k], k == 7 ? "a b" : texts[k]) << k << ": " << line;
+  }
+}
+
 }  // namespace
 }  // namespace armcal

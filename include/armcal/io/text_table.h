@@ -96,7 +96,27 @@ void SplitCsvLine(const std::string& line, const std::string& path, int line_num
 /// 4180); a line break, which no field may span, becomes a space.
 std::string CsvField(std::string_view text);
 /// The same appended to *out (no allocation of its own).
-void AppendCsvField(std::string_view text, std::string* out);
+inline void AppendCsvField(std::string_view text, std::string* out) {
+  // armcal_apply calls this for every field it keeps, a million rows a
+  // second. Commas, quotes, blanks and line breaks all sort before '-', so
+  // one comparison per byte clears the usual field (numbers, names).
+  bool plain = true;
+  for (char c : text) plain &= static_cast<unsigned char>(c) > ',';
+  if (plain) {
+    *out += text;
+    return;
+  }
+  bool quote = !text.empty() && (text.front() == ' ' || text.front() == '\t' ||
+                                 text.back() == ' ' || text.back() == '\t');
+  for (char c : text) quote |= c == ',' || c == '"';
+  if (quote) *out += '"';
+  for (char c : text) {
+    if (c == '\n' || c == '\r') c = ' ';
+    *out += c;
+    if (c == '"') *out += '"';
+  }
+  if (quote) *out += '"';
+}
 
 /// 0 when `text` is valid UTF-8, else the 1-based byte offset of the first
 /// invalid byte.
