@@ -352,18 +352,6 @@ class ModelParser {
 
 std::string Yaml(double value) { return FormatFixed(value, kDecimals); }
 
-// A YAML double-quoted scalar that reads back as `text`: control characters
-// as \xNN escapes, and bytes that are not UTF-8 (which no parsed model holds)
-// as U+FFFD.
-std::string QuoteYaml(const std::string& text) {
-  std::string quoted;
-  for (const char c : ReplaceInvalidUtf8(text)) {
-    if (c == '"' || c == '\\') quoted += '\\';
-    quoted += c;
-  }
-  return "\"" + EscapeControlBytes(quoted) + "\"";
-}
-
 }  // namespace
 
 ArmModel ParseModel(const std::string& yaml_text, const std::string& source,
@@ -435,10 +423,7 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
       for (size_t i = 0; i < prior.parameters.size(); ++i) {
         const ParameterPrior::Entry& e = prior.parameters[i];
         const auto kind = CalibrationParameterKind(e.name, model);
-        const bool plain = std::all_of(e.name.begin(), e.name.end(), [](char c) {
-          return std::isalnum(static_cast<unsigned char>(c)) || c == '_';
-        });
-        out << (i ? ", " : "") << (plain ? e.name : QuoteYaml(e.name)) << ": "
+        out << (i ? ", " : "") << YamlScalar(e.name) << ": "
             << Yaml(kind ? ToFileUnits(*kind, e.sigma) : e.sigma);
       }
       out << "}\n";

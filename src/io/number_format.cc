@@ -1,10 +1,13 @@
 #include "armcal/io/number_format.h"
 
 #include <algorithm>
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+
+#include "armcal/io/text_table.h"
 
 namespace armcal::io {
 namespace {
@@ -96,6 +99,23 @@ std::string QuoteForMessage(std::string_view text) {
     quoted += c;
   }
   return "\"" + EscapeControlBytes(quoted) + (text.size() > limit ? "...\"" : "\"");
+}
+
+std::string QuoteYaml(std::string_view text) {
+  std::string quoted;
+  for (const char c : ReplaceInvalidUtf8(std::string(text))) {
+    if (c == '"' || c == '\\') quoted += '\\';
+    quoted += c;
+  }
+  return "\"" + EscapeControlBytes(quoted) + "\"";
+}
+
+std::string YamlScalar(std::string_view text) {
+  const bool plain = !text.empty() && text != "null" && text != "Null" && text != "NULL" &&
+                     std::all_of(text.begin(), text.end(), [](char c) {
+                       return std::isalnum(static_cast<unsigned char>(c)) || c == '_';
+                     });
+  return plain ? std::string(text) : QuoteYaml(text);
 }
 
 bool HasControlBytes(std::string_view text) {

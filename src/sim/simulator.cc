@@ -47,7 +47,7 @@ std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
   std::ostringstream out;
   out << "lengths:\n";
   for (const auto& [a, b] : pairs) {
-    out << "  - {from: " << a << ", to: " << b
+    out << "  - {from: " << io::YamlScalar(a) << ", to: " << io::YamlScalar(b)
         << ", length_mm: " << io::FormatFixed((seats.at(a) - seats.at(b)).norm(), 10)
         << ", sigma_mm: " << io::FormatShortest(sigma_mm) << "}\n";
   }

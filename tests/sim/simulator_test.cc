@@ -6,6 +6,7 @@
 
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -179,6 +180,17 @@ TEST(Simulator, SeatNamesWithSeparatorsReadBack) {
   ASSERT_EQ(data.seat_touches.size(), 4u);
   EXPECT_EQ(data.seat_touches[0].seat, "A,B");
   EXPECT_EQ(data.seat_touches[3].seat, "cone \"C\"");
+  // The lengths file, YAML, quotes them too (and the YAML null word).
+  options.seats["null"] = Eigen::Vector3d(-300, 600, -100);
+  const std::vector<ArtifactLength> lengths = io::ParseArtifacts(
+      sim::LengthsYaml(options.seats, {{"A,B", "cone \"C\""}, {"cone \"C\"", "null"}}, 0.001),
+      "l.yaml");
+  ASSERT_EQ(lengths.size(), 2u);
+  EXPECT_EQ(lengths[0].from, "A,B");
+  EXPECT_EQ(lengths[0].to, "cone \"C\"");
+  EXPECT_EQ(lengths[1].to, "null");
+  EXPECT_NEAR(lengths[1].length_mm, (options.seats["null"] - options.seats["cone \"C\""]).norm(),
+              1e-9);
 }
 
 // Joint 2 within [0°, 2°]: 50 bounded starts miss some touches of these

@@ -36,6 +36,15 @@ std::optional<double> ParseFiniteDouble(std::string_view text);
 /// Shortens `text` for quoting in a message (at most 40 characters).
 std::string QuoteForMessage(std::string_view text);
 
+/// A YAML double-quoted scalar that reads back as `text`: control characters
+/// as \xNN escapes, and bytes that are not UTF-8 as U+FFFD.
+std::string QuoteYaml(std::string_view text);
+
+/// `text` as a YAML scalar that reads back as the same string: bare when it
+/// is a plain name (letters, digits and '_', not a null such as "null"),
+/// else QuoteYaml's.
+std::string YamlScalar(std::string_view text);
+
 /// Whether `text` holds a control byte (below 0x20, or 0x7f). Seat names
 /// may not: they appear in messages, reports and CSV fields, one line each.
 bool HasControlBytes(std::string_view text);
