@@ -274,8 +274,8 @@ std::string ParameterTable(const CalibrationResult& r) {
     const double bw = 220, mid = bw / 2, scale = (bw / 2 - 6) / span;
     const double delta = p.estimate - p.nominal;
     const double sd = p.stddev.value_or(0.0);
-    o << "<tr><td>" << p.name << "</td><td>" << p.unit << "</td><td>" << F("%.4f", p.nominal)
-      << "</td><td>" << WithDigits(p.estimate, p.stddev) << "</td><td>"
+    o << "<tr><td>" << Escape(p.name) << "</td><td>" << p.unit << "</td><td>"
+      << F("%.4f", p.nominal) << "</td><td>" << WithDigits(p.estimate, p.stddev) << "</td><td>"
       << WithDigits(delta, p.stddev) << "</td><td>"
       << (p.stddev ? F("%.2g", *p.stddev) : std::string("–")) << "</td><td>"
       << (p.ci95_low
@@ -337,10 +337,10 @@ std::string Heatmap(const CovarianceReport& cov) {
   }
   for (int i = 0; i < q; ++i) {
     o << "<text x=\"" << left - 4 << "\" y=\"" << top + cell * i + 13 << "\" class=\"yl\">"
-      << cov.names[i] << "</text>";
+      << Escape(cov.names[i]) << "</text>";
     o << "<text x=\"" << left + cell * i + 12 << "\" y=\"" << top - 4 << "\" class=\"hl\" "
       << "transform=\"rotate(-60 " << left + cell * i + 12 << " " << top - 4 << ")\">"
-      << cov.names[i] << "</text>";
+      << Escape(cov.names[i]) << "</text>";
     for (int j = 0; j < q; ++j) {
       const double rho = cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j));
       const int shade = static_cast<int>(255 * (1 - std::min(1.0, std::abs(rho))));
@@ -348,8 +348,8 @@ std::string Heatmap(const CovarianceReport& cov) {
       const char s1 = kHex[(shade >> 4) & 15], s2 = kHex[shade & 15];
       char colour[8] = {'#', 'f', 'f', s1, s2, s1, s2, '\0'};  // red: ρ ≥ 0
       if (rho < 0) colour[1] = s1, colour[2] = s2, colour[5] = 'f', colour[6] = 'f';
-      o << xs[j] << ys[i] << colour << "\"><title>" << cov.names[i] << " / " << cov.names[j]
-        << ": ρ = " << F("%.3f", rho) << "</title></rect>";
+      o << xs[j] << ys[i] << colour << "\"><title>" << Escape(cov.names[i]) << " / "
+        << Escape(cov.names[j]) << ": ρ = " << F("%.3f", rho) << "</title></rect>";
     }
   }
   o << "</svg>\n";
@@ -545,8 +545,8 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << "<p>" << pairs.size() << " pair" << (pairs.size() == 1 ? "" : "s")
         << " with |ρ| &gt; 0.9";
     for (size_t i = 0; i < pairs.size() && i < 30; ++i) {
-      out << (i ? ", " : ": ") << pairs[i].a << "/" << pairs[i].b << " (" << F("%.3f", pairs[i].rho)
-          << ")";
+      out << (i ? ", " : ": ") << Escape(pairs[i].a) << "/" << Escape(pairs[i].b) << " ("
+          << F("%.3f", pairs[i].rho) << ")";
     }
     out << ".</p>";
   } else {

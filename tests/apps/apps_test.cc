@@ -14,6 +14,7 @@
 #include "../testing/test_arms.h"
 #include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
+#include "armcal/io/pose_csv.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
@@ -443,6 +444,41 @@ TEST(Apps, PriorsFromTheModelAndTheFlags) {
   EXPECT_NE(bad.err.find("prior.length_mm: expected a standard deviation > 0 mm"),
             std::string::npos)
       << bad.err;
+}
+
+// Seat names are the user's text: markup, separators and YAML indicators
+// pass through every program and file. (armcal_simulate wrote them bare in
+// its CSV and YAML, which then did not read back, and report.html put
+// parameter names such as seat_<b>x</b>_x into the page as markup.)
+TEST(Apps, SeatNamesPassThroughEveryFile) {
+  testing::TempDir dir;
+  const std::string seats =
+      dir.Write("seats.yaml",
+                "seats:\n  \"<b>x</b>\": [600, 300, 100]\n  \"A,B: #c [d]\": [400, -500, 300]\n"
+                "  \"D&*e\": [-300, 600, -100]\n");
+  RunResult r = RunCommand(
+      Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" + " --seats=" + seats +
+      " --num_poses=0 --touches_per_seat=15 --touch_noise_mm=0.01 --out=" + dir.File("t.csv") +
+      " --artifacts_out=" + dir.File("l.yaml"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                 " --poses=" + dir.File("t.csv") + " --artifacts=" + dir.File("l.yaml") +
+                 " --quiet --out_dir=" + dir.File("out"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const std::string html = ReadFile(dir.File("out/report.html"));
+  EXPECT_EQ(html.find("<b>x</b>"), std::string::npos);
+  EXPECT_NE(html.find("seat_&lt;b&gt;x&lt;/b&gt;_x"), std::string::npos);
+  const auto json = nlohmann::json::parse(ReadFile(dir.File("out/report.json")));
+  EXPECT_EQ(json["spat"]["after"].size(), 3u);
+  EXPECT_EQ(json["lengths"]["after"]["lengths"].size(), 2u) << json["lengths"].dump();
+  r = RunCommand(Bin("armcal_plan") + " --model=" + kNominal + " --seats=" + seats +
+                 " --artifacts=" + dir.File("l.yaml") +
+                 " --num_poses=12 --num_candidates=300 --out=" + dir.File("plan.csv"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const Observations plan = io::LoadExistingPoses(dir.File("plan.csv"), 6);
+  std::set<std::string> touched;
+  for (const SeatTouch& t : plan.seat_touches) touched.insert(t.seat);
+  EXPECT_EQ(touched, (std::set<std::string>{"<b>x</b>", "A,B: #c [d]", "D&*e"}));
 }
 
 TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
