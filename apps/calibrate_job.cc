@@ -21,6 +21,7 @@
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
+#include "armcal/io/number_format.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -273,6 +274,11 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
     job.artifacts = resolve(field("artifacts"));
     job.out_dir = resolve(field("out_dir"));
     job.name = field("name").empty() ? "line " + std::to_string(row.line) : field("name");
+    if (io::HasControlBytes(job.name)) {
+      throw InputError(
+          path, row.line, row.columns[column.at("name")],
+          "column name: " + io::QuoteForMessage(job.name) + " holds a control character");
+    }
     if (!field("name").empty() && !names.insert(job.name).second) {
       throw InputError(path, row.line, row.columns[column.at("name")],
                        "column name: \"" + job.name +

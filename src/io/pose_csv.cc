@@ -159,11 +159,10 @@ struct RowParser {
     Fail(c, "expected a finite number, got " + QuoteForMessage(text));
   }
 
-  const std::string& SeatName(int c) const {
+  // A seat name or an id: they appear in messages and reports, one line each.
+  const std::string& Name(int c) const {
     const std::string& name = row.fields[c];
-    if (HasControlBytes(name)) {
-      Fail(c, "seat name " + QuoteForMessage(name) + " holds a control character");
-    }
+    if (HasControlBytes(name)) Fail(c, QuoteForMessage(name) + " holds a control character");
     return name;
   }
 
@@ -259,8 +258,8 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
     for (int j = 0; j < num_joints; ++j) {
       row.joints_rad[j] = parse.JointReading(columns.joints[j]);
     }
-    if (columns.id >= 0) row.id = record.fields[columns.id];
-    if (columns.seat >= 0) row.seat = parse.SeatName(columns.seat);
+    if (columns.id >= 0) row.id = parse.Name(columns.id);
+    if (columns.seat >= 0) row.seat = parse.Name(columns.seat);
     row.source = {path, record.line};
     rows.push_back(std::move(row));
   }
@@ -337,7 +336,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       sigma = {parse.Sigma(columns.sx), parse.Sigma(columns.sy), parse.Sigma(columns.sz)};
       has_sigma = true;
     }
-    const std::string id = columns.id >= 0 ? record.fields[columns.id] : "";
+    const std::string id = columns.id >= 0 ? parse.Name(columns.id) : "";
     const SourceLocation source{reader.path(), record.line};
     int filled = 0;
     if (columns.has_xyz()) {
@@ -365,7 +364,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
     } else if (filled == 0 && has_seat) {
       SeatTouch touch;
       touch.joints_rad = std::move(q);
-      touch.seat = parse.SeatName(columns.seat);
+      touch.seat = parse.Name(columns.seat);
       touch.sigma_mm = sigma;
       touch.has_sigma = has_sigma;
       touch.id = id;

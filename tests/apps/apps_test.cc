@@ -1278,6 +1278,9 @@ TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
        ":3:14: column out_dir: \"./x/../o/\" is used by an earlier arm"},
       {"name,model,poses,out_dir\narm,a.yaml,b.csv,o\narm,a.yaml,c.csv,p\n",
        ":3:1: column name: \"arm\" is used by an earlier arm"},
+      // A terminal escape in a name would reach the console's summary.
+      {"name,model,poses,out_dir\narm\x1b[2J,a.yaml,b.csv,o\n",
+       ":2:1: column name: \"arm\\x1b[2J\" holds a control character"},
       {"model,poses,out_dir\n# nothing\n", "lists no arms"},
   };
   std::filesystem::create_directory(dir.File("x"));
