@@ -413,7 +413,10 @@ std::string ModelToYaml(const ArmModel& model, const std::string& comment) {
     out << (i ? ", " : "") << model.fixed[i];
   }
   out << "]\n";
-  if (model.prior) {
+  if (model.prior && !model.prior->length_mm && !model.prior->angle_rad &&
+      model.prior->parameters.empty()) {
+    out << "prior: {}\n";  // read from one with only unknown keys (warned), say
+  } else if (model.prior) {
     const ParameterPrior& prior = *model.prior;
     out << "prior:  # 1-sigma tolerances around the nominal values (deg, mm)\n";
     if (prior.length_mm) out << "  length_mm: " << Yaml(*prior.length_mm) << "\n";

@@ -124,6 +124,18 @@ TEST(ModelIo, PriorRoundTrips) {
   // Without a prior, none is written.
   arm.prior.reset();
   EXPECT_EQ(io::ModelToYaml(arm, "").find("prior:"), std::string::npos);
+  // A prior with nothing in it (its keys unknown, warned) saves as one that
+  // loads back; "prior:" alone did not (found by the model fuzzer).
+  std::vector<std::string> warnings;
+  const ArmModel empty =
+      io::ParseModel("links:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\nprobe: {l: 9}\nprior: {l: 0}\n",
+                     "e.yaml", &warnings);
+  ASSERT_TRUE(empty.prior.has_value());
+  EXPECT_EQ(warnings.size(), 1u);
+  const std::string saved = io::ModelToYaml(empty, "");
+  const ArmModel reloaded = io::ParseModel(saved, "saved.yaml");
+  ASSERT_TRUE(reloaded.prior.has_value());
+  EXPECT_EQ(io::ModelToYaml(reloaded, ""), saved);
 }
 
 void ExpectModelError(const std::string& yaml, int line, const std::string& fragment) {
