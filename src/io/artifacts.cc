@@ -2,6 +2,10 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
+#include <map>
+#include <tuple>
+
 #include "armcal/data/observations.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
@@ -62,6 +66,8 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
            "lengths: expected a non-empty list of {from, to, length_mm, sigma_mm}");
   }
   std::vector<ArtifactLength> out;
+  // (seat, seat, length, σ) → the first entry with them: one look-up per entry.
+  std::map<std::tuple<std::string, std::string, double, double>, size_t> first_of;
   for (size_t i = 0; i < lengths.size(); ++i) {
     const YAML::Node entry = lengths[i];
     const std::string what = "lengths[" + std::to_string(i + 1) + "]";
@@ -109,19 +115,17 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
     }
     // The same bar written twice by mistake would count twice: its weight
     // doubled. Two measurements of one bar differ in their digits.
-    for (size_t j = 0; j < out.size() && warnings; ++j) {
-      const ArtifactLength& o = out[j];
-      const bool same_pair = (o.from == length.from && o.to == length.to) ||
-                             (o.from == length.to && o.to == length.from);
-      if (same_pair && o.length_mm == length.length_mm && o.sigma_mm == length.sigma_mm) {
-        const YAML::Mark m = entry.Mark();
-        warnings->push_back(source + ":" + std::to_string(m.line + 1) + ":" +
-                            std::to_string(m.column + 1) + ": " + what + " repeats lengths[" +
-                            std::to_string(j + 1) + "] (" + length.from + "–" + length.to +
-                            ", the same length_mm and sigma_mm): counted as a second "
-                            "measurement; remove it if it is a copy");
-        break;
-      }
+    const auto key =
+        std::make_tuple(std::min(length.from, length.to), std::max(length.from, length.to),
+                        length.length_mm, length.sigma_mm);
+    if (const auto [first, inserted] = first_of.emplace(key, i); !inserted && warnings) {
+      const YAML::Mark m = entry.Mark();
+      warnings->push_back(source + ":" + std::to_string(m.line + 1) + ":" +
+                          std::to_string(m.column + 1) + ": " + what + " repeats lengths[" +
+                          std::to_string(first->second + 1) + "] (" + length.from + "–" +
+                          length.to +
+                          ", the same length_mm and sigma_mm): counted as a second "
+                          "measurement; remove it if it is a copy");
     }
     out.push_back(length);
   }
