@@ -176,6 +176,11 @@ std::map<std::string, Eigen::Vector3d> LoadSeatPositions(const std::string& path
   return ParseSeatPositions(ReadYamlFile(path, "seat"), path, places);
 }
 
+std::string DescribeSeat(const std::string& name, const Eigen::Vector3d& position_mm) {
+  return "seat " + name + " at (" + FormatPrintf("%g", position_mm.x()) + ", " +
+         FormatPrintf("%g", position_mm.y()) + ", " + FormatPrintf("%g", position_mm.z()) + ") mm";
+}
+
 InputError SeatError(const std::string& path, const std::map<std::string, SeatPlace>& places,
                      const std::string& seat, const std::string& message) {
   const auto place = places.find(seat);

@@ -13,6 +13,7 @@
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/identifiability.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
@@ -621,9 +622,8 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const auto& [name, position] = seats[k];
     if (unreachable_seat) *unreachable_seat = name;
     if (error) {
-      *error = "seat " + name + " at (" + io::FormatPrintf("%g", position.x()) + ", " +
-               io::FormatPrintf("%g", position.y()) + ", " + io::FormatPrintf("%g", position.z()) +
-               ") mm: no articulation within the joint limits reaches it (inverse kinematics of "
+      *error = io::DescribeSeat(name, position) +
+               ": no articulation within the joint limits reaches it (inverse kinematics of "
                "the nominal model from " +
                std::to_string(kFirstTouchAttempts) + " random starts, and " +
                std::to_string(kFirstTouchAttempts) + " with the limits as bounds of the solve)";

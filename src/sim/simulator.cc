@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "armcal/data/observations.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/number_format.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -141,12 +142,10 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
       auto q = ReachPoint(truth, target, &seat_rng, 50, JointLimitHandling::kBounds);
       if (!q) q = ReachPoint(truth, target, &seat_rng, 200);
       if (!q) {
-        throw UnreachableSeat(
-            name, "seat " + name + " at (" + io::FormatPrintf("%g", centre.x()) + ", " +
-                      io::FormatPrintf("%g", centre.y()) + ", " +
-                      io::FormatPrintf("%g", centre.z()) + ") mm, touch " + std::to_string(t + 1) +
-                      ": no articulation of the arm within its joint limits reaches "
-                      "it (inverse kinematics from 450 random starts)");
+        throw UnreachableSeat(name,
+                              io::DescribeSeat(name, centre) + ", touch " + std::to_string(t + 1) +
+                                  ": no articulation of the arm within its joint limits reaches "
+                                  "it (inverse kinematics from 450 random starts)");
       }
       SimulatedPose pose;
       pose.seat = name;

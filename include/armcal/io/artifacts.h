@@ -48,6 +48,9 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(
     const std::string& yaml_text, const std::string& source,
     std::map<std::string, SeatPlace>* places = nullptr);
 
+/// "seat A at (600, 300, 100) mm": how messages name a seat.
+std::string DescribeSeat(const std::string& name, const Eigen::Vector3d& position_mm);
+
 /// An InputError about seat `seat` of `path`, at its place when known.
 InputError SeatError(const std::string& path, const std::map<std::string, SeatPlace>& places,
                      const std::string& seat, const std::string& message);
