@@ -3,7 +3,9 @@
 #include <gflags/gflags.h>
 #include <glog/logging.h>
 
+#include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <exception>
 #include <iostream>
@@ -103,7 +105,22 @@ std::string CommandLineMistake(int argc, char** argv) {
 
 }  // namespace
 
-int RunMain(const char* program, const std::string& usage, const char* flags_file, int argc,
+namespace {
+
+// The console output is part of the result (a plan's table, a calibration's
+// summary, armcal_apply --out=-): a program whose standard output could not
+// be written says so and fails, as `> /dev/full` should.
+int FlushStandardOutput(const char* program, int status) {
+  if (status != 0) return status;  // its error is said already
+  std::cout.flush();
+  errno = 0;
+  if (std::fflush(stdout) == 0 && !std::ferror(stdout) && std::cout.good()) return status;
+  std::cerr << program << ": error: cannot write to standard output"
+            << (errno ? std::string(": ") + std::strerror(errno) : std::string()) << "\n";
+  return 1;
+}
+
+int RunBody(const char* program, const std::string& usage, const char* flags_file, int argc,
             char** argv, const std::function<int()>& body) {
   for (int i = 1; i < argc; ++i) {
     const char* a = argv[i];
@@ -143,6 +160,13 @@ int RunMain(const char* program, const std::string& usage, const char* flags_fil
     std::cerr << program << ": error: " << e.what() << "\n";
     return 1;
   }
+}
+
+}  // namespace
+
+int RunMain(const char* program, const std::string& usage, const char* flags_file, int argc,
+            char** argv, const std::function<int()>& body) {
+  return FlushStandardOutput(program, RunBody(program, usage, flags_file, argc, argv, body));
 }
 
 void RequireFlag(const char* name, const std::string& value) {

@@ -40,8 +40,9 @@ constexpr char kUsage[] =
     "  reader | armcal_apply --model=m.yaml --with_sigma > points.csv\n\n"
     "Streams the input in chunks (constant memory, any file size). Columns other\n"
     "than q1..qN are copied; existing x,y,z (and sx,sy,sz) columns are replaced.\n"
-    "A file --out is written to a temporary name and renamed when complete; a bad\n"
-    "row stops the run (exit 1, no --out file) unless --skip_bad_rows.";
+    "A file --out is written to a temporary name and renamed when complete (a\n"
+    "device or pipe such as /dev/stdout is written in place); a bad row stops\n"
+    "the run (exit 1, no --out file) unless --skip_bad_rows.";
 constexpr char kProgram[] = "armcal_apply";
 
 int Run() {

@@ -12,67 +12,25 @@
 #include "armcal/io/input_error.h"
 
 namespace armcal::io {
-
-// Writes content to a fresh temporary beside `path` and starts its writeback
-// (so the files of a set reach the disk together); the caller syncs it.
-AtomicOutputSet::Temporary AtomicOutputSet::WriteTemporary(const std::string& path,
-                                                           const std::string& content) {
-  std::string pattern = path + ".tmp.XXXXXX";
-  std::vector<char> name(pattern.begin(), pattern.end());
-  name.push_back('\0');
-  const int fd = mkstemp(name.data());
-  if (fd < 0) {
-    throw InputError(path, std::string("cannot create the output file: ") + std::strerror(errno));
-  }
-  size_t written = 0;
-  while (written < content.size()) {
-    const ssize_t n = write(fd, content.data() + written, content.size() - written);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const int error = errno;
-      close(fd);
-      unlink(name.data());
-      throw InputError(path, std::string("cannot write the output file: ") + std::strerror(error));
-    }
-    written += static_cast<size_t>(n);
-  }
-  fchmod(fd, 0644);
-#ifdef SYNC_FILE_RANGE_WRITE
-  sync_file_range(fd, 0, 0, SYNC_FILE_RANGE_WRITE);  // a hint; fsync decides
-#endif
-  return {path, std::string(name.data()), fd};
-}
-
-// Makes the temporary durable and closes it; throws naming its final path.
-void AtomicOutputSet::SyncTemporary(Temporary& temporary) {
-  const std::string& path = temporary.path;
-  const bool ok = fsync(temporary.fd) == 0;
-  const int error = errno;
-  const bool closed = close(temporary.fd) == 0;
-  temporary.fd = -1;
-  if (!ok || !closed) {
-    throw InputError(
-        path, std::string("cannot write the output file: ") + std::strerror(ok ? errno : error));
-  }
-}
-
-void WriteFileAtomically(const std::string& path, const std::string& content) {
-  AtomicOutputSet set;
-  set.Add(path, content);
-  set.Commit();
-}
-
-AtomicOutputSet::~AtomicOutputSet() { Discard(); }
-
-void AtomicOutputSet::Discard() {
-  for (Temporary& t : temporaries_) {
-    if (t.fd >= 0) close(t.fd);
-    unlink(t.name.c_str());
-  }
-  temporaries_.clear();
-}
-
 namespace {
+
+std::string Why(const char* what, int error) {
+  return std::string(what) + ": " + std::strerror(error);
+}
+
+// The file an output named `path` replaces: `path` with symbolic links
+// followed, as a shell's `>` follows them (a dangling link's target is
+// created).
+std::string FollowLinks(const std::string& path) {
+  std::filesystem::path file = path;
+  std::error_code error;
+  for (int hops = 0; hops < 40 && std::filesystem::is_symlink(file, error); ++hops) {
+    const std::filesystem::path link = std::filesystem::read_symlink(file, error);
+    if (error) break;
+    file = link.is_absolute() ? link : file.parent_path() / link;
+  }
+  return file.string();
+}
 
 // The path with symbolic links and "." / ".." resolved as far as it exists.
 std::filesystem::path Resolved(const std::string& path) {
@@ -85,45 +43,119 @@ std::filesystem::path Resolved(const std::string& path) {
 
 }  // namespace
 
+OutputFile::OutputFile(const std::string& path) : path_(path), target_(path) {
+  struct stat status;
+  if (stat(path.c_str(), &status) == 0 && !S_ISREG(status.st_mode)) {
+    if (S_ISDIR(status.st_mode)) {
+      throw InputError(path, "is a directory: expected a file name for the output");
+    }
+    fd_ = open(path.c_str(), O_WRONLY | O_CLOEXEC);
+    if (fd_ < 0) throw InputError(path, Why("cannot open the output", errno));
+    return;
+  }
+  target_ = FollowLinks(path);
+  std::string pattern = target_ + ".tmp.XXXXXX";
+  fd_ = mkstemp(pattern.data());
+  if (fd_ < 0) throw InputError(path, Why("cannot create the output file", errno));
+  temporary_ = std::move(pattern);
+  fchmod(fd_, 0644);
+}
+
+OutputFile::~OutputFile() {
+  if (fd_ >= 0) close(fd_);
+  if (!temporary_.empty() && !committed_) unlink(temporary_.c_str());
+}
+
+void OutputFile::Write(std::string_view data) {
+  while (!data.empty()) {
+    const ssize_t n = write(fd_, data.data(), data.size());
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      throw InputError(path_, Why("cannot write the output file", errno));
+    }
+    data.remove_prefix(static_cast<size_t>(n));
+  }
+}
+
+void OutputFile::StartWriteback() {
+#ifdef SYNC_FILE_RANGE_WRITE
+  if (!in_place()) sync_file_range(fd_, 0, 0, SYNC_FILE_RANGE_WRITE);  // fsync decides
+#endif
+}
+
+void OutputFile::Close() {
+  if (fd_ < 0) return;
+  // A device or pipe has nothing to make durable (fsync fails on a pipe).
+  const int synced = in_place() ? 0 : fsync(fd_);
+  const int sync_error = errno;
+  const int closed = close(fd_);
+  const int close_error = errno;
+  fd_ = -1;
+  if (synced != 0) throw InputError(path_, Why("cannot write the output file", sync_error));
+  if (closed != 0) throw InputError(path_, Why("cannot write the output file", close_error));
+}
+
+void OutputFile::Commit() {
+  Close();
+  if (!in_place() && std::rename(temporary_.c_str(), target_.c_str()) != 0) {
+    throw InputError(path_, Why("cannot rename the output file into place", errno));
+  }
+  committed_ = true;
+}
+
+void WriteFileAtomically(const std::string& path, const std::string& content) {
+  AtomicOutputSet set;
+  set.Add(path, content);
+  set.Commit();
+}
+
+AtomicOutputSet::~AtomicOutputSet() = default;  // each OutputFile removes its temporary
+
 void AtomicOutputSet::Add(const std::string& path, const std::string& content) {
+  auto file = std::make_unique<OutputFile>(path);
+  if (file->in_place()) {  // a device or pipe: two outputs there replace nothing
+    entries_.push_back({std::move(file), content});
+    return;
+  }
   // Two outputs of one set at one file: the later would silently replace
   // the earlier (--out and --report given the same name, say).
-  for (const Temporary& t : temporaries_) {
-    if (Resolved(t.path) == Resolved(path) || SameFile(t.path, path)) {
+  for (const Entry& e : entries_) {
+    const std::string& earlier = e.file->path();
+    if (!e.file->in_place() && (Resolved(earlier) == Resolved(path) || SameFile(earlier, path))) {
       throw InputError(path, "named for two outputs" +
-                                 (t.path == path ? std::string() : " (also as " + t.path + ")") +
+                                 (earlier == path ? std::string() : " (also as " + earlier + ")") +
                                  ": give each output its own file");
     }
   }
-  temporaries_.push_back(WriteTemporary(path, content));
+  file->Write(content);
+  file->StartWriteback();
+  entries_.push_back({std::move(file), std::string()});
 }
 
 void AtomicOutputSet::Commit() {
   // All temporaries were written (their writeback started) before any is
-  // synced, so that the writes overlap; none is renamed before all are durable.
+  // synced, so that the writes overlap; nothing is written in place and no
+  // temporary renamed before all temporaries are durable. On a failure the
+  // entries not yet committed remove their temporaries.
   try {
-    for (Temporary& t : temporaries_) SyncTemporary(t);
+    for (Entry& e : entries_) {
+      if (!e.file->in_place()) e.file->Close();
+    }
+    for (Entry& e : entries_) {
+      if (e.file->in_place()) e.file->Write(e.content);
+    }
+    for (Entry& e : entries_) e.file->Commit();
   } catch (...) {
-    Discard();
+    entries_.clear();
     throw;
   }
-  for (size_t i = 0; i < temporaries_.size(); ++i) {
-    const Temporary& t = temporaries_[i];
-    if (std::rename(t.name.c_str(), t.path.c_str()) != 0) {
-      const int error = errno;
-      const std::string path = t.path;
-      temporaries_.erase(temporaries_.begin(), temporaries_.begin() + i);
-      Discard();
-      throw InputError(
-          path, std::string("cannot rename the output file into place: ") + std::strerror(error));
-    }
-  }
-  temporaries_.clear();
+  entries_.clear();
 }
 
 bool SameFile(const std::string& a, const std::string& b) {
   struct stat sa, sb;
   if (stat(a.c_str(), &sa) != 0 || stat(b.c_str(), &sb) != 0) return false;
+  if (!S_ISREG(sa.st_mode) || !S_ISREG(sb.st_mode)) return false;
   return sa.st_dev == sb.st_dev && sa.st_ino == sb.st_ino;
 }
 

@@ -1,12 +1,13 @@
 #include "armcal/io/pose_stream.h"
 
-#include <sys/stat.h>
-#include <unistd.h>
-
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <memory>
 #include <optional>
 
+#include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
 #include "armcal/io/pose_csv.h"
@@ -20,48 +21,30 @@ namespace {
 
 constexpr size_t kChunk = 4096;
 
-// A file written under a temporary name and renamed by Commit(), or stdout.
+// stdout, or an OutputFile (a temporary renamed by Commit, or a device or
+// pipe written in place).
 class Output {
  public:
-  explicit Output(const std::string& path) : path_(path) {
-    if (path == "-") {
-      file_ = stdout;
-      return;
-    }
-    temporary_ = path + ".tmp.XXXXXX";
-    const int fd = mkstemp(temporary_.data());
-    if (fd < 0) throw InputError(path, "cannot create the output file");
-    fchmod(fd, 0644);
-    file_ = fdopen(fd, "wb");
-  }
-  ~Output() {
-    if (!temporary_.empty() && !committed_) {
-      if (file_) std::fclose(file_);
-      std::remove(temporary_.c_str());
-    }
+  explicit Output(const std::string& path) {
+    if (path != "-") file_ = std::make_unique<OutputFile>(path);
   }
   void Write(const std::string& data) {
-    if (std::fwrite(data.data(), 1, data.size(), file_) != data.size()) {
-      throw InputError(path_ == "-" ? "<stdout>" : path_, "write error");
+    if (file_) {
+      file_->Write(data);
+    } else if (std::fwrite(data.data(), 1, data.size(), stdout) != data.size()) {
+      throw InputError("<stdout>", std::string("write error: ") + std::strerror(errno));
     }
   }
   void Commit() {
-    if (std::fflush(file_) != 0) throw InputError(path_, "write error");
-    if (temporary_.empty()) return;
-    fsync(fileno(file_));
-    const bool closed = std::fclose(file_) == 0;
-    file_ = nullptr;
-    if (!closed || std::rename(temporary_.c_str(), path_.c_str()) != 0) {
-      std::remove(temporary_.c_str());
-      throw InputError(path_, "cannot write the output into place");
+    if (file_) {
+      file_->Commit();
+    } else if (std::fflush(stdout) != 0) {
+      throw InputError("<stdout>", std::string("write error: ") + std::strerror(errno));
     }
-    committed_ = true;
   }
 
  private:
-  std::string path_, temporary_;
-  FILE* file_ = nullptr;
-  bool committed_ = false;
+  std::unique_ptr<OutputFile> file_;
 };
 
 }  // namespace

@@ -1,6 +1,7 @@
 // The programs through their command lines (DESIGN.md §3).
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -245,6 +246,42 @@ TEST(Apps, RefusesToWriteOverAnInput) {
   ExpectCleanError(
       RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + kNominal),
       "armcal_simulate", "refusing to overwrite");
+}
+
+// Outputs at a device or pipe are written there, never replaced by a
+// regular file; a device that is full, and a standard output that cannot be
+// written, fail with one line and exit status 1.
+TEST(Apps, OutputsAtDevicesArePassedThroughAndWriteErrorsFail) {
+  struct stat status;
+  if (stat("/dev/full", &status) != 0 || !S_ISCHR(status.st_mode)) {
+    GTEST_SKIP() << "no /dev/full character device here";
+  }
+  testing::TempDir dir;
+  const std::string simulate = Bin("armcal_simulate") + " --model=" + kNominal;
+  ExpectCleanError(RunCommand(simulate + " --num_poses=5 --out=/dev/full"), "armcal_simulate",
+                   "/dev/full: cannot write the output file: No space left on device");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --num_poses=3 --num_candidates=50 --out=/dev/full --report=" +
+                              dir.File("plan.json")),
+                   "armcal_plan", "/dev/full: cannot write the output file");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("plan.json")));  // nothing of the set
+  const RunResult plan = RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                                    " --num_poses=3 --num_candidates=50 --out=/dev/stdout");
+  EXPECT_EQ(plan.status, 0) << plan.err;
+  EXPECT_NE(plan.out.find("id,q1,q2,q3,q4,q5,q6\n"), std::string::npos) << plan.out;
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
+                              kIdent + " --out_dir=" + dir.File("cal") + " >/dev/full"),
+                   "armcal_calibrate", "cannot write to standard output");
+  EXPECT_TRUE(std::filesystem::exists(dir.File("cal/report.json")));  // complete files stay
+  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model=" + kNominal + " --in=" + kIdent +
+                              " --out=- >/dev/full"),
+                   "armcal_apply", "No space left on device");
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --help >/dev/full"), "armcal_simulate",
+                   "cannot write to standard output");
+  ASSERT_EQ(stat("/dev/full", &status), 0);
+  EXPECT_TRUE(S_ISCHR(status.st_mode)) << "/dev/full was replaced by a file";
+  ASSERT_EQ(stat("/dev/null", &status), 0);
+  EXPECT_TRUE(S_ISCHR(status.st_mode)) << "/dev/null was replaced by a file";
 }
 
 // Linux paths are bytes: a poses file whose name is not UTF-8 (or holds a

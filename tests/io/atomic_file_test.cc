@@ -4,6 +4,7 @@
 #include "armcal/io/atomic_file.h"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <filesystem>
@@ -103,15 +104,95 @@ TEST(AtomicOutputSet, TwoOutputsAtOneFileAreRefused) {
 
 TEST(AtomicOutputSet, ARenameThatFailsRemovesTheRemainingTemporaries) {
   const testing::TempDir dir;
-  std::filesystem::create_directory(dir.File("c.html"));  // a directory: rename fails
-  std::filesystem::create_directory(dir.File("c.html/inside"));
   AtomicOutputSet set;
   set.Add(dir.File("a.yaml"), "alpha");
   set.Add(dir.File("c.html"), "gamma");
+  // A directory appears under the second name after its Add: its rename fails.
+  std::filesystem::create_directories(dir.File("c.html/inside"));
   EXPECT_THROW(set.Commit(), InputError);
   // The first was renamed before the failure; no temporary is left.
   EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"a.yaml", "c.html"}));
   EXPECT_TRUE(std::filesystem::is_directory(dir.File("c.html")));
+}
+
+TEST(AtomicOutputSet, ADirectoryIsRefusedAtAdd) {
+  const testing::TempDir dir;
+  std::filesystem::create_directory(dir.File("c.html"));
+  AtomicOutputSet set;
+  set.Add(dir.File("a.yaml"), "alpha");
+  try {
+    set.Add(dir.File("c.html"), "gamma");
+    FAIL() << "no InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("c.html: is a directory"), std::string::npos) << e.what();
+  }
+}
+
+// A link stays a link: the file it leads to is replaced, or created when the
+// link dangles (as a shell's > does), in the directory it points into.
+TEST(AtomicOutputSet, ASymbolicLinkStaysALinkToTheNewFile) {
+  const testing::TempDir dir;
+  std::filesystem::create_directory(dir.File("real"));
+  dir.Write("real/old.csv", "old");
+  std::filesystem::create_symlink("real/old.csv", dir.File("existing.csv"));
+  std::filesystem::create_symlink("real/new.csv", dir.File("dangling.csv"));
+  std::filesystem::create_symlink("existing.csv", dir.File("chain.csv"));
+  WriteFileAtomically(dir.File("existing.csv"), "one");
+  EXPECT_TRUE(std::filesystem::is_symlink(dir.File("existing.csv")));
+  EXPECT_EQ(testing::ReadFile(dir.File("real/old.csv")), "one");
+  WriteFileAtomically(dir.File("dangling.csv"), "two");
+  EXPECT_TRUE(std::filesystem::is_symlink(dir.File("dangling.csv")));
+  EXPECT_EQ(testing::ReadFile(dir.File("real/new.csv")), "two");
+  WriteFileAtomically(dir.File("chain.csv"), "three");
+  EXPECT_TRUE(std::filesystem::is_symlink(dir.File("chain.csv")));
+  EXPECT_EQ(testing::ReadFile(dir.File("real/old.csv")), "three");
+  EXPECT_EQ(Entries(dir.File("real")), (std::vector<std::string>{"new.csv", "old.csv"}));
+  // Through a link or not, one file is one output.
+  AtomicOutputSet set;
+  set.Add(dir.File("real/old.csv"), "four");
+  EXPECT_THROW(set.Add(dir.File("chain.csv"), "five"), InputError);
+}
+
+// A device (or pipe) cannot be replaced: renaming over /dev/null would put a
+// regular file where the device was (as root, for every program on the
+// machine). It is written in place, after the set's temporaries are durable
+// and before any is renamed, so that a device that fails (/dev/full) leaves
+// the set's files unwritten.
+TEST(AtomicOutputSet, ADeviceIsWrittenInPlaceAndNeverReplaced) {
+  struct stat status;
+  if (stat("/dev/null", &status) != 0 || !S_ISCHR(status.st_mode) ||
+      stat("/dev/full", &status) != 0 || !S_ISCHR(status.st_mode)) {
+    GTEST_SKIP() << "no /dev/null and /dev/full character devices here";
+  }
+  const testing::TempDir dir;
+  {
+    AtomicOutputSet set;
+    set.Add("/dev/null", "discarded");
+    set.Add("/dev/null", "twice is fine: nothing is replaced");
+    set.Add(dir.File("a.yaml"), "alpha");
+    set.Commit();
+  }
+  EXPECT_EQ(testing::ReadFile(dir.File("a.yaml")), "alpha");
+  {
+    AtomicOutputSet set;
+    set.Add(dir.File("a.yaml"), "beta");
+    set.Add("/dev/full", "no room");
+    try {
+      set.Commit();
+      ADD_FAILURE() << "no InputError";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("/dev/full: cannot write the output file"),
+                std::string::npos)
+          << e.what();
+    }
+  }
+  EXPECT_EQ(testing::ReadFile(dir.File("a.yaml")), "alpha");
+  EXPECT_EQ(Entries(dir.path()), (std::vector<std::string>{"a.yaml"}));
+  for (const char* device : {"/dev/null", "/dev/full"}) {
+    ASSERT_EQ(stat(device, &status), 0) << device;
+    EXPECT_TRUE(S_ISCHR(status.st_mode)) << device << " was replaced";
+  }
+  EXPECT_FALSE(SameFile("/dev/null", "/dev/null"));  // not a regular file
 }
 
 }  // namespace

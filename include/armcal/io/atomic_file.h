@@ -1,7 +1,7 @@
 // Output that is never seen half-written: every file is written to a
-// temporary name in its target directory, flushed, then renamed over the final
-// name (rename is atomic on POSIX file systems). A group of files is renamed
-// only after all of them were written, so a failed run leaves none.
+// temporary name beside the file it replaces, flushed, then renamed over it
+// (rename is atomic on POSIX file systems). A group of files is renamed only
+// after all of them were written, so a failed run leaves none.
 //
 //   armcal::io::AtomicOutputSet out;
 //   out.Add(dir + "/report.json", json_text);   // written to a temporary now
@@ -13,12 +13,20 @@
 // durable (fsync), then renames them. A set destroyed without Commit (an
 // exception on the way) removes its temporaries.
 //
-// Thread safety: an AtomicOutputSet is one writer's; the free functions are
-// reentrant (concurrent writes to the same path race at the file system).
+// What is replaced is the file a name leads to: a symbolic link stays a link
+// to the new file. A name that leads to something that is not a regular file
+// (/dev/null, /dev/stdout, a named pipe) is written in place, since renaming
+// over it would put a regular file where the device or pipe was; such an
+// output is written at Commit, after every temporary of its set is durable.
+//
+// Thread safety: an AtomicOutputSet or OutputFile is one writer's; the free
+// functions are reentrant (concurrent writes to the same path race at the
+// file system).
 #pragma once
 
+#include <memory>
 #include <string>
-#include <utility>
+#include <string_view>
 #include <vector>
 
 namespace armcal::io {
@@ -27,6 +35,39 @@ namespace armcal::io {
 /// Throws InputError naming the path when the file cannot be written.
 void WriteFileAtomically(const std::string& path, const std::string& content);
 
+/// One output file, written as the header says: through a temporary that
+/// Commit renames over the file `path` leads to, or in place when that is not
+/// a regular file. Destroyed without Commit, it removes its temporary.
+class OutputFile {
+ public:
+  /// Opens the temporary (or the device or pipe); throws InputError naming
+  /// `path` when it cannot, or when `path` is a directory.
+  explicit OutputFile(const std::string& path);
+  OutputFile(const OutputFile&) = delete;
+  OutputFile& operator=(const OutputFile&) = delete;
+  ~OutputFile();
+
+  /// Throws InputError naming the path when the bytes cannot be written.
+  void Write(std::string_view data);
+  /// Starts the temporary's writeback without waiting for it (a hint).
+  void StartWriteback();
+  /// Makes a temporary durable (fsync) and closes it; closes an output
+  /// written in place. Throws InputError on failure.
+  void Close();
+  /// Close, then the rename into place. Throws InputError on failure.
+  void Commit();
+
+  const std::string& path() const { return path_; }  // as the caller named it
+  bool in_place() const { return temporary_.empty(); }
+
+ private:
+  std::string path_;       // as the caller named it, for messages
+  std::string target_;     // the file replaced: path_ with symbolic links followed
+  std::string temporary_;  // empty when written in place
+  int fd_ = -1;
+  bool committed_ = false;
+};
+
 class AtomicOutputSet {
  public:
   AtomicOutputSet() = default;
@@ -34,27 +75,26 @@ class AtomicOutputSet {
   AtomicOutputSet& operator=(const AtomicOutputSet&) = delete;
   ~AtomicOutputSet();
 
-  /// Writes `content` to a temporary beside `path`; throws InputError naming
+  /// Writes `content` to a temporary beside the file `path` leads to (or,
+  /// for a device or pipe, keeps it for Commit); throws InputError naming
   /// `path` when it cannot, or when an earlier Add named the same file (the
   /// set's other temporaries stay until Commit or destruction).
   void Add(const std::string& path, const std::string& content);
-  /// Syncs all temporaries, then renames them; on any failure removes the
-  /// temporaries not yet renamed and throws InputError.
+  /// Syncs all temporaries, writes the outputs written in place, then renames
+  /// the temporaries; on any failure removes the temporaries not yet renamed
+  /// and throws InputError.
   void Commit();
 
  private:
-  struct Temporary {
-    std::string path;  // the final name
-    std::string name;  // the temporary's
-    int fd = -1;
+  struct Entry {
+    std::unique_ptr<OutputFile> file;
+    std::string content;  // kept only for an output written in place
   };
-  static Temporary WriteTemporary(const std::string& path, const std::string& content);
-  static void SyncTemporary(Temporary& temporary);
-  void Discard();
-  std::vector<Temporary> temporaries_;
+  std::vector<Entry> entries_;
 };
 
-/// True when both paths name the same existing file (same device and inode).
+/// True when both paths name the same existing regular file (same device and
+/// inode). A terminal or pipe read and written at once is not one file.
 bool SameFile(const std::string& a, const std::string& b);
 
 /// Creates `dir` and its missing parents; throws InputError when it cannot.
