@@ -612,9 +612,9 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
   };
   // Each seat once first: one out of reach fails at once rather than once per
   // touch. Before a seat is called out of reach, its first touch gets ten
-  // times the starts: within joint limits 2° wide, 2 % of reachable seats
-  // miss 20 + 20 starts, and 200 + 200 recover nearly all. Later, a touch
-  // whose starts all miss is left out: its seat is reachable.
+  // times the starts: at the edge of the reach (joint 2 within [0°, 2°]),
+  // 2 % of touches miss 20 + 20 starts. Later, a touch whose starts all miss
+  // is left out: its seat is reachable.
   constexpr int kAttempts = 20, kFirstTouchAttempts = 200;
   const int first = std::min<int>(count, seats.size());
   for (int k = 0; k < first; ++k) {

@@ -66,6 +66,21 @@ std::optional<std::vector<double>> SolveInverseKinematics(const ArmModel& model,
   cost->SetNumResiduals(3);
   ceres::Problem problem;
   problem.AddResidualBlock(cost, nullptr, q.data());
+  if (limits == JointLimitHandling::kTurnsAfterSolve) {
+    // A joint with narrow limits is held at its start reading, which lies
+    // within them: a free solve lands in so narrow a window too seldom.
+    std::vector<int> held;
+    for (int j = 0; j < n; ++j) {
+      if (model.LimitOf(j).max - model.LimitOf(j).min <= DegToRad(kNarrowJointLimitsDeg)) {
+        held.push_back(j);
+      }
+    }
+    if (static_cast<int>(held.size()) == n) {
+      problem.SetParameterBlockConstant(q.data());
+    } else if (!held.empty()) {
+      problem.SetManifold(q.data(), new ceres::SubsetManifold(n, held));
+    }
+  }
   if (limits == JointLimitHandling::kBounds) {
     for (int j = 0; j < n; ++j) {
       problem.SetParameterLowerBound(q.data(), j, model.LimitOf(j).min);

@@ -562,9 +562,8 @@ TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
       EXPECT_LE(c.joints_rad[j], nominal.LimitOf(j).max);
     }
   }
-  // Joint 2 within [30°, 35°]: the seats are reachable, but now and then a
-  // touch's 40 starts all miss; it is left out, not taken for a seat out of
-  // reach.
+  // Joint 2 within [30°, 35°]: free solves hold it at its start, and every
+  // touch is reached (1,999 of 2,000 before they held it).
   ArmModel narrow = nominal;
   narrow.joint_limits[1] = {DegToRad(30.0), DegToRad(35.0)};
   std::map<std::string, Eigen::Vector3d> placed;
@@ -575,17 +574,35 @@ TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
     for (int j = 0; j < 6; ++j) q[j] = DegToRad(q_deg[j]);
     placed[name] = ProbePosition(narrow, q.data());
   }
-  const auto sparse = SeatCandidates(narrow, placed, 2000, 1, &error);
-  ASSERT_TRUE(sparse) << error;
-  EXPECT_LT(sparse->size(), 2000u);  // seen: 1999
-  EXPECT_GT(sparse->size(), 1900u);
-  for (const PlanCandidate& c : *sparse) {
+  const auto all = SeatCandidates(narrow, placed, 2000, 1, &error);
+  ASSERT_TRUE(all) << error;
+  EXPECT_EQ(all->size(), 2000u);
+  for (const PlanCandidate& c : *all) {
     EXPECT_LT((ProbePosition(narrow, c.joints_rad.data()) - placed.at(c.seat)).norm(), 1e-9);
     EXPECT_GE(c.joints_rad[1], narrow.LimitOf(1).min);
     EXPECT_LE(c.joints_rad[1], narrow.LimitOf(1).max);
   }
-  // Joint 2 within [0°, 2°]: a seat whose first touch misses 20 + 20 starts
-  // for 9 of these 20 seeds, reached with ten times the starts.
+  // A seat at the edge of the reach (the farthest of 200,000 random poses)
+  // with joint 2 within [0°, 2°]: now and then a touch's 40 starts all miss;
+  // it is left out, not taken for a seat out of reach.
+  ArmModel edge = nominal;
+  edge.joint_limits[1] = {0.0, DegToRad(2.0)};
+  const double edge_deg[] = {-126.1233, 0.0146, 17.3541, -148.9449, -125.9894, -18.2171};
+  Eigen::VectorXd edge_q(6);
+  for (int j = 0; j < 6; ++j) edge_q[j] = DegToRad(edge_deg[j]);
+  const std::map<std::string, Eigen::Vector3d> far_seat{{"F", ProbePosition(edge, edge_q.data())}};
+  const auto sparse = SeatCandidates(edge, far_seat, 500, 1, &error);
+  ASSERT_TRUE(sparse) << error;
+  EXPECT_LT(sparse->size(), 500u);  // seen: 490
+  EXPECT_GT(sparse->size(), 450u);
+  for (const PlanCandidate& c : *sparse) {
+    EXPECT_LT((ProbePosition(edge, c.joints_rad.data()) - far_seat.at("F")).norm(), 1e-9);
+    EXPECT_GE(c.joints_rad[1], 0.0);
+    EXPECT_LE(c.joints_rad[1], DegToRad(2.0));
+  }
+  // Joint 2 within [0°, 2°]: a seat whose first touch missed 20 + 20 starts
+  // for 9 of these 20 seeds before free solves held joint 2 (reached then
+  // with ten times the starts), reached for every seed.
   ArmModel narrower = nominal;
   narrower.joint_limits[1] = {0.0, DegToRad(2.0)};
   const double hard_deg[] = {179.5625, 0.1971, -125.3543, 41.5375, 76.6859, -3.4232};

@@ -285,11 +285,11 @@ TEST(InverseKinematics, FreeSolveTurnedIntoTheLimitsReachesTheTarget) {
   EXPECT_GE(reached, targets / 2);
 }
 
-// Joint 2 within [30°, 35°]: few free solves turn into so narrow a window,
-// so ReachPoint, having tried them, bounds the solve by the limits.
-TEST(InverseKinematics, ReachPointBoundsTheSolveWhereFreeSolvesMissTheLimits) {
+// Free and bounded solves from the same 100 random starts; joint 2 within
+// [30°, 30° + width_deg]. Returns {free, bounded} reached.
+std::pair<int, int> FreeAndBoundedReached(double width_deg, bool expect_held) {
   ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
-  arm.joint_limits[1] = {DegToRad(30.0), DegToRad(35.0)};
+  arm.joint_limits[1] = {DegToRad(30.0), DegToRad(30.0 + width_deg)};
   const std::vector<double> pose = {0.3, DegToRad(32.5), -0.4, 0.8, 0.2, 0.5};
   const Eigen::Vector3d target = ProbePosition(arm, pose.data());
   sim::Rng starts(5);
@@ -297,13 +297,37 @@ TEST(InverseKinematics, ReachPointBoundsTheSolveWhereFreeSolvesMissTheLimits) {
   for (int a = 0; a < 100; ++a) {
     const Eigen::VectorXd drawn = sim::RandomJointReadings(arm, &starts);
     const std::vector<double> start(drawn.begin(), drawn.end());
-    free += sim::SolveInverseKinematics(arm, target, start).has_value();
+    if (const auto q = sim::SolveInverseKinematics(arm, target, start)) {
+      ++free;
+      if (expect_held) {
+        EXPECT_EQ((*q)[1], start[1]);
+      }
+    }
     bounded += sim::SolveInverseKinematics(arm, target, start, sim::JointLimitHandling::kBounds)
                    .has_value();
   }
-  // Seen: 3 and 25 of 100: 20 free starts alone would miss about half the time.
-  EXPECT_LE(free, 6);
-  EXPECT_GE(bounded, 15);
+  return {free, bounded};
+}
+
+// Joint 2 within [30°, 35°], narrower than kNarrowJointLimitsDeg: the free
+// solve holds it at its start reading, and reaches the target from most
+// starts (it did from 3 in 100 when it moved the joint).
+TEST(InverseKinematics, FreeSolveHoldsAJointWithNarrowLimitsAtItsStart) {
+  const auto [free, bounded] = FreeAndBoundedReached(5.0, true);
+  EXPECT_GE(free, 90);  // seen: 100 (bounded: 25)
+}
+
+// Joint 2 within [30°, 55°], wider than kNarrowJointLimitsDeg: fewer free
+// solves than bounded ones turn into the window, so ReachPoint, having tried
+// them, bounds the solve by the limits.
+TEST(InverseKinematics, ReachPointBoundsTheSolveWhereFreeSolvesMissTheLimits) {
+  const auto [free, bounded] = FreeAndBoundedReached(25.0, false);
+  EXPECT_LE(free, 40);     // seen: 23
+  EXPECT_GE(bounded, 60);  // seen: 82
+  ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  arm.joint_limits[1] = {DegToRad(30.0), DegToRad(55.0)};
+  const std::vector<double> pose = {0.3, DegToRad(32.5), -0.4, 0.8, 0.2, 0.5};
+  const Eigen::Vector3d target = ProbePosition(arm, pose.data());
   int reached = 0;
   for (uint64_t seed = 1; seed <= 20; ++seed) {
     sim::Rng rng(seed);
@@ -314,7 +338,7 @@ TEST(InverseKinematics, ReachPointBoundsTheSolveWhereFreeSolvesMissTheLimits) {
     EXPECT_GE((*q)[1], arm.LimitOf(1).min);
     EXPECT_LE((*q)[1], arm.LimitOf(1).max);
   }
-  EXPECT_GE(reached, 18);  // seen: 19 of 20
+  EXPECT_GE(reached, 19);  // seen: 20 of 20
 }
 
 }  // namespace

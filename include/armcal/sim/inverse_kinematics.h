@@ -14,6 +14,12 @@
 // iterations per solve free, of which 2 in 3 turn into the limits; 41 per
 // reached seat bounded, where a hinge often ends at its limit.
 //
+// The free solve holds a joint whose limits are at most kNarrowJointLimitsDeg
+// wide at its start reading: a free solve seldom lands in so narrow a window.
+// With the seed arm's joint 2 within [0°, 2°], armcal_plan --seats then
+// reaches all of its 5,000 candidate touches in 0.9 s; moving the joint, it
+// left 1,449 out after 40 starts each, in 11 s.
+//
 // Thread safety: pure functions; the Rng passed must not be shared.
 //
 //   sim::Rng rng(1);
@@ -29,6 +35,9 @@
 
 namespace armcal::sim {
 
+/// Limits at most this wide (deg) hold their joint in a free solve.
+constexpr double kNarrowJointLimitsDeg = 20.0;
+
 enum class JointLimitHandling {
   kTurnsAfterSolve,  ///< free solve, then each reading into its limits by whole turns
   kBounds,           ///< the limits bound the solve
@@ -37,6 +46,7 @@ enum class JointLimitHandling {
 /// Joint readings (rad) within the limits with |FK(q) − target| ≤
 /// tolerance_mm, solved from `start`; nullopt when the solve does not reach
 /// the target or (kTurnsAfterSolve) a reading cannot be turned into its limits.
+/// kTurnsAfterSolve keeps the start's reading of a joint with narrow limits.
 std::optional<std::vector<double>> SolveInverseKinematics(
     const ArmModel& model, const Eigen::Vector3d& target_mm, const std::vector<double>& start,
     JointLimitHandling limits = JointLimitHandling::kTurnsAfterSolve, double tolerance_mm = 1e-9);
