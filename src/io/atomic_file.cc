@@ -18,18 +18,14 @@ std::string Why(const char* what, int error) {
   return std::string(what) + ": " + std::strerror(error);
 }
 
-// The file an output named `path` replaces: `path` with symbolic links
-// followed, as a shell's `>` follows them (a dangling link's target is
-// created).
-std::string FollowLinks(const std::string& path) {
-  std::filesystem::path file = path;
+// True for a symbolic link in /dev or /proc (/dev/stdout, /proc/self/fd/3):
+// the system's names, never replaced even where they lead to a regular file
+// (/dev/stdout redirected to one). Files in /dev/shm are files.
+bool IsSystemLink(const std::string& path) {
   std::error_code error;
-  for (int hops = 0; hops < 40 && std::filesystem::is_symlink(file, error); ++hops) {
-    const std::filesystem::path link = std::filesystem::read_symlink(file, error);
-    if (error) break;
-    file = link.is_absolute() ? link : file.parent_path() / link;
-  }
-  return file.string();
+  if (!std::filesystem::is_symlink(path, error)) return false;
+  const std::string absolute = std::filesystem::absolute(path, error).lexically_normal().string();
+  return !error && (absolute.rfind("/dev/", 0) == 0 || absolute.rfind("/proc/", 0) == 0);
 }
 
 // The path with symbolic links and "." / ".." resolved as far as it exists.
@@ -43,18 +39,21 @@ std::filesystem::path Resolved(const std::string& path) {
 
 }  // namespace
 
-OutputFile::OutputFile(const std::string& path) : path_(path), target_(path) {
+OutputFile::OutputFile(const std::string& path) : path_(path) {
   struct stat status;
-  if (stat(path.c_str(), &status) == 0 && !S_ISREG(status.st_mode)) {
-    if (S_ISDIR(status.st_mode)) {
-      throw InputError(path, "is a directory: expected a file name for the output");
-    }
-    fd_ = open(path.c_str(), O_WRONLY | O_CLOEXEC);
+  const bool exists = stat(path.c_str(), &status) == 0;
+  if (exists && S_ISDIR(status.st_mode)) {
+    throw InputError(path, "is a directory: expected a file name for the output");
+  }
+  if ((exists && !S_ISREG(status.st_mode)) || IsSystemLink(path)) {
+    // Appended where the link leads to a regular file: `>>` redirected
+    // standard output keeps what it had (`>` has emptied it).
+    const int append = exists && S_ISREG(status.st_mode) ? O_APPEND : 0;
+    fd_ = open(path.c_str(), O_WRONLY | O_CLOEXEC | append);
     if (fd_ < 0) throw InputError(path, Why("cannot open the output", errno));
     return;
   }
-  target_ = FollowLinks(path);
-  std::string pattern = target_ + ".tmp.XXXXXX";
+  std::string pattern = path + ".tmp.XXXXXX";
   fd_ = mkstemp(pattern.data());
   if (fd_ < 0) throw InputError(path, Why("cannot create the output file", errno));
   temporary_ = std::move(pattern);
@@ -97,7 +96,7 @@ void OutputFile::Close() {
 
 void OutputFile::Commit() {
   Close();
-  if (!in_place() && std::rename(temporary_.c_str(), target_.c_str()) != 0) {
+  if (!in_place() && std::rename(temporary_.c_str(), path_.c_str()) != 0) {
     throw InputError(path_, Why("cannot rename the output file into place", errno));
   }
   committed_ = true;

@@ -278,6 +278,17 @@ TEST(Apps, OutputsAtDevicesArePassedThroughAndWriteErrorsFail) {
                    "armcal_apply", "No space left on device");
   ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --help >/dev/full"), "armcal_simulate",
                    "cannot write to standard output");
+  // /dev/stdout appended to a file (>>): the link is written through, and the
+  // file keeps what it had.
+  const std::string appended = dir.Write("appended.csv", "kept\n");
+  const RunResult apply = RunCommand(Bin("armcal_apply") + " --model=" + kNominal +
+                                     " --in=" + kIdent + " --out=/dev/stdout >>" + appended);
+  EXPECT_EQ(apply.status, 0) << apply.err;
+  const std::string text = ReadFile(appended);
+  EXPECT_EQ(text.rfind("kept\nid,q1,", 0), 0u) << text.substr(0, 80);
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 52);
+  EXPECT_TRUE(std::filesystem::is_symlink("/dev/stdout") ||
+              !std::filesystem::is_regular_file("/dev/stdout"));
   ASSERT_EQ(stat("/dev/full", &status), 0);
   EXPECT_TRUE(S_ISCHR(status.st_mode)) << "/dev/full was replaced by a file";
   ASSERT_EQ(stat("/dev/null", &status), 0);

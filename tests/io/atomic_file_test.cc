@@ -128,29 +128,17 @@ TEST(AtomicOutputSet, ADirectoryIsRefusedAtAdd) {
   }
 }
 
-// A link stays a link: the file it leads to is replaced, or created when the
-// link dangles (as a shell's > does), in the directory it points into.
-TEST(AtomicOutputSet, ASymbolicLinkStaysALinkToTheNewFile) {
+// A symbolic link under an output's name is replaced by the new file, not
+// followed: an output named in /tmp must not write through a link that
+// someone else put there.
+TEST(AtomicOutputSet, ASymbolicLinkIsReplacedNotFollowed) {
   const testing::TempDir dir;
-  std::filesystem::create_directory(dir.File("real"));
-  dir.Write("real/old.csv", "old");
-  std::filesystem::create_symlink("real/old.csv", dir.File("existing.csv"));
-  std::filesystem::create_symlink("real/new.csv", dir.File("dangling.csv"));
-  std::filesystem::create_symlink("existing.csv", dir.File("chain.csv"));
-  WriteFileAtomically(dir.File("existing.csv"), "one");
-  EXPECT_TRUE(std::filesystem::is_symlink(dir.File("existing.csv")));
-  EXPECT_EQ(testing::ReadFile(dir.File("real/old.csv")), "one");
-  WriteFileAtomically(dir.File("dangling.csv"), "two");
-  EXPECT_TRUE(std::filesystem::is_symlink(dir.File("dangling.csv")));
-  EXPECT_EQ(testing::ReadFile(dir.File("real/new.csv")), "two");
-  WriteFileAtomically(dir.File("chain.csv"), "three");
-  EXPECT_TRUE(std::filesystem::is_symlink(dir.File("chain.csv")));
-  EXPECT_EQ(testing::ReadFile(dir.File("real/old.csv")), "three");
-  EXPECT_EQ(Entries(dir.File("real")), (std::vector<std::string>{"new.csv", "old.csv"}));
-  // Through a link or not, one file is one output.
-  AtomicOutputSet set;
-  set.Add(dir.File("real/old.csv"), "four");
-  EXPECT_THROW(set.Add(dir.File("chain.csv"), "five"), InputError);
+  dir.Write("target.csv", "theirs");
+  std::filesystem::create_symlink(dir.File("target.csv"), dir.File("link.csv"));
+  WriteFileAtomically(dir.File("link.csv"), "ours");
+  EXPECT_FALSE(std::filesystem::is_symlink(dir.File("link.csv")));
+  EXPECT_EQ(testing::ReadFile(dir.File("link.csv")), "ours");
+  EXPECT_EQ(testing::ReadFile(dir.File("target.csv")), "theirs");
 }
 
 // A device (or pipe) cannot be replaced: renaming over /dev/null would put a

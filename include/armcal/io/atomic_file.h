@@ -13,11 +13,13 @@
 // durable (fsync), then renames them. A set destroyed without Commit (an
 // exception on the way) removes its temporaries.
 //
-// What is replaced is the file a name leads to: a symbolic link stays a link
-// to the new file. A name that leads to something that is not a regular file
-// (/dev/null, /dev/stdout, a named pipe) is written in place, since renaming
-// over it would put a regular file where the device or pipe was; such an
-// output is written at Commit, after every temporary of its set is durable.
+// What is replaced is the name: a symbolic link there is replaced by the new
+// file, never followed (an output named in /tmp does not write through a link
+// someone else put there). A name that leads to something that is not a
+// regular file (/dev/null, a named pipe), and a link in /dev or /proc
+// (/dev/stdout), is written in place, since renaming over it would put a
+// regular file where the device was; such an output is written at Commit,
+// after every temporary of its set is durable.
 //
 // Thread safety: an AtomicOutputSet or OutputFile is one writer's; the free
 // functions are reentrant (concurrent writes to the same path race at the
@@ -36,8 +38,8 @@ namespace armcal::io {
 void WriteFileAtomically(const std::string& path, const std::string& content);
 
 /// One output file, written as the header says: through a temporary that
-/// Commit renames over the file `path` leads to, or in place when that is not
-/// a regular file. Destroyed without Commit, it removes its temporary.
+/// Commit renames over `path`, or in place for a device or pipe. Destroyed
+/// without Commit, it removes its temporary.
 class OutputFile {
  public:
   /// Opens the temporary (or the device or pipe); throws InputError naming
@@ -62,7 +64,6 @@ class OutputFile {
 
  private:
   std::string path_;       // as the caller named it, for messages
-  std::string target_;     // the file replaced: path_ with symbolic links followed
   std::string temporary_;  // empty when written in place
   int fd_ = -1;
   bool committed_ = false;
@@ -75,8 +76,8 @@ class AtomicOutputSet {
   AtomicOutputSet& operator=(const AtomicOutputSet&) = delete;
   ~AtomicOutputSet();
 
-  /// Writes `content` to a temporary beside the file `path` leads to (or,
-  /// for a device or pipe, keeps it for Commit); throws InputError naming
+  /// Writes `content` to a temporary beside `path` (or, for a device or
+  /// pipe, keeps it for Commit); throws InputError naming
   /// `path` when it cannot, or when an earlier Add named the same file (the
   /// set's other temporaries stay until Commit or destruction).
   void Add(const std::string& path, const std::string& content);
