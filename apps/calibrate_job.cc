@@ -155,6 +155,24 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     report.validation_after_aligned = ComputeErrorStatistics(aligned);
     report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
     report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
+    // Where the model's points are off the references as a whole, the
+    // comparison as given says nothing of the calibration: references in
+    // another frame (1.7 m for a CMM's own), or seat touches, which do not
+    // fix where the arm stands (1.1 mm for the shipped seat data).
+    const double as_given = report.validation_after->rms_3d;
+    const double aligned_3d = report.validation_after_aligned->rms_3d;
+    if (as_given > 1.0 && as_given > 10.0 * aligned_3d) {
+      const std::string why =
+          data.points.empty()
+              ? "seat touches do not fix where the arm stands (its base's rotation and height)"
+              : std::string("the references are in another frame than ") +
+                    (result->base_frame ? "the identification data" : "the arm's base");
+      report.evaluation_warnings.push_back(
+          "validation: the calibrated model's points differ from the references by " +
+          Fixed(as_given, 3) + " mm (3-D RMS) as given, by " + Fixed(aligned_3d, 4) +
+          " mm after a best-fit rigid alignment: " + why +
+          "; judge the calibration by the aligned figures (validation.after_aligned)");
+    }
   }
   // At the validation poses, else at the identification poses: the reference
   // points, or without them the seat touches' articulations.

@@ -48,6 +48,7 @@ std::vector<CorrelatedPair> HighCorrelations(const CovarianceReport& cov, double
 std::vector<std::string> AllWarnings(const CalibrationReport& report) {
   std::vector<std::string> all = report.input_warnings;
   all.insert(all.end(), report.result->warnings.begin(), report.result->warnings.end());
+  all.insert(all.end(), report.evaluation_warnings.begin(), report.evaluation_warnings.end());
   return all;
 }
 

@@ -529,6 +529,32 @@ TEST(Apps, SeatNamesPassThroughEveryFile) {
   EXPECT_EQ(touched, (std::set<std::string>{"<b>x</b>", "A,B: #c [d]", "D&*e"}));
 }
 
+// Validation references in another frame than the arm's base (the
+// tracker's): the comparison as given is metres off, the aligned one is not,
+// and a warning says which to believe; in the base frame, no warning.
+TEST(Apps, ValidationInAnotherFrameIsNamed) {
+  testing::TempDir dir;
+  RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                           " --validation=datasets/gao2016_tracker/valid_200.csv" +
+                           " --quiet --out_dir=" + dir.File("other"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("mm after a best-fit rigid alignment: the references are in another "
+                       "frame than the arm's base; judge the calibration by the aligned figures"),
+            std::string::npos)
+      << r.err;
+  const auto json = nlohmann::json::parse(ReadFile(dir.File("other/report.json")));
+  EXPECT_GT(json["validation"]["after"]["3d"]["rms"].get<double>(), 100.0);
+  EXPECT_LT(json["validation"]["after_aligned"]["3d"]["rms"].get<double>(), 0.2);
+  bool listed = false;
+  for (const auto& w : json["warnings"])
+    listed |= w.get<std::string>().rfind("validation:", 0) == 0;
+  EXPECT_TRUE(listed);
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                 " --validation=" + kValid + " --quiet --out_dir=" + dir.File("same"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.err.find("validation:"), std::string::npos) << r.err;
+}
+
 TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   testing::TempDir dir;
   RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
@@ -543,6 +569,13 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
             json["spat"]["before"][0]["max_mm"].get<double>() / 20);
   EXPECT_LT(json["lengths"]["after"]["max_abs_mm"].get<double>(), 0.01);
   EXPECT_LT(json["validation"]["after_aligned"]["3d"]["rms"].get<double>(), 0.02);
+  // As given, the validation is off by where the arm stands (1.1 mm), which
+  // seats do not fix: a warning says to judge by the aligned figures.
+  EXPECT_NE(r.err.find("warning: validation: the calibrated model's points differ from the "
+                       "references by 1.095 mm (3-D RMS) as given, by 0.0101 mm after a best-fit "
+                       "rigid alignment: seat touches do not fix where the arm stands"),
+            std::string::npos)
+      << r.err;
   EXPECT_TRUE(json["identifiability"]["scale_observable"].get<bool>());
   // No reference points: the fit has no reference-point statistics.
   EXPECT_TRUE(json["fit"]["before"].is_null());

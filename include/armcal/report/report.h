@@ -30,7 +30,8 @@ struct CalibrationReport {
   // Validation poses, when given: errors per pose before and after.
   std::optional<ErrorStatistics> validation_before, validation_after;
   std::vector<Eigen::Vector3d> validation_errors_before, validation_errors_after;
-  std::vector<std::string> input_warnings;  // from the readers
+  std::vector<std::string> input_warnings;       // from the readers
+  std::vector<std::string> evaluation_warnings;  // from the comparisons below
   // Identification errors per pose (for plots when there is no validation).
   std::vector<Eigen::Vector3d> identification_errors_before, identification_errors_after;
   // Predicted 1-σ uncertainty of the validation points (or, without
@@ -60,7 +61,7 @@ std::string ConsoleReport(const CalibrationReport& report);
 /// report.html: one file, inline CSS and SVG, nothing fetched.
 std::string HtmlReport(const CalibrationReport& report);
 
-/// Every warning of the run (readers', calibration's) in order.
+/// Every warning of the run (readers', calibration's, evaluation's) in order.
 std::vector<std::string> AllWarnings(const CalibrationReport& report);
 
 }  // namespace armcal::report
