@@ -149,12 +149,23 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   double aligned_rms = -1.0;
   if (!job.validation.empty()) {
+    report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
+    report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
+  }
+  if (!job.validation.empty() && validation.points.size() < kMinAlignedPoints &&
+      data.points.empty()) {
+    report.evaluation_warnings.push_back(
+        "validation: " + std::to_string(validation.points.size()) + " point" +
+        (validation.points.size() == 1 ? " is" : "s are") +
+        " too few for a best-fit rigid alignment (it needs " + std::to_string(kMinAlignedPoints) +
+        "), and seat touches do not fix where the arm stands: the validation as given "
+        "includes the arm's placement, and there are no aligned figures");
+  }
+  if (!job.validation.empty() && validation.points.size() >= kMinAlignedPoints) {
     const std::vector<Eigen::Vector3d> aligned =
         AlignedPositionErrors(result->model, validation.points);
     aligned_rms = Rms(aligned);
     report.validation_after_aligned = ComputeErrorStatistics(aligned);
-    report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
-    report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
     // Where the model's points are off the references as a whole, the
     // comparison as given says nothing of the calibration: references in
     // another frame (1.7 m for a CMM's own), or seat touches, which do not
@@ -368,8 +379,9 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                     std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
                     std::to_string(r.num_free), Fixed(r.fit_rms_mm, 4),
                     r.validation_rms_mm < 0 ? "-"
-                    : r.base_observable     ? Fixed(r.validation_rms_mm, 4)
-                                            : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
+                    : r.base_observable || r.validation_aligned_rms_mm < 0
+                        ? Fixed(r.validation_rms_mm, 4)
+                        : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
                     std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);
@@ -399,11 +411,12 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
     const ArmJobResult& r = results[k];
     std::vector<std::string> f = {io::CsvField(arms[k].name), r.ok ? "ok" : "failed"};
     if (r.ok) {
-      f.insert(f.end(), {std::to_string(r.num_poses), std::to_string(r.rank),
-                         std::to_string(r.num_free), Fixed(r.fit_rms_mm, 6),
-                         r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
-                         r.validation_rms_mm < 0 ? "" : Fixed(r.validation_aligned_rms_mm, 6),
-                         std::to_string(r.num_warnings)});
+      f.insert(
+          f.end(),
+          {std::to_string(r.num_poses), std::to_string(r.rank), std::to_string(r.num_free),
+           Fixed(r.fit_rms_mm, 6), r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
+           r.validation_aligned_rms_mm < 0 ? "" : Fixed(r.validation_aligned_rms_mm, 6),
+           std::to_string(r.num_warnings)});
     } else {
       f.insert(f.end(), 7, "");
     }

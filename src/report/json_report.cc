@@ -159,9 +159,10 @@ std::string JsonReport(const CalibrationReport& report) {
     root["validation"] = {{"num_poses", report.validation_before->count},
                           {"before", StatsJson(*report.validation_before)},
                           {"after", StatsJson(*report.validation_after)}};
-    if (report.validation_after_aligned) {
-      root["validation"]["after_aligned"] = StatsJson(*report.validation_after_aligned);
-    }
+    // null below three validation points, which an alignment fits (nearly) exactly.
+    root["validation"]["after_aligned"] = report.validation_after_aligned
+                                              ? StatsJson(*report.validation_after_aligned)
+                                              : json(nullptr);
   } else {
     root["validation"] = nullptr;
   }

@@ -555,6 +555,46 @@ TEST(Apps, ValidationInAnotherFrameIsNamed) {
   EXPECT_EQ(r.err.find("validation:"), std::string::npos) << r.err;
 }
 
+// A best-fit rigid alignment fits one or two points (nearly) exactly: below
+// three validation points there are no aligned figures (they read 0.0000 mm),
+// and with seat data, whose placement the validation as given includes, a
+// warning says so.
+TEST(Apps, AlignedValidationNeedsThreePoints) {
+  testing::TempDir dir;
+  const std::string lines = ReadFile(SourcePath(kValid));
+  std::string two;
+  size_t at = 0;
+  for (int kept = 0; kept < 3;) {  // header and two rows, comments dropped
+    const size_t end = lines.find('\n', at) + 1;
+    if (lines[at] != '#') {
+      two += lines.substr(at, end - at);
+      ++kept;
+    }
+    at = end;
+  }
+  const std::string valid2 = dir.Write("valid2.csv", two);
+  RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kSeats +
+                           " --artifacts=" + kLengths + " --validation=" + valid2 +
+                           " --quiet --out_dir=" + dir.File("seats"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: validation: 2 points are too few for a best-fit rigid alignment "
+                       "(it needs 3)"),
+            std::string::npos)
+      << r.err;
+  auto json = nlohmann::json::parse(ReadFile(dir.File("seats/report.json")));
+  EXPECT_EQ(json["validation"]["num_poses"], 2);
+  EXPECT_TRUE(json["validation"]["after_aligned"].is_null());
+  EXPECT_EQ(ReadFile(dir.File("seats/report.html")).find("best-fit rigid alignment, validation"),
+            std::string::npos);
+  r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                 " --validation=" + valid2 + " --out_dir=" + dir.File("points"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.err.find("validation:"), std::string::npos) << r.err;  // as given is the measure
+  EXPECT_EQ(r.out.find("best-fit alignment"), std::string::npos) << r.out;
+  json = nlohmann::json::parse(ReadFile(dir.File("points/report.json")));
+  EXPECT_TRUE(json["validation"]["after_aligned"].is_null());
+}
+
 TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   testing::TempDir dir;
   RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +

@@ -51,7 +51,13 @@ struct LengthSummary {
 LengthSummary ComputeLengthErrors(const ArmModel& model, const std::vector<SeatTouch>& touches,
                                   const std::vector<ArtifactLength>& lengths);
 
-/// FK(q) − x after the best rigid alignment of the model's points onto x.
+/// Points a best-fit rigid alignment needs to say anything: it has six
+/// degrees of freedom, so it fits one point exactly and of two keeps only
+/// their distance.
+constexpr size_t kMinAlignedPoints = 3;
+
+/// FK(q) − x after the best rigid alignment of the model's points onto x
+/// (zeros, or nearly, for fewer than kMinAlignedPoints points).
 std::vector<Eigen::Vector3d> AlignedPositionErrors(const ArmModel& model,
                                                    const std::vector<ReferencePoint>& points);
 
