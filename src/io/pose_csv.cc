@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
+#include <functional>
 #include <map>
 
 #include "armcal/io/input_error.h"
@@ -289,6 +292,74 @@ Observations ParsePoses(const std::string& text, const std::string& source, int 
 
 namespace {
 
+// Rows that repeat an earlier row in every value but the id are copies (two
+// measurements of one pose differ in their digits), which would count twice.
+// Rows are sorted by a hash of their values; equal hashes are compared.
+const std::string& SeatOf(const ReferencePoint&) {
+  static const std::string none;
+  return none;
+}
+const std::string& SeatOf(const SeatTouch& touch) { return touch.seat; }
+// Planned rows have no position (NaN, which compares unequal): zeros.
+Eigen::Vector3d PositionOf(const ReferencePoint& p) {
+  return p.position_mm.array().isNaN().select(0.0, p.position_mm);
+}
+Eigen::Vector3d PositionOf(const SeatTouch&) { return Eigen::Vector3d::Zero(); }
+
+template <typename Row>
+bool SameValues(const Row& a, const Row& b) {
+  return a.joints_rad == b.joints_rad && SeatOf(a) == SeatOf(b) &&
+         PositionOf(a).cwiseEqual(PositionOf(b)).all() && a.sigma_mm == b.sigma_mm &&
+         a.has_sigma == b.has_sigma;
+}
+
+// Appends {line, earlier line} for each row that repeats an earlier one.
+template <typename Row>
+void FindRepeatedRows(const std::vector<Row>& rows, std::vector<std::pair<int, int>>* repeats) {
+  std::vector<std::pair<uint64_t, size_t>> keyed(rows.size());
+  for (size_t i = 0; i < rows.size(); ++i) {
+    uint64_t hash = std::hash<std::string>()(SeatOf(rows[i]));
+    auto mix = [&hash](double value) {
+      uint64_t bits;
+      std::memcpy(&bits, &value, sizeof(bits));
+      hash = (hash ^ bits) * 0x100000001B3ULL;  // FNV-1a's prime, a word at a time
+    };
+    for (double q : rows[i].joints_rad) mix(q);
+    for (double v : PositionOf(rows[i])) mix(v);
+    for (double v : rows[i].sigma_mm) mix(v);
+    keyed[i] = {hash, i};
+  }
+  std::sort(keyed.begin(), keyed.end());
+  for (size_t k = 1; k < keyed.size(); ++k) {
+    const Row& earlier = rows[keyed[k - 1].second];
+    const Row& row = rows[keyed[k].second];
+    if (keyed[k].first == keyed[k - 1].first && SameValues(earlier, row)) {
+      repeats->emplace_back(row.source.line, earlier.source.line);
+    }
+  }
+}
+
+// One warning for all repeated rows, or none.
+void WarnRepeatedRows(const Observations& data, const std::string& path,
+                      std::vector<std::string>* warnings) {
+  if (!warnings) return;
+  std::vector<std::pair<int, int>> repeats;
+  FindRepeatedRows(data.points, &repeats);
+  FindRepeatedRows(data.seat_touches, &repeats);
+  if (repeats.empty()) return;
+  std::sort(repeats.begin(), repeats.end());
+  std::string list;
+  for (size_t k = 0; k < std::min<size_t>(3, repeats.size()); ++k) {
+    list += (k ? ", line " : "line ") + std::to_string(repeats[k].first) + " repeats line " +
+            std::to_string(repeats[k].second);
+  }
+  if (repeats.size() > 3) list += ", …";
+  warnings->push_back(path + ": " + std::to_string(repeats.size()) +
+                      (repeats.size() == 1 ? " row repeats" : " rows repeat") +
+                      " an earlier row in every value but the id (" + list +
+                      "): each counts as another measurement of its pose; remove copies");
+}
+
 Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
                        size_t size_hint, bool positions_optional) {
   CsvRecord record;
@@ -384,6 +455,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   if (data.num_poses() == 0) {
     throw InputError(reader.path(), header_line, 0, "no data rows after the header");
   }
+  WarnRepeatedRows(data, reader.path(), warnings);
   return data;
 }
 

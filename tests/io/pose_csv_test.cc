@@ -88,6 +88,33 @@ TEST_F(PoseCsv, UnknownColumnWarnsAndIsIgnored) {
       << warnings[0];
 }
 
+// A file pasted twice: every row of the copy repeats one of the first half,
+// and is kept (a copy is the user's to remove); one warning names the first
+// three. Rows that differ in any value but the id (a σ, a seat, a digit) are
+// not copies.
+TEST_F(PoseCsv, RowsRepeatingAnEarlierRowWarnOnce) {
+  std::string rows;
+  for (int k = 0; k < 40; ++k) {
+    rows += "p" + std::to_string(k) + "," + std::to_string(k) + ",2," + std::to_string(3 * k) +
+            ",4,5,0.01\n";
+  }
+  std::vector<std::string> warnings;
+  Observations data = Load("id,q1,q2,x,y,z,sigma\n" + rows + rows, 2, &warnings);
+  EXPECT_EQ(data.points.size(), 80u);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_EQ(warnings[0], dir_.File("p.csv") +
+                             ": 40 rows repeat an earlier row in every value but the id (line 42 "
+                             "repeats line 2, line 43 repeats line 3, line 44 repeats line 4, …): "
+                             "each counts as another measurement of its pose; remove copies");
+  warnings.clear();
+  data = Load(
+      "q1,q2,x,y,z,sigma,seat\n1,2,3,4,5,0.01,\n1,2,3,4,5,0.02,\n1,2,,,,0.01,A\n"
+      "1,2,,,,0.01,B\n1,2,3,4,5.000001,0.01,\n",
+      2, &warnings);
+  EXPECT_EQ(data.num_poses(), 5u);
+  EXPECT_TRUE(warnings.empty()) << warnings[0];
+}
+
 TEST_F(PoseCsv, EmptyFile) { ExpectError("", 1, 0, "empty file"); }
 TEST_F(PoseCsv, OnlyComments) { ExpectError("# nothing\n\n", 1, 0, "empty file"); }
 TEST_F(PoseCsv, NoHeader) { ExpectError("1,2,3,4,5\n", 1, 1, "expected a header line"); }
