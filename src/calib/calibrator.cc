@@ -96,6 +96,28 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
   return frozen;
 }
 
+// A warning naming the seats touched only once: one touch only locates its
+// seat (three equations, three unknowns) and tells nothing of the arm but
+// through the seat's lengths; a misspelt name in one row looks like this.
+void SingleTouchWarning(const Observations& data, std::vector<std::string>* warnings) {
+  std::map<std::string, std::vector<int>> lines_of;
+  for (const SeatTouch& t : data.seat_touches) lines_of[t.seat].push_back(t.source.line);
+  std::vector<std::string> once;
+  for (const auto& [seat, lines] : lines_of) {
+    if (lines.size() != 1) continue;
+    once.push_back(seat + (lines[0] > 0 ? " (line " + std::to_string(lines[0]) + ")" : ""));
+  }
+  if (once.empty()) return;
+  std::string list;
+  for (size_t k = 0; k < once.size(); ++k) {
+    list += (k == 0 ? "" : k + 1 == once.size() ? " and " : ", ") + once[k];
+  }
+  warnings->push_back((once.size() == 1 ? "seat " + list + " has" : "seats " + list + " have") +
+                      " only one touch, which only locates the seat and tells nothing of the arm "
+                      "but through its lengths: touch each seat in several articulations (or "
+                      "is a seat name misspelt?)");
+}
+
 // theta and alpha of every link to (−π, π]: the same arm, the angle as
 // people write it (a solve may end many turns away).
 void WrapAngles(ArmModel* model) {
@@ -326,6 +348,7 @@ Calibration::Calibration(const ArmModel& nominal, const ArmModel& initial, const
   }
   hold_reason_.assign(names_.size(), HoldReason::kNone);
   frozen_joints_ = JointRangeWarnings(data, options.min_joint_range_deg, &result_.warnings);
+  SingleTouchWarning(data, &result_.warnings);
 }
 
 void Calibration::Mark(const char* stage) {

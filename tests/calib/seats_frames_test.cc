@@ -90,10 +90,32 @@ TEST(Seats, OneLengthRestoresTheScale) {
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
 }
 
-// Joint 2 within [30°, 35°]: few free inverse-kinematics solves turn into
-// so narrow a window, so the structural analysis reaches its generic touches
-// with the limits as bounds. Within [0°, 2°], even those reach seat A from 1
-// start in 120, so it solves from the real touches. Either way it must find
+// A seat touched once (a misspelt name in one row, say) only locates
+// itself: a warning names it and its line.
+TEST(Seats, ASeatTouchedOnceIsNamed) {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  std::string error;
+  auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  for (const std::string& w : r->warnings) EXPECT_EQ(w.find("only one touch"), std::string::npos);
+  SeatTouch typo = data.seat_touches.front();
+  typo.seat = "a";
+  typo.source.line = 62;
+  data.seat_touches.push_back(typo);
+  r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  int said = 0;
+  for (const std::string& w : r->warnings) {
+    said += w.rfind("seat a (line 62) has only one touch, which only locates the seat", 0) == 0;
+  }
+  EXPECT_EQ(said, 1);
+}
+
+// Joint 2 within [30°, 35°] or [0°, 2°]: the structural analysis must reach
+// its generic touches within so narrow a window (free solves hold the joint
+// at its start; before they did, the [0°, 2°] case reached seat A from 1
+// start in 120 and fell back to the real touches' articulations) and find
 // every coupling: with the real touches themselves, misfit at the nominal
 // model hid theta1's (rank 31).
 TEST(Seats, NarrowJointLimitsStillShowTheStructure) {
@@ -139,7 +161,7 @@ TEST(Seats, NarrowJointLimitsStillShowTheStructure) {
     EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
     EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
     EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
-    // Seen: 1.87e4 and 8.17e4; 1.2e7 from the real touches.
+    // Seen: 1.87e4 and 8.92e4; 1.2e7 from the real touches.
     EXPECT_LT(r->identifiability.free_condition_number, 1e5);
   }
 }
