@@ -239,6 +239,37 @@ Observations ParseExistingPoses(const std::string& text, const std::string& sour
   return ReadPoses(reader, num_joints, warnings, text.size(), true);
 }
 
+RadiansCheck::RadiansCheck(int num_joints)
+    : min_deg_(num_joints, INFINITY), max_deg_(num_joints, -INFINITY) {}
+
+void RadiansCheck::Add(const double* joints_rad) {
+  for (size_t j = 0; j < min_deg_.size(); ++j) {
+    const double q = RadToDeg(joints_rad[j]);
+    min_deg_[j] = std::min(min_deg_[j], q);
+    max_deg_[j] = std::max(max_deg_[j], q);
+  }
+  ++rows_;
+}
+
+std::string RadiansCheck::Warning(const std::string& path) const {
+  if (rows_ < 3) return "";
+  double largest = 0.0, widest = 0.0;
+  int widest_joint = 0;
+  for (size_t j = 0; j < min_deg_.size(); ++j) {
+    largest = std::max({largest, std::abs(min_deg_[j]), std::abs(max_deg_[j])});
+    if (max_deg_[j] - min_deg_[j] > widest) {
+      widest = max_deg_[j] - min_deg_[j];
+      widest_joint = static_cast<int>(j);
+    }
+  }
+  // The file's own digits can round π up by a little.
+  if (largest > kPi + 1e-6 || widest < 1.0) return "";
+  return path + ": every joint reading lies within ±π (the largest |q| is " +
+         FormatPrintf("%.4f", largest) + "), yet q" + std::to_string(widest_joint + 1) + " spans " +
+         FormatPrintf("%.3g", widest) +
+         ": radians? Joint readings are in degrees (multiply radians by 180/π)";
+}
+
 namespace {
 
 std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
@@ -253,6 +284,7 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
   const PoseColumns columns = ParsePoseHeader(record, path, num_joints, false, warnings);
   const int header_line = record.line;
   std::vector<JointReadings> rows;
+  RadiansCheck radians(num_joints);
   while (reader.Next(&record)) {
     CheckFieldCount(&record, columns, path);
     const RowParser parse{columns, path, record};
@@ -264,9 +296,11 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
     if (columns.id >= 0) row.id = parse.Name(columns.id);
     if (columns.seat >= 0) row.seat = parse.Name(columns.seat);
     row.source = {path, record.line};
+    radians.Add(row.joints_rad.data());
     rows.push_back(std::move(row));
   }
   if (rows.empty()) throw InputError(path, header_line, 0, "no data rows after the header");
+  if (const std::string w = radians.Warning(path); !w.empty() && warnings) warnings->push_back(w);
   return rows;
 }
 
@@ -377,6 +411,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   Observations data;
   data.num_joints = num_joints;
   const int header_line = record.line;
+  RadiansCheck radians(num_joints);
   bool reserved = false;
   while (reader.Next(&record)) {
     if (!reserved && size_hint > 0) {
@@ -398,6 +433,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
     for (int j = 0; j < num_joints; ++j) {
       q[j] = parse.JointReading(columns.joints[j]);
     }
+    radians.Add(q.data());
     Eigen::Vector3d sigma(1.0, 1.0, 1.0);
     bool has_sigma = false;
     if (columns.sigma >= 0) {
@@ -456,6 +492,9 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
     throw InputError(reader.path(), header_line, 0, "no data rows after the header");
   }
   WarnRepeatedRows(data, reader.path(), warnings);
+  if (const std::string w = radians.Warning(reader.path()); !w.empty() && warnings) {
+    warnings->push_back(w);
+  }
   return data;
 }
 

@@ -111,6 +111,7 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
     in_chunk = 0;
     if (options.progress) options.progress(summary.rows);
   };
+  RadiansCheck radians(nj);
   while (reader.Next(&record)) {
     try {
       CheckFieldCount(&record, columns, reader.path());
@@ -123,6 +124,7 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
       if (summary.bad_rows++ == 0) summary.first_bad_row = e.what();
       continue;
     }
+    radians.Add(&joints[in_chunk * nj]);
     std::string& prefix = prefixes[in_chunk];
     prefix.clear();
     for (int c : kept) {
@@ -133,6 +135,8 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
   }
   flush();
   out.Commit();
+  if (const std::string w = radians.Warning(reader.path()); !w.empty())
+    summary.warnings.push_back(w);
   return summary;
 }
 

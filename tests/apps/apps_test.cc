@@ -1174,6 +1174,23 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
     EXPECT_EQ(entry.path().string().find(".tmp."), std::string::npos) << entry.path();
   }
+  // Readings in radians: converted as degrees (the file's unit), with a
+  // warning that says what they look like; degrees pass silently.
+  const std::string radians = dir.Write("radians.csv",
+                                        "q1,q2,q3,q4,q5,q6\n0.1,-1.2,0.5,2.0,-0.3,1.1\n"
+                                        "2.9,0.3,-1.5,-2.2,3.0,-0.7\n-3.1,1.4,0.2,0.9,-2.6,2.8\n");
+  r = RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + radians +
+                 " --out=" + dir.File("radians_out.csv"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("armcal_apply: warning: " + radians +
+                       ": every joint reading lies within ±π (the largest |q| is 3.1000), yet q1 "
+                       "spans 6: radians? Joint readings are in degrees"),
+            std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("radians?"), r.err.rfind("radians?"));  // one warning
+  r = RunCommand(Bin("armcal_apply") + " --model=" + model + " --in=" + kIdent + " --out=-");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.err.find("radians?"), std::string::npos) << r.err;
 }
 
 // Starts `argv` and SIGKILLs it after `delay_ms`; returns after it is gone.

@@ -35,6 +35,24 @@ struct PoseColumns {
   bool has_xyz() const { return x >= 0; }
 };
 
+/// Notices joint readings written in radians where degrees belong: at least
+/// three rows, every reading within ±π "degrees", and some joint spanning a
+/// degree or more. In degrees such an arm barely moved and cannot be
+/// calibrated; in radians it moved, and the file is the mistake.
+class RadiansCheck {
+ public:
+  explicit RadiansCheck(int num_joints);
+  /// One row's readings (radians, as read from the file's degrees).
+  void Add(const double* joints_rad);
+  /// "<path>: every joint reading lies within ±π …", or "" when the
+  /// readings do not look like radians.
+  std::string Warning(const std::string& path) const;
+
+ private:
+  std::vector<double> min_deg_, max_deg_;
+  size_t rows_ = 0;
+};
+
 /// Reads the header of a pose file for an arm of num_joints joints. With
 /// require_positions, x,y,z or seat must be present (calibration input);
 /// without, only joints are required (joint readings to convert).
