@@ -96,6 +96,84 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
   return frozen;
 }
 
+// The unit a scale of about `ratio` suggests, or "".
+std::string UnitHint(double ratio) {
+  const std::pair<double, const char*> units[] = {
+      {1e-3, "metres"}, {1.0 / 25.4, "inches"}, {0.1, "centimetres"}, {1e3, "micrometres"}};
+  for (const auto& [scale, unit] : units) {
+    if (std::abs(std::log(ratio / scale)) < std::log(1.2)) return unit;
+  }
+  return "";
+}
+
+double Median(std::vector<double> values) {
+  std::nth_element(values.begin(), values.begin() + values.size() / 2, values.end());
+  return values[values.size() / 2];
+}
+
+// Warnings where the data's sizes disagree grossly with the starting model's
+// (a factor of 2 or more; a calibration corrects fractions of a percent):
+// reference coordinates or calibrated lengths in metres or inches, or the
+// model of another arm. The spread of the points about their centroid is
+// compared, which no placement or instrument frame changes; lengths against
+// the distances of the seats' touch centroids. Up to 1,000 points are
+// sampled: a median needs no more.
+void ScaleWarnings(const ArmModel& model, const Observations& data,
+                   std::vector<std::string>* warnings) {
+  // `what` (a sentence's start) and the ratio; the hint names a unit.
+  auto say = [warnings](double ratio, const std::string& what) {
+    if (!(ratio < 0.5 || ratio > 2.0)) return;
+    const std::string unit = UnitHint(ratio);
+    warnings->push_back(
+        what + ": " +
+        (unit.empty() ? std::string("is the model the arm that measured them?")
+                      : "are they in " + unit + "? Coordinates and lengths are in millimetres"));
+  };
+  const size_t step = std::max<size_t>(1, data.points.size() / 1000);
+  std::vector<Eigen::Vector3d> measured, modelled;
+  for (size_t i = 0; i < data.points.size(); i += step) {
+    measured.push_back(data.points[i].position_mm);
+    modelled.push_back(ProbePosition(model, data.points[i].joints_rad.data()));
+  }
+  auto spread = [](const std::vector<Eigen::Vector3d>& p) {
+    Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+    for (const Eigen::Vector3d& x : p) centroid += x / p.size();
+    std::vector<double> distances;
+    for (const Eigen::Vector3d& x : p) distances.push_back((x - centroid).norm());
+    return Median(distances);
+  };
+  if (measured.size() >= 3 && spread(modelled) > 1.0) {
+    const double measured_mm = spread(measured), modelled_mm = spread(modelled);
+    say(measured_mm / modelled_mm,
+        "the reference points lie " + io::FormatPrintf("%.3g", measured_mm / modelled_mm) +
+            " times as far from their centroid as the starting model puts them (median " +
+            io::FormatPrintf("%.4g", measured_mm) + " against " +
+            io::FormatPrintf("%.4g", modelled_mm) + " mm)");
+  }
+  if (!data.lengths.empty()) {
+    std::map<std::string, std::pair<Eigen::Vector3d, int>> sums;
+    for (const SeatTouch& t : data.seat_touches) {
+      auto& [sum, count] = sums.try_emplace(t.seat, Eigen::Vector3d::Zero(), 0).first->second;
+      if (count == 50) continue;  // enough for a centroid
+      sum += ProbePosition(model, t.joints_rad.data());
+      ++count;
+    }
+    std::vector<double> ratios;
+    for (const ArtifactLength& l : data.lengths) {
+      const auto a = sums.find(l.from), b = sums.find(l.to);
+      if (a == sums.end() || b == sums.end()) continue;
+      const double modelled_mm =
+          (a->second.first / a->second.second - b->second.first / b->second.second).norm();
+      if (modelled_mm > 1.0) ratios.push_back(l.length_mm / modelled_mm);
+    }
+    if (!ratios.empty()) {
+      const double ratio = Median(ratios);
+      say(ratio, "the calibrated lengths are " + io::FormatPrintf("%.3g", ratio) +
+                     " times the starting model's distances of their seats (the median ratio)");
+    }
+  }
+}
+
 // A warning naming the seats touched only once: one touch only locates its
 // seat (three equations, three unknowns) and tells nothing of the arm but
 // through the seat's lengths; a misspelt name in one row looks like this.
@@ -349,6 +427,7 @@ Calibration::Calibration(const ArmModel& nominal, const ArmModel& initial, const
   hold_reason_.assign(names_.size(), HoldReason::kNone);
   frozen_joints_ = JointRangeWarnings(data, options.min_joint_range_deg, &result_.warnings);
   SingleTouchWarning(data, &result_.warnings);
+  ScaleWarnings(initial, data, &result_.warnings);
 }
 
 void Calibration::Mark(const char* stage) {

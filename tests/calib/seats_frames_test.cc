@@ -90,6 +90,43 @@ TEST(Seats, OneLengthRestoresTheScale) {
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
 }
 
+// Data in metres or inches fit a model shrunk by 1000 or 25.4 (a perfect
+// fit: nothing else shows it), so a warning compares the data's sizes with
+// the starting model's: the points' spread about their centroid, which no
+// frame changes, and the lengths against the distances of their seats.
+TEST(Units, CoordinatesAndLengthsInOtherUnitsAreNamed) {
+  auto warned = [](const Observations& data, const std::string& fragment) {
+    std::string error;
+    const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+    EXPECT_TRUE(r) << error;
+    int count = 0;
+    for (const std::string& w : r ? r->warnings : std::vector<std::string>()) {
+      count += w.find(fragment) != std::string::npos;
+    }
+    return count;
+  };
+  const Observations points = ReferenceData(60, 0.01, 5);
+  EXPECT_EQ(warned(points, "times as far from their centroid"), 0);
+  for (const auto& [scale, unit] :
+       {std::pair<double, std::string>{1e-3, "metres"}, {1.0 / 25.4, "inches"}}) {
+    Observations scaled = points;
+    for (ReferencePoint& p : scaled.points) p.position_mm *= scale;
+    EXPECT_EQ(warned(scaled, "times as far from their centroid as the starting model puts them"),
+              1);
+    EXPECT_EQ(
+        warned(scaled, "are they in " + unit + "? Coordinates and lengths are in millimetres"), 1);
+  }
+  Observations seats = SeatData(0.01, 3);
+  AddLength(&seats, "A", "B", 0.001);
+  AddLength(&seats, "B", "C", 0.001);
+  EXPECT_EQ(warned(seats, "the calibrated lengths are"), 0);
+  for (ArtifactLength& l : seats.lengths) l.length_mm /= 1000.0;
+  EXPECT_EQ(warned(seats,
+                   "the calibrated lengths are 0.001 times the starting model's distances "
+                   "of their seats (the median ratio): are they in metres?"),
+            1);
+}
+
 // A seat touched once (a misspelt name in one row, say) only locates
 // itself: a warning names it and its line.
 TEST(Seats, ASeatTouchedOnceIsNamed) {
