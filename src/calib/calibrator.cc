@@ -96,12 +96,17 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
   return frozen;
 }
 
-// The unit a scale of about `ratio` suggests, or "".
-std::string UnitHint(double ratio) {
+// The question a data-to-model scale of about `ratio` asks, or "".
+std::string UnitQuestion(double ratio) {
   const std::pair<double, const char*> units[] = {
-      {1e-3, "metres"}, {1.0 / 25.4, "inches"}, {0.1, "centimetres"}, {1e3, "micrometres"}};
-  for (const auto& [scale, unit] : units) {
-    if (std::abs(std::log(ratio / scale)) < std::log(1.2)) return unit;
+      {1e-3, "are they in metres?"},
+      {1.0 / 25.4, "are they in inches?"},
+      {0.1, "are they in centimetres?"},
+      {10.0, "is the model in centimetres?"},
+      {25.4, "is the model in inches?"},
+      {1e3, "is the model in metres, or are they in micrometres?"}};
+  for (const auto& [scale, question] : units) {
+    if (std::abs(std::log(ratio / scale)) < std::log(1.2)) return question;
   }
   return "";
 }
@@ -123,11 +128,11 @@ void ScaleWarnings(const ArmModel& model, const Observations& data,
   // `what` (a sentence's start) and the ratio; the hint names a unit.
   auto say = [warnings](double ratio, const std::string& what) {
     if (!(ratio < 0.5 || ratio > 2.0)) return;
-    const std::string unit = UnitHint(ratio);
-    warnings->push_back(
-        what + ": " +
-        (unit.empty() ? std::string("is the model the arm that measured them?")
-                      : "are they in " + unit + "? Coordinates and lengths are in millimetres"));
+    const std::string question = UnitQuestion(ratio);
+    warnings->push_back(what + ": " +
+                        (question.empty()
+                             ? "is the model the arm that measured them?"
+                             : question + " Coordinates and lengths are in millimetres"));
   };
   const size_t step = std::max<size_t>(1, data.points.size() / 1000);
   std::vector<Eigen::Vector3d> measured, modelled;

@@ -107,14 +107,14 @@ TEST(Units, CoordinatesAndLengthsInOtherUnitsAreNamed) {
   };
   const Observations points = ReferenceData(60, 0.01, 5);
   EXPECT_EQ(warned(points, "times as far from their centroid"), 0);
-  for (const auto& [scale, unit] :
-       {std::pair<double, std::string>{1e-3, "metres"}, {1.0 / 25.4, "inches"}}) {
+  for (const auto& [scale, question] : {std::pair<double, std::string>{1e-3, "are they in metres?"},
+                                        {1.0 / 25.4, "are they in inches?"},
+                                        {25.4, "is the model in inches?"}}) {
     Observations scaled = points;
     for (ReferencePoint& p : scaled.points) p.position_mm *= scale;
     EXPECT_EQ(warned(scaled, "times as far from their centroid as the starting model puts them"),
               1);
-    EXPECT_EQ(
-        warned(scaled, "are they in " + unit + "? Coordinates and lengths are in millimetres"), 1);
+    EXPECT_EQ(warned(scaled, question + " Coordinates and lengths are in millimetres"), 1);
   }
   Observations seats = SeatData(0.01, 3);
   AddLength(&seats, "A", "B", 0.001);
