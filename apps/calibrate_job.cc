@@ -98,7 +98,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   std::string error;
   const std::optional<CalibrationResult> result =
       Calibrate(nominal, nominal, data, options, &error);
-  if (!result) throw InputError(job.poses, error);
+  // A flag's mistake (--fix naming no parameter) is not the poses file's.
+  if (!result) throw InputError(error.rfind("--", 0) == 0 ? "" : job.poses, error);
   clock.Mark("calibrate");
 
   report::CalibrationReport report;

@@ -185,7 +185,7 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
 
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                               " --poses=" + kIdent + " --out_dir=" + out + " --fix=theta9"),
-                   "armcal_calibrate", "unknown parameter \"theta9\"");
+                   "armcal_calibrate", "error: --fix: unknown parameter \"theta9\"");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                               " --poses=" + kIdent + " --out_dir=" + out + " --fix=l,l"),
                    "armcal_calibrate", "named twice");
