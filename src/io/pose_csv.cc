@@ -251,8 +251,8 @@ void RadiansCheck::Add(const double* joints_rad) {
   ++rows_;
 }
 
-std::string RadiansCheck::Warning(const std::string& path) const {
-  if (rows_ < 3) return "";
+void RadiansCheck::Warn(const std::string& path, std::vector<std::string>* warnings) const {
+  if (rows_ < 3 || !warnings) return;
   double largest = 0.0, widest = 0.0;
   int widest_joint = 0;
   for (size_t j = 0; j < min_deg_.size(); ++j) {
@@ -263,11 +263,11 @@ std::string RadiansCheck::Warning(const std::string& path) const {
     }
   }
   // The file's own digits can round π up by a little.
-  if (largest > kPi + 1e-6 || widest < 1.0) return "";
-  return path + ": every joint reading lies within ±π (the largest |q| is " +
-         FormatPrintf("%.4f", largest) + "), yet q" + std::to_string(widest_joint + 1) + " spans " +
-         FormatPrintf("%.3g", widest) +
-         ": radians? Joint readings are in degrees (multiply radians by 180/π)";
+  if (largest > kPi + 1e-6 || widest < 1.0) return;
+  warnings->push_back(path + ": every joint reading lies within ±π (the largest |q| is " +
+                      FormatPrintf("%.4f", largest) + "), yet q" +
+                      std::to_string(widest_joint + 1) + " spans " + FormatPrintf("%.3g", widest) +
+                      ": radians? Joint readings are in degrees (multiply radians by 180/π)");
 }
 
 namespace {
@@ -300,7 +300,7 @@ std::vector<JointReadings> ReadJointReadings(CsvReader& reader, int num_joints,
     rows.push_back(std::move(row));
   }
   if (rows.empty()) throw InputError(path, header_line, 0, "no data rows after the header");
-  if (const std::string w = radians.Warning(path); !w.empty() && warnings) warnings->push_back(w);
+  radians.Warn(path, warnings);
   return rows;
 }
 
@@ -492,9 +492,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
     throw InputError(reader.path(), header_line, 0, "no data rows after the header");
   }
   WarnRepeatedRows(data, reader.path(), warnings);
-  if (const std::string w = radians.Warning(reader.path()); !w.empty() && warnings) {
-    warnings->push_back(w);
-  }
+  radians.Warn(reader.path(), warnings);
   return data;
 }
 

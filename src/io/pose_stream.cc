@@ -135,8 +135,7 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
   }
   flush();
   out.Commit();
-  if (const std::string w = radians.Warning(reader.path()); !w.empty())
-    summary.warnings.push_back(w);
+  radians.Warn(reader.path(), &summary.warnings);
   return summary;
 }
 

@@ -44,9 +44,9 @@ class RadiansCheck {
   explicit RadiansCheck(int num_joints);
   /// One row's readings (radians, as read from the file's degrees).
   void Add(const double* joints_rad);
-  /// "<path>: every joint reading lies within ±π …", or "" when the
-  /// readings do not look like radians.
-  std::string Warning(const std::string& path) const;
+  /// Appends "<path>: every joint reading lies within ±π …" to *warnings
+  /// (which may be null) when the readings look like radians.
+  void Warn(const std::string& path, std::vector<std::string>* warnings) const;
 
  private:
   std::vector<double> min_deg_, max_deg_;
