@@ -83,6 +83,28 @@ class ModelParser {
     return DegToRad(value);
   }
 
+  // Twists copied in radians from a table that prints them so (alpha:
+  // -1.5708 for a right angle): every |alpha| within π "degrees" and one a
+  // right or straight angle in radians. No arm is built with such twists.
+  void WarnTwistsInRadians(const YAML::Node& links, const ArmModel& model) {
+    int right_angle = -1;
+    for (size_t i = 0; i < model.links.size(); ++i) {
+      const double alpha = std::abs(RadToDeg(model.links[i].alpha));
+      if (alpha > kPi + 1e-3) return;
+      if (right_angle < 0 && (std::abs(alpha - kPi / 2) < 1e-3 || std::abs(alpha - kPi) < 1e-3)) {
+        right_angle = static_cast<int>(i);
+      }
+    }
+    if (right_angle < 0) return;
+    const double alpha = RadToDeg(model.links[right_angle].alpha);
+    const std::string what = "links[" + std::to_string(right_angle + 1) + "].alpha";
+    Warn(links[right_angle]["alpha"],
+         what + " is " + FormatPrintf("%.6g", alpha) +
+             " and every twist lies within ±π: radians? Model angles are in degrees (" +
+             FormatPrintf("%.6g", alpha) + " rad is " + FormatPrintf("%.4g", alpha * 180.0 / kPi) +
+             "°)");
+  }
+
   // Checks that `map` is a mapping with no duplicate keys, warns about keys
   // outside `known` (fails, with unknown_is_error), and fails when a key of
   // `required` is missing.
@@ -163,6 +185,7 @@ class ModelParser {
       }
       model.links.push_back(dh);
     }
+    WarnTwistsInRadians(links, model);
     const YAML::Node probe = root["probe"];
     CheckKeys(probe, "probe", {"l", "x", "y"}, {"l"});
     model.probe.l = Length(probe["l"], "probe.l");
