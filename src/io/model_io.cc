@@ -105,6 +105,28 @@ class ModelParser {
              "°)");
   }
 
+  // Joint limits in radians ([-3.1416, 3.1416] for a full turn): every limit
+  // within ±π "degrees" and one a right or straight angle in radians; such
+  // limits would hold the arm within a few degrees.
+  void WarnLimitsInRadians(const YAML::Node& limits, const ArmModel& model) {
+    auto radian_like = [](double deg) {
+      return std::abs(std::abs(deg) - kPi / 2) < 1e-3 || std::abs(std::abs(deg) - kPi) < 1e-3;
+    };
+    int joint = -1;
+    for (size_t i = 0; i < model.joint_limits.size(); ++i) {
+      const double min = RadToDeg(model.joint_limits[i].min);
+      const double max = RadToDeg(model.joint_limits[i].max);
+      if (std::abs(min) > kPi + 1e-3 || std::abs(max) > kPi + 1e-3) return;
+      if (joint < 0 && (radian_like(min) || radian_like(max))) joint = static_cast<int>(i);
+    }
+    if (joint < 0) return;
+    Warn(limits[joint], "joint_limits_deg[" + std::to_string(joint + 1) + "] is [" +
+                            FormatPrintf("%.6g", RadToDeg(model.joint_limits[joint].min)) + ", " +
+                            FormatPrintf("%.6g", RadToDeg(model.joint_limits[joint].max)) +
+                            "] and every limit lies within ±π: radians? Joint limits are in "
+                            "degrees, and these would hold each joint within a few");
+  }
+
   // Checks that `map` is a mapping with no duplicate keys, warns about keys
   // outside `known` (fails, with unknown_is_error), and fails when a key of
   // `required` is missing.
@@ -209,6 +231,7 @@ class ModelParser {
         if (!(limit.min < limit.max)) Fail(pair, what + ": min must be below max");
         model.joint_limits.push_back(limit);
       }
+      WarnLimitsInRadians(limits, model);
     }
     if (const YAML::Node fixed = root["fixed"]) {
       if (!fixed.IsSequence() && !fixed.IsNull()) {
