@@ -83,6 +83,11 @@ class ModelParser {
     return DegToRad(value);
   }
 
+  // A value in degrees that reads as a right or straight angle in radians.
+  static bool RadianLike(double deg) {
+    return std::abs(std::abs(deg) - kPi / 2) < 1e-3 || std::abs(std::abs(deg) - kPi) < 1e-3;
+  }
+
   // Twists copied in radians from a table that prints them so (alpha:
   // -1.5708 for a right angle): every |alpha| within π "degrees" and one a
   // right or straight angle in radians. No arm is built with such twists.
@@ -91,7 +96,7 @@ class ModelParser {
     for (size_t i = 0; i < model.links.size(); ++i) {
       const double alpha = std::abs(RadToDeg(model.links[i].alpha));
       if (alpha > kPi + 1e-3) return;
-      if (right_angle < 0 && (std::abs(alpha - kPi / 2) < 1e-3 || std::abs(alpha - kPi) < 1e-3)) {
+      if (right_angle < 0 && RadianLike(alpha)) {
         right_angle = static_cast<int>(i);
       }
     }
@@ -109,15 +114,12 @@ class ModelParser {
   // within ±π "degrees" and one a right or straight angle in radians; such
   // limits would hold the arm within a few degrees.
   void WarnLimitsInRadians(const YAML::Node& limits, const ArmModel& model) {
-    auto radian_like = [](double deg) {
-      return std::abs(std::abs(deg) - kPi / 2) < 1e-3 || std::abs(std::abs(deg) - kPi) < 1e-3;
-    };
     int joint = -1;
     for (size_t i = 0; i < model.joint_limits.size(); ++i) {
       const double min = RadToDeg(model.joint_limits[i].min);
       const double max = RadToDeg(model.joint_limits[i].max);
       if (std::abs(min) > kPi + 1e-3 || std::abs(max) > kPi + 1e-3) return;
-      if (joint < 0 && (radian_like(min) || radian_like(max))) joint = static_cast<int>(i);
+      if (joint < 0 && (RadianLike(min) || RadianLike(max))) joint = static_cast<int>(i);
     }
     if (joint < 0) return;
     Warn(limits[joint], "joint_limits_deg[" + std::to_string(joint + 1) + "] is [" +
