@@ -103,10 +103,6 @@ std::string CommandLineMistake(int argc, char** argv) {
   return "";
 }
 
-}  // namespace
-
-namespace {
-
 // The console output is part of the result (a plan's table, a calibration's
 // summary, armcal_apply --out=-): a program whose standard output could not
 // be written says so and fails, as `> /dev/full` should.
