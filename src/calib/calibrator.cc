@@ -79,7 +79,22 @@ std::string JointRangeWarnings(const Observations& data, double min_range_deg,
                                std::vector<std::string>* warnings) {
   std::string frozen;
   const int n = data.num_joints;
+  const double min_range_rad = DegToRad(min_range_deg);
   for (int j = 0; j < n && data.num_poses() > 0; ++j) {
+    // A reading further than the threshold from the first one (around the
+    // circle) shows the joint travelled at least that far: most joints are
+    // settled here, without sorting every reading.
+    const double first =
+        !data.points.empty() ? data.points[0].joints_rad[j] : data.seat_touches[0].joints_rad[j];
+    auto moved = [&](const Eigen::VectorXd& q) {
+      return std::abs(std::remainder(q[j] - first, 2.0 * kPi)) > min_range_rad;
+    };
+    if (std::any_of(data.points.begin(), data.points.end(),
+                    [&](const ReferencePoint& p) { return moved(p.joints_rad); }) ||
+        std::any_of(data.seat_touches.begin(), data.seat_touches.end(),
+                    [&](const SeatTouch& t) { return moved(t.joints_rad); })) {
+      continue;
+    }
     std::vector<double> readings;
     readings.reserve(data.num_poses());
     for (const ReferencePoint& p : data.points) readings.push_back(p.joints_rad[j]);

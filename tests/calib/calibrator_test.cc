@@ -291,6 +291,20 @@ TEST(Calibrator, FrozenJointIsNamed) {
   std::string error;
   EXPECT_FALSE(Calibrate(s.nominal, s.nominal, frozen, {}, &error));
   EXPECT_NE(error.find("joint 4 barely moved (range 0 deg)"), std::string::npos) << error;
+  // Across ±180°: 179.9°, −179.8°, 179.7° span 0.5°, though the readings
+  // differ by nearly 360°.
+  Observations across = frozen;
+  const double across_deg[] = {179.9, -179.8, 179.7};
+  for (size_t k = 0; k < across.points.size(); ++k) {
+    across.points[k].joints_rad[3] = DegToRad(across_deg[k % 3]);
+    across.points[k].position_mm = ProbePosition(s.table3, across.points[k].joints_rad.data());
+  }
+  const auto moved_little = Calibrate(s.nominal, s.nominal, across, {}, &error);
+  ASSERT_TRUE(moved_little) << error;  // noise-free: half a degree determines them
+  const std::vector<std::string>& warnings = moved_little->warnings;
+  EXPECT_TRUE(std::any_of(warnings.begin(), warnings.end(), [](const std::string& w) {
+    return w.find("joint 4 barely moved (range 0.5 deg)") != std::string::npos;
+  }));
   CalibrationOptions hold;
   hold.hold_unexcited = true;
   const auto result = Calibrate(s.nominal, s.nominal, frozen, hold, &error);
