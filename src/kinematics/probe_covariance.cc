@@ -38,18 +38,16 @@ int PackedIndex(const ParameterId& id, int num_joints, int s) {
   return -1;
 }
 
-// The probe tip as Jets over every link and probe parameter (packed
-// layout; kSize ≥ s·N + 3) whose derivative parts start as `seeds`' rows:
-// by forward-mode automatic differentiation of the templated FK, the tip's
-// derivative parts are then ∂FK/∂p · seeds.
 template <int kSize>
-Eigen::Matrix<double, 3, kSize> SeededJacobian(const ArmModel& model, const double* q,
-                                               const Eigen::MatrixXd* seeds) {
-  using Jet = ceres::Jet<double, kSize>;
+using Jets = std::vector<ceres::Jet<double, kSize>>;
+
+// The link and probe parameters as Jets (packed layout; kSize ≥ s·N + 3),
+// their derivative parts the columns of `seeds_t`, or unit vectors without.
+template <int kSize>
+Jets<kSize> MakeSeededParameters(const ArmModel& model, const Eigen::MatrixXd* seeds_t) {
   const int n = model.num_joints();
-  const LinkForm form = FormOf(model);
-  const int s = form.block_size();
-  Jet values[kSize];  // zero values and derivatives
+  const int s = FormOf(model).block_size();
+  Jets<kSize> values(kSize);  // zero values and derivatives
   for (int i = 0; i < n; ++i) {
     const DhLink& link = model.links[i];
     const double link_values[] = {link.theta, link.d, link.a, link.alpha, link.beta};
@@ -59,12 +57,25 @@ Eigen::Matrix<double, 3, kSize> SeededJacobian(const ArmModel& model, const doub
   values[s * n + 1].a = model.probe.y;
   values[s * n + 2].a = model.probe.l;
   for (int k = 0; k < s * n + 3; ++k) {
-    if (seeds) {
-      values[k].v = seeds->row(k).transpose().head<kSize>();
+    if (seeds_t) {
+      values[k].v = seeds_t->col(k).head<kSize>();
     } else {
       values[k].v[k] = 1.0;
     }
   }
+  return values;
+}
+
+// The probe tip's derivative parts with the seeded parameters: by
+// forward-mode automatic differentiation of the templated FK, ∂FK/∂p times
+// the seeds.
+template <int kSize>
+Eigen::Matrix<double, 3, kSize> SeededJacobian(const ArmModel& model, const Jets<kSize>& values,
+                                               const double* q) {
+  using Jet = ceres::Jet<double, kSize>;
+  const int n = model.num_joints();
+  const LinkForm form = FormOf(model);
+  const int s = form.block_size();
   const Jet* links[kMaxJoints];
   for (int i = 0; i < n; ++i) links[i] = &values[s * i];
   const Eigen::Matrix<Jet, 3, 1> p = ProbePosition<Jet>(links, &values[s * n], q, n, form);
@@ -82,6 +93,14 @@ bool IsSmall(const ArmModel& model) {
 }
 
 }  // namespace
+
+// Seeded by Sᵀ's columns, in the small layout or the large one: they do not
+// depend on the joints, and setting up a Jet per parameter for every point
+// cost as much as the FK itself.
+struct ProbeCovariance::SeededParameters {
+  Jets<kSmallSize> small;
+  Jets<kLargeSize> large;
+};
 
 ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
   if (!model.covariance) {
@@ -101,18 +120,25 @@ ProbeCovariance::ProbeCovariance(const ArmModel& model) : model_(model) {
   const Eigen::MatrixXd root =
       eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
   const int size = IsSmall(model) ? kSmallSize : kLargeSize;
-  packed_root_ = Eigen::MatrixXd::Zero(size, size);
+  Eigen::MatrixXd packed_root_t = Eigen::MatrixXd::Zero(size, size);  // Sᵀ, packed columns
   for (size_t a = 0; a < packed_index_.size(); ++a) {
-    packed_root_.row(packed_index_[a]).head(root.cols()) = root.row(a);
+    packed_root_t.col(packed_index_[a]).head(root.cols()) = root.row(a).transpose();
   }
+  auto seeded = std::make_shared<SeededParameters>();
+  if (IsSmall(model)) {
+    seeded->small = MakeSeededParameters<kSmallSize>(model, &packed_root_t);
+  } else {
+    seeded->large = MakeSeededParameters<kLargeSize>(model, &packed_root_t);
+  }
+  seeded_ = std::move(seeded);
 }
 
 Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
   Eigen::MatrixXd full;
   if (IsSmall(model_)) {
-    full = SeededJacobian<kSmallSize>(model_, q, nullptr);
+    full = SeededJacobian<kSmallSize>(model_, MakeSeededParameters<kSmallSize>(model_, nullptr), q);
   } else {
-    full = SeededJacobian<kLargeSize>(model_, q, nullptr);
+    full = SeededJacobian<kLargeSize>(model_, MakeSeededParameters<kLargeSize>(model_, nullptr), q);
   }
   Eigen::MatrixXd j(3, packed_index_.size());
   for (size_t k = 0; k < packed_index_.size(); ++k) j.col(k) = full.col(packed_index_[k]);
@@ -122,13 +148,13 @@ Eigen::MatrixXd ProbeCovariance::Jacobian(const double* q) const {
 Eigen::Matrix3d ProbeCovariance::Covariance(const double* q) const {
   // J·Σ·Jᵀ = (J·S)(J·S)ᵀ, with J·S the derivatives of the FK seeded by S.
   Eigen::Matrix3d c;
-  if (IsSmall(model_)) {
+  if (!seeded_->small.empty()) {
     const Eigen::Matrix<double, 3, kSmallSize> js =
-        SeededJacobian<kSmallSize>(model_, q, &packed_root_);
+        SeededJacobian<kSmallSize>(model_, seeded_->small, q);
     c = js.lazyProduct(js.transpose());
   } else {
     const Eigen::Matrix<double, 3, kLargeSize> js =
-        SeededJacobian<kLargeSize>(model_, q, &packed_root_);
+        SeededJacobian<kLargeSize>(model_, seeded_->large, q);
     c = js.lazyProduct(js.transpose());
   }
   return internal::Symmetrized(c);

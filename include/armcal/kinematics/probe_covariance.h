@@ -16,6 +16,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
 #include <vector>
 
 #include "armcal/kinematics/arm_model.h"
@@ -36,12 +37,13 @@ class ProbeCovariance {
   Eigen::MatrixXd Jacobian(const double* joints_rad) const;
 
  private:
+  // The FK's link and probe parameters as Jets seeded by a square root of
+  // Σ, set up once (probe_covariance.cc).
+  struct SeededParameters;
+
   ArmModel model_;
   std::vector<int> packed_index_;  // covariance parameter → packed FK index
-  // A square root S of covariance_ (Σ = S·Sᵀ) with its rows in the packed
-  // FK layout (link i at 4i..4i+3, then probe x, y, l), zero rows where Σ
-  // names no parameter: Covariance() propagates it through the FK.
-  Eigen::MatrixXd packed_root_;
+  std::shared_ptr<const SeededParameters> seeded_;
 };
 
 }  // namespace armcal
