@@ -188,17 +188,19 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   // At the validation poses, else at the identification poses: the reference
   // points, or without them the seat touches' articulations.
-  std::vector<ReferencePoint> predicted_at =
-      job.validation.empty() ? data.points : validation.points;
-  if (predicted_at.empty()) {
+  const std::vector<ReferencePoint>* predicted_at =
+      job.validation.empty() ? &data.points : &validation.points;
+  std::vector<ReferencePoint> articulations;
+  if (predicted_at->empty()) {
     for (const SeatTouch& touch : data.seat_touches) {
       ReferencePoint articulation;
       articulation.joints_rad = touch.joints_rad;
-      predicted_at.push_back(articulation);
+      articulations.push_back(articulation);
     }
+    predicted_at = &articulations;
   }
   report.point_uncertainty =
-      PredictPointUncertainty(*result, predicted_at, options.solver.num_threads);
+      PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
   clock.Mark("evaluate");
 
   // Each file is written as soon as it is rendered: the disk works on the
