@@ -130,9 +130,9 @@ class CalibrationProblem {
   };
 
   /// Residual blocks per ceres::Problem::Evaluate call of Factor(): memory
-  /// stays flat however many poses there are (about 35 MB at most). Large,
+  /// stays flat however many poses there are (about 18 MB at most). Large,
   /// because each call also walks every block of the problem.
-  static constexpr int kResidualBlocksPerChunk = 16384;
+  static constexpr int kResidualBlocksPerChunk = 8192;
 
   /// Copies the model's values into the problem's blocks. Length
   /// observations must name seats that the touches contain, and every pose
