@@ -39,19 +39,19 @@ done
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
 # process command...: "<median wall ms> <peak RSS KiB>" of the whole process.
+# The wall time is bash's own clock around the bare command (no `date` or
+# GNU time processes, which added about 9 ms to a 22 ms run); the peak RSS
+# comes from one more run under GNU time.
 process() {
   "$@" > /dev/null 2>&1 || { echo "bench: $* failed" >&2; exit 1; }
-  local walls=() rss=0
+  local walls=()
   for ((i = 0; i < runs; i++)); do
-    local start end r
-    start=$(date +%s%N)
-    /usr/bin/time -f %M -o "$out/rss" "$@" > /dev/null 2>&1
-    end=$(date +%s%N)
-    walls+=("$(((end - start) / 1000))")
-    r=$(tail -1 "$out/rss")
-    ((r > rss)) && rss=$r
+    local start=${EPOCHREALTIME/[.,]/}
+    "$@" > /dev/null 2>&1
+    walls+=("$((${EPOCHREALTIME/[.,]/} - start))")  # µs
   done
-  echo "$(printf '%s\n' "${walls[@]}" | sort -n | awk '{a[NR]=$1} END {printf "%.1f", a[int((NR+1)/2)]/1000}') $rss"
+  /usr/bin/time -f %M -o "$out/rss" "$@" > /dev/null 2>&1
+  echo "$(printf '%s\n' "${walls[@]}" | sort -n | awk '{a[NR]=$1} END {printf "%.1f", a[int((NR+1)/2)]/1000}') $(tail -1 "$out/rss")"
 }
 # floor args...: ceres::Solve's median wall time (ms) on the same problem.
 floor() {
