@@ -13,7 +13,7 @@ function(armcal_test name)
 endfunction()
 
 armcal_test(kinematics_test kinematics/forward_kinematics_test.cc
-            kinematics/batch_kinematics_test.cc)
+            kinematics/batch_kinematics_test.cc kinematics/probe_covariance_test.cc)
 armcal_test(io_test io/model_io_test.cc io/pose_csv_test.cc io/inputs_test.cc
             io/number_format_test.cc io/atomic_file_test.cc)
 armcal_test(sim_test sim/simulator_test.cc)
