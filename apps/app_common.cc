@@ -3,6 +3,7 @@
 #include <gflags/gflags.h>
 #include <glog/logging.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -10,6 +11,7 @@
 #include <exception>
 #include <iostream>
 #include <new>
+#include <thread>
 
 #include "armcal/data/observations.h"
 #include "armcal/io/input_error.h"
@@ -184,6 +186,15 @@ double PriorSigmaFlag(const char* name, double value, const char* unit) {
         "", std::string("--") + name + " must be a σ of 1e-6 to 1e6 " + unit + " (0: the model's)");
   }
   return value;
+}
+
+int ThreadsFlag(int value, int jobs) {
+  if (value < 0 || value > 256) {
+    throw InputError("", "--num_threads must be 0 (one per core) to 256");
+  }
+  if (value > 0) return value;
+  const int cores = std::max(1u, std::thread::hardware_concurrency());
+  return std::max(1, std::min(256, cores / std::max(1, jobs)));
 }
 
 std::vector<std::string> SplitList(const std::string& list) {

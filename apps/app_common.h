@@ -27,6 +27,10 @@ void RequireFlag(const char* name, const std::string& value);
 /// `value` if finite and ≥ 0 (0: the model's), else a usage error naming it.
 double PriorSigmaFlag(const char* name, double value, const char* unit);
 
+/// The threads of a --num_threads flag: `value` when 1 to 256, one per core
+/// shared among `jobs` when 0, else a usage error.
+int ThreadsFlag(int value, int jobs = 1);
+
 /// "a,b, c" → {"a", "b", "c"}; empty items dropped.
 std::vector<std::string> SplitList(const std::string& list);
 

@@ -145,16 +145,8 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.prior_angle_rad = armcal::DegToRad(
       armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
   options.solver.max_num_iterations = FLAGS_max_iterations;
-  if (FLAGS_num_threads < 0 || FLAGS_num_threads > 256) {
-    throw armcal::InputError("", "--num_threads must be 0 (one per core) to 256");
-  }
-  if (FLAGS_num_threads > 0) {
-    options.solver.num_threads = FLAGS_num_threads;
-  } else {
-    const int cores = std::max(1u, std::thread::hardware_concurrency());
-    const int jobs = FLAGS_batch.empty() ? 1 : std::max(1, FLAGS_jobs);
-    options.solver.num_threads = std::max(1, std::min(256, cores / jobs));
-  }
+  options.solver.num_threads =
+      armcal::app::ThreadsFlag(FLAGS_num_threads, FLAGS_batch.empty() ? 1 : FLAGS_jobs);
   options.auto_mask = FLAGS_auto_mask;
   options.estimate_base_frame = FLAGS_estimate_base_frame;
   if (FLAGS_loss == "none") {

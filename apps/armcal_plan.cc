@@ -78,6 +78,9 @@ DEFINE_double(prior_length_mm, 0.0,
 DEFINE_double(prior_angle_deg, 0.0,
               "Prior σ (deg) of every theta, alpha and beta, as armcal_calibrate's (0 = the "
               "model's).");
+DEFINE_int32(num_threads, 0,
+             "Threads of the seat touches' inverse kinematics (with --seats); 0 = one "
+             "per core. The same plan on any number.");
 DEFINE_string(report, "", "Also write the plan's report (JSON) to this file.");
 DEFINE_bool(quiet, false, "Do not print the console summary.");
 
@@ -135,6 +138,7 @@ int Run() {
   options.prior_angle_rad = armcal::DegToRad(
       armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
   if (FLAGS_num_poses < 1) throw armcal::InputError("", "--num_poses must be at least 1");
+  const int num_threads = armcal::app::ThreadsFlag(FLAGS_num_threads);
   if (!armcal::IsSigmaMm(FLAGS_noise_mm)) {
     throw armcal::InputError("", std::string("--noise_mm must be a σ of ") + armcal::kSigmaMmRange +
                                      ", got " + armcal::io::FormatShortest(FLAGS_noise_mm));
@@ -228,7 +232,7 @@ int Run() {
           armcal::io::LoadSeatPositions(FLAGS_seats, &places);
       std::string error, unreachable;
       auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error,
-                                            0, &unreachable);
+                                            num_threads, &unreachable);
       if (!touches) throw armcal::io::SeatError(FLAGS_seats, places, unreachable, error);
       if (const int missed = FLAGS_num_candidates - static_cast<int>(touches->size())) {
         warnings.push_back(FLAGS_seats + ": " + std::to_string(missed) + " of the " +

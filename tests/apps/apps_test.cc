@@ -961,9 +961,17 @@ TEST(Apps, PlanPlansSeatTouches) {
     EXPECT_LT((ProbePosition(nominal, q.data()) - seat_positions.at(row[7])).norm(), 1e-3);
   }
   EXPECT_GE(touched.size(), 2u);
-  // The same seed: the same articulations, byte for byte.
-  ASSERT_EQ(RunCommand(plan + " --num_poses=40 --quiet --out=" + dir.File("again.csv")).status, 0);
+  // The same seed: the same articulations, byte for byte, on any number of
+  // threads.
+  ASSERT_EQ(
+      RunCommand(plan + " --num_poses=40 --quiet --num_threads=1 --out=" + dir.File("again.csv"))
+          .status,
+      0);
   EXPECT_EQ(ReadFile(dir.File("plan.csv")), ReadFile(dir.File("again.csv")));
+  ExpectCleanError(
+      RunCommand(plan + " --num_poses=40 --num_threads=257 --out=" + dir.File("never.csv")),
+      "armcal_plan", "--num_threads must be 0 (one per core) to 256");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
   const auto report = nlohmann::json::parse(ReadFile(dir.File("plan.json")));
   EXPECT_TRUE(report["plan"]["determined"].get<bool>());
   EXPECT_LT(report["plan"]["point_rms_mm"].get<double>(),
