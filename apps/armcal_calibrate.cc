@@ -2,12 +2,10 @@
 // many arms at once (--batch).
 #include <gflags/gflags.h>
 
-#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
-#include <thread>
 
 #include "app_common.h"
 #include "armcal/calib/calibrator.h"
