@@ -25,6 +25,9 @@ DEFINE_bool(with_sigma, false,
             "Append sx,sy,sz: the 1-σ uncertainty (mm) of each point "
             "propagated from the covariance that armcal_calibrate writes into "
             "calibrated_model.yaml.");
+DEFINE_int32(num_threads, 0,
+             "Threads of the --with_sigma uncertainties; 0 = one per core. The "
+             "same file on any number.");
 DEFINE_bool(skip_bad_rows, false,
             "Skip rows that cannot be read (counted and reported at "
             "the end) instead of stopping at the first.");
@@ -71,6 +74,7 @@ int Run() {
   options.decimals = FLAGS_decimals;
   options.with_sigma = FLAGS_with_sigma;
   options.skip_bad_rows = FLAGS_skip_bad_rows;
+  options.num_threads = armcal::app::ThreadsFlag(FLAGS_num_threads);
   const auto start = std::chrono::steady_clock::now();
   const bool progress = FLAGS_progress == "on" || (FLAGS_progress == "auto" && isatty(2));
   if (progress) {

@@ -15,6 +15,7 @@
 #include "armcal/kinematics/batch_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/kinematics/probe_covariance.h"
+#include "common/parallel.h"
 
 namespace armcal::io {
 namespace {
@@ -85,7 +86,7 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
   }
   buffer += options.with_sigma ? "x,y,z,sx,sy,sz\n" : "x,y,z\n";
 
-  std::vector<double> joints(kChunk * nj), positions(kChunk * 3);
+  std::vector<double> joints(kChunk * nj), positions(kChunk * 3), sigmas(kChunk * 3);
   std::vector<std::string> prefixes(kChunk);
   size_t in_chunk = 0;
   char number[400];
@@ -95,14 +96,21 @@ PoseStreamSummary ConvertPoseStream(const ArmModel& model, const std::string& in
   };
   auto flush = [&] {
     fk.ProbePositions(joints.data(), in_chunk, positions.data());
+    if (options.with_sigma) {
+      internal::ForEachShare(in_chunk, options.num_threads, [&](size_t begin, size_t end) {
+        for (size_t r = begin; r < end; ++r) {
+          const Eigen::Matrix3d cov = uncertainty->Covariance(&joints[r * nj]);
+          for (int k = 0; k < 3; ++k) sigmas[3 * r + k] = std::sqrt(std::max(0.0, cov(k, k)));
+        }
+      });
+    }
     for (size_t r = 0; r < in_chunk; ++r) {
       buffer += prefixes[r];
       append(positions[3 * r], ',');
       append(positions[3 * r + 1], ',');
       append(positions[3 * r + 2], options.with_sigma ? ',' : '\n');
       if (options.with_sigma) {
-        const Eigen::Matrix3d cov = uncertainty->Covariance(&joints[r * nj]);
-        for (int k = 0; k < 3; ++k) append(std::sqrt(std::max(0.0, cov(k, k))), k < 2 ? ',' : '\n');
+        for (int k = 0; k < 3; ++k) append(sigmas[3 * r + k], k < 2 ? ',' : '\n');
       }
     }
     out.Write(buffer);

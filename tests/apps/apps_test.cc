@@ -19,6 +19,7 @@
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
+#include "armcal/kinematics/probe_covariance.h"
 #include "armcal/sim/random.h"
 
 namespace armcal {
@@ -1159,6 +1160,31 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   const double sz = std::stod(b.substr(b.rfind(',') + 1));
   EXPECT_GT(sz, 0.0);
   EXPECT_LT(sz, 0.2);
+  // More than a chunk (4,096 rows): the same file on 1 and 3 threads, and
+  // its σ are those of the library's ProbeCovariance.
+  const std::string many = dir.File("many.csv");
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                       " --num_poses=5000 --out=" + many)
+                .status,
+            0);
+  const std::string apply =
+      Bin("armcal_apply") + " --model=" + model + " --in=" + many + " --with_sigma --out=";
+  ASSERT_EQ(RunCommand(apply + dir.File("one.csv") + " --num_threads=1").status, 0);
+  ASSERT_EQ(RunCommand(apply + dir.File("three.csv") + " --num_threads=3").status, 0);
+  EXPECT_EQ(ReadFile(dir.File("one.csv")), ReadFile(dir.File("three.csv")));
+  const auto rows = CsvRows(dir.File("three.csv"));
+  ASSERT_EQ(rows.size(), 5000u);
+  const ProbeCovariance uncertainty(io::LoadModel(model));
+  for (size_t k : {size_t{0}, size_t{4095}, size_t{4096}, size_t{4999}}) {
+    const std::vector<std::string>& row = rows[k];
+    ASSERT_GE(row.size(), 13u);
+    Eigen::VectorXd q(6);
+    for (int j = 0; j < 6; ++j) q[j] = DegToRad(std::stod(row[j + 1]));
+    const Eigen::Matrix3d cov = uncertainty.Covariance(q.data());
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_NEAR(std::stod(row[row.size() - 3 + a]), std::sqrt(cov(a, a)), 1e-6) << k;
+    }
+  }
 
   // --with_sigma needs a covariance.
   ExpectCleanError(

@@ -24,6 +24,7 @@ struct PoseStreamOptions {
   int decimals = 6;            // of the written coordinates (mm)
   bool with_sigma = false;     // append sx,sy,sz from the model's covariance
   bool skip_bad_rows = false;  // count bad rows instead of stopping
+  int num_threads = 1;         // of the sx,sy,sz (≤ 0: one per core); the same file on any number
   // Called after every chunk with the rows written so far (may be empty).
   std::function<void(size_t rows)> progress;
 };
