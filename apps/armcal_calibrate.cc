@@ -41,6 +41,10 @@ DEFINE_double(near_parallel_deg, 3.0,
               "Consecutive joint axes closer than this to parallel (deg), where no beta "
               "describes their tilt, are named with the advice to add beta (Hayati) to the "
               "link of their twist (dh: link i, mdh: row i + 1); 0 turns it off.");
+DEFINE_double(sigma_inflation_limit, 1000.0,
+              "A free parameter without a prior whose σ is more than this many times the σ it "
+              "would have if the other parameters were known is named as weakly determined "
+              "(the data fix a combination of it with others, not its value); 0 turns it off.");
 DEFINE_double(rank_threshold, 1e-8,
               "Relative singular-value threshold of the rank "
               "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");
@@ -135,6 +139,7 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.free = armcal::app::SplitList(FLAGS_free);
   options.rank_threshold = FLAGS_rank_threshold;
   options.near_parallel_deg = FLAGS_near_parallel_deg;
+  options.sigma_inflation_limit = FLAGS_sigma_inflation_limit;
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
   options.use_model_prior = FLAGS_prior;

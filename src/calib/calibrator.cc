@@ -341,6 +341,7 @@ class Calibration {
   void EstimateCovariance();
   void ReportParameters();
   void ReportNearParallel();
+  void ReportWeaklyDetermined();
   StructuralMask Mask() const { return {names_, HeldNames(), prior_sigma_, result_.warnings}; }
 
  private:
@@ -1357,6 +1358,42 @@ void Calibration::ReportNearParallel() {
   }
 }
 
+// Free parameters (without a prior, which bounds them and has its own
+// warning) whose σ the correlation with others inflates beyond the limit.
+void Calibration::ReportWeaklyDetermined() {
+  if (!(options_.sigma_inflation_limit > 0.0)) return;
+  std::vector<const ParameterEstimate*> weak;
+  for (const ParameterEstimate& p : result_.parameters) {
+    if (p.sigma_inflation && !p.prior_sigma &&
+        *p.sigma_inflation > options_.sigma_inflation_limit) {
+      weak.push_back(&p);
+    }
+  }
+  if (weak.empty()) return;
+  std::stable_sort(weak.begin(), weak.end(),
+                   [](const ParameterEstimate* a, const ParameterEstimate* b) {
+                     return *a->sigma_inflation > *b->sigma_inflation;
+                   });
+  constexpr size_t kListed = 6;
+  std::string list;
+  for (size_t k = 0; k < weak.size(); ++k) {
+    result_.identifiability.weakly_determined.push_back(weak[k]->name);
+    if (k >= kListed) continue;
+    list += (k ? ", " : "") + weak[k]->name + " ± " + io::FormatPrintf("%.3g", *weak[k]->stddev) +
+            " " + weak[k]->unit;
+  }
+  if (weak.size() > kListed) list += " and " + std::to_string(weak.size() - kListed) + " more";
+  const std::string most = io::FormatPrintf("%.2g", *weak.front()->sigma_inflation);
+  const std::string least = io::FormatPrintf("%.2g", *weak.back()->sigma_inflation);
+  result_.warnings.push_back(
+      "weakly determined: " + list + ": " + (weak.size() == 1 ? "its σ is " : "each σ is ") +
+      (most == least ? most : least + " to " + most) +
+      " times the σ it would have if the other parameters were known; the data fix combinations "
+      "of parameters, not these values, and the model can err away from the measured poses. "
+      "Measure poses spread over more of the joints' ranges, hold one of them (--fix), or give "
+      "them priors (prior: in the model)");
+}
+
 void Calibration::ReportParameters() {
   const FitReport& fit = result_.fit;
   const CovarianceReport& cov = result_.covariance;
@@ -1401,6 +1438,7 @@ void Calibration::ReportParameters() {
       est.stddev = ToFileUnits(e.id.kind, std::sqrt(cov.matrix(k, k)));
       est.ci95_low = est.estimate - t95 * *est.stddev;
       est.ci95_high = est.estimate + t95 * *est.stddev;
+      est.sigma_inflation = cov.sigma_inflation[k];
       if (HasPrior(c)) {
         est.data_fraction =
             std::max(0.0, 1.0 - cov.matrix(k, k) / (prior_sigma_[c] * prior_sigma_[c]));
@@ -1460,6 +1498,9 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   if (dense_qr_max_residuals < 0) return fail("dense_qr_max_residuals must be ≥ 0");
   if (!(near_parallel_deg >= 0.0 && near_parallel_deg < 90.0)) {
     return fail("near_parallel_deg must be in [0, 90)");
+  }
+  if (!(sigma_inflation_limit >= 0.0)) {
+    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)");
   }
   if (max_passes < 1) return fail("max_passes must be at least 1");
   if (num_generic_poses < 1) return fail("num_generic_poses must be at least 1");
@@ -1559,6 +1600,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   calibration.EstimateCovariance();
   calibration.ReportParameters();
   calibration.ReportNearParallel();
+  calibration.ReportWeaklyDetermined();
   result.summary.total_time_s = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
 }

@@ -16,9 +16,11 @@ const char* CovarianceMethodName(CovarianceMethod method) {
 
 namespace {
 
-void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
-             const CovarianceOptions& options, const JacobianFactor* given,
-             CovarianceReport* report) {
+// The rows of the free columns: R of the (loss-corrected) Jacobian, then the
+// priors' rows.
+Eigen::MatrixXd FreeRows(const CalibrationProblem& problem, const std::vector<int>& free,
+                         const CovarianceOptions& options, const JacobianFactor* given,
+                         int* num_rows) {
   // With a robust loss, the corrected Jacobian: down-weighted poses count
   // less, as they do in the solve (and in ceres::Covariance).
   const JacobianFactor factor = given ? *given : problem.Factor(true, options.num_threads);
@@ -28,11 +30,17 @@ void DenseQr(const CalibrationProblem& problem, const std::vector<int>& free,
     rf.col(k).head(factor.r.rows()) = factor.r.col(free[k]);
     if (prior.rows() > 0) rf.col(k).tail(prior.rows()) = prior.col(free[k]);
   }
+  *num_rows = factor.num_rows;
+  return rf;
+}
+
+void DenseQr(const Eigen::MatrixXd& rf, int num_rows, const CovarianceOptions& options,
+             CovarianceReport* report) {
   IdentifiabilityOptions analysis_options;
   analysis_options.rank_threshold = options.rank_threshold;
   const IdentifiabilityAnalysis a =
-      AnalyzeFactor({rf, factor.num_rows}, report->names, {}, analysis_options);
-  const int q = static_cast<int>(free.size());
+      AnalyzeFactor({rf, num_rows}, report->names, {}, analysis_options);
+  const int q = static_cast<int>(rf.cols());
   if (a.rank < q) {
     report->failure = "the free parameters are rank deficient (rank " + std::to_string(a.rank) +
                       " of " + std::to_string(q) +
@@ -122,8 +130,10 @@ CovarianceReport EstimateCovariance(CalibrationProblem& problem, const std::vect
     report.failure = "the variance factor is not a positive finite number";
     return report;
   }
+  int num_rows = 0;
+  const Eigen::MatrixXd rows = FreeRows(problem, free, options, factor, &num_rows);
   if (options.method == CovarianceMethod::kDenseQr) {
-    DenseQr(problem, free, options, factor, &report);
+    DenseQr(rows, num_rows, options, &report);
   } else {
     CeresDenseSvd(problem, held, free, options, &report);
   }
@@ -132,7 +142,14 @@ CovarianceReport EstimateCovariance(CalibrationProblem& problem, const std::vect
     report.failure = "the covariance is not finite";
   }
   report.ok = report.failure.empty();
-  if (!report.ok) report.matrix.resize(0, 0);
+  if (!report.ok) {
+    report.matrix.resize(0, 0);
+    return report;
+  }
+  // √VIF: Σ_jj·(JᵀJ)_jj/s², the column norms of R being those of J.
+  report.sigma_inflation = (report.matrix.diagonal() / options.scale)
+                               .cwiseSqrt()
+                               .cwiseProduct(rows.colwise().norm().transpose());
   return report;
 }
 

@@ -78,6 +78,11 @@ std::string ConsoleReport(const CalibrationReport& report) {
     out << "  " << HoldReasonName(c.kind) << ": " << c.coupling.relation
         << "  (held: " << c.coupling.held << ")\n";
   }
+  if (!id.weakly_determined.empty()) {
+    std::string names;
+    for (const std::string& n : id.weakly_determined) names += (names.empty() ? "" : ", ") + n;
+    out << "  weakly determined (see the warnings): " << names << "\n";
+  }
   if (r.prior) {
     std::string dominated;
     for (const ParameterEstimate& p : r.parameters) {

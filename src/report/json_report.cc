@@ -74,6 +74,7 @@ std::string JsonReport(const CalibrationReport& report) {
     if (p.hold_reason != HoldReason::kNone) entry["hold_reason"] = HoldReasonName(p.hold_reason);
     entry["prior_sigma"] = p.prior_sigma ? Num(*p.prior_sigma) : json(nullptr);
     entry["data_fraction"] = p.data_fraction ? Num(*p.data_fraction) : json(nullptr);
+    entry["sigma_inflation"] = p.sigma_inflation ? Num(*p.sigma_inflation) : json(nullptr);
     entry["ci95"] = p.ci95_low ? json::array({Num(*p.ci95_low), Num(*p.ci95_high)}) : json(nullptr);
     parameters.push_back(entry);
   }
@@ -106,6 +107,7 @@ std::string JsonReport(const CalibrationReport& report) {
                              {"scaling", id.scaling},
                              {"couplings", couplings},
                              {"unexcited", id.unexcited},
+                             {"weakly_determined", id.weakly_determined},
                              {"free_singular_values",
                               [&] {
                                 json a = json::array();

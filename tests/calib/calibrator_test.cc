@@ -375,6 +375,58 @@ TEST(Calibrator, ModelFixedListIsHonoured) {
   EXPECT_EQ(result->model.fixed, std::vector<std::string>{"l"});
 }
 
+TEST(Calibrator, WeaklyDeterminedParametersAreNamed) {
+  // Joint 4 within ±3°: the twists of axes 3 and 4 (alpha3, alpha4) are
+  // separated only by that arc, so the data fix their combination far
+  // better than either (σ about 270 times their σ alone); well-spread poses
+  // stay near 10 on this arm.
+  const SeedData& s = Seed();
+  ArmModel narrow = s.table3;
+  narrow.joint_limits = s.nominal.joint_limits;
+  narrow.joint_limits[3] = {DegToRad(-3.0), DegToRad(3.0)};
+  const Observations data = Simulate(narrow, 50, 0.05, 7);
+  CalibrationOptions strict;
+  strict.sigma_inflation_limit = 100.0;
+  std::string error;
+  const auto spread = Calibrate(s.nominal, s.nominal, s.ident, strict, &error);
+  const auto weak = Calibrate(s.nominal, s.nominal, data, strict, &error);
+  const auto lenient = Calibrate(s.nominal, s.nominal, data, {}, &error);
+  ASSERT_TRUE(spread && weak && lenient) << error;
+  EXPECT_TRUE(spread->identifiability.weakly_determined.empty());
+  EXPECT_TRUE(lenient->identifiability.weakly_determined.empty());
+  const std::vector<std::string>& named = weak->identifiability.weakly_determined;
+  ASSERT_GE(named.size(), 2u);
+  EXPECT_EQ(std::set<std::string>(named.begin(), named.begin() + 2),
+            (std::set<std::string>{"alpha3", "alpha4"}));
+  double largest_spread = 0.0;
+  for (const ParameterEstimate& p : spread->parameters) {
+    if (p.sigma_inflation) largest_spread = std::max(largest_spread, *p.sigma_inflation);
+  }
+  EXPECT_LT(largest_spread, 20.0);
+  const double alpha4 = *Find(*weak, "alpha4").sigma_inflation;
+  EXPECT_GT(alpha4, 100.0);
+  EXPECT_LT(alpha4, 1000.0);
+  for (const std::string& name : named) {
+    EXPECT_GT(*Find(*weak, name).sigma_inflation, 100.0) << name;
+  }
+  const std::vector<std::string>& warnings = weak->warnings;
+  const auto warning = std::find_if(warnings.begin(), warnings.end(), [](const std::string& w) {
+    return w.rfind("weakly determined: alpha", 0) == 0;
+  });
+  ASSERT_NE(warning, warnings.end());
+  EXPECT_NE(warning->find(" deg"), std::string::npos) << *warning;
+  // Priors bound every parameter (and have their own warning).
+  CalibrationOptions with_priors = strict;
+  with_priors.prior_length_mm = 0.5;
+  with_priors.prior_angle_rad = DegToRad(0.1);
+  const auto map = Calibrate(s.nominal, s.nominal, data, with_priors, &error);
+  ASSERT_TRUE(map) << error;
+  EXPECT_TRUE(map->identifiability.weakly_determined.empty());
+  strict.sigma_inflation_limit = -1.0;
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, strict, &error));
+  EXPECT_NE(error.find("sigma_inflation_limit"), std::string::npos) << error;
+}
+
 TEST(Calibrator, SigmaColumnsWeightTheRows) {
   // Halving every σ doubles the whitened residuals: same estimate, variance
   // factor ×4, same reported standard errors (they are rescaled by it).

@@ -57,6 +57,19 @@ TEST(Covariance, DenseQrAndCeresDenseSvdAgree) {
   EXPECT_TRUE(a->covariance.matrix == a->covariance.matrix.transpose());
   EXPECT_TRUE(b->covariance.matrix == b->covariance.matrix.transpose());
   EXPECT_TRUE(a->model.covariance->matrix == a->model.covariance->matrix.transpose());
+  // σ inflation is √VIF, the diagonal of the inverse correlation matrix
+  // (Σ_jj·(Σ⁻¹)_jj): ≥ 1, the same by both methods.
+  const Eigen::MatrixXd& cov = a->covariance.matrix;
+  const Eigen::VectorXd inv_sd = cov.diagonal().cwiseSqrt().cwiseInverse();
+  const Eigen::MatrixXd correlation = inv_sd.asDiagonal() * cov * inv_sd.asDiagonal();
+  const Eigen::VectorXd vif = correlation.inverse().diagonal();
+  ASSERT_EQ(a->covariance.sigma_inflation.size(), 23);
+  for (int k = 0; k < 23; ++k) {
+    const double inflation = a->covariance.sigma_inflation[k];
+    EXPECT_NEAR(inflation, std::sqrt(vif[k]), 1e-6 * inflation) << a->covariance.names[k];
+    EXPECT_NEAR(b->covariance.sigma_inflation[k], inflation, 1e-6 * inflation);
+    EXPECT_GE(inflation, 1.0 - 1e-12);
+  }
 }
 
 TEST(Covariance, HeldParametersHaveZeroStddevAndIntervalsBracketTheEstimate) {

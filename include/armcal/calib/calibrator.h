@@ -146,6 +146,13 @@ struct CalibrationOptions {
   // describes their tilt, are named with a suggestion to add beta
   // (identifiability.near_parallel). 0 turns the check off.
   double near_parallel_deg = 3.0;
+  // A free parameter without a prior whose σ is more than this many times
+  // the σ it would have if the other parameters were known
+  // (ParameterEstimate::sigma_inflation) is named as weakly determined
+  // (identifiability.weakly_determined): the data fix a combination of it
+  // with others, not its value. Well-spread poses stay below 100 (docs/
+  // CALIBRATION.md); 0 turns the check off.
+  double sigma_inflation_limit = 1000.0;
 
   bool IsValid(std::string* why) const;
 };
@@ -184,6 +191,10 @@ struct ParameterEstimate {
   // variance (1: the data alone; 0: the prior alone).
   std::optional<double> prior_sigma;
   std::optional<double> data_fraction;
+  // A free parameter's σ over the σ it would have if the other free
+  // parameters were known (CovarianceReport::sigma_inflation), when the
+  // covariance is known.
+  std::optional<double> sigma_inflation;
 };
 
 struct CouplingReport {
@@ -225,6 +236,9 @@ struct IdentifiabilityReport {
   std::vector<double> free_singular_values;
   double o1 = 0.0, o2 = 0.0, o3 = 0.0, o4 = 0.0, o5 = 0.0;
   std::vector<NearParallelAxes> near_parallel;
+  // Free parameters without a prior above CalibrationOptions::
+  // sigma_inflation_limit, the most inflated first.
+  std::vector<std::string> weakly_determined;
 };
 
 struct SolvePass {

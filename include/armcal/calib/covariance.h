@@ -59,6 +59,12 @@ struct CovarianceReport {
   std::vector<std::string> names;  // free parameters, in counted order
   Eigen::MatrixXd matrix;          // internal units (rad, mm); exactly symmetric
   double scale = 1.0;              // s²
+  // Per free parameter, √(Σ_jj·(JᵀJ)_jj)/s: how many times its σ exceeds
+  // the σ it would have if the other free parameters were known (the square
+  // root of the variance inflation factor; 1 when its column is orthogonal
+  // to the others'). Large where the data fix combinations of parameters
+  // rather than each one.
+  Eigen::VectorXd sigma_inflation;
 };
 
 /// held[k] over problem.counted(); the problem's current values are the
