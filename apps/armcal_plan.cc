@@ -78,6 +78,10 @@ DEFINE_double(prior_length_mm, 0.0,
 DEFINE_double(prior_angle_deg, 0.0,
               "Prior σ (deg) of every theta, alpha and beta, as armcal_calibrate's (0 = the "
               "model's).");
+DEFINE_double(sigma_inflation_limit, 1000.0,
+              "Warn about a parameter (without a prior) whose planned σ is more than this many "
+              "times the σ it would have if the other parameters were known, as "
+              "armcal_calibrate will (0 turns it off).");
 DEFINE_int32(num_threads, 0,
              "Threads of the seat touches' inverse kinematics (with --seats); 0 = one "
              "per core. The same plan on any number.");
@@ -132,6 +136,7 @@ int Run() {
   options.fix = armcal::app::SplitList(FLAGS_fix);
   options.free = armcal::app::SplitList(FLAGS_free);
   options.seed = FLAGS_seed;
+  options.sigma_inflation_limit = FLAGS_sigma_inflation_limit;
   options.use_model_prior = FLAGS_prior;
   options.prior_length_mm =
       armcal::app::PriorSigmaFlag("prior_length_mm", FLAGS_prior_length_mm, "mm");
@@ -143,6 +148,8 @@ int Run() {
     throw armcal::InputError("", std::string("--noise_mm must be a σ of ") + armcal::kSigmaMmRange +
                                      ", got " + armcal::io::FormatShortest(FLAGS_noise_mm));
   }
+  std::string why;
+  if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);
   std::vector<std::string> warnings;
   const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);
   const int n = model.num_joints();

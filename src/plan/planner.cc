@@ -575,6 +575,9 @@ bool PlanOptions::IsValid(std::string* why) const {
   if (num_workspace_poses < 1) return fail("num_workspace_poses must be at least 1");
   if (max_exchange_passes < 0) return fail("max_exchange_passes must be ≥ 0");
   if (!(min_joint_range_deg >= 0.0)) return fail("min_joint_range_deg must be ≥ 0");
+  if (!(sigma_inflation_limit >= 0.0)) {
+    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)");
+  }
   if (!(prior_length_mm >= 0.0) || !(prior_angle_rad >= 0.0) || !std::isfinite(prior_length_mm) ||
       !std::isfinite(prior_angle_rad)) {
     return fail("prior σ must be a finite number > 0 (0: the model's)");
@@ -953,6 +956,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
       const auto kind = CalibrationParameterKind(names[k], model);
       const double sd = std::sqrt((*covariance)(k, k));
       prediction.stddev.push_back(kind ? ToFileUnits(*kind, sd) : sd);
+      prediction.sigma_inflation.push_back(std::sqrt((*covariance)(k, k) * information(k, k)));
     }
     prediction.point_rms_mm = std::sqrt(std::max(0.0, (*covariance * workspace).trace()));
     // The arm's information: M itself, or with seats its Schur complement.
@@ -1104,6 +1108,22 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
              ? " (" + missing + ": touch more seats, or seats with a length between them)"
              : std::string()) +
         ": plan more poses, or give candidates that move every joint");
+  }
+  if (result.plan.determined && options.sigma_inflation_limit > 0.0) {
+    std::string weak;
+    for (int k = 0; k < q; ++k) {
+      const double inflation = result.plan.sigma_inflation[k];
+      if (result.prior_sigma[k] > 0.0 || !(inflation > options.sigma_inflation_limit)) continue;
+      weak +=
+          (weak.empty() ? "" : ", ") + names[k] + " (" + io::FormatPrintf("%.2g", inflation) + "×)";
+    }
+    if (!weak.empty()) {
+      result.warnings.push_back(
+          "the planned poses leave weakly determined: " + weak +
+          ": each σ that many times the σ it would have if the other parameters were known "
+          "(the data would fix combinations of them, not their values); give candidates that "
+          "move the joints further, or priors");
+    }
   }
   result.summary.time_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

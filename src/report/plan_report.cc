@@ -61,6 +61,8 @@ std::string PlanJson(const PlanReport& report) {
         {{"name", r.parameters[k]},
          {"unit", r.units[k]},
          {"planned_stddev", Num(Stddev(r.plan, k))},
+         {"planned_sigma_inflation",
+          k < r.plan.sigma_inflation.size() ? Num(r.plan.sigma_inflation[k]) : json(nullptr)},
          {"random_stddev", Num(Stddev(r.random, k))},
          {"existing_stddev", r.existing ? Num(Stddev(*r.existing, k)) : json(nullptr)},
          {"prior_sigma", PriorSigma(r, k) > 0.0 ? json(PriorSigma(r, k)) : json(nullptr)}});

@@ -973,8 +973,13 @@ TEST(Apps, PlanPlansSeatTouches) {
       RunCommand(plan + " --num_poses=40 --num_threads=257 --out=" + dir.File("never.csv")),
       "armcal_plan", "--num_threads must be 0 (one per core) to 256");
   EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
+  ExpectCleanError(RunCommand(plan + " --num_poses=40 --sigma_inflation_limit=-1 --out=" +
+                              dir.File("never.csv")),
+                   "armcal_plan", "--sigma_inflation_limit must be ≥ 0");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
   const auto report = nlohmann::json::parse(ReadFile(dir.File("plan.json")));
   EXPECT_TRUE(report["plan"]["determined"].get<bool>());
+  EXPECT_GE(report["parameters"][0]["planned_sigma_inflation"].get<double>(), 1.0);
   EXPECT_LT(report["plan"]["point_rms_mm"].get<double>(),
             report["random"]["point_rms_mm"].get<double>());
   EXPECT_EQ(report["poses"][0]["seat"], rows[0][7]);

@@ -104,6 +104,8 @@ void ExpectTheCalibrationsStandardErrors(const PlanResult& plan, const Calibrati
     const ParameterEstimate& p = testing::Find(r, plan.parameters[k]);
     ASSERT_TRUE(p.stddev) << p.name;
     EXPECT_NEAR(plan.plan.stddev[k] / *p.stddev, 1.0, 0.01) << p.name;
+    ASSERT_TRUE(p.sigma_inflation) << p.name;
+    EXPECT_NEAR(plan.plan.sigma_inflation[k] / *p.sigma_inflation, 1.0, 0.01) << p.name;
   }
 }
 
@@ -297,6 +299,42 @@ TEST(Planner, CandidatesThatFreezeAJointAreNamed) {
   for (const std::string& w : plan->warnings)
     cannot |= w.find("cannot determine") != std::string::npos;
   EXPECT_TRUE(cannot);
+}
+
+// Candidates that move joint 4 within ±3° leave alpha3 and alpha4 nearly
+// indistinguishable: the plan says so before anything is measured (with the
+// limit at 100; their inflation is a few hundred, as in
+// Calibrator.WeaklyDeterminedParametersAreNamed).
+TEST(Planner, WeaklyDeterminedParametersAreNamedBeforeMeasuring) {
+  std::vector<Eigen::VectorXd> candidates = RandomCandidates(Seed().nominal, 500, 13);
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    candidates[k][3] = DegToRad(3.0 * std::sin(static_cast<double>(k)));
+  }
+  PlanOptions options;
+  options.sigma_inflation_limit = 100.0;
+  std::string error;
+  const auto narrow = PlanPoses(Seed().nominal, candidates, options, &error);
+  const auto spread =
+      PlanPoses(Seed().nominal, RandomCandidates(Seed().nominal, 500, 13), options, &error);
+  ASSERT_TRUE(narrow && spread) << error;
+  auto weak_warning = [](const PlanResult& plan) {
+    for (const std::string& w : plan.warnings) {
+      if (w.rfind("the planned poses leave weakly determined: ", 0) == 0) return w;
+    }
+    return std::string();
+  };
+  const std::string warning = weak_warning(*narrow);
+  EXPECT_NE(warning.find("alpha3 ("), std::string::npos) << warning;
+  EXPECT_NE(warning.find("alpha4 ("), std::string::npos) << warning;
+  EXPECT_EQ(weak_warning(*spread), "");
+  for (size_t k = 0; k < spread->parameters.size(); ++k) {
+    EXPECT_LT(spread->plan.sigma_inflation[k], 20.0) << spread->parameters[k];
+    EXPECT_GE(spread->plan.sigma_inflation[k], 1.0 - 1e-9) << spread->parameters[k];
+  }
+  options.sigma_inflation_limit = 1000.0;
+  const auto lenient = PlanPoses(Seed().nominal, candidates, options, &error);
+  ASSERT_TRUE(lenient) << error;
+  EXPECT_EQ(weak_warning(*lenient), "");
 }
 
 // With priors the plan predicts the MAP calibration's covariance,

@@ -100,6 +100,10 @@ struct PlanOptions {
   // A joint the candidates move less than this (deg, an arc of the circle as
   // in CalibrationOptions) is named in a warning.
   double min_joint_range_deg = 2.0;
+  // A free parameter without a prior whose planned sigma_inflation exceeds
+  // this is named in a warning, as CalibrationOptions::sigma_inflation_limit
+  // will name it after the measurement; 0 turns the check off.
+  double sigma_inflation_limit = 1000.0;
 
   bool IsValid(std::string* why) const;
 };
@@ -107,8 +111,11 @@ struct PlanOptions {
 /// What a set of poses will achieve, from its information alone.
 struct PlanPrediction {
   int num_poses = 0;
-  bool determined = false;        // M invertible: every free parameter determined
-  std::vector<double> stddev;     // per free parameter (file units: deg, mm)
+  bool determined = false;     // M invertible: every free parameter determined
+  std::vector<double> stddev;  // per free parameter (file units: deg, mm)
+  // Per free parameter, √((M⁻¹)_kk·M_kk): its σ over the σ it would have if
+  // the other parameters were known (CovarianceReport::sigma_inflation).
+  std::vector<double> sigma_inflation;
   double point_rms_mm = 0.0;      // √(mean trace Σ_p) over the workspace sample
   double condition_number = 0.0;  // √(λmax/λmin) of the self-scaled M
   double criterion = 0.0;         // of PlanOptions::criterion (lower is better)
