@@ -260,6 +260,7 @@ std::string WithDigits(double value, std::optional<double> sd) {
 std::string ParameterTable(const CalibrationResult& r) {
   PageStream o;
   const bool prior = r.prior.has_value();
+  const std::vector<std::string>& weak = r.identifiability.weakly_determined;
   o << "<table id=\"parameter-table\"><tr><th>parameter</th><th>unit</th><th>nominal</th>"
        "<th>estimate</th><th>estimate − nominal</th><th>σ</th><th>95 % interval</th>"
     << (prior ? "<th>prior σ</th><th>data share</th>" : "")
@@ -286,8 +287,13 @@ std::string ParameterTable(const CalibrationResult& r) {
         << "</td><td>"
         << (p.data_fraction ? F("%.0f", 100.0 * *p.data_fraction) + " %" : std::string("–"));
     }
-    o << "</td><td class=\"" << StatusName(p.status) << "\">" << StatusName(p.status)
-      << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
+    o << "</td><td class=\"" << StatusName(p.status) << "\">" << StatusName(p.status);
+    if (std::find(weak.begin(), weak.end(), p.name) != weak.end()) {
+      o << "<br><span class=\"weak\" title=\"weakly determined: its σ is this many times the "
+           "σ it would have if the other parameters were known\">weak: σ ×"
+        << F("%.2g", *p.sigma_inflation) << "</span>";
+    }
+    o << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
       << bw << " 14\"><line x1=\"" << mid << "\" x2=\"" << mid
       << "\" y1=\"0\" y2=\"14\" stroke=\"#999\"/>";
     if (sd > 0) {
@@ -460,7 +466,8 @@ std::string HtmlReport(const CalibrationReport& report) {
          "margin-top:1.6em}table{border-collapse:collapse;margin:.6em 1em .6em 0}"
          "td,th{border:1px solid #ccc;padding:2px 7px;text-align:right;font-size:.9em}"
          "th{background:#f3f3f3}caption{font-weight:600;text-align:left;padding:.2em 0}"
-         ".stats{display:inline-table}.warn{color:#a40}.note{color:#555;font-size:.85em}"
+         ".stats{display:inline-table}.warn,.weak{color:#a40}span.weak{white-space:nowrap}"
+         ".note{color:#555;font-size:.85em}"
          ".fixed_coupled,.fixed_user{color:#888}svg.plot{display:block;margin:.5em 0;"
          "background:#fff}svg text{font-size:11px;fill:#333}svg .t{font-weight:600}"
          "svg .yl{text-anchor:end}svg .xl{text-anchor:middle}svg .hl{text-anchor:start}"
@@ -480,7 +487,12 @@ std::string HtmlReport(const CalibrationReport& report) {
                          : std::string("none"))
       << "</td></tr><tr><td>identifiability</td><td>rank " << id.rank << " of " << id.num_parameters
       << " parameters (" << id.num_free << " free, " << id.couplings.size()
-      << " held by coupling or choice)</td></tr>"
+      << " held by coupling or choice)"
+      << (id.weakly_determined.empty()
+              ? std::string()
+              : "; <span class=\"weak\">" + std::to_string(id.weakly_determined.size()) +
+                    " weakly determined</span> (see Warnings)")
+      << "</td></tr>"
       << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>"
       << (has_point_errors
               ? F("%.4f", b.rms_3d) + " mm before → " + F("%.4f", a.rms_3d) + " mm after"

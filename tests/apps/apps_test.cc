@@ -436,6 +436,46 @@ TEST(Apps, ShippedDatasetsGiveTheRecordedAnswers) {
   }
 }
 
+// σ inflation in report.json for every estimated parameter; above
+// --sigma_inflation_limit (5 here: the seed arm's 50 poses reach 9.3 for
+// joint 4's parameters) the parameters are named in the JSON, the console,
+// the warnings and report.html.
+TEST(Apps, WeaklyDeterminedParametersInEveryOutput) {
+  testing::TempDir dir;
+  const std::string calibrate =
+      Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent + " --out_dir=";
+  RunResult r = RunCommand(calibrate + dir.File("default") + " --quiet");
+  ASSERT_EQ(r.status, 0) << r.err;
+  auto json = nlohmann::json::parse(ReadFile(dir.File("default/report.json")));
+  EXPECT_TRUE(json["identifiability"]["weakly_determined"].empty());
+  for (const auto& p : json["parameters"]) {
+    EXPECT_EQ(p["sigma_inflation"].is_null(), p["status"] != "estimated") << p["name"];
+  }
+  r = RunCommand(calibrate + dir.File("strict") + " --sigma_inflation_limit=5");
+  ASSERT_EQ(r.status, 0) << r.err;
+  json = nlohmann::json::parse(ReadFile(dir.File("strict/report.json")));
+  const auto& weak = json["identifiability"]["weakly_determined"];
+  EXPECT_EQ(std::set<std::string>(weak.begin(), weak.end()),
+            (std::set<std::string>{"theta4", "d4", "a4", "alpha4"}));
+  for (const auto& p : json["parameters"]) {
+    if (std::find(weak.begin(), weak.end(), p["name"]) != weak.end()) {
+      EXPECT_GT(p["sigma_inflation"].get<double>(), 5.0) << p["name"];
+    } else if (!p["sigma_inflation"].is_null()) {
+      EXPECT_LE(p["sigma_inflation"].get<double>(), 5.0) << p["name"];
+    }
+  }
+  EXPECT_NE(r.out.find("weakly determined (see the warnings): "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("warning: weakly determined: a4 ± "), std::string::npos) << r.out;
+  const std::string html = ReadFile(dir.File("strict/report.html"));
+  EXPECT_NE(html.find("4 weakly determined</span>"), std::string::npos);
+  size_t marks = 0;
+  for (size_t at = html.find("weak: σ ×"); at != std::string::npos;
+       at = html.find("weak: σ ×", at + 1)) {
+    ++marks;
+  }
+  EXPECT_EQ(marks, 4u);
+}
+
 // A model with a prior: the report says what it used and how much the data
 // decide each parameter; the calibrated model keeps the prior and loads
 // again; the flags set, replace or drop it; a bad σ is one line, status 1.
