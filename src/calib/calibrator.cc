@@ -1358,13 +1358,15 @@ void Calibration::ReportNearParallel() {
   }
 }
 
-// Free parameters (without a prior, which bounds them and has its own
-// warning) whose σ the correlation with others inflates beyond the limit.
+// The arm's free parameters (without a prior, which bounds them and has its
+// own warning) whose σ the correlation with others inflates beyond the
+// limit. Seats and the instrument frame are left out: they share the base's
+// placement by nature, and the model does not carry them.
 void Calibration::ReportWeaklyDetermined() {
   if (!(options_.sigma_inflation_limit > 0.0)) return;
   std::vector<const ParameterEstimate*> weak;
   for (const ParameterEstimate& p : result_.parameters) {
-    if (p.sigma_inflation && !p.prior_sigma &&
+    if (IsArmParameter(p.id.kind) && p.sigma_inflation && !p.prior_sigma &&
         *p.sigma_inflation > options_.sigma_inflation_limit) {
       weak.push_back(&p);
     }

@@ -131,6 +131,11 @@ bool IsAngle(ParameterKind kind) {
          kind == ParameterKind::kBeta || kind == ParameterKind::kFrameRotation;
 }
 
+bool IsArmParameter(ParameterKind kind) {
+  return kind != ParameterKind::kSeat && kind != ParameterKind::kFrameRotation &&
+         kind != ParameterKind::kFrameTranslation;
+}
+
 const char* FileUnit(ParameterKind kind) { return IsAngle(kind) ? "deg" : "mm"; }
 
 double ToFileUnits(ParameterKind kind, double internal_value) {

@@ -1113,7 +1113,11 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
     std::string weak;
     for (int k = 0; k < q; ++k) {
       const double inflation = result.plan.sigma_inflation[k];
-      if (result.prior_sigma[k] > 0.0 || !(inflation > options.sigma_inflation_limit)) continue;
+      const auto kind = CalibrationParameterKind(names[k], model);
+      if (!kind || !IsArmParameter(*kind) || result.prior_sigma[k] > 0.0 ||
+          !(inflation > options.sigma_inflation_limit)) {
+        continue;
+      }
       weak +=
           (weak.empty() ? "" : ", ") + names[k] + " (" + io::FormatPrintf("%.2g", inflation) + "×)";
     }

@@ -88,6 +88,22 @@ TEST(Seats, OneLengthRestoresTheScale) {
   EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
   EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
+  // The seats' coordinates share the base's placement: their σ inflation is
+  // far above the arm's, and they are never named as weakly determined.
+  CalibrationOptions strict;
+  strict.sigma_inflation_limit = 50.0;
+  const auto s = Calibrate(Nominal(), Nominal(), data, strict, &error);
+  ASSERT_TRUE(s) << error;
+  double seat_inflation = 0.0;
+  for (const ParameterEstimate& p : s->parameters) {
+    if (p.id.kind == ParameterKind::kSeat && p.sigma_inflation) {
+      seat_inflation = std::max(seat_inflation, *p.sigma_inflation);
+    }
+  }
+  EXPECT_GT(seat_inflation, strict.sigma_inflation_limit);
+  for (const std::string& name : s->identifiability.weakly_determined) {
+    EXPECT_NE(name.rfind("seat_", 0), 0u) << name;
+  }
 }
 
 // Data in metres or inches fit a model shrunk by 1000 or 25.4 (a perfect

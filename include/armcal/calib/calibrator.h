@@ -146,7 +146,7 @@ struct CalibrationOptions {
   // describes their tilt, are named with a suggestion to add beta
   // (identifiability.near_parallel). 0 turns the check off.
   double near_parallel_deg = 3.0;
-  // A free parameter without a prior whose σ is more than this many times
+  // A free parameter of the arm without a prior whose σ is more than this many times
   // the σ it would have if the other parameters were known
   // (ParameterEstimate::sigma_inflation) is named as weakly determined
   // (identifiability.weakly_determined): the data fix a combination of it
@@ -236,8 +236,9 @@ struct IdentifiabilityReport {
   std::vector<double> free_singular_values;
   double o1 = 0.0, o2 = 0.0, o3 = 0.0, o4 = 0.0, o5 = 0.0;
   std::vector<NearParallelAxes> near_parallel;
-  // Free parameters without a prior above CalibrationOptions::
-  // sigma_inflation_limit, the most inflated first.
+  // The arm's free parameters (not seats or the instrument frame) without
+  // a prior above CalibrationOptions::sigma_inflation_limit, the most
+  // inflated first.
   std::vector<std::string> weakly_determined;
 };
 

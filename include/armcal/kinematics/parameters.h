@@ -61,6 +61,9 @@ std::optional<ParameterKind> CalibrationParameterKind(const std::string& name,
 std::string ParameterNamesHelp(const ArmModel& model);
 
 bool IsAngle(ParameterKind kind);
+/// A parameter of the arm (a link's or the probe's), which the model file
+/// carries; false for a calibration's seats and instrument frame.
+bool IsArmParameter(ParameterKind kind);
 
 /// "deg" for angles, "mm" for lengths.
 const char* FileUnit(ParameterKind kind);

@@ -100,7 +100,7 @@ struct PlanOptions {
   // A joint the candidates move less than this (deg, an arc of the circle as
   // in CalibrationOptions) is named in a warning.
   double min_joint_range_deg = 2.0;
-  // A free parameter without a prior whose planned sigma_inflation exceeds
+  // A free parameter of the arm without a prior whose planned sigma_inflation exceeds
   // this is named in a warning, as CalibrationOptions::sigma_inflation_limit
   // will name it after the measurement; 0 turns the check off.
   double sigma_inflation_limit = 1000.0;
