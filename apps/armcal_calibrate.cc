@@ -42,9 +42,10 @@ DEFINE_double(near_parallel_deg, 3.0,
               "describes their tilt, are named with the advice to add beta (Hayati) to the "
               "link of their twist (dh: link i, mdh: row i + 1); 0 turns it off.");
 DEFINE_double(sigma_inflation_limit, 1000.0,
-              "A free parameter without a prior whose σ is more than this many times the σ it "
-              "would have if the other parameters were known is named as weakly determined "
-              "(the data fix a combination of it with others, not its value); 0 turns it off.");
+              "A free parameter of the arm without a prior whose σ is more than this many times "
+              "the σ it would have if the other parameters were known is named as weakly "
+              "determined (the data fix a combination of it with others, not its value); 0 turns "
+              "it off.");
 DEFINE_double(rank_threshold, 1e-8,
               "Relative singular-value threshold of the rank "
               "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");

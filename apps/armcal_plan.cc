@@ -79,9 +79,9 @@ DEFINE_double(prior_angle_deg, 0.0,
               "Prior σ (deg) of every theta, alpha and beta, as armcal_calibrate's (0 = the "
               "model's).");
 DEFINE_double(sigma_inflation_limit, 1000.0,
-              "Warn about a parameter (without a prior) whose planned σ is more than this many "
-              "times the σ it would have if the other parameters were known, as "
-              "armcal_calibrate will (0 turns it off).");
+              "Warn about a parameter of the arm (without a prior) whose planned σ is more "
+              "than this many times the σ it would have if the other parameters were known, "
+              "as armcal_calibrate will (0 turns it off).");
 DEFINE_int32(num_threads, 0,
              "Threads of the seat touches' inverse kinematics (with --seats); 0 = one "
              "per core. The same plan on any number.");

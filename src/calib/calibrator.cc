@@ -1385,8 +1385,8 @@ void Calibration::ReportWeaklyDetermined() {
             " " + weak[k]->unit;
   }
   if (weak.size() > kListed) list += " and " + std::to_string(weak.size() - kListed) + " more";
-  const std::string most = io::FormatPrintf("%.2g", *weak.front()->sigma_inflation);
-  const std::string least = io::FormatPrintf("%.2g", *weak.back()->sigma_inflation);
+  const std::string most = io::FormatPrintf("%.3g", *weak.front()->sigma_inflation);
+  const std::string least = io::FormatPrintf("%.3g", *weak.back()->sigma_inflation);
   result_.warnings.push_back(
       "weakly determined: " + list + ": " + (weak.size() == 1 ? "its σ is " : "each σ is ") +
       (most == least ? most : least + " to " + most) +

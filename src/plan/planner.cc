@@ -1119,7 +1119,7 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
         continue;
       }
       weak +=
-          (weak.empty() ? "" : ", ") + names[k] + " (" + io::FormatPrintf("%.2g", inflation) + "×)";
+          (weak.empty() ? "" : ", ") + names[k] + " (" + io::FormatPrintf("%.3g", inflation) + "×)";
     }
     if (!weak.empty()) {
       result.warnings.push_back(

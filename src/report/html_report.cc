@@ -291,7 +291,7 @@ std::string ParameterTable(const CalibrationResult& r) {
     if (std::find(weak.begin(), weak.end(), p.name) != weak.end()) {
       o << "<br><span class=\"weak\" title=\"weakly determined: its σ is this many times the "
            "σ it would have if the other parameters were known\">weak: σ ×"
-        << F("%.2g", *p.sigma_inflation) << "</span>";
+        << F("%.3g", *p.sigma_inflation) << "</span>";
     }
     o << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
       << bw << " 14\"><line x1=\"" << mid << "\" x2=\"" << mid
