@@ -60,6 +60,43 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
+// The validation errors after calibration against what the calibration's
+// own uncertainty and the measurements' noise predict at those poses.
+void CheckValidationPrediction(const CalibrationOptions& options, const CalibrationResult& result,
+                               const std::vector<ReferencePoint>& validation,
+                               report::CalibrationReport* report) {
+  const bool stated = options.noise_mm > 0.0;
+  const double sigma = stated ? options.noise_mm : result.fit.sigma_mm;
+  std::vector<Eigen::Vector3d> sigmas;
+  size_t with_columns = 0;
+  for (const ReferencePoint& p : validation) {
+    with_columns += p.has_sigma;
+    sigmas.push_back(p.has_sigma ? p.sigma_mm : Eigen::Vector3d::Constant(sigma));
+  }
+  const std::string fallback = stated ? "--noise_mm" : "the identification's sigma_mm";
+  // NaN (null in report.json) where every row has its own.
+  report->measurement_sigma_mm = with_columns == validation.size() ? NAN : sigma;
+  report->measurement_sigma_from =
+      with_columns == validation.size() ? "the validation's sigma columns"
+      : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
+                         : fallback;
+  const PredictionCheck check =
+      CheckPrediction(report->validation_errors_after, report->point_uncertainty, sigmas);
+  if (!(check.predicted_rms_mm > 0.0)) return;
+  report->validation_prediction = check;
+  if (check.ratio > kPredictionRatioLimit) {
+    report->evaluation_warnings.push_back(
+        "validation: the errors after calibration (3-D RMS " + Fixed(check.observed_rms_mm, 4) +
+        " mm) are " + Fixed(check.ratio, 1) +
+        " times what the calibration predicts at those poses (" + Fixed(check.predicted_rms_mm, 4) +
+        " mm, from its own uncertainty and a measurement σ of " +
+        (with_columns == validation.size() ? std::string("the validation's sigma columns")
+                                           : Fixed(sigma, 4) + " mm per axis, " + fallback) +
+        "): the validation measurements are noisier than that, or the model misses what they "
+        "show (poses beyond the identification's, temperature, load, elasticity)");
+  }
+}
+
 }  // namespace
 
 ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
@@ -149,6 +186,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     report.validation_errors_after = PositionErrors(result->model, validation.points);
   }
   double aligned_rms = -1.0;
+  bool validation_in_another_frame = false;
   if (!job.validation.empty()) {
     report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
     report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
@@ -174,6 +212,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     const double as_given = report.validation_after->rms_3d;
     const double aligned_3d = report.validation_after_aligned->rms_3d;
     if (as_given > 1.0 && as_given > 10.0 * aligned_3d) {
+      validation_in_another_frame = true;
       const std::string why =
           data.points.empty()
               ? "seat touches do not fix where the arm stands (its base's rotation and height)"
@@ -201,6 +240,10 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   report.point_uncertainty =
       PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
+  if (!job.validation.empty() && !data.points.empty() && report.point_uncertainty.ok &&
+      !validation_in_another_frame) {
+    CheckValidationPrediction(options, *result, validation.points, &report);
+  }
   clock.Mark("evaluate");
 
   // Each file is written as soon as it is rendered: the disk works on the

@@ -45,4 +45,19 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
   return u;
 }
 
+PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
+                                const PointUncertainty& u,
+                                const std::vector<Eigen::Vector3d>& measurement_sigma_mm) {
+  PredictionCheck check;
+  double observed = 0.0, predicted = 0.0;
+  for (size_t k = 0; k < errors.size(); ++k) {
+    observed += errors[k].squaredNorm();
+    predicted += u.radius_mm[k] * u.radius_mm[k] + measurement_sigma_mm[k].squaredNorm();
+  }
+  check.observed_rms_mm = std::sqrt(observed / errors.size());
+  check.predicted_rms_mm = std::sqrt(predicted / errors.size());
+  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
+  return check;
+}
+
 }  // namespace armcal

@@ -102,6 +102,13 @@ std::string ConsoleReport(const CalibrationReport& report) {
   if (report.validation_before && report.validation_after) {
     ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);
     ErrorTable(out, "Validation after calibration (seed Table 4)", *report.validation_after);
+    if (report.validation_prediction) {
+      const PredictionCheck& check = *report.validation_prediction;
+      out << "Validation against prediction: 3-D RMS " << F("%.4f", check.observed_rms_mm)
+          << " mm observed, " << F("%.4f", check.predicted_rms_mm) << " mm predicted ("
+          << F("%.2f", check.ratio) << "×; measurement σ from " << report.measurement_sigma_from
+          << ")\n";
+    }
   } else if (report.identification_before.count > 0) {
     ErrorTable(out, "Identification poses before calibration", report.identification_before);
     ErrorTable(out, "Identification poses after calibration", report.identification_after);

@@ -525,6 +525,13 @@ std::string HtmlReport(const CalibrationReport& report) {
         << F("%.4f", report.point_uncertainty.mean_radius_mm) << " mm, max "
         << F("%.4f", report.point_uncertainty.max_radius_mm) << " mm</td></tr>";
   }
+  if (report.validation_prediction) {
+    const PredictionCheck& check = *report.validation_prediction;
+    out << "<tr><td>validation against prediction</td><td>"
+        << (check.ratio > kPredictionRatioLimit ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
+        << F("%.4f", check.observed_rms_mm) << " mm observed, " << F("%.4f", check.predicted_rms_mm)
+        << " mm predicted (" << F("%.2f", check.ratio) << "×)</span></td></tr>";
+  }
   out << "<tr><td>solver</td><td>" << Escape(r.summary.BriefReport()) << "</td></tr>"
       << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";
 

@@ -165,6 +165,14 @@ std::string JsonReport(const CalibrationReport& report) {
     root["validation"]["after_aligned"] = report.validation_after_aligned
                                               ? StatsJson(*report.validation_after_aligned)
                                               : json(nullptr);
+    const std::optional<PredictionCheck>& check = report.validation_prediction;
+    root["validation"]["prediction"] =
+        check ? json{{"observed_rms_mm", Num(check->observed_rms_mm)},
+                     {"predicted_rms_mm", Num(check->predicted_rms_mm)},
+                     {"ratio", Num(check->ratio)},
+                     {"measurement_sigma_mm", Num(report.measurement_sigma_mm)},
+                     {"measurement_sigma_from", report.measurement_sigma_from}}
+              : json(nullptr);
   } else {
     root["validation"] = nullptr;
   }

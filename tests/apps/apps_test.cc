@@ -436,6 +436,49 @@ TEST(Apps, ShippedDatasetsGiveTheRecordedAnswers) {
   }
 }
 
+// Validation errors against the calibration's prediction at those poses:
+// the shipped data agree with it; validation measured with 4× the noise is
+// named, unless its sigma column says so.
+TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
+  testing::TempDir dir;
+  auto calibrate = [&](const std::string& validation, const std::string& out) {
+    const RunResult r =
+        RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                   " --validation=" + validation + " --quiet --out_dir=" + dir.File(out));
+    EXPECT_EQ(r.status, 0) << r.err;
+    const auto json = nlohmann::json::parse(ReadFile(dir.File(out + "/report.json")));
+    return std::make_pair(json["validation"]["prediction"], r.err);
+  };
+  const auto [shipped, shipped_err] = calibrate(kValid, "shipped");
+  EXPECT_NEAR(shipped["ratio"].get<double>(), 1.0, 0.2);
+  EXPECT_EQ(shipped["measurement_sigma_from"], "the identification's sigma_mm");
+  EXPECT_EQ(shipped_err.find("times what the calibration predicts"), std::string::npos);
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
+                       " --num_poses=200 --noise_mm=0.2 --seed=9 --out=" + dir.File("noisy.csv"))
+                .status,
+            0);
+  const auto [noisy, noisy_err] = calibrate(dir.File("noisy.csv"), "noisy");
+  EXPECT_GT(noisy["ratio"].get<double>(), 3.0);
+  EXPECT_NE(noisy_err.find("times what the calibration predicts at those poses"), std::string::npos)
+      << noisy_err;
+  EXPECT_NE(ReadFile(dir.File("noisy/report.html")).find("validation against prediction"),
+            std::string::npos);
+  // The same rows with their σ.
+  std::istringstream rows(ReadFile(dir.File("noisy.csv")));
+  std::string line, with_sigma;
+  bool header = true;
+  while (std::getline(rows, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    with_sigma += line + (header ? ",sigma\n" : ",0.2\n");
+    header = false;
+  }
+  const auto [stated, stated_err] = calibrate(dir.Write("stated.csv", with_sigma), "stated");
+  EXPECT_NEAR(stated["ratio"].get<double>(), 1.0, 0.2);
+  EXPECT_EQ(stated["measurement_sigma_from"], "the validation's sigma columns");
+  EXPECT_TRUE(stated["measurement_sigma_mm"].is_null());
+  EXPECT_EQ(stated_err.find("times what the calibration predicts"), std::string::npos);
+}
+
 // σ inflation in report.json for every estimated parameter; above
 // --sigma_inflation_limit (5 here: the seed arm's 50 poses reach 9.3 for
 // joint 4's parameters) the parameters are named in the JSON, the console,

@@ -44,4 +44,28 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads = 1);
 
+/// Errors e_i = model − reference at poses with a predicted uncertainty
+/// against what that and the measurement noise predict:
+///
+///   observed  = √(mean |e_i|²),
+///   predicted = √(mean (trace Σ_p,i + σ_x,i² + σ_y,i² + σ_z,i²)),
+///
+/// the expectation of observed² when the model is right and the references
+/// carry noise σ_i (per axis, mm). A ratio near 1 says the reported
+/// uncertainties hold at these poses; well above 1, the errors have a cause
+/// that neither shows.
+struct PredictionCheck {
+  double observed_rms_mm = 0.0;
+  double predicted_rms_mm = 0.0;
+  double ratio = 0.0;  // observed / predicted
+};
+/// A ratio above this is named in a warning: at two, the errors' variance
+/// is four times the predicted one, far beyond its scatter.
+constexpr double kPredictionRatioLimit = 2.0;
+/// `errors`, `u.radius_mm` and `measurement_sigma_mm` have one entry per pose
+/// (u.ok, at least one pose).
+PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
+                                const PointUncertainty& u,
+                                const std::vector<Eigen::Vector3d>& measurement_sigma_mm);
+
 }  // namespace armcal

@@ -37,6 +37,13 @@ struct CalibrationReport {
   // Predicted 1-σ uncertainty of the validation points (or, without
   // validation, of the identification points).
   PointUncertainty point_uncertainty;
+  // With reference-point identification data, the validation errors after
+  // calibration against point_uncertainty and the validation measurements'
+  // σ: their sigma columns, else measurement_sigma_mm per axis (from
+  // --noise_mm or the identification's σ̂, as measurement_sigma_from says).
+  std::optional<PredictionCheck> validation_prediction;
+  double measurement_sigma_mm = 0.0;  // NaN where every row has its own
+  std::string measurement_sigma_from;
   // Seat and length data: SPAT per seat and length errors, nominal and
   // calibrated; validation after a best-fit rigid alignment.
   std::vector<SeatSpat> spat_before, spat_after;
