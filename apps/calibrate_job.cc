@@ -240,8 +240,12 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   report.point_uncertainty =
       PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
-  if (!job.validation.empty() && !data.points.empty() && report.point_uncertainty.ok &&
-      !validation_in_another_frame) {
+  // Not with an instrument frame: its validation errors are in the
+  // instrument's frame, where the fitted frame absorbs what the data cannot
+  // tell between it and the arm, and which point_uncertainty (the arm's base
+  // frame) counts.
+  if (!job.validation.empty() && !data.points.empty() && !result->base_frame &&
+      report.point_uncertainty.ok && !validation_in_another_frame) {
     CheckValidationPrediction(options, *result, validation.points, &report);
   }
   clock.Mark("evaluate");
