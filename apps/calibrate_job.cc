@@ -80,8 +80,15 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
       with_columns == validation.size() ? "the validation's sigma columns"
       : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
                          : fallback;
-  const PredictionCheck check =
-      CheckPrediction(report->validation_errors_after, report->point_uncertainty, sigmas);
+  // In an instrument's frame, the frame's uncertainty and its correlation
+  // with the arm's parameters count too.
+  std::vector<double> variances;
+  if (result.base_frame) {
+    variances = FramedPointVariances(result, validation, options.solver.num_threads);
+  } else {
+    for (double radius : report->point_uncertainty.radius_mm) variances.push_back(radius * radius);
+  }
+  const PredictionCheck check = CheckPrediction(report->validation_errors_after, variances, sigmas);
   if (!(check.predicted_rms_mm > 0.0)) return;
   report->validation_prediction = check;
   if (check.ratio > kPredictionRatioLimit) {
@@ -240,12 +247,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   report.point_uncertainty =
       PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
-  // Not with an instrument frame: its validation errors are in the
-  // instrument's frame, where the fitted frame absorbs what the data cannot
-  // tell between it and the arm, and which point_uncertainty (the arm's base
-  // frame) counts.
-  if (!job.validation.empty() && !data.points.empty() && !result->base_frame &&
-      report.point_uncertainty.ok && !validation_in_another_frame) {
+  if (!job.validation.empty() && !data.points.empty() && report.point_uncertainty.ok &&
+      !validation_in_another_frame) {
     CheckValidationPrediction(options, *result, validation.points, &report);
   }
   clock.Mark("evaluate");

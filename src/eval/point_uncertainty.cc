@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
 #include "armcal/kinematics/probe_covariance.h"
 #include "common/parallel.h"
 
@@ -45,14 +47,59 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
   return u;
 }
 
+std::vector<double> FramedPointVariances(const CalibrationResult& result,
+                                         const std::vector<ReferencePoint>& poses,
+                                         int num_threads) {
+  const CovarianceReport& cov = result.covariance;
+  if (!cov.ok || !result.model.covariance || !result.base_frame || poses.empty()) return {};
+  // Columns of J_x (before R, which leaves the trace unchanged): the arm's
+  // parameters in the order of ProbeCovariance's Jacobian, then the frame's.
+  std::vector<int> index;
+  for (const std::string& name : result.model.covariance->names) {
+    index.push_back(std::find(cov.names.begin(), cov.names.end(), name) - cov.names.begin());
+  }
+  const int num_arm = static_cast<int>(index.size());
+  std::vector<std::pair<ParameterKind, int>> frame;  // kind, axis
+  for (size_t k = 0; k < cov.names.size(); ++k) {
+    const auto kind = CalibrationParameterKind(cov.names[k], result.model);
+    if (!kind || IsArmParameter(*kind) || *kind == ParameterKind::kSeat) continue;
+    index.push_back(static_cast<int>(k));
+    frame.push_back({*kind, cov.names[k].back() - 'x'});
+  }
+  const int q = static_cast<int>(index.size());
+  Eigen::MatrixXd sigma(q, q);
+  for (int i = 0; i < q; ++i) {
+    for (int j = 0; j < q; ++j) sigma(i, j) = cov.matrix(index[i], index[j]);
+  }
+  const ProbeCovariance arm(result.model);
+  const Eigen::Vector3d& t = result.base_frame->translation;
+  std::vector<double> out(poses.size());
+  internal::ForEachShare(poses.size(), std::max(1, num_threads), [&](size_t begin, size_t end) {
+    Eigen::MatrixXd jacobian(3, q);
+    for (size_t k = begin; k < end; ++k) {
+      const double* joints = poses[k].joints_rad.data();
+      jacobian.leftCols(num_arm) = arm.Jacobian(joints);
+      const Eigen::Vector3d v = ProbePosition(result.model, joints) + t;
+      for (size_t f = 0; f < frame.size(); ++f) {
+        const Eigen::Vector3d axis = Eigen::Vector3d::Unit(frame[f].second);
+        // R·Exp(δ)·v: ∂/∂δ_k = R·(e_k × v); a translation moves v itself.
+        jacobian.col(num_arm + f) =
+            frame[f].first == ParameterKind::kFrameRotation ? axis.cross(v) : axis;
+      }
+      out[k] = std::max(0.0, (jacobian * sigma * jacobian.transpose()).trace());
+    }
+  });
+  return out;
+}
+
 PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
-                                const PointUncertainty& u,
+                                const std::vector<double>& model_variance_mm2,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm) {
   PredictionCheck check;
   double observed = 0.0, predicted = 0.0;
   for (size_t k = 0; k < errors.size(); ++k) {
     observed += errors[k].squaredNorm();
-    predicted += u.radius_mm[k] * u.radius_mm[k] + measurement_sigma_mm[k].squaredNorm();
+    predicted += model_variance_mm2[k] + measurement_sigma_mm[k].squaredNorm();
   }
   check.observed_rms_mm = std::sqrt(observed / errors.size());
   check.predicted_rms_mm = std::sqrt(predicted / errors.size());

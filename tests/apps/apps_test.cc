@@ -476,17 +476,17 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
   EXPECT_NEAR(stated["ratio"].get<double>(), 1.0, 0.2);
   EXPECT_EQ(stated["measurement_sigma_from"], "the validation's sigma columns");
   EXPECT_TRUE(stated["measurement_sigma_mm"].is_null());
-  // In an instrument's frame the fitted frame absorbs part of the base-frame
-  // uncertainty: no check.
+  // In an instrument's frame: the frame's uncertainty, and its correlation
+  // with the arm's parameters, count.
   const RunResult tracker =
       RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                  " --poses=datasets/gao2016_tracker/ident_50.csv --estimate_base_frame" +
                  " --validation=datasets/gao2016_tracker/valid_200.csv --quiet --out_dir=" +
                  dir.File("tracker"));
   ASSERT_EQ(tracker.status, 0) << tracker.err;
-  EXPECT_TRUE(
-      nlohmann::json::parse(ReadFile(dir.File("tracker/report.json")))["validation"]["prediction"]
-          .is_null());
+  const auto framed =
+      nlohmann::json::parse(ReadFile(dir.File("tracker/report.json")))["validation"]["prediction"];
+  EXPECT_NEAR(framed["ratio"].get<double>(), 1.0, 0.2);
   EXPECT_EQ(stated_err.find("times what the calibration predicts"), std::string::npos);
 }
 

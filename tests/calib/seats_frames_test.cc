@@ -6,11 +6,14 @@
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
+#include "armcal/calib/frame_manifold.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/eval/point_uncertainty.h"
 #include "armcal/eval/seat_statistics.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
 #include "armcal/sim/simulator.h"
 
 namespace armcal {
@@ -281,6 +284,77 @@ TEST(Frames, LaserTrackerFrameRotated120DegreesAndShiftedByMetres) {
                 .norm(),
             1e-6);
   (void)expected;
+}
+
+// The variance of a point in the instrument's frame, x = R·(p + t), by
+// central differences: each free parameter moved by ±h, the rotation through
+// BaseFrameRotationManifold::Plus itself (its tangent convention).
+TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
+  sim::SimulationOptions o;
+  o.num_poses = 40;
+  o.noise_mm = 0.02;
+  o.seed = 21;
+  o.instrument_frame = true;
+  o.frame_rotation_deg = {10, 20, 30};
+  o.frame_translation_mm = {100, 200, 300};
+  CalibrationOptions options;
+  options.estimate_base_frame = true;
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), Simulate(o), options, &error);
+  ASSERT_TRUE(r && r->covariance.ok) << error;
+  const std::vector<ReferencePoint> poses = ReferenceData(4, 0.0, 22).points;
+  const std::vector<double> variances = FramedPointVariances(*r, poses);
+  ASSERT_EQ(variances.size(), poses.size());
+  const CovarianceReport& cov = r->covariance;
+  const BaseFrame& frame = *r->base_frame;
+  auto framed = [&](const ArmModel& m, const BaseFrame& f, const ReferencePoint& p) {
+    return f.ToInstrument(ProbePosition(m, p.joints_rad.data()));
+  };
+  const BaseFrameRotationManifold rotation;
+  bool frame_correlated = false;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    Eigen::MatrixXd jacobian(3, cov.names.size());
+    for (size_t k = 0; k < cov.names.size(); ++k) {
+      const std::string& name = cov.names[k];
+      const auto kind = CalibrationParameterKind(name, r->model);
+      ASSERT_TRUE(kind) << name;
+      const double h = IsAngle(*kind) ? 1e-6 : 1e-4;
+      Eigen::Vector3d side[2];
+      for (int s = 0; s < 2; ++s) {
+        const double step = s ? -h : h;
+        ArmModel m = r->model;
+        BaseFrame f = frame;
+        if (*kind == ParameterKind::kFrameTranslation) {
+          f.translation[name.back() - 'x'] += step;
+        } else if (*kind == ParameterKind::kFrameRotation) {
+          const double q[4] = {frame.rotation.w(), frame.rotation.x(), frame.rotation.y(),
+                               frame.rotation.z()};
+          double delta[3] = {0, 0, 0}, moved[4];
+          delta[name.back() - 'x'] = step;
+          ASSERT_TRUE(rotation.Plus(q, delta, moved));
+          f.rotation = Eigen::Quaterniond(moved[0], moved[1], moved[2], moved[3]);
+        } else {
+          const auto id = ParseParameterName(name, m);
+          ASSERT_TRUE(id) << name;
+          SetParameter(&m, *id, GetParameter(m, *id) + step);
+        }
+        side[s] = framed(m, f, poses[i]);
+      }
+      jacobian.col(k) = (side[0] - side[1]) / (2 * h);
+    }
+    const double expected = (jacobian * cov.matrix * jacobian.transpose()).trace();
+    EXPECT_NEAR(variances[i], expected, 1e-4 * expected) << "pose " << i;
+    // The frame's share: the arm's columns alone give another variance.
+    Eigen::MatrixXd arm_jacobian = jacobian;
+    for (size_t k = 0; k < cov.names.size(); ++k) {
+      if (!IsArmParameter(*CalibrationParameterKind(cov.names[k], r->model))) {
+        arm_jacobian.col(k).setZero();
+      }
+    }
+    const double arm_only = (arm_jacobian * cov.matrix * arm_jacobian.transpose()).trace();
+    frame_correlated |= std::abs(arm_only - expected) > 0.05 * expected;
+  }
+  EXPECT_TRUE(frame_correlated);
 }
 
 TEST(Mixed, SeatsReferencePointsAndLengthsInOneSolve) {

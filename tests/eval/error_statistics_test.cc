@@ -66,11 +66,8 @@ TEST(ErrorStatistics, QuantileEqualsInterpolationOfTheSortedValues) {
 }
 
 TEST(PredictionCheck, DefinitionAndExpectation) {
-  PointUncertainty u;
-  u.ok = true;
-  u.radius_mm = {1.0, 2.0};
-  const PredictionCheck exact =
-      CheckPrediction({{3.0, 0.0, 0.0}, {0.0, 4.0, 0.0}}, u, {{1.0, 0.0, 0.0}, {0.0, 1.0, 1.0}});
+  const PredictionCheck exact = CheckPrediction({{3.0, 0.0, 0.0}, {0.0, 4.0, 0.0}}, {1.0, 4.0},
+                                                {{1.0, 0.0, 0.0}, {0.0, 1.0, 1.0}});
   EXPECT_DOUBLE_EQ(exact.observed_rms_mm, std::sqrt(12.5));
   EXPECT_DOUBLE_EQ(exact.predicted_rms_mm, 2.0);  // √((1 + 1 + 4 + 2)/2)
   EXPECT_DOUBLE_EQ(exact.ratio, std::sqrt(12.5) / 2.0);
@@ -79,12 +76,12 @@ TEST(PredictionCheck, DefinitionAndExpectation) {
   std::mt19937_64 rng(5);
   std::normal_distribution<double> normal;
   std::uniform_real_distribution<double> uniform(0.0, 0.1);
-  u.radius_mm.clear();
+  std::vector<double> variances;
   std::vector<Eigen::Vector3d> errors, sigmas;
   for (int k = 0; k < 4000; ++k) {
     const double radius = uniform(rng);
     const Eigen::Vector3d sigma(uniform(rng), 0.05, 0.02);
-    u.radius_mm.push_back(radius);
+    variances.push_back(radius * radius);
     sigmas.push_back(sigma);
     Eigen::Vector3d e;
     for (int a = 0; a < 3; ++a) {
@@ -92,9 +89,9 @@ TEST(PredictionCheck, DefinitionAndExpectation) {
     }
     errors.push_back(e);
   }
-  EXPECT_NEAR(CheckPrediction(errors, u, sigmas).ratio, 1.0, 0.03);
+  EXPECT_NEAR(CheckPrediction(errors, variances, sigmas).ratio, 1.0, 0.03);
   for (Eigen::Vector3d& e : errors) e *= 2.5;
-  EXPECT_GT(CheckPrediction(errors, u, sigmas).ratio, kPredictionRatioLimit);
+  EXPECT_GT(CheckPrediction(errors, variances, sigmas).ratio, kPredictionRatioLimit);
 }
 
 }  // namespace

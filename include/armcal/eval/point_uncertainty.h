@@ -44,14 +44,25 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads = 1);
 
+/// With an instrument frame (result.base_frame): trace of the covariance
+/// (mm²) of each pose's point in the instrument's frame, x = R·(p + t), from
+/// the arm's parameters, the frame's and their correlation (J_x·Σ·J_xᵀ, J_x =
+/// R·[∂p/∂arm, −[p + t]× for each free rotation axis, I for each free
+/// translation], the rotation's tangent on the right as in
+/// BaseFrameRotationManifold). Empty without a covariance or a frame.
+std::vector<double> FramedPointVariances(const CalibrationResult& result,
+                                         const std::vector<ReferencePoint>& poses,
+                                         int num_threads = 1);
+
 /// Errors e_i = model − reference at poses with a predicted uncertainty
 /// against what that and the measurement noise predict:
 ///
 ///   observed  = √(mean |e_i|²),
-///   predicted = √(mean (trace Σ_p,i + σ_x,i² + σ_y,i² + σ_z,i²)),
+///   predicted = √(mean (v_i + σ_x,i² + σ_y,i² + σ_z,i²)),
 ///
-/// the expectation of observed² when the model is right and the references
-/// carry noise σ_i (per axis, mm). A ratio near 1 says the reported
+/// with v_i the model's variance at pose i (trace Σ_p, mm²), the expectation
+/// of observed² when the model is right and the references carry noise σ_i
+/// (per axis, mm). A ratio near 1 says the reported
 /// uncertainties hold at these poses; well above 1, the errors have a cause
 /// that neither shows.
 struct PredictionCheck {
@@ -62,10 +73,10 @@ struct PredictionCheck {
 /// A ratio above this is named in a warning: at two, the errors' variance
 /// is four times the predicted one, far beyond its scatter.
 constexpr double kPredictionRatioLimit = 2.0;
-/// `errors`, `u.radius_mm` and `measurement_sigma_mm` have one entry per pose
-/// (u.ok, at least one pose).
+/// `errors`, `model_variance_mm2` and `measurement_sigma_mm` have one entry
+/// per pose (at least one).
 PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
-                                const PointUncertainty& u,
+                                const std::vector<double>& model_variance_mm2,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm);
 
 }  // namespace armcal
