@@ -454,13 +454,16 @@ void CalibrationProblem::Evaluate(bool apply_loss, int num_threads, Eigen::Matri
   }
 }
 
-JacobianFactor CalibrationProblem::Factor(bool apply_loss, int num_threads) const {
+JacobianFactor CalibrationProblem::Factor(
+    bool apply_loss, int num_threads,
+    const std::function<bool(const JacobianFactor&)>& enough) const {
   // Rows merged into R per QR: a few hundred kB, which stay in cache.
   constexpr int kRowsPerQr = 1024;
   const int p = num_counted();
   JacobianFactor factor;
   factor.num_rows = num_residuals_;
   factor.r = Eigen::MatrixXd::Zero(p, p);
+  int rows = 0;
   Eigen::MatrixXd stacked(p + kRowsPerQr, p);
   ceres::CRSMatrix crs;
   for (size_t begin = 0; begin < residual_blocks_.size(); begin += kResidualBlocksPerChunk) {
@@ -478,6 +481,11 @@ JacobianFactor CalibrationProblem::Factor(bool apply_loss, int num_threads) cons
       const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(block);
       factor.r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
     }
+    rows += crs.num_rows;
+    if (!enough || end == residual_blocks_.size() || !factor.finite) continue;
+    JacobianFactor partial = factor;
+    partial.num_rows = rows;
+    if (enough(partial)) return partial;
   }
   return factor;
 }

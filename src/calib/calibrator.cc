@@ -829,8 +829,24 @@ bool Calibration::AnalyzeStructure(std::string* error) {
 
 // 2. What the given poses excite beyond the structure.
 bool Calibration::AnalyzeData(std::string* error) {
-  IdentifiabilityAnalysis actual;
-  if (!AnalyzeCurrent(&actual, error)) return false;
+  // The first chunks of the poses usually determine every parameter the
+  // structure allows, and more rows can only confirm it: the Jacobian stops
+  // there, with a margin of 10³ over the rank threshold (100,000 poses:
+  // 0.25 → 0.03 s). Otherwise every row counts.
+  std::optional<IdentifiabilityAnalysis> early;
+  const JacobianFactor f =
+      problem_->Factor(false, num_threads(), [&](const JacobianFactor& partial) {
+        IdentifiabilityAnalysis a = AnalyzeFactor(partial, names_, units_, AnalysisOptions());
+        if (SelectIndependent(a, structural_free_).size() != structural_free_.size() ||
+            !(RelativeMinSingularValue(a, structural_free_) > 1e3 * options_.rank_threshold)) {
+          return false;
+        }
+        early = std::move(a);
+        return true;
+      });
+  if (!f.finite) return Fail(error, kNotFinite);
+  const IdentifiabilityAnalysis actual =
+      early ? *early : AnalyzeFactor(f, names_, units_, AnalysisOptions());
   const std::vector<int> data_free = SelectIndependent(actual, structural_free_);
   // What the poses do not excite but a prior covers stays free: the prior
   // determines it (its data_fraction says how much).

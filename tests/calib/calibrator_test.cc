@@ -9,6 +9,7 @@
 #include "../testing/independent_fk.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/eval/error_statistics.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
@@ -311,6 +312,26 @@ TEST(Calibrator, FrozenJointIsNamed) {
   ASSERT_TRUE(result) << error;
   EXPECT_FALSE(result->identifiability.unexcited.empty());
   EXPECT_LT(result->fit.rms_mm, 1e-6);
+}
+
+// The data analysis stops at the first chunks of poses that determine every
+// parameter; a joint that moves only in later poses is still seen.
+TEST(Calibrator, AJointThatMovesOnlyInLaterPosesCounts) {
+  const SeedData& s = Seed();
+  Observations data =
+      Simulate(s.table3, CalibrationProblem::kResidualBlocksPerChunk + 300, 0.01, 3);
+  for (size_t k = 0; k < CalibrationProblem::kResidualBlocksPerChunk; ++k) {
+    data.points[k].joints_rad[3] = 0.4;
+    data.points[k].position_mm = ProbePosition(s.table3, data.points[k].joints_rad.data());
+  }
+  std::string error;
+  const auto r = Calibrate(s.nominal, s.nominal, data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_TRUE(r->identifiability.unexcited.empty());
+  EXPECT_EQ(r->identifiability.rank, 23);
+  data.points.resize(CalibrationProblem::kResidualBlocksPerChunk);
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, {}, &error));
+  EXPECT_NE(error.find("not excited"), std::string::npos) << error;
 }
 
 TEST(Calibrator, UserChoices) {

@@ -203,6 +203,33 @@ TEST(CalibrationProblem, StreamedQrMatchesTheDenseJacobian) {
   }
 }
 
+// Factor's `enough` sees the R of the rows so far after each chunk but the
+// last, and stops where it says so.
+TEST(CalibrationProblem, FactorStopsWhereEnoughSaysSo) {
+  sim::Rng rng(12);
+  const ArmModel arm = testing::RandomArm(6, &rng);
+  const int chunk = CalibrationProblem::kResidualBlocksPerChunk;
+  const Observations data = MixedData(arm, 2 * chunk + 100, 0, &rng);
+  const CalibrationProblem problem(arm, data, {});
+  std::vector<int> seen;
+  const JacobianFactor all = problem.Factor(false, 2, [&](const JacobianFactor& partial) {
+    seen.push_back(partial.num_rows);
+    return false;
+  });
+  EXPECT_EQ(seen, (std::vector<int>{3 * chunk, 6 * chunk}));
+  EXPECT_EQ(all.num_rows, problem.num_residuals());
+  EXPECT_TRUE(all.r == problem.Factor(false, 2).r);
+  const JacobianFactor first = problem.Factor(false, 2, [](const JacobianFactor&) { return true; });
+  EXPECT_EQ(first.num_rows, 3 * chunk);
+  Observations head = data;
+  head.points.resize(chunk);
+  Eigen::MatrixXd jacobian;
+  CalibrationProblem(arm, head, {}).Evaluate(false, 2, &jacobian, nullptr);
+  const Eigen::MatrixXd jtj = jacobian.transpose() * jacobian;
+  EXPECT_LT((first.r.transpose() * first.r - jtj).cwiseAbs().maxCoeff(),
+            1e-11 * jtj.cwiseAbs().maxCoeff());
+}
+
 // Evaluations and factors are the same bit for bit for any thread count
 // (Ceres writes each block's rows on its own); a solve's cost is a sum of
 // per-thread partial sums, so solutions agree to rounding.

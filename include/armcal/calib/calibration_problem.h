@@ -43,6 +43,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -179,8 +180,11 @@ class CalibrationProblem {
   /// kResidualBlocksPerChunk residual blocks per ceres::Problem::Evaluate,
   /// their rows merged into R a thousand at a time by Householder QR
   /// (Eigen), in order: the same R, up to rounding, as a QR of the whole J,
-  /// and the same bits for every thread count.
-  JacobianFactor Factor(bool apply_loss, int num_threads) const;
+  /// and the same bits for every thread count. `enough`, when given, sees
+  /// the R of the rows so far after each chunk: true stops there (num_rows
+  /// counts the rows merged).
+  JacobianFactor Factor(bool apply_loss, int num_threads,
+                        const std::function<bool(const JacobianFactor&)>& enough = {}) const;
 
   /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² + ½ Σ r_prior², the solver's
   /// objective, at the current values.
