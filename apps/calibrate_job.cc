@@ -88,6 +88,7 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
   } else {
     for (double radius : report->point_uncertainty.radius_mm) variances.push_back(radius * radius);
   }
+  if (variances.size() != validation.size()) return;
   const PredictionCheck check = CheckPrediction(report->validation_errors_after, variances, sigmas);
   if (!(check.predicted_rms_mm > 0.0)) return;
   report->validation_prediction = check;
