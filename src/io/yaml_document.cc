@@ -3,10 +3,12 @@
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <yaml-cpp/depthguard.h>
 
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <string>
 
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
@@ -60,6 +62,11 @@ YAML::Node LoadYamlDocument(const std::string& text, const std::string& source) 
   }
   try {
     return YAML::Load(text);
+  } catch (const YAML::DeepRecursion& e) {
+    // yaml-cpp's own message for this is "bad file".
+    throw InputError(source, e.mark.line + 1, e.mark.column + 1,
+                     "YAML nested too deeply (the reader, yaml-cpp, stops at " +
+                         std::to_string(e.depth()) + " levels)");
   } catch (const YAML::ParserException& e) {
     throw InputError(source, e.mark.line + 1, e.mark.column + 1,
                      "not valid YAML: " + EscapeControlBytes(e.msg));

@@ -154,6 +154,9 @@ const char kGood[] = "name: t\nlinks:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\npro
 TEST(ModelIo, RejectsBadModels) {
   ExpectModelError("", 0, "empty file");
   ExpectModelError("links: [\n", 2, "not valid YAML");
+  // yaml-cpp stops at 500 levels and calls it "bad file".
+  ExpectModelError("name: t\nlinks: " + std::string(600, '[') + std::string(600, ']') + "\n", 2,
+                   "YAML nested too deeply");
   ExpectModelError("name: t\nprobe: {l: 9}\n", 1, "missing key \"links\"");
   ExpectModelError("name: t\nlinks:\n  - {theta: 0, d: 1, a: 2, alpha: 3}\n", 1,
                    "missing key \"probe\"");
