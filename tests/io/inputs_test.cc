@@ -39,7 +39,11 @@ std::string Unescape(const std::string& text) {
       out += c;
     }
   }
-  const std::string long_marker = "{{LONG}}", links_marker = "{{13LINKS}}";
+  const std::string long_marker = "{{LONG}}", links_marker = "{{13LINKS}}",
+                    deep_marker = "{{DEEP}}";
+  if (size_t p = out.find(deep_marker); p != std::string::npos) {
+    out.replace(p, deep_marker.size(), std::string(600, '[') + std::string(600, ']'));
+  }
   if (size_t p = out.find(long_marker); p != std::string::npos) {
     out.replace(p, long_marker.size(), std::string(1048600, '7'));
   }
