@@ -211,7 +211,8 @@ class ModelParser {
     }
     WarnTwistsInRadians(links, model);
     const YAML::Node probe = root["probe"];
-    CheckKeys(probe, "probe", {"l", "x", "y"}, {"l"});
+    // Strict, like a link's keys: a misspelt x would silently move the tip.
+    CheckKeys(probe, "probe", {"l", "x", "y"}, {"l"}, /*unknown_is_error=*/true);
     model.probe.l = Length(probe["l"], "probe.l");
     if (probe["x"]) model.probe.x = Length(probe["x"], "probe.x");
     if (probe["y"]) model.probe.y = Length(probe["y"], "probe.y");
