@@ -283,7 +283,12 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     // Seat touches alone do not fix the arm's base placement: only the
     // aligned error says how good the calibration is.
     outcome.base_observable = !data.points.empty();
+    if (report.validation_prediction) {
+      outcome.prediction_ratio = report.validation_prediction->ratio;
+    }
   }
+  outcome.num_weakly_determined =
+      static_cast<int>(result->identifiability.weakly_determined.size());
   outcome.num_warnings = static_cast<int>(report::AllWarnings(report).size());
   // The calibration's own stages replace its single entry.
   std::vector<StageTime> stages;
@@ -416,9 +421,9 @@ std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
 
 std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                               const std::vector<ArmJobResult>& results, double wall_s) {
-  std::vector<std::vector<std::string>> rows = {{"arm", "status", "poses", "rank", "free",
-                                                 "fit RMS mm", "valid. RMS mm", "warnings",
-                                                 "time s", "output / error"}};
+  std::vector<std::vector<std::string>> rows = {{"arm", "status", "poses", "rank", "free", "weak",
+                                                 "fit RMS mm", "valid. RMS mm", "valid./pred.",
+                                                 "warnings", "time s", "output / error"}};
   int failed = 0;
   double cpu = 0.0;
   for (size_t k = 0; k < arms.size(); ++k) {
@@ -426,16 +431,19 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
     cpu += r.time_s;
     if (!r.ok) {
       ++failed;
-      rows.push_back({arms[k].name, "FAILED", "", "", "", "", "", "", Fixed(r.time_s, 3), r.error});
+      rows.push_back(
+          {arms[k].name, "FAILED", "", "", "", "", "", "", "", "", Fixed(r.time_s, 3), r.error});
       continue;
     }
     rows.push_back({arms[k].name, "ok", std::to_string(r.num_poses),
                     std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
-                    std::to_string(r.num_free), Fixed(r.fit_rms_mm, 4),
+                    std::to_string(r.num_free), std::to_string(r.num_weakly_determined),
+                    Fixed(r.fit_rms_mm, 4),
                     r.validation_rms_mm < 0 ? "-"
                     : r.base_observable || r.validation_aligned_rms_mm < 0
                         ? Fixed(r.validation_rms_mm, 4)
                         : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
+                    r.prediction_ratio < 0 ? "-" : Fixed(r.prediction_ratio, 2) + "x",
                     std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);
@@ -460,7 +468,8 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
                             const std::vector<ArmJobResult>& results) {
   std::string csv =
       "name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,"
-      "validation_aligned_rms_mm,warnings,time_s,out_dir,error\n";
+      "validation_aligned_rms_mm,warnings,time_s,out_dir,error,weakly_determined,"
+      "prediction_ratio\n";
   for (size_t k = 0; k < arms.size(); ++k) {
     const ArmJobResult& r = results[k];
     std::vector<std::string> f = {io::CsvField(arms[k].name), r.ok ? "ok" : "failed"};
@@ -475,6 +484,12 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
       f.insert(f.end(), 7, "");
     }
     f.insert(f.end(), {Fixed(r.time_s, 4), io::CsvField(arms[k].out_dir), io::CsvField(r.error)});
+    if (r.ok) {
+      f.insert(f.end(), {std::to_string(r.num_weakly_determined),
+                         r.prediction_ratio < 0 ? "" : Fixed(r.prediction_ratio, 4)});
+    } else {
+      f.insert(f.end(), 2, "");
+    }
     for (size_t c = 0; c < f.size(); ++c) csv += (c ? "," : "") + f[c];
     csv += "\n";
   }

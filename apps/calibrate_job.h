@@ -32,6 +32,8 @@ struct ArmJobResult {
   double validation_rms_mm = -1.0;          // < 0: no validation
   double validation_aligned_rms_mm = -1.0;  // after a best-fit rigid alignment
   bool base_observable = true;              // false: seat touches only (compare aligned)
+  int num_weakly_determined = 0;            // identifiability.weakly_determined
+  double prediction_ratio = -1.0;           // validation.prediction.ratio; < 0: none
   int num_warnings = 0;
   double time_s = 0.0;
   std::vector<StageTime> stages;  // reading, calibration stages, reports, writing
@@ -59,7 +61,9 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                               const std::vector<ArmJobResult>& results, double wall_s);
 
 /// The same as CSV (name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,
-/// validation_aligned_rms_mm,warnings,time_s,out_dir,error).
+/// validation_aligned_rms_mm,warnings,time_s,out_dir,error,weakly_determined,
+/// prediction_ratio; the last two came later and are appended, so that the
+/// earlier columns keep their places).
 std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
                             const std::vector<ArmJobResult>& results);
 

@@ -10,6 +10,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
@@ -1492,6 +1493,28 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
     EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 4) << summary;
     EXPECT_NE(summary.find("seed-arm,ok,50,23,23,"), std::string::npos) << summary;
     EXPECT_NE(summary.find("broken,failed,"), std::string::npos) << summary;
+    // The later columns, appended: weakly determined parameters and the
+    // validation's observed/predicted ratio (only the seed arm has a validation).
+    std::istringstream lines(summary);
+    std::string line;
+    std::map<std::string, std::vector<std::string>> rows;
+    while (std::getline(lines, line)) {
+      std::vector<std::string> fields;
+      std::istringstream row(line);
+      for (std::string field; std::getline(row, field, ',');) fields.push_back(field);
+      if (!line.empty() && line.back() == ',') fields.push_back("");
+      rows[fields[0]] = fields;
+    }
+    ASSERT_EQ(rows["name"].size(), 14u) << summary;
+    EXPECT_EQ(rows["name"][12], "weakly_determined");
+    EXPECT_EQ(rows["name"][13], "prediction_ratio");
+    ASSERT_EQ(rows["seed-arm"].size(), 14u) << summary;
+    EXPECT_EQ(rows["seed-arm"][12], "0");
+    EXPECT_NEAR(std::stod(rows["seed-arm"][13]), 0.95, 0.05);  // 0.0921 / 0.0969 mm
+    ASSERT_EQ(rows["arm-2"].size(), 14u) << summary;
+    EXPECT_EQ(rows["arm-2"][13], "");
+    EXPECT_NE(r.out.find("valid./pred."), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("0.95x"), std::string::npos) << r.out;
   }
   for (const char* arm : {"seed", "arm2"}) {
     EXPECT_EQ(ReadFile(dir.File(std::string("j1/") + arm + "/calibrated_model.yaml")),
