@@ -20,6 +20,16 @@
 namespace armcal::app {
 namespace {
 
+// gflags prints a double's default with 17 digits (0.05 as
+// 0.050000000000000003); 15 give back the literal in the source.
+std::string DefaultText(const gflags::CommandLineFlagInfo& flag) {
+  if (flag.default_value.empty()) return "none";
+  if (flag.type != "double") return flag.default_value;
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.15g", std::strtod(flag.default_value.c_str(), nullptr));
+  return text;
+}
+
 void PrintHelp(const char* program, const std::string& usage, const char* flags_file) {
   std::cout << usage << "\n\nFlags:\n";
   std::vector<gflags::CommandLineFlagInfo> flags;
@@ -28,8 +38,7 @@ void PrintHelp(const char* program, const std::string& usage, const char* flags_
     if (flag.filename != flags_file) continue;
     std::cout << "  --" << flag.name;
     if (flag.type != "bool") std::cout << "=<" << flag.type << ">";
-    std::cout << "\n      " << flag.description
-              << "\n      (default: " << (flag.default_value.empty() ? "none" : flag.default_value)
+    std::cout << "\n      " << flag.description << "\n      (default: " << DefaultText(flag)
               << ")\n";
   }
   std::cout << "  --help\n      Print this text and exit.\n  --version\n"

@@ -87,7 +87,11 @@ TEST(Apps, HelpExplainsEveryFlag) {
       EXPECT_NE(r.out.find(flag), std::string::npos) << program << " " << flag;
     }
     EXPECT_NE(r.out.find("(default: "), std::string::npos);
+    // Defaults as written in the source, not gflags' 0.050000000000000003.
+    EXPECT_EQ(r.out.find("00000000"), std::string::npos) << program;
   }
+  EXPECT_NE(RunCommand(Bin("armcal_plan") + " --help").out.find("(default: 0.05)"),
+            std::string::npos);
 }
 
 // gflags' own reports ("ERROR: unknown command line flag 'x'") are replaced
