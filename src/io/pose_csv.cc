@@ -120,8 +120,16 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, in
                      "touches), found neither");
   }
   if (warnings && !columns.unknown.empty()) {
+    // Twenty names say what was meant; a file with thousands of extra
+    // columns would otherwise print a warning of megabytes.
+    constexpr size_t kNamesShown = 20;
     std::string list;
-    for (int c : columns.unknown) list += (list.empty() ? "" : ", ") + names[c];
+    for (size_t k = 0; k < std::min(columns.unknown.size(), kNamesShown); ++k) {
+      list += (k ? ", " : "") + names[columns.unknown[k]];
+    }
+    if (columns.unknown.size() > kNamesShown) {
+      list += " and " + std::to_string(columns.unknown.size() - kNamesShown) + " more";
+    }
     warnings->push_back(path + ":" + std::to_string(header.line) + ": unknown column" +
                         (columns.unknown.size() > 1 ? "s " : " ") + list + " (ignored)");
   }

@@ -88,6 +88,22 @@ TEST_F(PoseCsv, UnknownColumnWarnsAndIsIgnored) {
       << warnings[0];
 }
 
+// Thousands of extra columns: twenty named, the rest counted.
+TEST_F(PoseCsv, ManyUnknownColumnsNameTwentyAndCountTheRest) {
+  std::string header = "q1,q2,x,y,z", row = "1,2,3,4,5";
+  for (int k = 1; k <= 5000; ++k) {
+    header += ",u" + std::to_string(k);
+    row += ",0";
+  }
+  std::vector<std::string> warnings;
+  const Observations data = Load(header + "\n" + row + "\n", 2, &warnings);
+  EXPECT_EQ(data.points.size(), 1u);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("p.csv:1: unknown columns u1, u2, "), std::string::npos);
+  EXPECT_NE(warnings[0].find(", u20 and 4980 more (ignored)"), std::string::npos) << warnings[0];
+  EXPECT_EQ(warnings[0].find("u21"), std::string::npos);
+}
+
 // A file pasted twice: every row of the copy repeats one of the first half,
 // and is kept (a copy is the user's to remove); one warning names the first
 // three. Rows that differ in any value but the id (a σ, a seat, a digit) are
