@@ -46,6 +46,13 @@ DEFINE_double(sigma_inflation_limit, 1000.0,
               "the σ it would have if the other parameters were known is named as weakly "
               "determined (the data fix a combination of it with others, not its value); 0 turns "
               "it off.");
+DEFINE_double(large_correction_mm, 10.0,
+              "A length of the arm (d, a, l, probe offset) that the calibration moves further "
+              "than this (mm) from the model given is named in a warning (large_corrections): "
+              "the poses and the model then describe different arms more often than not; 0 "
+              "turns it off.");
+DEFINE_double(large_correction_deg, 5.0,
+              "The same for an angle (theta, alpha, beta; deg); 0 turns it off.");
 DEFINE_double(rank_threshold, 1e-8,
               "Relative singular-value threshold of the rank "
               "decision on the column-scaled Jacobian (σ_i ≤ t·σ_1 counts as zero).");
@@ -141,6 +148,8 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.rank_threshold = FLAGS_rank_threshold;
   options.near_parallel_deg = FLAGS_near_parallel_deg;
   options.sigma_inflation_limit = FLAGS_sigma_inflation_limit;
+  options.large_correction_mm = FLAGS_large_correction_mm;
+  options.large_correction_deg = FLAGS_large_correction_deg;
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
   options.use_model_prior = FLAGS_prior;

@@ -342,6 +342,7 @@ class Calibration {
   void ReportParameters();
   void ReportNearParallel();
   void ReportWeaklyDetermined();
+  void ReportLargeCorrections();
   StructuralMask Mask() const { return {names_, HeldNames(), prior_sigma_, result_.warnings}; }
 
  private:
@@ -1412,6 +1413,78 @@ void Calibration::ReportWeaklyDetermined() {
       "them priors (prior: in the model)");
 }
 
+// Corrections far beyond manufacturing tolerances: the data and the model
+// disagree about what arm this is (seat names mixed up, joints in another
+// order, sign or unit, another arm's file), or the model was a rough guess.
+// A fit can be perfect and still wrong: inconsistent seat touches shrink
+// the arm towards a point.
+void Calibration::ReportLargeCorrections() {
+  auto limit_of = [&](ParameterKind kind) {  // file units
+    return IsAngle(kind) ? options_.large_correction_deg : options_.large_correction_mm;
+  };
+  auto kind_of = [&](const std::string& name) {
+    for (const ParameterEstimate& p : result_.parameters) {
+      if (p.name == name) return p.id.kind;
+    }
+    return ParameterKind::kSeat;  // not an arm parameter: no limit
+  };
+  // A partner of a held parameter absorbs the held one's error through the
+  // coupling: with a steep one (Δd3 = 9118 mm/rad · Δalpha3 where axis 3
+  // nearly meets the probe's line) a held error of 0.09° moves d3 by 14 mm.
+  // Such a correction says nothing about the arm.
+  auto explained_by_coupling = [&](const ParameterEstimate& p, double change) {
+    for (const CouplingReport& report : result_.identifiability.couplings) {
+      const Coupling& c = report.coupling;
+      const ParameterKind held = kind_of(c.held);
+      if (!IsArmParameter(held) || !(limit_of(held) > 0.0)) continue;
+      for (size_t k = 0; k < c.partners.size(); ++k) {
+        if (c.partners[k] != p.name || c.coefficients[k] == 0.0) continue;
+        const double held_error = FromFileUnits(p.id.kind, change) / std::abs(c.coefficients[k]);
+        if (held_error <= FromFileUnits(held, limit_of(held))) return true;
+      }
+    }
+    return false;
+  };
+  std::vector<std::pair<double, const ParameterEstimate*>> large;  // |Δ| / limit
+  for (const ParameterEstimate& p : result_.parameters) {
+    if (!IsArmParameter(p.id.kind)) continue;
+    const double limit = limit_of(p.id.kind);
+    // Angles on the circle: 180° → -179.95° is a change of 0.05°.
+    const double change = IsAngle(p.id.kind)
+                              ? std::abs(std::remainder(p.estimate - p.initial, 360.0))
+                              : std::abs(p.estimate - p.initial);
+    // Beyond the limit by more than its own 3σ: a weakly determined
+    // parameter wanders within its σ (and has its own warning).
+    const double beyond_doubt = change - 3.0 * p.stddev.value_or(0.0);
+    if (limit > 0.0 && beyond_doubt > limit && !explained_by_coupling(p, change)) {
+      large.push_back({change / limit, &p});
+    }
+  }
+  if (large.empty()) return;
+  std::stable_sort(large.begin(), large.end(),
+                   [](const auto& a, const auto& b) { return a.first > b.first; });
+  constexpr size_t kListed = 6;
+  std::string list;
+  for (size_t k = 0; k < large.size(); ++k) {
+    const ParameterEstimate& p = *large[k].second;
+    result_.large_corrections.push_back(p.name);
+    if (k >= kListed) continue;
+    list += (k ? ", " : "") + p.name + " " + io::FormatPrintf("%.3f", p.initial) + " → " +
+            io::FormatPrintf("%.3f", p.estimate) + " " + p.unit;
+  }
+  if (large.size() > kListed) list += " and " + std::to_string(large.size() - kListed) + " more";
+  result_.warnings.push_back(
+      "large corrections: " + list + " (beyond " +
+      io::FormatPrintf("%g", options_.large_correction_mm) + " mm or " +
+      io::FormatPrintf("%g", options_.large_correction_deg) +
+      " deg from the model given, and by more than 3σ): calibration corrects small deviations "
+      "of a close model; "
+      "corrections this large mean that the poses and the model describe different arms "
+      "(joints in another order, sign or unit, seat names mixed up, another arm's file) or "
+      "that the model was a rough guess. Check the data and the fit before using this model "
+      "(--large_correction_mm, --large_correction_deg set the limits)");
+}
+
 void Calibration::ReportParameters() {
   const FitReport& fit = result_.fit;
   const CovarianceReport& cov = result_.covariance;
@@ -1520,6 +1593,9 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   if (!(sigma_inflation_limit >= 0.0)) {
     return fail("sigma_inflation_limit must be ≥ 0 (0: no check)");
   }
+  if (!(large_correction_mm >= 0.0) || !(large_correction_deg >= 0.0)) {
+    return fail("large_correction_mm and large_correction_deg must be ≥ 0 (0: no check)");
+  }
   if (max_passes < 1) return fail("max_passes must be at least 1");
   if (num_generic_poses < 1) return fail("num_generic_poses must be at least 1");
   if (!std::isfinite(loss_scale_mm) || loss_scale_mm < 0.0) {
@@ -1619,6 +1695,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   calibration.ReportParameters();
   calibration.ReportNearParallel();
   calibration.ReportWeaklyDetermined();
+  calibration.ReportLargeCorrections();
   result.summary.total_time_s = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
 }

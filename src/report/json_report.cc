@@ -352,6 +352,7 @@ std::string JsonReport(const CalibrationReport& report) {
                              {"message", axes.message}});
   }
   root["identifiability"]["near_parallel"] = near_parallel;
+  root["large_corrections"] = r.large_corrections;
   root["warnings"] = AllWarnings(report);
   // Paths are bytes on Linux; a byte that is not UTF-8 becomes U+FFFD rather
   // than an exception (everything else in the report is UTF-8 already).

@@ -535,6 +535,44 @@ TEST(Apps, WeaklyDeterminedParametersInEveryOutput) {
   EXPECT_EQ(marks, 4u);
 }
 
+// Poses of joints 2 and 3 in swapped columns converge to a fit of 250 mm
+// RMS with the arm rebuilt: the corrections are named in report.json, the
+// console, the warnings and report.html; the flags set the limits.
+TEST(Apps, LargeCorrectionsInEveryOutput) {
+  testing::TempDir dir;
+  std::string poses = ReadFile(SourcePath(kIdent));
+  const size_t header = poses.find("id,q1,q2,q3,");
+  ASSERT_NE(header, std::string::npos);
+  poses.replace(header, 12, "id,q1,q3,q2,");
+  const std::string swapped = dir.Write("swapped.csv", poses);
+  const std::string calibrate = Bin("armcal_calibrate") + " --model=" + kNominal + " --out_dir=";
+  RunResult r = RunCommand(calibrate + dir.File("shipped") + " --quiet --poses=" + kIdent);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(nlohmann::json::parse(ReadFile(dir.File("shipped/report.json")))["large_corrections"]
+                  .empty());
+  r = RunCommand(calibrate + dir.File("swapped") + " --poses=" + swapped);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto json = nlohmann::json::parse(ReadFile(dir.File("swapped/report.json")));
+  EXPECT_GE(json["large_corrections"].size(), 3u);
+  bool warned = false;
+  for (const auto& w : json["warnings"]) {
+    warned |= w.get<std::string>().rfind("large corrections: ", 0) == 0;
+  }
+  EXPECT_TRUE(warned);
+  EXPECT_NE(r.out.find("warning: large corrections: "), std::string::npos) << r.out;
+  EXPECT_NE(ReadFile(dir.File("swapped/report.html")).find("large corrections: "),
+            std::string::npos);
+  r = RunCommand(calibrate + dir.File("off") +
+                 " --quiet --large_correction_mm=0 --large_correction_deg=0 --poses=" + swapped);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(
+      nlohmann::json::parse(ReadFile(dir.File("off/report.json")))["large_corrections"].empty());
+  ExpectCleanError(
+      RunCommand(calibrate + dir.File("bad") + " --large_correction_deg=-1 --poses=" + kIdent),
+      "armcal_calibrate", "large_correction_deg must be ≥ 0");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("bad")));
+}
+
 // A model with a prior: the report says what it used and how much the data
 // decide each parameter; the calibrated model keeps the prior and loads
 // again; the flags set, replace or drop it; a bad σ is one line, status 1.

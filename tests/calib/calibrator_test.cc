@@ -448,6 +448,76 @@ TEST(Calibrator, WeaklyDeterminedParametersAreNamed) {
   EXPECT_NE(error.find("sigma_inflation_limit"), std::string::npos) << error;
 }
 
+// Corrections far beyond manufacturing tolerances are named: here a true
+// arm 20 mm longer in d3 and 8° off in theta2 (found, and named, d3 first:
+// 2 times its limit against 1.6), and the poses of another arm's
+// file, joints 2 and 3 swapped (a fit of 250 mm RMS that converges).
+TEST(Calibrator, LargeCorrectionsAreNamed) {
+  const SeedData& s = Seed();
+  ArmModel far = s.table3;
+  far.links[2].d += 20.0;
+  far.links[1].theta += DegToRad(8.0);
+  const Observations data = Simulate(far, 50, 0.05, 11);
+  std::string error;
+  const auto close = Calibrate(s.nominal, s.nominal, s.ident, {}, &error);
+  const auto found = Calibrate(s.nominal, s.nominal, data, {}, &error);
+  ASSERT_TRUE(close && found) << error;
+  EXPECT_TRUE(close->large_corrections.empty());
+  EXPECT_EQ(found->large_corrections, (std::vector<std::string>{"d3", "theta2"}));
+  EXPECT_NEAR(Find(*found, "d3").estimate, far.links[2].d, 0.05);
+  const auto warning =
+      std::find_if(found->warnings.begin(), found->warnings.end(),
+                   [](const std::string& w) { return w.rfind("large corrections: d3 ", 0) == 0; });
+  ASSERT_NE(warning, found->warnings.end());
+  EXPECT_NE(warning->find("theta2 0.000 → 8.0"), std::string::npos) << *warning;
+  // The limits are options; 0 turns a check off.
+  CalibrationOptions lenient;
+  lenient.large_correction_mm = 25.0;
+  const auto angles_only = Calibrate(s.nominal, s.nominal, data, lenient, &error);
+  lenient.large_correction_deg = 0.0;
+  const auto neither = Calibrate(s.nominal, s.nominal, data, lenient, &error);
+  ASSERT_TRUE(angles_only && neither) << error;
+  EXPECT_EQ(angles_only->large_corrections, std::vector<std::string>{"theta2"});
+  EXPECT_TRUE(neither->large_corrections.empty());
+  Observations swapped = s.ident;
+  for (ReferencePoint& p : swapped.points) std::swap(p.joints_rad[1], p.joints_rad[2]);
+  const auto wrong = Calibrate(s.nominal, s.nominal, swapped, {}, &error);
+  ASSERT_TRUE(wrong) << error;
+  EXPECT_GE(wrong->large_corrections.size(), 3u);
+  // A twist of 180° calibrated to -179.95° moved by 0.05°, not 360° less.
+  ArmModel flipped = s.nominal;
+  flipped.links[1].alpha = DegToRad(180.0);
+  ArmModel flipped_truth = flipped;
+  flipped_truth.links[1].alpha = DegToRad(180.05);
+  const auto across =
+      Calibrate(flipped, flipped, Simulate(flipped_truth, 50, 0.05, 12), {}, &error);
+  ASSERT_TRUE(across) << error;
+  EXPECT_NEAR(Find(*across, "alpha2").estimate, -179.95, 0.01);
+  EXPECT_TRUE(across->large_corrections.empty());
+  // A steep coupling: axis 3 of this arm (from a sweep of random arms) is
+  // 1.2° from the probe's line, so d3 and l move 9118 mm per radian of the
+  // held alpha3; its 0.083° error moves them by 13 mm, and says nothing
+  // about the arm.
+  ArmModel steep;
+  steep.links = {{DegToRad(125.07), 249.98, 0.0, 0.0},
+                 {DegToRad(128.265), -732.822, 0.0, DegToRad(90.0)},
+                 {DegToRad(-45.513), 0.0, 0.0, DegToRad(1.209)}};
+  steep.probe = {-2.39, 0.0, 206.401};
+  steep.joint_limits = {{DegToRad(-145.96), DegToRad(147.14)},
+                        {DegToRad(-152.41), DegToRad(-126.9)},
+                        {DegToRad(-52.74), DegToRad(109.69)}};
+  ArmModel steep_truth = steep;
+  steep_truth.links[2].alpha = DegToRad(1.126);
+  const auto absorbed = Calibrate(steep, steep, Simulate(steep_truth, 300, 0.02, 13), {}, &error);
+  ASSERT_TRUE(absorbed) << error;
+  EXPECT_EQ(Find(*absorbed, "alpha3").status, ParameterStatus::kFixedCoupled);
+  EXPECT_GT(std::abs(Find(*absorbed, "d3").estimate), 10.0);
+  EXPECT_TRUE(absorbed->large_corrections.empty());
+  lenient.large_correction_mm = -1.0;
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, lenient, &error));
+  EXPECT_NE(error.find("large_correction_mm"), std::string::npos) << error;
+}
+
 TEST(Calibrator, SigmaColumnsWeightTheRows) {
   // Halving every σ doubles the whitened residuals: same estimate, variance
   // factor ×4, same reported standard errors (they are rescaled by it).

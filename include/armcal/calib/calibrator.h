@@ -153,6 +153,16 @@ struct CalibrationOptions {
   // with others, not its value. Well-spread poses stay below 100 (docs/
   // CALIBRATION.md); 0 turns the check off.
   double sigma_inflation_limit = 1000.0;
+  // A parameter of the arm that the calibration moved further than this
+  // from its initial value, beyond 3 times its standard error (mm for d, a,
+  // l and the probe offset; deg for theta, alpha, beta), is named in
+  // CalibrationResult::large_corrections
+  // with a warning: calibration corrects the small deviations of a close
+  // model (the seed's largest is 0.8 mm, 0.09°), and corrections beyond
+  // these mean wrong data or a wrong model more often than a bad arm.
+  // 0 turns either check off.
+  double large_correction_mm = 10.0;
+  double large_correction_deg = 5.0;
 
   bool IsValid(std::string* why) const;
 };
@@ -329,6 +339,9 @@ struct CalibrationResult {
   // The prior the calibration used (the model's with the options'
   // overrides), or none.
   std::optional<ParameterPrior> prior;
+  // The arm's parameters moved beyond CalibrationOptions::large_correction_mm
+  // or large_correction_deg, the largest (relative to its limit) first.
+  std::vector<std::string> large_corrections;
   std::vector<std::string> warnings;
 };
 
