@@ -1,6 +1,7 @@
 #include "armcal/io/pose_csv.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -85,10 +86,22 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, in
   for (int k = 1; k <= std::max(max_joint, num_joints); ++k) {
     if (!joint_columns.count(k)) {
       if (k > num_joints) break;
+      // The two likely reasons, said: a spreadsheet's other separator, or
+      // names in capitals.
+      std::string hint;
+      const std::string wanted = "q" + std::to_string(k);
+      if (names.size() == 1 && names[0].find_first_of(";\t") != std::string::npos) {
+        hint = " (the header is one field: columns are separated by commas, not ';' or tabs)";
+      }
+      for (const std::string& name : names) {
+        std::string lower = name;
+        for (char& ch : lower) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+        if (lower == wanted) hint = " (column names are lowercase: found \"" + name + "\")";
+      }
       throw InputError(path, header.line, 0,
-                       "missing column q" + std::to_string(k) + ": expected joint columns q1..q" +
+                       "missing column " + wanted + ": expected joint columns q1..q" +
                            std::to_string(num_joints) + " for the model's " +
-                           std::to_string(num_joints) + " joints");
+                           std::to_string(num_joints) + " joints" + hint);
     }
   }
   if (max_joint != num_joints) {
