@@ -1449,10 +1449,7 @@ void Calibration::ReportLargeCorrections() {
   for (const ParameterEstimate& p : result_.parameters) {
     if (!IsArmParameter(p.id.kind)) continue;
     const double limit = limit_of(p.id.kind);
-    // Angles on the circle: 180° → -179.95° is a change of 0.05°.
-    const double change = IsAngle(p.id.kind)
-                              ? std::abs(std::remainder(p.estimate - p.initial, 360.0))
-                              : std::abs(p.estimate - p.initial);
+    const double change = std::abs(FileUnitChange(p.id.kind, p.initial, p.estimate));
     // Beyond the limit by more than its own 3σ: a weakly determined
     // parameter wanders within its σ (and has its own warning).
     const double beyond_doubt = change - 3.0 * p.stddev.value_or(0.0);

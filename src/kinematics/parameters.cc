@@ -138,6 +138,10 @@ bool IsArmParameter(ParameterKind kind) {
 
 const char* FileUnit(ParameterKind kind) { return IsAngle(kind) ? "deg" : "mm"; }
 
+double FileUnitChange(ParameterKind kind, double from, double to) {
+  return IsAngle(kind) ? std::remainder(to - from, 360.0) : to - from;
+}
+
 double ToFileUnits(ParameterKind kind, double internal_value) {
   return IsAngle(kind) ? RadToDeg(internal_value) : internal_value;
 }

@@ -261,19 +261,21 @@ std::string ParameterTable(const CalibrationResult& r) {
   PageStream o;
   const bool prior = r.prior.has_value();
   const std::vector<std::string>& weak = r.identifiability.weakly_determined;
+  const std::vector<std::string>& large = r.large_corrections;
   o << "<table id=\"parameter-table\"><tr><th>parameter</th><th>unit</th><th>nominal</th>"
        "<th>estimate</th><th>estimate − nominal</th><th>σ</th><th>95 % interval</th>"
     << (prior ? "<th>prior σ</th><th>data share</th>" : "")
     << "<th>status</th><th>estimate − nominal ± 2σ (scaled per unit)</th></tr>\n";
   double span_mm = 1e-9, span_deg = 1e-9;
   for (const ParameterEstimate& p : r.parameters) {
-    const double extent = std::abs(p.estimate - p.nominal) + 2 * p.stddev.value_or(0.0);
+    const double extent =
+        std::abs(FileUnitChange(p.id.kind, p.nominal, p.estimate)) + 2 * p.stddev.value_or(0.0);
     (p.unit == "deg" ? span_deg : span_mm) = std::max(p.unit == "deg" ? span_deg : span_mm, extent);
   }
   for (const ParameterEstimate& p : r.parameters) {
     const double span = p.unit == "deg" ? span_deg : span_mm;
     const double bw = 220, mid = bw / 2, scale = (bw / 2 - 6) / span;
-    const double delta = p.estimate - p.nominal;
+    const double delta = FileUnitChange(p.id.kind, p.nominal, p.estimate);
     const double sd = p.stddev.value_or(0.0);
     o << "<tr><td>" << Escape(p.name) << "</td><td>" << p.unit << "</td><td>"
       << F("%.4f", p.nominal) << "</td><td>" << WithDigits(p.estimate, p.stddev) << "</td><td>"
@@ -292,6 +294,10 @@ std::string ParameterTable(const CalibrationResult& r) {
       o << "<br><span class=\"weak\" title=\"weakly determined: its σ is this many times the "
            "σ it would have if the other parameters were known\">weak: σ ×"
         << F("%.3g", *p.sigma_inflation) << "</span>";
+    }
+    if (std::find(large.begin(), large.end(), p.name) != large.end()) {
+      o << "<br><span class=\"weak\" title=\"beyond the large-correction limit and 3σ: do the "
+           "poses and the model describe the same arm?\">large correction</span>";
     }
     o << "</td><td><svg class=\"bar-chart\" width=\"" << bw << "\" height=\"14\" viewBox=\"0 0 "
       << bw << " 14\"><line x1=\"" << mid << "\" x2=\"" << mid
@@ -492,6 +498,11 @@ std::string HtmlReport(const CalibrationReport& report) {
               ? std::string()
               : "; <span class=\"weak\">" + std::to_string(id.weakly_determined.size()) +
                     " weakly determined</span> (see Warnings)")
+      << (r.large_corrections.empty()
+              ? std::string()
+              : "; <span class=\"weak\">" + std::to_string(r.large_corrections.size()) +
+                    " large correction" + (r.large_corrections.size() == 1 ? "" : "s") +
+                    "</span> (see Warnings)")
       << "</td></tr>"
       << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>"
       << (has_point_errors

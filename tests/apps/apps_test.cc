@@ -560,8 +560,17 @@ TEST(Apps, LargeCorrectionsInEveryOutput) {
   }
   EXPECT_TRUE(warned);
   EXPECT_NE(r.out.find("warning: large corrections: "), std::string::npos) << r.out;
-  EXPECT_NE(ReadFile(dir.File("swapped/report.html")).find("large corrections: "),
+  const std::string html = ReadFile(dir.File("swapped/report.html"));
+  EXPECT_NE(html.find("large corrections: "), std::string::npos);  // the warning
+  EXPECT_NE(html.find(std::to_string(json["large_corrections"].size()) +
+                      " large corrections</span> (see Warnings)"),
             std::string::npos);
+  size_t marks = 0;
+  for (size_t at = html.find(">large correction</span>"); at != std::string::npos;
+       at = html.find(">large correction</span>", at + 1)) {
+    ++marks;
+  }
+  EXPECT_EQ(marks, json["large_corrections"].size());
   r = RunCommand(calibrate + dir.File("off") +
                  " --quiet --large_correction_mm=0 --large_correction_deg=0 --poses=" + swapped);
   ASSERT_EQ(r.status, 0) << r.err;

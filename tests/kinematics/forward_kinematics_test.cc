@@ -164,6 +164,15 @@ TEST(Parameters, JointTravelIsTheShortestArcHoldingEveryReading) {
   EXPECT_NEAR(travel_deg({-180.0, -90.0, 0.0, 90.0}), 270.0, 1e-9);
 }
 
+// A change of an angle goes the short way round; a length's is plain.
+TEST(Parameters, FileUnitChangeOfAnAngleIsTheShortArc) {
+  EXPECT_NEAR(FileUnitChange(ParameterKind::kAlpha, 180.0, -179.95), 0.05, 1e-9);
+  EXPECT_NEAR(FileUnitChange(ParameterKind::kTheta, -179.0, 179.0), -2.0, 1e-9);
+  EXPECT_NEAR(FileUnitChange(ParameterKind::kTheta, 0.0, 725.0), 5.0, 1e-9);
+  EXPECT_NEAR(FileUnitChange(ParameterKind::kAlpha, -90.0, 87.5), 177.5, 1e-9);
+  EXPECT_EQ(FileUnitChange(ParameterKind::kD, 180.0, -179.95), -359.95);
+}
+
 using testing::ByLiteralProduct;
 
 class ForwardKinematicsForms : public ::testing::TestWithParam<std::tuple<int, int>> {};

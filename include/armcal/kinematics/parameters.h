@@ -72,6 +72,10 @@ const char* FileUnit(ParameterKind kind);
 double ToFileUnits(ParameterKind kind, double internal_value);
 double FromFileUnits(ParameterKind kind, double file_value);
 
+/// `to` − `from` in file units; for an angle the shortest way round the
+/// circle, in (-180°, 180°]: 180° to -179.95° is a change of 0.05°.
+double FileUnitChange(ParameterKind kind, double from, double to);
+
 /// The parameters of DESIGN.md §1 in canonical order (4N+1, one more per
 /// link with beta); with include_probe_xy, probe_x and probe_y follow.
 std::vector<ParameterId> KinematicParameters(const ArmModel& model, bool include_probe_xy);
