@@ -305,6 +305,11 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
     }
     seat_names.insert(t.seat);
   }
+  if (seat_names.size() > kMaxSeats) {
+    return fail(std::to_string(seat_names.size()) + " seats: a calibration takes at most " +
+                std::to_string(kMaxSeats) +
+                " (each adds three unknowns to dense analyses: 200 take seconds, 2,000 hours)");
+  }
   for (const ArtifactLength& l : data.lengths) {
     if (!seat_names.count(l.from) || !seat_names.count(l.to)) {
       return fail(where(l.source) + ": the length " + l.from + "–" + l.to +

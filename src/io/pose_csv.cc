@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <functional>
 #include <map>
+#include <set>
 
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
@@ -433,6 +434,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   data.num_joints = num_joints;
   const int header_line = record.line;
   RadiansCheck radians(num_joints);
+  std::set<std::string> seat_names;
   bool reserved = false;
   while (reader.Next(&record)) {
     if (!reserved && size_hint > 0) {
@@ -493,6 +495,12 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
       SeatTouch touch;
       touch.joints_rad = std::move(q);
       touch.seat = parse.Name(columns.seat);
+      if (seat_names.insert(touch.seat).second && seat_names.size() > kMaxSeats) {
+        parse.Fail(columns.seat, "seat \"" + touch.seat + "\" is one more than the " +
+                                     std::to_string(kMaxSeats) +
+                                     " seats a calibration takes (each adds three unknowns to "
+                                     "dense analyses: 200 take seconds, 2,000 hours)");
+      }
       touch.sigma_mm = sigma;
       touch.has_sigma = has_sigma;
       touch.id = id;

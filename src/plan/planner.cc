@@ -674,6 +674,17 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
   for (const PlanCandidate& c : candidates) {
     if (const std::string e = invalid(c.joints_rad, "a candidate pose"); !e.empty()) return fail(e);
   }
+  std::set<std::string> seats;
+  for (const PlanCandidate& c : candidates) {
+    if (!c.seat.empty()) seats.insert(c.seat);
+  }
+  for (const SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
+  if (seats.size() > kMaxPlanSeats) {
+    return fail("the candidates and existing poses touch " + std::to_string(seats.size()) +
+                " seats: a plan takes at most " + std::to_string(kMaxPlanSeats) +
+                " (its criterion is dense in their coordinates: 50 take seconds, 100 up to a "
+                "minute and a half)");
+  }
   Observations existing = options.existing;
   if (existing.num_poses() > 0 && existing.num_joints != n) {
     return fail("the existing poses have " + std::to_string(existing.num_joints) +

@@ -518,6 +518,22 @@ TEST(Calibrator, LargeCorrectionsAreNamed) {
   EXPECT_NE(error.find("large_correction_mm"), std::string::npos) << error;
 }
 
+// A library caller's data with more seats than a calibration takes: one
+// line, before any work (the pose reader says the same with a location).
+TEST(Calibrator, MoreSeatsThanACalibrationTakesAreRefused) {
+  const SeedData& s = Seed();
+  Observations data = s.ident;
+  for (int k = 0; k <= kMaxSeats; ++k) {
+    SeatTouch touch;
+    touch.joints_rad = s.ident.points[k % s.ident.points.size()].joints_rad;
+    touch.seat = "S" + std::to_string(k);
+    data.seat_touches.push_back(touch);
+  }
+  std::string error;
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, {}, &error));
+  EXPECT_EQ(error.rfind("201 seats: a calibration takes at most 200", 0), 0u) << error;
+}
+
 TEST(Calibrator, SigmaColumnsWeightTheRows) {
   // Halving every σ doubles the whitened residuals: same estimate, variance
   // factor ×4, same reported standard errors (they are rescaled by it).

@@ -40,7 +40,12 @@ std::string Unescape(const std::string& text) {
     }
   }
   const std::string long_marker = "{{LONG}}", links_marker = "{{13LINKS}}",
-                    deep_marker = "{{DEEP}}";
+                    deep_marker = "{{DEEP}}", seats_marker = "{{201SEATS}}";
+  if (size_t p = out.find(seats_marker); p != std::string::npos) {
+    std::string rows;  // seats S1..S201, one touch each
+    for (int i = 1; i <= 201; ++i) rows += "1,2,S" + std::to_string(i) + "\n";
+    out.replace(p, seats_marker.size(), rows);
+  }
   if (size_t p = out.find(deep_marker); p != std::string::npos) {
     out.replace(p, deep_marker.size(), std::string(600, '[') + std::string(600, ']'));
   }

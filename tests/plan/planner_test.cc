@@ -266,6 +266,13 @@ TEST(Planner, ThePlanRespectsTheCandidatesAndTheSeed) {
   EXPECT_FALSE(
       PlanPoses(Seed().nominal, std::vector<Eigen::VectorXd>(5, candidates[0]), options, &error));
   EXPECT_NE(error.find("more than the 5 candidate poses"), std::string::npos) << error;
+  // More seats than a plan takes: refused before any work.
+  std::vector<PlanCandidate> touches;
+  for (int k = 0; k <= kMaxPlanSeats; ++k)
+    touches.push_back({candidates[k], "S" + std::to_string(k)});
+  options.num_poses = 12;
+  EXPECT_FALSE(PlanPoses(Seed().nominal, touches, options, &error));
+  EXPECT_NE(error.find("touch 51 seats: a plan takes at most 50"), std::string::npos) << error;
 }
 
 // Poses already measured: the planned additions lower the criterion more

@@ -58,6 +58,12 @@ inline bool IsSigmaMm(double sigma_mm) {
 /// "1e-6 to 1e6 mm (a nanometre to a kilometre)", for messages.
 inline constexpr char kSigmaMmRange[] = "1e-6 to 1e6 mm (a nanometre to a kilometre)";
 
+/// The seats one calibration takes. Each seat adds three unknowns, and the
+/// analyses factor the Jacobian densely (cubic in the unknowns): 200 seats
+/// of 5 touches each take 5 s to calibrate, 500 a minute, 2,000 hours.
+/// Physical seat plates carry a few to a few dozen cones.
+inline constexpr int kMaxSeats = 200;
+
 struct Observations {
   std::vector<ReferencePoint> points;
   std::vector<SeatTouch> seat_touches;

@@ -156,6 +156,12 @@ struct PlanCandidate {
   std::string seat;
 };
 
+/// The seats one plan takes (candidates and existing poses together). The
+/// criterion is dense in every seat's three coordinates and is updated for
+/// each candidate at each step: 50 seats take seconds, 100 up to a minute
+/// and a half (5,000 candidates). Fewer than Calibrate's kMaxSeats.
+inline constexpr int kMaxPlanSeats = 50;
+
 /// `count` poses uniform within the model's joint limits (rad).
 std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed);
 
