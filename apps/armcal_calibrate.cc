@@ -48,9 +48,9 @@ DEFINE_double(sigma_inflation_limit, 1000.0,
               "it off.");
 DEFINE_double(large_correction_mm, 10.0,
               "A length of the arm (d, a, l, probe offset) that the calibration moves further "
-              "than this (mm) from the model given is named in a warning (large_corrections): "
-              "the poses and the model then describe different arms more often than not; 0 "
-              "turns it off.");
+              "than this (mm) from the model given, and by more than 3σ, is named in a warning "
+              "(large_corrections): the poses and the model then describe different arms more "
+              "often than not; 0 turns it off.");
 DEFINE_double(large_correction_deg, 5.0,
               "The same for an angle (theta, alpha, beta; deg); 0 turns it off.");
 DEFINE_double(rank_threshold, 1e-8,

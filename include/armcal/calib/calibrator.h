@@ -154,13 +154,14 @@ struct CalibrationOptions {
   // CALIBRATION.md); 0 turns the check off.
   double sigma_inflation_limit = 1000.0;
   // A parameter of the arm that the calibration moved further than this
-  // from its initial value, beyond 3 times its standard error (mm for d, a,
-  // l and the probe offset; deg for theta, alpha, beta), is named in
-  // CalibrationResult::large_corrections
-  // with a warning: calibration corrects the small deviations of a close
-  // model (the seed's largest is 0.8 mm, 0.09°), and corrections beyond
-  // these mean wrong data or a wrong model more often than a bad arm.
-  // 0 turns either check off.
+  // from its initial value, by more than 3 times its standard error (mm for
+  // d, a, l and the probe offset; deg for theta, alpha, beta), is named in
+  // CalibrationResult::large_corrections with a warning, unless a held
+  // partner's error within these limits explains the move through their
+  // coupling. Calibration corrects the small deviations of a close model
+  // (the seed's largest are 0.8 mm and 0.09°); corrections beyond these mean
+  // wrong data or a wrong model more often than a bad arm. 0 turns either
+  // check off.
   double large_correction_mm = 10.0;
   double large_correction_deg = 5.0;
 
