@@ -27,6 +27,7 @@ namespace armcal {
 namespace {
 
 using testing::BinaryPath;
+using testing::CountOccurrences;
 using testing::ReadFile;
 using testing::SourcePath;
 
@@ -527,15 +528,10 @@ TEST(Apps, WeaklyDeterminedParametersInEveryOutput) {
   EXPECT_NE(r.out.find("warning: weakly determined: a4 ± "), std::string::npos) << r.out;
   const std::string html = ReadFile(dir.File("strict/report.html"));
   EXPECT_NE(html.find("4 weakly determined</span>"), std::string::npos);
-  size_t marks = 0;
-  for (size_t at = html.find("weak: σ ×"); at != std::string::npos;
-       at = html.find("weak: σ ×", at + 1)) {
-    ++marks;
-  }
-  EXPECT_EQ(marks, 4u);
+  EXPECT_EQ(CountOccurrences(html, "weak: σ ×"), 4u);
 }
 
-// Poses of joints 2 and 3 in swapped columns converge to a fit of 250 mm
+// Poses of joints 2 and 3 in swapped columns converge to a fit of 248 mm
 // RMS with the arm rebuilt: the corrections are named in report.json, the
 // console, the warnings and report.html; the flags set the limits.
 TEST(Apps, LargeCorrectionsInEveryOutput) {
@@ -565,12 +561,7 @@ TEST(Apps, LargeCorrectionsInEveryOutput) {
   EXPECT_NE(html.find(std::to_string(json["large_corrections"].size()) +
                       " large corrections</span> (see Warnings)"),
             std::string::npos);
-  size_t marks = 0;
-  for (size_t at = html.find(">large correction</span>"); at != std::string::npos;
-       at = html.find(">large correction</span>", at + 1)) {
-    ++marks;
-  }
-  EXPECT_EQ(marks, json["large_corrections"].size());
+  EXPECT_EQ(CountOccurrences(html, ">large correction</span>"), json["large_corrections"].size());
   r = RunCommand(calibrate + dir.File("off") +
                  " --quiet --large_correction_mm=0 --large_correction_deg=0 --poses=" + swapped);
   ASSERT_EQ(r.status, 0) << r.err;

@@ -451,7 +451,7 @@ TEST(Calibrator, WeaklyDeterminedParametersAreNamed) {
 // Corrections far beyond manufacturing tolerances are named: here a true
 // arm 20 mm longer in d3 and 8° off in theta2 (found, and named, d3 first:
 // 2 times its limit against 1.6), and the poses of another arm's
-// file, joints 2 and 3 swapped (a fit of 250 mm RMS that converges).
+// file, joints 2 and 3 swapped (a fit of 248 mm RMS that converges).
 TEST(Calibrator, LargeCorrectionsAreNamed) {
   const SeedData& s = Seed();
   ArmModel far = s.table3;

@@ -15,6 +15,7 @@
 namespace armcal {
 namespace {
 
+using testing::CountOccurrences;
 using testing::ReadFile;
 
 std::string Chromium() {
@@ -127,20 +128,10 @@ TEST_F(BrowserReport, EveryPlotHasGeometry) {
     EXPECT_GE(tall, 5) << id;
   }
   const std::string heat = Element("correlation-heatmap", "svg");
-  size_t cells = 0;
-  for (size_t p = heat.find("class=\"cell\""); p != std::string::npos;
-       p = heat.find("class=\"cell\"", p + 1)) {
-    ++cells;
-  }
-  EXPECT_EQ(cells, 23u * 23u);
+  EXPECT_EQ(CountOccurrences(heat, "class=\"cell\""), 23u * 23u);
   EXPECT_NE(heat.find(">theta1<"), std::string::npos);
   const std::string table = Element("parameter-table", "table");
-  size_t bars = 0;
-  for (size_t p = table.find("class=\"bar-chart\""); p != std::string::npos;
-       p = table.find("class=\"bar-chart\"", p + 1)) {
-    ++bars;
-  }
-  EXPECT_EQ(bars, 25u);
+  EXPECT_EQ(CountOccurrences(table, "class=\"bar-chart\""), 25u);
 }
 
 TEST_F(BrowserReport, ScreenshotIsNotBlank) {

@@ -37,4 +37,13 @@ inline std::string ReadFile(const std::string& path) {
   return s.str();
 }
 
+/// How often `needle` occurs in `text` (overlapping occurrences counted).
+inline size_t CountOccurrences(const std::string& text, const std::string& needle) {
+  size_t count = 0;
+  for (size_t at = text.find(needle); at != std::string::npos; at = text.find(needle, at + 1)) {
+    ++count;
+  }
+  return count;
+}
+
 }  // namespace armcal::testing
