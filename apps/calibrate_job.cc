@@ -61,9 +61,10 @@ std::string Fixed(double value, int digits) {
 }
 
 // The validation errors after calibration against what the calibration's
-// own uncertainty and the measurements' noise predict at those poses.
+// own uncertainty and the measurements' noise predict at those poses; after
+// a best-fit alignment when that is how the validation is judged.
 void CheckValidationPrediction(const CalibrationOptions& options, const CalibrationResult& result,
-                               const std::vector<ReferencePoint>& validation,
+                               const std::vector<ReferencePoint>& validation, bool aligned,
                                report::CalibrationReport* report) {
   const bool stated = options.noise_mm > 0.0;
   const double sigma = stated ? options.noise_mm : result.fit.sigma_mm;
@@ -80,22 +81,29 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
       with_columns == validation.size() ? "the validation's sigma columns"
       : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
                          : fallback;
-  // In an instrument's frame, the frame's uncertainty and its correlation
-  // with the arm's parameters count too.
-  std::vector<double> variances;
-  if (result.base_frame) {
-    variances = FramedPointVariances(result, validation, options.solver.num_threads);
+  PredictionCheck check;
+  if (aligned) {
+    check = CheckAlignedPrediction(result, validation, sigmas, options.solver.num_threads);
   } else {
-    for (double radius : report->point_uncertainty.radius_mm) variances.push_back(radius * radius);
+    // In an instrument's frame, the frame's uncertainty and its correlation
+    // with the arm's parameters count too.
+    std::vector<double> variances;
+    if (result.base_frame) {
+      variances = FramedPointVariances(result, validation, options.solver.num_threads);
+    } else {
+      for (double radius : report->point_uncertainty.radius_mm)
+        variances.push_back(radius * radius);
+    }
+    if (variances.size() != validation.size()) return;
+    check = CheckPrediction(report->validation_errors_after, variances, sigmas);
   }
-  if (variances.size() != validation.size()) return;
-  const PredictionCheck check = CheckPrediction(report->validation_errors_after, variances, sigmas);
   if (!(check.predicted_rms_mm > 0.0)) return;
   report->validation_prediction = check;
   if (check.ratio > kPredictionRatioLimit) {
     report->evaluation_warnings.push_back(
-        "validation: the errors after calibration (3-D RMS " + Fixed(check.observed_rms_mm, 4) +
-        " mm) are " + Fixed(check.ratio, 1) +
+        std::string("validation: the errors after calibration") +
+        (aligned ? " and a best-fit alignment" : "") + " (3-D RMS " +
+        Fixed(check.observed_rms_mm, 4) + " mm) are " + Fixed(check.ratio, 1) +
         " times what the calibration predicts at those poses (" + Fixed(check.predicted_rms_mm, 4) +
         " mm, from its own uncertainty and a measurement σ of " +
         (with_columns == validation.size() ? std::string("the validation's sigma columns")
@@ -248,9 +256,10 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   report.point_uncertainty =
       PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
-  if (!job.validation.empty() && !data.points.empty() && report.point_uncertainty.ok &&
-      !validation_in_another_frame) {
-    CheckValidationPrediction(options, *result, validation.points, &report);
+  if (!job.validation.empty() && report.point_uncertainty.ok) {
+    // Seat touches leave the arm's placement open: judged after alignment.
+    const bool aligned = data.points.empty() || validation_in_another_frame;
+    CheckValidationPrediction(options, *result, validation.points, aligned, &report);
   }
   clock.Mark("evaluate");
 

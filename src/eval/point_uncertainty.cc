@@ -1,8 +1,11 @@
 #include "armcal/eval/point_uncertainty.h"
 
+#include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
 
+#include "armcal/calib/calibration_problem.h"
+#include "armcal/eval/seat_statistics.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/kinematics/probe_covariance.h"
@@ -103,6 +106,71 @@ PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
   }
   check.observed_rms_mm = std::sqrt(observed / errors.size());
   check.predicted_rms_mm = std::sqrt(predicted / errors.size());
+  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
+  return check;
+}
+
+PredictionCheck CheckAlignedPrediction(const CalibrationResult& result,
+                                       const std::vector<ReferencePoint>& poses,
+                                       const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                       int num_threads) {
+  const size_t n = poses.size();
+  if (!result.covariance.ok || !result.model.covariance || n < kMinAlignedPoints) return {};
+  const BaseFrame frame = FitBaseFrame(result.model, poses);
+  const Eigen::Matrix3d rotation = frame.rotation.toRotationMatrix();
+  std::vector<Eigen::Vector3d> aligned(n);
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  double observed = 0.0;
+  for (size_t k = 0; k < n; ++k) {
+    aligned[k] = frame.ToInstrument(ProbePosition(result.model, poses[k].joints_rad.data()));
+    mean += aligned[k] / static_cast<double>(n);
+    observed += (aligned[k] - poses[k].position_mm).squaredNorm();
+  }
+  // Per share: Σ trace J_k·Σ·J_kᵀ + trace D_k, A, GᵀG and Σ G_kᵀ·D_k·G_k.
+  const ProbeCovariance arm(result.model);
+  const Eigen::MatrixXd& sigma = result.model.covariance->matrix;
+  const int p = static_cast<int>(sigma.rows());
+  struct Sums {
+    double traces = 0.0;
+    Eigen::MatrixXd a;
+    Eigen::Matrix<double, 6, 6> gtg = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 6> noise = Eigen::Matrix<double, 6, 6>::Zero();
+  };
+  const size_t shares = std::min(n, static_cast<size_t>(std::max(1, num_threads)));
+  std::vector<Sums> sums(shares);
+  // One share per thread, each summed on its own, then in share order.
+  internal::ForEachShare(shares, static_cast<int>(shares), [&](size_t share, size_t) {
+    Sums& s = sums[share];
+    s.a = Eigen::MatrixXd::Zero(6, p);
+    Eigen::Matrix<double, 3, 6> g;
+    g.leftCols<3>().setIdentity();
+    for (size_t k = share * n / shares; k < (share + 1) * n / shares; ++k) {
+      const Eigen::MatrixXd j = rotation * arm.Jacobian(poses[k].joints_rad.data());
+      const Eigen::Vector3d v = aligned[k] - mean;
+      // ω × v = −[v]×·ω: the alignment's small rotation about ū.
+      g.rightCols<3>() << 0, v.z(), -v.y(), -v.z(), 0, v.x(), v.y(), -v.x(), 0;
+      const Eigen::Matrix3d d = measurement_sigma_mm[k].cwiseAbs2().asDiagonal();
+      s.traces += (j * sigma * j.transpose()).trace() + d.trace();
+      s.a += g.transpose() * j;
+      s.gtg += g.transpose() * g;
+      s.noise += g.transpose() * d * g;
+    }
+  });
+  Sums total = sums[0];
+  for (size_t t = 1; t < shares; ++t) {
+    total.traces += sums[t].traces;
+    total.a += sums[t].a;
+    total.gtg += sums[t].gtg;
+    total.noise += sums[t].noise;
+  }
+  // (GᵀG)⁺: points on one line leave the rotation about it open, and it
+  // moves none of them.
+  const Eigen::Matrix<double, 6, 6> h = total.gtg.completeOrthogonalDecomposition().pseudoInverse();
+  const double absorbed = (h * (total.a * sigma * total.a.transpose() + total.noise)).trace();
+  PredictionCheck check;
+  check.aligned = true;
+  check.observed_rms_mm = std::sqrt(observed / n);
+  check.predicted_rms_mm = std::sqrt(std::max(0.0, total.traces - absorbed) / n);
   check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
   return check;
 }

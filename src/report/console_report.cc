@@ -40,6 +40,14 @@ void ErrorTable(std::ostringstream& out, const char* title, const ErrorStatistic
       << ", 95th percentile " << F("%.4f", s.p95_3d) << "\n";
 }
 
+void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
+  const PredictionCheck& check = *report.validation_prediction;
+  out << "Validation against prediction" << (check.aligned ? " (after the alignment)" : "")
+      << ": 3-D RMS " << F("%.4f", check.observed_rms_mm) << " mm observed, "
+      << F("%.4f", check.predicted_rms_mm) << " mm predicted (" << F("%.2f", check.ratio)
+      << "×; measurement σ from " << report.measurement_sigma_from << ")\n";
+}
+
 }  // namespace
 
 std::string ConsoleReport(const CalibrationReport& report) {
@@ -102,12 +110,8 @@ std::string ConsoleReport(const CalibrationReport& report) {
   if (report.validation_before && report.validation_after) {
     ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);
     ErrorTable(out, "Validation after calibration (seed Table 4)", *report.validation_after);
-    if (report.validation_prediction) {
-      const PredictionCheck& check = *report.validation_prediction;
-      out << "Validation against prediction: 3-D RMS " << F("%.4f", check.observed_rms_mm)
-          << " mm observed, " << F("%.4f", check.predicted_rms_mm) << " mm predicted ("
-          << F("%.2f", check.ratio) << "×; measurement σ from " << report.measurement_sigma_from
-          << ")\n";
+    if (report.validation_prediction && !report.validation_prediction->aligned) {
+      PredictionLine(out, report);
     }
   } else if (report.identification_before.count > 0) {
     ErrorTable(out, "Identification poses before calibration", report.identification_before);
@@ -119,6 +123,9 @@ std::string ConsoleReport(const CalibrationReport& report) {
   if (report.validation_after_aligned) {
     ErrorTable(out, "Validation after calibration and best-fit alignment",
                *report.validation_after_aligned);
+    if (report.validation_prediction && report.validation_prediction->aligned) {
+      PredictionLine(out, report);
+    }
   }
   if (!report.spat_after.empty()) {
     out << "SPAT (deviation from each seat's mean point, mm): seat, touches, max before -> after, "

@@ -538,7 +538,8 @@ std::string HtmlReport(const CalibrationReport& report) {
   }
   if (report.validation_prediction) {
     const PredictionCheck& check = *report.validation_prediction;
-    out << "<tr><td>validation against prediction</td><td>"
+    out << "<tr><td>validation against prediction"
+        << (check.aligned ? " (after best-fit alignment)" : "") << "</td><td>"
         << (check.ratio > kPredictionRatioLimit ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
         << F("%.4f", check.observed_rms_mm) << " mm observed, " << F("%.4f", check.predicted_rms_mm)
         << " mm predicted (" << F("%.2f", check.ratio) << "×)</span></td></tr>";

@@ -170,6 +170,7 @@ std::string JsonReport(const CalibrationReport& report) {
         check ? json{{"observed_rms_mm", Num(check->observed_rms_mm)},
                      {"predicted_rms_mm", Num(check->predicted_rms_mm)},
                      {"ratio", Num(check->ratio)},
+                     {"aligned", check->aligned},
                      {"measurement_sigma_mm", Num(report.measurement_sigma_mm)},
                      {"measurement_sigma_from", report.measurement_sigma_from}}
               : json(nullptr);

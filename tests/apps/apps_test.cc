@@ -494,6 +494,38 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
       nlohmann::json::parse(ReadFile(dir.File("tracker/report.json")))["validation"]["prediction"];
   EXPECT_NEAR(framed["ratio"].get<double>(), 1.0, 0.2);
   EXPECT_EQ(stated_err.find("times what the calibration predicts"), std::string::npos);
+  EXPECT_FALSE(shipped["aligned"].get<bool>());
+  EXPECT_FALSE(framed["aligned"].get<bool>());
+  // Seat touches leave the arm's placement open, and references in another
+  // frame than the identification's are judged after alignment: so is the
+  // prediction (validation with each data set's own noise: touches 0.01 mm,
+  // reference points 0.05 mm).
+  for (const char* noise : {"0.01", "0.05"}) {
+    ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
+                         " --num_poses=200 --seed=10 --noise_mm=" + noise + " --out=" +
+                         dir.File(std::string("v") + noise + ".csv") +
+                         " --frame_rotation_deg=10,20,30 --frame_translation_mm=100,200,300")
+                  .status,
+              0);
+  }
+  for (const std::string& poses :
+       {kSeats + " --artifacts=" + kLengths + " --validation=" + dir.File("v0.01.csv"),
+        kIdent + " --validation=" + dir.File("v0.05.csv")}) {
+    SCOPED_TRACE(poses);
+    const RunResult run = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                                     " --poses=" + poses + " --out_dir=" + dir.File("aligned"));
+    ASSERT_EQ(run.status, 0) << run.err;
+    const auto check =
+        nlohmann::json::parse(ReadFile(dir.File("aligned/report.json")))["validation"]["prediction"];
+    ASSERT_TRUE(check.is_object());
+    EXPECT_TRUE(check["aligned"].get<bool>());
+    EXPECT_NEAR(check["ratio"].get<double>(), 1.0, 0.2);
+    EXPECT_NE(run.out.find("Validation against prediction (after the alignment)"),
+              std::string::npos);
+    EXPECT_NE(ReadFile(dir.File("aligned/report.html"))
+                  .find("validation against prediction (after best-fit alignment)"),
+              std::string::npos);
+  }
 }
 
 // σ inflation in report.json for every estimated parameter; above

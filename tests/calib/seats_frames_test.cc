@@ -1,6 +1,8 @@
 // Calibration without a reference CMM: seats, lengths, instrument frames.
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
+#include <random>
 #include <set>
 
 #include "../testing/seed_data.h"
@@ -355,6 +357,70 @@ TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
     frame_correlated |= std::abs(arm_only - expected) > 0.05 * expected;
   }
   EXPECT_TRUE(frame_correlated);
+}
+
+// The prediction after a best-fit alignment against Monte Carlo: models
+// drawn from the calibration's covariance and references with noise of
+// their own σ per axis, in a rotated frame, each aligned as the report
+// aligns them. Few points show the alignment's share: with four, it takes
+// half of the noise (6 of 12 coordinates).
+TEST(Seats, AlignedPredictionIsTheMeanOfAlignedErrors) {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r && r->covariance.ok && r->model.covariance) << error;
+  const ParameterCovariance& cov = *r->model.covariance;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(cov.matrix);
+  const Eigen::MatrixXd root =
+      eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+  const Eigen::Matrix3d rotation = (Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitZ()) *
+                                    Eigen::AngleAxisd(-1.1, Eigen::Vector3d::UnitX()))
+                                       .toRotationMatrix();
+  const Eigen::Vector3d shift(250, -40, 1200);
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> normal;
+  for (const int num_poses : {4, 30}) {
+    SCOPED_TRACE(num_poses);
+    std::vector<ReferencePoint> poses = ReferenceData(num_poses, 0.0, 23).points;
+    std::vector<Eigen::Vector3d> sigmas;
+    for (size_t k = 0; k < poses.size(); ++k) {
+      poses[k].position_mm = rotation * ProbePosition(r->model, poses[k].joints_rad.data()) + shift;
+      sigmas.push_back(Eigen::Vector3d(0.004, 0.012, 0.008) * (1.0 + (k % 3)));
+    }
+    const PredictionCheck check = CheckAlignedPrediction(*r, poses, sigmas, 2);
+    EXPECT_TRUE(check.aligned);
+    EXPECT_LT(check.observed_rms_mm, 1e-9);  // the references are the model's own points
+    double unaligned = 0.0;                  // what the check without the alignment would predict
+    const std::vector<double> variances = [&] {
+      std::vector<double> v;
+      for (const Eigen::Matrix3d& c : PointCovariances(*r, poses)) v.push_back(c.trace());
+      return v;
+    }();
+    for (size_t k = 0; k < poses.size(); ++k) unaligned += variances[k] + sigmas[k].squaredNorm();
+    unaligned = std::sqrt(unaligned / poses.size());
+    const int draws = 2000;
+    double sum = 0.0;
+    for (int d = 0; d < draws; ++d) {
+      Eigen::VectorXd z(cov.names.size());
+      for (int i = 0; i < z.size(); ++i) z[i] = normal(rng);
+      const Eigen::VectorXd delta = root * z;
+      ArmModel drawn = r->model;
+      for (size_t i = 0; i < cov.names.size(); ++i) {
+        const auto id = ParseParameterName(cov.names[i], drawn);
+        ASSERT_TRUE(id) << cov.names[i];
+        SetParameter(&drawn, *id, GetParameter(drawn, *id) + delta[i]);
+      }
+      std::vector<ReferencePoint> noisy = poses;
+      for (size_t k = 0; k < noisy.size(); ++k) {
+        for (int a = 0; a < 3; ++a) noisy[k].position_mm[a] += sigmas[k][a] * normal(rng);
+      }
+      for (const Eigen::Vector3d& e : AlignedPositionErrors(drawn, noisy)) sum += e.squaredNorm();
+    }
+    const double simulated = std::sqrt(sum / (draws * poses.size()));
+    EXPECT_NEAR(check.predicted_rms_mm, simulated, 0.03 * simulated);
+    EXPECT_LT(check.predicted_rms_mm, (num_poses == 4 ? 0.8 : 0.98) * unaligned);
+  }
 }
 
 TEST(Mixed, SeatsReferencePointsAndLengthsInOneSolve) {

@@ -68,7 +68,8 @@ std::vector<double> FramedPointVariances(const CalibrationResult& result,
 struct PredictionCheck {
   double observed_rms_mm = 0.0;
   double predicted_rms_mm = 0.0;
-  double ratio = 0.0;  // observed / predicted
+  double ratio = 0.0;    // observed / predicted
+  bool aligned = false;  // after a best-fit rigid alignment (CheckAlignedPrediction)
 };
 /// A ratio above this is named in a warning: at two, the errors' variance
 /// is four times the predicted one, far beyond its scatter.
@@ -78,5 +79,26 @@ constexpr double kPredictionRatioLimit = 2.0;
 PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
                                 const std::vector<double>& model_variance_mm2,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm);
+
+/// The same check of the errors after a best-fit rigid alignment of the
+/// model's points onto the references (AlignedPositionErrors): for seat
+/// touches, which leave the arm's placement open, and references in another
+/// frame. The alignment absorbs whatever part of the model's error and of the
+/// noise a rigid motion explains, so the prediction is of the projected
+/// errors. Linearised, with G_k = [I, −[u_k − ū]×] (u_k the aligned model
+/// point, ū their mean), e = J·δ + ε (δ ~ N(0, Σ), ε_k ~ N(0, D_k)) and
+/// P = I − G·(GᵀG)⁺·Gᵀ:
+///
+///   E Σ_k |(P·e)_k|² = Σ_k (trace J_k·Σ·J_kᵀ + trace D_k)
+///                      − trace((GᵀG)⁺·(A·Σ·Aᵀ + Σ_k G_kᵀ·D_k·G_k)),   A = Σ_k G_kᵀ·J_k,
+///
+/// J_k = R·∂FK(q_k)/∂(arm parameters). `measurement_sigma_mm` has one entry
+/// per pose; zeros (no check) without a covariance or with fewer than three
+/// poses. The same values for a given `num_threads` (different counts agree
+/// to rounding: shares are summed).
+PredictionCheck CheckAlignedPrediction(const CalibrationResult& result,
+                                       const std::vector<ReferencePoint>& poses,
+                                       const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                       int num_threads = 1);
 
 }  // namespace armcal
