@@ -502,8 +502,8 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
   // reference points 0.05 mm).
   for (const char* noise : {"0.01", "0.05"}) {
     ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
-                         " --num_poses=200 --seed=10 --noise_mm=" + noise + " --out=" +
-                         dir.File(std::string("v") + noise + ".csv") +
+                         " --num_poses=200 --seed=10 --noise_mm=" + noise +
+                         " --out=" + dir.File(std::string("v") + noise + ".csv") +
                          " --frame_rotation_deg=10,20,30 --frame_translation_mm=100,200,300")
                   .status,
               0);
@@ -515,8 +515,8 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
     const RunResult run = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                                      " --poses=" + poses + " --out_dir=" + dir.File("aligned"));
     ASSERT_EQ(run.status, 0) << run.err;
-    const auto check =
-        nlohmann::json::parse(ReadFile(dir.File("aligned/report.json")))["validation"]["prediction"];
+    const auto check = nlohmann::json::parse(
+        ReadFile(dir.File("aligned/report.json")))["validation"]["prediction"];
     ASSERT_TRUE(check.is_object());
     EXPECT_TRUE(check["aligned"].get<bool>());
     EXPECT_NEAR(check["ratio"].get<double>(), 1.0, 0.2);
