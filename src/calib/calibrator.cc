@@ -1169,7 +1169,7 @@ void Calibration::ReportIdentifiability() {
             });
   for (const CouplingReport& c : ident.couplings) {
     if (c.kind == HoldReason::kStructural) {
-      result_.warnings.push_back("coupled parameters: " + c.coupling.relation + "; " +
+      result_.warnings.push_back("coupled parameters: " + ReadableRelation(c.coupling) + "; " +
                                  c.coupling.held + " is held at its initial value");
     }
   }

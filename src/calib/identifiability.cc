@@ -2,6 +2,7 @@
 
 #include <Eigen/QR>
 #include <Eigen/SVD>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -152,6 +153,19 @@ std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
   return selected;
 }
 
+namespace {
+
+// "Δa6 = -97.864 mm/rad · Δtheta6" for partner k.
+std::string CouplingTerm(const Coupling& coupling, size_t k) {
+  char text[256];
+  std::snprintf(text, sizeof(text), "Δ%s = %.6g%s%s · Δ%s", coupling.partners[k].c_str(),
+                coupling.coefficients[k], coupling.units[k].empty() ? "" : " ",
+                coupling.units[k].c_str(), coupling.held.c_str());
+  return text;
+}
+
+}  // namespace
+
 Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
                           const std::vector<int>& independent,
                           const IdentifiabilityOptions& options) {
@@ -178,16 +192,42 @@ Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
     coupling.partners.push_back(analysis.names[j]);
     coupling.coefficients.push_back(c);
     coupling.units.push_back(unit);
-    char text[256];
-    std::snprintf(text, sizeof(text), "Δ%s = %.6g%s%s · Δ%s", analysis.names[j].c_str(), c,
-                  unit.empty() ? "" : " ", unit.c_str(), coupling.held.c_str());
-    relation += (relation.empty() ? "" : "; ") + std::string(text);
+    relation +=
+        (relation.empty() ? "" : "; ") + CouplingTerm(coupling, coupling.partners.size() - 1);
   }
   if (relation.empty()) {
     relation = "Δ" + coupling.held + " does not change any residual";
   }
   coupling.relation = relation;
   return coupling;
+}
+
+std::string ReadableRelation(const Coupling& coupling) {
+  constexpr size_t kSeatsNamed = 8;
+  std::string terms;
+  std::vector<std::string> seats;
+  for (size_t k = 0; k < coupling.partners.size(); ++k) {
+    const std::string& partner = coupling.partners[k];
+    // seat_<name>_<axis>: the seat's name may itself hold underscores.
+    if (partner.rfind("seat_", 0) == 0 && partner.size() > 7) {
+      const std::string seat = partner.substr(5, partner.size() - 7);
+      if (std::find(seats.begin(), seats.end(), seat) == seats.end()) seats.push_back(seat);
+      continue;
+    }
+    terms += (terms.empty() ? "" : "; ") + CouplingTerm(coupling, k);
+  }
+  if (seats.empty()) return coupling.relation;
+  std::string names;
+  for (size_t k = 0; k < std::min(seats.size(), kSeatsNamed); ++k) {
+    names += (k ? ", " : "") + seats[k];
+  }
+  if (seats.size() > kSeatsNamed) {
+    names += " and " + std::to_string(seats.size() - kSeatsNamed) + " more";
+  }
+  return (terms.empty() ? "" : terms + "; ") + "Δ" + coupling.held +
+         (terms.empty() ? " moves " : " also moves ") +
+         (seats.size() == 1 ? "the position of seat " : "the positions of seats ") + names +
+         " (report.json has each term)";
 }
 
 }  // namespace armcal

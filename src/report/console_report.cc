@@ -83,7 +83,7 @@ std::string ConsoleReport(const CalibrationReport& report) {
       << id.structural_rank << "), " << id.num_free << " free; condition number of the free set "
       << F("%.3g", id.free_condition_number) << "\n";
   for (const CouplingReport& c : id.couplings) {
-    out << "  " << HoldReasonName(c.kind) << ": " << c.coupling.relation
+    out << "  " << HoldReasonName(c.kind) << ": " << ReadableRelation(c.coupling)
         << "  (held: " << c.coupling.held << ")\n";
   }
   if (!id.weakly_determined.empty()) {

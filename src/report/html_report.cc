@@ -601,7 +601,7 @@ std::string HtmlReport(const CalibrationReport& report) {
         << (c.kind == HoldReason::kStructural ? "a structural coupling of this arm and data type"
             : c.kind == HoldReason::kUser     ? "held by the user, which resolves a coupling"
                                               : "the poses do not excite it")
-        << "): " << Escape(c.coupling.relation)
+        << "): " << Escape(ReadableRelation(c.coupling))
         << " — moving these together changes no prediction, so only their combination is "
            "determined.</li>";
   }

@@ -787,6 +787,16 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
             std::string::npos)
       << r.err;
   EXPECT_TRUE(json["identifiability"]["scale_observable"].get<bool>());
+  // Couplings with the seats name the seats in words; report.json keeps
+  // every coordinate's term.
+  EXPECT_NE(r.err.find("warning: coupled parameters: Δtheta1 moves the positions of seats A, B, C "
+                       "(report.json has each term); theta1 is held"),
+            std::string::npos)
+      << r.err;
+  EXPECT_EQ(r.err.find("Δseat_"), std::string::npos) << r.err;
+  EXPECT_NE(
+      json["identifiability"]["couplings"][0]["relation"].get<std::string>().find("Δseat_A_x = "),
+      std::string::npos);
   // No reference points: the fit has no reference-point statistics.
   EXPECT_TRUE(json["fit"]["before"].is_null());
   EXPECT_TRUE(json["fit"]["after"].is_null());

@@ -30,6 +30,47 @@ Observations RandomPoses(const ArmModel& arm, int count, uint64_t seed) {
   return data;
 }
 
+// People read seat partners by seat; report.json's relation keeps each term.
+TEST(Identifiability, ReadableRelationNamesSeatsNotTheirCoordinates) {
+  Coupling c;
+  c.held = "theta2";
+  auto add = [&](const std::string& partner, double coefficient, const std::string& unit) {
+    c.partners.push_back(partner);
+    c.coefficients.push_back(coefficient);
+    c.units.push_back(unit);
+  };
+  add("d3", 319.14, "mm/rad");
+  add("seat_plate_1_x", 2.5, "mm/rad");
+  add("seat_plate_1_z", -1.0, "mm/rad");
+  add("seat_B_y", 4.0, "mm/rad");
+  c.relation = "(every term)";
+  EXPECT_EQ(ReadableRelation(c),
+            "Δd3 = 319.14 mm/rad · Δtheta2; Δtheta2 also moves the positions of seats plate_1, B "
+            "(report.json has each term)");
+  Coupling seats_only;
+  seats_only.held = "d1";
+  for (int k = 0; k < 11; ++k) {
+    for (const char* axis : {"_x", "_z"}) {
+      seats_only.partners.push_back("seat_S" + std::to_string(k) + axis);
+      seats_only.coefficients.push_back(1.0);
+      seats_only.units.push_back("");
+    }
+  }
+  EXPECT_EQ(ReadableRelation(seats_only),
+            "Δd1 moves the positions of seats S0, S1, S2, S3, S4, S5, S6, S7 and 3 more "
+            "(report.json has each term)");
+  seats_only.partners.resize(1);
+  EXPECT_EQ(ReadableRelation(seats_only),
+            "Δd1 moves the position of seat S0 (report.json has each term)");
+  Coupling arm;
+  arm.held = "theta6";
+  arm.relation = "Δa6 = -97.864 mm/rad · Δtheta6";
+  arm.partners = {"a6"};
+  arm.coefficients = {-97.864};
+  arm.units = {"mm/rad"};
+  EXPECT_EQ(ReadableRelation(arm), arm.relation);
+}
+
 TEST(Identifiability, RankDecisionOnAKnownMatrix) {
   Eigen::MatrixXd j(6, 3);
   j << 1, 2, 3,  //

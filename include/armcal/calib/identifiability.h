@@ -94,6 +94,13 @@ Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
                           const std::vector<int>& independent,
                           const IdentifiabilityOptions& options);
 
+/// The relation for people to read: each partner's term as in `relation`,
+/// except seat coordinates, which are named by seat ("Δtheta1 moves the
+/// positions of seats A, B, C"; the first eight seats and a count of the
+/// rest): with many seats every held parameter has up to three terms per
+/// seat, and `relation` (report.json) keeps them all.
+std::string ReadableRelation(const Coupling& coupling);
+
 /// Smallest singular value of the columns `subset`, relative to σ_1 of all.
 double RelativeMinSingularValue(const IdentifiabilityAnalysis& analysis,
                                 const std::vector<int>& subset);
