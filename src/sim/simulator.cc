@@ -142,10 +142,21 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
       auto q = ReachPoint(truth, target, &seat_rng, 50, JointLimitHandling::kBounds);
       if (!q) q = ReachPoint(truth, target, &seat_rng, 200);
       if (!q) {
-        throw UnreachableSeat(name,
-                              io::DescribeSeat(name, centre) + ", touch " + std::to_string(t + 1) +
-                                  ": no articulation of the arm within its joint limits reaches "
-                                  "it (inverse kinematics from 450 random starts)");
+        // With touch noise the target is off the seat: an arm whose reach
+        // there is a surface (two joints, say) reaches the seat, not it.
+        const bool noisy = options.touch_noise_mm > 0.0;
+        throw UnreachableSeat(
+            name,
+            io::DescribeSeat(name, centre) + ", touch " + std::to_string(t + 1) +
+                ": no articulation of the arm within its joint limits reaches " +
+                (noisy ? "its touched point " + io::FormatPrintf("%.3g", (target - centre).norm()) +
+                             " mm from the seat"
+                       : std::string("it")) +
+                " (inverse kinematics from 450 random starts" +
+                (noisy ? "; --touch_noise_mm moves the touched point off the seat, and an "
+                         "arm whose reach near the seat is a surface, or a seat at the edge "
+                         "of the reach, misses points off it)"
+                       : ")"));
       }
       SimulatedPose pose;
       pose.seat = name;

@@ -225,6 +225,36 @@ TEST(Simulator, SeatTouchesReachSeatsThatNarrowJointLimitsMakeHard) {
   }
 }
 
+// A planar arm reaches its seat but no point off its plane: with touch
+// noise, the message says it is the touched point that is out of reach.
+TEST(Simulator, TouchNoiseOffAnArmsReachingSurfaceIsNamed) {
+  ArmModel arm;
+  arm.links.resize(2);
+  arm.links[0].a = 100.0;
+  arm.links[1].a = 100.0;
+  sim::SimulationOptions options;
+  options.num_poses = 0;
+  options.seats = {{"P", {150.0, 0.0, 0.0}}};
+  options.touches_per_seat = 3;
+  EXPECT_EQ(sim::SimulatePoses(arm, options).size(), 3u);
+  options.touch_noise_mm = 0.01;
+  try {
+    sim::SimulatePoses(arm, options);
+    ADD_FAILURE() << "a point off the plane was reached";
+  } catch (const std::runtime_error& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find("seat P at (150, 0, 0) mm, touch 1: no articulation of the arm within "
+                           "its joint limits reaches its touched point "),
+              std::string::npos)
+        << message;
+    EXPECT_NE(message.find(" mm from the seat (inverse kinematics from 450 random starts; "
+                           "--touch_noise_mm moves the touched point off the seat, and an arm "
+                           "whose reach near the seat is a surface"),
+              std::string::npos)
+        << message;
+  }
+}
+
 // Angles lie within ±1e6 deg: the model's, its joint limits (the bound
 // itself converts exactly) and the simulated readings.
 TEST(Simulator, KeepsAnglesWithinTheBoundTheReadersTake) {
