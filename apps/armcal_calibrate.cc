@@ -19,7 +19,10 @@ DEFINE_string(poses, "",
               "Identification poses CSV: q1..qN in deg, and x,y,z in mm "
               "(reference points) or seat (seat touches), optional id, sigma "
               "or sx,sy,sz.");
-DEFINE_string(validation, "", "Optional held-out poses CSV, evaluated before and after.");
+DEFINE_string(validation, "",
+              "Optional held-out reference points (x,y,z), evaluated before and after, as given "
+              "and after a best-fit rigid alignment, and checked against the calibration's "
+              "predicted uncertainty (report.json validation.prediction).");
 DEFINE_string(artifacts, "",
               "Optional artifact YAML: calibrated lengths between seats "
               "(lengths: [{from, to, length_mm, sigma_mm}]).");
