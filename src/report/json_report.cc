@@ -123,6 +123,8 @@ std::string JsonReport(const CalibrationReport& report) {
                                {"computed_on",
                                 "singular values of the column-scaled Jacobian "
                                 "of the free parameters"}}}};
+  // DESIGN.md §4 lists observability among the top-level keys.
+  root["observability"] = root["identifiability"]["observability"];
   root["fit"] = {
       {"num_observations", r.fit.num_poses},
       {"num_residuals", r.fit.num_residuals},
@@ -296,10 +298,11 @@ std::string JsonReport(const CalibrationReport& report) {
     }
     return a;
   };
-  if (!report.spat_after.empty()) {
-    root["spat"] = {{"before", spat_json(report.spat_before)},
-                    {"after", spat_json(report.spat_after)}};
-  }
+  // null without seats (DESIGN.md §4 lists the key): programs need not test
+  // for its presence.
+  root["spat"] = report.spat_after.empty() ? json(nullptr)
+                                           : json{{"before", spat_json(report.spat_before)},
+                                                  {"after", spat_json(report.spat_after)}};
   auto lengths_json = [](const LengthSummary& l) {
     json a = json::array();
     for (const LengthError& e : l.lengths) {
@@ -311,10 +314,9 @@ std::string JsonReport(const CalibrationReport& report) {
     }
     return json{{"lengths", a}, {"max_abs_mm", Num(l.max_abs_mm)}, {"rms_mm", Num(l.rms_mm)}};
   };
-  if (report.lengths_after) {
-    root["lengths"] = {{"before", lengths_json(*report.lengths_before)},
-                       {"after", lengths_json(*report.lengths_after)}};
-  }
+  root["lengths"] = report.lengths_after ? json{{"before", lengths_json(*report.lengths_before)},
+                                                {"after", lengths_json(*report.lengths_after)}}
+                                         : json(nullptr);
   if (!r.seats.empty()) {
     json seats = json::object();
     for (const auto& [name, c] : r.seats) seats[name] = {Num(c[0]), Num(c[1]), Num(c[2])};

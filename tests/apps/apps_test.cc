@@ -156,6 +156,18 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   }
   EXPECT_EQ(json["identifiability"]["couplings"][0]["fixed"], "theta6");
   EXPECT_EQ(json["solver"]["termination"], "CONVERGENCE");
+  // Every top-level key of DESIGN.md §4, null where it does not apply (no
+  // seats here): a program need not test for a key's presence.
+  for (const char* key :
+       {"armcal_version", "model_name", "parameters", "identifiability", "fit", "validation",
+        "solver", "correlation", "warnings", "observability", "point_uncertainty", "outliers",
+        "spat", "lengths", "prior", "convention"}) {
+    EXPECT_TRUE(json.contains(key)) << key;
+  }
+  EXPECT_TRUE(json["spat"].is_null());
+  EXPECT_TRUE(json["lengths"].is_null());
+  EXPECT_EQ(json["observability"], json["identifiability"]["observability"]);
+  EXPECT_GT(json["observability"]["O1"].get<double>(), 0.0);
   EXPECT_TRUE(std::filesystem::exists(out + "/report.html"));
   // The calibrated model is a valid --model: calibrating again from it works.
   const RunResult again = RunCommand(Bin("armcal_calibrate") + " --model=" + out +
