@@ -597,13 +597,19 @@ std::string HtmlReport(const CalibrationReport& report) {
   if (id.couplings.empty()) out << "<p>No parameter needed holding.</p>";
   out << "<ul>";
   for (const CouplingReport& c : id.couplings) {
+    const std::string readable = ReadableRelation(c.coupling);
     out << "<li><b>" << Escape(c.coupling.held) << "</b> is held ("
         << (c.kind == HoldReason::kStructural ? "a structural coupling of this arm and data type"
             : c.kind == HoldReason::kUser     ? "held by the user, which resolves a coupling"
                                               : "the poses do not excite it")
-        << "): " << Escape(ReadableRelation(c.coupling))
+        << "): " << Escape(readable)
         << " — moving these together changes no prediction, so only their combination is "
-           "determined.</li>";
+           "determined.";
+    if (readable != c.coupling.relation) {
+      out << "<details><summary>every term</summary>" << Escape(c.coupling.relation)
+          << "</details>";
+    }
+    out << "</li>";
   }
   out << "</ul></section>\n";
 

@@ -815,6 +815,7 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_TRUE(json["prior"].is_null());
   const std::string html = ReadFile(dir.File("seats/report.html"));
   EXPECT_NE(html.find("id=\"spat\""), std::string::npos);
+  EXPECT_NE(html.find("<details><summary>every term</summary>Δseat_A_x = "), std::string::npos);
   // The summary gives the aligned validation error, SPAT and the lengths;
   // no table of the identification data's (no) reference points.
   EXPECT_NE(html.find("best-fit rigid alignment, validation poses</td><td>0.0101 mm"),
