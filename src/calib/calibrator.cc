@@ -362,6 +362,7 @@ class Calibration {
     return problem_->entries()[problem_->counted()[column]];
   }
   std::vector<int> PreferenceOrder() const;
+  void HoldWhereThePriorsAreTightest(const IdentifiabilityAnalysis& generic);
   void ResolvePriors();
   bool HasPrior(int column) const { return prior_sigma_[column] > 0.0; }
   // The columns of `columns` without a prior (those the data must determine).
@@ -792,11 +793,52 @@ bool Calibration::CheckScaleObservable(const IdentifiabilityAnalysis& generic) c
            (generic.r * scale).norm() <= 10.0 * options_.rank_threshold * smax * norm);
 }
 
+// With priors, each coupled set is held at the member whose prior is
+// tightest for its share of the coupling: holding a parameter at its initial
+// value moves each partner k by c_k times that parameter's error, against
+// the partner's prior σ_k. The preference order's choice can make tight
+// partners absorb a loose parameter's error (Δtheta5 = -0.0585 rad/mm ·
+// Δd6: 1° for d6's 0.3 mm against priors of 0.1°, a fit 5× the noise); the
+// member with the largest |n_k|/σ_k along the null direction n bounds every
+// partner's move by the held member's own error in units of its prior. The
+// preference order's choice stands unless a partner weighs 3× more (within
+// that, a partner moves by at most 3 of its σ for a 1σ error of the held
+// one, and ties such as Δd7 = -1·Δd8 keep their order). No prior: never
+// held (its error is not bounded); a --free parameter stays free. A swap
+// stands only if the free set stays independent.
+void Calibration::HoldWhereThePriorsAreTightest(const IdentifiabilityAnalysis& generic) {
+  if (std::none_of(prior_sigma_.begin(), prior_sigma_.end(), [](double s) { return s > 0.0; })) {
+    return;
+  }
+  for (int held : Minus(order_, structural_free_)) {
+    const Coupling coupling = DescribeCoupling(generic, held, structural_free_, AnalysisOptions());
+    // n_held = 1, n_k = c_k; a parameter without a prior weighs 0.
+    constexpr double kMargin = 3.0;
+    double best = HasPrior(held) ? kMargin / prior_sigma_[held] : 0.0;
+    int tightest = -1;
+    for (size_t k = 0; k < coupling.partners.size(); ++k) {
+      const int c = Column(coupling.partners[k]);
+      if (c < 0 || !HasPrior(c) || Contains(free_first_, c)) continue;
+      const double weight = std::abs(coupling.coefficients[k]) / prior_sigma_[c];
+      if (weight > best) best = weight, tightest = c;
+    }
+    if (tightest < 0) continue;
+    std::vector<int> swapped;
+    for (int c : order_) {
+      if (c == held || (c != tightest && Contains(structural_free_, c))) swapped.push_back(c);
+    }
+    if (RelativeMinSingularValue(generic, swapped) > generic.threshold) {
+      structural_free_ = std::move(swapped);
+    }
+  }
+}
+
 // 1. The couplings of the model itself, from generic data of the same types.
 bool Calibration::AnalyzeStructure(std::string* error) {
   IdentifiabilityAnalysis generic;
   if (!AnalyzeGeneric(&generic, error)) return false;
   structural_free_ = SelectIndependent(generic, order_);
+  HoldWhereThePriorsAreTightest(generic);
   if (!CheckScaleObservable(generic)) {
     result_.identifiability.scale_observable = false;
     result_.warnings.push_back(

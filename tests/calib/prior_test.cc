@@ -202,6 +202,72 @@ TEST(Priors, ThinDataFromASmallRegionExtrapolateBetterWithPriors) {
   EXPECT_EQ(well_excited_checked, 10);
 }
 
+// A coupled set is held where its priors are tightest: with a loose angle
+// prior (1°) and lengths of 0.3 mm, Δa6 = -l·Δtheta6 (98 mm/rad) would
+// move a6 by 1.7 mm for a 1° error of theta6, so a6 and d6 are held instead
+// and theta6, alpha6 absorb their errors (0.18° for 0.3 mm). With a tight
+// angle prior (0.05°) the order's choice stands. On thin local data (25
+// poses within ±25°; theta6 and alpha6 off by 1° and 0.8°), holding theta6
+// and alpha6 instead (--fix, the former choice) extrapolates worse over the
+// workspace in most draws.
+TEST(Priors, ACoupledSetIsHeldWhereItsPriorsAreTightest) {
+  auto held = [](const CalibrationResult& r) {
+    std::vector<std::string> names;
+    for (const CouplingReport& c : r.identifiability.couplings) names.push_back(c.coupling.held);
+    return names;
+  };
+  std::string error;
+  CalibrationOptions tight;
+  tight.prior_length_mm = 0.3;
+  tight.prior_angle_rad = DegToRad(0.05);
+  const auto order = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, tight, &error);
+  ASSERT_TRUE(order) << error;
+  EXPECT_EQ(held(*order), (std::vector<std::string>{"theta6", "alpha6"}));
+  CalibrationOptions loose = tight;
+  loose.prior_angle_rad = DegToRad(1.0);
+  std::vector<double> chosen, former;
+  for (uint64_t draw = 0; draw < 20; ++draw) {
+    sim::Rng rng(900 + draw);
+    ArmModel truth = Perturbed(Seed().nominal, 0.3, 0.05, &rng);
+    truth.links[5].theta += DegToRad(1.0);
+    truth.links[5].alpha += DegToRad(0.8);
+    Eigen::VectorXd center(6);
+    for (int j = 0; j < 6; ++j) {
+      const JointLimit limit = Seed().nominal.LimitOf(j);
+      center[j] = rng.Uniform(0.6 * limit.min, 0.6 * limit.max);
+    }
+    const Observations data = Poses(truth, center, DegToRad(25), 25, 0.05, &rng);
+    std::vector<ReferencePoint> validation;
+    for (int k = 0; k < 200; ++k) {
+      ReferencePoint p;
+      p.joints_rad.resize(6);
+      for (int j = 0; j < 6; ++j) {
+        const JointLimit limit = Seed().nominal.LimitOf(j);
+        p.joints_rad[j] = rng.Uniform(limit.min, limit.max);
+      }
+      p.position_mm = ProbePosition(truth, p.joints_rad.data());
+      validation.push_back(p);
+    }
+    const auto a = Calibrate(Seed().nominal, Seed().nominal, data, loose, &error);
+    ASSERT_TRUE(a) << error;
+    EXPECT_EQ(held(*a), (std::vector<std::string>{"d6", "a6"})) << "draw " << draw;
+    CalibrationOptions forced = loose;
+    forced.fix = {"theta6", "alpha6"};
+    const auto b = Calibrate(Seed().nominal, Seed().nominal, data, forced, &error);
+    ASSERT_TRUE(b) << error;
+    chosen.push_back(ComputeErrorStatistics(PositionErrors(a->model, validation)).rms_3d);
+    former.push_back(ComputeErrorStatistics(PositionErrors(b->model, validation)).rms_3d);
+  }
+  std::vector<double> ratios;
+  for (size_t k = 0; k < chosen.size(); ++k) ratios.push_back(chosen[k] / former[k]);
+  std::sort(ratios.begin(), ratios.end());
+  std::printf(
+      "workspace 3-D RMS, held where the priors are tightest / as the order chose: "
+      "median %.3f, range %.3f to %.3f\n",
+      ratios[ratios.size() / 2], ratios.front(), ratios.back());
+  EXPECT_LT(ratios[ratios.size() / 2], 0.8);
+}
+
 // A joint that never moves: its offset is unexcited. Without a prior that is
 // an error (or a hold); with one, the prior sets it, and says so.
 TEST(Priors, WhatTheDataCannotSeeIsSetByThePrior) {
