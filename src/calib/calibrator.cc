@@ -804,13 +804,16 @@ bool Calibration::CheckScaleObservable(const IdentifiabilityAnalysis& generic) c
 // preference order's choice stands unless a partner weighs 3× more (within
 // that, a partner moves by at most 3 of its σ for a 1σ error of the held
 // one, and ties such as Δd7 = -1·Δd8 keep their order). No prior: never
-// held (its error is not bounded); a --free parameter stays free. A swap
-// stands only if the free set stays independent.
+// held (its error is not bounded); a --free parameter stays free; seats and
+// the frame are never held (their priors centre on the first estimates, and
+// the arm's placement is what seats leave open). A swap stands only if the
+// free set stays independent.
 void Calibration::HoldWhereThePriorsAreTightest(const IdentifiabilityAnalysis& generic) {
   if (std::none_of(prior_sigma_.begin(), prior_sigma_.end(), [](double s) { return s > 0.0; })) {
     return;
   }
   for (int held : Minus(order_, structural_free_)) {
+    if (!IsArmParameter(Entry(held).id.kind)) continue;
     const Coupling coupling = DescribeCoupling(generic, held, structural_free_, AnalysisOptions());
     // n_held = 1, n_k = c_k; a parameter without a prior weighs 0.
     constexpr double kMargin = 3.0;
@@ -818,7 +821,9 @@ void Calibration::HoldWhereThePriorsAreTightest(const IdentifiabilityAnalysis& g
     int tightest = -1;
     for (size_t k = 0; k < coupling.partners.size(); ++k) {
       const int c = Column(coupling.partners[k]);
-      if (c < 0 || !HasPrior(c) || Contains(free_first_, c)) continue;
+      if (c < 0 || !HasPrior(c) || Contains(free_first_, c) || !IsArmParameter(Entry(c).id.kind)) {
+        continue;
+      }
       const double weight = std::abs(coupling.coefficients[k]) / prior_sigma_[c];
       if (weight > best) best = weight, tightest = c;
     }

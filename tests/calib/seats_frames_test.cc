@@ -359,6 +359,28 @@ TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
   EXPECT_TRUE(frame_correlated);
 }
 
+// Tight priors on a seat do not move the hold off the arm's placement: the
+// seats leave theta1 and d1 open, and a seat's prior centres on its first
+// estimate (the mean of its touches).
+TEST(Seats, PriorsOnASeatLeaveThePlacementHeld) {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  ArmModel model = Nominal();
+  ParameterPrior prior;
+  prior.length_mm = 0.5;
+  prior.angle_rad = DegToRad(0.1);
+  for (const char* axis : {"x", "y", "z"}) {
+    prior.parameters.push_back({std::string("seat_A_") + axis, 0.01});
+  }
+  model.prior = prior;
+  std::string error;
+  const auto r = Calibrate(model, model, data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  std::vector<std::string> held;
+  for (const CouplingReport& c : r->identifiability.couplings) held.push_back(c.coupling.held);
+  EXPECT_EQ(held, (std::vector<std::string>{"theta1", "d1", "theta6", "alpha6"}));
+}
+
 // The prediction after a best-fit alignment against Monte Carlo: models
 // drawn from the calibration's covariance and references with noise of
 // their own σ per axis, in a rotated frame, each aligned as the report
