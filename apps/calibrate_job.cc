@@ -217,10 +217,11 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
         "includes the arm's placement, and there are no aligned figures");
   }
   if (!job.validation.empty() && validation.points.size() >= kMinAlignedPoints) {
-    const std::vector<Eigen::Vector3d> aligned =
+    report.validation_errors_aligned_after =
         AlignedPositionErrors(result->model, validation.points);
-    aligned_rms = Rms(aligned);
-    report.validation_after_aligned = ComputeErrorStatistics(aligned);
+    aligned_rms = Rms(report.validation_errors_aligned_after);
+    report.validation_after_aligned =
+        ComputeErrorStatistics(report.validation_errors_aligned_after);
     // Where the model's points are off the references as a whole, the
     // comparison as given says nothing of the calibration: references in
     // another frame (1.7 m for a CMM's own), or seat touches, which do not
@@ -256,10 +257,14 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   }
   report.point_uncertainty =
       PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
+  // Seat touches leave the arm's placement open: judged after alignment.
+  const bool judged_aligned = data.points.empty() || validation_in_another_frame;
+  if (judged_aligned && report.validation_after_aligned) {
+    report.validation_judged_aligned = true;
+    report.validation_errors_aligned_before = AlignedPositionErrors(nominal, validation.points);
+  }
   if (!job.validation.empty() && report.point_uncertainty.ok) {
-    // Seat touches leave the arm's placement open: judged after alignment.
-    const bool aligned = data.points.empty() || validation_in_another_frame;
-    CheckValidationPrediction(options, *result, validation.points, aligned, &report);
+    CheckValidationPrediction(options, *result, validation.points, judged_aligned, &report);
   }
   clock.Mark("evaluate");
 

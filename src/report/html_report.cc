@@ -414,9 +414,14 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
 // before and after (seed Figures 6–8), and the 3-D error lengths.
 void ErrorPlotSections(std::ostream& out, const std::string& poses_word,
                        const std::vector<Eigen::Vector3d>& before,
-                       const std::vector<Eigen::Vector3d>& after) {
-  out << "<section id=\"error-plots\"><h2>Errors per " << poses_word
-      << " pose (seed Figures 6–8)</h2>\n";
+                       const std::vector<Eigen::Vector3d>& after, bool aligned) {
+  out << "<section id=\"error-plots\"><h2>Errors per " << poses_word << " pose"
+      << (aligned ? " after a best-fit rigid alignment" : "") << " (seed Figures 6–8)</h2>\n";
+  if (aligned) {
+    out << "<p class=\"note\">The nominal and the calibrated model each aligned onto the "
+           "references: the validation is judged after the alignment (seat touches do not fix "
+           "where the arm stands, or the references are in another frame).</p>";
+  }
   const char* axis[3] = {"x", "y", "z"};
   for (int k = 0; k < 3; ++k) {
     Series sb{"before", "#d62728", {}}, sa{"after", "#1f77b4", {}};
@@ -564,7 +569,12 @@ std::string HtmlReport(const CalibrationReport& report) {
     }
     out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
            "AA is the mean of |e|.</p></section>\n";
-    ErrorPlotSections(out, poses_word, before, after);
+    if (report.validation_judged_aligned) {
+      ErrorPlotSections(out, poses_word, report.validation_errors_aligned_before,
+                        report.validation_errors_aligned_after, true);
+    } else {
+      ErrorPlotSections(out, poses_word, before, after, false);
+    }
   }
 
   out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r) << "</section>\n";

@@ -168,7 +168,8 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   EXPECT_TRUE(json["lengths"].is_null());
   EXPECT_EQ(json["observability"], json["identifiability"]["observability"]);
   EXPECT_GT(json["observability"]["O1"].get<double>(), 0.0);
-  EXPECT_TRUE(std::filesystem::exists(out + "/report.html"));
+  const std::string html = ReadFile(out + "/report.html");
+  EXPECT_NE(html.find("Errors per validation pose (seed Figures 6–8)"), std::string::npos);
   // The calibrated model is a valid --model: calibrating again from it works.
   const RunResult again = RunCommand(Bin("armcal_calibrate") + " --model=" + out +
                                      "/calibrated_model.yaml --poses=" + kIdent +
@@ -816,6 +817,10 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   const std::string html = ReadFile(dir.File("seats/report.html"));
   EXPECT_NE(html.find("id=\"spat\""), std::string::npos);
   EXPECT_NE(html.find("<details><summary>every term</summary>Δseat_A_x = "), std::string::npos);
+  // The per-pose plots show what the validation is judged by: the errors
+  // after the alignment (0.01 mm), not the arm's placement (1.1 mm).
+  EXPECT_NE(html.find("Errors per validation pose after a best-fit rigid alignment"),
+            std::string::npos);
   // The summary gives the aligned validation error, SPAT and the lengths;
   // no table of the identification data's (no) reference points.
   EXPECT_NE(html.find("best-fit rigid alignment, validation poses</td><td>0.0101 mm"),

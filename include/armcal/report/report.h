@@ -49,6 +49,11 @@ struct CalibrationReport {
   std::vector<SeatSpat> spat_before, spat_after;
   std::optional<LengthSummary> lengths_before, lengths_after;
   std::optional<ErrorStatistics> validation_after_aligned;
+  // Where the validation is judged after the alignment (seat data,
+  // references in another frame): each pose's errors, the nominal model and
+  // the calibrated one each aligned onto the references, for the plots.
+  bool validation_judged_aligned = false;
+  std::vector<Eigen::Vector3d> validation_errors_aligned_before, validation_errors_aligned_after;
 };
 
 /// Pairs of free parameters with |correlation| above `threshold`.
