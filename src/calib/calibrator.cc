@@ -813,7 +813,8 @@ void Calibration::HoldWhereThePriorsAreTightest(const IdentifiabilityAnalysis& g
     return;
   }
   for (int held : Minus(order_, structural_free_)) {
-    if (!IsArmParameter(Entry(held).id.kind)) continue;
+    // A --free parameter with a prior is not held anyway (AnalyzeStructure).
+    if (!IsArmParameter(Entry(held).id.kind) || Contains(free_first_, held)) continue;
     const Coupling coupling = DescribeCoupling(generic, held, structural_free_, AnalysisOptions());
     // n_held = 1, n_k = c_k; a parameter without a prior weighs 0.
     constexpr double kMargin = 3.0;
