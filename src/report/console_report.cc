@@ -109,7 +109,12 @@ std::string ConsoleReport(const CalibrationReport& report) {
   out << "\n";
   if (report.validation_before && report.validation_after) {
     ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);
-    ErrorTable(out, "Validation after calibration (seed Table 4)", *report.validation_after);
+    // Where the aligned table below is the measure, this one says "as given".
+    ErrorTable(out,
+               report.validation_judged_aligned ? "Validation after calibration, as given (seed "
+                                                  "Table 4)"
+                                                : "Validation after calibration (seed Table 4)",
+               *report.validation_after);
     if (report.validation_prediction && !report.validation_prediction->aligned) {
       PredictionLine(out, report);
     }

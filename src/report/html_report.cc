@@ -557,7 +557,10 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << "<p>" << kNoPointErrors << "</p></section>\n";
   } else {
     StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
-    StatsTable(out, "table-after", "After calibration, " + poses_word + " poses", a);
+    StatsTable(out, "table-after",
+               "After calibration, " + poses_word + " poses" +
+                   (report.validation_judged_aligned ? ", as given" : ""),
+               a);
     if (report.validation_after_aligned) {
       StatsTable(out, "table-after-aligned",
                  "After calibration and a best-fit rigid alignment, validation poses",

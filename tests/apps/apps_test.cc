@@ -535,6 +535,8 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
     EXPECT_NEAR(check["ratio"].get<double>(), 1.0, 0.2);
     EXPECT_NE(run.out.find("Validation against prediction (after the alignment)"),
               std::string::npos);
+    EXPECT_NE(run.out.find("Validation after calibration, as given (seed Table 4)"),
+              std::string::npos);
     EXPECT_NE(ReadFile(dir.File("aligned/report.html"))
                   .find("validation against prediction (after best-fit alignment)"),
               std::string::npos);
@@ -817,6 +819,7 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   const std::string html = ReadFile(dir.File("seats/report.html"));
   EXPECT_NE(html.find("id=\"spat\""), std::string::npos);
   EXPECT_NE(html.find("<details><summary>every term</summary>Δseat_A_x = "), std::string::npos);
+  EXPECT_NE(html.find("After calibration, validation poses, as given"), std::string::npos);
   // The per-pose plots show what the validation is judged by: the errors
   // after the alignment (0.01 mm), not the arm's placement (1.1 mm).
   EXPECT_NE(html.find("Errors per validation pose after a best-fit rigid alignment"),
