@@ -509,14 +509,20 @@ std::string HtmlReport(const CalibrationReport& report) {
                     " large correction" + (r.large_corrections.size() == 1 ? "" : "s") +
                     "</span> (see Warnings)")
       << "</td></tr>"
-      << "<tr><td>3-D RMS error, " << poses_word << " poses</td><td>"
+      << "<tr><td>3-D RMS error, " << poses_word << " poses"
+      << (report.validation_judged_aligned ? ", as given" : "") << "</td><td>"
       << (has_point_errors
               ? F("%.4f", b.rms_3d) + " mm before → " + F("%.4f", a.rms_3d) + " mm after"
               : std::string("none (no reference points; see SPAT)"))
       << "</td></tr>";
   if (report.validation_after_aligned) {
-    out << "<tr><td>3-D RMS error after a best-fit rigid alignment, validation poses</td><td>"
-        << F("%.4f", report.validation_after_aligned->rms_3d) << " mm</td></tr>";
+    out << "<tr><td>3-D RMS error after a best-fit rigid alignment, validation poses</td><td>";
+    if (report.validation_judged_aligned) {
+      out << F("%.4f", ComputeErrorStatistics(report.validation_errors_aligned_before).rms_3d)
+          << " mm before → ";
+    }
+    out << F("%.4f", report.validation_after_aligned->rms_3d)
+        << (report.validation_judged_aligned ? " mm after" : " mm") << "</td></tr>";
   }
   if (!report.spat_after.empty()) {
     auto largest = [](const std::vector<SeatSpat>& spat) {

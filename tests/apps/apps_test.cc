@@ -826,8 +826,10 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
             std::string::npos);
   // The summary gives the aligned validation error, SPAT and the lengths;
   // no table of the identification data's (no) reference points.
-  EXPECT_NE(html.find("best-fit rigid alignment, validation poses</td><td>0.0101 mm"),
-            std::string::npos);
+  EXPECT_NE(
+      html.find("best-fit rigid alignment, validation poses</td><td>1.1851 mm before → 0.0101 mm "
+                "after"),
+      std::string::npos);
   EXPECT_NE(html.find("SPAT, largest max |d| of the 3 seats</td><td>2.0879 mm before → 0.0409"),
             std::string::npos);
   EXPECT_NE(html.find("lengths, max |measured − model|</td><td>0.3563 mm before → 0.0006"),
