@@ -217,6 +217,9 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
         "includes the arm's placement, and there are no aligned figures");
   }
   if (!job.validation.empty() && validation.points.size() >= kMinAlignedPoints) {
+    report.validation_errors_aligned_before = AlignedPositionErrors(nominal, validation.points);
+    report.validation_before_aligned =
+        ComputeErrorStatistics(report.validation_errors_aligned_before);
     report.validation_errors_aligned_after =
         AlignedPositionErrors(result->model, validation.points);
     aligned_rms = Rms(report.validation_errors_aligned_after);
@@ -259,10 +262,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
       PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
   // Seat touches leave the arm's placement open: judged after alignment.
   const bool judged_aligned = data.points.empty() || validation_in_another_frame;
-  if (judged_aligned && report.validation_after_aligned) {
-    report.validation_judged_aligned = true;
-    report.validation_errors_aligned_before = AlignedPositionErrors(nominal, validation.points);
-  }
+  report.validation_judged_aligned = judged_aligned && report.validation_after_aligned;
   if (!job.validation.empty() && report.point_uncertainty.ok) {
     CheckValidationPrediction(options, *result, validation.points, judged_aligned, &report);
   }

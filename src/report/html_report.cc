@@ -517,12 +517,8 @@ std::string HtmlReport(const CalibrationReport& report) {
       << "</td></tr>";
   if (report.validation_after_aligned) {
     out << "<tr><td>3-D RMS error after a best-fit rigid alignment, validation poses</td><td>";
-    if (report.validation_judged_aligned) {
-      out << F("%.4f", ComputeErrorStatistics(report.validation_errors_aligned_before).rms_3d)
-          << " mm before → ";
-    }
-    out << F("%.4f", report.validation_after_aligned->rms_3d)
-        << (report.validation_judged_aligned ? " mm after" : " mm") << "</td></tr>";
+    out << F("%.4f", report.validation_before_aligned->rms_3d) << " mm before → "
+        << F("%.4f", report.validation_after_aligned->rms_3d) << " mm after</td></tr>";
   }
   if (!report.spat_after.empty()) {
     auto largest = [](const std::vector<SeatSpat>& spat) {

@@ -164,6 +164,9 @@ std::string JsonReport(const CalibrationReport& report) {
                           {"before", StatsJson(*report.validation_before)},
                           {"after", StatsJson(*report.validation_after)}};
     // null below three validation points, which an alignment fits (nearly) exactly.
+    root["validation"]["before_aligned"] = report.validation_before_aligned
+                                               ? StatsJson(*report.validation_before_aligned)
+                                               : json(nullptr);
     root["validation"]["after_aligned"] = report.validation_after_aligned
                                               ? StatsJson(*report.validation_after_aligned)
                                               : json(nullptr);

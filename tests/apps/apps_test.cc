@@ -794,6 +794,7 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
             json["spat"]["before"][0]["max_mm"].get<double>() / 20);
   EXPECT_LT(json["lengths"]["after"]["max_abs_mm"].get<double>(), 0.01);
   EXPECT_LT(json["validation"]["after_aligned"]["3d"]["rms"].get<double>(), 0.02);
+  EXPECT_NEAR(json["validation"]["before_aligned"]["3d"]["rms"].get<double>(), 1.1851, 1e-4);
   // As given, the validation is off by where the arm stands (1.1 mm), which
   // seats do not fix: a warning says to judge by the aligned figures.
   EXPECT_NE(r.err.find("warning: validation: the calibrated model's points differ from the "

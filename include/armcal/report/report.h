@@ -48,10 +48,10 @@ struct CalibrationReport {
   // calibrated; validation after a best-fit rigid alignment.
   std::vector<SeatSpat> spat_before, spat_after;
   std::optional<LengthSummary> lengths_before, lengths_after;
-  std::optional<ErrorStatistics> validation_after_aligned;
-  // Where the validation is judged after the alignment (seat data,
-  // references in another frame): each pose's errors, the nominal model and
-  // the calibrated one each aligned onto the references, for the plots.
+  std::optional<ErrorStatistics> validation_before_aligned, validation_after_aligned;
+  // Each pose's errors after aligning the nominal and the calibrated model
+  // onto the references; the validation is judged so for seat data and
+  // references in another frame than the identification's.
   bool validation_judged_aligned = false;
   std::vector<Eigen::Vector3d> validation_errors_aligned_before, validation_errors_aligned_after;
 };
