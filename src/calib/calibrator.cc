@@ -416,6 +416,7 @@ class Calibration {
   std::vector<HoldReason> hold_reason_;
   std::string frozen_joints_;
   std::vector<int> structural_free_;
+  std::vector<int> held_for_priors_;  // held instead of the order's choice
   IdentifiabilityAnalysis final_data_, final_generic_;
   JacobianFactor solution_factor_;  // R at solution_values_
   std::vector<double> solution_values_;
@@ -835,6 +836,7 @@ void Calibration::HoldWhereThePriorsAreTightest(const IdentifiabilityAnalysis& g
     }
     if (RelativeMinSingularValue(generic, swapped) > generic.threshold) {
       structural_free_ = std::move(swapped);
+      held_for_priors_.push_back(tightest);
     }
   }
 }
@@ -1217,8 +1219,12 @@ void Calibration::ReportIdentifiability() {
             });
   for (const CouplingReport& c : ident.couplings) {
     if (c.kind == HoldReason::kStructural) {
-      result_.warnings.push_back("coupled parameters: " + ReadableRelation(c.coupling) + "; " +
-                                 c.coupling.held + " is held at its initial value");
+      result_.warnings.push_back(
+          "coupled parameters: " + ReadableRelation(c.coupling) + "; " + c.coupling.held +
+          " is held at its initial value" +
+          (Contains(held_for_priors_, Column(c.coupling.held))
+               ? " (of the set, its prior is the tightest for its share of the coupling)"
+               : ""));
     }
   }
   // Fragile: nearly dependent in the data, and no prior to steady them.

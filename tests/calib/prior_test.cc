@@ -251,6 +251,15 @@ TEST(Priors, ACoupledSetIsHeldWhereItsPriorsAreTightest) {
     const auto a = Calibrate(Seed().nominal, Seed().nominal, data, loose, &error);
     ASSERT_TRUE(a) << error;
     EXPECT_EQ(held(*a), (std::vector<std::string>{"d6", "a6"})) << "draw " << draw;
+    if (draw == 0) {
+      bool said = false;
+      for (const std::string& w : a->warnings) {
+        said |= w.find(
+                    "a6 is held at its initial value (of the set, its prior is the tightest "
+                    "for its share of the coupling)") != std::string::npos;
+      }
+      EXPECT_TRUE(said);
+    }
     CalibrationOptions forced = loose;
     forced.fix = {"theta6", "alpha6"};
     const auto b = Calibrate(Seed().nominal, Seed().nominal, data, forced, &error);
