@@ -45,6 +45,33 @@ Observations Poses(const ArmModel& truth, const Eigen::VectorXd& center, double 
 
 using testing::Perturbed;
 
+// A configuration of the seed arm within 0.6 of its joint limits, the
+// centre of thin local data.
+Eigen::VectorXd LocalCenter(sim::Rng* rng) {
+  Eigen::VectorXd center(6);
+  for (int j = 0; j < 6; ++j) {
+    const JointLimit limit = Seed().nominal.LimitOf(j);
+    center[j] = rng->Uniform(0.6 * limit.min, 0.6 * limit.max);
+  }
+  return center;
+}
+
+// `count` noise-free points of the truth over the seed arm's joint limits.
+std::vector<ReferencePoint> WorkspacePoints(const ArmModel& truth, int count, sim::Rng* rng) {
+  std::vector<ReferencePoint> points;
+  for (int k = 0; k < count; ++k) {
+    ReferencePoint p;
+    p.joints_rad.resize(6);
+    for (int j = 0; j < 6; ++j) {
+      const JointLimit limit = Seed().nominal.LimitOf(j);
+      p.joints_rad[j] = rng->Uniform(limit.min, limit.max);
+    }
+    p.position_mm = ProbePosition(truth, p.joints_rad.data());
+    points.push_back(p);
+  }
+  return points;
+}
+
 TEST(Priors, VeryWidePriorsGiveTheNoPriorResult) {
   std::string error;
   const auto plain = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
@@ -149,24 +176,10 @@ TEST(Priors, ThinDataFromASmallRegionExtrapolateBetterWithPriors) {
   for (uint64_t draw = 0; draw < 10; ++draw) {
     sim::Rng rng(500 + draw);
     const ArmModel truth = Perturbed(Seed().nominal, 0.3, 0.05, &rng);
-    Eigen::VectorXd center(6);
-    for (int j = 0; j < 6; ++j) {
-      const JointLimit limit = Seed().nominal.LimitOf(j);
-      center[j] = rng.Uniform(0.6 * limit.min, 0.6 * limit.max);
-    }
-    const Observations data = Poses(truth, center, DegToRad(25), 25, 0.05, &rng);
+    const Observations data = Poses(truth, LocalCenter(&rng), DegToRad(25), 25, 0.05, &rng);
     Observations validation;
     validation.num_joints = 6;
-    for (int k = 0; k < 200; ++k) {
-      ReferencePoint p;
-      p.joints_rad.resize(6);
-      for (int j = 0; j < 6; ++j) {
-        const JointLimit limit = Seed().nominal.LimitOf(j);
-        p.joints_rad[j] = rng.Uniform(limit.min, limit.max);
-      }
-      p.position_mm = ProbePosition(truth, p.joints_rad.data());
-      validation.points.push_back(p);
-    }
+    validation.points = WorkspacePoints(truth, 200, &rng);
     std::string error;
     CalibrationOptions plain;
     plain.hold_unexcited = true;
@@ -231,23 +244,8 @@ TEST(Priors, ACoupledSetIsHeldWhereItsPriorsAreTightest) {
     ArmModel truth = Perturbed(Seed().nominal, 0.3, 0.05, &rng);
     truth.links[5].theta += DegToRad(1.0);
     truth.links[5].alpha += DegToRad(0.8);
-    Eigen::VectorXd center(6);
-    for (int j = 0; j < 6; ++j) {
-      const JointLimit limit = Seed().nominal.LimitOf(j);
-      center[j] = rng.Uniform(0.6 * limit.min, 0.6 * limit.max);
-    }
-    const Observations data = Poses(truth, center, DegToRad(25), 25, 0.05, &rng);
-    std::vector<ReferencePoint> validation;
-    for (int k = 0; k < 200; ++k) {
-      ReferencePoint p;
-      p.joints_rad.resize(6);
-      for (int j = 0; j < 6; ++j) {
-        const JointLimit limit = Seed().nominal.LimitOf(j);
-        p.joints_rad[j] = rng.Uniform(limit.min, limit.max);
-      }
-      p.position_mm = ProbePosition(truth, p.joints_rad.data());
-      validation.push_back(p);
-    }
+    const Observations data = Poses(truth, LocalCenter(&rng), DegToRad(25), 25, 0.05, &rng);
+    const std::vector<ReferencePoint> validation = WorkspacePoints(truth, 200, &rng);
     const auto a = Calibrate(Seed().nominal, Seed().nominal, data, loose, &error);
     ASSERT_TRUE(a) << error;
     EXPECT_EQ(held(*a), (std::vector<std::string>{"d6", "a6"})) << "draw " << draw;
