@@ -113,6 +113,32 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
   }
 }
 
+// A calibration from too few poses for its free parameters can add more
+// estimation error than the starting model had: say so where the validation
+// shows it, with what would help.
+void WarnIfNoCloserThanTheStart(const CalibrationResult& result,
+                                report::CalibrationReport* report) {
+  const bool aligned = report->validation_judged_aligned;
+  const std::optional<ErrorStatistics>& before =
+      aligned ? report->validation_before_aligned : report->validation_before;
+  const std::optional<ErrorStatistics>& after =
+      aligned ? report->validation_after_aligned : report->validation_after;
+  if (!before || !after || !(after->rms_3d >= before->rms_3d)) return;
+  report->evaluation_warnings.push_back(
+      "validation: the calibrated model is no closer to the references than the starting "
+      "model (3-D RMS" +
+      std::string(aligned ? " after a best-fit alignment " : " ") + Fixed(after->rms_3d, 4) +
+      " mm against " + Fixed(before->rms_3d, 4) + " mm): the " +
+      std::to_string(result.fit.num_poses) + " poses determine the " +
+      std::to_string(result.fit.num_free) +
+      " free parameters less well than the starting model already knew them; measure more "
+      "poses, spread over the joint ranges, " +
+      (result.prior ? std::string("or tighten the priors")
+                    : std::string("or give the starting model's tolerances as priors "
+                                  "(--prior_length_mm, --prior_angle_deg, or prior: in the "
+                                  "model), which keep what the data decide weakly near it")));
+}
+
 }  // namespace
 
 ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
@@ -266,6 +292,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   if (!job.validation.empty() && report.point_uncertainty.ok) {
     CheckValidationPrediction(options, *result, validation.points, judged_aligned, &report);
   }
+  WarnIfNoCloserThanTheStart(*result, &report);
   clock.Mark("evaluate");
 
   // Each file is written as soon as it is rendered: the disk works on the

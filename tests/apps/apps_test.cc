@@ -740,6 +740,43 @@ TEST(Apps, ValidationInAnotherFrameIsNamed) {
   EXPECT_EQ(r.err.find("validation:"), std::string::npos) << r.err;
 }
 
+// Calibrating from the truth can only add estimation error: the validation
+// shows it, and a warning says so with what would help (from the nominal,
+// ValidationInAnotherFrameIsNamed finds no validation warning).
+TEST(Apps, ValidationNoCloserThanTheStartIsNamed) {
+  testing::TempDir dir;
+  const std::string truth = " --model=config/gao2016_table3.yaml";
+  for (const std::string& poses : {kIdent + " --validation=" + kValid,
+                                   kIdent + " --validation=" + kValid + " --prior_length_mm=0.3",
+                                   kSeats + " --artifacts=" + kLengths +
+                                       " --validation=datasets/gao2016_seats/valid_200.csv"}) {
+    SCOPED_TRACE(poses);
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + truth + " --poses=" + poses +
+                                   " --quiet --out_dir=" + dir.File("out"));
+    ASSERT_EQ(r.status, 0) << r.err;
+    const auto json = nlohmann::json::parse(ReadFile(dir.File("out/report.json")));
+    const bool seats = poses.find("seats") != std::string::npos;
+    const auto& v = json["validation"];
+    const double before = v[seats ? "before_aligned" : "before"]["3d"]["rms"].get<double>();
+    const double after = v[seats ? "after_aligned" : "after"]["3d"]["rms"].get<double>();
+    EXPECT_GT(after, before);
+    const std::string expected =
+        std::string(
+            "validation: the calibrated model is no closer to the references than the "
+            "starting model (3-D RMS ") +
+        (seats ? "after a best-fit alignment " : "");
+    EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+    const bool priors = poses.find("prior") != std::string::npos;
+    EXPECT_EQ(r.err.find("or tighten the priors") != std::string::npos, priors) << r.err;
+    EXPECT_EQ(r.err.find("give the starting model's tolerances as priors") != std::string::npos,
+              !priors)
+        << r.err;
+    bool listed = false;
+    for (const auto& w : json["warnings"]) listed |= w.get<std::string>().rfind(expected, 0) == 0;
+    EXPECT_TRUE(listed);
+  }
+}
+
 // A best-fit rigid alignment fits one or two points (nearly) exactly: below
 // three validation points there are no aligned figures (they read 0.0000 mm),
 // and with seat data, whose placement the validation as given includes, a
