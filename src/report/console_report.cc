@@ -27,6 +27,40 @@ std::string Cell(const CalibrationResult& r, const std::string& name) {
   return F("%.4f", p->estimate) + (p->status == ParameterStatus::kEstimated ? " " : "*");
 }
 
+// A free parameter's 1σ ("0.0031"), "held" for a held one, "-" without a
+// covariance.
+std::string SigmaCell(const CalibrationResult& r, const std::string& name) {
+  const ParameterEstimate* p = FindParameter(r, name);
+  if (!p) return "-";
+  if (p->status != ParameterStatus::kEstimated) return "held";
+  return p->stddev ? F("%.3g", *p->stddev) : "-";
+}
+
+// One row per joint in the seed Table 3 layout (a, d, Δθ, α[, β]), each
+// cell from `cell`.
+void JointTable(std::ostringstream& out, const CalibrationResult& r, bool beta,
+                std::string (*cell)(const CalibrationResult&, const std::string&)) {
+  out << "   i      a_i [mm]       d_i [mm]    Δθ_i [deg]     α_i [deg]"
+      << (beta ? "     β_i [deg]" : "") << "\n";
+  for (int j = 1; j <= r.model.num_joints(); ++j) {
+    const std::string s = std::to_string(j);
+    char line[200];
+    std::snprintf(line, sizeof(line), "  %2d  %12s  %13s  %12s  %12s", j, cell(r, "a" + s).c_str(),
+                  cell(r, "d" + s).c_str(), cell(r, "theta" + s).c_str(),
+                  cell(r, "alpha" + s).c_str());
+    out << line;
+    if (beta) {
+      std::snprintf(line, sizeof(line), "  %12s", cell(r, "beta" + s).c_str());
+      out << line;
+    }
+    out << "\n";
+  }
+  out << "  l = " << cell(r, "l") << " mm\n";
+  for (const char* xy : {"probe_x", "probe_y"}) {
+    if (FindParameter(r, xy)) out << "  " << xy << " = " << cell(r, xy) << " mm\n";
+  }
+}
+
 void ErrorTable(std::ostringstream& out, const char* title, const ErrorStatistics& s) {
   out << title << " (" << s.count << " poses; model − reference, mm)\n";
   out << "  dir        max        SD       ave        AA\n";
@@ -60,24 +94,11 @@ std::string ConsoleReport(const CalibrationReport& report) {
       << (r.model.convention == DhConvention::kModified ? ", row i: α_{i-1}, a_{i-1}, θ_i, d_i"
                                                         : ", seed Table 3 layout")
       << "; * = held)\n";
-  out << "   i      a_i [mm]       d_i [mm]    Δθ_i [deg]     α_i [deg]"
-      << (beta ? "     β_i [deg]" : "") << "\n";
-  for (int j = 1; j <= r.model.num_joints(); ++j) {
-    const std::string s = std::to_string(j);
-    char line[200];
-    std::snprintf(line, sizeof(line), "  %2d  %12s  %13s  %12s  %12s", j, Cell(r, "a" + s).c_str(),
-                  Cell(r, "d" + s).c_str(), Cell(r, "theta" + s).c_str(),
-                  Cell(r, "alpha" + s).c_str());
-    out << line;
-    if (beta) {
-      std::snprintf(line, sizeof(line), "  %12s", Cell(r, "beta" + s).c_str());
-      out << line;
-    }
-    out << "\n";
-  }
-  out << "  l = " << Cell(r, "l") << " mm\n";
-  for (const char* xy : {"probe_x", "probe_y"}) {
-    if (FindParameter(r, xy)) out << "  " << xy << " = " << Cell(r, xy) << " mm\n";
+  JointTable(out, r, beta, Cell);
+  if (r.covariance.ok) {
+    out << "Standard deviations (1σ, from the covariance" << (r.prior ? " with the priors" : "")
+        << "; report.json has the 95 % intervals and correlations)\n";
+    JointTable(out, r, beta, SigmaCell);
   }
   out << "Identifiability: rank " << id.rank << " of " << id.num_parameters << " (structural "
       << id.structural_rank << "), " << id.num_free << " free; condition number of the free set "

@@ -141,6 +141,18 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
                  " --validation=" + kValid + " --out_dir=" + out);
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_NE(r.out.find("Validation after calibration (seed Table 4)"), std::string::npos);
+  // The console gives each estimate's σ in the same layout, the held ones
+  // as such.
+  const size_t sigmas = r.out.find("Standard deviations (1σ, from the covariance");
+  ASSERT_NE(sigmas, std::string::npos) << r.out;
+  const size_t row6 = r.out.find("\n   6 ", sigmas);
+  ASSERT_NE(row6, std::string::npos) << r.out;
+  const std::string sixth = r.out.substr(row6 + 1, r.out.find('\n', row6 + 1) - row6 - 1);
+  std::istringstream cells(sixth);
+  std::string joint, a6, d6, theta6, alpha6;
+  cells >> joint >> a6 >> d6 >> theta6 >> alpha6;
+  EXPECT_EQ(theta6, "held") << sixth;
+  EXPECT_EQ(alpha6, "held") << sixth;
   const ArmModel calibrated = io::LoadModel(out + "/calibrated_model.yaml");
   EXPECT_NEAR(calibrated.probe.l, 97.866, 0.05);
   const auto json = nlohmann::json::parse(ReadFile(out + "/report.json"));
@@ -155,6 +167,10 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
     }
   }
   EXPECT_EQ(json["identifiability"]["couplings"][0]["fixed"], "theta6");
+  for (const auto& p : json["parameters"]) {
+    if (p["name"] == "a6")
+      EXPECT_NEAR(std::stod(a6), p["stddev"].get<double>(), 0.0051 * std::stod(a6));
+  }
   EXPECT_EQ(json["solver"]["termination"], "CONVERGENCE");
   // Every top-level key of DESIGN.md §4, null where it does not apply (no
   // seats here): a program need not test for a key's presence.
