@@ -125,6 +125,10 @@ std::string ConsoleReport(const CalibrationReport& report) {
                               : "set mostly by their priors: " + dominated)
         << "\n";
   }
+  if (r.base_frame) {
+    out << "Instrument frame: x_instrument = R·p_base + T, " << DescribeBaseFrame(*r.base_frame)
+        << "\n";
+  }
   out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
       << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";
   out << "\n";

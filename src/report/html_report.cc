@@ -677,14 +677,9 @@ std::string HtmlReport(const CalibrationReport& report) {
         << F("%.4f", report.lengths_after->rms_mm) << ".</p></section>\n";
   }
   if (r.base_frame) {
-    const Eigen::AngleAxisd aa(r.base_frame->rotation);
-    const Eigen::Vector3d big_t = r.base_frame->rotation * r.base_frame->translation;
     out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "
-           "with R a rotation of "
-        << F("%.4f", aa.angle() * 180 / M_PI) << "° about (" << F("%.4f", aa.axis()[0]) << ", "
-        << F("%.4f", aa.axis()[1]) << ", " << F("%.4f", aa.axis()[2]) << ") and T = ("
-        << F("%.3f", big_t[0]) << ", " << F("%.3f", big_t[1]) << ", " << F("%.3f", big_t[2])
-        << ") mm.</p></section>\n";
+           "with "
+        << Escape(DescribeBaseFrame(*r.base_frame)) << ".</p></section>\n";
   }
 
   out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: " << LossTypeName(r.robust.loss);

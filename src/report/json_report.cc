@@ -6,6 +6,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
+#include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
 
@@ -50,6 +51,18 @@ std::vector<std::string> AllWarnings(const CalibrationReport& report) {
   all.insert(all.end(), report.result->warnings.begin(), report.result->warnings.end());
   all.insert(all.end(), report.evaluation_warnings.begin(), report.evaluation_warnings.end());
   return all;
+}
+
+std::string DescribeBaseFrame(const BaseFrame& frame) {
+  const Eigen::AngleAxisd aa(frame.rotation);
+  const Eigen::Vector3d big_t = frame.rotation * frame.translation;
+  auto f = [](const char* fmt, double v) {
+    return std::isfinite(v) ? io::FormatForDisplay(fmt, v) : std::string("-");
+  };
+  return "R a rotation of " + f("%.4f", aa.angle() * 180 / M_PI) + "° about (" +
+         f("%.4f", aa.axis()[0]) + ", " + f("%.4f", aa.axis()[1]) + ", " + f("%.4f", aa.axis()[2]) +
+         "), T = (" + f("%.3f", big_t[0]) + ", " + f("%.3f", big_t[1]) + ", " +
+         f("%.3f", big_t[2]) + ") mm";
 }
 
 std::string JsonReport(const CalibrationReport& report) {

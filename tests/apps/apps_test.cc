@@ -16,6 +16,7 @@
 #include "../testing/test_arms.h"
 #include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
+#include "armcal/io/number_format.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -168,8 +169,9 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   }
   EXPECT_EQ(json["identifiability"]["couplings"][0]["fixed"], "theta6");
   for (const auto& p : json["parameters"]) {
-    if (p["name"] == "a6")
+    if (p["name"] == "a6") {
       EXPECT_NEAR(std::stod(a6), p["stddev"].get<double>(), 0.0051 * std::stod(a6));
+    }
   }
   EXPECT_EQ(json["solver"]["termination"], "CONVERGENCE");
   // Every top-level key of DESIGN.md §4, null where it does not apply (no
@@ -923,7 +925,7 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                  " --poses=datasets/gao2016_tracker/ident_50.csv"
                  " --validation=datasets/gao2016_tracker/valid_200.csv --estimate_base_frame"
-                 " --quiet --out_dir=" +
+                 " --out_dir=" +
                  dir.File("tracker"));
   ASSERT_EQ(r.status, 0) << r.err;
   json = nlohmann::json::parse(ReadFile(dir.File("tracker/report.json")));
@@ -931,6 +933,17 @@ TEST(Apps, SeatAndTrackerDatasetsCalibrate) {
   EXPECT_EQ(json["identifiability"]["num_parameters"], 31);
   EXPECT_LT(json["validation"]["after"]["3d"]["rms"].get<double>(), 0.05);
   EXPECT_TRUE(json["base_frame"]["quaternion_wxyz"].is_array());
+  // The console and report.html give the instrument's frame in words.
+  const auto& big_t = json["base_frame"]["T_instrument_mm"];
+  const std::string frame = "R a rotation of ";
+  const std::string translation = "T = (" + io::FormatFixed(big_t[0].get<double>(), 3) + ", " +
+                                  io::FormatFixed(big_t[1].get<double>(), 3) + ", " +
+                                  io::FormatFixed(big_t[2].get<double>(), 3) + ") mm";
+  EXPECT_NE(r.out.find("Instrument frame: x_instrument = R·p_base + T, " + frame),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find(translation), std::string::npos) << r.out;
+  EXPECT_NE(ReadFile(dir.File("tracker/report.html")).find(translation), std::string::npos);
   bool named = false;
   for (const auto& c : json["identifiability"]["couplings"]) {
     named |= c["fixed"] == "theta1" &&

@@ -76,4 +76,9 @@ std::string HtmlReport(const CalibrationReport& report);
 /// Every warning of the run (readers', calibration's, evaluation's) in order.
 std::vector<std::string> AllWarnings(const CalibrationReport& report);
 
+/// An instrument frame in words, for the console and report.html: "R a
+/// rotation of 126.6724° about (0.1577, -0.2765, 0.9480), T = (2500.008,
+/// -1800.276, 3000.423) mm" (x_instrument = R·p_base + T).
+std::string DescribeBaseFrame(const BaseFrame& frame);
+
 }  // namespace armcal::report
