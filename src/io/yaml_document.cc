@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
@@ -61,7 +62,16 @@ YAML::Node LoadYamlDocument(const std::string& text, const std::string& source) 
                      "bytes that are not UTF-8 text (YAML files are read as UTF-8)");
   }
   try {
-    return YAML::Load(text);
+    const std::vector<YAML::Node> documents = YAML::LoadAll(text);
+    // A second document would be ignored: two files pasted into one. An
+    // empty one (a trailing '---') holds nothing to lose.
+    for (size_t k = 1; k < documents.size(); ++k) {
+      if (documents[k].IsNull()) continue;
+      const YAML::Mark mark = documents[k].Mark();
+      throw InputError(source, mark.line + 1, mark.column + 1,
+                       "a second YAML document (after '---'): the file holds one");
+    }
+    return documents.empty() ? YAML::Node() : documents[0];
   } catch (const YAML::DeepRecursion& e) {
     // yaml-cpp's own message for this is "bad file".
     throw InputError(source, e.mark.line + 1, e.mark.column + 1,
