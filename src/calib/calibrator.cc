@@ -343,6 +343,7 @@ class Calibration {
   bool ApplyRobustLoss(std::string* error);
   void ReportIdentifiability();
   void ReportFit();
+  void TestTheStart();
   void EstimateCovariance();
   void ReportParameters();
   void ReportNearParallel();
@@ -1313,6 +1314,57 @@ void Calibration::ReportFit() {
   Mark("fit statistics");
 }
 
+// Are the corrections more than noise? Periodic re-calibration of an arm
+// already in calibration: a starting model the data do not contradict may be
+// better kept than replaced by noisier estimates.
+void Calibration::TestTheStart() {
+  const CovarianceReport& cov = result_.covariance;
+  FitReport& fit = result_.fit;
+  if (!cov.ok || problem_->has_priors()) return;
+  std::vector<int> arm;
+  std::vector<double> change;
+  for (size_t k = 0; k < cov.names.size(); ++k) {
+    const std::optional<ParameterId> id = ParseParameterName(cov.names[k], initial_);
+    if (!id || !IsArmParameter(id->kind)) continue;
+    const double delta = GetParameter(result_.model, *id) - GetParameter(initial_, *id);
+    arm.push_back(static_cast<int>(k));
+    change.push_back(IsAngle(id->kind) ? std::remainder(delta, 2.0 * kPi) : delta);
+  }
+  const int p = static_cast<int>(arm.size());
+  if (p == 0 || (!fit.noise_known && !(inlier_dof_ > 0.0))) return;
+  Eigen::MatrixXd sigma(p, p);
+  for (int i = 0; i < p; ++i) {
+    for (int j = 0; j < p; ++j) sigma(i, j) = cov.matrix(arm[i], arm[j]);
+  }
+  const Eigen::VectorXd delta = Eigen::Map<const Eigen::VectorXd>(change.data(), p);
+  const double wald = delta.dot(sigma.ldlt().solve(delta));
+  if (!std::isfinite(wald)) return;
+  fit.start_tested = true;
+  fit.start_dof_arm = p;
+  if (fit.noise_known) {
+    fit.start_statistic = wald;
+    fit.start_p_value = ChiSquareUpperTail(wald, p);
+  } else {
+    fit.start_statistic = wald / p;
+    fit.start_dof_residual = inlier_dof_;
+    fit.start_p_value = FUpperTail(fit.start_statistic, p, inlier_dof_);
+  }
+  fit.start_contradicted = !(fit.start_p_value > options_.start_test_alpha);
+  if (fit.start_contradicted) return;
+  const std::string test = fit.noise_known
+                               ? "χ² = " + io::FormatPrintf("%.3g", wald) + " on " +
+                                     std::to_string(p) + " degrees of freedom"
+                               : "F = " + io::FormatPrintf("%.3g", fit.start_statistic) + " on " +
+                                     std::to_string(p) + " and " +
+                                     io::FormatPrintf("%.4g", inlier_dof_) + " degrees of freedom";
+  result_.warnings.push_back(
+      "the data do not show the starting model to be wrong: the corrections to its " +
+      std::to_string(p) + " free parameters are, together, no larger than their uncertainty " +
+      "explains (Wald test, " + test + ", p = " + io::FormatPrintf("%.2g", fit.start_p_value) +
+      "); the starting model may be as good as the calibrated one: keep it, or compare both " +
+      "on validation data");
+}
+
 // 6. The covariance of the free parameters, and the observability indices
 // of the free set (Borm & Menq and successors), from the Jacobian at the
 // final values: the one of the analysis at the solution unless a loss or a
@@ -1652,6 +1704,10 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   if (!(large_correction_mm >= 0.0) || !(large_correction_deg >= 0.0)) {
     return fail("large_correction_mm and large_correction_deg must be ≥ 0 (0: no check)");
   }
+  if (!(chi2_alpha > 0.0 && chi2_alpha < 1.0) ||
+      !(start_test_alpha > 0.0 && start_test_alpha < 1.0)) {
+    return fail("chi2_alpha and start_test_alpha must be in (0, 1)");
+  }
   if (max_passes < 1) return fail("max_passes must be at least 1");
   if (num_generic_poses < 1) return fail("num_generic_poses must be at least 1");
   if (!std::isfinite(loss_scale_mm) || loss_scale_mm < 0.0) {
@@ -1748,6 +1804,7 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   calibration.ReportIdentifiability();
   calibration.ReportFit();
   calibration.EstimateCovariance();
+  calibration.TestTheStart();
   calibration.ReportParameters();
   calibration.ReportNearParallel();
   calibration.ReportWeaklyDetermined();

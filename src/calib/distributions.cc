@@ -1,6 +1,7 @@
 #include "armcal/calib/distributions.h"
 
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 
 namespace armcal {
@@ -37,7 +38,47 @@ double GammaContinuedFraction(double a, double x) {
   return std::exp(-x + a * std::log(x) - std::lgamma(a)) * h;
 }
 
+// The continued fraction of I_x(a, b), for x < (a + 1)/(a + b + 2).
+double BetaContinuedFraction(double a, double b, double x) {
+  const double tiny = 1e-300;
+  double c = 1.0, d = 1.0 - (a + b) * x / (a + 1.0);
+  if (std::abs(d) < tiny) d = tiny;
+  d = 1.0 / d;
+  double h = d;
+  for (int m = 1; m < 1000; ++m) {
+    const double m2 = 2.0 * m;
+    for (const double aa : {m * (b - m) * x / ((a - 1.0 + m2) * (a + m2)),
+                            -(a + m) * (a + b + m) * x / ((a + m2) * (a + 1.0 + m2))}) {
+      d = 1.0 + aa * d;
+      if (std::abs(d) < tiny) d = tiny;
+      c = 1.0 + aa / c;
+      if (std::abs(c) < tiny) c = tiny;
+      d = 1.0 / d;
+      h *= d * c;
+    }
+    if (std::abs(d * c - 1.0) < 1e-16) break;
+  }
+  return h;
+}
+
+// The regularized incomplete beta function I_x(a, b).
+double RegularizedBeta(double a, double b, double x) {
+  if (x <= 0.0) return 0.0;
+  if (x >= 1.0) return 1.0;
+  const double front = std::exp(std::lgamma(a + b) - std::lgamma(a) - std::lgamma(b) +
+                                a * std::log(x) + b * std::log1p(-x));
+  if (x < (a + 1.0) / (a + b + 2.0)) return front * BetaContinuedFraction(a, b, x) / a;
+  return 1.0 - front * BetaContinuedFraction(b, a, 1.0 - x) / b;
+}
+
 }  // namespace
+
+double FUpperTail(double f, double d1, double d2) {
+  if (!(d1 > 0.0) || !(d2 > 0.0) || std::isnan(f)) return std::numeric_limits<double>::quiet_NaN();
+  if (f <= 0.0) return 1.0;
+  if (std::isinf(f)) return 0.0;
+  return RegularizedBeta(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f));
+}
 
 double ChiSquareUpperTail(double x, double dof) {
   if (!(dof > 0.0)) return std::numeric_limits<double>::quiet_NaN();

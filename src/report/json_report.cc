@@ -153,6 +153,15 @@ std::string JsonReport(const CalibrationReport& report) {
                                         {"passed", r.fit.chi2_passed},
                                         {"residual_ratio", Num(r.fit.residual_ratio)}}
                                  : json(nullptr)},
+      {"start_test", r.fit.start_tested
+                         ? json{{"test", r.fit.noise_known ? "wald_chi2" : "wald_f"},
+                                {"statistic", Num(r.fit.start_statistic)},
+                                {"dof_arm", r.fit.start_dof_arm},
+                                {"dof_residual",
+                                 r.fit.noise_known ? json(nullptr) : Num(r.fit.start_dof_residual)},
+                                {"p_value", Num(r.fit.start_p_value)},
+                                {"start_contradicted", r.fit.start_contradicted}}
+                         : json(nullptr)},
       {"effective_parameters", Num(r.fit.effective_parameters)},
       // Of the reference points; seat touches and lengths have none.
       {"before", report.identification_before.count > 0 ? StatsJson(report.identification_before)

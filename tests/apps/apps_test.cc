@@ -792,6 +792,19 @@ TEST(Apps, ValidationNoCloserThanTheStartIsNamed) {
     bool listed = false;
     for (const auto& w : json["warnings"]) listed |= w.get<std::string>().rfind(expected, 0) == 0;
     EXPECT_TRUE(listed);
+    // Without priors, the identification data alone say as much: the Wald
+    // test does not contradict the start.
+    const auto& test = json["fit"]["start_test"];
+    if (priors) {
+      EXPECT_TRUE(test.is_null());
+      continue;
+    }
+    ASSERT_TRUE(test.is_object());
+    EXPECT_EQ(test["test"], "wald_f");
+    EXPECT_GT(test["p_value"].get<double>(), 0.05);
+    EXPECT_FALSE(test["start_contradicted"].get<bool>());
+    EXPECT_NE(r.err.find("the data do not show the starting model to be wrong"), std::string::npos)
+        << r.err;
   }
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <set>
 
 #include "../testing/calibration_results.h"
@@ -532,6 +533,60 @@ TEST(Calibrator, MoreSeatsThanACalibrationTakesAreRefused) {
   std::string error;
   EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, {}, &error));
   EXPECT_EQ(error.rfind("201 seats: a calibration takes at most 200", 0), 0u) << error;
+}
+
+// The Wald test of the starting model holds its level: calibrating from the
+// truth, p values spread over [0, 1] (5 % below 0.05 in expectation), with σ
+// estimated (F) and known (χ²); from the nominal the data contradict it.
+TEST(Calibrator, WaldTestOfTheStartHoldsItsLevel) {
+  const ArmModel& truth = Seed().table3;
+  for (const bool known : {false, true}) {
+    SCOPED_TRACE(known ? "noise known" : "noise estimated");
+    CalibrationOptions options;
+    if (known) options.noise_mm = 0.05;
+    const int draws = 40;
+    int below = 0, warned = 0;
+    double sum = 0.0;
+    for (int k = 0; k < draws; ++k) {
+      std::string error;
+      const auto result =
+          Calibrate(truth, truth, Simulate(truth, 50, 0.05, 700 + k), options, &error);
+      ASSERT_TRUE(result) << error;
+      ASSERT_TRUE(result->fit.start_tested);
+      EXPECT_EQ(result->fit.start_dof_arm, 23);
+      // m − p = 127, less 3 per pose listed as an outlier.
+      EXPECT_NEAR(result->fit.start_dof_residual, known ? 0.0 : 124.0, known ? 0.0 : 3.0);
+      const double p = result->fit.start_p_value;
+      below += p < 0.05;
+      sum += p;
+      EXPECT_EQ(result->fit.start_contradicted, p <= 0.05);
+      for (const std::string& w : result->warnings) {
+        warned += w.rfind("the data do not show the starting model to be wrong", 0) == 0;
+      }
+    }
+    std::printf("start test (%s): %d of %d p values below 0.05, mean %.3f\n", known ? "chi2" : "F",
+                below, draws, sum / draws);
+    EXPECT_LE(below, 6);  // binomial(40, 0.05): P(> 6) < 0.5 %
+    EXPECT_NEAR(sum / draws, 0.5, 0.12);
+    EXPECT_EQ(warned, draws - below);
+  }
+  std::string error;
+  const auto from_nominal = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(from_nominal) << error;
+  EXPECT_LT(from_nominal->fit.start_p_value, 1e-100);
+  EXPECT_TRUE(from_nominal->fit.start_contradicted);
+  // Priors pull the estimates towards the start: no test.
+  CalibrationOptions priors;
+  priors.prior_length_mm = 0.3;
+  priors.prior_angle_rad = DegToRad(0.05);
+  const auto with_priors = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, priors, &error);
+  ASSERT_TRUE(with_priors) << error;
+  EXPECT_FALSE(with_priors->fit.start_tested);
+  CalibrationOptions bad;
+  bad.start_test_alpha = 0.0;
+  std::string why;
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_NE(why.find("start_test_alpha must be in (0, 1)"), std::string::npos) << why;
 }
 
 TEST(Calibrator, SigmaColumnsWeightTheRows) {

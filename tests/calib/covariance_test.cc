@@ -34,6 +34,16 @@ TEST(Distributions, KnownValues) {
   EXPECT_NEAR(NormalQuantile(0.001), -3.090232306167813, 1e-9);
   EXPECT_NEAR(StudentTQuantile(0.975, 10), 2.228138851986273, 2e-4);
   EXPECT_NEAR(StudentTQuantile(0.975, 127), 1.978819535, 1e-6);
+  // F upper tails (scipy.stats.f.sf): both branches of the continued fraction.
+  EXPECT_NEAR(FUpperTail(1.0216976287241983, 23, 127), 0.4438855774594719, 1e-12);
+  EXPECT_NEAR(FUpperTail(1.7039506778954259, 26, 34), 0.07221546576837684, 1e-12);
+  EXPECT_NEAR(FUpperTail(3.0, 1, 1), 1.0 / 3.0, 1e-12);
+  EXPECT_NEAR(FUpperTail(0.5, 5, 2), 0.7699518541666883, 1e-12);
+  EXPECT_NEAR(FUpperTail(2.5, 10, 1000), 0.005755889047227843, 1e-12);
+  EXPECT_NEAR(FUpperTail(1.0, 100, 100), 0.5, 1e-12);
+  EXPECT_NEAR(FUpperTail(1.6146596341648822, 23, 127), 0.05, 1e-12);
+  EXPECT_EQ(FUpperTail(0.0, 3, 10), 1.0);
+  EXPECT_TRUE(std::isnan(FUpperTail(1.0, 0, 10)));
 }
 
 TEST(Covariance, DenseQrAndCeresDenseSvdAgree) {

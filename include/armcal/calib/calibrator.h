@@ -126,6 +126,10 @@ struct CalibrationOptions {
   CovarianceMethod covariance_method = CovarianceMethod::kDenseQr;
   // Significance level of the two-sided χ² test when the noise is known.
   double chi2_alpha = 0.05;
+  // The data "do not show the starting model to be wrong" (a warning) when
+  // the Wald test of the starting model (FitReport::start_p_value) gives
+  // more than this.
+  double start_test_alpha = 0.05;
   // Robust loss per pose (calibration_problem.h). With kNone, plain least squares.
   LossType loss = LossType::kNone;
   // Loss scale a (mm); 0: automatic, factor × the robust σ of the per-pose
@@ -305,6 +309,22 @@ struct FitReport {
   double chi2_p_value = 0.0;
   bool chi2_passed = true;
   double residual_ratio = 0.0;  // √(variance factor): residuals / stated σ
+  // Wald test of the starting model (without priors, which pull the
+  // estimates towards it): W = Δᵀ·Σ_arm⁻¹·Δ, with Δ the calibration's
+  // corrections to the free parameters of the arm (p_arm of them; seats and
+  // frame are not the question) and Σ_arm their covariance. With σ estimated,
+  // F = W/p_arm against F(p_arm, m − p_eff); with the noise known, W against
+  // χ²(p_arm). start_p_value = P(≥ observed): a large p value means the
+  // data do not show the starting model to be wrong, and the corrections are
+  // within their noise.
+  bool start_tested = false;
+  double start_statistic = 0.0;     // F, or χ² when noise_known
+  int start_dof_arm = 0;            // p_arm
+  double start_dof_residual = 0.0;  // m − p_eff for F; 0 for χ²
+  double start_p_value = 0.0;
+  // start_p_value ≤ CalibrationOptions::start_test_alpha: the data show the
+  // starting model to be wrong, and the calibration is worth its noise.
+  bool start_contradicted = true;
 };
 
 /// A pose whose residual norm exceeds outlier_sigma robust standard deviations.

@@ -3,6 +3,9 @@
 //   ChiSquareUpperTail(x, k) = P(X ≥ x), X ~ χ²(k): the regularized upper
 //     incomplete gamma Q(k/2, x/2) (series below a+1, continued fraction
 //     above; Numerical Recipes §6.2), accurate to ~1e-12.
+//   FUpperTail(f, d1, d2) = P(X ≥ f), X ~ F(d1, d2): the regularized
+//     incomplete beta I_x(d2/2, d1/2) at x = d2/(d2 + d1·f) (Lentz's
+//     continued fraction; Numerical Recipes §6.4), accurate to ~1e-12.
 //   NormalQuantile(p): Acklam's rational approximation refined by one Halley
 //     step (|error| < 1e-12).
 //   StudentTQuantile(p, ν): Cornish–Fisher expansion in 1/ν around the
@@ -15,6 +18,7 @@
 namespace armcal {
 
 double ChiSquareUpperTail(double x, double dof);
+double FUpperTail(double f, double d1, double d2);
 double NormalQuantile(double p);
 double StudentTQuantile(double p, double dof);
 
