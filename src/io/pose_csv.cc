@@ -150,6 +150,26 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, in
   return columns;
 }
 
+namespace {
+
+// A row with no decimal point in which two neighbouring fields read as one
+// number with a decimal comma ("12,5"): an integer, then digits only.
+bool HasSplitDecimal(const std::vector<std::string>& fields) {
+  auto digits = [](const std::string& f, size_t from) {
+    return f.size() > from && f.find_first_not_of("0123456789", from) == std::string::npos;
+  };
+  for (const std::string& f : fields) {
+    if (f.find('.') != std::string::npos) return false;
+  }
+  for (size_t k = 1; k < fields.size(); ++k) {
+    const std::string& a = fields[k - 1];
+    if (digits(a, !a.empty() && a[0] == '-' ? 1 : 0) && digits(fields[k], 0)) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
 void CheckFieldCount(CsvRecord* row, const PoseColumns& columns, const std::string& path) {
   if (static_cast<int>(row->fields.size()) == columns.num_fields + 1 &&
       row->fields.back().empty()) {
@@ -161,7 +181,10 @@ void CheckFieldCount(CsvRecord* row, const PoseColumns& columns, const std::stri
     const int column = n > columns.num_fields ? row->columns[columns.num_fields] : 0;
     throw InputError(path, row->line, column,
                      "expected " + std::to_string(columns.num_fields) +
-                         " fields as in the header, found " + std::to_string(n));
+                         " fields as in the header, found " + std::to_string(n) +
+                         (n > columns.num_fields && HasSplitDecimal(row->fields)
+                              ? " (decimal commas? Numbers take a point: 12.5, not 12,5)"
+                              : ""));
   }
 }
 

@@ -79,6 +79,20 @@ TEST_F(PoseCsv, PerAxisSigmaBomCrlfQuotesTrailingComma) {
   EXPECT_DOUBLE_EQ(data.points[0].joints_rad[0], DegToRad(1));
 }
 
+// A row split by decimal commas is asked about; one with decimal points,
+// whose extra field is another matter, is not.
+TEST_F(PoseCsv, DecimalCommasAreAskedAbout) {
+  const std::string hint = "(decimal commas? Numbers take a point: 12.5, not 12,5)";
+  ExpectError("q1,q2,x,y,z\n10,25,30,40,12,5\n", 2, 16,
+              "expected 5 fields as in the header, found 6 " + hint);
+  try {
+    Load("q1,q2,x,y,z\n1.5,2.5,3.5,4,5,6\n");
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()).find("decimal commas"), std::string::npos) << e.what();
+  }
+}
+
 TEST_F(PoseCsv, UnknownColumnWarnsAndIsIgnored) {
   std::vector<std::string> warnings;
   const Observations data = Load("q1,q2,x,y,z,temp\n1,2,3,4,5,hot\n", 2, &warnings);
