@@ -20,7 +20,9 @@
 //      residuals; the outliers, dropped on request.
 //   7. Covariance of the free parameters, Σ = s²·(JᵀJ + s²·W)⁻¹ with s² the
 //      residual variance factor, or 1 when the noise is known, and W the
-//      priors' weights (0 without; covariance.h).
+//      priors' weights (0 without; covariance.h). Without priors, a Wald
+//      test of the starting model: are the corrections more than noise
+//      (FitReport::start_p_value)?
 //
 // Jacobians come from ceres::Problem::Evaluate; rank, null space and
 // covariance from Eigen's QR and SVD of the column-scaled Jacobian.
