@@ -41,4 +41,5 @@ cmake -S "$ARMCAL_ROOT" -B "$dir" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_R
   -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=$sanitizers"
 cmake --build "$dir" -j2
 cd "$dir"
-ctest --output-on-failure -j2 -E '^install\.' "$@"
+# A test that takes 10 minutes under a sanitizer has hung.
+ctest --output-on-failure -j2 --timeout 600 -E '^install\.' "$@"

@@ -6,4 +6,5 @@ source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 armcal_install_packages
 armcal_build
 cd "$ARMCAL_BUILD"
-ctest --output-on-failure -j2 "$@"
+# A test that takes 5 minutes has hung (the slowest take seconds).
+ctest --output-on-failure -j2 --timeout 300 "$@"

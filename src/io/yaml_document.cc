@@ -9,7 +9,6 @@
 #include <cerrno>
 #include <cstring>
 #include <string>
-#include <vector>
 
 #include "armcal/io/input_error.h"
 #include "armcal/io/number_format.h"
@@ -50,6 +49,47 @@ std::string ReadYamlFile(const std::string& path, const std::string& what) {
   return text;
 }
 
+// Where a YAML text's content begins, and where a second document's does
+// (1-based lines, 0 for none). Document markers are lines that start with
+// "---" or "..." (YAML forbids them inside a scalar).
+struct DocumentLines {
+  int first_content = 0;
+  std::string first_row;  // that line, without its indentation
+  int second_document = 0;
+};
+
+DocumentLines FindDocumentLines(const std::string& text) {
+  DocumentLines found;
+  bool ended = false;
+  int line = 0;
+  for (size_t begin = 0; begin < text.size() && !found.second_document;) {
+    size_t end = text.find('\n', begin);
+    if (end == std::string::npos) end = text.size();
+    std::string row = text.substr(begin, end - begin);
+    begin = end + 1;
+    ++line;
+    if (!row.empty() && row.back() == '\r') row.pop_back();
+    const bool marker = (row.rfind("---", 0) == 0 || row.rfind("...", 0) == 0) &&
+                        (row.size() == 3 || row[3] == ' ' || row[3] == '\t');
+    if (marker) {
+      ended |= found.first_content > 0;
+      row = row.substr(3);  // "--- {a: 1}" starts a document on its own line
+    }
+    const size_t first = row.find_first_not_of(" \t");
+    if (first == std::string::npos || row[first] == '#' ||
+        (!found.first_content && row[first] == '%')) {
+      continue;
+    }
+    if (ended) {
+      found.second_document = line;
+    } else if (!found.first_content) {
+      found.first_content = line;
+      found.first_row = row.substr(first);
+    }
+  }
+  return found;
+}
+
 YAML::Node LoadYamlDocument(const std::string& text, const std::string& source) {
   if (const size_t bad = FindInvalidUtf8(text)) {
     const size_t offset = bad - 1;  // 0-based
@@ -62,16 +102,25 @@ YAML::Node LoadYamlDocument(const std::string& text, const std::string& source) 
                      "bytes that are not UTF-8 text (YAML files are read as UTF-8)");
   }
   try {
-    const std::vector<YAML::Node> documents = YAML::LoadAll(text);
-    // A second document would be ignored: two files pasted into one. An
-    // empty one (a trailing '---') holds nothing to lose.
-    for (size_t k = 1; k < documents.size(); ++k) {
-      if (documents[k].IsNull()) continue;
-      const YAML::Mark mark = documents[k].Mark();
-      throw InputError(source, mark.line + 1, mark.column + 1,
+    // YAML::Load reads the first document and ignores the rest: two files
+    // pasted into one would lose the second. (yaml-cpp 0.7's LoadAll never
+    // returns on some malformed text: a fuzzer found one.) An empty second
+    // document (a trailing '---') holds nothing to lose.
+    YAML::Node document = YAML::Load(text);
+    const DocumentLines lines = FindDocumentLines(text);
+    if (lines.second_document) {
+      throw InputError(source, lines.second_document, 1,
                        "a second YAML document (after '---'): the file holds one");
     }
-    return documents.empty() ? YAML::Node() : documents[0];
+    // yaml-cpp reads some malformed text as an empty document; a written
+    // null ("~") is one too, which the callers call empty.
+    const std::string& row = lines.first_row;
+    const bool written_null = row == "~" || row == "null" || row == "Null" || row == "NULL";
+    if (document.IsNull() && lines.first_content && !written_null) {
+      throw InputError(source, lines.first_content, 1,
+                       "not valid YAML: no value could be read from here on");
+    }
+    return document;
   } catch (const YAML::DeepRecursion& e) {
     // yaml-cpp's own message for this is "bad file".
     throw InputError(source, e.mark.line + 1, e.mark.column + 1,

@@ -2,8 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
+#include "armcal/io/artifacts.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -12,6 +17,33 @@ namespace armcal {
 namespace {
 
 using testing::SourcePath;
+
+// The fuzzers' seed corpus, run here on every build: each file parses or
+// is an InputError, and returns (yaml-cpp's LoadAll never did on
+// loadall_never_returned.yaml, which the fuzzers found).
+TEST(ModelIo, TheFuzzersSeedCorpusParsesOrIsAnInputError) {
+  int files = 0;
+  for (const char* reader : {"model", "artifacts"}) {
+    for (const auto& entry : std::filesystem::directory_iterator(
+             SourcePath(std::string("tests/fuzz/corpus/") + reader))) {
+      std::ifstream in(entry.path());
+      std::stringstream text;
+      text << in.rdbuf();
+      SCOPED_TRACE(entry.path().string());
+      ++files;
+      try {
+        if (std::string(reader) == "model") {
+          io::ParseModel(text.str(), "corpus.yaml");
+        } else {
+          const std::set<std::string> seats = {"A", "B", "C"};
+          io::ParseArtifacts(text.str(), "corpus.yaml", &seats, nullptr);
+        }
+      } catch (const InputError&) {
+      }
+    }
+  }
+  EXPECT_GE(files, 6);
+}
 
 TEST(ModelIo, LoadsSeedTable1) {
   const ArmModel arm = io::LoadModel(SourcePath("config/gao2016_nominal.yaml"));
