@@ -1351,16 +1351,10 @@ void Calibration::TestTheStart() {
   }
   fit.start_contradicted = !(fit.start_p_value > options_.start_test_alpha);
   if (fit.start_contradicted) return;
-  const std::string test = fit.noise_known
-                               ? "χ² = " + io::FormatPrintf("%.3g", wald) + " on " +
-                                     std::to_string(p) + " degrees of freedom"
-                               : "F = " + io::FormatPrintf("%.3g", fit.start_statistic) + " on " +
-                                     std::to_string(p) + " and " +
-                                     io::FormatPrintf("%.4g", inlier_dof_) + " degrees of freedom";
   result_.warnings.push_back(
       "the data do not show the starting model to be wrong: the corrections to its " +
       std::to_string(p) + " free parameters are, together, no larger than their uncertainty " +
-      "explains (Wald test, " + test + ", p = " + io::FormatPrintf("%.2g", fit.start_p_value) +
+      "explains (" + DescribeStartTest(fit) +
       "); the starting model may be as good as the calibrated one: keep it, or compare both " +
       "on validation data");
 }
@@ -1738,6 +1732,17 @@ const char* StatusName(ParameterStatus status) {
       return "fixed_user";
   }
   return "?";
+}
+
+std::string DescribeStartTest(const FitReport& fit) {
+  const std::string dof = std::to_string(fit.start_dof_arm);
+  return (fit.noise_known
+              ? "Wald test, χ² = " + io::FormatPrintf("%.4g", fit.start_statistic) + " on " + dof +
+                    " degrees of freedom"
+              : "Wald test, F = " + io::FormatPrintf("%.4g", fit.start_statistic) + " on " + dof +
+                    " and " + io::FormatPrintf("%.4g", fit.start_dof_residual) +
+                    " degrees of freedom") +
+         ", p = " + io::FormatPrintf("%.2g", fit.start_p_value);
 }
 
 const char* HoldReasonName(HoldReason reason) {

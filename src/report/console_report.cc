@@ -131,6 +131,12 @@ std::string ConsoleReport(const CalibrationReport& report) {
   }
   out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
       << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";
+  if (r.fit.start_tested) {
+    out << "Corrections against noise: " << DescribeStartTest(r.fit)
+        << (r.fit.start_contradicted ? " (the data contradict the starting model)"
+                                     : " (the data do not show the starting model to be wrong)")
+        << "\n";
+  }
   out << "\n";
   if (report.validation_before && report.validation_after) {
     ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);

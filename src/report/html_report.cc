@@ -538,6 +538,14 @@ std::string HtmlReport(const CalibrationReport& report) {
   out << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
       << F("%.4f", r.fit.sigma_mm) << " mm, " << r.fit.degrees_of_freedom
       << " degrees of freedom</td></tr>";
+  if (r.fit.start_tested) {
+    out << "<tr><td>corrections against noise</td><td>"
+        << (r.fit.start_contradicted ? "<span>" : "<span class=\"warn\">")
+        << Escape(DescribeStartTest(r.fit))
+        << (r.fit.start_contradicted ? ": the data contradict the starting model"
+                                     : ": the data do not show the starting model to be wrong")
+        << "</span></td></tr>";
+  }
   if (report.point_uncertainty.ok) {
     out << "<tr><td>predicted point uncertainty (1σ)</td><td>mean "
         << F("%.4f", report.point_uncertainty.mean_radius_mm) << " mm, max "

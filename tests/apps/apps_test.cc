@@ -188,6 +188,14 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   EXPECT_GT(json["observability"]["O1"].get<double>(), 0.0);
   const std::string html = ReadFile(out + "/report.html");
   EXPECT_NE(html.find("Errors per validation pose (seed Figures 6–8)"), std::string::npos);
+  // From the nominal, the corrections are far beyond noise.
+  EXPECT_NE(r.out.find("Corrections against noise: Wald test, F = 2502 on 23 and 127 degrees of "
+                       "freedom, p = 3.2e-157 (the data contradict the starting model)"),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(html.find("corrections against noise</td><td><span>Wald test, F = 2502"),
+            std::string::npos);
+  EXPECT_LT(json["fit"]["start_test"]["p_value"].get<double>(), 1e-100);
   // The calibrated model is a valid --model: calibrating again from it works.
   const RunResult again = RunCommand(Bin("armcal_calibrate") + " --model=" + out +
                                      "/calibrated_model.yaml --poses=" + kIdent +

@@ -329,6 +329,10 @@ struct FitReport {
   bool start_contradicted = true;
 };
 
+/// The start test in words, for warnings and reports: "Wald test, F = 1.02
+/// on 23 and 127 degrees of freedom, p = 0.44" (χ² with the noise known).
+std::string DescribeStartTest(const FitReport& fit);
+
 /// A pose whose residual norm exceeds outlier_sigma robust standard deviations.
 struct OutlierReport {
   int index = 0;  // into the poses given to Calibrate
