@@ -25,6 +25,7 @@
 #include "armcal/io/pose_csv.h"
 #include "armcal/io/text_table.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "armcal/kinematics/parameters.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
 
@@ -123,15 +124,21 @@ void WarnIfNoCloserThanTheStart(const CalibrationResult& result,
       aligned ? report->validation_before_aligned : report->validation_before;
   const std::optional<ErrorStatistics>& after =
       aligned ? report->validation_after_aligned : report->validation_after;
-  if (!before || !after || !(after->rms_3d >= before->rms_3d)) return;
+  // Seats and an instrument frame are not the starting model's: only
+  // corrections to the arm can make it worse.
+  int arm_free = 0;
+  for (const ParameterEstimate& p : result.parameters) {
+    arm_free += p.status == ParameterStatus::kEstimated && IsArmParameter(p.id.kind);
+  }
+  if (arm_free == 0 || !before || !after || !(after->rms_3d >= before->rms_3d)) return;
   report->evaluation_warnings.push_back(
       "validation: the calibrated model is no closer to the references than the starting "
       "model (3-D RMS" +
       std::string(aligned ? " after a best-fit alignment " : " ") + Fixed(after->rms_3d, 4) +
       " mm against " + Fixed(before->rms_3d, 4) + " mm): the " +
-      std::to_string(result.fit.num_poses) + " poses determine the " +
-      std::to_string(result.fit.num_free) +
-      " free parameters less well than the starting model already knew them; measure more "
+      std::to_string(result.fit.num_poses) + " poses determine the " + std::to_string(arm_free) +
+      " free parameters of the arm less well than the starting model already knew them; "
+      "measure more "
       "poses, spread over the joint ranges, " +
       (result.prior ? std::string("or tighten the priors")
                     : std::string("or give the starting model's tolerances as priors "

@@ -792,6 +792,10 @@ TEST(Apps, ValidationNoCloserThanTheStartIsNamed) {
             "starting model (3-D RMS ") +
         (seats ? "after a best-fit alignment " : "");
     EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(seats ? "the 60 poses determine the 21 free parameters of the arm"
+                               : "the 50 poses determine the 23 free parameters of the arm"),
+              std::string::npos)
+        << r.err;
     const bool priors = poses.find("prior") != std::string::npos;
     EXPECT_EQ(r.err.find("or tighten the priors") != std::string::npos, priors) << r.err;
     EXPECT_EQ(r.err.find("give the starting model's tolerances as priors") != std::string::npos,
