@@ -335,6 +335,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
       outcome.prediction_ratio = report.validation_prediction->ratio;
     }
   }
+  if (result->fit.start_tested) outcome.start_p_value = result->fit.start_p_value;
   outcome.num_weakly_determined =
       static_cast<int>(result->identifiability.weakly_determined.size());
   outcome.num_warnings = static_cast<int>(report::AllWarnings(report).size());
@@ -469,9 +470,9 @@ std::vector<ArmJobResult> RunBatch(const std::vector<ArmJob>& arms,
 
 std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                               const std::vector<ArmJobResult>& results, double wall_s) {
-  std::vector<std::vector<std::string>> rows = {{"arm", "status", "poses", "rank", "free", "weak",
-                                                 "fit RMS mm", "valid. RMS mm", "valid./pred.",
-                                                 "warnings", "time s", "output / error"}};
+  std::vector<std::vector<std::string>> rows = {
+      {"arm", "status", "poses", "rank", "free", "weak", "fit RMS mm", "valid. RMS mm",
+       "valid./pred.", "start p", "warnings", "time s", "output / error"}};
   int failed = 0;
   double cpu = 0.0;
   for (size_t k = 0; k < arms.size(); ++k) {
@@ -479,8 +480,8 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
     cpu += r.time_s;
     if (!r.ok) {
       ++failed;
-      rows.push_back(
-          {arms[k].name, "FAILED", "", "", "", "", "", "", "", "", Fixed(r.time_s, 3), r.error});
+      rows.push_back({arms[k].name, "FAILED", "", "", "", "", "", "", "", "", "",
+                      Fixed(r.time_s, 3), r.error});
       continue;
     }
     rows.push_back({arms[k].name, "ok", std::to_string(r.num_poses),
@@ -492,6 +493,7 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                         ? Fixed(r.validation_rms_mm, 4)
                         : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
                     r.prediction_ratio < 0 ? "-" : Fixed(r.prediction_ratio, 2) + "x",
+                    r.start_p_value < 0 ? "-" : io::FormatPrintf("%.2g", r.start_p_value),
                     std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);
@@ -517,7 +519,7 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
   std::string csv =
       "name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,"
       "validation_aligned_rms_mm,warnings,time_s,out_dir,error,weakly_determined,"
-      "prediction_ratio\n";
+      "prediction_ratio,start_p_value\n";
   for (size_t k = 0; k < arms.size(); ++k) {
     const ArmJobResult& r = results[k];
     std::vector<std::string> f = {io::CsvField(arms[k].name), r.ok ? "ok" : "failed"};
@@ -534,9 +536,10 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
     f.insert(f.end(), {Fixed(r.time_s, 4), io::CsvField(arms[k].out_dir), io::CsvField(r.error)});
     if (r.ok) {
       f.insert(f.end(), {std::to_string(r.num_weakly_determined),
-                         r.prediction_ratio < 0 ? "" : Fixed(r.prediction_ratio, 4)});
+                         r.prediction_ratio < 0 ? "" : Fixed(r.prediction_ratio, 4),
+                         r.start_p_value < 0 ? "" : io::FormatPrintf("%.4g", r.start_p_value)});
     } else {
-      f.insert(f.end(), 2, "");
+      f.insert(f.end(), 3, "");
     }
     for (size_t c = 0; c < f.size(); ++c) csv += (c ? "," : "") + f[c];
     csv += "\n";

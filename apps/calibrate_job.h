@@ -34,6 +34,7 @@ struct ArmJobResult {
   bool base_observable = true;              // false: seat touches only (compare aligned)
   int num_weakly_determined = 0;            // identifiability.weakly_determined
   double prediction_ratio = -1.0;           // validation.prediction.ratio; < 0: none
+  double start_p_value = -1.0;              // fit.start_test.p_value; < 0: not tested (priors)
   int num_warnings = 0;
   double time_s = 0.0;
   std::vector<StageTime> stages;  // reading, calibration stages, reports, writing
@@ -62,8 +63,8 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
 
 /// The same as CSV (name,status,poses,rank,free,fit_rms_mm,validation_rms_mm,
 /// validation_aligned_rms_mm,warnings,time_s,out_dir,error,weakly_determined,
-/// prediction_ratio; the last two came later and are appended, so that the
-/// earlier columns keep their places).
+/// prediction_ratio,start_p_value; the last three came later and are
+/// appended, so that the earlier columns keep their places).
 std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
                             const std::vector<ArmJobResult>& results);
 

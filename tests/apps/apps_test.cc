@@ -1704,16 +1704,22 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
       if (!line.empty() && line.back() == ',') fields.push_back("");
       rows[fields[0]] = fields;
     }
-    ASSERT_EQ(rows["name"].size(), 14u) << summary;
+    ASSERT_EQ(rows["name"].size(), 15u) << summary;
     EXPECT_EQ(rows["name"][12], "weakly_determined");
     EXPECT_EQ(rows["name"][13], "prediction_ratio");
-    ASSERT_EQ(rows["seed-arm"].size(), 14u) << summary;
+    EXPECT_EQ(rows["name"][14], "start_p_value");
+    ASSERT_EQ(rows["seed-arm"].size(), 15u) << summary;
     EXPECT_EQ(rows["seed-arm"][12], "0");
     EXPECT_NEAR(std::stod(rows["seed-arm"][13]), 0.95, 0.05);  // 0.0921 / 0.0969 mm
-    ASSERT_EQ(rows["arm-2"].size(), 14u) << summary;
+    EXPECT_LT(std::stod(rows["seed-arm"][14]), 1e-100);        // from the nominal: 3.2e-157
+    ASSERT_EQ(rows["arm-2"].size(), 15u) << summary;
     EXPECT_EQ(rows["arm-2"][13], "");
+    // The failed arm's later columns are empty (its quoted error holds commas).
+    EXPECT_NE(summary.find("\",,,\n"), std::string::npos) << summary;
     EXPECT_NE(r.out.find("valid./pred."), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("0.95x"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("start p"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("3.2e-157"), std::string::npos) << r.out;
   }
   for (const char* arm : {"seed", "arm2"}) {
     EXPECT_EQ(ReadFile(dir.File(std::string("j1/") + arm + "/calibrated_model.yaml")),
