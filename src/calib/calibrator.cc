@@ -1318,24 +1318,20 @@ void Calibration::ReportFit() {
 // already in calibration: a starting model the data do not contradict may be
 // better kept than replaced by noisier estimates.
 void Calibration::TestTheStart() {
-  const CovarianceReport& cov = result_.covariance;
   FitReport& fit = result_.fit;
-  if (!cov.ok || problem_->has_priors()) return;
-  std::vector<int> arm;
+  // The arm's block of the covariance, which EstimateCovariance gave the
+  // model (seats and frame are not the question).
+  const std::optional<ParameterCovariance>& arm = result_.model.covariance;
+  if (!arm || problem_->has_priors()) return;
   std::vector<double> change;
-  for (size_t k = 0; k < cov.names.size(); ++k) {
-    const std::optional<ParameterId> id = ParseParameterName(cov.names[k], initial_);
-    if (!id || !IsArmParameter(id->kind)) continue;
-    const double delta = GetParameter(result_.model, *id) - GetParameter(initial_, *id);
-    arm.push_back(static_cast<int>(k));
-    change.push_back(IsAngle(id->kind) ? std::remainder(delta, 2.0 * kPi) : delta);
+  for (const std::string& name : arm->names) {
+    const ParameterId id = *ParseParameterName(name, initial_);
+    const double delta = GetParameter(result_.model, id) - GetParameter(initial_, id);
+    change.push_back(IsAngle(id.kind) ? std::remainder(delta, 2.0 * kPi) : delta);
   }
-  const int p = static_cast<int>(arm.size());
+  const int p = static_cast<int>(change.size());
   if (p == 0 || (!fit.noise_known && !(inlier_dof_ > 0.0))) return;
-  Eigen::MatrixXd sigma(p, p);
-  for (int i = 0; i < p; ++i) {
-    for (int j = 0; j < p; ++j) sigma(i, j) = cov.matrix(arm[i], arm[j]);
-  }
+  const Eigen::MatrixXd& sigma = arm->matrix;
   const Eigen::VectorXd delta = Eigen::Map<const Eigen::VectorXd>(change.data(), p);
   const double wald = delta.dot(sigma.ldlt().solve(delta));
   if (!std::isfinite(wald)) return;
