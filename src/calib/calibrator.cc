@@ -426,7 +426,6 @@ class Calibration {
   JacobianFactor final_factor_;      // see FinalFactor()
   std::vector<double> final_factor_values_;
   std::vector<double> prior_sigma_;  // per column, internal units; 0: no prior
-  double inlier_dof_ = 0.0;
 };
 
 Calibration::Calibration(const ArmModel& nominal, const ArmModel& initial, const Observations& data,
@@ -1275,10 +1274,10 @@ void Calibration::ReportFit() {
   fit.rms_mm = std::sqrt(sum_sq / std::max<size_t>(1, 3 * pose_errors.size()));
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
-  inlier_dof_ = 3 * inliers + num_lengths - fit.effective_parameters;
-  if (inlier_dof_ > 0) {
-    fit.sigma_mm = std::sqrt(inlier_sq / inlier_dof_);
-    fit.variance_factor = inlier_whitened / inlier_dof_;
+  fit.inlier_dof = 3 * inliers + num_lengths - fit.effective_parameters;
+  if (fit.inlier_dof > 0) {
+    fit.sigma_mm = std::sqrt(inlier_sq / fit.inlier_dof);
+    fit.variance_factor = inlier_whitened / fit.inlier_dof;
   }
   // Ceres's NO_CONVERGENCE is easy to miss in solver.termination; the
   // estimates then need not be the least-squares solution.
@@ -1291,10 +1290,10 @@ void Calibration::ReportFit() {
         io::FormatPrintf("%.4g", fit.rms_mm) + " mm); check the data, or raise --max_iterations");
   }
   // χ² test when the stated σ is trusted.
-  if (fit.noise_known && inlier_dof_ > 0) {
+  if (fit.noise_known && fit.inlier_dof > 0) {
     fit.chi2_tested = true;
     fit.chi2 = inlier_whitened;
-    fit.chi2_p_value = ChiSquareUpperTail(fit.chi2, inlier_dof_);
+    fit.chi2_p_value = ChiSquareUpperTail(fit.chi2, fit.inlier_dof);
     fit.residual_ratio = std::sqrt(fit.variance_factor);
     const double half = 0.5 * options_.chi2_alpha;
     if (fit.chi2_p_value < half) {
@@ -1330,7 +1329,7 @@ void Calibration::TestTheStart() {
     change.push_back(IsAngle(id.kind) ? std::remainder(delta, 2.0 * kPi) : delta);
   }
   const int p = static_cast<int>(change.size());
-  if (p == 0 || (!fit.noise_known && !(inlier_dof_ > 0.0))) return;
+  if (p == 0 || (!fit.noise_known && !(fit.inlier_dof > 0.0))) return;
   const Eigen::MatrixXd& sigma = arm->matrix;
   const Eigen::VectorXd delta = Eigen::Map<const Eigen::VectorXd>(change.data(), p);
   const double wald = delta.dot(sigma.ldlt().solve(delta));
@@ -1342,8 +1341,8 @@ void Calibration::TestTheStart() {
     fit.start_p_value = ChiSquareUpperTail(wald, p);
   } else {
     fit.start_statistic = wald / p;
-    fit.start_dof_residual = inlier_dof_;
-    fit.start_p_value = FUpperTail(fit.start_statistic, p, inlier_dof_);
+    fit.start_dof_residual = fit.inlier_dof;
+    fit.start_p_value = FUpperTail(fit.start_statistic, p, fit.inlier_dof);
   }
   fit.start_contradicted = !(fit.start_p_value > options_.start_test_alpha);
   if (fit.start_contradicted) return;
@@ -1394,7 +1393,7 @@ void Calibration::EstimateCovariance() {
   covariance_options.num_threads = num_threads();
   covariance_options.scale = fit.noise_known ? 1.0 : fit.variance_factor;
   covariance_options.prior_jacobian = problem_->PriorJacobian();
-  if (inlier_dof_ <= 0 && !fit.noise_known) {
+  if (fit.inlier_dof <= 0 && !fit.noise_known) {
     result_.covariance.failure = "no residual degrees of freedom to estimate the noise from (" +
                                  std::to_string(fit.num_residuals) + " residuals for " +
                                  std::to_string(fit.num_free) + " free parameters)";
@@ -1588,9 +1587,10 @@ void Calibration::ReportParameters() {
   const CovarianceReport& cov = result_.covariance;
   std::vector<int> free_columns = Minus(order_, held_);
   std::sort(free_columns.begin(), free_columns.end());
-  const double dof = fit.num_residuals - fit.effective_parameters;
-  const double t95 =
-      fit.noise_known || dof <= 0.0 ? NormalQuantile(0.975) : StudentTQuantile(0.975, dof);
+  // σ̂'s degrees of freedom.
+  const double t95 = fit.noise_known || fit.inlier_dof <= 0.0
+                         ? NormalQuantile(0.975)
+                         : StudentTQuantile(0.975, fit.inlier_dof);
   for (int c = 0; c < static_cast<int>(names_.size()); ++c) {
     const ParameterEntry& e = Entry(c);
     ParameterEstimate est;

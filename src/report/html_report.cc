@@ -536,7 +536,7 @@ std::string HtmlReport(const CalibrationReport& report) {
         << F("%.4f", report.lengths_after->max_abs_mm) << " mm after</td></tr>";
   }
   out << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
-      << F("%.4f", r.fit.sigma_mm) << " mm, " << r.fit.degrees_of_freedom
+      << F("%.4f", r.fit.sigma_mm) << " mm on " << F("%.4g", r.fit.inlier_dof)
       << " degrees of freedom</td></tr>";
   if (r.fit.start_tested) {
     out << "<tr><td>corrections against noise</td><td>"

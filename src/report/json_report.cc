@@ -148,7 +148,7 @@ std::string JsonReport(const CalibrationReport& report) {
       {"variance_factor", Num(r.fit.variance_factor)},
       {"noise_known", r.fit.noise_known},
       {"chi2", r.fit.chi2_tested ? json{{"value", Num(r.fit.chi2)},
-                                        {"degrees_of_freedom", r.fit.degrees_of_freedom},
+                                        {"degrees_of_freedom", Num(r.fit.inlier_dof)},
                                         {"p_value", Num(r.fit.chi2_p_value)},
                                         {"passed", r.fit.chi2_passed},
                                         {"residual_ratio", Num(r.fit.residual_ratio)}}

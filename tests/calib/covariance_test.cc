@@ -146,6 +146,19 @@ TEST(Covariance, ChiSquareTestWhenNoiseIsStated) {
   EXPECT_TRUE(r->fit.chi2_tested);
   EXPECT_TRUE(r->fit.chi2_passed) << r->fit.chi2_p_value;
   EXPECT_NEAR(r->covariance.scale, 1.0, 0.0);
+  // The degrees of freedom reported are those the p value was computed on.
+  EXPECT_DOUBLE_EQ(r->fit.inlier_dof, r->fit.degrees_of_freedom);
+  EXPECT_DOUBLE_EQ(r->fit.chi2_p_value, ChiSquareUpperTail(r->fit.chi2, r->fit.inlier_dof));
+  // A gross error in one pose: outliers (it, and a pose its pull displaces),
+  // their 3 residuals each out of the test.
+  Observations gross = Seed().ident;
+  gross.points[7].position_mm.x() += 5.0;
+  r = Calibrate(Seed().nominal, Seed().nominal, gross, options, &error);
+  ASSERT_TRUE(r) << error;
+  const int outliers = static_cast<int>(r->robust.outliers.size());
+  ASSERT_GE(outliers, 1);
+  EXPECT_DOUBLE_EQ(r->fit.inlier_dof, r->fit.degrees_of_freedom - 3 * outliers);
+  EXPECT_DOUBLE_EQ(r->fit.chi2_p_value, ChiSquareUpperTail(r->fit.chi2, r->fit.inlier_dof));
   options.noise_mm = 0.015;
   r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, options, &error);
   ASSERT_TRUE(r) << error;

@@ -301,11 +301,17 @@ struct FitReport {
   double rms_mm = 0.0;  // RMS over all residual components, unweighted
   int num_inliers = 0;  // poses that are not outliers
   double rms_inliers_mm = 0.0;
-  double sigma_mm = 0.0;         // √(Σ e² / (3·inliers − p_eff)), unweighted, inliers
-  double variance_factor = 0.0;  // Σ r²/(3·inliers − p_eff) of the whitened residuals
+  // 3·inliers + lengths − p_eff, the degrees of freedom of σ̂, the variance
+  // factor, the χ² test and the start test's F (m − p without outliers or
+  // priors; not always an integer).
+  double inlier_dof = 0.0;
+  double sigma_mm = 0.0;         // √(Σ e² / inlier_dof), unweighted, inliers
+  double variance_factor = 0.0;  // Σ r² / inlier_dof of the whitened residuals
   bool noise_known = false;
-  // χ² goodness of fit, when the noise is known: χ² = 2·cost on m − p
-  // degrees of freedom; p_value = P(χ² ≥ observed).
+  // χ² goodness of fit, when the noise is known: χ² = the whitened squared
+  // residuals of the inliers and lengths (2·cost without outliers, priors or
+  // a robust loss) on inlier_dof degrees of freedom; p_value = P(χ² ≥
+  // observed).
   bool chi2_tested = false;
   double chi2 = 0.0;
   double chi2_p_value = 0.0;
