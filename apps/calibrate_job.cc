@@ -493,7 +493,9 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
                         ? Fixed(r.validation_rms_mm, 4)
                         : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
                     r.prediction_ratio < 0 ? "-" : Fixed(r.prediction_ratio, 2) + "x",
-                    r.start_p_value < 0 ? "-" : io::FormatPrintf("%.2g", r.start_p_value),
+                    r.start_p_value < 0        ? "-"
+                    : r.start_p_value < 1e-300 ? "<1e-300"
+                                               : io::FormatPrintf("%.2g", r.start_p_value),
                     std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);

@@ -1299,15 +1299,15 @@ void Calibration::ReportFit() {
     if (fit.chi2_p_value < half) {
       fit.chi2_passed = false;
       result_.warnings.push_back(
-          "χ² test failed (p = " + io::FormatPrintf("%.2g", fit.chi2_p_value) +
-          "): residuals are " + io::FormatPrintf("%.3g", fit.residual_ratio) +
+          "χ² test failed (" + io::FormatPValue("%.2g", fit.chi2_p_value) + "): residuals are " +
+          io::FormatPrintf("%.3g", fit.residual_ratio) +
           "× larger than the stated instrument σ: unmodelled errors or a wrong σ");
     } else if (fit.chi2_p_value > 1.0 - half) {
       fit.chi2_passed = false;
-      result_.warnings.push_back(
-          "χ² test failed (p = " + io::FormatPrintf("%.4g", fit.chi2_p_value) +
-          "): residuals are only " + io::FormatPrintf("%.3g", fit.residual_ratio) +
-          "× the stated instrument σ: the stated σ is too pessimistic");
+      result_.warnings.push_back("χ² test failed (" + io::FormatPValue("%.4g", fit.chi2_p_value) +
+                                 "): residuals are only " +
+                                 io::FormatPrintf("%.3g", fit.residual_ratio) +
+                                 "× the stated instrument σ: the stated σ is too pessimistic");
     }
   }
   Mark("fit statistics");
@@ -1738,7 +1738,7 @@ std::string DescribeStartTest(const FitReport& fit) {
               : "Wald test, F = " + io::FormatPrintf("%.4g", fit.start_statistic) + " on " + dof +
                     " and " + io::FormatPrintf("%.4g", fit.start_dof_residual) +
                     " degrees of freedom") +
-         ", p = " + io::FormatPrintf("%.2g", fit.start_p_value);
+         ", " + io::FormatPValue("%.2g", fit.start_p_value);
 }
 
 const char* HoldReasonName(HoldReason reason) {

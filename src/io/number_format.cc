@@ -62,6 +62,10 @@ std::string FormatForDisplay(const char* spec, double value) {
   return FormatPrintf(spec, 0.0);
 }
 
+std::string FormatPValue(const char* spec, double p) {
+  return p < 1e-300 ? "p < 1e-300" : "p = " + FormatPrintf(spec, p);
+}
+
 std::optional<double> ParseFiniteDouble(std::string_view text) {
   while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) {
     text.remove_prefix(1);

@@ -126,5 +126,13 @@ TEST(NumberFormat, QuoteForMessageEscapesAndNeverSplitsACharacter) {
   EXPECT_EQ(io::EscapeControlBytes("tab\tnl\n\xc3\xa9"), "tab\\x09nl\\x0a\xc3\xa9");
 }
 
+// A tail probability that underflowed is not an impossibility.
+TEST(NumberFormat, PValuesThatUnderflowAreBoundsNotZero) {
+  EXPECT_EQ(FormatPValue("%.2g", 3.2e-157), "p = 3.2e-157");
+  EXPECT_EQ(FormatPValue("%.2g", 0.44), "p = 0.44");
+  EXPECT_EQ(FormatPValue("%.2g", 0.0), "p < 1e-300");
+  EXPECT_EQ(FormatPValue("%.2g", 4.9e-324), "p < 1e-300");
+}
+
 }  // namespace
 }  // namespace armcal::io

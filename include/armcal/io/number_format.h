@@ -29,6 +29,11 @@ std::string FormatPrintf(const char* spec, double value);
 /// rounding, and a sign on it would claim a direction).
 std::string FormatForDisplay(const char* spec, double value);
 
+/// A p value for text people read: "p = " and FormatPrintf(spec, p), or
+/// "p < 1e-300" where the computed tail probability underflowed (p < 1e-300,
+/// 0 included): "p = 0" would claim an impossibility.
+std::string FormatPValue(const char* spec, double p);
+
 /// The whole of `text` (surrounding blanks allowed) as a finite double, or
 /// nullopt: no partial parses, no NaN or Inf, no hex.
 std::optional<double> ParseFiniteDouble(std::string_view text);
