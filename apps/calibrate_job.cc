@@ -146,6 +146,36 @@ void WarnIfNoCloserThanTheStart(const CalibrationResult& result,
                                   "model), which keep what the data decide weakly near it")));
 }
 
+// A validation pose that is also an identification pose (the same file
+// given twice, or a split that overlaps) measures the fit there, not the
+// model, and flatters the calibration.
+void WarnIfValidationSharesPoses(const ArmJob& job, const Observations& data,
+                                 const Observations& validation,
+                                 std::vector<std::string>* warnings) {
+  const std::vector<std::pair<int, int>> shared =
+      io::FindSharedPoints(data.points, validation.points);
+  if (shared.empty()) return;
+  std::string which;
+  if (shared.size() == validation.points.size()) {
+    which = "every one of its " + std::to_string(shared.size()) +
+            " poses is an identification pose, the same joint readings and coordinates as in " +
+            job.poses;
+  } else {
+    which = std::to_string(shared.size()) + " of its " + std::to_string(validation.points.size()) +
+            (shared.size() == 1 ? " poses is an identification pose"
+                                : " poses are identification poses") +
+            ", the same joint readings and coordinates as in " + job.poses + " (";
+    for (size_t k = 0; k < std::min<size_t>(3, shared.size()); ++k) {
+      which += (k ? ", line " : "line ") + std::to_string(shared[k].first) + " as its line " +
+               std::to_string(shared[k].second);
+    }
+    which += shared.size() > 3 ? ", …)" : ")";
+  }
+  warnings->push_back(job.validation + ": " + which +
+                      ": there the validation measures the fit, not the model, and flatters "
+                      "the calibration; validate on poses the calibration did not see");
+}
+
 }  // namespace
 
 ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
@@ -178,6 +208,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     if (validation.points.empty()) {
       throw InputError(job.validation, "validation needs reference points (x,y,z)");
     }
+    WarnIfValidationSharesPoses(job, data, validation, &input_warnings);
   }
   clock.Mark("read inputs");
 

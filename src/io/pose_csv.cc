@@ -392,23 +392,39 @@ bool SameValues(const Row& a, const Row& b) {
          a.has_sigma == b.has_sigma;
 }
 
+void MixHash(double value, uint64_t* hash) {
+  uint64_t bits;
+  std::memcpy(&bits, &value, sizeof(bits));
+  *hash = (*hash ^ bits) * 0x100000001B3ULL;  // FNV-1a's prime, a word at a time
+}
+
+// A hash of the measurement: joint readings, seat and position; with
+// `with_sigma`, the sigmas too.
+template <typename Row>
+uint64_t RowHash(const Row& row, bool with_sigma) {
+  uint64_t hash = std::hash<std::string>()(SeatOf(row));
+  for (double q : row.joints_rad) MixHash(q, &hash);
+  for (double v : PositionOf(row)) MixHash(v, &hash);
+  if (with_sigma) {
+    for (double v : row.sigma_mm) MixHash(v, &hash);
+  }
+  return hash;
+}
+
+// Rows sorted by RowHash: {hash, index}.
+template <typename Row>
+std::vector<std::pair<uint64_t, size_t>> SortedByHash(const std::vector<Row>& rows,
+                                                      bool with_sigma) {
+  std::vector<std::pair<uint64_t, size_t>> keyed(rows.size());
+  for (size_t i = 0; i < rows.size(); ++i) keyed[i] = {RowHash(rows[i], with_sigma), i};
+  std::sort(keyed.begin(), keyed.end());
+  return keyed;
+}
+
 // Appends {line, earlier line} for each row that repeats an earlier one.
 template <typename Row>
 void FindRepeatedRows(const std::vector<Row>& rows, std::vector<std::pair<int, int>>* repeats) {
-  std::vector<std::pair<uint64_t, size_t>> keyed(rows.size());
-  for (size_t i = 0; i < rows.size(); ++i) {
-    uint64_t hash = std::hash<std::string>()(SeatOf(rows[i]));
-    auto mix = [&hash](double value) {
-      uint64_t bits;
-      std::memcpy(&bits, &value, sizeof(bits));
-      hash = (hash ^ bits) * 0x100000001B3ULL;  // FNV-1a's prime, a word at a time
-    };
-    for (double q : rows[i].joints_rad) mix(q);
-    for (double v : PositionOf(rows[i])) mix(v);
-    for (double v : rows[i].sigma_mm) mix(v);
-    keyed[i] = {hash, i};
-  }
-  std::sort(keyed.begin(), keyed.end());
+  const std::vector<std::pair<uint64_t, size_t>> keyed = SortedByHash(rows, true);
   for (size_t k = 1; k < keyed.size(); ++k) {
     const Row& earlier = rows[keyed[k - 1].second];
     const Row& row = rows[keyed[k].second];
@@ -549,4 +565,23 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
 }
 
 }  // namespace
+std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoint>& reference,
+                                                  const std::vector<ReferencePoint>& rows) {
+  const std::vector<std::pair<uint64_t, size_t>> keyed = SortedByHash(reference, false);
+  std::vector<std::pair<int, int>> shared;
+  for (const ReferencePoint& row : rows) {
+    const uint64_t hash = RowHash(row, false);
+    auto it = std::lower_bound(keyed.begin(), keyed.end(), std::make_pair(hash, size_t{0}));
+    for (; it != keyed.end() && it->first == hash; ++it) {
+      const ReferencePoint& match = reference[it->second];
+      if (match.joints_rad == row.joints_rad &&
+          PositionOf(match).cwiseEqual(PositionOf(row)).all()) {
+        shared.emplace_back(row.source.line, match.source.line);
+        break;
+      }
+    }
+  }
+  return shared;
+}
+
 }  // namespace armcal::io

@@ -820,6 +820,56 @@ TEST(Apps, ValidationNoCloserThanTheStartIsNamed) {
   }
 }
 
+// Validation poses that are identification poses (the same file twice, or
+// an overlapping split) are named: there the validation measures the fit.
+TEST(Apps, ValidationPosesFromTheIdentificationAreNamed) {
+  testing::TempDir dir;
+  // The validation file with two identification rows (lines 4 and 9) pasted
+  // after its own.
+  const std::string ident = ReadFile(SourcePath(kIdent));
+  auto line = [&ident](int number) {
+    size_t at = 0;
+    for (int k = 1; k < number; ++k) at = ident.find('\n', at) + 1;
+    return ident.substr(at, ident.find('\n', at) + 1 - at);
+  };
+  const std::string text = ReadFile(SourcePath(kValid)) + line(4) + line(9);
+  const std::string mixed = dir.Write("mixed.csv", text);
+  const int mixed_lines = static_cast<int>(std::count(text.begin(), text.end(), '\n'));
+  const struct {
+    std::string validation, expected;
+  } cases[] = {
+      {kIdent, kIdent +
+                   ": every one of its 50 poses is an identification pose, the same joint "
+                   "readings and coordinates as in " +
+                   kIdent +
+                   ": there the validation "
+                   "measures the fit, not the model"},
+      {mixed, mixed +
+                  ": 2 of its 202 poses are identification poses, the same joint readings "
+                  "and coordinates as in " +
+                  kIdent + " (line " + std::to_string(mixed_lines - 1) + " as its line 4, line " +
+                  std::to_string(mixed_lines) + " as its line 9): there the validation"},
+      {kValid, ""}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.validation);
+    const RunResult r =
+        RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kIdent +
+                   " --validation=" + c.validation + " --quiet --out_dir=" + dir.File("out"));
+    ASSERT_EQ(r.status, 0) << r.err;
+    if (c.expected.empty()) {
+      EXPECT_EQ(r.err.find("identification pose"), std::string::npos) << r.err;
+      continue;
+    }
+    EXPECT_NE(r.err.find("warning: " + c.expected), std::string::npos) << r.err;
+    const auto json = nlohmann::json::parse(ReadFile(dir.File("out/report.json")));
+    bool listed = false;
+    for (const auto& w : json["warnings"]) {
+      listed |= w.get<std::string>().find(c.expected) != std::string::npos;
+    }
+    EXPECT_TRUE(listed);
+  }
+}
+
 // A best-fit rigid alignment fits one or two points (nearly) exactly: below
 // three validation points there are no aligned figures (they read 0.0000 mm),
 // and with seat data, whose placement the validation as given includes, a

@@ -143,6 +143,28 @@ TEST_F(PoseCsv, RowsRepeatingAnEarlierRowWarnOnce) {
       2, &warnings);
   EXPECT_EQ(data.num_poses(), 5u);
   EXPECT_TRUE(warnings.empty()) << warnings[0];
+  // A copy found past a row that differs only in its σ.
+  Load("q1,q2,x,y,z,sigma\n1,2,3,4,5,0.01\n1,2,3,4,5,0.02\n1,2,3,4,5,0.01\n", 2, &warnings);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("(line 4 repeats line 2)"), std::string::npos) << warnings[0];
+}
+
+// The rows of one file that are measurements of another: the same joint
+// readings and position, whatever their σ or id; {line, line in the other}.
+TEST_F(PoseCsv, SharedPointsAreTheSameMeasurement) {
+  const Observations ident =
+      Load("id,q1,q2,x,y,z\na,1,2,3,4,5\nb,6,7,8,9,10\nc,1,2,3,4,6\n", 2, nullptr);
+  const Observations validation = Load(
+      "id,q1,q2,x,y,z,sigma\nv1,6,7,8,9,10,0.02\nv2,1,2,3,4,5.000001,0.01\nv3,1,2,3,4,6,0.01\n"
+      "v4,1,2.000001,3,4,5,0.01\n",
+      2, nullptr);
+  const std::vector<std::pair<int, int>> shared =
+      io::FindSharedPoints(ident.points, validation.points);
+  ASSERT_EQ(shared.size(), 2u);
+  EXPECT_EQ(shared[0], std::make_pair(2, 3));
+  EXPECT_EQ(shared[1], std::make_pair(4, 4));
+  EXPECT_TRUE(io::FindSharedPoints(ident.points, {}).empty());
+  EXPECT_TRUE(io::FindSharedPoints({}, validation.points).empty());
 }
 
 TEST_F(PoseCsv, EmptyFile) { ExpectError("", 1, 0, "empty file"); }

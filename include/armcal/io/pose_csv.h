@@ -105,4 +105,11 @@ Observations LoadExistingPoses(const std::string& path, int num_joints,
 Observations ParseExistingPoses(const std::string& text, const std::string& source, int num_joints,
                                 std::vector<std::string>* warnings = nullptr);
 
+/// The reference points of `rows` that are also in `reference`: the same
+/// joint readings and position, to the bit (one measurement in two files, as
+/// when the identification file is given for validation; sigmas aside).
+/// {line in rows' file, line in reference's file} for each, by line.
+std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoint>& reference,
+                                                  const std::vector<ReferencePoint>& rows);
+
 }  // namespace armcal::io
