@@ -11,6 +11,7 @@
 
 #include "armcal/io/number_format.h"
 #include "armcal/io/text_table.h"
+#include "armcal/kinematics/parameters.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
 
@@ -332,8 +333,22 @@ std::string ParameterTable(const CalibrationResult& r) {
   return o.str();
 }
 
-std::string Heatmap(const CovarianceReport& cov) {
-  const int q = static_cast<int>(cov.names.size());
+// Above this many free parameters the heatmap leaves out the seats'
+// coordinates: 200 seats make 625² cells, a 50 MB page.
+constexpr int kMaxHeatmapParameters = 64;
+
+std::string Heatmap(const CovarianceReport& cov, const ArmModel& model) {
+  std::vector<int> shown;
+  for (int i = 0; i < static_cast<int>(cov.names.size()); ++i) {
+    const auto kind = CalibrationParameterKind(cov.names[i], model);
+    if (cov.names.size() <= kMaxHeatmapParameters || kind != ParameterKind::kSeat) {
+      shown.push_back(i);
+    }
+  }
+  auto rho = [&cov](int i, int j) {
+    return cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j));
+  };
+  const int q = static_cast<int>(shown.size());
   const double cell = 18, left = 60, top = 60;
   const double size_w = left + cell * q + 10, size_h = top + cell * q + 10;
   PageStream o;
@@ -348,23 +363,42 @@ std::string Heatmap(const CovarianceReport& cov) {
             F("%g", cell - 1) + "\" fill=\"";
   }
   for (int i = 0; i < q; ++i) {
+    const std::string& name = cov.names[shown[i]];
     o << "<text x=\"" << left - 4 << "\" y=\"" << top + cell * i + 13 << "\" class=\"yl\">"
-      << Escape(cov.names[i]) << "</text>";
+      << Escape(name) << "</text>";
     o << "<text x=\"" << left + cell * i + 12 << "\" y=\"" << top - 4 << "\" class=\"hl\" "
       << "transform=\"rotate(-60 " << left + cell * i + 12 << " " << top - 4 << ")\">"
-      << Escape(cov.names[i]) << "</text>";
+      << Escape(name) << "</text>";
     for (int j = 0; j < q; ++j) {
-      const double rho = cov.matrix(i, j) / std::sqrt(cov.matrix(i, i) * cov.matrix(j, j));
-      const int shade = static_cast<int>(255 * (1 - std::min(1.0, std::abs(rho))));
+      const double r = rho(shown[i], shown[j]);
+      const int shade = static_cast<int>(255 * (1 - std::min(1.0, std::abs(r))));
       static const char kHex[] = "0123456789abcdef";
       const char s1 = kHex[(shade >> 4) & 15], s2 = kHex[shade & 15];
       char colour[8] = {'#', 'f', 'f', s1, s2, s1, s2, '\0'};  // red: ρ ≥ 0
-      if (rho < 0) colour[1] = s1, colour[2] = s2, colour[5] = 'f', colour[6] = 'f';
-      o << xs[j] << ys[i] << colour << "\"><title>" << Escape(cov.names[i]) << " / "
-        << Escape(cov.names[j]) << ": ρ = " << F("%.3f", rho) << "</title></rect>";
+      if (r < 0) colour[1] = s1, colour[2] = s2, colour[5] = 'f', colour[6] = 'f';
+      o << xs[j] << ys[i] << colour << "\"><title>" << Escape(name) << " / "
+        << Escape(cov.names[shown[j]]) << ": ρ = " << F("%.3f", r) << "</title></rect>";
     }
   }
   o << "</svg>\n";
+  const int left_out = static_cast<int>(cov.names.size()) - q;
+  if (left_out > 0) {
+    // What the map does not show, in one figure: the seat coordinate most
+    // correlated with anything else.
+    double largest = 0.0;
+    int at_i = 0, at_j = 0;
+    for (int i = 0; i < static_cast<int>(cov.names.size()); ++i) {
+      if (std::binary_search(shown.begin(), shown.end(), i)) continue;
+      for (int j = 0; j < static_cast<int>(cov.names.size()); ++j) {
+        if (j != i && std::abs(rho(i, j)) > std::abs(largest))
+          largest = rho(i, j), at_i = i, at_j = j;
+      }
+    }
+    o << "<p class=\"note\">The map leaves out the " << left_out << " seat coordinates (of "
+      << cov.names.size() << " free parameters; report.json's <code>correlation</code> holds them "
+      << "all). The largest correlation of a seat coordinate: " << Escape(cov.names[at_i]) << " / "
+      << Escape(cov.names[at_j]) << ", ρ = " << F("%.3f", largest) << ".</p>\n";
+  }
   return o.str();
 }
 
@@ -594,7 +628,7 @@ std::string HtmlReport(const CalibrationReport& report) {
 
   out << "<section id=\"correlation\"><h2>Correlation of the free parameters</h2>\n";
   if (r.covariance.ok) {
-    out << Heatmap(r.covariance);
+    out << Heatmap(r.covariance, r.model);
     const auto pairs = HighCorrelations(r.covariance);
     out << "<p>" << pairs.size() << " pair" << (pairs.size() == 1 ? "" : "s")
         << " with |ρ| &gt; 0.9";

@@ -820,6 +820,51 @@ TEST(Apps, ValidationNoCloserThanTheStartIsNamed) {
   }
 }
 
+// The correlation heatmap of report.html shows every free parameter up to
+// 64; beyond, the seats' coordinates are left out and named in a note (200
+// seats made a 50 MB page), while report.json keeps the whole matrix.
+TEST(Apps, HeatmapLeavesOutTheSeatsOfLargeArtifacts) {
+  testing::TempDir dir;
+  std::string seats = "seats:\n";
+  for (int k = 0; k < 22; ++k) {  // a ring of 22 seats, 700 mm out
+    const double angle = 2.0 * M_PI * k / 22;
+    seats += "  S" + std::to_string(k) + ": [" + std::to_string(700 * std::cos(angle)) + ", " +
+             std::to_string(700 * std::sin(angle)) + ", " + std::to_string(200 * (k % 2)) + "]\n";
+  }
+  const RunResult sim = RunCommand(
+      Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml --num_poses=0 --seats=" +
+      dir.Write("seats.yaml", seats) +
+      " --touches_per_seat=6 --touch_noise_mm=0.01 --seed=5 --lengths=S0-S11"
+      " --length_sigma_mm=0.001 --artifacts_out=" +
+      dir.File("lengths.yaml") + " --out=" + dir.File("touches.csv"));
+  ASSERT_EQ(sim.status, 0) << sim.err;
+  const struct {
+    std::string poses;
+    size_t free, shown;
+  } cases[] = {{dir.File("touches.csv") + " --artifacts=" + dir.File("lengths.yaml"), 87, 21},
+               {kSeats + " --artifacts=" + kLengths, 30, 30}};
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.poses);
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                                   " --poses=" + c.poses + " --quiet --out_dir=" + dir.File("out"));
+    ASSERT_EQ(r.status, 0) << r.err;
+    const auto json = nlohmann::json::parse(ReadFile(dir.File("out/report.json")));
+    EXPECT_EQ(json["correlation"]["names"].size(), c.free);
+    const std::string html = ReadFile(dir.File("out/report.html"));
+    EXPECT_EQ(CountOccurrences(html, "class=\"cell\""), c.shown * c.shown);
+    const size_t note = html.find("The map leaves out the ");
+    if (c.shown == c.free) {
+      EXPECT_EQ(note, std::string::npos);
+      continue;
+    }
+    ASSERT_NE(note, std::string::npos);
+    const std::string expected =
+        "The map leaves out the 66 seat coordinates (of 87 free parameters";
+    EXPECT_EQ(html.compare(note, expected.size(), expected), 0) << html.substr(note, 200);
+    EXPECT_EQ(html.find("seat_S3_y / "), html.find("seat_S3_y / ", note)) << "a seat in the map";
+  }
+}
+
 // Validation poses that are identification poses (the same file twice, or
 // an overlapping split) are named: there the validation measures the fit.
 TEST(Apps, ValidationPosesFromTheIdentificationAreNamed) {
