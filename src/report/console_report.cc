@@ -100,9 +100,8 @@ std::string ConsoleReport(const CalibrationReport& report) {
         << "; report.json has the 95 % intervals and correlations)\n";
     JointTable(out, r, beta, SigmaCell);
   }
-  out << "Identifiability: rank " << id.rank << " of " << id.num_parameters << " (structural "
-      << id.structural_rank << "), " << id.num_free << " free; condition number of the free set "
-      << F("%.3g", id.free_condition_number) << "\n";
+  out << "Identifiability: " << DescribeRank(id) << ", " << id.num_free
+      << " free; condition number of the free set " << F("%.3g", id.free_condition_number) << "\n";
   for (const CouplingReport& c : id.couplings) {
     out << "  " << HoldReasonName(c.kind) << ": " << ReadableRelation(c.coupling)
         << "  (held: " << c.coupling.held << ")\n";

@@ -530,9 +530,8 @@ std::string HtmlReport(const CalibrationReport& report) {
       << (has_validation ? std::to_string(report.validation_before->count) + " poses from " +
                                Escape(report.validation_path)
                          : std::string("none"))
-      << "</td></tr><tr><td>identifiability</td><td>rank " << id.rank << " of " << id.num_parameters
-      << " parameters (" << id.num_free << " free, " << id.couplings.size()
-      << " held by coupling or choice)"
+      << "</td></tr><tr><td>identifiability</td><td>" << Escape(DescribeRank(id)) << ", "
+      << id.num_free << " free, " << id.couplings.size() << " held by coupling or choice"
       << (id.weakly_determined.empty()
               ? std::string()
               : "; <span class=\"weak\">" + std::to_string(id.weakly_determined.size()) +

@@ -65,6 +65,30 @@ std::string DescribeBaseFrame(const BaseFrame& frame) {
          f("%.3f", big_t[2]) + ") mm";
 }
 
+std::string DescribeRank(const IdentifiabilityReport& id) {
+  std::string text = "rank " + std::to_string(id.rank) + " of " +
+                     std::to_string(id.num_parameters) + " (structural " +
+                     std::to_string(id.structural_rank);
+  const int extra = id.rank - id.structural_rank;
+  if (extra > 0 && id.structural_rank < static_cast<int>(id.singular_values.size()) &&
+      id.singular_values[0] > 0.0) {
+    const std::string largest =
+        io::FormatPrintf("%.2g", id.singular_values[id.structural_rank] / id.singular_values[0]) +
+        "·σ₁";
+    text += extra == 1 ? "; the data's one singular value above it, " + largest +
+                             ", is a null direction of noise-free data that the residuals make "
+                             "non-zero, and stays held"
+                       : "; the data's " + std::to_string(extra) +
+                             " singular values above it, the largest " + largest +
+                             ", are null directions of noise-free data that the residuals make "
+                             "non-zero, and stay held";
+  } else if (extra < 0) {
+    text += "; these poses leave " + std::to_string(-extra) + " direction" +
+            (extra == -1 ? "" : "s") + " open that other poses would fix";
+  }
+  return text + ")";
+}
+
 std::string JsonReport(const CalibrationReport& report) {
   const CalibrationResult& r = *report.result;
   json root;

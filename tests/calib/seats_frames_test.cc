@@ -16,6 +16,7 @@
 #include "armcal/io/pose_csv.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
+#include "armcal/report/report.h"
 #include "armcal/sim/simulator.h"
 
 namespace armcal {
@@ -168,6 +169,60 @@ TEST(Seats, ASeatTouchedOnceIsNamed) {
     said += w.rfind("seat a (line 62) has only one touch, which only locates the seat", 0) == 0;
   }
   EXPECT_EQ(said, 1);
+}
+
+// Rotating the arm about its base axis with its seats leaves the residuals'
+// lengths unchanged but turns them: with noise-free touches the data's rank
+// is the structural one, with noisy touches one more, by a singular value
+// that grows with the noise; the rank's words say so, and the mask holds
+// what the structure says.
+TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
+  std::vector<double> extra;
+  for (const double noise : {0.0, 0.01, 0.1}) {
+    SCOPED_TRACE(noise);
+    sim::SimulationOptions o;
+    o.num_poses = 0;
+    o.seats = kSeats;
+    o.touches_per_seat = 20;
+    o.touch_noise_mm = noise;
+    o.seed = 21;
+    Observations data = Simulate(o);
+    AddLength(&data, "A", "B", 0.001);
+    AddLength(&data, "B", "C", 0.001);
+    std::string error;
+    const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+    ASSERT_TRUE(r) << error;
+    const IdentifiabilityReport& id = r->identifiability;
+    EXPECT_EQ(id.structural_rank, 30);
+    EXPECT_EQ(id.num_free, 30);
+    const std::string words = report::DescribeRank(id);
+    if (noise == 0.0) {
+      EXPECT_EQ(id.rank, 30);
+      EXPECT_EQ(words, "rank 30 of 34 (structural 30)");
+      continue;
+    }
+    ASSERT_EQ(id.rank, 31);
+    extra.push_back(id.singular_values[30] / id.singular_values[0]);
+    EXPECT_LT(extra.back(), 1e-5);
+    EXPECT_EQ(
+        words.rfind("rank 31 of 34 (structural 30; the data's one singular value above it, ", 0),
+        0u)
+        << words;
+    EXPECT_NE(words.find("·σ₁, is a null direction of noise-free data that the residuals make "
+                         "non-zero, and stays held)"),
+              std::string::npos)
+        << words;
+  }
+  ASSERT_EQ(extra.size(), 2u);
+  EXPECT_GT(extra[1], 4.0 * extra[0]);  // 10× the noise
+  // Fewer than the structure allows: these poses leave directions open.
+  IdentifiabilityReport few;
+  few.rank = 21;
+  few.num_parameters = 25;
+  few.structural_rank = 23;
+  EXPECT_EQ(report::DescribeRank(few),
+            "rank 21 of 25 (structural 23; these poses leave 2 directions open that other poses "
+            "would fix)");
 }
 
 // Joint 2 within [30°, 35°] or [0°, 2°]: the structural analysis must reach

@@ -81,4 +81,12 @@ std::vector<std::string> AllWarnings(const CalibrationReport& report);
 /// -1800.276, 3000.423) mm" (x_instrument = R·p_base + T).
 std::string DescribeBaseFrame(const BaseFrame& frame);
 
+/// The rank in words, for the console and report.html: "rank 23 of 25
+/// (structural 23)". Where the data's rank differs from the structural one,
+/// why: above it, the extra singular values are null directions of
+/// noise-free data that the residuals make non-zero (a rotation of the arm
+/// with its seats rotates the residuals), and they stay held; below it,
+/// these poses leave directions open that other poses would fix.
+std::string DescribeRank(const IdentifiabilityReport& id);
+
 }  // namespace armcal::report
