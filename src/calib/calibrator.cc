@@ -1096,6 +1096,16 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
         io::FormatPrintf("%g", options_.outlier_sigma) + "): " + list +
         (options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
   }
+  // The loss, or the rejection, moved the estimates: the identifiability
+  // (rank, singular values, the couplings' coefficients) is reported where
+  // they are, not at the least-squares solution of all the poses.
+  if (problem_->Values() != solution_values_) {
+    if (!AnalyzeGeneric(&final_generic_, error) ||
+        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
+      return false;
+    }
+    solution_values_ = problem_->Values();
+  }
   Mark("robust loss and outliers");
   is_outlier_.assign(active_->num_poses(), false);
   if (!options_.reject_outliers) {

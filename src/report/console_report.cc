@@ -183,10 +183,18 @@ std::string ConsoleReport(const CalibrationReport& report) {
   if (!r.robust.outliers.empty()) {
     out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)
         << " mm):";
-    for (const OutlierReport& o : r.robust.outliers) {
+    // A file with thousands of gross errors would flood the terminal: the
+    // first ones by line, then a count.
+    constexpr size_t kListed = 20;
+    for (size_t k = 0; k < r.robust.outliers.size() && k < kListed; ++k) {
+      const OutlierReport& o = r.robust.outliers[k];
       out << "\n  line " << o.source.line << (o.id.empty() ? "" : " (" + o.id + ")") << ": "
           << F("%.4f", o.residual_mm) << " mm, " << F("%.1f", o.normalized_residual) << " σ"
           << (o.rejected ? ", rejected" : "");
+    }
+    if (r.robust.outliers.size() > kListed) {
+      out << "\n  … and " << r.robust.outliers.size() - kListed
+          << " more (report.json's outliers and report.html list each)";
     }
     out << "\n";
   }

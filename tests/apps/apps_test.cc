@@ -865,6 +865,52 @@ TEST(Apps, HeatmapLeavesOutTheSeatsOfLargeArtifacts) {
   }
 }
 
+// Thousands of gross errors would flood the terminal: the console lists the
+// first 20 outliers and counts the rest, which report.json and report.html
+// list each.
+TEST(Apps, ConsoleListsTheFirstOutliersAndCountsTheRest) {
+  testing::TempDir dir;
+  const RunResult sim = RunCommand(Bin("armcal_simulate") +
+                                   " --model=config/gao2016_table3.yaml --num_poses=200"
+                                   " --noise_mm=0.05 --seed=4 --out=" +
+                                   dir.File("clean.csv"));
+  ASSERT_EQ(sim.status, 0) << sim.err;
+  // 30 rows, every sixth from the first, 5 mm off in z.
+  std::istringstream clean(ReadFile(dir.File("clean.csv")));
+  std::string text, line;
+  int row = 0;
+  while (std::getline(clean, line)) {
+    if (!line.empty() && line[0] != '#' && line.rfind("id,", 0) != 0 && row++ % 6 == 0 &&
+        row <= 180) {
+      const size_t comma = line.rfind(',');
+      line = line.substr(0, comma + 1) + std::to_string(std::stod(line.substr(comma + 1)) + 5.0);
+    }
+    text += line + "\n";
+  }
+  const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                                 " --poses=" + dir.Write("gross.csv", text) +
+                                 " --loss=cauchy --out_dir=" + dir.File("out"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto json = nlohmann::json::parse(ReadFile(dir.File("out/report.json")));
+  ASSERT_EQ(json["outliers"].size(), 30u);
+  const size_t at = r.out.find("Outliers (normalised residual");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  const std::string listed = r.out.substr(at, r.out.find("\npass 1") - at);
+  EXPECT_EQ(CountOccurrences(listed, "\n  line "), 20u) << listed;
+  EXPECT_NE(listed.find("\n  … and 10 more (report.json's outliers and report.html list each)"),
+            std::string::npos)
+      << listed;
+  const std::string html = ReadFile(dir.File("out/report.html"));
+  const size_t table = html.find("<table id=\"outlier-table\">");
+  ASSERT_NE(table, std::string::npos);
+  EXPECT_EQ(CountOccurrences(html.substr(table, html.find("</table>", table) - table), "<tr><td>"),
+            30u);
+  for (const auto& o : json["outliers"]) {
+    const std::string cell = "</td><td>" + o["id"].get<std::string>() + "</td>";
+    EXPECT_NE(html.find(cell), std::string::npos) << o["id"];
+  }
+}
+
 // Validation poses that are identification poses (the same file twice, or
 // an overlapping split) are named: there the validation measures the fit.
 TEST(Apps, ValidationPosesFromTheIdentificationAreNamed) {

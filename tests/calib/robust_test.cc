@@ -113,5 +113,31 @@ TEST(Robust, RejectionReportsAndKeepsTheRank) {
   EXPECT_EQ(r.identifiability.num_free, 23);
 }
 
+// The identifiability is reported where the robust estimates are, not at
+// the least-squares solution that the gross errors pulled: the coupling
+// Δa6 = −l·Δtheta6 has the final l for its coefficient.
+TEST(Robust, IdentifiabilityIsReportedAtTheRobustSolution) {
+  Observations data = Seed().ident;
+  for (int i = 0; i < 50; i += 5) data.points[i].position_mm.z() += 20.0;
+  CalibrationOptions cauchy, reject;
+  cauchy.loss = LossType::kCauchy;
+  reject.reject_outliers = true;
+  for (const CalibrationOptions* options : {&cauchy, &reject}) {
+    CalibrationResult r;
+    ValidationError(*options, data, &r);
+    EXPECT_EQ(r.robust.outliers.size(), 10u);
+    const double l = r.model.probe.l;
+    EXPECT_NEAR(l, Seed().table3.probe.l, 0.05);
+    bool found = false;
+    for (const CouplingReport& c : r.identifiability.couplings) {
+      if (c.coupling.held != "theta6") continue;
+      ASSERT_EQ(c.coupling.partners, std::vector<std::string>{"a6"});
+      EXPECT_NEAR(c.coupling.coefficients[0], -l, 1e-6 * l);
+      found = true;
+    }
+    EXPECT_TRUE(found);
+  }
+}
+
 }  // namespace
 }  // namespace armcal
