@@ -187,6 +187,19 @@ std::optional<Eigen::MatrixXd> Inverse(const Eigen::MatrixXd& m) {
   return inverse;
 }
 
+// Whether M determines every parameter: its Cholesky pivots with unit
+// diagonal (each parameter's share of its information that the ones before
+// it do not explain) above rounding. A singular M can still factor, with a
+// pivot of 1e-16, and would predict a point uncertainty of 1e5 mm: 11 poses
+// (33 equations) for 34 parameters did.
+bool DeterminesEveryParameter(const Eigen::MatrixXd& m) {
+  if (!(m.diagonal().array() > 0.0).all()) return false;
+  const Eigen::VectorXd d = m.diagonal().cwiseSqrt().cwiseInverse();
+  const Eigen::LLT<Eigen::MatrixXd> llt(d.asDiagonal() * m * d.asDiagonal());
+  return llt.info() == Eigen::Success &&
+         llt.matrixLLT().diagonal().array().square().minCoeff() > 1e-12;
+}
+
 // The whitened rows of every candidate, grouped by axis: rows a·n … a·n+n−1
 // of `all` are the residuals a of the n candidates (3n × q), so that one
 // product serves every candidate and axis; and the seat each touches.
@@ -954,7 +967,8 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
       information.col(q + k).setZero();
       information(q + k, q + k) = 1.0;
     }
-    const auto covariance = structurally ? Inverse(information) : std::nullopt;
+    const auto covariance =
+        structurally && DeterminesEveryParameter(information) ? Inverse(information) : std::nullopt;
     prediction.determined = covariance.has_value();
     if (!covariance) {
       prediction.criterion = INFINITY;

@@ -18,6 +18,7 @@
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/io/model_io.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/sim/inverse_kinematics.h"
@@ -783,6 +784,48 @@ TEST(Planner, ALengthToAnUntouchedSeatCountsForNothing) {
   }
   EXPECT_NEAR(with_a->existing->point_rms_mm, without_a->existing->point_rms_mm,
               1e-9 * without_a->existing->point_rms_mm);
+}
+
+// Fewer equations than free parameters determine nothing: the first k rows
+// of a plan have no prediction while 3k is below the free parameters, and
+// one from the first k that can on. For this 9-joint arm (a random one of a
+// sweep; 34 free), 11 rows, one equation short, made a singular information
+// matrix that still factored, with a pivot at rounding level, and
+// armcal_plan predicted "the first 11 rows: 149393.2346 mm".
+TEST(Planner, PrefixesWithFewerEquationsThanParametersPredictNothing) {
+  const ArmModel arm = io::ParseModel(R"(convention: mdh
+links:
+  - {theta: -13.5536, d: 0.0000, a: 0.0000, alpha: 0.0000}
+  - {theta: -11.0897, d: 0.0000, a: 21.9183, alpha: 90.0000}
+  - {theta: 19.7079, d: 0.0000, a: -0.2268, alpha: -90.0000}
+  - {theta: 0.7573, d: 0.0000, a: 0.0000, alpha: -21.9077}
+  - {theta: 22.3553, d: 49.7229, a: 0.0000, alpha: -90.0000}
+  - {theta: -9.6944, d: 0.0000, a: -29.7134, alpha: -165.5784}
+  - {theta: -16.1689, d: -8.8792, a: -23.8779, alpha: 25.6240}
+  - {theta: 11.0442, d: 0.0000, a: 27.5783, alpha: 90.0000}
+  - {theta: 29.6955, d: -44.5852, a: 0.0000, alpha: 0.0000}
+probe: {l: 10.853, x: 14.68}
+)",
+                                      "r116.yaml");
+  std::vector<PlanCandidate> points;
+  for (const Eigen::VectorXd& q : RandomCandidates(arm, 5000, 1)) points.push_back({q, ""});
+  PlanOptions options;  // armcal_plan's defaults
+  options.num_poses = 30;
+  std::string error;
+  const auto plan = PlanPoses(arm, points, options, &error);
+  ASSERT_TRUE(plan) << error;
+  const int free = static_cast<int>(plan->plan.stddev.size());
+  ASSERT_EQ(free, 34);
+  ASSERT_EQ(plan->prefix_point_rms_mm.size(), 30u);
+  for (int k = 1; k <= 30; ++k) {
+    const double rms = plan->prefix_point_rms_mm[k - 1];
+    if (3 * k < free) {
+      EXPECT_FALSE(std::isfinite(rms)) << k << " rows: " << rms;
+    } else {
+      EXPECT_TRUE(std::isfinite(rms)) << k << " rows";
+      EXPECT_LT(rms, 1.0) << k << " rows";  // mm: σ = 0.05 mm
+    }
+  }
 }
 
 // The order to measure: each prefix of the plan ends with the pose whose
