@@ -61,6 +61,19 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
+// Where σ is estimated from few residual degrees of freedom ν, σ̂ (and the
+// prediction built on it) is itself uncertain by about 1/√(2ν): a clause
+// for the warnings that compare the validation with the prediction.
+std::string FewDegreesOfFreedom(bool noise_stated, const FitReport& fit) {
+  if (noise_stated || !(fit.inlier_dof > 0.0) || fit.inlier_dof >= 30.0) return "";
+  return "; or chance: σ̂, and the prediction with it, rests on " +
+         io::FormatPrintf("%.4g", fit.inlier_dof) + " residual degrees of freedom (" +
+         std::to_string(fit.num_poses) + " poses for " + std::to_string(fit.num_free) +
+         " free parameters) and is uncertain by about ±" +
+         io::FormatPrintf("%.0f", 100.0 / std::sqrt(2.0 * fit.inlier_dof)) +
+         " %: measure more poses";
+}
+
 // The validation errors after calibration against what the calibration's
 // own uncertainty and the measurements' noise predict at those poses; after
 // a best-fit alignment when that is how the validation is judged.
@@ -110,7 +123,8 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
         (with_columns == validation.size() ? std::string("the validation's sigma columns")
                                            : Fixed(sigma, 4) + " mm per axis, " + fallback) +
         "): the validation measurements are noisier than that, or the model misses what they "
-        "show (poses beyond the identification's, temperature, load, elasticity)");
+        "show (poses beyond the identification's, temperature, load, elasticity)" +
+        FewDegreesOfFreedom(stated, result.fit));
   }
 }
 

@@ -508,6 +508,30 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
       << noisy_err;
   EXPECT_NE(ReadFile(dir.File("noisy/report.html")).find("validation against prediction"),
             std::string::npos);
+  EXPECT_EQ(noisy_err.find("or chance"), std::string::npos) << noisy_err;  // 127 dof
+  // From 12 poses (13 residual degrees of freedom), σ̂ is itself uncertain.
+  {
+    std::istringstream ident(ReadFile(SourcePath(kIdent)));
+    std::string row, first12;
+    int kept = 0;
+    while (std::getline(ident, row) && kept < 13) {  // the header and 12 rows
+      if (row.empty() || row[0] == '#') continue;
+      first12 += row + "\n";
+      ++kept;
+    }
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                                   " --poses=" + dir.Write("first12.csv", first12) +
+                                   " --validation=" + dir.File("noisy.csv") +
+                                   " --quiet --out_dir=" + dir.File("few"));
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_NE(r.err.find("times what the calibration predicts at those poses"), std::string::npos)
+        << r.err;
+    EXPECT_NE(r.err.find("; or chance: σ̂, and the prediction with it, rests on 13 residual degrees "
+                         "of freedom (12 poses for 23 free parameters) and is uncertain by about "
+                         "±20 %: measure more poses\n"),
+              std::string::npos)
+        << r.err;
+  }
   // The same rows with their σ.
   std::istringstream rows(ReadFile(dir.File("noisy.csv")));
   std::string line, with_sigma;
