@@ -565,6 +565,7 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
 }
 
 }  // namespace
+
 std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoint>& reference,
                                                   const std::vector<ReferencePoint>& rows) {
   const std::vector<std::pair<uint64_t, size_t>> keyed = SortedByHash(reference, false);

@@ -390,8 +390,10 @@ std::string Heatmap(const CovarianceReport& cov, const ArmModel& model) {
     for (int i = 0; i < static_cast<int>(cov.names.size()); ++i) {
       if (std::binary_search(shown.begin(), shown.end(), i)) continue;
       for (int j = 0; j < static_cast<int>(cov.names.size()); ++j) {
-        if (j != i && std::abs(rho(i, j)) > std::abs(largest))
-          largest = rho(i, j), at_i = i, at_j = j;
+        if (j == i || !(std::abs(rho(i, j)) > std::abs(largest))) continue;
+        largest = rho(i, j);
+        at_i = i;
+        at_j = j;
       }
     }
     o << "<p class=\"note\">The map leaves out the " << left_out << " seat coordinates (of "
