@@ -966,9 +966,17 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
     solution_values_ = problem_->Values();
     Mark("analysis at the solution");
     const std::vector<int> free_columns = Minus(order_, held_);
+    // Coupled for any data of these types, by the structure at the solution:
+    // the analysis at the start can miss a coupling (where the starting
+    // model could not reach a seat, the real touches stood in for generic
+    // ones, and their misfit hides the seats' rotation with the arm), and
+    // these data's noise would not show it.
+    const std::vector<int> coupled =
+        WithoutPrior(Minus(free_columns, SelectIndependent(final_generic_, free_columns)));
+    const std::vector<int> structurally_free = Minus(free_columns, coupled);
     const std::vector<int> dropped =
-        WithoutPrior(Minus(free_columns, SelectIndependent(final_data_, free_columns)));
-    if (dropped.empty() || !options_.auto_mask) break;
+        WithoutPrior(Minus(structurally_free, SelectIndependent(final_data_, structurally_free)));
+    if ((coupled.empty() && dropped.empty()) || !options_.auto_mask) break;
     if (pass + 1 == options_.max_passes) {
       result_.warnings.push_back("the rank dropped again at the solution after " +
                                  std::to_string(options_.max_passes) +
@@ -976,13 +984,36 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
       break;
     }
     std::vector<std::string> list;
+    for (int c : coupled) {
+      Hold(c, HoldReason::kStructural);
+      list.push_back(names_[c]);
+      // Held, as the others coupled, at its initial value: the first solve
+      // moved it along a direction the data do not see.
+      const ParameterEntry& e = Entry(c);
+      if (IsArmParameter(e.id.kind)) {
+        problem_->BlockPointers()[e.block][e.index] = GetParameter(initial_, e.id);
+      }
+    }
+    if (!coupled.empty()) {
+      result_.warnings.push_back("the structure at the solution couples " + Join(list) +
+                                 " too, which the analysis at the starting model missed: "
+                                 "holding " +
+                                 (coupled.size() == 1 ? "it" : "them") + " and solving again");
+    }
+    std::vector<std::string> dropped_names;
     for (int c : dropped) {
       Hold(c, HoldReason::kRankDropped);
+      dropped_names.push_back(names_[c]);
       list.push_back(names_[c]);
     }
-    reason = "rank dropped at the solution; also holding " + Join(list);
-    result_.warnings.push_back("the rank dropped at the solution: holding " + Join(list) +
-                               " and solving again");
+    if (!dropped.empty()) {
+      result_.warnings.push_back("the rank dropped at the solution: holding " +
+                                 Join(dropped_names) + " and solving again");
+    }
+    reason = std::string(coupled.empty()   ? "rank dropped at the solution"
+                         : dropped.empty() ? "coupled at the solution"
+                                           : "coupled, and the rank dropped, at the solution") +
+             "; also holding " + Join(list);
   }
   return true;
 }

@@ -77,11 +77,11 @@ std::string DescribeRank(const IdentifiabilityReport& id) {
         "·σ₁";
     text += extra == 1 ? "; the data's one singular value above it, " + largest +
                              ", is a null direction of noise-free data that the residuals make "
-                             "non-zero, and stays held"
+                             "non-zero"
                        : "; the data's " + std::to_string(extra) +
                              " singular values above it, the largest " + largest +
                              ", are null directions of noise-free data that the residuals make "
-                             "non-zero, and stay held";
+                             "non-zero";
   } else if (extra < 0) {
     text += "; these poses leave " + std::to_string(-extra) + " direction" +
             (extra == -1 ? "" : "s") + " open that other poses would fix";

@@ -209,7 +209,7 @@ TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
         0u)
         << words;
     EXPECT_NE(words.find("·σ₁, is a null direction of noise-free data that the residuals make "
-                         "non-zero, and stays held)"),
+                         "non-zero)"),
               std::string::npos)
         << words;
   }
@@ -223,6 +223,63 @@ TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
   EXPECT_EQ(report::DescribeRank(few),
             "rank 21 of 25 (structural 23; these poses leave 2 directions open that other poses "
             "would fix)");
+}
+
+// A 3-joint arm whose shoulder axes meet and whose probe stays at one
+// distance from that point: its reach is a sphere, and the starting model's
+// inverse kinematics found no generic touch of seat S0, so the real touches
+// stood in, and their misfit hid the seats' rotation with theta1 (found by a
+// sweep: theta1 came out free at ± 9.2°). The structure at the solution
+// couples it: held at its initial value, with a warning, and the free set
+// is the structural rank.
+TEST(Seats, ACouplingTheStartingModelMissedIsHeldAtTheSolution) {
+  const ArmModel nominal = io::ParseModel(R"(convention: dh
+links:
+  - {theta: 28.2012, d: 309.9496, a: 0.0000, alpha: 90.0000}
+  - {theta: -9.7568, d: 0.0000, a: 0.0000, alpha: 90.0000}
+  - {theta: -19.4142, d: 0.0000, a: -108.7838, alpha: -90.0000}
+probe: {l: 100.63}
+joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170]]
+)",
+                                          "nominal.yaml");
+  const ArmModel truth = io::ParseModel(R"(convention: dh
+links:
+  - {theta: 28.2458161306, d: 310.17947563369, a: 0.217709724441, alpha: 89.975361609103}
+  - {theta: -9.817927816148, d: 0.267064184998, a: 0.315212375329, alpha: 90.007727213469}
+  - {theta: -19.39870773301, d: 0.138751622768, a: -108.595075279379, alpha: -90.005357439918}
+probe: {l: 100.354185097886}
+joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170]]
+)",
+                                        "truth.yaml");
+  sim::SimulationOptions o;
+  o.num_poses = 0;
+  o.seats = {{"S0", {29.199564, 144.995986, 319.107197}},
+             {"S1", {133.546614, 59.500638, 285.756872}},
+             {"S2", {-123.049409, -50.837266, 375.024383}}};
+  o.touches_per_seat = 8;
+  o.touch_noise_mm = 0.005;
+  o.seed = 11;
+  Observations data = testing::SimulateObservations(truth, o);
+  data.lengths = {testing::BallBar(o.seats, "S0", "S1", 0.001),
+                  testing::BallBar(o.seats, "S1", "S2", 0.001)};
+  std::string error;
+  const auto r = Calibrate(nominal, nominal, data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_EQ(r->identifiability.structural_rank, 18);
+  EXPECT_EQ(r->identifiability.num_free, 18);
+  const ParameterEstimate* theta1 = nullptr;
+  for (const ParameterEstimate& p : r->parameters) theta1 = p.name == "theta1" ? &p : theta1;
+  ASSERT_NE(theta1, nullptr);
+  EXPECT_EQ(theta1->status, ParameterStatus::kFixedCoupled);
+  EXPECT_NEAR(theta1->estimate, 28.2012, 1e-9);
+  int said = 0;
+  for (const std::string& w : r->warnings) {
+    said += w ==
+            "the structure at the solution couples theta1 too, which the analysis at the "
+            "starting model missed: holding it and solving again";
+  }
+  EXPECT_EQ(said, 1);
+  EXPECT_LT(r->identifiability.free_condition_number, 1e5);
 }
 
 // Joint 2 within [30°, 35°] or [0°, 2°]: the structural analysis must reach

@@ -198,8 +198,9 @@ struct ParameterEstimate {
   double initial = 0.0;
   double estimate = 0.0;
   std::optional<double> stddev;  // 0 for held parameters
-  // 95 % interval estimate ± t·stddev (Student t with m − p degrees of
-  // freedom when σ is estimated, normal when it is known).
+  // 95 % interval estimate ± t·stddev (Student t with σ̂'s degrees of
+  // freedom, FitReport::inlier_dof, when σ is estimated; normal when it is
+  // known).
   std::optional<double> ci95_low, ci95_high;
   ParameterStatus status = ParameterStatus::kEstimated;
   HoldReason hold_reason = HoldReason::kNone;

@@ -85,7 +85,7 @@ std::string DescribeBaseFrame(const BaseFrame& frame);
 /// (structural 23)". Where the data's rank differs from the structural one,
 /// why: above it, the extra singular values are null directions of
 /// noise-free data that the residuals make non-zero (a rotation of the arm
-/// with its seats rotates the residuals), and they stay held; below it,
+/// with its seats rotates the residuals), not information; below it,
 /// these poses leave directions open that other poses would fix.
 std::string DescribeRank(const IdentifiabilityReport& id);
 
