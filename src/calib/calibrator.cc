@@ -700,7 +700,7 @@ bool Calibration::AnalyzeCurrent(IdentifiabilityAnalysis* analysis, std::string*
 bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string* error) const {
   const ArmModel current = problem_->CurrentModel();
   const BaseFrame frame = problem_->CurrentFrame();
-  const std::map<std::string, Eigen::Vector3d> seats = problem_->CurrentSeats();
+  std::map<std::string, Eigen::Vector3d> seats = problem_->CurrentSeats();
   Observations generic;
   generic.num_joints = current.num_joints();
   if (!active_->points.empty()) {
@@ -723,6 +723,7 @@ bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string*
     // the seat. (The real touches themselves misfit the current model, and
     // misfit hides couplings: joint 2 within [0°, 2°] hid theta1's.)
     const int wanted = std::clamp(given, 12, 40);
+    const size_t first_generic = generic.seat_touches.size();
     int reached = 0;
     auto add_solved = [&](const Eigen::VectorXd& start, sim::JointLimitHandling limits) {
       const auto q = sim::SolveInverseKinematics(current, seats.at(name),
@@ -734,18 +735,35 @@ bool Calibration::AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string*
       generic.seat_touches.push_back(touch);
       ++reached;
     };
-    for (const auto limits :
-         {sim::JointLimitHandling::kTurnsAfterSolve, sim::JointLimitHandling::kBounds}) {
-      for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
-        add_solved(sim::RandomJointReadings(current, &rng), limits);
+    auto reach = [&] {
+      for (const auto limits :
+           {sim::JointLimitHandling::kTurnsAfterSolve, sim::JointLimitHandling::kBounds}) {
+        for (int k = 0; k < 3 * wanted && reached < wanted; ++k) {
+          add_solved(sim::RandomJointReadings(current, &rng), limits);
+        }
       }
-    }
-    int tried = 0;
-    for (const SeatTouch& t : active_->seat_touches) {
-      if (reached == wanted || tried == 3 * wanted) break;
-      if (t.seat != name) continue;
-      add_solved(t.joints_rad, sim::JointLimitHandling::kBounds);
-      ++tried;
+      int tried = 0;
+      for (const SeatTouch& t : active_->seat_touches) {
+        if (reached == wanted || tried == 3 * wanted) break;
+        if (t.seat != name) continue;
+        add_solved(t.joints_rad, sim::JointLimitHandling::kBounds);
+        ++tried;
+      }
+    };
+    reach();
+    if (reached < 3) {
+      // An arm whose reach is a surface (shoulder axes that meet, a probe
+      // at one distance from them) reaches no point just off it, and the
+      // seat's position may be: the structure is the same at the point
+      // where the first real touch puts the probe, which it reaches.
+      generic.seat_touches.resize(first_generic);
+      reached = 0;
+      for (const SeatTouch& t : active_->seat_touches) {
+        if (t.seat != name) continue;
+        seats[name] = ProbePosition(current, t.joints_rad.data());
+        break;
+      }
+      reach();
     }
     if (reached < 3) {  // unreachable for the current model: use the real touches
       for (const SeatTouch& t : active_->seat_touches) {

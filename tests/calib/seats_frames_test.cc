@@ -226,13 +226,16 @@ TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
 }
 
 // A 3-joint arm whose shoulder axes meet and whose probe stays at one
-// distance from that point: its reach is a sphere, and the starting model's
-// inverse kinematics found no generic touch of seat S0, so the real touches
-// stood in, and their misfit hid the seats' rotation with theta1 (found by a
-// sweep: theta1 came out free at ± 9.2°). The structure at the solution
-// couples it: held at its initial value, with a warning, and the free set
-// is the structural rank.
-TEST(Seats, ACouplingTheStartingModelMissedIsHeldAtTheSolution) {
+// distance from that point: its reach is a sphere, and seat S0, given to a
+// millionth of a millimetre, lies just off it, so the starting model's
+// inverse kinematics found no generic touch of it. The real touches stood
+// in, and their misfit hid the seats' rotation with theta1 (found by a
+// sweep: theta1 came out free at ± 9.2°). The structural analysis now
+// places such a seat where the first real touch puts the probe, which the
+// arm reaches: theta1 is held from the start at its initial value, and the
+// free set is the structural rank. (Had the start still missed it, the
+// structure at the solution would hold it, with a warning.)
+TEST(Seats, ASeatJustOffTheStartingModelsReachStillShowsTheStructure) {
   const ArmModel nominal = io::ParseModel(R"(convention: dh
 links:
   - {theta: 28.2012, d: 309.9496, a: 0.0000, alpha: 90.0000}
@@ -272,13 +275,10 @@ joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170]]
   ASSERT_NE(theta1, nullptr);
   EXPECT_EQ(theta1->status, ParameterStatus::kFixedCoupled);
   EXPECT_NEAR(theta1->estimate, 28.2012, 1e-9);
-  int said = 0;
+  EXPECT_EQ(r->summary.passes.size(), 1u);  // held from the start
   for (const std::string& w : r->warnings) {
-    said += w ==
-            "the structure at the solution couples theta1 too, which the analysis at the "
-            "starting model missed: holding it and solving again";
+    EXPECT_EQ(w.find("the structure at the solution couples"), std::string::npos) << w;
   }
-  EXPECT_EQ(said, 1);
   EXPECT_LT(r->identifiability.free_condition_number, 1e5);
 }
 
