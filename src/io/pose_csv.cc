@@ -385,11 +385,17 @@ Eigen::Vector3d PositionOf(const ReferencePoint& p) {
 }
 Eigen::Vector3d PositionOf(const SeatTouch&) { return Eigen::Vector3d::Zero(); }
 
+// The same measurement: joint readings, seat and position.
+template <typename Row>
+bool SameMeasurement(const Row& a, const Row& b) {
+  return a.joints_rad == b.joints_rad && SeatOf(a) == SeatOf(b) &&
+         PositionOf(a).cwiseEqual(PositionOf(b)).all();
+}
+
+// The same values but the id: the measurement and its sigmas.
 template <typename Row>
 bool SameValues(const Row& a, const Row& b) {
-  return a.joints_rad == b.joints_rad && SeatOf(a) == SeatOf(b) &&
-         PositionOf(a).cwiseEqual(PositionOf(b)).all() && a.sigma_mm == b.sigma_mm &&
-         a.has_sigma == b.has_sigma;
+  return SameMeasurement(a, b) && a.sigma_mm == b.sigma_mm && a.has_sigma == b.has_sigma;
 }
 
 void MixHash(double value, uint64_t* hash) {
@@ -575,8 +581,7 @@ std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoi
     auto it = std::lower_bound(keyed.begin(), keyed.end(), std::make_pair(hash, size_t{0}));
     for (; it != keyed.end() && it->first == hash; ++it) {
       const ReferencePoint& match = reference[it->second];
-      if (match.joints_rad == row.joints_rad &&
-          PositionOf(match).cwiseEqual(PositionOf(row)).all()) {
+      if (SameMeasurement(match, row)) {
         shared.emplace_back(row.source.line, match.source.line);
         break;
       }
