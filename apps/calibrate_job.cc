@@ -61,19 +61,6 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
-// Where σ is estimated from few residual degrees of freedom ν, σ̂ (and the
-// prediction built on it) is itself uncertain by about 1/√(2ν): a clause
-// for the warnings that compare the validation with the prediction.
-std::string FewDegreesOfFreedom(bool noise_stated, const FitReport& fit) {
-  if (noise_stated || !(fit.inlier_dof > 0.0) || fit.inlier_dof >= 30.0) return "";
-  return "; or chance: σ̂, and the prediction with it, rests on " +
-         io::FormatPrintf("%.4g", fit.inlier_dof) + " residual degrees of freedom (" +
-         std::to_string(fit.num_poses) + " poses for " + std::to_string(fit.num_free) +
-         " free parameters) and is uncertain by about ±" +
-         io::FormatPrintf("%.0f", 100.0 / std::sqrt(2.0 * fit.inlier_dof)) +
-         " %: measure more poses";
-}
-
 // The validation errors after calibration against what the calibration's
 // own uncertainty and the measurements' noise predict at those poses; after
 // a best-fit alignment when that is how the validation is judged.
@@ -95,25 +82,14 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
       with_columns == validation.size() ? "the validation's sigma columns"
       : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
                          : fallback;
-  PredictionCheck check;
-  if (aligned) {
-    check = CheckAlignedPrediction(result, validation, sigmas, options.solver.num_threads);
-  } else {
-    // In an instrument's frame, the frame's uncertainty and its correlation
-    // with the arm's parameters count too.
-    std::vector<double> variances;
-    if (result.base_frame) {
-      variances = FramedPointVariances(result, validation, options.solver.num_threads);
-    } else {
-      for (double radius : report->point_uncertainty.radius_mm)
-        variances.push_back(radius * radius);
-    }
-    if (variances.size() != validation.size()) return;
-    check = CheckPrediction(report->validation_errors_after, variances, sigmas);
-  }
+  PredictionCheckOptions check_options;
+  check_options.aligned = aligned;
+  check_options.sigma_dof = stated ? INFINITY : result.fit.inlier_dof;
+  check_options.num_threads = options.solver.num_threads;
+  const PredictionCheck check = CheckPrediction(result, validation, sigmas, check_options);
   if (!(check.predicted_rms_mm > 0.0)) return;
   report->validation_prediction = check;
-  if (check.ratio > kPredictionRatioLimit) {
+  if (PredictionContradicted(check)) {
     report->evaluation_warnings.push_back(
         std::string("validation: the errors after calibration") +
         (aligned ? " and a best-fit alignment" : "") + " (3-D RMS " +
@@ -122,9 +98,9 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
         " mm, from its own uncertainty and a measurement σ of " +
         (with_columns == validation.size() ? std::string("the validation's sigma columns")
                                            : Fixed(sigma, 4) + " mm per axis, " + fallback) +
-        "): the validation measurements are noisier than that, or the model misses what they "
-        "show (poses beyond the identification's, temperature, load, elasticity)" +
-        FewDegreesOfFreedom(stated, result.fit));
+        "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
+        ": the validation measurements are noisier than that, or the model misses what they "
+        "show (poses beyond the identification's, temperature, load, elasticity)");
   }
 }
 

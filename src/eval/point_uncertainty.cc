@@ -3,8 +3,10 @@
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include "armcal/calib/calibration_problem.h"
+#include "armcal/calib/distributions.h"
 #include "armcal/eval/seat_statistics.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
@@ -50,128 +52,223 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
   return u;
 }
 
+namespace {
+
+// The Jacobian of a point in the instrument's frame, x = R·(p + t), with
+// respect to the arm's parameters and the frame's free ones, and the
+// covariance of those columns.
+class FramedJacobian {
+ public:
+  explicit FramedJacobian(const CalibrationResult& result)
+      : arm_(result.model),
+        model_(result.model),
+        rotation_(result.base_frame->rotation.toRotationMatrix()),
+        translation_(result.base_frame->translation) {
+    const CovarianceReport& cov = result.covariance;
+    std::vector<int> index;
+    for (const std::string& name : result.model.covariance->names) {
+      index.push_back(std::find(cov.names.begin(), cov.names.end(), name) - cov.names.begin());
+    }
+    num_arm_ = static_cast<int>(index.size());
+    for (size_t k = 0; k < cov.names.size(); ++k) {
+      const auto kind = CalibrationParameterKind(cov.names[k], result.model);
+      if (!kind || IsArmParameter(*kind) || *kind == ParameterKind::kSeat) continue;
+      index.push_back(static_cast<int>(k));
+      frame_.push_back({*kind, cov.names[k].back() - 'x'});
+    }
+    const int q = static_cast<int>(index.size());
+    covariance_.resize(q, q);
+    for (int i = 0; i < q; ++i) {
+      for (int j = 0; j < q; ++j) covariance_(i, j) = cov.matrix(index[i], index[j]);
+    }
+  }
+  const Eigen::MatrixXd& covariance() const { return covariance_; }
+  Eigen::MatrixXd Jacobian(const double* joints) const {
+    Eigen::MatrixXd jacobian(3, covariance_.cols());
+    jacobian.leftCols(num_arm_) = arm_.Jacobian(joints);
+    const Eigen::Vector3d v = ProbePosition(model_, joints) + translation_;
+    for (size_t f = 0; f < frame_.size(); ++f) {
+      const Eigen::Vector3d axis = Eigen::Vector3d::Unit(frame_[f].second);
+      // R·Exp(δ)·v: ∂/∂δ_k = R·(e_k × v); a translation moves v itself.
+      jacobian.col(num_arm_ + f) =
+          frame_[f].first == ParameterKind::kFrameRotation ? axis.cross(v) : axis;
+    }
+    return rotation_ * jacobian;
+  }
+
+ private:
+  ProbeCovariance arm_;
+  const ArmModel& model_;
+  Eigen::Matrix3d rotation_;
+  Eigen::Vector3d translation_;
+  int num_arm_ = 0;
+  std::vector<std::pair<ParameterKind, int>> frame_;  // kind, axis
+  Eigen::MatrixXd covariance_;
+};
+
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
+// The sums over poses that trace C and trace C² need (point_uncertainty.h),
+// with D_k = diag d_k; the G terms only for an alignment.
+struct ErrorMoments {
+  explicit ErrorMoments(int q)
+      : m(Eigen::MatrixXd::Zero(q, q)), a(Eigen::MatrixXd::Zero(6, q)), b(a) {}
+  double model = 0.0;          // Σ trace J_k·Σ·J_kᵀ
+  double noise = 0.0;          // Σ trace D_k
+  double noise_scaled = 0.0;   // the same over the poses whose σ is σ̂
+  double model_noise = 0.0;    // Σ trace J_k·Σ·J_kᵀ·D_k
+  double noise_squared = 0.0;  // Σ trace D_k²
+  Eigen::MatrixXd m;           // Σ J_kᵀ·J_k
+  Eigen::MatrixXd a, b;        // Σ G_kᵀ·J_k, Σ G_kᵀ·D_k·J_k
+  Matrix6d gtg = Matrix6d::Zero(), n = Matrix6d::Zero(), n_scaled = Matrix6d::Zero(),
+           n2 = Matrix6d::Zero();  // Σ G_kᵀ·G_k, G_kᵀ·D_k·G_k (all, σ̂'s), G_kᵀ·D_k²·G_k
+
+  void Add(const Eigen::MatrixXd& j, const Eigen::MatrixXd& sigma, const Eigen::Vector3d& d,
+           bool scaled, const Eigen::Matrix<double, 3, 6>* g) {
+    // Coefficient-wise products: for 3 rows, faster than Eigen's blocked ones.
+    const Eigen::Matrix3d c = j.lazyProduct(sigma).lazyProduct(j.transpose());
+    model += c.trace();
+    noise += d.sum();
+    noise_scaled += scaled ? d.sum() : 0.0;
+    model_noise += c.diagonal().dot(d);
+    noise_squared += d.squaredNorm();
+    m.noalias() += j.transpose().lazyProduct(j);
+    if (!g) return;
+    a.noalias() += g->transpose() * j;
+    b.noalias() += g->transpose() * d.asDiagonal() * j;
+    gtg.noalias() += g->transpose() * *g;
+    const Matrix6d gdg = g->transpose() * d.asDiagonal() * *g;
+    n += gdg;
+    if (scaled) n_scaled += gdg;
+    n2.noalias() += g->transpose() * d.cwiseAbs2().asDiagonal() * *g;
+  }
+  void Merge(const ErrorMoments& o) {
+    model += o.model;
+    noise += o.noise;
+    noise_scaled += o.noise_scaled;
+    model_noise += o.model_noise;
+    noise_squared += o.noise_squared;
+    m += o.m;
+    a += o.a;
+    b += o.b;
+    gtg += o.gtg;
+    n += o.n;
+    n_scaled += o.n_scaled;
+    n2 += o.n2;
+  }
+};
+
+// trace C, trace C² and the share of trace C that σ̂ scales, from the sums;
+// h = (GᵀG)⁺ (zero without an alignment) and H = G·h·Gᵀ, so that P = I − H:
+//   trace C  = Σ trace J·Σ·Jᵀ − trace h·A·Σ·Aᵀ + Σ trace D − trace h·N,
+//   trace C² = trace (Σ·K)² + 2·(Σ trace J·Σ·Jᵀ·D − 2·trace h·B·Σ·Aᵀ
+//              + trace h·N·h·A·Σ·Aᵀ) + Σ trace D² − 2·trace h·N₂ + trace (h·N)²,
+// K = JᵀP·J = M − Aᵀ·h·A.
+PredictionCheck Finish(const ErrorMoments& s, const Eigen::MatrixXd& sigma, const Matrix6d& h,
+                       double observed, size_t n, double sigma_dof) {
+  const Eigen::MatrixXd as = s.a * sigma;
+  const Matrix6d asa = as * s.a.transpose();
+  const double model = s.model - (h * asa).trace();
+  const double mean = model + s.noise - (h * s.n).trace();
+  const Eigen::MatrixXd sk = sigma * (s.m - s.a.transpose() * h * s.a);
+  const Matrix6d hn = h * s.n;
+  const double cross =
+      s.model_noise - 2.0 * (h * s.b * as.transpose()).trace() + (hn * h * asa).trace();
+  const double square = sk.cwiseProduct(sk.transpose()).sum() + 2.0 * cross + s.noise_squared -
+                        2.0 * (h * s.n2).trace() + (hn * hn).trace();
+  PredictionCheck check;
+  check.observed_rms_mm = std::sqrt(observed / n);
+  check.predicted_rms_mm = std::sqrt(std::max(0.0, mean) / n);
+  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
+  if (!(mean > 0.0) || !(square > 0.0)) return check;
+  check.effective_dof = mean * mean / square;
+  const double share =
+      std::clamp((model + s.noise_scaled - (h * s.n_scaled).trace()) / mean, 0.0, 1.0);
+  check.sigma_dof =
+      std::isfinite(sigma_dof) && share > 0.0 ? sigma_dof / (share * share) : INFINITY;
+  check.p_value = PredictionPValue(check.ratio, check.effective_dof, check.sigma_dof);
+  return check;
+}
+
+}  // namespace
+
 std::vector<double> FramedPointVariances(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads) {
-  const CovarianceReport& cov = result.covariance;
-  if (!cov.ok || !result.model.covariance || !result.base_frame || poses.empty()) return {};
-  // Columns of J_x (before R, which leaves the trace unchanged): the arm's
-  // parameters in the order of ProbeCovariance's Jacobian, then the frame's.
-  std::vector<int> index;
-  for (const std::string& name : result.model.covariance->names) {
-    index.push_back(std::find(cov.names.begin(), cov.names.end(), name) - cov.names.begin());
+  if (!result.covariance.ok || !result.model.covariance || !result.base_frame || poses.empty()) {
+    return {};
   }
-  const int num_arm = static_cast<int>(index.size());
-  std::vector<std::pair<ParameterKind, int>> frame;  // kind, axis
-  for (size_t k = 0; k < cov.names.size(); ++k) {
-    const auto kind = CalibrationParameterKind(cov.names[k], result.model);
-    if (!kind || IsArmParameter(*kind) || *kind == ParameterKind::kSeat) continue;
-    index.push_back(static_cast<int>(k));
-    frame.push_back({*kind, cov.names[k].back() - 'x'});
-  }
-  const int q = static_cast<int>(index.size());
-  Eigen::MatrixXd sigma(q, q);
-  for (int i = 0; i < q; ++i) {
-    for (int j = 0; j < q; ++j) sigma(i, j) = cov.matrix(index[i], index[j]);
-  }
-  const ProbeCovariance arm(result.model);
-  const Eigen::Vector3d& t = result.base_frame->translation;
+  const FramedJacobian framed(result);
   std::vector<double> out(poses.size());
   internal::ForEachShare(poses.size(), std::max(1, num_threads), [&](size_t begin, size_t end) {
-    Eigen::MatrixXd jacobian(3, q);
     for (size_t k = begin; k < end; ++k) {
-      const double* joints = poses[k].joints_rad.data();
-      jacobian.leftCols(num_arm) = arm.Jacobian(joints);
-      const Eigen::Vector3d v = ProbePosition(result.model, joints) + t;
-      for (size_t f = 0; f < frame.size(); ++f) {
-        const Eigen::Vector3d axis = Eigen::Vector3d::Unit(frame[f].second);
-        // R·Exp(δ)·v: ∂/∂δ_k = R·(e_k × v); a translation moves v itself.
-        jacobian.col(num_arm + f) =
-            frame[f].first == ParameterKind::kFrameRotation ? axis.cross(v) : axis;
-      }
-      out[k] = std::max(0.0, (jacobian * sigma * jacobian.transpose()).trace());
+      const Eigen::MatrixXd j = framed.Jacobian(poses[k].joints_rad.data());
+      out[k] = std::max(0.0, (j * framed.covariance() * j.transpose()).trace());
     }
   });
   return out;
 }
 
-PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
-                                const std::vector<double>& model_variance_mm2,
-                                const std::vector<Eigen::Vector3d>& measurement_sigma_mm) {
-  PredictionCheck check;
-  double observed = 0.0, predicted = 0.0;
-  for (size_t k = 0; k < errors.size(); ++k) {
-    observed += errors[k].squaredNorm();
-    predicted += model_variance_mm2[k] + measurement_sigma_mm[k].squaredNorm();
-  }
-  check.observed_rms_mm = std::sqrt(observed / errors.size());
-  check.predicted_rms_mm = std::sqrt(predicted / errors.size());
-  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
-  return check;
+double PredictionPValue(double ratio, double effective_dof, double sigma_dof) {
+  if (!(effective_dof > 0.0) || std::isnan(ratio)) return NAN;
+  if (!(sigma_dof <= 1e7)) return ChiSquareUpperTail(effective_dof * ratio * ratio, effective_dof);
+  return FUpperTail(ratio * ratio, effective_dof, sigma_dof);
 }
 
-PredictionCheck CheckAlignedPrediction(const CalibrationResult& result,
-                                       const std::vector<ReferencePoint>& poses,
-                                       const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
-                                       int num_threads) {
+PredictionCheck CheckPrediction(const CalibrationResult& result,
+                                const std::vector<ReferencePoint>& poses,
+                                const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                const PredictionCheckOptions& options) {
   const size_t n = poses.size();
-  if (!result.covariance.ok || !result.model.covariance || n < kMinAlignedPoints) return {};
-  const BaseFrame frame = FitBaseFrame(result.model, poses);
+  if (!result.covariance.ok || !result.model.covariance || n == 0 ||
+      (options.aligned && n < kMinAlignedPoints)) {
+    return {};
+  }
+  // The model's points in the references' frame, and the Jacobian there.
+  const ProbeCovariance arm(result.model);
+  std::optional<FramedJacobian> framed;
+  BaseFrame frame;
+  if (options.aligned) {
+    frame = FitBaseFrame(result.model, poses);
+  } else if (result.base_frame) {
+    frame = *result.base_frame;
+    framed.emplace(result);
+  }
   const Eigen::Matrix3d rotation = frame.rotation.toRotationMatrix();
-  std::vector<Eigen::Vector3d> aligned(n);
+  const Eigen::MatrixXd& sigma = framed ? framed->covariance() : result.model.covariance->matrix;
+  std::vector<Eigen::Vector3d> points(n);
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   double observed = 0.0;
   for (size_t k = 0; k < n; ++k) {
-    aligned[k] = frame.ToInstrument(ProbePosition(result.model, poses[k].joints_rad.data()));
-    mean += aligned[k] / static_cast<double>(n);
-    observed += (aligned[k] - poses[k].position_mm).squaredNorm();
+    points[k] = frame.ToInstrument(ProbePosition(result.model, poses[k].joints_rad.data()));
+    mean += points[k] / static_cast<double>(n);
+    observed += (points[k] - poses[k].position_mm).squaredNorm();
   }
-  // Per share: Σ trace J_k·Σ·J_kᵀ + trace D_k, A, GᵀG and Σ G_kᵀ·D_k·G_k.
-  const ProbeCovariance arm(result.model);
-  const Eigen::MatrixXd& sigma = result.model.covariance->matrix;
-  const int p = static_cast<int>(sigma.rows());
-  struct Sums {
-    double traces = 0.0;
-    Eigen::MatrixXd a;
-    Eigen::Matrix<double, 6, 6> gtg = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::Matrix<double, 6, 6> noise = Eigen::Matrix<double, 6, 6>::Zero();
-  };
-  const size_t shares = std::min(n, static_cast<size_t>(std::max(1, num_threads)));
-  std::vector<Sums> sums(shares);
+  const bool scaled_model = std::isfinite(options.sigma_dof);
+  const size_t shares = std::min(n, static_cast<size_t>(std::max(1, options.num_threads)));
+  std::vector<ErrorMoments> sums(shares, ErrorMoments(static_cast<int>(sigma.rows())));
   // One share per thread, each summed on its own, then in share order.
   internal::ForEachShare(shares, static_cast<int>(shares), [&](size_t share, size_t) {
-    Sums& s = sums[share];
-    s.a = Eigen::MatrixXd::Zero(6, p);
     Eigen::Matrix<double, 3, 6> g;
     g.leftCols<3>().setIdentity();
     for (size_t k = share * n / shares; k < (share + 1) * n / shares; ++k) {
-      const Eigen::MatrixXd j = rotation * arm.Jacobian(poses[k].joints_rad.data());
-      const Eigen::Vector3d v = aligned[k] - mean;
+      const double* joints = poses[k].joints_rad.data();
+      const Eigen::MatrixXd j = framed ? framed->Jacobian(joints) : rotation * arm.Jacobian(joints);
+      const Eigen::Vector3d v = points[k] - mean;
       // ω × v = −[v]×·ω: the alignment's small rotation about ū.
       g.rightCols<3>() << 0, v.z(), -v.y(), -v.z(), 0, v.x(), v.y(), -v.x(), 0;
-      const Eigen::Matrix3d d = measurement_sigma_mm[k].cwiseAbs2().asDiagonal();
-      s.traces += (j * sigma * j.transpose()).trace() + d.trace();
-      s.a += g.transpose() * j;
-      s.gtg += g.transpose() * g;
-      s.noise += g.transpose() * d * g;
+      sums[share].Add(j, sigma, measurement_sigma_mm[k].cwiseAbs2(),
+                      scaled_model && !poses[k].has_sigma, options.aligned ? &g : nullptr);
     }
   });
-  Sums total = sums[0];
-  for (size_t t = 1; t < shares; ++t) {
-    total.traces += sums[t].traces;
-    total.a += sums[t].a;
-    total.gtg += sums[t].gtg;
-    total.noise += sums[t].noise;
-  }
+  for (size_t t = 1; t < shares; ++t) sums[0].Merge(sums[t]);
   // (GᵀG)⁺: points on one line leave the rotation about it open, and it
   // moves none of them.
-  const Eigen::Matrix<double, 6, 6> h = total.gtg.completeOrthogonalDecomposition().pseudoInverse();
-  const double absorbed = (h * (total.a * sigma * total.a.transpose() + total.noise)).trace();
-  PredictionCheck check;
-  check.aligned = true;
-  check.observed_rms_mm = std::sqrt(observed / n);
-  check.predicted_rms_mm = std::sqrt(std::max(0.0, total.traces - absorbed) / n);
-  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
+  const Matrix6d h = options.aligned
+                         ? Matrix6d(sums[0].gtg.completeOrthogonalDecomposition().pseudoInverse())
+                         : Matrix6d::Zero();
+  PredictionCheck check = Finish(sums[0], sigma, h, observed, n, options.sigma_dof);
+  check.aligned = options.aligned;
   return check;
 }
 

@@ -78,8 +78,12 @@ void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
   const PredictionCheck& check = *report.validation_prediction;
   out << "Validation against prediction" << (check.aligned ? " (after the alignment)" : "")
       << ": 3-D RMS " << F("%.4f", check.observed_rms_mm) << " mm observed, "
-      << F("%.4f", check.predicted_rms_mm) << " mm predicted (" << F("%.2f", check.ratio)
-      << "×; measurement σ from " << report.measurement_sigma_from << ")\n";
+      << F("%.4f", check.predicted_rms_mm) << " mm predicted (" << F("%.2f", check.ratio) << "×";
+  if (!std::isnan(check.p_value)) {
+    out << "; a ratio this large by chance: " << io::FormatPValue("%.2g", check.p_value) << ", on "
+        << F("%.3g", check.effective_dof) << " effective degrees of freedom";
+  }
+  out << "; measurement σ from " << report.measurement_sigma_from << ")\n";
 }
 
 }  // namespace

@@ -590,9 +590,14 @@ std::string HtmlReport(const CalibrationReport& report) {
     const PredictionCheck& check = *report.validation_prediction;
     out << "<tr><td>validation against prediction"
         << (check.aligned ? " (after best-fit alignment)" : "") << "</td><td>"
-        << (check.ratio > kPredictionRatioLimit ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
+        << (PredictionContradicted(check) ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
         << F("%.4f", check.observed_rms_mm) << " mm observed, " << F("%.4f", check.predicted_rms_mm)
-        << " mm predicted (" << F("%.2f", check.ratio) << "×)</span></td></tr>";
+        << " mm predicted (" << F("%.2f", check.ratio) << "×";
+    if (!std::isnan(check.p_value)) {
+      out << "; a ratio this large by chance: " << io::FormatPValue("%.2g", check.p_value)
+          << ", on " << F("%.3g", check.effective_dof) << " effective degrees of freedom";
+    }
+    out << ")</span></td></tr>";
   }
   out << "<tr><td>solver</td><td>" << Escape(r.summary.BriefReport()) << "</td></tr>"
       << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";

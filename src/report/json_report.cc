@@ -222,6 +222,9 @@ std::string JsonReport(const CalibrationReport& report) {
                      {"predicted_rms_mm", Num(check->predicted_rms_mm)},
                      {"ratio", Num(check->ratio)},
                      {"aligned", check->aligned},
+                     {"effective_dof", Num(check->effective_dof)},
+                     {"sigma_dof", Num(check->sigma_dof)},
+                     {"p_value", Num(check->p_value)},
                      {"measurement_sigma_mm", Num(report.measurement_sigma_mm)},
                      {"measurement_sigma_from", report.measurement_sigma_from}}
               : json(nullptr);

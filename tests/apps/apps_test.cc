@@ -14,6 +14,7 @@
 
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
+#include "armcal/eval/point_uncertainty.h"
 #include "armcal/io/artifacts.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/number_format.h"
@@ -508,8 +509,15 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
       << noisy_err;
   EXPECT_NE(ReadFile(dir.File("noisy/report.html")).find("validation against prediction"),
             std::string::npos);
-  EXPECT_EQ(noisy_err.find("or chance"), std::string::npos) << noisy_err;  // 127 dof
-  // From 12 poses (13 residual degrees of freedom), σ̂ is itself uncertain.
+  // Noise at 200 poses: chance does not give 3 times the prediction.
+  EXPECT_LT(noisy["p_value"].get<double>(), 1e-20);
+  EXPECT_GT(noisy["effective_dof"].get<double>(), 100.0);
+  EXPECT_NEAR(noisy["sigma_dof"].get<double>(), 127.0, 1e-6);  // every σ is σ̂'s
+  EXPECT_NE(noisy_err.find("and chance gives a ratio this large with p = "), std::string::npos)
+      << noisy_err;
+  // From 12 poses (13 residual degrees of freedom), σ̂ is itself uncertain,
+  // and the prediction is mostly the parameters' error: the test allows for
+  // both.
   {
     std::istringstream ident(ReadFile(SourcePath(kIdent)));
     std::string row, first12;
@@ -526,10 +534,13 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
     ASSERT_EQ(r.status, 0) << r.err;
     EXPECT_NE(r.err.find("times what the calibration predicts at those poses"), std::string::npos)
         << r.err;
-    EXPECT_NE(r.err.find("; or chance: σ̂, and the prediction with it, rests on 13 residual degrees "
-                         "of freedom (12 poses for 23 free parameters) and is uncertain by about "
-                         "±20 %: measure more poses\n"),
-              std::string::npos)
+    const auto few =
+        nlohmann::json::parse(ReadFile(dir.File("few/report.json")))["validation"]["prediction"];
+    EXPECT_NEAR(few["sigma_dof"].get<double>(), 13.0, 1e-6);
+    EXPECT_LT(few["effective_dof"].get<double>(), 100.0);
+    EXPECT_GT(few["p_value"].get<double>(), 1e-5);
+    EXPECT_LT(few["p_value"].get<double>(), kPredictionAlpha);
+    EXPECT_NE(r.err.find("and chance gives a ratio this large with p = "), std::string::npos)
         << r.err;
   }
   // The same rows with their σ.

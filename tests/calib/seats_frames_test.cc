@@ -426,6 +426,7 @@ TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
   };
   const BaseFrameRotationManifold rotation;
   bool frame_correlated = false;
+  Eigen::MatrixXd stacked(3 * poses.size(), cov.names.size());
   for (size_t i = 0; i < poses.size(); ++i) {
     Eigen::MatrixXd jacobian(3, cov.names.size());
     for (size_t k = 0; k < cov.names.size(); ++k) {
@@ -467,8 +468,25 @@ TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
     }
     const double arm_only = (arm_jacobian * cov.matrix * arm_jacobian.transpose()).trace();
     frame_correlated |= std::abs(arm_only - expected) > 0.05 * expected;
+    stacked.middleRows(3 * i, 3) = jacobian;
   }
   EXPECT_TRUE(frame_correlated);
+  // The validation check as given, in the instrument's frame, with noise
+  // that differs per axis (so that the frame's rotation counts): its mean
+  // and scatter from C = J·Σ·Jᵀ + D on the stacked Jacobian.
+  std::vector<Eigen::Vector3d> sigmas;
+  Eigen::VectorXd d(3 * poses.size());
+  for (size_t i = 0; i < poses.size(); ++i) {
+    sigmas.push_back(Eigen::Vector3d(0.002, 0.02, 0.006) * (1.0 + i));
+    d.segment<3>(3 * i) = sigmas.back().cwiseAbs2();
+  }
+  const Eigen::MatrixXd c =
+      stacked * cov.matrix * stacked.transpose() + Eigen::MatrixXd(d.asDiagonal());
+  const PredictionCheck check = CheckPrediction(*r, poses, sigmas);
+  EXPECT_NEAR(check.predicted_rms_mm, std::sqrt(c.trace() / poses.size()),
+              1e-4 * check.predicted_rms_mm);
+  const double dof = c.trace() * c.trace() / (c * c).trace();
+  EXPECT_NEAR(check.effective_dof, dof, 1e-4 * dof);
 }
 
 // Tight priors on a seat do not move the hold off the arm's placement: the
@@ -493,36 +511,93 @@ TEST(Seats, PriorsOnASeatLeaveThePlacementHeld) {
   EXPECT_EQ(held, (std::vector<std::string>{"theta1", "d1", "theta6", "alpha6"}));
 }
 
-// The prediction after a best-fit alignment against Monte Carlo: models
-// drawn from the calibration's covariance and references with noise of
-// their own σ per axis, in a rotated frame, each aligned as the report
-// aligns them. Few points show the alignment's share: with four, it takes
+// Q = Σ_k |e_k|² of each of `draws` simulated validations: a model drawn
+// from the calibration's covariance against references with noise of their
+// σ per axis, aligned as the report aligns them where `aligned`.
+std::vector<double> SimulatedSquaredErrors(const CalibrationResult& r,
+                                           const std::vector<ReferencePoint>& poses,
+                                           const std::vector<Eigen::Vector3d>& sigmas, bool aligned,
+                                           int draws, std::mt19937_64* rng) {
+  const ParameterCovariance& cov = *r.model.covariance;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(cov.matrix);
+  const Eigen::MatrixXd root =
+      eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+  std::normal_distribution<double> normal;
+  std::vector<double> out;
+  for (int d = 0; d < draws; ++d) {
+    Eigen::VectorXd z(cov.names.size());
+    for (int i = 0; i < z.size(); ++i) z[i] = normal(*rng);
+    const Eigen::VectorXd delta = root * z;
+    ArmModel drawn = r.model;
+    for (size_t i = 0; i < cov.names.size(); ++i) {
+      const auto id = ParseParameterName(cov.names[i], drawn);
+      EXPECT_TRUE(id) << cov.names[i];
+      if (id) SetParameter(&drawn, *id, GetParameter(drawn, *id) + delta[i]);
+    }
+    std::vector<ReferencePoint> noisy = poses;
+    for (size_t k = 0; k < noisy.size(); ++k) {
+      for (int a = 0; a < 3; ++a) noisy[k].position_mm[a] += sigmas[k][a] * normal(*rng);
+    }
+    double q = 0.0;
+    for (const Eigen::Vector3d& e :
+         aligned ? AlignedPositionErrors(drawn, noisy) : PositionErrors(drawn, noisy)) {
+      q += e.squaredNorm();
+    }
+    out.push_back(q);
+  }
+  return out;
+}
+
+// The check's mean, scatter and p value against simulated validations: the
+// predicted RMS is √(mean Q/n), the effective degrees of freedom k =
+// (mean Q)²/(var Q/2), and p < 0.1 in a tenth of them.
+void ExpectCheckMatchesSimulation(const PredictionCheck& check, const std::vector<double>& q,
+                                  size_t num_poses) {
+  double mean = 0.0, square = 0.0;
+  for (double v : q) mean += v / q.size();
+  for (double v : q) square += (v - mean) * (v - mean) / (q.size() - 1);
+  const double simulated_rms = std::sqrt(mean / num_poses);
+  EXPECT_NEAR(check.predicted_rms_mm, simulated_rms, 0.03 * simulated_rms);
+  const double simulated_dof = mean * mean / (square / 2.0);
+  EXPECT_NEAR(check.effective_dof, simulated_dof, 0.15 * simulated_dof);
+  int below = 0;
+  for (double v : q) {
+    below += PredictionPValue(std::sqrt(v / num_poses) / check.predicted_rms_mm,
+                              check.effective_dof, INFINITY) < 0.1;
+  }
+  EXPECT_NEAR(below / static_cast<double>(q.size()), 0.1, 0.03);
+}
+
+// The prediction after a best-fit alignment against Monte Carlo, in a
+// rotated frame. Few points show the alignment's share: with four, it takes
 // half of the noise (6 of 12 coordinates).
-TEST(Seats, AlignedPredictionIsTheMeanOfAlignedErrors) {
+TEST(Seats, AlignedPredictionIsTheMeanAndScatterOfAlignedErrors) {
   Observations data = SeatData(0.01, 3);
   AddLength(&data, "A", "B", 0.001);
   std::string error;
   const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
   ASSERT_TRUE(r && r->covariance.ok && r->model.covariance) << error;
-  const ParameterCovariance& cov = *r->model.covariance;
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(cov.matrix);
-  const Eigen::MatrixXd root =
-      eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
   const Eigen::Matrix3d rotation = (Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitZ()) *
                                     Eigen::AngleAxisd(-1.1, Eigen::Vector3d::UnitX()))
                                        .toRotationMatrix();
   const Eigen::Vector3d shift(250, -40, 1200);
   std::mt19937_64 rng(9);
-  std::normal_distribution<double> normal;
-  for (const int num_poses : {4, 30}) {
-    SCOPED_TRACE(num_poses);
+  // The last: less noise, so that its cross terms with the model's error,
+  // and the alignment's share of them, count.
+  for (const auto& [num_poses, percent] :
+       std::vector<std::pair<int, int>>{{4, 100}, {30, 100}, {4, 30}}) {
+    SCOPED_TRACE(::testing::Message() << num_poses << " poses, σ at " << percent << " %");
+    const double scale = percent / 100.0;
     std::vector<ReferencePoint> poses = ReferenceData(num_poses, 0.0, 23).points;
     std::vector<Eigen::Vector3d> sigmas;
     for (size_t k = 0; k < poses.size(); ++k) {
       poses[k].position_mm = rotation * ProbePosition(r->model, poses[k].joints_rad.data()) + shift;
-      sigmas.push_back(Eigen::Vector3d(0.004, 0.012, 0.008) * (1.0 + (k % 3)));
+      sigmas.push_back(Eigen::Vector3d(0.004, 0.012, 0.008) * (1.0 + (k % 3)) * scale);
     }
-    const PredictionCheck check = CheckAlignedPrediction(*r, poses, sigmas, 2);
+    PredictionCheckOptions options;
+    options.aligned = true;
+    options.num_threads = 2;
+    const PredictionCheck check = CheckPrediction(*r, poses, sigmas, options);
     EXPECT_TRUE(check.aligned);
     EXPECT_LT(check.observed_rms_mm, 1e-9);  // the references are the model's own points
     double unaligned = 0.0;                  // what the check without the alignment would predict
@@ -533,27 +608,52 @@ TEST(Seats, AlignedPredictionIsTheMeanOfAlignedErrors) {
     }();
     for (size_t k = 0; k < poses.size(); ++k) unaligned += variances[k] + sigmas[k].squaredNorm();
     unaligned = std::sqrt(unaligned / poses.size());
-    const int draws = 2000;
-    double sum = 0.0;
-    for (int d = 0; d < draws; ++d) {
-      Eigen::VectorXd z(cov.names.size());
-      for (int i = 0; i < z.size(); ++i) z[i] = normal(rng);
-      const Eigen::VectorXd delta = root * z;
-      ArmModel drawn = r->model;
-      for (size_t i = 0; i < cov.names.size(); ++i) {
-        const auto id = ParseParameterName(cov.names[i], drawn);
-        ASSERT_TRUE(id) << cov.names[i];
-        SetParameter(&drawn, *id, GetParameter(drawn, *id) + delta[i]);
-      }
-      std::vector<ReferencePoint> noisy = poses;
-      for (size_t k = 0; k < noisy.size(); ++k) {
-        for (int a = 0; a < 3; ++a) noisy[k].position_mm[a] += sigmas[k][a] * normal(rng);
-      }
-      for (const Eigen::Vector3d& e : AlignedPositionErrors(drawn, noisy)) sum += e.squaredNorm();
-    }
-    const double simulated = std::sqrt(sum / (draws * poses.size()));
-    EXPECT_NEAR(check.predicted_rms_mm, simulated, 0.03 * simulated);
+    ExpectCheckMatchesSimulation(check, SimulatedSquaredErrors(*r, poses, sigmas, true, 3000, &rng),
+                                 poses.size());
     EXPECT_LT(check.predicted_rms_mm, (num_poses == 4 ? 0.8 : 0.98) * unaligned);
+  }
+}
+
+// The same for errors as given, in the base frame, where noise dominates
+// (k near 3n) and where the parameters' error does (k near the few
+// directions it moves the points in); σ̂ on ν degrees of freedom that scales
+// every σ makes the prediction's own ν' = ν.
+TEST(Points, PredictionIsTheMeanAndScatterOfErrors) {
+  CalibrationOptions calibration;
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), ReferenceData(12, 0.05, 31), calibration, &error);
+  ASSERT_TRUE(r && r->covariance.ok && r->model.covariance) << error;
+  std::vector<ReferencePoint> poses = ReferenceData(200, 0.0, 32).points;
+  for (ReferencePoint& p : poses) p.position_mm = ProbePosition(r->model, p.joints_rad.data());
+  std::mt19937_64 rng(10);
+  for (const double noise : {0.5, 0.001}) {
+    SCOPED_TRACE(noise);
+    const std::vector<Eigen::Vector3d> sigmas(poses.size(), Eigen::Vector3d::Constant(noise));
+    const PredictionCheck check = CheckPrediction(*r, poses, sigmas);
+    EXPECT_FALSE(check.aligned);
+    EXPECT_EQ(check.sigma_dof, INFINITY);
+    ExpectCheckMatchesSimulation(
+        check, SimulatedSquaredErrors(*r, poses, sigmas, false, 3000, &rng), poses.size());
+    if (noise == 0.001) {
+      EXPECT_LT(check.effective_dof, 10.0);
+    } else {
+      EXPECT_GT(check.effective_dof, 200.0);
+    }
+    PredictionCheckOptions estimated;
+    estimated.sigma_dof = 13.0;
+    EXPECT_NEAR(CheckPrediction(*r, poses, sigmas, estimated).sigma_dof, 13.0, 1e-9);
+    // σ given per pose does not scale with σ̂: the prediction's share that
+    // does is the model's, and ν' = ν/share².
+    std::vector<ReferencePoint> stated = poses;
+    for (ReferencePoint& p : stated) {
+      p.has_sigma = true;
+      p.sigma_mm = Eigen::Vector3d::Constant(noise);
+    }
+    const PredictionCheck partly = CheckPrediction(*r, stated, sigmas, estimated);
+    double model = 0.0;
+    for (const Eigen::Matrix3d& c : PointCovariances(*r, poses)) model += c.trace();
+    const double share = model / (partly.predicted_rms_mm * partly.predicted_rms_mm * poses.size());
+    EXPECT_NEAR(partly.sigma_dof, 13.0 / (share * share), 1e-6 * partly.sigma_dof);
   }
 }
 

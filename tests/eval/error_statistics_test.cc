@@ -65,33 +65,28 @@ TEST(ErrorStatistics, QuantileEqualsInterpolationOfTheSortedValues) {
   }
 }
 
-TEST(PredictionCheck, DefinitionAndExpectation) {
-  const PredictionCheck exact = CheckPrediction({{3.0, 0.0, 0.0}, {0.0, 4.0, 0.0}}, {1.0, 4.0},
-                                                {{1.0, 0.0, 0.0}, {0.0, 1.0, 1.0}});
-  EXPECT_DOUBLE_EQ(exact.observed_rms_mm, std::sqrt(12.5));
-  EXPECT_DOUBLE_EQ(exact.predicted_rms_mm, 2.0);  // √((1 + 1 + 4 + 2)/2)
-  EXPECT_DOUBLE_EQ(exact.ratio, std::sqrt(12.5) / 2.0);
-  // Errors drawn from the predicted distribution (model part and noise):
-  // the ratio is 1 up to its scatter, about 1/√(2·3·n) for n poses.
-  std::mt19937_64 rng(5);
-  std::normal_distribution<double> normal;
-  std::uniform_real_distribution<double> uniform(0.0, 0.1);
-  std::vector<double> variances;
-  std::vector<Eigen::Vector3d> errors, sigmas;
-  for (int k = 0; k < 4000; ++k) {
-    const double radius = uniform(rng);
-    const Eigen::Vector3d sigma(uniform(rng), 0.05, 0.02);
-    variances.push_back(radius * radius);
-    sigmas.push_back(sigma);
-    Eigen::Vector3d e;
-    for (int a = 0; a < 3; ++a) {
-      e[a] = std::sqrt(radius * radius / 3.0 + sigma[a] * sigma[a]) * normal(rng);
-    }
-    errors.push_back(e);
-  }
-  EXPECT_NEAR(CheckPrediction(errors, variances, sigmas).ratio, 1.0, 0.03);
-  for (Eigen::Vector3d& e : errors) e *= 2.5;
-  EXPECT_GT(CheckPrediction(errors, variances, sigmas).ratio, kPredictionRatioLimit);
+// The chance of a validation ratio at least this large: χ²(k)/k with σ
+// stated, F(k, ν') with σ estimated (values from scipy.stats).
+TEST(PredictionCheck, PValueOfTheRatio) {
+  EXPECT_NEAR(PredictionPValue(2.0, 1.0, INFINITY), 0.04550026389635857, 1e-12);
+  EXPECT_NEAR(PredictionPValue(2.0, 3.0, 10.0), 0.04134768103608254, 1e-12);
+  EXPECT_NEAR(PredictionPValue(2.6, 2.1, 77.0), 0.001676217527241947, 1e-12);
+  EXPECT_NEAR(PredictionPValue(2.5, 2.5, 1e9), 0.0007683432887873612, 1e-12);  // as χ²
+  EXPECT_TRUE(std::isnan(PredictionPValue(2.0, 0.0, INFINITY)));
+  EXPECT_TRUE(std::isnan(PredictionPValue(NAN, 3.0, INFINITY)));
+  // Noise at 300 poses: a ratio of 1.1 is already beyond chance; one
+  // direction of parameter error: a ratio of 2.5 is not.
+  EXPECT_LT(PredictionPValue(1.1, 900.0, INFINITY), 1e-4);
+  EXPECT_GT(PredictionPValue(2.5, 1.0, INFINITY), kPredictionAlpha);
+  PredictionCheck check;
+  check.ratio = 2.5;
+  check.p_value = 0.012;
+  EXPECT_FALSE(PredictionContradicted(check));  // chance explains it
+  check.p_value = 0.004;
+  EXPECT_TRUE(PredictionContradicted(check));
+  check.ratio = 1.5;
+  check.p_value = 1e-9;
+  EXPECT_FALSE(PredictionContradicted(check));  // beyond chance, yet within twice
 }
 
 }  // namespace

@@ -17,6 +17,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 #include <vector>
 
 #include "armcal/calib/calibrator.h"
@@ -54,51 +55,83 @@ std::vector<double> FramedPointVariances(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads = 1);
 
-/// Errors e_i = model − reference at poses with a predicted uncertainty
-/// against what that and the measurement noise predict:
+/// Validation errors against what the calibration predicts for them. At
+/// pose k the error e_k = model − reference is, linearised, J_k·δ + ε_k:
+/// δ ~ N(0, Σ) the parameters' error (Σ their covariance, J_k = ∂x_k/∂p the
+/// point's Jacobian) and ε_k ~ N(0, D_k) the reference's noise (D_k =
+/// diag σ_k², per axis, mm²). Judged after a best-fit rigid alignment (for
+/// seat touches, which leave the arm's placement open, and references in
+/// another frame), the errors are P·e, P = I − G·(GᵀG)⁺·Gᵀ with G_k = [I,
+/// −[u_k − ū]×] (u_k the aligned model point, ū their mean): the alignment
+/// absorbs what a rigid motion explains; otherwise P = I. With C = P·(J·Σ·Jᵀ
+/// + D)·P and Q = Σ_k |(P·e)_k|² over the n poses,
 ///
-///   observed  = √(mean |e_i|²),
-///   predicted = √(mean (v_i + σ_x,i² + σ_y,i² + σ_z,i²)),
+///   observed  = √(Q/n),   predicted = √(E Q / n) = √(trace C / n),
+///   ratio     = observed / predicted,
+///   var Q     = 2·trace C²,   k = (trace C)² / trace C²,
 ///
-/// with v_i the model's variance at pose i (trace Σ_p, mm²), the expectation
-/// of observed² when the model is right and the references carry noise σ_i
-/// (per axis, mm). A ratio near 1 says the reported
-/// uncertainties hold at these poses; well above 1, the errors have a cause
-/// that neither shows.
+/// so that Q ≈ (trace C/k)·χ²(k) (Satterthwaite): k counts the independent
+/// directions the errors vary in. Noise at many poses gives k near 3n; a
+/// prediction made mostly of the parameters' error, one draw of δ seen at
+/// every pose, gives k near the few directions of δ that move the points
+/// most, and then a ratio of 2 is not rare (from 32 seat touches of a
+/// 4-joint arm, one calibration in 40 reached 2.5). Where σ̂ (fit.sigma_mm,
+/// on ν residual degrees of freedom) scales Σ and the σ_k not given per
+/// pose, the prediction is itself uncertain: a share s of trace C scales with
+/// σ̂², which is χ²(ν)/ν distributed, so the prediction is as if on ν' = ν/s²
+/// degrees of freedom and ratio² ≈ F(k, ν') (χ²(k)/k with σ stated, ν' = ∞).
+/// `p_value` is the chance of a ratio at least this large.
+///
+///   PredictionCheckOptions o;
+///   o.aligned = true;                        // seat touches
+///   o.sigma_dof = result.fit.inlier_dof;     // σ estimated
+///   PredictionCheck c = CheckPrediction(result, validation, sigmas, o);
+///   if (PredictionContradicted(c)) ...       // more than chance explains
 struct PredictionCheck {
   double observed_rms_mm = 0.0;
   double predicted_rms_mm = 0.0;
-  double ratio = 0.0;    // observed / predicted
-  bool aligned = false;  // after a best-fit rigid alignment (CheckAlignedPrediction)
+  double ratio = 0.0;           // observed / predicted
+  bool aligned = false;         // after a best-fit rigid alignment
+  double effective_dof = NAN;   // k
+  double sigma_dof = INFINITY;  // ν', the prediction's own degrees of freedom
+  double p_value = NAN;         // P(ratio this large or larger | the model is right)
 };
-/// A ratio above this is named in a warning: at two, the errors' variance
-/// is four times the predicted one, far beyond its scatter.
-constexpr double kPredictionRatioLimit = 2.0;
-/// `errors`, `model_variance_mm2` and `measurement_sigma_mm` have one entry
-/// per pose (at least one).
-PredictionCheck CheckPrediction(const std::vector<Eigen::Vector3d>& errors,
-                                const std::vector<double>& model_variance_mm2,
-                                const std::vector<Eigen::Vector3d>& measurement_sigma_mm);
 
-/// The same check of the errors after a best-fit rigid alignment of the
-/// model's points onto the references (AlignedPositionErrors): for seat
-/// touches, which leave the arm's placement open, and references in another
-/// frame. The alignment absorbs whatever part of the model's error and of the
-/// noise a rigid motion explains, so the prediction is of the projected
-/// errors. Linearised, with G_k = [I, −[u_k − ū]×] (u_k the aligned model
-/// point, ū their mean), e = J·δ + ε (δ ~ N(0, Σ), ε_k ~ N(0, D_k)) and
-/// P = I − G·(GᵀG)⁺·Gᵀ:
-///
-///   E Σ_k |(P·e)_k|² = Σ_k (trace J_k·Σ·J_kᵀ + trace D_k)
-///                      − trace((GᵀG)⁺·(A·Σ·Aᵀ + Σ_k G_kᵀ·D_k·G_k)),   A = Σ_k G_kᵀ·J_k,
-///
-/// J_k = R·∂FK(q_k)/∂(arm parameters). `measurement_sigma_mm` has one entry
-/// per pose; zeros (no check) without a covariance or with fewer than three
-/// poses. The same values for a given `num_threads` (different counts agree
-/// to rounding: shares are summed).
-PredictionCheck CheckAlignedPrediction(const CalibrationResult& result,
-                                       const std::vector<ReferencePoint>& poses,
-                                       const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
-                                       int num_threads = 1);
+struct PredictionCheckOptions {
+  // Judge the errors after a best-fit rigid alignment of the model's points
+  // onto the references (AlignedPositionErrors), with the arm's parameters
+  // (an instrument frame is replaced by the alignment). Otherwise the errors
+  // as given: in the base frame, or with CalibrationResult::base_frame in
+  // the instrument's, where the frame's uncertainty and its correlation with
+  // the arm's parameters count (the columns of FramedPointVariances).
+  bool aligned = false;
+  // ν, the degrees of freedom of σ̂ where σ̂ scaled the covariance and the
+  // measurement σ of every pose without its own (ReferencePoint::has_sigma);
+  // infinity when σ was stated (--noise_mm).
+  double sigma_dof = INFINITY;
+  // The same values for a given count; different counts agree to rounding
+  // (shares are summed).
+  int num_threads = 1;
+};
+
+/// `measurement_sigma_mm` has one entry per pose. Zeros (no check) without a
+/// covariance, without poses, or aligned with fewer than kMinAlignedPoints.
+PredictionCheck CheckPrediction(const CalibrationResult& result,
+                                const std::vector<ReferencePoint>& poses,
+                                const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                const PredictionCheckOptions& options = {});
+
+/// P(X ≥ ratio²) for X ~ F(k, ν'), or χ²(k)/k where ν' is infinite (above
+/// 1e7 too); NaN unless k > 0.
+double PredictionPValue(double ratio, double effective_dof, double sigma_dof);
+
+/// A ratio above this, and less likely by chance than kPredictionAlpha, is
+/// named in a warning: the errors' variance is then four times the predicted
+/// one and chance does not explain it.
+constexpr double kPredictionRatioLimit = 2.0;
+constexpr double kPredictionAlpha = 0.01;
+inline bool PredictionContradicted(const PredictionCheck& check) {
+  return check.ratio > kPredictionRatioLimit && check.p_value < kPredictionAlpha;
+}
 
 }  // namespace armcal
