@@ -317,7 +317,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   // Seat touches leave the arm's placement open: judged after alignment.
   const bool judged_aligned = data.points.empty() || validation_in_another_frame;
   report.validation_judged_aligned = judged_aligned && report.validation_after_aligned;
-  if (!job.validation.empty() && report.point_uncertainty.ok) {
+  if (!job.validation.empty() && result->covariance.ok) {
     CheckValidationPrediction(options, *result, validation.points, judged_aligned, &report);
   }
   WarnIfNoCloserThanTheStart(*result, &report);

@@ -55,19 +55,21 @@ PointUncertainty PredictPointUncertainty(const CalibrationResult& result,
 namespace {
 
 // The Jacobian of a point in the instrument's frame, x = R·(p + t), with
-// respect to the arm's parameters and the frame's free ones, and the
-// covariance of those columns.
+// respect to the arm's free parameters (none where each is held) and the
+// frame's, and the covariance of those columns.
 class FramedJacobian {
  public:
   explicit FramedJacobian(const CalibrationResult& result)
-      : arm_(result.model),
-        model_(result.model),
+      : model_(result.model),
         rotation_(result.base_frame->rotation.toRotationMatrix()),
         translation_(result.base_frame->translation) {
     const CovarianceReport& cov = result.covariance;
     std::vector<int> index;
-    for (const std::string& name : result.model.covariance->names) {
-      index.push_back(std::find(cov.names.begin(), cov.names.end(), name) - cov.names.begin());
+    if (result.model.covariance) {
+      arm_.emplace(result.model);
+      for (const std::string& name : result.model.covariance->names) {
+        index.push_back(std::find(cov.names.begin(), cov.names.end(), name) - cov.names.begin());
+      }
     }
     num_arm_ = static_cast<int>(index.size());
     for (size_t k = 0; k < cov.names.size(); ++k) {
@@ -85,7 +87,7 @@ class FramedJacobian {
   const Eigen::MatrixXd& covariance() const { return covariance_; }
   Eigen::MatrixXd Jacobian(const double* joints) const {
     Eigen::MatrixXd jacobian(3, covariance_.cols());
-    jacobian.leftCols(num_arm_) = arm_.Jacobian(joints);
+    if (arm_) jacobian.leftCols(num_arm_) = arm_->Jacobian(joints);
     const Eigen::Vector3d v = ProbePosition(model_, joints) + translation_;
     for (size_t f = 0; f < frame_.size(); ++f) {
       const Eigen::Vector3d axis = Eigen::Vector3d::Unit(frame_[f].second);
@@ -97,7 +99,7 @@ class FramedJacobian {
   }
 
  private:
-  ProbeCovariance arm_;
+  std::optional<ProbeCovariance> arm_;
   const ArmModel& model_;
   Eigen::Matrix3d rotation_;
   Eigen::Vector3d translation_;
@@ -195,9 +197,7 @@ PredictionCheck Finish(const ErrorMoments& s, const Eigen::MatrixXd& sigma, cons
 std::vector<double> FramedPointVariances(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads) {
-  if (!result.covariance.ok || !result.model.covariance || !result.base_frame || poses.empty()) {
-    return {};
-  }
+  if (!result.covariance.ok || !result.base_frame || poses.empty()) return {};
   const FramedJacobian framed(result);
   std::vector<double> out(poses.size());
   internal::ForEachShare(poses.size(), std::max(1, num_threads), [&](size_t begin, size_t end) {
@@ -220,12 +220,11 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
                                 const PredictionCheckOptions& options) {
   const size_t n = poses.size();
-  if (!result.covariance.ok || !result.model.covariance || n == 0 ||
-      (options.aligned && n < kMinAlignedPoints)) {
-    return {};
-  }
-  // The model's points in the references' frame, and the Jacobian there.
-  const ProbeCovariance arm(result.model);
+  if (!result.covariance.ok || n == 0 || (options.aligned && n < kMinAlignedPoints)) return {};
+  // The model's points in the references' frame, and the Jacobian there
+  // (no columns where every parameter of the arm is held: the noise alone).
+  std::optional<ProbeCovariance> arm;
+  if (result.model.covariance) arm.emplace(result.model);
   std::optional<FramedJacobian> framed;
   BaseFrame frame;
   if (options.aligned) {
@@ -235,7 +234,9 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
     framed.emplace(result);
   }
   const Eigen::Matrix3d rotation = frame.rotation.toRotationMatrix();
-  const Eigen::MatrixXd& sigma = framed ? framed->covariance() : result.model.covariance->matrix;
+  const Eigen::MatrixXd sigma = framed ? framed->covariance()
+                                : arm  ? result.model.covariance->matrix
+                                       : Eigen::MatrixXd(0, 0);
   std::vector<Eigen::Vector3d> points(n);
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   double observed = 0.0;
@@ -253,7 +254,9 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
     g.leftCols<3>().setIdentity();
     for (size_t k = share * n / shares; k < (share + 1) * n / shares; ++k) {
       const double* joints = poses[k].joints_rad.data();
-      const Eigen::MatrixXd j = framed ? framed->Jacobian(joints) : rotation * arm.Jacobian(joints);
+      const Eigen::MatrixXd j = framed ? framed->Jacobian(joints)
+                                : arm  ? Eigen::MatrixXd(rotation * arm->Jacobian(joints))
+                                       : Eigen::MatrixXd(3, 0);
       const Eigen::Vector3d v = points[k] - mean;
       // ω × v = −[v]×·ω: the alignment's small rotation about ū.
       g.rightCols<3>() << 0, v.z(), -v.y(), -v.z(), 0, v.x(), v.y(), -v.x(), 0;

@@ -489,6 +489,47 @@ TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
   EXPECT_NEAR(check.effective_dof, dof, 1e-4 * dof);
 }
 
+// An instrument frame registered with the arm held (every arm parameter
+// fixed): the validation's prediction is the frame's uncertainty and the
+// noise, from the frame's columns alone, and agrees with simulation.
+TEST(Frames, PredictionWithTheArmHeldIsTheFramesAndTheNoise) {
+  sim::SimulationOptions o;
+  o.num_poses = 20;
+  o.noise_mm = 0.02;
+  o.seed = 24;
+  o.instrument_frame = true;
+  o.frame_rotation_deg = {10, 20, 30};
+  o.frame_translation_mm = {100, 200, 300};
+  CalibrationOptions options;
+  options.estimate_base_frame = true;
+  for (const ParameterId& id : KinematicParameters(Truth(), false)) {
+    options.fix.push_back(ParameterName(id));
+  }
+  std::string error;
+  const auto r = Calibrate(Truth(), Truth(), Simulate(o), options, &error);
+  ASSERT_TRUE(r && r->covariance.ok && r->base_frame) << error;
+  ASSERT_FALSE(r->model.covariance);  // no arm parameter is free
+  o.num_poses = 200;
+  o.noise_mm = 0.0;
+  o.seed = 25;
+  std::vector<ReferencePoint> poses = Simulate(o).points;
+  const std::vector<Eigen::Vector3d> sigmas(poses.size(), Eigen::Vector3d::Constant(0.02));
+  const PredictionCheck check = CheckPrediction(*r, poses, sigmas);
+  // The frame's part: the points' variance in the instrument's frame.
+  double framed = 0.0;
+  for (double v : FramedPointVariances(*r, poses)) framed += v;
+  EXPECT_GT(framed, 0.0);
+  EXPECT_NEAR(check.predicted_rms_mm * check.predicted_rms_mm,
+              framed / poses.size() + 3 * 0.02 * 0.02, 1e-12);
+  EXPECT_GT(check.effective_dof, 100.0);
+  // The references are the truth's points; the fitted frame is off by its
+  // own error, which the prediction holds: the ratio is near 1 with noise.
+  for (size_t k = 0; k < poses.size(); ++k) {
+    poses[k].position_mm += Eigen::Vector3d(0.02, -0.02, 0.02) * ((k % 2) ? 1.0 : -1.0);
+  }
+  EXPECT_NEAR(CheckPrediction(*r, poses, sigmas).ratio, 1.0, 0.15);
+}
+
 // Tight priors on a seat do not move the hold off the arm's placement: the
 // seats leave theta1 and d1 open, and a seat's prior centres on its first
 // estimate (the mean of its touches).
