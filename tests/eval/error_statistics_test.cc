@@ -84,6 +84,8 @@ TEST(PredictionCheck, PValueOfTheRatio) {
   EXPECT_FALSE(PredictionContradicted(check));  // chance explains it
   check.p_value = 0.004;
   EXPECT_TRUE(PredictionContradicted(check));
+  check.p_value = NAN;
+  EXPECT_TRUE(PredictionContradicted(check));  // no p value explains nothing
   check.ratio = 1.5;
   check.p_value = 1e-9;
   EXPECT_FALSE(PredictionContradicted(check));  // beyond chance, yet within twice

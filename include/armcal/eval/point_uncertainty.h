@@ -125,13 +125,14 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
 /// 1e7 too); NaN unless k > 0.
 double PredictionPValue(double ratio, double effective_dof, double sigma_dof);
 
-/// A ratio above this, and less likely by chance than kPredictionAlpha, is
-/// named in a warning: the errors' variance is then four times the predicted
-/// one and chance does not explain it.
+/// A ratio above this is named in a warning unless chance gives it with
+/// probability kPredictionAlpha or more (a p value that could not be
+/// computed, NaN, explains nothing): the errors' variance is then four times
+/// the predicted one and chance does not explain it.
 constexpr double kPredictionRatioLimit = 2.0;
 constexpr double kPredictionAlpha = 0.01;
 inline bool PredictionContradicted(const PredictionCheck& check) {
-  return check.ratio > kPredictionRatioLimit && check.p_value < kPredictionAlpha;
+  return check.ratio > kPredictionRatioLimit && !(check.p_value >= kPredictionAlpha);
 }
 
 }  // namespace armcal
