@@ -20,9 +20,11 @@ DEFINE_string(poses, "",
               "(reference points) or seat (seat touches), optional id, sigma "
               "or sx,sy,sz.");
 DEFINE_string(validation, "",
-              "Optional held-out reference points (x,y,z), evaluated before and after, as given "
-              "and after a best-fit rigid alignment, and checked against the calibration's "
-              "predicted uncertainty (report.json validation.prediction).");
+              "Optional held-out poses in the --poses format: reference points (x,y,z), "
+              "evaluated before and after, as given and after a best-fit rigid alignment, and "
+              "checked against the calibration's predicted uncertainty (report.json "
+              "validation.prediction); seat touches, each seat's SPAT before and after and their "
+              "spread against its prediction (validation.spat).");
 DEFINE_string(artifacts, "",
               "Optional artifact YAML: calibrated lengths between seats "
               "(lengths: [{from, to, length_mm, sigma_mm}]).");

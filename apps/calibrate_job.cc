@@ -61,32 +61,57 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
+// The validation measurements' σ per row: their own columns, else
+// --noise_mm or the identification's σ̂; and where it came from, in words.
+struct ValidationSigmas {
+  std::vector<Eigen::Vector3d> per_row;
+  double fallback_mm = 0.0;  // NaN where every row has its own
+  std::string from;          // "the validation's sigma columns", …
+  std::string in_words;      // "0.0091 mm per axis, the identification's sigma_mm", …
+};
+
+template <typename Row>
+ValidationSigmas SigmasOf(const CalibrationOptions& options, const CalibrationResult& result,
+                          const std::vector<Row>& rows) {
+  const bool stated = options.noise_mm > 0.0;
+  const double sigma = stated ? options.noise_mm : result.fit.sigma_mm;
+  ValidationSigmas out;
+  size_t with_columns = 0;
+  for (const Row& row : rows) {
+    with_columns += row.has_sigma;
+    out.per_row.push_back(row.has_sigma ? row.sigma_mm : Eigen::Vector3d::Constant(sigma));
+  }
+  const std::string fallback = stated ? "--noise_mm" : "the identification's sigma_mm";
+  const bool all = with_columns == rows.size();
+  out.fallback_mm = all ? NAN : sigma;
+  out.from = all                ? "the validation's sigma columns"
+             : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
+                                : fallback;
+  out.in_words = all ? std::string("the validation's sigma columns")
+                     : Fixed(sigma, 4) + " mm per axis, " + fallback;
+  return out;
+}
+
+PredictionCheckOptions CheckOptions(const CalibrationOptions& options,
+                                    const CalibrationResult& result, bool aligned) {
+  PredictionCheckOptions check;
+  check.aligned = aligned;
+  check.sigma_dof = options.noise_mm > 0.0 ? INFINITY : result.fit.inlier_dof;
+  check.num_threads = options.solver.num_threads;
+  return check;
+}
+
 // The validation errors after calibration against what the calibration's
 // own uncertainty and the measurements' noise predict at those poses; after
 // a best-fit alignment when that is how the validation is judged.
 void CheckValidationPrediction(const CalibrationOptions& options, const CalibrationResult& result,
                                const std::vector<ReferencePoint>& validation, bool aligned,
                                report::CalibrationReport* report) {
-  const bool stated = options.noise_mm > 0.0;
-  const double sigma = stated ? options.noise_mm : result.fit.sigma_mm;
-  std::vector<Eigen::Vector3d> sigmas;
-  size_t with_columns = 0;
-  for (const ReferencePoint& p : validation) {
-    with_columns += p.has_sigma;
-    sigmas.push_back(p.has_sigma ? p.sigma_mm : Eigen::Vector3d::Constant(sigma));
-  }
-  const std::string fallback = stated ? "--noise_mm" : "the identification's sigma_mm";
-  // NaN (null in report.json) where every row has its own.
-  report->measurement_sigma_mm = with_columns == validation.size() ? NAN : sigma;
-  report->measurement_sigma_from =
-      with_columns == validation.size() ? "the validation's sigma columns"
-      : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
-                         : fallback;
-  PredictionCheckOptions check_options;
-  check_options.aligned = aligned;
-  check_options.sigma_dof = stated ? INFINITY : result.fit.inlier_dof;
-  check_options.num_threads = options.solver.num_threads;
-  const PredictionCheck check = CheckPrediction(result, validation, sigmas, check_options);
+  const ValidationSigmas sigmas = SigmasOf(options, result, validation);
+  report->measurement_sigma_mm = sigmas.fallback_mm;
+  report->measurement_sigma_from = sigmas.from;
+  const PredictionCheck check =
+      CheckPrediction(result, validation, sigmas.per_row, CheckOptions(options, result, aligned));
   if (!(check.predicted_rms_mm > 0.0)) return;
   report->validation_prediction = check;
   if (PredictionContradicted(check)) {
@@ -95,12 +120,52 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
         (aligned ? " and a best-fit alignment" : "") + " (3-D RMS " +
         Fixed(check.observed_rms_mm, 4) + " mm) are " + Fixed(check.ratio, 1) +
         " times what the calibration predicts at those poses (" + Fixed(check.predicted_rms_mm, 4) +
-        " mm, from its own uncertainty and a measurement σ of " +
-        (with_columns == validation.size() ? std::string("the validation's sigma columns")
-                                           : Fixed(sigma, 4) + " mm per axis, " + fallback) +
+        " mm, from its own uncertainty and a measurement σ of " + sigmas.in_words +
         "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
         ": the validation measurements are noisier than that, or the model misses what they "
         "show (poses beyond the identification's, temperature, load, elasticity)");
+  }
+}
+
+// Validation seat touches: each seat's spread (SPAT) with the starting and
+// the calibrated model, and the calibrated spread against its prediction.
+void CheckValidationSpat(const CalibrationOptions& options, const ArmModel& nominal,
+                         const CalibrationResult& result, const std::vector<SeatTouch>& touches,
+                         report::CalibrationReport* report) {
+  report->validation_spat_before = ComputeSpat(nominal, touches);
+  report->validation_spat_after = ComputeSpat(result.model, touches);
+  const ValidationSigmas sigmas = SigmasOf(options, result, touches);
+  report->validation_spat_sigma_mm = sigmas.fallback_mm;
+  report->validation_spat_sigma_from = sigmas.from;
+  const PredictionCheck check =
+      CheckSpatPrediction(result, touches, sigmas.per_row, CheckOptions(options, result, false));
+  const double before = PooledTwoRms(report->validation_spat_before);
+  const double after = PooledTwoRms(report->validation_spat_after);
+  if (check.predicted_rms_mm > 0.0) {
+    report->validation_spat_prediction = check;
+    if (PredictionContradicted(check)) {
+      report->evaluation_warnings.push_back(
+          "validation: the seat touches' spread after calibration (SPAT 2·RMS " + Fixed(after, 4) +
+          " mm over " + std::to_string(touches.size()) + " touches of " +
+          std::to_string(report->validation_spat_after.size()) + " seats) is " +
+          Fixed(check.ratio, 1) + " times what the calibration predicts (" +
+          Fixed(2.0 * check.predicted_rms_mm, 4) +
+          " mm, from its own uncertainty and a touch σ of " + sigmas.in_words +
+          "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
+          ": the touches are noisier than that, or the model misses what they show "
+          "(articulations beyond the identification's, temperature, load, elasticity)");
+    }
+  }
+  int arm_free = 0;
+  for (const ParameterEstimate& p : result.parameters) {
+    arm_free += p.status == ParameterStatus::kEstimated && IsArmParameter(p.id.kind);
+  }
+  if (arm_free > 0 && after >= before && before > 0.0) {
+    report->evaluation_warnings.push_back(
+        "validation: the calibrated model spreads the validation's seat touches no less than "
+        "the starting model (SPAT 2·RMS " +
+        Fixed(after, 4) + " mm against " + Fixed(before, 4) +
+        " mm): the calibration did not improve the arm where these touches articulate it");
   }
 }
 
@@ -142,19 +207,27 @@ void WarnIfNoCloserThanTheStart(const CalibrationResult& result,
 void WarnIfValidationSharesPoses(const ArmJob& job, const Observations& data,
                                  const Observations& validation,
                                  std::vector<std::string>* warnings) {
-  const std::vector<std::pair<int, int>> shared =
-      io::FindSharedPoints(data.points, validation.points);
+  std::vector<std::pair<int, int>> shared = io::FindSharedPoints(data.points, validation.points);
+  const std::vector<std::pair<int, int>> touches =
+      io::FindSharedPoints(data.seat_touches, validation.seat_touches);
+  shared.insert(shared.end(), touches.begin(), touches.end());
   if (shared.empty()) return;
+  std::sort(shared.begin(), shared.end());
+  const size_t rows = validation.num_poses();
+  const std::string same = std::string("the same joint readings and ") +
+                           (touches.empty()                   ? "coordinates"
+                            : touches.size() == shared.size() ? "seat"
+                                                              : "coordinates or seat") +
+                           " as in " + job.poses;
   std::string which;
-  if (shared.size() == validation.points.size()) {
+  if (shared.size() == rows) {
     which = "every one of its " + std::to_string(shared.size()) +
-            " poses is an identification pose, the same joint readings and coordinates as in " +
-            job.poses;
+            " poses is an identification pose, " + same;
   } else {
-    which = std::to_string(shared.size()) + " of its " + std::to_string(validation.points.size()) +
+    which = std::to_string(shared.size()) + " of its " + std::to_string(rows) +
             (shared.size() == 1 ? " poses is an identification pose"
                                 : " poses are identification poses") +
-            ", the same joint readings and coordinates as in " + job.poses + " (";
+            ", " + same + " (";
     for (size_t k = 0; k < std::min<size_t>(3, shared.size()); ++k) {
       which += (k ? ", line " : "line ") + std::to_string(shared[k].first) + " as its line " +
                std::to_string(shared[k].second);
@@ -195,9 +268,6 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   Observations validation;
   if (!job.validation.empty()) {
     validation = io::LoadPoses(job.validation, nominal.num_joints(), &input_warnings);
-    if (validation.points.empty()) {
-      throw InputError(job.validation, "validation needs reference points (x,y,z)");
-    }
     WarnIfValidationSharesPoses(job, data, validation, &input_warnings);
   }
   clock.Mark("read inputs");
@@ -246,22 +316,22 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     report.identification_errors_after = framed(result->model, *result->base_frame, data.points);
     report.identification_before = ComputeErrorStatistics(report.identification_errors_before);
     report.identification_after = ComputeErrorStatistics(report.identification_errors_after);
-    if (!job.validation.empty()) {
+    if (!validation.points.empty()) {
       report.validation_errors_before = framed(nominal, initial_frame, validation.points);
       report.validation_errors_after =
           framed(result->model, *result->base_frame, validation.points);
     }
-  } else if (!job.validation.empty()) {
+  } else if (!validation.points.empty()) {
     report.validation_errors_before = PositionErrors(nominal, validation.points);
     report.validation_errors_after = PositionErrors(result->model, validation.points);
   }
   double aligned_rms = -1.0;
   bool validation_in_another_frame = false;
-  if (!job.validation.empty()) {
+  if (!validation.points.empty()) {
     report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
     report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
   }
-  if (!job.validation.empty() && validation.points.size() < kMinAlignedPoints &&
+  if (!validation.points.empty() && validation.points.size() < kMinAlignedPoints &&
       data.points.empty()) {
     report.evaluation_warnings.push_back(
         "validation: " + std::to_string(validation.points.size()) + " point" +
@@ -270,7 +340,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
         "), and seat touches do not fix where the arm stands: the validation as given "
         "includes the arm's placement, and there are no aligned figures");
   }
-  if (!job.validation.empty() && validation.points.size() >= kMinAlignedPoints) {
+  if (validation.points.size() >= kMinAlignedPoints) {
     report.validation_errors_aligned_before = AlignedPositionErrors(nominal, validation.points);
     report.validation_before_aligned =
         ComputeErrorStatistics(report.validation_errors_aligned_before);
@@ -302,7 +372,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   // At the validation poses, else at the identification poses: the reference
   // points, or without them the seat touches' articulations.
   const std::vector<ReferencePoint>* predicted_at =
-      job.validation.empty() ? &data.points : &validation.points;
+      validation.points.empty() ? &data.points : &validation.points;
   std::vector<ReferencePoint> articulations;
   if (predicted_at->empty()) {
     for (const SeatTouch& touch : data.seat_touches) {
@@ -317,8 +387,11 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   // Seat touches leave the arm's placement open: judged after alignment.
   const bool judged_aligned = data.points.empty() || validation_in_another_frame;
   report.validation_judged_aligned = judged_aligned && report.validation_after_aligned;
-  if (!job.validation.empty() && result->covariance.ok) {
+  if (!validation.points.empty() && result->covariance.ok) {
     CheckValidationPrediction(options, *result, validation.points, judged_aligned, &report);
+  }
+  if (!validation.seat_touches.empty()) {
+    CheckValidationSpat(options, nominal, *result, validation.seat_touches, &report);
   }
   WarnIfNoCloserThanTheStart(*result, &report);
   clock.Mark("evaluate");
@@ -346,7 +419,7 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   outcome.num_parameters = result->identifiability.num_parameters;
   outcome.num_free = result->identifiability.num_free;
   outcome.fit_rms_mm = result->fit.rms_mm;
-  if (!job.validation.empty()) {
+  if (!validation.points.empty()) {
     outcome.validation_rms_mm = Rms(report.validation_errors_after);
     outcome.validation_aligned_rms_mm = aligned_rms;
     // Seat touches alone do not fix the arm's base placement: only the
@@ -355,6 +428,10 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     if (report.validation_prediction) {
       outcome.prediction_ratio = report.validation_prediction->ratio;
     }
+  }
+  // Validation by seat touches alone: their spread's ratio.
+  if (validation.points.empty() && report.validation_spat_prediction) {
+    outcome.prediction_ratio = report.validation_spat_prediction->ratio;
   }
   if (result->fit.start_tested) outcome.start_p_value = result->fit.start_p_value;
   outcome.num_weakly_determined =

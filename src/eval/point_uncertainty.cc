@@ -3,7 +3,9 @@
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <optional>
+#include <string>
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/distributions.h"
@@ -273,6 +275,62 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
   PredictionCheck check = Finish(sums[0], sigma, h, observed, n, options.sigma_dof);
   check.aligned = options.aligned;
   return check;
+}
+
+PredictionCheck CheckSpatPrediction(const CalibrationResult& result,
+                                    const std::vector<SeatTouch>& touches,
+                                    const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                    const PredictionCheckOptions& options) {
+  const size_t n = touches.size();
+  if (!result.covariance.ok || n == 0) return {};
+  std::optional<ProbeCovariance> arm;
+  if (result.model.covariance) arm.emplace(result.model);
+  const Eigen::MatrixXd sigma = arm ? result.model.covariance->matrix : Eigen::MatrixXd(0, 0);
+  const int q = static_cast<int>(sigma.rows());
+  // Each seat's touches: their points, Jacobians and noise, then centred.
+  std::map<std::string, std::vector<size_t>> seats;
+  for (size_t k = 0; k < n; ++k) seats[touches[k].seat].push_back(k);
+  std::vector<Eigen::Vector3d> points(n);
+  std::vector<Eigen::MatrixXd> jacobians(n);
+  internal::ForEachShare(n, std::max(1, options.num_threads), [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
+      const double* joints = touches[k].joints_rad.data();
+      points[k] = ProbePosition(result.model, joints);
+      jacobians[k] = arm ? arm->Jacobian(joints) : Eigen::MatrixXd(3, 0);
+    }
+  });
+  const bool scaled_model = std::isfinite(options.sigma_dof);
+  ErrorMoments s(q);
+  double observed = 0.0;
+  for (const auto& [name, members] : seats) {
+    const double count = static_cast<double>(members.size());
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero(), sum_d = Eigen::Vector3d::Zero();
+    Eigen::MatrixXd mean_jacobian = Eigen::MatrixXd::Zero(3, q);
+    double trace_d = 0.0, trace_d_scaled = 0.0, trace_d2 = 0.0;
+    for (size_t k : members) {
+      mean += points[k] / count;
+      mean_jacobian += jacobians[k] / count;
+      const Eigen::Vector3d d = measurement_sigma_mm[k].cwiseAbs2();
+      sum_d += d;
+      trace_d += d.sum();
+      trace_d_scaled += scaled_model && !touches[k].has_sigma ? d.sum() : 0.0;
+      trace_d2 += d.squaredNorm();
+    }
+    for (size_t k : members) {
+      observed += (points[k] - mean).squaredNorm();
+      const Eigen::MatrixXd centred = jacobians[k] - mean_jacobian;
+      const Eigen::Matrix3d c = centred * sigma * centred.transpose();
+      const Eigen::Vector3d d = measurement_sigma_mm[k].cwiseAbs2();
+      s.model += c.trace();
+      s.model_noise += c.diagonal().dot(d);
+      s.m.noalias() += centred.transpose() * centred;
+    }
+    // trace P·D and trace (P·D)² within the seat, P = I − 11ᵀ/n (per axis).
+    s.noise += trace_d * (1.0 - 1.0 / count);
+    s.noise_scaled += trace_d_scaled * (1.0 - 1.0 / count);
+    s.noise_squared += trace_d2 * (1.0 - 2.0 / count) + sum_d.squaredNorm() / (count * count);
+  }
+  return Finish(s, sigma, Matrix6d::Zero(), observed, n, options.sigma_dof);
 }
 
 }  // namespace armcal

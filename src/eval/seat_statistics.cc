@@ -41,6 +41,16 @@ std::vector<SeatSpat> ComputeSpat(const ArmModel& model, const std::vector<SeatT
   return out;
 }
 
+double PooledTwoRms(const std::vector<SeatSpat>& spat) {
+  double sum_sq = 0.0;
+  int touches = 0;
+  for (const SeatSpat& s : spat) {
+    sum_sq += s.touches * (0.5 * s.two_rms_mm) * (0.5 * s.two_rms_mm);
+    touches += s.touches;
+  }
+  return touches ? 2.0 * std::sqrt(sum_sq / touches) : 0.0;
+}
+
 LengthSummary ComputeLengthErrors(const ArmModel& model, const std::vector<SeatTouch>& touches,
                                   const std::vector<ArtifactLength>& lengths) {
   LengthSummary summary;

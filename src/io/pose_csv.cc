@@ -572,15 +572,18 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
 
 }  // namespace
 
-std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoint>& reference,
-                                                  const std::vector<ReferencePoint>& rows) {
+namespace {
+
+template <typename Row>
+std::vector<std::pair<int, int>> FindShared(const std::vector<Row>& reference,
+                                            const std::vector<Row>& rows) {
   const std::vector<std::pair<uint64_t, size_t>> keyed = SortedByHash(reference, false);
   std::vector<std::pair<int, int>> shared;
-  for (const ReferencePoint& row : rows) {
+  for (const Row& row : rows) {
     const uint64_t hash = RowHash(row, false);
     auto it = std::lower_bound(keyed.begin(), keyed.end(), std::make_pair(hash, size_t{0}));
     for (; it != keyed.end() && it->first == hash; ++it) {
-      const ReferencePoint& match = reference[it->second];
+      const Row& match = reference[it->second];
       if (SameMeasurement(match, row)) {
         shared.emplace_back(row.source.line, match.source.line);
         break;
@@ -588,6 +591,18 @@ std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoi
     }
   }
   return shared;
+}
+
+}  // namespace
+
+std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoint>& reference,
+                                                  const std::vector<ReferencePoint>& rows) {
+  return FindShared(reference, rows);
+}
+
+std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<SeatTouch>& reference,
+                                                  const std::vector<SeatTouch>& rows) {
+  return FindShared(reference, rows);
 }
 
 }  // namespace armcal::io

@@ -74,16 +74,38 @@ void ErrorTable(std::ostringstream& out, const char* title, const ErrorStatistic
       << ", 95th percentile " << F("%.4f", s.p95_3d) << "\n";
 }
 
-void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
-  const PredictionCheck& check = *report.validation_prediction;
-  out << "Validation against prediction" << (check.aligned ? " (after the alignment)" : "")
-      << ": 3-D RMS " << F("%.4f", check.observed_rms_mm) << " mm observed, "
-      << F("%.4f", check.predicted_rms_mm) << " mm predicted (" << F("%.2f", check.ratio) << "×";
+// "title: statistic X mm observed, Y mm predicted (ratio; p; σ from)", the
+// statistic `scale` times the check's RMS (2 for SPAT's 2·RMS).
+void PredictionLine(std::ostringstream& out, const std::string& title, const char* statistic,
+                    double scale, const PredictionCheck& check, const std::string& sigma_from) {
+  out << title << ": " << statistic << " " << F("%.4f", scale * check.observed_rms_mm)
+      << " mm observed, " << F("%.4f", scale * check.predicted_rms_mm) << " mm predicted ("
+      << F("%.2f", check.ratio) << "×";
   if (!std::isnan(check.p_value)) {
     out << "; a ratio this large by chance: " << io::FormatPValue("%.2g", check.p_value) << ", on "
         << F("%.3g", check.effective_dof) << " effective degrees of freedom";
   }
-  out << "; measurement σ from " << report.measurement_sigma_from << ")\n";
+  out << "; measurement σ from " << sigma_from << ")\n";
+}
+
+void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
+  const PredictionCheck& check = *report.validation_prediction;
+  PredictionLine(out,
+                 std::string("Validation against prediction") +
+                     (check.aligned ? " (after the alignment)" : ""),
+                 "3-D RMS", 1.0, check, report.measurement_sigma_from);
+}
+
+void SpatTable(std::ostringstream& out, const std::string& title,
+               const std::vector<SeatSpat>& before, const std::vector<SeatSpat>& after) {
+  out << title
+      << " (deviation from each seat's mean point, mm): seat, touches, max before -> after, "
+         "2·RMS before -> after\n";
+  for (size_t i = 0; i < after.size(); ++i) {
+    out << "  " << after[i].seat << "  " << after[i].touches << "  " << F("%.4f", before[i].max_mm)
+        << " -> " << F("%.4f", after[i].max_mm) << "  " << F("%.4f", before[i].two_rms_mm) << " -> "
+        << F("%.4f", after[i].two_rms_mm) << "\n";
+  }
 }
 
 }  // namespace
@@ -155,7 +177,7 @@ std::string ConsoleReport(const CalibrationReport& report) {
   } else if (report.identification_before.count > 0) {
     ErrorTable(out, "Identification poses before calibration", report.identification_before);
     ErrorTable(out, "Identification poses after calibration", report.identification_after);
-  } else {
+  } else if (report.validation_spat_after.empty()) {
     out << "No reference points and no --validation: the seats' SPAT below shows the "
            "calibration.\n";
   }
@@ -166,15 +188,15 @@ std::string ConsoleReport(const CalibrationReport& report) {
       PredictionLine(out, report);
     }
   }
-  if (!report.spat_after.empty()) {
-    out << "SPAT (deviation from each seat's mean point, mm): seat, touches, max before -> after, "
-           "2·RMS before -> after\n";
-    for (size_t i = 0; i < report.spat_after.size(); ++i) {
-      out << "  " << report.spat_after[i].seat << "  " << report.spat_after[i].touches << "  "
-          << F("%.4f", report.spat_before[i].max_mm) << " -> "
-          << F("%.4f", report.spat_after[i].max_mm) << "  "
-          << F("%.4f", report.spat_before[i].two_rms_mm) << " -> "
-          << F("%.4f", report.spat_after[i].two_rms_mm) << "\n";
+  if (!report.spat_after.empty()) SpatTable(out, "SPAT", report.spat_before, report.spat_after);
+  if (!report.validation_spat_after.empty()) {
+    SpatTable(out, "Validation SPAT", report.validation_spat_before, report.validation_spat_after);
+    out << "  all " << report.validation_spat_after.size() << " seats: 2·RMS "
+        << F("%.4f", PooledTwoRms(report.validation_spat_before)) << " -> "
+        << F("%.4f", PooledTwoRms(report.validation_spat_after)) << "\n";
+    if (report.validation_spat_prediction) {
+      PredictionLine(out, "Validation SPAT against prediction", "2·RMS", 2.0,
+                     *report.validation_spat_prediction, report.validation_spat_sigma_from);
     }
   }
   if (report.lengths_after) {

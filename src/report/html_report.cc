@@ -529,9 +529,15 @@ std::string HtmlReport(const CalibrationReport& report) {
       << "<tr><td>identification data</td><td>" << r.fit.num_poses << " poses from "
       << Escape(report.poses_path) << "</td></tr>"
       << "<tr><td>validation data</td><td>"
-      << (has_validation ? std::to_string(report.validation_before->count) + " poses from " +
-                               Escape(report.validation_path)
-                         : std::string("none"))
+      << (has_validation || !report.validation_spat_after.empty()
+              ? (has_validation ? std::to_string(report.validation_before->count) + " poses" : "") +
+                    (has_validation && !report.validation_spat_after.empty() ? " and " : "") +
+                    (report.validation_spat_after.empty()
+                         ? std::string()
+                         : std::to_string(report.validation_spat_after.size()) +
+                               " seats' touches") +
+                    " from " + Escape(report.validation_path)
+              : std::string("none"))
       << "</td></tr><tr><td>identifiability</td><td>" << Escape(DescribeRank(id)) << ", "
       << id.num_free << " free, " << id.couplings.size() << " held by coupling or choice"
       << (id.weakly_determined.empty()
@@ -691,14 +697,16 @@ std::string HtmlReport(const CalibrationReport& report) {
   }
   out << "</section>\n";
 
-  if (!report.spat_after.empty()) {
-    out << "<section id=\"spat\"><h2>Single-point articulation (SPAT)</h2>\n"
-           "<table id=\"spat-table\"><tr><th>seat</th><th>touches</th><th>max |d| before</th>"
+  // The identification's seats, and the validation's (their own section).
+  auto spat_section = [&](const char* id, const char* title, const std::vector<SeatSpat>& before,
+                          const std::vector<SeatSpat>& after, const std::string& note) {
+    out << "<section id=\"" << id << "\"><h2>" << title << "</h2>\n<table id=\"" << id
+        << "-table\"><tr><th>seat</th><th>touches</th><th>max |d| before</th>"
            "<th>max |d| after</th><th>2·RMS before</th><th>2·RMS after</th>"
            "<th>(max−min)/2 x, y, z after</th></tr>";
-    for (size_t i = 0; i < report.spat_after.size(); ++i) {
-      const SeatSpat& sb = report.spat_before[i];
-      const SeatSpat& sa = report.spat_after[i];
+    for (size_t i = 0; i < after.size(); ++i) {
+      const SeatSpat& sb = before[i];
+      const SeatSpat& sa = after[i];
       out << "<tr><td>" << Escape(sa.seat) << "</td><td>" << sa.touches << "</td><td>"
           << F("%.4f", sb.max_mm) << "</td><td>" << F("%.4f", sa.max_mm) << "</td><td>"
           << F("%.4f", sb.two_rms_mm) << "</td><td>" << F("%.4f", sa.two_rms_mm) << "</td><td>"
@@ -706,8 +714,30 @@ std::string HtmlReport(const CalibrationReport& report) {
           << F("%.4f", sa.half_range_mm[2]) << "</td></tr>";
     }
     out << "</table><p class=\"note\">Deviations of each touch from the seat's mean point, "
-           "mm. In the spirit of ASME B89.4.22 and ISO 10360-12; not a certified test.</p>"
-           "</section>\n";
+           "mm. In the spirit of ASME B89.4.22 and ISO 10360-12; not a certified test."
+        << note << "</p></section>\n";
+  };
+  if (!report.spat_after.empty()) {
+    spat_section("spat", "Single-point articulation (SPAT)", report.spat_before, report.spat_after,
+                 "");
+  }
+  if (!report.validation_spat_after.empty()) {
+    std::string note = " All seats: 2·RMS " +
+                       F("%.4f", PooledTwoRms(report.validation_spat_before)) + " mm before, " +
+                       F("%.4f", PooledTwoRms(report.validation_spat_after)) + " mm after.";
+    if (report.validation_spat_prediction) {
+      const PredictionCheck& check = *report.validation_spat_prediction;
+      note +=
+          " Predicted after: " + F("%.4f", 2.0 * check.predicted_rms_mm) + " mm (" +
+          F("%.2f", check.ratio) + "×" +
+          (std::isnan(check.p_value)
+               ? std::string()
+               : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
+                     ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom") +
+          "; measurement σ from " + Escape(report.validation_spat_sigma_from) + ").";
+    }
+    spat_section("validation-spat", "Validation: single-point articulation (SPAT)",
+                 report.validation_spat_before, report.validation_spat_after, note);
   }
   if (report.lengths_after) {
     out << "<section id=\"lengths\"><h2>Calibrated lengths</h2>\n<table id=\"length-table\">"

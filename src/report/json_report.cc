@@ -205,10 +205,39 @@ std::string JsonReport(const CalibrationReport& report) {
   } else {
     root["prior"] = nullptr;
   }
-  if (report.validation_before && report.validation_after) {
-    root["validation"] = {{"num_poses", report.validation_before->count},
-                          {"before", StatsJson(*report.validation_before)},
-                          {"after", StatsJson(*report.validation_after)}};
+  auto spat_json = [](const std::vector<SeatSpat>& spat) {
+    json a = json::array();
+    for (const SeatSpat& s : spat) {
+      a.push_back({{"seat", s.seat},
+                   {"touches", s.touches},
+                   {"max_mm", Num(s.max_mm)},
+                   {"two_rms_mm", Num(s.two_rms_mm)},
+                   {"half_range_mm",
+                    {{"x", Num(s.half_range_mm[0])},
+                     {"y", Num(s.half_range_mm[1])},
+                     {"z", Num(s.half_range_mm[2])}}}});
+    }
+    return a;
+  };
+  auto prediction_json = [](const std::optional<PredictionCheck>& check, double sigma_mm,
+                            const std::string& from) {
+    return check ? json{{"observed_rms_mm", Num(check->observed_rms_mm)},
+                        {"predicted_rms_mm", Num(check->predicted_rms_mm)},
+                        {"ratio", Num(check->ratio)},
+                        {"aligned", check->aligned},
+                        {"effective_dof", Num(check->effective_dof)},
+                        {"sigma_dof", Num(check->sigma_dof)},
+                        {"p_value", Num(check->p_value)},
+                        {"measurement_sigma_mm", Num(sigma_mm)},
+                        {"measurement_sigma_from", from}}
+                 : json(nullptr);
+  };
+  const bool validation_points = report.validation_before && report.validation_after;
+  if (validation_points || !report.validation_spat_after.empty()) {
+    root["validation"] = {
+        {"num_poses", validation_points ? report.validation_before->count : 0},
+        {"before", validation_points ? StatsJson(*report.validation_before) : json(nullptr)},
+        {"after", validation_points ? StatsJson(*report.validation_after) : json(nullptr)}};
     // null below three validation points, which an alignment fits (nearly) exactly.
     root["validation"]["before_aligned"] = report.validation_before_aligned
                                                ? StatsJson(*report.validation_before_aligned)
@@ -216,18 +245,21 @@ std::string JsonReport(const CalibrationReport& report) {
     root["validation"]["after_aligned"] = report.validation_after_aligned
                                               ? StatsJson(*report.validation_after_aligned)
                                               : json(nullptr);
-    const std::optional<PredictionCheck>& check = report.validation_prediction;
-    root["validation"]["prediction"] =
-        check ? json{{"observed_rms_mm", Num(check->observed_rms_mm)},
-                     {"predicted_rms_mm", Num(check->predicted_rms_mm)},
-                     {"ratio", Num(check->ratio)},
-                     {"aligned", check->aligned},
-                     {"effective_dof", Num(check->effective_dof)},
-                     {"sigma_dof", Num(check->sigma_dof)},
-                     {"p_value", Num(check->p_value)},
-                     {"measurement_sigma_mm", Num(report.measurement_sigma_mm)},
-                     {"measurement_sigma_from", report.measurement_sigma_from}}
-              : json(nullptr);
+    root["validation"]["prediction"] = prediction_json(
+        report.validation_prediction, report.measurement_sigma_mm, report.measurement_sigma_from);
+    int touches = 0;
+    for (const SeatSpat& s : report.validation_spat_after) touches += s.touches;
+    root["validation"]["spat"] =
+        report.validation_spat_after.empty()
+            ? json(nullptr)
+            : json{{"num_touches", touches},
+                   {"before", spat_json(report.validation_spat_before)},
+                   {"after", spat_json(report.validation_spat_after)},
+                   {"two_rms_before_mm", Num(PooledTwoRms(report.validation_spat_before))},
+                   {"two_rms_after_mm", Num(PooledTwoRms(report.validation_spat_after))},
+                   {"prediction", prediction_json(report.validation_spat_prediction,
+                                                  report.validation_spat_sigma_mm,
+                                                  report.validation_spat_sigma_from)}};
   } else {
     root["validation"] = nullptr;
   }
@@ -336,20 +368,6 @@ std::string JsonReport(const CalibrationReport& report) {
       {"num_rejected", robust.num_rejected}};
   root["fit"]["num_inliers"] = r.fit.num_inliers;
   root["fit"]["rms_inliers_mm"] = Num(r.fit.rms_inliers_mm);
-  auto spat_json = [](const std::vector<SeatSpat>& spat) {
-    json a = json::array();
-    for (const SeatSpat& s : spat) {
-      a.push_back({{"seat", s.seat},
-                   {"touches", s.touches},
-                   {"max_mm", Num(s.max_mm)},
-                   {"two_rms_mm", Num(s.two_rms_mm)},
-                   {"half_range_mm",
-                    {{"x", Num(s.half_range_mm[0])},
-                     {"y", Num(s.half_range_mm[1])},
-                     {"z", Num(s.half_range_mm[2])}}}});
-    }
-    return a;
-  };
   // null without seats (DESIGN.md §4 lists the key): programs need not test
   // for its presence.
   root["spat"] = report.spat_after.empty() ? json(nullptr)

@@ -604,6 +604,92 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
   }
 }
 
+// Seat touches as validation (the single-point articulation test of a
+// calibration from seats, which has no reference points): each seat's SPAT
+// before and after, pooled, against its prediction; with reference points
+// in the same file both are judged; the identification's own touches are
+// named as such.
+TEST(Apps, ValidationBySeatTouches) {
+  testing::TempDir dir;
+  const std::string seats = dir.Write("v.yaml",
+                                      "seats:\n  V1: [550, 250, 150]\n  V2: [350, -450, 250]\n"
+                                      "  V3: [-250, 550, -50]\n  V4: [500, 0, 400]\n");
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
+                       " --num_poses=0 --seats=" + seats + " --touches_per_seat=20" +
+                       " --touch_noise_mm=0.01 --joint_noise_deg=0.000277778 --seed=77 --out=" +
+                       dir.File("touches.csv"))
+                .status,
+            0);
+  auto calibrate = [&](const std::string& validation, const std::string& out) {
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                                   " --poses=" + kSeats + " --artifacts=" + kLengths +
+                                   " --validation=" + validation + " --out_dir=" + dir.File(out));
+    EXPECT_EQ(r.status, 0) << r.err;
+    return std::make_pair(nlohmann::json::parse(ReadFile(dir.File(out + "/report.json"))), r);
+  };
+  const auto [json, run] = calibrate(dir.File("touches.csv"), "seats");
+  const auto& validation = json["validation"];
+  EXPECT_EQ(validation["num_poses"], 0);
+  EXPECT_TRUE(validation["after"].is_null());
+  EXPECT_TRUE(validation["prediction"].is_null());
+  const auto& spat = validation["spat"];
+  ASSERT_TRUE(spat.is_object());
+  EXPECT_EQ(spat["num_touches"], 80);
+  ASSERT_EQ(spat["after"].size(), 4u);
+  EXPECT_EQ(spat["after"][3]["seat"], "V4");
+  EXPECT_GT(spat["two_rms_before_mm"].get<double>(), 1.0);  // the nominal: 1.9 mm
+  EXPECT_LT(spat["two_rms_after_mm"].get<double>(), 0.05);  // the touch noise: 0.035 mm
+  const auto& check = spat["prediction"];
+  EXPECT_NEAR(check["ratio"].get<double>(), 1.0, 0.25);
+  EXPECT_NEAR(2.0 * check["observed_rms_mm"].get<double>(), spat["two_rms_after_mm"].get<double>(),
+              1e-12);
+  EXPECT_GT(check["effective_dof"].get<double>(), 50.0);
+  EXPECT_GT(check["p_value"].get<double>(), 0.01);
+  EXPECT_EQ(check["measurement_sigma_from"], "the identification's sigma_mm");
+  EXPECT_NE(run.out.find("Validation SPAT (deviation from each seat's mean point, mm)"),
+            std::string::npos);
+  EXPECT_NE(run.out.find("Validation SPAT against prediction: 2·RMS "), std::string::npos)
+      << run.out;
+  EXPECT_EQ(run.out.find("No reference points and no --validation"), std::string::npos);
+  const std::string html = ReadFile(dir.File("seats/report.html"));
+  EXPECT_NE(html.find("id=\"validation-spat-table\""), std::string::npos);
+  EXPECT_NE(html.find("4 seats' touches from"), std::string::npos);
+  EXPECT_EQ((run.out + run.err).find("identification pose"), std::string::npos) << run.out;
+  // Touches and reference points in one validation file: both are judged.
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
+                       " --num_poses=50 --seed=78 --noise_mm=0.01 --out=" + dir.File("p.csv"))
+                .status,
+            0);
+  std::string mixed = "id,q1,q2,q3,q4,q5,q6,x,y,z,seat\n";
+  for (const std::string& file : {dir.File("p.csv"), dir.File("touches.csv")}) {
+    std::istringstream rows(ReadFile(file));
+    std::string line, header;
+    while (std::getline(rows, line)) {
+      if (line.empty() || line[0] == '#') continue;
+      if (header.empty()) {
+        header = line;
+        continue;
+      }
+      mixed += line + (header.find("seat") == std::string::npos ? ",\n" : "\n");
+    }
+  }
+  ASSERT_NE(ReadFile(dir.File("touches.csv")).find("id,q1,q2,q3,q4,q5,q6,x,y,z,seat"),
+            std::string::npos)
+      << "the simulated touches' header changed";
+  const auto [both, both_run] = calibrate(dir.Write("mixed.csv", mixed), "mixed");
+  EXPECT_EQ(both["validation"]["num_poses"], 50);
+  EXPECT_TRUE(both["validation"]["prediction"].is_object());
+  EXPECT_EQ(both["validation"]["spat"]["num_touches"], 80);
+  // The identification's own touches measure the fit.
+  const auto [same, same_run] = calibrate(kSeats, "same");
+  EXPECT_NE((same_run.out + same_run.err)
+                .find("every one of its 60 poses is an identification pose, the same "
+                      "joint readings and seat as in " +
+                      kSeats),
+            std::string::npos)
+      << same_run.out;
+}
+
 // σ inflation in report.json for every estimated parameter; above
 // --sigma_inflation_limit (5 here: the seed arm's 50 poses reach 9.3 for
 // joint 4's parameters) the parameters are named in the JSON, the console,

@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
+#include <map>
+#include <optional>
 #include <random>
 #include <set>
 
@@ -555,26 +557,52 @@ TEST(Seats, PriorsOnASeatLeaveThePlacementHeld) {
 // Q = Σ_k |e_k|² of each of `draws` simulated validations: a model drawn
 // from the calibration's covariance against references with noise of their
 // σ per axis, aligned as the report aligns them where `aligned`.
+// Models drawn from a calibration's covariance: its model moved by δ ~ N(0, Σ).
+class ModelSampler {
+ public:
+  explicit ModelSampler(const CalibrationResult& r) : r_(r) {
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(r.model.covariance->matrix);
+    root_ = eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+  }
+  ArmModel Draw(std::mt19937_64* rng) const {
+    const std::vector<std::string>& names = r_.model.covariance->names;
+    std::normal_distribution<double> normal;
+    Eigen::VectorXd z(names.size());
+    for (int i = 0; i < z.size(); ++i) z[i] = normal(*rng);
+    const Eigen::VectorXd delta = root_ * z;
+    ArmModel drawn = r_.model;
+    for (size_t i = 0; i < names.size(); ++i) {
+      const auto id = ParseParameterName(names[i], drawn);
+      EXPECT_TRUE(id) << names[i];
+      if (id) SetParameter(&drawn, *id, GetParameter(drawn, *id) + delta[i]);
+    }
+    return drawn;
+  }
+
+ private:
+  const CalibrationResult& r_;
+  Eigen::MatrixXd root_;
+};
+
+// The shipped-like seat calibration: three seats of 20 touches, one length.
+std::optional<CalibrationResult> SeatCalibration() {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  std::string error;
+  auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  EXPECT_TRUE(r && r->covariance.ok && r->model.covariance) << error;
+  return r;
+}
+
 std::vector<double> SimulatedSquaredErrors(const CalibrationResult& r,
                                            const std::vector<ReferencePoint>& poses,
                                            const std::vector<Eigen::Vector3d>& sigmas, bool aligned,
                                            int draws, std::mt19937_64* rng) {
-  const ParameterCovariance& cov = *r.model.covariance;
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(cov.matrix);
-  const Eigen::MatrixXd root =
-      eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+  const ModelSampler sampler(r);
   std::normal_distribution<double> normal;
   std::vector<double> out;
   for (int d = 0; d < draws; ++d) {
-    Eigen::VectorXd z(cov.names.size());
-    for (int i = 0; i < z.size(); ++i) z[i] = normal(*rng);
-    const Eigen::VectorXd delta = root * z;
-    ArmModel drawn = r.model;
-    for (size_t i = 0; i < cov.names.size(); ++i) {
-      const auto id = ParseParameterName(cov.names[i], drawn);
-      EXPECT_TRUE(id) << cov.names[i];
-      if (id) SetParameter(&drawn, *id, GetParameter(drawn, *id) + delta[i]);
-    }
+    const ArmModel drawn = sampler.Draw(rng);
     std::vector<ReferencePoint> noisy = poses;
     for (size_t k = 0; k < noisy.size(); ++k) {
       for (int a = 0; a < 3; ++a) noisy[k].position_mm[a] += sigmas[k][a] * normal(*rng);
@@ -613,11 +641,8 @@ void ExpectCheckMatchesSimulation(const PredictionCheck& check, const std::vecto
 // rotated frame. Few points show the alignment's share: with four, it takes
 // half of the noise (6 of 12 coordinates).
 TEST(Seats, AlignedPredictionIsTheMeanAndScatterOfAlignedErrors) {
-  Observations data = SeatData(0.01, 3);
-  AddLength(&data, "A", "B", 0.001);
-  std::string error;
-  const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
-  ASSERT_TRUE(r && r->covariance.ok && r->model.covariance) << error;
+  const auto r = SeatCalibration();
+  ASSERT_TRUE(r && r->model.covariance);
   const Eigen::Matrix3d rotation = (Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitZ()) *
                                     Eigen::AngleAxisd(-1.1, Eigen::Vector3d::UnitX()))
                                        .toRotationMatrix();
@@ -695,6 +720,55 @@ TEST(Points, PredictionIsTheMeanAndScatterOfErrors) {
     for (const Eigen::Matrix3d& c : PointCovariances(*r, poses)) model += c.trace();
     const double share = model / (partly.predicted_rms_mm * partly.predicted_rms_mm * poses.size());
     EXPECT_NEAR(partly.sigma_dof, 13.0 / (share * share), 1e-6 * partly.sigma_dof);
+  }
+}
+
+// The spread of validation seat touches against its prediction: each draw
+// moves every touch by the drawn model's error and its noise, and the
+// deviations from each seat's mean give Q. With 5 touches of a seat the
+// noise keeps 4/5 of its variance; with the touches' σ per axis and a seat
+// touched once (no deviation), the same sums.
+TEST(Seats, SpatPredictionIsTheMeanAndScatterOfDeviations) {
+  const auto r = SeatCalibration();
+  ASSERT_TRUE(r && r->model.covariance);
+  const ModelSampler sampler(*r);
+  std::mt19937_64 rng(12);
+  std::normal_distribution<double> normal;
+  for (const double scale : {1.0, 0.1}) {
+    SCOPED_TRACE(scale);
+    // Five touches of each seat, in other articulations than the
+    // calibration's, and one more of A as a seat of its own.
+    std::vector<SeatTouch> touches;
+    std::map<std::string, int> count;
+    for (const SeatTouch& t : SeatData(0.0, 4).seat_touches) {
+      if (count[t.seat]++ < 5) touches.push_back(t);
+    }
+    touches.push_back(touches.front());
+    touches.back().seat = "once";
+    std::vector<Eigen::Vector3d> sigmas;
+    for (size_t k = 0; k < touches.size(); ++k) {
+      sigmas.push_back(Eigen::Vector3d(0.01, 0.004, 0.007) * (1.0 + (k % 2)) * scale);
+    }
+    const PredictionCheck check = CheckSpatPrediction(*r, touches, sigmas);
+    std::vector<double> q;
+    for (int d = 0; d < 3000; ++d) {
+      const ArmModel drawn = sampler.Draw(&rng);
+      std::map<std::string, std::vector<Eigen::Vector3d>> moved;
+      for (size_t k = 0; k < touches.size(); ++k) {
+        const double* joints = touches[k].joints_rad.data();
+        Eigen::Vector3d u = ProbePosition(drawn, joints) - ProbePosition(r->model, joints);
+        for (int a = 0; a < 3; ++a) u[a] += sigmas[k][a] * normal(rng);
+        moved[touches[k].seat].push_back(u);
+      }
+      double sum = 0.0;
+      for (const auto& [seat, u] : moved) {
+        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+        for (const Eigen::Vector3d& v : u) mean += v / static_cast<double>(u.size());
+        for (const Eigen::Vector3d& v : u) sum += (v - mean).squaredNorm();
+      }
+      q.push_back(sum);
+    }
+    ExpectCheckMatchesSimulation(check, q, touches.size());
   }
 }
 

@@ -121,6 +121,22 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
                                 const PredictionCheckOptions& options = {});
 
+/// The same check of seat touches' spread (SPAT): at touch k of seat i the
+/// deviation d_k = p_k − p̄_i from the mean of the seat's touches is, with
+/// e_k = J_k·δ + ε_k (J_k the arm's Jacobian, ε_k the touch's noise), the
+/// centred P·e: P removes each seat's mean. So Q = Σ_k |d_k|², and C =
+/// P·(J·Σ·Jᵀ + D)·P holds K = Σ_k J̃_kᵀ·J̃_k (J̃_k = J_k − J̄_i) and the noise's
+/// (1 − 1/n_i) share per touch. `observed_rms_mm` = √(Q/n) over the n
+/// touches (twice it is the pooled SPAT 2·RMS), `predicted_rms_mm`, `ratio`,
+/// `effective_dof`, `sigma_dof` and `p_value` as above; `options.aligned`
+/// is ignored (a rigid motion moves no deviation's length). A seat touched
+/// once deviates by nothing and counts so. Zeros (no check) without a
+/// covariance or touches.
+PredictionCheck CheckSpatPrediction(const CalibrationResult& result,
+                                    const std::vector<SeatTouch>& touches,
+                                    const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                    const PredictionCheckOptions& options = {});
+
 /// P(X ≥ ratio²) for X ~ F(k, ν'), or χ²(k)/k where ν' is infinite (above
 /// 1e7 too); NaN unless k > 0.
 double PredictionPValue(double ratio, double effective_dof, double sigma_dof);

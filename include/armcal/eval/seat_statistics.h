@@ -35,6 +35,9 @@ struct SeatSpat {
 
 std::vector<SeatSpat> ComputeSpat(const ArmModel& model, const std::vector<SeatTouch>& touches);
 
+/// 2·√(mean |d|²) over every touch of every seat (0 without touches).
+double PooledTwoRms(const std::vector<SeatSpat>& spat);
+
 struct LengthError {
   std::string from, to;
   double measured_mm = 0.0;

@@ -111,5 +111,8 @@ Observations ParseExistingPoses(const std::string& text, const std::string& sour
 /// {line in rows' file, line in reference's file} for each, by line.
 std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<ReferencePoint>& reference,
                                                   const std::vector<ReferencePoint>& rows);
+/// The same for seat touches: the same joint readings and seat.
+std::vector<std::pair<int, int>> FindSharedPoints(const std::vector<SeatTouch>& reference,
+                                                  const std::vector<SeatTouch>& rows);
 
 }  // namespace armcal::io

@@ -54,6 +54,13 @@ struct CalibrationReport {
   // references in another frame than the identification's.
   bool validation_judged_aligned = false;
   std::vector<Eigen::Vector3d> validation_errors_aligned_before, validation_errors_aligned_after;
+  // Validation seat touches, when given: each seat's SPAT with the starting
+  // and the calibrated model, and the calibrated spread against its
+  // prediction (CheckSpatPrediction) with the touches' σ as for the points.
+  std::vector<SeatSpat> validation_spat_before, validation_spat_after;
+  std::optional<PredictionCheck> validation_spat_prediction;
+  double validation_spat_sigma_mm = 0.0;  // NaN where every touch has its own
+  std::string validation_spat_sigma_from;
 };
 
 /// Pairs of free parameters with |correlation| above `threshold`.
