@@ -498,9 +498,13 @@ std::string HtmlReport(const CalibrationReport& report) {
   // SPAT and the lengths judge them, and empty tables and plots would not.
   const bool has_point_errors = b.count > 0;
   const char* kNoPointErrors =
-      "No reference points among the identification data and no validation poses: the seat "
-      "touches' single-point articulation (SPAT) below shows the calibration, with the lengths "
-      "when given.";
+      report.validation_spat_after.empty()
+          ? "No reference points among the identification data and no validation poses: the "
+            "seat touches' single-point articulation (SPAT) below shows the calibration, with the "
+            "lengths when given."
+          : "No reference points among the identification or the validation data: the "
+            "single-point articulation (SPAT) of the validation's seat touches below shows the "
+            "calibration.";
 
   PageStream out(1 << 18);
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
