@@ -28,6 +28,10 @@ DEFINE_string(validation, "",
 DEFINE_string(artifacts, "",
               "Optional artifact YAML: calibrated lengths between seats "
               "(lengths: [{from, to, length_mm, sigma_mm}]).");
+DEFINE_string(validation_artifacts, "",
+              "Optional artifact YAML of calibrated lengths between the --validation file's "
+              "seats (a ball bar the calibration did not see): each length's error before and "
+              "after, against its prediction (report.json validation.lengths).");
 DEFINE_bool(estimate_base_frame, false,
             "The reference points are in an instrument's own frame "
             "(laser tracker): estimate the rigid transform base_* from the "
@@ -90,11 +94,10 @@ DEFINE_int32(num_threads, 0,
              "(Ceres sums per-thread partial sums), about 1e-12 relative.");
 DEFINE_string(batch, "",
               "Calibrate many arms: a CSV manifest with a header naming model, "
-              "poses, out_dir and optionally name, validation, artifacts (one arm per "
-              "row; "
-              "relative paths from the manifest's folder). Replaces --model, --poses, "
-              "--validation, --artifacts and --out_dir; every other flag applies to each "
-              "arm.");
+              "poses, out_dir and optionally name, validation, artifacts, "
+              "validation_artifacts (one arm per row; relative paths from the manifest's "
+              "folder). Replaces --model, --poses, --validation, --artifacts, "
+              "--validation_artifacts and --out_dir; every other flag applies to each arm.");
 DEFINE_int32(jobs, 1,
              "With --batch: arms calibrated in parallel (independent jobs; each "
              "uses --num_threads threads).");
@@ -206,6 +209,7 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
         {"poses", FLAGS_poses},
         {"validation", FLAGS_validation},
         {"artifacts", FLAGS_artifacts},
+        {"validation_artifacts", FLAGS_validation_artifacts},
         {"out_dir", FLAGS_out_dir}}) {
     if (!value.empty()) {
       throw armcal::InputError("", std::string("--") + name +
@@ -251,6 +255,7 @@ int Run() {
   job.poses = FLAGS_poses;
   job.validation = FLAGS_validation;
   job.artifacts = FLAGS_artifacts;
+  job.validation_artifacts = FLAGS_validation_artifacts;
   job.out_dir = FLAGS_out_dir;
   const armcal::app::ArmJobResult result =
       armcal::app::RunArmJob(job, options, &std::cout, FLAGS_quiet);

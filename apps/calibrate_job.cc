@@ -169,6 +169,35 @@ void CheckValidationSpat(const CalibrationOptions& options, const ArmModel& nomi
   }
 }
 
+// Calibrated lengths between validation seats (a ball bar the calibration
+// did not see): each length's error with the starting and the calibrated
+// model, and the calibrated errors against their prediction.
+void CheckValidationLengths(const CalibrationOptions& options, const ArmModel& nominal,
+                            const CalibrationResult& result, const Observations& validation,
+                            report::CalibrationReport* report) {
+  report->validation_lengths_before =
+      ComputeLengthErrors(nominal, validation.seat_touches, validation.lengths);
+  report->validation_lengths_after =
+      ComputeLengthErrors(result.model, validation.seat_touches, validation.lengths);
+  const ValidationSigmas sigmas = SigmasOf(options, result, validation.seat_touches);
+  const PredictionCheck check =
+      CheckLengthPrediction(result, validation.seat_touches, sigmas.per_row, validation.lengths,
+                            CheckOptions(options, result, false));
+  if (!(check.predicted_rms_mm > 0.0)) return;
+  report->validation_lengths_prediction = check;
+  if (PredictionContradicted(check)) {
+    report->evaluation_warnings.push_back(
+        "validation: the calibrated lengths' errors (RMS " + Fixed(check.observed_rms_mm, 4) +
+        " mm over " + std::to_string(validation.lengths.size()) + " lengths) are " +
+        Fixed(check.ratio, 1) + " times what the calibration predicts (" +
+        Fixed(check.predicted_rms_mm, 4) +
+        " mm, from its own uncertainty, the lengths' sigma_mm and a touch σ of " + sigmas.in_words +
+        "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
+        ": the lengths or touches are less certain than stated, or the model misses what they "
+        "show (scale, temperature, articulations beyond the identification's)");
+  }
+}
+
 // A calibration from too few poses for its free parameters can add more
 // estimation error than the starting model had: say so where the validation
 // shows it, with what would help.
@@ -249,7 +278,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   const std::string model_out = job.out_dir + "/calibrated_model.yaml";
   const std::string json_out = job.out_dir + "/report.json";
   const std::string html_out = job.out_dir + "/report.html";
-  for (const std::string& input : {job.model, job.poses, job.validation, job.artifacts}) {
+  for (const std::string& input :
+       {job.model, job.poses, job.validation, job.artifacts, job.validation_artifacts}) {
     for (const std::string& output : {model_out, json_out, html_out}) {
       if (!input.empty() && io::SameFile(input, output)) {
         throw InputError(output, "refusing to overwrite the input file " + input);
@@ -269,6 +299,16 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   if (!job.validation.empty()) {
     validation = io::LoadPoses(job.validation, nominal.num_joints(), &input_warnings);
     WarnIfValidationSharesPoses(job, data, validation, &input_warnings);
+  }
+  if (!job.validation_artifacts.empty()) {
+    if (validation.seat_touches.empty()) {
+      throw InputError(job.validation_artifacts,
+                       "validation lengths are between validation seats: --validation needs "
+                       "seat touches");
+    }
+    std::set<std::string> seats;
+    for (const SeatTouch& t : validation.seat_touches) seats.insert(t.seat);
+    validation.lengths = io::LoadArtifacts(job.validation_artifacts, &seats, &input_warnings);
   }
   clock.Mark("read inputs");
 
@@ -393,6 +433,9 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   if (!validation.seat_touches.empty()) {
     CheckValidationSpat(options, nominal, *result, validation.seat_touches, &report);
   }
+  if (!validation.lengths.empty()) {
+    CheckValidationLengths(options, nominal, *result, validation, &report);
+  }
   WarnIfNoCloserThanTheStart(*result, &report);
   clock.Mark("evaluate");
 
@@ -458,15 +501,15 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
     throw InputError(path, "empty manifest: expected a header naming model, poses, out_dir");
   }
   std::map<std::string, int> column;
-  const std::set<std::string> known = {"name",       "model",     "poses",
-                                       "validation", "artifacts", "out_dir"};
+  const std::set<std::string> known = {
+      "name", "model", "poses", "validation", "artifacts", "validation_artifacts", "out_dir"};
   for (size_t k = 0; k < header.fields.size(); ++k) {
     const std::string& field = header.fields[k];
     if (!known.count(field)) {
       throw InputError(path, header.line, header.columns[k],
                        "unknown manifest column \"" + field +
                            "\" (columns: name, model, poses, validation, "
-                           "artifacts, out_dir)");
+                           "artifacts, validation_artifacts, out_dir)");
     }
     if (!column.emplace(field, static_cast<int>(k)).second) {
       throw InputError(path, header.line, header.columns[k],
@@ -507,6 +550,7 @@ std::vector<ArmJob> LoadBatchManifest(const std::string& path) {
     job.poses = resolve(field("poses"));
     job.validation = resolve(field("validation"));
     job.artifacts = resolve(field("artifacts"));
+    job.validation_artifacts = resolve(field("validation_artifacts"));
     job.out_dir = resolve(field("out_dir"));
     job.name = field("name").empty() ? "line " + std::to_string(row.line) : field("name");
     if (io::HasControlBytes(job.name)) {

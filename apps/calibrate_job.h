@@ -13,11 +13,12 @@
 namespace armcal::app {
 
 struct ArmJob {
-  std::string name;        // shown in the batch summary
-  std::string model;       // nominal model YAML
-  std::string poses;       // identification poses CSV
-  std::string validation;  // optional
-  std::string artifacts;   // optional
+  std::string name;                  // shown in the batch summary
+  std::string model;                 // nominal model YAML
+  std::string poses;                 // identification poses CSV
+  std::string validation;            // optional
+  std::string artifacts;             // optional
+  std::string validation_artifacts;  // optional: lengths between validation seats
   std::string out_dir;
   int manifest_line = 0;  // 0 outside a batch
 };
@@ -47,7 +48,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
                        bool quiet);
 
 /// Reads a batch manifest: CSV with a header naming model, poses, out_dir
-/// and optionally name, validation, artifacts; relative paths are taken from
+/// and optionally name, validation, artifacts, validation_artifacts; relative
+/// paths are taken from
 /// the manifest's folder. Throws InputError naming file:line:column.
 std::vector<ArmJob> LoadBatchManifest(const std::string& path);
 

@@ -162,6 +162,23 @@ struct ErrorMoments {
   }
 };
 
+// The check from Q = `observed` over n terms, trace C = `mean`, trace C² =
+// `square` and the part of trace C that σ̂ scales, `scaled`.
+PredictionCheck FromMoments(double observed, size_t n, double mean, double square, double scaled,
+                            double sigma_dof) {
+  PredictionCheck check;
+  check.observed_rms_mm = std::sqrt(observed / n);
+  check.predicted_rms_mm = std::sqrt(std::max(0.0, mean) / n);
+  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
+  if (!(mean > 0.0) || !(square > 0.0)) return check;
+  check.effective_dof = mean * mean / square;
+  const double share = std::clamp(scaled / mean, 0.0, 1.0);
+  check.sigma_dof =
+      std::isfinite(sigma_dof) && share > 0.0 ? sigma_dof / (share * share) : INFINITY;
+  check.p_value = PredictionPValue(check.ratio, check.effective_dof, check.sigma_dof);
+  return check;
+}
+
 // trace C, trace C² and the share of trace C that σ̂ scales, from the sums;
 // h = (GᵀG)⁺ (zero without an alignment) and H = G·h·Gᵀ, so that P = I − H:
 //   trace C  = Σ trace J·Σ·Jᵀ − trace h·A·Σ·Aᵀ + Σ trace D − trace h·N,
@@ -180,18 +197,8 @@ PredictionCheck Finish(const ErrorMoments& s, const Eigen::MatrixXd& sigma, cons
       s.model_noise - 2.0 * (h * s.b * as.transpose()).trace() + (hn * h * asa).trace();
   const double square = sk.cwiseProduct(sk.transpose()).sum() + 2.0 * cross + s.noise_squared -
                         2.0 * (h * s.n2).trace() + (hn * hn).trace();
-  PredictionCheck check;
-  check.observed_rms_mm = std::sqrt(observed / n);
-  check.predicted_rms_mm = std::sqrt(std::max(0.0, mean) / n);
-  check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
-  if (!(mean > 0.0) || !(square > 0.0)) return check;
-  check.effective_dof = mean * mean / square;
-  const double share =
-      std::clamp((model + s.noise_scaled - (h * s.n_scaled).trace()) / mean, 0.0, 1.0);
-  check.sigma_dof =
-      std::isfinite(sigma_dof) && share > 0.0 ? sigma_dof / (share * share) : INFINITY;
-  check.p_value = PredictionPValue(check.ratio, check.effective_dof, check.sigma_dof);
-  return check;
+  return FromMoments(observed, n, mean, square, model + s.noise_scaled - (h * s.n_scaled).trace(),
+                     sigma_dof);
 }
 
 }  // namespace
@@ -331,6 +338,77 @@ PredictionCheck CheckSpatPrediction(const CalibrationResult& result,
     s.noise_squared += trace_d2 * (1.0 - 2.0 / count) + sum_d.squaredNorm() / (count * count);
   }
   return Finish(s, sigma, Matrix6d::Zero(), observed, n, options.sigma_dof);
+}
+
+PredictionCheck CheckLengthPrediction(const CalibrationResult& result,
+                                      const std::vector<SeatTouch>& touches,
+                                      const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                      const std::vector<ArtifactLength>& lengths,
+                                      const PredictionCheckOptions& options) {
+  const size_t m = lengths.size();
+  if (!result.covariance.ok || m == 0 || touches.empty()) return {};
+  std::optional<ProbeCovariance> arm;
+  if (result.model.covariance) arm.emplace(result.model);
+  const Eigen::MatrixXd sigma = arm ? result.model.covariance->matrix : Eigen::MatrixXd(0, 0);
+  const int q = static_cast<int>(sigma.rows());
+  const bool scaled_model = std::isfinite(options.sigma_dof);
+  // Each seat's mean point, mean Jacobian and the variance of its mean's
+  // noise, Σ_k D_k/n² (all, and σ̂'s part).
+  struct Seat {
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    Eigen::MatrixXd jacobian;
+    Eigen::Vector3d noise = Eigen::Vector3d::Zero(), noise_scaled = Eigen::Vector3d::Zero();
+    int count = 0;
+  };
+  std::map<std::string, Seat> seats;
+  for (size_t k = 0; k < touches.size(); ++k) ++seats[touches[k].seat].count;
+  for (size_t k = 0; k < touches.size(); ++k) {
+    Seat& seat = seats[touches[k].seat];
+    const double n = seat.count;
+    const double* joints = touches[k].joints_rad.data();
+    if (seat.jacobian.size() == 0) seat.jacobian = Eigen::MatrixXd::Zero(3, q);
+    seat.mean += ProbePosition(result.model, joints) / n;
+    if (arm) seat.jacobian += arm->Jacobian(joints) / n;
+    const Eigen::Vector3d d = measurement_sigma_mm[k].cwiseAbs2() / (n * n);
+    seat.noise += d;
+    if (scaled_model && !touches[k].has_sigma) seat.noise_scaled += d;
+  }
+  // e_j = L_j − |m_A − m_B| moves by −u_jᵀ·(δm_A − δm_B) + ε_L: its row of
+  // the parameters' Jacobian, and each seat's share of its noise.
+  Eigen::MatrixXd g(m, q);
+  std::vector<std::pair<const Seat*, const Seat*>> ends;
+  std::vector<Eigen::Vector3d> directions;
+  double observed = 0.0;
+  for (size_t j = 0; j < m; ++j) {
+    const Seat& a = seats.at(lengths[j].from);
+    const Seat& b = seats.at(lengths[j].to);
+    const Eigen::Vector3d chord = a.mean - b.mean;
+    const Eigen::Vector3d u = chord.normalized();
+    g.row(j) = (u.transpose() * (a.jacobian - b.jacobian));
+    observed += std::pow(lengths[j].length_mm - chord.norm(), 2);
+    ends.push_back({&a, &b});
+    directions.push_back(u);
+  }
+  const Eigen::MatrixXd model = g * sigma * g.transpose();
+  Eigen::MatrixXd noise = Eigen::MatrixXd::Zero(m, m), scaled = noise;
+  for (size_t j = 0; j < m; ++j) {
+    noise(j, j) += lengths[j].sigma_mm * lengths[j].sigma_mm;
+    for (size_t l = 0; l < m; ++l) {
+      // A seat at an end of both lengths: +1 where it is at the same end.
+      for (const Seat* s : {ends[j].first, ends[j].second}) {
+        const double sj = s == ends[j].first ? 1.0 : -1.0;
+        if (s != ends[l].first && s != ends[l].second) continue;
+        const double sl = s == ends[l].first ? 1.0 : -1.0;
+        const Eigen::Vector3d& uj = directions[j];
+        const Eigen::Vector3d& ul = directions[l];
+        noise(j, l) += sj * sl * uj.dot(s->noise.cwiseProduct(ul));
+        scaled(j, l) += sj * sl * uj.dot(s->noise_scaled.cwiseProduct(ul));
+      }
+    }
+  }
+  const Eigen::MatrixXd c = model + noise;
+  return FromMoments(observed, m, c.trace(), c.cwiseProduct(c).sum(),
+                     model.trace() + scaled.trace(), options.sigma_dof);
 }
 
 }  // namespace armcal

@@ -96,6 +96,13 @@ void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
                  "3-D RMS", 1.0, check, report.measurement_sigma_from);
 }
 
+void LengthsLine(std::ostringstream& out, const std::string& title, const LengthSummary& before,
+                 const LengthSummary& after) {
+  out << title << " (measured − model, mm): max |e| " << F("%.4f", before.max_abs_mm) << " -> "
+      << F("%.4f", after.max_abs_mm) << ", RMS " << F("%.4f", before.rms_mm) << " -> "
+      << F("%.4f", after.rms_mm) << "\n";
+}
+
 void SpatTable(std::ostringstream& out, const std::string& title,
                const std::vector<SeatSpat>& before, const std::vector<SeatSpat>& after) {
   out << title
@@ -199,12 +206,16 @@ std::string ConsoleReport(const CalibrationReport& report) {
                      *report.validation_spat_prediction, report.validation_spat_sigma_from);
     }
   }
+  if (report.validation_lengths_after) {
+    LengthsLine(out, "Validation lengths", *report.validation_lengths_before,
+                *report.validation_lengths_after);
+    if (report.validation_lengths_prediction) {
+      PredictionLine(out, "Validation lengths against prediction", "RMS", 1.0,
+                     *report.validation_lengths_prediction, report.validation_spat_sigma_from);
+    }
+  }
   if (report.lengths_after) {
-    out << "Lengths (measured − model, mm): max |e| "
-        << F("%.4f", report.lengths_before->max_abs_mm) << " -> "
-        << F("%.4f", report.lengths_after->max_abs_mm) << ", RMS "
-        << F("%.4f", report.lengths_before->rms_mm) << " -> "
-        << F("%.4f", report.lengths_after->rms_mm) << "\n";
+    LengthsLine(out, "Lengths", *report.lengths_before, *report.lengths_after);
   }
   if (!r.robust.outliers.empty()) {
     out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)

@@ -743,20 +743,44 @@ std::string HtmlReport(const CalibrationReport& report) {
     spat_section("validation-spat", "Validation: single-point articulation (SPAT)",
                  report.validation_spat_before, report.validation_spat_after, note);
   }
-  if (report.lengths_after) {
-    out << "<section id=\"lengths\"><h2>Calibrated lengths</h2>\n<table id=\"length-table\">"
-           "<tr><th>from</th><th>to</th><th>measured</th><th>error before</th>"
+  // The identification's lengths, and the validation's (their own section).
+  auto length_section = [&](const char* id, const char* table_id, const char* title,
+                            const LengthSummary& before, const LengthSummary& after,
+                            const std::string& note) {
+    out << "<section id=\"" << id << "\"><h2>" << title << "</h2>\n<table id=\"" << table_id
+        << "\"><tr><th>from</th><th>to</th><th>measured</th><th>error before</th>"
            "<th>error after</th></tr>";
-    for (size_t i = 0; i < report.lengths_after->lengths.size(); ++i) {
-      const LengthError& eb = report.lengths_before->lengths[i];
-      const LengthError& ea = report.lengths_after->lengths[i];
+    for (size_t i = 0; i < after.lengths.size(); ++i) {
+      const LengthError& eb = before.lengths[i];
+      const LengthError& ea = after.lengths[i];
       out << "<tr><td>" << Escape(ea.from) << "</td><td>" << Escape(ea.to) << "</td><td>"
           << F("%.4f", ea.measured_mm) << "</td><td>" << F("%+.4f", eb.error_mm) << "</td><td>"
           << F("%+.4f", ea.error_mm) << "</td></tr>";
     }
     out << "</table><p class=\"note\">e = L_measured − L_model (mm); after: max |e| "
-        << F("%.4f", report.lengths_after->max_abs_mm) << ", RMS "
-        << F("%.4f", report.lengths_after->rms_mm) << ".</p></section>\n";
+        << F("%.4f", after.max_abs_mm) << ", RMS " << F("%.4f", after.rms_mm) << "." << note
+        << "</p></section>\n";
+  };
+  if (report.lengths_after) {
+    length_section("lengths", "length-table", "Calibrated lengths", *report.lengths_before,
+                   *report.lengths_after, "");
+  }
+  if (report.validation_lengths_after) {
+    std::string note;
+    if (report.validation_lengths_prediction) {
+      const PredictionCheck& check = *report.validation_lengths_prediction;
+      note =
+          " Predicted RMS after: " + F("%.4f", check.predicted_rms_mm) + " mm (" +
+          F("%.2f", check.ratio) + "×" +
+          (std::isnan(check.p_value)
+               ? std::string()
+               : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
+                     ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom") +
+          ").";
+    }
+    length_section("validation-lengths", "validation-length-table",
+                   "Validation: calibrated lengths", *report.validation_lengths_before,
+                   *report.validation_lengths_after, note);
   }
   if (r.base_frame) {
     out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "

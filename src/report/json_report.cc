@@ -219,6 +219,17 @@ std::string JsonReport(const CalibrationReport& report) {
     }
     return a;
   };
+  auto lengths_json = [](const LengthSummary& l) {
+    json a = json::array();
+    for (const LengthError& e : l.lengths) {
+      a.push_back({{"from", e.from},
+                   {"to", e.to},
+                   {"measured_mm", Num(e.measured_mm)},
+                   {"model_mm", Num(e.model_mm)},
+                   {"error_mm", Num(e.error_mm)}});
+    }
+    return json{{"lengths", a}, {"max_abs_mm", Num(l.max_abs_mm)}, {"rms_mm", Num(l.rms_mm)}};
+  };
   auto prediction_json = [](const std::optional<PredictionCheck>& check, double sigma_mm,
                             const std::string& from) {
     return check ? json{{"observed_rms_mm", Num(check->observed_rms_mm)},
@@ -260,6 +271,14 @@ std::string JsonReport(const CalibrationReport& report) {
                    {"prediction", prediction_json(report.validation_spat_prediction,
                                                   report.validation_spat_sigma_mm,
                                                   report.validation_spat_sigma_from)}};
+    root["validation"]["lengths"] =
+        report.validation_lengths_after
+            ? json{{"before", lengths_json(*report.validation_lengths_before)},
+                   {"after", lengths_json(*report.validation_lengths_after)},
+                   {"prediction", prediction_json(report.validation_lengths_prediction,
+                                                  report.validation_spat_sigma_mm,
+                                                  report.validation_spat_sigma_from)}}
+            : json(nullptr);
   } else {
     root["validation"] = nullptr;
   }
@@ -373,17 +392,6 @@ std::string JsonReport(const CalibrationReport& report) {
   root["spat"] = report.spat_after.empty() ? json(nullptr)
                                            : json{{"before", spat_json(report.spat_before)},
                                                   {"after", spat_json(report.spat_after)}};
-  auto lengths_json = [](const LengthSummary& l) {
-    json a = json::array();
-    for (const LengthError& e : l.lengths) {
-      a.push_back({{"from", e.from},
-                   {"to", e.to},
-                   {"measured_mm", Num(e.measured_mm)},
-                   {"model_mm", Num(e.model_mm)},
-                   {"error_mm", Num(e.error_mm)}});
-    }
-    return json{{"lengths", a}, {"max_abs_mm", Num(l.max_abs_mm)}, {"rms_mm", Num(l.rms_mm)}};
-  };
   root["lengths"] = report.lengths_after ? json{{"before", lengths_json(*report.lengths_before)},
                                                 {"after", lengths_json(*report.lengths_after)}}
                                          : json(nullptr);

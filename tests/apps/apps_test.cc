@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "../testing/temp_files.h"
 #include "../testing/test_arms.h"
@@ -617,13 +618,16 @@ TEST(Apps, ValidationBySeatTouches) {
   ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
                        " --num_poses=0 --seats=" + seats + " --touches_per_seat=20" +
                        " --touch_noise_mm=0.01 --joint_noise_deg=0.000277778 --seed=77 --out=" +
-                       dir.File("touches.csv"))
+                       dir.File("touches.csv") + " --lengths=V1-V2,V2-V3,V3-V4,V1-V4,V1-V3" +
+                       " --length_sigma_mm=0.001 --artifacts_out=" + dir.File("lengths.yaml"))
                 .status,
             0);
-  auto calibrate = [&](const std::string& validation, const std::string& out) {
-    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
-                                   " --poses=" + kSeats + " --artifacts=" + kLengths +
-                                   " --validation=" + validation + " --out_dir=" + dir.File(out));
+  auto calibrate = [&](const std::string& validation, const std::string& out,
+                       const std::string& flags = "") {
+    const RunResult r =
+        RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kSeats +
+                   " --artifacts=" + kLengths + " --validation=" + validation +
+                   " --out_dir=" + dir.File(out) + flags);
     EXPECT_EQ(r.status, 0) << r.err;
     return std::make_pair(nlohmann::json::parse(ReadFile(dir.File(out + "/report.json"))), r);
   };
@@ -655,6 +659,40 @@ TEST(Apps, ValidationBySeatTouches) {
   EXPECT_NE(html.find("id=\"validation-spat-table\""), std::string::npos);
   EXPECT_NE(html.find("4 seats' touches from"), std::string::npos);
   EXPECT_EQ((run.out + run.err).find("identification pose"), std::string::npos) << run.out;
+  EXPECT_TRUE(validation["lengths"].is_null());
+  // Lengths between the validation's seats (a ball bar it did not see).
+  const auto [ball_bar, ball_bar_run] = calibrate(
+      dir.File("touches.csv"), "lengths", " --validation_artifacts=" + dir.File("lengths.yaml"));
+  const auto& lengths = ball_bar["validation"]["lengths"];
+  ASSERT_TRUE(lengths.is_object());
+  ASSERT_EQ(lengths["after"]["lengths"].size(), 5u);
+  EXPECT_EQ(lengths["after"]["lengths"][3]["to"], "V4");
+  EXPECT_GT(lengths["before"]["rms_mm"].get<double>(), 0.3);  // the nominal: 0.55 mm
+  EXPECT_LT(lengths["after"]["rms_mm"].get<double>(), 0.02);  // 0.0087 mm
+  EXPECT_NEAR(lengths["prediction"]["observed_rms_mm"].get<double>(),
+              lengths["after"]["rms_mm"].get<double>(), 1e-12);
+  EXPECT_LT(lengths["prediction"]["ratio"].get<double>(), 2.5);
+  EXPECT_NE(ball_bar_run.out.find("Validation lengths (measured − model, mm): max |e| "),
+            std::string::npos);
+  EXPECT_NE(ball_bar_run.out.find("Validation lengths against prediction: RMS "),
+            std::string::npos);
+  EXPECT_NE(ReadFile(dir.File("lengths/report.html")).find("id=\"validation-length-table\""),
+            std::string::npos);
+  // Validation lengths need validation seats, and name only theirs.
+  for (const auto& [validation, artifacts, message] :
+       std::vector<std::tuple<std::string, std::string, std::string>>{
+           {kValid, dir.File("lengths.yaml"),
+            "lengths.yaml: validation lengths are between validation seats: --validation needs "
+            "seat touches"},
+           {dir.File("touches.csv"), kLengths, "lengths.yaml:2:"}}) {
+    const RunResult r =
+        RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kSeats +
+                   " --validation=" + validation + " --validation_artifacts=" + artifacts +
+                   " --out_dir=" + dir.File("refused"));
+    EXPECT_EQ(r.status, 1) << r.err;
+    EXPECT_NE(r.err.find(message), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir.File("refused")));
+  }
   // Touches and reference points in one validation file: both are judged.
   ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=config/gao2016_table3.yaml" +
                        " --num_poses=50 --seed=78 --noise_mm=0.01 --out=" + dir.File("p.csv"))

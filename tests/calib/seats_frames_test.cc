@@ -9,6 +9,7 @@
 
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/eval/error_statistics.h"
@@ -769,6 +770,56 @@ TEST(Seats, SpatPredictionIsTheMeanAndScatterOfDeviations) {
       q.push_back(sum);
     }
     ExpectCheckMatchesSimulation(check, q, touches.size());
+  }
+}
+
+// Lengths between validation seats against their prediction: each draw
+// moves every touch by the drawn model's error and its noise and every
+// length by its σ; lengths that share a seat share its noise.
+TEST(Seats, LengthPredictionIsTheMeanAndScatterOfErrors) {
+  const auto r = SeatCalibration();
+  ASSERT_TRUE(r && r->model.covariance);
+  const ModelSampler sampler(*r);
+  std::mt19937_64 rng(13);
+  std::normal_distribution<double> normal;
+  std::vector<SeatTouch> touches;
+  std::map<std::string, int> count;
+  for (const SeatTouch& t : SeatData(0.0, 5).seat_touches) {
+    if (count[t.seat]++ < 4) touches.push_back(t);
+  }
+  // A–B measured twice: its two errors share both seats' noise.
+  const std::vector<ArtifactLength> lengths = {{"A", "B", 0.0, 0.002, {}},
+                                               {"A", "B", 0.0, 0.001, {}},
+                                               {"B", "C", 0.0, 0.001, {}},
+                                               {"A", "C", 0.0, 0.003, {}}};
+  for (const double scale : {1.0, 0.05}) {
+    SCOPED_TRACE(scale);
+    std::vector<Eigen::Vector3d> sigmas;
+    for (size_t k = 0; k < touches.size(); ++k) {
+      sigmas.push_back(Eigen::Vector3d(0.01, 0.004, 0.007) * (1.0 + (k % 2)) * scale);
+    }
+    const PredictionCheck check = CheckLengthPrediction(*r, touches, sigmas, lengths);
+    const auto means = MeanSeatPositions(r->model, touches);
+    std::vector<double> q;
+    for (int d = 0; d < 3000; ++d) {
+      const ArmModel drawn = sampler.Draw(&rng);
+      std::map<std::string, Eigen::Vector3d> moved;
+      for (const auto& [seat, mean] : means) moved[seat] = mean;
+      for (size_t k = 0; k < touches.size(); ++k) {
+        const double* joints = touches[k].joints_rad.data();
+        Eigen::Vector3d u = ProbePosition(drawn, joints) - ProbePosition(r->model, joints);
+        for (int a = 0; a < 3; ++a) u[a] += sigmas[k][a] * normal(rng);
+        moved[touches[k].seat] += u / 4.0;  // four touches a seat
+      }
+      double sum = 0.0;
+      for (const ArtifactLength& l : lengths) {
+        const double error = (means.at(l.from) - means.at(l.to)).norm() + l.sigma_mm * normal(rng) -
+                             (moved.at(l.from) - moved.at(l.to)).norm();
+        sum += error * error;
+      }
+      q.push_back(sum);
+    }
+    ExpectCheckMatchesSimulation(check, q, lengths.size());
   }
 }
 

@@ -137,6 +137,20 @@ PredictionCheck CheckSpatPrediction(const CalibrationResult& result,
                                     const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
                                     const PredictionCheckOptions& options = {});
 
+/// The same check of calibrated lengths between seats that the calibration
+/// did not use (a ball bar between validation seats): e_j = L_j − |m_A −
+/// m_B| with m_s the mean of seat s's touches moves by −u_jᵀ·(δm_A − δm_B) +
+/// ε_L (u_j the unit chord, δm_s = J̄_s·δ + the mean of the touches' noise,
+/// ε_L the length's σ); C is the m×m covariance of the m lengths' errors
+/// (two lengths that share a seat share its noise). Every length's seats
+/// must be among the touches'. Zeros (no check) without a covariance,
+/// lengths or touches.
+PredictionCheck CheckLengthPrediction(const CalibrationResult& result,
+                                      const std::vector<SeatTouch>& touches,
+                                      const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
+                                      const std::vector<ArtifactLength>& lengths,
+                                      const PredictionCheckOptions& options = {});
+
 /// P(X ≥ ratio²) for X ~ F(k, ν'), or χ²(k)/k where ν' is infinite (above
 /// 1e7 too); NaN unless k > 0.
 double PredictionPValue(double ratio, double effective_dof, double sigma_dof);

@@ -61,6 +61,10 @@ struct CalibrationReport {
   std::optional<PredictionCheck> validation_spat_prediction;
   double validation_spat_sigma_mm = 0.0;  // NaN where every touch has its own
   std::string validation_spat_sigma_from;
+  // Calibrated lengths between validation seats (--validation_artifacts),
+  // and their errors after calibration against their prediction.
+  std::optional<LengthSummary> validation_lengths_before, validation_lengths_after;
+  std::optional<PredictionCheck> validation_lengths_prediction;
 };
 
 /// Pairs of free parameters with |correlation| above `threshold`.
