@@ -61,6 +61,16 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
+// Seats and an instrument frame are not the starting model's: only
+// corrections to the arm can make a validation worse than the start's.
+int FreeArmParameters(const CalibrationResult& result) {
+  int free = 0;
+  for (const ParameterEstimate& p : result.parameters) {
+    free += p.status == ParameterStatus::kEstimated && IsArmParameter(p.id.kind);
+  }
+  return free;
+}
+
 // The validation measurements' σ per row: their own columns, else
 // --noise_mm or the identification's σ̂; and where it came from, in words.
 struct ValidationSigmas {
@@ -156,10 +166,7 @@ void CheckValidationSpat(const CalibrationOptions& options, const ArmModel& nomi
           "(articulations beyond the identification's, temperature, load, elasticity)");
     }
   }
-  int arm_free = 0;
-  for (const ParameterEstimate& p : result.parameters) {
-    arm_free += p.status == ParameterStatus::kEstimated && IsArmParameter(p.id.kind);
-  }
+  const int arm_free = FreeArmParameters(result);
   if (arm_free > 0 && after >= before && before > 0.0) {
     report->evaluation_warnings.push_back(
         "validation: the calibrated model spreads the validation's seat touches no less than "
@@ -208,12 +215,7 @@ void WarnIfNoCloserThanTheStart(const CalibrationResult& result,
       aligned ? report->validation_before_aligned : report->validation_before;
   const std::optional<ErrorStatistics>& after =
       aligned ? report->validation_after_aligned : report->validation_after;
-  // Seats and an instrument frame are not the starting model's: only
-  // corrections to the arm can make it worse.
-  int arm_free = 0;
-  for (const ParameterEstimate& p : result.parameters) {
-    arm_free += p.status == ParameterStatus::kEstimated && IsArmParameter(p.id.kind);
-  }
+  const int arm_free = FreeArmParameters(result);
   if (arm_free == 0 || !before || !after || !(after->rms_3d >= before->rms_3d)) return;
   report->evaluation_warnings.push_back(
       "validation: the calibrated model is no closer to the references than the starting "
