@@ -718,6 +718,22 @@ TEST(Apps, ValidationBySeatTouches) {
   EXPECT_EQ(both["validation"]["num_poses"], 50);
   EXPECT_TRUE(both["validation"]["prediction"].is_object());
   EXPECT_EQ(both["validation"]["spat"]["num_touches"], 80);
+  // Touches of another arm (the nominal itself): the calibrated model
+  // spreads them more than the starting model, beyond chance.
+  ASSERT_EQ(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                       " --num_poses=0 --seats=" + seats + " --touches_per_seat=20" +
+                       " --touch_noise_mm=0.01 --seed=79 --out=" + dir.File("other.csv"))
+                .status,
+            0);
+  const auto [other, other_run] = calibrate(dir.File("other.csv"), "other");
+  const std::string said = other_run.out + other_run.err;
+  EXPECT_NE(said.find("validation: the calibrated model spreads the validation's seat touches no "
+                      "less than the starting model (SPAT 2·RMS "),
+            std::string::npos)
+      << said;
+  EXPECT_NE(said.find("validation: the seat touches' spread after calibration (SPAT 2·RMS "),
+            std::string::npos)
+      << said;
   // The identification's own touches measure the fit.
   const auto [same, same_run] = calibrate(kSeats, "same");
   EXPECT_NE((same_run.out + same_run.err)
