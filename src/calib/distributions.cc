@@ -1,11 +1,21 @@
 #include "armcal/calib/distributions.h"
 
+#include <math.h>  // lgamma_r (POSIX)
+
 #include <cmath>
 #include <initializer_list>
 #include <limits>
 
 namespace armcal {
 namespace {
+
+// log Γ(x). std::lgamma writes the global signgam (POSIX), a data race
+// between calibrations on threads of their own (ThreadSanitizer found it);
+// lgamma_r hands the sign back instead.
+double LogGamma(double x) {
+  int sign = 0;
+  return lgamma_r(x, &sign);
+}
 
 // P(a, x) by its series, for x < a + 1.
 double GammaSeries(double a, double x) {
@@ -16,7 +26,7 @@ double GammaSeries(double a, double x) {
     sum += term;
     if (std::abs(term) < std::abs(sum) * 1e-16) break;
   }
-  return sum * std::exp(-x + a * std::log(x) - std::lgamma(a));
+  return sum * std::exp(-x + a * std::log(x) - LogGamma(a));
 }
 
 // Q(a, x) by Lentz's continued fraction, for x ≥ a + 1.
@@ -35,7 +45,7 @@ double GammaContinuedFraction(double a, double x) {
     h *= delta;
     if (std::abs(delta - 1.0) < 1e-16) break;
   }
-  return std::exp(-x + a * std::log(x) - std::lgamma(a)) * h;
+  return std::exp(-x + a * std::log(x) - LogGamma(a)) * h;
 }
 
 // The continued fraction of I_x(a, b), for x < (a + 1)/(a + b + 2).
@@ -65,8 +75,8 @@ double BetaContinuedFraction(double a, double b, double x) {
 double RegularizedBeta(double a, double b, double x) {
   if (x <= 0.0) return 0.0;
   if (x >= 1.0) return 1.0;
-  const double front = std::exp(std::lgamma(a + b) - std::lgamma(a) - std::lgamma(b) +
-                                a * std::log(x) + b * std::log1p(-x));
+  const double front =
+      std::exp(LogGamma(a + b) - LogGamma(a) - LogGamma(b) + a * std::log(x) + b * std::log1p(-x));
   if (x < (a + 1.0) / (a + b + 2.0)) return front * BetaContinuedFraction(a, b, x) / a;
   return 1.0 - front * BetaContinuedFraction(b, a, 1.0 - x) / b;
 }

@@ -12,7 +12,7 @@
 //     normal quantile (Abramowitz & Stegun 26.7.5); relative error < 1e-4
 //     for ν ≥ 5, the normal quantile for ν → ∞.
 //
-// Thread safety: pure functions.
+// Thread safety: pure functions (log Γ by lgamma_r, which writes no global).
 #pragma once
 
 namespace armcal {
