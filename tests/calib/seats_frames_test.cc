@@ -403,17 +403,24 @@ TEST(Frames, LaserTrackerFrameRotated120DegreesAndShiftedByMetres) {
   (void)expected;
 }
 
+// Reference points with 0.02 mm of noise in a tracker's frame, rotated by
+// 10°, 20°, 30° and shifted by (100, 200, 300) mm from the arm's base.
+sim::SimulationOptions TrackerSimulation(int num_poses, uint64_t seed) {
+  sim::SimulationOptions o;
+  o.num_poses = num_poses;
+  o.noise_mm = 0.02;
+  o.seed = seed;
+  o.instrument_frame = true;
+  o.frame_rotation_deg = {10, 20, 30};
+  o.frame_translation_mm = {100, 200, 300};
+  return o;
+}
+
 // The variance of a point in the instrument's frame, x = R·(p + t), by
 // central differences: each free parameter moved by ±h, the rotation through
 // BaseFrameRotationManifold::Plus itself (its tangent convention).
 TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
-  sim::SimulationOptions o;
-  o.num_poses = 40;
-  o.noise_mm = 0.02;
-  o.seed = 21;
-  o.instrument_frame = true;
-  o.frame_rotation_deg = {10, 20, 30};
-  o.frame_translation_mm = {100, 200, 300};
+  sim::SimulationOptions o = TrackerSimulation(40, 21);
   CalibrationOptions options;
   options.estimate_base_frame = true;
   std::string error;
@@ -496,13 +503,7 @@ TEST(Frames, PointVariancesInTheInstrumentsFrameAreTheFramedFksPropagation) {
 // fixed): the validation's prediction is the frame's uncertainty and the
 // noise, from the frame's columns alone, and agrees with simulation.
 TEST(Frames, PredictionWithTheArmHeldIsTheFramesAndTheNoise) {
-  sim::SimulationOptions o;
-  o.num_poses = 20;
-  o.noise_mm = 0.02;
-  o.seed = 24;
-  o.instrument_frame = true;
-  o.frame_rotation_deg = {10, 20, 30};
-  o.frame_translation_mm = {100, 200, 300};
+  sim::SimulationOptions o = TrackerSimulation(20, 24);
   CalibrationOptions options;
   options.estimate_base_frame = true;
   for (const ParameterId& id : KinematicParameters(Truth(), false)) {
