@@ -49,7 +49,8 @@ DEFINE_string(free, "",
 DEFINE_double(near_parallel_deg, 3.0,
               "Consecutive joint axes closer than this to parallel (deg), where no beta "
               "describes their tilt, are named with the advice to add beta (Hayati) to the "
-              "link of their twist (dh: link i, mdh: row i + 1); 0 turns it off.");
+              "link of their twist (dh: link i, mdh: row i + 1), and calibrated again with it "
+              "to say whether the data show the tilt (an F test); 0 turns it off.");
 DEFINE_double(sigma_inflation_limit, 1000.0,
               "A free parameter of the arm without a prior whose σ is more than this many times "
               "the σ it would have if the other parameters were known is named as weakly "

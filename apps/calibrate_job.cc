@@ -63,6 +63,19 @@ std::string Fixed(double value, int digits) {
 
 // Seats and an instrument frame are not the starting model's: only
 // corrections to the arm can make a validation worse than the start's.
+// What a model may miss that validation measurements show; first the tilt
+// of nearly parallel axes that a calibration with beta found in the data.
+std::string WhatTheModelMayMiss(const CalibrationResult& result, const std::string& poses) {
+  std::string tilts;
+  for (const NearParallelAxes& axes : result.identifiability.near_parallel) {
+    if (!axes.with_beta || !axes.with_beta->tilt_shown) continue;
+    tilts += (tilts.empty() ? "the tilt of axes " : " and of axes ") + std::to_string(axes.axis) +
+             " and " + std::to_string(axes.axis + 1);
+  }
+  if (!tilts.empty()) tilts += ", which no beta describes, as the warning on them shows; or ";
+  return "(" + tilts + poses + " beyond the identification's, temperature, load, elasticity)";
+}
+
 int FreeArmParameters(const CalibrationResult& result) {
   int free = 0;
   for (const ParameterEstimate& p : result.parameters) {
@@ -133,7 +146,8 @@ void CheckValidationPrediction(const CalibrationOptions& options, const Calibrat
         " mm, from its own uncertainty and a measurement σ of " + sigmas.in_words +
         "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
         ": the validation measurements are noisier than that, or the model misses what they "
-        "show (poses beyond the identification's, temperature, load, elasticity)");
+        "show " +
+        WhatTheModelMayMiss(result, "poses"));
   }
 }
 
@@ -162,8 +176,8 @@ void CheckValidationSpat(const CalibrationOptions& options, const ArmModel& nomi
           Fixed(2.0 * check.predicted_rms_mm, 4) +
           " mm, from its own uncertainty and a touch σ of " + sigmas.in_words +
           "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-          ": the touches are noisier than that, or the model misses what they show "
-          "(articulations beyond the identification's, temperature, load, elasticity)");
+          ": the touches are noisier than that, or the model misses what they show " +
+          WhatTheModelMayMiss(result, "articulations"));
     }
   }
   const int arm_free = FreeArmParameters(result);

@@ -50,6 +50,10 @@ constexpr char kNotFinite[] =
 // freedom): a robust σ is the median pose residual norm divided by it.
 constexpr double kChi3Median = 1.5381722;
 
+// A calibration with beta on nearly parallel axes whose F test has a p value
+// below this says that the data show their tilt.
+constexpr double kBetaTrialAlpha = 0.05;
+
 // Random poses within the joint limits: generic data of the reference-point
 // type, whose Jacobian shows the couplings of the model itself.
 Observations GenericPoses(const ArmModel& model, int count, uint64_t seed) {
@@ -347,6 +351,8 @@ class Calibration {
   void EstimateCovariance();
   void ReportParameters();
   void ReportNearParallel();
+  std::optional<NearParallelAxes::BetaTrial> TryBeta(int link) const;
+  std::string DescribeBetaTrial(int link, const NearParallelAxes::BetaTrial& trial) const;
   void ReportWeaklyDetermined();
   void ReportLargeCorrections();
   StructuralMask Mask() const { return {names_, HeldNames(), prior_sigma_, result_.warnings}; }
@@ -1312,6 +1318,8 @@ void Calibration::ReportFit() {
   fit.num_free = static_cast<int>(free_columns.size());
   fit.degrees_of_freedom = fit.num_residuals - fit.num_free;
   fit.effective_parameters = EffectiveParameters(FinalFactor());
+  fit.sum_squares = whitened.squaredNorm();
+  fit.residual_dof = fit.num_residuals - fit.effective_parameters;
   fit.noise_known = options_.noise_mm > 0.0;
   // σ̂ and the variance factor come from the inliers (every pose when none
   // is an outlier), so that gross errors do not inflate the covariance.
@@ -1523,15 +1531,67 @@ void Calibration::ReportNearParallel() {
       }
     }
     const std::string axis = std::to_string(i);
+    axes.with_beta = TryBeta(link);
     axes.message = "axes " + axis + " and " + std::to_string(i + 1) + " are " +
                    io::FormatPrintf("%.2f", angle_deg) + "° from parallel: d" + axis +
                    " is ill-conditioned (" + offsets + "); add beta: 0 to link " +
                    std::to_string(link) + " (Hayati), which describes a small tilt of axis " +
                    std::to_string(i + 1) + " where the common normal, and with it d" + axis +
                    ", would move far";
+    if (axes.with_beta) axes.message += DescribeBetaTrial(link, *axes.with_beta);
     result_.warnings.push_back(axes.message);
     result_.identifiability.near_parallel.push_back(axes);
   }
+  if (!result_.identifiability.near_parallel.empty()) Mark("calibrations with beta");
+}
+
+// The calibration again with beta: 0 on `link` (no trial within it), and
+// what beta buys: nested models, so an F test of the whitened squares.
+std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const {
+  ArmModel nominal = nominal_, initial = initial_;
+  for (ArmModel* model : {&nominal, &initial}) {
+    model->links[link - 1].has_beta = true;
+    model->links[link - 1].beta = 0.0;
+  }
+  CalibrationOptions options = options_;
+  options.near_parallel_deg = 0.0;
+  options.reject_outliers = false;  // the same poses: *active_ is without those rejected
+  const std::optional<CalibrationResult> trial =
+      Calibrate(nominal, initial, *active_, options, nullptr);
+  if (!trial) return std::nullopt;
+  NearParallelAxes::BetaTrial t;
+  const std::string name = "beta" + std::to_string(link);
+  for (const ParameterEstimate& p : trial->parameters) {
+    if (p.name != name) continue;
+    t.beta_deg = p.estimate;
+    if (p.status == ParameterStatus::kEstimated) t.beta_stddev_deg = p.stddev;
+  }
+  const FitReport& without = result_.fit;
+  const FitReport& with = trial->fit;
+  t.fit_rms_mm = with.rms_mm;
+  t.dof_residual = with.residual_dof;
+  t.dof_beta = without.residual_dof - with.residual_dof;
+  t.f_statistic = std::max(0.0, without.sum_squares - with.sum_squares) / t.dof_beta /
+                  (with.sum_squares / t.dof_residual);
+  t.p_value = t.dof_beta > 1e-9 && t.dof_residual > 0.0 && std::isfinite(t.f_statistic)
+                  ? FUpperTail(t.f_statistic, t.dof_beta, t.dof_residual)
+                  : NAN;
+  t.tilt_shown = t.p_value < kBetaTrialAlpha;
+  return t;
+}
+
+std::string Calibration::DescribeBetaTrial(int link, const NearParallelAxes::BetaTrial& t) const {
+  std::string beta = "beta" + std::to_string(link) + " " + io::FormatPrintf("%.4g", t.beta_deg);
+  if (t.beta_stddev_deg) beta += " ± " + io::FormatPrintf("%.2g", *t.beta_stddev_deg);
+  std::string out = ". Calibrated with it: " + beta + "°, fit RMS " +
+                    io::FormatPrintf("%.4f", t.fit_rms_mm) + " mm against " +
+                    io::FormatPrintf("%.4f", result_.fit.rms_mm) + " mm without";
+  if (std::isnan(t.p_value)) return out;
+  out += " (F = " + io::FormatPrintf("%.3g", t.f_statistic) + " on " +
+         io::FormatPrintf("%.3g", t.dof_beta) + " and " + io::FormatPrintf("%.4g", t.dof_residual) +
+         " degrees of freedom, " + io::FormatPValue("%.2g", t.p_value) + ")";
+  return out + (t.tilt_shown ? ": the data show the tilt, and the model without beta misses it"
+                             : ": within the noise, the data show no tilt");
 }
 
 // The arm's free parameters (without a prior, which bounds them and has its

@@ -426,10 +426,21 @@ std::string JsonReport(const CalibrationReport& report) {
                            {"status", StatusName(p.status)}});
       }
     }
+    json with_beta;  // null when that calibration failed
+    if (const auto& t = axes.with_beta) {
+      with_beta = {{"beta_deg", Num(t->beta_deg)},
+                   {"beta_stddev_deg", t->beta_stddev_deg ? Num(*t->beta_stddev_deg) : json()},
+                   {"fit_rms_mm", Num(t->fit_rms_mm)},
+                   {"f_statistic", Num(t->f_statistic)},
+                   {"dof", {Num(t->dof_beta), Num(t->dof_residual)}},
+                   {"p_value", Num(t->p_value)},
+                   {"tilt_shown", t->tilt_shown}};
+    }
     near_parallel.push_back({{"axes", {axes.axis, axes.axis + 1}},
                              {"angle_deg", Num(axes.angle_deg)},
                              {"offsets", offsets},
                              {"suggestion", "add beta: 0 to link " + std::to_string(axes.link)},
+                             {"with_beta", with_beta},
                              {"message", axes.message}});
   }
   root["identifiability"]["near_parallel"] = near_parallel;

@@ -1350,6 +1350,22 @@ TEST(Apps, IndustrialArmInDhWithBetaAndInMdh) {
       EXPECT_EQ(near_parallel[0]["offsets"][0]["name"], "d2");
       EXPECT_TRUE(near_parallel[0]["offsets"][0]["stddev"].is_number());
       EXPECT_NE(report["warnings"].dump().find("axes 2 and 3 are"), std::string::npos);
+      // The calibration with beta says that the data show the tilt.
+      const auto& trial = near_parallel[0]["with_beta"];
+      EXPECT_TRUE(trial["tilt_shown"].get<bool>());
+      EXPECT_LT(trial["p_value"].get<double>(), 1e-10);
+      EXPECT_LT(trial["fit_rms_mm"].get<double>(), 0.5 * report["fit"]["rms_mm"].get<double>());
+      EXPECT_NE(near_parallel[0]["message"].get<std::string>().find("the data show the tilt"),
+                std::string::npos);
+      // With the noise stated, the validation fails its prediction, and the
+      // tilt comes first among what the model may miss.
+      const RunResult stated = RunCommand(Bin("armcal_calibrate") + run.args + data +
+                                          " --noise_mm=0.05 --out_dir=" + out + "_stated");
+      ASSERT_EQ(stated.status, 0) << stated.err;
+      EXPECT_NE(stated.err.find("or the model misses what they show (the tilt of axes 2 and 3, "
+                                "which no beta describes"),
+                std::string::npos)
+          << stated.err;
     } else {
       EXPECT_LT(rms, 1.25 * 0.0866);
       EXPECT_TRUE(near_parallel.empty());

@@ -147,7 +147,31 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
     EXPECT_NE(std::find(r->warnings.begin(), r->warnings.end(), axes.message), r->warnings.end());
     // What the warning is about: the plain model cannot reach the floor.
     EXPECT_GT(Rms(r->model, Beta().valid), 2.0 * floor) << form;
+    // The remedy tried: the calibration with beta finds the truth's tilt,
+    // and the F test says that the data show it.
+    ASSERT_TRUE(axes.with_beta) << form;
+    const NearParallelAxes::BetaTrial& t = *axes.with_beta;
+    std::printf("%s: %s\n", form.c_str(), axes.message.c_str());
+    ASSERT_TRUE(t.beta_stddev_deg) << form;
+    EXPECT_NEAR(t.beta_deg, RadToDeg(Beta().truth.links[1].beta), 3.0 * *t.beta_stddev_deg) << form;
+    EXPECT_LT(t.fit_rms_mm, 0.5 * r->fit.rms_mm) << form;
+    EXPECT_NEAR(t.dof_beta, 1.0, 1e-9) << form;
+    EXPECT_LT(t.p_value, 1e-10) << form;
+    EXPECT_TRUE(t.tilt_shown) << form;
+    EXPECT_NE(axes.message.find("Calibrated with it: beta" + std::to_string(link)),
+              std::string::npos)
+        << axes.message;
+    EXPECT_NE(axes.message.find("the data show the tilt"), std::string::npos) << axes.message;
   }
+  // The trial is the calibration from the model with beta: the same estimate.
+  const auto with_beta = Calibrate(Industrial(), Industrial(), Beta().ident, {}, &error);
+  ASSERT_TRUE(with_beta) << error;
+  const auto plain_result = Calibrate(plain, plain, Beta().ident, {}, &error);
+  ASSERT_TRUE(plain_result) << error;
+  EXPECT_NEAR(plain_result->identifiability.near_parallel[0].with_beta->beta_deg,
+              Find(*with_beta, "beta2").estimate, 1e-9);
+  EXPECT_NEAR(plain_result->identifiability.near_parallel[0].with_beta->fit_rms_mm,
+              with_beta->fit.rms_mm, 1e-12);
   // With beta on row 3 (the mdh form of the dh model with beta2) there is
   // nothing to name.
   const auto mdh_beta = Calibrate(testing::ToModifiedDh(Industrial()),
@@ -159,6 +183,39 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
                               testing::Seed().ident, {}, &error);
   ASSERT_TRUE(seed) << error;
   EXPECT_TRUE(seed->identifiability.near_parallel.empty());
+}
+
+// Where the truth's axes are parallel but for their twist (beta 0), the F
+// test of the calibration with beta is the nested models' null
+// distribution: over 100 simulated arms, p < 0.05 about 5 times in 100.
+TEST(Beta, WithoutATiltTheTrialOfBetaFindsNoneBeyondChance) {
+  ArmModel plain = Industrial();
+  plain.links[1].has_beta = false;
+  int shown = 0;
+  double mean_p = 0.0;
+  constexpr int kArms = 100;
+  for (int k = 0; k < kArms; ++k) {
+    sim::Rng rng(500 + k);
+    const ArmModel truth = sim::PerturbModel(plain, 0.1, 0.02, &rng);
+    const Observations data = testing::SimulateObservations(truth, 60, 0.05, 900 + k);
+    std::string error;
+    const auto r = Calibrate(plain, plain, data, {}, &error);
+    ASSERT_TRUE(r) << error;
+    ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
+    const auto& t = r->identifiability.near_parallel[0].with_beta;
+    ASSERT_TRUE(t);
+    shown += t->tilt_shown;
+    mean_p += t->p_value / kArms;
+    if (!t->tilt_shown) {
+      EXPECT_NE(r->identifiability.near_parallel[0].message.find(
+                    "within the noise, the data show no tilt"),
+                std::string::npos);
+    }
+  }
+  std::printf("trial of beta without a tilt: p < 0.05 in %d of %d, mean p %.3f\n", shown, kArms,
+              mean_p);
+  EXPECT_LE(shown, 12);  // binomial(100, 0.05): 5 ± 2.2
+  EXPECT_NEAR(mean_p, 0.5, 0.1);
 }
 
 // A 7-joint arm given in MDH calibrates to the validation error of its DH

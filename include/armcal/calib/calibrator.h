@@ -150,7 +150,9 @@ struct CalibrationOptions {
   bool estimate_base_frame = false;
   // Consecutive joint axes closer than this to parallel (deg), where no beta
   // describes their tilt, are named with a suggestion to add beta
-  // (identifiability.near_parallel). 0 turns the check off.
+  // (identifiability.near_parallel), and the calibration is run again with
+  // beta on their link to say whether the data show the tilt. 0 turns the
+  // check off.
   double near_parallel_deg = 3.0;
   // A free parameter of the arm without a prior whose σ is more than this many times
   // the σ it would have if the other parameters were known
@@ -229,7 +231,24 @@ struct NearParallelAxes {
   int link = 0;            // whose alpha is their twist, to take beta: i (dh), i + 1 (mdh)
   double angle_deg = 0.0;  // between the axes at the solution, in [0, 90]
   std::vector<std::string> offsets;  // d_i, d_{i+1}: the offsets along them
-  std::string message;               // in words, with the offsets' estimates and errors
+  // The remedy tried: the same calibration with beta: 0 on `link`, of the
+  // same data (without the rejected outliers; absent when it fails). Nested
+  // models, so F = ((S₀ − S₁)/Δν)/(S₁/ν₁) of the whitened squares S and
+  // their degrees of freedom ν (FitReport::sum_squares, residual_dof)
+  // without (0) and with (1) beta, against F(Δν, ν₁); a small p value says
+  // the data show the tilt.
+  struct BetaTrial {
+    double beta_deg = 0.0;  // its estimate
+    std::optional<double> beta_stddev_deg;
+    double fit_rms_mm = 0.0;  // FitReport::rms_mm with beta
+    double f_statistic = 0.0;
+    double dof_beta = 0.0;      // Δν = ν₀ − ν₁
+    double dof_residual = 0.0;  // ν₁
+    double p_value = 0.0;       // NaN when Δν is not positive
+    bool tilt_shown = false;    // p_value < 0.05
+  };
+  std::optional<BetaTrial> with_beta;
+  std::string message;  // in words, with the offsets' estimates and errors and the trial
 };
 
 struct IdentifiabilityReport {
@@ -300,6 +319,10 @@ struct FitReport {
   // m − p_eff degrees of freedom.
   double effective_parameters = 0.0;
   double rms_mm = 0.0;  // RMS over all residual components, unweighted
+  // Σ r² of every whitened data residual (outliers included; no priors, no
+  // loss), and m − p_eff, its degrees of freedom: what nested models compare.
+  double sum_squares = 0.0;
+  double residual_dof = 0.0;
   int num_inliers = 0;  // poses that are not outliers
   double rms_inliers_mm = 0.0;
   // 3·inliers + lengths − p_eff, the degrees of freedom of σ̂, the variance
