@@ -53,6 +53,8 @@ constexpr double kChi3Median = 1.5381722;
 // A calibration with beta on nearly parallel axes whose F test has a p value
 // below this says that the data show their tilt.
 constexpr double kBetaTrialAlpha = 0.05;
+// Below this share of beta (its p_eff) the data leave it to the prior.
+constexpr double kBetaTrialMinDataShare = 0.01;
 
 // Random poses within the joint limits: generic data of the reference-point
 // type, whose Jacobian shows the couplings of the model itself.
@@ -1532,6 +1534,18 @@ void Calibration::ReportNearParallel() {
     }
     const std::string axis = std::to_string(i);
     axes.with_beta = TryBeta(link);
+    if (axes.with_beta && !axes.with_beta->beta_determined) {
+      // Not a warning: beta would add nothing that the data can see.
+      axes.message = "axes " + axis + " and " + std::to_string(i + 1) + " are " +
+                     io::FormatPrintf("%.2f", angle_deg) +
+                     "° from parallel, but the data cannot tell the tilt of axis " +
+                     std::to_string(i + 1) + " that beta would describe (a calibration with " +
+                     "beta: 0 on link " + std::to_string(link) +
+                     " holds it, coupled with others, or leaves it to its prior): the model " +
+                     "loses nothing without it";
+      result_.identifiability.near_parallel.push_back(axes);
+      continue;
+    }
     axes.message = "axes " + axis + " and " + std::to_string(i + 1) + " are " +
                    io::FormatPrintf("%.2f", angle_deg) + "° from parallel: d" + axis +
                    " is ill-conditioned (" + offsets + "); add beta: 0 to link " +
@@ -1561,10 +1575,12 @@ std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const 
   if (!trial) return std::nullopt;
   NearParallelAxes::BetaTrial t;
   const std::string name = "beta" + std::to_string(link);
+  bool estimated = false;
   for (const ParameterEstimate& p : trial->parameters) {
     if (p.name != name) continue;
     t.beta_deg = p.estimate;
-    if (p.status == ParameterStatus::kEstimated) t.beta_stddev_deg = p.stddev;
+    estimated = p.status == ParameterStatus::kEstimated;
+    if (estimated) t.beta_stddev_deg = p.stddev;
   }
   const FitReport& without = result_.fit;
   const FitReport& with = trial->fit;
@@ -1577,6 +1593,7 @@ std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const 
                   ? FUpperTail(t.f_statistic, t.dof_beta, t.dof_residual)
                   : NAN;
   t.tilt_shown = t.p_value < kBetaTrialAlpha;
+  t.beta_determined = estimated && t.dof_beta > kBetaTrialMinDataShare;
   return t;
 }
 

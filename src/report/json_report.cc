@@ -434,7 +434,8 @@ std::string JsonReport(const CalibrationReport& report) {
                    {"f_statistic", Num(t->f_statistic)},
                    {"dof", {Num(t->dof_beta), Num(t->dof_residual)}},
                    {"p_value", Num(t->p_value)},
-                   {"tilt_shown", t->tilt_shown}};
+                   {"tilt_shown", t->tilt_shown},
+                   {"beta_determined", t->beta_determined}};
     }
     near_parallel.push_back({{"axes", {axes.axis, axes.axis + 1}},
                              {"angle_deg", Num(axes.angle_deg)},

@@ -218,6 +218,38 @@ TEST(Beta, WithoutATiltTheTrialOfBetaFindsNoneBeyondChance) {
   EXPECT_NEAR(mean_p, 0.5, 0.1);
 }
 
+// Axes 2 and 3 parallel where axis 3 carries only the probe, on it: joint 3
+// moves nothing, so no data tell axis 3's tilt. The calibration with beta
+// holds beta3 as coupled; the axes are listed, but not as a warning.
+TEST(Beta, ATiltNoDataCanTellIsNotAWarning) {
+  const ArmModel plain = io::ParseModel(R"(name: probe-on-axis-3
+convention: mdh
+links:
+  - {theta: 2, d: 0, a: 164.4, alpha: 90}
+  - {theta: 20, d: -164.6, a: 0, alpha: -90}
+  - {theta: 28, d: -129.9, a: -249.1, alpha: 0}
+probe: {l: 57.95}
+)",
+                                        "memory");
+  sim::Rng rng(7);
+  const ArmModel truth = sim::PerturbModel(plain, 0.3, 0.05, &rng);
+  std::string error;
+  const auto r =
+      Calibrate(plain, plain, testing::SimulateObservations(truth, 60, 0.02, 8), {}, &error);
+  ASSERT_TRUE(r) << error;
+  ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
+  const NearParallelAxes& axes = r->identifiability.near_parallel[0];
+  EXPECT_EQ(axes.link, 3);
+  ASSERT_TRUE(axes.with_beta);
+  EXPECT_FALSE(axes.with_beta->beta_determined);
+  EXPECT_FALSE(axes.with_beta->tilt_shown);
+  EXPECT_NE(axes.message.find("the data cannot tell the tilt of axis 3"), std::string::npos)
+      << axes.message;
+  for (const std::string& w : r->warnings) {
+    EXPECT_EQ(w.find("from parallel"), std::string::npos) << w;
+  }
+}
+
 // A 7-joint arm given in MDH calibrates to the validation error of its DH
 // form. Its DH form places axis 1 on the base z axis, so the MDH form holds
 // row 1's alpha1 and a1 there too; its last twist is -90°, so probe_x and

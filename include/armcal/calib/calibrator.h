@@ -246,6 +246,10 @@ struct NearParallelAxes {
     double dof_residual = 0.0;  // ν₁
     double p_value = 0.0;       // NaN when Δν is not positive
     bool tilt_shown = false;    // p_value < 0.05
+    // beta is estimated, and the data decide more than 1 % of it (Δν >
+    // 0.01): where not, the data cannot tell the tilt, and the axes are
+    // named in near_parallel but not in the warnings.
+    bool beta_determined = false;
   };
   std::optional<BetaTrial> with_beta;
   std::string message;  // in words, with the offsets' estimates and errors and the trial
