@@ -66,13 +66,10 @@ std::string Fixed(double value, int digits) {
 // What a model may miss that validation measurements show; first the tilt
 // of nearly parallel axes that a calibration with beta found in the data.
 std::string WhatTheModelMayMiss(const CalibrationResult& result, const std::string& poses) {
-  std::string tilts;
-  for (const NearParallelAxes& axes : result.identifiability.near_parallel) {
-    if (!axes.with_beta || !axes.with_beta->tilt_shown) continue;
-    tilts += (tilts.empty() ? "the tilt of axes " : " and of axes ") + std::to_string(axes.axis) +
-             " and " + std::to_string(axes.axis + 1);
+  std::string tilts = AxesWithShownTilt(result.identifiability);
+  if (!tilts.empty()) {
+    tilts = "the tilt of " + tilts + ", which no beta describes, as the warning on them shows; or ";
   }
-  if (!tilts.empty()) tilts += ", which no beta describes, as the warning on them shows; or ";
   return "(" + tilts + poses + " beyond the identification's, temperature, load, elasticity)";
 }
 

@@ -431,6 +431,7 @@ class Calibration {
   std::vector<double> solution_values_;
   std::vector<bool> is_outlier_;     // per active pose, when outliers are kept
   Eigen::VectorXd final_residuals_;  // whitened, without the loss, at the final values
+  int chi2_warning_ = -1;            // in result_.warnings: residuals beyond the stated σ
   JacobianFactor final_factor_;      // see FinalFactor()
   std::vector<double> final_factor_values_;
   std::vector<double> prior_sigma_;  // per column, internal units; 0: no prior
@@ -1367,6 +1368,7 @@ void Calibration::ReportFit() {
     const double half = 0.5 * options_.chi2_alpha;
     if (fit.chi2_p_value < half) {
       fit.chi2_passed = false;
+      chi2_warning_ = static_cast<int>(result_.warnings.size());
       result_.warnings.push_back(
           "χ² test failed (" + io::FormatPValue("%.2g", fit.chi2_p_value) + "): residuals are " +
           io::FormatPrintf("%.3g", fit.residual_ratio) +
@@ -1555,6 +1557,11 @@ void Calibration::ReportNearParallel() {
     if (axes.with_beta) axes.message += DescribeBetaTrial(link, *axes.with_beta);
     result_.warnings.push_back(axes.message);
     result_.identifiability.near_parallel.push_back(axes);
+  }
+  const std::string tilts = AxesWithShownTilt(result_.identifiability);
+  if (chi2_warning_ >= 0 && !tilts.empty()) {
+    result_.warnings[chi2_warning_] +=
+        " (among them the tilt of " + tilts + ", which no beta describes: see the warning on them)";
   }
   if (!result_.identifiability.near_parallel.empty()) Mark("calibrations with beta");
 }
@@ -1912,6 +1919,16 @@ std::string CalibrationSummary::FullReport() const {
   }
   out << "total " << io::FormatPrintf("%.4f", total_time_s) << " s\n";
   return out.str();
+}
+
+std::string AxesWithShownTilt(const IdentifiabilityReport& identifiability) {
+  std::string axes;
+  for (const NearParallelAxes& a : identifiability.near_parallel) {
+    if (!a.with_beta || !a.with_beta->tilt_shown) continue;
+    axes += (axes.empty() ? "axes " : " and of axes ") + std::to_string(a.axis) + " and " +
+            std::to_string(a.axis + 1);
+  }
+  return axes;
 }
 
 std::optional<StructuralMask> AnalyzeStructure(const ArmModel& model, const Observations& data,

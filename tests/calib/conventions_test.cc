@@ -172,6 +172,20 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
               Find(*with_beta, "beta2").estimate, 1e-9);
   EXPECT_NEAR(plain_result->identifiability.near_parallel[0].with_beta->fit_rms_mm,
               with_beta->fit.rms_mm, 1e-12);
+  // With the noise stated, the failed χ² test names the tilt among its causes.
+  CalibrationOptions stated;
+  stated.noise_mm = 0.05;
+  const auto chi2 = Calibrate(plain, plain, Beta().ident, stated, &error);
+  ASSERT_TRUE(chi2) << error;
+  EXPECT_FALSE(chi2->fit.chi2_passed);
+  EXPECT_EQ(AxesWithShownTilt(chi2->identifiability), "axes 2 and 3");
+  bool named = false;
+  for (const std::string& w : chi2->warnings) {
+    named |=
+        w.rfind("χ² test failed", 0) == 0 &&
+        w.find("among them the tilt of axes 2 and 3, which no beta describes") != std::string::npos;
+  }
+  EXPECT_TRUE(named);
   // With beta on row 3 (the mdh form of the dh model with beta2) there is
   // nothing to name.
   const auto mdh_beta = Calibrate(testing::ToModifiedDh(Industrial()),

@@ -283,6 +283,11 @@ struct IdentifiabilityReport {
   std::vector<std::string> weakly_determined;
 };
 
+/// The nearly parallel axes whose tilt the calibration with beta found in the
+/// data, in words ("axes 2 and 3", "axes 2 and 3 and of axes 4 and 5", after
+/// "the tilt of"); empty when none.
+std::string AxesWithShownTilt(const IdentifiabilityReport& identifiability);
+
 struct SolvePass {
   ceres::Solver::Summary summary;  // of this pass's ceres::Solve
   int iterations = 0;              // steps tried, accepted or not
