@@ -1498,20 +1498,13 @@ void Calibration::EstimateCovariance() {
   Mark("covariance");
 }
 
-// The parameter table in file units, with standard errors and 95 % intervals.
-// Consecutive joint axes i, i + 1 that are nearly parallel (their twist
-// near 0 or ±180°) where no beta describes the tilt. The twist is alpha of
-// link i in dh, of link i + 1 in mdh (Craig's row i + 1 places axis i + 1
-// relative to frame i); that link is the one to give beta.
+// Nearly parallel axes at the solution where no beta describes their tilt
+// (NearlyParallelAxesWithoutBeta), and what a calibration with beta finds.
 void Calibration::ReportNearParallel() {
   if (!(options_.near_parallel_deg > 0.0)) return;
-  const ArmModel& model = result_.model;
-  const int shift = model.convention == DhConvention::kModified ? 1 : 0;
-  for (int i = 1; i < model.num_joints(); ++i) {
-    const int link = i + shift;
-    if (initial_.links[link - 1].has_beta) continue;
-    const double angle_deg = RadToDeg(std::abs(std::remainder(model.links[link - 1].alpha, kPi)));
-    if (!(angle_deg <= options_.near_parallel_deg)) continue;
+  for (const ParallelAxes& parallel :
+       NearlyParallelAxesWithoutBeta(result_.model, options_.near_parallel_deg)) {
+    const auto [i, link, angle_deg] = parallel;
     NearParallelAxes axes;
     axes.axis = i;
     axes.link = link;
@@ -1725,6 +1718,7 @@ void Calibration::ReportLargeCorrections() {
       "(--large_correction_mm, --large_correction_deg set the limits)");
 }
 
+// The parameter table in file units, with standard errors and 95 % intervals.
 void Calibration::ReportParameters() {
   const FitReport& fit = result_.fit;
   const CovarianceReport& cov = result_.covariance;

@@ -27,6 +27,18 @@ JointLimit ArmModel::LimitOf(int j) const {
   return joint_limits.at(j);
 }
 
+std::vector<ParallelAxes> NearlyParallelAxesWithoutBeta(const ArmModel& model, double max_deg) {
+  std::vector<ParallelAxes> found;
+  const int shift = model.convention == DhConvention::kModified ? 1 : 0;
+  for (int i = 1; i < model.num_joints(); ++i) {
+    const int link = i + shift;
+    if (model.links[link - 1].has_beta) continue;
+    const double angle_deg = RadToDeg(std::abs(std::remainder(model.links[link - 1].alpha, kPi)));
+    if (angle_deg <= max_deg) found.push_back({i, link, angle_deg});
+  }
+  return found;
+}
+
 bool ArmModel::AreJointReadings(const Eigen::VectorXd& q) const {
   return q.size() == num_joints() && std::all_of(q.begin(), q.end(), IsAngleRad);
 }

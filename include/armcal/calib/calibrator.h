@@ -226,11 +226,8 @@ struct CouplingReport {
 /// parallel where no beta describes their tilt: the common normal is
 /// ill-defined there, so a small error of the axes' directions moves d far
 /// (Hayati). The remedy: beta on the link of their twist.
-struct NearParallelAxes {
-  int axis = 0;            // i: joint axes i and i + 1
-  int link = 0;            // whose alpha is their twist, to take beta: i (dh), i + 1 (mdh)
-  double angle_deg = 0.0;  // between the axes at the solution, in [0, 90]
-  std::vector<std::string> offsets;  // d_i, d_{i+1}: the offsets along them
+struct NearParallelAxes : ParallelAxes {  // axis, link, angle_deg at the solution
+  std::vector<std::string> offsets;       // d_i, d_{i+1}: the offsets along them
   // The remedy tried: the same calibration with beta: 0 on `link`, of the
   // same data (without the rejected outliers; absent when it fails). Nested
   // models, so F = ((S₀ − S₁)/Δν)/(S₁/ν₁) of the whitened squares S and

@@ -140,4 +140,17 @@ struct ArmModel {
   bool AreJointReadings(const Eigen::VectorXd& q) const;
 };
 
+/// Consecutive joint axes i, i + 1 within `max_deg` of parallel (their twist
+/// near 0 or ±180°) where no beta describes their tilt. The twist is alpha
+/// of link i in dh, of link i + 1 in mdh (Craig's row i + 1 places axis
+/// i + 1 relative to frame i); that link is the one to give beta (Hayati),
+/// since without it a small tilt of axis i + 1 moves the common normal, and
+/// d_i with it, far.
+struct ParallelAxes {
+  int axis = 0;            // i: joint axes i and i + 1
+  int link = 0;            // whose alpha is their twist: i (dh), i + 1 (mdh)
+  double angle_deg = 0.0;  // between the axes, in [0, 90]
+};
+std::vector<ParallelAxes> NearlyParallelAxesWithoutBeta(const ArmModel& model, double max_deg);
+
 }  // namespace armcal
