@@ -84,6 +84,10 @@ DEFINE_double(sigma_inflation_limit, 1000.0,
               "Warn about a parameter of the arm (without a prior) whose planned σ is more "
               "than this many times the σ it would have if the other parameters were known, "
               "as armcal_calibrate will (0 turns it off).");
+DEFINE_double(near_parallel_deg, 3.0,
+              "Warn about consecutive joint axes of the model closer than this to parallel "
+              "(deg) where no beta describes their tilt, with the advice to add beta to their "
+              "link before measuring, as armcal_calibrate will name them (0 turns it off).");
 DEFINE_int32(num_threads, 0,
              "Threads of the seat touches' inverse kinematics (with --seats); 0 = one "
              "per core. The same plan on any number.");
@@ -139,6 +143,10 @@ int Run() {
   options.free = armcal::app::SplitList(FLAGS_free);
   options.seed = FLAGS_seed;
   options.sigma_inflation_limit = FLAGS_sigma_inflation_limit;
+  options.near_parallel_deg = FLAGS_near_parallel_deg;
+  if (!(FLAGS_near_parallel_deg >= 0.0 && FLAGS_near_parallel_deg < 90.0)) {
+    throw armcal::InputError("", "--near_parallel_deg must be in [0, 90)");
+  }
   options.use_model_prior = FLAGS_prior;
   options.prior_length_mm =
       armcal::app::PriorSigmaFlag("prior_length_mm", FLAGS_prior_length_mm, "mm");

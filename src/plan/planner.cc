@@ -591,6 +591,9 @@ bool PlanOptions::IsValid(std::string* why) const {
   if (!(sigma_inflation_limit >= 0.0)) {
     return fail("sigma_inflation_limit must be ≥ 0 (0: no check)");
   }
+  if (!(near_parallel_deg >= 0.0 && near_parallel_deg < 90.0)) {
+    return fail("near_parallel_deg must be in [0, 90)");
+  }
   if (!(prior_length_mm >= 0.0) || !(prior_angle_rad >= 0.0) || !std::isfinite(prior_length_mm) ||
       !std::isfinite(prior_angle_rad)) {
     return fail("prior σ must be a finite number > 0 (0: the model's)");
@@ -1152,6 +1155,30 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
           ": each σ that many times the σ it would have if the other parameters were known "
           "(the data would fix combinations of them, not their values); give candidates that "
           "move the joints further, or priors");
+    }
+  }
+  if (options.near_parallel_deg > 0.0) {
+    // Before measuring is the time to add beta: a plan then determines it.
+    for (const auto& [axis, link, angle_deg] :
+         NearlyParallelAxesWithoutBeta(model, options.near_parallel_deg)) {
+      // Unless beta would be coupled too: then no data of these kinds can
+      // tell the tilt (axis i + 1 carrying only the probe, on it).
+      ArmModel with_beta = model;
+      with_beta.links[link - 1].has_beta = true;
+      with_beta.links[link - 1].beta = 0.0;
+      const auto beta_mask = AnalyzeStructure(with_beta, combined, calibration, nullptr);
+      const std::string beta = "beta" + std::to_string(link);
+      if (beta_mask && std::count(beta_mask->held.begin(), beta_mask->held.end(), beta) > 0) {
+        continue;
+      }
+      result.warnings.push_back(
+          "axes " + std::to_string(axis) + " and " + std::to_string(axis + 1) + " are " +
+          io::FormatPrintf("%.2f", angle_deg) +
+          "° from parallel in the model and no beta describes their tilt, which a real arm's "
+          "axes have: give link " +
+          std::to_string(link) + " beta: 0 (Hayati) and plan again, so that the plan " +
+          "determines " + beta +
+          " too (armcal_calibrate without it says whether the data show the tilt)");
     }
   }
   result.summary.time_s =

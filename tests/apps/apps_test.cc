@@ -1603,6 +1603,10 @@ TEST(Apps, PlanPlansSeatTouches) {
                               dir.File("never.csv")),
                    "armcal_plan", "--sigma_inflation_limit must be ≥ 0");
   EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
+  ExpectCleanError(
+      RunCommand(plan + " --num_poses=40 --near_parallel_deg=90 --out=" + dir.File("never.csv")),
+      "armcal_plan", "--near_parallel_deg must be in [0, 90)");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
   const auto report = nlohmann::json::parse(ReadFile(dir.File("plan.json")));
   EXPECT_TRUE(report["plan"]["determined"].get<bool>());
   EXPECT_GE(report["parameters"][0]["planned_sigma_inflation"].get<double>(), 1.0);

@@ -236,15 +236,7 @@ TEST(Beta, WithoutATiltTheTrialOfBetaFindsNoneBeyondChance) {
 // moves nothing, so no data tell axis 3's tilt. The calibration with beta
 // holds beta3 as coupled; the axes are listed, but not as a warning.
 TEST(Beta, ATiltNoDataCanTellIsNotAWarning) {
-  const ArmModel plain = io::ParseModel(R"(name: probe-on-axis-3
-convention: mdh
-links:
-  - {theta: 2, d: 0, a: 164.4, alpha: 90}
-  - {theta: 20, d: -164.6, a: 0, alpha: -90}
-  - {theta: 28, d: -129.9, a: -249.1, alpha: 0}
-probe: {l: 57.95}
-)",
-                                        "memory");
+  const ArmModel plain = testing::ProbeOnAxisArm();
   sim::Rng rng(7);
   const ArmModel truth = sim::PerturbModel(plain, 0.3, 0.05, &rng);
   std::string error;

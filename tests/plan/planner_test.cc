@@ -309,6 +309,44 @@ TEST(Planner, CandidatesThatFreezeAJointAreNamed) {
   EXPECT_TRUE(cannot);
 }
 
+// Axes parallel in the model with no beta for their tilt: the plan says to
+// give their link beta before measuring, unless no data of the plan's kinds
+// could tell that tilt (axis 3 carrying only the probe, on it), and says
+// nothing where the model has beta.
+TEST(Planner, NearlyParallelAxesWithoutBetaAreNamedBeforeMeasuring) {
+  ArmModel plain = io::LoadModel(testing::SourcePath("config/industrial6_nominal.yaml"));
+  plain.links[1].has_beta = false;
+  const ArmModel probe_on_axis = testing::ProbeOnAxisArm();
+  auto joined = [](const std::vector<std::string>& warnings) {
+    std::string all;
+    for (const std::string& w : warnings) all += w + "\n";
+    return all;
+  };
+  for (const auto& [model, named] :
+       {std::pair{plain, true},
+        {io::LoadModel(testing::SourcePath("config/industrial6_nominal.yaml")), false},
+        {probe_on_axis, false}}) {
+    PlanOptions options;
+    std::string error;
+    const auto plan = PlanPoses(model, RandomCandidates(model, 500, 5), options, &error);
+    ASSERT_TRUE(plan) << error;
+    const std::string warnings = joined(plan->warnings);
+    EXPECT_EQ(warnings.find("axes 2 and 3 are 0.00° from parallel in the model and no beta "
+                            "describes their tilt") != std::string::npos,
+              named)
+        << model.name << ": " << warnings;
+    if (named) {
+      EXPECT_NE(warnings.find("give link 2 beta: 0 (Hayati) and plan again, so that the plan "
+                              "determines beta2 too"),
+                std::string::npos);
+    }
+    options.near_parallel_deg = 0.0;
+    const auto off = PlanPoses(model, RandomCandidates(model, 500, 5), options, &error);
+    ASSERT_TRUE(off) << error;
+    EXPECT_EQ(joined(off->warnings).find("from parallel"), std::string::npos);
+  }
+}
+
 // Candidates that move joint 4 within ±3° leave alpha3 and alpha4 nearly
 // indistinguishable: the plan says so before anything is measured (with the
 // limit at 100; their inflation is a few hundred, as in

@@ -101,4 +101,18 @@ inline ArmModel SevenJointArm() {
   return arm;
 }
 
+/// A 3-joint mdh arm whose axes 2 and 3 are parallel and whose axis 3
+/// carries only the probe, on it: joint 3 moves nothing, and no data can
+/// tell axis 3's tilt (a beta on row 3 is coupled).
+inline ArmModel ProbeOnAxisArm() {
+  ArmModel arm;
+  arm.name = "probe-on-axis-3";
+  arm.convention = DhConvention::kModified;
+  arm.links = {{DegToRad(2.0), 0, 164.4, DegToRad(90.0)},
+               {DegToRad(20.0), -164.6, 0, DegToRad(-90.0)},
+               {DegToRad(28.0), -129.9, -249.1, 0}};
+  arm.probe = {0, 0, 57.95};
+  return arm;
+}
+
 }  // namespace armcal::testing

@@ -104,6 +104,11 @@ struct PlanOptions {
   // this is named in a warning, as CalibrationOptions::sigma_inflation_limit
   // will name it after the measurement; 0 turns the check off.
   double sigma_inflation_limit = 1000.0;
+  // Consecutive joint axes of the model closer than this to parallel (deg)
+  // where no beta describes their tilt are named in a warning, with the
+  // advice to give their link beta before measuring, as
+  // CalibrationOptions::near_parallel_deg; 0 turns the check off.
+  double near_parallel_deg = 3.0;
 
   bool IsValid(std::string* why) const;
 };
