@@ -61,8 +61,6 @@ std::string Fixed(double value, int digits) {
   return text;
 }
 
-// Seats and an instrument frame are not the starting model's: only
-// corrections to the arm can make a validation worse than the start's.
 // What a model may miss that validation measurements show; first the tilt
 // of nearly parallel axes that a calibration with beta found in the data.
 std::string WhatTheModelMayMiss(const CalibrationResult& result, const std::string& poses) {
@@ -73,6 +71,8 @@ std::string WhatTheModelMayMiss(const CalibrationResult& result, const std::stri
   return "(" + tilts + poses + " beyond the identification's, temperature, load, elasticity)";
 }
 
+// Seats and an instrument frame are not the starting model's: only
+// corrections to the arm can make a validation worse than the start's.
 int FreeArmParameters(const CalibrationResult& result) {
   int free = 0;
   for (const ParameterEstimate& p : result.parameters) {
