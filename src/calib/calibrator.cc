@@ -71,6 +71,23 @@ Observations GenericPoses(const ArmModel& model, int count, uint64_t seed) {
   return generic;
 }
 
+// True when joint `joint` (1-based) moves the probe at none of 20 generic
+// poses (central differences): its axis passes through the probe tip
+// wherever the arm stands, so its readings tell nothing.
+bool JointMovesNothing(const ArmModel& model, int joint) {
+  constexpr double kStep = 1e-6;  // rad
+  for (const ReferencePoint& p : GenericPoses(model, 20, 11).points) {
+    Eigen::VectorXd plus = p.joints_rad, minus = p.joints_rad;
+    plus[joint - 1] += kStep;
+    minus[joint - 1] -= kStep;
+    const double speed_mm_per_rad =
+        (ProbePosition(model, plus.data()) - ProbePosition(model, minus.data())).norm() /
+        (2 * kStep);
+    if (speed_mm_per_rad > 1e-6 * (1.0 + p.position_mm.norm())) return false;
+  }
+  return true;
+}
+
 const SourceLocation& PoseSource(const Observations& data, size_t k, std::string* id) {
   if (k < data.points.size()) {
     *id = data.points[k].id;
@@ -1287,8 +1304,16 @@ void Calibration::ReportIdentifiability() {
             });
   for (const CouplingReport& c : ident.couplings) {
     if (c.kind == HoldReason::kStructural) {
+      std::string why;
+      const auto id = ParseParameterName(c.coupling.held, initial_);
+      if (c.coupling.partners.empty() && id && id->kind == ParameterKind::kTheta &&
+          JointMovesNothing(problem_->CurrentModel(), id->joint)) {
+        why = ": joint " + std::to_string(id->joint) +
+              " does not move the probe (its axis passes through the probe tip), so its "
+              "readings tell nothing";
+      }
       result_.warnings.push_back(
-          "coupled parameters: " + ReadableRelation(c.coupling) + "; " + c.coupling.held +
+          "coupled parameters: " + ReadableRelation(c.coupling) + why + "; " + c.coupling.held +
           " is held at its initial value" +
           (Contains(held_for_priors_, Column(c.coupling.held))
                ? " (of the set, its prior is the tightest for its share of the coupling)"

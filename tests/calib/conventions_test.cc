@@ -234,7 +234,8 @@ TEST(Beta, WithoutATiltTheTrialOfBetaFindsNoneBeyondChance) {
 
 // Axes 2 and 3 parallel where axis 3 carries only the probe, on it: joint 3
 // moves nothing, so no data tell axis 3's tilt. The calibration with beta
-// holds beta3 as coupled; the axes are listed, but not as a warning.
+// holds beta3 as coupled; the axes are listed, but not as a warning, and
+// theta3's coupling says that joint 3 moves nothing.
 TEST(Beta, ATiltNoDataCanTellIsNotAWarning) {
   const ArmModel plain = testing::ProbeOnAxisArm();
   sim::Rng rng(7);
@@ -251,9 +252,19 @@ TEST(Beta, ATiltNoDataCanTellIsNotAWarning) {
   EXPECT_FALSE(axes.with_beta->tilt_shown);
   EXPECT_NE(axes.message.find("the data cannot tell the tilt of axis 3"), std::string::npos)
       << axes.message;
+  // What joint 3's coupling says: it moves nothing, and only joint 3.
+  int moves_nothing = 0;
   for (const std::string& w : r->warnings) {
     EXPECT_EQ(w.find("from parallel"), std::string::npos) << w;
+    moves_nothing += w.find("does not move the probe") != std::string::npos;
+    if (w.find("does not move the probe") != std::string::npos) {
+      EXPECT_NE(w.find("Δtheta3 does not change any residual: joint 3 does not move the probe "
+                       "(its axis passes through the probe tip)"),
+                std::string::npos)
+          << w;
+    }
   }
+  EXPECT_EQ(moves_nothing, 1);
 }
 
 // A 7-joint arm given in MDH calibrates to the validation error of its DH
