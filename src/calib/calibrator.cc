@@ -1585,7 +1585,8 @@ void Calibration::ReportNearParallel() {
 }
 
 // The calibration again with beta: 0 on `link` (no trial within it), and
-// what beta buys: nested models, so an F test of the whitened squares.
+// what beta buys: nested models, so an F test of the whitened squares, or,
+// under a robust loss, which does not minimise them, Wald's test of beta.
 std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const {
   ArmModel nominal = nominal_, initial = initial_;
   for (ArmModel* model : {&nominal, &initial}) {
@@ -1610,15 +1611,24 @@ std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const 
   const FitReport& without = result_.fit;
   const FitReport& with = trial->fit;
   t.fit_rms_mm = with.rms_mm;
-  t.dof_residual = with.residual_dof;
-  t.dof_beta = without.residual_dof - with.residual_dof;
-  t.f_statistic = std::max(0.0, without.sum_squares - with.sum_squares) / t.dof_beta /
-                  (with.sum_squares / t.dof_residual);
-  t.p_value = t.dof_beta > 1e-9 && t.dof_residual > 0.0 && std::isfinite(t.f_statistic)
-                  ? FUpperTail(t.f_statistic, t.dof_beta, t.dof_residual)
-                  : NAN;
+  const double data_share = without.residual_dof - with.residual_dof;
+  t.beta_determined = estimated && data_share > kBetaTrialMinDataShare;
+  if (options_.loss == LossType::kNone) {
+    t.dof_residual = with.residual_dof;
+    t.dof_beta = data_share;
+    t.f_statistic = std::max(0.0, without.sum_squares - with.sum_squares) / t.dof_beta /
+                    (with.sum_squares / t.dof_residual);
+  } else {
+    t.test = NearParallelAxes::BetaTrial::Test::kWald;
+    t.dof_beta = 1.0;
+    t.dof_residual = with.noise_known ? INFINITY : with.inlier_dof;
+    t.f_statistic = t.beta_stddev_deg ? std::pow(t.beta_deg / *t.beta_stddev_deg, 2) : NAN;
+  }
+  const bool testable = t.dof_beta > 1e-9 && t.dof_residual > 0.0 && std::isfinite(t.f_statistic);
+  t.p_value = !testable                    ? NAN
+              : std::isinf(t.dof_residual) ? ChiSquareUpperTail(t.f_statistic, 1.0)
+                                           : FUpperTail(t.f_statistic, t.dof_beta, t.dof_residual);
   t.tilt_shown = t.p_value < kBetaTrialAlpha;
-  t.beta_determined = estimated && t.dof_beta > kBetaTrialMinDataShare;
   return t;
 }
 
@@ -1629,9 +1639,17 @@ std::string Calibration::DescribeBetaTrial(int link, const NearParallelAxes::Bet
                     io::FormatPrintf("%.4f", t.fit_rms_mm) + " mm against " +
                     io::FormatPrintf("%.4f", result_.fit.rms_mm) + " mm without";
   if (std::isnan(t.p_value)) return out;
-  out += " (F = " + io::FormatPrintf("%.3g", t.f_statistic) + " on " +
-         io::FormatPrintf("%.3g", t.dof_beta) + " and " + io::FormatPrintf("%.4g", t.dof_residual) +
-         " degrees of freedom, " + io::FormatPValue("%.2g", t.p_value) + ")";
+  const std::string wald =
+      t.test == NearParallelAxes::BetaTrial::Test::kWald
+          ? "Wald test of beta under the " + std::string(LossTypeName(options_.loss)) + " loss, "
+          : "";
+  out += std::isinf(t.dof_residual)
+             ? " (" + wald + "χ² = " + io::FormatPrintf("%.3g", t.f_statistic) +
+                   " on 1 degree of freedom, " + io::FormatPValue("%.2g", t.p_value) + ")"
+             : " (" + wald + "F = " + io::FormatPrintf("%.3g", t.f_statistic) + " on " +
+                   io::FormatPrintf("%.3g", t.dof_beta) + " and " +
+                   io::FormatPrintf("%.4g", t.dof_residual) + " degrees of freedom, " +
+                   io::FormatPValue("%.2g", t.p_value) + ")";
   return out + (t.tilt_shown ? ": the data show the tilt, and the model without beta misses it"
                              : ": within the noise, the data show no tilt");
 }

@@ -431,6 +431,9 @@ std::string JsonReport(const CalibrationReport& report) {
       with_beta = {{"beta_deg", Num(t->beta_deg)},
                    {"beta_stddev_deg", t->beta_stddev_deg ? Num(*t->beta_stddev_deg) : json()},
                    {"fit_rms_mm", Num(t->fit_rms_mm)},
+                   {"test", t->test == NearParallelAxes::BetaTrial::Test::kWald
+                                ? (std::isinf(t->dof_residual) ? "wald_chi2" : "wald_f")
+                                : "nested_f"},
                    {"f_statistic", Num(t->f_statistic)},
                    {"dof", {Num(t->dof_beta), Num(t->dof_residual)}},
                    {"p_value", Num(t->p_value)},

@@ -1353,6 +1353,7 @@ TEST(Apps, IndustrialArmInDhWithBetaAndInMdh) {
       // The calibration with beta says that the data show the tilt.
       const auto& trial = near_parallel[0]["with_beta"];
       EXPECT_TRUE(trial["tilt_shown"].get<bool>());
+      EXPECT_EQ(trial["test"], "nested_f");
       EXPECT_LT(trial["p_value"].get<double>(), 1e-10);
       EXPECT_LT(trial["fit_rms_mm"].get<double>(), 0.5 * report["fit"]["rms_mm"].get<double>());
       EXPECT_NE(near_parallel[0]["message"].get<std::string>().find("the data show the tilt"),
@@ -1366,6 +1367,16 @@ TEST(Apps, IndustrialArmInDhWithBetaAndInMdh) {
                                 "which no beta describes"),
                 std::string::npos)
           << stated.err;
+      // Under a robust loss with the noise stated, Wald's test of beta, as χ².
+      const RunResult robust =
+          RunCommand(Bin("armcal_calibrate") + run.args + data +
+                     " --loss=huber --noise_mm=0.05 --out_dir=" + out + "_huber");
+      ASSERT_EQ(robust.status, 0) << robust.err;
+      const auto huber = nlohmann::json::parse(ReadFile(out + "_huber/report.json"));
+      const auto& wald = huber["identifiability"]["near_parallel"][0]["with_beta"];
+      EXPECT_EQ(wald["test"], "wald_chi2");
+      EXPECT_EQ(wald["dof"], nlohmann::json::parse("[1.0, null]"));
+      EXPECT_TRUE(wald["tilt_shown"].get<bool>());
     } else {
       EXPECT_LT(rms, 1.25 * 0.0866);
       EXPECT_TRUE(near_parallel.empty());

@@ -232,6 +232,83 @@ TEST(Beta, WithoutATiltTheTrialOfBetaFindsNoneBeyondChance) {
   EXPECT_NEAR(mean_p, 0.5, 0.1);
 }
 
+// Under a robust loss the solve does not minimise the whitened squares, so
+// the trial tests beta by Wald's test; without a tilt it too finds none
+// beyond chance (Cauchy, whose stated errors are on the safe side, less).
+TEST(Beta, UnderARobustLossWaldsTestFindsNoTiltBeyondChance) {
+  ArmModel plain = Industrial();
+  plain.links[1].has_beta = false;
+  for (const LossType loss : {LossType::kHuber, LossType::kCauchy}) {
+    CalibrationOptions options;
+    options.loss = loss;
+    int shown = 0;
+    double mean_p = 0.0;
+    constexpr int kArms = 100;
+    for (int k = 0; k < kArms; ++k) {
+      sim::Rng rng(500 + k);
+      const ArmModel truth = sim::PerturbModel(plain, 0.1, 0.02, &rng);
+      const Observations data = testing::SimulateObservations(truth, 60, 0.05, 900 + k);
+      std::string error;
+      const auto r = Calibrate(plain, plain, data, options, &error);
+      ASSERT_TRUE(r) << error;
+      ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
+      const auto& t = r->identifiability.near_parallel[0].with_beta;
+      ASSERT_TRUE(t);
+      EXPECT_EQ(t->test, NearParallelAxes::BetaTrial::Test::kWald);
+      EXPECT_EQ(t->dof_beta, 1.0);
+      shown += t->tilt_shown;
+      mean_p += t->p_value / kArms;
+    }
+    std::printf("%s loss, trial of beta without a tilt: p < 0.05 in %d of %d, mean p %.3f\n",
+                LossTypeName(loss), shown, kArms, mean_p);
+    EXPECT_LE(shown, 12) << LossTypeName(loss);
+    EXPECT_GT(mean_p, 0.4) << LossTypeName(loss);
+    EXPECT_LT(mean_p, 0.7) << LossTypeName(loss);
+  }
+}
+
+// Six gross errors (2–3 mm) among the 60 poses of the tilted arm: without a
+// loss they swamp the nested F test; under Cauchy, Wald's test of beta still
+// shows the tilt, stated as such.
+TEST(Beta, UnderARobustLossWaldsTestShowsTheTiltThroughOutliers) {
+  ArmModel plain = Industrial();
+  plain.links[1].has_beta = false;
+  Observations data = Beta().ident;
+  for (size_t i = 2; i < data.points.size(); i += 10) {
+    data.points[i].position_mm.x() += (i % 20 == 2 ? 2.0 : -2.5);
+  }
+  std::string error;
+  const auto plain_fit = Calibrate(plain, plain, data, {}, &error);
+  ASSERT_TRUE(plain_fit) << error;
+  const auto& f = plain_fit->identifiability.near_parallel.at(0).with_beta;
+  ASSERT_TRUE(f);
+  EXPECT_EQ(f->test, NearParallelAxes::BetaTrial::Test::kNestedF);
+  std::printf("without a loss: F = %.3g on %.3g and %.4g, p = %.2g\n", f->f_statistic, f->dof_beta,
+              f->dof_residual, f->p_value);
+  CalibrationOptions cauchy;
+  cauchy.loss = LossType::kCauchy;
+  for (const bool stated : {false, true}) {
+    cauchy.noise_mm = stated ? 0.05 : 0.0;
+    const auto r = Calibrate(plain, plain, data, cauchy, &error);
+    ASSERT_TRUE(r) << error;
+    const NearParallelAxes& axes = r->identifiability.near_parallel.at(0);
+    ASSERT_TRUE(axes.with_beta);
+    const NearParallelAxes::BetaTrial& t = *axes.with_beta;
+    std::printf("%s\n", axes.message.c_str());
+    EXPECT_EQ(t.test, NearParallelAxes::BetaTrial::Test::kWald);
+    ASSERT_TRUE(t.beta_stddev_deg);
+    EXPECT_NEAR(t.beta_deg, 0.05, 3.0 * *t.beta_stddev_deg);
+    EXPECT_NEAR(t.f_statistic, std::pow(t.beta_deg / *t.beta_stddev_deg, 2), 1e-9 * t.f_statistic);
+    EXPECT_EQ(std::isinf(t.dof_residual), stated);
+    EXPECT_TRUE(t.tilt_shown);
+    EXPECT_GT(t.f_statistic, 10.0 * f->f_statistic);
+    EXPECT_NE(axes.message.find(stated ? "Wald test of beta under the cauchy loss, χ² = "
+                                       : "Wald test of beta under the cauchy loss, F = "),
+              std::string::npos)
+        << axes.message;
+  }
+}
+
 // Axes 2 and 3 parallel where axis 3 carries only the probe, on it: joint 3
 // moves nothing, so no data tell axis 3's tilt. The calibration with beta
 // holds beta3 as coupled; the axes are listed, but not as a warning, and

@@ -233,18 +233,23 @@ struct NearParallelAxes : ParallelAxes {  // axis, link, angle_deg at the soluti
   // models, so F = ((S₀ − S₁)/Δν)/(S₁/ν₁) of the whitened squares S and
   // their degrees of freedom ν (FitReport::sum_squares, residual_dof)
   // without (0) and with (1) beta, against F(Δν, ν₁); a small p value says
-  // the data show the tilt.
+  // the data show the tilt. Under a robust loss the solve does not minimise
+  // S (S₁ may even exceed S₀), so the test is Wald's on beta alone:
+  // F = (β/σ_β)² against F(1, FitReport::inlier_dof), or χ² = (β/σ_β)²
+  // against χ²(1) when the noise is stated.
   struct BetaTrial {
+    enum class Test { kNestedF, kWald };
     double beta_deg = 0.0;  // its estimate
     std::optional<double> beta_stddev_deg;
     double fit_rms_mm = 0.0;  // FitReport::rms_mm with beta
-    double f_statistic = 0.0;
-    double dof_beta = 0.0;      // Δν = ν₀ − ν₁
-    double dof_residual = 0.0;  // ν₁
-    double p_value = 0.0;       // NaN when Δν is not positive
+    Test test = Test::kNestedF;
+    double f_statistic = 0.0;   // F, or the Wald χ² when dof_residual is infinite
+    double dof_beta = 0.0;      // Δν = ν₀ − ν₁; 1 for Wald's
+    double dof_residual = 0.0;  // ν₁; Wald's: inlier_dof, or ∞ (χ²) when the noise is stated
+    double p_value = 0.0;       // NaN when there is nothing to test
     bool tilt_shown = false;    // p_value < 0.05
-    // beta is estimated, and the data decide more than 1 % of it (Δν >
-    // 0.01): where not, the data cannot tell the tilt, and the axes are
+    // beta is estimated, and the data decide more than 1 % of it (ν₀ − ν₁
+    // > 0.01): where not, the data cannot tell the tilt, and the axes are
     // named in near_parallel but not in the warnings.
     bool beta_determined = false;
   };
