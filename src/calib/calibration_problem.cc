@@ -526,6 +526,12 @@ void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
   }
 }
 
+Eigen::Vector3d CalibrationProblem::PoseLoss(size_t k, double s) const {
+  Eigen::Vector3d rho(s, 1.0, 0.0);
+  if (poses_.at(k).loss) poses_[k].loss->Evaluate(s, rho.data());
+  return rho;
+}
+
 double CalibrationProblem::MeanSigmaMm() const {
   double sum = 0.0;
   for (const Pose& pose : poses_) sum += 1.0 / pose.inv_sigma.mean();

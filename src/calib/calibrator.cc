@@ -371,6 +371,7 @@ class Calibration {
   void ReportParameters();
   void ReportNearParallel();
   std::optional<NearParallelAxes::BetaTrial> TryBeta(int link) const;
+  double RobustVarianceFactor(const Eigen::VectorXd& whitened, int num_lengths, double dof) const;
   std::string DescribeBetaTrial(int link, const NearParallelAxes::BetaTrial& trial) const;
   void ReportWeaklyDetermined();
   void ReportLargeCorrections();
@@ -1333,6 +1334,46 @@ void Calibration::ReportIdentifiability() {
   }
 }
 
+// The M-estimator's variance factor under the loss, over the inliers (Huber,
+// Robust Statistics, 1981, §7.6, as R's MASS::rlm states it; here for blocks
+// of kᵢ residuals with sᵢ their squared whitened norm). The covariance
+// inverts the loss-corrected information Σ ρ′ᵢ·JᵢᵀJᵢ ≈ w̄·JᵀJ (Ceres's
+// corrector for ρ″ ≤ 0), while the estimate scatters as K²·κ₂/κ₁²·(JᵀJ)⁻¹:
+// w̄ = Σ kᵢρ′ᵢ/m; κ₁ = Σ kᵢcᵢ/m, the objective's curvature, with cᵢ = ρ′ᵢ +
+// 2ρ″ᵢsᵢ/kᵢ; κ₂ = Σ ρ′ᵢ²sᵢ/ν, its gradient's variance; and K = 1 + (p/m)·
+// var(c)/κ₁², Huber's correction for p parameters among m residuals. The
+// factor is K²·κ₂·w̄/κ₁²; without a loss, Σ r²/ν.
+double Calibration::RobustVarianceFactor(const Eigen::VectorXd& whitened, int num_lengths,
+                                         double dof) const {
+  struct Block {
+    double k, s, rho1, rho2;
+    double c() const { return rho1 + 2.0 * rho2 * s / k; }
+  };
+  std::vector<Block> blocks;
+  for (size_t k = 0; k < is_outlier_.size(); ++k) {
+    if (is_outlier_[k]) continue;
+    const double s = whitened.segment<3>(3 * k).squaredNorm();
+    const Eigen::Vector3d rho = problem_->PoseLoss(k, s);
+    blocks.push_back({3.0, s, rho[1], rho[2]});
+  }
+  for (int i = 0; i < num_lengths; ++i) {  // lengths have no loss
+    blocks.push_back({1.0, std::pow(whitened[whitened.size() - num_lengths + i], 2), 1.0, 0.0});
+  }
+  double m = 0.0, weight = 0.0, curvature = 0.0, gradient = 0.0;
+  for (const Block& b : blocks) {
+    m += b.k;
+    weight += b.k * b.rho1;
+    curvature += b.k * b.c();
+    gradient += b.rho1 * b.rho1 * b.s;
+  }
+  const double kappa1 = curvature / m;
+  if (!(kappa1 > 0.0)) return NAN;
+  double spread = 0.0;
+  for (const Block& b : blocks) spread += b.k * std::pow(b.c() - kappa1, 2);
+  const double correction = 1.0 + (m - dof) / m * (spread / m) / (kappa1 * kappa1);
+  return correction * correction * (gradient / dof) * (weight / m) / (kappa1 * kappa1);
+}
+
 void Calibration::ReportFit() {
   const std::vector<int> free_columns = Minus(order_, held_);
   result_.model = problem_->CurrentModel();
@@ -1373,6 +1414,12 @@ void Calibration::ReportFit() {
   if (fit.inlier_dof > 0) {
     fit.sigma_mm = std::sqrt(inlier_sq / fit.inlier_dof);
     fit.variance_factor = inlier_whitened / fit.inlier_dof;
+  }
+  fit.covariance_factor = fit.noise_known ? 1.0 : fit.variance_factor;
+  if (problem_->loss_type() != LossType::kNone && fit.inlier_dof > 0) {
+    const double factor = RobustVarianceFactor(whitened, num_lengths, fit.inlier_dof) /
+                          (fit.noise_known ? fit.variance_factor : 1.0);
+    if (factor > 0.0 && std::isfinite(factor)) fit.covariance_factor = factor;
   }
   // Ceres's NO_CONVERGENCE is easy to miss in solver.termination; the
   // estimates then need not be the least-squares solution.
@@ -1487,7 +1534,15 @@ void Calibration::EstimateCovariance() {
   covariance_options.method = options_.covariance_method;
   covariance_options.rank_threshold = options_.rank_threshold;
   covariance_options.num_threads = num_threads();
-  covariance_options.scale = fit.noise_known ? 1.0 : fit.variance_factor;
+  covariance_options.scale = fit.covariance_factor;
+  // Σ = c·(A + c·W)⁻¹ = (A/c + W)⁻¹: the data's information is A/c, the
+  // priors' W. Without a loss the prior rows already carry √c (WeighPriors'
+  // σ̂, or 1 with the noise stated); under one c is the M-estimator's factor,
+  // so the prior rows take √c here, for the covariance only.
+  const double prior_scale = problem_->prior_scale();
+  if (problem_->loss_type() != LossType::kNone) {
+    problem_->SetPriorScale(std::sqrt(fit.covariance_factor));
+  }
   covariance_options.prior_jacobian = problem_->PriorJacobian();
   if (fit.inlier_dof <= 0 && !fit.noise_known) {
     result_.covariance.failure = "no residual degrees of freedom to estimate the noise from (" +
@@ -1500,6 +1555,7 @@ void Calibration::EstimateCovariance() {
         *problem_, HeldMask(), covariance_options,
         problem_->loss_type() == LossType::kNone ? &final_factor : nullptr);
   }
+  problem_->SetPriorScale(prior_scale);
   const CovarianceReport& cov = result_.covariance;
   if (!cov.ok) result_.warnings.push_back("no covariance: " + cov.failure);
   result_.model.covariance.reset();

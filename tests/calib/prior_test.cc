@@ -312,6 +312,50 @@ TEST(Priors, WhatTheDataCannotSeeIsSetByThePrior) {
   EXPECT_TRUE(r->covariance.ok) << r->covariance.failure;
 }
 
+// Under a robust loss the data's information shrinks by the M-estimator's
+// factor, the priors' does not: what joint 4's freeze hides (data fraction
+// about 0.5) keeps the stddev it has without a loss, the well-seen
+// parameters' grow a little, and both covariance methods agree.
+TEST(Priors, UnderARobustLossWhatTheDataCannotSeeKeepsItsPriorSigma) {
+  sim::Rng rng(9);
+  Eigen::VectorXd center(6);
+  center << 0.2, -0.5, 0.4, 1.0, -0.3, 0.6;
+  const Observations data =
+      Poses(Seed().table3, center, DegToRad(60), 60, 0.05, &rng, /*frozen=*/3);
+  CalibrationOptions options;
+  options.prior_length_mm = 0.5;
+  options.prior_angle_rad = DegToRad(0.1);
+  std::string error;
+  const auto plain = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  ASSERT_TRUE(plain) << error;
+  options.loss = LossType::kCauchy;
+  const auto qr = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  ASSERT_TRUE(qr) << error;
+  options.covariance_method = CovarianceMethod::kCeresDenseSvd;
+  const auto svd = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  ASSERT_TRUE(svd) << error;
+  ASSERT_TRUE(qr->covariance.ok && svd->covariance.ok);
+  const double scale = qr->covariance.matrix.cwiseAbs().maxCoeff();
+  EXPECT_LT((qr->covariance.matrix - svd->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  EXPECT_LT(qr->fit.covariance_factor, 0.9 * qr->fit.variance_factor);  // Cauchy's efficiency
+  int prior_set = 0, data_set = 0;
+  for (const ParameterEstimate& p : plain->parameters) {
+    if (p.status != ParameterStatus::kEstimated) continue;
+    ASSERT_TRUE(p.data_fraction && p.stddev) << p.name;
+    const double robust = *testing::Find(*qr, p.name).stddev;
+    if (*p.data_fraction < 0.6) {  // a combination the prior sets
+      ++prior_set;
+      EXPECT_NEAR(robust, *p.stddev, 0.02 * *p.stddev) << p.name;
+    } else if (*p.data_fraction > 0.9) {
+      ++data_set;
+      EXPECT_GT(robust, *p.stddev) << p.name;
+      EXPECT_LT(robust, 1.2 * *p.stddev) << p.name;
+    }
+  }
+  EXPECT_GE(data_set, 15);
+  EXPECT_GE(prior_set, 4);
+}
+
 // The posterior covariance by ceres::Covariance on the problem with its
 // prior blocks is the one from the R factor with the prior rows; and a
 // robust loss with outlier rejection keeps the priors and their weight.

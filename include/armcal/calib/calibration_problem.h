@@ -202,6 +202,9 @@ class CalibrationProblem {
   /// that pose's mean 1/σ. kNone removes it.
   void SetLoss(LossType type, double scale_mm);
   LossType loss_type() const { return loss_type_; }
+  /// ρ(s), ρ′(s), ρ″(s) of pose k's loss at s, the squared norm of its
+  /// whitened residuals ({s, 1, 0} without a loss).
+  Eigen::Vector3d PoseLoss(size_t k, double s) const;
 
   /// Mean over poses of the per-axis mean σ (mm): converts whitened norms to mm.
   double MeanSigmaMm() const;

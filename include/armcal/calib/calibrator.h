@@ -342,6 +342,11 @@ struct FitReport {
   double inlier_dof = 0.0;
   double sigma_mm = 0.0;         // √(Σ e² / inlier_dof), unweighted, inliers
   double variance_factor = 0.0;  // Σ r² / inlier_dof of the whitened residuals
+  // What scales the covariance (the stated σ sets it to 1 without a loss):
+  // variance_factor, or under a robust loss the M-estimator's factor
+  // κ₂·w̄/κ₁² of the inliers' whitened residuals (docs/ROBUSTNESS.md), and
+  // with the noise stated that over variance_factor, the loss's efficiency.
+  double covariance_factor = 0.0;
   bool noise_known = false;
   // χ² goodness of fit, when the noise is known: χ² = the whitened squared
   // residuals of the inliers and lengths (2·cost without outliers, priors or
