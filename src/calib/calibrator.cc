@@ -1334,9 +1334,11 @@ void Calibration::ReportIdentifiability() {
   }
 }
 
-// The M-estimator's variance factor under the loss, over the inliers (Huber,
-// Robust Statistics, 1981, §7.6, as R's MASS::rlm states it; here for blocks
-// of kᵢ residuals with sᵢ their squared whitened norm). The covariance
+// The M-estimator's variance factor under the loss (Huber, Robust
+// Statistics, 1981, §7.6, as R's MASS::rlm states it; here for blocks of kᵢ
+// residuals with sᵢ their squared whitened norm), over every pose: unlike
+// r², the loss's gradient ρ′ᵢ²sᵢ is bounded, so outliers count as much as
+// they move the estimate and no more. The covariance
 // inverts the loss-corrected information Σ ρ′ᵢ·JᵢᵀJᵢ ≈ w̄·JᵀJ (Ceres's
 // corrector for ρ″ ≤ 0), while the estimate scatters as K²·κ₂/κ₁²·(JᵀJ)⁻¹:
 // w̄ = Σ kᵢρ′ᵢ/m; κ₁ = Σ kᵢcᵢ/m, the objective's curvature, with cᵢ = ρ′ᵢ +
@@ -1350,8 +1352,8 @@ double Calibration::RobustVarianceFactor(const Eigen::VectorXd& whitened, int nu
     double c() const { return rho1 + 2.0 * rho2 * s / k; }
   };
   std::vector<Block> blocks;
-  for (size_t k = 0; k < is_outlier_.size(); ++k) {
-    if (is_outlier_[k]) continue;
+  const Eigen::Index num_poses = (whitened.size() - num_lengths) / 3;
+  for (Eigen::Index k = 0; k < num_poses; ++k) {
     const double s = whitened.segment<3>(3 * k).squaredNorm();
     const Eigen::Vector3d rho = problem_->PoseLoss(k, s);
     blocks.push_back({3.0, s, rho[1], rho[2]});

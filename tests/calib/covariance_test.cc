@@ -260,42 +260,55 @@ TEST(CovarianceMonteCarlo, NinetyFivePercentIntervalsCoverTheTruth) {
 }
 
 // Under a robust loss the stated errors are those of the M-estimator
-// (docs/ROBUSTNESS.md): over 200 clean simulated sets, the standardised
-// errors (estimate − truth)/σ have a mean square near 1 and the 95 %
-// intervals cover the truth 92–98 % of the time, as without a loss, with
-// the noise estimated or stated.
+// (docs/ROBUSTNESS.md): over 200 simulated sets, the standardised errors
+// (estimate − truth)/σ have a mean square near 1 and the 95 % intervals
+// cover the truth 92–98 % of the time, as without a loss: on clean data,
+// with the noise estimated or stated, and with 3 of the 50 poses given a
+// gross error of 2–10 mm that stays in the fit.
 TEST(CovarianceMonteCarlo, RobustLossesStateTheScatterOfTheirEstimates) {
   const ArmModel& truth = Seed().table3;
-  for (const LossType loss : {LossType::kNone, LossType::kHuber, LossType::kCauchy}) {
-    for (const double noise_mm : {0.0, 0.05}) {
-      if (loss == LossType::kHuber && noise_mm > 0.0) continue;
-      CalibrationOptions options;
-      options.loss = loss;
-      options.noise_mm = noise_mm;
-      int inside = 0, total = 0;
-      double z2 = 0.0;
-      for (uint64_t seed = 3000; seed < 3200; ++seed) {
-        const Observations data = testing::SimulateObservations(truth, 50, 0.05, seed);
-        std::string error;
-        const auto r = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
-        ASSERT_TRUE(r) << error;
-        for (const ParameterEstimate& p : r->parameters) {
-          if (p.status != ParameterStatus::kEstimated) continue;
-          const double t = ToFileUnits(p.id.kind, GetParameter(truth, p.id));
-          inside += (t >= *p.ci95_low && t <= *p.ci95_high) ? 1 : 0;
-          z2 += std::pow((p.estimate - t) / *p.stddev, 2);
-          ++total;
-        }
+  struct Case {
+    LossType loss;
+    double noise_mm;
+    bool gross_errors;
+  };
+  for (const Case& c : {Case{LossType::kNone, 0.0, false}, Case{LossType::kNone, 0.05, false},
+                        Case{LossType::kHuber, 0.0, false}, Case{LossType::kCauchy, 0.0, false},
+                        Case{LossType::kCauchy, 0.05, false}, Case{LossType::kHuber, 0.0, true},
+                        Case{LossType::kCauchy, 0.0, true}}) {
+    CalibrationOptions options;
+    options.loss = c.loss;
+    options.noise_mm = c.noise_mm;
+    int inside = 0, total = 0;
+    double z2 = 0.0;
+    for (uint64_t seed = 3000; seed < 3200; ++seed) {
+      Observations data = testing::SimulateObservations(truth, 50, 0.05, seed);
+      sim::Rng rng(seed);
+      for (int k = 0; c.gross_errors && k < 3; ++k) {
+        const Eigen::Vector3d direction(rng.Normal(), rng.Normal(), rng.Normal());
+        data.points[(7 * seed + 13 * k) % 50].position_mm +=
+            direction.normalized() * rng.Uniform(2.0, 10.0);
       }
-      const double coverage = static_cast<double>(inside) / total;
-      const std::string what =
-          std::string(LossTypeName(loss)) + (noise_mm > 0.0 ? ", noise stated" : "");
-      std::printf("%s: 95%% interval coverage %d of %d = %.4f, mean square of z %.4f\n",
-                  what.c_str(), inside, total, coverage, z2 / total);
-      EXPECT_GE(coverage, 0.92) << what;
-      EXPECT_LE(coverage, 0.98) << what;
-      EXPECT_NEAR(z2 / total, 1.0, 0.15) << what;
+      std::string error;
+      const auto r = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+      ASSERT_TRUE(r) << error;
+      for (const ParameterEstimate& p : r->parameters) {
+        if (p.status != ParameterStatus::kEstimated) continue;
+        const double t = ToFileUnits(p.id.kind, GetParameter(truth, p.id));
+        inside += (t >= *p.ci95_low && t <= *p.ci95_high) ? 1 : 0;
+        z2 += std::pow((p.estimate - t) / *p.stddev, 2);
+        ++total;
+      }
     }
+    const double coverage = static_cast<double>(inside) / total;
+    const std::string what = std::string(LossTypeName(c.loss)) +
+                             (c.noise_mm > 0.0 ? ", noise stated" : "") +
+                             (c.gross_errors ? ", 3 gross errors" : "");
+    std::printf("%s: 95%% interval coverage %d of %d = %.4f, mean square of z %.4f\n", what.c_str(),
+                inside, total, coverage, z2 / total);
+    EXPECT_GE(coverage, 0.92) << what;
+    EXPECT_LE(coverage, 0.98) << what;
+    EXPECT_NEAR(z2 / total, 1.0, 0.15) << what;
   }
 }
 

@@ -344,7 +344,7 @@ struct FitReport {
   double variance_factor = 0.0;  // Σ r² / inlier_dof of the whitened residuals
   // What scales the covariance (the stated σ sets it to 1 without a loss):
   // variance_factor, or under a robust loss the M-estimator's factor
-  // κ₂·w̄/κ₁² of the inliers' whitened residuals (docs/ROBUSTNESS.md), and
+  // K²·κ₂·w̄/κ₁² of every pose's whitened residuals (docs/ROBUSTNESS.md), and
   // with the noise stated that over variance_factor, the loss's efficiency.
   double covariance_factor = 0.0;
   bool noise_known = false;
