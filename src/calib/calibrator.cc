@@ -1338,11 +1338,11 @@ void Calibration::ReportIdentifiability() {
 // Statistics, 1981, §7.6, as R's MASS::rlm states it; here for blocks of kᵢ
 // residuals with sᵢ their squared whitened norm), over every pose: unlike
 // r², the loss's gradient ρ′ᵢ²sᵢ is bounded, so outliers count as much as
-// they move the estimate and no more. The covariance
-// inverts the loss-corrected information Σ ρ′ᵢ·JᵢᵀJᵢ ≈ w̄·JᵀJ (Ceres's
-// corrector for ρ″ ≤ 0), while the estimate scatters as K²·κ₂/κ₁²·(JᵀJ)⁻¹:
-// w̄ = Σ kᵢρ′ᵢ/m; κ₁ = Σ kᵢcᵢ/m, the objective's curvature, with cᵢ = ρ′ᵢ +
-// 2ρ″ᵢsᵢ/kᵢ; κ₂ = Σ ρ′ᵢ²sᵢ/ν, its gradient's variance; and K = 1 + (p/m)·
+// they move the estimate and no more. The covariance inverts the
+// loss-corrected information Σ ρ′ᵢ·JᵢᵀJᵢ ≈ w̄·JᵀJ (Ceres's corrector for
+// ρ″ ≤ 0), while the estimate scatters as K²·κ₂/κ₁²·(JᵀJ)⁻¹: w̄ = Σ kᵢρ′ᵢ/m;
+// κ₁ = Σ kᵢcᵢ/m, the objective's curvature, with cᵢ = ρ′ᵢ + 2ρ″ᵢsᵢ/kᵢ;
+// κ₂ = Σ ρ′ᵢ²sᵢ/ν, its gradient's variance, ν = m − p; and K = 1 + (p/m)·
 // var(c)/κ₁², Huber's correction for p parameters among m residuals. The
 // factor is K²·κ₂·w̄/κ₁²; without a loss, Σ r²/ν.
 double Calibration::RobustVarianceFactor(const Eigen::VectorXd& whitened, int num_lengths,
@@ -1418,8 +1418,8 @@ void Calibration::ReportFit() {
     fit.variance_factor = inlier_whitened / fit.inlier_dof;
   }
   fit.covariance_factor = fit.noise_known ? 1.0 : fit.variance_factor;
-  if (problem_->loss_type() != LossType::kNone && fit.inlier_dof > 0) {
-    const double factor = RobustVarianceFactor(whitened, num_lengths, fit.inlier_dof) /
+  if (problem_->loss_type() != LossType::kNone && fit.inlier_dof > 0 && fit.residual_dof > 0) {
+    const double factor = RobustVarianceFactor(whitened, num_lengths, fit.residual_dof) /
                           (fit.noise_known ? fit.variance_factor : 1.0);
     if (factor > 0.0 && std::isfinite(factor)) fit.covariance_factor = factor;
   }
