@@ -217,26 +217,69 @@ void ScaleWarnings(const ArmModel& model, const Observations& data,
   }
 }
 
-// A warning naming the seats touched only once: one touch only locates its
-// seat (three equations, three unknowns) and tells nothing of the arm but
-// through the seat's lengths; a misspelt name in one row looks like this.
-void SingleTouchWarning(const Observations& data, std::vector<std::string>* warnings) {
-  std::map<std::string, std::vector<int>> lines_of;
-  for (const SeatTouch& t : data.seat_touches) lines_of[t.seat].push_back(t.source.line);
-  std::vector<std::string> once;
-  for (const auto& [seat, lines] : lines_of) {
-    if (lines.size() != 1) continue;
-    once.push_back(seat + (lines[0] > 0 ? " (line " + std::to_string(lines[0]) + ")" : ""));
+// Warnings naming the seats touched only once, and those touched only in one
+// articulation (every joint that moves the probe within `min_range_deg` of
+// the seat's first touch): either only locates its seat (three equations, three unknowns,
+// repeated) and tells nothing of the arm but through the seat's lengths. A
+// misspelt name in one row looks like the first; a touch repeated without
+// moving the arm, or an arm with too few joints to reach a point in more
+// than one way, like the second.
+void SeatTouchWarnings(const ArmModel& model, const Observations& data, double min_range_deg,
+                       std::vector<std::string>* warnings) {
+  std::map<std::string, std::vector<const SeatTouch*>> touches_of;
+  for (const SeatTouch& t : data.seat_touches) touches_of[t.seat].push_back(&t);
+  if (touches_of.empty()) return;
+  const double min_range_rad = DegToRad(min_range_deg);
+  std::vector<int> moving;  // joints that move the probe (0-based)
+  for (int j = 0; j < model.num_joints(); ++j) {
+    if (!JointMovesNothing(model, j + 1)) moving.push_back(j);
   }
-  if (once.empty()) return;
-  std::string list;
-  for (size_t k = 0; k < once.size(); ++k) {
-    list += (k == 0 ? "" : k + 1 == once.size() ? " and " : ", ") + once[k];
+  auto line = [](const SeatTouch& t) {
+    return t.source.line > 0 ? "line " + std::to_string(t.source.line) : std::string();
+  };
+  std::vector<std::string> once, one_articulation;
+  for (const auto& [seat, touches] : touches_of) {
+    const Eigen::VectorXd& first = touches[0]->joints_rad;
+    const bool moved = std::any_of(touches.begin(), touches.end(), [&](const SeatTouch* t) {
+      for (int j : moving) {
+        if (std::abs(std::remainder(t->joints_rad[j] - first[j], 2.0 * kPi)) > min_range_rad) {
+          return true;
+        }
+      }
+      return false;
+    });
+    if (touches.size() == 1) {
+      once.push_back(seat + (line(*touches[0]).empty() ? "" : " (" + line(*touches[0]) + ")"));
+    } else if (!moved) {
+      one_articulation.push_back(seat + " (" + std::to_string(touches.size()) + " touches" +
+                                 (line(*touches[0]).empty() ? "" : " from " + line(*touches[0])) +
+                                 ")");
+    }
   }
-  warnings->push_back((once.size() == 1 ? "seat " + list + " has" : "seats " + list + " have") +
-                      " only one touch, which only locates the seat and tells nothing of the arm "
-                      "but through its lengths: touch each seat in several articulations (or "
-                      "is a seat name misspelt?)");
+  auto join = [](const std::vector<std::string>& items) {
+    std::string list;
+    for (size_t k = 0; k < items.size(); ++k) {
+      list += (k == 0 ? "" : k + 1 == items.size() ? " and " : ", ") + items[k];
+    }
+    return list;
+  };
+  if (!once.empty()) {
+    warnings->push_back(
+        (once.size() == 1 ? "seat " + join(once) + " has" : "seats " + join(once) + " have") +
+        " only one touch, which only locates the seat and tells nothing of the "
+        "arm but through its lengths: touch each seat in several articulations "
+        "(or is a seat name misspelt?)");
+  }
+  if (!one_articulation.empty()) {
+    warnings->push_back(
+        (one_articulation.size() == 1 ? "seat " + join(one_articulation) + " is"
+                                      : "seats " + join(one_articulation) + " are each") +
+        " touched in one articulation only (every joint that moves the probe within " +
+        io::FormatPrintf("%.3g", min_range_deg) +
+        "° of its first touch): repeated touches only locate the seat and tell nothing of the "
+        "arm but through its lengths; touch each seat with the arm's joints turned differently "
+        "(an arm with too few joints reaches a point in only a few ways)");
+  }
 }
 
 // theta and alpha of every link to (−π, π]: the same arm, the angle as
@@ -482,7 +525,7 @@ Calibration::Calibration(const ArmModel& nominal, const ArmModel& initial, const
   }
   hold_reason_.assign(names_.size(), HoldReason::kNone);
   frozen_joints_ = JointRangeWarnings(data, options.min_joint_range_deg, &result_.warnings);
-  SingleTouchWarning(data, &result_.warnings);
+  SeatTouchWarnings(initial, data, options.min_joint_range_deg, &result_.warnings);
   ScaleWarnings(initial, data, &result_.warnings);
 }
 

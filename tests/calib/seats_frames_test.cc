@@ -174,6 +174,39 @@ TEST(Seats, ASeatTouchedOnceIsNamed) {
   EXPECT_EQ(said, 1);
 }
 
+// A seat touched many times in one articulation (the touches repeated
+// without turning the arm) only locates itself too: a warning names it,
+// its touch count and first line; seats touched in varied articulations are
+// not named.
+TEST(Seats, ASeatTouchedInOneArticulationIsNamed) {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  std::string error;
+  auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  for (const std::string& w : r->warnings) {
+    EXPECT_EQ(w.find("one articulation only"), std::string::npos) << w;
+  }
+  const SeatTouch repeated = data.seat_touches.front();
+  for (int k = 0; k < 5; ++k) {
+    SeatTouch t = repeated;
+    t.seat = "D";
+    t.source.line = 70 + k;
+    t.joints_rad[1] += DegToRad(0.1 * k);  // the hand's tremor, not a new articulation
+    data.seat_touches.push_back(t);
+  }
+  r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  int said = 0;
+  for (const std::string& w : r->warnings) {
+    said += w.rfind(
+                "seat D (5 touches from line 70) is touched in one articulation only "
+                "(every joint that moves the probe within 1° of its first touch)",
+                0) == 0;
+  }
+  EXPECT_EQ(said, 1);
+}
+
 // Rotating the arm about its base axis with its seats leaves the residuals'
 // lengths unchanged but turns them: with noise-free touches the data's rank
 // is the structural one, with noisy touches one more, by a singular value

@@ -118,7 +118,8 @@ struct CalibrationOptions {
   int max_passes = 3;
   // A joint whose readings span less than this (deg) is named in a warning
   // (the span is an arc of the circle: 179° and −179° are 2° apart, 10° and
-  // 370° one articulation).
+  // 370° one articulation); so is a seat whose touches all lie within it of
+  // its first touch in every joint (one articulation).
   double min_joint_range_deg = 1.0;
   // Hold one parameter of each structural coupling automatically. false
   // solves the rank-deficient problem as it is (the covariance then fails
