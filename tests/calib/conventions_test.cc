@@ -199,46 +199,15 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
   EXPECT_TRUE(seed->identifiability.near_parallel.empty());
 }
 
-// Where the truth's axes are parallel but for their twist (beta 0), the F
-// test of the calibration with beta is the nested models' null
-// distribution: over 100 simulated arms, p < 0.05 about 5 times in 100.
+// Where the truth's axes are parallel but for their twist (beta 0), the
+// trial's test has its null distribution: over 100 simulated arms, p < 0.05
+// about 5 times in 100. Without a loss that is the nested models' F test;
+// under a robust loss, whose solve does not minimise the whitened squares,
+// Wald's test of beta.
 TEST(Beta, WithoutATiltTheTrialOfBetaFindsNoneBeyondChance) {
   ArmModel plain = Industrial();
   plain.links[1].has_beta = false;
-  int shown = 0;
-  double mean_p = 0.0;
-  constexpr int kArms = 100;
-  for (int k = 0; k < kArms; ++k) {
-    sim::Rng rng(500 + k);
-    const ArmModel truth = sim::PerturbModel(plain, 0.1, 0.02, &rng);
-    const Observations data = testing::SimulateObservations(truth, 60, 0.05, 900 + k);
-    std::string error;
-    const auto r = Calibrate(plain, plain, data, {}, &error);
-    ASSERT_TRUE(r) << error;
-    ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
-    const auto& t = r->identifiability.near_parallel[0].with_beta;
-    ASSERT_TRUE(t);
-    shown += t->tilt_shown;
-    mean_p += t->p_value / kArms;
-    if (!t->tilt_shown) {
-      EXPECT_NE(r->identifiability.near_parallel[0].message.find(
-                    "within the noise, the data show no tilt"),
-                std::string::npos);
-    }
-  }
-  std::printf("trial of beta without a tilt: p < 0.05 in %d of %d, mean p %.3f\n", shown, kArms,
-              mean_p);
-  EXPECT_LE(shown, 12);  // binomial(100, 0.05): 5 ± 2.2
-  EXPECT_NEAR(mean_p, 0.5, 0.1);
-}
-
-// Under a robust loss the solve does not minimise the whitened squares, so
-// the trial tests beta by Wald's test; without a tilt it too finds none
-// beyond chance (Cauchy, whose stated errors are on the safe side, less).
-TEST(Beta, UnderARobustLossWaldsTestFindsNoTiltBeyondChance) {
-  ArmModel plain = Industrial();
-  plain.links[1].has_beta = false;
-  for (const LossType loss : {LossType::kHuber, LossType::kCauchy}) {
+  for (const LossType loss : {LossType::kNone, LossType::kHuber, LossType::kCauchy}) {
     CalibrationOptions options;
     options.loss = loss;
     int shown = 0;
@@ -254,16 +223,29 @@ TEST(Beta, UnderARobustLossWaldsTestFindsNoTiltBeyondChance) {
       ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
       const auto& t = r->identifiability.near_parallel[0].with_beta;
       ASSERT_TRUE(t);
-      EXPECT_EQ(t->test, NearParallelAxes::BetaTrial::Test::kWald);
-      EXPECT_EQ(t->dof_beta, 1.0);
+      if (loss == LossType::kNone) {
+        EXPECT_EQ(t->test, NearParallelAxes::BetaTrial::Test::kNestedF);
+      } else {
+        EXPECT_EQ(t->test, NearParallelAxes::BetaTrial::Test::kWald);
+        EXPECT_EQ(t->dof_beta, 1.0);
+      }
       shown += t->tilt_shown;
       mean_p += t->p_value / kArms;
+      if (!t->tilt_shown) {
+        EXPECT_NE(r->identifiability.near_parallel[0].message.find(
+                      "within the noise, the data show no tilt"),
+                  std::string::npos);
+      }
     }
     std::printf("%s loss, trial of beta without a tilt: p < 0.05 in %d of %d, mean p %.3f\n",
                 LossTypeName(loss), shown, kArms, mean_p);
-    EXPECT_LE(shown, 12) << LossTypeName(loss);
-    EXPECT_GT(mean_p, 0.4) << LossTypeName(loss);
-    EXPECT_LT(mean_p, 0.7) << LossTypeName(loss);
+    EXPECT_LE(shown, 12) << LossTypeName(loss);  // binomial(100, 0.05): 5 ± 2.2
+    if (loss == LossType::kNone) {
+      EXPECT_NEAR(mean_p, 0.5, 0.1);
+    } else {
+      EXPECT_GT(mean_p, 0.4) << LossTypeName(loss);
+      EXPECT_LT(mean_p, 0.7) << LossTypeName(loss);
+    }
   }
 }
 

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include "../testing/calibration_results.h"
 #include "../testing/independent_fk.h"
@@ -70,6 +71,26 @@ std::vector<ReferencePoint> WorkspacePoints(const ArmModel& truth, int count, si
     points.push_back(p);
   }
   return points;
+}
+
+// The calibration with `options`, after checking that ceres::Covariance on
+// the problem with its prior blocks gives the covariance of the R factor
+// with the prior rows (the default method).
+std::optional<CalibrationResult> CalibrateWithBothCovarianceMethods(const Observations& data,
+                                                                    CalibrationOptions options) {
+  std::string error;
+  options.covariance_method = CovarianceMethod::kDenseQr;
+  const auto qr = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  EXPECT_TRUE(qr) << error;
+  options.covariance_method = CovarianceMethod::kCeresDenseSvd;
+  const auto svd = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+  EXPECT_TRUE(svd) << error;
+  if (!qr || !svd) return std::nullopt;
+  EXPECT_TRUE(qr->covariance.ok && svd->covariance.ok);
+  if (!qr->covariance.ok || !svd->covariance.ok) return std::nullopt;
+  const double scale = qr->covariance.matrix.cwiseAbs().maxCoeff();
+  EXPECT_LT((qr->covariance.matrix - svd->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  return qr;
 }
 
 TEST(Priors, VeryWidePriorsGiveTheNoPriorResult) {
@@ -329,14 +350,8 @@ TEST(Priors, UnderARobustLossWhatTheDataCannotSeeKeepsItsPriorSigma) {
   const auto plain = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
   ASSERT_TRUE(plain) << error;
   options.loss = LossType::kCauchy;
-  const auto qr = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
-  ASSERT_TRUE(qr) << error;
-  options.covariance_method = CovarianceMethod::kCeresDenseSvd;
-  const auto svd = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
-  ASSERT_TRUE(svd) << error;
-  ASSERT_TRUE(qr->covariance.ok && svd->covariance.ok);
-  const double scale = qr->covariance.matrix.cwiseAbs().maxCoeff();
-  EXPECT_LT((qr->covariance.matrix - svd->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  const auto qr = CalibrateWithBothCovarianceMethods(data, options);
+  ASSERT_TRUE(qr);
   EXPECT_LT(qr->fit.covariance_factor, 0.9 * qr->fit.variance_factor);  // Cauchy's efficiency
   int prior_set = 0, data_set = 0;
   for (const ParameterEstimate& p : plain->parameters) {
@@ -368,18 +383,10 @@ TEST(Priors, BothCovarianceMethodsAgreeAndRejectionKeepsThePriors) {
   CalibrationOptions options;
   options.prior_length_mm = 0.3;
   options.prior_angle_rad = DegToRad(0.05);
-  std::string error;
-  const auto qr = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
-  ASSERT_TRUE(qr) << error;
-  options.covariance_method = CovarianceMethod::kCeresDenseSvd;
-  const auto svd = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
-  ASSERT_TRUE(svd) << error;
-  ASSERT_TRUE(qr->covariance.ok && svd->covariance.ok);
-  const double scale = qr->covariance.matrix.cwiseAbs().maxCoeff();
-  EXPECT_LT((qr->covariance.matrix - svd->covariance.matrix).cwiseAbs().maxCoeff(), 1e-8 * scale);
-  options.covariance_method = CovarianceMethod::kDenseQr;
+  ASSERT_TRUE(CalibrateWithBothCovarianceMethods(data, options));
   options.loss = LossType::kCauchy;
   options.reject_outliers = true;
+  std::string error;
   const auto robust = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
   ASSERT_TRUE(robust) << error;
   EXPECT_EQ(robust->robust.num_rejected, 1);
