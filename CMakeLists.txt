@@ -59,6 +59,7 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/calib/calibrator.cc
   src/plan/planner.cc
   src/eval/error_statistics.cc
+  src/eval/evaluation.cc
   src/eval/point_uncertainty.cc
   src/eval/seat_statistics.cc
   src/report/json_report.cc

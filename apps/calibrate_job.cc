@@ -14,9 +14,7 @@
 #include <thread>
 
 #include "app_common.h"
-#include "armcal/eval/error_statistics.h"
-#include "armcal/eval/point_uncertainty.h"
-#include "armcal/eval/seat_statistics.h"
+#include "armcal/eval/evaluation.h"
 #include "armcal/io/artifacts.h"
 #include "armcal/io/atomic_file.h"
 #include "armcal/io/input_error.h"
@@ -24,8 +22,6 @@
 #include "armcal/io/number_format.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/io/text_table.h"
-#include "armcal/kinematics/forward_kinematics.h"
-#include "armcal/kinematics/parameters.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
 
@@ -59,188 +55,6 @@ std::string Fixed(double value, int digits) {
   char text[64];
   std::snprintf(text, sizeof(text), "%.*f", digits, value);
   return text;
-}
-
-// What a model may miss that validation measurements show; first the tilt
-// of nearly parallel axes that a calibration with beta found in the data.
-std::string WhatTheModelMayMiss(const CalibrationResult& result, const std::string& poses) {
-  std::string tilts = AxesWithShownTilt(result.identifiability);
-  if (!tilts.empty()) {
-    tilts = "the tilt of " + tilts + ", which no beta describes, as the warning on them shows; or ";
-  }
-  return "(" + tilts + poses + " beyond the identification's, temperature, load, elasticity)";
-}
-
-// Seats and an instrument frame are not the starting model's: only
-// corrections to the arm can make a validation worse than the start's.
-int FreeArmParameters(const CalibrationResult& result) {
-  int free = 0;
-  for (const ParameterEstimate& p : result.parameters) {
-    free += p.status == ParameterStatus::kEstimated && IsArmParameter(p.id.kind);
-  }
-  return free;
-}
-
-// The validation measurements' σ per row: their own columns, else
-// --noise_mm or the identification's σ̂; and where it came from, in words.
-struct ValidationSigmas {
-  std::vector<Eigen::Vector3d> per_row;
-  double fallback_mm = 0.0;  // NaN where every row has its own
-  std::string from;          // "the validation's sigma columns", …
-  std::string in_words;      // "0.0091 mm per axis, the identification's sigma_mm", …
-};
-
-template <typename Row>
-ValidationSigmas SigmasOf(const CalibrationOptions& options, const CalibrationResult& result,
-                          const std::vector<Row>& rows) {
-  const bool stated = options.noise_mm > 0.0;
-  const double sigma = stated ? options.noise_mm : result.fit.sigma_mm;
-  ValidationSigmas out;
-  size_t with_columns = 0;
-  for (const Row& row : rows) {
-    with_columns += row.has_sigma;
-    out.per_row.push_back(row.has_sigma ? row.sigma_mm : Eigen::Vector3d::Constant(sigma));
-  }
-  const std::string fallback = stated ? "--noise_mm" : "the identification's sigma_mm";
-  const bool all = with_columns == rows.size();
-  out.fallback_mm = all ? NAN : sigma;
-  out.from = all                ? "the validation's sigma columns"
-             : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
-                                : fallback;
-  out.in_words = all ? std::string("the validation's sigma columns")
-                     : Fixed(sigma, 4) + " mm per axis, " + fallback;
-  return out;
-}
-
-PredictionCheckOptions CheckOptions(const CalibrationOptions& options,
-                                    const CalibrationResult& result, bool aligned) {
-  PredictionCheckOptions check;
-  check.aligned = aligned;
-  check.sigma_dof = options.noise_mm > 0.0 ? INFINITY : result.fit.inlier_dof;
-  check.num_threads = options.solver.num_threads;
-  return check;
-}
-
-// The validation errors after calibration against what the calibration's
-// own uncertainty and the measurements' noise predict at those poses; after
-// a best-fit alignment when that is how the validation is judged.
-void CheckValidationPrediction(const CalibrationOptions& options, const CalibrationResult& result,
-                               const std::vector<ReferencePoint>& validation, bool aligned,
-                               report::CalibrationReport* report) {
-  const ValidationSigmas sigmas = SigmasOf(options, result, validation);
-  report->measurement_sigma_mm = sigmas.fallback_mm;
-  report->measurement_sigma_from = sigmas.from;
-  const PredictionCheck check =
-      CheckPrediction(result, validation, sigmas.per_row, CheckOptions(options, result, aligned));
-  if (!(check.predicted_rms_mm > 0.0)) return;
-  report->validation_prediction = check;
-  if (PredictionContradicted(check)) {
-    report->evaluation_warnings.push_back(
-        std::string("validation: the errors after calibration") +
-        (aligned ? " and a best-fit alignment" : "") + " (3-D RMS " +
-        Fixed(check.observed_rms_mm, 4) + " mm) are " + Fixed(check.ratio, 1) +
-        " times what the calibration predicts at those poses (" + Fixed(check.predicted_rms_mm, 4) +
-        " mm, from its own uncertainty and a measurement σ of " + sigmas.in_words +
-        "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-        ": the validation measurements are noisier than that, or the model misses what they "
-        "show " +
-        WhatTheModelMayMiss(result, "poses"));
-  }
-}
-
-// Validation seat touches: each seat's spread (SPAT) with the starting and
-// the calibrated model, and the calibrated spread against its prediction.
-void CheckValidationSpat(const CalibrationOptions& options, const ArmModel& nominal,
-                         const CalibrationResult& result, const std::vector<SeatTouch>& touches,
-                         report::CalibrationReport* report) {
-  report->validation_spat_before = ComputeSpat(nominal, touches);
-  report->validation_spat_after = ComputeSpat(result.model, touches);
-  const ValidationSigmas sigmas = SigmasOf(options, result, touches);
-  report->validation_spat_sigma_mm = sigmas.fallback_mm;
-  report->validation_spat_sigma_from = sigmas.from;
-  const PredictionCheck check =
-      CheckSpatPrediction(result, touches, sigmas.per_row, CheckOptions(options, result, false));
-  const double before = PooledTwoRms(report->validation_spat_before);
-  const double after = PooledTwoRms(report->validation_spat_after);
-  if (check.predicted_rms_mm > 0.0) {
-    report->validation_spat_prediction = check;
-    if (PredictionContradicted(check)) {
-      report->evaluation_warnings.push_back(
-          "validation: the seat touches' spread after calibration (SPAT 2·RMS " + Fixed(after, 4) +
-          " mm over " + std::to_string(touches.size()) + " touches of " +
-          std::to_string(report->validation_spat_after.size()) + " seats) is " +
-          Fixed(check.ratio, 1) + " times what the calibration predicts (" +
-          Fixed(2.0 * check.predicted_rms_mm, 4) +
-          " mm, from its own uncertainty and a touch σ of " + sigmas.in_words +
-          "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-          ": the touches are noisier than that, or the model misses what they show " +
-          WhatTheModelMayMiss(result, "articulations"));
-    }
-  }
-  const int arm_free = FreeArmParameters(result);
-  if (arm_free > 0 && after >= before && before > 0.0) {
-    report->evaluation_warnings.push_back(
-        "validation: the calibrated model spreads the validation's seat touches no less than "
-        "the starting model (SPAT 2·RMS " +
-        Fixed(after, 4) + " mm against " + Fixed(before, 4) +
-        " mm): the calibration did not improve the arm where these touches articulate it");
-  }
-}
-
-// Calibrated lengths between validation seats (a ball bar the calibration
-// did not see): each length's error with the starting and the calibrated
-// model, and the calibrated errors against their prediction.
-void CheckValidationLengths(const CalibrationOptions& options, const ArmModel& nominal,
-                            const CalibrationResult& result, const Observations& validation,
-                            report::CalibrationReport* report) {
-  report->validation_lengths_before =
-      ComputeLengthErrors(nominal, validation.seat_touches, validation.lengths);
-  report->validation_lengths_after =
-      ComputeLengthErrors(result.model, validation.seat_touches, validation.lengths);
-  const ValidationSigmas sigmas = SigmasOf(options, result, validation.seat_touches);
-  const PredictionCheck check =
-      CheckLengthPrediction(result, validation.seat_touches, sigmas.per_row, validation.lengths,
-                            CheckOptions(options, result, false));
-  if (!(check.predicted_rms_mm > 0.0)) return;
-  report->validation_lengths_prediction = check;
-  if (PredictionContradicted(check)) {
-    report->evaluation_warnings.push_back(
-        "validation: the calibrated lengths' errors (RMS " + Fixed(check.observed_rms_mm, 4) +
-        " mm over " + std::to_string(validation.lengths.size()) + " lengths) are " +
-        Fixed(check.ratio, 1) + " times what the calibration predicts (" +
-        Fixed(check.predicted_rms_mm, 4) +
-        " mm, from its own uncertainty, the lengths' sigma_mm and a touch σ of " + sigmas.in_words +
-        "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-        ": the lengths or touches are less certain than stated, or the model misses what they "
-        "show (scale, temperature, articulations beyond the identification's)");
-  }
-}
-
-// A calibration from too few poses for its free parameters can add more
-// estimation error than the starting model had: say so where the validation
-// shows it, with what would help.
-void WarnIfNoCloserThanTheStart(const CalibrationResult& result,
-                                report::CalibrationReport* report) {
-  const bool aligned = report->validation_judged_aligned;
-  const std::optional<ErrorStatistics>& before =
-      aligned ? report->validation_before_aligned : report->validation_before;
-  const std::optional<ErrorStatistics>& after =
-      aligned ? report->validation_after_aligned : report->validation_after;
-  const int arm_free = FreeArmParameters(result);
-  if (arm_free == 0 || !before || !after || !(after->rms_3d >= before->rms_3d)) return;
-  report->evaluation_warnings.push_back(
-      "validation: the calibrated model is no closer to the references than the starting "
-      "model (3-D RMS" +
-      std::string(aligned ? " after a best-fit alignment " : " ") + Fixed(after->rms_3d, 4) +
-      " mm against " + Fixed(before->rms_3d, 4) + " mm): the " +
-      std::to_string(result.fit.num_poses) + " poses determine the " + std::to_string(arm_free) +
-      " free parameters of the arm less well than the starting model already knew them; "
-      "measure more "
-      "poses, spread over the joint ranges, " +
-      (result.prior ? std::string("or tighten the priors")
-                    : std::string("or give the starting model's tolerances as priors "
-                                  "(--prior_length_mm, --prior_angle_deg, or prior: in the "
-                                  "model), which keep what the data decide weakly near it")));
 }
 
 // A validation pose that is also an identification pose (the same file
@@ -339,117 +153,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   report.poses_path = job.poses;
   report.validation_path = job.validation;
   report.input_warnings = input_warnings;
-  report.identification_errors_before = PositionErrors(nominal, data.points);
-  report.identification_errors_after = PositionErrors(result->model, data.points);
-  report.identification_before = ComputeErrorStatistics(report.identification_errors_before);
-  report.identification_after = ComputeErrorStatistics(report.identification_errors_after);
-  if (!data.seat_touches.empty()) {
-    report.spat_before = ComputeSpat(nominal, data.seat_touches);
-    report.spat_after = ComputeSpat(result->model, data.seat_touches);
-  }
-  if (!data.lengths.empty()) {
-    report.lengths_before = ComputeLengthErrors(nominal, data.seat_touches, data.lengths);
-    report.lengths_after = ComputeLengthErrors(result->model, data.seat_touches, data.lengths);
-  }
-  if (result->base_frame) {
-    // Reference points are in the instrument's frame: before uses the
-    // closed-form frame of the nominal model, after the calibrated one.
-    const BaseFrame initial_frame = FitBaseFrame(nominal, data.points);
-    auto framed = [](const ArmModel& model, const BaseFrame& frame,
-                     const std::vector<ReferencePoint>& points) {
-      std::vector<Eigen::Vector3d> errors;
-      errors.reserve(points.size());
-      for (const ReferencePoint& p : points) {
-        errors.push_back(frame.ToInstrument(ProbePosition(model, p.joints_rad.data())) -
-                         p.position_mm);
-      }
-      return errors;
-    };
-    report.identification_errors_before = framed(nominal, initial_frame, data.points);
-    report.identification_errors_after = framed(result->model, *result->base_frame, data.points);
-    report.identification_before = ComputeErrorStatistics(report.identification_errors_before);
-    report.identification_after = ComputeErrorStatistics(report.identification_errors_after);
-    if (!validation.points.empty()) {
-      report.validation_errors_before = framed(nominal, initial_frame, validation.points);
-      report.validation_errors_after =
-          framed(result->model, *result->base_frame, validation.points);
-    }
-  } else if (!validation.points.empty()) {
-    report.validation_errors_before = PositionErrors(nominal, validation.points);
-    report.validation_errors_after = PositionErrors(result->model, validation.points);
-  }
-  double aligned_rms = -1.0;
-  bool validation_in_another_frame = false;
-  if (!validation.points.empty()) {
-    report.validation_before = ComputeErrorStatistics(report.validation_errors_before);
-    report.validation_after = ComputeErrorStatistics(report.validation_errors_after);
-  }
-  if (!validation.points.empty() && validation.points.size() < kMinAlignedPoints &&
-      data.points.empty()) {
-    report.evaluation_warnings.push_back(
-        "validation: " + std::to_string(validation.points.size()) + " point" +
-        (validation.points.size() == 1 ? " is" : "s are") +
-        " too few for a best-fit rigid alignment (it needs " + std::to_string(kMinAlignedPoints) +
-        "), and seat touches do not fix where the arm stands: the validation as given "
-        "includes the arm's placement, and there are no aligned figures");
-  }
-  if (validation.points.size() >= kMinAlignedPoints) {
-    report.validation_errors_aligned_before = AlignedPositionErrors(nominal, validation.points);
-    report.validation_before_aligned =
-        ComputeErrorStatistics(report.validation_errors_aligned_before);
-    report.validation_errors_aligned_after =
-        AlignedPositionErrors(result->model, validation.points);
-    aligned_rms = Rms(report.validation_errors_aligned_after);
-    report.validation_after_aligned =
-        ComputeErrorStatistics(report.validation_errors_aligned_after);
-    // Where the model's points are off the references as a whole, the
-    // comparison as given says nothing of the calibration: references in
-    // another frame (1.7 m for a CMM's own), or seat touches, which do not
-    // fix where the arm stands (1.1 mm for the shipped seat data).
-    const double as_given = report.validation_after->rms_3d;
-    const double aligned_3d = report.validation_after_aligned->rms_3d;
-    if (as_given > 1.0 && as_given > 10.0 * aligned_3d) {
-      validation_in_another_frame = true;
-      const std::string why =
-          data.points.empty()
-              ? "seat touches do not fix where the arm stands (its base's rotation and height)"
-              : std::string("the references are in another frame than ") +
-                    (result->base_frame ? "the identification data" : "the arm's base");
-      report.evaluation_warnings.push_back(
-          "validation: the calibrated model's points differ from the references by " +
-          Fixed(as_given, 3) + " mm (3-D RMS) as given, by " + Fixed(aligned_3d, 4) +
-          " mm after a best-fit rigid alignment: " + why +
-          "; judge the calibration by the aligned figures (validation.after_aligned)");
-    }
-  }
-  // At the validation poses, else at the identification poses: the reference
-  // points, or without them the seat touches' articulations.
-  const std::vector<ReferencePoint>* predicted_at =
-      validation.points.empty() ? &data.points : &validation.points;
-  std::vector<ReferencePoint> articulations;
-  if (predicted_at->empty()) {
-    for (const SeatTouch& touch : data.seat_touches) {
-      ReferencePoint articulation;
-      articulation.joints_rad = touch.joints_rad;
-      articulations.push_back(articulation);
-    }
-    predicted_at = &articulations;
-  }
-  report.point_uncertainty =
-      PredictPointUncertainty(*result, *predicted_at, options.solver.num_threads);
-  // Seat touches leave the arm's placement open: judged after alignment.
-  const bool judged_aligned = data.points.empty() || validation_in_another_frame;
-  report.validation_judged_aligned = judged_aligned && report.validation_after_aligned;
-  if (!validation.points.empty() && result->covariance.ok) {
-    CheckValidationPrediction(options, *result, validation.points, judged_aligned, &report);
-  }
-  if (!validation.seat_touches.empty()) {
-    CheckValidationSpat(options, nominal, *result, validation.seat_touches, &report);
-  }
-  if (!validation.lengths.empty()) {
-    CheckValidationLengths(options, nominal, *result, validation, &report);
-  }
-  WarnIfNoCloserThanTheStart(*result, &report);
+  report.evaluation =
+      Evaluate(nominal, *result, data, validation, {options.noise_mm, options.solver.num_threads});
   clock.Mark("evaluate");
 
   // Each file is written as soon as it is rendered: the disk works on the
@@ -476,18 +181,20 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   outcome.num_free = result->identifiability.num_free;
   outcome.fit_rms_mm = result->fit.rms_mm;
   if (!validation.points.empty()) {
-    outcome.validation_rms_mm = Rms(report.validation_errors_after);
-    outcome.validation_aligned_rms_mm = aligned_rms;
+    outcome.validation_rms_mm = Rms(report.evaluation.validation_errors_after);
+    if (!report.evaluation.validation_errors_aligned_after.empty()) {
+      outcome.validation_aligned_rms_mm = Rms(report.evaluation.validation_errors_aligned_after);
+    }
     // Seat touches alone do not fix the arm's base placement: only the
     // aligned error says how good the calibration is.
     outcome.base_observable = !data.points.empty();
-    if (report.validation_prediction) {
-      outcome.prediction_ratio = report.validation_prediction->ratio;
+    if (report.evaluation.validation_prediction) {
+      outcome.prediction_ratio = report.evaluation.validation_prediction->ratio;
     }
   }
   // Validation by seat touches alone: their spread's ratio.
-  if (validation.points.empty() && report.validation_spat_prediction) {
-    outcome.prediction_ratio = report.validation_spat_prediction->ratio;
+  if (validation.points.empty() && report.evaluation.validation_spat_prediction) {
+    outcome.prediction_ratio = report.evaluation.validation_spat_prediction->ratio;
   }
   if (result->fit.start_tested) outcome.start_p_value = result->fit.start_p_value;
   outcome.num_weakly_determined =

@@ -23,7 +23,7 @@ armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
             calib/prior_test.cc calib/conventions_test.cc)
 # cost_functions_test tests the library's private cost functors.
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
-armcal_test(eval_test eval/error_statistics_test.cc)
+armcal_test(eval_test eval/error_statistics_test.cc eval/evaluation_test.cc)
 armcal_test(plan_test plan/planner_test.cc)
 armcal_test(apps_test apps/apps_test.cc)
 add_dependencies(apps_test armcal_calibrate armcal_simulate armcal_apply armcal_plan)

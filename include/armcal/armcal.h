@@ -37,6 +37,15 @@
 //   auto result = armcal::Calibrate(nominal, nominal, data, {}, &error);
 //   if (result) armcal::io::SaveModel(result->model, "calibrated_model.yaml");
 //
+// Judging it on validation measurements, as armcal_calibrate does
+// (eval/evaluation.h): errors before and after, after a best-fit alignment,
+// SPAT and lengths, the validation against the calibration's own prediction,
+// and the warnings in words:
+//
+//   armcal::Observations validation = armcal::io::LoadPoses("valid.csv", nominal.num_joints());
+//   armcal::Evaluation e = armcal::Evaluate(nominal, *result, data, validation);
+//   // e.validation_after->rms_3d, e.validation_prediction->ratio, e.warnings
+//
 // Errors: readers throw armcal::InputError ("file:line:column: message");
 // Calibrate returns std::nullopt with the reason. Thread safety is stated in
 // each header; in short, value types and const objects may be shared between
@@ -49,6 +58,7 @@
 #include "armcal/calib/covariance.h"
 #include "armcal/data/observations.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/eval/evaluation.h"
 #include "armcal/eval/point_uncertainty.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"

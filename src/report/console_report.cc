@@ -89,11 +89,11 @@ void PredictionLine(std::ostringstream& out, const std::string& title, const cha
 }
 
 void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
-  const PredictionCheck& check = *report.validation_prediction;
+  const PredictionCheck& check = *report.evaluation.validation_prediction;
   PredictionLine(out,
                  std::string("Validation against prediction") +
                      (check.aligned ? " (after the alignment)" : ""),
-                 "3-D RMS", 1.0, check, report.measurement_sigma_from);
+                 "3-D RMS", 1.0, check, report.evaluation.measurement_sigma_from);
 }
 
 void LengthsLine(std::ostringstream& out, const std::string& title, const LengthSummary& before,
@@ -170,52 +170,63 @@ std::string ConsoleReport(const CalibrationReport& report) {
         << "\n";
   }
   out << "\n";
-  if (report.validation_before && report.validation_after) {
-    ErrorTable(out, "Validation before calibration (seed Table 2)", *report.validation_before);
+  if (report.evaluation.validation_before && report.evaluation.validation_after) {
+    ErrorTable(out, "Validation before calibration (seed Table 2)",
+               *report.evaluation.validation_before);
     // Where the aligned table below is the measure, this one says "as given".
     ErrorTable(out,
-               report.validation_judged_aligned ? "Validation after calibration, as given (seed "
-                                                  "Table 4)"
-                                                : "Validation after calibration (seed Table 4)",
-               *report.validation_after);
-    if (report.validation_prediction && !report.validation_prediction->aligned) {
+               report.evaluation.validation_judged_aligned
+                   ? "Validation after calibration, as given (seed "
+                     "Table 4)"
+                   : "Validation after calibration (seed Table 4)",
+               *report.evaluation.validation_after);
+    if (report.evaluation.validation_prediction &&
+        !report.evaluation.validation_prediction->aligned) {
       PredictionLine(out, report);
     }
-  } else if (report.identification_before.count > 0) {
-    ErrorTable(out, "Identification poses before calibration", report.identification_before);
-    ErrorTable(out, "Identification poses after calibration", report.identification_after);
-  } else if (report.validation_spat_after.empty()) {
+  } else if (report.evaluation.identification_before.count > 0) {
+    ErrorTable(out, "Identification poses before calibration",
+               report.evaluation.identification_before);
+    ErrorTable(out, "Identification poses after calibration",
+               report.evaluation.identification_after);
+  } else if (report.evaluation.validation_spat_after.empty()) {
     out << "No reference points and no --validation: the seats' SPAT below shows the "
            "calibration.\n";
   }
-  if (report.validation_after_aligned) {
+  if (report.evaluation.validation_after_aligned) {
     ErrorTable(out, "Validation after calibration and best-fit alignment",
-               *report.validation_after_aligned);
-    if (report.validation_prediction && report.validation_prediction->aligned) {
+               *report.evaluation.validation_after_aligned);
+    if (report.evaluation.validation_prediction &&
+        report.evaluation.validation_prediction->aligned) {
       PredictionLine(out, report);
     }
   }
-  if (!report.spat_after.empty()) SpatTable(out, "SPAT", report.spat_before, report.spat_after);
-  if (!report.validation_spat_after.empty()) {
-    SpatTable(out, "Validation SPAT", report.validation_spat_before, report.validation_spat_after);
-    out << "  all " << report.validation_spat_after.size() << " seats: 2·RMS "
-        << F("%.4f", PooledTwoRms(report.validation_spat_before)) << " -> "
-        << F("%.4f", PooledTwoRms(report.validation_spat_after)) << "\n";
-    if (report.validation_spat_prediction) {
+  if (!report.evaluation.spat_after.empty())
+    SpatTable(out, "SPAT", report.evaluation.spat_before, report.evaluation.spat_after);
+  if (!report.evaluation.validation_spat_after.empty()) {
+    SpatTable(out, "Validation SPAT", report.evaluation.validation_spat_before,
+              report.evaluation.validation_spat_after);
+    out << "  all " << report.evaluation.validation_spat_after.size() << " seats: 2·RMS "
+        << F("%.4f", PooledTwoRms(report.evaluation.validation_spat_before)) << " -> "
+        << F("%.4f", PooledTwoRms(report.evaluation.validation_spat_after)) << "\n";
+    if (report.evaluation.validation_spat_prediction) {
       PredictionLine(out, "Validation SPAT against prediction", "2·RMS", 2.0,
-                     *report.validation_spat_prediction, report.validation_spat_sigma_from);
+                     *report.evaluation.validation_spat_prediction,
+                     report.evaluation.validation_spat_sigma_from);
     }
   }
-  if (report.validation_lengths_after) {
-    LengthsLine(out, "Validation lengths", *report.validation_lengths_before,
-                *report.validation_lengths_after);
-    if (report.validation_lengths_prediction) {
+  if (report.evaluation.validation_lengths_after) {
+    LengthsLine(out, "Validation lengths", *report.evaluation.validation_lengths_before,
+                *report.evaluation.validation_lengths_after);
+    if (report.evaluation.validation_lengths_prediction) {
       PredictionLine(out, "Validation lengths against prediction", "RMS", 1.0,
-                     *report.validation_lengths_prediction, report.validation_spat_sigma_from);
+                     *report.evaluation.validation_lengths_prediction,
+                     report.evaluation.validation_spat_sigma_from);
     }
   }
-  if (report.lengths_after) {
-    LengthsLine(out, "Lengths", *report.lengths_before, *report.lengths_after);
+  if (report.evaluation.lengths_after) {
+    LengthsLine(out, "Lengths", *report.evaluation.lengths_before,
+                *report.evaluation.lengths_after);
   }
   if (!r.robust.outliers.empty()) {
     out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)

@@ -484,21 +484,24 @@ void ErrorPlotSections(std::ostream& out, const std::string& poses_word,
 std::string HtmlReport(const CalibrationReport& report) {
   const CalibrationResult& r = *report.result;
   const IdentifiabilityReport& id = r.identifiability;
-  const bool has_validation = report.validation_before && report.validation_after;
-  const std::vector<Eigen::Vector3d>& before =
-      has_validation ? report.validation_errors_before : report.identification_errors_before;
-  const std::vector<Eigen::Vector3d>& after =
-      has_validation ? report.validation_errors_after : report.identification_errors_after;
+  const bool has_validation =
+      report.evaluation.validation_before && report.evaluation.validation_after;
+  const std::vector<Eigen::Vector3d>& before = has_validation
+                                                   ? report.evaluation.validation_errors_before
+                                                   : report.evaluation.identification_errors_before;
+  const std::vector<Eigen::Vector3d>& after = has_validation
+                                                  ? report.evaluation.validation_errors_after
+                                                  : report.evaluation.identification_errors_after;
   const std::string poses_word = has_validation ? "validation" : "identification";
-  const ErrorStatistics& b =
-      has_validation ? *report.validation_before : report.identification_before;
+  const ErrorStatistics& b = has_validation ? *report.evaluation.validation_before
+                                            : report.evaluation.identification_before;
   const ErrorStatistics& a =
-      has_validation ? *report.validation_after : report.identification_after;
+      has_validation ? *report.evaluation.validation_after : report.evaluation.identification_after;
   // Seat touches alone, without validation poses, have no point errors:
   // SPAT and the lengths judge them, and empty tables and plots would not.
   const bool has_point_errors = b.count > 0;
   const char* kNoPointErrors =
-      report.validation_spat_after.empty()
+      report.evaluation.validation_spat_after.empty()
           ? "No reference points among the identification data and no validation poses: the "
             "seat touches' single-point articulation (SPAT) below shows the calibration, with the "
             "lengths when given."
@@ -533,12 +536,15 @@ std::string HtmlReport(const CalibrationReport& report) {
       << "<tr><td>identification data</td><td>" << r.fit.num_poses << " poses from "
       << Escape(report.poses_path) << "</td></tr>"
       << "<tr><td>validation data</td><td>"
-      << (has_validation || !report.validation_spat_after.empty()
-              ? (has_validation ? std::to_string(report.validation_before->count) + " poses" : "") +
-                    (has_validation && !report.validation_spat_after.empty() ? " and " : "") +
-                    (report.validation_spat_after.empty()
+      << (has_validation || !report.evaluation.validation_spat_after.empty()
+              ? (has_validation
+                     ? std::to_string(report.evaluation.validation_before->count) + " poses"
+                     : "") +
+                    (has_validation && !report.evaluation.validation_spat_after.empty() ? " and "
+                                                                                        : "") +
+                    (report.evaluation.validation_spat_after.empty()
                          ? std::string()
-                         : std::to_string(report.validation_spat_after.size()) +
+                         : std::to_string(report.evaluation.validation_spat_after.size()) +
                                " seats' touches") +
                     " from " + Escape(report.validation_path)
               : std::string("none"))
@@ -555,30 +561,30 @@ std::string HtmlReport(const CalibrationReport& report) {
                     "</span> (see Warnings)")
       << "</td></tr>"
       << "<tr><td>3-D RMS error, " << poses_word << " poses"
-      << (report.validation_judged_aligned ? ", as given" : "") << "</td><td>"
+      << (report.evaluation.validation_judged_aligned ? ", as given" : "") << "</td><td>"
       << (has_point_errors
               ? F("%.4f", b.rms_3d) + " mm before → " + F("%.4f", a.rms_3d) + " mm after"
               : std::string("none (no reference points; see SPAT)"))
       << "</td></tr>";
-  if (report.validation_after_aligned) {
+  if (report.evaluation.validation_after_aligned) {
     out << "<tr><td>3-D RMS error after a best-fit rigid alignment, validation poses</td><td>";
-    out << F("%.4f", report.validation_before_aligned->rms_3d) << " mm before → "
-        << F("%.4f", report.validation_after_aligned->rms_3d) << " mm after</td></tr>";
+    out << F("%.4f", report.evaluation.validation_before_aligned->rms_3d) << " mm before → "
+        << F("%.4f", report.evaluation.validation_after_aligned->rms_3d) << " mm after</td></tr>";
   }
-  if (!report.spat_after.empty()) {
+  if (!report.evaluation.spat_after.empty()) {
     auto largest = [](const std::vector<SeatSpat>& spat) {
       double m = 0.0;
       for (const SeatSpat& seat : spat) m = std::max(m, seat.max_mm);
       return m;
     };
-    out << "<tr><td>SPAT, largest max |d| of the " << report.spat_after.size() << " seats</td><td>"
-        << F("%.4f", largest(report.spat_before)) << " mm before → "
-        << F("%.4f", largest(report.spat_after)) << " mm after</td></tr>";
+    out << "<tr><td>SPAT, largest max |d| of the " << report.evaluation.spat_after.size()
+        << " seats</td><td>" << F("%.4f", largest(report.evaluation.spat_before)) << " mm before → "
+        << F("%.4f", largest(report.evaluation.spat_after)) << " mm after</td></tr>";
   }
-  if (report.lengths_after) {
+  if (report.evaluation.lengths_after) {
     out << "<tr><td>lengths, max |measured − model|</td><td>"
-        << F("%.4f", report.lengths_before->max_abs_mm) << " mm before → "
-        << F("%.4f", report.lengths_after->max_abs_mm) << " mm after</td></tr>";
+        << F("%.4f", report.evaluation.lengths_before->max_abs_mm) << " mm before → "
+        << F("%.4f", report.evaluation.lengths_after->max_abs_mm) << " mm after</td></tr>";
   }
   out << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
       << F("%.4f", r.fit.sigma_mm) << " mm on " << F("%.4g", r.fit.inlier_dof)
@@ -591,13 +597,13 @@ std::string HtmlReport(const CalibrationReport& report) {
                                      : ": the data do not show the starting model to be wrong")
         << "</span></td></tr>";
   }
-  if (report.point_uncertainty.ok) {
+  if (report.evaluation.point_uncertainty.ok) {
     out << "<tr><td>predicted point uncertainty (1σ)</td><td>mean "
-        << F("%.4f", report.point_uncertainty.mean_radius_mm) << " mm, max "
-        << F("%.4f", report.point_uncertainty.max_radius_mm) << " mm</td></tr>";
+        << F("%.4f", report.evaluation.point_uncertainty.mean_radius_mm) << " mm, max "
+        << F("%.4f", report.evaluation.point_uncertainty.max_radius_mm) << " mm</td></tr>";
   }
-  if (report.validation_prediction) {
-    const PredictionCheck& check = *report.validation_prediction;
+  if (report.evaluation.validation_prediction) {
+    const PredictionCheck& check = *report.evaluation.validation_prediction;
     out << "<tr><td>validation against prediction"
         << (check.aligned ? " (after best-fit alignment)" : "") << "</td><td>"
         << (PredictionContradicted(check) ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
@@ -619,22 +625,22 @@ std::string HtmlReport(const CalibrationReport& report) {
     StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
     StatsTable(out, "table-after",
                "After calibration, " + poses_word + " poses" +
-                   (report.validation_judged_aligned ? ", as given" : ""),
+                   (report.evaluation.validation_judged_aligned ? ", as given" : ""),
                a);
-    if (report.validation_after_aligned) {
+    if (report.evaluation.validation_after_aligned) {
       StatsTable(out, "table-after-aligned",
                  "After calibration and a best-fit rigid alignment, validation poses",
-                 *report.validation_after_aligned);
+                 *report.evaluation.validation_after_aligned);
     }
-    if (has_validation && report.identification_after.count > 0) {
+    if (has_validation && report.evaluation.identification_after.count > 0) {
       StatsTable(out, "table-ident-after", "After calibration, identification poses",
-                 report.identification_after);
+                 report.evaluation.identification_after);
     }
     out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
            "AA is the mean of |e|.</p></section>\n";
-    if (report.validation_judged_aligned) {
-      ErrorPlotSections(out, poses_word, report.validation_errors_aligned_before,
-                        report.validation_errors_aligned_after, true);
+    if (report.evaluation.validation_judged_aligned) {
+      ErrorPlotSections(out, poses_word, report.evaluation.validation_errors_aligned_before,
+                        report.evaluation.validation_errors_aligned_after, true);
     } else {
       ErrorPlotSections(out, poses_word, before, after, false);
     }
@@ -687,8 +693,8 @@ std::string HtmlReport(const CalibrationReport& report) {
   out << "</ul></section>\n";
 
   out << "<section id=\"point-uncertainty\"><h2>Predicted point uncertainty</h2>\n";
-  if (report.point_uncertainty.ok) {
-    const PointUncertainty& u = report.point_uncertainty;
+  if (report.evaluation.point_uncertainty.ok) {
+    const PointUncertainty& u = report.evaluation.point_uncertainty;
     out << "<p>1-σ uncertainty that the calibration leaves in each " << poses_word
         << " point, √trace(J Σ Jᵀ): mean " << F("%.4f", u.mean_radius_mm) << " mm, max "
         << F("%.4f", u.max_radius_mm) << " mm; per axis mean x " << F("%.4f", u.mean_sigma_mm[0])
@@ -721,16 +727,17 @@ std::string HtmlReport(const CalibrationReport& report) {
            "mm. In the spirit of ASME B89.4.22 and ISO 10360-12; not a certified test."
         << note << "</p></section>\n";
   };
-  if (!report.spat_after.empty()) {
-    spat_section("spat", "Single-point articulation (SPAT)", report.spat_before, report.spat_after,
-                 "");
+  if (!report.evaluation.spat_after.empty()) {
+    spat_section("spat", "Single-point articulation (SPAT)", report.evaluation.spat_before,
+                 report.evaluation.spat_after, "");
   }
-  if (!report.validation_spat_after.empty()) {
-    std::string note = " All seats: 2·RMS " +
-                       F("%.4f", PooledTwoRms(report.validation_spat_before)) + " mm before, " +
-                       F("%.4f", PooledTwoRms(report.validation_spat_after)) + " mm after.";
-    if (report.validation_spat_prediction) {
-      const PredictionCheck& check = *report.validation_spat_prediction;
+  if (!report.evaluation.validation_spat_after.empty()) {
+    std::string note =
+        " All seats: 2·RMS " + F("%.4f", PooledTwoRms(report.evaluation.validation_spat_before)) +
+        " mm before, " + F("%.4f", PooledTwoRms(report.evaluation.validation_spat_after)) +
+        " mm after.";
+    if (report.evaluation.validation_spat_prediction) {
+      const PredictionCheck& check = *report.evaluation.validation_spat_prediction;
       note +=
           " Predicted after: " + F("%.4f", 2.0 * check.predicted_rms_mm) + " mm (" +
           F("%.2f", check.ratio) + "×" +
@@ -738,10 +745,11 @@ std::string HtmlReport(const CalibrationReport& report) {
                ? std::string()
                : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
                      ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom") +
-          "; measurement σ from " + Escape(report.validation_spat_sigma_from) + ").";
+          "; measurement σ from " + Escape(report.evaluation.validation_spat_sigma_from) + ").";
     }
     spat_section("validation-spat", "Validation: single-point articulation (SPAT)",
-                 report.validation_spat_before, report.validation_spat_after, note);
+                 report.evaluation.validation_spat_before, report.evaluation.validation_spat_after,
+                 note);
   }
   // The identification's lengths, and the validation's (their own section).
   auto length_section = [&](const char* id, const char* table_id, const char* title,
@@ -761,14 +769,14 @@ std::string HtmlReport(const CalibrationReport& report) {
         << F("%.4f", after.max_abs_mm) << ", RMS " << F("%.4f", after.rms_mm) << "." << note
         << "</p></section>\n";
   };
-  if (report.lengths_after) {
-    length_section("lengths", "length-table", "Calibrated lengths", *report.lengths_before,
-                   *report.lengths_after, "");
+  if (report.evaluation.lengths_after) {
+    length_section("lengths", "length-table", "Calibrated lengths",
+                   *report.evaluation.lengths_before, *report.evaluation.lengths_after, "");
   }
-  if (report.validation_lengths_after) {
+  if (report.evaluation.validation_lengths_after) {
     std::string note;
-    if (report.validation_lengths_prediction) {
-      const PredictionCheck& check = *report.validation_lengths_prediction;
+    if (report.evaluation.validation_lengths_prediction) {
+      const PredictionCheck& check = *report.evaluation.validation_lengths_prediction;
       note =
           " Predicted RMS after: " + F("%.4f", check.predicted_rms_mm) + " mm (" +
           F("%.2f", check.ratio) + "×" +
@@ -779,8 +787,8 @@ std::string HtmlReport(const CalibrationReport& report) {
           ").";
     }
     length_section("validation-lengths", "validation-length-table",
-                   "Validation: calibrated lengths", *report.validation_lengths_before,
-                   *report.validation_lengths_after, note);
+                   "Validation: calibrated lengths", *report.evaluation.validation_lengths_before,
+                   *report.evaluation.validation_lengths_after, note);
   }
   if (r.base_frame) {
     out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "

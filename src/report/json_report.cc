@@ -49,7 +49,7 @@ std::vector<CorrelatedPair> HighCorrelations(const CovarianceReport& cov, double
 std::vector<std::string> AllWarnings(const CalibrationReport& report) {
   std::vector<std::string> all = report.input_warnings;
   all.insert(all.end(), report.result->warnings.begin(), report.result->warnings.end());
-  all.insert(all.end(), report.evaluation_warnings.begin(), report.evaluation_warnings.end());
+  all.insert(all.end(), report.evaluation.warnings.begin(), report.evaluation.warnings.end());
   return all;
 }
 
@@ -189,10 +189,12 @@ std::string JsonReport(const CalibrationReport& report) {
                          : json(nullptr)},
       {"effective_parameters", Num(r.fit.effective_parameters)},
       // Of the reference points; seat touches and lengths have none.
-      {"before", report.identification_before.count > 0 ? StatsJson(report.identification_before)
-                                                        : json(nullptr)},
-      {"after", report.identification_after.count > 0 ? StatsJson(report.identification_after)
-                                                      : json(nullptr)}};
+      {"before", report.evaluation.identification_before.count > 0
+                     ? StatsJson(report.evaluation.identification_before)
+                     : json(nullptr)},
+      {"after", report.evaluation.identification_after.count > 0
+                    ? StatsJson(report.evaluation.identification_after)
+                    : json(nullptr)}};
   if (r.prior) {
     json parameters = json::object();
     for (const ParameterPrior::Entry& e : r.prior->parameters) {
@@ -244,41 +246,48 @@ std::string JsonReport(const CalibrationReport& report) {
                         {"measurement_sigma_from", from}}
                  : json(nullptr);
   };
-  const bool validation_points = report.validation_before && report.validation_after;
-  if (validation_points || !report.validation_spat_after.empty()) {
+  const bool validation_points =
+      report.evaluation.validation_before && report.evaluation.validation_after;
+  if (validation_points || !report.evaluation.validation_spat_after.empty()) {
     root["validation"] = {
-        {"num_poses", validation_points ? report.validation_before->count : 0},
-        {"before", validation_points ? StatsJson(*report.validation_before) : json(nullptr)},
-        {"after", validation_points ? StatsJson(*report.validation_after) : json(nullptr)}};
+        {"num_poses", validation_points ? report.evaluation.validation_before->count : 0},
+        {"before",
+         validation_points ? StatsJson(*report.evaluation.validation_before) : json(nullptr)},
+        {"after",
+         validation_points ? StatsJson(*report.evaluation.validation_after) : json(nullptr)}};
     // null below three validation points, which an alignment fits (nearly) exactly.
-    root["validation"]["before_aligned"] = report.validation_before_aligned
-                                               ? StatsJson(*report.validation_before_aligned)
-                                               : json(nullptr);
-    root["validation"]["after_aligned"] = report.validation_after_aligned
-                                              ? StatsJson(*report.validation_after_aligned)
-                                              : json(nullptr);
-    root["validation"]["prediction"] = prediction_json(
-        report.validation_prediction, report.measurement_sigma_mm, report.measurement_sigma_from);
+    root["validation"]["before_aligned"] =
+        report.evaluation.validation_before_aligned
+            ? StatsJson(*report.evaluation.validation_before_aligned)
+            : json(nullptr);
+    root["validation"]["after_aligned"] =
+        report.evaluation.validation_after_aligned
+            ? StatsJson(*report.evaluation.validation_after_aligned)
+            : json(nullptr);
+    root["validation"]["prediction"] = prediction_json(report.evaluation.validation_prediction,
+                                                       report.evaluation.measurement_sigma_mm,
+                                                       report.evaluation.measurement_sigma_from);
     int touches = 0;
-    for (const SeatSpat& s : report.validation_spat_after) touches += s.touches;
+    for (const SeatSpat& s : report.evaluation.validation_spat_after) touches += s.touches;
     root["validation"]["spat"] =
-        report.validation_spat_after.empty()
+        report.evaluation.validation_spat_after.empty()
             ? json(nullptr)
             : json{{"num_touches", touches},
-                   {"before", spat_json(report.validation_spat_before)},
-                   {"after", spat_json(report.validation_spat_after)},
-                   {"two_rms_before_mm", Num(PooledTwoRms(report.validation_spat_before))},
-                   {"two_rms_after_mm", Num(PooledTwoRms(report.validation_spat_after))},
-                   {"prediction", prediction_json(report.validation_spat_prediction,
-                                                  report.validation_spat_sigma_mm,
-                                                  report.validation_spat_sigma_from)}};
+                   {"before", spat_json(report.evaluation.validation_spat_before)},
+                   {"after", spat_json(report.evaluation.validation_spat_after)},
+                   {"two_rms_before_mm",
+                    Num(PooledTwoRms(report.evaluation.validation_spat_before))},
+                   {"two_rms_after_mm", Num(PooledTwoRms(report.evaluation.validation_spat_after))},
+                   {"prediction", prediction_json(report.evaluation.validation_spat_prediction,
+                                                  report.evaluation.validation_spat_sigma_mm,
+                                                  report.evaluation.validation_spat_sigma_from)}};
     root["validation"]["lengths"] =
-        report.validation_lengths_after
-            ? json{{"before", lengths_json(*report.validation_lengths_before)},
-                   {"after", lengths_json(*report.validation_lengths_after)},
-                   {"prediction", prediction_json(report.validation_lengths_prediction,
-                                                  report.validation_spat_sigma_mm,
-                                                  report.validation_spat_sigma_from)}}
+        report.evaluation.validation_lengths_after
+            ? json{{"before", lengths_json(*report.evaluation.validation_lengths_before)},
+                   {"after", lengths_json(*report.evaluation.validation_lengths_after)},
+                   {"prediction", prediction_json(report.evaluation.validation_lengths_prediction,
+                                                  report.evaluation.validation_spat_sigma_mm,
+                                                  report.evaluation.validation_spat_sigma_from)}}
             : json(nullptr);
   } else {
     root["validation"] = nullptr;
@@ -351,12 +360,12 @@ std::string JsonReport(const CalibrationReport& report) {
                         {"method", cov.method},
                         {"scaled_by", r.fit.noise_known ? "stated sigma (--noise_mm)"
                                                         : "residual variance 2*cost/(m-p)"}};
-  const PointUncertainty& u = report.point_uncertainty;
+  const PointUncertainty& u = report.evaluation.point_uncertainty;
   if (u.ok) {
     json per_pose = json::array();
     for (double v : u.radius_mm) per_pose.push_back(Num(v));
     root["point_uncertainty"] = {
-        {"poses", report.validation_before ? "validation" : "identification"},
+        {"poses", report.evaluation.validation_before ? "validation" : "identification"},
         {"num_poses", u.radius_mm.size()},
         {"mean_mm", Num(u.mean_radius_mm)},
         {"max_mm", Num(u.max_radius_mm)},
@@ -390,12 +399,14 @@ std::string JsonReport(const CalibrationReport& report) {
   root["fit"]["rms_inliers_mm"] = Num(r.fit.rms_inliers_mm);
   // null without seats (DESIGN.md §4 lists the key): programs need not test
   // for its presence.
-  root["spat"] = report.spat_after.empty() ? json(nullptr)
-                                           : json{{"before", spat_json(report.spat_before)},
-                                                  {"after", spat_json(report.spat_after)}};
-  root["lengths"] = report.lengths_after ? json{{"before", lengths_json(*report.lengths_before)},
-                                                {"after", lengths_json(*report.lengths_after)}}
-                                         : json(nullptr);
+  root["spat"] = report.evaluation.spat_after.empty()
+                     ? json(nullptr)
+                     : json{{"before", spat_json(report.evaluation.spat_before)},
+                            {"after", spat_json(report.evaluation.spat_after)}};
+  root["lengths"] = report.evaluation.lengths_after
+                        ? json{{"before", lengths_json(*report.evaluation.lengths_before)},
+                               {"after", lengths_json(*report.evaluation.lengths_after)}}
+                        : json(nullptr);
   if (!r.seats.empty()) {
     json seats = json::object();
     for (const auto& [name, c] : r.seats) seats[name] = {Num(c[0]), Num(c[1]), Num(c[2])};
