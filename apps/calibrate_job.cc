@@ -153,8 +153,12 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   report.poses_path = job.poses;
   report.validation_path = job.validation;
   report.input_warnings = input_warnings;
-  report.evaluation =
-      Evaluate(nominal, *result, data, validation, {options.noise_mm, options.solver.num_threads});
+  // The readers' data are valid observations: a failure here is the
+  // validation's (a model whose joints differ is refused when read).
+  std::optional<Evaluation> evaluation = Evaluate(
+      nominal, *result, data, validation, {options.noise_mm, options.solver.num_threads}, &error);
+  if (!evaluation) throw InputError(job.validation, error);
+  report.evaluation = std::move(*evaluation);
   clock.Mark("evaluate");
 
   // Each file is written as soon as it is rendered: the disk works on the

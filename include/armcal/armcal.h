@@ -43,8 +43,8 @@
 // and the warnings in words:
 //
 //   armcal::Observations validation = armcal::io::LoadPoses("valid.csv", nominal.num_joints());
-//   armcal::Evaluation e = armcal::Evaluate(nominal, *result, data, validation);
-//   // e.validation_after->rms_3d, e.validation_prediction->ratio, e.warnings
+//   auto e = armcal::Evaluate(nominal, *result, data, validation, {}, &error);
+//   // e->validation_after->rms_3d, e->validation_prediction->ratio, e->warnings
 //
 // Errors: readers throw armcal::InputError ("file:line:column: message");
 // Calibrate returns std::nullopt with the reason. Thread safety is stated in

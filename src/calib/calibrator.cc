@@ -336,10 +336,6 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
                   " has beta in one of the nominal and initial models only");
     }
   }
-  if (data.num_joints != initial.num_joints()) {
-    return fail("the poses have " + std::to_string(data.num_joints) + " joints, the model " +
-                std::to_string(initial.num_joints()));
-  }
   if (data.points.empty() && data.seat_touches.empty()) {
     return fail("no reference points or seat touches to calibrate from");
   }
@@ -349,46 +345,13 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
         "frame; the poses have " +
         std::to_string(data.points.size()));
   }
-  // file:line, or "observation" for one not from a file (a library caller's).
-  auto where = [](const SourceLocation& s) {
-    return s.file.empty() ? std::string("observation") : s.file + ":" + std::to_string(s.line);
-  };
-  for (const ReferencePoint& p : data.points) {
-    if (!initial.AreJointReadings(p.joints_rad) || !p.position_mm.allFinite() ||
-        !IsLengthMm(p.position_mm.cwiseAbs().maxCoeff()) || !IsSigmaMm(p.sigma_mm.minCoeff()) ||
-        !IsSigmaMm(p.sigma_mm.maxCoeff())) {
-      return fail(where(p.source) + ": a pose with a non-finite value, a joint reading not " +
-                  kAngleDegRange + ", a coordinate not " + kLengthMmRange + " or a σ outside " +
-                  kSigmaMmRange);
-    }
-  }
+  if (!ValidateObservations(initial, data, error)) return false;
   std::set<std::string> seat_names;
-  for (const SeatTouch& t : data.seat_touches) {
-    if (!initial.AreJointReadings(t.joints_rad) || !IsSigmaMm(t.sigma_mm.minCoeff()) ||
-        !IsSigmaMm(t.sigma_mm.maxCoeff()) || t.seat.empty()) {
-      return fail(where(t.source) + ": a seat touch with a non-finite value, a joint reading not " +
-                  kAngleDegRange + ", a σ outside " + kSigmaMmRange + " or no seat name");
-    }
-    seat_names.insert(t.seat);
-  }
+  for (const SeatTouch& t : data.seat_touches) seat_names.insert(t.seat);
   if (seat_names.size() > kMaxSeats) {
     return fail(std::to_string(seat_names.size()) + " seats: a calibration takes at most " +
                 std::to_string(kMaxSeats) +
                 " (each adds three unknowns to dense analyses: 200 take seconds, 2,000 hours)");
-  }
-  for (const ArtifactLength& l : data.lengths) {
-    if (!seat_names.count(l.from) || !seat_names.count(l.to)) {
-      return fail(where(l.source) + ": the length " + l.from + "–" + l.to +
-                  " names a seat that no pose touches");
-    }
-    if (l.from == l.to) {
-      return fail(where(l.source) + ": the length " + l.from + "–" + l.to +
-                  " joins a seat to itself");
-    }
-    if (!(l.length_mm > 0.0) || !IsLengthMm(l.length_mm) || !IsSigmaMm(l.sigma_mm)) {
-      return fail(where(l.source) + ": a length needs length_mm > 0 and " + kLengthMmRange +
-                  ", and a sigma_mm of " + kSigmaMmRange);
-    }
   }
   return true;
 }
@@ -2067,6 +2030,54 @@ std::string AxesWithShownTilt(const IdentifiabilityReport& identifiability) {
             std::to_string(a.axis + 1);
   }
   return axes;
+}
+
+bool ValidateObservations(const ArmModel& model, const Observations& data, std::string* error) {
+  auto fail = [error](const std::string& message) {
+    if (error) *error = message;
+    return false;
+  };
+  if (data.num_poses() > 0 && data.num_joints != model.num_joints()) {
+    return fail("the poses have " + std::to_string(data.num_joints) + " joints, the model " +
+                std::to_string(model.num_joints()));
+  }
+  // file:line, or "observation" for one not from a file (a library caller's).
+  auto where = [](const SourceLocation& s) {
+    return s.file.empty() ? std::string("observation") : s.file + ":" + std::to_string(s.line);
+  };
+  for (const ReferencePoint& p : data.points) {
+    if (!model.AreJointReadings(p.joints_rad) || !p.position_mm.allFinite() ||
+        !IsLengthMm(p.position_mm.cwiseAbs().maxCoeff()) || !IsSigmaMm(p.sigma_mm.minCoeff()) ||
+        !IsSigmaMm(p.sigma_mm.maxCoeff())) {
+      return fail(where(p.source) + ": a pose with a non-finite value, a joint reading not " +
+                  kAngleDegRange + ", a coordinate not " + kLengthMmRange + " or a σ outside " +
+                  kSigmaMmRange);
+    }
+  }
+  std::set<std::string> seat_names;
+  for (const SeatTouch& t : data.seat_touches) {
+    if (!model.AreJointReadings(t.joints_rad) || !IsSigmaMm(t.sigma_mm.minCoeff()) ||
+        !IsSigmaMm(t.sigma_mm.maxCoeff()) || t.seat.empty()) {
+      return fail(where(t.source) + ": a seat touch with a non-finite value, a joint reading not " +
+                  kAngleDegRange + ", a σ outside " + kSigmaMmRange + " or no seat name");
+    }
+    seat_names.insert(t.seat);
+  }
+  for (const ArtifactLength& l : data.lengths) {
+    if (!seat_names.count(l.from) || !seat_names.count(l.to)) {
+      return fail(where(l.source) + ": the length " + l.from + "–" + l.to +
+                  " names a seat that no pose touches");
+    }
+    if (l.from == l.to) {
+      return fail(where(l.source) + ": the length " + l.from + "–" + l.to +
+                  " joins a seat to itself");
+    }
+    if (!(l.length_mm > 0.0) || !IsLengthMm(l.length_mm) || !IsSigmaMm(l.sigma_mm)) {
+      return fail(where(l.source) + ": a length needs length_mm > 0 and " + kLengthMmRange +
+                  ", and a sigma_mm of " + kSigmaMmRange);
+    }
+  }
+  return true;
 }
 
 std::optional<StructuralMask> AnalyzeStructure(const ArmModel& model, const Observations& data,

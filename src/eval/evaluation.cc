@@ -1,6 +1,7 @@
 #include "armcal/eval/evaluation.h"
 
 #include <cmath>
+#include <optional>
 #include <string>
 
 #include "armcal/calib/calibration_problem.h"
@@ -303,9 +304,26 @@ PointUncertainty UncertaintyWhereMeasured(const CalibrationResult& result, const
 
 }  // namespace
 
-Evaluation Evaluate(const ArmModel& nominal, const CalibrationResult& result,
-                    const Observations& data, const Observations& validation,
-                    const EvaluationOptions& options) {
+std::optional<Evaluation> Evaluate(const ArmModel& nominal, const CalibrationResult& result,
+                                   const Observations& data, const Observations& validation,
+                                   const EvaluationOptions& options, std::string* error) {
+  auto fail = [error](const std::string& message) {
+    if (error) *error = message;
+    return std::nullopt;
+  };
+  std::string why;
+  if (!nominal.IsValid(&why)) return fail("starting model: " + why);
+  if (nominal.num_joints() != result.model.num_joints()) {
+    return fail("the starting model has " + std::to_string(nominal.num_joints()) +
+                " joints, the calibrated one " + std::to_string(result.model.num_joints()));
+  }
+  if (!ValidateObservations(result.model, data, &why)) return fail("identification data: " + why);
+  if (!ValidateObservations(result.model, validation, &why)) return fail("validation: " + why);
+  if (result.base_frame && data.points.size() < kMinAlignedPoints) {
+    return fail(
+        "the calibration has an instrument frame: the identification's reference points (at "
+        "least 3) place the starting model in it");
+  }
   Evaluation evaluation;
   // Reference points in an instrument's frame: the starting model is seen
   // through the closed-form frame that best fits it to the identification

@@ -36,7 +36,7 @@ CalibrationResult CalibrateSeed() {
 TEST(Evaluate, JudgesTheShippedCalibrationOnItsValidation) {
   const SeedData& s = Seed();
   const CalibrationResult result = CalibrateSeed();
-  const Evaluation e = Evaluate(s.nominal, result, s.ident, s.valid, {0.0, 2});
+  const Evaluation e = *Evaluate(s.nominal, result, s.ident, s.valid, {0.0, 2});
   ASSERT_TRUE(e.validation_before && e.validation_after);
   EXPECT_NEAR(e.validation_before->rms_3d, 1.627, 0.001);
   EXPECT_NEAR(e.validation_after->rms_3d, 0.0921, 0.0005);
@@ -53,7 +53,7 @@ TEST(Evaluate, JudgesTheShippedCalibrationOnItsValidation) {
   EXPECT_TRUE(e.warnings.empty()) << e.warnings.front();
   // Each pose's uncertainty is the same on any number of threads; the
   // prediction's sums over shares agree to rounding.
-  const Evaluation one = Evaluate(s.nominal, result, s.ident, s.valid, {0.0, 1});
+  const Evaluation one = *Evaluate(s.nominal, result, s.ident, s.valid, {0.0, 1});
   EXPECT_EQ(one.point_uncertainty.radius_mm, e.point_uncertainty.radius_mm);
   EXPECT_NEAR(one.validation_prediction->predicted_rms_mm,
               e.validation_prediction->predicted_rms_mm, 1e-12);
@@ -68,7 +68,7 @@ TEST(Evaluate, AStatedNoiseIsTheValidationsSigma) {
   const std::optional<CalibrationResult> result =
       Calibrate(s.nominal, s.nominal, s.ident, options, &error);
   ASSERT_TRUE(result) << error;
-  const Evaluation e = Evaluate(s.nominal, *result, s.ident, s.valid, {options.noise_mm, 1});
+  const Evaluation e = *Evaluate(s.nominal, *result, s.ident, s.valid, {options.noise_mm, 1});
   EXPECT_EQ(e.measurement_sigma_from, "--noise_mm");
   EXPECT_DOUBLE_EQ(e.measurement_sigma_mm, 0.05);
   ASSERT_TRUE(e.validation_prediction);
@@ -87,7 +87,7 @@ TEST(Evaluate, ReferencesInAnotherFrameAreJudgedAligned) {
   for (ReferencePoint& p : moved.points) {
     p.position_mm = r * p.position_mm + Eigen::Vector3d(1500.0, -700.0, 250.0);
   }
-  const Evaluation e = Evaluate(s.nominal, result, s.ident, moved, {0.0, 1});
+  const Evaluation e = *Evaluate(s.nominal, result, s.ident, moved, {0.0, 1});
   EXPECT_GT(e.validation_after->rms_3d, 100.0);
   ASSERT_TRUE(e.validation_after_aligned);
   EXPECT_LT(e.validation_after_aligned->rms_3d, 0.1);
@@ -96,7 +96,7 @@ TEST(Evaluate, ReferencesInAnotherFrameAreJudgedAligned) {
   EXPECT_TRUE(e.validation_prediction->aligned);
   EXPECT_LT(e.validation_prediction->ratio, 1.2);
   EXPECT_TRUE(AnyWarningHas(e, "the references are in another frame than the arm's base"));
-  const Evaluation in_base = Evaluate(s.nominal, result, s.ident, s.valid, {0.0, 1});
+  const Evaluation in_base = *Evaluate(s.nominal, result, s.ident, s.valid, {0.0, 1});
   EXPECT_NEAR(e.validation_after_aligned->rms_3d, in_base.validation_after_aligned->rms_3d, 1e-6);
 }
 
@@ -105,7 +105,7 @@ TEST(Evaluate, ReferencesInAnotherFrameAreJudgedAligned) {
 TEST(Evaluate, WithoutValidationJudgesTheIdentificationPoses) {
   const SeedData& s = Seed();
   const CalibrationResult result = CalibrateSeed();
-  const Evaluation e = Evaluate(s.nominal, result, s.ident, Observations{}, {0.0, 1});
+  const Evaluation e = *Evaluate(s.nominal, result, s.ident, Observations{}, {0.0, 1});
   EXPECT_FALSE(e.validation_before || e.validation_after || e.validation_prediction);
   EXPECT_EQ(e.identification_errors_after.size(), s.ident.points.size());
   EXPECT_NEAR(e.identification_after.rms_3d, std::sqrt(3.0) * result.fit.rms_mm, 1e-9);
@@ -123,10 +123,53 @@ TEST(Evaluate, AValidationNoCloserThanTheStartIsNamed) {
   for (ReferencePoint& p : exact.points) {
     p.position_mm = ProbePosition(s.nominal, p.joints_rad.data());
   }
-  const Evaluation e = Evaluate(s.nominal, result, s.ident, exact, {0.0, 1});
+  const Evaluation e = *Evaluate(s.nominal, result, s.ident, exact, {0.0, 1});
   EXPECT_NEAR(e.validation_before->rms_3d, 0.0, 1e-9);
   EXPECT_TRUE(AnyWarningHas(e, "no closer to the references than the starting model"));
   EXPECT_TRUE(AnyWarningHas(e, "times what the calibration predicts"));
+}
+
+// Inputs that do not belong together are refused with the reason, before
+// any of them is read out of bounds.
+TEST(Evaluate, RefusesInputsThatDoNotBelongTogether) {
+  const SeedData& s = Seed();
+  const CalibrationResult result = CalibrateSeed();
+  std::string error;
+  Observations five_joints = s.valid;
+  five_joints.num_joints = 5;
+  for (ReferencePoint& p : five_joints.points) p.joints_rad.conservativeResize(5);
+  EXPECT_FALSE(Evaluate(s.nominal, result, s.ident, five_joints, {}, &error));
+  EXPECT_EQ(error, "validation: the poses have 5 joints, the model 6");
+
+  Observations bad = s.valid;
+  bad.points[7].position_mm.y() = NAN;
+  EXPECT_FALSE(Evaluate(s.nominal, result, s.ident, bad, {}, &error));
+  EXPECT_EQ(error.rfind("validation: " + bad.points[7].source.file + ":" +
+                            std::to_string(bad.points[7].source.line) + ": a pose with",
+                        0),
+            0u)
+      << error;
+
+  Observations no_file = s.valid;
+  no_file.points[0].source = {};
+  no_file.points[0].joints_rad[2] = INFINITY;
+  EXPECT_FALSE(Evaluate(s.nominal, result, s.ident, no_file, {}, &error));
+  EXPECT_EQ(error.rfind("validation: observation: a pose with", 0), 0u) << error;
+
+  Observations lengths = s.valid;
+  lengths.lengths.push_back({});
+  lengths.lengths.back().from = "A";
+  lengths.lengths.back().to = "B";
+  EXPECT_FALSE(Evaluate(s.nominal, result, s.ident, lengths, {}, &error));
+  EXPECT_NE(error.find("names a seat that no pose touches"), std::string::npos) << error;
+
+  ArmModel seven = s.nominal;
+  seven.links.push_back(seven.links.back());
+  seven.joint_limits.clear();
+  EXPECT_FALSE(Evaluate(seven, result, s.ident, s.valid, {}, &error));
+  EXPECT_EQ(error, "the starting model has 7 joints, the calibrated one 6");
+
+  EXPECT_TRUE(Evaluate(s.nominal, result, s.ident, s.valid, {}, &error));
 }
 
 }  // namespace

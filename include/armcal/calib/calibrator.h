@@ -443,6 +443,16 @@ std::optional<StructuralMask> AnalyzeStructure(const ArmModel& model, const Obse
 /// what every solve pass of Calibrate uses.
 ceres::Solver::Options SolverOptionsFor(const CalibrationOptions& options, int num_residuals);
 
+/// Whether `data` are observations of `model`'s arm that a calibration or an
+/// evaluation can take: joint readings of its joint count, finite and within
+/// ±1e6°; coordinates within ±1e6 mm; σ of 1e-6 to 1e6 mm; seat touches with
+/// a seat name; lengths between two different touched seats, positive, with
+/// a σ in that range. False with the first fault in *error, where it is
+/// ("poses.csv:17: …", or "observation: …" for data not read from a file).
+/// No observations at all are valid here. Calibrate and Evaluate check their
+/// data so.
+bool ValidateObservations(const ArmModel& model, const Observations& data, std::string* error);
+
 /// Calibrates from `initial` (usually the nominal model); `nominal` is only
 /// reported. Returns nullopt with the reason in *error for data or options
 /// that cannot be calibrated (no observations, unknown names, poses that do

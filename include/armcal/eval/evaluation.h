@@ -18,10 +18,11 @@
 //
 //   std::optional<armcal::CalibrationResult> result =
 //       armcal::Calibrate(nominal, nominal, data, options, &error);
-//   armcal::Evaluation evaluation = armcal::Evaluate(
-//       nominal, *result, data, validation, {options.noise_mm, options.solver.num_threads});
-//   if (evaluation.validation_prediction) ... ->ratio, ->p_value
-//   for (const std::string& w : evaluation.warnings) ...
+//   std::optional<armcal::Evaluation> evaluation = armcal::Evaluate(
+//       nominal, *result, data, validation, {options.noise_mm, options.solver.num_threads},
+//       &error);
+//   if (evaluation && evaluation->validation_prediction) ... ->ratio, ->p_value
+//   for (const std::string& w : evaluation->warnings) ...
 //
 // Thread safety: a pure function of its arguments; safe to call concurrently.
 #pragma once
@@ -100,9 +101,12 @@ struct Evaluation {
 /// Judges `result`, a calibration of `nominal` from `data`, on those data
 /// and on `validation` (reference points, seat touches and lengths between
 /// them; may be empty). `nominal` is the starting model the "before"
-/// figures use.
-Evaluation Evaluate(const ArmModel& nominal, const CalibrationResult& result,
-                    const Observations& data, const Observations& validation,
-                    const EvaluationOptions& options = {});
+/// figures use. nullopt with the reason in *error for inputs that do not
+/// belong together or are not valid observations (ValidateObservations;
+/// the readers' data always are).
+std::optional<Evaluation> Evaluate(const ArmModel& nominal, const CalibrationResult& result,
+                                   const Observations& data, const Observations& validation,
+                                   const EvaluationOptions& options = {},
+                                   std::string* error = nullptr);
 
 }  // namespace armcal

@@ -4,7 +4,7 @@
 //
 //   armcal::report::CalibrationReport report;
 //   report.nominal = &nominal;  report.result = &*result;
-//   report.evaluation = armcal::Evaluate(nominal, *result, data, validation);
+//   report.evaluation = *armcal::Evaluate(nominal, *result, data, validation);
 //   std::string json = armcal::report::JsonReport(report);
 //
 // Thread safety: pure functions of their arguments; safe to call concurrently.
