@@ -1137,27 +1137,36 @@ std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data, d
 bool Calibration::ApplyRobustLoss(std::string* error) {
   RobustReport& robust = result_.robust;
   robust.loss = options_.loss;
-  const double factor =
-      options_.loss == LossType::kHuber ? options_.huber_factor : options_.cauchy_factor;
   const double mean_sigma = problem_->MeanSigmaMm();
-  if (options_.loss != LossType::kNone) {
+  // Cauchy's loss redescends: iterated with its own scale, it can settle on
+  // a subset of the poses, which it fits the better the smaller the scale
+  // gets (15 poses for 17 parameters: σ̂ 0.0015 mm against the true 0.005).
+  // So the scale settles under Huber's convex loss, and Cauchy's solve
+  // takes it, as an MM-estimator takes its scale from a first, stable fit.
+  const LossType iterated = options_.loss == LossType::kCauchy ? LossType::kHuber : options_.loss;
+  auto solve_with = [&](LossType loss, double scale_mm) {
+    problem_->SetLoss(loss, scale_mm);
+    robust.loss_scale_mm = scale_mm;
+    return SolveOnce(std::string(LossTypeName(loss)) + " loss, scale " +
+                         io::FormatPrintf("%.4g", scale_mm) + " mm",
+                     error);
+  };
+  if (options_.loss != LossType::kNone && options_.loss_scale_mm > 0.0) {
+    robust.scale_iterations = 1;
+    if (!solve_with(options_.loss, options_.loss_scale_mm)) return false;
+  } else if (options_.loss != LossType::kNone) {
     double sigma = RobustSigma(Residuals());
     for (int it = 0; it < options_.max_scale_iterations; ++it) {
-      const double scale_mm =
-          options_.loss_scale_mm > 0.0 ? options_.loss_scale_mm : factor * sigma * mean_sigma;
-      problem_->SetLoss(options_.loss, scale_mm);
-      robust.loss_scale_mm = scale_mm;
       robust.scale_iterations = it + 1;
-      if (!SolveOnce(std::string(LossTypeName(options_.loss)) + " loss, scale " +
-                         io::FormatPrintf("%.4g", scale_mm) + " mm",
-                     error)) {
-        return false;
-      }
-      if (options_.loss_scale_mm > 0.0) break;
+      if (!solve_with(iterated, options_.huber_factor * sigma * mean_sigma)) return false;
       const double updated = RobustSigma(Residuals());
       const bool settled = std::abs(updated - sigma) <= 0.01 * sigma;
       sigma = updated;
       if (settled) break;
+    }
+    if (iterated != options_.loss &&
+        !solve_with(options_.loss, options_.cauchy_factor * sigma * mean_sigma)) {
+      return false;
     }
   }
   final_residuals_ = Residuals();

@@ -800,7 +800,8 @@ std::string HtmlReport(const CalibrationReport& report) {
   if (r.robust.loss != LossType::kNone) {
     out << ", scale " << F("%.4g", r.robust.loss_scale_mm) << " mm after "
         << r.robust.scale_iterations << " re-estimation"
-        << (r.robust.scale_iterations == 1 ? "" : "s");
+        << (r.robust.scale_iterations == 1 ? "" : "s")
+        << (r.robust.loss == LossType::kCauchy ? " under Huber's loss" : "");
   }
   out << "; robust σ of the pose residual norms " << F("%.4g", r.robust.robust_sigma_mm)
       << " mm.</p>";

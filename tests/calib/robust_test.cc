@@ -1,12 +1,14 @@
 // Robust losses and outliers on the seed data (docs/ROBUSTNESS.md).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/eval/evaluation.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 
@@ -137,6 +139,58 @@ TEST(Robust, IdentifiabilityIsReportedAtTheRobustSolution) {
     }
     EXPECT_TRUE(found);
   }
+}
+
+// With few poses for its parameters, Cauchy's redescending loss could settle
+// on a subset of clean poses that it fitted the better the smaller its
+// iterated scale got, and stated errors far too small. Its scale now settles
+// under Huber's loss first. A 5-joint arm (mdh, a twist of 58.7°), 15 poses
+// for 17 free parameters, σ = 0.005 mm, 30 draws: the validation's ratio of
+// observed to predicted errors, squared and averaged, as for least squares.
+TEST(Robust, CauchyOnFewPosesStatesItsUncertaintyAsLeastSquaresDoes) {
+  const ArmModel nominal = io::ParseModel(R"(name: five
+convention: mdh
+links:
+  - {theta: 122.4105, d: 0, a: 0, alpha: -90}
+  - {theta: 0, d: -392.103, a: 530.675, alpha: -90}
+  - {theta: 0, d: 0, a: -134.057, alpha: 58.715}
+  - {theta: 0, d: 0, a: 0, alpha: 90}
+  - {theta: 0, d: 105.144, a: 0, alpha: -90}
+probe: {l: 284.033}
+joint_limits_deg:
+  - [-55.65, 162.92]
+  - [-150.98, 131.32]
+  - [-65.13, 97.44]
+  - [-52.84, 84.03]
+  - [-28.66, 58.84]
+)",
+                                          "five.yaml");
+  sim::Rng rng(2011);
+  const ArmModel truth = testing::Perturbed(nominal, 0.3, 0.05, &rng);
+  const Observations validation = testing::SimulateObservations(truth, 200, 0.005, 9000);
+  double mean_square[2] = {0, 0};
+  double lowest_sigma_ratio = INFINITY;  // Cauchy's σ̂ over least squares'
+  const int draws = 30;
+  for (int draw = 0; draw < draws; ++draw) {
+    const Observations data = testing::SimulateObservations(truth, 15, 0.005, 500 + draw);
+    double sigma[2] = {0, 0};
+    for (int m = 0; m < 2; ++m) {
+      CalibrationOptions options;
+      options.loss = m == 0 ? LossType::kNone : LossType::kCauchy;
+      std::string error;
+      const auto r = Calibrate(nominal, nominal, data, options, &error);
+      ASSERT_TRUE(r) << error;
+      const auto e = Evaluate(nominal, *r, data, validation, {}, &error);
+      ASSERT_TRUE(e && e->validation_prediction) << error;
+      mean_square[m] += std::pow(e->validation_prediction->ratio, 2) / draws;
+      sigma[m] = r->fit.sigma_mm;
+    }
+    lowest_sigma_ratio = std::min(lowest_sigma_ratio, sigma[1] / sigma[0]);
+  }
+  std::printf("mean ratio² none %.3f cauchy %.3f; lowest σ̂ ratio %.3f\n", mean_square[0],
+              mean_square[1], lowest_sigma_ratio);
+  EXPECT_LT(mean_square[1], 1.2 * mean_square[0]);
+  EXPECT_GT(lowest_sigma_ratio, 0.6);
 }
 
 }  // namespace
