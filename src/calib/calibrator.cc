@@ -49,6 +49,10 @@ constexpr char kNotFinite[] =
 // Median of the norm of a 3-D standard normal vector (χ with 3 degrees of
 // freedom): a robust σ is the median pose residual norm divided by it.
 constexpr double kChi3Median = 1.5381722;
+// Residuals per free parameter from which Cauchy's loss iterates its own
+// scale (ApplyRobustLoss): on the seed arm both ways agree from 30 poses
+// (3.9 per parameter) up, and at 20 (2.6) its own scale understates.
+constexpr double kCauchyOwnScaleResiduals = 4.0;
 
 // A calibration with beta on nearly parallel axes whose F test has a p value
 // below this says that the data show their tilt.
@@ -1138,12 +1142,22 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
   RobustReport& robust = result_.robust;
   robust.loss = options_.loss;
   const double mean_sigma = problem_->MeanSigmaMm();
-  // Cauchy's loss redescends: iterated with its own scale, it can settle on
-  // a subset of the poses, which it fits the better the smaller the scale
-  // gets (15 poses for 17 parameters: σ̂ 0.0015 mm against the true 0.005).
-  // So the scale settles under Huber's convex loss, and Cauchy's solve
-  // takes it, as an MM-estimator takes its scale from a first, stable fit.
-  const LossType iterated = options_.loss == LossType::kCauchy ? LossType::kHuber : options_.loss;
+  // Cauchy's loss redescends: iterated with its own scale on few residuals
+  // per free parameter, it can close in on a subset of the poses, which it
+  // fits the better the smaller the scale gets (15 poses for 17 parameters:
+  // σ̂ 0.0015 mm against the true 0.005). There the scale settles under
+  // Huber's convex loss and Cauchy's solve takes it, as an MM-estimator
+  // takes its scale from a first, stable fit. With more residuals Cauchy
+  // iterates its own scale, which withstands 40 % of gross errors where
+  // Huber's fit, and so its scale, does not.
+  const double free_count = static_cast<double>(Minus(order_, held_).size());
+  const bool few_residuals = problem_->num_residuals() < kCauchyOwnScaleResiduals * free_count;
+  const LossType iterated =
+      options_.loss == LossType::kCauchy && few_residuals ? LossType::kHuber : options_.loss;
+  robust.scale_under_huber = iterated != options_.loss && options_.loss_scale_mm <= 0.0;
+  auto factor = [this](LossType loss) {
+    return loss == LossType::kHuber ? options_.huber_factor : options_.cauchy_factor;
+  };
   auto solve_with = [&](LossType loss, double scale_mm) {
     problem_->SetLoss(loss, scale_mm);
     robust.loss_scale_mm = scale_mm;
@@ -1158,14 +1172,14 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
     double sigma = RobustSigma(Residuals());
     for (int it = 0; it < options_.max_scale_iterations; ++it) {
       robust.scale_iterations = it + 1;
-      if (!solve_with(iterated, options_.huber_factor * sigma * mean_sigma)) return false;
+      if (!solve_with(iterated, factor(iterated) * sigma * mean_sigma)) return false;
       const double updated = RobustSigma(Residuals());
       const bool settled = std::abs(updated - sigma) <= 0.01 * sigma;
       sigma = updated;
       if (settled) break;
     }
     if (iterated != options_.loss &&
-        !solve_with(options_.loss, options_.cauchy_factor * sigma * mean_sigma)) {
+        !solve_with(options_.loss, factor(options_.loss) * sigma * mean_sigma)) {
       return false;
     }
   }

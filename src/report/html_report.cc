@@ -801,7 +801,7 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << ", scale " << F("%.4g", r.robust.loss_scale_mm) << " mm after "
         << r.robust.scale_iterations << " re-estimation"
         << (r.robust.scale_iterations == 1 ? "" : "s")
-        << (r.robust.loss == LossType::kCauchy ? " under Huber's loss" : "");
+        << (r.robust.scale_under_huber ? " under Huber's loss" : "");
   }
   out << "; robust σ of the pose residual norms " << F("%.4g", r.robust.robust_sigma_mm)
       << " mm.</p>";

@@ -392,6 +392,7 @@ std::string JsonReport(const CalibrationReport& report) {
       {"loss", LossTypeName(robust.loss)},
       {"loss_scale_mm", robust.loss == LossType::kNone ? json(nullptr) : Num(robust.loss_scale_mm)},
       {"scale_iterations", robust.scale_iterations},
+      {"scale_under_huber", robust.scale_under_huber},
       {"robust_sigma_mm", Num(robust.robust_sigma_mm)},
       {"num_outliers", robust.outliers.size()},
       {"num_rejected", robust.num_rejected}};

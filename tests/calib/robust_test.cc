@@ -58,7 +58,8 @@ TEST(Robust, GrossErrorsOnSixPercentOfThePoses) {
       const double ratio = ValidationError(*all[m], data, &r) / clean;
       worst[m] = std::max(worst[m], ratio);
       sum[m] += ratio;
-      if (m == 2) {  // outlier lists, with the Cauchy fit
+      if (m == 2) {                                // outlier lists, with the Cauchy fit
+        EXPECT_FALSE(r.robust.scale_under_huber);  // 150 residuals for 23 parameters
         std::vector<bool> listed(data.points.size(), false);
         for (const OutlierReport& o : r.robust.outliers) listed[o.index] = true;
         for (size_t i = 0; i < data.points.size(); ++i) {
@@ -143,10 +144,11 @@ TEST(Robust, IdentifiabilityIsReportedAtTheRobustSolution) {
 
 // With few poses for its parameters, Cauchy's redescending loss could settle
 // on a subset of clean poses that it fitted the better the smaller its
-// iterated scale got, and stated errors far too small. Its scale now settles
-// under Huber's loss first. A 5-joint arm (mdh, a twist of 58.7°), 15 poses
-// for 17 free parameters, σ = 0.005 mm, 30 draws: the validation's ratio of
-// observed to predicted errors, squared and averaged, as for least squares.
+// iterated scale got, and stated errors far too small. With fewer than 4
+// residuals per free parameter its scale now settles under Huber's loss
+// first (with more, as on 50 poses of the seed arm, it iterates its own). A 5-joint arm (mdh, a
+// twist of 58.7°), 15 poses for 17 free parameters, σ = 0.005 mm, 30 draws: the validation's ratio
+// of observed to predicted errors, squared and averaged, as for least squares.
 TEST(Robust, CauchyOnFewPosesStatesItsUncertaintyAsLeastSquaresDoes) {
   const ArmModel nominal = io::ParseModel(R"(name: five
 convention: mdh
@@ -182,6 +184,7 @@ joint_limits_deg:
       ASSERT_TRUE(r) << error;
       const auto e = Evaluate(nominal, *r, data, validation, {}, &error);
       ASSERT_TRUE(e && e->validation_prediction) << error;
+      EXPECT_EQ(r->robust.scale_under_huber, m == 1);  // 45 residuals for 17 parameters
       mean_square[m] += std::pow(e->validation_prediction->ratio, 2) / draws;
       sigma[m] = r->fit.sigma_mm;
     }

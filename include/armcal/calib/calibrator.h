@@ -137,9 +137,10 @@ struct CalibrationOptions {
   LossType loss = LossType::kNone;
   // Loss scale a (mm); 0: automatic, factor × the robust σ of the per-pose
   // residual norms, re-estimated after each solve until it settles (1 %).
-  // Under Cauchy the scale settles under Huber's loss (huber_factor), then
-  // Cauchy solves once at cauchy_factor × that σ: its redescending loss,
-  // iterated with its own scale, can close in on a subset of the poses.
+  // Under Cauchy with fewer than 4 residuals per free parameter the scale
+  // settles under Huber's loss (huber_factor), then Cauchy solves once at
+  // cauchy_factor × that σ: there its redescending loss, iterated with its
+  // own scale, can close in on a subset of the poses.
   double loss_scale_mm = 0.0;
   double huber_factor = 2.0;
   double cauchy_factor = 2.0;
@@ -395,9 +396,10 @@ struct OutlierReport {
 
 struct RobustReport {
   LossType loss = LossType::kNone;
-  double loss_scale_mm = 0.0;    // the final scale a
-  int scale_iterations = 0;      // solves while the scale settled (Cauchy: under Huber)
-  double robust_sigma_mm = 0.0;  // median residual norm / 1.538
+  double loss_scale_mm = 0.0;      // the final scale a
+  int scale_iterations = 0;        // solves while the scale settled
+  bool scale_under_huber = false;  // Cauchy's scale settled under Huber's loss (loss_scale_mm)
+  double robust_sigma_mm = 0.0;    // median residual norm / 1.538
   std::vector<OutlierReport> outliers;
   int num_rejected = 0;
 };
