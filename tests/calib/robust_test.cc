@@ -142,6 +142,36 @@ TEST(Robust, IdentifiabilityIsReportedAtTheRobustSolution) {
   }
 }
 
+// With 20 of the seed's 50 poses 2–10 mm off (40 %), Huber's fit fails, and
+// with it a scale taken from it; Cauchy with its own iterated scale keeps the
+// validation near the clean data's.
+TEST(Robust, CauchyWithstandsFortyPercentOfGrossErrors) {
+  const double clean = ValidationError({}, Seed().ident);
+  sim::Rng rng(40);
+  double worst_cauchy = 0.0, worst_huber = 0.0;
+  for (int draw = 0; draw < 5; ++draw) {
+    Observations data = Seed().ident;
+    std::vector<bool> corrupted(data.points.size(), false);
+    for (int k = 0; k < 20;) {
+      const int i = static_cast<int>(rng.Uniform() * data.points.size());
+      if (corrupted[i]) continue;
+      corrupted[i] = true;
+      Eigen::Vector3d dir(rng.Normal(), rng.Normal(), rng.Normal());
+      data.points[i].position_mm += rng.Uniform(2.0, 10.0) * dir.normalized();
+      ++k;
+    }
+    CalibrationOptions huber, cauchy;
+    huber.loss = LossType::kHuber;
+    cauchy.loss = LossType::kCauchy;
+    worst_cauchy = std::max(worst_cauchy, ValidationError(cauchy, data) / clean);
+    worst_huber = std::max(worst_huber, ValidationError(huber, data) / clean);
+  }
+  std::printf("40 %% gross errors, worst of 5: cauchy %.3f, huber %.3f × clean\n", worst_cauchy,
+              worst_huber);
+  EXPECT_LT(worst_cauchy, 1.2);
+  EXPECT_GT(worst_huber, 1.5);  // what a scale from Huber's fit would start from
+}
+
 // With few poses for its parameters, Cauchy's redescending loss could settle
 // on a subset of clean poses that it fitted the better the smaller its
 // iterated scale got, and stated errors far too small. With fewer than 4
