@@ -112,7 +112,9 @@ DEFINE_bool(quiet, false, "Do not print the console summary.");
 DEFINE_string(loss, "none", "Robust loss per pose: none (least squares), huber or cauchy.");
 DEFINE_double(loss_scale_mm, 0.0,
               "Scale a of the loss (mm); 0 = automatic: 2 × the robust σ "
-              "of the pose residual norms, re-estimated after each solve.");
+              "of the pose residual norms, re-estimated after each solve (cauchy with "
+              "fewer than 4 residuals per free parameter: under huber first; "
+              "docs/ROBUSTNESS.md).");
 DEFINE_double(outlier_sigma, 4.0,
               "A pose whose residual norm exceeds this many robust σ is "
               "listed as an outlier.");
