@@ -317,6 +317,11 @@ std::optional<Evaluation> Evaluate(const ArmModel& nominal, const CalibrationRes
     return fail("the starting model has " + std::to_string(nominal.num_joints()) +
                 " joints, the calibrated one " + std::to_string(result.model.num_joints()));
   }
+  if (result.fit.noise_known != (options.noise_mm > 0.0)) {
+    return fail(std::string("the calibration's noise was ") +
+                (result.fit.noise_known ? "stated" : "estimated") +
+                ": EvaluationOptions::noise_mm is its CalibrationOptions::noise_mm");
+  }
   if (!ValidateObservations(result.model, data, &why)) return fail("identification data: " + why);
   if (!ValidateObservations(result.model, validation, &why)) return fail("validation: " + why);
   if (result.base_frame && data.points.size() < kMinAlignedPoints) {

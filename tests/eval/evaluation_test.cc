@@ -169,6 +169,11 @@ TEST(Evaluate, RefusesInputsThatDoNotBelongTogether) {
   EXPECT_FALSE(Evaluate(seven, result, s.ident, s.valid, {}, &error));
   EXPECT_EQ(error, "the starting model has 7 joints, the calibrated one 6");
 
+  EXPECT_FALSE(Evaluate(s.nominal, result, s.ident, s.valid, {0.05, 1}, &error));
+  EXPECT_EQ(error,
+            "the calibration's noise was estimated: EvaluationOptions::noise_mm is its "
+            "CalibrationOptions::noise_mm");
+
   EXPECT_TRUE(Evaluate(s.nominal, result, s.ident, s.valid, {}, &error));
 }
 

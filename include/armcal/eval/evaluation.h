@@ -43,8 +43,9 @@ namespace armcal {
 
 struct EvaluationOptions {
   // The measurement σ (mm) stated for the calibration (CalibrationOptions::
-  // noise_mm), which also holds for validation rows without sigma columns;
-  // 0: the identification's σ̂ (result.fit.sigma_mm) holds instead.
+  // noise_mm: Evaluate refuses another choice), which also holds for
+  // validation rows without sigma columns; 0: the identification's σ̂
+  // (result.fit.sigma_mm) holds instead.
   double noise_mm = 0.0;
   // Threads of the point uncertainties and the predictions (at least 1):
   // the same values for a given count; different counts agree to rounding
