@@ -1155,6 +1155,18 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
   const LossType iterated =
       options_.loss == LossType::kCauchy && few_residuals ? LossType::kHuber : options_.loss;
   robust.scale_under_huber = iterated != options_.loss && options_.loss_scale_mm <= 0.0;
+  if (options_.loss != LossType::kNone && few_residuals) {
+    const int m = problem_->num_residuals();
+    const int more = static_cast<int>(std::ceil((kCauchyOwnScaleResiduals * free_count - m) / 3.0));
+    result_.warnings.push_back(
+        std::string(LossTypeName(options_.loss)) + " loss on " + std::to_string(m) +
+        " residuals for " + std::to_string(static_cast<int>(free_count)) + " free parameters (" +
+        io::FormatPrintf("%.1f", m / free_count) +
+        " per parameter): so few leave a robust fit free to set clean poses aside, and its "
+        "outlier list may name them; measure at least " +
+        io::FormatPrintf("%g", kCauchyOwnScaleResiduals) + " residuals per free parameter (" +
+        Plural(more, "more pose") + ")");
+  }
   auto factor = [this](LossType loss) {
     return loss == LossType::kHuber ? options_.huber_factor : options_.cauchy_factor;
   };

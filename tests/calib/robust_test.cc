@@ -60,6 +60,8 @@ TEST(Robust, GrossErrorsOnSixPercentOfThePoses) {
       sum[m] += ratio;
       if (m == 2) {                                // outlier lists, with the Cauchy fit
         EXPECT_FALSE(r.robust.scale_under_huber);  // 150 residuals for 23 parameters
+        for (const std::string& w : r.warnings)
+          EXPECT_EQ(w.find("per parameter"), std::string::npos);
         std::vector<bool> listed(data.points.size(), false);
         for (const OutlierReport& o : r.robust.outliers) listed[o.index] = true;
         for (size_t i = 0; i < data.points.size(); ++i) {
@@ -215,6 +217,12 @@ joint_limits_deg:
       const auto e = Evaluate(nominal, *r, data, validation, {}, &error);
       ASSERT_TRUE(e && e->validation_prediction) << error;
       EXPECT_EQ(r->robust.scale_under_huber, m == 1);  // 45 residuals for 17 parameters
+      bool few_residuals_named = false;
+      for (const std::string& w : r->warnings) {
+        few_residuals_named |=
+            w.rfind("cauchy loss on 45 residuals for 17 free parameters", 0) == 0;
+      }
+      EXPECT_EQ(few_residuals_named, m == 1);
       mean_square[m] += std::pow(e->validation_prediction->ratio, 2) / draws;
       sigma[m] = r->fit.sigma_mm;
     }
