@@ -29,6 +29,21 @@ double ValidationError(const CalibrationOptions& options, const Observations& da
   return ComputeErrorStatistics(PositionErrors(r->model, Seed().valid.points)).MeanAbsAveraged();
 }
 
+// Gives `count` distinct poses a gross error of 2–10 mm in a random
+// direction; true for each pose so corrupted.
+std::vector<bool> AddGrossErrors(int count, Observations* data, sim::Rng* rng) {
+  std::vector<bool> corrupted(data->points.size(), false);
+  for (int k = 0; k < count;) {
+    const int i = static_cast<int>(rng->Uniform() * data->points.size());
+    if (corrupted[i]) continue;
+    corrupted[i] = true;
+    Eigen::Vector3d dir(rng->Normal(), rng->Normal(), rng->Normal());
+    data->points[i].position_mm += rng->Uniform(2.0, 10.0) * dir.normalized();
+    ++k;
+  }
+  return corrupted;
+}
+
 // 3 of 50 poses (6 %) get a gross error of 2–10 mm in a random direction.
 TEST(Robust, GrossErrorsOnSixPercentOfThePoses) {
   const double clean = ValidationError({}, Seed().ident);
@@ -39,15 +54,7 @@ TEST(Robust, GrossErrorsOnSixPercentOfThePoses) {
   const int draws = 20;
   for (int draw = 0; draw < draws; ++draw) {
     Observations data = Seed().ident;
-    std::vector<bool> corrupted(data.points.size(), false);
-    for (int k = 0; k < 3;) {
-      const int i = static_cast<int>(rng.Uniform() * data.points.size());
-      if (corrupted[i]) continue;
-      corrupted[i] = true;
-      Eigen::Vector3d dir(rng.Normal(), rng.Normal(), rng.Normal());
-      data.points[i].position_mm += rng.Uniform(2.0, 10.0) * dir.normalized();
-      ++k;
-    }
+    const std::vector<bool> corrupted = AddGrossErrors(3, &data, &rng);
     CalibrationOptions plain, huber, cauchy, reject;
     huber.loss = LossType::kHuber;
     cauchy.loss = LossType::kCauchy;
@@ -153,15 +160,7 @@ TEST(Robust, CauchyWithstandsFortyPercentOfGrossErrors) {
   double worst_cauchy = 0.0, worst_huber = 0.0;
   for (int draw = 0; draw < 5; ++draw) {
     Observations data = Seed().ident;
-    std::vector<bool> corrupted(data.points.size(), false);
-    for (int k = 0; k < 20;) {
-      const int i = static_cast<int>(rng.Uniform() * data.points.size());
-      if (corrupted[i]) continue;
-      corrupted[i] = true;
-      Eigen::Vector3d dir(rng.Normal(), rng.Normal(), rng.Normal());
-      data.points[i].position_mm += rng.Uniform(2.0, 10.0) * dir.normalized();
-      ++k;
-    }
+    AddGrossErrors(20, &data, &rng);
     CalibrationOptions huber, cauchy;
     huber.loss = LossType::kHuber;
     cauchy.loss = LossType::kCauchy;
