@@ -296,14 +296,19 @@ TEST(Priors, ACoupledSetIsHeldWhereItsPriorsAreTightest) {
   EXPECT_LT(ratios[ratios.size() / 2], 0.8);
 }
 
-// A joint that never moves: its offset is unexcited. Without a prior that is
-// an error (or a hold); with one, the prior sets it, and says so.
-TEST(Priors, WhatTheDataCannotSeeIsSetByThePrior) {
+// 60 poses of the seed arm within ±60° of one articulation, joint 4 never
+// moving (σ = 0.05 mm): its offset is unexcited.
+Observations JointFourFrozen() {
   sim::Rng rng(9);
   Eigen::VectorXd center(6);
   center << 0.2, -0.5, 0.4, 1.0, -0.3, 0.6;
-  const Observations data =
-      Poses(Seed().table3, center, DegToRad(60), 60, 0.05, &rng, /*frozen=*/3);
+  return Poses(Seed().table3, center, DegToRad(60), 60, 0.05, &rng, /*frozen=*/3);
+}
+
+// A joint that never moves: its offset is unexcited. Without a prior that is
+// an error (or a hold); with one, the prior sets it, and says so.
+TEST(Priors, WhatTheDataCannotSeeIsSetByThePrior) {
+  const Observations data = JointFourFrozen();
   std::string error;
   EXPECT_FALSE(Calibrate(Seed().nominal, Seed().nominal, data, {}, &error));
   EXPECT_NE(error.find("not excited"), std::string::npos) << error;
@@ -338,11 +343,7 @@ TEST(Priors, WhatTheDataCannotSeeIsSetByThePrior) {
 // about 0.5) keeps the stddev it has without a loss, the well-seen
 // parameters' grow a little, and both covariance methods agree.
 TEST(Priors, UnderARobustLossWhatTheDataCannotSeeKeepsItsPriorSigma) {
-  sim::Rng rng(9);
-  Eigen::VectorXd center(6);
-  center << 0.2, -0.5, 0.4, 1.0, -0.3, 0.6;
-  const Observations data =
-      Poses(Seed().table3, center, DegToRad(60), 60, 0.05, &rng, /*frozen=*/3);
+  const Observations data = JointFourFrozen();
   CalibrationOptions options;
   options.prior_length_mm = 0.5;
   options.prior_angle_rad = DegToRad(0.1);
