@@ -455,8 +455,8 @@ void CalibrationProblem::Evaluate(bool apply_loss, int num_threads, Eigen::Matri
 }
 
 JacobianFactor CalibrationProblem::Factor(
-    bool apply_loss, int num_threads,
-    const std::function<bool(const JacobianFactor&)>& enough) const {
+    bool apply_loss, int num_threads, const std::function<bool(const JacobianFactor&)>& enough,
+    const std::function<void(const JacobianRun&)>& visit) const {
   // Rows merged into R per QR: a few hundred kB, which stay in cache.
   constexpr int kRowsPerQr = 1024;
   const int p = num_counted();
@@ -481,6 +481,7 @@ JacobianFactor CalibrationProblem::Factor(
       const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(block);
       factor.r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
     }
+    if (visit) VisitRuns(crs, begin, end, visit);
     rows += crs.num_rows;
     if (!enough || end == residual_blocks_.size() || !factor.finite) continue;
     JacobianFactor partial = factor;
@@ -488,6 +489,50 @@ JacobianFactor CalibrationProblem::Factor(
     if (enough(partial)) return partial;
   }
   return factor;
+}
+
+void CalibrationProblem::VisitRuns(const ceres::CRSMatrix& crs, size_t begin, size_t end,
+                                   const std::function<void(const JacobianRun&)>& visit) const {
+  auto rows_of = [&](size_t block) { return block < poses_.size() ? 3 : 1; };
+  // Whether row i has the same (Ceres) columns as row `first`.
+  auto same_columns = [&](int i, int first) {
+    const int length = crs.rows[first + 1] - crs.rows[first];
+    return crs.rows[i + 1] - crs.rows[i] == length &&
+           std::equal(crs.cols.begin() + crs.rows[i], crs.cols.begin() + crs.rows[i + 1],
+                      crs.cols.begin() + crs.rows[first]);
+  };
+  // Ceres writes every entry of the parameter blocks a residual block
+  // depends on, so a block's own rows share their columns.
+  std::vector<int> columns;
+  int first_row = 0;
+  for (size_t first = begin; first < end;) {
+    size_t last = first + 1;
+    int row = first_row + rows_of(first);
+    for (; last < end && rows_of(last) == rows_of(first) && same_columns(row, first_row); ++last) {
+      row += rows_of(last);
+    }
+    columns.clear();
+    for (int k = crs.rows[first_row]; k < crs.rows[first_row + 1]; ++k) {
+      columns.push_back(counted_column_[crs.cols[k]]);
+    }
+    // The run's values are consecutive in crs.values, row by row.
+    visit({first, last - first, columns,
+           Eigen::Map<const JacobianRun::RowMajorMatrix>(crs.values.data() + crs.rows[first_row],
+                                                         row - first_row, columns.size())});
+    first = last;
+    first_row = row;
+  }
+}
+
+bool CalibrationProblem::VisitJacobianRows(
+    int num_threads, const std::function<void(const JacobianRun&)>& visit) const {
+  ceres::CRSMatrix crs;
+  for (size_t begin = 0; begin < residual_blocks_.size(); begin += kResidualBlocksPerChunk) {
+    const size_t end = std::min(residual_blocks_.size(), begin + kResidualBlocksPerChunk);
+    if (!EvaluateRange(begin, end, false, num_threads, nullptr, &crs)) return false;
+    VisitRuns(crs, begin, end, visit);
+  }
+  return true;
 }
 
 double CalibrationProblem::Cost(int num_threads) const {

@@ -5,6 +5,7 @@
 
 #include <Eigen/QR>
 #include <Eigen/SVD>
+#include <algorithm>
 
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
@@ -200,6 +201,47 @@ TEST(CalibrationProblem, StreamedQrMatchesTheDenseJacobian) {
   const Eigen::VectorXd s_streamed = Eigen::JacobiSVD<Eigen::MatrixXd>(factor.r).singularValues();
   for (int i = 0; i < s_dense.size(); ++i) {
     EXPECT_NEAR(s_streamed[i], s_dense[i], 1e-10 * s_dense[0]) << i;
+  }
+}
+
+// VisitJacobianRows gives the dense Jacobian's rows, block after block in
+// runs of blocks of one kind on the same columns (the points together; the
+// touches alternate between seats A and B, so one each; the length), and
+// Factor's visitor the same.
+TEST(CalibrationProblem, JacobianRowsComeInRunsOfTheSameColumns) {
+  sim::Rng rng(13);
+  const ArmModel arm = testing::RandomArm(6, &rng);
+  const Observations data = MixedData(arm, 20, 6, &rng);
+  const CalibrationProblem problem(arm, data, {});
+  Eigen::MatrixXd dense;
+  problem.Evaluate(false, 2, &dense, nullptr);
+  for (int way = 0; way < 2; ++way) {
+    SCOPED_TRACE(way == 0 ? "VisitJacobianRows" : "Factor");
+    Eigen::MatrixXd assembled = Eigen::MatrixXd::Zero(dense.rows(), dense.cols());
+    std::vector<size_t> counts;
+    size_t next_block = 0;
+    int next_row = 0;
+    auto visit = [&](const JacobianRun& run) {
+      EXPECT_EQ(run.first, next_block);
+      EXPECT_TRUE(std::is_sorted(run.columns.begin(), run.columns.end()));
+      ASSERT_EQ(run.rows.cols(), static_cast<Eigen::Index>(run.columns.size()));
+      for (Eigen::Index i = 0; i < run.rows.rows(); ++i) {
+        for (size_t c = 0; c < run.columns.size(); ++c) {
+          assembled(next_row + i, run.columns[c]) = run.rows(i, c);
+        }
+      }
+      counts.push_back(run.count);
+      next_block += run.count;
+      next_row += static_cast<int>(run.rows.rows());
+    };
+    if (way == 0) {
+      EXPECT_TRUE(problem.VisitJacobianRows(2, visit));
+    } else {
+      problem.Factor(false, 2, {}, visit);
+    }
+    EXPECT_EQ(counts, (std::vector<size_t>{20, 1, 1, 1, 1, 1, 1, 1}));
+    EXPECT_EQ(next_row, dense.rows());
+    EXPECT_TRUE(assembled == dense);
   }
 }
 

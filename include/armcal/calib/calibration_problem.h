@@ -91,6 +91,17 @@ BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>&
 std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
                                                          const std::vector<SeatTouch>& touches);
 
+/// Consecutive residual blocks [first, first + count) of one kind (poses of
+/// three rows, lengths of one) whose Jacobian rows depend on the same
+/// counted columns: the points, a seat's touches. `rows` views Ceres's
+/// storage, valid during CalibrationProblem::VisitJacobianRows's call.
+struct JacobianRun {
+  using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  size_t first = 0, count = 0;
+  const std::vector<int>& columns;        // counted columns, in order
+  Eigen::Map<const RowMajorMatrix> rows;  // rows × columns, the blocks' rows in order
+};
+
 /// The R factor of the m×p Jacobian (QᵀJ = R, p×p upper triangular; with
 /// m < p the missing rows are zero): the same singular values, column norms
 /// and RᵀR = JᵀJ as J, without keeping J.
@@ -182,9 +193,20 @@ class CalibrationProblem {
   /// (Eigen), in order: the same R, up to rounding, as a QR of the whole J,
   /// and the same bits for every thread count. `enough`, when given, sees
   /// the R of the rows so far after each chunk: true stops there (num_rows
-  /// counts the rows merged).
+  /// counts the rows merged). `visit`, when given, sees the rows as
+  /// VisitJacobianRows gives them, so that a caller who needs J as well as
+  /// R evaluates it once.
   JacobianFactor Factor(bool apply_loss, int num_threads,
-                        const std::function<bool(const JacobianFactor&)>& enough = {}) const;
+                        const std::function<bool(const JacobianFactor&)>& enough = {},
+                        const std::function<void(const JacobianRun&)>& visit = {}) const;
+
+  /// The Jacobian rows (without the loss) of every residual block at the
+  /// current values, in Evaluate's order, run by run (JacobianRun),
+  /// kResidualBlocksPerChunk blocks per ceres::Problem::Evaluate so that
+  /// memory stays flat. False, after the finite chunks, when a value was
+  /// not finite.
+  bool VisitJacobianRows(int num_threads,
+                         const std::function<void(const JacobianRun&)>& visit) const;
 
   /// ½ Σ ρ(‖r_pose‖²) + ½ Σ r_length² + ½ Σ r_prior², the solver's
   /// objective, at the current values.
@@ -262,6 +284,9 @@ class CalibrationProblem {
   bool EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
                      std::vector<double>* residuals, ceres::CRSMatrix* jacobian) const;
   // Rows [first, first + count) of `jacobian` with counted() columns, dense.
+  // The runs of the blocks [begin, end), whose Jacobian is `jacobian`.
+  void VisitRuns(const ceres::CRSMatrix& jacobian, size_t begin, size_t end,
+                 const std::function<void(const JacobianRun&)>& visit) const;
   void CopyRows(const ceres::CRSMatrix& jacobian, int first, int count,
                 Eigen::Ref<Eigen::MatrixXd> rows) const;
 
