@@ -116,8 +116,8 @@ DEFINE_double(loss_scale_mm, 0.0,
               "fewer than 4 residuals per free parameter: under huber first; "
               "docs/ROBUSTNESS.md).");
 DEFINE_double(outlier_sigma, 4.0,
-              "A pose whose residual norm exceeds this many robust σ is "
-              "listed as an outlier.");
+              "A pose whose residual norm, studentised by its own leverage, exceeds this many "
+              "robust σ is listed as an outlier (clean Gaussian data: 0.1 % of poses at 4).");
 DEFINE_bool(reject_outliers, false,
             "Drop the outliers and solve again (without a loss in rounds, "
             "the worst first: those above half the largest normalised "

@@ -418,18 +418,37 @@ class Calibration {
   IdentifiabilityOptions AnalysisOptions() const;
   // A new problem over `data` starting from the current values.
   void Rebuild(const Observations& data);
+  // J at some values, in single precision (0.3 KB per pose), kept by the
+  // analysis at the solution so that the outliers' leverages need no
+  // second evaluation of it.
+  struct KeptJacobian {
+    struct Run {
+      size_t first = 0, count = 0;
+      std::vector<int> columns;
+      Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows;
+    };
+    std::vector<Run> runs;
+    std::vector<double> values;  // of the problem's blocks
+  };
   // The analysis of the data at the current values (the Jacobian's R
-  // factor kept in *factor when given); false when it is not finite.
+  // factor kept in *factor when given, and J in *kept); false when it is
+  // not finite.
   bool AnalyzeCurrent(IdentifiabilityAnalysis* analysis, std::string* error,
-                      JacobianFactor* factor = nullptr) const;
+                      JacobianFactor* factor = nullptr, KeptJacobian* kept = nullptr) const;
   bool AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string* error) const;
   bool CheckScaleObservable(const IdentifiabilityAnalysis& generic) const;
   bool SolveOnce(const std::string& reason, std::string* error);
   // Whitened residuals at the current values, without the loss.
   Eigen::VectorXd Residuals() const;
-  double RobustSigma(const Eigen::VectorXd& residuals) const;
-  std::vector<OutlierReport> FindOutliers(const Observations& data, double sigma,
-                                          const Eigen::VectorXd& residuals) const;
+  // Each pose's whitened residual norm studentised by its own leverage at
+  // the current values (whose residuals `residuals` are).
+  std::vector<double> StudentizedNorms(const Eigen::VectorXd& residuals);
+  // Robust σ of the whitened residuals: median studentised norm / 1.538.
+  static double RobustSigma(std::vector<double> studentized);
+  // The poses whose studentised norm exceeds outlier_sigma robust σ.
+  std::vector<OutlierReport> FindOutliers(const Observations& data,
+                                          const Eigen::VectorXd& residuals,
+                                          const std::vector<double>& studentized) const;
   bool RejectOutliers(std::string* error);
 
   const ArmModel& nominal_;
@@ -461,6 +480,7 @@ class Calibration {
   Eigen::VectorXd final_residuals_;  // whitened, without the loss, at the final values
   int chi2_warning_ = -1;            // in result_.warnings: residuals beyond the stated σ
   JacobianFactor final_factor_;      // see FinalFactor()
+  KeptJacobian kept_jacobian_;       // from the analysis at the solution to StudentizedNorms
   std::vector<double> final_factor_values_;
   std::vector<double> prior_sigma_;  // per column, internal units; 0: no prior
 };
@@ -722,8 +742,16 @@ std::vector<int> Calibration::PreferenceOrder() const {
 }
 
 bool Calibration::AnalyzeCurrent(IdentifiabilityAnalysis* analysis, std::string* error,
-                                 JacobianFactor* factor) const {
-  JacobianFactor f = problem_->Factor(false, num_threads());
+                                 JacobianFactor* factor, KeptJacobian* kept) const {
+  std::function<void(const JacobianRun&)> keep;
+  if (kept) {
+    *kept = {};
+    kept->values = problem_->Values();
+    keep = [kept](const JacobianRun& run) {
+      kept->runs.push_back({run.first, run.count, run.columns, run.rows.cast<float>()});
+    };
+  }
+  JacobianFactor f = problem_->Factor(false, num_threads(), {}, keep);
   if (!f.finite) return Fail(error, kNotFinite);
   *analysis = AnalyzeFactor(f, names_, units_, AnalysisOptions());
   if (factor) *factor = std::move(f);
@@ -1014,8 +1042,9 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
   for (int pass = 0; pass < options_.max_passes; ++pass) {
     if (!SolveOnce(reason, error)) return false;
     Mark("solve");
+    // The outliers' leverages (StudentizedNorms) take J from here.
     if (!AnalyzeGeneric(&final_generic_, error) ||
-        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
+        !AnalyzeCurrent(&final_data_, error, &solution_factor_, &kept_jacobian_)) {
       return false;
     }
     solution_values_ = problem_->Values();
@@ -1105,21 +1134,135 @@ Eigen::VectorXd Calibration::Residuals() const {
   return residuals;
 }
 
-// Robust σ of the whitened pose residuals: median norm / 1.538, corrected
-// for the residuals the fit itself absorbs, √(m / (m − p)).
-double Calibration::RobustSigma(const Eigen::VectorXd& residuals) const {
+// With the weights wᵢ = ρ′ᵢ of the poses' losses held fixed, the fit moves
+// by δ = A⁻¹·Σ wⱼJⱼᵀeⱼ, A = Σ wⱼJⱼᵀJⱼ, B = Σ wⱼ²JⱼᵀJⱼ (lengths and priors
+// with w = 1; free columns), so a clean pose's residual rᵢ = eᵢ − Jᵢδ has
+// covariance σ²·Vᵢ, Vᵢ = I − 2wᵢHᵢ + Kᵢ with Hᵢ = JᵢA⁻¹Jᵢᵀ, Kᵢ = JᵢA⁻¹BA⁻¹Jᵢᵀ,
+// and tᵢ = √(rᵢᵀVᵢ⁻¹rᵢ) is distributed as the norm of 3 standard normals
+// times σ (docs/ROBUSTNESS.md). Without a loss Vᵢ = I − Hᵢ, the studentised
+// residual: the fit absorbs most of the error of a pose that alone moves a
+// parameter, whose norm alone would hide a gross error. A pose the fit
+// ignores (w = 0) has Vᵢ = I + Kᵢ, the variance of its prediction by the
+// others. Directions the pose fixes by itself (Vᵢ ≈ 0, a seat touched once)
+// carry no residual and count nothing.
+std::vector<double> Calibration::StudentizedNorms(const Eigen::VectorXd& residuals) {
+  const std::vector<int> free = Minus(order_, held_);
+  const int p = static_cast<int>(free.size());
   std::vector<double> norms = problem_->PoseResidualNorms(residuals);
-  std::nth_element(norms.begin(), norms.begin() + norms.size() / 2, norms.end());
-  const double m = 3.0 * norms.size();
-  const double free_count = static_cast<double>(Minus(order_, held_).size());
-  const double dof = m > free_count + 1 ? std::sqrt(m / (m - free_count)) : 1.0;
-  return dof * norms[norms.size() / 2] / kChi3Median;
+  const size_t num_poses = norms.size();
+  std::vector<double> weight(num_poses);
+  for (size_t i = 0; i < num_poses; ++i) {
+    weight[i] = problem_->PoseLoss(i, residuals.segment<3>(3 * i).squaredNorm())[1];
+  }
+  const bool weighted = problem_->loss_type() != LossType::kNone;
+  // J at these values in single precision: without a loss the one the
+  // analysis at the solution handed over (with A = JᵀJ from its R), or else
+  // evaluated here once while A and B are summed from its exact rows.
+  KeptJacobian jacobian = std::move(kept_jacobian_);
+  kept_jacobian_ = {};
+  const int n = static_cast<int>(names_.size());
+  Eigen::MatrixXd a_all = Eigen::MatrixXd::Zero(n, n), b_all = Eigen::MatrixXd::Zero(n, n);
+  auto add = [&](const JacobianRun& run) {
+    Eigen::VectorXd w = Eigen::VectorXd::Ones(run.rows.rows());  // lengths have no loss
+    for (size_t i = 0; i < run.count && run.first < num_poses; ++i) {
+      w.segment<3>(3 * i).setConstant(weight[run.first + i]);
+    }
+    a_all(run.columns, run.columns) += run.rows.transpose() * w.asDiagonal() * run.rows;
+    b_all(run.columns, run.columns) += run.rows.transpose() * w.cwiseAbs2().asDiagonal() * run.rows;
+  };
+  constexpr int kPosesPerSlice = 128;
+  // Visits the kept J in slices of poses, each in double precision.
+  auto for_each_kept_run = [&](const std::function<void(const JacobianRun&)>& visit) {
+    JacobianRun::RowMajorMatrix slice_rows;
+    for (const KeptJacobian::Run& run : jacobian.runs) {
+      const int rows_per_block = static_cast<int>(run.rows.rows() / run.count);
+      for (size_t slice = 0; slice < run.count; slice += kPosesPerSlice) {
+        const size_t count = std::min<size_t>(kPosesPerSlice, run.count - slice);
+        slice_rows =
+            run.rows.middleRows(rows_per_block * slice, rows_per_block * count).cast<double>();
+        visit({run.first + slice, count, run.columns,
+               Eigen::Map<const JacobianRun::RowMajorMatrix>(slice_rows.data(), slice_rows.rows(),
+                                                             slice_rows.cols())});
+      }
+    }
+  };
+  bool finite = true;
+  if (weighted || jacobian.runs.empty() || jacobian.values != problem_->Values()) {
+    jacobian = {};
+    finite = problem_->VisitJacobianRows(num_threads(), [&](const JacobianRun& run) {
+      add(run);
+      jacobian.runs.push_back({run.first, run.count, run.columns, run.rows.cast<float>()});
+    });
+  } else {
+    const JacobianFactor& factor = FinalFactor();  // at the solution, as J
+    a_all = factor.r.transpose() * factor.r;
+    b_all = a_all;
+    finite = factor.finite;
+  }
+  Eigen::MatrixXd a = a_all(free, free), b = b_all(free, free);
+  if (problem_->has_priors()) {
+    const Eigen::MatrixXd prior = problem_->PriorJacobian()(Eigen::all, free);
+    a += prior.transpose() * prior;
+    b += prior.transpose() * prior;
+  }
+  // Scaling the columns keeps A's Cholesky factor accurate however the
+  // parameters' units differ.
+  const Eigen::VectorXd scale = a.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  const Eigen::LLT<Eigen::MatrixXd> llt(scale.asDiagonal() * a * scale.asDiagonal());
+  if (!finite || llt.info() != Eigen::Success || p == 0) {
+    // No leverages: the mean correction √(m/(m − p)) for every pose.
+    const double m = 3.0 * num_poses;
+    const double mean = m > p + 1 ? std::sqrt(m / (m - p)) : 1.0;
+    for (double& norm : norms) norm *= mean;
+    return norms;
+  }
+  // A⁻¹ and A⁻¹BA⁻¹ over every counted column, zero where one is held.
+  const Eigen::MatrixXd a_inverse =
+      scale.asDiagonal() * llt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
+  Eigen::MatrixXd a_inverse_all = Eigen::MatrixXd::Zero(n, n);
+  Eigen::MatrixXd sandwich_all = Eigen::MatrixXd::Zero(n, n);
+  a_inverse_all(free, free) = a_inverse;
+  sandwich_all(free, free) = weighted ? Eigen::MatrixXd(a_inverse * b * a_inverse) : a_inverse;
+  // Pose by pose, in slices whose A⁻¹Jᵀ and A⁻¹BA⁻¹Jᵀ stay in the cache.
+  Eigen::MatrixXd a_inverse_jt, sandwich_jt;
+  for_each_kept_run([&](const JacobianRun& run) {
+    if (run.first >= num_poses) return;
+    // Columns 3i..3i+2: pose i's A⁻¹Jᵢᵀ and A⁻¹BA⁻¹Jᵢᵀ.
+    a_inverse_jt.noalias() = a_inverse_all(run.columns, run.columns) * run.rows.transpose();
+    if (weighted) {
+      sandwich_jt.noalias() = sandwich_all(run.columns, run.columns) * run.rows.transpose();
+    }
+    const Eigen::MatrixXd& k_jt = weighted ? sandwich_jt : a_inverse_jt;
+    for (size_t i = 0; i < run.count; ++i) {
+      const size_t pose = run.first + i;
+      const auto rows_i = run.rows.middleRows<3>(3 * i);
+      const Eigen::Matrix3d h = rows_i.lazyProduct(a_inverse_jt.middleCols<3>(3 * i));
+      const Eigen::Matrix3d k = rows_i.lazyProduct(k_jt.middleCols<3>(3 * i));
+      const Eigen::Matrix3d v = Eigen::Matrix3d::Identity() - 2.0 * weight[pose] * h + k;
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen;
+      eigen.computeDirect(v);
+      const Eigen::Vector3d r = eigen.eigenvectors().transpose() * residuals.segment<3>(3 * pose);
+      double t2 = 0.0;
+      for (int d = 0; d < 3; ++d) {
+        if (eigen.eigenvalues()[d] > 1e-9) t2 += r[d] * r[d] / eigen.eigenvalues()[d];
+      }
+      norms[pose] = std::sqrt(t2);
+    }
+  });
+  return norms;
 }
 
-std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data, double sigma,
-                                                     const Eigen::VectorXd& residuals) const {
+double Calibration::RobustSigma(std::vector<double> studentized) {
+  std::nth_element(studentized.begin(), studentized.begin() + studentized.size() / 2,
+                   studentized.end());
+  return studentized[studentized.size() / 2] / kChi3Median;
+}
+
+std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data,
+                                                     const Eigen::VectorXd& residuals,
+                                                     const std::vector<double>& norms) const {
   std::vector<OutlierReport> found;
-  const std::vector<double> norms = problem_->PoseResidualNorms(residuals);
+  const double sigma = RobustSigma(norms);
   const std::vector<Eigen::Vector3d> errors = problem_->PoseErrors(residuals);
   for (size_t k = 0; k < norms.size(); ++k) {
     const double z = sigma > 0.0 ? norms[k] / sigma : 0.0;
@@ -1177,27 +1320,31 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
                          io::FormatPrintf("%.4g", scale_mm) + " mm",
                      error);
   };
+  std::vector<double> norms;  // studentised, at the current values (when not empty)
   if (options_.loss != LossType::kNone && options_.loss_scale_mm > 0.0) {
     robust.scale_iterations = 1;
     if (!solve_with(options_.loss, options_.loss_scale_mm)) return false;
   } else if (options_.loss != LossType::kNone) {
-    double sigma = RobustSigma(Residuals());
+    norms = StudentizedNorms(Residuals());
+    double sigma = RobustSigma(norms);
     for (int it = 0; it < options_.max_scale_iterations; ++it) {
       robust.scale_iterations = it + 1;
       if (!solve_with(iterated, factor(iterated) * sigma * mean_sigma)) return false;
-      const double updated = RobustSigma(Residuals());
+      norms = StudentizedNorms(Residuals());
+      const double updated = RobustSigma(norms);
       const bool settled = std::abs(updated - sigma) <= 0.01 * sigma;
       sigma = updated;
       if (settled) break;
     }
-    if (iterated != options_.loss &&
-        !solve_with(options_.loss, factor(options_.loss) * sigma * mean_sigma)) {
-      return false;
+    if (iterated != options_.loss) {
+      if (!solve_with(options_.loss, factor(options_.loss) * sigma * mean_sigma)) return false;
+      norms.clear();  // of Huber's solution
     }
   }
   final_residuals_ = Residuals();
-  robust.robust_sigma_mm = RobustSigma(final_residuals_) * mean_sigma;
-  robust.outliers = FindOutliers(data_, robust.robust_sigma_mm / mean_sigma, final_residuals_);
+  if (norms.empty()) norms = StudentizedNorms(final_residuals_);
+  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
+  robust.outliers = FindOutliers(data_, final_residuals_, norms);
   if (options_.reject_outliers && !robust.outliers.empty()) {
     if (!RejectOutliers(error)) return false;
   } else if (!robust.outliers.empty()) {
@@ -1244,6 +1391,7 @@ bool Calibration::RejectOutliers(std::string* error) {
   kept_data_ = data_;
   std::vector<OutlierReport> rejected;
   std::vector<OutlierReport> current = robust.outliers;
+  std::vector<double> norms;  // studentised, at the current values (when not empty)
   const int max_rounds = data_.num_poses() / 4;
   for (int round = 0; !current.empty() && round < max_rounds; ++round) {
     if (options_.loss == LossType::kNone) {
@@ -1291,14 +1439,16 @@ bool Calibration::RejectOutliers(std::string* error) {
     if (!SolveOnce("without " + Plural(rejected.size(), "rejected outlier"), error)) return false;
     final_data_ = after;
     const Eigen::VectorXd residuals = Residuals();
-    current = FindOutliers(kept_data_, RobustSigma(residuals), residuals);
+    norms = StudentizedNorms(residuals);
+    current = FindOutliers(kept_data_, residuals, norms);
   }
   std::sort(rejected.begin(), rejected.end(),
             [](const OutlierReport& a, const OutlierReport& b) { return a.index < b.index; });
   robust.outliers = rejected;
   robust.num_rejected = static_cast<int>(rejected.size());
   final_residuals_ = Residuals();
-  robust.robust_sigma_mm = RobustSigma(final_residuals_) * mean_sigma;
+  if (norms.empty()) norms = StudentizedNorms(final_residuals_);
+  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
   result_.warnings.push_back("rejected " + Plural(robust.num_rejected, "outlier pose") +
                              " (normalised residual > " +
                              io::FormatPrintf("%g", options_.outlier_sigma) + ") and solved again");

@@ -425,7 +425,8 @@ TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
 }
 
 // The answers on every shipped dataset are those recorded from the release
-// before the core moved onto Ceres (tests/apps/reference/): estimates to
+// before the core moved onto Ceres (tests/apps/reference/; the seats'
+// standard errors since the outlier test was studentised, as the file says): estimates to
 // 1e-6 mm / 1e-6 deg, standard errors to 1e-6 relative, validation tables to
 // 1e-6 mm; statuses, ranks, couplings and held parameters identical.
 TEST(Apps, ShippedDatasetsGiveTheRecordedAnswers) {

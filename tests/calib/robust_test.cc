@@ -233,5 +233,63 @@ joint_limits_deg:
   EXPECT_GT(lowest_sigma_ratio, 0.6);
 }
 
+// Clean simulated data from a perturbed seed arm (σ = 0.05 mm), draw by
+// draw; with `gross_mm` > 0 the first pose of each draw is that far off in
+// a random direction. Counts the poses each loss lists as outliers: the
+// gross one (found) and the others (clean).
+struct ListedPoses {
+  int found = 0, clean = 0, clean_total = 0;
+};
+ListedPoses ListOutliers(LossType loss, int poses, int draws, double gross_mm) {
+  sim::Rng rng(77);
+  ListedPoses listed;
+  for (int draw = 0; draw < draws; ++draw) {
+    const ArmModel truth = testing::Perturbed(Seed().nominal, 0.3, 0.05, &rng);
+    Observations data = testing::SimulateObservations(truth, poses, 0.05, 700 + draw);
+    if (gross_mm > 0.0) {
+      const Eigen::Vector3d dir(rng.Normal(), rng.Normal(), rng.Normal());
+      data.points[0].position_mm += gross_mm * dir.normalized();
+    }
+    CalibrationOptions options;
+    options.loss = loss;
+    std::string error;
+    const auto r = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+    EXPECT_TRUE(r) << error;
+    if (!r) continue;
+    for (const OutlierReport& o : r->robust.outliers) {
+      (o.index == 0 && gross_mm > 0.0 ? listed.found : listed.clean) += 1;
+    }
+    listed.clean_total += poses - (gross_mm > 0.0);
+  }
+  return listed;
+}
+
+// Each pose's residual is studentised by its own leverage, so a clean
+// pose's norm over σ is distributed as that of 3 standard normals whatever
+// its share of the fit, and the 4σ list names about 0.11 % of clean poses.
+// Over 200 draws of 30 poses: least squares listed 9 of 6000, Cauchy 13 (2
+// to 3 % below σ, its median residual leaves its robust σ a little small);
+// with the mean correction √(m/(m − p)) instead, 1 and 30.
+TEST(Robust, CleanPosesAreListedNearTheNominalRate) {
+  const ListedPoses none = ListOutliers(LossType::kNone, 30, 200, 0.0);
+  const ListedPoses cauchy = ListOutliers(LossType::kCauchy, 30, 200, 0.0);
+  std::printf("clean poses listed: none %d, cauchy %d of %d\n", none.clean, cauchy.clean,
+              none.clean_total);
+  EXPECT_GE(none.clean, 3);  // not blind: 0.11 % of 6000 is 6.6
+  EXPECT_LE(none.clean, 15);
+  EXPECT_LE(cauchy.clean, 20);
+}
+
+// Least squares absorbs part of a pose's error in the parameters that pose
+// moves most; studentised, a 0.35 mm (7σ) error in one of 20 poses was
+// listed in 156 of 200 draws, against 76 with the mean correction.
+TEST(Robust, StudentisedResidualsFindAGrossErrorTheFitAbsorbs) {
+  const ListedPoses none = ListOutliers(LossType::kNone, 20, 200, 0.35);
+  std::printf("0.35 mm error listed in %d of 200 draws; clean poses listed %d of %d\n", none.found,
+              none.clean, none.clean_total);
+  EXPECT_GE(none.found, 130);
+  EXPECT_LE(none.clean, 20);
+}
+
 }  // namespace
 }  // namespace armcal

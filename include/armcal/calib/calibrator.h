@@ -136,7 +136,8 @@ struct CalibrationOptions {
   // Robust loss per pose (calibration_problem.h). With kNone, plain least squares.
   LossType loss = LossType::kNone;
   // Loss scale a (mm); 0: automatic, factor × the robust σ of the per-pose
-  // residual norms, re-estimated after each solve until it settles (1 %).
+  // studentised residual norms, re-estimated after each solve until it
+  // settles (1 %).
   // Under Cauchy with fewer than 4 residuals per free parameter the scale
   // settles under Huber's loss (huber_factor), then Cauchy solves once at
   // cauchy_factor × that σ: there its redescending loss, iterated with its
@@ -145,7 +146,8 @@ struct CalibrationOptions {
   double huber_factor = 2.0;
   double cauchy_factor = 2.0;
   int max_scale_iterations = 10;
-  // A pose is an outlier when its residual norm exceeds this many robust σ.
+  // A pose is an outlier when its residual norm, studentised by its own
+  // leverage (docs/ROBUSTNESS.md), exceeds this many robust σ.
   double outlier_sigma = 4.0;
   // Drop the outliers and solve again.
   bool reject_outliers = false;
@@ -384,12 +386,13 @@ struct FitReport {
 /// on 23 and 127 degrees of freedom, p = 0.44" (χ² with the noise known).
 std::string DescribeStartTest(const FitReport& fit);
 
-/// A pose whose residual norm exceeds outlier_sigma robust standard deviations.
+/// A pose whose studentised residual norm exceeds outlier_sigma robust
+/// standard deviations.
 struct OutlierReport {
   int index = 0;  // into the poses given to Calibrate
   std::string id;
   SourceLocation source;
-  double normalized_residual = 0.0;  // |r| / robust σ
+  double normalized_residual = 0.0;  // √(rᵀV⁻¹r) / robust σ, V its residual's covariance / σ²
   double residual_mm = 0.0;          // |FK(q) − x| at the solution
   bool rejected = false;
 };
@@ -399,7 +402,7 @@ struct RobustReport {
   double loss_scale_mm = 0.0;      // the final scale a
   int scale_iterations = 0;        // solves while the scale settled
   bool scale_under_huber = false;  // Cauchy's scale settled under Huber's loss (loss_scale_mm)
-  double robust_sigma_mm = 0.0;    // median residual norm / 1.538
+  double robust_sigma_mm = 0.0;    // median studentised residual norm / 1.538
   std::vector<OutlierReport> outliers;
   int num_rejected = 0;
 };
