@@ -193,9 +193,10 @@ class CalibrationProblem {
   /// (Eigen), in order: the same R, up to rounding, as a QR of the whole J,
   /// and the same bits for every thread count. `enough`, when given, sees
   /// the R of the rows so far after each chunk: true stops there (num_rows
-  /// counts the rows merged). `visit`, when given, sees the rows as
-  /// VisitJacobianRows gives them, so that a caller who needs J as well as
-  /// R evaluates it once.
+  /// counts the rows merged). `visit`, when given, sees the rows merged, run
+  /// by run as VisitJacobianRows gives them (loss-corrected with
+  /// `apply_loss`), so that a caller who needs J as well as R evaluates it
+  /// once.
   JacobianFactor Factor(bool apply_loss, int num_threads,
                         const std::function<bool(const JacobianFactor&)>& enough = {},
                         const std::function<void(const JacobianRun&)>& visit = {}) const;
@@ -283,10 +284,10 @@ class CalibrationProblem {
   // value was not finite (Ceres then leaves the outputs unset).
   bool EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
                      std::vector<double>* residuals, ceres::CRSMatrix* jacobian) const;
-  // Rows [first, first + count) of `jacobian` with counted() columns, dense.
   // The runs of the blocks [begin, end), whose Jacobian is `jacobian`.
   void VisitRuns(const ceres::CRSMatrix& jacobian, size_t begin, size_t end,
                  const std::function<void(const JacobianRun&)>& visit) const;
+  // Rows [first, first + count) of `jacobian` with counted() columns, dense.
   void CopyRows(const ceres::CRSMatrix& jacobian, int first, int count,
                 Eigen::Ref<Eigen::MatrixXd> rows) const;
 
