@@ -50,12 +50,7 @@ constexpr char kProgram[] = "armcal_apply";
 
 int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
-  if (FLAGS_in != "-" && FLAGS_out != "-" && armcal::io::SameFile(FLAGS_in, FLAGS_out)) {
-    throw armcal::InputError(FLAGS_out, "refusing to write over the input file");
-  }
-  if (FLAGS_out != "-" && armcal::io::SameFile(FLAGS_model, FLAGS_out)) {
-    throw armcal::InputError(FLAGS_out, "refusing to write over the model file");
-  }
+  armcal::io::RefuseToOverwriteInputs({FLAGS_out}, {FLAGS_in, FLAGS_model});
   if (FLAGS_decimals < 0 || FLAGS_decimals > 15) {
     throw armcal::InputError("", "--decimals must be 0 to 15");
   }

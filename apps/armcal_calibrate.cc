@@ -222,6 +222,17 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
   }
   if (FLAGS_jobs < 1 || FLAGS_jobs > 256) throw armcal::InputError("", "--jobs must be 1 to 256");
   const std::vector<armcal::app::ArmJob> arms = armcal::app::LoadBatchManifest(FLAGS_batch);
+  // Before any arm runs: no arm's files, and not the summary, may be a file
+  // that the batch reads (one arm's report.json another's poses, say).
+  std::vector<std::string> inputs = {FLAGS_batch};
+  std::vector<std::string> outputs = {FLAGS_batch_summary};
+  for (const armcal::app::ArmJob& arm : arms) {
+    for (std::string& input : armcal::app::ArmJobInputs(arm)) inputs.push_back(std::move(input));
+    for (std::string& output : armcal::app::ArmJobOutputs(arm)) {
+      outputs.push_back(std::move(output));
+    }
+  }
+  armcal::io::RefuseToOverwriteInputs(outputs, inputs);
   const auto start = std::chrono::steady_clock::now();
   const std::vector<armcal::app::ArmJobResult> results =
       armcal::app::RunBatch(arms, options, FLAGS_jobs);

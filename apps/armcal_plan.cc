@@ -126,14 +126,9 @@ armcal::PlanCriterion CriterionFromFlag() {
 int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
   armcal::app::RequireFlag("out", FLAGS_out);
-  for (const std::string* output : {&FLAGS_out, &FLAGS_report}) {
-    for (const std::string* input :
-         {&FLAGS_model, &FLAGS_candidates, &FLAGS_existing, &FLAGS_artifacts, &FLAGS_seats}) {
-      if (!output->empty() && !input->empty() && armcal::io::SameFile(*output, *input)) {
-        throw armcal::InputError(*output, "refusing to overwrite the input file " + *input);
-      }
-    }
-  }
+  armcal::io::RefuseToOverwriteInputs(
+      {FLAGS_out, FLAGS_report},
+      {FLAGS_model, FLAGS_candidates, FLAGS_existing, FLAGS_artifacts, FLAGS_seats});
   armcal::PlanOptions options;
   options.num_poses = FLAGS_num_poses;
   options.criterion = CriterionFromFlag();

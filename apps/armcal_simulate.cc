@@ -68,12 +68,8 @@ constexpr char kUsage[] =
 int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
   armcal::app::RequireFlag("out", FLAGS_out);
-  if (FLAGS_out != "-" && armcal::io::SameFile(FLAGS_out, FLAGS_model)) {
-    throw armcal::InputError(FLAGS_out, "refusing to overwrite the input model");
-  }
-  if (!FLAGS_out_model.empty() && armcal::io::SameFile(FLAGS_out_model, FLAGS_model)) {
-    throw armcal::InputError(FLAGS_out_model, "refusing to overwrite the input model");
-  }
+  armcal::io::RefuseToOverwriteInputs({FLAGS_out, FLAGS_out_model, FLAGS_artifacts_out},
+                                      {FLAGS_model, FLAGS_seats});
   // 0 (none) or a σ the readers take: an infinite one made a model of inf.
   for (const auto& [flag, sigma] : {std::pair{"perturb_length_mm", FLAGS_perturb_length_mm},
                                     std::pair{"perturb_angle_deg", FLAGS_perturb_angle_deg}}) {

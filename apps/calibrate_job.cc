@@ -97,22 +97,25 @@ void WarnIfValidationSharesPoses(const ArmJob& job, const Observations& data,
 
 }  // namespace
 
+std::vector<std::string> ArmJobInputs(const ArmJob& job) {
+  return {job.model, job.poses, job.validation, job.artifacts, job.validation_artifacts};
+}
+
+std::vector<std::string> ArmJobOutputs(const ArmJob& job) {
+  return {job.out_dir + "/calibrated_model.yaml", job.out_dir + "/report.json",
+          job.out_dir + "/report.html"};
+}
+
 ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
                        bool quiet) {
   const Clock::time_point start = Clock::now();
   ArmJobResult outcome;
   StageClock clock(&outcome.stages);
-  const std::string model_out = job.out_dir + "/calibrated_model.yaml";
-  const std::string json_out = job.out_dir + "/report.json";
-  const std::string html_out = job.out_dir + "/report.html";
-  for (const std::string& input :
-       {job.model, job.poses, job.validation, job.artifacts, job.validation_artifacts}) {
-    for (const std::string& output : {model_out, json_out, html_out}) {
-      if (!input.empty() && io::SameFile(input, output)) {
-        throw InputError(output, "refusing to overwrite the input file " + input);
-      }
-    }
-  }
+  const std::vector<std::string> output_files = ArmJobOutputs(job);
+  const std::string& model_out = output_files[0];
+  const std::string& json_out = output_files[1];
+  const std::string& html_out = output_files[2];
+  io::RefuseToOverwriteInputs(output_files, ArmJobInputs(job));
 
   std::vector<std::string> input_warnings;
   const ArmModel nominal = io::LoadModel(job.model, &input_warnings);

@@ -23,6 +23,11 @@ struct ArmJob {
   int manifest_line = 0;  // 0 outside a batch
 };
 
+/// The files a job reads (its empty optional names included) and the three
+/// it writes in out_dir.
+std::vector<std::string> ArmJobInputs(const ArmJob& job);
+std::vector<std::string> ArmJobOutputs(const ArmJob& job);
+
 /// What a job did, for the batch summary.
 struct ArmJobResult {
   bool ok = false;

@@ -8,6 +8,9 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <map>
+#include <optional>
+#include <utility>
 
 #include "armcal/io/input_error.h"
 
@@ -16,6 +19,16 @@ namespace {
 
 std::string Why(const char* what, int error) {
   return std::string(what) + ": " + std::strerror(error);
+}
+
+// A regular file's device and inode: the same pair is the same file,
+// however its names are spelt.
+using FileId = std::pair<dev_t, ino_t>;
+
+std::optional<FileId> RegularFileId(const std::string& path) {
+  struct stat status;
+  if (stat(path.c_str(), &status) != 0 || !S_ISREG(status.st_mode)) return std::nullopt;
+  return FileId(status.st_dev, status.st_ino);
 }
 
 // True for a symbolic link in /dev or /proc (/dev/stdout, /proc/self/fd/3):
@@ -152,10 +165,25 @@ void AtomicOutputSet::Commit() {
 }
 
 bool SameFile(const std::string& a, const std::string& b) {
-  struct stat sa, sb;
-  if (stat(a.c_str(), &sa) != 0 || stat(b.c_str(), &sb) != 0) return false;
-  if (!S_ISREG(sa.st_mode) || !S_ISREG(sb.st_mode)) return false;
-  return sa.st_dev == sb.st_dev && sa.st_ino == sb.st_ino;
+  const std::optional<FileId> id = RegularFileId(a);
+  return id && id == RegularFileId(b);
+}
+
+void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
+                             const std::vector<std::string>& inputs) {
+  std::map<FileId, const std::string*> input_files;
+  for (const std::string& input : inputs) {
+    if (input.empty() || input == "-") continue;
+    if (const std::optional<FileId> id = RegularFileId(input)) input_files.emplace(*id, &input);
+  }
+  for (const std::string& output : outputs) {
+    if (output.empty() || output == "-") continue;
+    const std::optional<FileId> id = RegularFileId(output);
+    if (!id) continue;
+    if (const auto found = input_files.find(*id); found != input_files.end()) {
+      throw InputError(output, "refusing to overwrite the input file " + *found->second);
+    }
+  }
 }
 
 void CreateDirectories(const std::string& dir) {

@@ -294,6 +294,36 @@ TEST(Apps, RefusesToWriteOverAnInput) {
   ExpectCleanError(
       RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + kNominal),
       "armcal_simulate", "refusing to overwrite");
+  // Every output against every input, however the names are spelt: the
+  // seat file of armcal_simulate, a model written over by armcal_apply, a
+  // batch summary over its manifest or over an arm's poses.
+  const std::string seats = dir.Write("seats.yaml", "seats:\n  A: [600, 300, 100]\n");
+  const std::string seats_text = ReadFile(seats);
+  for (const char* output : {"--out=", "--out_model=", "--artifacts_out="}) {
+    const std::string out = output == std::string("--out=") ? "" : " --out=" + dir.File("s.csv");
+    ExpectCleanError(
+        RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + out + " --seats=" + seats +
+                   " --lengths=A-A " + output + dir.path() + "/./seats.yaml"),
+        "armcal_simulate", "refusing to overwrite the input file " + seats);
+    EXPECT_EQ(ReadFile(seats), seats_text) << output;
+  }
+  const std::string model = dir.File("model.yaml");
+  std::filesystem::copy_file(SourcePath(kNominal), model);
+  ExpectCleanError(RunCommand(Bin("armcal_apply") + " --model=" + model +
+                              " --in=" + SourcePath(kIdent) + " --out=" + model),
+                   "armcal_apply", "refusing to overwrite the input file " + model);
+  EXPECT_EQ(ReadFile(model), ReadFile(SourcePath(kNominal)));
+  const std::string manifest =
+      dir.Write("arms.csv", "name,model,poses,out_dir\narm," + model + ",report.json,arm\n");
+  const std::string manifest_text = ReadFile(manifest);
+  for (const std::string& summary : {manifest, poses}) {
+    ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest +
+                                " --batch_summary=" + summary),
+                     "armcal_calibrate", "refusing to overwrite the input file " + summary);
+  }
+  EXPECT_EQ(ReadFile(manifest), manifest_text);
+  EXPECT_EQ(ReadFile(poses), before);
+  EXPECT_FALSE(std::filesystem::exists(dir.File("arm")));
 }
 
 // Outputs at a device or pipe are written there, never replaced by a

@@ -98,6 +98,13 @@ class AtomicOutputSet {
 /// inode). A terminal or pipe read and written at once is not one file.
 bool SameFile(const std::string& a, const std::string& b);
 
+/// Throws InputError naming the output when one of `outputs` is the same
+/// existing regular file as one of `inputs` (as SameFile; empty names and "-"
+/// are skipped): a program never writes over what it reads. Each path is
+/// looked up once, so that a batch of many arms checks in linear time.
+void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
+                             const std::vector<std::string>& inputs);
+
 /// Creates `dir` and its missing parents; throws InputError when it cannot.
 void CreateDirectories(const std::string& dir);
 
