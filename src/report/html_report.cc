@@ -281,7 +281,7 @@ std::string ParameterTable(const CalibrationResult& r) {
     o << "<tr><td>" << Escape(p.name) << "</td><td>" << p.unit << "</td><td>"
       << F("%.4f", p.nominal) << "</td><td>" << WithDigits(p.estimate, p.stddev) << "</td><td>"
       << WithDigits(delta, p.stddev) << "</td><td>"
-      << (p.stddev ? F("%.2g", *p.stddev) : std::string("–")) << "</td><td>"
+      << (p.stddev ? F("%.2g", *p.stddev) : std::string("–")) << "</td><td class=\"interval\">"
       << (p.ci95_low
               ? WithDigits(*p.ci95_low, p.stddev) + " … " + WithDigits(*p.ci95_high, p.stddev)
               : std::string("–"));
@@ -429,19 +429,24 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
     o << "<text x=\"" << left - 4 << "\" y=\"" << F("%.1f", Y(smax * std::pow(10, e)) + 4)
       << "\" class=\"yl\">1e" << static_cast<int>(e) << "</text>";
   }
-  const double ty = Y(smax * threshold);
-  o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", ty) << "\" y2=\""
-    << F("%.1f", ty) << "\" stroke=\"#d62728\" stroke-dasharray=\"4 3\"/>"
-    << "<text x=\"" << w - right - 4 << "\" y=\"" << F("%.1f", ty - 3)
-    << "\" class=\"yl\">rank threshold</text>";
   for (int i = 0; i < n; ++i) {
-    const double y = Y(values[i]);
+    // At least 3 px: a zero singular value (an exact null direction) is a
+    // red stub at the floor, not a missing bar.
+    const double y = std::min(Y(values[i]), h - bottom - 3);
     o << "<rect class=\"bar\" x=\"" << F("%.1f", left + i * bw + 1) << "\" y=\"" << F("%.1f", y)
       << "\" width=\"" << F("%.1f", std::max(1.0, bw - 2)) << "\" height=\""
       << F("%.1f", h - bottom - y) << "\" fill=\""
       << (values[i] > threshold * smax ? "#1f77b4" : "#d62728") << "\"><title>σ" << i + 1 << " = "
       << F("%.3g", values[i]) << "</title></rect>";
   }
+  // The threshold over the bars, and named in the title line, where no bar
+  // hides the name.
+  const double ty = Y(smax * threshold);
+  o << "<line x1=\"" << left << "\" x2=\"" << w - right << "\" y1=\"" << F("%.1f", ty) << "\" y2=\""
+    << F("%.1f", ty) << "\" stroke=\"#d62728\" stroke-dasharray=\"4 3\"/>"
+    << "<line x1=\"" << w - right - 130 << "\" x2=\"" << w - right - 106
+    << "\" y1=\"11\" y2=\"11\" stroke=\"#d62728\" stroke-dasharray=\"4 3\"/><text x=\""
+    << w - right - 102 << "\" y=\"15\" class=\"hl\">rank threshold</text>";
   o << "</svg>\n";
   return o.str();
 }
@@ -520,7 +525,8 @@ std::string HtmlReport(const CalibrationReport& report) {
          "margin-top:1.6em}table{border-collapse:collapse;margin:.6em 1em .6em 0}"
          "td,th{border:1px solid #ccc;padding:2px 7px;text-align:right;font-size:.9em}"
          "th{background:#f3f3f3}caption{font-weight:600;text-align:left;padding:.2em 0}"
-         ".stats{display:inline-table}.warn,.weak{color:#a40}span.weak{white-space:nowrap}"
+         ".stats{display:inline-table}.warn,.weak{color:#a40}span.weak,td.interval{white-space:"
+         "nowrap}"
          ".note{color:#555;font-size:.85em}"
          ".fixed_coupled,.fixed_user{color:#888}svg.plot{display:block;margin:.5em 0;"
          "background:#fff}svg text{font-size:11px;fill:#333}svg .t{font-weight:600}"
@@ -650,7 +656,9 @@ std::string HtmlReport(const CalibrationReport& report) {
 
   out << "<section id=\"correlation\"><h2>Correlation of the free parameters</h2>\n";
   if (r.covariance.ok) {
-    out << Heatmap(r.covariance, r.model);
+    out << Heatmap(r.covariance, r.model)
+        << "<p class=\"note\">Red: ρ &gt; 0, blue: ρ &lt; 0; the deeper the colour, the "
+           "larger |ρ| (white 0, full colour ±1). A cell's title gives its value.</p>";
     const auto pairs = HighCorrelations(r.covariance);
     out << "<p>" << pairs.size() << " pair" << (pairs.size() == 1 ? "" : "s")
         << " with |ρ| &gt; 0.9";
