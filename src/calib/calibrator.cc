@@ -996,7 +996,8 @@ bool Calibration::AnalyzeData(std::string* error) {
     std::string message =
         "the poses do not determine the parameters: rank " + std::to_string(data_free.size()) +
         " of the " + std::to_string(structural_free_.size()) + " identifiable ones (" +
-        std::to_string(data_.num_poses()) + " poses give " +
+        std::to_string(data_.num_poses()) +
+        (data_.num_poses() == 1 ? " pose gives " : " poses give ") +
         std::to_string(problem_->num_residuals()) + " equations for " +
         std::to_string(structural_free_.size()) + " free parameters); not excited: " + Join(list);
     if (!frozen_joints_.empty()) message += "; " + frozen_joints_;
