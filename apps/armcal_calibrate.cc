@@ -233,6 +233,17 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
     }
   }
   armcal::io::RefuseToOverwriteInputs(outputs, inputs);
+  // The summary is written after the arms, over whatever is there: not
+  // over a file an arm writes (it need not exist yet).
+  for (const armcal::app::ArmJob& arm : arms) {
+    for (const std::string& output : armcal::app::ArmJobOutputs(arm)) {
+      if (!FLAGS_batch_summary.empty() && armcal::io::SameOutputPath(FLAGS_batch_summary, output)) {
+        throw armcal::InputError(FLAGS_batch_summary,
+                                 "named for two outputs (also as " + output + ", which arm " +
+                                     arm.name + " writes): give the summary its own file");
+      }
+    }
+  }
   const auto start = std::chrono::steady_clock::now();
   const std::vector<armcal::app::ArmJobResult> results =
       armcal::app::RunBatch(arms, options, FLAGS_jobs);

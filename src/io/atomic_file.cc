@@ -133,7 +133,7 @@ void AtomicOutputSet::Add(const std::string& path, const std::string& content) {
   // the earlier (--out and --report given the same name, say).
   for (const Entry& e : entries_) {
     const std::string& earlier = e.file->path();
-    if (!e.file->in_place() && (Resolved(earlier) == Resolved(path) || SameFile(earlier, path))) {
+    if (!e.file->in_place() && SameOutputPath(earlier, path)) {
       throw InputError(path, "named for two outputs" +
                                  (earlier == path ? std::string() : " (also as " + earlier + ")") +
                                  ": give each output its own file");
@@ -167,6 +167,10 @@ void AtomicOutputSet::Commit() {
 bool SameFile(const std::string& a, const std::string& b) {
   const std::optional<FileId> id = RegularFileId(a);
   return id && id == RegularFileId(b);
+}
+
+bool SameOutputPath(const std::string& a, const std::string& b) {
+  return Resolved(a) == Resolved(b) || SameFile(a, b);
 }
 
 void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,

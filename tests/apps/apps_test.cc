@@ -321,6 +321,12 @@ TEST(Apps, RefusesToWriteOverAnInput) {
                                 " --batch_summary=" + summary),
                      "armcal_calibrate", "refusing to overwrite the input file " + summary);
   }
+  // Nor may the summary replace a file an arm writes, existing or not.
+  ExpectCleanError(
+      RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest +
+                 " --batch_summary=" + dir.path() + "/arm/../arm/report.json"),
+      "armcal_calibrate",
+      "named for two outputs (also as " + dir.path() + "/arm/report.json, which arm arm writes)");
   EXPECT_EQ(ReadFile(manifest), manifest_text);
   EXPECT_EQ(ReadFile(poses), before);
   EXPECT_FALSE(std::filesystem::exists(dir.File("arm")));

@@ -98,6 +98,10 @@ class AtomicOutputSet {
 /// inode). A terminal or pipe read and written at once is not one file.
 bool SameFile(const std::string& a, const std::string& b);
 
+/// True when the two names lead to one file, whether or not it exists yet:
+/// the same path once resolved (links, "..", "./"), or SameFile.
+bool SameOutputPath(const std::string& a, const std::string& b);
+
 /// Throws InputError naming the output when one of `outputs` is the same
 /// existing regular file as one of `inputs` (as SameFile; empty names and "-"
 /// are skipped): a program never writes over what it reads. Each path is
