@@ -127,6 +127,18 @@ TEST_F(BrowserReport, EveryPlotHasGeometry) {
     }
     EXPECT_GE(tall, 5) << id;
   }
+  // Every one of the 25 singular values is a bar, the two zero ones (the
+  // couplings) a stub at the floor; the threshold is named where no bar hides it.
+  const std::string spectrum = Element("singular-values", "svg");
+  EXPECT_EQ(CountOccurrences(spectrum, "class=\"bar\""), 25u);
+  for (size_t p = spectrum.find("class=\"bar\""); p != std::string::npos;
+       p = spectrum.find("class=\"bar\"", p + 1)) {
+    const std::string height =
+        AttributeAfter(spectrum.substr(0, spectrum.find('>', p)), p, "height");
+    ASSERT_FALSE(height.empty());
+    EXPECT_GE(std::stod(height), 2.9);
+  }
+  EXPECT_NE(spectrum.find(">rank threshold<"), std::string::npos);
   const std::string heat = Element("correlation-heatmap", "svg");
   EXPECT_EQ(CountOccurrences(heat, "class=\"cell\""), 23u * 23u);
   EXPECT_NE(heat.find(">theta1<"), std::string::npos);
