@@ -223,13 +223,17 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
   if (FLAGS_jobs < 1 || FLAGS_jobs > 256) throw armcal::InputError("", "--jobs must be 1 to 256");
   const std::vector<armcal::app::ArmJob> arms = armcal::app::LoadBatchManifest(FLAGS_batch);
   // Before any arm runs: no arm's files, and not the summary, may be a file
-  // that the batch reads (one arm's report.json another's poses, say).
+  // that the batch reads (one arm's report.json another's poses, say). An
+  // arm that would write over its own input fails alone, as any failing arm
+  // (RunArmJob refuses it), and writes nothing.
   std::vector<std::string> inputs = {FLAGS_batch};
   std::vector<std::string> outputs = {FLAGS_batch_summary};
   for (const armcal::app::ArmJob& arm : arms) {
-    for (std::string& input : armcal::app::ArmJobInputs(arm)) inputs.push_back(std::move(input));
-    for (std::string& output : armcal::app::ArmJobOutputs(arm)) {
-      outputs.push_back(std::move(output));
+    const std::vector<std::string> arm_inputs = armcal::app::ArmJobInputs(arm);
+    const std::vector<std::string> arm_outputs = armcal::app::ArmJobOutputs(arm);
+    inputs.insert(inputs.end(), arm_inputs.begin(), arm_inputs.end());
+    if (!armcal::io::FindOutputThatIsAnInput(arm_outputs, arm_inputs)) {
+      outputs.insert(outputs.end(), arm_outputs.begin(), arm_outputs.end());
     }
   }
   armcal::io::RefuseToOverwriteInputs(outputs, inputs);

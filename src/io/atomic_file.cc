@@ -173,8 +173,8 @@ bool SameOutputPath(const std::string& a, const std::string& b) {
   return Resolved(a) == Resolved(b) || SameFile(a, b);
 }
 
-void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
-                             const std::vector<std::string>& inputs) {
+std::optional<std::pair<std::string, std::string>> FindOutputThatIsAnInput(
+    const std::vector<std::string>& outputs, const std::vector<std::string>& inputs) {
   std::map<FileId, const std::string*> input_files;
   for (const std::string& input : inputs) {
     if (input.empty() || input == "-") continue;
@@ -185,8 +185,16 @@ void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
     const std::optional<FileId> id = RegularFileId(output);
     if (!id) continue;
     if (const auto found = input_files.find(*id); found != input_files.end()) {
-      throw InputError(output, "refusing to overwrite the input file " + *found->second);
+      return std::pair(output, *found->second);
     }
+  }
+  return std::nullopt;
+}
+
+void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
+                             const std::vector<std::string>& inputs) {
+  if (const auto found = FindOutputThatIsAnInput(outputs, inputs)) {
+    throw InputError(found->first, "refusing to overwrite the input file " + found->second);
   }
 }
 

@@ -330,6 +330,27 @@ TEST(Apps, RefusesToWriteOverAnInput) {
   EXPECT_EQ(ReadFile(manifest), manifest_text);
   EXPECT_EQ(ReadFile(poses), before);
   EXPECT_FALSE(std::filesystem::exists(dir.File("arm")));
+  // An arm that would write over its own poses fails alone; one that would
+  // write over another arm's poses stops the batch before it starts.
+  std::filesystem::create_directory(dir.File("own"));
+  std::filesystem::copy_file(SourcePath(kIdent), dir.File("own/report.json"));
+  const std::string mixed = dir.Write("mixed.csv", "name,model,poses,out_dir\nself," + model +
+                                                       ",own/report.json,own\nok," + model + "," +
+                                                       SourcePath(kIdent) + ",ok\n");
+  const RunResult alone = RunCommand(Bin("armcal_calibrate") + " --batch=" + mixed);
+  EXPECT_EQ(alone.status, 1) << alone.err;
+  EXPECT_NE(alone.out.find("2 arms: 1 ok, 1 failed"), std::string::npos) << alone.out;
+  EXPECT_NE(alone.out.find("refusing to overwrite the input file"), std::string::npos) << alone.out;
+  EXPECT_TRUE(std::filesystem::exists(dir.File("ok/report.json")));
+  EXPECT_EQ(ReadFile(dir.File("own/report.json")), before);
+  const std::string crossed =
+      dir.Write("crossed.csv", "name,model,poses,out_dir\nfirst," + model +
+                                   ",own/report.json,first\nsecond," + model + "," +
+                                   SourcePath(kIdent) + ",own\n");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --batch=" + crossed), "armcal_calibrate",
+                   "refusing to overwrite the input file " + dir.path() + "/own/report.json");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("first")));
+  EXPECT_EQ(ReadFile(dir.File("own/report.json")), before);
 }
 
 // Outputs at a device or pipe are written there, never replaced by a

@@ -27,8 +27,10 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace armcal::io {
@@ -102,10 +104,15 @@ bool SameFile(const std::string& a, const std::string& b);
 /// the same path once resolved (links, "..", "./"), or SameFile.
 bool SameOutputPath(const std::string& a, const std::string& b);
 
-/// Throws InputError naming the output when one of `outputs` is the same
-/// existing regular file as one of `inputs` (as SameFile; empty names and "-"
-/// are skipped): a program never writes over what it reads. Each path is
-/// looked up once, so that a batch of many arms checks in linear time.
+/// The first of `outputs` that is the same existing regular file as one of
+/// `inputs` (as SameFile; empty names and "-" are skipped), with that input;
+/// nullopt when none is. Each path is looked up once, so that a batch of
+/// many arms checks in linear time.
+std::optional<std::pair<std::string, std::string>> FindOutputThatIsAnInput(
+    const std::vector<std::string>& outputs, const std::vector<std::string>& inputs);
+
+/// Throws InputError naming the output when FindOutputThatIsAnInput finds
+/// one: a program never writes over what it reads.
 void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
                              const std::vector<std::string>& inputs);
 
