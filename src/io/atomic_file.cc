@@ -4,7 +4,10 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
+#include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -30,6 +33,9 @@ std::optional<FileId> RegularFileId(const std::string& path) {
   if (stat(path.c_str(), &status) != 0 || !S_ISREG(status.st_mode)) return std::nullopt;
   return FileId(status.st_dev, status.st_ino);
 }
+
+// The name under which /proc shows this process's file descriptor `fd`.
+std::string ProcFdPath(int fd) { return "/proc/self/fd/" + std::to_string(fd); }
 
 // True for a symbolic link in /dev or /proc (/dev/stdout, /proc/self/fd/3):
 // the system's names, never replaced even where they lead to a regular file
@@ -66,6 +72,18 @@ OutputFile::OutputFile(const std::string& path) : path_(path) {
     if (fd_ < 0) throw InputError(path, Why("cannot open the output", errno));
     return;
   }
+#ifdef O_TMPFILE
+  // An unnamed file in the output's directory: nothing to remove if the
+  // process dies. Commit names it through /proc, so that has to be there.
+  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+  fd_ = open(parent.empty() ? "." : parent.c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0644);
+  if (fd_ >= 0 && access(ProcFdPath(fd_).c_str(), F_OK) == 0) {
+    unnamed_ = true;
+    fchmod(fd_, 0644);
+    return;
+  }
+  if (fd_ >= 0) close(fd_);
+#endif
   std::string pattern = path + ".tmp.XXXXXX";
   fd_ = mkstemp(pattern.data());
   if (fd_ < 0) throw InputError(path, Why("cannot create the output file", errno));
@@ -76,6 +94,27 @@ OutputFile::OutputFile(const std::string& path) : path_(path) {
 OutputFile::~OutputFile() {
   if (fd_ >= 0) close(fd_);
   if (!temporary_.empty() && !committed_) unlink(temporary_.c_str());
+}
+
+void OutputFile::NameTheTemporary() {
+  // A name like mkstemp's, six characters from the clock, the process and
+  // a count; another on a clash (two processes writing one output).
+  static constexpr char kLetters[] =
+      "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789";
+  static std::atomic<uint64_t> count{0};
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    const auto now = std::chrono::steady_clock::now().time_since_epoch().count();
+    uint64_t bits = (static_cast<uint64_t>(now) * 6364136223846793005ULL) ^ (count++ << 40) ^
+                    static_cast<uint64_t>(getpid());
+    std::string name = path_ + ".tmp.";
+    for (int k = 0; k < 6; ++k, bits /= 62) name += kLetters[bits % 62];
+    if (linkat(AT_FDCWD, ProcFdPath(fd_).c_str(), AT_FDCWD, name.c_str(), AT_SYMLINK_FOLLOW) == 0) {
+      temporary_ = std::move(name);
+      return;
+    }
+    if (errno != EEXIST) break;
+  }
+  throw InputError(path_, Why("cannot name the output file", errno));
 }
 
 void OutputFile::Write(std::string_view data) {
@@ -98,17 +137,24 @@ void OutputFile::StartWriteback() {
 void OutputFile::Close() {
   if (fd_ < 0) return;
   // A device or pipe has nothing to make durable (fsync fails on a pipe).
-  const int synced = in_place() ? 0 : fsync(fd_);
-  const int sync_error = errno;
+  if (!synced_) {
+    if (!in_place() && fsync(fd_) != 0) {
+      throw InputError(path_, Why("cannot write the output file", errno));
+    }
+    synced_ = true;
+  }
+  if (unnamed_ && temporary_.empty()) return;  // Commit names it first
   const int closed = close(fd_);
-  const int close_error = errno;
   fd_ = -1;
-  if (synced != 0) throw InputError(path_, Why("cannot write the output file", sync_error));
-  if (closed != 0) throw InputError(path_, Why("cannot write the output file", close_error));
+  if (closed != 0) throw InputError(path_, Why("cannot write the output file", errno));
 }
 
 void OutputFile::Commit() {
   Close();
+  if (unnamed_) {
+    NameTheTemporary();
+    Close();
+  }
   if (!in_place() && std::rename(temporary_.c_str(), path_.c_str()) != 0) {
     throw InputError(path_, Why("cannot rename the output file into place", errno));
   }

@@ -1931,8 +1931,9 @@ TEST(Apps, ApplyStreamsKeepsColumnsAddsSigmaAndNamesBadRows) {
   EXPECT_EQ(r.err.find("radians?"), std::string::npos) << r.err;
 }
 
-// Starts `argv` and SIGKILLs it after `delay_ms`; returns after it is gone.
-void KillAfter(const std::vector<std::string>& argv, int delay_ms) {
+// Starts `argv` and sends it `signal` (SIGKILL unless said) after
+// `delay_ms`; returns after it is gone.
+void KillAfter(const std::vector<std::string>& argv, int delay_ms, int signal = SIGKILL) {
   std::vector<char*> args;
   for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
   args.push_back(nullptr);
@@ -1944,7 +1945,7 @@ void KillAfter(const std::vector<std::string>& argv, int delay_ms) {
     _exit(127);
   }
   usleep(delay_ms * 1000);
-  kill(pid, SIGKILL);
+  kill(pid, signal);
   int status = 0;
   waitpid(pid, &status, 0);
 }
@@ -1958,11 +1959,19 @@ TEST(Apps, KilledMidWriteLeavesNoTruncatedFileUnderTheFinalName) {
             0);
   const std::string model = SourcePath(kNominal);
   int killed_before_done = 0;
-  for (int delay : {40, 80, 120, 160, 200}) {
-    const std::string dest = dir.File("out" + std::to_string(delay) + ".csv");
+  // SIGKILL, and Ctrl-C and a terminate as well: where the temporaries are
+  // unnamed, none is left behind by any of them.
+  const std::vector<std::pair<int, int>> kills = {{40, SIGKILL},  {80, SIGKILL},  {120, SIGKILL},
+                                                  {160, SIGKILL}, {200, SIGKILL}, {80, SIGINT},
+                                                  {120, SIGTERM}};
+  const std::string points = dir.File("points");
+  std::filesystem::create_directory(points);
+  for (const auto& [delay, signal] : kills) {
+    const std::string dest =
+        points + "/out" + std::to_string(delay) + "_" + std::to_string(signal) + ".csv";
     KillAfter(
         {Bin("armcal_apply"), "--model=" + model, "--in=" + big, "--out=" + dest, "--progress=off"},
-        delay);
+        delay, signal);
     if (!std::filesystem::exists(dest)) {
       ++killed_before_done;
       continue;
@@ -1972,6 +1981,11 @@ TEST(Apps, KilledMidWriteLeavesNoTruncatedFileUnderTheFinalName) {
     EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 400001) << delay;
   }
   EXPECT_GT(killed_before_done, 0);  // the kill did land mid-run
+  if (testing::UnnamedTemporaries(points)) {
+    for (const auto& entry : std::filesystem::directory_iterator(points)) {
+      EXPECT_EQ(entry.path().string().find(".tmp."), std::string::npos) << entry.path();
+    }
+  }
   // Calibrations killed at random moments: a final file is complete or absent.
   for (int delay : {1, 3, 5, 8, 12, 20}) {
     const std::string out = dir.File("cal" + std::to_string(delay));

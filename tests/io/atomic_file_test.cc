@@ -33,8 +33,9 @@ TEST(AtomicOutputSet, FilesAppearOnlyAtCommitAndReplaceThePreviousOnes) {
   AtomicOutputSet set;
   set.Add(dir.File("a.yaml"), "alpha");
   set.Add(dir.File("b.json"), "beta");
-  // Written to temporaries already; the final names are untouched.
-  EXPECT_EQ(Entries(dir.path()).size(), 3u);
+  // Written to temporaries already, unnamed where the system can (a process
+  // killed now leaves nothing); the final names are untouched.
+  EXPECT_EQ(Entries(dir.path()).size(), testing::UnnamedTemporaries(dir.path()) ? 1u : 3u);
   EXPECT_FALSE(std::filesystem::exists(dir.File("a.yaml")));
   EXPECT_EQ(testing::ReadFile(dir.File("b.json")), "old");
   set.Commit();

@@ -1,6 +1,7 @@
 // Temporary files for tests.
 #pragma once
 
+#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -35,6 +36,20 @@ inline std::string ReadFile(const std::string& path) {
   std::ostringstream s;
   s << in.rdbuf();
   return s.str();
+}
+
+/// True where `dir` takes an unnamed file (Linux's O_TMPFILE, on a file
+/// system that has it, and /proc to name it): io::OutputFile's temporaries
+/// there have no name until Commit, so a process killed leaves none.
+inline bool UnnamedTemporaries(const std::string& dir) {
+#ifdef O_TMPFILE
+  const int fd = open(dir.c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0644);
+  if (fd < 0) return false;
+  close(fd);
+  return access("/proc/self/fd", F_OK) == 0;
+#else
+  return false;
+#endif
 }
 
 /// How often `needle` occurs in `text` (overlapping occurrences counted).

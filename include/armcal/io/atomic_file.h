@@ -1,7 +1,14 @@
 // Output that is never seen half-written: every file is written to a
-// temporary name beside the file it replaces, flushed, then renamed over it
+// temporary beside the file it replaces, flushed, then renamed over it
 // (rename is atomic on POSIX file systems). A group of files is renamed only
 // after all of them were written, so a failed run leaves none.
+//
+// On Linux the temporary has no name until Commit (O_TMPFILE, linked by
+// its /proc/self/fd name just before the rename), so that a run interrupted
+// (Ctrl-C), terminated or killed (SIGKILL, the OOM killer) leaves nothing in
+// the output's directory either; where the file system or the system has
+// no O_TMPFILE or /proc, it is a named temporary, `<name>.tmp.XXXXXX`,
+// removed on every failure the process survives.
 //
 //   armcal::io::AtomicOutputSet out;
 //   out.Add(dir + "/report.json", json_text);   // written to a temporary now
@@ -55,18 +62,24 @@ class OutputFile {
   void Write(std::string_view data);
   /// Starts the temporary's writeback without waiting for it (a hint).
   void StartWriteback();
-  /// Makes a temporary durable (fsync) and closes it; closes an output
-  /// written in place. Throws InputError on failure.
+  /// Makes a temporary durable (fsync) and closes it (an unnamed one stays
+  /// open for Commit to name it); closes an output written in place. Throws
+  /// InputError on failure.
   void Close();
   /// Close, then the rename into place. Throws InputError on failure.
   void Commit();
 
   const std::string& path() const { return path_; }  // as the caller named it
-  bool in_place() const { return temporary_.empty(); }
+  bool in_place() const { return !unnamed_ && temporary_.empty(); }
 
  private:
+  // Links the unnamed temporary to a fresh name beside path_ (temporary_).
+  void NameTheTemporary();
+
   std::string path_;       // as the caller named it, for messages
-  std::string temporary_;  // empty when written in place
+  std::string temporary_;  // the named temporary; empty in place or while unnamed
+  bool unnamed_ = false;   // an O_TMPFILE temporary, named at Commit
+  bool synced_ = false;    // Close has made the temporary durable
   int fd_ = -1;
   bool committed_ = false;
 };
