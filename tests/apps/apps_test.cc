@@ -321,6 +321,11 @@ TEST(Apps, RefusesToWriteOverAnInput) {
                                 " --batch_summary=" + summary),
                      "armcal_calibrate", "refusing to overwrite the input file " + summary);
   }
+  // A summary that cannot be written fails before any arm runs.
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest +
+                              " --batch_summary=" + dir.File("no/such/folder.csv")),
+                   "armcal_calibrate", "no/such/folder.csv: cannot create the output file");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("arm")));
   // Nor may the summary replace a file an arm writes, existing or not.
   ExpectCleanError(
       RunCommand(Bin("armcal_calibrate") + " --batch=" + manifest +
