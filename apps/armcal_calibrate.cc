@@ -6,7 +6,6 @@
 #include <cmath>
 #include <cstdio>
 #include <iostream>
-#include <memory>
 
 #include "app_common.h"
 #include "armcal/calib/calibrator.h"
@@ -249,12 +248,9 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
       }
     }
   }
-  // Opened before the arms run, so that a summary that cannot be written
-  // (its folder missing, say) fails at once rather than after the batch.
-  std::unique_ptr<armcal::io::OutputFile> summary;
-  if (!FLAGS_batch_summary.empty()) {
-    summary = std::make_unique<armcal::io::OutputFile>(FLAGS_batch_summary);
-  }
+  // A summary that cannot be written (its folder missing, say) fails at
+  // once rather than after the batch.
+  armcal::io::CheckOutputsCanBeWritten({FLAGS_batch_summary});
   const auto start = std::chrono::steady_clock::now();
   const std::vector<armcal::app::ArmJobResult> results =
       armcal::app::RunBatch(arms, options, FLAGS_jobs);
@@ -262,9 +258,9 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   // Flushed first: a summary at /dev/stdout follows the table.
   std::cout << armcal::app::BatchSummaryTable(arms, results, wall) << std::flush;
-  if (summary) {
-    summary->Write(armcal::app::BatchSummaryCsv(arms, results));
-    summary->Commit();
+  if (!FLAGS_batch_summary.empty()) {
+    armcal::io::WriteFileAtomically(FLAGS_batch_summary,
+                                    armcal::app::BatchSummaryCsv(arms, results));
   }
   if (FLAGS_timings) {
     for (size_t k = 0; k < arms.size(); ++k) {

@@ -129,6 +129,7 @@ int Run() {
   armcal::io::RefuseToOverwriteInputs(
       {FLAGS_out, FLAGS_report},
       {FLAGS_model, FLAGS_candidates, FLAGS_existing, FLAGS_artifacts, FLAGS_seats});
+  armcal::io::CheckOutputsCanBeWritten({FLAGS_out, FLAGS_report});
   armcal::PlanOptions options;
   options.num_poses = FLAGS_num_poses;
   options.criterion = CriterionFromFlag();

@@ -70,6 +70,7 @@ int Run() {
   armcal::app::RequireFlag("out", FLAGS_out);
   armcal::io::RefuseToOverwriteInputs({FLAGS_out, FLAGS_out_model, FLAGS_artifacts_out},
                                       {FLAGS_model, FLAGS_seats});
+  armcal::io::CheckOutputsCanBeWritten({FLAGS_out, FLAGS_out_model, FLAGS_artifacts_out});
   // 0 (none) or a σ the readers take: an infinite one made a model of inf.
   for (const auto& [flag, sigma] : {std::pair{"perturb_length_mm", FLAGS_perturb_length_mm},
                                     std::pair{"perturb_angle_deg", FLAGS_perturb_angle_deg}}) {

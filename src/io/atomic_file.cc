@@ -244,6 +244,17 @@ void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
   }
 }
 
+void CheckOutputsCanBeWritten(const std::vector<std::string>& outputs) {
+  for (const std::string& path : outputs) {
+    if (path.empty() || path == "-") continue;
+    struct stat status;
+    if (stat(path.c_str(), &status) == 0 && !S_ISREG(status.st_mode) && !S_ISDIR(status.st_mode)) {
+      continue;  // a device or pipe: written in place when the content is there
+    }
+    const OutputFile probe(path);  // throws as the output would; removed unwritten
+  }
+}
+
 void CreateDirectories(const std::string& dir) {
   std::error_code error;
   std::filesystem::create_directories(dir, error);

@@ -129,6 +129,12 @@ std::optional<std::pair<std::string, std::string>> FindOutputThatIsAnInput(
 void RefuseToOverwriteInputs(const std::vector<std::string>& outputs,
                              const std::vector<std::string>& inputs);
 
+/// Throws the InputError that writing one of `outputs` would, before the
+/// work that makes their content: a missing folder, a directory, no
+/// permission (empty names and "-" are skipped). Leaves nothing behind; a
+/// device or pipe is not opened (a reader of a pipe would see its end).
+void CheckOutputsCanBeWritten(const std::vector<std::string>& outputs);
+
 /// Creates `dir` and its missing parents; throws InputError when it cannot.
 void CreateDirectories(const std::string& dir);
 
