@@ -116,6 +116,14 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   const std::string& json_out = output_files[1];
   const std::string& html_out = output_files[2];
   io::RefuseToOverwriteInputs(output_files, ArmJobInputs(job));
+  // An existing out_dir that cannot take the files (a file, a report.json
+  // that is a folder) fails now, not after the calibration; a new one is
+  // created only once the files are ready.
+  std::error_code exists_error;
+  if (std::filesystem::exists(job.out_dir, exists_error)) {
+    io::CreateDirectories(job.out_dir);
+    io::CheckOutputsCanBeWritten(output_files);
+  }
 
   std::vector<std::string> input_warnings;
   const ArmModel nominal = io::LoadModel(job.model, &input_warnings);

@@ -358,6 +358,38 @@ TEST(Apps, RefusesToWriteOverAnInput) {
   EXPECT_EQ(ReadFile(dir.File("own/report.json")), before);
 }
 
+// An output that cannot be written fails before the work that makes it,
+// with the error its writing would give, and nothing is written: here the
+// work itself would fail later (a seat out of reach, poses that determine
+// nothing), so the error said is the one found first.
+TEST(Apps, OutputsThatCannotBeWrittenFailBeforeTheWork) {
+  testing::TempDir dir;
+  const std::string missing = dir.File("no/such/folder/out.csv");
+  const std::string far_seat = dir.Write("seats.yaml", "seats:\n  Z: [9000, 0, 0]\n");
+  ExpectCleanError(RunCommand(Bin("armcal_plan") + " --model=" + kNominal +
+                              " --num_poses=5 --seats=" + far_seat + " --out=" + missing),
+                   "armcal_plan", missing + ": cannot create the output file");
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                              " --num_poses=0 --seats=" + far_seat + " --out=" + dir.File("s.csv") +
+                              " --out_model=" + missing),
+                   "armcal_simulate", missing + ": cannot create the output file");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
+  // An existing out_dir that is a file, or holds a folder named report.json.
+  const std::string one_pose = dir.Write("one.csv", "q1,q2,q3,q4,q5,q6,x,y,z\n0,0,0,0,0,0,1,2,3\n");
+  const std::string file = dir.Write("a_file", "mine");
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + one_pose + " --out_dir=" + file),
+                   "armcal_calibrate", file + ": cannot create the output directory");
+  EXPECT_EQ(ReadFile(file), "mine");
+  std::filesystem::create_directories(dir.File("out/report.json"));
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + one_pose + " --out_dir=" + dir.File("out")),
+                   "armcal_calibrate", dir.File("out/report.json") + ": is a directory");
+  EXPECT_EQ(std::distance(std::filesystem::directory_iterator(dir.File("out")),
+                          std::filesystem::directory_iterator()),
+            1);
+}
+
 // Outputs at a device or pipe are written there, never replaced by a
 // regular file; a device that is full, and a standard output that cannot be
 // written, fail with one line and exit status 1.
