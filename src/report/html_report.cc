@@ -431,7 +431,7 @@ std::string Spectrum(const std::vector<double>& values, double threshold) {
   }
   for (int i = 0; i < n; ++i) {
     // At least 3 px: a zero singular value (an exact null direction) is a
-    // red stub at the floor, not a missing bar.
+    // short red bar at the floor, not a missing one.
     const double y = std::min(Y(values[i]), h - bottom - 3);
     o << "<rect class=\"bar\" x=\"" << F("%.1f", left + i * bw + 1) << "\" y=\"" << F("%.1f", y)
       << "\" width=\"" << F("%.1f", std::max(1.0, bw - 2)) << "\" height=\""
