@@ -32,8 +32,21 @@ TEST(Distributions, KnownValues) {
   EXPECT_NEAR(ChiSquareUpperTail(2.0, 2), std::exp(-1.0), 1e-12);  // k = 2: e^{-x/2}
   EXPECT_NEAR(NormalQuantile(0.975), 1.959963984540054, 1e-10);
   EXPECT_NEAR(NormalQuantile(0.001), -3.090232306167813, 1e-9);
-  EXPECT_NEAR(StudentTQuantile(0.975, 10), 2.228138851986273, 2e-4);
-  EXPECT_NEAR(StudentTQuantile(0.975, 127), 1.978819535, 1e-6);
+  // Reference values to 17 digits from mpmath (50 digits).
+  EXPECT_NEAR(StudentTQuantile(0.975, 1), 12.706204736174705, 1e-12);
+  EXPECT_NEAR(StudentTQuantile(0.975, 2), 4.3026527297494639, 1e-12);
+  EXPECT_NEAR(StudentTQuantile(0.975, 7.5), 2.3330396268649746, 1e-12);
+  EXPECT_NEAR(StudentTQuantile(0.975, 10), 2.2281388519862747, 1e-12);
+  EXPECT_NEAR(StudentTQuantile(0.975, 127), 1.9788195347028542, 1e-12);
+  EXPECT_NEAR(StudentTQuantile(0.025, 127), -1.9788195347028542, 1e-12);
+  EXPECT_EQ(StudentTQuantile(0.975, 1e8), NormalQuantile(0.975));
+  // χ² at its mean with the degrees of freedom of 33,000, 100,000 and
+  // 333,000 poses: a series cut off after 1,000 or 2,000 terms gives 0.4994,
+  // 0.5046 and 0.578 here.
+  EXPECT_NEAR(ChiSquareUpperTail(1e5, 1e5), 0.49940529189520669, 1e-10);
+  EXPECT_NEAR(ChiSquareUpperTail(3e5, 3e5), 0.49965664514104051, 1e-7);
+  EXPECT_NEAR(ChiSquareUpperTail(1e6 - 1414.2135623730951, 1e6), 0.84134482680665003, 1e-7);
+  EXPECT_NEAR(ChiSquareUpperTail(1e6, 1e6), 0.4998119368033945, 1e-7);
   // F upper tails (scipy.stats.f.sf): both branches of the continued fraction.
   EXPECT_NEAR(FUpperTail(1.0216976287241983, 23, 127), 0.4438855774594719, 1e-12);
   EXPECT_NEAR(FUpperTail(1.7039506778954259, 26, 34), 0.07221546576837684, 1e-12);

@@ -1,18 +1,23 @@
 // The few distribution functions the uncertainty reports need.
 //
 //   ChiSquareUpperTail(x, k) = P(X ≥ x), X ~ χ²(k): the regularized upper
-//     incomplete gamma Q(k/2, x/2) (series below a+1, continued fraction
-//     above; Numerical Recipes §6.2), accurate to ~1e-12.
+//     incomplete gamma Q(k/2, x/2); beyond k = 2·10⁵, Wilson and
+//     Hilferty's normal approximation of (X/k)^⅓ (error about 0.009/k).
 //   FUpperTail(f, d1, d2) = P(X ≥ f), X ~ F(d1, d2): the regularized
-//     incomplete beta I_x(d2/2, d1/2) at x = d2/(d2 + d1·f) (Lentz's
-//     continued fraction; Numerical Recipes §6.4), accurate to ~1e-12.
-//   NormalQuantile(p): Acklam's rational approximation refined by one Halley
-//     step (|error| < 1e-12).
-//   StudentTQuantile(p, ν): Cornish–Fisher expansion in 1/ν around the
-//     normal quantile (Abramowitz & Stegun 26.7.5); relative error < 1e-4
-//     for ν ≥ 5, the normal quantile for ν → ∞.
+//     incomplete beta I_x(d2/2, d1/2) at x = d2/(d2 + d1·f).
+//   NormalQuantile(p): the inverse of the normal distribution function.
+//   StudentTQuantile(p, ν): the t distribution's quantile, by Newton's method
+//     on its tail ½·I_{ν/(ν+t²)}(ν/2, ½) from the normal quantile; the
+//     normal quantile itself for ν > 10⁷ (relative error < 1.3e-7).
 //
-// Thread safety: pure functions (log Γ by lgamma_r, which writes no global).
+// The special functions are Eigen's (unsupported/Eigen/SpecialFunctions,
+// ported from Cephes: igammac, betainc, ndtri). Measured against 50-digit
+// values: χ² tails within 1e-12 up to 10⁴ degrees of freedom and 1e-10 up to
+// 2·10⁵ (then 5e-8 and falling), F tails within 1e-13 up to 10³ and 2e-9 at
+// 10⁷, t quantiles within 1e-13 (relative) up to 10³ and 5e-9 at 10⁷.
+//
+// Thread safety: pure functions (Eigen's log Γ is lgamma_r, which writes no
+// global).
 #pragma once
 
 namespace armcal {
