@@ -117,7 +117,9 @@ DEFINE_double(loss_scale_mm, 0.0,
               "docs/ROBUSTNESS.md).");
 DEFINE_double(outlier_sigma, 4.0,
               "A pose whose residual norm, studentised by its own leverage, exceeds this many "
-              "robust σ is listed as an outlier (clean Gaussian data: 0.1 % of poses at 4).");
+              "robust σ is listed as an outlier (clean Gaussian data: 0.1 % of poses at 4); "
+              "σ̂ and the χ² test leave the listed poses out, corrected for the clean ones "
+              "they take (fit.trim_consistency).");
 DEFINE_bool(reject_outliers, false,
             "Drop the outliers and solve again (without a loss in rounds, "
             "the worst first: those above half the largest normalised "

@@ -1600,11 +1600,15 @@ void Calibration::ReportFit() {
   // Length residuals (already whitened) count as inlier observations.
   const int num_lengths = static_cast<int>(active_->lengths.size());
   const Eigen::VectorXd lengths = whitened.tail(num_lengths);
-  inlier_whitened += lengths.squaredNorm();
   fit.rms_mm = std::sqrt(sum_sq / std::max<size_t>(1, 3 * pose_errors.size()));
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
   fit.inlier_dof = 3 * inliers + num_lengths - fit.effective_parameters;
+  // The mean of χ²₃ below k² is 3·P(χ²₅ < k²)/P(χ²₃ < k²) (the header).
+  const double k2 = options_.outlier_sigma * options_.outlier_sigma;
+  fit.trim_consistency = (1.0 - ChiSquareUpperTail(k2, 5)) / (1.0 - ChiSquareUpperTail(k2, 3));
+  inlier_sq /= fit.trim_consistency;
+  inlier_whitened = inlier_whitened / fit.trim_consistency + lengths.squaredNorm();
   if (fit.inlier_dof > 0) {
     fit.sigma_mm = std::sqrt(inlier_sq / fit.inlier_dof);
     fit.variance_factor = inlier_whitened / fit.inlier_dof;

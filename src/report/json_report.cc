@@ -170,6 +170,7 @@ std::string JsonReport(const CalibrationReport& report) {
       {"rms_mm", Num(r.fit.rms_mm)},
       {"sigma_mm", Num(r.fit.sigma_mm)},
       {"variance_factor", Num(r.fit.variance_factor)},
+      {"trim_consistency", Num(r.fit.trim_consistency)},
       {"covariance_factor", Num(r.fit.covariance_factor)},
       {"noise_known", r.fit.noise_known},
       {"chi2", r.fit.chi2_tested ? json{{"value", Num(r.fit.chi2)},

@@ -191,11 +191,11 @@ TEST(Apps, CalibrateWritesModelAndReportsThatLoadBack) {
   const std::string html = ReadFile(out + "/report.html");
   EXPECT_NE(html.find("Errors per validation pose (seed Figures 6–8)"), std::string::npos);
   // From the nominal, the corrections are far beyond noise.
-  EXPECT_NE(r.out.find("Corrections against noise: Wald test, F = 2502 on 23 and 127 degrees of "
-                       "freedom, p = 3.2e-157 (the data contradict the starting model)"),
+  EXPECT_NE(r.out.find("Corrections against noise: Wald test, F = 2488 on 23 and 127 degrees of "
+                       "freedom, p = 4.6e-157 (the data contradict the starting model)"),
             std::string::npos)
       << r.out;
-  EXPECT_NE(html.find("corrections against noise</td><td><span>Wald test, F = 2502"),
+  EXPECT_NE(html.find("corrections against noise</td><td><span>Wald test, F = 2488"),
             std::string::npos);
   EXPECT_LT(json["fit"]["start_test"]["p_value"].get<double>(), 1e-100);
   // The calibrated model is a valid --model: calibrating again from it works.
@@ -519,8 +519,9 @@ TEST(Apps, ShippedDatasetRegeneratesByteForByte) {
 }
 
 // The answers on every shipped dataset are those recorded from the release
-// before the core moved onto Ceres (tests/apps/reference/; the seats'
-// standard errors since the outlier test was studentised, as the file says): estimates to
+// before the core moved onto Ceres (tests/apps/reference/; the standard
+// errors since σ̂ was corrected for the poses the outlier list leaves out, and
+// the seats' since that list was studentised, as the files say): estimates to
 // 1e-6 mm / 1e-6 deg, standard errors to 1e-6 relative, validation tables to
 // 1e-6 mm; statuses, ranks, couplings and held parameters identical.
 TEST(Apps, ShippedDatasetsGiveTheRecordedAnswers) {
@@ -2166,8 +2167,8 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
     EXPECT_EQ(rows["name"][14], "start_p_value");
     ASSERT_EQ(rows["seed-arm"].size(), 15u) << summary;
     EXPECT_EQ(rows["seed-arm"][12], "0");
-    EXPECT_NEAR(std::stod(rows["seed-arm"][13]), 0.95, 0.05);  // 0.0921 / 0.0969 mm
-    EXPECT_LT(std::stod(rows["seed-arm"][14]), 1e-100);        // from the nominal: 3.2e-157
+    EXPECT_NEAR(std::stod(rows["seed-arm"][13]), 0.95, 0.05);  // 0.0921 / 0.0971 mm
+    EXPECT_LT(std::stod(rows["seed-arm"][14]), 1e-100);        // from the nominal: 4.6e-157
     ASSERT_EQ(rows["arm-2"].size(), 15u) << summary;
     EXPECT_EQ(rows["arm-2"][13], "");
     // The failed arm's later columns are empty (its quoted error holds commas).
@@ -2175,7 +2176,7 @@ TEST(Apps, BatchCalibratesEveryArmAndReportsTheFailingOne) {
     EXPECT_NE(r.out.find("valid./pred."), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("0.95x"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("start p"), std::string::npos) << r.out;
-    EXPECT_NE(r.out.find("3.2e-157"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("4.6e-157"), std::string::npos) << r.out;
   }
   for (const char* arm : {"seed", "arm2"}) {
     EXPECT_EQ(ReadFile(dir.File(std::string("j1/") + arm + "/calibrated_model.yaml")),

@@ -291,5 +291,38 @@ TEST(Robust, StudentisedResidualsFindAGrossErrorTheFitAbsorbs) {
   EXPECT_LE(none.clean, 20);
 }
 
+// σ̂ comes from the poses the outlier list leaves, and that list takes the
+// largest clean ones too (0.11 % at 4σ). Their squares, divided by
+// fit.trim_consistency, estimate what all the poses' squares do: the
+// variance factor of the inliers over that of every pose (the same noise,
+// so their ratio scatters far less than either) averaged 0.9994 over 6
+// draws of 20,000 clean poses, and 0.9937 without the correction, which
+// made the χ² test of such sets fail as "the stated σ is too pessimistic"
+// in 6 of 20.
+TEST(Robust, TheVarianceOfTheInliersIsNotBiasedByTheListsTrim) {
+  sim::Rng rng(31);
+  const int draws = 6;
+  double ratio_sum = 0.0, uncorrected_sum = 0.0;
+  for (int draw = 0; draw < draws; ++draw) {
+    const ArmModel truth = testing::Perturbed(Seed().nominal, 0.3, 0.05, &rng);
+    const Observations data = testing::SimulateObservations(truth, 20000, 0.05, 900 + draw);
+    CalibrationOptions options;
+    options.noise_mm = 0.05;
+    std::string error;
+    const auto r = Calibrate(Seed().nominal, Seed().nominal, data, options, &error);
+    ASSERT_TRUE(r) << error;
+    EXPECT_NEAR(r->fit.trim_consistency, 0.994283, 1e-6);
+    EXPECT_GT(r->robust.outliers.size(), 0u);
+    const double every_pose = r->fit.sum_squares / r->fit.residual_dof;
+    ratio_sum += r->fit.variance_factor / every_pose;
+    uncorrected_sum += r->fit.variance_factor * r->fit.trim_consistency / every_pose;
+  }
+  std::printf(
+      "inliers' variance factor over every pose's, %d draws of 20,000 poses: %.4f "
+      "(uncorrected %.4f)\n",
+      draws, ratio_sum / draws, uncorrected_sum / draws);
+  EXPECT_NEAR(ratio_sum / draws, 1.0, 0.0025);
+}
+
 }  // namespace
 }  // namespace armcal

@@ -347,8 +347,17 @@ struct FitReport {
   // factor, the χ² test and the start test's F (m − p without outliers or
   // priors; not always an integer).
   double inlier_dof = 0.0;
-  double sigma_mm = 0.0;         // √(Σ e² / inlier_dof), unweighted, inliers
-  double variance_factor = 0.0;  // Σ r² / inlier_dof of the whitened residuals
+  // Leaving out the poses beyond outlier_sigma leaves out the largest clean
+  // ones too: a clean pose's whitened squares are χ²₃, whose mean below k²
+  // (k = outlier_sigma) is 3·trim_consistency, trim_consistency =
+  // P(χ²₅ < k²)/P(χ²₃ < k²) (0.99428 for k = 4). The inliers' squares are
+  // divided by it, so that σ̂, the variance factor and χ² are not biased low
+  // (by 0.57 % for k = 4, which the χ² test of 20,000 poses detects).
+  double trim_consistency = 1.0;
+  double sigma_mm = 0.0;  // √(Σ e² / (trim_consistency · inlier_dof)), unweighted, inliers
+  // Σ r² / trim_consistency / inlier_dof of the whitened residuals (lengths
+  // not divided: they are never left out).
+  double variance_factor = 0.0;
   // What scales the covariance (the stated σ sets it to 1 without a loss):
   // variance_factor, or under a robust loss the M-estimator's factor
   // K²·κ₂·w̄/κ₁² of every pose's whitened residuals (docs/ROBUSTNESS.md), and
@@ -356,9 +365,8 @@ struct FitReport {
   double covariance_factor = 0.0;
   bool noise_known = false;
   // χ² goodness of fit, when the noise is known: χ² = the whitened squared
-  // residuals of the inliers and lengths (2·cost without outliers, priors or
-  // a robust loss) on inlier_dof degrees of freedom; p_value = P(χ² ≥
-  // observed).
+  // residuals of the inliers (over trim_consistency) and lengths on
+  // inlier_dof degrees of freedom; p_value = P(χ² ≥ observed).
   bool chi2_tested = false;
   double chi2 = 0.0;
   double chi2_p_value = 0.0;
