@@ -116,13 +116,15 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   const std::string& json_out = output_files[1];
   const std::string& html_out = output_files[2];
   io::RefuseToOverwriteInputs(output_files, ArmJobInputs(job));
-  // An existing out_dir that cannot take the files (a file, a report.json
-  // that is a folder) fails now, not after the calibration; a new one is
-  // created only once the files are ready.
+  // An out_dir that cannot take the files (a file, a report.json that is a
+  // folder, a new one where no folder can be made) fails now, not after the
+  // calibration; a new one is created only once the files are ready.
   std::error_code exists_error;
   if (std::filesystem::exists(job.out_dir, exists_error)) {
     io::CreateDirectories(job.out_dir);
     io::CheckOutputsCanBeWritten(output_files);
+  } else {
+    io::CheckDirectoryCanBeCreated(job.out_dir);
   }
 
   std::vector<std::string> input_warnings;

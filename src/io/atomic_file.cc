@@ -266,4 +266,27 @@ void CreateDirectories(const std::string& dir) {
   }
 }
 
+void CheckDirectoryCanBeCreated(const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code error;
+  if (dir.empty() || fs::exists(dir, error)) return;
+  // The nearest part of the path that exists: "." for a relative path none
+  // of which does.
+  fs::path existing = fs::path(dir).lexically_normal();
+  while (!existing.empty() && !fs::exists(existing, error) && existing != existing.parent_path()) {
+    existing = existing.parent_path();
+  }
+  if (existing.empty()) existing = ".";
+  if (!fs::is_directory(existing, error)) {
+    throw InputError(dir,
+                     "cannot create the output directory: " + std::string(std::strerror(ENOTDIR)));
+  }
+  std::string probe = (existing / ".armcal-probe-XXXXXX").string();
+  if (mkdtemp(probe.data()) == nullptr) {
+    throw InputError(dir,
+                     "cannot create the output directory: " + std::string(std::strerror(errno)));
+  }
+  rmdir(probe.c_str());
+}
+
 }  // namespace armcal::io

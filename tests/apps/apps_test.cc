@@ -381,6 +381,16 @@ TEST(Apps, OutputsThatCannotBeWrittenFailBeforeTheWork) {
                               " --poses=" + one_pose + " --out_dir=" + file),
                    "armcal_calibrate", file + ": cannot create the output directory");
   EXPECT_EQ(ReadFile(file), "mine");
+  // A new out_dir where no folder can be made: under a file, in /proc.
+  ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                              " --poses=" + one_pose + " --out_dir=" + file + "/sub"),
+                   "armcal_calibrate",
+                   file + "/sub: cannot create the output directory: Not a directory");
+  if (std::filesystem::exists("/proc/self")) {
+    ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                                " --poses=" + one_pose + " --out_dir=/proc/armcal_out/x"),
+                     "armcal_calibrate", "/proc/armcal_out/x: cannot create the output directory");
+  }
   std::filesystem::create_directories(dir.File("out/report.json"));
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                               " --poses=" + one_pose + " --out_dir=" + dir.File("out")),

@@ -184,5 +184,32 @@ TEST(AtomicOutputSet, ADeviceIsWrittenInPlaceAndNeverReplaced) {
   EXPECT_FALSE(SameFile("/dev/null", "/dev/null"));  // not a regular file
 }
 
+// The check of a new output folder makes and removes one folder where the
+// path first exists, and fails as CreateDirectories would.
+TEST(CheckDirectoryCanBeCreated, ProbesTheNearestExistingFolderAndLeavesNothing) {
+  const testing::TempDir dir;
+  CheckDirectoryCanBeCreated(dir.File("new/deeper/out"));
+  CheckDirectoryCanBeCreated(dir.File("new/"));
+  CheckDirectoryCanBeCreated(dir.path());  // exists: nothing to do
+  EXPECT_TRUE(Entries(dir.path()).empty());
+  const std::string file = dir.Write("a_file", "mine");
+  for (const std::string& under_a_file : {file + "/out", file + "/out/deeper"}) {
+    try {
+      CheckDirectoryCanBeCreated(under_a_file);
+      FAIL() << "no InputError for " << under_a_file;
+    } catch (const InputError& e) {
+      EXPECT_EQ(std::string(e.what()),
+                under_a_file + ": cannot create the output directory: Not a directory");
+    }
+    try {
+      CreateDirectories(under_a_file);
+      FAIL() << "CreateDirectories made " << under_a_file;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("Not a directory"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_EQ(Entries(dir.path()), std::vector<std::string>{"a_file"});
+}
+
 }  // namespace
 }  // namespace armcal::io

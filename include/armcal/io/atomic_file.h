@@ -138,4 +138,10 @@ void CheckOutputsCanBeWritten(const std::vector<std::string>& outputs);
 /// Creates `dir` and its missing parents; throws InputError when it cannot.
 void CreateDirectories(const std::string& dir);
 
+/// Throws the InputError that CreateDirectories(dir) would, before the work,
+/// for a `dir` that does not exist yet: creates and removes a directory in
+/// the nearest part of its path that exists, so nothing is left behind.
+/// Does nothing for a `dir` that exists.
+void CheckDirectoryCanBeCreated(const std::string& dir);
+
 }  // namespace armcal::io
