@@ -1606,7 +1606,8 @@ void Calibration::ReportFit() {
   fit.inlier_dof = 3 * inliers + num_lengths - fit.effective_parameters;
   // The mean of χ²₃ below k² is 3·P(χ²₅ < k²)/P(χ²₃ < k²) (the header).
   const double k2 = options_.outlier_sigma * options_.outlier_sigma;
-  fit.trim_consistency = (1.0 - ChiSquareUpperTail(k2, 5)) / (1.0 - ChiSquareUpperTail(k2, 3));
+  const double trim = ChiSquareLowerTail(k2, 5) / ChiSquareLowerTail(k2, 3);
+  fit.trim_consistency = trim > 0.0 && trim <= 1.0 ? trim : 1.0;  // 0/0 below k ≈ 1e-150
   inlier_sq /= fit.trim_consistency;
   inlier_whitened = inlier_whitened / fit.trim_consistency + lengths.squaredNorm();
   if (fit.inlier_dof > 0) {

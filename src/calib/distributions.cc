@@ -34,18 +34,29 @@ double FUpperTail(double f, double d1, double d2) {
   return Eigen::numext::betainc(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f));
 }
 
-double ChiSquareUpperTail(double x, double dof) {
+namespace {
+
+// P(X ≥ x) (upper) or P(X < x) for X ~ χ²(k), each computed directly, so
+// that a tail near 0 keeps its digits.
+double ChiSquareTail(double x, double dof, bool upper) {
   if (!(dof > 0.0) || std::isnan(x)) return kNaN;
-  if (x <= 0.0) return 1.0;
-  if (dof <= 2e5) return Eigen::numext::igammac(0.5 * dof, 0.5 * x);
+  if (x <= 0.0) return upper ? 1.0 : 0.0;
+  const double a = 0.5 * dof, h = 0.5 * x;
+  if (dof <= 2e5) return upper ? Eigen::numext::igammac(a, h) : Eigen::numext::igamma(a, h);
   // Eigen's series below the mean stops after 2,000 terms, which is too few
   // beyond 2·10⁵ degrees of freedom (an error of 3e-8 at 3·10⁵, 6e-5 at
   // 10⁶). There Wilson and Hilferty's normal approximation of (X/k)^⅓ is
   // better: its error is about 0.009/k, below 5e-8.
   const double spread = 2.0 / (9.0 * dof);
   const double z = (std::cbrt(x / dof) - (1.0 - spread)) / std::sqrt(spread);
-  return 0.5 * std::erfc(z / std::sqrt(2.0));
+  return 0.5 * std::erfc((upper ? z : -z) / std::sqrt(2.0));
 }
+
+}  // namespace
+
+double ChiSquareUpperTail(double x, double dof) { return ChiSquareTail(x, dof, true); }
+
+double ChiSquareLowerTail(double x, double dof) { return ChiSquareTail(x, dof, false); }
 
 double NormalQuantile(double p) {
   if (std::isnan(p)) return kNaN;

@@ -47,6 +47,10 @@ TEST(Distributions, KnownValues) {
   EXPECT_NEAR(ChiSquareUpperTail(3e5, 3e5), 0.49965664514104051, 1e-7);
   EXPECT_NEAR(ChiSquareUpperTail(1e6 - 1414.2135623730951, 1e6), 0.84134482680665003, 1e-7);
   EXPECT_NEAR(ChiSquareUpperTail(1e6, 1e6), 0.4998119368033945, 1e-7);
+  // A small lower tail keeps its digits (1 − the upper tail would be 0).
+  EXPECT_NEAR(ChiSquareLowerTail(1e-6, 5) / 5.3192285056276603e-17, 1.0, 1e-9);
+  EXPECT_NEAR(ChiSquareLowerTail(16.0, 3), 1.0 - ChiSquareUpperTail(16.0, 3), 1e-15);
+  EXPECT_NEAR(ChiSquareLowerTail(1e6 - 1414.2135623730951, 1e6), 1.0 - 0.84134482680665003, 1e-7);
   // F upper tails (scipy.stats.f.sf): both branches of the continued fraction.
   EXPECT_NEAR(FUpperTail(1.0216976287241983, 23, 127), 0.4438855774594719, 1e-12);
   EXPECT_NEAR(FUpperTail(1.7039506778954259, 26, 34), 0.07221546576837684, 1e-12);

@@ -3,6 +3,8 @@
 //   ChiSquareUpperTail(x, k) = P(X ≥ x), X ~ χ²(k): the regularized upper
 //     incomplete gamma Q(k/2, x/2); beyond k = 2·10⁵, Wilson and
 //     Hilferty's normal approximation of (X/k)^⅓ (error about 0.009/k).
+//   ChiSquareLowerTail(x, k) = P(X < x), the same (not 1 − the upper tail,
+//     which loses the digits of a small one).
 //   FUpperTail(f, d1, d2) = P(X ≥ f), X ~ F(d1, d2): the regularized
 //     incomplete beta I_x(d2/2, d1/2) at x = d2/(d2 + d1·f).
 //   NormalQuantile(p): the inverse of the normal distribution function.
@@ -23,6 +25,7 @@
 namespace armcal {
 
 double ChiSquareUpperTail(double x, double dof);
+double ChiSquareLowerTail(double x, double dof);
 double FUpperTail(double f, double d1, double d2);
 double NormalQuantile(double p);
 double StudentTQuantile(double p, double dof);
