@@ -13,10 +13,11 @@
 //     normal quantile itself for ν > 10⁷ (relative error < 1.3e-7).
 //
 // The special functions are Eigen's (unsupported/Eigen/SpecialFunctions,
-// ported from Cephes: igammac, betainc, ndtri). Measured against 50-digit
-// values: χ² tails within 1e-12 up to 10⁴ degrees of freedom and 1e-10 up to
-// 2·10⁵ (then 5e-8 and falling), F tails within 1e-13 up to 10³ and 2e-9 at
-// 10⁷, t quantiles within 1e-13 (relative) up to 10³ and 5e-9 at 10⁷.
+// ported from Cephes: igammac, igamma, betainc, ndtri). Measured against
+// 50-digit values (mpmath): χ² tails within 6e-14 up to 10³ degrees of
+// freedom, 2e-12 at 10⁴, 7e-11 at 2·10⁵ (then Wilson–Hilferty, below 5e-8);
+// F tails within 2e-13 up to 10³, 2e-12 at 10⁴ and 2e-9 at 10⁷; t quantiles
+// within 4e-13 (relative) up to 10³ and 5e-9 at 10⁷.
 //
 // Thread safety: pure functions (Eigen's log Γ is lgamma_r, which writes no
 // global).
