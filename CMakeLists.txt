@@ -57,6 +57,9 @@ add_library(armcal ${ARMCAL_LIBRARY_TYPE}
   src/calib/frame_manifold.cc
   src/calib/distributions.cc
   src/calib/calibrator.cc
+  src/calib/data_warnings.cc
+  src/calib/robust.cc
+  src/calib/calibration_results.cc
   src/plan/planner.cc
   src/eval/error_statistics.cc
   src/eval/evaluation.cc

@@ -1,0 +1,358 @@
+// The robust loss, the studentised residuals and the outlier list of
+// armcal::Calibrate (see calibration.h).
+#include <algorithm>
+#include <cmath>
+
+#include "armcal/io/number_format.h"
+#include "calib/calibration.h"
+
+namespace armcal::internal {
+namespace {
+
+// Median of the norm of a 3-D standard normal vector (χ with 3 degrees of
+// freedom): a robust σ is the median pose residual norm divided by it.
+constexpr double kChi3Median = 1.5381722;
+// Residuals per free parameter from which Cauchy's loss iterates its own
+// scale (ApplyRobustLoss): on the seed arm both ways agree from 30 poses
+// (3.9 per parameter) up, and at 20 (2.6) its own scale understates.
+constexpr double kCauchyOwnScaleResiduals = 4.0;
+
+const SourceLocation& PoseSource(const Observations& data, size_t k, std::string* id) {
+  if (k < data.points.size()) {
+    *id = data.points[k].id;
+    return data.points[k].source;
+  }
+  *id = data.seat_touches[k - data.points.size()].id;
+  return data.seat_touches[k - data.points.size()].source;
+}
+
+}  // namespace
+
+Eigen::VectorXd Calibration::Residuals() const {
+  Eigen::VectorXd residuals;
+  problem_->Evaluate(false, num_threads(), nullptr, &residuals);
+  return residuals;
+}
+
+// With the weights wᵢ = ρ′ᵢ of the poses' losses held fixed, the fit moves
+// by δ = A⁻¹·Σ wⱼJⱼᵀeⱼ, A = Σ wⱼJⱼᵀJⱼ, B = Σ wⱼ²JⱼᵀJⱼ (lengths and priors
+// with w = 1; free columns), so a clean pose's residual rᵢ = eᵢ − Jᵢδ has
+// covariance σ²·Vᵢ, Vᵢ = I − 2wᵢHᵢ + Kᵢ with Hᵢ = JᵢA⁻¹Jᵢᵀ, Kᵢ = JᵢA⁻¹BA⁻¹Jᵢᵀ,
+// and tᵢ = √(rᵢᵀVᵢ⁻¹rᵢ) is distributed as the norm of 3 standard normals
+// times σ (docs/ROBUSTNESS.md). Without a loss Vᵢ = I − Hᵢ, the studentised
+// residual: the fit absorbs most of the error of a pose that alone moves a
+// parameter, whose norm alone would hide a gross error. A pose the fit
+// ignores (w = 0) has Vᵢ = I + Kᵢ, the variance of its prediction by the
+// others. Directions the pose fixes by itself (Vᵢ ≈ 0, a seat touched once)
+// carry no residual and count nothing.
+std::vector<double> Calibration::StudentizedNorms(const Eigen::VectorXd& residuals) {
+  const std::vector<int> free = Minus(order_, held_);
+  const int p = static_cast<int>(free.size());
+  std::vector<double> norms = problem_->PoseResidualNorms(residuals);
+  const size_t num_poses = norms.size();
+  std::vector<double> weight(num_poses);
+  for (size_t i = 0; i < num_poses; ++i) {
+    weight[i] = problem_->PoseLoss(i, residuals.segment<3>(3 * i).squaredNorm())[1];
+  }
+  const bool weighted = problem_->loss_type() != LossType::kNone;
+  // J at these values in single precision: without a loss the one the
+  // analysis at the solution handed over (with A = JᵀJ from its R), or else
+  // evaluated here once while A and B are summed from its exact rows.
+  KeptJacobian jacobian = std::move(kept_jacobian_);
+  kept_jacobian_ = {};
+  const int n = static_cast<int>(names_.size());
+  Eigen::MatrixXd a_all = Eigen::MatrixXd::Zero(n, n), b_all = Eigen::MatrixXd::Zero(n, n);
+  auto add = [&](const JacobianRun& run) {
+    Eigen::VectorXd w = Eigen::VectorXd::Ones(run.rows.rows());  // lengths have no loss
+    for (size_t i = 0; i < run.count && run.first < num_poses; ++i) {
+      w.segment<3>(3 * i).setConstant(weight[run.first + i]);
+    }
+    a_all(run.columns, run.columns) += run.rows.transpose() * w.asDiagonal() * run.rows;
+    b_all(run.columns, run.columns) += run.rows.transpose() * w.cwiseAbs2().asDiagonal() * run.rows;
+  };
+  constexpr int kPosesPerSlice = 128;
+  // Visits the kept J in slices of poses, each in double precision.
+  auto for_each_kept_run = [&](const std::function<void(const JacobianRun&)>& visit) {
+    JacobianRun::RowMajorMatrix slice_rows;
+    for (const KeptJacobian::Run& run : jacobian.runs) {
+      const int rows_per_block = static_cast<int>(run.rows.rows() / run.count);
+      for (size_t slice = 0; slice < run.count; slice += kPosesPerSlice) {
+        const size_t count = std::min<size_t>(kPosesPerSlice, run.count - slice);
+        slice_rows =
+            run.rows.middleRows(rows_per_block * slice, rows_per_block * count).cast<double>();
+        visit({run.first + slice, count, run.columns,
+               Eigen::Map<const JacobianRun::RowMajorMatrix>(slice_rows.data(), slice_rows.rows(),
+                                                             slice_rows.cols())});
+      }
+    }
+  };
+  bool finite = true;
+  if (weighted || jacobian.runs.empty() || jacobian.values != problem_->Values()) {
+    jacobian = {};
+    finite = problem_->VisitJacobianRows(num_threads(), [&](const JacobianRun& run) {
+      add(run);
+      jacobian.runs.push_back({run.first, run.count, run.columns, run.rows.cast<float>()});
+    });
+  } else {
+    const JacobianFactor& factor = FinalFactor();  // at the solution, as J
+    a_all = factor.r.transpose() * factor.r;
+    b_all = a_all;
+    finite = factor.finite;
+  }
+  Eigen::MatrixXd a = a_all(free, free), b = b_all(free, free);
+  if (problem_->has_priors()) {
+    const Eigen::MatrixXd prior = problem_->PriorJacobian()(Eigen::all, free);
+    a += prior.transpose() * prior;
+    b += prior.transpose() * prior;
+  }
+  // Scaling the columns keeps A's Cholesky factor accurate however the
+  // parameters' units differ.
+  const Eigen::VectorXd scale = a.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  const Eigen::LLT<Eigen::MatrixXd> llt(scale.asDiagonal() * a * scale.asDiagonal());
+  if (!finite || llt.info() != Eigen::Success || p == 0) {
+    // No leverages: the mean correction √(m/(m − p)) for every pose.
+    const double m = 3.0 * num_poses;
+    const double mean = m > p + 1 ? std::sqrt(m / (m - p)) : 1.0;
+    for (double& norm : norms) norm *= mean;
+    return norms;
+  }
+  // A⁻¹ and A⁻¹BA⁻¹ over every counted column, zero where one is held.
+  const Eigen::MatrixXd a_inverse =
+      scale.asDiagonal() * llt.solve(Eigen::MatrixXd::Identity(p, p)) * scale.asDiagonal();
+  Eigen::MatrixXd a_inverse_all = Eigen::MatrixXd::Zero(n, n);
+  Eigen::MatrixXd sandwich_all = Eigen::MatrixXd::Zero(n, n);
+  a_inverse_all(free, free) = a_inverse;
+  sandwich_all(free, free) = weighted ? Eigen::MatrixXd(a_inverse * b * a_inverse) : a_inverse;
+  // Pose by pose, in slices whose A⁻¹Jᵀ and A⁻¹BA⁻¹Jᵀ stay in the cache.
+  Eigen::MatrixXd a_inverse_jt, sandwich_jt;
+  for_each_kept_run([&](const JacobianRun& run) {
+    if (run.first >= num_poses) return;
+    // Columns 3i..3i+2: pose i's A⁻¹Jᵢᵀ and A⁻¹BA⁻¹Jᵢᵀ.
+    a_inverse_jt.noalias() = a_inverse_all(run.columns, run.columns) * run.rows.transpose();
+    if (weighted) {
+      sandwich_jt.noalias() = sandwich_all(run.columns, run.columns) * run.rows.transpose();
+    }
+    const Eigen::MatrixXd& k_jt = weighted ? sandwich_jt : a_inverse_jt;
+    for (size_t i = 0; i < run.count; ++i) {
+      const size_t pose = run.first + i;
+      const auto rows_i = run.rows.middleRows<3>(3 * i);
+      const Eigen::Matrix3d h = rows_i.lazyProduct(a_inverse_jt.middleCols<3>(3 * i));
+      const Eigen::Matrix3d k = rows_i.lazyProduct(k_jt.middleCols<3>(3 * i));
+      const Eigen::Matrix3d v = Eigen::Matrix3d::Identity() - 2.0 * weight[pose] * h + k;
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen;
+      eigen.computeDirect(v);
+      const Eigen::Vector3d r = eigen.eigenvectors().transpose() * residuals.segment<3>(3 * pose);
+      double t2 = 0.0;
+      for (int d = 0; d < 3; ++d) {
+        if (eigen.eigenvalues()[d] > 1e-9) t2 += r[d] * r[d] / eigen.eigenvalues()[d];
+      }
+      norms[pose] = std::sqrt(t2);
+    }
+  });
+  return norms;
+}
+
+double Calibration::RobustSigma(std::vector<double> studentized) {
+  std::nth_element(studentized.begin(), studentized.begin() + studentized.size() / 2,
+                   studentized.end());
+  return studentized[studentized.size() / 2] / kChi3Median;
+}
+
+std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data,
+                                                     const Eigen::VectorXd& residuals,
+                                                     const std::vector<double>& norms) const {
+  std::vector<OutlierReport> found;
+  const double sigma = RobustSigma(norms);
+  const std::vector<Eigen::Vector3d> errors = problem_->PoseErrors(residuals);
+  for (size_t k = 0; k < norms.size(); ++k) {
+    const double z = sigma > 0.0 ? norms[k] / sigma : 0.0;
+    if (z > options_.outlier_sigma) {
+      OutlierReport o;
+      o.index = static_cast<int>(k);
+      o.source = PoseSource(data, k, &o.id);
+      o.normalized_residual = z;
+      o.residual_mm = errors[k].norm();
+      found.push_back(o);
+    }
+  }
+  return found;
+}
+
+// 5. A robust loss with its scale re-estimated from the residuals as the fit
+// improves (docs/ROBUSTNESS.md), then the outlier list and, on request, a
+// solve without the outliers.
+bool Calibration::ApplyRobustLoss(std::string* error) {
+  RobustReport& robust = result_.robust;
+  robust.loss = options_.loss;
+  const double mean_sigma = problem_->MeanSigmaMm();
+  // Cauchy's loss redescends: iterated with its own scale on few residuals
+  // per free parameter, it can close in on a subset of the poses, which it
+  // fits the better the smaller the scale gets (15 poses for 17 parameters:
+  // σ̂ 0.0015 mm against the true 0.005). There the scale settles under
+  // Huber's convex loss and Cauchy's solve takes it, as an MM-estimator
+  // takes its scale from a first, stable fit. With more residuals Cauchy
+  // iterates its own scale, which withstands 40 % of gross errors where
+  // Huber's fit, and so its scale, does not.
+  const double free_count = static_cast<double>(Minus(order_, held_).size());
+  const bool few_residuals = problem_->num_residuals() < kCauchyOwnScaleResiduals * free_count;
+  const LossType iterated =
+      options_.loss == LossType::kCauchy && few_residuals ? LossType::kHuber : options_.loss;
+  robust.scale_under_huber = iterated != options_.loss && options_.loss_scale_mm <= 0.0;
+  if (options_.loss != LossType::kNone && few_residuals) {
+    const int m = problem_->num_residuals();
+    const int more = static_cast<int>(std::ceil((kCauchyOwnScaleResiduals * free_count - m) / 3.0));
+    result_.warnings.push_back(
+        std::string(LossTypeName(options_.loss)) + " loss on " + std::to_string(m) +
+        " residuals for " + std::to_string(static_cast<int>(free_count)) + " free parameters (" +
+        io::FormatPrintf("%.1f", m / free_count) +
+        " per parameter): so few leave a robust fit free to set clean poses aside, and its "
+        "outlier list may name them; measure at least " +
+        io::FormatPrintf("%g", kCauchyOwnScaleResiduals) + " residuals per free parameter (" +
+        Plural(more, "more pose") + ")");
+  }
+  auto factor = [this](LossType loss) {
+    return loss == LossType::kHuber ? options_.huber_factor : options_.cauchy_factor;
+  };
+  auto solve_with = [&](LossType loss, double scale_mm) {
+    problem_->SetLoss(loss, scale_mm);
+    robust.loss_scale_mm = scale_mm;
+    return SolveOnce(std::string(LossTypeName(loss)) + " loss, scale " +
+                         io::FormatPrintf("%.4g", scale_mm) + " mm",
+                     error);
+  };
+  std::vector<double> norms;  // studentised, at the current values (when not empty)
+  if (options_.loss != LossType::kNone && options_.loss_scale_mm > 0.0) {
+    robust.scale_iterations = 1;
+    if (!solve_with(options_.loss, options_.loss_scale_mm)) return false;
+  } else if (options_.loss != LossType::kNone) {
+    norms = StudentizedNorms(Residuals());
+    double sigma = RobustSigma(norms);
+    for (int it = 0; it < options_.max_scale_iterations; ++it) {
+      robust.scale_iterations = it + 1;
+      if (!solve_with(iterated, factor(iterated) * sigma * mean_sigma)) return false;
+      norms = StudentizedNorms(Residuals());
+      const double updated = RobustSigma(norms);
+      const bool settled = std::abs(updated - sigma) <= 0.01 * sigma;
+      sigma = updated;
+      if (settled) break;
+    }
+    if (iterated != options_.loss) {
+      if (!solve_with(options_.loss, factor(options_.loss) * sigma * mean_sigma)) return false;
+      norms.clear();  // of Huber's solution
+    }
+  }
+  final_residuals_ = Residuals();
+  if (norms.empty()) norms = StudentizedNorms(final_residuals_);
+  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
+  robust.outliers = FindOutliers(data_, final_residuals_, norms);
+  if (options_.reject_outliers && !robust.outliers.empty()) {
+    if (!RejectOutliers(error)) return false;
+  } else if (!robust.outliers.empty()) {
+    std::string list;
+    for (size_t i = 0; i < robust.outliers.size() && i < 10; ++i) {
+      const OutlierReport& o = robust.outliers[i];
+      list += (i ? ", " : "") + std::string("line ") + std::to_string(o.source.line) +
+              (o.id.empty() ? "" : " (" + o.id + ")");
+    }
+    if (robust.outliers.size() > 10) list += ", …";
+    result_.warnings.push_back(
+        Plural(robust.outliers.size(), "outlier pose") + " (normalised residual > " +
+        io::FormatPrintf("%g", options_.outlier_sigma) + "): " + list +
+        (options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
+  }
+  // The loss, or the rejection, moved the estimates: the identifiability
+  // (rank, singular values, the couplings' coefficients) is reported where
+  // they are, not at the least-squares solution of all the poses.
+  if (problem_->Values() != solution_values_) {
+    if (!AnalyzeGeneric(&final_generic_, error) ||
+        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
+      return false;
+    }
+    solution_values_ = problem_->Values();
+  }
+  Mark("robust loss and outliers");
+  is_outlier_.assign(active_->num_poses(), false);
+  if (!options_.reject_outliers) {
+    for (const OutlierReport& o : robust.outliers) is_outlier_[o.index] = true;
+  }
+  return true;
+}
+
+// Without a robust loss the fit is pulled towards the gross errors and their
+// neighbours look bad too, so each round drops only the worst poses — those
+// above half the largest normalised residual — and solves again: the rounds
+// grow with the logarithm of the largest error, not with the number of
+// outliers. With a loss the list is reliable and goes at once.
+bool Calibration::RejectOutliers(std::string* error) {
+  RobustReport& robust = result_.robust;
+  const double mean_sigma = problem_->MeanSigmaMm();
+  std::vector<int> original(data_.num_poses());
+  for (size_t k = 0; k < original.size(); ++k) original[k] = static_cast<int>(k);
+  kept_data_ = data_;
+  std::vector<OutlierReport> rejected;
+  std::vector<OutlierReport> current = robust.outliers;
+  std::vector<double> norms;  // studentised, at the current values (when not empty)
+  const int max_rounds = data_.num_poses() / 4;
+  for (int round = 0; !current.empty() && round < max_rounds; ++round) {
+    if (options_.loss == LossType::kNone) {
+      double worst = 0.0;
+      for (const OutlierReport& o : current) worst = std::max(worst, o.normalized_residual);
+      std::vector<OutlierReport> worst_ones;
+      for (const OutlierReport& o : current) {
+        if (o.normalized_residual >= 0.5 * worst) worst_ones.push_back(o);
+      }
+      current = std::move(worst_ones);
+    }
+    std::vector<bool> drop(kept_data_.num_poses(), false);
+    for (OutlierReport o : current) {
+      drop[o.index] = true;
+      o.index = original[o.index];
+      o.rejected = true;
+      rejected.push_back(o);
+    }
+    Observations next;
+    next.num_joints = data_.num_joints;
+    next.lengths = data_.lengths;
+    std::vector<int> next_original;
+    const size_t num_points = kept_data_.points.size();
+    for (size_t k = 0; k < drop.size(); ++k) {
+      if (drop[k]) continue;
+      if (k < num_points) {
+        next.points.push_back(kept_data_.points[k]);
+      } else {
+        next.seat_touches.push_back(kept_data_.seat_touches[k - num_points]);
+      }
+      next_original.push_back(original[k]);
+    }
+    kept_data_ = std::move(next);
+    original = std::move(next_original);
+    Rebuild(kept_data_);
+    if (options_.loss != LossType::kNone) problem_->SetLoss(options_.loss, robust.loss_scale_mm);
+    IdentifiabilityAnalysis after;
+    if (!AnalyzeCurrent(&after, error)) return false;
+    const std::vector<int> free_now = Minus(order_, held_);
+    if (!WithoutPrior(Minus(free_now, SelectIndependent(after, free_now))).empty()) {
+      return Fail(error, "after rejecting " + std::to_string(rejected.size()) +
+                             " outliers the remaining poses no longer determine the free "
+                             "parameters; rerun without --reject_outliers or add poses");
+    }
+    if (!SolveOnce("without " + Plural(rejected.size(), "rejected outlier"), error)) return false;
+    final_data_ = after;
+    const Eigen::VectorXd residuals = Residuals();
+    norms = StudentizedNorms(residuals);
+    current = FindOutliers(kept_data_, residuals, norms);
+  }
+  std::sort(rejected.begin(), rejected.end(),
+            [](const OutlierReport& a, const OutlierReport& b) { return a.index < b.index; });
+  robust.outliers = rejected;
+  robust.num_rejected = static_cast<int>(rejected.size());
+  final_residuals_ = Residuals();
+  if (norms.empty()) norms = StudentizedNorms(final_residuals_);
+  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
+  result_.warnings.push_back("rejected " + Plural(robust.num_rejected, "outlier pose") +
+                             " (normalised residual > " +
+                             io::FormatPrintf("%g", options_.outlier_sigma) + ") and solved again");
+  return true;
+}
+
+}  // namespace armcal::internal
