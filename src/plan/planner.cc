@@ -564,6 +564,599 @@ std::vector<int> BackwardOrder(const Criterion& criterion, const Eigen::MatrixXd
   return order;
 }
 
+// The kinds of observation, the seats touched and the lengths of `data`:
+// what Calibrate's structural analysis depends on.
+std::string Signature(const Observations& data) {
+  std::set<std::string> seats;
+  for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
+  std::string key = data.points.empty() ? "-" : "points";
+  for (const std::string& seat : seats) key += "|" + seat;
+  for (const ArtifactLength& l : data.lengths) key += "|" + l.from + "~" + l.to;
+  return key;
+}
+
+// One plan: PlanPoses's state, and its steps in the order it calls them.
+class Planning {
+ public:
+  Planning(const ArmModel& model, const std::vector<PlanCandidate>& candidates,
+           const PlanOptions& options)
+      : model_(model),
+        candidates_(candidates),
+        options_(options),
+        n_(model.num_joints()),
+        existing_(options.existing) {}
+
+  // The options, model, candidates and existing observations, which are then
+  // put at the model's FK (in the instrument's frame, fitted to the existing
+  // points measured in it).
+  bool CheckInputs(std::string* error);
+  // The same structural analysis and mask as Calibrate: the free parameters
+  // and the columns (the arm's, then the seats' free coordinates).
+  bool AnalyzeStructure(std::string* error);
+  // The candidates' whitened rows, the existing observations' information,
+  // the workspace's, and the base M starts from.
+  bool ComputeInformation(std::string* error);
+  void WarnWhatTheCandidatesCannotDo();
+  // Greedy from the existing poses (with a ridge), exchange, order.
+  bool Select(std::string* error);
+  // The predictions: the plan, its first k rows, as many random candidates,
+  // the existing poses alone.
+  void Predict();
+  void WarnAboutThePlan();
+  PlanResult TakeResult() { return std::move(result_); }
+
+ private:
+  bool Fail(std::string* error, const std::string& message) const {
+    if (error) *error = message;
+    return false;
+  }
+  // Why readings q (of `what`) are not this model's, or "".
+  std::string InvalidReadings(const Eigen::VectorXd& q, const std::string& what) const;
+  const BaseFrame* Instrument() const { return frame_ ? &*frame_ : nullptr; }
+  // The seats that the existing observations and `poses` touch.
+  std::set<std::string> TouchedBy(const std::vector<int>& poses) const;
+  // The base of poses that touch the seats `touched`.
+  const Eigen::MatrixXd& BaseFor(const std::set<std::string>& touched);
+  // The prediction of M = BaseFor(touched) + `rows_information` (of the
+  // `num_poses` poses that touch the seats `touched`); `structurally`:
+  // false when the poses' kinds cannot determine every free parameter,
+  // whatever M's rounding says.
+  PlanPrediction PredictFrom(const Eigen::MatrixXd& rows_information,
+                             const std::set<std::string>& touched, int num_poses,
+                             bool structurally);
+  PlanPrediction PredictOf(const std::vector<int>& poses, bool structurally = true);
+  // Calibrate's structural analysis of the existing observations and
+  // `poses`: `missing`, the free parameters it would hold, "" when none;
+  // false when it refuses them.
+  bool HeldOf(const std::vector<int>& poses, std::string* missing, std::string* why);
+  bool Determined(const std::vector<int>& poses);
+
+  const ArmModel& model_;
+  const std::vector<PlanCandidate>& candidates_;
+  const PlanOptions& options_;
+  const int n_;
+  Observations existing_;
+  std::vector<ReferencePoint> measured_;  // existing points with positions
+  std::optional<BaseFrame> frame_;
+  CalibrationOptions calibration_;
+  Observations combined_;  // a few candidates and the existing observations
+  PlanResult result_;
+  std::vector<double> prior_precision_;        // 1/σ² per column, internal units
+  std::vector<std::string> seat_coordinates_;  // the free ones: columns after the arm's
+  std::vector<std::string> columns_;
+  int q_ = 0, q_all_ = 0;  // the arm's columns, all columns
+  // Per candidate, the first of its seat's three columns after the arm's, −1
+  // for a point.
+  std::vector<int> seat_of_;
+  bool plans_touches_ = false;
+  Eigen::MatrixXd candidate_jacobian_, existing_factor_, existing_information_, workspace_,
+      mean_information_, base_, ridge_;
+  std::optional<CandidateRows> rows_;
+  std::optional<Criterion> criterion_;
+  std::map<std::set<std::string>, Eigen::MatrixXd> bases_;  // BaseFor, per touched set
+  struct Analysis {
+    bool accepted;
+    std::string missing, why;
+  };
+  std::map<std::string, Analysis> analysed_;  // HeldOf, per signature
+};
+
+std::string Planning::InvalidReadings(const Eigen::VectorXd& q, const std::string& what) const {
+  return !model_.AreJointReadings(q)
+             ? what + " with " + std::to_string(q.size()) + " readings or one not " +
+                   kAngleDegRange + ", for a model of " + std::to_string(n_) + " joints"
+             : std::string();
+}
+
+bool Planning::CheckInputs(std::string* error) {
+  std::string why;
+  if (!options_.IsValid(&why)) return Fail(error, why);
+  if (!model_.IsValid(&why)) return Fail(error, "model: " + why);
+  if (static_cast<int>(candidates_.size()) < options_.num_poses) {
+    return Fail(error, "--num_poses=" + std::to_string(options_.num_poses) + " is more than the " +
+                           std::to_string(candidates_.size()) + " candidate poses");
+  }
+  for (const PlanCandidate& c : candidates_) {
+    if (const std::string e = InvalidReadings(c.joints_rad, "a candidate pose"); !e.empty()) {
+      return Fail(error, e);
+    }
+  }
+  std::set<std::string> seats;
+  for (const PlanCandidate& c : candidates_) {
+    if (!c.seat.empty()) seats.insert(c.seat);
+  }
+  for (const SeatTouch& t : existing_.seat_touches) seats.insert(t.seat);
+  if (seats.size() > kMaxPlanSeats) {
+    return Fail(error, "the candidates and existing poses touch " + std::to_string(seats.size()) +
+                           " seats: a plan takes at most " + std::to_string(kMaxPlanSeats) +
+                           " (its criterion is dense in their coordinates: 50 take seconds, 100 "
+                           "up to a minute and a half)");
+  }
+  if (existing_.num_poses() > 0 && existing_.num_joints != n_) {
+    return Fail(error, "the existing poses have " + std::to_string(existing_.num_joints) +
+                           " joints, the model " + std::to_string(n_));
+  }
+  for (const ReferencePoint& p : existing_.points) {
+    if (const std::string e = InvalidReadings(p.joints_rad, "an existing pose"); !e.empty()) {
+      return Fail(error, e);
+    }
+    if (p.position_mm.allFinite()) measured_.push_back(p);
+  }
+  // The instrument's frame: where Calibrate will start, fitted to the
+  // existing points measured in it; else the arm's base frame (then the
+  // frame's predictions are for an instrument there, the arm's for any).
+  if (options_.estimate_base_frame) {
+    frame_ = measured_.size() >= 3 ? FitBaseFrame(model_, measured_) : BaseFrame();
+  }
+  // The existing observations at the model's FK: their measured values do
+  // not count (AnalyzeStructure checks the rest).
+  for (ReferencePoint& p : existing_.points) {
+    p.position_mm = ProbePosition(model_, p.joints_rad.data());
+    if (frame_) p.position_mm = frame_->ToInstrument(p.position_mm);
+  }
+  for (const SeatTouch& t : existing_.seat_touches) {
+    if (const std::string e = InvalidReadings(t.joints_rad, "an existing seat touch"); !e.empty()) {
+      return Fail(error, e);
+    }
+  }
+  return true;
+}
+
+bool Planning::AnalyzeStructure(std::string* error) {
+  // For the existing observations with reference points added (it checks
+  // the observations).
+  calibration_.fix = options_.fix;
+  calibration_.free = options_.free;
+  calibration_.estimate_base_frame = options_.estimate_base_frame;
+  calibration_.use_model_prior = options_.use_model_prior;
+  calibration_.prior_length_mm = options_.prior_length_mm;
+  calibration_.prior_angle_rad = options_.prior_angle_rad;
+  // (The analysis is generic: a few candidates of each kind show it.)
+  std::vector<PlanCandidate> few;
+  {
+    std::map<std::string, int> taken;  // per seat ("": points)
+    for (const PlanCandidate& c : candidates_) {
+      if (taken[c.seat]++ < 3) few.push_back(c);
+    }
+  }
+  combined_ = AsObservations(model_, few, Instrument());
+  combined_.points.insert(combined_.points.end(), existing_.points.begin(), existing_.points.end());
+  combined_.seat_touches.insert(combined_.seat_touches.end(), existing_.seat_touches.begin(),
+                                existing_.seat_touches.end());
+  combined_.lengths = existing_.lengths;
+  const auto mask = armcal::AnalyzeStructure(model_, combined_, calibration_, error);
+  if (!mask) return false;
+  result_.criterion = options_.criterion;
+  result_.held = mask->held;
+  result_.warnings = mask->warnings;
+  std::vector<double> seat_precision;
+  for (size_t c = 0; c < mask->parameters.size(); ++c) {
+    const std::string& name = mask->parameters[c];
+    if (Contains(mask->held, name)) continue;
+    const auto kind = CalibrationParameterKind(name, model_);
+    const double sigma = mask->prior_sigma[c];
+    const double precision = sigma > 0.0 ? 1.0 / (sigma * sigma) : 0.0;
+    if (kind == ParameterKind::kSeat) {
+      seat_coordinates_.push_back(name);
+      seat_precision.push_back(precision);
+      continue;
+    }
+    result_.parameters.push_back(name);
+    result_.units.push_back(kind ? FileUnit(*kind) : "mm");
+    result_.prior_sigma.push_back(kind ? ToFileUnits(*kind, sigma) : sigma);
+    prior_precision_.push_back(precision);
+  }
+  prior_precision_.insert(prior_precision_.end(), seat_precision.begin(), seat_precision.end());
+  q_ = static_cast<int>(result_.parameters.size());
+  if (q_ == 0) {
+    return Fail(error,
+                "every parameter is held (--fix and the couplings): the calibration will "
+                "estimate nothing, so there is nothing to plan for");
+  }
+  columns_ = result_.parameters;
+  columns_.insert(columns_.end(), seat_coordinates_.begin(), seat_coordinates_.end());
+  q_all_ = static_cast<int>(columns_.size());
+  seat_of_.assign(candidates_.size(), -1);
+  for (size_t c = 0; c < candidates_.size(); ++c) {
+    if (candidates_[c].seat.empty()) continue;
+    const std::string seat = "seat_" + candidates_[c].seat + "_";
+    const size_t x = std::find(seat_coordinates_.begin(), seat_coordinates_.end(), seat + "x") -
+                     seat_coordinates_.begin();
+    if (x + 2 >= seat_coordinates_.size() || seat_coordinates_[x + 1] != seat + "y" ||
+        seat_coordinates_[x + 2] != seat + "z") {
+      return Fail(error, "--fix holds a coordinate of seat " + candidates_[c].seat +
+                             ": the plan is for touches of seats whose coordinates are all free");
+    }
+    seat_of_[c] = static_cast<int>(x);
+  }
+  plans_touches_ = std::any_of(seat_of_.begin(), seat_of_.end(), [](int s) { return s >= 0; });
+  analysed_[Signature(combined_)] = {true, "", ""};  // the mask's own
+  return true;
+}
+
+bool Planning::ComputeInformation(std::string* error) {
+  // The workspace's JᵀJ is unwhitened and w.r.t. the arm's parameters (frame
+  // and seat columns zero).
+  candidate_jacobian_ = JacobianOf(model_, candidates_, columns_, Instrument(), options_.noise_mm);
+  rows_.emplace(candidate_jacobian_, seat_of_);
+  existing_factor_ =
+      FactorOf(model_, existing_, candidates_, columns_, Instrument(), options_.noise_mm);
+  existing_information_ = existing_factor_.transpose() * existing_factor_;
+  if (!existing_information_.allFinite()) {
+    const SourceLocation& from = !existing_.points.empty() ? existing_.points[0].source
+                                 : !existing_.seat_touches.empty()
+                                     ? existing_.seat_touches[0].source
+                                     : existing_.lengths[0].source;
+    return Fail(error, (from.file.empty() ? "" : from.file + ": ") +
+                           "the information of the existing poses is not finite: is a σ far "
+                           "too small?");
+  }
+  const Eigen::MatrixXd workspace_rows = JacobianOf(
+      model_,
+      AsCandidates(RandomCandidates(model_, options_.num_workspace_poses, 2 * options_.seed + 1)),
+      columns_, nullptr, 1.0);
+  workspace_ = workspace_rows.transpose() * workspace_rows / options_.num_workspace_poses;
+  mean_information_ = candidate_jacobian_.colwise().squaredNorm().transpose() /
+                      static_cast<double>(candidates_.size());
+  base_ = existing_information_ +
+          Eigen::MatrixXd(
+              Eigen::Map<const Eigen::VectorXd>(prior_precision_.data(), q_all_).asDiagonal());
+  return true;
+}
+
+void Planning::WarnWhatTheCandidatesCannotDo() {
+  for (int j = 0; j < n_; ++j) {
+    std::vector<double> readings;
+    readings.reserve(candidates_.size());
+    for (const PlanCandidate& c : candidates_) readings.push_back(c.joints_rad[j]);
+    if (RadToDeg(JointTravelRad(std::move(readings))) < options_.min_joint_range_deg) {
+      result_.warnings.push_back("no candidate moves joint " + std::to_string(j + 1) +
+                                 " more than " +
+                                 io::FormatPrintf("%g", options_.min_joint_range_deg) + "°");
+    }
+  }
+  // With the existing observations (their lengths fix the scale of
+  // touches), the seats' coordinates first (they absorb what touches
+  // cannot tell the arm).
+  std::vector<ParameterUnit> units;
+  for (const std::string& name : columns_) {
+    const auto kind = CalibrationParameterKind(name, model_);
+    units.push_back(kind && IsAngle(*kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre);
+  }
+  Eigen::MatrixXd stacked(candidate_jacobian_.rows() + existing_factor_.rows(), q_all_);
+  stacked << candidate_jacobian_, existing_factor_;
+  const IdentifiabilityAnalysis all = AnalyzeJacobian(stacked, columns_, units, {});
+  std::vector<int> order;
+  for (int k = q_; k < q_all_; ++k) order.push_back(k);
+  for (int k = 0; k < q_; ++k) order.push_back(k);
+  const std::vector<int> determined = SelectIndependent(all, order);
+  for (int k = 0; k < q_; ++k) {
+    if (std::find(determined.begin(), determined.end(), k) == determined.end()) {
+      result_.warnings.push_back("the candidates cannot determine " + result_.parameters[k] +
+                                 ": no plan from them will");
+    }
+  }
+}
+
+bool Planning::Select(std::string* error) {
+  const CandidateRows& rows = *rows_;
+  criterion_.emplace(options_.criterion, mean_information_, workspace_, q_);
+  const Criterion& criterion = *criterion_;
+  ridge_ = base_ + Eigen::MatrixXd(kRidge * mean_information_.asDiagonal());
+  // Greedy steps see one pose ahead, but a seat's first touch is worth
+  // nothing alone (its position absorbs it), nor a length until both its
+  // seats are touched: the greedy steps count each seat as touched once
+  // already, at no articulation (a precision of 1/σ² on its coordinates),
+  // so that they take seats up. The exchanges judge by the criterion itself.
+  Eigen::MatrixXd greedy_start = ridge_;
+  greedy_start.diagonal().tail(q_all_ - q_).array() +=
+      1.0 / (options_.noise_mm * options_.noise_mm);
+  std::vector<bool> allowed(candidates_.size(), true);
+  std::vector<int> chosen = Greedy(criterion, greedy_start, rows, allowed, options_.num_poses);
+  result_.summary.greedy_steps = static_cast<int>(chosen.size());
+  if (static_cast<int>(chosen.size()) < options_.num_poses) {
+    return Fail(error, "could not plan " + std::to_string(options_.num_poses) +
+                           " poses: the candidates' information is not finite (is noise_mm far "
+                           "too small or large?)");
+  }
+  for (int c : chosen) allowed[c] = false;
+  Design design(criterion, rows, Information(ridge_, rows, chosen));
+  for (int pass = 0; pass < options_.max_exchange_passes; ++pass) {
+    ++result_.summary.exchange_passes;
+    bool improved = false;
+    for (int& pose : chosen) {
+      if (!design.Current()) break;
+      const Eigen::ArrayXd gains = design.GainsWithout(pose);
+      const int best = Best(gains, allowed);
+      // Swap only for a clear improvement: rounding must not cycle.
+      if (best < 0 || !(gains[best] > gains[pose] + 1e-9 * std::abs(gains[pose]) + 1e-15)) {
+        continue;
+      }
+      design.Change(pose, -1.0);
+      design.Change(best, +1.0);
+      allowed[pose] = true;
+      allowed[best] = false;
+      pose = best;
+      ++result_.summary.swaps;
+      improved = true;
+    }
+    if (!improved) break;
+  }
+  Eigen::MatrixXd chosen_jacobian(3 * chosen.size(), q_all_);
+  std::vector<int> chosen_seat;
+  for (size_t k = 0; k < chosen.size(); ++k) {
+    chosen_jacobian.middleRows<3>(3 * k) = candidate_jacobian_.middleRows<3>(3 * chosen[k]);
+    chosen_seat.push_back(seat_of_[chosen[k]]);
+  }
+  const std::vector<int> order =
+      BackwardOrder(criterion, ridge_, CandidateRows(chosen_jacobian, chosen_seat));
+  for (int k : order) result_.poses.push_back(chosen[k]);
+  return true;
+}
+
+std::set<std::string> Planning::TouchedBy(const std::vector<int>& poses) const {
+  std::set<std::string> touched;
+  for (const SeatTouch& t : existing_.seat_touches) touched.insert(t.seat);
+  for (int c : poses) {
+    if (!candidates_[c].seat.empty()) touched.insert(candidates_[c].seat);
+  }
+  return touched;
+}
+
+// A seat that no pose touches is free to satisfy any length to it, so that
+// the length tells the arm nothing (armcal_calibrate refuses it): the
+// existing information without such lengths.
+const Eigen::MatrixXd& Planning::BaseFor(const std::set<std::string>& touched) {
+  auto known = bases_.find(touched);
+  if (known != bases_.end()) return known->second;
+  Observations kept = existing_;
+  kept.lengths = LengthsBetween(existing_.lengths, touched);
+  Eigen::MatrixXd kept_base = base_;
+  if (kept.lengths.size() != existing_.lengths.size()) {
+    const Eigen::MatrixXd factor =
+        FactorOf(model_, kept, candidates_, columns_, Instrument(), options_.noise_mm);
+    kept_base = base_ - existing_information_ + factor.transpose() * factor;
+  }
+  return bases_.emplace(touched, std::move(kept_base)).first->second;
+}
+
+PlanPrediction Planning::PredictFrom(const Eigen::MatrixXd& rows_information,
+                                     const std::set<std::string>& touched, int num_poses,
+                                     bool structurally) {
+  PlanPrediction prediction;
+  prediction.num_poses = num_poses;
+  Eigen::MatrixXd information = BaseFor(touched) + rows_information;
+  // An untouched seat's block (its prior alone, if any) becomes I, which
+  // leaves the arm's block of M⁻¹ as it is.
+  for (size_t k = 0; k < seat_coordinates_.size(); ++k) {
+    const std::string& name = seat_coordinates_[k];  // seat_<id>_x|y|z
+    if (touched.count(name.substr(5, name.size() - 7))) continue;
+    information.row(q_ + k).setZero();
+    information.col(q_ + k).setZero();
+    information(q_ + k, q_ + k) = 1.0;
+  }
+  const auto covariance =
+      structurally && DeterminesEveryParameter(information) ? Inverse(information) : std::nullopt;
+  prediction.determined = covariance.has_value();
+  if (!covariance) {
+    prediction.criterion = INFINITY;
+    prediction.point_rms_mm = INFINITY;
+    prediction.condition_number = INFINITY;
+    return prediction;
+  }
+  prediction.criterion = criterion_->Value(information);
+  for (int k = 0; k < q_; ++k) {
+    const auto kind = CalibrationParameterKind(result_.parameters[k], model_);
+    const double sd = std::sqrt((*covariance)(k, k));
+    prediction.stddev.push_back(kind ? ToFileUnits(*kind, sd) : sd);
+    prediction.sigma_inflation.push_back(std::sqrt((*covariance)(k, k) * information(k, k)));
+  }
+  prediction.point_rms_mm = std::sqrt(std::max(0.0, (*covariance * workspace_).trace()));
+  // The arm's information: M itself, or with seats its Schur complement.
+  const Eigen::MatrixXd arm =
+      q_ == q_all_ ? information : Eigen::MatrixXd(covariance->topLeftCorner(q_, q_).inverse());
+  const Eigen::VectorXd d = arm.diagonal().cwiseSqrt().cwiseInverse();
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(d.asDiagonal() * arm * d.asDiagonal(),
+                                                             Eigen::EigenvaluesOnly);
+  const Eigen::VectorXd& values = eigen.eigenvalues();
+  prediction.condition_number =
+      values[0] > 0.0 ? std::sqrt(values[values.size() - 1] / values[0]) : INFINITY;
+  return prediction;
+}
+
+PlanPrediction Planning::PredictOf(const std::vector<int>& poses, bool structurally) {
+  return PredictFrom(Information(Eigen::MatrixXd::Zero(q_all_, q_all_), *rows_, poses),
+                     TouchedBy(poses), static_cast<int>(poses.size()), structurally);
+}
+
+// With seat touches planned, which seats the poses touch decides what they
+// determine (a length counts only between touched seats; armcal_calibrate
+// refuses one to an untouched seat), for the existing observations alone
+// too. The analysis is generic (calibrator.h): it depends on the kinds of
+// observation, the seats touched and the lengths, not on the articulations,
+// so each such signature is analysed once.
+bool Planning::HeldOf(const std::vector<int>& poses, std::string* missing, std::string* why) {
+  Observations data = existing_;
+  data.num_joints = n_;
+  std::vector<PlanCandidate> chosen;
+  for (int c : poses) chosen.push_back(candidates_[c]);
+  const Observations planned = AsObservations(model_, chosen, Instrument());
+  data.points.insert(data.points.end(), planned.points.begin(), planned.points.end());
+  data.seat_touches.insert(data.seat_touches.end(), planned.seat_touches.begin(),
+                           planned.seat_touches.end());
+  std::set<std::string> touched;
+  for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
+  data.lengths = LengthsBetween(existing_.lengths, touched);
+  const std::string key = Signature(data);
+  auto known = analysed_.find(key);
+  if (known == analysed_.end()) {
+    Analysis analysis{false, "", ""};
+    if (const auto mask = armcal::AnalyzeStructure(model_, data, calibration_, &analysis.why)) {
+      analysis.accepted = true;
+      for (const std::string& name : result_.parameters) {
+        if (Contains(mask->held, name) || !Contains(mask->parameters, name)) {
+          analysis.missing += (analysis.missing.empty() ? "" : ", ") + name;
+        }
+      }
+    }
+    known = analysed_.emplace(key, analysis).first;
+  }
+  *missing = known->second.missing;
+  if (why) *why = known->second.why;
+  return known->second.accepted;
+}
+
+bool Planning::Determined(const std::vector<int>& poses) {
+  std::string missing;
+  return !plans_touches_ || (HeldOf(poses, &missing, nullptr) && missing.empty());
+}
+
+void Planning::Predict() {
+  result_.plan = PredictOf(result_.poses, Determined(result_.poses));
+  // What stopping early buys: the first k rows of the plan, k = 1….
+  {
+    Eigen::MatrixXd information = Eigen::MatrixXd::Zero(q_all_, q_all_);
+    std::set<std::string> touched = TouchedBy({});
+    std::vector<int> first;
+    bool any_point = false, structurally = false;
+    for (int c : result_.poses) {
+      information += rows_->Information(c);
+      first.push_back(c);
+      const size_t before = touched.size();
+      const bool had_point = any_point;
+      if (candidates_[c].seat.empty()) {
+        any_point = true;
+      } else {
+        touched.insert(candidates_[c].seat);
+      }
+      // (The structural answer changes only with the kinds and seats.)
+      if (first.size() == 1 || touched.size() != before || any_point != had_point) {
+        structurally = Determined(first);
+      }
+      result_.prefix_point_rms_mm.push_back(
+          PredictFrom(information, touched, static_cast<int>(first.size()), structurally)
+              .point_rms_mm);
+    }
+  }
+  std::vector<int> shuffled(candidates_.size());
+  for (size_t k = 0; k < shuffled.size(); ++k) shuffled[k] = static_cast<int>(k);
+  sim::Rng rng(2 * options_.seed + 2);
+  for (size_t k = shuffled.size() - 1; k > 0; --k) {  // Fisher–Yates
+    std::swap(shuffled[k], shuffled[static_cast<size_t>(rng.Uniform() * (k + 1)) % (k + 1)]);
+  }
+  shuffled.resize(options_.num_poses);
+  result_.random = PredictOf(shuffled, Determined(shuffled));
+  if (existing_.num_poses() > 0) {
+    // Alone, the existing observations may be of kinds that cannot determine
+    // the plan's parameters (seat touches: theta1, d1, and the scale without
+    // a length).
+    std::string why, missing;
+    const bool alone = HeldOf({}, &missing, &why);
+    if (!alone) {
+      result_.warnings.push_back("the existing observations alone cannot be calibrated: " + why);
+    } else if (!missing.empty()) {
+      result_.warnings.push_back("the existing observations alone cannot determine " + missing +
+                                 " (a calibration from them would hold these)");
+    }
+    result_.existing = PredictOf({}, alone && missing.empty());
+  }
+}
+
+void Planning::WarnAboutThePlan() {
+  if (frame_ && measured_.size() < 3) {
+    result_.warnings.push_back(
+        "the instrument's placement is not known from measured existing points: the "
+        "standard errors of base_* are for an instrument at the arm's base frame (those of the "
+        "arm hold wherever it stands)");
+  }
+  if (plans_touches_) {
+    const std::set<std::string> touched = TouchedBy(result_.poses);
+    for (const ArtifactLength& l : existing_.lengths) {
+      for (const std::string& seat : {l.from, l.to}) {
+        if (touched.count(seat)) continue;
+        result_.warnings.push_back(
+            "the plan touches no seat " + seat + ": the length " + l.from + "–" + l.to +
+            " cannot count (leave it out of armcal_calibrate's "
+            "--artifacts, which refuses a length to a seat no pose touches)");
+        break;
+      }
+    }
+  }
+  if (!result_.plan.determined) {
+    std::string missing;
+    result_.warnings.push_back(
+        "the planned poses do not determine every free parameter" +
+        (plans_touches_ && HeldOf(result_.poses, &missing, nullptr) && !missing.empty()
+             ? " (" + missing + ": touch more seats, or seats with a length between them)"
+             : std::string()) +
+        ": plan more poses, or give candidates that move every joint");
+  }
+  if (result_.plan.determined && options_.sigma_inflation_limit > 0.0) {
+    std::string weak;
+    for (int k = 0; k < q_; ++k) {
+      const double inflation = result_.plan.sigma_inflation[k];
+      const auto kind = CalibrationParameterKind(result_.parameters[k], model_);
+      if (!kind || !IsArmParameter(*kind) || result_.prior_sigma[k] > 0.0 ||
+          !(inflation > options_.sigma_inflation_limit)) {
+        continue;
+      }
+      weak += (weak.empty() ? "" : ", ") + result_.parameters[k] + " (" +
+              io::FormatPrintf("%.3g", inflation) + "×)";
+    }
+    if (!weak.empty()) {
+      result_.warnings.push_back(
+          "the planned poses leave weakly determined: " + weak +
+          ": each σ that many times the σ it would have if the other parameters were known "
+          "(the data would fix combinations of them, not their values); give candidates that "
+          "move the joints further, or priors");
+    }
+  }
+  if (options_.near_parallel_deg > 0.0) {
+    // Before measuring is the time to add beta: a plan then determines it.
+    for (const auto& [axis, link, angle_deg] :
+         NearlyParallelAxesWithoutBeta(model_, options_.near_parallel_deg)) {
+      // Unless beta would be coupled too: then no data of these kinds can
+      // tell the tilt (axis i + 1 carrying only the probe, on it).
+      ArmModel with_beta = model_;
+      with_beta.links[link - 1].has_beta = true;
+      with_beta.links[link - 1].beta = 0.0;
+      const auto beta_mask = armcal::AnalyzeStructure(with_beta, combined_, calibration_, nullptr);
+      const std::string beta = "beta" + std::to_string(link);
+      if (beta_mask && std::count(beta_mask->held.begin(), beta_mask->held.end(), beta) > 0) {
+        continue;
+      }
+      result_.warnings.push_back(
+          "axes " + std::to_string(axis) + " and " + std::to_string(axis + 1) + " are " +
+          io::FormatPrintf("%.2f", angle_deg) +
+          "° from parallel in the model and no beta describes their tilt, which a real arm's "
+          "axes have: give link " +
+          std::to_string(link) + " beta: 0 (Hayati) and plan again, so that the plan " +
+          "determines " + beta +
+          " too (armcal_calibrate without it says whether the data show the tilt)");
+    }
+  }
+}
+
 }  // namespace
 
 const char* PlanCriterionName(PlanCriterion criterion) {
@@ -669,518 +1262,16 @@ std::optional<PlanResult> PlanPoses(const ArmModel& model,
                                     const std::vector<PlanCandidate>& candidates,
                                     const PlanOptions& options, std::string* error) {
   const auto start = std::chrono::steady_clock::now();
-  auto fail = [error](const std::string& message) -> std::optional<PlanResult> {
-    if (error) *error = message;
+  Planning planning(model, candidates, options);
+  if (!planning.CheckInputs(error) || !planning.AnalyzeStructure(error) ||
+      !planning.ComputeInformation(error)) {
     return std::nullopt;
-  };
-  std::string why;
-  if (!options.IsValid(&why)) return fail(why);
-  if (!model.IsValid(&why)) return fail("model: " + why);
-  if (static_cast<int>(candidates.size()) < options.num_poses) {
-    return fail("--num_poses=" + std::to_string(options.num_poses) + " is more than the " +
-                std::to_string(candidates.size()) + " candidate poses");
   }
-  const int n = model.num_joints();
-  auto invalid = [&model, n](const Eigen::VectorXd& q, const std::string& what) {
-    return !model.AreJointReadings(q)
-               ? what + " with " + std::to_string(q.size()) + " readings or one not " +
-                     kAngleDegRange + ", for a model of " + std::to_string(n) + " joints"
-               : std::string();
-  };
-  for (const PlanCandidate& c : candidates) {
-    if (const std::string e = invalid(c.joints_rad, "a candidate pose"); !e.empty()) return fail(e);
-  }
-  std::set<std::string> seats;
-  for (const PlanCandidate& c : candidates) {
-    if (!c.seat.empty()) seats.insert(c.seat);
-  }
-  for (const SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
-  if (seats.size() > kMaxPlanSeats) {
-    return fail("the candidates and existing poses touch " + std::to_string(seats.size()) +
-                " seats: a plan takes at most " + std::to_string(kMaxPlanSeats) +
-                " (its criterion is dense in their coordinates: 50 take seconds, 100 up to a "
-                "minute and a half)");
-  }
-  Observations existing = options.existing;
-  if (existing.num_poses() > 0 && existing.num_joints != n) {
-    return fail("the existing poses have " + std::to_string(existing.num_joints) +
-                " joints, the model " + std::to_string(n));
-  }
-  std::vector<ReferencePoint> measured;  // existing points with positions
-  for (const ReferencePoint& p : existing.points) {
-    if (const std::string e = invalid(p.joints_rad, "an existing pose"); !e.empty()) return fail(e);
-    if (p.position_mm.allFinite()) measured.push_back(p);
-  }
-  // The instrument's frame: where Calibrate will start, fitted to the
-  // existing points measured in it; else the arm's base frame (then the
-  // frame's predictions are for an instrument there, the arm's for any).
-  std::optional<BaseFrame> frame;
-  if (options.estimate_base_frame) {
-    frame = measured.size() >= 3 ? FitBaseFrame(model, measured) : BaseFrame();
-  }
-  const BaseFrame* instrument = frame ? &*frame : nullptr;
-  // The existing observations at the model's FK: their measured values do
-  // not count (AnalyzeStructure checks the rest).
-  for (ReferencePoint& p : existing.points) {
-    p.position_mm = ProbePosition(model, p.joints_rad.data());
-    if (frame) p.position_mm = frame->ToInstrument(p.position_mm);
-  }
-  for (const SeatTouch& t : existing.seat_touches) {
-    if (const std::string e = invalid(t.joints_rad, "an existing seat touch"); !e.empty()) {
-      return fail(e);
-    }
-  }
-
-  // The same structural analysis and mask as Calibrate, for the existing
-  // observations with reference points added (it checks the observations).
-  CalibrationOptions calibration;
-  calibration.fix = options.fix;
-  calibration.free = options.free;
-  calibration.estimate_base_frame = options.estimate_base_frame;
-  calibration.use_model_prior = options.use_model_prior;
-  calibration.prior_length_mm = options.prior_length_mm;
-  calibration.prior_angle_rad = options.prior_angle_rad;
-  // (The analysis is generic: a few candidates of each kind show it.)
-  std::vector<PlanCandidate> few;
-  {
-    std::map<std::string, int> taken;  // per seat ("": points)
-    for (const PlanCandidate& c : candidates) {
-      if (taken[c.seat]++ < 3) few.push_back(c);
-    }
-  }
-  Observations combined = AsObservations(model, few, instrument);
-  combined.points.insert(combined.points.end(), existing.points.begin(), existing.points.end());
-  combined.seat_touches.insert(combined.seat_touches.end(), existing.seat_touches.begin(),
-                               existing.seat_touches.end());
-  combined.lengths = existing.lengths;
-  const auto mask = AnalyzeStructure(model, combined, calibration, error);
-  if (!mask) return std::nullopt;
-  PlanResult result;
-  result.criterion = options.criterion;
-  result.held = mask->held;
-  result.warnings = mask->warnings;
-  std::vector<double> prior_precision;        // 1/σ² per free parameter, internal units
-  std::vector<std::string> seat_coordinates;  // the free ones: columns after the arm's
-  std::vector<double> seat_precision;
-  for (size_t c = 0; c < mask->parameters.size(); ++c) {
-    const std::string& name = mask->parameters[c];
-    if (Contains(mask->held, name)) continue;
-    const auto kind = CalibrationParameterKind(name, model);
-    const double sigma = mask->prior_sigma[c];
-    const double precision = sigma > 0.0 ? 1.0 / (sigma * sigma) : 0.0;
-    if (kind == ParameterKind::kSeat) {
-      seat_coordinates.push_back(name);
-      seat_precision.push_back(precision);
-      continue;
-    }
-    result.parameters.push_back(name);
-    result.units.push_back(kind ? FileUnit(*kind) : "mm");
-    result.prior_sigma.push_back(kind ? ToFileUnits(*kind, sigma) : sigma);
-    prior_precision.push_back(precision);
-  }
-  const std::vector<std::string>& names = result.parameters;
-  const int q = static_cast<int>(names.size());
-  if (q == 0) {
-    return fail(
-        "every parameter is held (--fix and the couplings): the calibration will "
-        "estimate nothing, so there is nothing to plan for");
-  }
-
-  // The columns: the arm's parameters, then the seats' free coordinates.
-  std::vector<std::string> columns = names;
-  columns.insert(columns.end(), seat_coordinates.begin(), seat_coordinates.end());
-  const int q_all = static_cast<int>(columns.size());
-  // Per candidate, the first of its seat's three columns after the arm's, −1
-  // for a point.
-  std::vector<int> seat_of(candidates.size(), -1);
-  for (size_t c = 0; c < candidates.size(); ++c) {
-    if (candidates[c].seat.empty()) continue;
-    const std::string seat = "seat_" + candidates[c].seat + "_";
-    const size_t x = std::find(seat_coordinates.begin(), seat_coordinates.end(), seat + "x") -
-                     seat_coordinates.begin();
-    if (x + 2 >= seat_coordinates.size() || seat_coordinates[x + 1] != seat + "y" ||
-        seat_coordinates[x + 2] != seat + "z") {
-      return fail("--fix holds a coordinate of seat " + candidates[c].seat +
-                  ": the plan is for touches of seats whose coordinates are all free");
-    }
-    seat_of[c] = static_cast<int>(x);
-  }
-
-  // Whitened rows of every candidate; the existing observations'
-  // information; the workspace's unwhitened JᵀJ w.r.t. the arm's parameters
-  // (frame and seat columns zero).
-  const Eigen::MatrixXd candidate_jacobian =
-      JacobianOf(model, candidates, columns, instrument, options.noise_mm);
-  const CandidateRows rows(candidate_jacobian, seat_of);
-  const Eigen::MatrixXd existing_factor =
-      FactorOf(model, existing, candidates, columns, instrument, options.noise_mm);
-  const Eigen::MatrixXd existing_information = existing_factor.transpose() * existing_factor;
-  if (!existing_information.allFinite()) {
-    const SourceLocation& from = !existing.points.empty()         ? existing.points[0].source
-                                 : !existing.seat_touches.empty() ? existing.seat_touches[0].source
-                                                                  : existing.lengths[0].source;
-    return fail((from.file.empty() ? "" : from.file + ": ") +
-                "the information of the existing poses is not finite: is a σ far too small?");
-  }
-  const Eigen::MatrixXd workspace_rows = JacobianOf(
-      model,
-      AsCandidates(RandomCandidates(model, options.num_workspace_poses, 2 * options.seed + 1)),
-      columns, nullptr, 1.0);
-  const Eigen::MatrixXd workspace =
-      workspace_rows.transpose() * workspace_rows / options.num_workspace_poses;
-  const Eigen::VectorXd mean_information = candidate_jacobian.colwise().squaredNorm().transpose() /
-                                           static_cast<double>(candidates.size());
-  prior_precision.insert(prior_precision.end(), seat_precision.begin(), seat_precision.end());
-  const Eigen::MatrixXd base =
-      existing_information +
-      Eigen::MatrixXd(
-          Eigen::Map<const Eigen::VectorXd>(prior_precision.data(), q_all).asDiagonal());
-
-  // What the candidates cannot do.
-  for (int j = 0; j < n; ++j) {
-    std::vector<double> readings;
-    readings.reserve(candidates.size());
-    for (const PlanCandidate& c : candidates) readings.push_back(c.joints_rad[j]);
-    if (RadToDeg(JointTravelRad(std::move(readings))) < options.min_joint_range_deg) {
-      result.warnings.push_back("no candidate moves joint " + std::to_string(j + 1) +
-                                " more than " +
-                                io::FormatPrintf("%g", options.min_joint_range_deg) + "°");
-    }
-  }
-  {
-    // With the existing observations (their lengths fix the scale of
-    // touches), the seats' coordinates first (they absorb what touches
-    // cannot tell the arm).
-    std::vector<ParameterUnit> units;
-    for (const std::string& name : columns) {
-      const auto kind = CalibrationParameterKind(name, model);
-      units.push_back(kind && IsAngle(*kind) ? ParameterUnit::kRadian : ParameterUnit::kMillimetre);
-    }
-    Eigen::MatrixXd stacked(candidate_jacobian.rows() + existing_factor.rows(), q_all);
-    stacked << candidate_jacobian, existing_factor;
-    const IdentifiabilityAnalysis all = AnalyzeJacobian(stacked, columns, units, {});
-    std::vector<int> order;
-    for (int k = q; k < q_all; ++k) order.push_back(k);
-    for (int k = 0; k < q; ++k) order.push_back(k);
-    const std::vector<int> determined = SelectIndependent(all, order);
-    for (int k = 0; k < q; ++k) {
-      if (std::find(determined.begin(), determined.end(), k) == determined.end()) {
-        result.warnings.push_back("the candidates cannot determine " + names[k] +
-                                  ": no plan from them will");
-      }
-    }
-  }
-
-  // Greedy from the existing poses (with a ridge), exchange, order.
-  const Criterion criterion(options.criterion, mean_information, workspace, q);
-  const Eigen::MatrixXd ridge = base + Eigen::MatrixXd(kRidge * mean_information.asDiagonal());
-  // Greedy steps see one pose ahead, but a seat's first touch is worth
-  // nothing alone (its position absorbs it), nor a length until both its
-  // seats are touched: the greedy steps count each seat as touched once
-  // already, at no articulation (a precision of 1/σ² on its coordinates),
-  // so that they take seats up. The exchanges judge by the criterion itself.
-  Eigen::MatrixXd greedy_start = ridge;
-  greedy_start.diagonal().tail(q_all - q).array() += 1.0 / (options.noise_mm * options.noise_mm);
-  std::vector<bool> allowed(candidates.size(), true);
-  std::vector<int> chosen = Greedy(criterion, greedy_start, rows, allowed, options.num_poses);
-  result.summary.greedy_steps = static_cast<int>(chosen.size());
-  if (static_cast<int>(chosen.size()) < options.num_poses) {
-    return fail("could not plan " + std::to_string(options.num_poses) +
-                " poses: the candidates' information is not finite (is noise_mm far too small or "
-                "large?)");
-  }
-  for (int c : chosen) allowed[c] = false;
-  Design design(criterion, rows, Information(ridge, rows, chosen));
-  for (int pass = 0; pass < options.max_exchange_passes; ++pass) {
-    ++result.summary.exchange_passes;
-    bool improved = false;
-    for (int& pose : chosen) {
-      if (!design.Current()) break;
-      const Eigen::ArrayXd gains = design.GainsWithout(pose);
-      const int best = Best(gains, allowed);
-      // Swap only for a clear improvement: rounding must not cycle.
-      if (best < 0 || !(gains[best] > gains[pose] + 1e-9 * std::abs(gains[pose]) + 1e-15)) {
-        continue;
-      }
-      design.Change(pose, -1.0);
-      design.Change(best, +1.0);
-      allowed[pose] = true;
-      allowed[best] = false;
-      pose = best;
-      ++result.summary.swaps;
-      improved = true;
-    }
-    if (!improved) break;
-  }
-  {
-    Eigen::MatrixXd chosen_jacobian(3 * chosen.size(), q_all);
-    std::vector<int> chosen_seat;
-    for (size_t k = 0; k < chosen.size(); ++k) {
-      chosen_jacobian.middleRows<3>(3 * k) = candidate_jacobian.middleRows<3>(3 * chosen[k]);
-      chosen_seat.push_back(seat_of[chosen[k]]);
-    }
-    const std::vector<int> order =
-        BackwardOrder(criterion, ridge, CandidateRows(chosen_jacobian, chosen_seat));
-    for (int k : order) result.poses.push_back(chosen[k]);
-  }
-
-  // The predictions: the plan, as many random candidates, the existing poses.
-  // (structurally: false when the poses' kinds cannot determine every free
-  // parameter, whatever M's rounding says.)
-  // The seats that the existing observations and `poses` touch.
-  auto touched_by = [&](const std::vector<int>& poses) {
-    std::set<std::string> touched;
-    for (const SeatTouch& t : existing.seat_touches) touched.insert(t.seat);
-    for (int c : poses) {
-      if (!candidates[c].seat.empty()) touched.insert(candidates[c].seat);
-    }
-    return touched;
-  };
-  // The base of poses that touch the seats `touched`: a seat that no pose
-  // touches is free to satisfy any length to it, so that the length tells
-  // the arm nothing (armcal_calibrate refuses it): the existing information
-  // without such lengths. Once per touched set.
-  std::map<std::set<std::string>, Eigen::MatrixXd> bases;
-  auto base_for = [&](const std::set<std::string>& touched) -> const Eigen::MatrixXd& {
-    auto known = bases.find(touched);
-    if (known != bases.end()) return known->second;
-    Observations kept = existing;
-    kept.lengths = LengthsBetween(existing.lengths, touched);
-    Eigen::MatrixXd kept_base = base;
-    if (kept.lengths.size() != existing.lengths.size()) {
-      const Eigen::MatrixXd factor =
-          FactorOf(model, kept, candidates, columns, instrument, options.noise_mm);
-      kept_base = base - existing_information + factor.transpose() * factor;
-    }
-    return bases.emplace(touched, std::move(kept_base)).first->second;
-  };
-  // The prediction of M = base_for(touched) + `rows_information` (of the
-  // `num_poses` poses that touch the seats `touched`).
-  auto predict_from = [&](const Eigen::MatrixXd& rows_information,
-                          const std::set<std::string>& touched, int num_poses, bool structurally) {
-    PlanPrediction prediction;
-    prediction.num_poses = num_poses;
-    Eigen::MatrixXd information = base_for(touched) + rows_information;
-    // An untouched seat's block (its prior alone, if any) becomes I, which
-    // leaves the arm's block of M⁻¹ as it is.
-    for (size_t k = 0; k < seat_coordinates.size(); ++k) {
-      const std::string& name = seat_coordinates[k];  // seat_<id>_x|y|z
-      if (touched.count(name.substr(5, name.size() - 7))) continue;
-      information.row(q + k).setZero();
-      information.col(q + k).setZero();
-      information(q + k, q + k) = 1.0;
-    }
-    const auto covariance =
-        structurally && DeterminesEveryParameter(information) ? Inverse(information) : std::nullopt;
-    prediction.determined = covariance.has_value();
-    if (!covariance) {
-      prediction.criterion = INFINITY;
-      prediction.point_rms_mm = INFINITY;
-      prediction.condition_number = INFINITY;
-      return prediction;
-    }
-    prediction.criterion = criterion.Value(information);
-    for (int k = 0; k < q; ++k) {
-      const auto kind = CalibrationParameterKind(names[k], model);
-      const double sd = std::sqrt((*covariance)(k, k));
-      prediction.stddev.push_back(kind ? ToFileUnits(*kind, sd) : sd);
-      prediction.sigma_inflation.push_back(std::sqrt((*covariance)(k, k) * information(k, k)));
-    }
-    prediction.point_rms_mm = std::sqrt(std::max(0.0, (*covariance * workspace).trace()));
-    // The arm's information: M itself, or with seats its Schur complement.
-    const Eigen::MatrixXd arm =
-        q == q_all ? information : Eigen::MatrixXd(covariance->topLeftCorner(q, q).inverse());
-    const Eigen::VectorXd d = arm.diagonal().cwiseSqrt().cwiseInverse();
-    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(
-        d.asDiagonal() * arm * d.asDiagonal(), Eigen::EigenvaluesOnly);
-    const Eigen::VectorXd& values = eigen.eigenvalues();
-    prediction.condition_number =
-        values[0] > 0.0 ? std::sqrt(values[values.size() - 1] / values[0]) : INFINITY;
-    return prediction;
-  };
-  auto predict = [&](const std::vector<int>& poses, bool structurally = true) {
-    return predict_from(Information(Eigen::MatrixXd::Zero(q_all, q_all), rows, poses),
-                        touched_by(poses), static_cast<int>(poses.size()), structurally);
-  };
-  // With seat touches planned, which seats the poses touch decides what they
-  // determine (a length counts only between touched seats; armcal_calibrate
-  // refuses one to an untouched seat): Calibrate's structural analysis of
-  // them says, for the existing observations alone too. `missing`: the
-  // free parameters it would hold, "" when none; false when it refuses them.
-  // The analysis is generic (calibrator.h): it depends on the kinds of
-  // observation, the seats touched and the lengths, not on the articulations,
-  // so each such signature is analysed once; the mask's own is known.
-  struct Analysis {
-    bool accepted;
-    std::string missing, why;
-  };
-  std::map<std::string, Analysis> analysed;
-  auto signature = [](const Observations& data) {
-    std::set<std::string> seats;
-    for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
-    std::string key = data.points.empty() ? "-" : "points";
-    for (const std::string& seat : seats) key += "|" + seat;
-    for (const ArtifactLength& l : data.lengths) key += "|" + l.from + "~" + l.to;
-    return key;
-  };
-  analysed[signature(combined)] = {true, "", ""};
-  auto held_of = [&](const std::vector<int>& poses, std::string* missing,
-                     std::string* why) -> bool {
-    Observations data = existing;
-    data.num_joints = n;
-    std::vector<PlanCandidate> chosen;
-    for (int c : poses) chosen.push_back(candidates[c]);
-    const Observations planned = AsObservations(model, chosen, instrument);
-    data.points.insert(data.points.end(), planned.points.begin(), planned.points.end());
-    data.seat_touches.insert(data.seat_touches.end(), planned.seat_touches.begin(),
-                             planned.seat_touches.end());
-    std::set<std::string> touched;
-    for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
-    data.lengths = LengthsBetween(existing.lengths, touched);
-    const std::string key = signature(data);
-    auto known = analysed.find(key);
-    if (known == analysed.end()) {
-      Analysis analysis{false, "", ""};
-      if (const auto mask = AnalyzeStructure(model, data, calibration, &analysis.why)) {
-        analysis.accepted = true;
-        for (const std::string& name : names) {
-          if (Contains(mask->held, name) || !Contains(mask->parameters, name)) {
-            analysis.missing += (analysis.missing.empty() ? "" : ", ") + name;
-          }
-        }
-      }
-      known = analysed.emplace(key, analysis).first;
-    }
-    *missing = known->second.missing;
-    if (why) *why = known->second.why;
-    return known->second.accepted;
-  };
-  const bool plans_touches =
-      std::any_of(seat_of.begin(), seat_of.end(), [](int s) { return s >= 0; });
-  auto determined = [&](const std::vector<int>& poses) {
-    std::string missing;
-    return !plans_touches || (held_of(poses, &missing, nullptr) && missing.empty());
-  };
-  result.plan = predict(result.poses, determined(result.poses));
-  // What stopping early buys: the first k rows of the plan, k = 1….
-  {
-    Eigen::MatrixXd information = Eigen::MatrixXd::Zero(q_all, q_all);
-    std::set<std::string> touched = touched_by({});
-    std::vector<int> first;
-    bool any_point = false, structurally = false;
-    for (int c : result.poses) {
-      information += rows.Information(c);
-      first.push_back(c);
-      const size_t before = touched.size();
-      const bool had_point = any_point;
-      if (candidates[c].seat.empty()) {
-        any_point = true;
-      } else {
-        touched.insert(candidates[c].seat);
-      }
-      // (The structural answer changes only with the kinds and seats.)
-      if (first.size() == 1 || touched.size() != before || any_point != had_point) {
-        structurally = determined(first);
-      }
-      result.prefix_point_rms_mm.push_back(
-          predict_from(information, touched, static_cast<int>(first.size()), structurally)
-              .point_rms_mm);
-    }
-  }
-  std::vector<int> shuffled(candidates.size());
-  for (size_t k = 0; k < shuffled.size(); ++k) shuffled[k] = static_cast<int>(k);
-  sim::Rng rng(2 * options.seed + 2);
-  for (size_t k = shuffled.size() - 1; k > 0; --k) {  // Fisher–Yates
-    std::swap(shuffled[k], shuffled[static_cast<size_t>(rng.Uniform() * (k + 1)) % (k + 1)]);
-  }
-  shuffled.resize(options.num_poses);
-  result.random = predict(shuffled, determined(shuffled));
-  if (existing.num_poses() > 0) {
-    // Alone, the existing observations may be of kinds that cannot determine
-    // the plan's parameters (seat touches: theta1, d1, and the scale without
-    // a length).
-    std::string why, missing;
-    const bool alone = held_of({}, &missing, &why);
-    if (!alone) {
-      result.warnings.push_back("the existing observations alone cannot be calibrated: " + why);
-    } else if (!missing.empty()) {
-      result.warnings.push_back("the existing observations alone cannot determine " + missing +
-                                " (a calibration from them would hold these)");
-    }
-    result.existing = predict({}, alone && missing.empty());
-  }
-  if (frame && measured.size() < 3) {
-    result.warnings.push_back(
-        "the instrument's placement is not known from measured existing points: the "
-        "standard errors of base_* are for an instrument at the arm's base frame (those of the "
-        "arm hold wherever it stands)");
-  }
-  if (plans_touches) {
-    const std::set<std::string> touched = touched_by(result.poses);
-    for (const ArtifactLength& l : existing.lengths) {
-      for (const std::string& seat : {l.from, l.to}) {
-        if (touched.count(seat)) continue;
-        result.warnings.push_back("the plan touches no seat " + seat + ": the length " + l.from +
-                                  "–" + l.to +
-                                  " cannot count (leave it out of armcal_calibrate's "
-                                  "--artifacts, which refuses a length to a seat no pose touches)");
-        break;
-      }
-    }
-  }
-  if (!result.plan.determined) {
-    std::string missing;
-    result.warnings.push_back(
-        "the planned poses do not determine every free parameter" +
-        (plans_touches && held_of(result.poses, &missing, nullptr) && !missing.empty()
-             ? " (" + missing + ": touch more seats, or seats with a length between them)"
-             : std::string()) +
-        ": plan more poses, or give candidates that move every joint");
-  }
-  if (result.plan.determined && options.sigma_inflation_limit > 0.0) {
-    std::string weak;
-    for (int k = 0; k < q; ++k) {
-      const double inflation = result.plan.sigma_inflation[k];
-      const auto kind = CalibrationParameterKind(names[k], model);
-      if (!kind || !IsArmParameter(*kind) || result.prior_sigma[k] > 0.0 ||
-          !(inflation > options.sigma_inflation_limit)) {
-        continue;
-      }
-      weak +=
-          (weak.empty() ? "" : ", ") + names[k] + " (" + io::FormatPrintf("%.3g", inflation) + "×)";
-    }
-    if (!weak.empty()) {
-      result.warnings.push_back(
-          "the planned poses leave weakly determined: " + weak +
-          ": each σ that many times the σ it would have if the other parameters were known "
-          "(the data would fix combinations of them, not their values); give candidates that "
-          "move the joints further, or priors");
-    }
-  }
-  if (options.near_parallel_deg > 0.0) {
-    // Before measuring is the time to add beta: a plan then determines it.
-    for (const auto& [axis, link, angle_deg] :
-         NearlyParallelAxesWithoutBeta(model, options.near_parallel_deg)) {
-      // Unless beta would be coupled too: then no data of these kinds can
-      // tell the tilt (axis i + 1 carrying only the probe, on it).
-      ArmModel with_beta = model;
-      with_beta.links[link - 1].has_beta = true;
-      with_beta.links[link - 1].beta = 0.0;
-      const auto beta_mask = AnalyzeStructure(with_beta, combined, calibration, nullptr);
-      const std::string beta = "beta" + std::to_string(link);
-      if (beta_mask && std::count(beta_mask->held.begin(), beta_mask->held.end(), beta) > 0) {
-        continue;
-      }
-      result.warnings.push_back(
-          "axes " + std::to_string(axis) + " and " + std::to_string(axis + 1) + " are " +
-          io::FormatPrintf("%.2f", angle_deg) +
-          "° from parallel in the model and no beta describes their tilt, which a real arm's "
-          "axes have: give link " +
-          std::to_string(link) + " beta: 0 (Hayati) and plan again, so that the plan " +
-          "determines " + beta +
-          " too (armcal_calibrate without it says whether the data show the tilt)");
-    }
-  }
+  planning.WarnWhatTheCandidatesCannotDo();
+  if (!planning.Select(error)) return std::nullopt;
+  planning.Predict();
+  planning.WarnAboutThePlan();
+  PlanResult result = planning.TakeResult();
   result.summary.time_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
