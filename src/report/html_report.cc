@@ -484,41 +484,42 @@ void ErrorPlotSections(std::ostream& out, const std::string& poses_word,
   out << "</section>\n";
 }
 
-}  // namespace
+// What the page shows the point errors of: the validation poses when given,
+// else the identification's.
+struct ShownErrors {
+  explicit ShownErrors(const Evaluation& e)
+      : has_validation(e.validation_before && e.validation_after),
+        before(has_validation ? e.validation_errors_before : e.identification_errors_before),
+        after(has_validation ? e.validation_errors_after : e.identification_errors_after),
+        poses_word(has_validation ? "validation" : "identification"),
+        b(has_validation ? *e.validation_before : e.identification_before),
+        a(has_validation ? *e.validation_after : e.identification_after),
+        // Seat touches alone, without validation poses, have no point errors:
+        // SPAT and the lengths judge them, and empty tables and plots would not.
+        has_point_errors(b.count > 0) {}
+  const bool has_validation;
+  const std::vector<Eigen::Vector3d>& before;
+  const std::vector<Eigen::Vector3d>& after;
+  const std::string poses_word;
+  const ErrorStatistics& b;
+  const ErrorStatistics& a;
+  const bool has_point_errors;
+};
 
-std::string HtmlReport(const CalibrationReport& report) {
-  const CalibrationResult& r = *report.result;
-  const IdentifiabilityReport& id = r.identifiability;
-  const bool has_validation =
-      report.evaluation.validation_before && report.evaluation.validation_after;
-  const std::vector<Eigen::Vector3d>& before = has_validation
-                                                   ? report.evaluation.validation_errors_before
-                                                   : report.evaluation.identification_errors_before;
-  const std::vector<Eigen::Vector3d>& after = has_validation
-                                                  ? report.evaluation.validation_errors_after
-                                                  : report.evaluation.identification_errors_after;
-  const std::string poses_word = has_validation ? "validation" : "identification";
-  const ErrorStatistics& b = has_validation ? *report.evaluation.validation_before
-                                            : report.evaluation.identification_before;
-  const ErrorStatistics& a =
-      has_validation ? *report.evaluation.validation_after : report.evaluation.identification_after;
-  // Seat touches alone, without validation poses, have no point errors:
-  // SPAT and the lengths judge them, and empty tables and plots would not.
-  const bool has_point_errors = b.count > 0;
-  const char* kNoPointErrors =
-      report.evaluation.validation_spat_after.empty()
-          ? "No reference points among the identification data and no validation poses: the "
-            "seat touches' single-point articulation (SPAT) below shows the calibration, with the "
-            "lengths when given."
-          : "No reference points among the identification or the validation data: the "
-            "single-point articulation (SPAT) of the validation's seat touches below shows the "
-            "calibration.";
+// "; a ratio this large by chance: p, on N effective degrees of freedom",
+// or "" where the check has no p value.
+std::string ChanceOf(const PredictionCheck& check) {
+  return std::isnan(check.p_value)
+             ? std::string()
+             : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
+                   ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom";
+}
 
-  PageStream out(1 << 18);
+void PageHead(std::ostream& out, const std::string& name) {
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
          "<meta name=\"viewport\" content=\"width=device-width\">"
          "<title>armcal report: "
-      << Escape(report.nominal->name)
+      << Escape(name)
       << "</title>\n<style>"
          "body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:72em;color:#222;"
          "padding:0 1em}h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;"
@@ -533,8 +534,13 @@ std::string HtmlReport(const CalibrationReport& report) {
          "svg .yl{text-anchor:end}svg .xl{text-anchor:middle}svg .hl{text-anchor:start}"
          "svg .grid{stroke:#eee}svg .frame{fill:none;stroke:#999}.kv td:first-child{"
          "text-align:left}</style></head><body>\n";
-  out << "<h1>armcal calibration report — " << Escape(report.nominal->name) << "</h1>\n";
+  out << "<h1>armcal calibration report — " << Escape(name) << "</h1>\n";
+}
 
+void SummarySection(std::ostream& out, const CalibrationReport& report, const ShownErrors& shown) {
+  const CalibrationResult& r = *report.result;
+  const Evaluation& e = report.evaluation;
+  const IdentifiabilityReport& id = r.identifiability;
   out << "<section id=\"summary\"><h2>Summary</h2><table class=\"kv\">"
       << "<tr><td>arm</td><td>" << Escape(report.nominal->name) << " (" << r.model.num_joints()
       << " joints, convention " << DhConventionName(r.model.convention) << "), model "
@@ -542,16 +548,13 @@ std::string HtmlReport(const CalibrationReport& report) {
       << "<tr><td>identification data</td><td>" << r.fit.num_poses << " poses from "
       << Escape(report.poses_path) << "</td></tr>"
       << "<tr><td>validation data</td><td>"
-      << (has_validation || !report.evaluation.validation_spat_after.empty()
-              ? (has_validation
-                     ? std::to_string(report.evaluation.validation_before->count) + " poses"
-                     : "") +
-                    (has_validation && !report.evaluation.validation_spat_after.empty() ? " and "
-                                                                                        : "") +
-                    (report.evaluation.validation_spat_after.empty()
+      << (shown.has_validation || !e.validation_spat_after.empty()
+              ? (shown.has_validation ? std::to_string(e.validation_before->count) + " poses"
+                                      : "") +
+                    (shown.has_validation && !e.validation_spat_after.empty() ? " and " : "") +
+                    (e.validation_spat_after.empty()
                          ? std::string()
-                         : std::to_string(report.evaluation.validation_spat_after.size()) +
-                               " seats' touches") +
+                         : std::to_string(e.validation_spat_after.size()) + " seats' touches") +
                     " from " + Escape(report.validation_path)
               : std::string("none"))
       << "</td></tr><tr><td>identifiability</td><td>" << Escape(DescribeRank(id)) << ", "
@@ -566,31 +569,31 @@ std::string HtmlReport(const CalibrationReport& report) {
                     " large correction" + (r.large_corrections.size() == 1 ? "" : "s") +
                     "</span> (see Warnings)")
       << "</td></tr>"
-      << "<tr><td>3-D RMS error, " << poses_word << " poses"
-      << (report.evaluation.validation_judged_aligned ? ", as given" : "") << "</td><td>"
-      << (has_point_errors
-              ? F("%.4f", b.rms_3d) + " mm before → " + F("%.4f", a.rms_3d) + " mm after"
-              : std::string("none (no reference points; see SPAT)"))
+      << "<tr><td>3-D RMS error, " << shown.poses_word << " poses"
+      << (e.validation_judged_aligned ? ", as given" : "") << "</td><td>"
+      << (shown.has_point_errors ? F("%.4f", shown.b.rms_3d) + " mm before → " +
+                                       F("%.4f", shown.a.rms_3d) + " mm after"
+                                 : std::string("none (no reference points; see SPAT)"))
       << "</td></tr>";
-  if (report.evaluation.validation_after_aligned) {
+  if (e.validation_after_aligned) {
     out << "<tr><td>3-D RMS error after a best-fit rigid alignment, validation poses</td><td>";
-    out << F("%.4f", report.evaluation.validation_before_aligned->rms_3d) << " mm before → "
-        << F("%.4f", report.evaluation.validation_after_aligned->rms_3d) << " mm after</td></tr>";
+    out << F("%.4f", e.validation_before_aligned->rms_3d) << " mm before → "
+        << F("%.4f", e.validation_after_aligned->rms_3d) << " mm after</td></tr>";
   }
-  if (!report.evaluation.spat_after.empty()) {
+  if (!e.spat_after.empty()) {
     auto largest = [](const std::vector<SeatSpat>& spat) {
       double m = 0.0;
       for (const SeatSpat& seat : spat) m = std::max(m, seat.max_mm);
       return m;
     };
-    out << "<tr><td>SPAT, largest max |d| of the " << report.evaluation.spat_after.size()
-        << " seats</td><td>" << F("%.4f", largest(report.evaluation.spat_before)) << " mm before → "
-        << F("%.4f", largest(report.evaluation.spat_after)) << " mm after</td></tr>";
+    out << "<tr><td>SPAT, largest max |d| of the " << e.spat_after.size() << " seats</td><td>"
+        << F("%.4f", largest(e.spat_before)) << " mm before → " << F("%.4f", largest(e.spat_after))
+        << " mm after</td></tr>";
   }
-  if (report.evaluation.lengths_after) {
+  if (e.lengths_after) {
     out << "<tr><td>lengths, max |measured − model|</td><td>"
-        << F("%.4f", report.evaluation.lengths_before->max_abs_mm) << " mm before → "
-        << F("%.4f", report.evaluation.lengths_after->max_abs_mm) << " mm after</td></tr>";
+        << F("%.4f", e.lengths_before->max_abs_mm) << " mm before → "
+        << F("%.4f", e.lengths_after->max_abs_mm) << " mm after</td></tr>";
   }
   out << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
       << F("%.4f", r.fit.sigma_mm) << " mm on " << F("%.4g", r.fit.inlier_dof)
@@ -603,57 +606,64 @@ std::string HtmlReport(const CalibrationReport& report) {
                                      : ": the data do not show the starting model to be wrong")
         << "</span></td></tr>";
   }
-  if (report.evaluation.point_uncertainty.ok) {
+  if (e.point_uncertainty.ok) {
     out << "<tr><td>predicted point uncertainty (1σ)</td><td>mean "
-        << F("%.4f", report.evaluation.point_uncertainty.mean_radius_mm) << " mm, max "
-        << F("%.4f", report.evaluation.point_uncertainty.max_radius_mm) << " mm</td></tr>";
+        << F("%.4f", e.point_uncertainty.mean_radius_mm) << " mm, max "
+        << F("%.4f", e.point_uncertainty.max_radius_mm) << " mm</td></tr>";
   }
-  if (report.evaluation.validation_prediction) {
-    const PredictionCheck& check = *report.evaluation.validation_prediction;
+  if (e.validation_prediction) {
+    const PredictionCheck& check = *e.validation_prediction;
     out << "<tr><td>validation against prediction"
         << (check.aligned ? " (after best-fit alignment)" : "") << "</td><td>"
         << (PredictionContradicted(check) ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
         << F("%.4f", check.observed_rms_mm) << " mm observed, " << F("%.4f", check.predicted_rms_mm)
-        << " mm predicted (" << F("%.2f", check.ratio) << "×";
-    if (!std::isnan(check.p_value)) {
-      out << "; a ratio this large by chance: " << io::FormatPValue("%.2g", check.p_value)
-          << ", on " << F("%.3g", check.effective_dof) << " effective degrees of freedom";
-    }
-    out << ")</span></td></tr>";
+        << " mm predicted (" << F("%.2f", check.ratio) << "×" << ChanceOf(check)
+        << ")</span></td></tr>";
   }
   out << "<tr><td>solver</td><td>" << Escape(r.summary.BriefReport()) << "</td></tr>"
       << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";
+}
 
+// The seed's tables, then the error plots and histograms.
+void TablesSection(std::ostream& out, const Evaluation& e, const ShownErrors& shown) {
   out << "<section id=\"tables\"><h2>Error tables (seed Tables 2 and 4)</h2>\n";
-  if (!has_point_errors) {
-    out << "<p>" << kNoPointErrors << "</p></section>\n";
-  } else {
-    StatsTable(out, "table-before", "Before calibration, " + poses_word + " poses", b);
-    StatsTable(out, "table-after",
-               "After calibration, " + poses_word + " poses" +
-                   (report.evaluation.validation_judged_aligned ? ", as given" : ""),
-               a);
-    if (report.evaluation.validation_after_aligned) {
-      StatsTable(out, "table-after-aligned",
-                 "After calibration and a best-fit rigid alignment, validation poses",
-                 *report.evaluation.validation_after_aligned);
-    }
-    if (has_validation && report.evaluation.identification_after.count > 0) {
-      StatsTable(out, "table-ident-after", "After calibration, identification poses",
-                 report.evaluation.identification_after);
-    }
-    out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
-           "AA is the mean of |e|.</p></section>\n";
-    if (report.evaluation.validation_judged_aligned) {
-      ErrorPlotSections(out, poses_word, report.evaluation.validation_errors_aligned_before,
-                        report.evaluation.validation_errors_aligned_after, true);
-    } else {
-      ErrorPlotSections(out, poses_word, before, after, false);
-    }
+  if (!shown.has_point_errors) {
+    out << "<p>"
+        << (e.validation_spat_after.empty()
+                ? "No reference points among the identification data and no validation poses: "
+                  "the seat touches' single-point articulation (SPAT) below shows the "
+                  "calibration, with the lengths when given."
+                : "No reference points among the identification or the validation data: the "
+                  "single-point articulation (SPAT) of the validation's seat touches below shows "
+                  "the calibration.")
+        << "</p></section>\n";
+    return;
   }
+  StatsTable(out, "table-before", "Before calibration, " + shown.poses_word + " poses", shown.b);
+  StatsTable(out, "table-after",
+             "After calibration, " + shown.poses_word + " poses" +
+                 (e.validation_judged_aligned ? ", as given" : ""),
+             shown.a);
+  if (e.validation_after_aligned) {
+    StatsTable(out, "table-after-aligned",
+               "After calibration and a best-fit rigid alignment, validation poses",
+               *e.validation_after_aligned);
+  }
+  if (shown.has_validation && e.identification_after.count > 0) {
+    StatsTable(out, "table-ident-after", "After calibration, identification poses",
+               e.identification_after);
+  }
+  out << "<p class=\"note\">max is the signed value of largest magnitude; SD uses n − 1; "
+         "AA is the mean of |e|.</p></section>\n";
+  if (e.validation_judged_aligned) {
+    ErrorPlotSections(out, shown.poses_word, e.validation_errors_aligned_before,
+                      e.validation_errors_aligned_after, true);
+  } else {
+    ErrorPlotSections(out, shown.poses_word, shown.before, shown.after, false);
+  }
+}
 
-  out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r) << "</section>\n";
-
+void CorrelationSection(std::ostream& out, const CalibrationResult& r) {
   out << "<section id=\"correlation\"><h2>Correlation of the free parameters</h2>\n";
   if (r.covariance.ok) {
     out << Heatmap(r.covariance, r.model)
@@ -671,7 +681,9 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << "<p class=\"warn\">No covariance: " << Escape(r.covariance.failure) << "</p>";
   }
   out << "</section>\n";
+}
 
+void SpectrumSection(std::ostream& out, const IdentifiabilityReport& id) {
   out << "<section id=\"spectrum\"><h2>Singular value spectrum</h2>\n"
       << Spectrum(id.singular_values, id.threshold) << "<p class=\"note\">" << Escape(id.scaling)
       << "; threshold " << F("%.1e", id.threshold) << " × σ₁; condition number "
@@ -679,7 +691,9 @@ std::string HtmlReport(const CalibrationReport& report) {
       << F("%.4g", id.free_condition_number) << ". Observability indices of the free set: O1 "
       << F("%.4g", id.o1) << ", O2 " << F("%.4g", id.o2) << ", O3 " << F("%.4g", id.o3) << ", O4 "
       << F("%.4g", id.o4) << ", O5 " << F("%.4g", id.o5) << ".</p></section>\n";
+}
 
+void CouplingsSection(std::ostream& out, const IdentifiabilityReport& id) {
   out << "<section id=\"couplings\"><h2>Couplings</h2>\n";
   if (id.couplings.empty()) out << "<p>No parameter needed holding.</p>";
   out << "<ul>";
@@ -699,7 +713,10 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << "</li>";
   }
   out << "</ul></section>\n";
+}
 
+void PointUncertaintySection(std::ostream& out, const CalibrationReport& report,
+                             const std::string& poses_word) {
   out << "<section id=\"point-uncertainty\"><h2>Predicted point uncertainty</h2>\n";
   if (report.evaluation.point_uncertainty.ok) {
     const PointUncertainty& u = report.evaluation.point_uncertainty;
@@ -711,114 +728,102 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << SeriesPlot("point-uncertainty-plot", "Predicted 1-σ point uncertainty per pose", "mm",
                       {Series{"1-σ radius", "#2ca02c", u.radius_mm}});
   } else {
-    out << "<p class=\"warn\">Not available: " << Escape(r.covariance.failure) << "</p>";
+    out << "<p class=\"warn\">Not available: " << Escape(report.result->covariance.failure)
+        << "</p>";
   }
   out << "</section>\n";
+}
 
-  // The identification's seats, and the validation's (their own section).
-  auto spat_section = [&](const char* id, const char* title, const std::vector<SeatSpat>& before,
-                          const std::vector<SeatSpat>& after, const std::string& note) {
-    out << "<section id=\"" << id << "\"><h2>" << title << "</h2>\n<table id=\"" << id
-        << "-table\"><tr><th>seat</th><th>touches</th><th>max |d| before</th>"
-           "<th>max |d| after</th><th>2·RMS before</th><th>2·RMS after</th>"
-           "<th>(max−min)/2 x, y, z after</th></tr>";
-    for (size_t i = 0; i < after.size(); ++i) {
-      const SeatSpat& sb = before[i];
-      const SeatSpat& sa = after[i];
-      out << "<tr><td>" << Escape(sa.seat) << "</td><td>" << sa.touches << "</td><td>"
-          << F("%.4f", sb.max_mm) << "</td><td>" << F("%.4f", sa.max_mm) << "</td><td>"
-          << F("%.4f", sb.two_rms_mm) << "</td><td>" << F("%.4f", sa.two_rms_mm) << "</td><td>"
-          << F("%.4f", sa.half_range_mm[0]) << ", " << F("%.4f", sa.half_range_mm[1]) << ", "
-          << F("%.4f", sa.half_range_mm[2]) << "</td></tr>";
-    }
-    out << "</table><p class=\"note\">Deviations of each touch from the seat's mean point, "
-           "mm. In the spirit of ASME B89.4.22 and ISO 10360-12; not a certified test."
-        << note << "</p></section>\n";
-  };
-  if (!report.evaluation.spat_after.empty()) {
-    spat_section("spat", "Single-point articulation (SPAT)", report.evaluation.spat_before,
-                 report.evaluation.spat_after, "");
+// The identification's seats, or the validation's (their own section).
+void SpatSection(std::ostream& out, const char* id, const char* title,
+                 const std::vector<SeatSpat>& before, const std::vector<SeatSpat>& after,
+                 const std::string& note) {
+  out << "<section id=\"" << id << "\"><h2>" << title << "</h2>\n<table id=\"" << id
+      << "-table\"><tr><th>seat</th><th>touches</th><th>max |d| before</th>"
+         "<th>max |d| after</th><th>2·RMS before</th><th>2·RMS after</th>"
+         "<th>(max−min)/2 x, y, z after</th></tr>";
+  for (size_t i = 0; i < after.size(); ++i) {
+    const SeatSpat& sb = before[i];
+    const SeatSpat& sa = after[i];
+    out << "<tr><td>" << Escape(sa.seat) << "</td><td>" << sa.touches << "</td><td>"
+        << F("%.4f", sb.max_mm) << "</td><td>" << F("%.4f", sa.max_mm) << "</td><td>"
+        << F("%.4f", sb.two_rms_mm) << "</td><td>" << F("%.4f", sa.two_rms_mm) << "</td><td>"
+        << F("%.4f", sa.half_range_mm[0]) << ", " << F("%.4f", sa.half_range_mm[1]) << ", "
+        << F("%.4f", sa.half_range_mm[2]) << "</td></tr>";
   }
-  if (!report.evaluation.validation_spat_after.empty()) {
-    std::string note =
-        " All seats: 2·RMS " + F("%.4f", PooledTwoRms(report.evaluation.validation_spat_before)) +
-        " mm before, " + F("%.4f", PooledTwoRms(report.evaluation.validation_spat_after)) +
-        " mm after.";
-    if (report.evaluation.validation_spat_prediction) {
-      const PredictionCheck& check = *report.evaluation.validation_spat_prediction;
-      note +=
-          " Predicted after: " + F("%.4f", 2.0 * check.predicted_rms_mm) + " mm (" +
-          F("%.2f", check.ratio) + "×" +
-          (std::isnan(check.p_value)
-               ? std::string()
-               : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
-                     ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom") +
-          "; measurement σ from " + Escape(report.evaluation.validation_spat_sigma_from) + ").";
-    }
-    spat_section("validation-spat", "Validation: single-point articulation (SPAT)",
-                 report.evaluation.validation_spat_before, report.evaluation.validation_spat_after,
-                 note);
+  out << "</table><p class=\"note\">Deviations of each touch from the seat's mean point, "
+         "mm. In the spirit of ASME B89.4.22 and ISO 10360-12; not a certified test."
+      << note << "</p></section>\n";
+}
+
+// The identification's lengths, or the validation's (their own section).
+void LengthSection(std::ostream& out, const char* id, const char* table_id, const char* title,
+                   const LengthSummary& before, const LengthSummary& after,
+                   const std::string& note) {
+  out << "<section id=\"" << id << "\"><h2>" << title << "</h2>\n<table id=\"" << table_id
+      << "\"><tr><th>from</th><th>to</th><th>measured</th><th>error before</th>"
+         "<th>error after</th></tr>";
+  for (size_t i = 0; i < after.lengths.size(); ++i) {
+    const LengthError& eb = before.lengths[i];
+    const LengthError& ea = after.lengths[i];
+    out << "<tr><td>" << Escape(ea.from) << "</td><td>" << Escape(ea.to) << "</td><td>"
+        << F("%.4f", ea.measured_mm) << "</td><td>" << F("%+.4f", eb.error_mm) << "</td><td>"
+        << F("%+.4f", ea.error_mm) << "</td></tr>";
   }
-  // The identification's lengths, and the validation's (their own section).
-  auto length_section = [&](const char* id, const char* table_id, const char* title,
-                            const LengthSummary& before, const LengthSummary& after,
-                            const std::string& note) {
-    out << "<section id=\"" << id << "\"><h2>" << title << "</h2>\n<table id=\"" << table_id
-        << "\"><tr><th>from</th><th>to</th><th>measured</th><th>error before</th>"
-           "<th>error after</th></tr>";
-    for (size_t i = 0; i < after.lengths.size(); ++i) {
-      const LengthError& eb = before.lengths[i];
-      const LengthError& ea = after.lengths[i];
-      out << "<tr><td>" << Escape(ea.from) << "</td><td>" << Escape(ea.to) << "</td><td>"
-          << F("%.4f", ea.measured_mm) << "</td><td>" << F("%+.4f", eb.error_mm) << "</td><td>"
-          << F("%+.4f", ea.error_mm) << "</td></tr>";
-    }
-    out << "</table><p class=\"note\">e = L_measured − L_model (mm); after: max |e| "
-        << F("%.4f", after.max_abs_mm) << ", RMS " << F("%.4f", after.rms_mm) << "." << note
-        << "</p></section>\n";
-  };
-  if (report.evaluation.lengths_after) {
-    length_section("lengths", "length-table", "Calibrated lengths",
-                   *report.evaluation.lengths_before, *report.evaluation.lengths_after, "");
+  out << "</table><p class=\"note\">e = L_measured − L_model (mm); after: max |e| "
+      << F("%.4f", after.max_abs_mm) << ", RMS " << F("%.4f", after.rms_mm) << "." << note
+      << "</p></section>\n";
+}
+
+void SeatAndLengthSections(std::ostream& out, const Evaluation& e) {
+  if (!e.spat_after.empty()) {
+    SpatSection(out, "spat", "Single-point articulation (SPAT)", e.spat_before, e.spat_after, "");
   }
-  if (report.evaluation.validation_lengths_after) {
+  if (!e.validation_spat_after.empty()) {
+    std::string note = " All seats: 2·RMS " + F("%.4f", PooledTwoRms(e.validation_spat_before)) +
+                       " mm before, " + F("%.4f", PooledTwoRms(e.validation_spat_after)) +
+                       " mm after.";
+    if (e.validation_spat_prediction) {
+      const PredictionCheck& check = *e.validation_spat_prediction;
+      note += " Predicted after: " + F("%.4f", 2.0 * check.predicted_rms_mm) + " mm (" +
+              F("%.2f", check.ratio) + "×" + ChanceOf(check) + "; measurement σ from " +
+              Escape(e.validation_spat_sigma_from) + ").";
+    }
+    SpatSection(out, "validation-spat", "Validation: single-point articulation (SPAT)",
+                e.validation_spat_before, e.validation_spat_after, note);
+  }
+  if (e.lengths_after) {
+    LengthSection(out, "lengths", "length-table", "Calibrated lengths", *e.lengths_before,
+                  *e.lengths_after, "");
+  }
+  if (e.validation_lengths_after) {
     std::string note;
-    if (report.evaluation.validation_lengths_prediction) {
-      const PredictionCheck& check = *report.evaluation.validation_lengths_prediction;
-      note =
-          " Predicted RMS after: " + F("%.4f", check.predicted_rms_mm) + " mm (" +
-          F("%.2f", check.ratio) + "×" +
-          (std::isnan(check.p_value)
-               ? std::string()
-               : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
-                     ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom") +
-          ").";
+    if (e.validation_lengths_prediction) {
+      const PredictionCheck& check = *e.validation_lengths_prediction;
+      note = " Predicted RMS after: " + F("%.4f", check.predicted_rms_mm) + " mm (" +
+             F("%.2f", check.ratio) + "×" + ChanceOf(check) + ").";
     }
-    length_section("validation-lengths", "validation-length-table",
-                   "Validation: calibrated lengths", *report.evaluation.validation_lengths_before,
-                   *report.evaluation.validation_lengths_after, note);
+    LengthSection(out, "validation-lengths", "validation-length-table",
+                  "Validation: calibrated lengths", *e.validation_lengths_before,
+                  *e.validation_lengths_after, note);
   }
-  if (r.base_frame) {
-    out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "
-           "with "
-        << Escape(DescribeBaseFrame(*r.base_frame)) << ".</p></section>\n";
-  }
+}
 
-  out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: " << LossTypeName(r.robust.loss);
-  if (r.robust.loss != LossType::kNone) {
-    out << ", scale " << F("%.4g", r.robust.loss_scale_mm) << " mm after "
-        << r.robust.scale_iterations << " re-estimation"
-        << (r.robust.scale_iterations == 1 ? "" : "s")
-        << (r.robust.scale_under_huber ? " under Huber's loss" : "");
+void OutliersSection(std::ostream& out, const RobustReport& robust) {
+  out << "<section id=\"outliers\"><h2>Outliers</h2>\n<p>Loss: " << LossTypeName(robust.loss);
+  if (robust.loss != LossType::kNone) {
+    out << ", scale " << F("%.4g", robust.loss_scale_mm) << " mm after " << robust.scale_iterations
+        << " re-estimation" << (robust.scale_iterations == 1 ? "" : "s")
+        << (robust.scale_under_huber ? " under Huber's loss" : "");
   }
-  out << "; robust σ of the pose residual norms " << F("%.4g", r.robust.robust_sigma_mm)
+  out << "; robust σ of the pose residual norms " << F("%.4g", robust.robust_sigma_mm)
       << " mm.</p>";
-  if (r.robust.outliers.empty()) {
+  if (robust.outliers.empty()) {
     out << "<p>No pose is an outlier.</p>";
   } else {
     out << "<table id=\"outlier-table\"><tr><th>line</th><th>id</th><th>|residual| (mm)</th>"
            "<th>normalised</th><th>rejected</th></tr>";
-    for (const OutlierReport& o : r.robust.outliers) {
+    for (const OutlierReport& o : robust.outliers) {
       out << "<tr><td>" << o.source.line << "</td><td>" << Escape(o.id) << "</td><td>"
           << F("%.4f", o.residual_mm) << "</td><td>" << F("%.1f", o.normalized_residual)
           << "</td><td>" << (o.rejected ? "yes" : "no") << "</td></tr>";
@@ -826,7 +831,29 @@ std::string HtmlReport(const CalibrationReport& report) {
     out << "</table>";
   }
   out << "</section>\n";
+}
 
+}  // namespace
+
+std::string HtmlReport(const CalibrationReport& report) {
+  const CalibrationResult& r = *report.result;
+  const ShownErrors shown(report.evaluation);
+  PageStream out(1 << 18);
+  PageHead(out, report.nominal->name);
+  SummarySection(out, report, shown);
+  TablesSection(out, report.evaluation, shown);
+  out << "<section id=\"parameters\"><h2>Parameters</h2>\n" << ParameterTable(r) << "</section>\n";
+  CorrelationSection(out, r);
+  SpectrumSection(out, r.identifiability);
+  CouplingsSection(out, r.identifiability);
+  PointUncertaintySection(out, report, shown.poses_word);
+  SeatAndLengthSections(out, report.evaluation);
+  if (r.base_frame) {
+    out << "<section id=\"base-frame\"><h2>Instrument frame</h2><p>x_instrument = R·p_base + T "
+           "with "
+        << Escape(DescribeBaseFrame(*r.base_frame)) << ".</p></section>\n";
+  }
+  OutliersSection(out, r.robust);
   out << "<section id=\"warnings\"><h2>Warnings</h2><ul>\n";
   const auto warnings = AllWarnings(report);
   if (warnings.empty()) out << "<li>none</li>";
