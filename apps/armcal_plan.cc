@@ -123,13 +123,8 @@ armcal::PlanCriterion CriterionFromFlag() {
   throw armcal::InputError("", "--criterion must be d, a or v, got \"" + FLAGS_criterion + "\"");
 }
 
-int Run() {
-  armcal::app::RequireFlag("model", FLAGS_model);
-  armcal::app::RequireFlag("out", FLAGS_out);
-  armcal::io::RefuseToOverwriteInputs(
-      {FLAGS_out, FLAGS_report},
-      {FLAGS_model, FLAGS_candidates, FLAGS_existing, FLAGS_artifacts, FLAGS_seats});
-  armcal::io::CheckOutputsCanBeWritten({FLAGS_out, FLAGS_report});
+// The plan's options from the flags (num_threads: --num_threads, checked).
+armcal::PlanOptions OptionsFromFlags(int* num_threads) {
   armcal::PlanOptions options;
   options.num_poses = FLAGS_num_poses;
   options.criterion = CriterionFromFlag();
@@ -149,156 +144,141 @@ int Run() {
   options.prior_angle_rad = armcal::DegToRad(
       armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
   if (FLAGS_num_poses < 1) throw armcal::InputError("", "--num_poses must be at least 1");
-  const int num_threads = armcal::app::ThreadsFlag(FLAGS_num_threads);
+  *num_threads = armcal::app::ThreadsFlag(FLAGS_num_threads);
   if (!armcal::IsSigmaMm(FLAGS_noise_mm)) {
     throw armcal::InputError("", std::string("--noise_mm must be a σ of ") + armcal::kSigmaMmRange +
                                      ", got " + armcal::io::FormatShortest(FLAGS_noise_mm));
   }
   std::string why;
   if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);
-  std::vector<std::string> warnings;
-  const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);
+  return options;
+}
+
+// The poses to choose from, and what the report says of them.
+struct Candidates {
+  std::vector<armcal::PlanCandidate> poses;
+  std::vector<std::string> ids;  // per pose; "" where none was given
+  std::string source;
+};
+
+// The --candidates file's poses within the model's joint limits.
+Candidates CandidatesFromFile(const armcal::ArmModel& model, std::vector<std::string>* warnings) {
   const int n = model.num_joints();
-
-  // Candidates: the user's file (those within the joint limits), or random.
-  std::vector<armcal::PlanCandidate> candidates;
-  std::vector<std::string> ids;
-  std::string candidates_source;
-  if (!FLAGS_candidates.empty() && !FLAGS_seats.empty()) {
-    throw armcal::InputError("", "--seats draws the candidates: give it or --candidates, not both");
+  Candidates candidates;
+  int outside = 0, repeated = 0;
+  std::string first_outside, first_repeated;
+  std::map<std::string, int> line_of_id;  // plan.csv names the poses by these
+  for (const armcal::io::JointReadings& row :
+       armcal::io::LoadJointReadings(FLAGS_candidates, n, warnings)) {
+    if (!row.id.empty()) {
+      const auto [it, is_new] = line_of_id.emplace(row.id, row.source.line);
+      if (!is_new && repeated++ == 0) {
+        first_repeated = "\"" + row.id + "\" at lines " + std::to_string(it->second) + " and " +
+                         std::to_string(row.source.line);
+      }
+    }
+    bool within = true;
+    for (int j = 0; j < n && !model.joint_limits.empty(); ++j) {
+      within &= row.joints_rad[j] >= model.joint_limits[j].min &&
+                row.joints_rad[j] <= model.joint_limits[j].max;
+    }
+    if (!within) {
+      if (outside++ == 0) first_outside = std::to_string(row.source.line);
+      continue;
+    }
+    candidates.poses.push_back({row.joints_rad, row.seat});
+    candidates.ids.push_back(row.id);
   }
-  if (!FLAGS_candidates.empty()) {
-    int outside = 0, repeated = 0;
-    std::string first_outside, first_repeated;
-    std::map<std::string, int> line_of_id;  // plan.csv names the poses by these
-    for (const armcal::io::JointReadings& row :
-         armcal::io::LoadJointReadings(FLAGS_candidates, n, &warnings)) {
-      if (!row.id.empty()) {
-        const auto [it, is_new] = line_of_id.emplace(row.id, row.source.line);
-        if (!is_new && repeated++ == 0) {
-          first_repeated = "\"" + row.id + "\" at lines " + std::to_string(it->second) + " and " +
-                           std::to_string(row.source.line);
-        }
-      }
-      bool within = true;
-      for (int j = 0; j < n && !model.joint_limits.empty(); ++j) {
-        within &= row.joints_rad[j] >= model.joint_limits[j].min &&
-                  row.joints_rad[j] <= model.joint_limits[j].max;
-      }
-      if (!within) {
-        if (outside++ == 0) first_outside = std::to_string(row.source.line);
-        continue;
-      }
-      candidates.push_back({row.joints_rad, row.seat});
-      ids.push_back(row.id);
+  if (outside > 0) {
+    warnings->push_back(FLAGS_candidates + ": " + std::to_string(outside) +
+                        (outside == 1 ? " candidate pose" : " candidate poses") +
+                        " outside the model's joint limits left out (the first at line " +
+                        first_outside + ")");
+  }
+  if (repeated > 0) {
+    warnings->push_back(FLAGS_candidates + ": " + std::to_string(repeated) +
+                        (repeated == 1 ? " id names" : " ids name") +
+                        " a candidate pose already named (the first, " + first_repeated +
+                        "): plan.csv names its poses by these ids");
+  }
+  if (candidates.poses.size() > static_cast<size_t>(kMaxCandidates)) {
+    throw armcal::InputError(FLAGS_candidates, std::to_string(candidates.poses.size()) +
+                                                   " candidate poses within the joint limits "
+                                                   "are more than the 1000000 a plan takes");
+  }
+  if (static_cast<int>(candidates.poses.size()) < FLAGS_num_poses) {
+    throw armcal::InputError(FLAGS_candidates, "--num_poses=" + std::to_string(FLAGS_num_poses) +
+                                                   " is more than the " +
+                                                   std::to_string(candidates.poses.size()) +
+                                                   " candidate poses within the joint limits");
+  }
+  candidates.source = FLAGS_candidates;
+  return candidates;
+}
+
+// --num_candidates random poses within the joint limits, or with --seats
+// touches of its seats.
+Candidates DrawnCandidates(const armcal::ArmModel& model, int num_threads,
+                           std::vector<std::string>* warnings) {
+  if (model.joint_limits.empty()) {
+    throw armcal::InputError(FLAGS_model,
+                             "the model has no joint_limits_deg to draw candidate poses "
+                             "within: give --candidates=FILE (poses the arm can reach) or "
+                             "joint limits in the model");
+  }
+  if (FLAGS_num_candidates > kMaxCandidates) {
+    throw armcal::InputError("", "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
+                                     " is more than the 1000000 a plan takes");
+  }
+  if (FLAGS_num_candidates < FLAGS_num_poses) {
+    throw armcal::InputError("",
+                             "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
+                                 " is less than --num_poses=" + std::to_string(FLAGS_num_poses));
+  }
+  Candidates candidates;
+  if (FLAGS_seats.empty()) {
+    for (Eigen::VectorXd& q : armcal::RandomCandidates(model, FLAGS_num_candidates, FLAGS_seed)) {
+      candidates.poses.push_back({std::move(q), ""});
     }
-    if (outside > 0) {
-      warnings.push_back(FLAGS_candidates + ": " + std::to_string(outside) +
-                         (outside == 1 ? " candidate pose" : " candidate poses") +
-                         " outside the model's joint limits left out (the first at line " +
-                         first_outside + ")");
-    }
-    if (repeated > 0) {
-      warnings.push_back(FLAGS_candidates + ": " + std::to_string(repeated) +
-                         (repeated == 1 ? " id names" : " ids name") +
-                         " a candidate pose already named (the first, " + first_repeated +
-                         "): plan.csv names its poses by these ids");
-    }
-    if (candidates.size() > static_cast<size_t>(kMaxCandidates)) {
-      throw armcal::InputError(FLAGS_candidates, std::to_string(candidates.size()) +
-                                                     " candidate poses within the joint limits "
-                                                     "are more than the 1000000 a plan takes");
-    }
-    if (static_cast<int>(candidates.size()) < FLAGS_num_poses) {
-      throw armcal::InputError(FLAGS_candidates, "--num_poses=" + std::to_string(FLAGS_num_poses) +
-                                                     " is more than the " +
-                                                     std::to_string(candidates.size()) +
-                                                     " candidate poses within the joint limits");
-    }
-    candidates_source = FLAGS_candidates;
+    candidates.source = std::to_string(FLAGS_num_candidates) +
+                        " random poses within the joint limits, seed " + std::to_string(FLAGS_seed);
   } else {
-    if (model.joint_limits.empty()) {
-      throw armcal::InputError(FLAGS_model,
-                               "the model has no joint_limits_deg to draw candidate poses "
-                               "within: give --candidates=FILE (poses the arm can reach) or "
-                               "joint limits in the model");
+    std::map<std::string, armcal::io::SeatPlace> places;
+    const std::map<std::string, Eigen::Vector3d> seats =
+        armcal::io::LoadSeatPositions(FLAGS_seats, &places);
+    std::string error, unreachable;
+    auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error,
+                                          num_threads, &unreachable);
+    if (!touches) throw armcal::io::SeatError(FLAGS_seats, places, unreachable, error);
+    if (const int missed = FLAGS_num_candidates - static_cast<int>(touches->size())) {
+      warnings->push_back(FLAGS_seats + ": " + std::to_string(missed) + " of the " +
+                          std::to_string(FLAGS_num_candidates) +
+                          " candidate touches left out: no articulation within the joint limits "
+                          "from 40 random starts each (narrow joint limits?)");
     }
-    if (FLAGS_num_candidates > kMaxCandidates) {
-      throw armcal::InputError("", "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
-                                       " is more than the 1000000 a plan takes");
-    }
-    if (FLAGS_num_candidates < FLAGS_num_poses) {
-      throw armcal::InputError("",
-                               "--num_candidates=" + std::to_string(FLAGS_num_candidates) +
-                                   " is less than --num_poses=" + std::to_string(FLAGS_num_poses));
-    }
-    if (FLAGS_seats.empty()) {
-      for (Eigen::VectorXd& q : armcal::RandomCandidates(model, FLAGS_num_candidates, FLAGS_seed)) {
-        candidates.push_back({std::move(q), ""});
-      }
-      candidates_source = std::to_string(FLAGS_num_candidates) +
-                          " random poses within the joint limits, seed " +
-                          std::to_string(FLAGS_seed);
-    } else {
-      std::map<std::string, armcal::io::SeatPlace> places;
-      const std::map<std::string, Eigen::Vector3d> seats =
-          armcal::io::LoadSeatPositions(FLAGS_seats, &places);
-      std::string error, unreachable;
-      auto touches = armcal::SeatCandidates(model, seats, FLAGS_num_candidates, FLAGS_seed, &error,
-                                            num_threads, &unreachable);
-      if (!touches) throw armcal::io::SeatError(FLAGS_seats, places, unreachable, error);
-      if (const int missed = FLAGS_num_candidates - static_cast<int>(touches->size())) {
-        warnings.push_back(FLAGS_seats + ": " + std::to_string(missed) + " of the " +
-                           std::to_string(FLAGS_num_candidates) +
-                           " candidate touches left out: no articulation within the joint limits "
-                           "from 40 random starts each (narrow joint limits?)");
-      }
-      candidates = std::move(*touches);
-      candidates_source = std::to_string(candidates.size()) + " touches of the " +
-                          std::to_string(seats.size()) + " seats of " + FLAGS_seats +
-                          " (inverse kinematics from random starts, seed " +
-                          std::to_string(FLAGS_seed) + ")";
-    }
-    ids.assign(candidates.size(), "");
+    candidates.poses = std::move(*touches);
+    candidates.source = std::to_string(candidates.poses.size()) + " touches of the " +
+                        std::to_string(seats.size()) + " seats of " + FLAGS_seats +
+                        " (inverse kinematics from random starts, seed " +
+                        std::to_string(FLAGS_seed) + ")";
   }
-  if (!FLAGS_existing.empty()) {
-    options.existing = armcal::io::LoadExistingPoses(FLAGS_existing, n, &warnings);
-  }
-  if (!FLAGS_artifacts.empty()) {
-    std::set<std::string> seats;
-    for (const armcal::SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
-    for (const armcal::PlanCandidate& c : candidates) {
-      if (!c.seat.empty()) seats.insert(c.seat);
-    }
-    options.existing.lengths = armcal::io::LoadArtifacts(FLAGS_artifacts, &seats, &warnings);
-  }
+  candidates.ids.assign(candidates.poses.size(), "");
+  return candidates;
+}
 
-  std::string error;
-  const std::optional<armcal::PlanResult> plan =
-      armcal::PlanPoses(model, candidates, options, &error);
-  if (!plan) throw armcal::InputError("", error);
-
-  armcal::report::PlanReport report;
-  report.result = &*plan;
-  report.model_path = FLAGS_model;
-  report.convention = model.convention;
-  report.candidates = candidates_source;
-  report.existing_path = FLAGS_existing;
-  report.artifacts_path = FLAGS_artifacts;
-  report.num_candidates = static_cast<int>(candidates.size());
-  report.noise_mm = FLAGS_noise_mm;
-  report.warnings = warnings;
-  report.warnings.insert(report.warnings.end(), plan->warnings.begin(), plan->warnings.end());
-  const bool touches = std::any_of(candidates.begin(), candidates.end(),
+// plan.csv (id,q1..qN[,seat], deg), with the report's poses filled in.
+// Poses without an id are p1, p2, …, skipping the existing poses' ids, so
+// that the files can be merged (an earlier plan's p1..p30: these p31, …).
+std::string PlanCsv(const Candidates& candidates, const armcal::Observations& existing,
+                    int num_joints, armcal::report::PlanReport* report) {
+  const bool touches = std::any_of(candidates.poses.begin(), candidates.poses.end(),
                                    [](const armcal::PlanCandidate& c) { return !c.seat.empty(); });
   std::string csv = "id";
-  for (int j = 1; j <= n; ++j) csv += ",q" + std::to_string(j);
+  for (int j = 1; j <= num_joints; ++j) csv += ",q" + std::to_string(j);
   csv += touches ? ",seat\n" : "\n";
-  // Poses without an id are p1, p2, …, skipping the existing poses' ids, so
-  // that the files can be merged (an earlier plan's p1..p30: these p31, …).
   std::set<std::string> taken;
-  for (const armcal::ReferencePoint& p : options.existing.points) taken.insert(p.id);
-  for (const armcal::SeatTouch& t : options.existing.seat_touches) taken.insert(t.id);
+  for (const armcal::ReferencePoint& p : existing.points) taken.insert(p.id);
+  for (const armcal::SeatTouch& t : existing.seat_touches) taken.insert(t.id);
   int next_id = 1;
   auto fresh_id = [&] {
     std::string id;
@@ -306,19 +286,69 @@ int Run() {
     while (taken.count(id));
     return id;
   };
-  for (size_t k = 0; k < plan->poses.size(); ++k) {
-    const int c = plan->poses[k];
-    const std::string id = ids[c].empty() ? fresh_id() : ids[c];
-    report.ids.push_back(id);
-    report.joints_rad.push_back(candidates[c].joints_rad);
-    report.seats.push_back(candidates[c].seat);
+  for (const int c : report->result->poses) {
+    const armcal::PlanCandidate& pose = candidates.poses[c];
+    const std::string id = candidates.ids[c].empty() ? fresh_id() : candidates.ids[c];
+    report->ids.push_back(id);
+    report->joints_rad.push_back(pose.joints_rad);
+    report->seats.push_back(pose.seat);
     csv += armcal::io::CsvField(id);
-    for (int j = 0; j < n; ++j) {
-      csv += "," + armcal::io::FormatFixed(armcal::RadToDeg(candidates[c].joints_rad[j]), 6);
+    for (int j = 0; j < num_joints; ++j) {
+      csv += "," + armcal::io::FormatFixed(armcal::RadToDeg(pose.joints_rad[j]), 6);
     }
-    if (touches) csv += "," + armcal::io::CsvField(candidates[c].seat);
+    if (touches) csv += "," + armcal::io::CsvField(pose.seat);
     csv += "\n";
   }
+  return csv;
+}
+
+int Run() {
+  armcal::app::RequireFlag("model", FLAGS_model);
+  armcal::app::RequireFlag("out", FLAGS_out);
+  armcal::io::RefuseToOverwriteInputs(
+      {FLAGS_out, FLAGS_report},
+      {FLAGS_model, FLAGS_candidates, FLAGS_existing, FLAGS_artifacts, FLAGS_seats});
+  armcal::io::CheckOutputsCanBeWritten({FLAGS_out, FLAGS_report});
+  int num_threads = 0;
+  armcal::PlanOptions options = OptionsFromFlags(&num_threads);
+  std::vector<std::string> warnings;
+  const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);
+  const int n = model.num_joints();
+  if (!FLAGS_candidates.empty() && !FLAGS_seats.empty()) {
+    throw armcal::InputError("", "--seats draws the candidates: give it or --candidates, not both");
+  }
+  const Candidates candidates = !FLAGS_candidates.empty()
+                                    ? CandidatesFromFile(model, &warnings)
+                                    : DrawnCandidates(model, num_threads, &warnings);
+  if (!FLAGS_existing.empty()) {
+    options.existing = armcal::io::LoadExistingPoses(FLAGS_existing, n, &warnings);
+  }
+  if (!FLAGS_artifacts.empty()) {
+    std::set<std::string> seats;
+    for (const armcal::SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
+    for (const armcal::PlanCandidate& c : candidates.poses) {
+      if (!c.seat.empty()) seats.insert(c.seat);
+    }
+    options.existing.lengths = armcal::io::LoadArtifacts(FLAGS_artifacts, &seats, &warnings);
+  }
+
+  std::string error;
+  const std::optional<armcal::PlanResult> plan =
+      armcal::PlanPoses(model, candidates.poses, options, &error);
+  if (!plan) throw armcal::InputError("", error);
+
+  armcal::report::PlanReport report;
+  report.result = &*plan;
+  report.model_path = FLAGS_model;
+  report.convention = model.convention;
+  report.candidates = candidates.source;
+  report.existing_path = FLAGS_existing;
+  report.artifacts_path = FLAGS_artifacts;
+  report.num_candidates = static_cast<int>(candidates.poses.size());
+  report.noise_mm = FLAGS_noise_mm;
+  report.warnings = warnings;
+  report.warnings.insert(report.warnings.end(), plan->warnings.begin(), plan->warnings.end());
+  const std::string csv = PlanCsv(candidates, options.existing, n, &report);
   armcal::io::AtomicOutputSet outputs;
   outputs.Add(FLAGS_out, csv);
   if (!FLAGS_report.empty()) outputs.Add(FLAGS_report, armcal::report::PlanJson(report));
