@@ -65,6 +65,118 @@ constexpr char kUsage[] =
     "FK(written reading) plus the requested noise. With --perturb_* the model is\n"
     "first perturbed (seeded from --seed as well) and --out_model keeps that truth.";
 
+// Three numbers a,b,c of --flag.
+Eigen::Vector3d Vector3Flag(const std::string& flag, const std::string& text) {
+  const std::vector<std::string> parts = armcal::app::SplitList(text);
+  Eigen::Vector3d v;
+  for (int k = 0; k < 3 && parts.size() == 3; ++k) {
+    const auto value = armcal::io::ParseFiniteDouble(parts[k]);
+    if (!value) break;
+    v[k] = *value;
+    if (k == 2) return v;
+  }
+  throw armcal::InputError("", "--" + flag + " expects three numbers a,b,c, got \"" + text + "\"");
+}
+
+// The simulation's options from the flags, with the --seats file read.
+armcal::sim::SimulationOptions OptionsFromFlags(
+    std::map<std::string, armcal::io::SeatPlace>* seat_places) {
+  armcal::sim::SimulationOptions options;
+  options.num_poses = FLAGS_num_poses;
+  options.noise_mm = FLAGS_noise_mm;
+  options.joint_noise_deg = FLAGS_joint_noise_deg;
+  options.seed = FLAGS_seed;
+  if (!FLAGS_seats.empty()) {
+    options.seats = armcal::io::LoadSeatPositions(FLAGS_seats, seat_places);
+    options.touches_per_seat = FLAGS_touches_per_seat;
+    options.touch_noise_mm = FLAGS_touch_noise_mm;
+  }
+  if (!FLAGS_frame_rotation_deg.empty() || !FLAGS_frame_translation_mm.empty()) {
+    options.instrument_frame = true;
+    if (!FLAGS_frame_rotation_deg.empty()) {
+      options.frame_rotation_deg = Vector3Flag("frame_rotation_deg", FLAGS_frame_rotation_deg);
+    }
+    if (!FLAGS_frame_translation_mm.empty()) {
+      options.frame_translation_mm =
+          Vector3Flag("frame_translation_mm", FLAGS_frame_translation_mm);
+    }
+  }
+  if (!FLAGS_artifacts_out.empty() && options.seats.empty()) {
+    throw armcal::InputError("", "--artifacts_out needs --seats");
+  }
+  if (!armcal::IsSigmaMm(FLAGS_length_sigma_mm)) {
+    throw armcal::InputError(
+        "", std::string("--length_sigma_mm must be a σ of ") + armcal::kSigmaMmRange);
+  }
+  std::string why;
+  if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);
+  return options;
+}
+
+// The seat pairs of --artifacts_out: --lengths, or consecutive seats in
+// name order.
+std::vector<std::pair<std::string, std::string>> LengthPairs(
+    const std::map<std::string, Eigen::Vector3d>& seats) {
+  std::vector<std::pair<std::string, std::string>> pairs;
+  if (FLAGS_lengths.empty()) {
+    for (auto it = seats.begin(); it != seats.end() && std::next(it) != seats.end(); ++it) {
+      pairs.emplace_back(it->first, std::next(it)->first);
+    }
+  } else {
+    for (const std::string& pair : armcal::app::SplitList(FLAGS_lengths)) {
+      const size_t dash = pair.find('-');
+      const std::string a = pair.substr(0, dash),
+                        b = dash == std::string::npos ? "" : pair.substr(dash + 1);
+      if (!seats.count(a) || !seats.count(b) || a == b) {
+        throw armcal::InputError(
+            "", "--lengths: \"" + pair + "\" is not a pair of two seats of " + FLAGS_seats);
+      }
+      pairs.emplace_back(a, b);
+    }
+  }
+  if (pairs.empty()) throw armcal::InputError("", "--artifacts_out needs at least two seats");
+  return pairs;
+}
+
+// The model perturbed by --perturb_length_mm and --perturb_angle_deg.
+armcal::ArmModel PerturbedTruth(const armcal::ArmModel& model) {
+  // A stream of its own, so that perturbing does not change the poses.
+  armcal::sim::Rng rng(FLAGS_seed ^ 0x9e3779b97f4a7c15ULL);
+  armcal::ArmModel truth =
+      armcal::sim::PerturbModel(model, FLAGS_perturb_length_mm, FLAGS_perturb_angle_deg, &rng);
+  truth.name += "-perturbed";
+  std::string why;
+  if (!truth.IsValid(&why)) {  // --out_model must load again
+    std::string flags;
+    if (FLAGS_perturb_length_mm > 0.0) {
+      flags = "--perturb_length_mm=" + armcal::io::FormatShortest(FLAGS_perturb_length_mm);
+    }
+    if (FLAGS_perturb_angle_deg > 0.0) {
+      flags += (flags.empty() ? "" : " or ") + std::string("--perturb_angle_deg=") +
+               armcal::io::FormatShortest(FLAGS_perturb_angle_deg);
+    }
+    throw armcal::InputError("", flags + " is too large: in the perturbed truth, " + why);
+  }
+  return truth;
+}
+
+// The pose file's comment: what made it.
+std::string CsvComment(const armcal::ArmModel& truth, const armcal::sim::SimulationOptions& options,
+                       bool perturbed) {
+  char comment[512];
+  std::snprintf(comment, sizeof(comment),
+                "simulated by armcal_simulate %s from model \"%s\": %d poses, seed %llu,\n"
+                "noise %g mm on x,y,z, encoder noise %g deg%s%s",
+                armcal::kVersion, truth.name.c_str(), options.num_poses,
+                static_cast<unsigned long long>(options.seed), options.noise_mm,
+                options.joint_noise_deg, perturbed ? ", perturbed truth" : "",
+                options.instrument_frame ? ", points in an instrument frame" : "");
+  if (options.seats.empty()) return comment;
+  return comment + ("\n" + std::to_string(options.seats.size()) + " seats x " +
+                    std::to_string(options.touches_per_seat) + " touches, touch noise " +
+                    armcal::io::FormatShortest(options.touch_noise_mm) + " mm");
+}
+
 int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
   armcal::app::RequireFlag("out", FLAGS_out);
@@ -83,85 +195,17 @@ int Run() {
   std::vector<std::string> warnings;
   armcal::ArmModel truth = armcal::io::LoadModel(FLAGS_model, &warnings);
   armcal::app::PrintWarnings("armcal_simulate", warnings);
-
-  armcal::sim::SimulationOptions options;
   std::map<std::string, armcal::io::SeatPlace> seat_places;
-  options.num_poses = FLAGS_num_poses;
-  options.noise_mm = FLAGS_noise_mm;
-  options.joint_noise_deg = FLAGS_joint_noise_deg;
-  options.seed = FLAGS_seed;
-  if (!FLAGS_seats.empty()) {
-    options.seats = armcal::io::LoadSeatPositions(FLAGS_seats, &seat_places);
-    options.touches_per_seat = FLAGS_touches_per_seat;
-    options.touch_noise_mm = FLAGS_touch_noise_mm;
-  }
-  auto vector3 = [](const std::string& flag, const std::string& text) {
-    const std::vector<std::string> parts = armcal::app::SplitList(text);
-    Eigen::Vector3d v;
-    for (int k = 0; k < 3 && parts.size() == 3; ++k) {
-      const auto value = armcal::io::ParseFiniteDouble(parts[k]);
-      if (!value) break;
-      v[k] = *value;
-      if (k == 2) return v;
-    }
-    throw armcal::InputError("",
-                             "--" + flag + " expects three numbers a,b,c, got \"" + text + "\"");
-  };
-  if (!FLAGS_frame_rotation_deg.empty() || !FLAGS_frame_translation_mm.empty()) {
-    options.instrument_frame = true;
-    if (!FLAGS_frame_rotation_deg.empty()) {
-      options.frame_rotation_deg = vector3("frame_rotation_deg", FLAGS_frame_rotation_deg);
-    }
-    if (!FLAGS_frame_translation_mm.empty()) {
-      options.frame_translation_mm = vector3("frame_translation_mm", FLAGS_frame_translation_mm);
-    }
-  }
-  if (!FLAGS_artifacts_out.empty() && options.seats.empty()) {
-    throw armcal::InputError("", "--artifacts_out needs --seats");
-  }
-  if (!armcal::IsSigmaMm(FLAGS_length_sigma_mm)) {
-    throw armcal::InputError(
-        "", std::string("--length_sigma_mm must be a σ of ") + armcal::kSigmaMmRange);
-  }
-  std::string why;
-  if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);
-
-  const bool perturb = FLAGS_perturb_length_mm > 0.0 || FLAGS_perturb_angle_deg > 0.0;
-  if (perturb) {
-    // A stream of its own, so that perturbing does not change the poses.
-    armcal::sim::Rng rng(FLAGS_seed ^ 0x9e3779b97f4a7c15ULL);
-    truth =
-        armcal::sim::PerturbModel(truth, FLAGS_perturb_length_mm, FLAGS_perturb_angle_deg, &rng);
-    truth.name += "-perturbed";
-    if (!truth.IsValid(&why)) {  // --out_model must load again
-      std::string flags;
-      if (FLAGS_perturb_length_mm > 0.0) {
-        flags = "--perturb_length_mm=" + armcal::io::FormatShortest(FLAGS_perturb_length_mm);
-      }
-      if (FLAGS_perturb_angle_deg > 0.0) {
-        flags += (flags.empty() ? "" : " or ") + std::string("--perturb_angle_deg=") +
-                 armcal::io::FormatShortest(FLAGS_perturb_angle_deg);
-      }
-      throw armcal::InputError("", flags + " is too large: in the perturbed truth, " + why);
-    }
-  }
-  char comment[512];
-  std::snprintf(comment, sizeof(comment),
-                "simulated by armcal_simulate %s from model \"%s\": %d poses, seed %llu,\n"
-                "noise %g mm on x,y,z, encoder noise %g deg%s%s",
-                armcal::kVersion, truth.name.c_str(), options.num_poses,
-                static_cast<unsigned long long>(options.seed), options.noise_mm,
-                options.joint_noise_deg, perturb ? ", perturbed truth" : "",
-                options.instrument_frame ? ", points in an instrument frame" : "");
-  std::string seat_comment;
-  if (!options.seats.empty()) {
-    seat_comment = "\n" + std::to_string(options.seats.size()) + " seats x " +
-                   std::to_string(options.touches_per_seat) + " touches, touch noise " +
-                   armcal::io::FormatShortest(options.touch_noise_mm) + " mm";
-  }
+  const armcal::sim::SimulationOptions options = OptionsFromFlags(&seat_places);
+  // Before the simulation, which may take long: the pairs are the user's.
+  const auto length_pairs = FLAGS_artifacts_out.empty()
+                                ? std::vector<std::pair<std::string, std::string>>()
+                                : LengthPairs(options.seats);
+  const bool perturbed = FLAGS_perturb_length_mm > 0.0 || FLAGS_perturb_angle_deg > 0.0;
+  if (perturbed) truth = PerturbedTruth(truth);
   std::string csv;
   try {
-    csv = armcal::sim::SimulatePosesCsv(truth, options, comment + seat_comment);
+    csv = armcal::sim::SimulatePosesCsv(truth, options, CsvComment(truth, options, perturbed));
   } catch (const armcal::sim::UnreachableSeat& e) {
     throw armcal::io::SeatError(FLAGS_seats, seat_places, e.seat(), e.what());
   }
@@ -173,26 +217,8 @@ int Run() {
                     truth, std::string("truth written by armcal_simulate ") + armcal::kVersion));
   }
   if (!FLAGS_artifacts_out.empty()) {
-    std::vector<std::pair<std::string, std::string>> pairs;
-    if (FLAGS_lengths.empty()) {
-      for (auto it = options.seats.begin(); std::next(it) != options.seats.end(); ++it) {
-        pairs.emplace_back(it->first, std::next(it)->first);
-      }
-    } else {
-      for (const std::string& pair : armcal::app::SplitList(FLAGS_lengths)) {
-        const size_t dash = pair.find('-');
-        const std::string a = pair.substr(0, dash),
-                          b = dash == std::string::npos ? "" : pair.substr(dash + 1);
-        if (!options.seats.count(a) || !options.seats.count(b) || a == b) {
-          throw armcal::InputError(
-              "", "--lengths: \"" + pair + "\" is not a pair of two seats of " + FLAGS_seats);
-        }
-        pairs.emplace_back(a, b);
-      }
-    }
-    if (pairs.empty()) throw armcal::InputError("", "--artifacts_out needs at least two seats");
     outputs.Add(FLAGS_artifacts_out,
-                armcal::sim::LengthsYaml(options.seats, pairs, FLAGS_length_sigma_mm));
+                armcal::sim::LengthsYaml(options.seats, length_pairs, FLAGS_length_sigma_mm));
   }
   if (FLAGS_out == "-") {
     outputs.Commit();

@@ -280,6 +280,23 @@ TEST(Apps, BadInputIsOneLineExitOneAndNoOutput) {
                               " --out=" + dir.File("s.csv") + " --num_poses=5 --seats=" + seats),
                    "armcal_plan", seats + ":3:3: seat Z at (9000, 0, 0) mm: no articulation");
   EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
+  // Pairs of --lengths that are not two of the seats fail before the
+  // simulation: here before seat Z is found out of reach.
+  for (const char* lengths : {"A-Q", "A-A", "AZ"}) {
+    ExpectCleanError(
+        RunCommand(Bin("armcal_simulate") + " --model=" + kNominal + " --out=" + dir.File("s.csv") +
+                   " --num_poses=0 --seats=" + seats + " --artifacts_out=" + dir.File("l.yaml") +
+                   " --lengths=" + lengths),
+        "armcal_simulate",
+        "--lengths: \"" + std::string(lengths) + "\" is not a pair of two seats of " + seats);
+  }
+  ExpectCleanError(RunCommand(Bin("armcal_simulate") + " --model=" + kNominal +
+                              " --out=" + dir.File("s.csv") + " --num_poses=0 --seats=" +
+                              dir.Write("one.yaml", "seats:\n  A: [600, 300, 100]\n") +
+                              " --artifacts_out=" + dir.File("l.yaml")),
+                   "armcal_simulate", "--artifacts_out needs at least two seats");
+  EXPECT_FALSE(std::filesystem::exists(dir.File("s.csv")));
+  EXPECT_FALSE(std::filesystem::exists(dir.File("l.yaml")));
 }
 
 TEST(Apps, RefusesToWriteOverAnInput) {
