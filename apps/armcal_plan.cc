@@ -317,12 +317,13 @@ int Run() {
   if (!FLAGS_candidates.empty() && !FLAGS_seats.empty()) {
     throw armcal::InputError("", "--seats draws the candidates: give it or --candidates, not both");
   }
-  const Candidates candidates = !FLAGS_candidates.empty()
-                                    ? CandidatesFromFile(model, &warnings)
-                                    : DrawnCandidates(model, num_threads, &warnings);
+  // Before the candidates, which may take long to draw (seat touches).
   if (!FLAGS_existing.empty()) {
     options.existing = armcal::io::LoadExistingPoses(FLAGS_existing, n, &warnings);
   }
+  const Candidates candidates = !FLAGS_candidates.empty()
+                                    ? CandidatesFromFile(model, &warnings)
+                                    : DrawnCandidates(model, num_threads, &warnings);
   if (!FLAGS_artifacts.empty()) {
     std::set<std::string> seats;
     for (const armcal::SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
