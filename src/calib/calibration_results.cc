@@ -86,6 +86,19 @@ void Calibration::ReportIdentifiability() {
     report.coupling = DescribeCoupling(*analysis, c, free_columns, AnalysisOptions());
     ident.couplings.push_back(report);
   }
+  // More held than the structure's nullity at the solution: couplings of the
+  // starting model that the values at the solution break slightly. How
+  // slightly, for each: the smallest singular value with it freed.
+  const int nullity = static_cast<int>(names_.size()) - final_generic_.rank;
+  const int coupled = static_cast<int>(
+      std::count_if(ident.couplings.begin(), ident.couplings.end(),
+                    [](const CouplingReport& r) { return r.kind != HoldReason::kUnexcited; }));
+  for (CouplingReport& r : ident.couplings) {
+    if (coupled <= nullity || r.kind != HoldReason::kStructural) continue;
+    std::vector<int> with = free_columns;
+    with.push_back(Column(r.coupling.held));
+    r.freed_singular_value = RelativeMinSingularValue(final_generic_, with);
+  }
   std::sort(ident.couplings.begin(), ident.couplings.end(),
             [&](const CouplingReport& a, const CouplingReport& b) {
               return Column(a.coupling.held) < Column(b.coupling.held);

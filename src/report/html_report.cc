@@ -706,6 +706,11 @@ void CouplingsSection(std::ostream& out, const IdentifiabilityReport& id) {
         << "): " << Escape(readable)
         << " — moving these together changes no prediction, so only their combination is "
            "determined.";
+    if (c.freed_singular_value && *c.freed_singular_value > id.threshold) {
+      out << " (Exactly so in the starting model; the values at the solution break it only "
+             "slightly: freed alone, it would add a singular value of "
+          << F("%.2g", *c.freed_singular_value) << "·σ₁.)";
+    }
     if (readable != c.coupling.relation) {
       out << "<details><summary>every term</summary>" << Escape(c.coupling.relation)
           << "</details>";

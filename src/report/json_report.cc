@@ -86,6 +86,25 @@ std::string DescribeRank(const IdentifiabilityReport& id) {
     text += "; these poses leave " + std::to_string(-extra) + " direction" +
             (extra == -1 ? "" : "s") + " open that other poses would fix";
   }
+  // Held as couplings of the starting model, counted at the solution.
+  int coupled = 0;
+  std::string freed;  // each that the structure at the solution determines, alone
+  for (const CouplingReport& c : id.couplings) {
+    coupled += c.kind != HoldReason::kUnexcited;
+    if (c.freed_singular_value && *c.freed_singular_value > id.threshold) {
+      freed += (freed.empty() ? "" : ", ") + c.coupling.held + " " +
+               io::FormatPrintf("%.2g", *c.freed_singular_value) + "·σ₁";
+    }
+  }
+  const int counted = coupled - (id.num_parameters - id.structural_rank);
+  if (counted > 0 && !freed.empty()) {
+    text += std::string(extra == 0 ? ", which" : "; the structural rank") + " counts " +
+            (counted == 1 ? "one direction" : std::to_string(counted) + " directions") +
+            " that the mask holds: " + (counted == 1 ? "a coupling" : "couplings") +
+            " of the starting model that the values at the solution break only slightly "
+            "(freed alone: " +
+            freed + ")";
+  }
   return text + ")";
 }
 
@@ -167,7 +186,9 @@ json IdentifiabilityJson(const CalibrationResult& r) {
                          {"partners", c.coupling.partners},
                          {"relation", c.coupling.relation},
                          {"coefficients", coefficients},
-                         {"kind", HoldReasonName(c.kind)}});
+                         {"kind", HoldReasonName(c.kind)},
+                         {"freed_singular_value",
+                          c.freed_singular_value ? Num(*c.freed_singular_value) : json(nullptr)}});
   }
   return {
       {"num_parameters", id.num_parameters},

@@ -261,6 +261,66 @@ TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
             "would fix)");
 }
 
+// Joints 2 and 3 coaxial in the model (a2 = 0, alpha2 = 0): theta2 with
+// theta3 and d2 with d3 are coupled there, and held. The truth tilts axis 3
+// by a few hundredths of a degree, and so does the estimate, which makes
+// those directions nearly but not exactly null at the solution: the ranks
+// count them, and the words say that two of them are held all the same.
+TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
+  ArmModel nominal;
+  nominal.name = "coaxial";
+  nominal.links = {{0.0, 300.0, 0.0, -kPi / 2},
+                   {0.0, 0.0, 0.0, 0.0},
+                   {0.0, 50.0, 400.0, kPi / 2},
+                   {0.0, 0.0, 300.0, -kPi / 2}};
+  nominal.probe.l = 100.0;
+  sim::Rng rng(2);
+  const Observations data =
+      testing::SimulateObservations(testing::Perturbed(nominal, 0.3, 0.05, &rng), 80, 0.02, 2);
+  CalibrationOptions options;
+  options.noise_mm = 0.02;
+  std::string error;
+  const auto r = Calibrate(nominal, nominal, data, options, &error);
+  ASSERT_TRUE(r) << error;
+  const IdentifiabilityReport& id = r->identifiability;
+  EXPECT_EQ(id.num_parameters, 17);
+  EXPECT_EQ(id.structural_rank, 15);
+  EXPECT_EQ(id.rank, 15);
+  EXPECT_EQ(id.num_free, 13);
+  std::vector<std::string> held;
+  for (const CouplingReport& c : id.couplings) {
+    held.push_back(c.coupling.held);
+    ASSERT_TRUE(c.freed_singular_value) << c.coupling.held;
+    if (c.coupling.held == "theta3" || c.coupling.held == "d3") {
+      EXPECT_GT(*c.freed_singular_value, 1e-6) << c.coupling.held;
+      EXPECT_LT(*c.freed_singular_value, 1e-3) << c.coupling.held;
+    } else {  // the last link's, exact for any values
+      EXPECT_LT(*c.freed_singular_value, 1e-10) << c.coupling.held;
+    }
+  }
+  EXPECT_EQ(held, (std::vector<std::string>{"theta3", "d3", "theta4", "alpha4"}));
+  const std::string words = report::DescribeRank(id);
+  EXPECT_EQ(words.rfind("rank 15 of 17 (structural 15, which counts 2 directions that the mask "
+                        "holds: couplings of the starting model that the values at the solution "
+                        "break only slightly (freed alone: theta3 ",
+                        0),
+            0u)
+      << words;
+  EXPECT_NE(words.find("·σ₁, d3 "), std::string::npos) << words;
+  const std::string end = "·σ₁))";
+  EXPECT_EQ(words.substr(words.size() - end.size()), end) << words;
+  // The seed arm holds what its nullity says: no such words, nothing freed.
+  sim::SimulationOptions seed_poses;
+  seed_poses.num_poses = 50;
+  seed_poses.noise_mm = 0.05;
+  const auto seed = Calibrate(Nominal(), Nominal(), Simulate(seed_poses), {}, &error);
+  ASSERT_TRUE(seed) << error;
+  EXPECT_EQ(report::DescribeRank(seed->identifiability), "rank 23 of 25 (structural 23)");
+  for (const CouplingReport& c : seed->identifiability.couplings) {
+    EXPECT_FALSE(c.freed_singular_value) << c.coupling.held;
+  }
+}
+
 // A 3-joint arm whose shoulder axes meet and whose probe stays at one
 // distance from that point: its reach is a sphere, and seat S0, given to a
 // millionth of a millimetre, lies just off it, so the starting model's

@@ -227,6 +227,13 @@ struct ParameterEstimate {
 struct CouplingReport {
   Coupling coupling;
   HoldReason kind = HoldReason::kStructural;  // kStructural, kUnexcited or kUser
+  // Where the mask holds more than the structure's nullity at the solution,
+  // for each structural hold: the smallest singular value (relative to σ₁)
+  // of the free columns with this one freed, for generic data at the
+  // solution. Above the rank threshold, the values at the solution break
+  // this coupling of the starting model slightly (joints coaxial in the
+  // model, a little apart in the estimate), and the ranks count it.
+  std::optional<double> freed_singular_value;
 };
 
 /// Consecutive joint axes within CalibrationOptions::near_parallel_deg of

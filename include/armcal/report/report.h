@@ -58,7 +58,13 @@ std::string DescribeBaseFrame(const BaseFrame& frame);
 /// why: above it, the extra singular values are null directions of
 /// noise-free data that the residuals make non-zero (a rotation of the arm
 /// with its seats rotates the residuals), not information; below it,
-/// these poses leave directions open that other poses would fix.
+/// these poses leave directions open that other poses would fix. Where the
+/// ranks count directions the mask holds (CouplingReport::
+/// freed_singular_value), it says how many, and what each held parameter
+/// would add freed alone: "rank 15 of 17 (structural 15, which counts 2
+/// directions that the mask holds: couplings of the starting model that the
+/// values at the solution break only slightly (freed alone: theta3
+/// 0.00018·σ₁, d3 0.00019·σ₁))".
 std::string DescribeRank(const IdentifiabilityReport& id);
 
 }  // namespace armcal::report
