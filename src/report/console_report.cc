@@ -38,7 +38,7 @@ std::string SigmaCell(const CalibrationResult& r, const std::string& name) {
 
 // One row per joint in the seed Table 3 layout (a, d, Δθ, α[, β]), each
 // cell from `cell`.
-void JointTable(std::ostringstream& out, const CalibrationResult& r, bool beta,
+void JointTable(std::ostream& out, const CalibrationResult& r, bool beta,
                 std::string (*cell)(const CalibrationResult&, const std::string&)) {
   out << "   i      a_i [mm]       d_i [mm]    Δθ_i [deg]     α_i [deg]"
       << (beta ? "     β_i [deg]" : "") << "\n";
@@ -61,7 +61,7 @@ void JointTable(std::ostringstream& out, const CalibrationResult& r, bool beta,
   }
 }
 
-void ErrorTable(std::ostringstream& out, const char* title, const ErrorStatistics& s) {
+void ErrorTable(std::ostream& out, const char* title, const ErrorStatistics& s) {
   out << title << " (" << s.count << " poses; model − reference, mm)\n";
   out << "  dir        max        SD       ave        AA\n";
   const char* axis[3] = {"x", "y", "z"};
@@ -76,7 +76,7 @@ void ErrorTable(std::ostringstream& out, const char* title, const ErrorStatistic
 
 // "title: statistic X mm observed, Y mm predicted (ratio; p; σ from)", the
 // statistic `scale` times the check's RMS (2 for SPAT's 2·RMS).
-void PredictionLine(std::ostringstream& out, const std::string& title, const char* statistic,
+void PredictionLine(std::ostream& out, const std::string& title, const char* statistic,
                     double scale, const PredictionCheck& check, const std::string& sigma_from) {
   out << title << ": " << statistic << " " << F("%.4f", scale * check.observed_rms_mm)
       << " mm observed, " << F("%.4f", scale * check.predicted_rms_mm) << " mm predicted ("
@@ -88,7 +88,7 @@ void PredictionLine(std::ostringstream& out, const std::string& title, const cha
   out << "; measurement σ from " << sigma_from << ")\n";
 }
 
-void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
+void PredictionLine(std::ostream& out, const CalibrationReport& report) {
   const PredictionCheck& check = *report.evaluation.validation_prediction;
   PredictionLine(out,
                  std::string("Validation against prediction") +
@@ -96,15 +96,15 @@ void PredictionLine(std::ostringstream& out, const CalibrationReport& report) {
                  "3-D RMS", 1.0, check, report.evaluation.measurement_sigma_from);
 }
 
-void LengthsLine(std::ostringstream& out, const std::string& title, const LengthSummary& before,
+void LengthsLine(std::ostream& out, const std::string& title, const LengthSummary& before,
                  const LengthSummary& after) {
   out << title << " (measured − model, mm): max |e| " << F("%.4f", before.max_abs_mm) << " -> "
       << F("%.4f", after.max_abs_mm) << ", RMS " << F("%.4f", before.rms_mm) << " -> "
       << F("%.4f", after.rms_mm) << "\n";
 }
 
-void SpatTable(std::ostringstream& out, const std::string& title,
-               const std::vector<SeatSpat>& before, const std::vector<SeatSpat>& after) {
+void SpatTable(std::ostream& out, const std::string& title, const std::vector<SeatSpat>& before,
+               const std::vector<SeatSpat>& after) {
   out << title
       << " (deviation from each seat's mean point, mm): seat, touches, max before -> after, "
          "2·RMS before -> after\n";
@@ -115,12 +115,9 @@ void SpatTable(std::ostringstream& out, const std::string& title,
   }
 }
 
-}  // namespace
-
-std::string ConsoleReport(const CalibrationReport& report) {
+// The parameters (seed Table 3) and their standard deviations.
+void ParameterTables(std::ostream& out, const CalibrationReport& report) {
   const CalibrationResult& r = *report.result;
-  std::ostringstream out;
-  const IdentifiabilityReport& id = r.identifiability;
   const bool beta = r.model.HasBeta();
   out << "Identified structural parameters of " << report.nominal->name << " (convention "
       << DhConventionName(r.model.convention)
@@ -133,6 +130,11 @@ std::string ConsoleReport(const CalibrationReport& report) {
         << "; report.json has the 95 % intervals and correlations)\n";
     JointTable(out, r, beta, SigmaCell);
   }
+}
+
+// The rank and couplings, the priors' share, the instrument frame and the fit.
+void IdentificationLines(std::ostream& out, const CalibrationResult& r) {
+  const IdentifiabilityReport& id = r.identifiability;
   out << "Identifiability: " << DescribeRank(id) << ", " << id.num_free
       << " free; condition number of the free set " << F("%.3g", id.free_condition_number) << "\n";
   for (const CouplingReport& c : id.couplings) {
@@ -169,84 +171,84 @@ std::string ConsoleReport(const CalibrationReport& report) {
                                      : " (the data do not show the starting model to be wrong)")
         << "\n";
   }
-  out << "\n";
-  if (report.evaluation.validation_before && report.evaluation.validation_after) {
-    ErrorTable(out, "Validation before calibration (seed Table 2)",
-               *report.evaluation.validation_before);
+}
+
+// The seed's Tables 2 and 4 (or the identification's), SPAT and lengths,
+// each with its prediction check.
+void EvaluationTables(std::ostream& out, const CalibrationReport& report) {
+  const Evaluation& e = report.evaluation;
+  if (e.validation_before && e.validation_after) {
+    ErrorTable(out, "Validation before calibration (seed Table 2)", *e.validation_before);
     // Where the aligned table below is the measure, this one says "as given".
     ErrorTable(out,
-               report.evaluation.validation_judged_aligned
-                   ? "Validation after calibration, as given (seed "
-                     "Table 4)"
-                   : "Validation after calibration (seed Table 4)",
-               *report.evaluation.validation_after);
-    if (report.evaluation.validation_prediction &&
-        !report.evaluation.validation_prediction->aligned) {
-      PredictionLine(out, report);
-    }
-  } else if (report.evaluation.identification_before.count > 0) {
-    ErrorTable(out, "Identification poses before calibration",
-               report.evaluation.identification_before);
-    ErrorTable(out, "Identification poses after calibration",
-               report.evaluation.identification_after);
-  } else if (report.evaluation.validation_spat_after.empty()) {
+               e.validation_judged_aligned ? "Validation after calibration, as given (seed "
+                                             "Table 4)"
+                                           : "Validation after calibration (seed Table 4)",
+               *e.validation_after);
+    if (e.validation_prediction && !e.validation_prediction->aligned) PredictionLine(out, report);
+  } else if (e.identification_before.count > 0) {
+    ErrorTable(out, "Identification poses before calibration", e.identification_before);
+    ErrorTable(out, "Identification poses after calibration", e.identification_after);
+  } else if (e.validation_spat_after.empty()) {
     out << "No reference points and no --validation: the seats' SPAT below shows the "
            "calibration.\n";
   }
-  if (report.evaluation.validation_after_aligned) {
+  if (e.validation_after_aligned) {
     ErrorTable(out, "Validation after calibration and best-fit alignment",
-               *report.evaluation.validation_after_aligned);
-    if (report.evaluation.validation_prediction &&
-        report.evaluation.validation_prediction->aligned) {
-      PredictionLine(out, report);
-    }
+               *e.validation_after_aligned);
+    if (e.validation_prediction && e.validation_prediction->aligned) PredictionLine(out, report);
   }
-  if (!report.evaluation.spat_after.empty())
-    SpatTable(out, "SPAT", report.evaluation.spat_before, report.evaluation.spat_after);
-  if (!report.evaluation.validation_spat_after.empty()) {
-    SpatTable(out, "Validation SPAT", report.evaluation.validation_spat_before,
-              report.evaluation.validation_spat_after);
-    out << "  all " << report.evaluation.validation_spat_after.size() << " seats: 2·RMS "
-        << F("%.4f", PooledTwoRms(report.evaluation.validation_spat_before)) << " -> "
-        << F("%.4f", PooledTwoRms(report.evaluation.validation_spat_after)) << "\n";
-    if (report.evaluation.validation_spat_prediction) {
+  if (!e.spat_after.empty()) SpatTable(out, "SPAT", e.spat_before, e.spat_after);
+  if (!e.validation_spat_after.empty()) {
+    SpatTable(out, "Validation SPAT", e.validation_spat_before, e.validation_spat_after);
+    out << "  all " << e.validation_spat_after.size() << " seats: 2·RMS "
+        << F("%.4f", PooledTwoRms(e.validation_spat_before)) << " -> "
+        << F("%.4f", PooledTwoRms(e.validation_spat_after)) << "\n";
+    if (e.validation_spat_prediction) {
       PredictionLine(out, "Validation SPAT against prediction", "2·RMS", 2.0,
-                     *report.evaluation.validation_spat_prediction,
-                     report.evaluation.validation_spat_sigma_from);
+                     *e.validation_spat_prediction, e.validation_spat_sigma_from);
     }
   }
-  if (report.evaluation.validation_lengths_after) {
-    LengthsLine(out, "Validation lengths", *report.evaluation.validation_lengths_before,
-                *report.evaluation.validation_lengths_after);
-    if (report.evaluation.validation_lengths_prediction) {
+  if (e.validation_lengths_after) {
+    LengthsLine(out, "Validation lengths", *e.validation_lengths_before,
+                *e.validation_lengths_after);
+    if (e.validation_lengths_prediction) {
       PredictionLine(out, "Validation lengths against prediction", "RMS", 1.0,
-                     *report.evaluation.validation_lengths_prediction,
-                     report.evaluation.validation_spat_sigma_from);
+                     *e.validation_lengths_prediction, e.validation_spat_sigma_from);
     }
   }
-  if (report.evaluation.lengths_after) {
-    LengthsLine(out, "Lengths", *report.evaluation.lengths_before,
-                *report.evaluation.lengths_after);
+  if (e.lengths_after) LengthsLine(out, "Lengths", *e.lengths_before, *e.lengths_after);
+}
+
+void OutlierLines(std::ostream& out, const RobustReport& robust) {
+  if (robust.outliers.empty()) return;
+  out << "Outliers (normalised residual, robust σ " << F("%.4f", robust.robust_sigma_mm) << " mm):";
+  // A file with thousands of gross errors would flood the terminal: the
+  // first ones by line, then a count.
+  constexpr size_t kListed = 20;
+  for (size_t k = 0; k < robust.outliers.size() && k < kListed; ++k) {
+    const OutlierReport& o = robust.outliers[k];
+    out << "\n  line " << o.source.line << (o.id.empty() ? "" : " (" + o.id + ")") << ": "
+        << F("%.4f", o.residual_mm) << " mm, " << F("%.1f", o.normalized_residual) << " σ"
+        << (o.rejected ? ", rejected" : "");
   }
-  if (!r.robust.outliers.empty()) {
-    out << "Outliers (normalised residual, robust σ " << F("%.4f", r.robust.robust_sigma_mm)
-        << " mm):";
-    // A file with thousands of gross errors would flood the terminal: the
-    // first ones by line, then a count.
-    constexpr size_t kListed = 20;
-    for (size_t k = 0; k < r.robust.outliers.size() && k < kListed; ++k) {
-      const OutlierReport& o = r.robust.outliers[k];
-      out << "\n  line " << o.source.line << (o.id.empty() ? "" : " (" + o.id + ")") << ": "
-          << F("%.4f", o.residual_mm) << " mm, " << F("%.1f", o.normalized_residual) << " σ"
-          << (o.rejected ? ", rejected" : "");
-    }
-    if (r.robust.outliers.size() > kListed) {
-      out << "\n  … and " << r.robust.outliers.size() - kListed
-          << " more (report.json's outliers and report.html list each)";
-    }
-    out << "\n";
+  if (robust.outliers.size() > kListed) {
+    out << "\n  … and " << robust.outliers.size() - kListed
+        << " more (report.json's outliers and report.html list each)";
   }
-  out << r.summary.BriefReport() << "\n";
+  out << "\n";
+}
+
+}  // namespace
+
+std::string ConsoleReport(const CalibrationReport& report) {
+  std::ostringstream out;
+  ParameterTables(out, report);
+  IdentificationLines(out, *report.result);
+  out << "\n";
+  EvaluationTables(out, report);
+  OutlierLines(out, report.result->robust);
+  out << report.result->summary.BriefReport() << "\n";
   for (const std::string& w : AllWarnings(report)) out << "warning: " << w << "\n";
   return out.str();
 }
