@@ -113,12 +113,18 @@ void Calibration::ReportIdentifiability() {
               " does not move the probe (its axis passes through the probe tip), so its "
               "readings tell nothing";
       }
+      const bool slightly =
+          c.freed_singular_value && *c.freed_singular_value > options_.rank_threshold;
       result_.warnings.push_back(
           "coupled parameters: " + ReadableRelation(c.coupling) + why + "; " + c.coupling.held +
           " is held at its initial value" +
           (Contains(held_for_priors_, Column(c.coupling.held))
                ? " (of the set, its prior is the tightest for its share of the coupling)"
-               : ""));
+               : "") +
+          (slightly ? " (exactly coupled in the starting model; the values at the solution break "
+                      "the coupling only slightly: freed alone, it would add a singular value of " +
+                          io::FormatPrintf("%.2g", *c.freed_singular_value) + "·σ₁)"
+                    : ""));
     }
   }
   // Fragile: nearly dependent in the data, and no prior to steady them.

@@ -309,6 +309,14 @@ TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
   EXPECT_NE(words.find("·σ₁, d3 "), std::string::npos) << words;
   const std::string end = "·σ₁))";
   EXPECT_EQ(words.substr(words.size() - end.size()), end) << words;
+  int said = 0;
+  for (const std::string& w : r->warnings) {
+    said += w.find(
+                " is held at its initial value (exactly coupled in the starting model; the "
+                "values at the solution break the coupling only slightly: freed alone, it "
+                "would add a singular value of ") != std::string::npos;
+  }
+  EXPECT_EQ(said, 2);
   // The seed arm holds what its nullity says: no such words, nothing freed.
   sim::SimulationOptions seed_poses;
   seed_poses.num_poses = 50;
