@@ -649,8 +649,9 @@ class Planning {
   // for a point.
   std::vector<int> seat_of_;
   bool plans_touches_ = false;
-  Eigen::MatrixXd candidate_jacobian_, existing_factor_, existing_information_, workspace_,
-      mean_information_, base_, ridge_;
+  Eigen::MatrixXd candidate_jacobian_, existing_factor_, existing_information_, workspace_, base_,
+      ridge_;
+  Eigen::VectorXd mean_information_;  // m̄_kk: the mean diagonal of one candidate's JᵀJ
   std::optional<CandidateRows> rows_;
   std::optional<Criterion> criterion_;
   std::map<std::set<std::string>, Eigen::MatrixXd> bases_;  // BaseFor, per touched set
