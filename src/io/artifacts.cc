@@ -17,7 +17,7 @@ namespace {
 
 std::string Text(const std::string& source, const YAML::Node& node, const std::string& what) {
   if (!node.IsScalar() || node.Scalar().empty()) {
-    FailAt(source, node, what + ": expected a seat name");
+    FailAt(source, node, what + ": expected a seat name, got " + DescribeNode(node));
   }
   if (HasControlBytes(node.Scalar())) {
     FailAt(source, node,
@@ -27,16 +27,11 @@ std::string Text(const std::string& source, const YAML::Node& node, const std::s
 }
 
 double Positive(const std::string& source, const YAML::Node& node, const std::string& what) {
-  if (!node.IsScalar()) FailAt(source, node, what + ": expected a number");
-  const auto value = ParseFiniteDouble(node.Scalar());
-  if (!value) {
-    FailAt(source, node,
-           what + ": expected a finite number, got " + QuoteForMessage(node.Scalar()));
+  const double value = FiniteNumberAt(source, node, what);
+  if (!(value > 0.0)) {
+    FailAt(source, node, what + ": expected a number > 0, got " + DescribeNode(node));
   }
-  if (!(*value > 0.0)) {
-    FailAt(source, node, what + ": expected a number > 0, got " + node.Scalar());
-  }
-  return *value;
+  return value;
 }
 
 }  // namespace
@@ -95,13 +90,13 @@ std::vector<ArtifactLength> ParseArtifacts(const std::string& yaml_text, const s
     if (!IsLengthMm(length.length_mm)) {
       FailAt(source, entry["length_mm"],
              what + ".length_mm: expected a length " + kLengthMmRange + ", got " +
-                 entry["length_mm"].Scalar());
+                 DescribeNode(entry["length_mm"]));
     }
     length.sigma_mm = Positive(source, entry["sigma_mm"], what + ".sigma_mm");
     if (!IsSigmaMm(length.sigma_mm)) {
       FailAt(source, entry["sigma_mm"],
              what + ".sigma_mm: expected a standard deviation of " + kSigmaMmRange + ", got " +
-                 entry["sigma_mm"].Scalar());
+                 DescribeNode(entry["sigma_mm"]));
     }
     length.source = {source, entry.Mark().line + 1};
     if (known_seats) {
@@ -150,18 +145,19 @@ std::map<std::string, Eigen::Vector3d> ParseSeatPositions(
     }
     const YAML::Node xyz = entry.second;
     if (!xyz.IsSequence() || xyz.size() != 3) {
-      FailAt(source, xyz, "seats." + name + ": expected [x, y, z] in mm");
+      FailAt(
+          source, xyz,
+          "seats." + name + ": expected [x, y, z] in mm, got " +
+              (xyz.IsSequence() ? "a list of " + std::to_string(xyz.size()) : DescribeNode(xyz)));
     }
     Eigen::Vector3d c;
     for (int k = 0; k < 3; ++k) {
-      const auto v = xyz[k].IsScalar() ? ParseFiniteDouble(xyz[k].Scalar()) : std::nullopt;
-      if (!v) FailAt(source, xyz[k], "seats." + name + ": expected a finite number");
-      if (!IsLengthMm(*v)) {
+      c[k] = FiniteNumberAt(source, xyz[k], "seats." + name);
+      if (!IsLengthMm(c[k])) {
         FailAt(source, xyz[k],
                "seats." + name + ": expected a coordinate " + kLengthMmRange + ", got " +
-                   xyz[k].Scalar());
+                   DescribeNode(xyz[k]));
       }
-      c[k] = *v;
     }
     if (!seats.emplace(name, c).second) FailAt(source, entry.first, "seats: " + name + " twice");
     if (const YAML::Mark mark = entry.first.Mark(); places && !mark.is_null()) {

@@ -42,35 +42,13 @@ class ModelParser {
     warnings_->push_back(where + ": " + message);
   }
 
-  static std::string Describe(const YAML::Node& node) {
-    switch (node.Type()) {
-      case YAML::NodeType::Sequence:
-        return "a list";
-      case YAML::NodeType::Map:
-        return "a mapping";
-      case YAML::NodeType::Null:
-        return "nothing";
-      case YAML::NodeType::Scalar:
-        return QuoteForMessage(node.Scalar());
-      default:
-        return "an undefined value";
-    }
-  }
-
   double Number(const YAML::Node& node, const std::string& what) {
-    if (!node.IsScalar()) {
-      Fail(node, what + ": expected a number, got " + Describe(node));
-    }
-    auto value = ParseFiniteDouble(node.Scalar());
-    if (!value) {
-      Fail(node, what + ": expected a finite number, got " + Describe(node));
-    }
-    return *value;
+    return FiniteNumberAt(source_, node, what);
   }
   double Length(const YAML::Node& node, const std::string& what) {
     const double value = Number(node, what);
     if (!IsLengthMm(value)) {
-      Fail(node, what + ": expected a length " + kLengthMmRange + ", got " + Describe(node));
+      Fail(node, what + ": expected a length " + kLengthMmRange + ", got " + DescribeNode(node));
     }
     return value;
   }
@@ -78,7 +56,7 @@ class ModelParser {
   double Angle(const YAML::Node& node, const std::string& what) {
     const double value = Number(node, what);
     if (!IsAngleDeg(value)) {
-      Fail(node, what + ": expected an angle " + kAngleDegRange + ", got " + Describe(node));
+      Fail(node, what + ": expected an angle " + kAngleDegRange + ", got " + DescribeNode(node));
     }
     return DegToRad(value);
   }
@@ -134,7 +112,7 @@ class ModelParser {
   // `required` is missing.
   void CheckKeys(const YAML::Node& map, const std::string& what, const std::set<std::string>& known,
                  const std::vector<std::string>& required, bool unknown_is_error = false) {
-    if (!map.IsMap()) Fail(map, what + ": expected a mapping, got " + Describe(map));
+    if (!map.IsMap()) Fail(map, what + ": expected a mapping, got " + DescribeNode(map));
     std::set<std::string> seen;
     for (const auto& entry : map) {
       if (!entry.first.IsScalar()) Fail(entry.first, what + ": keys must be names");
@@ -178,12 +156,12 @@ class ModelParser {
         model.convention = DhConvention::kModified;
       } else if (!c.IsScalar() || c.Scalar() != "dh") {
         Fail(c, "convention: expected dh (standard, seed eq. 1) or mdh (Craig's modified), got " +
-                    Describe(c));
+                    DescribeNode(c));
       }
     }
     const YAML::Node links = root["links"];
     if (!links.IsSequence()) {
-      Fail(links, "links: expected a list of links, got " + Describe(links));
+      Fail(links, "links: expected a list of links, got " + DescribeNode(links));
     }
     if (links.size() < 1 || links.size() > static_cast<size_t>(kMaxJoints)) {
       Fail(links, "links: expected 1 to " + std::to_string(kMaxJoints) + " links, got " +
@@ -222,13 +200,13 @@ class ModelParser {
         Fail(limits, "joint_limits_deg: expected one [min, max] per joint (" +
                          std::to_string(links.size()) + "), got " +
                          (limits.IsSequence() ? std::to_string(limits.size()) + " entries"
-                                              : Describe(limits)));
+                                              : DescribeNode(limits)));
       }
       for (size_t i = 0; i < limits.size(); ++i) {
         const YAML::Node pair = limits[i];
         const std::string what = "joint_limits_deg[" + std::to_string(i + 1) + "]";
         if (!pair.IsSequence() || pair.size() != 2) {
-          Fail(pair, what + ": expected [min, max], got " + Describe(pair));
+          Fail(pair, what + ": expected [min, max], got " + DescribeNode(pair));
         }
         JointLimit limit{Angle(pair[0], what + ".min"), Angle(pair[1], what + ".max")};
         if (!(limit.min < limit.max)) Fail(pair, what + ": min must be below max");
@@ -238,7 +216,7 @@ class ModelParser {
     }
     if (const YAML::Node fixed = root["fixed"]) {
       if (!fixed.IsSequence() && !fixed.IsNull()) {
-        Fail(fixed, "fixed: expected a list of parameter names, got " + Describe(fixed));
+        Fail(fixed, "fixed: expected a list of parameter names, got " + DescribeNode(fixed));
       }
       std::set<std::string> seen;
       for (size_t i = 0; fixed.IsSequence() && i < fixed.size(); ++i) {
@@ -273,11 +251,12 @@ class ModelParser {
   double Sigma(const YAML::Node& node, const std::string& what, const char* unit) {
     const double sigma = Number(node, what);
     if (!(sigma > 0.0)) {
-      Fail(node, what + ": expected a standard deviation > 0 " + unit + ", got " + Describe(node));
+      Fail(node,
+           what + ": expected a standard deviation > 0 " + unit + ", got " + DescribeNode(node));
     }
     if (!IsSigmaMm(sigma)) {
       Fail(node, what + ": expected a standard deviation of 1e-6 to 1e6 " + unit + ", got " +
-                     Describe(node));
+                     DescribeNode(node));
     }
     return sigma;
   }
@@ -294,7 +273,7 @@ class ModelParser {
     if (const YAML::Node parameters = node["parameters"]) {
       if (!parameters.IsMap()) {
         Fail(parameters, "prior.parameters: expected a mapping of parameter names to σ, got " +
-                             Describe(parameters));
+                             DescribeNode(parameters));
       }
       std::set<std::string> seen;
       for (const auto& entry : parameters) {
@@ -359,8 +338,8 @@ class ModelParser {
         if (i == j && v > kMaxSigmaMm * kMaxSigmaMm) {
           const char* unit = FileUnit(kinds[i]);
           Fail(row[j], "covariance.matrix: the variance of " + pc.names[i] + " is " +
-                           Describe(row[j]) + ": expected at most 1e12 " + unit + "² (a σ of 1e6 " +
-                           unit + ")");
+                           DescribeNode(row[j]) + ": expected at most 1e12 " + unit +
+                           "² (a σ of 1e6 " + unit + ")");
         }
       }
       if (!(pc.matrix(i, i) >= 0.0)) {

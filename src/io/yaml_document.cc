@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <optional>
 #include <string>
 
 #include "armcal/io/input_error.h"
@@ -136,6 +137,31 @@ void FailAt(const std::string& source, const YAML::Node& node, const std::string
   const YAML::Mark mark = node.Mark();
   if (mark.is_null()) throw InputError(source, message);
   throw InputError(source, mark.line + 1, mark.column + 1, message);
+}
+
+std::string DescribeNode(const YAML::Node& node) {
+  switch (node.Type()) {
+    case YAML::NodeType::Sequence:
+      return "a list";
+    case YAML::NodeType::Map:
+      return "a mapping";
+    case YAML::NodeType::Null:
+      return "nothing";
+    case YAML::NodeType::Scalar:
+      return QuoteForMessage(node.Scalar());
+    default:
+      return "an undefined value";
+  }
+}
+
+double FiniteNumberAt(const std::string& source, const YAML::Node& node, const std::string& what) {
+  if (!node.IsScalar())
+    FailAt(source, node, what + ": expected a number, got " + DescribeNode(node));
+  const std::optional<double> value = ParseFiniteDouble(node.Scalar());
+  if (!value) {
+    FailAt(source, node, what + ": expected a finite number, got " + DescribeNode(node));
+  }
+  return *value;
 }
 
 }  // namespace armcal::io

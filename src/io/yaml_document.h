@@ -35,4 +35,12 @@ YAML::Node LoadYamlDocument(const std::string& text, const std::string& source);
 [[noreturn]] void FailAt(const std::string& source, const YAML::Node& node,
                          const std::string& message);
 
+/// How `node` reads in a message: "a list", "a mapping", "nothing" (an empty
+/// value), or its text quoted.
+std::string DescribeNode(const YAML::Node& node);
+
+/// The finite number `node` holds; otherwise throws at the node
+/// "`what`: expected a number, got a list" (or "a finite number, got ".nan"").
+double FiniteNumberAt(const std::string& source, const YAML::Node& node, const std::string& what);
+
 }  // namespace armcal::io
