@@ -15,6 +15,7 @@
 
 #include "armcal/data/observations.h"
 #include "armcal/io/input_error.h"
+#include "armcal/io/number_format.h"
 #include "armcal/version.h"
 
 namespace armcal::app {
@@ -191,15 +192,16 @@ void ThrowInvalidOptions(const std::string& why) {
 
 double PriorSigmaFlag(const char* name, double value, const char* unit) {
   if (value != 0.0 && !IsSigmaMm(value)) {  // the same numbers in deg for an angle
-    throw InputError(
-        "", std::string("--") + name + " must be a σ of 1e-6 to 1e6 " + unit + " (0: the model's)");
+    throw InputError("", std::string("--") + name + " must be a σ of 1e-6 to 1e6 " + unit +
+                             " (0: the model's), got " + io::FormatShortest(value));
   }
   return value;
 }
 
 int ThreadsFlag(int value, int jobs) {
   if (value < 0 || value > 256) {
-    throw InputError("", "--num_threads must be 0 (one per core) to 256");
+    throw InputError("",
+                     "--num_threads must be 0 (one per core) to 256, got " + std::to_string(value));
   }
   if (value > 0) return value;
   const int cores = std::max(1u, std::thread::hardware_concurrency());

@@ -52,10 +52,12 @@ int Run() {
   armcal::app::RequireFlag("model", FLAGS_model);
   armcal::io::RefuseToOverwriteInputs({FLAGS_out}, {FLAGS_in, FLAGS_model});
   if (FLAGS_decimals < 0 || FLAGS_decimals > 15) {
-    throw armcal::InputError("", "--decimals must be 0 to 15");
+    throw armcal::InputError("",
+                             "--decimals must be 0 to 15, got " + std::to_string(FLAGS_decimals));
   }
   if (FLAGS_progress != "on" && FLAGS_progress != "off" && FLAGS_progress != "auto") {
-    throw armcal::InputError("", "--progress must be on, off or auto");
+    throw armcal::InputError("",
+                             "--progress must be on, off or auto, got \"" + FLAGS_progress + "\"");
   }
   std::vector<std::string> warnings;
   const armcal::ArmModel model = armcal::io::LoadModel(FLAGS_model, &warnings);

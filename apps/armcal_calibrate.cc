@@ -222,7 +222,9 @@ int RunBatchMode(const armcal::CalibrationOptions& options) {
                                        "each arm's files)");
     }
   }
-  if (FLAGS_jobs < 1 || FLAGS_jobs > 256) throw armcal::InputError("", "--jobs must be 1 to 256");
+  if (FLAGS_jobs < 1 || FLAGS_jobs > 256) {
+    throw armcal::InputError("", "--jobs must be 1 to 256, got " + std::to_string(FLAGS_jobs));
+  }
   const std::vector<armcal::app::ArmJob> arms = armcal::app::LoadBatchManifest(FLAGS_batch);
   // Before any arm runs: no arm's files, and not the summary, may be a file
   // that the batch reads (one arm's report.json another's poses, say). An

@@ -136,14 +136,18 @@ armcal::PlanOptions OptionsFromFlags(int* num_threads) {
   options.sigma_inflation_limit = FLAGS_sigma_inflation_limit;
   options.near_parallel_deg = FLAGS_near_parallel_deg;
   if (!(FLAGS_near_parallel_deg >= 0.0 && FLAGS_near_parallel_deg < 90.0)) {
-    throw armcal::InputError("", "--near_parallel_deg must be in [0, 90)");
+    throw armcal::InputError("", "--near_parallel_deg must be in [0, 90), got " +
+                                     armcal::io::FormatShortest(FLAGS_near_parallel_deg));
   }
   options.use_model_prior = FLAGS_prior;
   options.prior_length_mm =
       armcal::app::PriorSigmaFlag("prior_length_mm", FLAGS_prior_length_mm, "mm");
   options.prior_angle_rad = armcal::DegToRad(
       armcal::app::PriorSigmaFlag("prior_angle_deg", FLAGS_prior_angle_deg, "deg"));
-  if (FLAGS_num_poses < 1) throw armcal::InputError("", "--num_poses must be at least 1");
+  if (FLAGS_num_poses < 1) {
+    throw armcal::InputError(
+        "", "--num_poses must be at least 1, got " + std::to_string(FLAGS_num_poses));
+  }
   *num_threads = armcal::app::ThreadsFlag(FLAGS_num_threads);
   if (!armcal::IsSigmaMm(FLAGS_noise_mm)) {
     throw armcal::InputError("", std::string("--noise_mm must be a σ of ") + armcal::kSigmaMmRange +

@@ -105,8 +105,9 @@ armcal::sim::SimulationOptions OptionsFromFlags(
     throw armcal::InputError("", "--artifacts_out needs --seats");
   }
   if (!armcal::IsSigmaMm(FLAGS_length_sigma_mm)) {
-    throw armcal::InputError(
-        "", std::string("--length_sigma_mm must be a σ of ") + armcal::kSigmaMmRange);
+    throw armcal::InputError("", std::string("--length_sigma_mm must be a σ of ") +
+                                     armcal::kSigmaMmRange + ", got " +
+                                     armcal::io::FormatShortest(FLAGS_length_sigma_mm));
   }
   std::string why;
   if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);

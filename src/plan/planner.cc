@@ -1177,20 +1177,32 @@ bool PlanOptions::IsValid(std::string* why) const {
     if (why) *why = m;
     return false;
   };
-  if (num_poses < 1) return fail("num_poses must be at least 1");
-  if (!IsSigmaMm(noise_mm)) return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange);
-  if (num_workspace_poses < 1) return fail("num_workspace_poses must be at least 1");
-  if (max_exchange_passes < 0) return fail("max_exchange_passes must be ≥ 0");
-  if (!(min_joint_range_deg >= 0.0)) return fail("min_joint_range_deg must be ≥ 0");
+  // Each message names the field and ends with the value it got.
+  auto got = [](double value) { return ", got " + io::FormatShortest(value); };
+  if (num_poses < 1) return fail("num_poses must be at least 1" + got(num_poses));
+  if (!IsSigmaMm(noise_mm)) {
+    return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange + got(noise_mm));
+  }
+  if (num_workspace_poses < 1) {
+    return fail("num_workspace_poses must be at least 1" + got(num_workspace_poses));
+  }
+  if (max_exchange_passes < 0) {
+    return fail("max_exchange_passes must be ≥ 0" + got(max_exchange_passes));
+  }
+  if (!(min_joint_range_deg >= 0.0)) {
+    return fail("min_joint_range_deg must be ≥ 0" + got(min_joint_range_deg));
+  }
   if (!(sigma_inflation_limit >= 0.0)) {
-    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)");
+    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)" + got(sigma_inflation_limit));
   }
   if (!(near_parallel_deg >= 0.0 && near_parallel_deg < 90.0)) {
-    return fail("near_parallel_deg must be in [0, 90)");
+    return fail("near_parallel_deg must be in [0, 90)" + got(near_parallel_deg));
   }
-  if (!(prior_length_mm >= 0.0) || !(prior_angle_rad >= 0.0) || !std::isfinite(prior_length_mm) ||
-      !std::isfinite(prior_angle_rad)) {
-    return fail("prior σ must be a finite number > 0 (0: the model's)");
+  if (!std::isfinite(prior_length_mm) || prior_length_mm < 0.0) {
+    return fail("prior_length_mm must be a finite σ ≥ 0 (0: the model's)" + got(prior_length_mm));
+  }
+  if (!std::isfinite(prior_angle_rad) || prior_angle_rad < 0.0) {
+    return fail("prior_angle_rad must be a finite σ ≥ 0 (0: the model's)" + got(prior_angle_rad));
   }
   return true;
 }

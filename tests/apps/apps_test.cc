@@ -940,7 +940,7 @@ TEST(Apps, LargeCorrectionsInEveryOutput) {
       nlohmann::json::parse(ReadFile(dir.File("off/report.json")))["large_corrections"].empty());
   ExpectCleanError(
       RunCommand(calibrate + dir.File("bad") + " --large_correction_deg=-1 --poses=" + kIdent),
-      "armcal_calibrate", "large_correction_deg must be ≥ 0");
+      "armcal_calibrate", "--large_correction_deg must be ≥ 0 (0: no check), got -1");
   EXPECT_FALSE(std::filesystem::exists(dir.File("bad")));
 }
 
@@ -990,7 +990,8 @@ TEST(Apps, PriorsFromTheModelAndTheFlags) {
   EXPECT_TRUE(json["parameters"][0]["data_fraction"].is_null());
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
                               kIdent + " --prior_angle_deg=-0.1 --out_dir=" + dir.File("d")),
-                   "armcal_calibrate", "--prior_angle_deg must be a σ of 1e-6 to 1e6 deg");
+                   "armcal_calibrate",
+                   "--prior_angle_deg must be a σ of 1e-6 to 1e6 deg (0: the model's), got -0.1");
   EXPECT_FALSE(std::filesystem::exists(dir.File("d")));
   const std::string zero =
       dir.Write("zero.yaml", ReadFile(SourcePath(kNominal)) + "prior: {length_mm: 0}\n");
@@ -1731,15 +1732,15 @@ TEST(Apps, PlanPlansSeatTouches) {
   EXPECT_EQ(ReadFile(dir.File("plan.csv")), ReadFile(dir.File("again.csv")));
   ExpectCleanError(
       RunCommand(plan + " --num_poses=40 --num_threads=257 --out=" + dir.File("never.csv")),
-      "armcal_plan", "--num_threads must be 0 (one per core) to 256");
+      "armcal_plan", "--num_threads must be 0 (one per core) to 256, got 257");
   EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
   ExpectCleanError(RunCommand(plan + " --num_poses=40 --sigma_inflation_limit=-1 --out=" +
                               dir.File("never.csv")),
-                   "armcal_plan", "--sigma_inflation_limit must be ≥ 0");
+                   "armcal_plan", "--sigma_inflation_limit must be ≥ 0 (0: no check), got -1");
   EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
   ExpectCleanError(
       RunCommand(plan + " --num_poses=40 --near_parallel_deg=90 --out=" + dir.File("never.csv")),
-      "armcal_plan", "--near_parallel_deg must be in [0, 90)");
+      "armcal_plan", "--near_parallel_deg must be in [0, 90), got 90");
   EXPECT_FALSE(std::filesystem::exists(dir.File("never.csv")));
   const auto report = nlohmann::json::parse(ReadFile(dir.File("plan.json")));
   EXPECT_TRUE(report["plan"]["determined"].get<bool>());
@@ -2280,7 +2281,7 @@ TEST(Apps, BatchManifestErrorsNameLineAndColumn) {
                    "armcal_calibrate", "need --batch");
   ExpectCleanError(RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
                               kIdent + " --out_dir=" + dir.File("o") + " --num_threads=-1"),
-                   "armcal_calibrate", "--num_threads must be 0 (one per core) to 256");
+                   "armcal_calibrate", "--num_threads must be 0 (one per core) to 256, got -1");
 }
 
 }  // namespace

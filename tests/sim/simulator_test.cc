@@ -286,7 +286,7 @@ TEST(Simulator, KeepsAnglesWithinTheBoundTheReadersTake) {
   EXPECT_NO_THROW(sim::SimulatePoses(arm, options));
   options.frame_rotation_deg.z() = -2e6;
   EXPECT_FALSE(options.IsValid(&why));
-  EXPECT_EQ(why, "frame_rotation_deg must lie within ±1e6 deg");
+  EXPECT_EQ(why, "frame_rotation_deg must lie within ±1e6 deg, got -2e+06");
 }
 
 // The free solve turned into the limits reaches the target with every
