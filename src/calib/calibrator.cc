@@ -699,6 +699,7 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
   };
   std::string why;
   if (!options.IsValid(&why)) return fail(why);
+  if (!nominal.IsValid(&why)) return fail("nominal model: " + why);
   if (!initial.IsValid(&why)) return fail("initial model: " + why);
   if (nominal.num_joints() != initial.num_joints()) {
     return fail("the nominal and initial models have different joint counts");

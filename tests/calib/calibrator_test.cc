@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <set>
 
@@ -257,6 +258,20 @@ TEST(Calibrator, RefusesAJointReadingBeyondTheAngleBound) {
   EXPECT_NE(error.find("a joint reading not within ±1e6 deg"), std::string::npos) << error;
   data.points[4].joints_rad[2] = DegToRad(-1e6);  // the bound itself is taken
   EXPECT_TRUE(Calibrate(s.nominal, s.nominal, data, {}, &error)) << error;
+}
+
+// A library caller's models are checked before Ceres sees them: a nominal
+// model with a NaN (the prior's centre and the report's "nominal") made the
+// solver fail with its own words and log to stderr.
+TEST(Calibrator, RefusesAnInvalidModelBeforeTheSolve) {
+  const SeedData& s = Seed();
+  ArmModel broken = s.nominal;
+  broken.links[0].d = std::nan("");
+  std::string error;
+  EXPECT_FALSE(Calibrate(broken, s.nominal, s.ident, {}, &error));
+  EXPECT_EQ(error.rfind("nominal model: ", 0), 0u) << error;
+  EXPECT_FALSE(Calibrate(s.nominal, broken, s.ident, {}, &error));
+  EXPECT_EQ(error.rfind("initial model: ", 0), 0u) << error;
 }
 
 // Stopping at the iteration limit is said in words, not only in

@@ -476,10 +476,11 @@ ceres::Solver::Options SolverOptionsFor(const CalibrationOptions& options, int n
 /// data so.
 bool ValidateObservations(const ArmModel& model, const Observations& data, std::string* error);
 
-/// Calibrates from `initial` (usually the nominal model); `nominal` is only
-/// reported. Returns nullopt with the reason in *error for data or options
-/// that cannot be calibrated (no observations, unknown names, poses that do
-/// not determine the parameters).
+/// Calibrates from `initial` (usually the nominal model); `nominal` is the
+/// priors' centre and the reports' "nominal". Returns nullopt with the reason
+/// in *error for models, data or options that cannot be calibrated (a model
+/// that is not ArmModel::IsValid, no observations, unknown names, poses that
+/// do not determine the parameters).
 std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmModel& initial,
                                            const Observations& data,
                                            const CalibrationOptions& options, std::string* error);
