@@ -1223,6 +1223,19 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
     uint64_t seed, std::string* error, int num_threads, std::string* unreachable_seat) {
+  // Checked here rather than by every inverse kinematics solve.
+  std::string why;
+  if (!model.IsValid(&why)) {
+    if (error) *error = "model: " + why;
+    return std::nullopt;
+  }
+  for (const auto& [name, position] : seats_mm) {
+    if (!position.allFinite() || !IsLengthMm(position.cwiseAbs().maxCoeff())) {
+      if (error)
+        *error = io::DescribeSeat(name, position) + ": a position must lie " + kLengthMmRange;
+      return std::nullopt;
+    }
+  }
   if (seats_mm.empty() || count < 1) return std::vector<PlanCandidate>();
   const std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(),
                                                                    seats_mm.end());

@@ -76,6 +76,12 @@ bool SimulationOptions::IsValid(std::string* why) const {
         " for " + std::to_string(static_cast<long long>(rows)) + " rows, more than the " +
         std::to_string(kMaxSimulatedRows) + " a simulation writes");
   }
+  for (const auto& [name, position] : seats) {
+    if (name.empty()) return fail("a seat needs a name");
+    if (!position.allFinite() || !IsLengthMm(position.cwiseAbs().maxCoeff())) {
+      return fail("seat " + name + ": its position must lie " + kLengthMmRange);
+    }
+  }
   // 0 (none) up to the largest σ the readers take.
   auto noise = [](double sigma) { return sigma == 0.0 || IsSigmaMm(sigma); };
   if (!noise(touch_noise_mm)) {
@@ -108,6 +114,9 @@ bool SimulationOptions::IsValid(std::string* why) const {
 }
 
 std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options) {
+  std::string why;
+  if (!options.IsValid(&why)) throw std::invalid_argument("simulation options: " + why);
+  if (!truth.IsValid(&why)) throw std::invalid_argument("model: " + why);
   Rng rng(options.seed);
   const int n = truth.num_joints();
   std::vector<SimulatedPose> poses(options.num_poses);
@@ -224,6 +233,13 @@ std::string SimulatePosesCsv(const ArmModel& truth, const SimulationOptions& opt
 
 ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm, double angle_sigma_deg,
                       Rng* rng) {
+  for (const auto& [name, sigma] : {std::pair{"length_sigma_mm", length_sigma_mm},
+                                    std::pair{"angle_sigma_deg", angle_sigma_deg}}) {
+    if (sigma != 0.0 && !IsSigmaMm(sigma)) {  // the same numbers in deg for an angle
+      throw std::invalid_argument(std::string(name) + " must be 0 or a σ of 1e-6 to 1e6, got " +
+                                  io::FormatShortest(sigma));
+    }
+  }
   ArmModel truth = nominal;
   const double angle_sigma = DegToRad(angle_sigma_deg);
   for (const ParameterId& id : KinematicParameters(nominal, false)) {

@@ -709,6 +709,20 @@ TEST(Planner, SeatCandidatesAreTheSameOnAnyNumberOfThreads) {
   EXPECT_EQ(error.rfind("seat Z at (9000, 0, 0) mm: no articulation", 0), 0u) << error;
 }
 
+// A seat that is not a place, or a model that is not valid, is named before
+// any inverse kinematics.
+TEST(Planner, SeatCandidatesRefuseSeatsThatAreNotPlaces) {
+  const ArmModel& nominal = Seed().nominal;
+  std::string error;
+  EXPECT_FALSE(
+      SeatCandidates(nominal, {{"A", Eigen::Vector3d(500, 0, std::nan(""))}}, 10, 1, &error));
+  EXPECT_EQ(error, "seat A at (500, 0, nan) mm: a position must lie within ±1e6 mm (a kilometre)");
+  ArmModel broken = nominal;
+  broken.probe.l = std::nan("");
+  EXPECT_FALSE(SeatCandidates(broken, {{"A", Eigen::Vector3d(500, 0, 300)}}, 10, 1, &error));
+  EXPECT_EQ(error, "model: the probe has a non-finite value");
+}
+
 // Seat touches planned (an AACMM with cones and a ball bar, no tracker): the
 // seats' positions are unknowns shared by their touches, planned and
 // existing. The predicted standard errors are what Calibrate reports from

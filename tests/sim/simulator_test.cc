@@ -120,6 +120,10 @@ TEST(Simulator, PerturbationHasTheRequestedSize) {
   }
   EXPECT_NEAR(std::sqrt(len_sq / len_n), 0.5, 0.05);
   EXPECT_NEAR(std::sqrt(ang_sq / ang_n), 0.1, 0.01);
+  sim::Rng rng_for_refusals(1);
+  EXPECT_THROW(sim::PerturbModel(nominal, std::nan(""), 0.1, &rng_for_refusals),
+               std::invalid_argument);
+  EXPECT_THROW(sim::PerturbModel(nominal, 0.3, -1.0, &rng_for_refusals), std::invalid_argument);
 }
 
 // Bad options are refused in words, and a model whose kinematics overflow
@@ -152,16 +156,33 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
   EXPECT_FALSE(options.IsValid(&why));
   EXPECT_NE(why.find("frame_translation_mm"), std::string::npos) << why;
 
-  // Parallel joint axes (alpha 0): the d's add up along z to 3.4e308 = inf.
-  // No reader makes such a model (lengths lie within ±1e6 mm), but a
-  // library caller may.
+  // Parallel joint axes (alpha 0): the d's would add up along z to
+  // 3.4e308 = inf. No reader makes such a model (lengths lie within ±1e6
+  // mm), but a library caller may: it is refused before anything is drawn,
+  // as are options that are not valid (a negative count reached
+  // std::vector's constructor) and seats that are not places.
   ArmModel arm;
   arm.links.resize(2);
   for (DhLink& link : arm.links) link.d = 1.7e308;
   EXPECT_FALSE(arm.IsValid(&why));
   EXPECT_EQ(why, "link 1 has a d or a not within ±1e6 mm (a kilometre)");
   options = sim::SimulationOptions();
-  EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
+  auto refusal = [](const ArmModel& truth, const sim::SimulationOptions& o) -> std::string {
+    try {
+      sim::SimulatePoses(truth, o);
+    } catch (const std::invalid_argument& e) {
+      return e.what();
+    }
+    return "drawn";
+  };
+  EXPECT_EQ(refusal(arm, options), "model: link 1 has a d or a not within ±1e6 mm (a kilometre)");
+  const ArmModel seed = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  options.num_poses = -1;
+  EXPECT_EQ(refusal(seed, options), "simulation options: num_poses must be at least 1, got -1");
+  options.num_poses = 0;
+  options.seats["A"] = Eigen::Vector3d(500, std::nan(""), 0);
+  EXPECT_EQ(refusal(seed, options),
+            "simulation options: seat A: its position must lie within ±1e6 mm (a kilometre)");
 }
 
 // Seat names with a comma or a quote are quoted in the CSV (RFC 4180), so
@@ -313,6 +334,21 @@ TEST(InverseKinematics, FreeSolveTurnedIntoTheLimitsReachesTheTarget) {
   }
   // Seen: 129 of 200 (the other starts' solutions need a hinge beyond its limit).
   EXPECT_GE(reached, targets / 2);
+}
+
+// What Ceres would take badly is refused before a solve: a start of the
+// wrong size (a block of another size than its memory), a target or a model
+// with NaN (Ceres failed its evaluations and logged them on stderr).
+TEST(InverseKinematics, RefusesInputsBeforeTheSolve) {
+  ArmModel arm = io::LoadModel(testing::SourcePath("config/gao2016_nominal.yaml"));
+  const std::vector<double> pose = {0.3, 0.5, -0.4, 0.8, 0.2, 0.5};
+  const Eigen::Vector3d target = ProbePosition(arm, pose.data());
+  EXPECT_TRUE(sim::SolveInverseKinematics(arm, target, pose));
+  EXPECT_FALSE(sim::SolveInverseKinematics(arm, target, {0.3, 0.5, -0.4}));
+  EXPECT_FALSE(sim::SolveInverseKinematics(arm, Eigen::Vector3d(500, std::nan(""), 0), pose));
+  EXPECT_FALSE(sim::SolveInverseKinematics(arm, Eigen::Vector3d(2e6, 0, 0), pose));
+  arm.links[2].a = std::nan("");
+  EXPECT_FALSE(sim::SolveInverseKinematics(arm, target, pose));
 }
 
 // Free and bounded solves from the same 100 random starts; joint 2 within

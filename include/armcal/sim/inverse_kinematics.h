@@ -45,7 +45,9 @@ enum class JointLimitHandling {
 
 /// Joint readings (rad) within the limits with |FK(q) − target| ≤
 /// tolerance_mm, solved from `start`; nullopt when the solve does not reach
-/// the target or (kTurnsAfterSolve) a reading cannot be turned into its limits.
+/// the target or (kTurnsAfterSolve) a reading cannot be turned into its limits,
+/// and before any solve for a start not of the model's joint count, a target
+/// not within ±1e6 mm, or a model that is not ArmModel::IsValid.
 /// kTurnsAfterSolve keeps the start's reading of a joint with narrow limits.
 std::optional<std::vector<double>> SolveInverseKinematics(
     const ArmModel& model, const Eigen::Vector3d& target_mm, const std::vector<double>& start,

@@ -72,6 +72,7 @@ class UnreachableSeat : public std::runtime_error {
 };
 
 /// Draws the poses (same options → same poses, bit for bit). Throws
+/// std::invalid_argument for options or a model that are not IsValid, and
 /// UnreachableSeat when no articulation within the joint limits reaches a
 /// seat touch (50 bounded, then 200 free and 200 bounded random starts).
 std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options);
@@ -93,7 +94,8 @@ std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
 
 /// A "true" arm: each length (d, a, l) moved by N(0, length_sigma_mm²) and each
 /// angle (theta, alpha, and beta where given) by N(0, angle_sigma_deg²), in
-/// canonical order. probe_x, probe_y unchanged.
+/// canonical order. probe_x, probe_y unchanged. Throws std::invalid_argument
+/// for a σ that is neither 0 nor 1e-6 to 1e6.
 ArmModel PerturbModel(const ArmModel& nominal, double length_sigma_mm, double angle_sigma_deg,
                       Rng* rng);
 
