@@ -59,14 +59,14 @@ double ChiSquareUpperTail(double x, double dof) { return ChiSquareTail(x, dof, t
 double ChiSquareLowerTail(double x, double dof) { return ChiSquareTail(x, dof, false); }
 
 double NormalQuantile(double p) {
-  if (std::isnan(p)) return kNaN;
-  if (p <= 0.0) return -kInfinity;
-  if (p >= 1.0) return kInfinity;
+  if (!(p >= 0.0 && p <= 1.0)) return kNaN;  // no probability (NaN too)
+  if (p == 0.0) return -kInfinity;
+  if (p == 1.0) return kInfinity;
   return Eigen::numext::ndtri(p);
 }
 
 double StudentTQuantile(double p, double dof) {
-  if (!(dof > 0.0) || std::isnan(p)) return kNaN;
+  if (!(dof > 0.0) || !(p >= 0.0 && p <= 1.0)) return kNaN;
   // Beyond 10⁷ the t quantile is the normal one to 1.3e-7 (relative), and
   // Eigen's incomplete beta with so large a parameter loses digits.
   if (dof > 1e7) return NormalQuantile(p);

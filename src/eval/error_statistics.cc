@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "armcal/kinematics/batch_kinematics.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -35,6 +36,8 @@ std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
 
 double Quantile(std::vector<double> values, double p) {
   if (values.empty()) return 0.0;
+  // Outside [0, 1] h would index beyond the values.
+  if (!(p >= 0.0 && p <= 1.0)) return std::numeric_limits<double>::quiet_NaN();
   // The two order statistics around h in O(n), not a sort (100,000 poses:
   // 7 ms → 1 ms).
   const double h = p * (values.size() - 1);

@@ -61,6 +61,13 @@ TEST(Distributions, KnownValues) {
   EXPECT_NEAR(FUpperTail(1.6146596341648822, 23, 127), 0.05, 1e-12);
   EXPECT_EQ(FUpperTail(0.0, 3, 10), 1.0);
   EXPECT_TRUE(std::isnan(FUpperTail(1.0, 0, 10)));
+  // The ends of the quantiles are infinite; beyond them is no probability.
+  EXPECT_EQ(NormalQuantile(0.0), -INFINITY);
+  EXPECT_EQ(StudentTQuantile(1.0, 5), INFINITY);
+  for (double p : {-0.1, 1.5, double{NAN}}) {
+    EXPECT_TRUE(std::isnan(NormalQuantile(p))) << p;
+    EXPECT_TRUE(std::isnan(StudentTQuantile(p, 5))) << p;
+  }
 }
 
 TEST(Covariance, DenseQrAndCeresDenseSvdAgree) {

@@ -44,6 +44,11 @@ TEST(ErrorStatistics, Quantile) {
   EXPECT_DOUBLE_EQ(Quantile({7}, 0.95), 7.0);
   EXPECT_DOUBLE_EQ(Quantile({5, 1, 4, 2, 3}, 1.0), 5.0);
   EXPECT_DOUBLE_EQ(Quantile({5, 1, 4, 2, 3}, 0.0), 1.0);
+  EXPECT_EQ(Quantile({}, 0.5), 0.0);
+  // Outside [0, 1] the index ran past the values.
+  EXPECT_TRUE(std::isnan(Quantile({1, 2, 3}, 2.0)));
+  EXPECT_TRUE(std::isnan(Quantile({1, 2, 3}, -0.5)));
+  EXPECT_TRUE(std::isnan(Quantile({1, 2, 3}, std::nan(""))));
 }
 
 // Against the definition on the sorted values: random sizes (with ties),

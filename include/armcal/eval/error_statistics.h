@@ -48,7 +48,8 @@ std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
 
 ErrorStatistics ComputeErrorStatistics(const std::vector<Eigen::Vector3d>& errors);
 
-/// p-quantile (0 ≤ p ≤ 1) of values by linear interpolation ("type 7").
+/// p-quantile (0 ≤ p ≤ 1) of values by linear interpolation ("type 7"); 0
+/// for no values, NaN for a p outside [0, 1].
 double Quantile(std::vector<double> values, double p);
 
 }  // namespace armcal
