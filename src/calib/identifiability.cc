@@ -16,9 +16,13 @@ std::string RatioUnit(ParameterUnit numerator, ParameterUnit denominator) {
   return std::string(UnitName(numerator)) + "/" + UnitName(denominator);
 }
 
-// Singular values of `matrix`, descending (Eigen's BDCSVD, values only).
+// Singular values of `matrix`, descending (Eigen's BDCSVD, values only); NaN
+// for a matrix with NaN or Inf, of which BDCSVD returned uninitialised values.
 Eigen::VectorXd SingularValues(const Eigen::MatrixXd& matrix) {
   if (matrix.rows() == 0 || matrix.cols() == 0) return Eigen::VectorXd();
+  if (!matrix.allFinite()) {
+    return Eigen::VectorXd::Constant(std::min(matrix.rows(), matrix.cols()), NAN);
+  }
   return Eigen::BDCSVD<Eigen::MatrixXd>(matrix).singularValues();
 }
 
@@ -77,7 +81,7 @@ IdentifiabilityAnalysis Analyze(const Eigen::MatrixXd& matrix, int num_residuals
   for (int i = 0; i < p; ++i) {
     if (s[i] > options.rank_threshold * smax) ++a.rank;
   }
-  a.condition_number = a.rank > 0 ? smax / s[a.rank - 1] : INFINITY;
+  a.condition_number = a.rank > 0 ? smax / s[a.rank - 1] : std::isnan(smax) ? NAN : INFINITY;
   return a;
 }
 

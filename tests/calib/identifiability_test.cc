@@ -91,6 +91,18 @@ TEST(Identifiability, RankDecisionOnAKnownMatrix) {
   EXPECT_NEAR(c.coefficients[0], -1.0, 1e-12);
   EXPECT_NEAR(c.coefficients[1], -1.0, 1e-12);
   EXPECT_EQ(c.units[0], "mm/rad");
+
+  // NaN or Inf: Eigen's SVD returned uninitialised singular values
+  // (valgrind), from which a rank of 1 or 2 was counted.
+  for (double bad : {double{NAN}, double{INFINITY}}) {
+    Eigen::MatrixXd broken = j;
+    broken(2, 1) = bad;
+    const auto b = AnalyzeJacobian(broken, {"u", "v", "w"}, a.units, {});
+    EXPECT_EQ(b.rank, 0) << bad;
+    ASSERT_EQ(b.singular_values.size(), 3u);
+    for (double s : b.singular_values) EXPECT_TRUE(std::isnan(s)) << bad;
+    EXPECT_TRUE(std::isnan(b.condition_number)) << bad;
+  }
 }
 
 // The smallest singular value of a column subset, against a Jacobi SVD of

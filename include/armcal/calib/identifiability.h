@@ -69,7 +69,8 @@ struct IdentifiabilityAnalysis {
   std::vector<ParameterUnit> units;
 };
 
-/// SVD analysis of J (columns named by `names`, units by `units`).
+/// SVD analysis of J (columns named by `names`, units by `units`). A J with
+/// NaN or Inf has NaN singular values and condition number, and rank 0.
 IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
                                         const std::vector<std::string>& names,
                                         const std::vector<ParameterUnit>& units,
