@@ -55,6 +55,11 @@ inline bool Contains(const std::vector<int>& items, int x) {
 // (calibrator.cc).
 Observations GenericPoses(const ArmModel& model, int count, uint64_t seed);
 
+// calibration_results.cc:
+// theta and alpha of every link to (−π, π]: the same arm, the angle as
+// people write it (a solve may end many turns away).
+void WrapAngles(ArmModel* model);
+
 // data_warnings.cc:
 // True when joint `joint` (1-based) moves the probe at none of 20 generic
 // poses (central differences): its axis passes through the probe tip

@@ -18,19 +18,6 @@ constexpr double kBetaTrialAlpha = 0.05;
 // Below this share of beta (its p_eff) the data leave it to the prior.
 constexpr double kBetaTrialMinDataShare = 0.01;
 
-// theta and alpha of every link to (−π, π]: the same arm, the angle as
-// people write it (a solve may end many turns away).
-void WrapAngles(ArmModel* model) {
-  auto wrap = [](double angle) {
-    const double wrapped = std::remainder(angle, 2.0 * kPi);  // [−π, π]
-    return wrapped <= -kPi ? wrapped + 2.0 * kPi : wrapped;
-  };
-  for (DhLink& link : model->links) {
-    link.theta = wrap(link.theta);
-    link.alpha = wrap(link.alpha);
-  }
-}
-
 // What would let the data decide a parameter its prior now sets.
 std::string PriorAdvice(const ParameterEntry& e, int num_joints) {
   switch (e.id.kind) {
@@ -50,6 +37,17 @@ std::string PriorAdvice(const ParameterEntry& e, int num_joints) {
 }
 
 }  // namespace
+
+void WrapAngles(ArmModel* model) {
+  auto wrap = [](double angle) {
+    const double wrapped = std::remainder(angle, 2.0 * kPi);  // [−π, π]
+    return wrapped <= -kPi ? wrapped + 2.0 * kPi : wrapped;
+  };
+  for (DhLink& link : model->links) {
+    link.theta = wrap(link.theta);
+    link.alpha = wrap(link.alpha);
+  }
+}
 
 void Calibration::ReportIdentifiability() {
   const std::vector<int> free_columns = [&] {

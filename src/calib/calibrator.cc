@@ -585,6 +585,16 @@ bool Calibration::SolveOnce(const std::string& reason, std::string* error) {
   if (!s.IsSolutionUsable() || !problem_->AllFinite()) {
     return Fail(error, "the solver failed: " + s.message);
   }
+  // A solution beyond the range a model file takes would be written as a
+  // calibrated model that does not load again (a d of 1,000,900 mm, from a
+  // start of 999,000 mm and a held l of −1,000 mm).
+  ArmModel solved = problem_->CurrentModel();
+  WrapAngles(&solved);
+  if (std::string why; !solved.IsValid(&why)) {
+    return Fail(error, "the solution is no arm a model file can hold (" + why +
+                           "): the poses and the model describe different arms, or the "
+                           "model's held parameters put the fitted ones out of range");
+  }
   return true;
 }
 

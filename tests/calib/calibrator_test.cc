@@ -274,6 +274,38 @@ TEST(Calibrator, RefusesAnInvalidModelBeforeTheSolve) {
   EXPECT_EQ(error.rfind("initial model: ", 0), 0u) << error;
 }
 
+// The solution must be a model a file holds, or the calibrated model would
+// not load again: one joint at 999,000 mm with the probe 1,000 mm below,
+// and points 999,900 mm up. l is coupled with d1 and held, so d1 goes to
+// 1,000,900 mm, beyond the ±1e6 mm every reader takes.
+TEST(Calibrator, RefusesASolutionNoModelFileHolds) {
+  ArmModel arm;
+  arm.links.resize(1);
+  arm.links[0].d = 999000.0;
+  arm.links[0].a = 100.0;
+  arm.probe.l = -1000.0;
+  Observations data;
+  data.num_joints = 1;
+  for (int i = 0; i < 20; ++i) {
+    ReferencePoint p;
+    const double q = -3.0 + 0.3 * i;
+    p.joints_rad = Eigen::VectorXd::Constant(1, q);
+    p.position_mm = {100.0 * std::cos(q), 100.0 * std::sin(q), 999900.0 + 0.01 * std::sin(7.0 * i)};
+    p.sigma_mm.setConstant(0.01);
+    data.points.push_back(p);
+  }
+  std::string error;
+  EXPECT_FALSE(Calibrate(arm, arm, data, {}, &error));
+  EXPECT_EQ(error.rfind("the solution is no arm a model file can hold (link 1 has a d or a not "
+                        "within ±1e6 mm (a kilometre))",
+                        0),
+            0u)
+      << error;
+  // 1,000 mm lower, the same data calibrate (d1 = 998,900 + 1,000 = 999,900 mm).
+  for (ReferencePoint& p : data.points) p.position_mm.z() -= 1000.0;
+  EXPECT_TRUE(Calibrate(arm, arm, data, {}, &error)) << error;
+}
+
 // Stopping at the iteration limit is said in words, not only in
 // solver.termination.
 TEST(Calibrator, WarnsWhenTheSolverStopsAtTheIterationLimit) {
