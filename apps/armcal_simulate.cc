@@ -199,9 +199,11 @@ int Run() {
   std::map<std::string, armcal::io::SeatPlace> seat_places;
   const armcal::sim::SimulationOptions options = OptionsFromFlags(&seat_places);
   // Before the simulation, which may take long: the pairs are the user's.
-  const auto length_pairs = FLAGS_artifacts_out.empty()
-                                ? std::vector<std::pair<std::string, std::string>>()
-                                : LengthPairs(options.seats);
+  const std::string lengths_yaml =
+      FLAGS_artifacts_out.empty()
+          ? ""
+          : armcal::sim::LengthsYaml(options.seats, LengthPairs(options.seats),
+                                     FLAGS_length_sigma_mm);
   const bool perturbed = FLAGS_perturb_length_mm > 0.0 || FLAGS_perturb_angle_deg > 0.0;
   if (perturbed) truth = PerturbedTruth(truth);
   std::string csv;
@@ -218,8 +220,7 @@ int Run() {
                     truth, std::string("truth written by armcal_simulate ") + armcal::kVersion));
   }
   if (!FLAGS_artifacts_out.empty()) {
-    outputs.Add(FLAGS_artifacts_out,
-                armcal::sim::LengthsYaml(options.seats, length_pairs, FLAGS_length_sigma_mm));
+    outputs.Add(FLAGS_artifacts_out, lengths_yaml);
   }
   if (FLAGS_out == "-") {
     outputs.Commit();

@@ -40,6 +40,18 @@ double JointAsWritten(double value_deg, int decimals) {
   return written;
 }
 
+// A coordinate (mm) as written; std::overflow_error beyond the bound the
+// readers take.
+double CoordinateAsWritten(double value_mm, int decimals) {
+  const double written = AsWritten(value_mm, decimals);
+  if (!IsLengthMm(written)) {
+    throw std::overflow_error(std::string("a simulated coordinate is not ") + kLengthMmRange +
+                              ": the model's lengths (or the instrument frame's translation) "
+                              "reach beyond what the readers take");
+  }
+  return written;
+}
+
 }  // namespace
 
 std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
@@ -48,8 +60,14 @@ std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
   std::ostringstream out;
   out << "lengths:\n";
   for (const auto& [a, b] : pairs) {
+    const double length_mm = (seats.at(a) - seats.at(b)).norm();
+    if (!IsLengthMm(length_mm)) {
+      throw std::invalid_argument("the length " + a + "–" + b + " is " +
+                                  io::FormatPrintf("%.0f", length_mm) + " mm, not " +
+                                  kLengthMmRange + " as an artifact file takes");
+    }
     out << "  - {from: " << io::YamlScalar(a) << ", to: " << io::YamlScalar(b)
-        << ", length_mm: " << io::FormatFixed((seats.at(a) - seats.at(b)).norm(), 10)
+        << ", length_mm: " << io::FormatFixed(length_mm, 10)
         << ", sigma_mm: " << io::FormatShortest(sigma_mm) << "}\n";
   }
   return out.str();
@@ -148,7 +166,7 @@ std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const Simulation
     }
     for (int k = 0; k < 3; ++k) {
       const double noise = options.noise_mm * rng.Normal();
-      pose.position_mm[k] = AsWritten(p[k] + noise, options.position_decimals);
+      pose.position_mm[k] = CoordinateAsWritten(p[k] + noise, options.position_decimals);
     }
   }
   // Seat touches: the touched point (seat + touch noise) reached by inverse

@@ -185,6 +185,26 @@ TEST(Simulator, RefusesNoiseBeyondTheSigmaRangeAndOverflowingModels) {
             "simulation options: seat A: its position must lie within ±1e6 mm (a kilometre)");
 }
 
+// What the simulator writes, the readers take: a model whose probe reaches
+// 1,998,000 mm up wrote coordinates the pose reader refused, and seats
+// 1,800,000 mm apart a length the artifact reader refused.
+TEST(Simulator, WritesNothingTheReadersRefuse) {
+  ArmModel arm;
+  arm.links.resize(1);
+  arm.links[0].d = 999000.0;
+  arm.probe.l = 999000.0;
+  sim::SimulationOptions options;
+  options.num_poses = 3;
+  EXPECT_THROW(sim::SimulatePoses(arm, options), std::overflow_error);
+  arm.probe.l = 1000.0;  // 1,000,000 mm up: the bound itself is taken
+  const std::string csv = sim::SimulatePosesCsv(arm, options);
+  EXPECT_EQ(io::ParsePoses(csv, "sim.csv", 1).points.size(), 3u);
+  const std::map<std::string, Eigen::Vector3d> seats = {
+      {"A", {-900000.0, 0.0, 0.0}}, {"B", {900000.0, 0.0, 0.0}}, {"C", {100000.0, 0.0, 0.0}}};
+  EXPECT_THROW(sim::LengthsYaml(seats, {{"A", "B"}}, 0.001), std::invalid_argument);
+  EXPECT_EQ(io::ParseArtifacts(sim::LengthsYaml(seats, {{"A", "C"}}, 0.001), "a.yaml").size(), 1u);
+}
+
 // Seat names with a comma or a quote are quoted in the CSV (RFC 4180), so
 // that the file reads back: they were written bare, and the reader counted
 // one field too many.

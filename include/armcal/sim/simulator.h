@@ -72,9 +72,11 @@ class UnreachableSeat : public std::runtime_error {
 };
 
 /// Draws the poses (same options → same poses, bit for bit). Throws
-/// std::invalid_argument for options or a model that are not IsValid, and
-/// UnreachableSeat when no articulation within the joint limits reaches a
-/// seat touch (50 bounded, then 200 free and 200 bounded random starts).
+/// std::invalid_argument for options or a model that are not IsValid,
+/// std::overflow_error for a written reading or coordinate that the readers
+/// would refuse (beyond ±1e6° or ±1e6 mm), and UnreachableSeat when no
+/// articulation within the joint limits reaches a seat touch (50 bounded,
+/// then 200 free and 200 bounded random starts).
 std::vector<SimulatedPose> SimulatePoses(const ArmModel& truth, const SimulationOptions& options);
 
 /// The poses as a pose CSV with header "id,q1..qN,x,y,z" (and ",seat" when
@@ -87,7 +89,8 @@ std::string SimulatePosesCsv(const ArmModel& truth, const SimulationOptions& opt
                              const std::string& comment = "");
 
 /// The artifact YAML for calibrated lengths between the given seat pairs,
-/// at their true distances.
+/// at their true distances. Throws std::invalid_argument for a distance
+/// beyond ±1e6 mm, which the artifact reader would refuse.
 std::string LengthsYaml(const std::map<std::string, Eigen::Vector3d>& seats,
                         const std::vector<std::pair<std::string, std::string>>& pairs,
                         double sigma_mm);
