@@ -21,6 +21,14 @@
 namespace armcal::io {
 namespace {
 
+// The largest variance (file units²) of a model's covariance: far below what
+// would overflow the points' σ (a variance of 1e308 deg² made armcal_apply
+// --with_sigma write sx = inf), and far beyond what the σ of 1e6 mm the
+// other readers take would allow: a calibration states its parameters' σ
+// however large (noise of 1e6 mm gave d4 ±1.4e6 mm), and its calibrated
+// model must load again.
+constexpr double kMaxCovarianceVariance = 1e200;
+
 constexpr int kDecimals = 12;
 
 class ModelParser {
@@ -334,12 +342,11 @@ class ModelParser {
       for (size_t j = 0; j < q; ++j) {
         const double v = Number(row[j], "covariance.matrix");
         pc.matrix(i, j) = FromFileUnits(kinds[i], FromFileUnits(kinds[j], v));
-        // A σ beyond the readers' bound would overflow the points' σ.
-        if (i == j && v > kMaxSigmaMm * kMaxSigmaMm) {
+        if (i == j && v > kMaxCovarianceVariance) {
           const char* unit = FileUnit(kinds[i]);
           Fail(row[j], "covariance.matrix: the variance of " + pc.names[i] + " is " +
-                           DescribeNode(row[j]) + ": expected at most 1e12 " + unit +
-                           "² (a σ of 1e6 " + unit + ")");
+                           DescribeNode(row[j]) + ": expected at most 1e200 " + unit +
+                           "² (a σ of 1e100 " + unit + ")");
         }
       }
       if (!(pc.matrix(i, i) >= 0.0)) {

@@ -364,6 +364,16 @@ TEST(ModelCovariance, CalibratedModelCarriesItAndItRoundTrips) {
     EXPECT_TRUE(expected[i] == expected[i].transpose());
   }
   EXPECT_THROW(ProbeCovariance{Seed().nominal}, std::invalid_argument);
+
+  // However large the σ a calibration states, its model loads again: with
+  // noise of 1e6 mm, d4's σ is 1.4e6 mm, beyond the 1e6 mm the reader took.
+  CalibrationOptions noisy;
+  noisy.noise_mm = 1e6;
+  const auto n = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, noisy, &error);
+  ASSERT_TRUE(n) << error;
+  ASSERT_TRUE(n->model.covariance.has_value());
+  EXPECT_GT(n->model.covariance->matrix.diagonal().maxCoeff(), 1e12);
+  EXPECT_NO_THROW(io::ParseModel(io::ModelToYaml(n->model), "memory"));
 }
 
 TEST(ModelCovariance, BadCovarianceBlocksAreRejected) {
