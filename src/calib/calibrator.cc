@@ -592,8 +592,9 @@ bool Calibration::SolveOnce(const std::string& reason, std::string* error) {
   WrapAngles(&solved);
   if (std::string why; !solved.IsValid(&why)) {
     return Fail(error, "the solution is no arm a model file can hold (" + why +
-                           "): the poses and the model describe different arms, or the "
-                           "model's held parameters put the fitted ones out of range");
+                           "): the poses do not describe this arm (another arm's data, noise "
+                           "far larger than the arm, or held parameters that push the fitted "
+                           "ones out of range)");
   }
   return true;
 }
