@@ -64,8 +64,10 @@ int Run() {
   armcal::app::PrintWarnings(kProgram, warnings);
   if (FLAGS_with_sigma && !model.covariance) {
     throw armcal::InputError(FLAGS_model,
-                             "--with_sigma needs a model with a covariance: use the "
-                             "calibrated_model.yaml written by armcal_calibrate");
+                             "--with_sigma needs a model with a covariance, and this one has "
+                             "none: use the calibrated_model.yaml written by armcal_calibrate "
+                             "(which has one unless the calibration held every parameter of "
+                             "the arm)");
   }
   armcal::io::PoseStreamOptions options;
   options.decimals = FLAGS_decimals;

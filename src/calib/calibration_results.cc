@@ -385,7 +385,13 @@ void Calibration::EstimateCovariance() {
     for (size_t i = 0; i < arm.size(); ++i) {
       for (size_t j = 0; j < arm.size(); ++j) pc.matrix(i, j) = cov.matrix(arm[i], arm[j]);
     }
-    if (!arm.empty()) result_.model.covariance = pc;
+    if (!arm.empty()) {
+      result_.model.covariance = pc;
+    } else {
+      result_.warnings.push_back(
+          "no parameter of the arm is estimated (every one is held), so calibrated_model.yaml "
+          "carries no covariance and armcal_apply --with_sigma cannot use it");
+    }
   }
   Mark("covariance");
 }

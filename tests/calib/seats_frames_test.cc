@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <map>
 #include <optional>
 #include <random>
@@ -614,6 +615,12 @@ TEST(Frames, PredictionWithTheArmHeldIsTheFramesAndTheNoise) {
   const auto r = Calibrate(Truth(), Truth(), Simulate(o), options, &error);
   ASSERT_TRUE(r && r->covariance.ok && r->base_frame) << error;
   ASSERT_FALSE(r->model.covariance);  // no arm parameter is free
+  // ... which is said, since armcal_apply --with_sigma then has nothing to use.
+  EXPECT_NE(std::find_if(r->warnings.begin(), r->warnings.end(),
+                         [](const std::string& w) {
+                           return w.rfind("no parameter of the arm is estimated", 0) == 0;
+                         }),
+            r->warnings.end());
   o.num_poses = 200;
   o.noise_mm = 0.0;
   o.seed = 25;
