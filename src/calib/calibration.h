@@ -56,8 +56,8 @@ inline bool Contains(const std::vector<int>& items, int x) {
 Observations GenericPoses(const ArmModel& model, int count, uint64_t seed);
 
 // calibration_results.cc:
-// theta and alpha of every link to (−π, π]: the same arm, the angle as
-// people write it (a solve may end many turns away).
+// theta, alpha and beta of every link to (−π, π]: the same arm, the angle
+// as people write it (a solve may end many turns away).
 void WrapAngles(ArmModel* model);
 
 // data_warnings.cc:

@@ -46,6 +46,7 @@ void WrapAngles(ArmModel* model) {
   for (DhLink& link : model->links) {
     link.theta = wrap(link.theta);
     link.alpha = wrap(link.alpha);
+    link.beta = wrap(link.beta);
   }
 }
 

@@ -123,6 +123,24 @@ TEST(Beta, HeldDOfTheBetaLinkAndCalibratesToTheNoiseFloor) {
   }
 }
 
+// beta is wrapped into (−180°, 180°] as theta and alpha are: a start two
+// turns off is the same arm, and a solve that ends turns away (noise of
+// 1e5 mm on a random arm of a millimetre put a beta beyond 1e6°) is not
+// refused as out of range.
+TEST(Beta, EstimatedBetaIsWrapped) {
+  const ArmModel nominal = Industrial();
+  ArmModel start = nominal;
+  start.links[1].beta += 4 * kPi;
+  std::string error;
+  const auto r = Calibrate(nominal, start, Beta().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_GT(r->model.links[1].beta, -kPi);
+  EXPECT_LE(r->model.links[1].beta, kPi);
+  const auto plain = Calibrate(nominal, nominal, Beta().ident, {}, &error);
+  ASSERT_TRUE(plain) << error;
+  EXPECT_NEAR(r->model.links[1].beta, plain->model.links[1].beta, 1e-9);
+}
+
 TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
   ArmModel plain = Industrial();
   plain.links[1].has_beta = false;
