@@ -228,6 +228,24 @@ TEST(PointUncertainty, TwoThreadsGiveTheSerialCovariances) {
   EXPECT_EQ(PointCovariances(*r, {}, 2).size(), 0u);
 }
 
+// A library caller's pose of another joint count, or σ of another count
+// than the poses, is refused: the kinematics read six readings through a
+// pointer, and the check one σ per pose (valgrind: reads beyond both).
+TEST(PointUncertainty, PosesAndSigmasOfAnotherCountAreRefused) {
+  std::string error;
+  const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);
+  ASSERT_TRUE(r) << error;
+  std::vector<ReferencePoint> poses(Seed().valid.points.begin(), Seed().valid.points.begin() + 10);
+  std::vector<Eigen::Vector3d> sigmas(poses.size(), Eigen::Vector3d::Constant(0.05));
+  EXPECT_NO_THROW(CheckPrediction(*r, poses, sigmas));
+  sigmas.pop_back();
+  EXPECT_THROW(CheckPrediction(*r, poses, sigmas), std::invalid_argument);
+  sigmas.emplace_back(Eigen::Vector3d::Constant(0.05));
+  poses[3].joints_rad.conservativeResize(3);
+  EXPECT_THROW(PointCovariances(*r, poses), std::invalid_argument);
+  EXPECT_THROW(CheckPrediction(*r, poses, sigmas), std::invalid_argument);
+}
+
 TEST(PointUncertainty, MatchesAnIndependentPropagation) {
   std::string error;
   const auto r = Calibrate(Seed().nominal, Seed().nominal, Seed().ident, {}, &error);

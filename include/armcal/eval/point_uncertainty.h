@@ -36,7 +36,10 @@ struct PointUncertainty {
 /// The 3×3 covariance (mm²) of the probe point of every pose, each exactly
 /// symmetric: ProbeCovariance of the calibrated model (which carries the
 /// arm's part of the covariance), on `num_threads` threads (the same values
-/// for any count). Empty without a covariance.
+/// for any count). Empty without a covariance. These functions and the
+/// checks below throw std::invalid_argument for a pose whose joint readings
+/// are not of the model's count, and the checks for a measurement_sigma_mm
+/// of another length than their poses (touches).
 std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
                                               const std::vector<ReferencePoint>& poses,
                                               int num_threads = 1);
