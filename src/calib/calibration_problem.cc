@@ -12,6 +12,7 @@
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "calib/cost_functions.h"
+#include "common/joint_counts.h"
 
 namespace armcal {
 namespace {
@@ -36,6 +37,7 @@ const char* LossTypeName(LossType type) {
 }
 
 BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points) {
+  internal::RequireJointCounts(points, model, "FitBaseFrame");
   BaseFrame frame;
   if (points.empty()) return frame;
   Eigen::Vector3d mean_p = Eigen::Vector3d::Zero(), mean_x = Eigen::Vector3d::Zero();
@@ -63,6 +65,7 @@ BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>&
 
 std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
                                                          const std::vector<SeatTouch>& touches) {
+  internal::RequireJointCounts(touches, model, "MeanSeatPositions");
   std::map<std::string, Eigen::Vector3d> sum;
   std::map<std::string, int> count;
   for (const SeatTouch& t : touches) {

@@ -6,6 +6,7 @@
 
 #include "armcal/kinematics/batch_kinematics.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "common/joint_counts.h"
 
 namespace armcal {
 
@@ -13,6 +14,7 @@ std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
                                             const std::vector<ReferencePoint>& points) {
   // Vectorised FK in chunks (BatchKinematics agrees with ProbePosition to
   // 1e-9 mm).
+  internal::RequireJointCounts(points, model, "PositionErrors");
   std::vector<Eigen::Vector3d> errors(points.size());
   const BatchKinematics fk(model);
   const int n = model.num_joints();

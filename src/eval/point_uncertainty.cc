@@ -14,27 +14,14 @@
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/kinematics/parameters.h"
 #include "armcal/kinematics/probe_covariance.h"
+#include "common/joint_counts.h"
 #include "common/parallel.h"
 
 namespace armcal {
 namespace {
 
-// The kinematics read a model's count of readings through a pointer, and
-// the checks one σ per pose: another count is a caller's mistake that would
-// read beyond the vector (Evaluate's validated data never make it).
-template <typename Pose>
-void RequireJointCounts(const std::vector<Pose>& poses, const ArmModel& model,
-                        const char* function) {
-  for (size_t k = 0; k < poses.size(); ++k) {
-    if (poses[k].joints_rad.size() != model.num_joints()) {
-      throw std::invalid_argument(std::string(function) + ": pose " + std::to_string(k + 1) +
-                                  " has " + std::to_string(poses[k].joints_rad.size()) +
-                                  " joint readings, the model " +
-                                  std::to_string(model.num_joints()));
-    }
-  }
-}
-
+// The checks take one σ per pose (touch): another count would read beyond
+// the vector.
 void RequireOneSigmaPerPose(size_t num_sigmas, size_t num_poses, const char* function) {
   if (num_sigmas != num_poses) {
     throw std::invalid_argument(std::string(function) + ": " + std::to_string(num_sigmas) +
@@ -49,7 +36,7 @@ std::vector<Eigen::Matrix3d> PointCovariances(const CalibrationResult& result,
                                               int num_threads) {
   // The calibrated model carries the covariance of the arm's parameters:
   // seats and an instrument frame do not move a point in the base frame.
-  RequireJointCounts(poses, result.model, "PointCovariances");
+  internal::RequireJointCounts(poses, result.model, "PointCovariances");
   if (!result.covariance.ok || !result.model.covariance || poses.empty()) return {};
   const ProbeCovariance uncertainty(result.model);
   std::vector<Eigen::Matrix3d> out(poses.size());
@@ -234,7 +221,7 @@ PredictionCheck Finish(const ErrorMoments& s, const Eigen::MatrixXd& sigma, cons
 std::vector<double> FramedPointVariances(const CalibrationResult& result,
                                          const std::vector<ReferencePoint>& poses,
                                          int num_threads) {
-  RequireJointCounts(poses, result.model, "FramedPointVariances");
+  internal::RequireJointCounts(poses, result.model, "FramedPointVariances");
   if (!result.covariance.ok || !result.base_frame || poses.empty()) return {};
   const FramedJacobian framed(result);
   std::vector<double> out(poses.size());
@@ -258,7 +245,7 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
                                 const PredictionCheckOptions& options) {
   const size_t n = poses.size();
-  RequireJointCounts(poses, result.model, "CheckPrediction");
+  internal::RequireJointCounts(poses, result.model, "CheckPrediction");
   RequireOneSigmaPerPose(measurement_sigma_mm.size(), n, "CheckPrediction");
   if (!result.covariance.ok || n == 0 || (options.aligned && n < kMinAlignedPoints)) return {};
   // The model's points in the references' frame, and the Jacobian there
@@ -320,7 +307,7 @@ PredictionCheck CheckSpatPrediction(const CalibrationResult& result,
                                     const std::vector<Eigen::Vector3d>& measurement_sigma_mm,
                                     const PredictionCheckOptions& options) {
   const size_t n = touches.size();
-  RequireJointCounts(touches, result.model, "CheckSpatPrediction");
+  internal::RequireJointCounts(touches, result.model, "CheckSpatPrediction");
   RequireOneSigmaPerPose(measurement_sigma_mm.size(), n, "CheckSpatPrediction");
   if (!result.covariance.ok || n == 0) return {};
   std::optional<ProbeCovariance> arm;
@@ -379,7 +366,7 @@ PredictionCheck CheckLengthPrediction(const CalibrationResult& result,
                                       const std::vector<ArtifactLength>& lengths,
                                       const PredictionCheckOptions& options) {
   const size_t m = lengths.size();
-  RequireJointCounts(touches, result.model, "CheckLengthPrediction");
+  internal::RequireJointCounts(touches, result.model, "CheckLengthPrediction");
   RequireOneSigmaPerPose(measurement_sigma_mm.size(), touches.size(), "CheckLengthPrediction");
   if (!result.covariance.ok || m == 0 || touches.empty()) return {};
   std::optional<ProbeCovariance> arm;

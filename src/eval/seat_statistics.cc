@@ -6,10 +6,12 @@
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "common/joint_counts.h"
 
 namespace armcal {
 
 std::vector<SeatSpat> ComputeSpat(const ArmModel& model, const std::vector<SeatTouch>& touches) {
+  internal::RequireJointCounts(touches, model, "ComputeSpat");
   std::map<std::string, std::vector<Eigen::Vector3d>> points;
   std::vector<std::string> order;
   for (const SeatTouch& t : touches) {
@@ -73,7 +75,7 @@ LengthSummary ComputeLengthErrors(const ArmModel& model, const std::vector<SeatT
 
 std::vector<Eigen::Vector3d> AlignedPositionErrors(const ArmModel& model,
                                                    const std::vector<ReferencePoint>& points) {
-  const BaseFrame frame = FitBaseFrame(model, points);
+  const BaseFrame frame = FitBaseFrame(model, points);  // checks the joint counts
   std::vector<Eigen::Vector3d> errors;
   for (const ReferencePoint& p : points) {
     errors.push_back(frame.ToInstrument(ProbePosition(model, p.joints_rad.data())) - p.position_mm);

@@ -8,9 +8,12 @@
 #include "../testing/independent_fk.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
+#include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/distributions.h"
+#include "armcal/eval/error_statistics.h"
 #include "armcal/eval/point_uncertainty.h"
+#include "armcal/eval/seat_statistics.h"
 #include "armcal/io/input_error.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
@@ -244,6 +247,15 @@ TEST(PointUncertainty, PosesAndSigmasOfAnotherCountAreRefused) {
   poses[3].joints_rad.conservativeResize(3);
   EXPECT_THROW(PointCovariances(*r, poses), std::invalid_argument);
   EXPECT_THROW(CheckPrediction(*r, poses, sigmas), std::invalid_argument);
+  // The evaluation's other functions of observations, and the frame's fit.
+  EXPECT_THROW(PositionErrors(r->model, poses), std::invalid_argument);
+  EXPECT_THROW(AlignedPositionErrors(r->model, poses), std::invalid_argument);
+  EXPECT_THROW(FitBaseFrame(r->model, poses), std::invalid_argument);
+  SeatTouch touch;
+  touch.seat = "A";
+  touch.joints_rad = Eigen::VectorXd::Zero(7);
+  EXPECT_THROW(ComputeSpat(r->model, {touch}), std::invalid_argument);
+  EXPECT_THROW(MeanSeatPositions(r->model, {touch}), std::invalid_argument);
 }
 
 TEST(PointUncertainty, MatchesAnIndependentPropagation) {

@@ -85,6 +85,8 @@ struct BaseFrame {
 
 /// Closed-form start for the frame: Kabsch/Horn on the model's FK of the
 /// points against their measured positions (least squares, proper rotation).
+/// This and MeanSeatPositions throw std::invalid_argument for a pose whose
+/// joint readings are not of the model's count.
 BaseFrame FitBaseFrame(const ArmModel& model, const std::vector<ReferencePoint>& points);
 
 /// The mean FK of each seat's touches (mm, base frame), by seat name.

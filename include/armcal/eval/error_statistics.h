@@ -42,7 +42,8 @@ struct ErrorStatistics {
   }
 };
 
-/// FK(q) − x for every point (mm).
+/// FK(q) − x for every point (mm). Throws std::invalid_argument for a point
+/// whose joint readings are not of the model's count.
 std::vector<Eigen::Vector3d> PositionErrors(const ArmModel& model,
                                             const std::vector<ReferencePoint>& points);
 

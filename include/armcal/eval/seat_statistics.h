@@ -12,6 +12,9 @@
 //   Aligned error: FK(q) − x after the rigid transform that best maps the
 //   model's points onto the references (Kabsch).
 //
+// Each throws std::invalid_argument for a pose whose joint readings are not
+// of the model's count.
+//
 // Thread safety: pure functions.
 #pragma once
 
