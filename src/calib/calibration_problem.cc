@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/forward_kinematics.h"
@@ -80,6 +81,11 @@ std::map<std::string, Eigen::Vector3d> MeanSeatPositions(const ArmModel& model,
 CalibrationProblem::CalibrationProblem(const ArmModel& model, const Observations& data,
                                        const Options& options)
     : base_model_(model), options_(options) {
+  // What would index beyond a pose's readings (and, in AddResidualBlocks,
+  // the seats' blocks): a caller's mistake (Calibrate and the planner
+  // validate their data).
+  internal::RequireJointCounts(data.points, model, "CalibrationProblem");
+  internal::RequireJointCounts(data.seat_touches, model, "CalibrationProblem");
   base_model_.covariance.reset();
   // This object owns what the problem refers to: the problem would keep a
   // map of every cost and loss function it owns (about 70 bytes per pose).
@@ -254,8 +260,12 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
     add_pose(CreateSeatTouchCost(n, form, touch.joints_rad.data(), w), w, blocks);
   }
   auto seat_block = [&](const std::string& name) {
-    return b[first_seat_block_ +
-             (std::find(seat_names_.begin(), seat_names_.end(), name) - seat_names_.begin())];
+    const auto seat = std::find(seat_names_.begin(), seat_names_.end(), name);
+    if (seat == seat_names_.end()) {
+      throw std::invalid_argument("CalibrationProblem: a length names seat \"" + name +
+                                  "\", which no pose touches");
+    }
+    return b[first_seat_block_ + (seat - seat_names_.begin())];
   };
   for (const ArtifactLength& length : data.lengths) {
     cost_functions_.emplace_back(LengthCost::Create(length.length_mm, length.sigma_mm));

@@ -115,6 +115,24 @@ TEST(CalibrationProblem, ResidualsAreWhitenedModelMinusMeasurement) {
   }
 }
 
+// A library caller's pose of another joint count, or a length naming a seat
+// no pose touches, is refused: the cost functions would read beyond the
+// readings, and the length's seat block beyond the seats.
+TEST(CalibrationProblem, RefusesDataThatWouldIndexBeyondIt) {
+  sim::Rng rng(3);
+  const ArmModel arm = testing::RandomArm(7, &rng);
+  Observations data = MixedData(arm, 6, 0, &rng);
+  data.points[2].joints_rad.conservativeResize(6);
+  EXPECT_THROW(CalibrationProblem(arm, data, {}), std::invalid_argument);
+  data = MixedData(arm, 6, 0, &rng);
+  SeatTouch touch;
+  touch.seat = "A";
+  touch.joints_rad = data.points[0].joints_rad;
+  data.seat_touches = {touch, touch};
+  data.lengths.push_back({"A", "Z", 100.0, 0.001, {}});
+  EXPECT_THROW(CalibrationProblem(arm, data, {}), std::invalid_argument);
+}
+
 TEST(CalibrationProblem, AutoDiffJacobianMatchesCentralDifferences) {
   sim::Rng rng(5);
   for (const bool framed : {false, true}) {

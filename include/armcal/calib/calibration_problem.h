@@ -148,9 +148,10 @@ class CalibrationProblem {
   /// because each call also walks every block of the problem.
   static constexpr int kResidualBlocksPerChunk = 8192;
 
-  /// Copies the model's values into the problem's blocks. Length
-  /// observations must name seats that the touches contain, and every pose
-  /// must have model.num_joints() readings (checked by the caller).
+  /// Copies the model's values into the problem's blocks. Throws
+  /// std::invalid_argument for a pose without model.num_joints() readings or
+  /// a length naming a seat that no touch has (ValidateObservations checks
+  /// these and the values).
   CalibrationProblem(const ArmModel& model, const Observations& data, const Options& options);
   ~CalibrationProblem();
   CalibrationProblem(const CalibrationProblem&) = delete;
