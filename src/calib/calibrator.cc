@@ -924,9 +924,8 @@ bool ValidateObservations(const ArmModel& model, const Observations& data, std::
     return s.file.empty() ? std::string("observation") : s.file + ":" + std::to_string(s.line);
   };
   for (const ReferencePoint& p : data.points) {
-    if (!model.AreJointReadings(p.joints_rad) || !p.position_mm.allFinite() ||
-        !IsLengthMm(p.position_mm.cwiseAbs().maxCoeff()) || !IsSigmaMm(p.sigma_mm.minCoeff()) ||
-        !IsSigmaMm(p.sigma_mm.maxCoeff())) {
+    if (!model.AreJointReadings(p.joints_rad) || !IsPositionMm(p.position_mm) ||
+        !IsSigmaMm(p.sigma_mm.minCoeff()) || !IsSigmaMm(p.sigma_mm.maxCoeff())) {
       return fail(where(p.source) + ": a pose with a non-finite value, a joint reading not " +
                   kAngleDegRange + ", a coordinate not " + kLengthMmRange + " or a σ outside " +
                   kSigmaMmRange);

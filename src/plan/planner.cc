@@ -1230,7 +1230,7 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
     return std::nullopt;
   }
   for (const auto& [name, position] : seats_mm) {
-    if (!position.allFinite() || !IsLengthMm(position.cwiseAbs().maxCoeff())) {
+    if (!IsPositionMm(position)) {
       if (error)
         *error = io::DescribeSeat(name, position) + ": a position must lie " + kLengthMmRange;
       return std::nullopt;

@@ -60,8 +60,7 @@ std::optional<std::vector<double>> SolveInverseKinematics(const ArmModel& model,
                                                           double tolerance_mm) {
   const int n = model.num_joints();
   // What Ceres would otherwise see: a block of the wrong size, or NaN.
-  if (static_cast<int>(start.size()) != n || !target.allFinite() ||
-      !IsLengthMm(target.cwiseAbs().maxCoeff()) || !model.IsValid(nullptr)) {
+  if (static_cast<int>(start.size()) != n || !IsPositionMm(target) || !model.IsValid(nullptr)) {
     return std::nullopt;
   }
   std::vector<double> q = start;

@@ -96,7 +96,7 @@ bool SimulationOptions::IsValid(std::string* why) const {
   }
   for (const auto& [name, position] : seats) {
     if (name.empty()) return fail("a seat needs a name");
-    if (!position.allFinite() || !IsLengthMm(position.cwiseAbs().maxCoeff())) {
+    if (!IsPositionMm(position)) {
       return fail("seat " + name + ": its position must lie " + kLengthMmRange);
     }
   }

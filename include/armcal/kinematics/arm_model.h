@@ -44,6 +44,11 @@ inline constexpr double kMaxLengthMm = 1e6;
 inline bool IsLengthMm(double value_mm) {
   return value_mm >= -kMaxLengthMm && value_mm <= kMaxLengthMm;
 }
+/// A point (mm) whose coordinates are all finite and IsLengthMm. (Eigen's
+/// maxCoeff may pass over a NaN, hence allFinite first.)
+inline bool IsPositionMm(const Eigen::Vector3d& point_mm) {
+  return point_mm.allFinite() && IsLengthMm(point_mm.cwiseAbs().maxCoeff());
+}
 /// "within ±1e6 mm (a kilometre)", for messages.
 inline constexpr char kLengthMmRange[] = "within ±1e6 mm (a kilometre)";
 
