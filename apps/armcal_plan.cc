@@ -151,7 +151,7 @@ armcal::PlanOptions OptionsFromFlags(int* num_threads) {
   *num_threads = armcal::app::ThreadsFlag(FLAGS_num_threads);
   if (!armcal::IsSigmaMm(FLAGS_noise_mm)) {
     throw armcal::InputError("", std::string("--noise_mm must be a σ of ") + armcal::kSigmaMmRange +
-                                     ", got " + armcal::io::FormatShortest(FLAGS_noise_mm));
+                                     armcal::io::GotValue(FLAGS_noise_mm));
   }
   std::string why;
   if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);

@@ -106,8 +106,8 @@ armcal::sim::SimulationOptions OptionsFromFlags(
   }
   if (!armcal::IsSigmaMm(FLAGS_length_sigma_mm)) {
     throw armcal::InputError("", std::string("--length_sigma_mm must be a σ of ") +
-                                     armcal::kSigmaMmRange + ", got " +
-                                     armcal::io::FormatShortest(FLAGS_length_sigma_mm));
+                                     armcal::kSigmaMmRange +
+                                     armcal::io::GotValue(FLAGS_length_sigma_mm));
   }
   std::string why;
   if (!options.IsValid(&why)) armcal::app::ThrowInvalidOptions(why);

@@ -775,67 +775,73 @@ bool CalibrationOptions::IsValid(std::string* why) const {
     return false;
   };
   // Each message names the field and ends with the value it got.
-  auto got = [](double value) { return ", got " + io::FormatShortest(value); };
   if (!(rank_threshold > 0.0 && rank_threshold < 1.0)) {
-    return fail("rank_threshold must be in (0, 1)" + got(rank_threshold));
+    return fail("rank_threshold must be in (0, 1)" + io::GotValue(rank_threshold));
   }
   if (noise_mm != 0.0 && !IsSigmaMm(noise_mm)) {
     return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange + ", or 0 (estimate it)" +
-                got(noise_mm));
+                io::GotValue(noise_mm));
   }
   if (solver.max_num_iterations < 1) {
-    return fail("max_iterations must be at least 1" + got(solver.max_num_iterations));
+    return fail("max_iterations must be at least 1" + io::GotValue(solver.max_num_iterations));
   }
   if (solver.num_threads < 1 || solver.num_threads > 256) {
-    return fail("num_threads must be 1 to 256" + got(solver.num_threads));
+    return fail("num_threads must be 1 to 256" + io::GotValue(solver.num_threads));
   }
   std::string solver_error;
   if (!solver.IsValid(&solver_error)) return fail("solver options: " + solver_error);
   if (dense_qr_max_residuals < 0) {
-    return fail("dense_qr_max_residuals must be ≥ 0" + got(dense_qr_max_residuals));
+    return fail("dense_qr_max_residuals must be ≥ 0" + io::GotValue(dense_qr_max_residuals));
   }
   if (!(near_parallel_deg >= 0.0 && near_parallel_deg < 90.0)) {
-    return fail("near_parallel_deg must be in [0, 90)" + got(near_parallel_deg));
+    return fail("near_parallel_deg must be in [0, 90)" + io::GotValue(near_parallel_deg));
   }
   if (!(sigma_inflation_limit >= 0.0)) {
-    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)" + got(sigma_inflation_limit));
+    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)" +
+                io::GotValue(sigma_inflation_limit));
   }
   if (!(large_correction_mm >= 0.0)) {
-    return fail("large_correction_mm must be ≥ 0 (0: no check)" + got(large_correction_mm));
+    return fail("large_correction_mm must be ≥ 0 (0: no check)" +
+                io::GotValue(large_correction_mm));
   }
   if (!(large_correction_deg >= 0.0)) {
-    return fail("large_correction_deg must be ≥ 0 (0: no check)" + got(large_correction_deg));
+    return fail("large_correction_deg must be ≥ 0 (0: no check)" +
+                io::GotValue(large_correction_deg));
   }
   if (!(chi2_alpha > 0.0 && chi2_alpha < 1.0)) {
-    return fail("chi2_alpha must be in (0, 1)" + got(chi2_alpha));
+    return fail("chi2_alpha must be in (0, 1)" + io::GotValue(chi2_alpha));
   }
   if (!(start_test_alpha > 0.0 && start_test_alpha < 1.0)) {
-    return fail("start_test_alpha must be in (0, 1)" + got(start_test_alpha));
+    return fail("start_test_alpha must be in (0, 1)" + io::GotValue(start_test_alpha));
   }
-  if (max_passes < 1) return fail("max_passes must be at least 1" + got(max_passes));
+  if (max_passes < 1) return fail("max_passes must be at least 1" + io::GotValue(max_passes));
   if (num_generic_poses < 1) {
-    return fail("num_generic_poses must be at least 1" + got(num_generic_poses));
+    return fail("num_generic_poses must be at least 1" + io::GotValue(num_generic_poses));
   }
   if (!std::isfinite(loss_scale_mm) || loss_scale_mm < 0.0) {
-    return fail("loss_scale_mm must be a finite number ≥ 0 (0: automatic)" + got(loss_scale_mm));
+    return fail("loss_scale_mm must be a finite number ≥ 0 (0: automatic)" +
+                io::GotValue(loss_scale_mm));
   }
   if (!(outlier_sigma > 0.0) || !std::isfinite(outlier_sigma)) {
-    return fail("outlier_sigma must be a positive number" + got(outlier_sigma));
+    return fail("outlier_sigma must be a positive number" + io::GotValue(outlier_sigma));
   }
-  if (!(huber_factor > 0.0)) return fail("huber_factor must be > 0" + got(huber_factor));
-  if (!(cauchy_factor > 0.0)) return fail("cauchy_factor must be > 0" + got(cauchy_factor));
+  if (!(huber_factor > 0.0)) return fail("huber_factor must be > 0" + io::GotValue(huber_factor));
+  if (!(cauchy_factor > 0.0))
+    return fail("cauchy_factor must be > 0" + io::GotValue(cauchy_factor));
   if (max_scale_iterations < 1) {
-    return fail("max_scale_iterations must be at least 1" + got(max_scale_iterations));
+    return fail("max_scale_iterations must be at least 1" + io::GotValue(max_scale_iterations));
   }
   if (!std::isfinite(prior_length_mm) || prior_length_mm < 0.0) {
-    return fail("prior_length_mm must be a finite σ ≥ 0 (0: the model's)" + got(prior_length_mm));
+    return fail("prior_length_mm must be a finite σ ≥ 0 (0: the model's)" +
+                io::GotValue(prior_length_mm));
   }
   if (!std::isfinite(prior_angle_rad) || prior_angle_rad < 0.0) {
-    return fail("prior_angle_rad must be a finite σ ≥ 0 (0: the model's)" + got(prior_angle_rad));
+    return fail("prior_angle_rad must be a finite σ ≥ 0 (0: the model's)" +
+                io::GotValue(prior_angle_rad));
   }
   if (max_prior_weight_iterations < 1) {
     return fail("max_prior_weight_iterations must be at least 1" +
-                got(max_prior_weight_iterations));
+                io::GotValue(max_prior_weight_iterations));
   }
   return true;
 }

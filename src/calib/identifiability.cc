@@ -5,6 +5,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
+
+#include "armcal/io/number_format.h"
 
 namespace armcal {
 namespace {
@@ -30,11 +33,11 @@ Eigen::VectorXd SingularValues(const Eigen::MatrixXd& matrix) {
 
 bool IdentifiabilityOptions::IsValid(std::string* why) const {
   if (!(rank_threshold > 0.0 && rank_threshold < 1.0)) {
-    if (why) *why = "rank_threshold must be in (0, 1)";
+    if (why) *why = "rank_threshold must be in (0, 1)" + io::GotValue(rank_threshold);
     return false;
   }
   if (!(partner_threshold > 0.0 && partner_threshold < 1.0)) {
-    if (why) *why = "partner_threshold must be in (0, 1)";
+    if (why) *why = "partner_threshold must be in (0, 1)" + io::GotValue(partner_threshold);
     return false;
   }
   return true;
@@ -48,8 +51,18 @@ IdentifiabilityAnalysis Analyze(const Eigen::MatrixXd& matrix, int num_residuals
                                 const std::vector<std::string>& names,
                                 const std::vector<ParameterUnit>& units,
                                 const IdentifiabilityOptions& options) {
-  IdentifiabilityAnalysis a;
   const int p = static_cast<int>(matrix.cols());
+  // The analysis indexes names and units by column (DescribeCoupling).
+  auto require_one_per_column = [p](size_t count, const char* what) {
+    if (count != 0 && count != static_cast<size_t>(p)) {
+      throw std::invalid_argument(std::string("identifiability analysis: ") +
+                                  std::to_string(count) + " " + what + " for " + std::to_string(p) +
+                                  " columns");
+    }
+  };
+  require_one_per_column(names.size(), "names");
+  require_one_per_column(units.size(), "units");
+  IdentifiabilityAnalysis a;
   a.num_parameters = p;
   a.num_residuals = num_residuals;
   a.threshold = options.rank_threshold;
@@ -106,6 +119,12 @@ namespace {
 // The columns `subset` of the analysis's R factor.
 Eigen::MatrixXd SubsetColumns(const IdentifiabilityAnalysis& analysis,
                               const std::vector<int>& subset) {
+  for (int column : subset) {
+    if (column < 0 || column >= analysis.r.cols()) {
+      throw std::invalid_argument("identifiability analysis: column " + std::to_string(column) +
+                                  " is beyond its " + std::to_string(analysis.r.cols()));
+    }
+  }
   Eigen::MatrixXd columns(analysis.r.rows(), subset.size());
   for (size_t k = 0; k < subset.size(); ++k) columns.col(k) = analysis.r.col(subset[k]);
   return columns;
@@ -173,6 +192,16 @@ std::string CouplingTerm(const Coupling& coupling, size_t k) {
 Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
                           const std::vector<int>& independent,
                           const IdentifiabilityOptions& options) {
+  const int p = analysis.num_parameters;
+  auto in_range = [p](int column) { return column >= 0 && column < p; };
+  if (analysis.names.size() != static_cast<size_t>(p) ||
+      analysis.units.size() != static_cast<size_t>(p)) {
+    throw std::invalid_argument("DescribeCoupling: the analysis has no names or units");
+  }
+  if (!in_range(held) || !std::all_of(independent.begin(), independent.end(), in_range)) {
+    throw std::invalid_argument("DescribeCoupling: a column beyond the analysis's " +
+                                std::to_string(p));
+  }
   Coupling coupling;
   coupling.held = analysis.names[held];
   Eigen::VectorXd beta;

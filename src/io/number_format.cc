@@ -44,6 +44,8 @@ std::string FormatShortest(double value) {
   return std::string(buffer, result.ptr);
 }
 
+std::string GotValue(double value) { return ", got " + FormatShortest(value); }
+
 std::string FormatPrintf(const char* spec, double value) {
   char buffer[512];
   std::snprintf(buffer, sizeof(buffer), spec, value);

@@ -9,6 +9,7 @@
 #include <map>
 #include <numeric>
 #include <set>
+#include <stdexcept>
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
@@ -1178,31 +1179,33 @@ bool PlanOptions::IsValid(std::string* why) const {
     return false;
   };
   // Each message names the field and ends with the value it got.
-  auto got = [](double value) { return ", got " + io::FormatShortest(value); };
-  if (num_poses < 1) return fail("num_poses must be at least 1" + got(num_poses));
+  if (num_poses < 1) return fail("num_poses must be at least 1" + io::GotValue(num_poses));
   if (!IsSigmaMm(noise_mm)) {
-    return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange + got(noise_mm));
+    return fail(std::string("noise_mm must be a σ of ") + kSigmaMmRange + io::GotValue(noise_mm));
   }
   if (num_workspace_poses < 1) {
-    return fail("num_workspace_poses must be at least 1" + got(num_workspace_poses));
+    return fail("num_workspace_poses must be at least 1" + io::GotValue(num_workspace_poses));
   }
   if (max_exchange_passes < 0) {
-    return fail("max_exchange_passes must be ≥ 0" + got(max_exchange_passes));
+    return fail("max_exchange_passes must be ≥ 0" + io::GotValue(max_exchange_passes));
   }
   if (!(min_joint_range_deg >= 0.0)) {
-    return fail("min_joint_range_deg must be ≥ 0" + got(min_joint_range_deg));
+    return fail("min_joint_range_deg must be ≥ 0" + io::GotValue(min_joint_range_deg));
   }
   if (!(sigma_inflation_limit >= 0.0)) {
-    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)" + got(sigma_inflation_limit));
+    return fail("sigma_inflation_limit must be ≥ 0 (0: no check)" +
+                io::GotValue(sigma_inflation_limit));
   }
   if (!(near_parallel_deg >= 0.0 && near_parallel_deg < 90.0)) {
-    return fail("near_parallel_deg must be in [0, 90)" + got(near_parallel_deg));
+    return fail("near_parallel_deg must be in [0, 90)" + io::GotValue(near_parallel_deg));
   }
   if (!std::isfinite(prior_length_mm) || prior_length_mm < 0.0) {
-    return fail("prior_length_mm must be a finite σ ≥ 0 (0: the model's)" + got(prior_length_mm));
+    return fail("prior_length_mm must be a finite σ ≥ 0 (0: the model's)" +
+                io::GotValue(prior_length_mm));
   }
   if (!std::isfinite(prior_angle_rad) || prior_angle_rad < 0.0) {
-    return fail("prior_angle_rad must be a finite σ ≥ 0 (0: the model's)" + got(prior_angle_rad));
+    return fail("prior_angle_rad must be a finite σ ≥ 0 (0: the model's)" +
+                io::GotValue(prior_angle_rad));
   }
   return true;
 }
@@ -1214,8 +1217,11 @@ std::string PlanSummary::BriefReport() const {
 }
 
 std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed) {
+  if (count < 0) {
+    throw std::invalid_argument("RandomCandidates: count must be at least 0" + io::GotValue(count));
+  }
   sim::Rng rng(seed);
-  std::vector<Eigen::VectorXd> poses(std::max(0, count));
+  std::vector<Eigen::VectorXd> poses(count);
   for (Eigen::VectorXd& q : poses) q = sim::RandomJointReadings(model, &rng);
   return poses;
 }
@@ -1223,6 +1229,10 @@ std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, 
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
     const ArmModel& model, const std::map<std::string, Eigen::Vector3d>& seats_mm, int count,
     uint64_t seed, std::string* error, int num_threads, std::string* unreachable_seat) {
+  if (count < 0) {
+    if (error) *error = "count must be at least 0" + io::GotValue(count);
+    return std::nullopt;
+  }
   // Checked here rather than by every inverse kinematics solve.
   std::string why;
   if (!model.IsValid(&why)) {
@@ -1236,7 +1246,7 @@ std::optional<std::vector<PlanCandidate>> SeatCandidates(
       return std::nullopt;
     }
   }
-  if (seats_mm.empty() || count < 1) return std::vector<PlanCandidate>();
+  if (seats_mm.empty() || count == 0) return std::vector<PlanCandidate>();
   const std::vector<std::pair<std::string, Eigen::Vector3d>> seats(seats_mm.begin(),
                                                                    seats_mm.end());
   std::vector<std::optional<PlanCandidate>> touches(count);

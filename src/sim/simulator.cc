@@ -79,12 +79,11 @@ bool SimulationOptions::IsValid(std::string* why) const {
     return false;
   };
   // Each message names the field and ends with the value it got.
-  auto got = [](double value) { return ", got " + io::FormatShortest(value); };
   if (num_poses < (seats.empty() ? 1 : 0)) {
-    return fail("num_poses must be at least 1" + got(num_poses));
+    return fail("num_poses must be at least 1" + io::GotValue(num_poses));
   }
   if (!seats.empty() && touches_per_seat < 1) {
-    return fail("touches_per_seat must be at least 1" + got(touches_per_seat));
+    return fail("touches_per_seat must be at least 1" + io::GotValue(touches_per_seat));
   }
   const double rows =
       static_cast<double>(num_poses) + static_cast<double>(seats.size()) * touches_per_seat;
@@ -104,29 +103,31 @@ bool SimulationOptions::IsValid(std::string* why) const {
   auto noise = [](double sigma) { return sigma == 0.0 || IsSigmaMm(sigma); };
   if (!noise(touch_noise_mm)) {
     return fail(std::string("touch_noise_mm must be 0 or a σ of ") + kSigmaMmRange +
-                got(touch_noise_mm));
+                io::GotValue(touch_noise_mm));
   }
   if (!noise(noise_mm)) {
-    return fail(std::string("noise_mm must be 0 or a σ of ") + kSigmaMmRange + got(noise_mm));
+    return fail(std::string("noise_mm must be 0 or a σ of ") + kSigmaMmRange +
+                io::GotValue(noise_mm));
   }
   if (!noise(joint_noise_deg)) {
-    return fail("joint_noise_deg must be 0 or a σ of 1e-6 to 1e6 deg" + got(joint_noise_deg));
+    return fail("joint_noise_deg must be 0 or a σ of 1e-6 to 1e6 deg" +
+                io::GotValue(joint_noise_deg));
   }
   for (int k = 0; k < 3; ++k) {
     if (!IsAngleDeg(frame_rotation_deg[k])) {
       return fail(std::string("frame_rotation_deg must lie ") + kAngleDegRange +
-                  got(frame_rotation_deg[k]));
+                  io::GotValue(frame_rotation_deg[k]));
     }
     if (!IsLengthMm(frame_translation_mm[k])) {
       return fail(std::string("frame_translation_mm must lie ") + kLengthMmRange +
-                  got(frame_translation_mm[k]));
+                  io::GotValue(frame_translation_mm[k]));
     }
   }
   if (joint_decimals < 0 || joint_decimals > 15) {
-    return fail("joint_decimals must be between 0 and 15" + got(joint_decimals));
+    return fail("joint_decimals must be between 0 and 15" + io::GotValue(joint_decimals));
   }
   if (position_decimals < 0 || position_decimals > 15) {
-    return fail("position_decimals must be between 0 and 15" + got(position_decimals));
+    return fail("position_decimals must be between 0 and 15" + io::GotValue(position_decimals));
   }
   return true;
 }

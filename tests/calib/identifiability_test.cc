@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
 #include <cmath>
+#include <stdexcept>
 
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibration_problem.h"
@@ -103,6 +104,31 @@ TEST(Identifiability, RankDecisionOnAKnownMatrix) {
     for (double s : b.singular_values) EXPECT_TRUE(std::isnan(s)) << bad;
     EXPECT_TRUE(std::isnan(b.condition_number)) << bad;
   }
+}
+
+// A caller's names, units or columns that do not fit the matrix are refused:
+// they were read beyond their vectors.
+TEST(Identifiability, NamesAndColumnsThatDoNotFitAreRefused) {
+  const Eigen::MatrixXd j = Eigen::MatrixXd::Identity(4, 3);
+  const std::vector<ParameterUnit> units(3, ParameterUnit::kMillimetre);
+  EXPECT_THROW(AnalyzeJacobian(j, {"u", "v"}, units, {}), std::invalid_argument);
+  EXPECT_THROW(AnalyzeJacobian(j, {"u", "v", "w"}, {ParameterUnit::kRadian}, {}),
+               std::invalid_argument);
+  EXPECT_NO_THROW(AnalyzeJacobian(j, {}, {}, {}));  // an analysis not described
+  const auto unnamed = AnalyzeJacobian(j, {}, {}, {});
+  EXPECT_THROW(DescribeCoupling(unnamed, 2, {0, 1}, {}), std::invalid_argument);
+  const auto a = AnalyzeJacobian(j, {"u", "v", "w"}, units, {});
+  EXPECT_THROW(DescribeCoupling(a, 3, {0, 1}, {}), std::invalid_argument);
+  EXPECT_THROW(DescribeCoupling(a, 2, {0, -1}, {}), std::invalid_argument);
+  EXPECT_THROW(SelectIndependent(a, {0, 3}), std::invalid_argument);
+  EXPECT_THROW(RelativeMinSingularValue(a, {5}), std::invalid_argument);
+  EXPECT_EQ(SelectIndependent(a, {2, 0}), (std::vector<int>{2, 0}));
+
+  IdentifiabilityOptions options;
+  options.partner_threshold = 2;
+  std::string why;
+  EXPECT_FALSE(options.IsValid(&why));
+  EXPECT_EQ(why, "partner_threshold must be in (0, 1), got 2");
 }
 
 // The smallest singular value of a column subset, against a Jacobi SVD of

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <map>
 #include <set>
+#include <stdexcept>
 
 #include "../testing/calibration_results.h"
 #include "../testing/design_bound.h"
@@ -721,6 +722,11 @@ TEST(Planner, SeatCandidatesRefuseSeatsThatAreNotPlaces) {
   broken.probe.l = std::nan("");
   EXPECT_FALSE(SeatCandidates(broken, {{"A", Eigen::Vector3d(500, 0, 300)}}, 10, 1, &error));
   EXPECT_EQ(error, "model: the probe has a non-finite value");
+  // A negative count was taken for none; it is a caller's mistake.
+  EXPECT_FALSE(SeatCandidates(nominal, {{"A", Eigen::Vector3d(500, 0, 300)}}, -1, 1, &error));
+  EXPECT_EQ(error, "count must be at least 0, got -1");
+  EXPECT_THROW(RandomCandidates(nominal, -1, 1), std::invalid_argument);
+  EXPECT_TRUE(RandomCandidates(nominal, 0, 1).empty());
 }
 
 // Seat touches planned (an AACMM with cones and a ball bar, no tracker): the

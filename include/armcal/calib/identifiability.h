@@ -69,8 +69,10 @@ struct IdentifiabilityAnalysis {
   std::vector<ParameterUnit> units;
 };
 
-/// SVD analysis of J (columns named by `names`, units by `units`). A J with
-/// NaN or Inf has NaN singular values and condition number, and rank 0.
+/// SVD analysis of J (columns named by `names`, units by `units`: one per
+/// column, or none for an analysis that is not described). A J with NaN or
+/// Inf has NaN singular values and condition number, and rank 0. Throws
+/// std::invalid_argument for names or units of another count.
 IdentifiabilityAnalysis AnalyzeJacobian(const Eigen::MatrixXd& jacobian,
                                         const std::vector<std::string>& names,
                                         const std::vector<ParameterUnit>& units,
@@ -86,11 +88,14 @@ IdentifiabilityAnalysis AnalyzeFactor(const JacobianFactor& factor,
 
 /// Greedy independent subset of the columns in `order` (columns not in
 /// `order` are never taken). Returns the taken columns in order.
+/// Throws std::invalid_argument for a column beyond the analysis (as does
+/// RelativeMinSingularValue).
 std::vector<int> SelectIndependent(const IdentifiabilityAnalysis& analysis,
                                    const std::vector<int>& order);
 
 /// The unobservable direction of dependent column `held` with respect to the
-/// independent columns `independent`.
+/// independent columns `independent`. Throws std::invalid_argument for an
+/// analysis without names and units, or a column beyond it.
 Coupling DescribeCoupling(const IdentifiabilityAnalysis& analysis, int held,
                           const std::vector<int>& independent,
                           const IdentifiabilityOptions& options);

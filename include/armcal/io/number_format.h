@@ -20,6 +20,10 @@ char* AppendFixed(double value, int decimals, char* out, char* end);
 /// Shortest text that parses back to exactly `value` (std::to_chars).
 std::string FormatShortest(double value);
 
+/// ", got " and FormatShortest(value): the end of every message that refuses
+/// an option's value ("rank_threshold must be in (0, 1), got 2").
+std::string GotValue(double value);
+
 /// `value` as std::snprintf(spec, value) prints it (one double conversion).
 std::string FormatPrintf(const char* spec, double value);
 

@@ -167,18 +167,19 @@ struct PlanCandidate {
 /// and a half (5,000 candidates). Fewer than Calibrate's kMaxSeats.
 inline constexpr int kMaxPlanSeats = 50;
 
-/// `count` poses uniform within the model's joint limits (rad).
+/// `count` poses uniform within the model's joint limits (rad). Throws
+/// std::invalid_argument for a count below 0.
 std::vector<Eigen::VectorXd> RandomCandidates(const ArmModel& model, int count, uint64_t seed);
 
 /// `count` seat touches, taking the seats in turn (name order): for each, an
 /// articulation of the nominal model that puts the probe on the seat
 /// (sim::ReachPoint: inverse kinematics from random starts within the joint
-/// limits). nullopt with the reason in *error for a model that is not
-/// ArmModel::IsValid or a seat position not within ±1e6 mm, and (with the
-/// seat's name in *unreachable_seat) when a seat cannot be reached: its
-/// first touch finds no articulation, with ten times the starts of the
-/// others. A later touch that finds none (narrow joint limits) is left out,
-/// so there may be fewer.
+/// limits). nullopt with the reason in *error for a count below 0, a model
+/// that is not ArmModel::IsValid or a seat position not within ±1e6 mm, and
+/// (with the seat's name in *unreachable_seat) when a seat cannot be
+/// reached: its first touch finds no articulation, with ten times the
+/// starts of the others. A later touch that finds none (narrow joint
+/// limits) is left out, so there may be fewer.
 /// Touch k draws its starts from a random stream of its own (seed, k), on
 /// `num_threads` threads (0: one per core): the same touches on any number.
 std::optional<std::vector<PlanCandidate>> SeatCandidates(
