@@ -25,6 +25,7 @@ armcal_test(calib_test calib/identifiability_test.cc calib/calibrator_test.cc
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 armcal_test(eval_test eval/error_statistics_test.cc eval/evaluation_test.cc)
 armcal_test(plan_test plan/planner_test.cc)
+armcal_test(report_test report/report_test.cc)
 armcal_test(apps_test apps/apps_test.cc)
 add_dependencies(apps_test armcal_calibrate armcal_simulate armcal_apply armcal_plan)
 target_link_libraries(apps_test PRIVATE nlohmann_json::nlohmann_json)

@@ -4,6 +4,7 @@
 
 #include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
+#include "report/require_complete.h"
 
 namespace armcal::report {
 namespace {
@@ -242,6 +243,7 @@ void OutlierLines(std::ostream& out, const RobustReport& robust) {
 }  // namespace
 
 std::string ConsoleReport(const CalibrationReport& report) {
+  internal::RequireComplete(report, "ConsoleReport");
   std::ostringstream out;
   ParameterTables(out, report);
   IdentificationLines(out, *report.result);

@@ -14,6 +14,7 @@
 #include "armcal/kinematics/parameters.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
+#include "report/require_complete.h"
 
 namespace armcal::report {
 namespace {
@@ -841,6 +842,7 @@ void OutliersSection(std::ostream& out, const RobustReport& robust) {
 }  // namespace
 
 std::string HtmlReport(const CalibrationReport& report) {
+  internal::RequireComplete(report, "HtmlReport");
   const CalibrationResult& r = *report.result;
   const ShownErrors shown(report.evaluation);
   PageStream out(1 << 18);

@@ -9,6 +9,7 @@
 #include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
+#include "report/require_complete.h"
 
 namespace armcal::report {
 namespace {
@@ -47,6 +48,7 @@ std::vector<CorrelatedPair> HighCorrelations(const CovarianceReport& cov, double
 }
 
 std::vector<std::string> AllWarnings(const CalibrationReport& report) {
+  internal::RequireComplete(report, "AllWarnings");
   std::vector<std::string> all = report.input_warnings;
   all.insert(all.end(), report.result->warnings.begin(), report.result->warnings.end());
   all.insert(all.end(), report.evaluation.warnings.begin(), report.evaluation.warnings.end());
@@ -470,6 +472,7 @@ json BaseFrameJson(const BaseFrame& frame) {
 }  // namespace
 
 std::string JsonReport(const CalibrationReport& report) {
+  internal::RequireComplete(report, "JsonReport");
   const CalibrationResult& r = *report.result;
   const Evaluation& e = report.evaluation;
   json root;

@@ -20,9 +20,11 @@
 
 namespace armcal::report {
 
+/// The writers below throw std::invalid_argument when `nominal` or `result`
+/// is not set.
 struct CalibrationReport {
-  const ArmModel* nominal = nullptr;
-  const CalibrationResult* result = nullptr;
+  const ArmModel* nominal = nullptr;          // required
+  const CalibrationResult* result = nullptr;  // required
   std::string model_path, poses_path, validation_path;
   std::vector<std::string> input_warnings;  // from the readers
   Evaluation evaluation;                    // Evaluate(*nominal, *result, …)
