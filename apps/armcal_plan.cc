@@ -329,8 +329,7 @@ int Run() {
                                     ? CandidatesFromFile(model, &warnings)
                                     : DrawnCandidates(model, num_threads, &warnings);
   if (!FLAGS_artifacts.empty()) {
-    std::set<std::string> seats;
-    for (const armcal::SeatTouch& t : options.existing.seat_touches) seats.insert(t.seat);
+    std::set<std::string> seats = armcal::TouchedSeats(options.existing.seat_touches);
     for (const armcal::PlanCandidate& c : candidates.poses) {
       if (!c.seat.empty()) seats.insert(c.seat);
     }

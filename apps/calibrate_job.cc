@@ -4,7 +4,6 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <map>
@@ -49,12 +48,6 @@ double Rms(const std::vector<Eigen::Vector3d>& errors) {
   double sum = 0.0;
   for (const Eigen::Vector3d& e : errors) sum += e.squaredNorm();
   return errors.empty() ? 0.0 : std::sqrt(sum / (3.0 * errors.size()));
-}
-
-std::string Fixed(double value, int digits) {
-  char text[64];
-  std::snprintf(text, sizeof(text), "%.*f", digits, value);
-  return text;
 }
 
 // A validation pose that is also an identification pose (the same file
@@ -106,6 +99,103 @@ std::vector<std::string> ArmJobOutputs(const ArmJob& job) {
           job.out_dir + "/report.html"};
 }
 
+namespace {
+
+// An out_dir that cannot take the files (a file, a report.json that is a
+// folder, a new one where no folder can be made) fails before the
+// calibration, not after it; a new one is created only once the files are
+// ready.
+void CheckOutDir(const ArmJob& job, const std::vector<std::string>& output_files) {
+  io::RefuseToOverwriteInputs(output_files, ArmJobInputs(job));
+  std::error_code exists_error;
+  if (std::filesystem::exists(job.out_dir, exists_error)) {
+    io::CreateDirectories(job.out_dir);
+    io::CheckOutputsCanBeWritten(output_files);
+  } else {
+    io::CheckDirectoryCanBeCreated(job.out_dir);
+  }
+}
+
+struct JobInputs {
+  ArmModel nominal;
+  Observations data, validation;
+  std::vector<std::string> warnings;  // the readers'
+};
+
+JobInputs LoadJobInputs(const ArmJob& job) {
+  JobInputs in;
+  in.nominal = io::LoadModel(job.model, &in.warnings);
+  const int num_joints = in.nominal.num_joints();
+  in.data = io::LoadPoses(job.poses, num_joints, &in.warnings);
+  if (!job.artifacts.empty()) {
+    const std::set<std::string> seats = TouchedSeats(in.data.seat_touches);
+    in.data.lengths = io::LoadArtifacts(job.artifacts, &seats, &in.warnings);
+  }
+  if (!job.validation.empty()) {
+    in.validation = io::LoadPoses(job.validation, num_joints, &in.warnings);
+    WarnIfValidationSharesPoses(job, in.data, in.validation, &in.warnings);
+  }
+  if (!job.validation_artifacts.empty()) {
+    if (in.validation.seat_touches.empty()) {
+      throw InputError(job.validation_artifacts,
+                       "validation lengths are between validation seats: --validation needs "
+                       "seat touches");
+    }
+    const std::set<std::string> seats = TouchedSeats(in.validation.seat_touches);
+    in.validation.lengths = io::LoadArtifacts(job.validation_artifacts, &seats, &in.warnings);
+  }
+  return in;
+}
+
+// The batch summary's figures of a finished job (all but its times).
+void SummarizeJob(const JobInputs& in, const report::CalibrationReport& report,
+                  ArmJobResult* outcome) {
+  const CalibrationResult& result = *report.result;
+  const Evaluation& evaluation = report.evaluation;
+  outcome->ok = true;
+  outcome->num_poses = in.data.num_poses();
+  outcome->rank = result.identifiability.rank;
+  outcome->num_parameters = result.identifiability.num_parameters;
+  outcome->num_free = result.identifiability.num_free;
+  outcome->fit_rms_mm = result.fit.rms_mm;
+  if (!in.validation.points.empty()) {
+    outcome->validation_rms_mm = Rms(evaluation.validation_errors_after);
+    if (!evaluation.validation_errors_aligned_after.empty()) {
+      outcome->validation_aligned_rms_mm = Rms(evaluation.validation_errors_aligned_after);
+    }
+    // Seat touches alone do not fix the arm's base placement: only the
+    // aligned error says how good the calibration is.
+    outcome->base_observable = !in.data.points.empty();
+    if (evaluation.validation_prediction) {
+      outcome->prediction_ratio = evaluation.validation_prediction->ratio;
+    }
+  }
+  // Validation by seat touches alone: their spread's ratio.
+  if (in.validation.points.empty() && evaluation.validation_spat_prediction) {
+    outcome->prediction_ratio = evaluation.validation_spat_prediction->ratio;
+  }
+  if (result.fit.start_tested) outcome->start_p_value = result.fit.start_p_value;
+  outcome->num_weakly_determined =
+      static_cast<int>(result.identifiability.weakly_determined.size());
+  outcome->num_warnings = static_cast<int>(report::AllWarnings(report).size());
+}
+
+// The job's stages with the calibration's own in place of its single entry.
+std::vector<StageTime> WithCalibrationStages(const std::vector<StageTime>& job_stages,
+                                             const std::vector<StageTime>& calibration_stages) {
+  std::vector<StageTime> stages;
+  for (const StageTime& s : job_stages) {
+    if (s.stage != "calibrate") {
+      stages.push_back(s);
+      continue;
+    }
+    for (const StageTime& c : calibration_stages) stages.push_back({"  " + c.stage, c.time_s});
+  }
+  return stages;
+}
+
+}  // namespace
+
 ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std::ostream* console,
                        bool quiet) {
   const Clock::time_point start = Clock::now();
@@ -115,61 +205,29 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
   const std::string& model_out = output_files[0];
   const std::string& json_out = output_files[1];
   const std::string& html_out = output_files[2];
-  io::RefuseToOverwriteInputs(output_files, ArmJobInputs(job));
-  // An out_dir that cannot take the files (a file, a report.json that is a
-  // folder, a new one where no folder can be made) fails now, not after the
-  // calibration; a new one is created only once the files are ready.
-  std::error_code exists_error;
-  if (std::filesystem::exists(job.out_dir, exists_error)) {
-    io::CreateDirectories(job.out_dir);
-    io::CheckOutputsCanBeWritten(output_files);
-  } else {
-    io::CheckDirectoryCanBeCreated(job.out_dir);
-  }
-
-  std::vector<std::string> input_warnings;
-  const ArmModel nominal = io::LoadModel(job.model, &input_warnings);
-  Observations data = io::LoadPoses(job.poses, nominal.num_joints(), &input_warnings);
-  if (!job.artifacts.empty()) {
-    std::set<std::string> seats;
-    for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
-    data.lengths = io::LoadArtifacts(job.artifacts, &seats, &input_warnings);
-  }
-  Observations validation;
-  if (!job.validation.empty()) {
-    validation = io::LoadPoses(job.validation, nominal.num_joints(), &input_warnings);
-    WarnIfValidationSharesPoses(job, data, validation, &input_warnings);
-  }
-  if (!job.validation_artifacts.empty()) {
-    if (validation.seat_touches.empty()) {
-      throw InputError(job.validation_artifacts,
-                       "validation lengths are between validation seats: --validation needs "
-                       "seat touches");
-    }
-    std::set<std::string> seats;
-    for (const SeatTouch& t : validation.seat_touches) seats.insert(t.seat);
-    validation.lengths = io::LoadArtifacts(job.validation_artifacts, &seats, &input_warnings);
-  }
+  CheckOutDir(job, output_files);
+  const JobInputs in = LoadJobInputs(job);
   clock.Mark("read inputs");
 
   std::string error;
   const std::optional<CalibrationResult> result =
-      Calibrate(nominal, nominal, data, options, &error);
+      Calibrate(in.nominal, in.nominal, in.data, options, &error);
   // A flag's mistake (--fix naming no parameter) is not the poses file's.
   if (!result) throw InputError(error.rfind("--", 0) == 0 ? "" : job.poses, error);
   clock.Mark("calibrate");
 
   report::CalibrationReport report;
-  report.nominal = &nominal;
+  report.nominal = &in.nominal;
   report.result = &*result;
   report.model_path = job.model;
   report.poses_path = job.poses;
   report.validation_path = job.validation;
-  report.input_warnings = input_warnings;
+  report.input_warnings = in.warnings;
   // The readers' data are valid observations: a failure here is the
   // validation's (a model whose joints differ is refused when read).
-  std::optional<Evaluation> evaluation = Evaluate(
-      nominal, *result, data, validation, {options.noise_mm, options.solver.num_threads}, &error);
+  std::optional<Evaluation> evaluation =
+      Evaluate(in.nominal, *result, in.data, in.validation,
+               {options.noise_mm, options.solver.num_threads}, &error);
   if (!evaluation) throw InputError(job.validation, error);
   report.evaluation = std::move(*evaluation);
   clock.Mark("evaluate");
@@ -191,42 +249,8 @@ ArmJobResult RunArmJob(const ArmJob& job, const CalibrationOptions& options, std
     if (quiet) PrintWarnings("armcal_calibrate", report::AllWarnings(report));
     *console << "wrote " << model_out << ", " << json_out << ", " << html_out << "\n";
   }
-  outcome.ok = true;
-  outcome.num_poses = data.num_poses();
-  outcome.rank = result->identifiability.rank;
-  outcome.num_parameters = result->identifiability.num_parameters;
-  outcome.num_free = result->identifiability.num_free;
-  outcome.fit_rms_mm = result->fit.rms_mm;
-  if (!validation.points.empty()) {
-    outcome.validation_rms_mm = Rms(report.evaluation.validation_errors_after);
-    if (!report.evaluation.validation_errors_aligned_after.empty()) {
-      outcome.validation_aligned_rms_mm = Rms(report.evaluation.validation_errors_aligned_after);
-    }
-    // Seat touches alone do not fix the arm's base placement: only the
-    // aligned error says how good the calibration is.
-    outcome.base_observable = !data.points.empty();
-    if (report.evaluation.validation_prediction) {
-      outcome.prediction_ratio = report.evaluation.validation_prediction->ratio;
-    }
-  }
-  // Validation by seat touches alone: their spread's ratio.
-  if (validation.points.empty() && report.evaluation.validation_spat_prediction) {
-    outcome.prediction_ratio = report.evaluation.validation_spat_prediction->ratio;
-  }
-  if (result->fit.start_tested) outcome.start_p_value = result->fit.start_p_value;
-  outcome.num_weakly_determined =
-      static_cast<int>(result->identifiability.weakly_determined.size());
-  outcome.num_warnings = static_cast<int>(report::AllWarnings(report).size());
-  // The calibration's own stages replace its single entry.
-  std::vector<StageTime> stages;
-  for (const StageTime& s : outcome.stages) {
-    if (s.stage != "calibrate") {
-      stages.push_back(s);
-      continue;
-    }
-    for (const StageTime& c : result->summary.stages) stages.push_back({"  " + c.stage, c.time_s});
-  }
-  outcome.stages = stages;
+  SummarizeJob(in, report, &outcome);
+  outcome.stages = WithCalibrationStages(outcome.stages, result->summary.stages);
   outcome.time_s = std::chrono::duration<double>(Clock::now() - start).count();
   return outcome;
 }
@@ -360,22 +384,23 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
     if (!r.ok) {
       ++failed;
       rows.push_back({arms[k].name, "FAILED", "", "", "", "", "", "", "", "", "",
-                      Fixed(r.time_s, 3), r.error});
+                      io::FormatPrintf("%.3f", r.time_s), r.error});
       continue;
     }
-    rows.push_back({arms[k].name, "ok", std::to_string(r.num_poses),
-                    std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
-                    std::to_string(r.num_free), std::to_string(r.num_weakly_determined),
-                    Fixed(r.fit_rms_mm, 4),
-                    r.validation_rms_mm < 0 ? "-"
-                    : r.base_observable || r.validation_aligned_rms_mm < 0
-                        ? Fixed(r.validation_rms_mm, 4)
-                        : Fixed(r.validation_aligned_rms_mm, 4) + " aligned",
-                    r.prediction_ratio < 0 ? "-" : Fixed(r.prediction_ratio, 2) + "x",
-                    r.start_p_value < 0        ? "-"
-                    : r.start_p_value < 1e-300 ? "<1e-300"
-                                               : io::FormatPrintf("%.2g", r.start_p_value),
-                    std::to_string(r.num_warnings), Fixed(r.time_s, 3), arms[k].out_dir});
+    rows.push_back(
+        {arms[k].name, "ok", std::to_string(r.num_poses),
+         std::to_string(r.rank) + "/" + std::to_string(r.num_parameters),
+         std::to_string(r.num_free), std::to_string(r.num_weakly_determined),
+         io::FormatPrintf("%.4f", r.fit_rms_mm),
+         r.validation_rms_mm < 0 ? "-"
+         : r.base_observable || r.validation_aligned_rms_mm < 0
+             ? io::FormatPrintf("%.4f", r.validation_rms_mm)
+             : io::FormatPrintf("%.4f", r.validation_aligned_rms_mm) + " aligned",
+         r.prediction_ratio < 0 ? "-" : io::FormatPrintf("%.2f", r.prediction_ratio) + "x",
+         r.start_p_value < 0        ? "-"
+         : r.start_p_value < 1e-300 ? "<1e-300"
+                                    : io::FormatPrintf("%.2g", r.start_p_value),
+         std::to_string(r.num_warnings), io::FormatPrintf("%.3f", r.time_s), arms[k].out_dir});
   }
   std::vector<size_t> width(rows[0].size(), 0);
   for (const auto& row : rows) {
@@ -390,8 +415,8 @@ std::string BatchSummaryTable(const std::vector<ArmJob>& arms,
     out << "\n";
   }
   out << arms.size() << (arms.size() == 1 ? " arm: " : " arms: ") << arms.size() - failed << " ok, "
-      << failed << " failed; " << Fixed(wall_s, 2) << " s wall, " << Fixed(cpu, 2)
-      << " s summed over the jobs\n";
+      << failed << " failed; " << io::FormatPrintf("%.2f", wall_s) << " s wall, "
+      << io::FormatPrintf("%.2f", cpu) << " s summed over the jobs\n";
   return out.str();
 }
 
@@ -408,16 +433,19 @@ std::string BatchSummaryCsv(const std::vector<ArmJob>& arms,
       f.insert(
           f.end(),
           {std::to_string(r.num_poses), std::to_string(r.rank), std::to_string(r.num_free),
-           Fixed(r.fit_rms_mm, 6), r.validation_rms_mm < 0 ? "" : Fixed(r.validation_rms_mm, 6),
-           r.validation_aligned_rms_mm < 0 ? "" : Fixed(r.validation_aligned_rms_mm, 6),
+           io::FormatPrintf("%.6f", r.fit_rms_mm),
+           r.validation_rms_mm < 0 ? "" : io::FormatPrintf("%.6f", r.validation_rms_mm),
+           r.validation_aligned_rms_mm < 0 ? ""
+                                           : io::FormatPrintf("%.6f", r.validation_aligned_rms_mm),
            std::to_string(r.num_warnings)});
     } else {
       f.insert(f.end(), 7, "");
     }
-    f.insert(f.end(), {Fixed(r.time_s, 4), io::CsvField(arms[k].out_dir), io::CsvField(r.error)});
+    f.insert(f.end(), {io::FormatPrintf("%.4f", r.time_s), io::CsvField(arms[k].out_dir),
+                       io::CsvField(r.error)});
     if (r.ok) {
       f.insert(f.end(), {std::to_string(r.num_weakly_determined),
-                         r.prediction_ratio < 0 ? "" : Fixed(r.prediction_ratio, 4),
+                         r.prediction_ratio < 0 ? "" : io::FormatPrintf("%.4f", r.prediction_ratio),
                          r.start_p_value < 0 ? "" : io::FormatPrintf("%.4g", r.start_p_value)});
     } else {
       f.insert(f.end(), 3, "");

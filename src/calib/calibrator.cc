@@ -734,8 +734,7 @@ bool ValidateInputs(const ArmModel& nominal, const ArmModel& initial, const Obse
         std::to_string(data.points.size()));
   }
   if (!ValidateObservations(initial, data, error)) return false;
-  std::set<std::string> seat_names;
-  for (const SeatTouch& t : data.seat_touches) seat_names.insert(t.seat);
+  const std::set<std::string> seat_names = TouchedSeats(data.seat_touches);
   if (seat_names.size() > kMaxSeats) {
     return fail(std::to_string(seat_names.size()) + " seats: a calibration takes at most " +
                 std::to_string(kMaxSeats) +

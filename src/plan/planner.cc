@@ -134,8 +134,7 @@ Eigen::MatrixXd FactorOf(const ArmModel& model, const Observations& existing,
     return Eigen::MatrixXd::Zero(0, names.size());
   }
   Observations data = existing;
-  std::set<std::string> touched;
-  for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
+  std::set<std::string> touched = TouchedSeats(data.seat_touches);
   std::vector<PlanCandidate> placing;  // a touch of each seat only candidates touch
   for (const ArtifactLength& length : data.lengths) {
     for (const std::string& seat : {length.from, length.to}) {
@@ -568,8 +567,7 @@ std::vector<int> BackwardOrder(const Criterion& criterion, const Eigen::MatrixXd
 // The kinds of observation, the seats touched and the lengths of `data`:
 // what Calibrate's structural analysis depends on.
 std::string Signature(const Observations& data) {
-  std::set<std::string> seats;
-  for (const SeatTouch& t : data.seat_touches) seats.insert(t.seat);
+  const std::set<std::string> seats = TouchedSeats(data.seat_touches);
   std::string key = data.points.empty() ? "-" : "points";
   for (const std::string& seat : seats) key += "|" + seat;
   for (const ArtifactLength& l : data.lengths) key += "|" + l.from + "~" + l.to;
@@ -683,11 +681,10 @@ bool Planning::CheckInputs(std::string* error) {
       return Fail(error, e);
     }
   }
-  std::set<std::string> seats;
+  std::set<std::string> seats = TouchedSeats(existing_.seat_touches);
   for (const PlanCandidate& c : candidates_) {
     if (!c.seat.empty()) seats.insert(c.seat);
   }
-  for (const SeatTouch& t : existing_.seat_touches) seats.insert(t.seat);
   if (seats.size() > kMaxPlanSeats) {
     return Fail(error, "the candidates and existing poses touch " + std::to_string(seats.size()) +
                            " seats: a plan takes at most " + std::to_string(kMaxPlanSeats) +
@@ -917,8 +914,7 @@ bool Planning::Select(std::string* error) {
 }
 
 std::set<std::string> Planning::TouchedBy(const std::vector<int>& poses) const {
-  std::set<std::string> touched;
-  for (const SeatTouch& t : existing_.seat_touches) touched.insert(t.seat);
+  std::set<std::string> touched = TouchedSeats(existing_.seat_touches);
   for (int c : poses) {
     if (!candidates_[c].seat.empty()) touched.insert(candidates_[c].seat);
   }
@@ -1006,9 +1002,7 @@ bool Planning::HeldOf(const std::vector<int>& poses, std::string* missing, std::
   data.points.insert(data.points.end(), planned.points.begin(), planned.points.end());
   data.seat_touches.insert(data.seat_touches.end(), planned.seat_touches.begin(),
                            planned.seat_touches.end());
-  std::set<std::string> touched;
-  for (const SeatTouch& t : data.seat_touches) touched.insert(t.seat);
-  data.lengths = LengthsBetween(existing_.lengths, touched);
+  data.lengths = LengthsBetween(existing_.lengths, TouchedSeats(data.seat_touches));
   const std::string key = Signature(data);
   auto known = analysed_.find(key);
   if (known == analysed_.end()) {

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -72,5 +73,12 @@ struct Observations {
 
   int num_poses() const { return static_cast<int>(points.size() + seat_touches.size()); }
 };
+
+/// The names of the seats `touches` touch.
+inline std::set<std::string> TouchedSeats(const std::vector<SeatTouch>& touches) {
+  std::set<std::string> seats;
+  for (const SeatTouch& t : touches) seats.insert(t.seat);
+  return seats;
+}
 
 }  // namespace armcal
