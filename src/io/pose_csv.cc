@@ -30,88 +30,56 @@ int JointIndexOf(const std::string& name) {
 
 }  // namespace
 
-PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, int num_joints,
-                            bool require_positions, std::vector<std::string>* warnings) {
-  PoseColumns columns;
-  std::vector<std::string> names = header.fields;
-  if (names.size() > 1 && names.back().empty()) names.pop_back();
-  columns.num_fields = static_cast<int>(names.size());
-  columns.names = names;
+namespace {
 
-  int numeric = 0;
-  for (const std::string& name : names) numeric += ParseFiniteDouble(name) ? 1 : 0;
-  if (numeric == static_cast<int>(names.size())) {
-    throw InputError(path, header.line, header.columns[0],
-                     "expected a header line naming the columns (q1..q" +
-                         std::to_string(num_joints) + ", x, y, z or seat), found numbers");
-  }
-  std::map<std::string, int> position;
-  std::map<int, int> joint_columns;  // joint index → column
-  for (int c = 0; c < columns.num_fields; ++c) {
-    const std::string& name = names[c];
-    if (name.empty()) {
-      throw InputError(path, header.line, header.columns[c],
-                       "column " + std::to_string(c + 1) + " has no name");
+// The PoseColumns field a header name fills, or nullptr (a joint column, or
+// an unknown name).
+int PoseColumns::*NamedColumn(const std::string& name) {
+  static const std::map<std::string, int PoseColumns::*> kNamed = {
+      {"x", &PoseColumns::x},       {"y", &PoseColumns::y},   {"z", &PoseColumns::z},
+      {"seat", &PoseColumns::seat}, {"id", &PoseColumns::id}, {"sigma", &PoseColumns::sigma},
+      {"sx", &PoseColumns::sx},     {"sy", &PoseColumns::sy}, {"sz", &PoseColumns::sz}};
+  const auto it = kNamed.find(name);
+  return it == kNamed.end() ? nullptr : it->second;
+}
+
+// The columns q1..qN, exactly: each missing one is named, with the two
+// likely reasons said (a spreadsheet's other separator, names in capitals).
+std::vector<int> JointColumns(const std::map<int, int>& joint_columns,
+                              const std::vector<std::string>& names, const CsvRecord& header,
+                              const std::string& path, int num_joints) {
+  for (int k = 1; k <= num_joints; ++k) {
+    if (joint_columns.count(k)) continue;
+    std::string hint;
+    const std::string wanted = "q" + std::to_string(k);
+    if (names.size() == 1 && names[0].find_first_of(";\t") != std::string::npos) {
+      hint = " (the header is one field: columns are separated by commas, not ';' or tabs)";
     }
-    auto [it, inserted] = position.emplace(name, c);
-    if (!inserted) {
-      throw InputError(
-          path, header.line, header.columns[c],
-          "duplicate column \"" + name + "\" (also column " + std::to_string(it->second + 1) + ")");
+    for (const std::string& name : names) {
+      std::string lower = name;
+      for (char& ch : lower) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+      if (lower == wanted) hint = " (column names are lowercase: found \"" + name + "\")";
     }
-    if (int k = JointIndexOf(name)) {
-      joint_columns[k] = c;
-    } else if (name == "x") {
-      columns.x = c;
-    } else if (name == "y") {
-      columns.y = c;
-    } else if (name == "z") {
-      columns.z = c;
-    } else if (name == "seat") {
-      columns.seat = c;
-    } else if (name == "id") {
-      columns.id = c;
-    } else if (name == "sigma") {
-      columns.sigma = c;
-    } else if (name == "sx") {
-      columns.sx = c;
-    } else if (name == "sy") {
-      columns.sy = c;
-    } else if (name == "sz") {
-      columns.sz = c;
-    } else {
-      columns.unknown.push_back(c);
-    }
+    throw InputError(path, header.line, 0,
+                     "missing column " + wanted + ": expected joint columns q1..q" +
+                         std::to_string(num_joints) + " for the model's " +
+                         std::to_string(num_joints) + " joints" + hint);
   }
   const int max_joint = joint_columns.empty() ? 0 : joint_columns.rbegin()->first;
-  for (int k = 1; k <= std::max(max_joint, num_joints); ++k) {
-    if (!joint_columns.count(k)) {
-      if (k > num_joints) break;
-      // The two likely reasons, said: a spreadsheet's other separator, or
-      // names in capitals.
-      std::string hint;
-      const std::string wanted = "q" + std::to_string(k);
-      if (names.size() == 1 && names[0].find_first_of(";\t") != std::string::npos) {
-        hint = " (the header is one field: columns are separated by commas, not ';' or tabs)";
-      }
-      for (const std::string& name : names) {
-        std::string lower = name;
-        for (char& ch : lower) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-        if (lower == wanted) hint = " (column names are lowercase: found \"" + name + "\")";
-      }
-      throw InputError(path, header.line, 0,
-                       "missing column " + wanted + ": expected joint columns q1..q" +
-                           std::to_string(num_joints) + " for the model's " +
-                           std::to_string(num_joints) + " joints" + hint);
-    }
-  }
   if (max_joint != num_joints) {
     throw InputError(path, header.line, header.columns[joint_columns.rbegin()->second],
                      "the file has joint columns q1..q" + std::to_string(max_joint) +
                          " but the model has " + std::to_string(num_joints) + " joints");
   }
-  for (int k = 1; k <= num_joints; ++k) columns.joints.push_back(joint_columns[k]);
+  std::vector<int> joints;
+  for (int k = 1; k <= num_joints; ++k) joints.push_back(joint_columns.at(k));
+  return joints;
+}
 
+// x, y, z and sx, sy, sz come in threes; sigma or sx,sy,sz; and, where
+// positions are required, x,y,z or seat.
+void CheckColumnGroups(const PoseColumns& columns, const CsvRecord& header, const std::string& path,
+                       bool require_positions) {
   const int xyz_count = (columns.x >= 0) + (columns.y >= 0) + (columns.z >= 0);
   if (xyz_count != 0 && xyz_count != 3) {
     const char* missing = columns.x < 0 ? "x" : columns.y < 0 ? "y" : "z";
@@ -133,19 +101,66 @@ PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, in
                      "expected columns x,y,z (reference points) or seat (seat "
                      "touches), found neither");
   }
+}
+
+// Twenty names say what was meant; a file with thousands of extra columns
+// would otherwise print a warning of megabytes.
+std::string UnknownColumnsWarning(const PoseColumns& columns, const CsvRecord& header,
+                                  const std::string& path) {
+  constexpr size_t kNamesShown = 20;
+  std::string list;
+  for (size_t k = 0; k < std::min(columns.unknown.size(), kNamesShown); ++k) {
+    list += (k ? ", " : "") + columns.names[columns.unknown[k]];
+  }
+  if (columns.unknown.size() > kNamesShown) {
+    list += " and " + std::to_string(columns.unknown.size() - kNamesShown) + " more";
+  }
+  return path + ":" + std::to_string(header.line) + ": unknown column" +
+         (columns.unknown.size() > 1 ? "s " : " ") + list + " (ignored)";
+}
+
+}  // namespace
+
+PoseColumns ParsePoseHeader(const CsvRecord& header, const std::string& path, int num_joints,
+                            bool require_positions, std::vector<std::string>* warnings) {
+  PoseColumns columns;
+  columns.names = header.fields;
+  if (columns.names.size() > 1 && columns.names.back().empty()) columns.names.pop_back();
+  const std::vector<std::string>& names = columns.names;
+  columns.num_fields = static_cast<int>(names.size());
+
+  if (std::all_of(names.begin(), names.end(),
+                  [](const std::string& name) { return ParseFiniteDouble(name).has_value(); })) {
+    throw InputError(path, header.line, header.columns[0],
+                     "expected a header line naming the columns (q1..q" +
+                         std::to_string(num_joints) + ", x, y, z or seat), found numbers");
+  }
+  std::map<std::string, int> position;
+  std::map<int, int> joint_columns;  // joint index → column
+  for (int c = 0; c < columns.num_fields; ++c) {
+    const std::string& name = names[c];
+    if (name.empty()) {
+      throw InputError(path, header.line, header.columns[c],
+                       "column " + std::to_string(c + 1) + " has no name");
+    }
+    auto [it, inserted] = position.emplace(name, c);
+    if (!inserted) {
+      throw InputError(
+          path, header.line, header.columns[c],
+          "duplicate column \"" + name + "\" (also column " + std::to_string(it->second + 1) + ")");
+    }
+    if (int k = JointIndexOf(name)) {
+      joint_columns[k] = c;
+    } else if (int PoseColumns::*field = NamedColumn(name)) {
+      columns.*field = c;
+    } else {
+      columns.unknown.push_back(c);
+    }
+  }
+  columns.joints = JointColumns(joint_columns, names, header, path, num_joints);
+  CheckColumnGroups(columns, header, path, require_positions);
   if (warnings && !columns.unknown.empty()) {
-    // Twenty names say what was meant; a file with thousands of extra
-    // columns would otherwise print a warning of megabytes.
-    constexpr size_t kNamesShown = 20;
-    std::string list;
-    for (size_t k = 0; k < std::min(columns.unknown.size(), kNamesShown); ++k) {
-      list += (k ? ", " : "") + names[columns.unknown[k]];
-    }
-    if (columns.unknown.size() > kNamesShown) {
-      list += " and " + std::to_string(columns.unknown.size() - kNamesShown) + " more";
-    }
-    warnings->push_back(path + ":" + std::to_string(header.line) + ": unknown column" +
-                        (columns.unknown.size() > 1 ? "s " : " ") + list + " (ignored)");
+    warnings->push_back(UnknownColumnsWarning(columns, header, path));
   }
   return columns;
 }
