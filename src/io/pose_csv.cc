@@ -476,6 +476,88 @@ void WarnRepeatedRows(const Observations& data, const std::string& path,
                       "): each counts as another measurement of its pose; remove copies");
 }
 
+// Allocates the pose vectors once, for rows of about the length of `first`
+// (its fields and separators), at most one per 8 bytes: growing them copies
+// every pose and touches fresh memory.
+void ReserveRows(const CsvRecord& first, const PoseColumns& columns, size_t size_hint,
+                 Observations* data) {
+  if (size_hint == 0) return;
+  size_t length = first.fields.size();
+  for (const std::string& f : first.fields) length += f.size();
+  const size_t rows = size_hint / std::max<size_t>(8, length) + 1;
+  if (columns.seat >= 0 && !first.fields[columns.seat].empty()) {
+    data->seat_touches.reserve(rows);
+  } else {
+    data->points.reserve(rows);
+  }
+}
+
+// Reads the data rows of one file into `data`: each a reference point or a
+// seat touch.
+struct PoseRowReader {
+  const PoseColumns& columns;
+  const std::string& path;
+  bool planned;  // rows without a seat are points still to be measured
+  Observations* data;
+  RadiansCheck* radians;
+  std::set<std::string> seat_names;
+
+  void Read(CsvRecord* record) {
+    CheckFieldCount(record, columns, path);
+    const RowParser parse{columns, path, *record};
+    Eigen::VectorXd q(data->num_joints);
+    for (int j = 0; j < data->num_joints; ++j) q[j] = parse.JointReading(columns.joints[j]);
+    radians->Add(q.data());
+    Eigen::Vector3d sigma(1.0, 1.0, 1.0);
+    bool has_sigma = false;
+    if (columns.sigma >= 0) {
+      sigma.setConstant(parse.Sigma(columns.sigma));
+      has_sigma = true;
+    } else if (columns.sx >= 0) {
+      sigma = {parse.Sigma(columns.sx), parse.Sigma(columns.sy), parse.Sigma(columns.sz)};
+      has_sigma = true;
+    }
+    const std::string id = columns.id >= 0 ? parse.Name(columns.id) : "";
+    const SourceLocation source{path, record->line};
+    const std::vector<std::string>& fields = record->fields;
+    int filled = 0;
+    if (columns.has_xyz()) {
+      filled = !fields[columns.x].empty() + !fields[columns.y].empty() + !fields[columns.z].empty();
+    }
+    const bool has_seat = columns.seat >= 0 && !fields[columns.seat].empty();
+    if (filled == 3 || (planned && !has_seat)) {
+      if (has_seat) {
+        parse.Fail(columns.seat,
+                   "a row is either a reference point (x,y,z) or a seat touch "
+                   "(seat), not both");
+      }
+      const Eigen::Vector3d position =
+          planned ? Eigen::Vector3d::Constant(NAN)
+                  : Eigen::Vector3d(parse.Coordinate(columns.x), parse.Coordinate(columns.y),
+                                    parse.Coordinate(columns.z));
+      data->points.push_back({std::move(q), position, sigma, has_sigma, id, source});
+    } else if (filled == 0 && has_seat) {
+      const std::string& seat = parse.Name(columns.seat);
+      if (seat_names.insert(seat).second && seat_names.size() > kMaxSeats) {
+        parse.Fail(columns.seat, "seat \"" + seat + "\" is one more than the " +
+                                     std::to_string(kMaxSeats) +
+                                     " seats a calibration takes (each adds three unknowns to "
+                                     "dense analyses: 200 take seconds, 2,000 hours)");
+      }
+      data->seat_touches.push_back({std::move(q), seat, sigma, has_sigma, id, source});
+    } else if (filled == 0) {
+      const int c = columns.has_xyz() ? columns.x : columns.seat;
+      parse.Fail(c, columns.seat >= 0 ? "expected x,y,z or a seat name, found neither"
+                                      : "expected a number, got an empty field");
+    } else {
+      for (int c : {columns.x, columns.y, columns.z}) {
+        if (fields[c].empty())
+          parse.Fail(c, "expected a number, got an empty field (x, y and z go together)");
+      }
+    }
+  }
+};
+
 Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::string>* warnings,
                        size_t size_hint, bool positions_optional) {
   CsvRecord record;
@@ -487,95 +569,17 @@ Observations ReadPoses(CsvReader& reader, int num_joints, std::vector<std::strin
   }
   const PoseColumns columns =
       ParsePoseHeader(record, reader.path(), num_joints, !positions_optional, warnings);
-  // Still to be measured (a plan.csv): rows without a seat are reference
-  // points without positions.
-  const bool planned = positions_optional && !columns.has_xyz();
+  const int header_line = record.line;
   Observations data;
   data.num_joints = num_joints;
-  const int header_line = record.line;
   RadiansCheck radians(num_joints);
-  std::set<std::string> seat_names;
-  bool reserved = false;
-  while (reader.Next(&record)) {
-    if (!reserved && size_hint > 0) {
-      // Rows of about this one's length (its fields and separators), at
-      // most one per 8 bytes.
-      size_t length = record.fields.size();
-      for (const std::string& f : record.fields) length += f.size();
-      const size_t rows = size_hint / std::max<size_t>(8, length) + 1;
-      if (columns.seat >= 0 && !record.fields[columns.seat].empty()) {
-        data.seat_touches.reserve(rows);
-      } else {
-        data.points.reserve(rows);
-      }
-      reserved = true;
-    }
-    CheckFieldCount(&record, columns, reader.path());
-    RowParser parse{columns, reader.path(), record};
-    Eigen::VectorXd q(num_joints);
-    for (int j = 0; j < num_joints; ++j) {
-      q[j] = parse.JointReading(columns.joints[j]);
-    }
-    radians.Add(q.data());
-    Eigen::Vector3d sigma(1.0, 1.0, 1.0);
-    bool has_sigma = false;
-    if (columns.sigma >= 0) {
-      sigma.setConstant(parse.Sigma(columns.sigma));
-      has_sigma = true;
-    } else if (columns.sx >= 0) {
-      sigma = {parse.Sigma(columns.sx), parse.Sigma(columns.sy), parse.Sigma(columns.sz)};
-      has_sigma = true;
-    }
-    const std::string id = columns.id >= 0 ? parse.Name(columns.id) : "";
-    const SourceLocation source{reader.path(), record.line};
-    int filled = 0;
-    if (columns.has_xyz()) {
-      filled = !record.fields[columns.x].empty() + !record.fields[columns.y].empty() +
-               !record.fields[columns.z].empty();
-    }
-    const bool has_seat = columns.seat >= 0 && !record.fields[columns.seat].empty();
-    if (filled == 3 || (planned && !has_seat)) {
-      if (has_seat) {
-        parse.Fail(columns.seat,
-                   "a row is either a reference point (x,y,z) or a seat touch "
-                   "(seat), not both");
-      }
-      ReferencePoint point;
-      point.joints_rad = std::move(q);
-      point.position_mm =
-          planned ? Eigen::Vector3d::Constant(NAN)
-                  : Eigen::Vector3d(parse.Coordinate(columns.x), parse.Coordinate(columns.y),
-                                    parse.Coordinate(columns.z));
-      point.sigma_mm = sigma;
-      point.has_sigma = has_sigma;
-      point.id = id;
-      point.source = source;
-      data.points.push_back(std::move(point));
-    } else if (filled == 0 && has_seat) {
-      SeatTouch touch;
-      touch.joints_rad = std::move(q);
-      touch.seat = parse.Name(columns.seat);
-      if (seat_names.insert(touch.seat).second && seat_names.size() > kMaxSeats) {
-        parse.Fail(columns.seat, "seat \"" + touch.seat + "\" is one more than the " +
-                                     std::to_string(kMaxSeats) +
-                                     " seats a calibration takes (each adds three unknowns to "
-                                     "dense analyses: 200 take seconds, 2,000 hours)");
-      }
-      touch.sigma_mm = sigma;
-      touch.has_sigma = has_sigma;
-      touch.id = id;
-      touch.source = source;
-      data.seat_touches.push_back(std::move(touch));
-    } else if (filled == 0) {
-      const int c = columns.has_xyz() ? columns.x : columns.seat;
-      parse.Fail(c, columns.seat >= 0 ? "expected x,y,z or a seat name, found neither"
-                                      : "expected a number, got an empty field");
-    } else {
-      for (int c : {columns.x, columns.y, columns.z}) {
-        if (record.fields[c].empty())
-          parse.Fail(c, "expected a number, got an empty field (x, y and z go together)");
-      }
-    }
+  // Still to be measured (a plan.csv): rows without a seat are reference
+  // points without positions.
+  PoseRowReader rows{columns, reader.path(), positions_optional && !columns.has_xyz(),
+                     &data,   &radians,      {}};
+  for (bool first = true; reader.Next(&record); first = false) {
+    if (first) ReserveRows(record, columns, size_hint, &data);
+    rows.Read(&record);
   }
   if (data.num_poses() == 0) {
     throw InputError(reader.path(), header_line, 0, "no data rows after the header");
