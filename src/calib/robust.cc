@@ -26,6 +26,19 @@ const SourceLocation& PoseSource(const Observations& data, size_t k, std::string
   return data.seat_touches[k - data.points.size()].source;
 }
 
+// √(rᵀV⁻¹r) over the directions V does not pin to zero (a direction the
+// pose fixes by itself carries no residual and counts nothing).
+double StudentizedNorm(const Eigen::Matrix3d& v, const Eigen::Vector3d& residual) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen;
+  eigen.computeDirect(v);
+  const Eigen::Vector3d r = eigen.eigenvectors().transpose() * residual;
+  double t2 = 0.0;
+  for (int d = 0; d < 3; ++d) {
+    if (eigen.eigenvalues()[d] > 1e-9) t2 += r[d] * r[d] / eigen.eigenvalues()[d];
+  }
+  return std::sqrt(t2);
+}
+
 }  // namespace
 
 Eigen::VectorXd Calibration::Residuals() const {
@@ -139,14 +152,7 @@ std::vector<double> Calibration::StudentizedNorms(const Eigen::VectorXd& residua
       const Eigen::Matrix3d h = rows_i.lazyProduct(a_inverse_jt.middleCols<3>(3 * i));
       const Eigen::Matrix3d k = rows_i.lazyProduct(k_jt.middleCols<3>(3 * i));
       const Eigen::Matrix3d v = Eigen::Matrix3d::Identity() - 2.0 * weight[pose] * h + k;
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen;
-      eigen.computeDirect(v);
-      const Eigen::Vector3d r = eigen.eigenvectors().transpose() * residuals.segment<3>(3 * pose);
-      double t2 = 0.0;
-      for (int d = 0; d < 3; ++d) {
-        if (eigen.eigenvalues()[d] > 1e-9) t2 += r[d] * r[d] / eigen.eigenvalues()[d];
-      }
-      norms[pose] = std::sqrt(t2);
+      norms[pose] = StudentizedNorm(v, residuals.segment<3>(3 * pose));
     }
   });
   return norms;
