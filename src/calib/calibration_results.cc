@@ -237,11 +237,19 @@ void Calibration::ReportFit() {
   // estimates then need not be the least-squares solution.
   const SolvePass& last = result_.summary.passes.back();
   if (last.summary.termination_type == ceres::NO_CONVERGENCE) {
+    // Ceres stops at max_num_iterations or at max_solver_time_in_seconds;
+    // its iterations count the start too.
+    const bool at_iterations =
+        static_cast<int>(last.summary.iterations.size()) > options_.solver.max_num_iterations;
+    const std::string limit =
+        at_iterations ? "--max_iterations=" + std::to_string(options_.solver.max_num_iterations)
+                      : "its time limit (solver.max_solver_time_in_seconds = " +
+                            io::FormatShortest(options_.solver.max_solver_time_in_seconds) + " s)";
     result_.warnings.push_back(
-        "the solver stopped at --max_iterations=" +
-        std::to_string(options_.solver.max_num_iterations) +
+        "the solver stopped at " + limit +
         " before converging: the estimates need not minimise the residuals (fit RMS " +
-        io::FormatPrintf("%.4g", fit.rms_mm) + " mm); check the data, or raise --max_iterations");
+        io::FormatPrintf("%.4g", fit.rms_mm) + " mm); check the data, or raise " +
+        (at_iterations ? "--max_iterations" : "the time limit"));
   }
   // χ² test when the stated σ is trusted.
   if (fit.noise_known && fit.inlier_dof > 0) {

@@ -768,6 +768,49 @@ ceres::Solver::Options SolverOptionsFor(const CalibrationOptions& options, int n
   return solver;
 }
 
+namespace {
+
+// What ceres::Solver::Options::IsValid (Ceres 2.1) lets through but Ceres
+// then aborts on (a CHECK or LOG(FATAL)) or cannot use: each seen to abort a
+// calibration.
+bool CeresTakes(const ceres::Solver::Options& solver, std::string* why) {
+  const bool sparse_factorization = solver.linear_solver_type == ceres::SPARSE_NORMAL_CHOLESKY ||
+                                    solver.linear_solver_type == ceres::SPARSE_SCHUR;
+  if (solver.linear_solver_type == ceres::CGNR && solver.preconditioner_type != ceres::IDENTITY &&
+      solver.preconditioner_type != ceres::JACOBI) {
+    *why = std::string("CGNR takes the IDENTITY or JACOBI preconditioner, got ") +
+           ceres::PreconditionerTypeToString(solver.preconditioner_type);
+    return false;
+  }
+  if (solver.use_mixed_precision_solves && sparse_factorization &&
+      (solver.sparse_linear_algebra_library_type == ceres::SUITE_SPARSE ||
+       solver.sparse_linear_algebra_library_type == ceres::CX_SPARSE)) {
+    *why =
+        std::string("use_mixed_precision_solves with ") +
+        ceres::LinearSolverTypeToString(solver.linear_solver_type) +
+        " needs sparse_linear_algebra_library_type EIGEN_SPARSE (" +
+        ceres::SparseLinearAlgebraLibraryTypeToString(solver.sparse_linear_algebra_library_type) +
+        " has no single-precision factorisation)";
+    return false;
+  }
+  // The calibration's parameter blocks are its own: an ordering cannot name
+  // them, and Ceres aborts on an empty one or one naming other blocks.
+  if (solver.linear_solver_ordering || solver.inner_iteration_ordering) {
+    *why =
+        "linear_solver_ordering and inner_iteration_ordering must be unset: the calibration's "
+        "parameter blocks are its own";
+    return false;
+  }
+  if (std::find(solver.callbacks.begin(), solver.callbacks.end(), nullptr) !=
+      solver.callbacks.end()) {
+    *why = "callbacks holds a null pointer";
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
 bool CalibrationOptions::IsValid(std::string* why) const {
   auto fail = [why](const std::string& m) {
     if (why) *why = m;
@@ -789,6 +832,7 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   }
   std::string solver_error;
   if (!solver.IsValid(&solver_error)) return fail("solver options: " + solver_error);
+  if (!CeresTakes(solver, &solver_error)) return fail("solver options: " + solver_error);
   if (dense_qr_max_residuals < 0) {
     return fail("dense_qr_max_residuals must be ≥ 0" + io::GotValue(dense_qr_max_residuals));
   }

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
+#include <memory>
 #include <set>
 
 #include "../testing/calibration_results.h"
@@ -325,6 +327,74 @@ TEST(Calibrator, WarnsWhenTheSolverStopsAtTheIterationLimit) {
   ASSERT_TRUE(result) << error;
   EXPECT_EQ(result->summary.passes.back().termination, "NO_CONVERGENCE");
   EXPECT_TRUE(stopped_early(*result));
+}
+
+// At the time limit the warning names that limit, not the iterations.
+TEST(Calibrator, WarnsWhenTheSolverStopsAtTheTimeLimit) {
+  const SeedData& s = Seed();
+  CalibrationOptions options;
+  options.solver.max_solver_time_in_seconds = 0.0;
+  std::string error;
+  const auto result = Calibrate(s.nominal, s.nominal, s.ident, options, &error);
+  ASSERT_TRUE(result) << error;
+  EXPECT_EQ(result->summary.passes.back().termination, "NO_CONVERGENCE");
+  EXPECT_TRUE(std::any_of(result->warnings.begin(), result->warnings.end(), [](const auto& w) {
+    return w.find(
+               "the solver stopped at its time limit "
+               "(solver.max_solver_time_in_seconds = 0 s)") != std::string::npos;
+  }));
+}
+
+// Solver options that ceres::Solver::Options::IsValid takes but on which
+// Ceres 2.1 aborts the process (CHECK, LOG(FATAL)) or dereferences null:
+// each is refused before any solve.
+TEST(Calibrator, RefusesSolverOptionsCeresWouldAbortOn) {
+  const SeedData& s = Seed();
+  std::vector<std::pair<std::function<void(ceres::Solver::Options*)>, std::string>> cases = {
+      {[](ceres::Solver::Options* o) {
+         o->linear_solver_type = ceres::CGNR;
+         o->preconditioner_type = ceres::SCHUR_JACOBI;
+       },
+       "CGNR takes the IDENTITY or JACOBI preconditioner, got SCHUR_JACOBI"},
+      {[](ceres::Solver::Options* o) {
+         o->linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+         o->sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
+         o->use_mixed_precision_solves = true;
+       },
+       "use_mixed_precision_solves with SPARSE_NORMAL_CHOLESKY needs"},
+      {[](ceres::Solver::Options* o) {
+         o->linear_solver_ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+       },
+       "linear_solver_ordering and inner_iteration_ordering must be unset"},
+      {[](ceres::Solver::Options* o) {
+         o->inner_iteration_ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+       },
+       "linear_solver_ordering and inner_iteration_ordering must be unset"},
+      {[](ceres::Solver::Options* o) { o->callbacks.push_back(nullptr); },
+       "callbacks holds a null pointer"},
+  };
+  for (const auto& [set, message] : cases) {
+    CalibrationOptions options;
+    options.dense_qr_max_residuals = 0;  // the solver as set
+    set(&options.solver);
+    std::string why;
+    EXPECT_FALSE(options.IsValid(&why)) << message;
+    EXPECT_NE(why.find("solver options: " + message), std::string::npos) << why;
+    EXPECT_FALSE(Calibrate(s.nominal, s.nominal, s.ident, options, &why)) << message;
+  }
+  // The same solvers with what they take still calibrate.
+  CalibrationOptions cgnr;
+  cgnr.dense_qr_max_residuals = 0;
+  cgnr.solver.linear_solver_type = ceres::CGNR;
+  cgnr.solver.preconditioner_type = ceres::JACOBI;
+  std::string error;
+  EXPECT_TRUE(Calibrate(s.nominal, s.nominal, s.ident, cgnr, &error)) << error;
+  CalibrationOptions mixed;
+  mixed.dense_qr_max_residuals = 0;
+  mixed.solver.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  mixed.solver.sparse_linear_algebra_library_type = ceres::EIGEN_SPARSE;
+  mixed.solver.use_mixed_precision_solves = true;
+  EXPECT_TRUE(Calibrate(s.nominal, s.nominal, s.ident, mixed, &error)) << error;
 }
 
 TEST(Calibrator, FrozenJointIsNamed) {

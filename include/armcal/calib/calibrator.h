@@ -101,6 +101,11 @@ struct CalibrationOptions {
   //   num_threads 1 (also the threads of every other evaluation);
   //   logging_type SILENT;
   //   linear_solver_type chosen by size (dense_qr_max_residuals).
+  // IsValid takes what solver.IsValid takes, except what Ceres 2.1 then
+  // aborts on: CGNR with a preconditioner other than IDENTITY or JACOBI,
+  // use_mixed_precision_solves with a sparse factorisation by SuiteSparse or
+  // CXSparse, any linear_solver_ordering or inner_iteration_ordering (the
+  // parameter blocks are the calibration's own), and a null callback.
   ceres::Solver::Options solver;
   // DENSE_QR up to this many residuals, DENSE_NORMAL_CHOLESKY above. QR
   // works on J itself (its conditioning, not JᵀJ's squared one) and costs
