@@ -55,6 +55,12 @@ inline bool Contains(const std::vector<int>& items, int x) {
 // (calibrator.cc).
 Observations GenericPoses(const ArmModel& model, int count, uint64_t seed);
 
+// calibrator.cc:
+// Whether Ceres takes `solver` beyond ceres::Solver::Options::IsValid: what
+// that lets through but Ceres 2.1 then aborts on (a CHECK or LOG(FATAL)) or
+// dereferences (CalibrationOptions::solver lists them), with the reason.
+bool CeresTakes(const ceres::Solver::Options& solver, std::string* why);
+
 // calibration_results.cc:
 // theta, alpha and beta of every link to (−π, π]: the same arm, the angle
 // as people write it (a solve may end many turns away).

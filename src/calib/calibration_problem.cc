@@ -12,6 +12,7 @@
 
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/kinematics/forward_kinematics.h"
+#include "calib/calibration.h"
 #include "calib/cost_functions.h"
 #include "common/joint_counts.h"
 
@@ -598,8 +599,18 @@ double CalibrationProblem::MeanSigmaMm() const {
 
 ceres::Solver::Summary CalibrationProblem::Solve(const std::vector<bool>& held,
                                                  const ceres::Solver::Options& options) {
-  const ScopedMask mask(this, held);
+  if (held.size() != counted_.size()) {
+    throw std::invalid_argument("CalibrationProblem::Solve: " + std::to_string(held.size()) +
+                                " held flags for " + std::to_string(counted_.size()) +
+                                " counted parameters");
+  }
   ceres::Solver::Summary summary;
+  // Refused as ceres::Solve refuses what Solver::Options::IsValid does not take.
+  if (!internal::CeresTakes(options, &summary.message)) {
+    summary.termination_type = ceres::FAILURE;
+    return summary;
+  }
+  const ScopedMask mask(this, held);
   ceres::Solve(options, problem_.get(), &summary);
   return summary;
 }

@@ -768,12 +768,7 @@ ceres::Solver::Options SolverOptionsFor(const CalibrationOptions& options, int n
   return solver;
 }
 
-namespace {
-
-// What ceres::Solver::Options::IsValid (Ceres 2.1) lets through but Ceres
-// then aborts on (a CHECK or LOG(FATAL)) or cannot use: each seen to abort a
-// calibration.
-bool CeresTakes(const ceres::Solver::Options& solver, std::string* why) {
+bool internal::CeresTakes(const ceres::Solver::Options& solver, std::string* why) {
   const bool sparse_factorization = solver.linear_solver_type == ceres::SPARSE_NORMAL_CHOLESKY ||
                                     solver.linear_solver_type == ceres::SPARSE_SCHUR;
   if (solver.linear_solver_type == ceres::CGNR && solver.preconditioner_type != ceres::IDENTITY &&
@@ -809,8 +804,6 @@ bool CeresTakes(const ceres::Solver::Options& solver, std::string* why) {
   return true;
 }
 
-}  // namespace
-
 bool CalibrationOptions::IsValid(std::string* why) const {
   auto fail = [why](const std::string& m) {
     if (why) *why = m;
@@ -832,7 +825,7 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   }
   std::string solver_error;
   if (!solver.IsValid(&solver_error)) return fail("solver options: " + solver_error);
-  if (!CeresTakes(solver, &solver_error)) return fail("solver options: " + solver_error);
+  if (!internal::CeresTakes(solver, &solver_error)) return fail("solver options: " + solver_error);
   if (dense_qr_max_residuals < 0) {
     return fail("dense_qr_max_residuals must be ≥ 0" + io::GotValue(dense_qr_max_residuals));
   }

@@ -133,6 +133,25 @@ TEST(CalibrationProblem, RefusesDataThatWouldIndexBeyondIt) {
   EXPECT_THROW(CalibrationProblem(arm, data, {}), std::invalid_argument);
 }
 
+// Solve refuses held flags of another count, and options on which Ceres
+// aborts (CalibrationOptions::solver) as ceres::Solve refuses invalid ones.
+TEST(CalibrationProblem, SolveRefusesWhatCeresWouldAbortOn) {
+  sim::Rng rng(4);
+  const ArmModel arm = testing::RandomArm(3, &rng);
+  CalibrationProblem problem(arm, MixedData(arm, 20, 0, &rng), {});
+  const std::vector<bool> held(problem.num_counted(), false);
+  ceres::Solver::Options solver;
+  EXPECT_THROW(problem.Solve(std::vector<bool>(2, false), solver), std::invalid_argument);
+  solver.linear_solver_type = ceres::CGNR;
+  solver.preconditioner_type = ceres::CLUSTER_JACOBI;
+  const ceres::Solver::Summary refused = problem.Solve(held, solver);
+  EXPECT_EQ(refused.termination_type, ceres::FAILURE);
+  EXPECT_EQ(refused.message,
+            "CGNR takes the IDENTITY or JACOBI preconditioner, got CLUSTER_JACOBI");
+  solver.preconditioner_type = ceres::JACOBI;
+  EXPECT_TRUE(problem.Solve(held, solver).IsSolutionUsable());
+}
+
 TEST(CalibrationProblem, AutoDiffJacobianMatchesCentralDifferences) {
   sim::Rng rng(5);
   for (const bool framed : {false, true}) {

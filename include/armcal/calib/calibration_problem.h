@@ -254,7 +254,10 @@ class CalibrationProblem {
   Eigen::MatrixXd PriorJacobian() const;
 
   /// ceres::Solve from the current values with held[k] (k over counted())
-  /// constant; the values are left at the solution.
+  /// constant; the values are left at the solution. Options on which Ceres
+  /// 2.1 would abort (CalibrationOptions::solver) are refused as ceres::Solve
+  /// refuses invalid ones: termination FAILURE and the reason in message.
+  /// Throws std::invalid_argument for `held` of another size.
   ceres::Solver::Summary Solve(const std::vector<bool>& held,
                                const ceres::Solver::Options& options);
 
