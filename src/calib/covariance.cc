@@ -4,8 +4,11 @@
 
 #include <algorithm>
 #include <map>
+#include <stdexcept>
+#include <string>
 
 #include "armcal/calib/identifiability.h"
+#include "armcal/io/number_format.h"
 #include "common/symmetrized.h"
 
 namespace armcal {
@@ -112,6 +115,23 @@ void CeresDenseSvd(CalibrationProblem& problem, const std::vector<bool>& held,
 CovarianceReport EstimateCovariance(CalibrationProblem& problem, const std::vector<bool>& held,
                                     const CovarianceOptions& options,
                                     const JacobianFactor* factor) {
+  // A caller's sizes that do not fit the problem would be read beyond.
+  const int n = problem.num_counted();
+  auto require = [](bool holds, const std::string& what) {
+    if (!holds) throw std::invalid_argument("EstimateCovariance: " + what);
+  };
+  require(static_cast<int>(held.size()) == n, std::to_string(held.size()) + " held flags for " +
+                                                  std::to_string(n) + " counted parameters");
+  require(options.prior_jacobian.rows() == 0 || options.prior_jacobian.cols() == n,
+          "prior_jacobian has " + std::to_string(options.prior_jacobian.cols()) + " columns for " +
+              std::to_string(n) + " counted parameters");
+  require(!factor || factor->r.cols() == n,
+          "the factor has " + std::to_string(factor ? factor->r.cols() : 0) + " columns for " +
+              std::to_string(n) + " counted parameters");
+  require(options.num_threads >= 1,
+          "num_threads must be at least 1" + io::GotValue(options.num_threads));
+  require(options.rank_threshold > 0.0 && options.rank_threshold < 1.0,
+          "rank_threshold must be in (0, 1)" + io::GotValue(options.rank_threshold));
   CovarianceReport report;
   report.method = CovarianceMethodName(options.method);
   report.scale = options.scale;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <optional>
+#include <stdexcept>
 #include <thread>
 
 #include "../testing/independent_fk.h"
@@ -107,6 +108,31 @@ TEST(Covariance, DenseQrAndCeresDenseSvdAgree) {
     EXPECT_NEAR(b->covariance.sigma_inflation[k], inflation, 1e-6 * inflation);
     EXPECT_GE(inflation, 1.0 - 1e-12);
   }
+}
+
+// A library caller's held flags, prior rows or factor of another width, or
+// threads and rank threshold out of range, are refused: they were read
+// beyond their vectors (or handed to ceres::Covariance).
+TEST(Covariance, InputsThatDoNotFitTheProblemAreRefused) {
+  CalibrationProblem problem(Seed().nominal, Seed().ident, {});
+  const int n = problem.num_counted();
+  const std::vector<bool> held(n, false);
+  EXPECT_THROW(EstimateCovariance(problem, std::vector<bool>(3, false), {}), std::invalid_argument);
+  CovarianceOptions prior;
+  prior.prior_jacobian = Eigen::MatrixXd::Identity(2, 2);
+  EXPECT_THROW(EstimateCovariance(problem, held, prior), std::invalid_argument);
+  const JacobianFactor narrow{Eigen::MatrixXd::Identity(2, 2), 2, true};
+  EXPECT_THROW(EstimateCovariance(problem, held, {}, &narrow), std::invalid_argument);
+  CovarianceOptions threads;
+  threads.num_threads = 0;
+  EXPECT_THROW(EstimateCovariance(problem, held, threads), std::invalid_argument);
+  CovarianceOptions threshold;
+  threshold.rank_threshold = 1.0;
+  EXPECT_THROW(EstimateCovariance(problem, held, threshold), std::invalid_argument);
+  // The problem as it is (rank deficient: nothing is held) fails in words.
+  const CovarianceReport report = EstimateCovariance(problem, held, {});
+  EXPECT_FALSE(report.ok);
+  EXPECT_NE(report.failure.find("rank deficient"), std::string::npos) << report.failure;
 }
 
 TEST(Covariance, HeldParametersHaveZeroStddevAndIntervalsBracketTheEstimate) {

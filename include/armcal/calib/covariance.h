@@ -70,6 +70,9 @@ struct CovarianceReport {
 /// held[k] over problem.counted(); the problem's current values are the
 /// solution. `factor`, when given, is the R factor of the (loss-corrected)
 /// Jacobian at these values, computed once by the caller for other uses.
+/// Throws std::invalid_argument for `held`, options.prior_jacobian or
+/// `factor` that are not of the problem's counted parameters, num_threads
+/// below 1 or rank_threshold outside (0, 1).
 CovarianceReport EstimateCovariance(CalibrationProblem& problem, const std::vector<bool>& held,
                                     const CovarianceOptions& options,
                                     const JacobianFactor* factor = nullptr);
