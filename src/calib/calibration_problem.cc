@@ -372,6 +372,11 @@ void CalibrationProblem::ApplyMask(const std::vector<bool>& held) {
 CalibrationProblem::ScopedMask::ScopedMask(CalibrationProblem* problem,
                                            const std::vector<bool>& held)
     : problem_(problem) {
+  if (held.size() != problem_->counted_.size()) {
+    throw std::invalid_argument("CalibrationProblem: " + std::to_string(held.size()) +
+                                " held flags for " + std::to_string(problem_->counted_.size()) +
+                                " counted parameters");
+  }
   problem_->ApplyMask(held);
 }
 
@@ -558,7 +563,21 @@ double CalibrationProblem::Cost(int num_threads) const {
   return cost;
 }
 
+namespace {
+
+// Residuals of another problem (or of its poses only) would be read beyond.
+void RequireResiduals(const Eigen::VectorXd& residuals, int num_residuals, const char* function) {
+  if (residuals.size() != num_residuals) {
+    throw std::invalid_argument(std::string("CalibrationProblem::") + function + ": " +
+                                std::to_string(residuals.size()) + " residuals for the problem's " +
+                                std::to_string(num_residuals));
+  }
+}
+
+}  // namespace
+
 std::vector<double> CalibrationProblem::PoseResidualNorms(const Eigen::VectorXd& residuals) const {
+  RequireResiduals(residuals, num_residuals_, "PoseResidualNorms");
   std::vector<double> norms(poses_.size());
   for (size_t k = 0; k < norms.size(); ++k) norms[k] = residuals.segment<3>(3 * k).norm();
   return norms;
@@ -566,6 +585,7 @@ std::vector<double> CalibrationProblem::PoseResidualNorms(const Eigen::VectorXd&
 
 std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
     const Eigen::VectorXd& residuals) const {
+  RequireResiduals(residuals, num_residuals_, "PoseErrors");
   std::vector<Eigen::Vector3d> errors(poses_.size());
   for (size_t k = 0; k < errors.size(); ++k) {
     errors[k] = residuals.segment<3>(3 * k).cwiseQuotient(poses_[k].inv_sigma);
@@ -599,11 +619,6 @@ double CalibrationProblem::MeanSigmaMm() const {
 
 ceres::Solver::Summary CalibrationProblem::Solve(const std::vector<bool>& held,
                                                  const ceres::Solver::Options& options) {
-  if (held.size() != counted_.size()) {
-    throw std::invalid_argument("CalibrationProblem::Solve: " + std::to_string(held.size()) +
-                                " held flags for " + std::to_string(counted_.size()) +
-                                " counted parameters");
-  }
   ceres::Solver::Summary summary;
   // Refused as ceres::Solve refuses what Solver::Options::IsValid does not take.
   if (!internal::CeresTakes(options, &summary.message)) {

@@ -133,8 +133,10 @@ TEST(CalibrationProblem, RefusesDataThatWouldIndexBeyondIt) {
   EXPECT_THROW(CalibrationProblem(arm, data, {}), std::invalid_argument);
 }
 
-// Solve refuses held flags of another count, and options on which Ceres
-// aborts (CalibrationOptions::solver) as ceres::Solve refuses invalid ones.
+// Solve and ScopedMask refuse held flags of another count, the pose
+// functions residuals of another count, and Solve the options on which
+// Ceres aborts (CalibrationOptions::solver) as ceres::Solve refuses invalid
+// ones.
 TEST(CalibrationProblem, SolveRefusesWhatCeresWouldAbortOn) {
   sim::Rng rng(4);
   const ArmModel arm = testing::RandomArm(3, &rng);
@@ -142,6 +144,9 @@ TEST(CalibrationProblem, SolveRefusesWhatCeresWouldAbortOn) {
   const std::vector<bool> held(problem.num_counted(), false);
   ceres::Solver::Options solver;
   EXPECT_THROW(problem.Solve(std::vector<bool>(2, false), solver), std::invalid_argument);
+  EXPECT_THROW(CalibrationProblem::ScopedMask(&problem, {true}), std::invalid_argument);
+  EXPECT_THROW(problem.PoseResidualNorms(Eigen::VectorXd::Zero(3)), std::invalid_argument);
+  EXPECT_THROW(problem.PoseErrors(Eigen::VectorXd::Zero(3)), std::invalid_argument);
   solver.linear_solver_type = ceres::CGNR;
   solver.preconditioner_type = ceres::CLUSTER_JACOBI;
   const ceres::Solver::Summary refused = problem.Solve(held, solver);

@@ -219,7 +219,8 @@ class CalibrationProblem {
   /// From whitened residuals without the loss (Evaluate's, in its order):
   /// the norm of each pose's residuals, and each pose's model − measurement
   /// (mm, unweighted: R·(FK + t) − x, FK − x or FK − c_seat); points first,
-  /// then seat touches.
+  /// then seat touches. Throw std::invalid_argument for residuals of
+  /// another count than num_residuals().
   std::vector<double> PoseResidualNorms(const Eigen::VectorXd& residuals) const;
   std::vector<Eigen::Vector3d> PoseErrors(const Eigen::VectorXd& residuals) const;
 
@@ -262,7 +263,8 @@ class CalibrationProblem {
                                const ceres::Solver::Options& options);
 
   /// Applies the mask held[k] (k over counted()) to the blocks while alive,
-  /// and the resting mask again when destroyed.
+  /// and the resting mask again when destroyed. Throws
+  /// std::invalid_argument for `held` of another size.
   class ScopedMask {
    public:
     ScopedMask(CalibrationProblem* problem, const std::vector<bool>& held);
