@@ -1,7 +1,5 @@
 #include "armcal/calib/calibration_problem.h"
 
-#include <glog/logging.h>
-
 #include <Eigen/QR>
 #include <Eigen/SVD>
 #include <algorithm>
@@ -11,6 +9,7 @@
 #include <stdexcept>
 
 #include "armcal/calib/frame_manifold.h"
+#include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "calib/calibration.h"
 #include "calib/cost_functions.h"
@@ -277,7 +276,24 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
 }
 
 void CalibrationProblem::SetPriors(const ParameterPriors& priors) {
-  CHECK(prior_blocks_.empty()) << "the priors are set once";
+  if (!prior_blocks_.empty()) {
+    throw std::logic_error("CalibrationProblem::SetPriors: the priors are set once");
+  }
+  for (const auto& [name, sigma] : priors.sigma) {
+    if (!(sigma > 0.0) || !std::isfinite(sigma)) {
+      throw std::invalid_argument("CalibrationProblem::SetPriors: the σ of " + name +
+                                  " must be a finite number > 0" + io::GotValue(sigma));
+    }
+  }
+  for (const auto& [name, center] : priors.center) {
+    if (!std::isfinite(center)) {
+      throw std::invalid_argument("CalibrationProblem::SetPriors: the centre of " + name +
+                                  " is not finite");
+    }
+  }
+  if (!priors.rotation_center.coeffs().allFinite() || !(priors.rotation_center.norm() > 0.0)) {
+    throw std::invalid_argument("CalibrationProblem::SetPriors: rotation_center is no rotation");
+  }
   options_.priors = priors;
   if (priors.empty()) return;
   for (size_t b = 0; b < blocks_.size(); ++b) {
@@ -434,9 +450,22 @@ bool CalibrationProblem::AllFinite() const {
   return true;
 }
 
+namespace {
+
+// Ceres's evaluation CHECKs num_threads > 0 (an abort).
+void RequireThreads(int num_threads) {
+  if (num_threads < 1) {
+    throw std::invalid_argument("CalibrationProblem: num_threads must be at least 1" +
+                                io::GotValue(num_threads));
+  }
+}
+
+}  // namespace
+
 bool CalibrationProblem::EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
                                        std::vector<double>* residuals,
                                        ceres::CRSMatrix* jacobian) const {
+  RequireThreads(num_threads);
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = block_pointers_;
   options.residual_blocks.assign(residual_blocks_.begin() + begin, residual_blocks_.begin() + end);
@@ -555,6 +584,7 @@ bool CalibrationProblem::VisitJacobianRows(
 }
 
 double CalibrationProblem::Cost(int num_threads) const {
+  RequireThreads(num_threads);
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = block_pointers_;
   options.num_threads = num_threads;
@@ -594,7 +624,15 @@ std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
 }
 
 void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
-  CHECK(options_.robust_loss) << "SetLoss needs Options::robust_loss";
+  if (!options_.robust_loss) {
+    throw std::logic_error("CalibrationProblem::SetLoss needs Options::robust_loss");
+  }
+  // 0 is taken: the automatic scale of data that fit exactly.
+  if (!(scale_mm >= 0.0) || !std::isfinite(scale_mm)) {
+    throw std::invalid_argument(
+        "CalibrationProblem::SetLoss: the scale must be a finite number ≥ 0 mm" +
+        io::GotValue(scale_mm));
+  }
   loss_type_ = type;
   for (Pose& pose : poses_) {
     const double a = scale_mm * pose.inv_sigma.mean();

@@ -147,6 +147,30 @@ TEST(CalibrationProblem, SolveRefusesWhatCeresWouldAbortOn) {
   EXPECT_THROW(CalibrationProblem::ScopedMask(&problem, {true}), std::invalid_argument);
   EXPECT_THROW(problem.PoseResidualNorms(Eigen::VectorXd::Zero(3)), std::invalid_argument);
   EXPECT_THROW(problem.PoseErrors(Eigen::VectorXd::Zero(3)), std::invalid_argument);
+  // Ceres's evaluation CHECKs its threads, and the problem's own CHECKs
+  // aborted too: each is an exception now.
+  Eigen::VectorXd residuals;
+  EXPECT_THROW(problem.Evaluate(false, 0, nullptr, &residuals), std::invalid_argument);
+  EXPECT_THROW(problem.Factor(false, 0), std::invalid_argument);
+  EXPECT_THROW(problem.VisitJacobianRows(-1, [](const JacobianRun&) {}), std::invalid_argument);
+  EXPECT_THROW(problem.Cost(0), std::invalid_argument);
+  EXPECT_THROW(problem.SetLoss(LossType::kHuber, 1.0), std::logic_error);  // no robust_loss
+  ParameterPriors priors;
+  priors.sigma["d1"] = -1.0;
+  EXPECT_THROW(problem.SetPriors(priors), std::invalid_argument);
+  priors.sigma["d1"] = 0.1;
+  priors.center["d1"] = std::nan("");
+  EXPECT_THROW(problem.SetPriors(priors), std::invalid_argument);
+  priors.center.clear();
+  problem.SetPriors(priors);
+  EXPECT_THROW(problem.SetPriors(priors), std::logic_error);  // at most once
+  CalibrationProblem::Options robust;
+  robust.robust_loss = true;
+  CalibrationProblem lossy(arm, MixedData(arm, 20, 0, &rng), robust);
+  EXPECT_THROW(lossy.SetLoss(LossType::kCauchy, std::nan("")), std::invalid_argument);
+  EXPECT_THROW(lossy.SetLoss(LossType::kHuber, -1.0), std::invalid_argument);
+  lossy.SetLoss(LossType::kHuber, 0.0);  // the automatic scale of data that fit exactly
+  lossy.SetLoss(LossType::kNone, 0.0);   // no scale needed
   solver.linear_solver_type = ceres::CGNR;
   solver.preconditioner_type = ceres::CLUSTER_JACOBI;
   const ceres::Solver::Summary refused = problem.Solve(held, solver);

@@ -183,6 +183,9 @@ class CalibrationProblem {
   /// The problem itself, for ceres::Covariance and cross-checks.
   ceres::Problem& ceres_problem() { return *problem_; }
 
+  /// Evaluate, Factor, VisitJacobianRows and Cost throw
+  /// std::invalid_argument for num_threads below 1 (Ceres would abort).
+  ///
   /// Whitened residuals (m) and their Jacobian (m × counted) at the current
   /// values by ceres::Problem::Evaluate, with or without the loss (Ceres's
   /// corrected residuals and Jacobian). Either output may be null. The dense
@@ -224,9 +227,10 @@ class CalibrationProblem {
   std::vector<double> PoseResidualNorms(const Eigen::VectorXd& residuals) const;
   std::vector<Eigen::Vector3d> PoseErrors(const Eigen::VectorXd& residuals) const;
 
-  /// Sets the loss of every pose (Options::robust_loss must be set);
-  /// `scale_mm` is a in millimetres, converted per pose to whitened units by
-  /// that pose's mean 1/σ. kNone removes it.
+  /// Sets the loss of every pose (Options::robust_loss must be set, else
+  /// std::logic_error); `scale_mm` is a in millimetres (finite, ≥ 0, else
+  /// std::invalid_argument), converted per pose to whitened units by that
+  /// pose's mean 1/σ. kNone removes it.
   void SetLoss(LossType type, double scale_mm);
   LossType loss_type() const { return loss_type_; }
   /// ρ(s), ρ′(s), ρ″(s) of pose k's loss at s, the squared norm of its
@@ -239,7 +243,9 @@ class CalibrationProblem {
   /// Adds the priors: one residual block per parameter block with a prior,
   /// w ⊙ (x − center) over the block's coordinates (w = 1/σ, 0 where there
   /// is none; for the rotation, w ⊙ Log(center⁻¹ ⊗ q) on the base axes).
-  /// Names the problem does not have are left out. At most once.
+  /// Names the problem does not have are left out. At most once (else
+  /// std::logic_error); σ must be finite and > 0, the centres finite (else
+  /// std::invalid_argument).
   void SetPriors(const ParameterPriors& priors);
 
   /// Multiplies every prior residual by `scale` (1 at construction): the
