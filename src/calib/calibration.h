@@ -22,6 +22,7 @@
 
 #include "armcal/calib/calibration_problem.h"
 #include "armcal/calib/calibrator.h"
+#include "armcal/calib/covariance.h"
 
 namespace armcal::internal {
 
@@ -62,6 +63,12 @@ Observations GenericPoses(const ArmModel& model, int count, uint64_t seed);
 bool CeresTakes(const ceres::Solver::Options& solver, std::string* why);
 
 // calibration_results.cc:
+// The test of a ReleaseTrial in words: "fit RMS 0.6372 → 0.0181 mm, F = …
+// on 6 and 210 degrees of freedom, p < 1e-300".
+std::string DescribeReleaseTest(const ReleaseTrial& trial);
+// calibrator.cc: why a ReleaseTrial held them again, in words ("within the
+// noise", "the solve with them freed did not converge in 201 iterations").
+std::string WhyHeldAgain(const ReleaseTrial& trial);
 // theta, alpha and beta of every link to (−π, π]: the same arm, the angle
 // as people write it (a solve may end many turns away).
 void WrapAngles(ArmModel* model);
@@ -93,6 +100,7 @@ class Calibration {
   bool AnalyzeStructure(std::string* error);
   bool AnalyzeData(std::string* error);
   bool SolveAndReanalyze(std::string* error);
+  bool FreeBrokenCouplings(std::string* error);
   bool WeighPriors(std::string* error);
   bool ApplyRobustLoss(std::string* error);
   void ReportIdentifiability();
@@ -159,6 +167,14 @@ class Calibration {
   bool AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string* error) const;
   bool CheckScaleObservable(const IdentifiabilityAnalysis& generic) const;
   bool SolveOnce(const std::string& reason, std::string* error);
+  // For FreeBrokenCouplings (calibrator.cc).
+  std::vector<int> BrokenCouplings() const;
+  void JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmModel& held_model,
+                    ReleaseTrial* trial) const;
+  std::string MovedBeyondTheLimits(const ArmModel& before,
+                                   const CovarianceReport& covariance) const;
+  // The 3-D residuals' RMS in mm (FitReport::rms_mm) of whitened residuals.
+  double RmsMm(const Eigen::VectorXd& whitened) const;
   // Whitened residuals at the current values, without the loss.
   Eigen::VectorXd Residuals() const;
   // Each pose's whitened residual norm studentised by its own leverage at

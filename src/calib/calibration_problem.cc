@@ -441,6 +441,20 @@ std::vector<double> CalibrationProblem::Values() const {
   return values;
 }
 
+void CalibrationProblem::SetValues(const std::vector<double>& values) {
+  size_t count = 0;
+  for (const std::vector<double>& b : blocks_) count += b.size();
+  if (values.size() != count) {
+    throw std::invalid_argument("CalibrationProblem::SetValues: " + std::to_string(values.size()) +
+                                " values for " + std::to_string(count) + " block entries");
+  }
+  auto next = values.begin();
+  for (std::vector<double>& b : blocks_) {
+    std::copy(next, next + b.size(), b.begin());
+    next += b.size();
+  }
+}
+
 bool CalibrationProblem::AllFinite() const {
   for (const std::vector<double>& b : blocks_) {
     for (double v : b) {

@@ -50,6 +50,17 @@ void WrapAngles(ArmModel* model) {
   }
 }
 
+// "fit RMS 0.6372 → 0.0181 mm, F = 4.36e+04 on 6 and 210 degrees of
+// freedom, p < 1e-300": what freeing the couplings the solution breaks bought.
+std::string DescribeReleaseTest(const ReleaseTrial& t) {
+  return "fit RMS " + io::FormatPrintf("%.4f", t.fit_rms_held_mm) + " → " +
+         io::FormatPrintf("%.4f", t.fit_rms_freed_mm) +
+         " mm, F = " + io::FormatPrintf("%.3g", t.f_statistic) + " on " +
+         io::FormatPrintf("%.3g", t.dof_freed) + " and " +
+         io::FormatPrintf("%.4g", t.dof_residual) + " degrees of freedom, " +
+         io::FormatPValue("%.2g", t.p_value);
+}
+
 void Calibration::ReportIdentifiability() {
   const std::vector<int> free_columns = [&] {
     std::vector<int> f = Minus(order_, held_);
@@ -102,6 +113,11 @@ void Calibration::ReportIdentifiability() {
             [&](const CouplingReport& a, const CouplingReport& b) {
               return Column(a.coupling.held) < Column(b.coupling.held);
             });
+  // The trial of freeing what the solution no longer couples, when the data
+  // showed the difference but the freed calibration did not stand.
+  const std::optional<ReleaseTrial>& trial = ident.released;
+  const bool shown_but_held = trial && (trial->outcome == ReleaseTrial::Outcome::kMovedFar ||
+                                        trial->outcome == ReleaseTrial::Outcome::kNotConverged);
   for (const CouplingReport& c : ident.couplings) {
     if (c.kind == HoldReason::kStructural) {
       std::string why;
@@ -114,17 +130,44 @@ void Calibration::ReportIdentifiability() {
       }
       const bool slightly =
           c.freed_singular_value && *c.freed_singular_value > options_.rank_threshold;
+      const std::string freed_alone =
+          slightly ? "freed alone, it would add a singular value of " +
+                         io::FormatPrintf("%.2g", *c.freed_singular_value) + "·σ₁"
+                   : "";
       result_.warnings.push_back(
           "coupled parameters: " + ReadableRelation(c.coupling) + why + "; " + c.coupling.held +
           " is held at its initial value" +
           (Contains(held_for_priors_, Column(c.coupling.held))
                ? " (of the set, its prior is the tightest for its share of the coupling)"
                : "") +
-          (slightly ? " (exactly coupled in the starting model; the values at the solution break "
-                      "the coupling only slightly: freed alone, it would add a singular value of " +
-                          io::FormatPrintf("%.2g", *c.freed_singular_value) + "·σ₁)"
-                    : ""));
+          (!slightly ? ""
+           : shown_but_held && std::find(trial->parameters.begin(), trial->parameters.end(),
+                                         c.coupling.held) != trial->parameters.end()
+               ? " (exactly coupled in the starting model, not at the solution: " + freed_alone +
+                     "; see the warning on the couplings the solution breaks)"
+               : " (exactly coupled in the starting model; the values at the solution break "
+                 "the coupling only slightly: " +
+                     freed_alone + ")"));
     }
+  }
+  if (trial && trial->kept()) {
+    result_.warnings.push_back(
+        "couplings of the starting model that the solution breaks: " + Join(trial->parameters) +
+        (trial->parameters.size() == 1 ? " is" : " are") +
+        " free (the starting model couples them exactly, the data show that the arm does not: " +
+        DescribeReleaseTest(*trial) +
+        "); such parameters are often weakly determined: see their standard errors");
+  } else if (shown_but_held) {
+    result_.warnings.push_back(
+        "couplings of the starting model that the solution breaks: freeing " +
+        Join(trial->parameters) + " lowers the fit (" + DescribeReleaseTest(*trial) + "), but " +
+        WhyHeldAgain(*trial) +
+        (trial->parameters.size() == 1 ? ", so it stays held" : ", so they stay held") +
+        " and the model misses what the data show" +
+        (trial->outcome == ReleaseTrial::Outcome::kNotConverged
+             ? "; raise --max_iterations"
+             : "; give the model beta: 0 on the links between nearly parallel axes (Hayati), or "
+               "start from a model closer to the arm"));
   }
   // Fragile: nearly dependent in the data, and no prior to steady them.
   const std::vector<int> unsupported = WithoutPrior(free_columns);
@@ -181,6 +224,13 @@ double Calibration::RobustVarianceFactor(const Eigen::VectorXd& whitened, int nu
   return correction * correction * (gradient / dof) * (weight / m) / (kappa1 * kappa1);
 }
 
+double Calibration::RmsMm(const Eigen::VectorXd& whitened) const {
+  double sum = 0.0;
+  const std::vector<Eigen::Vector3d> errors = problem_->PoseErrors(whitened);
+  for (const Eigen::Vector3d& e : errors) sum += e.squaredNorm();
+  return std::sqrt(sum / std::max<size_t>(1, 3 * errors.size()));
+}
+
 void Calibration::ReportFit() {
   const std::vector<int> free_columns = Minus(order_, held_);
   result_.model = problem_->CurrentModel();
@@ -199,12 +249,11 @@ void Calibration::ReportFit() {
   fit.noise_known = options_.noise_mm > 0.0;
   // σ̂ and the variance factor come from the inliers (every pose when none
   // is an outlier), so that gross errors do not inflate the covariance.
-  double sum_sq = 0.0, inlier_sq = 0.0, inlier_whitened = 0.0;
+  double inlier_sq = 0.0, inlier_whitened = 0.0;
   int inliers = 0;
   const std::vector<Eigen::Vector3d> pose_errors = problem_->PoseErrors(whitened);
   for (size_t k = 0; k < pose_errors.size(); ++k) {
     const double e2 = pose_errors[k].squaredNorm();
-    sum_sq += e2;
     if (is_outlier_[k]) continue;
     inlier_sq += e2;
     inlier_whitened += whitened.segment<3>(3 * k).squaredNorm();
@@ -213,7 +262,7 @@ void Calibration::ReportFit() {
   // Length residuals (already whitened) count as inlier observations.
   const int num_lengths = static_cast<int>(active_->lengths.size());
   const Eigen::VectorXd lengths = whitened.tail(num_lengths);
-  fit.rms_mm = std::sqrt(sum_sq / std::max<size_t>(1, 3 * pose_errors.size()));
+  fit.rms_mm = RmsMm(whitened);
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
   fit.inlier_dof = 3 * inliers + num_lengths - fit.effective_parameters;

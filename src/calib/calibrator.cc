@@ -8,6 +8,8 @@
 #include <sstream>
 
 #include "armcal/calib/calibration_problem.h"
+#include "armcal/calib/covariance.h"
+#include "armcal/calib/distributions.h"
 #include "armcal/io/number_format.h"
 #include "armcal/kinematics/forward_kinematics.h"
 #include "armcal/sim/inverse_kinematics.h"
@@ -666,6 +668,179 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
   return true;
 }
 
+// The arm's parameters that moved from `before` beyond the large-correction
+// limits by more than 3σ (`covariance` at the current values; a weakly
+// determined one wanders within its σ), as "d3 by 456282 mm, …", or "" (also
+// when the limits are 0).
+std::string Calibration::MovedBeyondTheLimits(const ArmModel& before,
+                                              const CovarianceReport& covariance) const {
+  const ArmModel now = problem_->CurrentModel();
+  std::string moved;
+  for (size_t c = 0; c < names_.size(); ++c) {
+    const ParameterId& id = Entry(static_cast<int>(c)).id;
+    if (!IsArmParameter(id.kind)) continue;
+    const double limit =
+        IsAngle(id.kind) ? options_.large_correction_deg : options_.large_correction_mm;
+    const double change =
+        std::abs(FileUnitChange(id.kind, GetParameter(before, id), GetParameter(now, id)));
+    double sigma = 0.0;
+    for (size_t k = 0; covariance.ok && k < covariance.names.size(); ++k) {
+      if (covariance.names[k] == names_[c]) {
+        sigma = ToFileUnits(id.kind, std::sqrt(std::max(0.0, covariance.matrix(k, k))));
+      }
+    }
+    if (limit > 0.0 && change - 3.0 * sigma > limit) {
+      moved += (moved.empty() ? "" : ", ") + names_[c] + " by " + io::FormatPrintf("%.4g", change) +
+               " " + FileUnit(id.kind);
+    }
+  }
+  return moved;
+}
+
+std::string WhyHeldAgain(const ReleaseTrial& t) {
+  using Outcome = ReleaseTrial::Outcome;
+  switch (t.outcome) {
+    case Outcome::kKept:
+      return "";
+    case Outcome::kWithinNoise:
+      return "within the noise";
+    case Outcome::kMovedFar:
+      return "the solve with them freed moved " + t.detail +
+             " (beyond the large-correction limits by more than 3σ): not a small correction, "
+             "but the offsets along nearly parallel axes running away, or another description "
+             "of the arm";
+    case Outcome::kNotConverged:
+      return "the solve with them freed did not converge in " + std::to_string(t.solve.iterations) +
+             " iterations";
+    case Outcome::kFailed:
+      return t.detail;
+  }
+  return "?";
+}
+
+// The held couplings of the starting model (without a prior) that the
+// structure and the data at the solution both determine, in the order of
+// preference.
+std::vector<int> Calibration::BrokenCouplings() const {
+  const std::vector<int> free_columns = Minus(order_, held_);
+  std::vector<int> candidates = free_columns;
+  for (int c : order_) {
+    if (Contains(held_, c) && hold_reason_[c] == HoldReason::kStructural && !HasPrior(c)) {
+      candidates.push_back(c);
+    }
+  }
+  std::vector<int> broken = Minus(SelectIndependent(final_generic_, candidates), free_columns);
+  std::vector<int> with = free_columns;
+  with.insert(with.end(), broken.begin(), broken.end());
+  return Minus(SelectIndependent(final_data_, with), free_columns);
+}
+
+// The test of the solve with trial->parameters freed (the current values)
+// against the fit with them held (`held_residuals`, at `held_model`), and
+// what becomes of it.
+void Calibration::JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmModel& held_model,
+                               ReleaseTrial* trial) const {
+  const Eigen::VectorXd freed_residuals = Residuals();
+  trial->fit_rms_freed_mm = RmsMm(freed_residuals);
+  const double held_squares = held_residuals.squaredNorm();
+  const double freed_squares = freed_residuals.squaredNorm();
+  trial->dof_freed = static_cast<double>(trial->parameters.size());
+  trial->dof_residual = problem_->num_residuals() - EffectiveParameters(solution_factor_);
+  if (trial->dof_residual > 0.0 && freed_squares > 0.0) {
+    trial->f_statistic = std::max(0.0, held_squares - freed_squares) / trial->dof_freed /
+                         (freed_squares / trial->dof_residual);
+    trial->p_value = FUpperTail(trial->f_statistic, trial->dof_freed, trial->dof_residual);
+  } else {  // an exact fit: any decrease is beyond the noise
+    trial->f_statistic = held_squares > freed_squares ? INFINITY : 0.0;
+    trial->p_value = held_squares > freed_squares ? 0.0 : 1.0;
+  }
+  if (!(trial->p_value < options_.release_test_alpha)) {
+    trial->outcome = ReleaseTrial::Outcome::kWithinNoise;
+    return;
+  }
+  CovarianceOptions covariance;
+  covariance.rank_threshold = options_.rank_threshold;
+  covariance.num_threads = num_threads();
+  covariance.scale = options_.noise_mm > 0.0 || !(trial->dof_residual > 0.0)
+                         ? 1.0
+                         : freed_squares / trial->dof_residual;
+  trial->detail = MovedBeyondTheLimits(
+      held_model, armcal::EstimateCovariance(*problem_, HeldMask(), covariance, &solution_factor_));
+  if (!trial->detail.empty()) {
+    trial->outcome = ReleaseTrial::Outcome::kMovedFar;
+  } else if (result_.summary.passes.back().summary.termination_type != ceres::CONVERGENCE) {
+    trial->outcome = ReleaseTrial::Outcome::kNotConverged;
+  } else {
+    trial->outcome = ReleaseTrial::Outcome::kKept;
+  }
+}
+
+// 4b. Couplings of the starting model that the structure at the solution
+// breaks: a nominal with exactly parallel or coaxial axes, an arm whose axes
+// are a little apart. They are freed together and solved again from the
+// solution. The freed calibration stands when the nested F test of the two
+// fits says that the data show them (release_test_alpha: a tilt of
+// hundredths of a degree leaves the misfit of holding them within the
+// noise, a degree can leave it far above), its solve converged, and it moved
+// no parameter of the arm beyond the large-correction limits: where the
+// nominal's axes are parallel and the arm's nearly so, the standard DH
+// offsets along them run away (Hayati), and beta, not they, describes the
+// tilt (the near-parallel warning says so). Otherwise they are held again.
+bool Calibration::FreeBrokenCouplings(std::string* error) {
+  if (!options_.auto_mask || !(options_.release_test_alpha > 0.0)) return true;
+  const std::vector<int> released = BrokenCouplings();
+  if (released.empty()) return true;
+  ReleaseTrial trial;
+  for (int c : released) trial.parameters.push_back(names_[c]);
+  const Eigen::VectorXd held_residuals = Residuals();
+  trial.fit_rms_held_mm = RmsMm(held_residuals);
+  const std::vector<double> held_values = problem_->Values();
+  const ArmModel held_model = problem_->CurrentModel();
+  const std::vector<int> held_before = held_;
+  held_ = Minus(held_, released);
+  for (int c : released) hold_reason_[c] = HoldReason::kNone;
+
+  std::string why;
+  const std::vector<int> now_free = Minus(order_, held_);
+  trial.outcome = ReleaseTrial::Outcome::kFailed;
+  if (!SolveOnce("couplings of the starting model that the solution breaks: freeing " +
+                     Join(trial.parameters),
+                 &why)) {
+    trial.detail = "the solve with them freed failed: " + why;
+  } else if (!AnalyzeGeneric(&final_generic_, &why) ||
+             !AnalyzeCurrent(&final_data_, &why, &solution_factor_, &kept_jacobian_)) {
+    trial.detail = "the analysis at the solution with them freed failed: " + why;
+  } else if (SelectIndependent(final_data_, now_free).size() != now_free.size() ||
+             SelectIndependent(final_generic_, now_free).size() != now_free.size()) {
+    trial.detail = "at the solution with them freed, the data no longer determine them";
+  } else {
+    JudgeRelease(held_residuals, held_model, &trial);
+  }
+  SolvePass& pass = result_.summary.passes.back();
+  trial.solve = pass;
+  pass.reason += "; " + DescribeReleaseOutcome(trial);
+  if (trial.dof_freed > 0.0) {
+    pass.reason += " (F = " + io::FormatPrintf("%.3g", trial.f_statistic) + ", " +
+                   io::FormatPValue("%.2g", trial.p_value) + ")";
+  }
+  trial.solve.reason = pass.reason;
+  // The passes are the solves that led to the result.
+  if (!trial.kept()) result_.summary.passes.pop_back();
+  result_.identifiability.released = trial;
+  Mark("couplings the solution breaks");
+  if (!trial.kept()) {  // back to the calibration with them held
+    held_ = held_before;
+    for (int c : released) hold_reason_[c] = HoldReason::kStructural;
+    problem_->SetValues(held_values);
+    if (!AnalyzeGeneric(&final_generic_, error) ||
+        !AnalyzeCurrent(&final_data_, error, &solution_factor_, &kept_jacobian_)) {
+      return false;
+    }
+  }
+  solution_values_ = problem_->Values();
+  return true;
+}
+
 // 5. With priors and an unknown σ: the data's σ is ŝ times the stated one,
 // ŝ² = Σr²/(m − p_eff), so the prior's weight relative to the whitened data
 // is ŝ (docs/CALIBRATION.md). Solved again until ŝ settles.
@@ -850,6 +1025,10 @@ bool CalibrationOptions::IsValid(std::string* why) const {
   if (!(start_test_alpha > 0.0 && start_test_alpha < 1.0)) {
     return fail("start_test_alpha must be in (0, 1)" + io::GotValue(start_test_alpha));
   }
+  if (!(release_test_alpha >= 0.0 && release_test_alpha < 1.0)) {
+    return fail("release_test_alpha must be in [0, 1) (0: no trial)" +
+                io::GotValue(release_test_alpha));
+  }
   if (max_passes < 1) return fail("max_passes must be at least 1" + io::GotValue(max_passes));
   if (num_generic_poses < 1) {
     return fail("num_generic_poses must be at least 1" + io::GotValue(num_generic_poses));
@@ -919,6 +1098,26 @@ const char* HoldReasonName(HoldReason reason) {
       return "rank dropped at the solution";
   }
   return "?";
+}
+
+const char* ReleaseOutcomeName(ReleaseTrial::Outcome outcome) {
+  switch (outcome) {
+    case ReleaseTrial::Outcome::kKept:
+      return "kept";
+    case ReleaseTrial::Outcome::kWithinNoise:
+      return "within_noise";
+    case ReleaseTrial::Outcome::kMovedFar:
+      return "moved_far";
+    case ReleaseTrial::Outcome::kNotConverged:
+      return "not_converged";
+    case ReleaseTrial::Outcome::kFailed:
+      return "failed";
+  }
+  return "?";
+}
+
+std::string DescribeReleaseOutcome(const ReleaseTrial& t) {
+  return t.kept() ? "kept" : "held again: " + internal::WhyHeldAgain(t);
 }
 
 std::string CalibrationSummary::BriefReport() const {
@@ -1020,7 +1219,8 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   Calibration calibration(nominal, initial, data, options, &result);
   if (!calibration.ResolveUserChoices(error) || !calibration.AnalyzeStructure(error) ||
       !calibration.AnalyzeData(error) || !calibration.SolveAndReanalyze(error) ||
-      !calibration.WeighPriors(error) || !calibration.ApplyRobustLoss(error)) {
+      !calibration.FreeBrokenCouplings(error) || !calibration.WeighPriors(error) ||
+      !calibration.ApplyRobustLoss(error)) {
     return std::nullopt;
   }
   calibration.ReportIdentifiability();

@@ -175,6 +175,26 @@ json NearParallelJson(const CalibrationResult& r) {
   return near_parallel;
 }
 
+// The trial of freeing the couplings of the starting model that the
+// solution breaks; null when there were none.
+json ReleasedJson(const IdentifiabilityReport& id) {
+  if (!id.released) return nullptr;
+  const ReleaseTrial& t = *id.released;
+  const bool tested = t.dof_freed > 0.0;
+  return {{"parameters", t.parameters},
+          {"kept", t.kept()},
+          {"outcome", ReleaseOutcomeName(t.outcome)},
+          {"message", DescribeReleaseOutcome(t)},
+          {"fit_rms_held_mm", Num(t.fit_rms_held_mm)},
+          {"fit_rms_freed_mm", tested ? Num(t.fit_rms_freed_mm) : json(nullptr)},
+          {"test", "nested_f"},
+          {"f_statistic", tested ? Num(t.f_statistic) : json(nullptr)},
+          {"dof", tested ? json{Num(t.dof_freed), Num(t.dof_residual)} : json(nullptr)},
+          {"p_value", tested ? Num(t.p_value) : json(nullptr)},
+          {"iterations", t.solve.iterations},
+          {"termination", t.solve.termination}};
+}
+
 json IdentifiabilityJson(const CalibrationResult& r) {
   const IdentifiabilityReport& id = r.identifiability;
   json couplings = json::array();
@@ -214,7 +234,8 @@ json IdentifiabilityJson(const CalibrationResult& r) {
         {"O5", Num(id.o5)},
         {"computed_on", "singular values of the column-scaled Jacobian of the free parameters"}}},
       {"scale_observable", id.scale_observable},
-      {"near_parallel", NearParallelJson(r)}};
+      {"near_parallel", NearParallelJson(r)},
+      {"released", ReleasedJson(id)}};
 }
 
 json FitJson(const CalibrationReport& report) {

@@ -1474,6 +1474,18 @@ TEST(Apps, IndustrialArmInDhWithBetaAndInMdh) {
       EXPECT_EQ(near_parallel[0]["offsets"][0]["name"], "d2");
       EXPECT_TRUE(near_parallel[0]["offsets"][0]["stddev"].is_number());
       EXPECT_NE(report["warnings"].dump().find("axes 2 and 3 are"), std::string::npos);
+      // Freeing d3, which the model couples with d2 exactly, lowers the fit,
+      // but sends d2 and d3 hundreds of metres away: held again, and said.
+      const auto& released = report["identifiability"]["released"];
+      EXPECT_EQ(released["outcome"], "moved_far");
+      EXPECT_EQ(released["kept"], false);
+      EXPECT_EQ(released["parameters"], nlohmann::json::array({"d3"}));
+      EXPECT_LT(released["p_value"].get<double>(), 1e-10);
+      EXPECT_NE(report["warnings"].dump().find(
+                    "couplings of the starting model that the solution breaks: freeing d3 lowers "
+                    "the fit (fit RMS "),
+                std::string::npos);
+      EXPECT_EQ(report["solver"]["passes"].size(), 1u);
       // The calibration with beta says that the data show the tilt.
       const auto& trial = near_parallel[0]["with_beta"];
       EXPECT_TRUE(trial["tilt_shown"].get<bool>());

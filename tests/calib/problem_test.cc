@@ -429,5 +429,32 @@ TEST(CalibrationProblem, HeldParametersDoNotMove) {
   EXPECT_GT(jacobian.col(held.size() - 1).norm(), 0.0);
 }
 
+// SetValues takes the problem back to what Values() returned (the frame's
+// rotation too), and refuses another count.
+TEST(CalibrationProblem, SetValuesGoesBackToValues) {
+  sim::Rng rng(5);
+  const ArmModel truth = testing::RandomArm(4, &rng);
+  BaseFrame frame;
+  frame.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()));
+  CalibrationProblem::Options options;
+  options.estimate_base_frame = true;
+  options.initial_frame = frame;
+  ArmModel start = truth;
+  start.links[0].a += 2.0;
+  CalibrationProblem problem(start, MixedData(truth, 30, 0, &rng, &frame), options);
+  const std::vector<double> before = problem.Values();
+  const double cost_before = problem.Cost(1);
+  const ceres::Solver::Summary summary =
+      problem.Solve(std::vector<bool>(problem.num_counted(), false), {});
+  ASSERT_TRUE(summary.IsSolutionUsable()) << summary.message;
+  ASSERT_NE(problem.Values(), before);
+  problem.SetValues(before);
+  EXPECT_EQ(problem.Values(), before);
+  EXPECT_EQ(problem.Cost(1), cost_before);
+  EXPECT_EQ(problem.CurrentModel().links[0].a, start.links[0].a);
+  EXPECT_THROW(problem.SetValues({1.0, 2.0}), std::invalid_argument);
+  EXPECT_EQ(problem.Values(), before);
+}
+
 }  // namespace
 }  // namespace armcal

@@ -318,6 +318,14 @@ TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
                 "would add a singular value of ") != std::string::npos;
   }
   EXPECT_EQ(said, 2);
+  // Freed, they buy nothing the noise could not: held again, and the trial's
+  // solve is not among the passes.
+  ASSERT_TRUE(id.released);
+  EXPECT_EQ(id.released->outcome, ReleaseTrial::Outcome::kWithinNoise);
+  EXPECT_EQ(id.released->parameters, (std::vector<std::string>{"d3", "theta3"}));
+  EXPECT_GT(id.released->p_value, 1e-3);
+  std::printf("held again: F = %.3g, p = %.2g\n", id.released->f_statistic, id.released->p_value);
+  EXPECT_EQ(r->summary.passes.size(), 1u);
   // The seed arm holds what its nullity says: no such words, nothing freed.
   sim::SimulationOptions seed_poses;
   seed_poses.num_poses = 50;
@@ -328,6 +336,86 @@ TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
   for (const CouplingReport& c : seed->identifiability.couplings) {
     EXPECT_FALSE(c.freed_singular_value) << c.coupling.held;
   }
+  EXPECT_FALSE(seed->identifiability.released);
+}
+
+// The same coaxial model, but the arm's axis 3 is tilted by 1° and its
+// offsets differ by millimetres: holding theta3 and d3 where the model
+// couples them then leaves a misfit far above the noise. Freed, the data
+// determine them (a nested F test), and the calibration with them freed is
+// the result, its model error near the noise-free one; with the trial off
+// (release_test_alpha = 0) it is many times larger.
+TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) {
+  ArmModel nominal;
+  nominal.name = "coaxial";
+  nominal.links = {{0.0, 300.0, 0.0, -kPi / 2},
+                   {0.0, 0.0, 0.0, 0.0},
+                   {0.0, 50.0, 400.0, kPi / 2},
+                   {0.0, 0.0, 300.0, -kPi / 2}};
+  nominal.probe.l = 100.0;
+  ArmModel truth = nominal;
+  truth.links[1].alpha = DegToRad(1.0);
+  truth.links[1].d = 2.0;
+  truth.links[2].d = 47.0;
+  truth.links[2].theta = DegToRad(0.5);
+  const Observations data = testing::SimulateObservations(truth, 80, 0.02, 3);
+  std::vector<Eigen::VectorXd> validation;
+  sim::Rng rng(4);
+  for (int i = 0; i < 300; ++i) validation.push_back(sim::RandomJointReadings(truth, &rng));
+  auto model_error = [&](const ArmModel& model) {
+    double sum = 0.0;
+    for (const Eigen::VectorXd& q : validation) {
+      sum += (ProbePosition(model, q.data()) - ProbePosition(truth, q.data())).squaredNorm();
+    }
+    return std::sqrt(sum / validation.size());
+  };
+  std::string error;
+  CalibrationOptions held;
+  held.release_test_alpha = 0.0;
+  const auto without = Calibrate(nominal, nominal, data, held, &error);
+  ASSERT_TRUE(without) << error;
+  EXPECT_FALSE(without->identifiability.released);
+  const auto r = Calibrate(nominal, nominal, data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  ASSERT_TRUE(r->identifiability.released);
+  const ReleaseTrial& t = *r->identifiability.released;
+  EXPECT_EQ(t.outcome, ReleaseTrial::Outcome::kKept) << DescribeReleaseOutcome(t);
+  EXPECT_EQ(t.parameters, (std::vector<std::string>{"d3", "theta3"}));
+  EXPECT_LT(t.p_value, 1e-10);
+  EXPECT_NEAR(t.fit_rms_held_mm, without->fit.rms_mm, 1e-9);
+  EXPECT_NEAR(t.fit_rms_freed_mm, r->fit.rms_mm, 1e-9);
+  EXPECT_GT(without->fit.rms_mm, 2.0 * 0.02);
+  EXPECT_LT(r->fit.rms_mm, 1.2 * 0.02);
+  const double error_held = model_error(without->model), error_freed = model_error(r->model);
+  std::printf("model error: held %.4f mm, freed %.4f mm; %s\n", error_held, error_freed,
+              r->warnings.back().c_str());
+  EXPECT_LT(error_freed, 0.02);
+  EXPECT_GT(error_held, 5.0 * error_freed);
+  // Their estimates agree with the truth within their standard errors.
+  for (const ParameterEstimate& p : r->parameters) {
+    if (p.name != "theta3" && p.name != "d3") continue;
+    EXPECT_EQ(p.status, ParameterStatus::kEstimated) << p.name;
+    ASSERT_TRUE(p.stddev) << p.name;
+    const double truth_value = ToFileUnits(p.id.kind, GetParameter(truth, p.id));
+    EXPECT_NEAR(p.estimate, truth_value, 4.0 * *p.stddev) << p.name;
+  }
+  // The last pass is the freed solve, and the words say what it bought.
+  ASSERT_EQ(r->summary.passes.size(), 2u);
+  EXPECT_EQ(r->summary.passes.back().reason.rfind(
+                "couplings of the starting model that the solution breaks: freeing d3, theta3; "
+                "kept (F = ",
+                0),
+            0u)
+      << r->summary.passes.back().reason;
+  int said = 0;
+  for (const std::string& w : r->warnings) {
+    said += w.rfind(
+                "couplings of the starting model that the solution breaks: d3, theta3 are "
+                "free (the starting model couples them exactly, the data show that the arm "
+                "does not: fit RMS ",
+                0) == 0;
+  }
+  EXPECT_EQ(said, 1);
 }
 
 // A 3-joint arm whose shoulder axes meet and whose probe stays at one

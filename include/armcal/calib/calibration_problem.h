@@ -174,6 +174,9 @@ class CalibrationProblem {
   BaseFrame CurrentFrame() const;
   /// Every block value, concatenated (to tell whether the values changed).
   std::vector<double> Values() const;
+  /// Sets every block value from what Values() returned (to go back to
+  /// them); throws std::invalid_argument for another count.
+  void SetValues(const std::vector<double>& values);
   bool AllFinite() const;
   const Options& options() const { return options_; }
 

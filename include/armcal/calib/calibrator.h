@@ -138,6 +138,12 @@ struct CalibrationOptions {
   // the Wald test of the starting model (FitReport::start_p_value) gives
   // more than this.
   double start_test_alpha = 0.05;
+  // Couplings of the starting model that the structure at the solution
+  // breaks (a nominal with exactly parallel or coaxial axes, an arm whose
+  // axes are not) are freed and solved again; the freed calibration is kept
+  // when the nested F test of the two gives a p value below this
+  // (IdentifiabilityReport::released). 0: no such trial.
+  double release_test_alpha = 1e-3;
   // Robust loss per pose (calibration_problem.h). With kNone, plain least squares.
   LossType loss = LossType::kNone;
   // Loss scale a (mm); 0: automatic, factor × the robust σ of the per-pose
@@ -276,6 +282,58 @@ struct NearParallelAxes : ParallelAxes {  // axis, link, angle_deg at the soluti
   std::string message;  // in words, with the offsets' estimates and errors and the trial
 };
 
+struct SolvePass {
+  ceres::Solver::Summary summary;  // of this pass's ceres::Solve
+  int iterations = 0;              // steps tried, accepted or not
+  int jacobian_evaluations = 0;
+  std::string termination;  // ceres::TerminationTypeToString
+  double initial_cost = 0.0;
+  double final_cost = 0.0;
+  double time_s = 0.0;
+  std::vector<std::string> held;  // every held counted parameter
+  std::string reason;             // why this pass ran
+};
+
+/// The trial of freeing the structural holds that the values at the solution
+/// no longer couple: the calibration with them freed against the one with
+/// them held, nested models, so F = ((S₀ − S₁)/k)/(S₁/ν₁) of the whitened
+/// squares S held (0) and freed (1), k the parameters freed and ν₁ the
+/// residual degrees of freedom freed, against F(k, ν₁).
+struct ReleaseTrial {
+  std::vector<std::string> parameters;  // freed together
+  double fit_rms_held_mm = 0.0;         // FitReport::rms_mm with them held
+  double fit_rms_freed_mm = 0.0;        // and freed
+  double f_statistic = 0.0;
+  double dof_freed = 0.0;     // k
+  double dof_residual = 0.0;  // ν₁
+  double p_value = 0.0;       // f_statistic etc. are set when dof_freed > 0
+  enum class Outcome {
+    kKept,          // the data show them (p_value < release_test_alpha): the result
+    kWithinNoise,   // held again: freeing them buys nothing the noise could not
+    kMovedFar,      // held again: the data show them, but the solve with them
+                    // freed moved a parameter of the arm beyond the
+                    // large-correction limits by more than 3σ (the offsets
+                    // along nearly parallel axes running away)
+    kNotConverged,  // held again: the data show them, but that solve did not converge
+    kFailed,        // held again: that solve failed, or its data no longer
+                    // determine them (untested)
+  };
+  Outcome outcome = Outcome::kWithinNoise;
+  bool kept() const { return outcome == Outcome::kKept; }
+  // In words, for kMovedFar ("d3 by 456282 mm") and kFailed; else empty.
+  std::string detail;
+  // The solve with them freed: the last of CalibrationSummary::passes when
+  // kept, and only here otherwise.
+  SolvePass solve;
+};
+
+/// "kept", "within_noise", "moved_far", "not_converged", "failed" (report.json).
+const char* ReleaseOutcomeName(ReleaseTrial::Outcome outcome);
+/// What became of the trial, in words: "kept", "held again, within the
+/// noise", "held again: the solve with them freed did not converge in 201
+/// iterations", ….
+std::string DescribeReleaseOutcome(const ReleaseTrial& trial);
+
 struct IdentifiabilityReport {
   int num_parameters = 0;   // counted parameters
   int rank = 0;             // of the data Jacobian at the solution
@@ -298,6 +356,7 @@ struct IdentifiabilityReport {
   std::vector<double> free_singular_values;
   double o1 = 0.0, o2 = 0.0, o3 = 0.0, o4 = 0.0, o5 = 0.0;
   std::vector<NearParallelAxes> near_parallel;
+  std::optional<ReleaseTrial> released;  // absent when nothing was tried
   // The arm's free parameters (not seats or the instrument frame) without
   // a prior above CalibrationOptions::sigma_inflation_limit, the most
   // inflated first.
@@ -308,18 +367,6 @@ struct IdentifiabilityReport {
 /// data, in words ("axes 2 and 3", "axes 2 and 3 and of axes 4 and 5", after
 /// "the tilt of"); empty when none.
 std::string AxesWithShownTilt(const IdentifiabilityReport& identifiability);
-
-struct SolvePass {
-  ceres::Solver::Summary summary;  // of this pass's ceres::Solve
-  int iterations = 0;              // steps tried, accepted or not
-  int jacobian_evaluations = 0;
-  std::string termination;  // ceres::TerminationTypeToString
-  double initial_cost = 0.0;
-  double final_cost = 0.0;
-  double time_s = 0.0;
-  std::vector<std::string> held;  // every held counted parameter
-  std::string reason;             // why this pass ran
-};
 
 /// Wall time of one stage of Calibrate (summed over passes).
 struct StageTime {
