@@ -8,6 +8,7 @@
 #include <random>
 #include <set>
 
+#include "../testing/plan_trials.h"
 #include "../testing/seed_data.h"
 #include "../testing/test_arms.h"
 #include "armcal/calib/calibration_problem.h"
@@ -262,19 +263,25 @@ TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
             "would fix)");
 }
 
+// Four joints, 2 and 3 coaxial (a2 = 0, alpha2 = 0).
+ArmModel CoaxialArm() {
+  ArmModel arm;
+  arm.name = "coaxial";
+  arm.links = {{0.0, 300.0, 0.0, -kPi / 2},
+               {0.0, 0.0, 0.0, 0.0},
+               {0.0, 50.0, 400.0, kPi / 2},
+               {0.0, 0.0, 300.0, -kPi / 2}};
+  arm.probe.l = 100.0;
+  return arm;
+}
+
 // Joints 2 and 3 coaxial in the model (a2 = 0, alpha2 = 0): theta2 with
 // theta3 and d2 with d3 are coupled there, and held. The truth tilts axis 3
 // by a few hundredths of a degree, and so does the estimate, which makes
 // those directions nearly but not exactly null at the solution: the ranks
 // count them, and the words say that two of them are held all the same.
 TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
-  ArmModel nominal;
-  nominal.name = "coaxial";
-  nominal.links = {{0.0, 300.0, 0.0, -kPi / 2},
-                   {0.0, 0.0, 0.0, 0.0},
-                   {0.0, 50.0, 400.0, kPi / 2},
-                   {0.0, 0.0, 300.0, -kPi / 2}};
-  nominal.probe.l = 100.0;
+  const ArmModel nominal = CoaxialArm();
   sim::Rng rng(2);
   const Observations data =
       testing::SimulateObservations(testing::Perturbed(nominal, 0.3, 0.05, &rng), 80, 0.02, 2);
@@ -346,13 +353,7 @@ TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
 // the result, its model error near the noise-free one; with the trial off
 // (release_test_alpha = 0) it is many times larger.
 TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) {
-  ArmModel nominal;
-  nominal.name = "coaxial";
-  nominal.links = {{0.0, 300.0, 0.0, -kPi / 2},
-                   {0.0, 0.0, 0.0, 0.0},
-                   {0.0, 50.0, 400.0, kPi / 2},
-                   {0.0, 0.0, 300.0, -kPi / 2}};
-  nominal.probe.l = 100.0;
+  const ArmModel nominal = CoaxialArm();
   ArmModel truth = nominal;
   truth.links[1].alpha = DegToRad(1.0);
   truth.links[1].d = 2.0;
@@ -362,13 +363,6 @@ TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) 
   std::vector<Eigen::VectorXd> validation;
   sim::Rng rng(4);
   for (int i = 0; i < 300; ++i) validation.push_back(sim::RandomJointReadings(truth, &rng));
-  auto model_error = [&](const ArmModel& model) {
-    double sum = 0.0;
-    for (const Eigen::VectorXd& q : validation) {
-      sum += (ProbePosition(model, q.data()) - ProbePosition(truth, q.data())).squaredNorm();
-    }
-    return std::sqrt(sum / validation.size());
-  };
   std::string error;
   CalibrationOptions held;
   held.release_test_alpha = 0.0;
@@ -386,7 +380,8 @@ TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) 
   EXPECT_NEAR(t.fit_rms_freed_mm, r->fit.rms_mm, 1e-9);
   EXPECT_GT(without->fit.rms_mm, 2.0 * 0.02);
   EXPECT_LT(r->fit.rms_mm, 1.2 * 0.02);
-  const double error_held = model_error(without->model), error_freed = model_error(r->model);
+  const double error_held = testing::WorkspaceError(without->model, truth, validation),
+               error_freed = testing::WorkspaceError(r->model, truth, validation);
   std::printf("model error: held %.4f mm, freed %.4f mm; %s\n", error_held, error_freed,
               r->warnings.back().c_str());
   EXPECT_LT(error_freed, 0.02);
