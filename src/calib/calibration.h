@@ -168,11 +168,12 @@ class Calibration {
   bool CheckScaleObservable(const IdentifiabilityAnalysis& generic) const;
   bool SolveOnce(const std::string& reason, std::string* error);
   // For FreeBrokenCouplings (calibrator.cc).
-  std::vector<int> BrokenCouplings() const;
+  std::vector<int> BrokenCouplings(const std::vector<int>& excluded) const;
+  bool TryRelease(const std::vector<int>& released, ReleaseTrial* trial, std::string* error);
   void JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmModel& held_model,
                     ReleaseTrial* trial) const;
-  std::string MovedBeyondTheLimits(const ArmModel& before,
-                                   const CovarianceReport& covariance) const;
+  std::string MovedBeyondTheLimits(const ArmModel& before, const CovarianceReport& covariance,
+                                   std::vector<std::string>* names) const;
   // The 3-D residuals' RMS in mm (FitReport::rms_mm) of whitened residuals.
   double RmsMm(const Eigen::VectorXd& whitened) const;
   // Whitened residuals at the current values, without the loss.

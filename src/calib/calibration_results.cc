@@ -155,8 +155,12 @@ void Calibration::ReportIdentifiability() {
         "couplings of the starting model that the solution breaks: " + Join(trial->parameters) +
         (trial->parameters.size() == 1 ? " is" : " are") +
         " free (the starting model couples them exactly, the data show that the arm does not: " +
-        DescribeReleaseTest(*trial) +
-        "); such parameters are often weakly determined: see their standard errors");
+        DescribeReleaseTest(*trial) + ")" +
+        (trial->held_back.empty()
+             ? ""
+             : "; " + Join(trial->held_back) + ", which" + " ran away when freed with them, " +
+                   (trial->held_back.size() == 1 ? "stays" : "stay") + " held") +
+        "; such parameters are often weakly determined: see their standard errors");
   } else if (shown_but_held) {
     result_.warnings.push_back(
         "couplings of the starting model that the solution breaks: freeing " +

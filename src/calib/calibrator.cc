@@ -671,9 +671,10 @@ bool Calibration::SolveAndReanalyze(std::string* error) {
 // The arm's parameters that moved from `before` beyond the large-correction
 // limits by more than 3σ (`covariance` at the current values; a weakly
 // determined one wanders within its σ), as "d3 by 456282 mm, …", or "" (also
-// when the limits are 0).
+// when the limits are 0); their names in *names.
 std::string Calibration::MovedBeyondTheLimits(const ArmModel& before,
-                                              const CovarianceReport& covariance) const {
+                                              const CovarianceReport& covariance,
+                                              std::vector<std::string>* names) const {
   const ArmModel now = problem_->CurrentModel();
   std::string moved;
   for (size_t c = 0; c < names_.size(); ++c) {
@@ -692,6 +693,7 @@ std::string Calibration::MovedBeyondTheLimits(const ArmModel& before,
     if (limit > 0.0 && change - 3.0 * sigma > limit) {
       moved += (moved.empty() ? "" : ", ") + names_[c] + " by " + io::FormatPrintf("%.4g", change) +
                " " + FileUnit(id.kind);
+      if (names) names->push_back(names_[c]);
     }
   }
   return moved;
@@ -718,14 +720,15 @@ std::string WhyHeldAgain(const ReleaseTrial& t) {
   return "?";
 }
 
-// The held couplings of the starting model (without a prior) that the
-// structure and the data at the solution both determine, in the order of
-// preference.
-std::vector<int> Calibration::BrokenCouplings() const {
+// The held couplings of the starting model (without a prior, not in
+// `excluded`) that the structure and the data at the solution both
+// determine, in the order of preference.
+std::vector<int> Calibration::BrokenCouplings(const std::vector<int>& excluded) const {
   const std::vector<int> free_columns = Minus(order_, held_);
   std::vector<int> candidates = free_columns;
   for (int c : order_) {
-    if (Contains(held_, c) && hold_reason_[c] == HoldReason::kStructural && !HasPrior(c)) {
+    if (Contains(held_, c) && hold_reason_[c] == HoldReason::kStructural && !HasPrior(c) &&
+        !Contains(excluded, c)) {
       candidates.push_back(c);
     }
   }
@@ -765,7 +768,8 @@ void Calibration::JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmM
                          ? 1.0
                          : freed_squares / trial->dof_residual;
   trial->detail = MovedBeyondTheLimits(
-      held_model, armcal::EstimateCovariance(*problem_, HeldMask(), covariance, &solution_factor_));
+      held_model, armcal::EstimateCovariance(*problem_, HeldMask(), covariance, &solution_factor_),
+      &trial->moved);
   if (!trial->detail.empty()) {
     trial->outcome = ReleaseTrial::Outcome::kMovedFar;
   } else if (result_.summary.passes.back().summary.termination_type != ceres::CONVERGENCE) {
@@ -785,15 +789,37 @@ void Calibration::JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmM
 // no parameter of the arm beyond the large-correction limits: where the
 // nominal's axes are parallel and the arm's nearly so, the standard DH
 // offsets along them run away (Hayati), and beta, not they, describes the
-// tilt (the near-parallel warning says so). Otherwise they are held again.
+// tilt (the near-parallel warning says so). Otherwise they are held again;
+// where some ran away, those are held and the others tried once more.
 bool Calibration::FreeBrokenCouplings(std::string* error) {
   if (!options_.auto_mask || !(options_.release_test_alpha > 0.0)) return true;
-  const std::vector<int> released = BrokenCouplings();
-  if (released.empty()) return true;
-  ReleaseTrial trial;
-  for (int c : released) trial.parameters.push_back(names_[c]);
+  std::vector<int> ran_away;  // in a first trial: held in the second
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    const std::vector<int> released = BrokenCouplings(ran_away);
+    if (released.empty()) return true;
+    ReleaseTrial trial;
+    for (int c : ran_away) trial.held_back.push_back(names_[c]);
+    if (!TryRelease(released, &trial, error)) return false;
+    result_.identifiability.released = trial;
+    if (trial.outcome != ReleaseTrial::Outcome::kMovedFar) return true;
+    // Those of them that ran away held, the others may stand: one more try.
+    for (int c : released) {
+      if (std::find(trial.moved.begin(), trial.moved.end(), names_[c]) != trial.moved.end()) {
+        ran_away.push_back(c);
+      }
+    }
+    if (ran_away.empty()) return true;
+  }
+  return true;
+}
+
+// One trial: `released` freed and solved again from the solution, judged,
+// and undone unless kept (values, mask and analyses as they were).
+bool Calibration::TryRelease(const std::vector<int>& released, ReleaseTrial* trial,
+                             std::string* error) {
+  for (int c : released) trial->parameters.push_back(names_[c]);
   const Eigen::VectorXd held_residuals = Residuals();
-  trial.fit_rms_held_mm = RmsMm(held_residuals);
+  trial->fit_rms_held_mm = RmsMm(held_residuals);
   const std::vector<double> held_values = problem_->Values();
   const ArmModel held_model = problem_->CurrentModel();
   const std::vector<int> held_before = held_;
@@ -802,33 +828,32 @@ bool Calibration::FreeBrokenCouplings(std::string* error) {
 
   std::string why;
   const std::vector<int> now_free = Minus(order_, held_);
-  trial.outcome = ReleaseTrial::Outcome::kFailed;
+  trial->outcome = ReleaseTrial::Outcome::kFailed;
   if (!SolveOnce("couplings of the starting model that the solution breaks: freeing " +
-                     Join(trial.parameters),
+                     Join(trial->parameters),
                  &why)) {
-    trial.detail = "the solve with them freed failed: " + why;
+    trial->detail = "the solve with them freed failed: " + why;
   } else if (!AnalyzeGeneric(&final_generic_, &why) ||
              !AnalyzeCurrent(&final_data_, &why, &solution_factor_, &kept_jacobian_)) {
-    trial.detail = "the analysis at the solution with them freed failed: " + why;
+    trial->detail = "the analysis at the solution with them freed failed: " + why;
   } else if (SelectIndependent(final_data_, now_free).size() != now_free.size() ||
              SelectIndependent(final_generic_, now_free).size() != now_free.size()) {
-    trial.detail = "at the solution with them freed, the data no longer determine them";
+    trial->detail = "at the solution with them freed, the data no longer determine them";
   } else {
-    JudgeRelease(held_residuals, held_model, &trial);
+    JudgeRelease(held_residuals, held_model, trial);
   }
   SolvePass& pass = result_.summary.passes.back();
-  trial.solve = pass;
-  pass.reason += "; " + DescribeReleaseOutcome(trial);
-  if (trial.dof_freed > 0.0) {
-    pass.reason += " (F = " + io::FormatPrintf("%.3g", trial.f_statistic) + ", " +
-                   io::FormatPValue("%.2g", trial.p_value) + ")";
+  trial->solve = pass;
+  pass.reason += "; " + DescribeReleaseOutcome(*trial);
+  if (trial->dof_freed > 0.0) {
+    pass.reason += " (F = " + io::FormatPrintf("%.3g", trial->f_statistic) + ", " +
+                   io::FormatPValue("%.2g", trial->p_value) + ")";
   }
-  trial.solve.reason = pass.reason;
+  trial->solve.reason = pass.reason;
   // The passes are the solves that led to the result.
-  if (!trial.kept()) result_.summary.passes.pop_back();
-  result_.identifiability.released = trial;
+  if (!trial->kept()) result_.summary.passes.pop_back();
   Mark("couplings the solution breaks");
-  if (!trial.kept()) {  // back to the calibration with them held
+  if (!trial->kept()) {  // back to the calibration with them held
     held_ = held_before;
     for (int c : released) hold_reason_[c] = HoldReason::kStructural;
     problem_->SetValues(held_values);

@@ -185,6 +185,8 @@ json ReleasedJson(const IdentifiabilityReport& id) {
           {"kept", t.kept()},
           {"outcome", ReleaseOutcomeName(t.outcome)},
           {"message", DescribeReleaseOutcome(t)},
+          {"moved", t.moved},
+          {"held_back", t.held_back},
           {"fit_rms_held_mm", Num(t.fit_rms_held_mm)},
           {"fit_rms_freed_mm", tested ? Num(t.fit_rms_freed_mm) : json(nullptr)},
           {"test", "nested_f"},

@@ -413,6 +413,59 @@ TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) 
   EXPECT_EQ(said, 1);
 }
 
+// A 3-joint MDH arm whose first two axes are parallel in the model and a
+// degree apart in the arm, seen from a tracker: freed together, d2 and l
+// lower the fit, but l runs away; held back, d2 and theta2 stand,
+// and the fit reaches the noise.
+TEST(Identifiability, WhatRunsAwayWhenFreedIsHeldBackAndTheRestStands) {
+  const ArmModel nominal = io::ParseModel(R"(
+convention: mdh
+links:
+  - {theta: -27.231, d: 2363.491, a: 1511.698, alpha: 0}
+  - {theta: 27.269, d: 0, a: 0, alpha: 0}
+  - {theta: -12.512, d: 0, a: 127.313, alpha: -17.337488702426754, beta: 0}
+probe: {l: 350.39}
+joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170]]
+)",
+                                          "nominal");
+  const ArmModel truth = io::ParseModel(R"(
+convention: mdh
+links:
+  - {alpha: 1.003316181107, a: 1506.366414941035, theta: -25.741924376996, d: 2362.874857841784}
+  - {alpha: -0.342977035804, a: 1.265949282883, theta: 26.826877133967, d: -0.798101476012}
+  - {alpha: -17.090829418613, a: 130.776510727217, theta: -12.167899296472,
+     d: -3.859954694869, beta: 1.237377518798}
+probe: {l: 350.219483823718}
+joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170]]
+)",
+                                        "truth");
+  sim::SimulationOptions poses;
+  poses.num_poses = 80;
+  poses.noise_mm = 0.02;
+  poses.seed = 255;
+  poses.instrument_frame = true;
+  poses.frame_rotation_deg = {10, -5, 30};
+  poses.frame_translation_mm = {1000, -200, 50};
+  const Observations data = testing::SimulateObservations(truth, poses);
+  CalibrationOptions options;
+  options.estimate_base_frame = true;
+  std::string error;
+  const auto r = Calibrate(nominal, nominal, data, options, &error);
+  ASSERT_TRUE(r) << error;
+  ASSERT_TRUE(r->identifiability.released);
+  const ReleaseTrial& t = *r->identifiability.released;
+  EXPECT_EQ(t.outcome, ReleaseTrial::Outcome::kKept) << DescribeReleaseOutcome(t);
+  EXPECT_EQ(t.held_back, (std::vector<std::string>{"l"}));
+  EXPECT_EQ(t.parameters, (std::vector<std::string>{"d2", "theta2"}));
+  EXPECT_LT(r->fit.rms_mm, 1.2 * 0.02);
+  EXPECT_GT(t.fit_rms_held_mm, 1.1 * 0.02);
+  int said = 0;
+  for (const std::string& w : r->warnings) {
+    said += w.find("; l, which ran away when freed with them, stays held; ") != std::string::npos;
+  }
+  EXPECT_EQ(said, 1);
+}
+
 // A 3-joint arm whose shoulder axes meet and whose probe stays at one
 // distance from that point: its reach is a sphere, and seat S0, given to a
 // millionth of a millimetre, lies just off it, so the starting model's

@@ -322,6 +322,10 @@ struct ReleaseTrial {
   bool kept() const { return outcome == Outcome::kKept; }
   // In words, for kMovedFar ("d3 by 456282 mm") and kFailed; else empty.
   std::string detail;
+  std::vector<std::string> moved;  // kMovedFar: the parameters that moved so far
+  // Those of a first trial's parameters that moved far there: held in this
+  // second one, which frees the others (empty for a first trial).
+  std::vector<std::string> held_back;
   // The solve with them freed: the last of CalibrationSummary::passes when
   // kept, and only here otherwise.
   SolvePass solve;
