@@ -14,6 +14,10 @@
 //      Levenberg–Marquardt.
 //   4. Re-analysis at the solution (one Jacobian, shared with step 7); if the
 //      rank dropped the mask is tightened and the problem solved again.
+//      Couplings of the starting model that the solution breaks (coaxial
+//      or parallel axes in the model, a little apart in the arm) are freed
+//      and solved again, kept when a nested F test says that the data show
+//      them (IdentifiabilityReport::released).
 //   5. With priors and an unknown σ, solves with the prior weighted by the
 //      data's variance factor until it settles.
 //   6. With a robust loss, solves with the loss scale re-estimated from the
