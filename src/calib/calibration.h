@@ -12,6 +12,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdint>
 #include <map>
@@ -183,11 +184,21 @@ class Calibration {
   std::vector<double> StudentizedNorms(const Eigen::VectorXd& residuals);
   // Robust σ of the whitened residuals: median studentised norm / 1.538.
   static double RobustSigma(std::vector<double> studentized);
-  // The poses whose studentised norm exceeds outlier_sigma robust σ.
+  // The robust σ of the reference points and of the seat touches, each of
+  // its own poses when both kinds have kMinPosesPerKind, else both pooled.
+  static std::array<double, 2> RobustSigmaByKind(const Observations& data,
+                                                 const std::vector<double>& studentized);
+  // robust_sigma_mm and those of each kind (RobustReport) in mm.
+  void SetRobustSigmas(const Observations& data, const std::vector<double>& studentized);
+  // A warning when the two kinds' robust σ differ more than twofold.
+  void WarnKindsScatterApart();
+  // The poses whose studentised norm exceeds outlier_sigma robust σ of their kind.
   std::vector<OutlierReport> FindOutliers(const Observations& data,
                                           const Eigen::VectorXd& residuals,
                                           const std::vector<double>& studentized) const;
   bool RejectOutliers(std::string* error);
+  // False, with the error, when `drop` takes every touch of a seat.
+  bool EverySeatKeepsATouch(const std::vector<bool>& drop, std::string* error) const;
 
   const ArmModel& nominal_;
   const ArmModel& initial_;

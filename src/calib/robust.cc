@@ -2,6 +2,7 @@
 // armcal::Calibrate (see calibration.h).
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 #include "armcal/io/number_format.h"
 #include "calib/calibration.h"
@@ -16,6 +17,13 @@ constexpr double kChi3Median = 1.5381722;
 // scale (ApplyRobustLoss): on the seed arm both ways agree from 30 poses
 // (3.9 per parameter) up, and at 20 (2.6) its own scale understates.
 constexpr double kCauchyOwnScaleResiduals = 4.0;
+// Poses of each kind from which the outlier list judges reference points
+// and seat touches each by its own robust σ: the median of 10 norms is
+// within 18 % of its σ (one standard error).
+constexpr size_t kMinPosesPerKind = 10;
+// Ratio of the two kinds' robust σ beyond which a warning says that their
+// stated σ weigh them wrongly: 2.7 standard errors at 10 poses each.
+constexpr double kKindSigmaRatioWarned = 2.0;
 
 const SourceLocation& PoseSource(const Observations& data, size_t k, std::string* id) {
   if (k < data.points.size()) {
@@ -24,6 +32,10 @@ const SourceLocation& PoseSource(const Observations& data, size_t k, std::string
   }
   *id = data.seat_touches[k - data.points.size()].id;
   return data.seat_touches[k - data.points.size()].source;
+}
+
+bool JudgedByKind(const Observations& data) {
+  return data.points.size() >= kMinPosesPerKind && data.seat_touches.size() >= kMinPosesPerKind;
 }
 
 // √(rᵀV⁻¹r) over the directions V does not pin to zero (a direction the
@@ -164,13 +176,60 @@ double Calibration::RobustSigma(std::vector<double> studentized) {
   return studentized[studentized.size() / 2] / kChi3Median;
 }
 
+// Reference points come from a tracker or a CMM, seat touches from the
+// arm's own probe: their scatter differs, and the σ they are stated with
+// (one for all, or none) need not rank them right. Judged by a pooled σ
+// the noisier kind is listed wholesale (touches at 0.04 mm with points at
+// 0.005: most of the touches), and rejection then strips it round by round
+// until the rest no longer determine the arm.
+std::array<double, 2> Calibration::RobustSigmaByKind(const Observations& data,
+                                                     const std::vector<double>& norms) {
+  if (!JudgedByKind(data)) {
+    const double pooled = RobustSigma(norms);
+    return {pooled, pooled};
+  }
+  const auto first_seat = norms.begin() + data.points.size();
+  return {RobustSigma({norms.begin(), first_seat}), RobustSigma({first_seat, norms.end()})};
+}
+
+void Calibration::SetRobustSigmas(const Observations& data, const std::vector<double>& norms) {
+  RobustReport& robust = result_.robust;
+  const double mean_sigma = problem_->MeanSigmaMm();
+  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
+  const std::array<double, 2> sigma = RobustSigmaByKind(data, norms);
+  robust.robust_sigma_points_mm = JudgedByKind(data) ? sigma[0] * mean_sigma : 0.0;
+  robust.robust_sigma_seat_touches_mm = JudgedByKind(data) ? sigma[1] * mean_sigma : 0.0;
+}
+
+// Weights that put the two kinds on one scale although one scatters more
+// lean on the noisier and mix the two in σ̂: the engineer gives each row
+// its σ.
+void Calibration::WarnKindsScatterApart() {
+  const double points = result_.robust.robust_sigma_points_mm;
+  const double seats = result_.robust.robust_sigma_seat_touches_mm;
+  if (points <= 0.0 || seats <= 0.0 ||
+      std::max(points, seats) <= kKindSigmaRatioWarned * std::min(points, seats)) {
+    return;
+  }
+  result_.warnings.push_back(
+      std::string(seats > points ? "the seat touches scatter " : "the reference points scatter ") +
+      io::FormatPrintf("%.1f", std::max(points, seats) / std::min(points, seats)) +
+      " times as much as the " + (seats > points ? "reference points" : "seat touches") +
+      " for the σ they are given (robust σ " + io::FormatPrintf("%.4g", seats) +
+      " mm of the seat touches, " + io::FormatPrintf("%.4g", points) +
+      " mm of the points): those σ weigh them wrongly, and σ̂ and the covariance mix the two; "
+      "give each row its σ (column sigma or sx,sy,sz). The outlier list judges each kind by "
+      "its own");
+}
+
 std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data,
                                                      const Eigen::VectorXd& residuals,
                                                      const std::vector<double>& norms) const {
   std::vector<OutlierReport> found;
-  const double sigma = RobustSigma(norms);
+  const std::array<double, 2> kind_sigma = RobustSigmaByKind(data, norms);
   const std::vector<Eigen::Vector3d> errors = problem_->PoseErrors(residuals);
   for (size_t k = 0; k < norms.size(); ++k) {
+    const double sigma = kind_sigma[k < data.points.size() ? 0 : 1];
     const double z = sigma > 0.0 ? norms[k] / sigma : 0.0;
     if (z > options_.outlier_sigma) {
       OutlierReport o;
@@ -249,7 +308,7 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
   }
   final_residuals_ = Residuals();
   if (norms.empty()) norms = StudentizedNorms(final_residuals_);
-  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
+  SetRobustSigmas(data_, norms);
   robust.outliers = FindOutliers(data_, final_residuals_, norms);
   if (options_.reject_outliers && !robust.outliers.empty()) {
     if (!RejectOutliers(error)) return false;
@@ -276,12 +335,44 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
     }
     solution_values_ = problem_->Values();
   }
+  WarnKindsScatterApart();
   Mark("robust loss and outliers");
   is_outlier_.assign(active_->num_poses(), false);
   if (!options_.reject_outliers) {
     for (const OutlierReport& o : robust.outliers) is_outlier_[o.index] = true;
   }
   return true;
+}
+
+// A seat is three unknowns that only its touches determine: rejecting every
+// touch of one would leave them (and its lengths) with nothing, so the run
+// stops and says which seat, rather than calibrate without it unasked.
+bool Calibration::EverySeatKeepsATouch(const std::vector<bool>& drop, std::string* error) const {
+  const size_t num_points = kept_data_.points.size();
+  std::map<std::string, std::vector<int>> dropped_lines;  // per seat that keeps none
+  for (const std::string& seat : TouchedSeats(kept_data_.seat_touches)) dropped_lines[seat];
+  for (size_t k = num_points; k < drop.size(); ++k) {
+    const SeatTouch& touch = kept_data_.seat_touches[k - num_points];
+    auto it = dropped_lines.find(touch.seat);
+    if (it == dropped_lines.end()) continue;
+    if (drop[k]) {
+      it->second.push_back(touch.source.line);
+    } else {
+      dropped_lines.erase(it);
+    }
+  }
+  if (dropped_lines.empty()) return true;
+  const auto& [seat, lines] = *dropped_lines.begin();
+  std::string where;
+  for (size_t i = 0; i < lines.size() && i < 10; ++i) {
+    where += (i ? ", " : "") + std::to_string(lines[i]);
+  }
+  if (lines.size() > 10) where += ", …";
+  return Fail(error, "every touch of seat \"" + seat + "\" is an outlier (" +
+                         (lines.size() == 1 ? "line " : "lines ") + where +
+                         "): rejected, they would leave its position undetermined; touch it "
+                         "again, or remove its rows and the lengths that name it (without "
+                         "--reject_outliers the calibration lists them and keeps them)");
 }
 
 // Without a robust loss the fit is pulled towards the gross errors and their
@@ -291,7 +382,6 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
 // outliers. With a loss the list is reliable and goes at once.
 bool Calibration::RejectOutliers(std::string* error) {
   RobustReport& robust = result_.robust;
-  const double mean_sigma = problem_->MeanSigmaMm();
   std::vector<int> original(data_.num_poses());
   for (size_t k = 0; k < original.size(); ++k) original[k] = static_cast<int>(k);
   kept_data_ = data_;
@@ -316,6 +406,7 @@ bool Calibration::RejectOutliers(std::string* error) {
       o.rejected = true;
       rejected.push_back(o);
     }
+    if (!EverySeatKeepsATouch(drop, error)) return false;
     Observations next;
     next.num_joints = data_.num_joints;
     next.lengths = data_.lengths;
@@ -354,7 +445,7 @@ bool Calibration::RejectOutliers(std::string* error) {
   robust.num_rejected = static_cast<int>(rejected.size());
   final_residuals_ = Residuals();
   if (norms.empty()) norms = StudentizedNorms(final_residuals_);
-  robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
+  SetRobustSigmas(kept_data_, norms);
   result_.warnings.push_back("rejected " + Plural(robust.num_rejected, "outlier pose") +
                              " (normalised residual > " +
                              io::FormatPrintf("%g", options_.outlier_sigma) + ") and solved again");

@@ -223,7 +223,13 @@ void EvaluationTables(std::ostream& out, const CalibrationReport& report) {
 
 void OutlierLines(std::ostream& out, const RobustReport& robust) {
   if (robust.outliers.empty()) return;
-  out << "Outliers (normalised residual, robust σ " << F("%.4f", robust.robust_sigma_mm) << " mm):";
+  out << "Outliers (normalised residual, robust σ ";
+  if (robust.robust_sigma_points_mm > 0.0) {
+    out << F("%.4f", robust.robust_sigma_points_mm) << " mm of the points, "
+        << F("%.4f", robust.robust_sigma_seat_touches_mm) << " mm of the seat touches):";
+  } else {
+    out << F("%.4f", robust.robust_sigma_mm) << " mm):";
+  }
   // A file with thousands of gross errors would flood the terminal: the
   // first ones by line, then a count.
   constexpr size_t kListed = 20;

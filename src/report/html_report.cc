@@ -822,8 +822,13 @@ void OutliersSection(std::ostream& out, const RobustReport& robust) {
         << " re-estimation" << (robust.scale_iterations == 1 ? "" : "s")
         << (robust.scale_under_huber ? " under Huber's loss" : "");
   }
-  out << "; robust σ of the pose residual norms " << F("%.4g", robust.robust_sigma_mm)
-      << " mm.</p>";
+  out << "; robust σ of the pose residual norms " << F("%.4g", robust.robust_sigma_mm) << " mm";
+  if (robust.robust_sigma_points_mm > 0.0) {
+    out << " (" << F("%.4g", robust.robust_sigma_points_mm) << " mm of the reference points, "
+        << F("%.4g", robust.robust_sigma_seat_touches_mm)
+        << " mm of the seat touches, by which each kind is judged)";
+  }
+  out << ".</p>";
   if (robust.outliers.empty()) {
     out << "<p>No pose is an outlier.</p>";
   } else {

@@ -475,6 +475,12 @@ json RobustJson(const RobustReport& robust) {
       {"scale_iterations", robust.scale_iterations},
       {"scale_under_huber", robust.scale_under_huber},
       {"robust_sigma_mm", Num(robust.robust_sigma_mm)},
+      // Each kind's own, when the outlier list judges them apart (else null).
+      {"robust_sigma_points_mm",
+       robust.robust_sigma_points_mm > 0.0 ? Num(robust.robust_sigma_points_mm) : json(nullptr)},
+      {"robust_sigma_seat_touches_mm", robust.robust_sigma_seat_touches_mm > 0.0
+                                           ? Num(robust.robust_sigma_seat_touches_mm)
+                                           : json(nullptr)},
       {"num_outliers", robust.outliers.size()},
       {"num_rejected", robust.num_rejected}};
 }

@@ -1086,5 +1086,98 @@ TEST(Mixed, SeatsReferencePointsAndLengthsInOneSolve) {
   for (const auto& [name, c] : r->seats) EXPECT_LT((c - kSeats.at(name)).norm(), 0.02) << name;
 }
 
+// Reference points from a tracker and touches from the arm's own probe
+// scatter differently, and stated with one σ (here none) the outlier list
+// judged both by their pooled robust σ: it listed the noisier touches
+// wholesale, and --reject_outliers stripped them round by round until the
+// rest no longer determined the arm (80 of 155 poses on a random 7-joint
+// arm). Each kind is now judged by its own scatter, and a warning names
+// the two σ.
+TEST(Mixed, TouchesNoisierThanThePointsAreJudgedByTheirOwnScatter) {
+  Observations data = SeatData(0.04, 11);
+  data.points = ReferenceData(60, 0.005, 12).points;
+  AddLength(&data, "A", "C", 0.001);
+  std::set<std::string> corrupted;
+  for (int k : {5, 17, 33}) {
+    data.points[k].position_mm.x() += 0.5 + 0.2 * k / 10.0;
+    corrupted.insert(data.points[k].id);
+  }
+  for (int k : {4, 27}) {
+    data.seat_touches[k].joints_rad[1] += DegToRad(0.2);
+    corrupted.insert(data.seat_touches[k].id);
+  }
+  CalibrationOptions reject;
+  reject.reject_outliers = true;
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), data, reject, &error);
+  ASSERT_TRUE(r) << error;
+  std::set<std::string> rejected;
+  for (const OutlierReport& o : r->robust.outliers) rejected.insert(o.id);
+  EXPECT_EQ(rejected, corrupted);
+  // The points' residuals carry what the touches' noise, weighed alike,
+  // puts into the arm's parameters: above their own 0.005 mm.
+  EXPECT_GT(r->robust.robust_sigma_points_mm, 0.004);
+  EXPECT_LT(r->robust.robust_sigma_points_mm, 0.009);
+  EXPECT_NEAR(r->robust.robust_sigma_seat_touches_mm, 0.04, 0.012);
+  std::printf("robust σ of the points %.4f mm, of the touches %.4f mm\n",
+              r->robust.robust_sigma_points_mm, r->robust.robust_sigma_seat_touches_mm);
+  int warned = 0;
+  for (const std::string& w : r->warnings) warned += w.rfind("the seat touches scatter ", 0) == 0;
+  EXPECT_EQ(warned, 1);
+  const Observations valid = ReferenceData(200, 0.0, 13);
+  EXPECT_LT(ComputeErrorStatistics(PositionErrors(r->model, valid.points)).rms_3d, 0.02);
+
+  // Both kinds at one σ: no warning.
+  Observations alike = SeatData(0.01, 11);
+  alike.points = ReferenceData(60, 0.01, 12).points;
+  const auto same = Calibrate(Nominal(), Nominal(), alike, {}, &error);
+  ASSERT_TRUE(same) << error;
+  EXPECT_GT(same->robust.robust_sigma_points_mm, 0.0);
+  for (const std::string& w : same->warnings) EXPECT_EQ(w.find("scatter"), std::string::npos) << w;
+}
+
+// Rejecting every touch of a seat would leave its three coordinates with
+// nothing: the run stops and names the seat and its lines (before, an
+// internal "37 names for 34 columns", or a length "names seat D, which no
+// pose touches").
+TEST(Seats, RejectingEveryTouchOfASeatIsRefusedByName) {
+  Observations data = SeatData(0.01, 3);
+  AddLength(&data, "A", "B", 0.001);
+  sim::SimulationOptions o;
+  o.num_poses = 0;
+  o.seats = {{"D", {500, 500, 400}}};
+  o.touches_per_seat = 2;
+  o.touch_noise_mm = 0.01;
+  o.seed = 4;
+  const Observations d = Simulate(o);
+  for (SeatTouch t : d.seat_touches) {
+    t.source.line += 100;
+    data.seat_touches.push_back(t);
+  }
+  data.seat_touches.back().joints_rad[0] += DegToRad(0.2);  // one of two touches slipped
+  std::string error;
+  const auto listed = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(listed) << error;
+  int listed_d = 0;
+  for (const OutlierReport& o : listed->robust.outliers) {
+    listed_d += data.seat_touches[o.index - data.points.size()].seat == "D";
+  }
+  EXPECT_EQ(listed_d, 2);
+  CalibrationOptions reject;
+  reject.reject_outliers = true;
+  for (bool with_length : {false, true}) {
+    if (with_length) {
+      data.lengths.push_back(
+          testing::BallBar({{"A", kSeats.at("A")}, {"D", {500, 500, 400}}}, "D", "A", 0.001));
+    }
+    EXPECT_FALSE(Calibrate(Nominal(), Nominal(), data, reject, &error));
+    EXPECT_EQ(error,
+              "every touch of seat \"D\" is an outlier (lines 102, 103): rejected, they "
+              "would leave its position undetermined; touch it again, or remove its rows "
+              "and the lengths that name it (without --reject_outliers the calibration "
+              "lists them and keeps them)");
+  }
+}
+
 }  // namespace
 }  // namespace armcal

@@ -478,6 +478,12 @@ struct RobustReport {
   int scale_iterations = 0;        // solves while the scale settled
   bool scale_under_huber = false;  // Cauchy's scale settled under Huber's loss (loss_scale_mm)
   double robust_sigma_mm = 0.0;    // median studentised residual norm / 1.538
+  // The same of the reference points and of the seat touches alone, when
+  // each kind has at least 10 poses (0 otherwise): the outlier list then
+  // judges each pose by its own kind's, since different instruments measure
+  // them and the stated σ need not weigh them alike (docs/ROBUSTNESS.md).
+  double robust_sigma_points_mm = 0.0;
+  double robust_sigma_seat_touches_mm = 0.0;
   std::vector<OutlierReport> outliers;
   int num_rejected = 0;
 };
