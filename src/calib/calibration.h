@@ -104,6 +104,8 @@ class Calibration {
   bool FreeBrokenCouplings(std::string* error);
   bool WeighPriors(std::string* error);
   bool ApplyRobustLoss(std::string* error);
+  bool RetryReleaseRobustly(std::string* error);
+  void WarnOutliers();
   void ReportIdentifiability();
   void ReportFit();
   void TestTheStart();
@@ -172,7 +174,7 @@ class Calibration {
   std::vector<int> BrokenCouplings(const std::vector<int>& excluded) const;
   bool TryRelease(const std::vector<int>& released, ReleaseTrial* trial, std::string* error);
   void JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmModel& held_model,
-                    ReleaseTrial* trial) const;
+                    const std::vector<bool>& is_outlier, ReleaseTrial* trial) const;
   std::string MovedBeyondTheLimits(const ArmModel& before, const CovarianceReport& covariance,
                                    std::vector<std::string>* names) const;
   // The 3-D residuals' RMS in mm (FitReport::rms_mm) of whitened residuals.
@@ -192,6 +194,8 @@ class Calibration {
   void SetRobustSigmas(const Observations& data, const std::vector<double>& studentized);
   // A warning when the two kinds' robust σ differ more than twofold.
   void WarnKindsScatterApart();
+  void MarkOutliers();
+  void ListOutliersAgain();
   // The poses whose studentised norm exceeds outlier_sigma robust σ of their kind.
   std::vector<OutlierReport> FindOutliers(const Observations& data,
                                           const Eigen::VectorXd& residuals,

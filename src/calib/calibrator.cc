@@ -24,6 +24,17 @@ constexpr char kNotFinite[] =
     "the residuals or their derivatives are not finite at the current parameter values "
     "(two seats at one position with a length between them?)";
 
+// Σ r² of the whitened residuals (3 per pose, then the lengths) without
+// the poses `is_outlier` names.
+double SquaresOfInliers(const Eigen::VectorXd& whitened, const std::vector<bool>& is_outlier) {
+  const Eigen::Index pose_rows = 3 * static_cast<Eigen::Index>(is_outlier.size());
+  double squares = whitened.tail(whitened.size() - pose_rows).squaredNorm();
+  for (size_t k = 0; k < is_outlier.size(); ++k) {
+    if (!is_outlier[k]) squares += whitened.segment<3>(3 * k).squaredNorm();
+  }
+  return squares;
+}
+
 }  // namespace
 
 Observations GenericPoses(const ArmModel& model, int count, uint64_t seed) {
@@ -739,16 +750,19 @@ std::vector<int> Calibration::BrokenCouplings(const std::vector<int>& excluded) 
 }
 
 // The test of the solve with trial->parameters freed (the current values)
-// against the fit with them held (`held_residuals`, at `held_model`), and
-// what becomes of it.
+// against the fit with them held (`held_residuals`, at `held_model`; the
+// poses `is_outlier` names left out of both), and what becomes of it.
 void Calibration::JudgeRelease(const Eigen::VectorXd& held_residuals, const ArmModel& held_model,
-                               ReleaseTrial* trial) const {
+                               const std::vector<bool>& is_outlier, ReleaseTrial* trial) const {
   const Eigen::VectorXd freed_residuals = Residuals();
   trial->fit_rms_freed_mm = RmsMm(freed_residuals);
-  const double held_squares = held_residuals.squaredNorm();
-  const double freed_squares = freed_residuals.squaredNorm();
+  const double held_squares = SquaresOfInliers(held_residuals, is_outlier);
+  const double freed_squares = SquaresOfInliers(freed_residuals, is_outlier);
+  trial->num_outliers_left_out =
+      static_cast<int>(std::count(is_outlier.begin(), is_outlier.end(), true));
   trial->dof_freed = static_cast<double>(trial->parameters.size());
-  trial->dof_residual = problem_->num_residuals() - EffectiveParameters(solution_factor_);
+  trial->dof_residual = problem_->num_residuals() - 3.0 * trial->num_outliers_left_out -
+                        EffectiveParameters(solution_factor_);
   if (trial->dof_residual > 0.0 && freed_squares > 0.0) {
     trial->f_statistic = std::max(0.0, held_squares - freed_squares) / trial->dof_freed /
                          (freed_squares / trial->dof_residual);
@@ -813,6 +827,21 @@ bool Calibration::FreeBrokenCouplings(std::string* error) {
   return true;
 }
 
+// 6b. Gross errors swamp the first trial's test, which compared the
+// least-squares fits of every pose (a coupling a degree off in a fit of
+// 0.03 mm hid under 4 poses 0.5–3 mm off). After a loss or a rejection the
+// trial runs once more on the robust fit (the loss kept, the rejected poses
+// out), the listed outliers left out of its squares; kept, the outliers are
+// listed again at the freed solution.
+bool Calibration::RetryReleaseRobustly(std::string* error) {
+  const std::optional<ReleaseTrial>& released = result_.identifiability.released;
+  const bool robust = options_.loss != LossType::kNone || result_.robust.num_rejected > 0;
+  if (!robust || (released && released->kept())) return true;
+  if (!FreeBrokenCouplings(error)) return false;
+  if (released && released->kept()) ListOutliersAgain();
+  return true;
+}
+
 // One trial: `released` freed and solved again from the solution, judged,
 // and undone unless kept (values, mask and analyses as they were).
 bool Calibration::TryRelease(const std::vector<int>& released, ReleaseTrial* trial,
@@ -820,6 +849,9 @@ bool Calibration::TryRelease(const std::vector<int>& released, ReleaseTrial* tri
   for (int c : released) trial->parameters.push_back(names_[c]);
   const Eigen::VectorXd held_residuals = Residuals();
   trial->fit_rms_held_mm = RmsMm(held_residuals);
+  // Listed outliers (RetryReleaseRobustly) are left out of the test.
+  std::vector<bool> is_outlier = is_outlier_;
+  is_outlier.resize(active_->num_poses(), false);
   const std::vector<double> held_values = problem_->Values();
   const ArmModel held_model = problem_->CurrentModel();
   const std::vector<int> held_before = held_;
@@ -840,7 +872,7 @@ bool Calibration::TryRelease(const std::vector<int>& released, ReleaseTrial* tri
              SelectIndependent(final_generic_, now_free).size() != now_free.size()) {
     trial->detail = "at the solution with them freed, the data no longer determine them";
   } else {
-    JudgeRelease(held_residuals, held_model, trial);
+    JudgeRelease(held_residuals, held_model, is_outlier, trial);
   }
   SolvePass& pass = result_.summary.passes.back();
   trial->solve = pass;
@@ -1245,9 +1277,10 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   if (!calibration.ResolveUserChoices(error) || !calibration.AnalyzeStructure(error) ||
       !calibration.AnalyzeData(error) || !calibration.SolveAndReanalyze(error) ||
       !calibration.FreeBrokenCouplings(error) || !calibration.WeighPriors(error) ||
-      !calibration.ApplyRobustLoss(error)) {
+      !calibration.ApplyRobustLoss(error) || !calibration.RetryReleaseRobustly(error)) {
     return std::nullopt;
   }
+  calibration.WarnOutliers();
   calibration.ReportIdentifiability();
   calibration.ReportFit();
   calibration.EstimateCovariance();

@@ -312,7 +312,44 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
   robust.outliers = FindOutliers(data_, final_residuals_, norms);
   if (options_.reject_outliers && !robust.outliers.empty()) {
     if (!RejectOutliers(error)) return false;
-  } else if (!robust.outliers.empty()) {
+  }
+  // The loss, or the rejection, moved the estimates: the identifiability
+  // (rank, singular values, the couplings' coefficients) is reported where
+  // they are, not at the least-squares solution of all the poses.
+  if (problem_->Values() != solution_values_) {
+    if (!AnalyzeGeneric(&final_generic_, error) ||
+        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
+      return false;
+    }
+    solution_values_ = problem_->Values();
+  }
+  Mark("robust loss and outliers");
+  MarkOutliers();
+  return true;
+}
+
+// is_outlier_ from the list (none when they were rejected: they are gone).
+void Calibration::MarkOutliers() {
+  is_outlier_.assign(active_->num_poses(), false);
+  if (options_.reject_outliers) return;
+  for (const OutlierReport& o : result_.robust.outliers) is_outlier_[o.index] = true;
+}
+
+// After a freed calibration was kept on the robust fit (RetryReleaseRobustly)
+// the listed outliers and the robust σ are those of the freed solution.
+void Calibration::ListOutliersAgain() {
+  final_residuals_ = Residuals();
+  const std::vector<double> norms = StudentizedNorms(final_residuals_);
+  SetRobustSigmas(*active_, norms);
+  if (options_.reject_outliers) return;  // the rejected poses stay the list
+  result_.robust.outliers = FindOutliers(*active_, final_residuals_, norms);
+  MarkOutliers();
+}
+
+// The listed poses that stay in the fit, and two kinds that scatter apart.
+void Calibration::WarnOutliers() {
+  const RobustReport& robust = result_.robust;
+  if (robust.num_rejected == 0 && !robust.outliers.empty()) {
     std::string list;
     for (size_t i = 0; i < robust.outliers.size() && i < 10; ++i) {
       const OutlierReport& o = robust.outliers[i];
@@ -325,23 +362,7 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
         io::FormatPrintf("%g", options_.outlier_sigma) + "): " + list +
         (options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
   }
-  // The loss, or the rejection, moved the estimates: the identifiability
-  // (rank, singular values, the couplings' coefficients) is reported where
-  // they are, not at the least-squares solution of all the poses.
-  if (problem_->Values() != solution_values_) {
-    if (!AnalyzeGeneric(&final_generic_, error) ||
-        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
-      return false;
-    }
-    solution_values_ = problem_->Values();
-  }
   WarnKindsScatterApart();
-  Mark("robust loss and outliers");
-  is_outlier_.assign(active_->num_poses(), false);
-  if (!options_.reject_outliers) {
-    for (const OutlierReport& o : robust.outliers) is_outlier_[o.index] = true;
-  }
-  return true;
 }
 
 // A seat is three unknowns that only its touches determine: rejecting every

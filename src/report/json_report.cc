@@ -190,6 +190,7 @@ json ReleasedJson(const IdentifiabilityReport& id) {
           {"fit_rms_held_mm", Num(t.fit_rms_held_mm)},
           {"fit_rms_freed_mm", tested ? Num(t.fit_rms_freed_mm) : json(nullptr)},
           {"test", "nested_f"},
+          {"num_outliers_left_out", t.num_outliers_left_out},
           {"f_statistic", tested ? Num(t.f_statistic) : json(nullptr)},
           {"dof", tested ? json{Num(t.dof_freed), Num(t.dof_residual)} : json(nullptr)},
           {"p_value", tested ? Num(t.p_value) : json(nullptr)},

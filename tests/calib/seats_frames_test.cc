@@ -413,6 +413,57 @@ TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) 
   EXPECT_EQ(said, 1);
 }
 
+// The same arm with 4 of its 80 poses 3–6 mm off: the trial on the
+// least-squares fit of every pose cannot see the coupling under their
+// squares. After the rejection, or under Huber's loss, it runs once more on
+// the robust fit, the listed poses left out of its squares, and stands.
+TEST(Identifiability, CouplingsTheSolutionBreaksAreTriedAgainOnTheRobustFit) {
+  const ArmModel nominal = CoaxialArm();
+  ArmModel truth = nominal;
+  truth.links[1].alpha = DegToRad(1.0);
+  truth.links[1].d = 2.0;
+  truth.links[2].d = 47.0;
+  truth.links[2].theta = DegToRad(0.5);
+  Observations data = testing::SimulateObservations(truth, 80, 0.02, 3);
+  for (int k : {3, 20, 41, 66}) data.points[k].position_mm.y() += 3.0 + k / 22.0;
+  std::vector<Eigen::VectorXd> validation;
+  sim::Rng rng(4);
+  for (int i = 0; i < 300; ++i) validation.push_back(sim::RandomJointReadings(truth, &rng));
+  std::string error;
+  const auto plain = Calibrate(nominal, nominal, data, {}, &error);
+  ASSERT_TRUE(plain) << error;
+  ASSERT_TRUE(plain->identifiability.released);
+  std::printf("least squares: %s, F = %.3g, p = %.2g\n",
+              DescribeReleaseOutcome(*plain->identifiability.released).c_str(),
+              plain->identifiability.released->f_statistic,
+              plain->identifiability.released->p_value);
+  EXPECT_FALSE(plain->identifiability.released->kept());
+  CalibrationOptions reject, huber;
+  reject.reject_outliers = true;
+  huber.loss = LossType::kHuber;
+  for (const CalibrationOptions* options : {&reject, &huber}) {
+    const auto r = Calibrate(nominal, nominal, data, *options, &error);
+    ASSERT_TRUE(r) << error;
+    ASSERT_TRUE(r->identifiability.released);
+    const ReleaseTrial& t = *r->identifiability.released;
+    EXPECT_EQ(t.outcome, ReleaseTrial::Outcome::kKept) << DescribeReleaseOutcome(t);
+    EXPECT_EQ(t.parameters, (std::vector<std::string>{"d3", "theta3"}));
+    EXPECT_LT(t.p_value, 1e-10);
+    EXPECT_EQ(t.num_outliers_left_out, options->reject_outliers ? 0 : 4);
+    EXPECT_EQ(r->robust.outliers.size(), 4u);
+    EXPECT_EQ(r->summary.passes.back().reason.rfind(
+                  "couplings of the starting model that the solution breaks: freeing d3, theta3; "
+                  "kept",
+                  0),
+              0u);
+    const double model_error = testing::WorkspaceError(r->model, truth, validation);
+    std::printf("%s: model error %.4f mm (least squares %.4f mm), F = %.3g\n",
+                options->reject_outliers ? "rejected" : "huber", model_error,
+                testing::WorkspaceError(plain->model, truth, validation), t.f_statistic);
+    EXPECT_LT(model_error, 0.02);
+  }
+}
+
 // A 3-joint MDH arm whose first two axes are parallel in the model and a
 // degree apart in the arm, seen from a tracker: freed together, d2 and l
 // lower the fit, but l runs away; held back, d2 and theta2 stand,

@@ -21,7 +21,8 @@
 //   5. With priors and an unknown σ, solves with the prior weighted by the
 //      data's variance factor until it settles.
 //   6. With a robust loss, solves with the loss scale re-estimated from the
-//      residuals; the outliers, dropped on request.
+//      residuals; the outliers, dropped on request. After either, the
+//      couplings of step 4 are tried once more on the robust fit.
 //   7. Covariance of the free parameters, Σ = s²·(JᵀJ + s²·W)⁻¹ with s² the
 //      residual variance factor, or 1 when the noise is known, and W the
 //      priors' weights (0 without; covariance.h). Without priors, a Wald
@@ -302,11 +303,15 @@ struct SolvePass {
 /// no longer couple: the calibration with them freed against the one with
 /// them held, nested models, so F = ((S₀ − S₁)/k)/(S₁/ν₁) of the whitened
 /// squares S held (0) and freed (1), k the parameters freed and ν₁ the
-/// residual degrees of freedom freed, against F(k, ν₁).
+/// residual degrees of freedom freed, against F(k, ν₁). S and ν₁ leave out
+/// the poses that are outliers at the fit with them held (outlier_sigma;
+/// docs/ROBUSTNESS.md): a gross error's square would swamp what the
+/// coupling changes.
 struct ReleaseTrial {
   std::vector<std::string> parameters;  // freed together
   double fit_rms_held_mm = 0.0;         // FitReport::rms_mm with them held
   double fit_rms_freed_mm = 0.0;        // and freed
+  int num_outliers_left_out = 0;        // of S and ν₁
   double f_statistic = 0.0;
   double dof_freed = 0.0;     // k
   double dof_residual = 0.0;  // ν₁
