@@ -275,6 +275,33 @@ ArmModel CoaxialArm() {
   return arm;
 }
 
+// The arm of CoaxialArm() with axis 3 tilted by 1° and its offsets
+// millimetres off: holding theta3 and d3, coupled in the model, leaves a
+// misfit far above the noise.
+ArmModel TiltedCoaxialArm() {
+  ArmModel truth = CoaxialArm();
+  truth.links[1].alpha = DegToRad(1.0);
+  truth.links[1].d = 2.0;
+  truth.links[2].d = 47.0;
+  truth.links[2].theta = DegToRad(0.5);
+  return truth;
+}
+
+// The trial freed theta3 and d3 of TiltedCoaxialArm() and kept them.
+void ExpectCoaxialCouplingsFreed(const ReleaseTrial& t) {
+  EXPECT_EQ(t.outcome, ReleaseTrial::Outcome::kKept) << DescribeReleaseOutcome(t);
+  EXPECT_EQ(t.parameters, (std::vector<std::string>{"d3", "theta3"}));
+  EXPECT_LT(t.p_value, 1e-10);
+}
+
+// 300 joint readings within `truth`'s limits, for testing::WorkspaceError.
+std::vector<Eigen::VectorXd> ValidationReadings(const ArmModel& truth) {
+  std::vector<Eigen::VectorXd> readings;
+  sim::Rng rng(4);
+  for (int i = 0; i < 300; ++i) readings.push_back(sim::RandomJointReadings(truth, &rng));
+  return readings;
+}
+
 // Joints 2 and 3 coaxial in the model (a2 = 0, alpha2 = 0): theta2 with
 // theta3 and d2 with d3 are coupled there, and held. The truth tilts axis 3
 // by a few hundredths of a degree, and so does the estimate, which makes
@@ -354,15 +381,9 @@ TEST(Identifiability, CouplingsTheSolutionBreaksSlightlyAreNamedInTheRank) {
 // (release_test_alpha = 0) it is many times larger.
 TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) {
   const ArmModel nominal = CoaxialArm();
-  ArmModel truth = nominal;
-  truth.links[1].alpha = DegToRad(1.0);
-  truth.links[1].d = 2.0;
-  truth.links[2].d = 47.0;
-  truth.links[2].theta = DegToRad(0.5);
+  const ArmModel truth = TiltedCoaxialArm();
   const Observations data = testing::SimulateObservations(truth, 80, 0.02, 3);
-  std::vector<Eigen::VectorXd> validation;
-  sim::Rng rng(4);
-  for (int i = 0; i < 300; ++i) validation.push_back(sim::RandomJointReadings(truth, &rng));
+  const std::vector<Eigen::VectorXd> validation = ValidationReadings(truth);
   std::string error;
   CalibrationOptions held;
   held.release_test_alpha = 0.0;
@@ -373,9 +394,7 @@ TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) 
   ASSERT_TRUE(r) << error;
   ASSERT_TRUE(r->identifiability.released);
   const ReleaseTrial& t = *r->identifiability.released;
-  EXPECT_EQ(t.outcome, ReleaseTrial::Outcome::kKept) << DescribeReleaseOutcome(t);
-  EXPECT_EQ(t.parameters, (std::vector<std::string>{"d3", "theta3"}));
-  EXPECT_LT(t.p_value, 1e-10);
+  ExpectCoaxialCouplingsFreed(t);
   EXPECT_NEAR(t.fit_rms_held_mm, without->fit.rms_mm, 1e-9);
   EXPECT_NEAR(t.fit_rms_freed_mm, r->fit.rms_mm, 1e-9);
   EXPECT_GT(without->fit.rms_mm, 2.0 * 0.02);
@@ -419,16 +438,10 @@ TEST(Identifiability, CouplingsTheSolutionBreaksFarAreFreedWhenTheDataShowThem) 
 // the robust fit, the listed poses left out of its squares, and stands.
 TEST(Identifiability, CouplingsTheSolutionBreaksAreTriedAgainOnTheRobustFit) {
   const ArmModel nominal = CoaxialArm();
-  ArmModel truth = nominal;
-  truth.links[1].alpha = DegToRad(1.0);
-  truth.links[1].d = 2.0;
-  truth.links[2].d = 47.0;
-  truth.links[2].theta = DegToRad(0.5);
+  const ArmModel truth = TiltedCoaxialArm();
   Observations data = testing::SimulateObservations(truth, 80, 0.02, 3);
   for (int k : {3, 20, 41, 66}) data.points[k].position_mm.y() += 3.0 + k / 22.0;
-  std::vector<Eigen::VectorXd> validation;
-  sim::Rng rng(4);
-  for (int i = 0; i < 300; ++i) validation.push_back(sim::RandomJointReadings(truth, &rng));
+  const std::vector<Eigen::VectorXd> validation = ValidationReadings(truth);
   std::string error;
   const auto plain = Calibrate(nominal, nominal, data, {}, &error);
   ASSERT_TRUE(plain) << error;
@@ -446,9 +459,7 @@ TEST(Identifiability, CouplingsTheSolutionBreaksAreTriedAgainOnTheRobustFit) {
     ASSERT_TRUE(r) << error;
     ASSERT_TRUE(r->identifiability.released);
     const ReleaseTrial& t = *r->identifiability.released;
-    EXPECT_EQ(t.outcome, ReleaseTrial::Outcome::kKept) << DescribeReleaseOutcome(t);
-    EXPECT_EQ(t.parameters, (std::vector<std::string>{"d3", "theta3"}));
-    EXPECT_LT(t.p_value, 1e-10);
+    ExpectCoaxialCouplingsFreed(t);
     EXPECT_EQ(t.num_outliers_left_out, options->reject_outliers ? 0 : 4);
     EXPECT_EQ(r->robust.outliers.size(), 4u);
     EXPECT_EQ(r->summary.passes.back().reason.rfind(
