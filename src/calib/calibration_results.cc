@@ -174,10 +174,12 @@ void Calibration::ReportIdentifiability() {
                "start from a model closer to the arm"));
   }
   // Fragile: nearly dependent in the data, and no prior to steady them.
+  // Dependent outright (--noauto_mask), the covariance's failure says so.
   const std::vector<int> unsupported = WithoutPrior(free_columns);
   const double smin_unsupported = RelativeMinSingularValue(final_data_, unsupported);
-  if (!unsupported.empty() && !(smin_unsupported > 1e-6)) {
-    const double condition = smin_unsupported > 0.0 ? 1.0 / smin_unsupported : INFINITY;
+  if (!unsupported.empty() && smin_unsupported > final_data_.threshold &&
+      smin_unsupported <= 1e-6) {
+    const double condition = 1.0 / smin_unsupported;
     result_.warnings.push_back(
         std::string("the free parameters") +
         (unsupported.size() < free_columns.size() ? " without a prior" : "") +

@@ -410,6 +410,11 @@ bool Calibration::RejectOutliers(std::string* error) {
   std::vector<OutlierReport> current = robust.outliers;
   std::vector<double> norms;  // studentised, at the current values (when not empty)
   const int max_rounds = data_.num_poses() / 4;
+  // Under --noauto_mask the free set may be dependent from the start: only
+  // what the rejection itself leaves undetermined stops it.
+  const std::vector<int> free_now = Minus(order_, held_);
+  const size_t dependent_before =
+      WithoutPrior(Minus(free_now, SelectIndependent(final_data_, free_now))).size();
   for (int round = 0; !current.empty() && round < max_rounds; ++round) {
     if (options_.loss == LossType::kNone) {
       double worst = 0.0;
@@ -448,10 +453,10 @@ bool Calibration::RejectOutliers(std::string* error) {
     if (options_.loss != LossType::kNone) problem_->SetLoss(options_.loss, robust.loss_scale_mm);
     IdentifiabilityAnalysis after;
     if (!AnalyzeCurrent(&after, error)) return false;
-    const std::vector<int> free_now = Minus(order_, held_);
-    if (!WithoutPrior(Minus(free_now, SelectIndependent(after, free_now))).empty()) {
-      return Fail(error, "after rejecting " + std::to_string(rejected.size()) +
-                             " outliers the remaining poses no longer determine the free "
+    if (WithoutPrior(Minus(free_now, SelectIndependent(after, free_now))).size() >
+        dependent_before) {
+      return Fail(error, "after rejecting " + Plural(rejected.size(), "outlier") +
+                             " the remaining poses no longer determine the free "
                              "parameters; rerun without --reject_outliers or add poses");
     }
     if (!SolveOnce("without " + Plural(rejected.size(), "rejected outlier"), error)) return false;

@@ -123,6 +123,18 @@ TEST(Robust, RejectionReportsAndKeepsTheRank) {
   EXPECT_EQ(r.robust.num_rejected, 1);
   EXPECT_EQ(r.fit.num_poses, 49);
   EXPECT_EQ(r.identifiability.num_free, 23);
+  // Unmasked, the free set is dependent from the start (rank 23 of 25): the
+  // rejection is judged by what it leaves undetermined, which is nothing more.
+  reject.auto_mask = false;
+  std::string error;
+  const auto unmasked = Calibrate(Seed().nominal, Seed().nominal, data, reject, &error);
+  ASSERT_TRUE(unmasked) << error;
+  EXPECT_EQ(unmasked->robust.num_rejected, 1);
+  EXPECT_EQ(unmasked->identifiability.num_free, 25);
+  EXPECT_FALSE(unmasked->covariance.ok);
+  for (const std::string& w : unmasked->warnings) {
+    EXPECT_EQ(w.find("nearly dependent"), std::string::npos) << w;  // the covariance says it
+  }
 }
 
 // The identifiability is reported where the robust estimates are, not at
