@@ -242,6 +242,8 @@ class Criterion {
     weight_.tail(weight_.size() - num_arm_).setZero();  // the seats' variances do not count
   }
 
+  PlanCriterion kind() const { return kind_; }
+
   double Value(const Eigen::MatrixXd& m) const {
     if (kind_ == PlanCriterion::kD) {
       // log det of the arm's Schur complement = log det M − log det M_ss.
@@ -333,12 +335,62 @@ class Criterion {
     return kind_ == PlanCriterion::kD ? Eigen::ArrayXd(-change) : change;
   }
 
-  // The same for M without chosen candidate `without`.
-  Eigen::ArrayXd GainsWithout(const Scan& scan, const CandidateRows& rows,
-                              Eigen::Index without) const {
-    Pairs s = scan.s, k = scan.k;
-    ChangePairs(ChangeOf(scan, rows, without, -1.0), rows.n, &s, &k);
-    return FromPairs(s, k);
+  // For every candidate c: the decrease of Value when c takes the place of
+  // p, a candidate in M (M' = M + J_cᵀJ_c − J_pᵀJ_p). c joins first (as in
+  // Gains: S_c, K_c), then p leaves M + J_cᵀJ_c: with X = J_c·P·J_pᵀ and
+  // Y = J_c·G·J_pᵀ, I − J_p·P_c·J_pᵀ = L = 2I − S_p + Xᵀ·S_c⁻¹·X, so −log det
+  // falls by log det S_c + log det L and trace(P·Λ) by trace(S_c⁻¹·K_c) −
+  // trace(L⁻¹·K′), K′ = K_p − Xᵀ·S_c⁻¹·Y − Yᵀ·S_c⁻¹·X + Xᵀ·S_c⁻¹·K_c·S_c⁻¹·X
+  // (Woodbury). Every step inverts a matrix at least as well determined as M:
+  // through M without p, nearly singular where p alone determines a
+  // direction (a plan of barely more equations than parameters), the
+  // rounding swamped the gains and the exchanges made such plans worse.
+  Eigen::ArrayXd SwapGains(const Scan& scan, const CandidateRows& rows, Eigen::Index p) const {
+    const bool trace = kind_ != PlanCriterion::kD;
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> jp = rows.Of(p);
+    Eigen::MatrixXd zh(jp.cols(), trace ? 6 : 3);
+    zh.leftCols<3>().noalias() = scan.p * jp.transpose();
+    if (trace) zh.rightCols<3>().noalias() = scan.g * jp.transpose();
+    const Eigen::MatrixXd vy = rows.all * zh;  // row a·n + c: row a of J_c times [z, h]
+    const Eigen::Index n = rows.n;
+    auto x = [&](int a, int j) { return vy.col(j).segment(a * n, n).array(); };
+    auto y = [&](int a, int j) { return vy.col(3 + j).segment(a * n, n).array(); };
+    auto sym = [](const Pairs& m, int a, int b) -> const Eigen::ArrayXd& {
+      return a <= b ? m[a][b] : m[b][a];
+    };
+    Eigen::ArrayXd det;
+    Pairs s_inv = Adjugate(scan.s, &det);
+    Pairs sx, ksx;  // S_c⁻¹·X and K_c·S_c⁻¹·X, every entry
+    for (int a = 0; a < 3; ++a) {
+      for (int b = a; b < 3; ++b) s_inv[a][b] /= det;
+    }
+    for (int a = 0; a < 3; ++a) {
+      for (int j = 0; j < 3; ++j) {
+        sx[a][j] =
+            sym(s_inv, a, 0) * x(0, j) + sym(s_inv, a, 1) * x(1, j) + sym(s_inv, a, 2) * x(2, j);
+      }
+    }
+    if (trace) {
+      for (int a = 0; a < 3; ++a) {
+        for (int j = 0; j < 3; ++j) {
+          ksx[a][j] = sym(scan.k, a, 0) * sx[0][j] + sym(scan.k, a, 1) * sx[1][j] +
+                      sym(scan.k, a, 2) * sx[2][j];
+        }
+      }
+    }
+    Pairs l, k_after;
+    for (int i = 0; i < 3; ++i) {
+      for (int j = i; j < 3; ++j) {
+        l[i][j] = Eigen::ArrayXd::Constant(n, (i == j ? 2.0 : 0.0) - scan.s[i][j][p]);
+        if (trace) k_after[i][j] = Eigen::ArrayXd::Constant(n, scan.k[i][j][p]);
+        for (int a = 0; a < 3; ++a) {
+          l[i][j] += x(a, i) * sx[a][j];
+          if (trace) k_after[i][j] += sx[a][i] * (ksx[a][j] - y(a, j)) - sx[a][j] * y(a, i);
+        }
+      }
+    }
+    const Eigen::ArrayXd joined = FromPairs(scan.s, scan.k), left = FromPairs(l, k_after);
+    return trace ? Eigen::ArrayXd(joined - left) : Eigen::ArrayXd(joined + left);
   }
 
   // *scan after candidate c joins (sign +1) or leaves (−1) M: a rank-3
@@ -419,18 +471,26 @@ class Criterion {
     return out;
   }
 
+  // The adjugate of every candidate's symmetric S (entries a ≤ b), and *det.
+  static Pairs Adjugate(const Pairs& s, Eigen::ArrayXd* det) {
+    Pairs adj;
+    adj[0][0] = s[1][1] * s[2][2] - s[1][2] * s[1][2];
+    adj[1][1] = s[0][0] * s[2][2] - s[0][2] * s[0][2];
+    adj[2][2] = s[0][0] * s[1][1] - s[0][1] * s[0][1];
+    adj[0][1] = s[0][2] * s[1][2] - s[0][1] * s[2][2];
+    adj[0][2] = s[0][1] * s[1][2] - s[0][2] * s[1][1];
+    adj[1][2] = s[0][1] * s[0][2] - s[0][0] * s[1][2];
+    *det = s[0][0] * adj[0][0] + s[0][1] * adj[0][1] + s[0][2] * adj[0][2];
+    return adj;
+  }
+
   // log det S (D), or trace(S⁻¹K) = Σ adj(S)_ab·K_ab / det S (A, V).
   Eigen::ArrayXd FromPairs(const Pairs& s, const Pairs& k) const {
-    const Eigen::ArrayXd adj00 = s[1][1] * s[2][2] - s[1][2] * s[1][2];
-    const Eigen::ArrayXd adj11 = s[0][0] * s[2][2] - s[0][2] * s[0][2];
-    const Eigen::ArrayXd adj22 = s[0][0] * s[1][1] - s[0][1] * s[0][1];
-    const Eigen::ArrayXd adj01 = s[0][2] * s[1][2] - s[0][1] * s[2][2];
-    const Eigen::ArrayXd adj02 = s[0][1] * s[1][2] - s[0][2] * s[1][1];
-    const Eigen::ArrayXd adj12 = s[0][1] * s[0][2] - s[0][0] * s[1][2];
-    const Eigen::ArrayXd det = s[0][0] * adj00 + s[0][1] * adj01 + s[0][2] * adj02;
+    Eigen::ArrayXd det;
+    const Pairs adj = Adjugate(s, &det);
     if (kind_ == PlanCriterion::kD) return det.log();
-    return (adj00 * k[0][0] + adj11 * k[1][1] + adj22 * k[2][2] +
-            2.0 * (adj01 * k[0][1] + adj02 * k[0][2] + adj12 * k[1][2])) /
+    return (adj[0][0] * k[0][0] + adj[1][1] * k[1][1] + adj[2][2] * k[2][2] +
+            2.0 * (adj[0][1] * k[0][1] + adj[0][2] * k[0][2] + adj[1][2] * k[1][2])) /
            det;
   }
 
@@ -495,7 +555,7 @@ class Design {
     m_ += sign * rows_.Information(c);
     if (++updates_ < kUpdatesPerPrepare) criterion_.Update(rows_, c, sign, &scan_);
   }
-  // Criterion::Gains and GainsWithout(c) of M (after Current()).
+  // Criterion::Gains of M (after Current()).
   Eigen::ArrayXd Gains() const {
     Eigen::ArrayXd gains = criterion_.Gains(scan_);
     criterion_.SubtractSeatGrowth(m_, rows_, &gains);
@@ -507,9 +567,18 @@ class Design {
     criterion_.SubtractSeatGrowth(m_, rows_, &losses, -1.0);
     return losses;
   }
-  Eigen::ArrayXd GainsWithout(int c) const {
-    Eigen::ArrayXd gains = criterion_.GainsWithout(scan_, rows_, c);
-    criterion_.SubtractSeatGrowth(m_ - rows_.Information(c), rows_, &gains);
+  // How much more than its own a swap's gain must be (rounding must not
+  // cycle): 1e-9 of the criterion's value (A, V), or of det M (D: a
+  // difference of log det).
+  double SwapTolerance() const {
+    return 1e-9 * (criterion_.kind() == PlanCriterion::kD ? 1.0 : std::abs(criterion_.Value(m_)));
+  }
+  // Criterion::SwapGains of chosen candidate p (after Current()). D: each
+  // less its seat's growth in M without p, a constant apart from the arm's
+  // gain, so that gains compare with p's own (its place kept).
+  Eigen::ArrayXd SwapGains(int p) const {
+    Eigen::ArrayXd gains = criterion_.SwapGains(scan_, rows_, p);
+    criterion_.SubtractSeatGrowth(m_ - rows_.Information(p), rows_, &gains);
     return gains;
   }
 
@@ -885,14 +954,16 @@ bool Planning::Select(std::string* error) {
     bool improved = false;
     for (int& pose : chosen) {
       if (!design.Current()) break;
-      const Eigen::ArrayXd gains = design.GainsWithout(pose);
+      const Eigen::ArrayXd gains = design.SwapGains(pose);
       const int best = Best(gains, allowed);
-      // Swap only for a clear improvement: rounding must not cycle.
-      if (best < 0 || !(gains[best] > gains[pose] + 1e-9 * std::abs(gains[pose]) + 1e-15)) {
+      if (best < 0 || !(gains[best] > gains[pose] + design.SwapTolerance())) {
         continue;
       }
-      design.Change(pose, -1.0);
+      // best joins before pose leaves: M without pose is nearly singular
+      // where pose alone determines a direction, and the scan's rank-3
+      // update through it would lose every digit (as SwapGains says).
       design.Change(best, +1.0);
+      design.Change(pose, -1.0);
       allowed[pose] = true;
       allowed[best] = false;
       pose = best;

@@ -886,6 +886,37 @@ probe: {l: 10.853, x: 14.68}
   }
 }
 
+// A plan of barely more equations than parameters: 8 poses (24 equations)
+// for the seed arm's 23. Each chosen pose alone determines a direction of
+// M, so M without it is nearly singular; exchanges through it once made
+// such plans worse with every pass (V: 1.09 mm over the workspace after 4
+// passes against 0.53 mm for 8 random poses). Every pass may only improve.
+TEST(Planner, ExchangesImproveAPlanOfBarelyEnoughPoses) {
+  const ArmModel& nominal = Seed().nominal;
+  std::vector<PlanCandidate> points;
+  for (const Eigen::VectorXd& q : RandomCandidates(nominal, 5000, 1)) points.push_back({q, ""});
+  for (PlanCriterion criterion : {PlanCriterion::kD, PlanCriterion::kA, PlanCriterion::kV}) {
+    double before = INFINITY;
+    for (int passes : {0, 1, 2, 4, 16}) {
+      PlanOptions options;
+      options.num_poses = 8;
+      options.criterion = criterion;
+      options.max_exchange_passes = passes;
+      std::string error;
+      const auto plan = PlanPoses(nominal, points, options, &error);
+      ASSERT_TRUE(plan) << error;
+      ASSERT_EQ(plan->plan.stddev.size(), 23u);
+      EXPECT_LE(plan->plan.criterion, before + 1e-9 * std::abs(before))
+          << PlanCriterionName(criterion) << ", " << passes << " passes";
+      before = plan->plan.criterion;
+      if (passes == 4) {
+        EXPECT_LT(plan->plan.point_rms_mm, 0.5 * plan->random.point_rms_mm)
+            << PlanCriterionName(criterion);
+      }
+    }
+  }
+}
+
 // The order to measure: each prefix of the plan ends with the pose whose
 // removal from it raises the criterion least, as the criterion itself rates
 // the prefix without each of its poses (seat terms included), for touches
