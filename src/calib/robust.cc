@@ -4,6 +4,7 @@
 #include <cmath>
 #include <map>
 
+#include "armcal/calib/distributions.h"
 #include "armcal/io/number_format.h"
 #include "calib/calibration.h"
 
@@ -49,6 +50,12 @@ double StudentizedNorm(const Eigen::Matrix3d& v, const Eigen::Vector3d& residual
     if (eigen.eigenvalues()[d] > 1e-9) t2 += r[d] * r[d] / eigen.eigenvalues()[d];
   }
   return std::sqrt(t2);
+}
+
+// For the outlier warning: how many a clean data set would list.
+std::string ExpectedByChance(const RobustReport& robust) {
+  return "clean data would put " + io::FormatPrintf("%.3g", robust.outliers_expected_by_chance) +
+         " of the " + std::to_string(robust.num_poses_judged) + " poses there by chance";
 }
 
 }  // namespace
@@ -310,6 +317,9 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
   if (norms.empty()) norms = StudentizedNorms(final_residuals_);
   SetRobustSigmas(data_, norms);
   robust.outliers = FindOutliers(data_, final_residuals_, norms);
+  robust.num_poses_judged = data_.num_poses();
+  robust.outliers_expected_by_chance =
+      data_.num_poses() * ChiSquareUpperTail(options_.outlier_sigma * options_.outlier_sigma, 3.0);
   if (options_.reject_outliers && !robust.outliers.empty()) {
     if (!RejectOutliers(error)) return false;
   }
@@ -359,7 +369,8 @@ void Calibration::WarnOutliers() {
     if (robust.outliers.size() > 10) list += ", …";
     result_.warnings.push_back(
         Plural(robust.outliers.size(), "outlier pose") + " (normalised residual > " +
-        io::FormatPrintf("%g", options_.outlier_sigma) + "): " + list +
+        io::FormatPrintf("%g", options_.outlier_sigma) + "; " + ExpectedByChance(robust) +
+        "): " + list +
         (options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
   }
   WarnKindsScatterApart();

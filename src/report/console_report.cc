@@ -226,10 +226,12 @@ void OutlierLines(std::ostream& out, const RobustReport& robust) {
   out << "Outliers (normalised residual, robust σ ";
   if (robust.robust_sigma_points_mm > 0.0) {
     out << F("%.4f", robust.robust_sigma_points_mm) << " mm of the points, "
-        << F("%.4f", robust.robust_sigma_seat_touches_mm) << " mm of the seat touches):";
+        << F("%.4f", robust.robust_sigma_seat_touches_mm) << " mm of the seat touches";
   } else {
-    out << F("%.4f", robust.robust_sigma_mm) << " mm):";
+    out << F("%.4f", robust.robust_sigma_mm) << " mm";
   }
+  out << "; clean data would list " << F("%.3g", robust.outliers_expected_by_chance) << " of the "
+      << robust.num_poses_judged << " poses by chance):";
   // A file with thousands of gross errors would flood the terminal: the
   // first ones by line, then a count.
   constexpr size_t kListed = 20;

@@ -483,7 +483,9 @@ json RobustJson(const RobustReport& robust) {
                                            ? Num(robust.robust_sigma_seat_touches_mm)
                                            : json(nullptr)},
       {"num_outliers", robust.outliers.size()},
-      {"num_rejected", robust.num_rejected}};
+      {"num_rejected", robust.num_rejected},
+      {"num_poses_judged", robust.num_poses_judged},
+      {"outliers_expected_by_chance", Num(robust.outliers_expected_by_chance)}};
 }
 
 json BaseFrameJson(const BaseFrame& frame) {

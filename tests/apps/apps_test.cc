@@ -1196,10 +1196,16 @@ TEST(Apps, ConsoleListsTheFirstOutliersAndCountsTheRest) {
   ASSERT_NE(at, std::string::npos) << r.out;
   const std::string listed = r.out.substr(at, r.out.find("\npass 1") - at);
   EXPECT_EQ(CountOccurrences(listed, "\n  line "), 20u) << listed;
+  const int judged = json["robust"]["num_poses_judged"].get<int>();
+  EXPECT_EQ(judged, json["fit"]["num_observations"].get<int>());
+  EXPECT_NEAR(json["robust"]["outliers_expected_by_chance"].get<double>(), judged * 1.1339e-3,
+              1e-6 * judged);
+  EXPECT_NE(listed.find("; clean data would list "), std::string::npos) << listed;
   EXPECT_NE(listed.find("\n  … and 10 more (report.json's outliers and report.html list each)"),
             std::string::npos)
       << listed;
   const std::string html = ReadFile(dir.File("out/report.html"));
+  EXPECT_NE(html.find("Clean Gaussian data would list "), std::string::npos);
   const size_t table = html.find("<table id=\"outlier-table\">");
   ASSERT_NE(table, std::string::npos);
   EXPECT_EQ(CountOccurrences(html.substr(table, html.find("</table>", table) - table), "<tr><td>"),

@@ -123,6 +123,17 @@ TEST(Robust, RejectionReportsAndKeepsTheRank) {
   EXPECT_EQ(r.robust.num_rejected, 1);
   EXPECT_EQ(r.fit.num_poses, 49);
   EXPECT_EQ(r.identifiability.num_free, 23);
+  // Listed and kept, the warning says how many clean poses chance lists.
+  CalibrationResult listed;
+  ValidationError({}, data, &listed);
+  ASSERT_FALSE(listed.robust.outliers.empty());  // the pulled fit lists neighbours too
+  bool warned = false;
+  for (const std::string& w : listed.warnings) {
+    warned |= w.find(
+                  " (normalised residual > 4; clean data would put 0.0567 of the 50 poses "
+                  "there by chance): line ") != std::string::npos;
+  }
+  EXPECT_TRUE(warned);
   // Unmasked, the free set is dependent from the start (rank 23 of 25): the
   // rejection is judged by what it leaves undetermined, which is nothing more.
   reject.auto_mask = false;
@@ -251,6 +262,7 @@ joint_limits_deg:
 // gross one (found) and the others (clean).
 struct ListedPoses {
   int found = 0, clean = 0, clean_total = 0;
+  double expected = 0.0;  // the reports' sum of outliers_expected_by_chance
 };
 ListedPoses ListOutliers(LossType loss, int poses, int draws, double gross_mm) {
   sim::Rng rng(77);
@@ -272,6 +284,8 @@ ListedPoses ListOutliers(LossType loss, int poses, int draws, double gross_mm) {
       (o.index == 0 && gross_mm > 0.0 ? listed.found : listed.clean) += 1;
     }
     listed.clean_total += poses - (gross_mm > 0.0);
+    listed.expected += r->robust.outliers_expected_by_chance;
+    EXPECT_EQ(r->robust.num_poses_judged, poses);
   }
   return listed;
 }
@@ -290,6 +304,10 @@ TEST(Robust, CleanPosesAreListedNearTheNominalRate) {
   EXPECT_GE(none.clean, 3);  // not blind: 0.11 % of 6000 is 6.6
   EXPECT_LE(none.clean, 15);
   EXPECT_LE(cauchy.clean, 20);
+  // What the reports (and the outlier warning) say chance lists: 6000 ·
+  // P(χ²₃ > 16).
+  EXPECT_NEAR(none.expected, 6000 * 1.1339e-3, 0.01);
+  EXPECT_NEAR(cauchy.expected, none.expected, 1e-9);
 }
 
 // Least squares absorbs part of a pose's error in the parameters that pose

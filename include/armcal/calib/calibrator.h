@@ -491,6 +491,11 @@ struct RobustReport {
   double robust_sigma_seat_touches_mm = 0.0;
   std::vector<OutlierReport> outliers;
   int num_rejected = 0;
+  // How many of the num_poses_judged poses clean Gaussian data would list:
+  // num_poses_judged · P(χ²₃ > outlier_sigma²), 5.7 of 5,000 at 4σ. A list
+  // no longer than that need hold no gross error.
+  int num_poses_judged = 0;
+  double outliers_expected_by_chance = 0.0;
 };
 
 struct CalibrationResult {
