@@ -52,6 +52,18 @@ double StudentizedNorm(const Eigen::Matrix3d& v, const Eigen::Vector3d& residual
   return std::sqrt(t2);
 }
 
+// Whether the list is what chance gives clean Gaussian data: no longer than
+// its expected count allows (3 Poisson σ and one more), and no pose so far
+// beyond the threshold that clean poses this many would reach it with
+// probability below 1 %.
+bool ListedByChanceAlone(const RobustReport& robust) {
+  const double expected = robust.outliers_expected_by_chance;
+  double largest = 0.0;
+  for (const OutlierReport& o : robust.outliers) largest = std::max(largest, o.normalized_residual);
+  return robust.outliers.size() <= expected + 3.0 * std::sqrt(expected) + 1.0 &&
+         robust.num_poses_judged * ChiSquareUpperTail(largest * largest, 3.0) >= 0.01;
+}
+
 // For the outlier warning: how many a clean data set would list.
 std::string ExpectedByChance(const RobustReport& robust) {
   return "clean data would put " + io::FormatPrintf("%.3g", robust.outliers_expected_by_chance) +
@@ -371,7 +383,10 @@ void Calibration::WarnOutliers() {
         Plural(robust.outliers.size(), "outlier pose") + " (normalised residual > " +
         io::FormatPrintf("%g", options_.outlier_sigma) + "; " + ExpectedByChance(robust) +
         "): " + list +
-        (options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers" : ""));
+        (ListedByChanceAlone(robust)
+             ? "; as many as chance lists, none far beyond: no sign of a gross error"
+         : options_.loss == LossType::kNone ? "; consider --loss=cauchy or --reject_outliers"
+                                            : ""));
   }
   WarnKindsScatterApart();
 }

@@ -310,6 +310,38 @@ TEST(Robust, CleanPosesAreListedNearTheNominalRate) {
   EXPECT_NEAR(cauchy.expected, none.expected, 1e-9);
 }
 
+// In a large clean set the 4σ list names clean poses at its 0.11 % rate:
+// the warning says that chance lists as many, where a robust loss was
+// advised before; one gross error among them still gets the advice.
+TEST(Robust, ALongListOfCleanPosesIsCalledChance) {
+  sim::Rng rng(5);
+  const ArmModel truth = testing::Perturbed(Seed().nominal, 0.3, 0.05, &rng);
+  Observations data = testing::SimulateObservations(truth, 4000, 0.05, 42);
+  auto outlier_warning = [](const CalibrationResult& r) {
+    for (const std::string& w : r.warnings) {
+      if (w.find("normalised residual > 4; clean data would put 4.54 of the 4000 poses") !=
+          std::string::npos) {
+        return w;
+      }
+    }
+    return std::string();
+  };
+  std::string error;
+  const auto clean = Calibrate(Seed().nominal, Seed().nominal, data, {}, &error);
+  ASSERT_TRUE(clean) << error;
+  ASSERT_GE(clean->robust.outliers.size(), 2u);
+  EXPECT_NE(outlier_warning(*clean).find("as many as chance lists, none far beyond: no sign of a "
+                                         "gross error"),
+            std::string::npos)
+      << outlier_warning(*clean);
+  data.points[100].position_mm.x() += 1.0;  // 20σ
+  const auto gross = Calibrate(Seed().nominal, Seed().nominal, data, {}, &error);
+  ASSERT_TRUE(gross) << error;
+  EXPECT_NE(outlier_warning(*gross).find("; consider --loss=cauchy or --reject_outliers"),
+            std::string::npos)
+      << outlier_warning(*gross);
+}
+
 // Least squares absorbs part of a pose's error in the parameters that pose
 // moves most; studentised, a 0.35 mm (7σ) error in one of 20 poses was
 // listed in 156 of 200 draws, against 76 with the mean correction.
