@@ -66,7 +66,7 @@ bool ListedByChanceAlone(const RobustReport& robust) {
 
 // For the outlier warning: how many a clean data set would list.
 std::string ExpectedByChance(const RobustReport& robust) {
-  return "clean data would put " + io::FormatPrintf("%.3g", robust.outliers_expected_by_chance) +
+  return "clean data would put " + io::FormatPrintf("%.4g", robust.outliers_expected_by_chance) +
          " of the " + std::to_string(robust.num_poses_judged) + " poses there by chance";
 }
 

@@ -230,7 +230,7 @@ void OutlierLines(std::ostream& out, const RobustReport& robust) {
   } else {
     out << F("%.4f", robust.robust_sigma_mm) << " mm";
   }
-  out << "; clean data would list " << F("%.3g", robust.outliers_expected_by_chance) << " of the "
+  out << "; clean data would list " << F("%.4g", robust.outliers_expected_by_chance) << " of the "
       << robust.num_poses_judged << " poses by chance):";
   // A file with thousands of gross errors would flood the terminal: the
   // first ones by line, then a count.

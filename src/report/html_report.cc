@@ -828,7 +828,7 @@ void OutliersSection(std::ostream& out, const RobustReport& robust) {
         << F("%.4g", robust.robust_sigma_seat_touches_mm)
         << " mm of the seat touches, by which each kind is judged)";
   }
-  out << ". Clean Gaussian data would list " << F("%.3g", robust.outliers_expected_by_chance)
+  out << ". Clean Gaussian data would list " << F("%.4g", robust.outliers_expected_by_chance)
       << " of the " << robust.num_poses_judged << " poses by chance.</p>";
   if (robust.outliers.empty()) {
     out << "<p>No pose is an outlier.</p>";

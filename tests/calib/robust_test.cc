@@ -319,7 +319,7 @@ TEST(Robust, ALongListOfCleanPosesIsCalledChance) {
   Observations data = testing::SimulateObservations(truth, 4000, 0.05, 42);
   auto outlier_warning = [](const CalibrationResult& r) {
     for (const std::string& w : r.warnings) {
-      if (w.find("normalised residual > 4; clean data would put 4.54 of the 4000 poses") !=
+      if (w.find("normalised residual > 4; clean data would put 4.536 of the 4000 poses") !=
           std::string::npos) {
         return w;
       }
