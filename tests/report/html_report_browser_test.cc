@@ -128,7 +128,7 @@ TEST_F(BrowserReport, EveryPlotHasGeometry) {
     EXPECT_GE(tall, 5) << id;
   }
   // Every one of the 25 singular values is a bar, the two zero ones (the
-  // couplings) a stub at the floor; the threshold is named where no bar hides it.
+  // couplings) a short bar at the floor; the threshold is named where no bar hides it.
   const std::string spectrum = Element("singular-values", "svg");
   EXPECT_EQ(CountOccurrences(spectrum, "class=\"bar\""), 25u);
   for (size_t p = spectrum.find("class=\"bar\""); p != std::string::npos;
