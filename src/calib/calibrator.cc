@@ -504,8 +504,9 @@ bool Calibration::AnalyzeStructure(std::string* error) {
         "determine the scale");
   }
   for (int c : free_first_) {
-    // A prior determines what the data cannot: such a --free stands.
-    if (!Contains(structural_free_, c) && !HasPrior(c)) {
+    // A prior determines what the data cannot: such a --free stands. So it
+    // does without the automatic mask, which holds nothing anyway.
+    if (options_.auto_mask && !Contains(structural_free_, c) && !HasPrior(c)) {
       const Coupling coupling = DescribeCoupling(generic, c, structural_free_, AnalysisOptions());
       return Fail(error, "--free: " + names_[c] +
                              " cannot be free together with the other free parameters; "

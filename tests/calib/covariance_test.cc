@@ -173,6 +173,14 @@ TEST(Covariance, FailurePathsKeepTheCalibration) {
       EXPECT_FALSE(p.stddev.has_value() && p.status == ParameterStatus::kEstimated) << p.name;
     }
   }
+  // Unmasked, nothing is held: naming both of a coupled pair free is no
+  // conflict (with the mask it is refused).
+  unmasked.free = {"theta6", "a6"};
+  EXPECT_TRUE(Calibrate(Seed().nominal, Seed().nominal, Seed().ident, unmasked, &error)) << error;
+  CalibrationOptions masked;
+  masked.free = unmasked.free;
+  EXPECT_FALSE(Calibrate(Seed().nominal, Seed().nominal, Seed().ident, masked, &error));
+  EXPECT_NE(error.find("cannot be free together"), std::string::npos) << error;
   // Singular data: every pose identical; a problem with nothing held.
   Observations same = Seed().ident;
   for (ReferencePoint& p : same.points) p = Seed().ident.points[0];

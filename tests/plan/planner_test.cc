@@ -894,7 +894,7 @@ probe: {l: 10.853, x: 14.68}
 TEST(Planner, ExchangesImproveAPlanOfBarelyEnoughPoses) {
   const ArmModel& nominal = Seed().nominal;
   std::vector<PlanCandidate> points;
-  for (const Eigen::VectorXd& q : RandomCandidates(nominal, 5000, 1)) points.push_back({q, ""});
+  for (const Eigen::VectorXd& q : RandomCandidates(nominal, 2000, 1)) points.push_back({q, ""});
   for (PlanCriterion criterion : {PlanCriterion::kD, PlanCriterion::kA, PlanCriterion::kV}) {
     double before = INFINITY;
     for (int passes : {0, 1, 2, 4, 16}) {

@@ -76,7 +76,8 @@ struct CalibrationOptions {
   std::vector<std::string> fix;
   // Parameters to keep free: preferred when one of a coupled set must be
   // held; naming probe_x or probe_y makes them parameters. Freeing two
-  // parameters of one coupled set is refused, unless a prior covers them.
+  // parameters of one coupled set is refused, unless a prior covers them or
+  // auto_mask is off (nothing is held then).
   std::vector<std::string> free;
   // Relative singular-value threshold of the rank decision (identifiability.h).
   double rank_threshold = 1e-8;
