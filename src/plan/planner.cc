@@ -347,11 +347,8 @@ class Criterion {
   // rounding swamped the gains and the exchanges made such plans worse.
   Eigen::ArrayXd SwapGains(const Scan& scan, const CandidateRows& rows, Eigen::Index p) const {
     const bool trace = kind_ != PlanCriterion::kD;
-    const Eigen::Matrix<double, 3, Eigen::Dynamic> jp = rows.Of(p);
-    Eigen::MatrixXd zh(jp.cols(), trace ? 6 : 3);
-    zh.leftCols<3>().noalias() = scan.p * jp.transpose();
-    if (trace) zh.rightCols<3>().noalias() = scan.g * jp.transpose();
-    const Eigen::MatrixXd vy = rows.all * zh;  // row a·n + c: row a of J_c times [z, h]
+    // Row a·n + c of vy: row a of J_c times [z, h] of p (its C is not used).
+    const Eigen::MatrixXd vy = ChangeOf(scan, rows, p, +1.0).vy;
     const Eigen::Index n = rows.n;
     auto x = [&](int a, int j) { return vy.col(j).segment(a * n, n).array(); };
     auto y = [&](int a, int j) { return vy.col(3 + j).segment(a * n, n).array(); };
