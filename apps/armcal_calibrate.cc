@@ -84,6 +84,12 @@ DEFINE_bool(prior, true,
 DEFINE_double(noise_mm, 0.0,
               "Known measurement σ (mm, 1e-6 to 1e6) for rows without sigma columns; "
               "0 = unknown, estimated from the residuals.");
+DEFINE_bool(sigma_by_kind, true,
+            "With the noise unknown and no sigma columns: estimate the σ of the reference "
+            "points and that of the seat touches each from its own residuals, and weigh each "
+            "kind, against the other and against the lengths' sigma_mm, by it "
+            "(fit.sigma_points_mm, fit.sigma_seat_touches_mm). --nosigma_by_kind: one σ for "
+            "every row.");
 DEFINE_int32(max_iterations, 200,
              "Levenberg–Marquardt iterations per solve pass (ceres::Solve's "
              "max_num_iterations).");
@@ -165,6 +171,7 @@ armcal::CalibrationOptions OptionsFromFlags() {
   options.large_correction_deg = FLAGS_large_correction_deg;
   options.hold_unexcited = FLAGS_hold_unexcited;
   options.noise_mm = FLAGS_noise_mm;
+  options.sigma_by_kind = FLAGS_sigma_by_kind;
   options.use_model_prior = FLAGS_prior;
   options.prior_length_mm =
       armcal::app::PriorSigmaFlag("prior_length_mm", FLAGS_prior_length_mm, "mm");

@@ -101,6 +101,7 @@ class Calibration {
   bool AnalyzeStructure(std::string* error);
   bool AnalyzeData(std::string* error);
   bool SolveAndReanalyze(std::string* error);
+  bool WeighKinds(std::string* error);
   bool FreeBrokenCouplings(std::string* error);
   bool WeighPriors(std::string* error);
   bool ApplyRobustLoss(std::string* error);
@@ -181,6 +182,17 @@ class Calibration {
   double RmsMm(const Eigen::VectorXd& whitened) const;
   // Whitened residuals at the current values, without the loss.
   Eigen::VectorXd Residuals() const;
+  // The problem's loss of `type`: at --loss_scale_mm, else at
+  // loss_scale_in_sigmas_.
+  void SetTheLoss(LossType type);
+  // Which kinds WeighKinds weighs by their own σ: the reference points, the
+  // seat touches (those that state none), each apart or pooled; on: it does.
+  struct KindWeights {
+    bool points = false, touches = false, apart = false, on = false;
+  };
+  // Each weighed kind's σ from its residuals at the current fit, solved
+  // again until it settles (the loss, and its automatic scale, kept).
+  bool ReweighKinds(std::string* error);
   // Each pose's whitened residual norm studentised by its own leverage at
   // the current values (whose residuals `residuals` are).
   std::vector<double> StudentizedNorms(const Eigen::VectorXd& residuals);
@@ -235,7 +247,9 @@ class Calibration {
   JacobianFactor final_factor_;      // see FinalFactor()
   KeptJacobian kept_jacobian_;       // from the analysis at the solution to StudentizedNorms
   std::vector<double> final_factor_values_;
-  std::vector<double> prior_sigma_;  // per column, internal units; 0: no prior
+  std::vector<double> prior_sigma_;    // per column, internal units; 0: no prior
+  double loss_scale_in_sigmas_ = 0.0;  // the automatic loss scale, whitened
+  KindWeights kind_weights_;
 };
 
 }  // namespace armcal::internal

@@ -252,8 +252,10 @@ void CalibrationProblem::AddResidualBlocks(const Observations& data) {
     }
   }
   for (const SeatTouch& touch : data.seat_touches) {
-    const Eigen::Vector3d w =
-        InverseSigma(touch.sigma_mm, touch.has_sigma, options_.default_sigma_mm);
+    const Eigen::Vector3d w = InverseSigma(touch.sigma_mm, touch.has_sigma,
+                                           options_.default_seat_touch_sigma_mm > 0.0
+                                               ? options_.default_seat_touch_sigma_mm
+                                               : options_.default_sigma_mm);
     const auto seat = std::find(seat_names_.begin(), seat_names_.end(), touch.seat);
     std::vector<double*> blocks = arm;
     blocks.push_back(b[first_seat_block_ + (seat - seat_names_.begin())]);
@@ -647,9 +649,26 @@ void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
         "CalibrationProblem::SetLoss: the scale must be a finite number ≥ 0 mm" +
         io::GotValue(scale_mm));
   }
+  SetPoseLosses(type, [scale_mm](const Pose& pose) { return scale_mm * pose.inv_sigma.mean(); });
+}
+
+void CalibrationProblem::SetLossInSigmas(LossType type, double scale) {
+  if (!options_.robust_loss) {
+    throw std::logic_error("CalibrationProblem::SetLossInSigmas needs Options::robust_loss");
+  }
+  if (!(scale >= 0.0) || !std::isfinite(scale)) {
+    throw std::invalid_argument(
+        "CalibrationProblem::SetLossInSigmas: the scale must be a finite number ≥ 0" +
+        io::GotValue(scale));
+  }
+  SetPoseLosses(type, [scale](const Pose&) { return scale; });
+}
+
+void CalibrationProblem::SetPoseLosses(LossType type,
+                                       const std::function<double(const Pose&)>& scale) {
   loss_type_ = type;
   for (Pose& pose : poses_) {
-    const double a = scale_mm * pose.inv_sigma.mean();
+    const double a = scale(pose);
     ceres::LossFunction* loss = nullptr;
     if (type == LossType::kHuber) loss = new ceres::HuberLoss(a);
     if (type == LossType::kCauchy) loss = new ceres::CauchyLoss(a);
@@ -663,10 +682,12 @@ Eigen::Vector3d CalibrationProblem::PoseLoss(size_t k, double s) const {
   return rho;
 }
 
-double CalibrationProblem::MeanSigmaMm() const {
+double CalibrationProblem::MeanSigmaMm(size_t first, size_t count) const {
+  const size_t begin = std::min(first, poses_.size());
+  const size_t end = begin + std::min(count, poses_.size() - begin);
   double sum = 0.0;
-  for (const Pose& pose : poses_) sum += 1.0 / pose.inv_sigma.mean();
-  return poses_.empty() ? 1.0 : sum / poses_.size();
+  for (size_t k = begin; k < end; ++k) sum += 1.0 / poses_[k].inv_sigma.mean();
+  return end > begin ? sum / (end - begin) : 1.0;
 }
 
 ceres::Solver::Summary CalibrationProblem::Solve(const std::vector<bool>& held,

@@ -533,8 +533,24 @@ std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const 
   CalibrationOptions options = options_;
   options.near_parallel_deg = 0.0;
   options.reject_outliers = false;  // the same poses: *active_ is without those rejected
+  // The same weights too: the F test compares the two fits' whitened sums
+  // of squares, which a trial weighing the kinds again would rescale.
+  Observations weighed = *active_;
+  if (kind_weights_.on) {
+    options.sigma_by_kind = false;
+    auto state = [](auto* rows, double sigma_mm) {
+      for (auto& row : *rows) {
+        row.sigma_mm.setConstant(sigma_mm);
+        row.has_sigma = true;
+      }
+    };
+    if (kind_weights_.points) state(&weighed.points, problem_options_.default_sigma_mm);
+    if (kind_weights_.touches) {
+      state(&weighed.seat_touches, problem_options_.default_seat_touch_sigma_mm);
+    }
+  }
   const std::optional<CalibrationResult> trial =
-      Calibrate(nominal, initial, *active_, options, nullptr);
+      Calibrate(nominal, initial, weighed, options, nullptr);
   if (!trial) return std::nullopt;
   NearParallelAxes::BetaTrial t;
   const std::string name = "beta" + std::to_string(link);

@@ -1142,6 +1142,17 @@ std::string DescribeStartTest(const FitReport& fit) {
          ", " + io::FormatPValue("%.2g", fit.start_p_value);
 }
 
+std::string DescribeSigmaByKind(double points_mm, double seat_touches_mm) {
+  if (!(points_mm > 0.0) && !(seat_touches_mm > 0.0)) return "";
+  std::string out = "weighted by the σ of their own residuals:";
+  if (points_mm > 0.0) out += " reference points " + io::FormatPrintf("%.4g", points_mm) + " mm";
+  if (points_mm > 0.0 && seat_touches_mm > 0.0) out += ",";
+  if (seat_touches_mm > 0.0) {
+    out += " seat touches " + io::FormatPrintf("%.4g", seat_touches_mm) + " mm";
+  }
+  return out;
+}
+
 const char* HoldReasonName(HoldReason reason) {
   switch (reason) {
     case HoldReason::kNone:
@@ -1277,8 +1288,9 @@ std::optional<CalibrationResult> Calibrate(const ArmModel& nominal, const ArmMod
   Calibration calibration(nominal, initial, data, options, &result);
   if (!calibration.ResolveUserChoices(error) || !calibration.AnalyzeStructure(error) ||
       !calibration.AnalyzeData(error) || !calibration.SolveAndReanalyze(error) ||
-      !calibration.FreeBrokenCouplings(error) || !calibration.WeighPriors(error) ||
-      !calibration.ApplyRobustLoss(error) || !calibration.RetryReleaseRobustly(error)) {
+      !calibration.WeighKinds(error) || !calibration.FreeBrokenCouplings(error) ||
+      !calibration.WeighPriors(error) || !calibration.ApplyRobustLoss(error) ||
+      !calibration.RetryReleaseRobustly(error)) {
     return std::nullopt;
   }
   calibration.WarnOutliers();

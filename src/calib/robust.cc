@@ -25,6 +25,13 @@ constexpr size_t kMinPosesPerKind = 10;
 // Ratio of the two kinds' robust σ beyond which a warning says that their
 // stated σ weigh them wrongly: 2.7 standard errors at 10 poses each.
 constexpr double kKindSigmaRatioWarned = 2.0;
+// Each kind's σ has settled (WeighKinds) when a solve changes it by at most
+// this much: the median moves by a pose at a time, and on a fit pulled by
+// gross errors it swung by 1.5 % from solve to solve. Weights 2 % off cost
+// the estimates nothing measurable (their error is of second order).
+constexpr double kKindSigmaSettled = 0.02;
+// Solves at most while it settles: 2–3 on clean data.
+constexpr int kMaxKindSigmaIterations = 10;
 
 const SourceLocation& PoseSource(const Observations& data, size_t k, std::string* id) {
   if (k < data.points.size()) {
@@ -71,6 +78,14 @@ std::string ExpectedByChance(const RobustReport& robust) {
 }
 
 }  // namespace
+
+void Calibration::SetTheLoss(LossType type) {
+  if (options_.loss_scale_mm > 0.0) {
+    problem_->SetLoss(type, options_.loss_scale_mm);
+  } else {
+    problem_->SetLossInSigmas(type, loss_scale_in_sigmas_);
+  }
+}
 
 Eigen::VectorXd Calibration::Residuals() const {
   Eigen::VectorXd residuals;
@@ -216,8 +231,97 @@ void Calibration::SetRobustSigmas(const Observations& data, const std::vector<do
   const double mean_sigma = problem_->MeanSigmaMm();
   robust.robust_sigma_mm = RobustSigma(norms) * mean_sigma;
   const std::array<double, 2> sigma = RobustSigmaByKind(data, norms);
-  robust.robust_sigma_points_mm = JudgedByKind(data) ? sigma[0] * mean_sigma : 0.0;
-  robust.robust_sigma_seat_touches_mm = JudgedByKind(data) ? sigma[1] * mean_sigma : 0.0;
+  // Each kind in its own σ's millimetres (they differ under sigma_by_kind).
+  const size_t num_points = data.points.size();
+  robust.robust_sigma_points_mm =
+      JudgedByKind(data) ? sigma[0] * problem_->MeanSigmaMm(0, num_points) : 0.0;
+  robust.robust_sigma_seat_touches_mm =
+      JudgedByKind(data) ? sigma[1] * problem_->MeanSigmaMm(num_points) : 0.0;
+}
+
+// 4b. Rows that state no σ, with the noise unknown, share the 1 mm that σ̂
+// later scales: right only when they scatter alike and nothing else is
+// weighed against them. Reference points (a tracker, a CMM) and seat touches
+// (the arm's own probe) seldom scatter alike, and the lengths' σ_L is in mm.
+// So each such kind takes its own σ from its residuals (docs/CALIBRATION.md,
+// "Weights"): a robust σ, so that gross errors do not set it, in units of
+// the current one, until it settles.
+bool Calibration::WeighKinds(std::string* error) {
+  if (!options_.sigma_by_kind || options_.noise_mm > 0.0) return true;
+  const Observations& data = *active_;
+  auto unstated = [](const auto& rows) {
+    return !rows.empty() &&
+           std::none_of(rows.begin(), rows.end(), [](const auto& row) { return row.has_sigma; });
+  };
+  KindWeights& w = kind_weights_;
+  w.points = unstated(data.points);
+  w.touches = unstated(data.seat_touches);
+  w.apart = w.points && w.touches && JudgedByKind(data);
+  const size_t num_unstated =
+      (w.points ? data.points.size() : 0) + (w.touches ? data.seat_touches.size() : 0);
+  const bool stated_rows = !data.lengths.empty() || (!w.points && !data.points.empty()) ||
+                           (!w.touches && !data.seat_touches.empty());
+  w.on = w.apart || (stated_rows && num_unstated >= kMinPosesPerKind);
+  if (!w.on) return true;
+  const std::vector<double> before = problem_->Values();
+  if (!ReweighKinds(error)) return false;
+  if (problem_->Values() != before) {
+    if (!AnalyzeCurrent(&final_data_, error, &solution_factor_, &kept_jacobian_)) return false;
+    solution_values_ = problem_->Values();
+  }
+  Mark("σ by kind");
+  return true;
+}
+
+bool Calibration::ReweighKinds(std::string* error) {
+  const KindWeights& w = kind_weights_;
+  const Observations& data = *active_;
+  const auto kind = [&](size_t pose) { return pose < data.points.size() ? 0 : 1; };
+  const bool unstated[2] = {w.points, w.touches};
+  // In mm: the points' σ, the touches' σ (of the rows that state none).
+  std::array<double, 2> sigma = {problem_options_.default_sigma_mm,
+                                 problem_options_.default_seat_touch_sigma_mm > 0.0
+                                     ? problem_options_.default_seat_touch_sigma_mm
+                                     : problem_options_.default_sigma_mm};
+  for (int it = 0; it < kMaxKindSigmaIterations; ++it) {
+    const std::vector<double> norms = StudentizedNorms(Residuals());
+    std::vector<double> of_kind[2];
+    for (size_t k = 0; k < norms.size(); ++k) of_kind[kind(k)].push_back(norms[k]);
+    std::vector<double> pooled;
+    for (int c = 0; c < 2; ++c) {
+      if (unstated[c]) pooled.insert(pooled.end(), of_kind[c].begin(), of_kind[c].end());
+    }
+    std::array<double, 2> updated = sigma;
+    bool settled = true;
+    for (int c = 0; c < 2; ++c) {
+      if (!unstated[c]) continue;
+      const double spread = RobustSigma(w.apart ? of_kind[c] : pooled);
+      // Noise-free data: the floor.
+      updated[c] = std::clamp(sigma[c] * spread, kMinSigmaMm, kMaxSigmaMm);
+      settled &= std::abs(updated[c] - sigma[c]) <= kKindSigmaSettled * sigma[c];
+    }
+    if (settled) break;
+    const LossType loss = problem_->loss_type();
+    if (loss != LossType::kNone && options_.loss_scale_mm <= 0.0) {
+      // The automatic scale follows the whitened residuals' spread.
+      std::vector<double> reweighed = norms;
+      for (size_t k = 0; k < norms.size(); ++k) reweighed[k] *= sigma[kind(k)] / updated[kind(k)];
+      loss_scale_in_sigmas_ *= RobustSigma(reweighed) / RobustSigma(norms);
+      result_.robust.loss_scale_mm = loss_scale_in_sigmas_ * problem_->MeanSigmaMm();
+    }
+    sigma = updated;
+    problem_options_.default_sigma_mm = sigma[0];
+    problem_options_.default_seat_touch_sigma_mm = sigma[1];
+    Rebuild(data);
+    if (loss != LossType::kNone) SetTheLoss(loss);
+    if (!SolveOnce(DescribeSigmaByKind(w.points ? sigma[0] : 0.0, w.touches ? sigma[1] : 0.0),
+                   error)) {
+      return false;
+    }
+  }
+  result_.fit.sigma_points_mm = w.points ? sigma[0] : 0.0;
+  result_.fit.sigma_seat_touches_mm = w.touches ? sigma[1] : 0.0;
+  return true;
 }
 
 // Weights that put the two kinds on one scale although one scatters more
@@ -226,19 +330,25 @@ void Calibration::SetRobustSigmas(const Observations& data, const std::vector<do
 void Calibration::WarnKindsScatterApart() {
   const double points = result_.robust.robust_sigma_points_mm;
   const double seats = result_.robust.robust_sigma_seat_touches_mm;
-  if (points <= 0.0 || seats <= 0.0 ||
-      std::max(points, seats) <= kKindSigmaRatioWarned * std::min(points, seats)) {
-    return;
-  }
+  if (points <= 0.0 || seats <= 0.0) return;
+  // Each for the σ it is given: in units of its kind's mean σ.
+  const size_t num_points = active_->points.size();
+  const double ratio =
+      (seats / problem_->MeanSigmaMm(num_points)) / (points / problem_->MeanSigmaMm(0, num_points));
+  if (std::max(ratio, 1.0 / ratio) <= kKindSigmaRatioWarned) return;
   result_.warnings.push_back(
-      std::string(seats > points ? "the seat touches scatter " : "the reference points scatter ") +
-      io::FormatPrintf("%.1f", std::max(points, seats) / std::min(points, seats)) +
-      " times as much as the " + (seats > points ? "reference points" : "seat touches") +
-      " for the σ they are given (robust σ " + io::FormatPrintf("%.4g", seats) +
-      " mm of the seat touches, " + io::FormatPrintf("%.4g", points) +
+      std::string(ratio > 1.0 ? "the seat touches scatter " : "the reference points scatter ") +
+      io::FormatPrintf("%.1f", std::max(ratio, 1.0 / ratio)) + " times as much as the " +
+      (ratio > 1.0 ? "reference points" : "seat touches") + " for the σ they are given (robust σ " +
+      io::FormatPrintf("%.4g", seats) + " mm of the seat touches, " +
+      io::FormatPrintf("%.4g", points) +
       " mm of the points): those σ weigh them wrongly, and σ̂ and the covariance mix the two; "
-      "give each row its σ (column sigma or sx,sy,sz). The outlier list judges each kind by "
-      "its own");
+      "give each row its σ (column sigma or sx,sy,sz)" +
+      (options_.noise_mm > 0.0   ? ", or leave out --noise_mm and each kind is weighed by its own"
+       : !options_.sigma_by_kind ? ", or leave out --nosigma_by_kind and each kind is weighed by "
+                                   "its own"
+                                 : "") +
+      ". The outlier list judges each kind by its own");
 }
 
 std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data,
@@ -297,23 +407,28 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
   auto factor = [this](LossType loss) {
     return loss == LossType::kHuber ? options_.huber_factor : options_.cauchy_factor;
   };
-  auto solve_with = [&](LossType loss, double scale_mm) {
-    problem_->SetLoss(loss, scale_mm);
-    robust.loss_scale_mm = scale_mm;
+  // The automatic scale is a multiple of the whitened residuals' robust σ,
+  // alike for every pose in units of its own σ: a pose judged by its σ, as
+  // the outlier list judges it.
+  auto solve_with = [&](LossType loss, double scale_in_sigmas) {
+    loss_scale_in_sigmas_ = scale_in_sigmas;
+    SetTheLoss(loss);
+    robust.loss_scale_mm =
+        options_.loss_scale_mm > 0.0 ? options_.loss_scale_mm : scale_in_sigmas * mean_sigma;
     return SolveOnce(std::string(LossTypeName(loss)) + " loss, scale " +
-                         io::FormatPrintf("%.4g", scale_mm) + " mm",
+                         io::FormatPrintf("%.4g", robust.loss_scale_mm) + " mm",
                      error);
   };
   std::vector<double> norms;  // studentised, at the current values (when not empty)
   if (options_.loss != LossType::kNone && options_.loss_scale_mm > 0.0) {
     robust.scale_iterations = 1;
-    if (!solve_with(options_.loss, options_.loss_scale_mm)) return false;
+    if (!solve_with(options_.loss, 0.0)) return false;
   } else if (options_.loss != LossType::kNone) {
     norms = StudentizedNorms(Residuals());
     double sigma = RobustSigma(norms);
     for (int it = 0; it < options_.max_scale_iterations; ++it) {
       robust.scale_iterations = it + 1;
-      if (!solve_with(iterated, factor(iterated) * sigma * mean_sigma)) return false;
+      if (!solve_with(iterated, factor(iterated) * sigma)) return false;
       norms = StudentizedNorms(Residuals());
       const double updated = RobustSigma(norms);
       const bool settled = std::abs(updated - sigma) <= 0.01 * sigma;
@@ -321,7 +436,7 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
       if (settled) break;
     }
     if (iterated != options_.loss) {
-      if (!solve_with(options_.loss, factor(options_.loss) * sigma * mean_sigma)) return false;
+      if (!solve_with(options_.loss, factor(options_.loss) * sigma)) return false;
       norms.clear();  // of Huber's solution
     }
   }
@@ -334,6 +449,12 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
       data_.num_poses() * ChiSquareUpperTail(options_.outlier_sigma * options_.outlier_sigma, 3.0);
   if (options_.reject_outliers && !robust.outliers.empty()) {
     if (!RejectOutliers(error)) return false;
+  }
+  // The kinds' σ came from the least-squares fit of every pose, which gross
+  // errors pull; the loss, or the rejection, leaves them out.
+  if (kind_weights_.on && (options_.loss != LossType::kNone || robust.num_rejected > 0)) {
+    if (!ReweighKinds(error)) return false;
+    ListOutliersAgain();
   }
   // The loss, or the rejection, moved the estimates: the identifiability
   // (rank, singular values, the couplings' coefficients) is reported where
@@ -476,7 +597,7 @@ bool Calibration::RejectOutliers(std::string* error) {
     kept_data_ = std::move(next);
     original = std::move(next_original);
     Rebuild(kept_data_);
-    if (options_.loss != LossType::kNone) problem_->SetLoss(options_.loss, robust.loss_scale_mm);
+    if (options_.loss != LossType::kNone) SetTheLoss(options_.loss);
     IdentifiabilityAnalysis after;
     if (!AnalyzeCurrent(&after, error)) return false;
     if (WithoutPrior(Minus(free_now, SelectIndependent(after, free_now))).size() >

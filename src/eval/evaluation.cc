@@ -41,18 +41,34 @@ struct ValidationSigmas {
   std::string in_words;      // "0.0091 mm per axis, the identification's sigma_mm", …
 };
 
+// The identification's σ of rows like these: its own kind's where it
+// estimated one (FitReport::sigma_points_mm, sigma_seat_touches_mm).
+std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
+                                                   const ReferencePoint*) {
+  if (result.fit.sigma_points_mm > 0.0) return {result.fit.sigma_points_mm, "sigma_points_mm"};
+  return {result.fit.sigma_mm, "sigma_mm"};
+}
+std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
+                                                   const SeatTouch*) {
+  if (result.fit.sigma_seat_touches_mm > 0.0) {
+    return {result.fit.sigma_seat_touches_mm, "sigma_seat_touches_mm"};
+  }
+  return {result.fit.sigma_mm, "sigma_mm"};
+}
+
 template <typename Row>
 ValidationSigmas SigmasOf(const EvaluationOptions& options, const CalibrationResult& result,
                           const std::vector<Row>& rows) {
   const bool stated = options.noise_mm > 0.0;
-  const double sigma = stated ? options.noise_mm : result.fit.sigma_mm;
+  const auto [identified, key] = IdentificationSigma(result, static_cast<const Row*>(nullptr));
+  const double sigma = stated ? options.noise_mm : identified;
   ValidationSigmas out;
   size_t with_columns = 0;
   for (const Row& row : rows) {
     with_columns += row.has_sigma;
     out.per_row.push_back(row.has_sigma ? row.sigma_mm : Eigen::Vector3d::Constant(sigma));
   }
-  const std::string fallback = stated ? "--noise_mm" : "the identification's sigma_mm";
+  const std::string fallback = stated ? "--noise_mm" : "the identification's " + key;
   const bool all = with_columns == rows.size();
   out.fallback_mm = all ? NAN : sigma;
   out.from = all                ? "the validation's sigma columns"

@@ -166,6 +166,11 @@ void IdentificationLines(std::ostream& out, const CalibrationResult& r) {
   }
   out << "Fit: " << r.fit.num_poses << " poses, RMS " << F("%.4f", r.fit.rms_mm)
       << " mm per coordinate, σ̂ " << F("%.4f", r.fit.sigma_mm) << " mm\n";
+  if (const std::string by_kind =
+          DescribeSigmaByKind(r.fit.sigma_points_mm, r.fit.sigma_seat_touches_mm);
+      !by_kind.empty()) {
+    out << "Weights: " << by_kind << "\n";
+  }
   if (r.fit.start_tested) {
     out << "Corrections against noise: " << DescribeStartTest(r.fit)
         << (r.fit.start_contradicted ? " (the data contradict the starting model)"

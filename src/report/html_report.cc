@@ -599,6 +599,11 @@ void SummarySection(std::ostream& out, const CalibrationReport& report, const Sh
   out << "<tr><td>fit</td><td>RMS " << F("%.4f", r.fit.rms_mm) << " mm per coordinate, σ̂ "
       << F("%.4f", r.fit.sigma_mm) << " mm on " << F("%.4g", r.fit.inlier_dof)
       << " degrees of freedom</td></tr>";
+  if (const std::string by_kind =
+          DescribeSigmaByKind(r.fit.sigma_points_mm, r.fit.sigma_seat_touches_mm);
+      !by_kind.empty()) {
+    out << "<tr><td>weights</td><td>" << Escape(by_kind) << "</td></tr>";
+  }
   if (r.fit.start_tested) {
     out << "<tr><td>corrections against noise</td><td>"
         << (r.fit.start_contradicted ? "<span>" : "<span class=\"warn\">")

@@ -772,7 +772,13 @@ TEST(Apps, ValidationBySeatTouches) {
               1e-12);
   EXPECT_GT(check["effective_dof"].get<double>(), 50.0);
   EXPECT_GT(check["p_value"].get<double>(), 0.01);
-  EXPECT_EQ(check["measurement_sigma_from"], "the identification's sigma_mm");
+  // The touches' own σ, weighed against the lengths' (sigma_by_kind).
+  EXPECT_EQ(check["measurement_sigma_from"], "the identification's sigma_seat_touches_mm");
+  EXPECT_GT(json["fit"]["sigma_seat_touches_mm"].get<double>(), 0.0);
+  EXPECT_TRUE(json["fit"]["sigma_points_mm"].is_null());
+  EXPECT_NE(run.out.find("Weights: weighted by the σ of their own residuals: seat touches "),
+            std::string::npos)
+      << run.out;
   EXPECT_NE(run.out.find("Validation SPAT (deviation from each seat's mean point, mm)"),
             std::string::npos);
   EXPECT_NE(run.out.find("Validation SPAT against prediction: 2·RMS "), std::string::npos)

@@ -171,6 +171,16 @@ TEST(CalibrationProblem, SolveRefusesWhatCeresWouldAbortOn) {
   EXPECT_THROW(lossy.SetLoss(LossType::kHuber, -1.0), std::invalid_argument);
   lossy.SetLoss(LossType::kHuber, 0.0);  // the automatic scale of data that fit exactly
   lossy.SetLoss(LossType::kNone, 0.0);   // no scale needed
+  EXPECT_THROW(lossy.SetLossInSigmas(LossType::kHuber, -1.0), std::invalid_argument);
+  EXPECT_THROW(problem.SetLossInSigmas(LossType::kHuber, 1.0), std::logic_error);
+  // In units of each pose's own σ (these differ: 1 mm, and 0.5, 1, 2 mm per
+  // axis): Huber's ρ′ leaves 1 at s = a² for every pose. In mm it leaves 1
+  // where a / σ does.
+  lossy.SetLossInSigmas(LossType::kHuber, 2.0);
+  for (int k = 0; k < lossy.num_poses(); ++k) {
+    EXPECT_EQ(lossy.PoseLoss(k, 3.99)[1], 1.0) << k;
+    EXPECT_LT(lossy.PoseLoss(k, 4.01)[1], 1.0) << k;
+  }
   solver.linear_solver_type = ceres::CGNR;
   solver.preconditioner_type = ceres::CLUSTER_JACOBI;
   const ceres::Solver::Summary refused = problem.Solve(held, solver);

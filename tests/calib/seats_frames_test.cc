@@ -99,10 +99,12 @@ TEST(Seats, OneLengthRestoresTheScale) {
   EXPECT_EQ(r->identifiability.structural_rank, 34 - 4);
   EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
-  // The seats' coordinates share the base's placement: their σ inflation is
-  // far above the arm's, and they are never named as weakly determined.
+  // The seats' coordinates share the base's placement: their σ inflation
+  // passes a strict limit (2.0 here; 214 when the 0.001 mm length, weighed
+  // against touches of 1 mm before σ̂, was all but exact: --nosigma_by_kind),
+  // and they are never named as weakly determined.
   CalibrationOptions strict;
-  strict.sigma_inflation_limit = 50.0;
+  strict.sigma_inflation_limit = 1.5;
   const auto s = Calibrate(Nominal(), Nominal(), data, strict, &error);
   ASSERT_TRUE(s) << error;
   double seat_inflation = 0.0;
@@ -227,8 +229,12 @@ TEST(Seats, RankAboveTheStructuralComesFromTheResiduals) {
     Observations data = Simulate(o);
     AddLength(&data, "A", "B", 0.001);
     AddLength(&data, "B", "C", 0.001);
+    // One weight for every touch: weighed by their own σ, the touches'
+    // rows would shrink with the noise, and the residuals' share with them.
+    CalibrationOptions one_sigma;
+    one_sigma.sigma_by_kind = false;
     std::string error;
-    const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+    const auto r = Calibrate(Nominal(), Nominal(), data, one_sigma, &error);
     ASSERT_TRUE(r) << error;
     const IdentifiabilityReport& id = r->identifiability;
     EXPECT_EQ(id.structural_rank, 30);
@@ -578,7 +584,11 @@ joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170]]
   ASSERT_NE(theta1, nullptr);
   EXPECT_EQ(theta1->status, ParameterStatus::kFixedCoupled);
   EXPECT_NEAR(theta1->estimate, 28.2012, 1e-9);
-  EXPECT_EQ(r->summary.passes.size(), 1u);  // held from the start
+  // Held from the start: one solve, and one more weighing the touches by
+  // their own σ against the lengths'.
+  ASSERT_EQ(r->summary.passes.size(), 2u);
+  EXPECT_EQ(r->summary.passes[1].reason.rfind("weighted by the σ of their own residuals", 0), 0u);
+  for (const SolvePass& pass : r->summary.passes) EXPECT_EQ(pass.held, r->summary.passes[0].held);
   for (const std::string& w : r->warnings) {
     EXPECT_EQ(w.find("the structure at the solution couples"), std::string::npos) << w;
   }
@@ -1153,8 +1163,8 @@ TEST(Mixed, SeatsReferencePointsAndLengthsInOneSolve) {
 // judged both by their pooled robust σ: it listed the noisier touches
 // wholesale, and --reject_outliers stripped them round by round until the
 // rest no longer determined the arm (80 of 155 poses on a random 7-joint
-// arm). Each kind is now judged by its own scatter, and a warning names
-// the two σ.
+// arm). Each kind is now judged by its own scatter; weighed with one σ
+// (sigma_by_kind off), a warning names the two σ.
 TEST(Mixed, TouchesNoisierThanThePointsAreJudgedByTheirOwnScatter) {
   Observations data = SeatData(0.04, 11);
   data.points = ReferenceData(60, 0.005, 12).points;
@@ -1170,6 +1180,7 @@ TEST(Mixed, TouchesNoisierThanThePointsAreJudgedByTheirOwnScatter) {
   }
   CalibrationOptions reject;
   reject.reject_outliers = true;
+  reject.sigma_by_kind = false;
   std::string error;
   const auto r = Calibrate(Nominal(), Nominal(), data, reject, &error);
   ASSERT_TRUE(r) << error;
@@ -1184,10 +1195,38 @@ TEST(Mixed, TouchesNoisierThanThePointsAreJudgedByTheirOwnScatter) {
   std::printf("robust σ of the points %.4f mm, of the touches %.4f mm\n",
               r->robust.robust_sigma_points_mm, r->robust.robust_sigma_seat_touches_mm);
   int warned = 0;
-  for (const std::string& w : r->warnings) warned += w.rfind("the seat touches scatter ", 0) == 0;
+  for (const std::string& w : r->warnings) {
+    if (w.rfind("the seat touches scatter ", 0) != 0) continue;
+    ++warned;
+    EXPECT_NE(w.find("or leave out --nosigma_by_kind and each kind is weighed by its own"),
+              std::string::npos)
+        << w;
+  }
   EXPECT_EQ(warned, 1);
   const Observations valid = ReferenceData(200, 0.0, 13);
-  EXPECT_LT(ComputeErrorStatistics(PositionErrors(r->model, valid.points)).rms_3d, 0.02);
+  const double one_sigma_error =
+      ComputeErrorStatistics(PositionErrors(r->model, valid.points)).rms_3d;
+  EXPECT_LT(one_sigma_error, 0.02);
+
+  // Each kind weighed by its own σ (the default): the same outliers, the two
+  // σ found, no warning, and a better arm.
+  reject.sigma_by_kind = true;
+  const auto by_kind = Calibrate(Nominal(), Nominal(), data, reject, &error);
+  ASSERT_TRUE(by_kind) << error;
+  rejected.clear();
+  for (const OutlierReport& o : by_kind->robust.outliers) rejected.insert(o.id);
+  EXPECT_EQ(rejected, corrupted);
+  EXPECT_NEAR(by_kind->fit.sigma_points_mm, 0.005, 0.0015);
+  EXPECT_NEAR(by_kind->fit.sigma_seat_touches_mm, 0.04, 0.012);
+  EXPECT_NEAR(by_kind->robust.robust_sigma_points_mm, 0.005, 0.0015);
+  for (const std::string& w : by_kind->warnings) {
+    EXPECT_EQ(w.find("scatter"), std::string::npos) << w;
+  }
+  const double by_kind_error =
+      ComputeErrorStatistics(PositionErrors(by_kind->model, valid.points)).rms_3d;
+  std::printf("validation 3-D RMS %.4f mm with one σ, %.4f mm by kind\n", one_sigma_error,
+              by_kind_error);
+  EXPECT_LT(by_kind_error, 0.8 * one_sigma_error);
 
   // Both kinds at one σ: no warning.
   Observations alike = SeatData(0.01, 11);
@@ -1196,6 +1235,87 @@ TEST(Mixed, TouchesNoisierThanThePointsAreJudgedByTheirOwnScatter) {
   ASSERT_TRUE(same) << error;
   EXPECT_GT(same->robust.robust_sigma_points_mm, 0.0);
   for (const std::string& w : same->warnings) EXPECT_EQ(w.find("scatter"), std::string::npos) << w;
+}
+
+// Reference points and touches that state no σ each take the σ of their
+// own residuals; the calibration is then the one with those σ stated in
+// sigma columns. Points alone are left as they were; noise-free touches
+// settle at the floor; a stated σ, or --noise_mm, is not replaced.
+TEST(Mixed, EachKindIsWeighedByTheSigmaOfItsOwnResiduals) {
+  Observations data = SeatData(0.05, 11);
+  data.points = ReferenceData(60, 0.01, 12).points;
+  AddLength(&data, "A", "C", 0.001);
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_NEAR(r->fit.sigma_points_mm, 0.01, 0.002);
+  EXPECT_NEAR(r->fit.sigma_seat_touches_mm, 0.05, 0.01);
+  EXPECT_LE(r->summary.passes.size(), 5u);
+  EXPECT_NEAR(r->fit.variance_factor, 1.0, 0.2);
+  Observations stated = data;
+  for (ReferencePoint& p : stated.points) {
+    p.sigma_mm.setConstant(r->fit.sigma_points_mm);
+    p.has_sigma = true;
+  }
+  for (SeatTouch& t : stated.seat_touches) {
+    t.sigma_mm.setConstant(r->fit.sigma_seat_touches_mm);
+    t.has_sigma = true;
+  }
+  const auto s = Calibrate(Nominal(), Nominal(), stated, {}, &error);
+  ASSERT_TRUE(s) << error;
+  EXPECT_EQ(s->fit.sigma_points_mm, 0.0);  // stated: not replaced
+  EXPECT_EQ(s->summary.passes.size(), 1u);
+  ASSERT_EQ(r->parameters.size(), s->parameters.size());
+  for (size_t k = 0; k < r->parameters.size(); ++k) {
+    const ParameterEstimate& a = r->parameters[k];
+    const ParameterEstimate& b = s->parameters[k];
+    EXPECT_NEAR(a.estimate, b.estimate, 1e-6) << a.name;
+    EXPECT_NEAR(*a.stddev, *b.stddev, 1e-6 * std::max(1e-9, *b.stddev)) << a.name;
+  }
+  // One σ for all: a worse arm, and the covariance mixes the two.
+  CalibrationOptions one_sigma;
+  one_sigma.sigma_by_kind = false;
+  const auto o = Calibrate(Nominal(), Nominal(), data, one_sigma, &error);
+  ASSERT_TRUE(o) << error;
+  EXPECT_EQ(o->fit.sigma_points_mm, 0.0);
+  const Observations valid = ReferenceData(200, 0.0, 13);
+  const double by_kind = ComputeErrorStatistics(PositionErrors(r->model, valid.points)).rms_3d;
+  const double alike = ComputeErrorStatistics(PositionErrors(o->model, valid.points)).rms_3d;
+  std::printf("validation 3-D RMS %.4f mm by kind, %.4f mm with one σ\n", by_kind, alike);
+  EXPECT_LT(by_kind, 0.8 * alike);
+  // --noise_mm: known, one σ.
+  CalibrationOptions known;
+  known.noise_mm = 0.02;
+  const auto k = Calibrate(Nominal(), Nominal(), data, known, &error);
+  ASSERT_TRUE(k) << error;
+  EXPECT_EQ(k->fit.sigma_points_mm, 0.0);
+  EXPECT_EQ(k->fit.sigma_seat_touches_mm, 0.0);
+  // Points alone: nothing to weigh them against.
+  Observations points;
+  points.num_joints = data.num_joints;
+  points.points = data.points;
+  const auto p = Calibrate(Nominal(), Nominal(), points, {}, &error);
+  ASSERT_TRUE(p) << error;
+  EXPECT_EQ(p->fit.sigma_points_mm, 0.0);
+  EXPECT_EQ(p->summary.passes.size(), 1u);
+  // Noise-free touches and lengths: σ settles at what rounding leaves, and
+  // the solves stop.
+  sim::SimulationOptions exact;
+  exact.num_poses = 0;
+  exact.seats = kSeats;
+  exact.touches_per_seat = 20;
+  exact.seed = 21;
+  Observations touches = Simulate(exact);
+  AddLength(&touches, "A", "B", 0.001);
+  AddLength(&touches, "B", "C", 0.001);
+  const auto t = Calibrate(Nominal(), Nominal(), touches, {}, &error);
+  ASSERT_TRUE(t) << error;
+  EXPECT_GE(t->fit.sigma_seat_touches_mm, kMinSigmaMm);
+  EXPECT_LT(t->fit.sigma_seat_touches_mm, 1e-4);
+  EXPECT_LE(t->summary.passes.size(), 4u);
+  std::printf("noise-free touches: σ %.3g mm after %zu solves\n", t->fit.sigma_seat_touches_mm,
+              t->summary.passes.size());
+  EXPECT_EQ(t->fit.sigma_points_mm, 0.0);
 }
 
 // Rejecting every touch of a seat would leave its three coordinates with

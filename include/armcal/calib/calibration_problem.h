@@ -43,6 +43,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <cstdint>
 #include <functional>
 #include <map>
 #include <memory>
@@ -128,8 +129,10 @@ class CalibrationProblem {
     // Make probe_x and probe_y counted parameters (they are constants of the
     // model otherwise).
     bool count_probe_xy = false;
-    // σ (mm) of the rows that do not give one in the file.
+    // σ (mm) of the rows that do not give one in the file; of the seat
+    // touches, default_seat_touch_sigma_mm when > 0.
     double default_sigma_mm = 1.0;
+    double default_seat_touch_sigma_mm = 0.0;
     // Reference points are in an instrument frame whose transform is
     // estimated (base_*), starting from `initial_frame`.
     bool estimate_base_frame = false;
@@ -235,13 +238,18 @@ class CalibrationProblem {
   /// std::invalid_argument), converted per pose to whitened units by that
   /// pose's mean 1/σ. kNone removes it.
   void SetLoss(LossType type, double scale_mm);
+  /// The same with a in units of each pose's own σ (a whitened norm, alike
+  /// for every pose): the scale a spread of whitened residuals gives.
+  void SetLossInSigmas(LossType type, double scale);
   LossType loss_type() const { return loss_type_; }
   /// ρ(s), ρ′(s), ρ″(s) of pose k's loss at s, the squared norm of its
   /// whitened residuals ({s, 1, 0} without a loss).
   Eigen::Vector3d PoseLoss(size_t k, double s) const;
 
-  /// Mean over poses of the per-axis mean σ (mm): converts whitened norms to mm.
-  double MeanSigmaMm() const;
+  /// Mean over poses of the per-axis mean σ (mm): converts whitened norms to
+  /// mm; over poses [first, first + count) of the poses' order (points, then
+  /// seat touches) when given.
+  double MeanSigmaMm(size_t first = 0, size_t count = SIZE_MAX) const;
 
   /// Adds the priors: one residual block per parameter block with a prior,
   /// w ⊙ (x − center) over the block's coordinates (w = 1/σ, 0 where there
@@ -290,6 +298,8 @@ class CalibrationProblem {
     Eigen::Vector3d inv_sigma;
     ceres::LossFunctionWrapper* loss = nullptr;  // in loss_functions_
   };
+  // Each pose's loss of `type` with a = scale(pose), whitened.
+  void SetPoseLosses(LossType type, const std::function<double(const Pose&)>& scale);
   void AddBlocks(const ArmModel& model, const Observations& data);
   void AddEntries();
   void AddResidualBlocks(const Observations& data);

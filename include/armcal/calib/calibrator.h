@@ -86,6 +86,16 @@ struct CalibrationOptions {
   // Known measurement σ (mm) for rows without one; <= 0: unknown, estimated
   // from the residuals. When known, the covariance is not rescaled.
   double noise_mm = 0.0;
+  // With the noise unknown, rows that state no σ take their kind's own,
+  // estimated from its residuals (the robust σ of their studentised norms,
+  // re-estimated after each solve until it settles to 2 %): the reference
+  // points' and the seat touches' each when both kinds have 10 poses or more,
+  // else one for all such poses. It runs where weights must be balanced: both
+  // kinds present, or lengths (whose σ_L is stated in mm). The solution and
+  // its covariance then weigh each kind, and the lengths, by what they
+  // scatter (FitReport::sigma_points_mm, sigma_seat_touches_mm). false: every
+  // such row at one σ, 1 mm before σ̂ scales them.
+  bool sigma_by_kind = true;
   // Priors (maximum a posteriori; docs/CALIBRATION.md): the nominal model's
   // `prior:` unless use_model_prior is false, with its default σ of every
   // length (d, a, l, and probe_x, probe_y when freed; mm) and every angle
@@ -428,6 +438,12 @@ struct FitReport {
   // (by 0.57 % for k = 4, which the χ² test of 20,000 poses detects).
   double trim_consistency = 1.0;
   double sigma_mm = 0.0;  // √(Σ e² / (trim_consistency · inlier_dof)), unweighted, inliers
+  // The σ (mm) the solve gave the reference points and the seat touches that
+  // state none, estimated from their own residuals
+  // (CalibrationOptions::sigma_by_kind); 0 for a kind absent, stated or not
+  // so estimated. Both alike when the two were estimated together.
+  double sigma_points_mm = 0.0;
+  double sigma_seat_touches_mm = 0.0;
   // Σ r² / trim_consistency / inlier_dof of the whitened residuals (lengths
   // not divided: they are never left out).
   double variance_factor = 0.0;
@@ -466,6 +482,11 @@ struct FitReport {
 /// The start test in words, for warnings and reports: "Wald test, F = 1.02
 /// on 23 and 127 degrees of freedom, p = 0.44" (χ² with the noise known).
 std::string DescribeStartTest(const FitReport& fit);
+
+/// The σ that CalibrationOptions::sigma_by_kind gave each kind, in words:
+/// "weighted by the σ of their own residuals: reference points 0.0201 mm,
+/// seat touches 0.0794 mm"; "" when neither is > 0.
+std::string DescribeSigmaByKind(double points_mm, double seat_touches_mm);
 
 /// A pose whose studentised residual norm exceeds outlier_sigma robust
 /// standard deviations.
