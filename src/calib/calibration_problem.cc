@@ -640,35 +640,30 @@ std::vector<Eigen::Vector3d> CalibrationProblem::PoseErrors(
 }
 
 void CalibrationProblem::SetLoss(LossType type, double scale_mm) {
-  if (!options_.robust_loss) {
-    throw std::logic_error("CalibrationProblem::SetLoss needs Options::robust_loss");
-  }
-  // 0 is taken: the automatic scale of data that fit exactly.
-  if (!(scale_mm >= 0.0) || !std::isfinite(scale_mm)) {
-    throw std::invalid_argument(
-        "CalibrationProblem::SetLoss: the scale must be a finite number ≥ 0 mm" +
-        io::GotValue(scale_mm));
-  }
-  SetPoseLosses(type, [scale_mm](const Pose& pose) { return scale_mm * pose.inv_sigma.mean(); });
+  SetPoseLosses(type, scale_mm, "SetLoss", " mm",
+                [scale_mm](const Pose& pose) { return scale_mm * pose.inv_sigma.mean(); });
 }
 
 void CalibrationProblem::SetLossInSigmas(LossType type, double scale) {
-  if (!options_.robust_loss) {
-    throw std::logic_error("CalibrationProblem::SetLossInSigmas needs Options::robust_loss");
-  }
-  if (!(scale >= 0.0) || !std::isfinite(scale)) {
-    throw std::invalid_argument(
-        "CalibrationProblem::SetLossInSigmas: the scale must be a finite number ≥ 0" +
-        io::GotValue(scale));
-  }
-  SetPoseLosses(type, [scale](const Pose&) { return scale; });
+  SetPoseLosses(type, scale, "SetLossInSigmas", "", [scale](const Pose&) { return scale; });
 }
 
-void CalibrationProblem::SetPoseLosses(LossType type,
-                                       const std::function<double(const Pose&)>& scale) {
+void CalibrationProblem::SetPoseLosses(LossType type, double scale, const char* function,
+                                       const char* unit,
+                                       const std::function<double(const Pose&)>& pose_scale) {
+  if (!options_.robust_loss) {
+    throw std::logic_error(std::string("CalibrationProblem::") + function +
+                           " needs Options::robust_loss");
+  }
+  // 0 is taken: the automatic scale of data that fit exactly.
+  if (!(scale >= 0.0) || !std::isfinite(scale)) {
+    throw std::invalid_argument(std::string("CalibrationProblem::") + function +
+                                ": the scale must be a finite number ≥ 0" + unit +
+                                io::GotValue(scale));
+  }
   loss_type_ = type;
   for (Pose& pose : poses_) {
-    const double a = scale(pose);
+    const double a = pose_scale(pose);
     ceres::LossFunction* loss = nullptr;
     if (type == LossType::kHuber) loss = new ceres::HuberLoss(a);
     if (type == LossType::kCauchy) loss = new ceres::CauchyLoss(a);

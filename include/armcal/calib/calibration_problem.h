@@ -298,8 +298,10 @@ class CalibrationProblem {
     Eigen::Vector3d inv_sigma;
     ceres::LossFunctionWrapper* loss = nullptr;  // in loss_functions_
   };
-  // Each pose's loss of `type` with a = scale(pose), whitened.
-  void SetPoseLosses(LossType type, const std::function<double(const Pose&)>& scale);
+  // Each pose's loss of `type` with a = pose_scale(pose), whitened; for
+  // SetLoss and SetLossInSigmas (`function`), which check `scale` (in `unit`).
+  void SetPoseLosses(LossType type, double scale, const char* function, const char* unit,
+                     const std::function<double(const Pose&)>& pose_scale);
   void AddBlocks(const ArmModel& model, const Observations& data);
   void AddEntries();
   void AddResidualBlocks(const Observations& data);
