@@ -217,6 +217,63 @@ TEST(Beta, PlainDhOnTheSameDataIsToldAboutTheNearlyParallelAxes) {
   EXPECT_TRUE(seed->identifiability.near_parallel.empty());
 }
 
+// Reference points and noisier seat touches, neither with a σ: the trial of
+// beta is solved at the weights the calibration gave each kind, so that its
+// F test compares like with like; it gives what the same data with those σ
+// stated give. (Weighing the kinds again, the trial's whitened squares
+// would come out near its degrees of freedom whatever the tilt.)
+TEST(Beta, TheTrialWeighsEachKindAsTheCalibrationDid) {
+  ArmModel plain = Industrial();
+  plain.links[1].has_beta = false;
+  const ArmModel& truth = Beta().truth;
+  sim::SimulationOptions o;
+  o.num_poses = 0;
+  sim::Rng rng(31);
+  for (int s = 0; s < 3; ++s) {
+    Eigen::VectorXd q(truth.num_joints());
+    for (int j = 0; j < q.size(); ++j) q[j] = DegToRad(rng.Uniform(-40.0, 40.0));
+    o.seats["S" + std::to_string(s)] = ProbePosition(truth, q.data());
+  }
+  o.touches_per_seat = 15;
+  o.touch_noise_mm = 0.2;
+  o.seed = 32;
+  Observations data = testing::SimulateObservations(truth, o);
+  data.points = Beta().ident.points;
+  data.lengths = {testing::BallBar(o.seats, "S0", "S1", 0.001)};
+  std::string error;
+  const auto r = Calibrate(plain, plain, data, {}, &error);
+  ASSERT_TRUE(r) << error;
+  // The points' σ holds the tilt the model misses (0.16 mm against their
+  // noise of 0.05 mm); the touches' is their noise, 0.2 mm.
+  EXPECT_GT(r->fit.sigma_points_mm, 0.05);
+  EXPECT_NEAR(r->fit.sigma_seat_touches_mm, 0.2, 0.05);
+  std::printf("σ by kind: points %.4f mm, touches %.4f mm\n", r->fit.sigma_points_mm,
+              r->fit.sigma_seat_touches_mm);
+  ASSERT_EQ(r->identifiability.near_parallel.size(), 1u);
+  const auto& t = r->identifiability.near_parallel[0].with_beta;
+  ASSERT_TRUE(t);
+  EXPECT_TRUE(t->tilt_shown);
+  EXPECT_LT(t->p_value, 1e-10);
+  Observations stated = data;
+  for (ReferencePoint& p : stated.points) {
+    p.sigma_mm.setConstant(r->fit.sigma_points_mm);
+    p.has_sigma = true;
+  }
+  for (SeatTouch& touch : stated.seat_touches) {
+    touch.sigma_mm.setConstant(r->fit.sigma_seat_touches_mm);
+    touch.has_sigma = true;
+  }
+  const auto s = Calibrate(plain, plain, stated, {}, &error);
+  ASSERT_TRUE(s) << error;
+  ASSERT_EQ(s->identifiability.near_parallel.size(), 1u);
+  const auto& u = s->identifiability.near_parallel[0].with_beta;
+  ASSERT_TRUE(u);
+  std::printf("F of the trial: %.6g by kind, %.6g with the σ stated\n", t->f_statistic,
+              u->f_statistic);
+  EXPECT_NEAR(t->f_statistic, u->f_statistic, 1e-6 * u->f_statistic);
+  EXPECT_NEAR(t->beta_deg, u->beta_deg, 1e-9);
+}
+
 // Where the truth's axes are parallel but for their twist (beta 0), the
 // trial's test has its null distribution: over 100 simulated arms, p < 0.05
 // about 5 times in 100. Without a loss that is the nested models' F test;
