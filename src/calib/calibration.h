@@ -198,6 +198,12 @@ class Calibration {
   std::vector<double> StudentizedNorms(const Eigen::VectorXd& residuals);
   // Robust σ of the whitened residuals: median studentised norm / 1.538.
   static double RobustSigma(std::vector<double> studentized);
+  // σ of the whitened residuals from the mean square of the studentised
+  // norms within outlier_sigma robust σ, over 3 and the trim's consistency
+  // factor (FitReport::trim_consistency): as efficient as least squares on
+  // clean poses (the median's σ scatters 1.4 times as much at 60 poses), as
+  // robust as the outlier list.
+  double InlierSigma(const std::vector<double>& studentized) const;
   // The robust σ of the reference points and of the seat touches, each of
   // its own poses when both kinds have kMinPosesPerKind, else both pooled.
   static std::array<double, 2> RobustSigmaByKind(const Observations& data,

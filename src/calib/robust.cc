@@ -26,9 +26,10 @@ constexpr size_t kMinPosesPerKind = 10;
 // stated σ weigh them wrongly: 2.7 standard errors at 10 poses each.
 constexpr double kKindSigmaRatioWarned = 2.0;
 // Each kind's σ has settled (WeighKinds) when a solve changes it by at most
-// this much: the median moves by a pose at a time, and on a fit pulled by
-// gross errors it swung by 1.5 % from solve to solve. Weights 2 % off cost
-// the estimates nothing measurable (their error is of second order).
+// this much, or brings it back within this much of where it was before the
+// last solve: on a fit pulled by gross errors a pose near the trim goes in
+// and out, and σ swung by 3 % from solve to solve. Weights 2 % off cost the
+// estimates nothing measurable (their error is of second order).
 constexpr double kKindSigmaSettled = 0.02;
 // Solves at most while it settles: 2–3 on clean data.
 constexpr int kMaxKindSigmaIterations = 10;
@@ -239,13 +240,29 @@ void Calibration::SetRobustSigmas(const Observations& data, const std::vector<do
       JudgedByKind(data) ? sigma[1] * problem_->MeanSigmaMm(num_points) : 0.0;
 }
 
+double Calibration::InlierSigma(const std::vector<double>& studentized) const {
+  const double robust = RobustSigma(studentized);
+  const double k = options_.outlier_sigma;
+  double sum = 0.0;
+  int count = 0;
+  for (double norm : studentized) {
+    if (norm > k * robust) continue;
+    sum += norm * norm;
+    ++count;
+  }
+  const double trim = ChiSquareLowerTail(k * k, 5) / ChiSquareLowerTail(k * k, 3);
+  if (count == 0 || !(trim > 0.0 && trim <= 1.0)) return robust;
+  return std::sqrt(sum / (3.0 * count * trim));
+}
+
 // 4b. Rows that state no σ, with the noise unknown, share the 1 mm that σ̂
 // later scales: right only when they scatter alike and nothing else is
 // weighed against them. Reference points (a tracker, a CMM) and seat touches
 // (the arm's own probe) seldom scatter alike, and the lengths' σ_L is in mm.
 // So each such kind takes its own σ from its residuals (docs/CALIBRATION.md,
-// "Weights"): a robust σ, so that gross errors do not set it, in units of
-// the current one, until it settles.
+// "Weights"): the σ of the poses the outlier list would keep (InlierSigma),
+// so that gross errors do not set it, in units of the current one, until it
+// settles.
 bool Calibration::WeighKinds(std::string* error) {
   if (!options_.sigma_by_kind || options_.noise_mm > 0.0) return true;
   const Observations& data = *active_;
@@ -283,6 +300,7 @@ bool Calibration::ReweighKinds(std::string* error) {
                                  problem_options_.default_seat_touch_sigma_mm > 0.0
                                      ? problem_options_.default_seat_touch_sigma_mm
                                      : problem_options_.default_sigma_mm};
+  std::array<double, 2> previous = sigma;  // before the last solve
   for (int it = 0; it < kMaxKindSigmaIterations; ++it) {
     const std::vector<double> norms = StudentizedNorms(Residuals());
     std::vector<double> of_kind[2];
@@ -292,15 +310,17 @@ bool Calibration::ReweighKinds(std::string* error) {
       if (unstated[c]) pooled.insert(pooled.end(), of_kind[c].begin(), of_kind[c].end());
     }
     std::array<double, 2> updated = sigma;
-    bool settled = true;
+    bool settled = true, cycled = it > 0;
     for (int c = 0; c < 2; ++c) {
       if (!unstated[c]) continue;
-      const double spread = RobustSigma(w.apart ? of_kind[c] : pooled);
+      const double spread = InlierSigma(w.apart ? of_kind[c] : pooled);
       // Noise-free data: the floor.
       updated[c] = std::clamp(sigma[c] * spread, kMinSigmaMm, kMaxSigmaMm);
       settled &= std::abs(updated[c] - sigma[c]) <= kKindSigmaSettled * sigma[c];
+      cycled &= std::abs(updated[c] - previous[c]) <= kKindSigmaSettled * previous[c];
     }
-    if (settled) break;
+    if (settled || cycled) break;
+    previous = sigma;
     const LossType loss = problem_->loss_type();
     if (loss != LossType::kNone && options_.loss_scale_mm <= 0.0) {
       // The automatic scale follows the whitened residuals' spread.

@@ -243,7 +243,7 @@ TEST(Beta, TheTrialWeighsEachKindAsTheCalibrationDid) {
   std::string error;
   const auto r = Calibrate(plain, plain, data, {}, &error);
   ASSERT_TRUE(r) << error;
-  // The points' σ holds the tilt the model misses (0.16 mm against their
+  // The points' σ holds the tilt the model misses (0.18 mm against their
   // noise of 0.05 mm); the touches' is their noise, 0.2 mm.
   EXPECT_GT(r->fit.sigma_points_mm, 0.05);
   EXPECT_NEAR(r->fit.sigma_seat_touches_mm, 0.2, 0.05);

@@ -100,9 +100,9 @@ TEST(Seats, OneLengthRestoresTheScale) {
   EXPECT_TRUE(HasCoupling(*r, "theta1", "seat_A_x"));
   EXPECT_TRUE(HasCoupling(*r, "d1", "seat_B_z"));
   // The seats' coordinates share the base's placement: their σ inflation
-  // passes a strict limit (2.0 here; 214 when the 0.001 mm length, weighed
-  // against touches of 1 mm before σ̂, was all but exact: --nosigma_by_kind),
-  // and they are never named as weakly determined.
+  // passes a strict limit (about 2 here; above 50 when the 0.001 mm length,
+  // weighed against touches of 1 mm before σ̂, was all but exact:
+  // --nosigma_by_kind), and they are never named as weakly determined.
   CalibrationOptions strict;
   strict.sigma_inflation_limit = 1.5;
   const auto s = Calibrate(Nominal(), Nominal(), data, strict, &error);

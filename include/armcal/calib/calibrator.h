@@ -87,14 +87,16 @@ struct CalibrationOptions {
   // from the residuals. When known, the covariance is not rescaled.
   double noise_mm = 0.0;
   // With the noise unknown, rows that state no σ take their kind's own,
-  // estimated from its residuals (the robust σ of their studentised norms,
-  // re-estimated after each solve until it settles to 2 %): the reference
+  // estimated from its residuals (from the studentised norms of the poses
+  // the outlier list would keep, re-estimated after each solve until it
+  // settles to 2 %, and again after a loss or a rejection): the reference
   // points' and the seat touches' each when both kinds have 10 poses or more,
-  // else one for all such poses. It runs where weights must be balanced: both
-  // kinds present, or lengths (whose σ_L is stated in mm). The solution and
-  // its covariance then weigh each kind, and the lengths, by what they
-  // scatter (FitReport::sigma_points_mm, sigma_seat_touches_mm). false: every
-  // such row at one σ, 1 mm before σ̂ scales them.
+  // else one for all such poses. It runs where weights must be balanced:
+  // both kinds of 10 poses or more, or lengths (whose σ_L is in mm) or rows
+  // with a stated σ beside them. The solution and its covariance then weigh
+  // each kind, and the lengths, by what they scatter
+  // (FitReport::sigma_points_mm, sigma_seat_touches_mm; docs/CALIBRATION.md,
+  // "Weights"). false: every such row at one σ, 1 mm before σ̂ scales them.
   bool sigma_by_kind = true;
   // Priors (maximum a posteriori; docs/CALIBRATION.md): the nominal model's
   // `prior:` unless use_model_prior is false, with its default σ of every
