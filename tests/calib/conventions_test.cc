@@ -254,15 +254,7 @@ TEST(Beta, TheTrialWeighsEachKindAsTheCalibrationDid) {
   ASSERT_TRUE(t);
   EXPECT_TRUE(t->tilt_shown);
   EXPECT_LT(t->p_value, 1e-10);
-  Observations stated = data;
-  for (ReferencePoint& p : stated.points) {
-    p.sigma_mm.setConstant(r->fit.sigma_points_mm);
-    p.has_sigma = true;
-  }
-  for (SeatTouch& touch : stated.seat_touches) {
-    touch.sigma_mm.setConstant(r->fit.sigma_seat_touches_mm);
-    touch.has_sigma = true;
-  }
+  const Observations stated = testing::WithKindSigmas(data, r->fit);
   const auto s = Calibrate(plain, plain, stated, {}, &error);
   ASSERT_TRUE(s) << error;
   ASSERT_EQ(s->identifiability.near_parallel.size(), 1u);

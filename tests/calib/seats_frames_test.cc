@@ -1252,15 +1252,7 @@ TEST(Mixed, EachKindIsWeighedByTheSigmaOfItsOwnResiduals) {
   EXPECT_NEAR(r->fit.sigma_seat_touches_mm, 0.05, 0.01);
   EXPECT_LE(r->summary.passes.size(), 5u);
   EXPECT_NEAR(r->fit.variance_factor, 1.0, 0.2);
-  Observations stated = data;
-  for (ReferencePoint& p : stated.points) {
-    p.sigma_mm.setConstant(r->fit.sigma_points_mm);
-    p.has_sigma = true;
-  }
-  for (SeatTouch& t : stated.seat_touches) {
-    t.sigma_mm.setConstant(r->fit.sigma_seat_touches_mm);
-    t.has_sigma = true;
-  }
+  const Observations stated = testing::WithKindSigmas(data, r->fit);
   const auto s = Calibrate(Nominal(), Nominal(), stated, {}, &error);
   ASSERT_TRUE(s) << error;
   EXPECT_EQ(s->fit.sigma_points_mm, 0.0);  // stated: not replaced

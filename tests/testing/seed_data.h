@@ -5,6 +5,7 @@
 #include <map>
 #include <string>
 
+#include "armcal/calib/calibrator.h"
 #include "armcal/io/model_io.h"
 #include "armcal/io/pose_csv.h"
 #include "armcal/sim/simulator.h"
@@ -48,6 +49,20 @@ inline ArtifactLength BallBar(const std::map<std::string, Eigen::Vector3d>& seat
   bar.length_mm = (seats.at(from) - seats.at(to)).norm();
   bar.sigma_mm = sigma_mm;
   return bar;
+}
+
+/// `data` with every point and touch stating the σ a calibration weighed
+/// its kind by (FitReport::sigma_points_mm, sigma_seat_touches_mm).
+inline Observations WithKindSigmas(Observations data, const FitReport& fit) {
+  for (ReferencePoint& p : data.points) {
+    p.sigma_mm.setConstant(fit.sigma_points_mm);
+    p.has_sigma = true;
+  }
+  for (SeatTouch& t : data.seat_touches) {
+    t.sigma_mm.setConstant(fit.sigma_seat_touches_mm);
+    t.has_sigma = true;
+  }
+  return data;
 }
 
 }  // namespace armcal::testing
