@@ -535,8 +535,9 @@ std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const 
   options.reject_outliers = false;  // the same poses: *active_ is without those rejected
   // The same weights too: the F test compares the two fits' whitened sums
   // of squares, which a trial weighing the kinds again would rescale.
-  Observations weighed = *active_;
+  Observations weighed;  // *active_ with the kinds' σ stated, when they were weighed
   if (kind_weights_.on) {
+    weighed = *active_;
     options.sigma_by_kind = false;
     auto state = [](auto* rows, double sigma_mm) {
       for (auto& row : *rows) {
@@ -550,7 +551,7 @@ std::optional<NearParallelAxes::BetaTrial> Calibration::TryBeta(int link) const 
     }
   }
   const std::optional<CalibrationResult> trial =
-      Calibrate(nominal, initial, weighed, options, nullptr);
+      Calibrate(nominal, initial, kind_weights_.on ? weighed : *active_, options, nullptr);
   if (!trial) return std::nullopt;
   NearParallelAxes::BetaTrial t;
   const std::string name = "beta" + std::to_string(link);
