@@ -1,5 +1,6 @@
 #include "armcal/eval/evaluation.h"
 
+#include <algorithm>
 #include <cmath>
 #include <optional>
 #include <string>
@@ -41,26 +42,44 @@ struct ValidationSigmas {
   std::string in_words;      // "0.0091 mm per axis, the identification's sigma_mm", …
 };
 
-// The identification's σ of rows like these: its own kind's where it
-// estimated one (FitReport::sigma_points_mm, sigma_seat_touches_mm).
+// The identification's σ of rows like these: its own estimate for their
+// kind where it made one (`estimated`: FitReport::sigma_points_mm or
+// sigma_seat_touches_mm); where every identification row of the kind stated
+// its σ, their RMS scaled as the covariance scales them, by √variance_factor
+// (the pooled σ̂ in mm would give points the touches' scatter); else σ̂.
+template <typename Row>
 std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const ReferencePoint*) {
-  if (result.fit.sigma_points_mm > 0.0) return {result.fit.sigma_points_mm, "sigma_points_mm"};
+                                                   const std::vector<Row>& identification,
+                                                   double estimated, const std::string& key) {
+  if (estimated > 0.0) return {estimated, key};
+  const bool all_stated =
+      !identification.empty() && std::all_of(identification.begin(), identification.end(),
+                                             [](const Row& row) { return row.has_sigma; });
+  if (all_stated && result.fit.variance_factor > 0.0) {
+    double sum = 0.0;
+    for (const Row& row : identification) sum += row.sigma_mm.squaredNorm();
+    return {std::sqrt(sum / (3.0 * identification.size()) * result.fit.variance_factor),
+            "sigma columns × √variance_factor"};
+  }
   return {result.fit.sigma_mm, "sigma_mm"};
 }
 std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const SeatTouch*) {
-  if (result.fit.sigma_seat_touches_mm > 0.0) {
-    return {result.fit.sigma_seat_touches_mm, "sigma_seat_touches_mm"};
-  }
-  return {result.fit.sigma_mm, "sigma_mm"};
+                                                   const Observations& data,
+                                                   const ReferencePoint*) {
+  return IdentificationSigma(result, data.points, result.fit.sigma_points_mm, "sigma_points_mm");
+}
+std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
+                                                   const Observations& data, const SeatTouch*) {
+  return IdentificationSigma(result, data.seat_touches, result.fit.sigma_seat_touches_mm,
+                             "sigma_seat_touches_mm");
 }
 
 template <typename Row>
 ValidationSigmas SigmasOf(const EvaluationOptions& options, const CalibrationResult& result,
-                          const std::vector<Row>& rows) {
+                          const Observations& data, const std::vector<Row>& rows) {
   const bool stated = options.noise_mm > 0.0;
-  const auto [identified, key] = IdentificationSigma(result, static_cast<const Row*>(nullptr));
+  const auto [identified, key] =
+      IdentificationSigma(result, data, static_cast<const Row*>(nullptr));
   const double sigma = stated ? options.noise_mm : identified;
   ValidationSigmas out;
   size_t with_columns = 0;
@@ -92,9 +111,10 @@ PredictionCheckOptions CheckOptions(const EvaluationOptions& options,
 // own uncertainty and the measurements' noise predict at those poses; after
 // a best-fit alignment when that is how the validation is judged.
 void CheckValidationPrediction(const EvaluationOptions& options, const CalibrationResult& result,
+                               const Observations& data,
                                const std::vector<ReferencePoint>& validation, bool aligned,
                                Evaluation* evaluation) {
-  const ValidationSigmas sigmas = SigmasOf(options, result, validation);
+  const ValidationSigmas sigmas = SigmasOf(options, result, data, validation);
   evaluation->measurement_sigma_mm = sigmas.fallback_mm;
   evaluation->measurement_sigma_from = sigmas.from;
   const PredictionCheck check =
@@ -120,11 +140,11 @@ void CheckValidationPrediction(const EvaluationOptions& options, const Calibrati
 // Validation seat touches: each seat's spread (SPAT) with the starting and
 // the calibrated model, and the calibrated spread against its prediction.
 void CheckValidationSpat(const EvaluationOptions& options, const ArmModel& nominal,
-                         const CalibrationResult& result, const std::vector<SeatTouch>& touches,
-                         Evaluation* evaluation) {
+                         const CalibrationResult& result, const Observations& data,
+                         const std::vector<SeatTouch>& touches, Evaluation* evaluation) {
   evaluation->validation_spat_before = ComputeSpat(nominal, touches);
   evaluation->validation_spat_after = ComputeSpat(result.model, touches);
-  const ValidationSigmas sigmas = SigmasOf(options, result, touches);
+  const ValidationSigmas sigmas = SigmasOf(options, result, data, touches);
   evaluation->validation_spat_sigma_mm = sigmas.fallback_mm;
   evaluation->validation_spat_sigma_from = sigmas.from;
   const PredictionCheck check =
@@ -161,13 +181,13 @@ void CheckValidationSpat(const EvaluationOptions& options, const ArmModel& nomin
 // did not see): each length's error with the starting and the calibrated
 // model, and the calibrated errors against their prediction.
 void CheckValidationLengths(const EvaluationOptions& options, const ArmModel& nominal,
-                            const CalibrationResult& result, const Observations& validation,
-                            Evaluation* evaluation) {
+                            const CalibrationResult& result, const Observations& data,
+                            const Observations& validation, Evaluation* evaluation) {
   evaluation->validation_lengths_before =
       ComputeLengthErrors(nominal, validation.seat_touches, validation.lengths);
   evaluation->validation_lengths_after =
       ComputeLengthErrors(result.model, validation.seat_touches, validation.lengths);
-  const ValidationSigmas sigmas = SigmasOf(options, result, validation.seat_touches);
+  const ValidationSigmas sigmas = SigmasOf(options, result, data, validation.seat_touches);
   const PredictionCheck check =
       CheckLengthPrediction(result, validation.seat_touches, sigmas.per_row, validation.lengths,
                             CheckOptions(options, result, false));
@@ -361,13 +381,14 @@ std::optional<Evaluation> Evaluate(const ArmModel& nominal, const CalibrationRes
   const bool judged_aligned = data.points.empty() || in_another_frame;
   evaluation.validation_judged_aligned = judged_aligned && evaluation.validation_after_aligned;
   if (!validation.points.empty() && result.covariance.ok) {
-    CheckValidationPrediction(options, result, validation.points, judged_aligned, &evaluation);
+    CheckValidationPrediction(options, result, data, validation.points, judged_aligned,
+                              &evaluation);
   }
   if (!validation.seat_touches.empty()) {
-    CheckValidationSpat(options, nominal, result, validation.seat_touches, &evaluation);
+    CheckValidationSpat(options, nominal, result, data, validation.seat_touches, &evaluation);
   }
   if (!validation.lengths.empty()) {
-    CheckValidationLengths(options, nominal, result, validation, &evaluation);
+    CheckValidationLengths(options, nominal, result, data, validation, &evaluation);
   }
   WarnIfNoCloserThanTheStart(result, &evaluation);
   return evaluation;

@@ -15,6 +15,7 @@
 #include "armcal/calib/calibrator.h"
 #include "armcal/calib/frame_manifold.h"
 #include "armcal/eval/error_statistics.h"
+#include "armcal/eval/evaluation.h"
 #include "armcal/eval/point_uncertainty.h"
 #include "armcal/eval/seat_statistics.h"
 #include "armcal/io/model_io.h"
@@ -1308,6 +1309,48 @@ TEST(Mixed, EachKindIsWeighedByTheSigmaOfItsOwnResiduals) {
   std::printf("noise-free touches: σ %.3g mm after %zu solves\n", t->fit.sigma_seat_touches_mm,
               t->summary.passes.size());
   EXPECT_EQ(t->fit.sigma_points_mm, 0.0);
+}
+
+// Each kind's σ stated in the identification, none in the validation: the
+// validation points are predicted with the points' stated σ, scaled as the
+// covariance is, not with the σ̂ of every residual in mm, which holds the
+// touches' scatter too (before: 0.32 times the errors seen).
+TEST(Mixed, ValidationWithoutSigmaTakesItsKindsStatedSigma) {
+  Observations data = SeatData(0.05, 11);
+  data.points = ReferenceData(60, 0.01, 12).points;
+  AddLength(&data, "A", "C", 0.001);
+  FitReport truth;
+  truth.sigma_points_mm = 0.01;
+  truth.sigma_seat_touches_mm = 0.05;
+  const Observations stated = testing::WithKindSigmas(data, truth);
+  std::string error;
+  const auto r = Calibrate(Nominal(), Nominal(), stated, {}, &error);
+  ASSERT_TRUE(r) << error;
+  const Observations valid = ReferenceData(300, 0.01, 13);
+  const std::optional<Evaluation> e = Evaluate(Nominal(), *r, stated, valid, {}, &error);
+  ASSERT_TRUE(e && e->validation_prediction) << error;
+  EXPECT_EQ(e->measurement_sigma_from, "the identification's sigma columns × √variance_factor");
+  EXPECT_NEAR(e->measurement_sigma_mm, 0.01 * std::sqrt(r->fit.variance_factor), 1e-12);
+  EXPECT_GT(r->fit.sigma_mm, 2.0 * e->measurement_sigma_mm);  // what it was
+  std::printf("validation ratio %.3f (σ %.4f mm; pooled σ̂ %.4f mm)\n",
+              e->validation_prediction->ratio, e->measurement_sigma_mm, r->fit.sigma_mm);
+  EXPECT_NEAR(e->validation_prediction->ratio, 1.0, 0.15);
+  // Validation touches take the touches' σ.
+  Observations touches;
+  touches.num_joints = data.num_joints;
+  touches.seat_touches = SeatData(0.05, 14).seat_touches;
+  const std::optional<Evaluation> t = Evaluate(Nominal(), *r, stated, touches, {}, &error);
+  ASSERT_TRUE(t && t->validation_spat_prediction) << error;
+  EXPECT_NEAR(t->validation_spat_sigma_mm, 0.05 * std::sqrt(r->fit.variance_factor), 1e-12);
+  EXPECT_NEAR(t->validation_spat_prediction->ratio, 1.0, 0.15);
+  // A kind whose rows do not all state σ: the pooled σ̂, as before.
+  Observations partly = stated;
+  partly.points.front().has_sigma = false;
+  const auto p = Calibrate(Nominal(), Nominal(), partly, {}, &error);
+  ASSERT_TRUE(p) << error;
+  const std::optional<Evaluation> q = Evaluate(Nominal(), *p, partly, valid, {}, &error);
+  ASSERT_TRUE(q) << error;
+  EXPECT_EQ(q->measurement_sigma_from, "the identification's sigma_mm");
 }
 
 // Rejecting every touch of a seat would leave its three coordinates with

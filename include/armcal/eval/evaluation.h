@@ -12,7 +12,7 @@
 //   The validation against the calibration's own prediction: at each
 //   validation pose e = J·δ + ε, δ ~ N(0, Σ) the parameters' error, ε the
 //   measurement's noise (its sigma columns, else the stated σ, else the
-//   identification's σ̂), so Σ|e|² is compared with its predicted mean and
+//   identification's σ of that kind), so Σ|e|² is compared with its predicted mean and
 //   distribution (CheckPrediction, CheckSpatPrediction, CheckLengthPrediction
 //   in point_uncertainty.h; docs/CALIBRATION.md).
 //
@@ -44,8 +44,10 @@ namespace armcal {
 struct EvaluationOptions {
   // The measurement σ (mm) stated for the calibration (CalibrationOptions::
   // noise_mm: Evaluate refuses another choice), which also holds for
-  // validation rows without sigma columns; 0: the identification's σ̂
-  // (result.fit.sigma_mm) holds instead.
+  // validation rows without sigma columns; 0: the identification's σ of
+  // that kind holds instead (its estimate for the kind, FitReport::
+  // sigma_points_mm or sigma_seat_touches_mm; where every identification
+  // row of the kind stated σ, their RMS × √variance_factor; else sigma_mm).
   double noise_mm = 0.0;
   // Threads of the point uncertainties and the predictions (at least 1):
   // the same values for a given count; different counts agree to rounding
@@ -74,7 +76,7 @@ struct Evaluation {
   // The validation errors after calibration (as judged) against
   // point_uncertainty and the validation measurements' σ: their sigma
   // columns, else measurement_sigma_mm per axis, as measurement_sigma_from
-  // says ("--noise_mm" or "the identification's sigma_mm").
+  // says ("--noise_mm", "the identification's sigma_mm", …).
   std::optional<PredictionCheck> validation_prediction;
   double measurement_sigma_mm = 0.0;  // NaN where every row has its own
   std::string measurement_sigma_from;
