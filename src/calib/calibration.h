@@ -208,7 +208,8 @@ class Calibration {
   // its own poses when both kinds have kMinPosesPerKind, else both pooled.
   static std::array<double, 2> RobustSigmaByKind(const Observations& data,
                                                  const std::vector<double>& studentized);
-  // robust_sigma_mm and those of each kind (RobustReport) in mm.
+  // robust_sigma_mm and those of each kind (RobustReport) in mm, and the
+  // scatter of each kind that states σ (FitReport::scatter_points_mm, …).
   void SetRobustSigmas(const Observations& data, const std::vector<double>& studentized);
   // A warning when the two kinds' robust σ differ more than twofold.
   void WarnKindsScatterApart();

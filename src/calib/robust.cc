@@ -238,6 +238,21 @@ void Calibration::SetRobustSigmas(const Observations& data, const std::vector<do
       JudgedByKind(data) ? sigma[0] * problem_->MeanSigmaMm(0, num_points) : 0.0;
   robust.robust_sigma_seat_touches_mm =
       JudgedByKind(data) ? sigma[1] * problem_->MeanSigmaMm(num_points) : 0.0;
+  // A kind whose rows state σ scatters as much as its residuals show, in
+  // mm: each studentised norm in its own pose's σ, so that σ stated too
+  // small or too large by any factor leaves the figure in millimetres.
+  auto scatter = [&](const auto& rows, size_t first) {
+    const bool stated =
+        std::any_of(rows.begin(), rows.end(), [](const auto& row) { return row.has_sigma; });
+    if (!stated || rows.size() < kMinPosesPerKind) return 0.0;
+    std::vector<double> mm(rows.size());
+    for (size_t k = 0; k < rows.size(); ++k) {
+      mm[k] = norms[first + k] * problem_->MeanSigmaMm(first + k, 1);
+    }
+    return InlierSigma(mm);
+  };
+  result_.fit.scatter_points_mm = scatter(data.points, 0);
+  result_.fit.scatter_seat_touches_mm = scatter(data.seat_touches, num_points);
 }
 
 double Calibration::InlierSigma(const std::vector<double>& studentized) const {

@@ -1,6 +1,5 @@
 #include "armcal/eval/evaluation.h"
 
-#include <algorithm>
 #include <cmath>
 #include <optional>
 #include <string>
@@ -42,44 +41,33 @@ struct ValidationSigmas {
   std::string in_words;      // "0.0091 mm per axis, the identification's sigma_mm", …
 };
 
-// The identification's σ of rows like these: its own estimate for their
-// kind where it made one (`estimated`: FitReport::sigma_points_mm or
-// sigma_seat_touches_mm); where every identification row of the kind stated
-// its σ, their RMS scaled as the covariance scales them, by √variance_factor
-// (the pooled σ̂ in mm would give points the touches' scatter); else σ̂.
-template <typename Row>
+// The identification's σ of rows like these: its estimate for their kind
+// where it made one (FitReport::sigma_points_mm, sigma_seat_touches_mm);
+// where rows of the kind stated σ, the kind's scatter (scatter_points_mm,
+// scatter_seat_touches_mm: the pooled σ̂ in mm would give points the
+// touches' scatter); else σ̂.
 std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const std::vector<Row>& identification,
-                                                   double estimated, const std::string& key) {
-  if (estimated > 0.0) return {estimated, key};
-  const bool all_stated =
-      !identification.empty() && std::all_of(identification.begin(), identification.end(),
-                                             [](const Row& row) { return row.has_sigma; });
-  if (all_stated && result.fit.variance_factor > 0.0) {
-    double sum = 0.0;
-    for (const Row& row : identification) sum += row.sigma_mm.squaredNorm();
-    return {std::sqrt(sum / (3.0 * identification.size()) * result.fit.variance_factor),
-            "sigma columns × √variance_factor"};
-  }
-  return {result.fit.sigma_mm, "sigma_mm"};
-}
-std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const Observations& data,
                                                    const ReferencePoint*) {
-  return IdentificationSigma(result, data.points, result.fit.sigma_points_mm, "sigma_points_mm");
+  const FitReport& fit = result.fit;
+  if (fit.sigma_points_mm > 0.0) return {fit.sigma_points_mm, "sigma_points_mm"};
+  if (fit.scatter_points_mm > 0.0) return {fit.scatter_points_mm, "reference points' scatter"};
+  return {fit.sigma_mm, "sigma_mm"};
 }
 std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const Observations& data, const SeatTouch*) {
-  return IdentificationSigma(result, data.seat_touches, result.fit.sigma_seat_touches_mm,
-                             "sigma_seat_touches_mm");
+                                                   const SeatTouch*) {
+  const FitReport& fit = result.fit;
+  if (fit.sigma_seat_touches_mm > 0.0) return {fit.sigma_seat_touches_mm, "sigma_seat_touches_mm"};
+  if (fit.scatter_seat_touches_mm > 0.0) {
+    return {fit.scatter_seat_touches_mm, "seat touches' scatter"};
+  }
+  return {fit.sigma_mm, "sigma_mm"};
 }
 
 template <typename Row>
 ValidationSigmas SigmasOf(const EvaluationOptions& options, const CalibrationResult& result,
-                          const Observations& data, const std::vector<Row>& rows) {
+                          const std::vector<Row>& rows) {
   const bool stated = options.noise_mm > 0.0;
-  const auto [identified, key] =
-      IdentificationSigma(result, data, static_cast<const Row*>(nullptr));
+  const auto [identified, key] = IdentificationSigma(result, static_cast<const Row*>(nullptr));
   const double sigma = stated ? options.noise_mm : identified;
   ValidationSigmas out;
   size_t with_columns = 0;
@@ -111,10 +99,9 @@ PredictionCheckOptions CheckOptions(const EvaluationOptions& options,
 // own uncertainty and the measurements' noise predict at those poses; after
 // a best-fit alignment when that is how the validation is judged.
 void CheckValidationPrediction(const EvaluationOptions& options, const CalibrationResult& result,
-                               const Observations& data,
                                const std::vector<ReferencePoint>& validation, bool aligned,
                                Evaluation* evaluation) {
-  const ValidationSigmas sigmas = SigmasOf(options, result, data, validation);
+  const ValidationSigmas sigmas = SigmasOf(options, result, validation);
   evaluation->measurement_sigma_mm = sigmas.fallback_mm;
   evaluation->measurement_sigma_from = sigmas.from;
   const PredictionCheck check =
@@ -140,11 +127,11 @@ void CheckValidationPrediction(const EvaluationOptions& options, const Calibrati
 // Validation seat touches: each seat's spread (SPAT) with the starting and
 // the calibrated model, and the calibrated spread against its prediction.
 void CheckValidationSpat(const EvaluationOptions& options, const ArmModel& nominal,
-                         const CalibrationResult& result, const Observations& data,
-                         const std::vector<SeatTouch>& touches, Evaluation* evaluation) {
+                         const CalibrationResult& result, const std::vector<SeatTouch>& touches,
+                         Evaluation* evaluation) {
   evaluation->validation_spat_before = ComputeSpat(nominal, touches);
   evaluation->validation_spat_after = ComputeSpat(result.model, touches);
-  const ValidationSigmas sigmas = SigmasOf(options, result, data, touches);
+  const ValidationSigmas sigmas = SigmasOf(options, result, touches);
   evaluation->validation_spat_sigma_mm = sigmas.fallback_mm;
   evaluation->validation_spat_sigma_from = sigmas.from;
   const PredictionCheck check =
@@ -181,13 +168,13 @@ void CheckValidationSpat(const EvaluationOptions& options, const ArmModel& nomin
 // did not see): each length's error with the starting and the calibrated
 // model, and the calibrated errors against their prediction.
 void CheckValidationLengths(const EvaluationOptions& options, const ArmModel& nominal,
-                            const CalibrationResult& result, const Observations& data,
-                            const Observations& validation, Evaluation* evaluation) {
+                            const CalibrationResult& result, const Observations& validation,
+                            Evaluation* evaluation) {
   evaluation->validation_lengths_before =
       ComputeLengthErrors(nominal, validation.seat_touches, validation.lengths);
   evaluation->validation_lengths_after =
       ComputeLengthErrors(result.model, validation.seat_touches, validation.lengths);
-  const ValidationSigmas sigmas = SigmasOf(options, result, data, validation.seat_touches);
+  const ValidationSigmas sigmas = SigmasOf(options, result, validation.seat_touches);
   const PredictionCheck check =
       CheckLengthPrediction(result, validation.seat_touches, sigmas.per_row, validation.lengths,
                             CheckOptions(options, result, false));
@@ -381,14 +368,13 @@ std::optional<Evaluation> Evaluate(const ArmModel& nominal, const CalibrationRes
   const bool judged_aligned = data.points.empty() || in_another_frame;
   evaluation.validation_judged_aligned = judged_aligned && evaluation.validation_after_aligned;
   if (!validation.points.empty() && result.covariance.ok) {
-    CheckValidationPrediction(options, result, data, validation.points, judged_aligned,
-                              &evaluation);
+    CheckValidationPrediction(options, result, validation.points, judged_aligned, &evaluation);
   }
   if (!validation.seat_touches.empty()) {
-    CheckValidationSpat(options, nominal, result, data, validation.seat_touches, &evaluation);
+    CheckValidationSpat(options, nominal, result, validation.seat_touches, &evaluation);
   }
   if (!validation.lengths.empty()) {
-    CheckValidationLengths(options, nominal, result, data, validation, &evaluation);
+    CheckValidationLengths(options, nominal, result, validation, &evaluation);
   }
   WarnIfNoCloserThanTheStart(result, &evaluation);
   return evaluation;

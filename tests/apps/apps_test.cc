@@ -680,6 +680,30 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
   EXPECT_NEAR(stated["ratio"].get<double>(), 1.0, 0.2);
   EXPECT_EQ(stated["measurement_sigma_from"], "the validation's sigma columns");
   EXPECT_TRUE(stated["measurement_sigma_mm"].is_null());
+  // The identification's rows with their σ, the validation's without: the
+  // points' scatter, which for one kind is σ̂ by another estimator.
+  std::istringstream ident_rows(ReadFile(SourcePath(kIdent)));
+  std::string ident_with_sigma;
+  header = true;
+  while (std::getline(ident_rows, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    ident_with_sigma += line + (header ? ",sigma\n" : ",0.02\n");
+    header = false;
+  }
+  const RunResult by_scatter =
+      RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
+                 " --poses=" + dir.Write("ident_sigma.csv", ident_with_sigma) +
+                 " --validation=" + kValid + " --quiet --out_dir=" + dir.File("scatter"));
+  ASSERT_EQ(by_scatter.status, 0) << by_scatter.err;
+  const auto scatter = nlohmann::json::parse(ReadFile(dir.File("scatter/report.json")));
+  const auto& check = scatter["validation"]["prediction"];
+  EXPECT_EQ(check["measurement_sigma_from"], "the identification's reference points' scatter");
+  EXPECT_EQ(check["measurement_sigma_mm"], scatter["fit"]["scatter_points_mm"]);
+  EXPECT_NEAR(scatter["fit"]["scatter_points_mm"].get<double>(),
+              scatter["fit"]["sigma_mm"].get<double>(),
+              0.1 * scatter["fit"]["sigma_mm"].get<double>());
+  EXPECT_TRUE(scatter["fit"]["scatter_seat_touches_mm"].is_null());
+  EXPECT_NEAR(check["ratio"].get<double>(), shipped["ratio"].get<double>(), 0.1);
   // In an instrument's frame: the frame's uncertainty, and its correlation
   // with the arm's parameters, count.
   const RunResult tracker =

@@ -1312,10 +1312,11 @@ TEST(Mixed, EachKindIsWeighedByTheSigmaOfItsOwnResiduals) {
 }
 
 // Each kind's σ stated in the identification, none in the validation: the
-// validation points are predicted with the points' stated σ, scaled as the
-// covariance is, not with the σ̂ of every residual in mm, which holds the
-// touches' scatter too (before: 0.32 times the errors seen).
-TEST(Mixed, ValidationWithoutSigmaTakesItsKindsStatedSigma) {
+// validation points are predicted with the points' own scatter, not with
+// the σ̂ of every residual in mm, which holds the touches' scatter too
+// (before: 0.32 times the errors seen), nor with the stated σ scaled by
+// √variance_factor, as wrong as the stated σ are unlike each other.
+TEST(Mixed, ValidationWithoutSigmaTakesItsKindsScatter) {
   Observations data = SeatData(0.05, 11);
   data.points = ReferenceData(60, 0.01, 12).points;
   AddLength(&data, "A", "C", 0.001);
@@ -1326,31 +1327,46 @@ TEST(Mixed, ValidationWithoutSigmaTakesItsKindsStatedSigma) {
   std::string error;
   const auto r = Calibrate(Nominal(), Nominal(), stated, {}, &error);
   ASSERT_TRUE(r) << error;
+  EXPECT_NEAR(r->fit.scatter_points_mm, 0.01, 0.0015);
+  EXPECT_NEAR(r->fit.scatter_seat_touches_mm, 0.05, 0.0075);
   const Observations valid = ReferenceData(300, 0.01, 13);
   const std::optional<Evaluation> e = Evaluate(Nominal(), *r, stated, valid, {}, &error);
   ASSERT_TRUE(e && e->validation_prediction) << error;
-  EXPECT_EQ(e->measurement_sigma_from, "the identification's sigma columns × √variance_factor");
-  EXPECT_NEAR(e->measurement_sigma_mm, 0.01 * std::sqrt(r->fit.variance_factor), 1e-12);
+  EXPECT_EQ(e->measurement_sigma_from, "the identification's reference points' scatter");
+  EXPECT_EQ(e->measurement_sigma_mm, r->fit.scatter_points_mm);
   EXPECT_GT(r->fit.sigma_mm, 2.0 * e->measurement_sigma_mm);  // what it was
   std::printf("validation ratio %.3f (σ %.4f mm; pooled σ̂ %.4f mm)\n",
               e->validation_prediction->ratio, e->measurement_sigma_mm, r->fit.sigma_mm);
   EXPECT_NEAR(e->validation_prediction->ratio, 1.0, 0.15);
-  // Validation touches take the touches' σ.
+  // Validation touches take the touches' scatter.
   Observations touches;
   touches.num_joints = data.num_joints;
   touches.seat_touches = SeatData(0.05, 14).seat_touches;
   const std::optional<Evaluation> t = Evaluate(Nominal(), *r, stated, touches, {}, &error);
   ASSERT_TRUE(t && t->validation_spat_prediction) << error;
-  EXPECT_NEAR(t->validation_spat_sigma_mm, 0.05 * std::sqrt(r->fit.variance_factor), 1e-12);
+  EXPECT_EQ(t->validation_spat_sigma_mm, r->fit.scatter_seat_touches_mm);
   EXPECT_NEAR(t->validation_spat_prediction->ratio, 1.0, 0.15);
-  // A kind whose rows do not all state σ: the pooled σ̂, as before.
-  Observations partly = stated;
-  partly.points.front().has_sigma = false;
-  const auto p = Calibrate(Nominal(), Nominal(), partly, {}, &error);
-  ASSERT_TRUE(p) << error;
-  const std::optional<Evaluation> q = Evaluate(Nominal(), *p, partly, valid, {}, &error);
-  ASSERT_TRUE(q) << error;
-  EXPECT_EQ(q->measurement_sigma_from, "the identification's sigma_mm");
+  // Points stated at 0.001 and 100 mm by turns, all at 0.01 in truth: still
+  // 0.01 mm, and the prediction near its mark (1.19: the covariance's one
+  // scale cannot mend σ stated wrong against the touches').
+  Observations unlike = stated;
+  for (size_t k = 0; k < unlike.points.size(); ++k) {
+    unlike.points[k].sigma_mm.setConstant(k % 2 ? 100.0 : 0.001);
+  }
+  const auto u = Calibrate(Nominal(), Nominal(), unlike, {}, &error);
+  ASSERT_TRUE(u) << error;
+  EXPECT_NEAR(u->fit.scatter_points_mm, 0.01, 0.002);
+  const std::optional<Evaluation> f = Evaluate(Nominal(), *u, unlike, valid, {}, &error);
+  ASSERT_TRUE(f && f->validation_prediction) << error;
+  std::printf("σ unlike each other: ratio %.3f (σ %.4f mm)\n", f->validation_prediction->ratio,
+              f->measurement_sigma_mm);
+  EXPECT_GT(f->validation_prediction->ratio, 0.8);
+  EXPECT_LT(f->validation_prediction->ratio, 1.4);
+  // No σ stated: the points are not scattered apart from σ̂ but weighed.
+  const auto n = Calibrate(Nominal(), Nominal(), data, {}, &error);
+  ASSERT_TRUE(n) << error;
+  EXPECT_EQ(n->fit.scatter_points_mm, 0.0);
+  EXPECT_GT(n->fit.sigma_points_mm, 0.0);
 }
 
 // Rejecting every touch of a seat would leave its three coordinates with

@@ -46,8 +46,9 @@ struct EvaluationOptions {
   // noise_mm: Evaluate refuses another choice), which also holds for
   // validation rows without sigma columns; 0: the identification's σ of
   // that kind holds instead (its estimate for the kind, FitReport::
-  // sigma_points_mm or sigma_seat_touches_mm; where every identification
-  // row of the kind stated σ, their RMS × √variance_factor; else sigma_mm).
+  // sigma_points_mm or sigma_seat_touches_mm; where rows of the kind stated
+  // σ, its scatter, scatter_points_mm or scatter_seat_touches_mm; else
+  // sigma_mm).
   double noise_mm = 0.0;
   // Threads of the point uncertainties and the predictions (at least 1):
   // the same values for a given count; different counts agree to rounding
