@@ -203,7 +203,10 @@ class Calibration {
   // factor (FitReport::trim_consistency): as efficient as least squares on
   // clean poses (the median's σ scatters 1.4 times as much at 60 poses), as
   // robust as the outlier list.
-  double InlierSigma(const std::vector<double>& studentized) const;
+  // With `scale` (one per norm), each norm is judged as given and then
+  // counted times its scale: a σ in the scale's units.
+  double InlierSigma(const std::vector<double>& studentized,
+                     const std::vector<double>& scale = {}) const;
   // The robust σ of the reference points and of the seat touches, each of
   // its own poses when both kinds have kMinPosesPerKind, else both pooled.
   static std::array<double, 2> RobustSigmaByKind(const Observations& data,

@@ -239,29 +239,33 @@ void Calibration::SetRobustSigmas(const Observations& data, const std::vector<do
   robust.robust_sigma_seat_touches_mm =
       JudgedByKind(data) ? sigma[1] * problem_->MeanSigmaMm(num_points) : 0.0;
   // A kind whose rows state σ scatters as much as its residuals show, in
-  // mm: each studentised norm in its own pose's σ, so that σ stated too
-  // small or too large by any factor leaves the figure in millimetres.
+  // mm: each studentised norm, judged in σ units (whose spread is one
+  // where the stated σ are right), then in its own pose's σ, so that σ
+  // stated too small or too large by any factor leaves millimetres.
   auto scatter = [&](const auto& rows, size_t first) {
     const bool stated =
         std::any_of(rows.begin(), rows.end(), [](const auto& row) { return row.has_sigma; });
     if (!stated || rows.size() < kMinPosesPerKind) return 0.0;
-    std::vector<double> mm(rows.size());
+    const std::vector<double> of_kind(norms.begin() + first, norms.begin() + first + rows.size());
+    std::vector<double> mm_per_sigma(rows.size());
     for (size_t k = 0; k < rows.size(); ++k) {
-      mm[k] = norms[first + k] * problem_->MeanSigmaMm(first + k, 1);
+      mm_per_sigma[k] = problem_->MeanSigmaMm(first + k, 1);
     }
-    return InlierSigma(mm);
+    return InlierSigma(of_kind, mm_per_sigma);
   };
   result_.fit.scatter_points_mm = scatter(data.points, 0);
   result_.fit.scatter_seat_touches_mm = scatter(data.seat_touches, num_points);
 }
 
-double Calibration::InlierSigma(const std::vector<double>& studentized) const {
+double Calibration::InlierSigma(const std::vector<double>& studentized,
+                                const std::vector<double>& scale) const {
   const double robust = RobustSigma(studentized);
   const double k = options_.outlier_sigma;
   double sum = 0.0;
   int count = 0;
-  for (double norm : studentized) {
-    if (norm > k * robust) continue;
+  for (size_t i = 0; i < studentized.size(); ++i) {
+    if (studentized[i] > k * robust) continue;
+    const double norm = studentized[i] * (scale.empty() ? 1.0 : scale[i]);
     sum += norm * norm;
     ++count;
   }

@@ -448,11 +448,11 @@ struct FitReport {
   double sigma_seat_touches_mm = 0.0;
   // How much the reference points and the seat touches scatter (mm per
   // axis) where rows of the kind state σ: the mean square of their
-  // studentised residual norms, each in its pose's σ, within outlier_sigma
-  // of their robust σ (trim-corrected, as σ̂). What a validation row of the
-  // kind without σ takes (Evaluate): the stated σ × √variance_factor would
-  // be as wrong as the stated σ are unlike each other. 0 for a kind of fewer
-  // than 10 poses or none stated.
+  // studentised residual norms within outlier_sigma of their robust σ (in σ
+  // units), each in its pose's σ in mm (trim-corrected, as σ̂). What a
+  // validation row of the kind without σ takes (Evaluate): the stated σ ×
+  // √variance_factor would be as wrong as the stated σ are unlike each
+  // other. 0 for a kind of fewer than 10 poses or none stated.
   double scatter_points_mm = 0.0;
   double scatter_seat_touches_mm = 0.0;
   // Σ r² / trim_consistency / inlier_dof of the whitened residuals (lengths
