@@ -238,10 +238,9 @@ void Calibration::SetRobustSigmas(const Observations& data, const std::vector<do
       JudgedByKind(data) ? sigma[0] * problem_->MeanSigmaMm(0, num_points) : 0.0;
   robust.robust_sigma_seat_touches_mm =
       JudgedByKind(data) ? sigma[1] * problem_->MeanSigmaMm(num_points) : 0.0;
-  // A kind whose rows state σ scatters as much as its residuals show, in
-  // mm: each studentised norm, judged in σ units (whose spread is one
-  // where the stated σ are right), then in its own pose's σ, so that σ
-  // stated too small or too large by any factor leaves millimetres.
+  // A kind whose rows state σ: how much it scatters in mm, whatever the
+  // stated σ' scale. Each studentised norm is judged in σ units (their
+  // spread is one where the stated σ are right), then counted in mm.
   auto scatter = [&](const auto& rows, size_t first) {
     const bool stated =
         std::any_of(rows.begin(), rows.end(), [](const auto& row) { return row.has_sigma; });

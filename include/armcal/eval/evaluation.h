@@ -12,9 +12,9 @@
 //   The validation against the calibration's own prediction: at each
 //   validation pose e = J·δ + ε, δ ~ N(0, Σ) the parameters' error, ε the
 //   measurement's noise (its sigma columns, else the stated σ, else the
-//   identification's σ of that kind), so Σ|e|² is compared with its predicted mean and
-//   distribution (CheckPrediction, CheckSpatPrediction, CheckLengthPrediction
-//   in point_uncertainty.h; docs/CALIBRATION.md).
+//   identification's σ of that kind), so Σ|e|² is compared with its
+//   predicted mean and distribution (CheckPrediction, CheckSpatPrediction,
+//   CheckLengthPrediction in point_uncertainty.h; docs/CALIBRATION.md).
 //
 //   std::optional<armcal::CalibrationResult> result =
 //       armcal::Calibrate(nominal, nominal, data, options, &error);
