@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds the whole project with AddressSanitizer and UndefinedBehaviorSanitizer
-# (gcc) in build-asan/ and runs every unit test there. The install test is
-# left out: an instrumented libarmcal cannot be linked into the plain example.
+# (gcc) in build-asan/ and runs the unit tests there. The install test is
+# left out: an instrumented libarmcal cannot be linked into the plain example;
+# and so are two long Monte Carlo tests (below).
 #
 #   bash scripts/sanitize.sh                            # ASan + UBSan (CI)
 #   ARMCAL_SANITIZER=thread bash scripts/sanitize.sh    # ThreadSanitizer, build-tsan/
@@ -41,5 +42,10 @@ cmake -S "$ARMCAL_ROOT" -B "$dir" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_R
   -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=$sanitizers"
 cmake --build "$dir" -j2
 cd "$dir"
-# A test that takes 10 minutes under a sanitizer has hung.
-ctest --output-on-failure -j2 --timeout 600 -E '^install\.' "$@"
+# A test that takes 10 minutes under a sanitizer has hung. Two Monte Carlo
+# tests repeat hundreds of calibrations along paths that the rest of the
+# suite runs under the sanitizer too; they took 173 s and 127 s of its 484 s
+# (2026-12-25) and run in scripts/test.sh.
+ctest --output-on-failure -j2 --timeout 600 \
+  -E '^install\.|^CovarianceMonteCarlo\.RobustLossesStateTheScatterOfTheirEstimates$|^Beta\.WithoutATiltTheTrialOfBetaFindsNoneBeyondChance$' \
+  "$@"
