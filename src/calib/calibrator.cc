@@ -1142,15 +1142,30 @@ std::string DescribeStartTest(const FitReport& fit) {
          ", " + io::FormatPValue("%.2g", fit.start_p_value);
 }
 
-std::string DescribeSigmaByKind(double points_mm, double seat_touches_mm) {
-  if (!(points_mm > 0.0) && !(seat_touches_mm > 0.0)) return "";
-  std::string out = "weighted by the σ of their own residuals:";
-  if (points_mm > 0.0) out += " reference points " + io::FormatPrintf("%.4g", points_mm) + " mm";
-  if (points_mm > 0.0 && seat_touches_mm > 0.0) out += ",";
+namespace {
+
+// "reference points 0.0201 mm, seat touches 0.0794 mm", a kind at 0 left
+// out; "" when both are.
+std::string KindsInMm(double points_mm, double seat_touches_mm) {
+  std::string out;
+  if (points_mm > 0.0) out += "reference points " + io::FormatPrintf("%.4g", points_mm) + " mm";
+  if (points_mm > 0.0 && seat_touches_mm > 0.0) out += ", ";
   if (seat_touches_mm > 0.0) {
-    out += " seat touches " + io::FormatPrintf("%.4g", seat_touches_mm) + " mm";
+    out += "seat touches " + io::FormatPrintf("%.4g", seat_touches_mm) + " mm";
   }
   return out;
+}
+
+}  // namespace
+
+std::string DescribeSigmaByKind(double points_mm, double seat_touches_mm) {
+  const std::string kinds = KindsInMm(points_mm, seat_touches_mm);
+  return kinds.empty() ? "" : "weighted by the σ of their own residuals: " + kinds;
+}
+
+std::string DescribeScatterByKind(const FitReport& fit) {
+  const std::string kinds = KindsInMm(fit.scatter_points_mm, fit.scatter_seat_touches_mm);
+  return kinds.empty() ? "" : kinds + " per axis, from the residuals of rows that state σ";
 }
 
 const char* HoldReasonName(HoldReason reason) {

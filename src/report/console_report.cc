@@ -171,6 +171,9 @@ void IdentificationLines(std::ostream& out, const CalibrationResult& r) {
       !by_kind.empty()) {
     out << "Weights: " << by_kind << "\n";
   }
+  if (const std::string scatter = DescribeScatterByKind(r.fit); !scatter.empty()) {
+    out << "Scatter: " << scatter << "\n";
+  }
   if (r.fit.start_tested) {
     out << "Corrections against noise: " << DescribeStartTest(r.fit)
         << (r.fit.start_contradicted ? " (the data contradict the starting model)"

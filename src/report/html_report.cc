@@ -604,6 +604,9 @@ void SummarySection(std::ostream& out, const CalibrationReport& report, const Sh
       !by_kind.empty()) {
     out << "<tr><td>weights</td><td>" << Escape(by_kind) << "</td></tr>";
   }
+  if (const std::string scatter = DescribeScatterByKind(r.fit); !scatter.empty()) {
+    out << "<tr><td>scatter</td><td>" << Escape(scatter) << "</td></tr>";
+  }
   if (r.fit.start_tested) {
     out << "<tr><td>corrections against noise</td><td>"
         << (r.fit.start_contradicted ? "<span>" : "<span class=\"warn\">")

@@ -693,8 +693,13 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
   const RunResult by_scatter =
       RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
                  " --poses=" + dir.Write("ident_sigma.csv", ident_with_sigma) +
-                 " --validation=" + kValid + " --quiet --out_dir=" + dir.File("scatter"));
+                 " --validation=" + kValid + " --out_dir=" + dir.File("scatter"));
   ASSERT_EQ(by_scatter.status, 0) << by_scatter.err;
+  EXPECT_NE(by_scatter.out.find("\nScatter: reference points 0.05"), std::string::npos)
+      << by_scatter.out;
+  EXPECT_NE(ReadFile(dir.File("scatter/report.html"))
+                .find("<tr><td>scatter</td><td>reference points 0.05"),
+            std::string::npos);
   const auto scatter = nlohmann::json::parse(ReadFile(dir.File("scatter/report.json")));
   const auto& check = scatter["validation"]["prediction"];
   EXPECT_EQ(check["measurement_sigma_from"], "the identification's reference points' scatter");

@@ -499,6 +499,12 @@ std::string DescribeStartTest(const FitReport& fit);
 /// seat touches 0.0794 mm"; "" when neither is > 0.
 std::string DescribeSigmaByKind(double points_mm, double seat_touches_mm);
 
+/// How much the kinds whose rows state σ scatter (FitReport::
+/// scatter_points_mm, scatter_seat_touches_mm), in words: "reference points
+/// 0.0095 mm, seat touches 0.0498 mm per axis, from the residuals of rows
+/// that state σ"; "" when neither is > 0.
+std::string DescribeScatterByKind(const FitReport& fit);
+
 /// A pose whose studentised residual norm exceeds outlier_sigma robust
 /// standard deviations.
 struct OutlierReport {
