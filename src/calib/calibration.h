@@ -207,6 +207,9 @@ class Calibration {
   // counted times its scale: a σ in the scale's units.
   double InlierSigma(const std::vector<double>& studentized,
                      const std::vector<double>& scale = {}) const;
+  // FitReport::trim_consistency for this outlier_sigma; 0 where it cannot
+  // be computed (k below about 1e-150).
+  static double TrimConsistency(double outlier_sigma);
   // The robust σ of the reference points and of the seat touches, each of
   // its own poses when both kinds have kMinPosesPerKind, else both pooled.
   static std::array<double, 2> RobustSigmaByKind(const Observations& data,

@@ -272,10 +272,8 @@ void Calibration::ReportFit() {
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
   fit.inlier_dof = 3 * inliers + num_lengths - fit.effective_parameters;
-  // The mean of χ²₃ below k² is 3·P(χ²₅ < k²)/P(χ²₃ < k²) (the header).
-  const double k2 = options_.outlier_sigma * options_.outlier_sigma;
-  const double trim = ChiSquareLowerTail(k2, 5) / ChiSquareLowerTail(k2, 3);
-  fit.trim_consistency = trim > 0.0 && trim <= 1.0 ? trim : 1.0;  // 0/0 below k ≈ 1e-150
+  const double trim = TrimConsistency(options_.outlier_sigma);
+  fit.trim_consistency = trim > 0.0 ? trim : 1.0;
   inlier_sq /= fit.trim_consistency;
   inlier_whitened = inlier_whitened / fit.trim_consistency + lengths.squaredNorm();
   if (fit.inlier_dof > 0) {

@@ -268,9 +268,17 @@ double Calibration::InlierSigma(const std::vector<double>& studentized,
     sum += norm * norm;
     ++count;
   }
-  const double trim = ChiSquareLowerTail(k * k, 5) / ChiSquareLowerTail(k * k, 3);
-  if (count == 0 || !(trim > 0.0 && trim <= 1.0)) return robust;
+  const double trim = TrimConsistency(k);
+  if (count == 0 || !(trim > 0.0)) return robust;
   return std::sqrt(sum / (3.0 * count * trim));
+}
+
+double Calibration::TrimConsistency(double outlier_sigma) {
+  // The mean of χ²₃ below k² is 3·P(χ²₅ < k²)/P(χ²₃ < k²) (FitReport::
+  // trim_consistency).
+  const double k2 = outlier_sigma * outlier_sigma;
+  const double trim = ChiSquareLowerTail(k2, 5) / ChiSquareLowerTail(k2, 3);
+  return trim > 0.0 && trim <= 1.0 ? trim : 0.0;  // 0/0 below k ≈ 1e-150
 }
 
 // 4b. Rows that state no σ, with the noise unknown, share the 1 mm that σ̂
