@@ -170,6 +170,11 @@ class Calibration {
                       JacobianFactor* factor = nullptr, KeptJacobian* kept = nullptr) const;
   bool AnalyzeGeneric(IdentifiabilityAnalysis* analysis, std::string* error) const;
   bool CheckScaleObservable(const IdentifiabilityAnalysis& generic) const;
+  // The rank of the data with every row's σ alike (1 mm) where the rows'
+  // σ (stated or the default, and the lengths') span more than a factor of
+  // 100, else 0; *span_mm, their smallest and largest. Above the data's
+  // rank, the stated σ rather than the poses leave parameters undetermined.
+  size_t RankWeightedAlike(std::array<double, 2>* span_mm) const;
   bool SolveOnce(const std::string& reason, std::string* error);
   // For FreeBrokenCouplings (calibrator.cc).
   std::vector<int> BrokenCouplings(const std::vector<int>& excluded) const;

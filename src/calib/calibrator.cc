@@ -559,17 +559,34 @@ bool Calibration::AnalyzeData(std::string* error) {
   if (!unexcited.empty()) {
     std::vector<std::string> list;
     for (int c : unexcited) list.push_back(names_[c]);
-    std::string message =
-        "the poses do not determine the parameters: rank " + std::to_string(data_free.size()) +
-        " of the " + std::to_string(structural_free_.size()) + " identifiable ones (" +
-        std::to_string(data_.num_poses()) +
-        (data_.num_poses() == 1 ? " pose gives " : " poses give ") +
-        std::to_string(problem_->num_residuals()) + " equations for " +
-        std::to_string(structural_free_.size()) + " free parameters); not excited: " + Join(list);
+    // Do the stated σ, rather than the poses, leave them undetermined?
+    std::array<double, 2> span_mm{};
+    const size_t alike_rank = RankWeightedAlike(&span_mm);
+    const bool weights = alike_rank > data_free.size();
+    const bool weights_alone = alike_rank == structural_free_.size();
+    std::string message = "the poses do not determine the parameters: rank " +
+                          std::to_string(data_free.size()) + " of the " +
+                          std::to_string(structural_free_.size()) + " identifiable ones (" +
+                          std::to_string(data_.num_poses()) +
+                          (data_.num_poses() == 1 ? " pose gives " : " poses give ") +
+                          std::to_string(problem_->num_residuals()) + " equations for " +
+                          std::to_string(structural_free_.size()) + " free parameters); " +
+                          (weights ? "not determined: " : "not excited: ") + Join(list);
     if (!frozen_joints_.empty()) message += "; " + frozen_joints_;
+    if (weights) {
+      message += "; weighted alike, the same poses determine " +
+                 (weights_alone ? std::string("all ") : std::to_string(alike_rank) + " of the ") +
+                 std::to_string(structural_free_.size()) + ": the rows' σ span " +
+                 io::FormatShortest(span_mm[0]) + " to " + io::FormatShortest(span_mm[1]) +
+                 " mm, and beside the rows stated tightest the loosest carry too little weight "
+                 "to count";
+    }
     if (!options_.hold_unexcited) {
       return Fail(error, message +
-                             ". Add poses that move every joint, or pass "
+                             (!weights        ? ". Add poses that move every joint, or pass "
+                              : weights_alone ? ". Check the σ the rows state, or pass "
+                                              : ". Check the σ the rows state and add poses "
+                                                "that move every joint, or pass ") +
                              "--hold_unexcited to hold these parameters.");
     }
     result_.warnings.push_back(message + "; held at their initial values (--hold_unexcited)");
@@ -580,6 +597,43 @@ bool Calibration::AnalyzeData(std::string* error) {
   }
   Mark("data analysis");
   return true;
+}
+
+size_t Calibration::RankWeightedAlike(std::array<double, 2>* span_mm) const {
+  // The σ's span over the rows (stated or the default) and the lengths.
+  double& smallest = (*span_mm)[0] = HUGE_VAL;
+  double& largest = (*span_mm)[1] = 0.0;
+  auto span = [&](double sigma_mm) {
+    smallest = std::min(smallest, sigma_mm);
+    largest = std::max(largest, sigma_mm);
+  };
+  auto span_row = [&](const auto& row, double default_mm) {
+    span(row.has_sigma ? row.sigma_mm.minCoeff() : default_mm);
+    span(row.has_sigma ? row.sigma_mm.maxCoeff() : default_mm);
+  };
+  const double touch_default = problem_options_.default_seat_touch_sigma_mm > 0.0
+                                   ? problem_options_.default_seat_touch_sigma_mm
+                                   : problem_options_.default_sigma_mm;
+  for (const ReferencePoint& p : active_->points) span_row(p, problem_options_.default_sigma_mm);
+  for (const SeatTouch& t : active_->seat_touches) span_row(t, touch_default);
+  for (const ArtifactLength& l : active_->lengths) span(l.sigma_mm);
+  // σ within a factor of 100 weigh too alike to hide what the poses show.
+  if (!(largest > 100.0 * smallest)) return 0;
+
+  Observations alike = *active_;
+  for (ReferencePoint& p : alike.points) p.has_sigma = false;
+  for (SeatTouch& t : alike.seat_touches) t.has_sigma = false;
+  for (ArtifactLength& l : alike.lengths) l.sigma_mm = 1.0;
+  CalibrationProblem::Options o = problem_options_;
+  o.default_sigma_mm = 1.0;
+  o.default_seat_touch_sigma_mm = 0.0;
+  o.initial_frame = problem_->CurrentFrame();
+  o.initial_seats = problem_->CurrentSeats();
+  const CalibrationProblem problem(problem_->CurrentModel(), alike, o);
+  const JacobianFactor f = problem.Factor(false, num_threads());
+  if (!f.finite) return 0;
+  return SelectIndependent(AnalyzeFactor(f, names_, units_, AnalysisOptions()), structural_free_)
+      .size();
 }
 
 // One ceres::Solve with the current mask, recorded as a pass.

@@ -249,6 +249,44 @@ TEST(Calibrator, NinePosesRunFivePosesAreInsufficient) {
   EXPECT_EQ(held->identifiability.unexcited.size(), 8u);
 }
 
+// σ stated 1e12 apart leave the loose rows none of the rank: the message
+// names the weights, not the poses, as the cause. σ 1e4 apart are solved.
+TEST(Calibrator, WeightsThatHideThePosesAreNamed) {
+  const SeedData& s = Seed();
+  Observations data = s.ident;
+  for (size_t k = 0; k < data.points.size(); ++k) {
+    data.points[k].sigma_mm.setConstant(k < 3 ? 1e-6 : 1e6);
+    data.points[k].has_sigma = true;
+  }
+  std::string error;
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, data, {}, &error));
+  EXPECT_NE(error.find("rank 9 of the 23"), std::string::npos) << error;
+  EXPECT_NE(error.find("not determined: "), std::string::npos) << error;
+  EXPECT_NE(error.find("weighted alike, the same poses determine all 23: the rows' σ span "
+                       "1e-06 to 1e+06 mm"),
+            std::string::npos)
+      << error;
+  EXPECT_NE(error.find("Check the σ the rows state"), std::string::npos) << error;
+  EXPECT_EQ(error.find("not excited"), std::string::npos) << error;
+
+  // Five poses determine 15 weighted alike: too few poses as well.
+  Observations five = data;
+  five.points.resize(5);
+  EXPECT_FALSE(Calibrate(s.nominal, s.nominal, five, {}, &error));
+  EXPECT_NE(error.find("weighted alike, the same poses determine 15 of the 23"), std::string::npos)
+      << error;
+  EXPECT_NE(error.find("Check the σ the rows state and add poses that move every joint"),
+            std::string::npos)
+      << error;
+
+  for (size_t k = 0; k < data.points.size(); ++k) {
+    data.points[k].sigma_mm.setConstant(k % 2 ? 0.01 : 100.0);
+  }
+  const auto solved = Calibrate(s.nominal, s.nominal, data, {}, &error);
+  ASSERT_TRUE(solved) << error;
+  EXPECT_EQ(solved->identifiability.rank, 23);
+}
+
 // A library caller's joint reading beyond the readers' bound is refused
 // before it reaches Ceres: at 1e300 deg sin and cos are noise.
 TEST(Calibrator, RefusesAJointReadingBeyondTheAngleBound) {
