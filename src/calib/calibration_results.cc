@@ -272,6 +272,20 @@ void Calibration::ReportFit() {
   fit.num_inliers = inliers;
   fit.rms_inliers_mm = inliers ? std::sqrt(inlier_sq / (3.0 * inliers)) : 0.0;
   fit.inlier_dof = 3 * inliers + num_lengths - fit.effective_parameters;
+  // Each kind's share of them, for the σ estimated from its residuals alone.
+  int inlier_points = 0;
+  for (size_t k = 0; k < active_->points.size(); ++k) inlier_points += !is_outlier_[k];
+  const double dof_per_residual = fit.inlier_dof / std::max(1, 3 * inliers + num_lengths);
+  const double points_dof = 3.0 * inlier_points * dof_per_residual;
+  const double touches_dof = 3.0 * (inliers - inlier_points) * dof_per_residual;
+  const bool pooled = kind_weights_.points && kind_weights_.touches && !kind_weights_.apart;
+  if (fit.sigma_points_mm > 0.0 || fit.scatter_points_mm > 0.0) {
+    fit.sigma_points_dof = points_dof + (pooled && fit.sigma_points_mm > 0.0 ? touches_dof : 0.0);
+  }
+  if (fit.sigma_seat_touches_mm > 0.0 || fit.scatter_seat_touches_mm > 0.0) {
+    fit.sigma_seat_touches_dof =
+        touches_dof + (pooled && fit.sigma_seat_touches_mm > 0.0 ? points_dof : 0.0);
+  }
   const double trim = TrimConsistency(options_.outlier_sigma);
   fit.trim_consistency = trim > 0.0 ? trim : 1.0;
   inlier_sq /= fit.trim_consistency;

@@ -36,9 +36,10 @@ int FreeArmParameters(const CalibrationResult& result) {
 // --noise_mm or the identification's σ̂; and where it came from, in words.
 struct ValidationSigmas {
   std::vector<Eigen::Vector3d> per_row;
-  double fallback_mm = 0.0;  // NaN where every row has its own
-  std::string from;          // "the validation's sigma columns", …
-  std::string in_words;      // "0.0091 mm per axis, the identification's sigma_mm", …
+  double fallback_mm = 0.0;   // NaN where every row has its own
+  double fallback_dof = NAN;  // its degrees of freedom where a kind's own σ; NaN: σ̂'s
+  std::string from;           // "the validation's sigma columns", …
+  std::string in_words;       // "0.0091 mm per axis, the identification's sigma_mm", …
 };
 
 // The identification's σ of rows like these: its estimate for their kind
@@ -46,19 +47,28 @@ struct ValidationSigmas {
 // where rows of the kind stated σ, the kind's scatter (scatter_points_mm,
 // scatter_seat_touches_mm: the pooled σ̂ in mm would give points the
 // touches' scatter); else σ̂.
-std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const ReferencePoint*) {
+struct KindSigma {
+  double mm = 0.0;
+  std::string key;
+  double dof = NAN;  // NaN: σ̂'s
+};
+KindSigma IdentificationSigma(const CalibrationResult& result, const ReferencePoint*) {
   const FitReport& fit = result.fit;
-  if (fit.sigma_points_mm > 0.0) return {fit.sigma_points_mm, "sigma_points_mm"};
-  if (fit.scatter_points_mm > 0.0) return {fit.scatter_points_mm, "reference points' scatter"};
+  if (fit.sigma_points_mm > 0.0) {
+    return {fit.sigma_points_mm, "sigma_points_mm", fit.sigma_points_dof};
+  }
+  if (fit.scatter_points_mm > 0.0) {
+    return {fit.scatter_points_mm, "reference points' scatter", fit.sigma_points_dof};
+  }
   return {fit.sigma_mm, "sigma_mm"};
 }
-std::pair<double, std::string> IdentificationSigma(const CalibrationResult& result,
-                                                   const SeatTouch*) {
+KindSigma IdentificationSigma(const CalibrationResult& result, const SeatTouch*) {
   const FitReport& fit = result.fit;
-  if (fit.sigma_seat_touches_mm > 0.0) return {fit.sigma_seat_touches_mm, "sigma_seat_touches_mm"};
+  if (fit.sigma_seat_touches_mm > 0.0) {
+    return {fit.sigma_seat_touches_mm, "sigma_seat_touches_mm", fit.sigma_seat_touches_dof};
+  }
   if (fit.scatter_seat_touches_mm > 0.0) {
-    return {fit.scatter_seat_touches_mm, "seat touches' scatter"};
+    return {fit.scatter_seat_touches_mm, "seat touches' scatter", fit.sigma_seat_touches_dof};
   }
   return {fit.sigma_mm, "sigma_mm"};
 }
@@ -67,17 +77,18 @@ template <typename Row>
 ValidationSigmas SigmasOf(const EvaluationOptions& options, const CalibrationResult& result,
                           const std::vector<Row>& rows) {
   const bool stated = options.noise_mm > 0.0;
-  const auto [identified, key] = IdentificationSigma(result, static_cast<const Row*>(nullptr));
-  const double sigma = stated ? options.noise_mm : identified;
+  const KindSigma identified = IdentificationSigma(result, static_cast<const Row*>(nullptr));
+  const double sigma = stated ? options.noise_mm : identified.mm;
   ValidationSigmas out;
   size_t with_columns = 0;
   for (const Row& row : rows) {
     with_columns += row.has_sigma;
     out.per_row.push_back(row.has_sigma ? row.sigma_mm : Eigen::Vector3d::Constant(sigma));
   }
-  const std::string fallback = stated ? "--noise_mm" : "the identification's " + key;
+  const std::string fallback = stated ? "--noise_mm" : "the identification's " + identified.key;
   const bool all = with_columns == rows.size();
   out.fallback_mm = all ? NAN : sigma;
+  out.fallback_dof = all || stated ? NAN : identified.dof;
   out.from = all                ? "the validation's sigma columns"
              : with_columns > 0 ? "the validation's sigma columns where given, else " + fallback
                                 : fallback;
@@ -87,10 +98,12 @@ ValidationSigmas SigmasOf(const EvaluationOptions& options, const CalibrationRes
 }
 
 PredictionCheckOptions CheckOptions(const EvaluationOptions& options,
-                                    const CalibrationResult& result, bool aligned) {
+                                    const CalibrationResult& result, bool aligned,
+                                    const ValidationSigmas& sigmas) {
   PredictionCheckOptions check;
   check.aligned = aligned;
   check.sigma_dof = options.noise_mm > 0.0 ? INFINITY : result.fit.inlier_dof;
+  check.noise_sigma_dof = sigmas.fallback_dof;
   check.num_threads = options.num_threads;
   return check;
 }
@@ -104,8 +117,8 @@ void CheckValidationPrediction(const EvaluationOptions& options, const Calibrati
   const ValidationSigmas sigmas = SigmasOf(options, result, validation);
   evaluation->measurement_sigma_mm = sigmas.fallback_mm;
   evaluation->measurement_sigma_from = sigmas.from;
-  const PredictionCheck check =
-      CheckPrediction(result, validation, sigmas.per_row, CheckOptions(options, result, aligned));
+  const PredictionCheck check = CheckPrediction(result, validation, sigmas.per_row,
+                                                CheckOptions(options, result, aligned, sigmas));
   if (!(check.predicted_rms_mm > 0.0)) return;
   evaluation->validation_prediction = check;
   if (PredictionContradicted(check)) {
@@ -134,8 +147,8 @@ void CheckValidationSpat(const EvaluationOptions& options, const ArmModel& nomin
   const ValidationSigmas sigmas = SigmasOf(options, result, touches);
   evaluation->validation_spat_sigma_mm = sigmas.fallback_mm;
   evaluation->validation_spat_sigma_from = sigmas.from;
-  const PredictionCheck check =
-      CheckSpatPrediction(result, touches, sigmas.per_row, CheckOptions(options, result, false));
+  const PredictionCheck check = CheckSpatPrediction(result, touches, sigmas.per_row,
+                                                    CheckOptions(options, result, false, sigmas));
   const double before = PooledTwoRms(evaluation->validation_spat_before);
   const double after = PooledTwoRms(evaluation->validation_spat_after);
   if (check.predicted_rms_mm > 0.0) {
@@ -177,7 +190,7 @@ void CheckValidationLengths(const EvaluationOptions& options, const ArmModel& no
   const ValidationSigmas sigmas = SigmasOf(options, result, validation.seat_touches);
   const PredictionCheck check =
       CheckLengthPrediction(result, validation.seat_touches, sigmas.per_row, validation.lengths,
-                            CheckOptions(options, result, false));
+                            CheckOptions(options, result, false, sigmas));
   if (!(check.predicted_rms_mm > 0.0)) return;
   evaluation->validation_lengths_prediction = check;
   if (PredictionContradicted(check)) {

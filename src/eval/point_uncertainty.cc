@@ -178,18 +178,27 @@ struct ErrorMoments {
 };
 
 // The check from Q = `observed` over n terms, trace C = `mean`, trace C² =
-// `square` and the part of trace C that σ̂ scales, `scaled`.
-PredictionCheck FromMoments(double observed, size_t n, double mean, double square, double scaled,
-                            double sigma_dof) {
+// `square` and the parts of trace C that the fit's σ scales: the
+// parameters' (`model_scaled`) and the noise of the poses without their own
+// σ (`noise_scaled`).
+PredictionCheck FromMoments(double observed, size_t n, double mean, double square,
+                            double model_scaled, double noise_scaled,
+                            const PredictionCheckOptions& options) {
   PredictionCheck check;
   check.observed_rms_mm = std::sqrt(observed / n);
   check.predicted_rms_mm = std::sqrt(std::max(0.0, mean) / n);
   check.ratio = check.observed_rms_mm / check.predicted_rms_mm;
   if (!(mean > 0.0) || !(square > 0.0)) return check;
   check.effective_dof = mean * mean / square;
-  const double share = std::clamp(scaled / mean, 0.0, 1.0);
-  check.sigma_dof =
-      std::isfinite(sigma_dof) && share > 0.0 ? sigma_dof / (share * share) : INFINITY;
+  const double nu = options.sigma_dof;
+  const double nu_noise = options.noise_sigma_dof > 0.0 ? options.noise_sigma_dof : nu;
+  const double s_model = std::clamp(model_scaled / mean, 0.0, 1.0);
+  const double s_noise = std::clamp(noise_scaled / mean, 0.0, 1.0 - s_model);
+  // Var(Ĉ)/C² = 2/ν' from σ̂² ~ χ²(ν)/ν and the kind's σ², whose residuals
+  // are part of σ̂'s: Cov = 2/ν (point_uncertainty.h).
+  const double inverse =
+      (s_model * s_model + 2.0 * s_model * s_noise) / nu + s_noise * s_noise / nu_noise;
+  check.sigma_dof = std::isfinite(nu) && inverse > 0.0 ? 1.0 / inverse : INFINITY;
   check.p_value = PredictionPValue(check.ratio, check.effective_dof, check.sigma_dof);
   return check;
 }
@@ -201,7 +210,7 @@ PredictionCheck FromMoments(double observed, size_t n, double mean, double squar
 //              + trace h·N·h·A·Σ·Aᵀ) + Σ trace D² − 2·trace h·N₂ + trace (h·N)²,
 // K = JᵀP·J = M − Aᵀ·h·A.
 PredictionCheck Finish(const ErrorMoments& s, const Eigen::MatrixXd& sigma, const Matrix6d& h,
-                       double observed, size_t n, double sigma_dof) {
+                       double observed, size_t n, const PredictionCheckOptions& options) {
   const Eigen::MatrixXd as = s.a * sigma;
   const Matrix6d asa = as * s.a.transpose();
   const double model = s.model - (h * asa).trace();
@@ -212,8 +221,8 @@ PredictionCheck Finish(const ErrorMoments& s, const Eigen::MatrixXd& sigma, cons
       s.model_noise - 2.0 * (h * s.b * as.transpose()).trace() + (hn * h * asa).trace();
   const double square = sk.cwiseProduct(sk.transpose()).sum() + 2.0 * cross + s.noise_squared -
                         2.0 * (h * s.n2).trace() + (hn * hn).trace();
-  return FromMoments(observed, n, mean, square, model + s.noise_scaled - (h * s.n_scaled).trace(),
-                     sigma_dof);
+  return FromMoments(observed, n, mean, square, model, s.noise_scaled - (h * s.n_scaled).trace(),
+                     options);
 }
 
 }  // namespace
@@ -297,7 +306,7 @@ PredictionCheck CheckPrediction(const CalibrationResult& result,
   const Matrix6d h = options.aligned
                          ? Matrix6d(sums[0].gtg.completeOrthogonalDecomposition().pseudoInverse())
                          : Matrix6d::Zero();
-  PredictionCheck check = Finish(sums[0], sigma, h, observed, n, options.sigma_dof);
+  PredictionCheck check = Finish(sums[0], sigma, h, observed, n, options);
   check.aligned = options.aligned;
   return check;
 }
@@ -357,7 +366,7 @@ PredictionCheck CheckSpatPrediction(const CalibrationResult& result,
     s.noise_scaled += trace_d_scaled * (1.0 - 1.0 / count);
     s.noise_squared += trace_d2 * (1.0 - 2.0 / count) + sum_d.squaredNorm() / (count * count);
   }
-  return Finish(s, sigma, Matrix6d::Zero(), observed, n, options.sigma_dof);
+  return Finish(s, sigma, Matrix6d::Zero(), observed, n, options);
 }
 
 PredictionCheck CheckLengthPrediction(const CalibrationResult& result,
@@ -429,8 +438,8 @@ PredictionCheck CheckLengthPrediction(const CalibrationResult& result,
     }
   }
   const Eigen::MatrixXd c = model + noise;
-  return FromMoments(observed, m, c.trace(), c.cwiseProduct(c).sum(),
-                     model.trace() + scaled.trace(), options.sigma_dof);
+  return FromMoments(observed, m, c.trace(), c.cwiseProduct(c).sum(), model.trace(), scaled.trace(),
+                     options);
 }
 
 }  // namespace armcal

@@ -1369,6 +1369,67 @@ TEST(Mixed, ValidationWithoutSigmaTakesItsKindsScatter) {
   EXPECT_GT(n->fit.sigma_points_mm, 0.0);
 }
 
+// A few reference points beside many touches: the points' scatter, which
+// validation points without σ take, rests on the points' residuals alone
+// (about 35 degrees of freedom, not σ̂'s 190), so the ratio scatters by
+// ±12 % from draw to draw, and the check must say so: ratio² ≈ F(k, ν'),
+// whose variance is about 2/k + 2/ν'. On σ̂'s degrees of freedom the check
+// expected half that spread and gave p < 0.1 in 9 of 40 draws.
+TEST(Mixed, AKindsScatterIsAsUncertainAsItsFewPoses) {
+  FitReport truth;
+  truth.sigma_points_mm = 0.05;
+  truth.sigma_seat_touches_mm = 0.01;
+  const Observations valid = ReferenceData(300, 0.05, 99);
+  constexpr int kDraws = 40;
+  int low_p = 0, low_p_as_sigma_hat = 0;
+  double sum = 0.0, sum_squares = 0.0, variance = 0.0, variance_as_sigma_hat = 0.0;
+  for (int draw = 0; draw < kDraws; ++draw) {
+    Observations data = SeatData(0.01, 1000 + draw);
+    data.points = ReferenceData(12, 0.05, 2000 + draw).points;
+    AddLength(&data, "A", "C", 0.001);
+    const Observations stated = testing::WithKindSigmas(data, truth);
+    std::string error;
+    const auto r = Calibrate(Nominal(), Nominal(), stated, {}, &error);
+    ASSERT_TRUE(r) << error;
+    ASSERT_GT(r->fit.scatter_points_mm, 0.0);
+    EXPECT_NEAR(r->fit.sigma_points_dof, 36.0 * r->fit.inlier_dof / (3 * r->fit.num_inliers + 1),
+                4.0);
+    const std::optional<Evaluation> e = Evaluate(Nominal(), *r, stated, valid, {}, &error);
+    ASSERT_TRUE(e && e->validation_prediction) << error;
+    const PredictionCheck& check = *e->validation_prediction;
+    const double ratio2 = check.ratio * check.ratio;
+    sum += ratio2;
+    sum_squares += ratio2 * ratio2;
+    variance += 2.0 / check.effective_dof + 2.0 / check.sigma_dof;
+    low_p += check.p_value < 0.1;
+    // The same check with the points' σ counted on σ̂'s degrees of freedom.
+    PredictionCheckOptions as_sigma_hat;
+    as_sigma_hat.sigma_dof = r->fit.inlier_dof;
+    const PredictionCheck old = CheckPrediction(
+        *r, valid.points,
+        std::vector<Eigen::Vector3d>(valid.points.size(),
+                                     Eigen::Vector3d::Constant(r->fit.scatter_points_mm)),
+        as_sigma_hat);
+    EXPECT_NEAR(old.ratio, check.ratio, 1e-12);
+    EXPECT_LT(check.sigma_dof, 0.5 * old.sigma_dof);
+    variance_as_sigma_hat += 2.0 / old.effective_dof + 2.0 / old.sigma_dof;
+    low_p_as_sigma_hat += old.p_value < 0.1;
+  }
+  const double mean = sum / kDraws;
+  const double spread = std::sqrt((sum_squares - kDraws * mean * mean) / (kDraws - 1));
+  const double predicted = std::sqrt(variance / kDraws);
+  const double predicted_as_sigma_hat = std::sqrt(variance_as_sigma_hat / kDraws);
+  std::printf(
+      "ratio²: mean %.3f, spread %.3f; predicted %.3f (on σ̂'s degrees of freedom %.3f); "
+      "p < 0.1 in %d of %d draws (%d)\n",
+      mean, spread, predicted, predicted_as_sigma_hat, low_p, kDraws, low_p_as_sigma_hat);
+  EXPECT_NEAR(mean, 1.0, 0.1);
+  // 40 draws give the spread within ±11 % (1σ).
+  EXPECT_NEAR(spread / predicted, 1.0, 0.3);
+  EXPECT_LT(predicted_as_sigma_hat, 0.7 * spread);
+  EXPECT_LE(low_p, 9);  // 4 expected; P(≥ 10) < 0.01
+}
+
 // Rejecting every touch of a seat would leave its three coordinates with
 // nothing: the run stops and names the seat and its lines (before, an
 // internal "37 names for 34 columns", or a length "names seat D, which no

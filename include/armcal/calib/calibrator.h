@@ -455,6 +455,14 @@ struct FitReport {
   // other. 0 for a kind of fewer than 10 poses or none stated.
   double scatter_points_mm = 0.0;
   double scatter_seat_touches_mm = 0.0;
+  // The degrees of freedom of each kind's own σ (sigma_points_mm or
+  // scatter_points_mm, …): its inlier poses' share of inlier_dof, 3·(the
+  // kind's inliers)·inlier_dof/(3·inliers + lengths); both kinds' where the
+  // two were estimated together; 0 where the kind has neither. A validation
+  // prediction from that σ is only as certain as they make it: 12 touches
+  // beside 300 points give about 30, not σ̂'s 900.
+  double sigma_points_dof = 0.0;
+  double sigma_seat_touches_dof = 0.0;
   // Σ r² / trim_consistency / inlier_dof of the whitened residuals (lengths
   // not divided: they are never left out).
   double variance_factor = 0.0;

@@ -82,7 +82,9 @@ std::vector<double> FramedPointVariances(const CalibrationResult& result,
 /// on ν residual degrees of freedom) scales Σ and the σ_k not given per
 /// pose, the prediction is itself uncertain: a share s of trace C scales with
 /// σ̂², which is χ²(ν)/ν distributed, so the prediction is as if on ν' = ν/s²
-/// degrees of freedom and ratio² ≈ F(k, ν') (χ²(k)/k with σ stated, ν' = ∞).
+/// degrees of freedom and ratio² ≈ F(k, ν') (χ²(k)/k with σ stated, ν' = ∞;
+/// fewer where the σ_k are a kind's own, PredictionCheckOptions::
+/// noise_sigma_dof).
 /// `p_value` is the chance of a ratio at least this large.
 ///
 ///   PredictionCheckOptions o;
@@ -112,6 +114,12 @@ struct PredictionCheckOptions {
   // measurement σ of every pose without its own (ReferencePoint::has_sigma);
   // infinity when σ was stated (--noise_mm).
   double sigma_dof = INFINITY;
+  // ν_n, the degrees of freedom of the measurement σ of the poses without
+  // their own where it is not σ̂ but a kind's σ from part of σ̂'s residuals
+  // (FitReport::sigma_points_dof, …); NaN: σ̂'s, ν. With shares s_m of
+  // trace C that σ̂ scales (the parameters' part) and s_n that the kind's σ
+  // does, 1/ν' = (s_m² + 2·s_m·s_n)/ν + s_n²/ν_n (ν/(s_m + s_n)² at ν_n = ν).
+  double noise_sigma_dof = NAN;
   // The same values for a given count; different counts agree to rounding
   // (shares are summed).
   int num_threads = 1;
