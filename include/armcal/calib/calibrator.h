@@ -459,8 +459,8 @@ struct FitReport {
   // scatter_points_mm, …): its inlier poses' share of inlier_dof, 3·(the
   // kind's inliers)·inlier_dof/(3·inliers + lengths); both kinds' where the
   // two were estimated together; 0 where the kind has neither. A validation
-  // prediction from that σ is only as certain as they make it: 12 touches
-  // beside 300 points give about 30, not σ̂'s 900.
+  // prediction from that σ is only as certain as they make it: 12 points
+  // beside 60 touches give about 35, not σ̂'s 190.
   double sigma_points_dof = 0.0;
   double sigma_seat_touches_dof = 0.0;
   // Σ r² / trim_consistency / inlier_dof of the whitened residuals (lengths
