@@ -10,8 +10,8 @@
 # ThreadSanitizer covers the threads of Ceres's evaluations, the point
 # uncertainty, armcal_apply's σ, the planner's inverse kinematics and
 # --batch --jobs; a data race fails the test that shows it (exit code 66).
-# It is not part of CI (7 minutes on 2 cores, which would take CI near its
-# limit): run it after changing threaded code.
+# It is not part of CI (10 minutes on 2 cores with its build, which would
+# take CI near its limit): run it after changing threaded code.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 armcal_install_packages
