@@ -34,6 +34,13 @@ double FUpperTail(double f, double d1, double d2) {
   return Eigen::numext::betainc(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f));
 }
 
+double FLowerTail(double f, double d1, double d2) {
+  if (!(d1 > 0.0) || !(d2 > 0.0) || std::isnan(f)) return kNaN;
+  if (f <= 0.0) return 0.0;
+  if (std::isinf(f)) return 1.0;
+  return Eigen::numext::betainc(0.5 * d1, 0.5 * d2, d1 * f / (d1 * f + d2));
+}
+
 namespace {
 
 // P(X ≥ x) (upper) or P(X < x) for X ~ χ²(k), each computed directly, so

@@ -108,6 +108,38 @@ PredictionCheckOptions CheckOptions(const EvaluationOptions& options,
   return check;
 }
 
+// "2.6 times", "0.48 times": the ratio in a warning.
+std::string Times(double ratio) {
+  return io::FormatPrintf(ratio >= 1.0 ? "%.1f" : "%.2g", ratio) + " times";
+}
+
+// The end of a warning on a check whose ratio is beyond chance: "), and
+// chance gives a ratio this large with p = …: " and `noisier` where the
+// errors exceed the prediction (PredictionContradicted); where they fall
+// short of it (PredictionOverstated), the chance of a ratio this small and
+// what overstates the noise of `measurements`.
+std::string BeyondChance(const PredictionCheck& check, const CalibrationResult& result,
+                         const ValidationSigmas& sigmas, const std::string& measurements,
+                         const std::string& noisier) {
+  if (check.ratio > 1.0) {
+    return "), and chance gives a ratio this large with " +
+           io::FormatPValue("%.2g", check.p_value) + ": " + noisier;
+  }
+  const double p = PredictionLowerPValue(check.ratio, check.effective_dof, check.sigma_dof);
+  std::string why =
+      "), and chance gives a ratio this small with " + io::FormatPValue("%.2g", p) + ": " +
+      (std::isnan(sigmas.fallback_mm)
+           ? "the validation's sigma columns overstate the " + measurements + "' noise"
+           : "the " + measurements +
+                 " are less noisy than that σ (state theirs in a sigma column; "
+                 "1e-6 for noise-free simulated ones)");
+  if (result.fit.noise_known) {
+    why += ", or --noise_mm overstates the identification's noise (its residuals give σ̂ = " +
+           io::FormatPrintf("%.4f", result.fit.sigma_mm) + " mm)";
+  }
+  return why;
+}
+
 // The validation errors after calibration against what the calibration's
 // own uncertainty and the measurements' noise predict at those poses; after
 // a best-fit alignment when that is how the validation is judged.
@@ -121,19 +153,18 @@ void CheckValidationPrediction(const EvaluationOptions& options, const Calibrati
                                                 CheckOptions(options, result, aligned, sigmas));
   if (!(check.predicted_rms_mm > 0.0)) return;
   evaluation->validation_prediction = check;
-  if (PredictionContradicted(check)) {
+  if (PredictionContradicted(check) || PredictionOverstated(check)) {
     evaluation->warnings.push_back(
         std::string("validation: the errors after calibration") +
         (aligned ? " and a best-fit alignment" : "") + " (3-D RMS " +
-        io::FormatPrintf("%.4f", check.observed_rms_mm) + " mm) are " +
-        io::FormatPrintf("%.1f", check.ratio) +
-        " times what the calibration predicts at those poses (" +
+        io::FormatPrintf("%.4f", check.observed_rms_mm) + " mm) are " + Times(check.ratio) +
+        " what the calibration predicts at those poses (" +
         io::FormatPrintf("%.4f", check.predicted_rms_mm) +
         " mm, from its own uncertainty and a measurement σ of " + sigmas.in_words +
-        "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-        ": the validation measurements are noisier than that, or the model misses what they "
-        "show " +
-        WhatTheModelMayMiss(result, "poses"));
+        BeyondChance(check, result, sigmas, "validation measurements",
+                     "the validation measurements are noisier than that, or the model misses "
+                     "what they show " +
+                         WhatTheModelMayMiss(result, "poses")));
   }
 }
 
@@ -153,18 +184,17 @@ void CheckValidationSpat(const EvaluationOptions& options, const ArmModel& nomin
   const double after = PooledTwoRms(evaluation->validation_spat_after);
   if (check.predicted_rms_mm > 0.0) {
     evaluation->validation_spat_prediction = check;
-    if (PredictionContradicted(check)) {
+    if (PredictionContradicted(check) || PredictionOverstated(check)) {
       evaluation->warnings.push_back(
           "validation: the seat touches' spread after calibration (SPAT 2·RMS " +
           io::FormatPrintf("%.4f", after) + " mm over " + std::to_string(touches.size()) +
           " touches of " + std::to_string(evaluation->validation_spat_after.size()) +
-          " seats) is " + io::FormatPrintf("%.1f", check.ratio) +
-          " times what the calibration predicts (" +
+          " seats) is " + Times(check.ratio) + " what the calibration predicts (" +
           io::FormatPrintf("%.4f", 2.0 * check.predicted_rms_mm) +
           " mm, from its own uncertainty and a touch σ of " + sigmas.in_words +
-          "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-          ": the touches are noisier than that, or the model misses what they show " +
-          WhatTheModelMayMiss(result, "articulations"));
+          BeyondChance(check, result, sigmas, "validation touches",
+                       "the touches are noisier than that, or the model misses what they show " +
+                           WhatTheModelMayMiss(result, "articulations")));
     }
   }
   const int arm_free = FreeArmParameters(result);
@@ -193,17 +223,17 @@ void CheckValidationLengths(const EvaluationOptions& options, const ArmModel& no
                             CheckOptions(options, result, false, sigmas));
   if (!(check.predicted_rms_mm > 0.0)) return;
   evaluation->validation_lengths_prediction = check;
-  if (PredictionContradicted(check)) {
+  if (PredictionContradicted(check) || PredictionOverstated(check)) {
     evaluation->warnings.push_back(
         "validation: the calibrated lengths' errors (RMS " +
         io::FormatPrintf("%.4f", check.observed_rms_mm) + " mm over " +
-        std::to_string(validation.lengths.size()) + " lengths) are " +
-        io::FormatPrintf("%.1f", check.ratio) + " times what the calibration predicts (" +
-        io::FormatPrintf("%.4f", check.predicted_rms_mm) +
+        std::to_string(validation.lengths.size()) + " lengths) are " + Times(check.ratio) +
+        " what the calibration predicts (" + io::FormatPrintf("%.4f", check.predicted_rms_mm) +
         " mm, from its own uncertainty, the lengths' sigma_mm and a touch σ of " + sigmas.in_words +
-        "), and chance gives a ratio this large with " + io::FormatPValue("%.2g", check.p_value) +
-        ": the lengths or touches are less certain than stated, or the model misses what they "
-        "show (scale, temperature, articulations beyond the identification's)");
+        BeyondChance(check, result, sigmas, "validation touches",
+                     "the lengths or touches are less certain than stated, or the model misses "
+                     "what they show (scale, temperature, articulations beyond the "
+                     "identification's)"));
   }
 }
 

@@ -249,6 +249,12 @@ double PredictionPValue(double ratio, double effective_dof, double sigma_dof) {
   return FUpperTail(ratio * ratio, effective_dof, sigma_dof);
 }
 
+double PredictionLowerPValue(double ratio, double effective_dof, double sigma_dof) {
+  if (!(effective_dof > 0.0) || std::isnan(ratio)) return NAN;
+  if (!(sigma_dof <= 1e7)) return ChiSquareLowerTail(effective_dof * ratio * ratio, effective_dof);
+  return FLowerTail(ratio * ratio, effective_dof, sigma_dof);
+}
+
 PredictionCheck CheckPrediction(const CalibrationResult& result,
                                 const std::vector<ReferencePoint>& poses,
                                 const std::vector<Eigen::Vector3d>& measurement_sigma_mm,

@@ -624,10 +624,11 @@ void SummarySection(std::ostream& out, const CalibrationReport& report, const Sh
     const PredictionCheck& check = *e.validation_prediction;
     out << "<tr><td>validation against prediction"
         << (check.aligned ? " (after best-fit alignment)" : "") << "</td><td>"
-        << (PredictionContradicted(check) ? "<span class=\"warn\">" : "<span>") << "3-D RMS "
-        << F("%.4f", check.observed_rms_mm) << " mm observed, " << F("%.4f", check.predicted_rms_mm)
-        << " mm predicted (" << F("%.2f", check.ratio) << "×" << ChanceOf(check)
-        << ")</span></td></tr>";
+        << (PredictionContradicted(check) || PredictionOverstated(check) ? "<span class=\"warn\">"
+                                                                         : "<span>")
+        << "3-D RMS " << F("%.4f", check.observed_rms_mm) << " mm observed, "
+        << F("%.4f", check.predicted_rms_mm) << " mm predicted (" << F("%.2f", check.ratio) << "×"
+        << ChanceOf(check) << ")</span></td></tr>";
   }
   out << "<tr><td>solver</td><td>" << Escape(r.summary.BriefReport()) << "</td></tr>"
       << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";

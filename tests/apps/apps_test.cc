@@ -757,6 +757,63 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
   }
 }
 
+// The other side of the check: validation errors well below their
+// prediction. The shipped seat data's validation points are noise-free but
+// state no σ, so they are taken to scatter as the touches (0.48×); a sigma
+// column of 1e-6 says what they are (0.98×). --noise_mm four times the
+// identification's noise is named too.
+TEST(Apps, ValidationErrorsFarBelowTheirPrediction) {
+  testing::TempDir dir;
+  const std::string seats = " --poses=" + kSeats + " --artifacts=" + kLengths;
+  auto calibrate = [&](const std::string& args, const std::string& out) {
+    const RunResult r = RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + args +
+                                   " --quiet --out_dir=" + dir.File(out));
+    EXPECT_EQ(r.status, 0) << r.err;
+    const auto json = nlohmann::json::parse(ReadFile(dir.File(out + "/report.json")));
+    return std::make_pair(json["validation"]["prediction"], r.err);
+  };
+  const auto [shipped, shipped_err] =
+      calibrate(seats + " --validation=datasets/gao2016_seats/valid_200.csv", "seats");
+  EXPECT_LT(shipped["ratio"].get<double>(), 0.5);
+  EXPECT_NE(shipped_err.find("validation: the errors after calibration and a best-fit alignment "
+                             "(3-D RMS 0.0101 mm) are 0.48 times what the calibration predicts"),
+            std::string::npos)
+      << shipped_err;
+  EXPECT_NE(shipped_err.find("and chance gives a ratio this small with p = 1.1e-10: the "
+                             "validation measurements are less noisy than that σ (state theirs "
+                             "in a sigma column; 1e-6 for noise-free simulated ones)"),
+            std::string::npos)
+      << shipped_err;
+  EXPECT_EQ(shipped_err.find("--noise_mm overstates"), std::string::npos);
+  EXPECT_NE(ReadFile(dir.File("seats/report.html"))
+                .find("<span class=\"warn\">3-D RMS 0.0101 mm observed"),
+            std::string::npos);
+
+  std::istringstream rows(ReadFile(SourcePath("datasets/gao2016_seats/valid_200.csv")));
+  std::string line, with_sigma;
+  bool header = true;
+  while (std::getline(rows, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    with_sigma += line + (header ? ",sigma\n" : ",1e-6\n");
+    header = false;
+  }
+  const auto [stated, stated_err] =
+      calibrate(seats + " --validation=" + dir.Write("v.csv", with_sigma), "stated");
+  EXPECT_NEAR(stated["ratio"].get<double>(), 1.0, 0.1);
+  EXPECT_EQ(stated_err.find("times what the calibration predicts"), std::string::npos)
+      << stated_err;
+
+  // Data at 0.05 mm calibrated as if at 0.2 mm.
+  const auto [overstated, overstated_err] =
+      calibrate(" --poses=" + kIdent + " --validation=" + kValid + " --noise_mm=0.2", "noise");
+  EXPECT_LT(overstated["ratio"].get<double>(), 0.5);
+  EXPECT_NE(overstated_err.find("less noisy than that σ (state theirs in a sigma column; 1e-6 "
+                                "for noise-free simulated ones), or --noise_mm overstates the "
+                                "identification's noise (its residuals give σ̂ = 0.05"),
+            std::string::npos)
+      << overstated_err;
+}
+
 // Seat touches as validation (the single-point articulation test of a
 // calibration from seats, which has no reference points): each seat's SPAT
 // before and after, pooled, against its prediction; with reference points

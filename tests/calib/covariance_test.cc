@@ -63,6 +63,13 @@ TEST(Distributions, KnownValues) {
   EXPECT_NEAR(FUpperTail(2.5, 10, 1000), 0.005755889047227843, 1e-12);
   EXPECT_NEAR(FUpperTail(1.0, 100, 100), 0.5, 1e-12);
   EXPECT_NEAR(FUpperTail(1.6146596341648822, 23, 127), 0.05, 1e-12);
+  // The lower tail keeps the digits of a small one (mpmath, 50 digits).
+  EXPECT_NEAR(FLowerTail(0.5, 5, 2), 0.23004814583331172, 1e-12);
+  EXPECT_NEAR(FLowerTail(0.2263, 68.08, 149), 1.0812203493494982e-10, 1e-21);
+  EXPECT_NEAR(FLowerTail(0.25, 300, 35), 2.1559296464226557e-11, 1e-22);
+  EXPECT_NEAR(FLowerTail(2.5, 10, 1000) + FUpperTail(2.5, 10, 1000), 1.0, 1e-14);
+  EXPECT_EQ(FLowerTail(0.0, 3, 4), 0.0);
+  EXPECT_TRUE(std::isnan(FLowerTail(1.0, 0, 4)));
   EXPECT_EQ(FUpperTail(0.0, 3, 10), 1.0);
   EXPECT_TRUE(std::isnan(FUpperTail(1.0, 0, 10)));
   // The ends of the quantiles are infinite; beyond them is no probability.

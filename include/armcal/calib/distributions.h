@@ -7,6 +7,8 @@
 //     which loses the digits of a small one).
 //   FUpperTail(f, d1, d2) = P(X ≥ f), X ~ F(d1, d2): the regularized
 //     incomplete beta I_x(d2/2, d1/2) at x = d2/(d2 + d1·f).
+//   FLowerTail(f, d1, d2) = P(X < f) = I_x(d1/2, d2/2) at x = d1·f/(d1·f +
+//     d2), computed directly as the χ² lower tail is.
 //   NormalQuantile(p): the inverse of the normal distribution function.
 //   StudentTQuantile(p, ν): the t distribution's quantile, by Newton's method
 //     on its tail ½·I_{ν/(ν+t²)}(ν/2, ½) from the normal quantile; the
@@ -28,6 +30,7 @@ namespace armcal {
 double ChiSquareUpperTail(double x, double dof);
 double ChiSquareLowerTail(double x, double dof);
 double FUpperTail(double f, double d1, double d2);
+double FLowerTail(double f, double d1, double d2);
 double NormalQuantile(double p);
 double StudentTQuantile(double p, double dof);
 

@@ -165,6 +165,9 @@ PredictionCheck CheckLengthPrediction(const CalibrationResult& result,
 /// P(X ≥ ratio²) for X ~ F(k, ν'), or χ²(k)/k where ν' is infinite (above
 /// 1e7 too); NaN unless k > 0.
 double PredictionPValue(double ratio, double effective_dof, double sigma_dof);
+/// P(X ≤ ratio²), the same X: the chance of a ratio this small or smaller
+/// (computed directly: 1 − PredictionPValue loses a small one's digits).
+double PredictionLowerPValue(double ratio, double effective_dof, double sigma_dof);
 
 /// A ratio above this is named in a warning unless chance gives it with
 /// probability kPredictionAlpha or more (a p value that could not be
@@ -174,6 +177,16 @@ constexpr double kPredictionRatioLimit = 2.0;
 constexpr double kPredictionAlpha = 0.01;
 inline bool PredictionContradicted(const PredictionCheck& check) {
   return check.ratio > kPredictionRatioLimit && !(check.p_value >= kPredictionAlpha);
+}
+/// The other side: a ratio below 1/kPredictionRatioLimit that chance gives
+/// with probability below kPredictionAlpha. The prediction is then four
+/// times the errors' variance: the validation measured less noisily than
+/// assumed (noise-free simulated points taken to scatter as the
+/// identification's), or the stated noise overstates it.
+inline bool PredictionOverstated(const PredictionCheck& check) {
+  return check.ratio < 1.0 / kPredictionRatioLimit &&
+         !(PredictionLowerPValue(check.ratio, check.effective_dof, check.sigma_dof) >=
+           kPredictionAlpha);
 }
 
 }  // namespace armcal
