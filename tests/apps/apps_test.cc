@@ -62,6 +62,19 @@ const std::string kValid = "datasets/gao2016_sim/valid_200.csv";
 const std::string kSeats = "datasets/gao2016_seats/seats_60.csv";
 const std::string kLengths = "datasets/gao2016_seats/lengths.yaml";
 
+// A pose CSV's rows with a sigma column of `sigma` (comments dropped).
+std::string WithSigmaColumn(const std::string& csv, const std::string& sigma) {
+  std::istringstream rows(csv);
+  std::string line, out;
+  bool header = true;
+  while (std::getline(rows, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    out += line + (header ? ",sigma\n" : "," + sigma + "\n");
+    header = false;
+  }
+  return out;
+}
+
 // One line on stderr, "<program>: error: ...", exit status 1.
 void ExpectCleanError(const RunResult& r, const std::string& program, const std::string& fragment) {
   EXPECT_EQ(r.status, 1) << r.err;
@@ -668,32 +681,17 @@ TEST(Apps, ValidationErrorsAgainstTheirPrediction) {
         << r.err;
   }
   // The same rows with their σ.
-  std::istringstream rows(ReadFile(dir.File("noisy.csv")));
-  std::string line, with_sigma;
-  bool header = true;
-  while (std::getline(rows, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    with_sigma += line + (header ? ",sigma\n" : ",0.2\n");
-    header = false;
-  }
-  const auto [stated, stated_err] = calibrate(dir.Write("stated.csv", with_sigma), "stated");
+  const auto [stated, stated_err] = calibrate(
+      dir.Write("stated.csv", WithSigmaColumn(ReadFile(dir.File("noisy.csv")), "0.2")), "stated");
   EXPECT_NEAR(stated["ratio"].get<double>(), 1.0, 0.2);
   EXPECT_EQ(stated["measurement_sigma_from"], "the validation's sigma columns");
   EXPECT_TRUE(stated["measurement_sigma_mm"].is_null());
   // The identification's rows with their σ, the validation's without: the
   // points' scatter, which for one kind is σ̂ by another estimator.
-  std::istringstream ident_rows(ReadFile(SourcePath(kIdent)));
-  std::string ident_with_sigma;
-  header = true;
-  while (std::getline(ident_rows, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    ident_with_sigma += line + (header ? ",sigma\n" : ",0.02\n");
-    header = false;
-  }
-  const RunResult by_scatter =
-      RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal +
-                 " --poses=" + dir.Write("ident_sigma.csv", ident_with_sigma) +
-                 " --validation=" + kValid + " --out_dir=" + dir.File("scatter"));
+  const RunResult by_scatter = RunCommand(
+      Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" +
+      dir.Write("ident_sigma.csv", WithSigmaColumn(ReadFile(SourcePath(kIdent)), "0.02")) +
+      " --validation=" + kValid + " --out_dir=" + dir.File("scatter"));
   ASSERT_EQ(by_scatter.status, 0) << by_scatter.err;
   EXPECT_NE(by_scatter.out.find("\nScatter: reference points 0.05"), std::string::npos)
       << by_scatter.out;
@@ -789,14 +787,8 @@ TEST(Apps, ValidationErrorsFarBelowTheirPrediction) {
                 .find("<span class=\"warn\">3-D RMS 0.0101 mm observed"),
             std::string::npos);
 
-  std::istringstream rows(ReadFile(SourcePath("datasets/gao2016_seats/valid_200.csv")));
-  std::string line, with_sigma;
-  bool header = true;
-  while (std::getline(rows, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    with_sigma += line + (header ? ",sigma\n" : ",1e-6\n");
-    header = false;
-  }
+  const std::string with_sigma =
+      WithSigmaColumn(ReadFile(SourcePath("datasets/gao2016_seats/valid_200.csv")), "1e-6");
   const auto [stated, stated_err] =
       calibrate(seats + " --validation=" + dir.Write("v.csv", with_sigma), "stated");
   EXPECT_NEAR(stated["ratio"].get<double>(), 1.0, 0.1);
