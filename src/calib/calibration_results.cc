@@ -333,11 +333,15 @@ void Calibration::ReportFit() {
           io::FormatPrintf("%.3g", fit.residual_ratio) +
           "× larger than the stated instrument σ: unmodelled errors or a wrong σ");
     } else if (fit.chi2_p_value > 1.0 - half) {
+      // The chance of a χ² this small, which 1 − p would round to 0 or 1.
       fit.chi2_passed = false;
-      result_.warnings.push_back("χ² test failed (" + io::FormatPValue("%.4g", fit.chi2_p_value) +
-                                 "): residuals are only " +
-                                 io::FormatPrintf("%.3g", fit.residual_ratio) +
-                                 "× the stated instrument σ: the stated σ is too pessimistic");
+      result_.warnings.push_back(
+          "χ² test failed (a χ² this small by chance: " +
+          io::FormatPValue("%.2g", ChiSquareLowerTail(fit.chi2, fit.inlier_dof)) +
+          "): residuals are only " + io::FormatPrintf("%.3g", fit.residual_ratio) +
+          "× the stated instrument σ: the stated σ is too pessimistic, and the standard "
+          "errors, which assume it, up to " +
+          io::FormatPrintf("%.3g", 1.0 / fit.residual_ratio) + "× too large");
     }
   }
   Mark("fit statistics");

@@ -799,6 +799,14 @@ TEST(Apps, ValidationErrorsFarBelowTheirPrediction) {
   const auto [overstated, overstated_err] =
       calibrate(" --poses=" + kIdent + " --validation=" + kValid + " --noise_mm=0.2", "noise");
   EXPECT_LT(overstated["ratio"].get<double>(), 0.5);
+  // The identification's own χ² test says so too, with the chance of a χ²
+  // that small (P(χ² ≥ value) rounds to 1).
+  EXPECT_NE(overstated_err.find("χ² test failed (a χ² this small by chance: p = 5.6e-51): "
+                                "residuals are only 0.258× the stated instrument σ: the stated "
+                                "σ is too pessimistic, and the standard errors, which assume it, "
+                                "up to 3.88× too large"),
+            std::string::npos)
+      << overstated_err;
   EXPECT_NE(overstated_err.find("less noisy than that σ (state theirs in a sigma column; 1e-6 "
                                 "for noise-free simulated ones), or --noise_mm overstates the "
                                 "identification's noise (its residuals give σ̂ = 0.05"),
