@@ -4,6 +4,7 @@
 
 #include "armcal/io/number_format.h"
 #include "armcal/report/report.h"
+#include "report/chance_of_ratio.h"
 #include "report/require_complete.h"
 
 namespace armcal::report {
@@ -82,11 +83,7 @@ void PredictionLine(std::ostream& out, const std::string& title, const char* sta
   out << title << ": " << statistic << " " << F("%.4f", scale * check.observed_rms_mm)
       << " mm observed, " << F("%.4f", scale * check.predicted_rms_mm) << " mm predicted ("
       << F("%.2f", check.ratio) << "×";
-  if (!std::isnan(check.p_value)) {
-    out << "; a ratio this large by chance: " << io::FormatPValue("%.2g", check.p_value) << ", on "
-        << F("%.3g", check.effective_dof) << " effective degrees of freedom";
-  }
-  out << "; measurement σ from " << sigma_from << ")\n";
+  out << internal::ChanceOfRatio(check) << "; measurement σ from " << sigma_from << ")\n";
 }
 
 void PredictionLine(std::ostream& out, const CalibrationReport& report) {

@@ -14,6 +14,7 @@
 #include "armcal/kinematics/parameters.h"
 #include "armcal/report/report.h"
 #include "armcal/version.h"
+#include "report/chance_of_ratio.h"
 #include "report/require_complete.h"
 
 namespace armcal::report {
@@ -507,15 +508,6 @@ struct ShownErrors {
   const bool has_point_errors;
 };
 
-// "; a ratio this large by chance: p, on N effective degrees of freedom",
-// or "" where the check has no p value.
-std::string ChanceOf(const PredictionCheck& check) {
-  return std::isnan(check.p_value)
-             ? std::string()
-             : "; a ratio this large by chance: " + io::FormatPValue("%.2g", check.p_value) +
-                   ", on " + F("%.3g", check.effective_dof) + " effective degrees of freedom";
-}
-
 void PageHead(std::ostream& out, const std::string& name) {
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
          "<meta name=\"viewport\" content=\"width=device-width\">"
@@ -628,7 +620,7 @@ void SummarySection(std::ostream& out, const CalibrationReport& report, const Sh
                                                                          : "<span>")
         << "3-D RMS " << F("%.4f", check.observed_rms_mm) << " mm observed, "
         << F("%.4f", check.predicted_rms_mm) << " mm predicted (" << F("%.2f", check.ratio) << "×"
-        << ChanceOf(check) << ")</span></td></tr>";
+        << internal::ChanceOfRatio(check) << ")</span></td></tr>";
   }
   out << "<tr><td>solver</td><td>" << Escape(r.summary.BriefReport()) << "</td></tr>"
       << "<tr><td>armcal</td><td>" << kVersion << "</td></tr></table></section>\n";
@@ -801,8 +793,8 @@ void SeatAndLengthSections(std::ostream& out, const Evaluation& e) {
     if (e.validation_spat_prediction) {
       const PredictionCheck& check = *e.validation_spat_prediction;
       note += " Predicted after: " + F("%.4f", 2.0 * check.predicted_rms_mm) + " mm (" +
-              F("%.2f", check.ratio) + "×" + ChanceOf(check) + "; measurement σ from " +
-              Escape(e.validation_spat_sigma_from) + ").";
+              F("%.2f", check.ratio) + "×" + internal::ChanceOfRatio(check) +
+              "; measurement σ from " + Escape(e.validation_spat_sigma_from) + ").";
     }
     SpatSection(out, "validation-spat", "Validation: single-point articulation (SPAT)",
                 e.validation_spat_before, e.validation_spat_after, note);
@@ -816,7 +808,7 @@ void SeatAndLengthSections(std::ostream& out, const Evaluation& e) {
     if (e.validation_lengths_prediction) {
       const PredictionCheck& check = *e.validation_lengths_prediction;
       note = " Predicted RMS after: " + F("%.4f", check.predicted_rms_mm) + " mm (" +
-             F("%.2f", check.ratio) + "×" + ChanceOf(check) + ").";
+             F("%.2f", check.ratio) + "×" + internal::ChanceOfRatio(check) + ").";
     }
     LengthSection(out, "validation-lengths", "validation-length-table",
                   "Validation: calibrated lengths", *e.validation_lengths_before,

@@ -783,8 +783,13 @@ TEST(Apps, ValidationErrorsFarBelowTheirPrediction) {
             std::string::npos)
       << shipped_err;
   EXPECT_EQ(shipped_err.find("--noise_mm overstates"), std::string::npos);
+  // Below 1 the report gives the chance of a ratio this small (that of one
+  // this large, report.json's p_value, is 1 and says nothing).
+  EXPECT_NEAR(shipped["p_value"].get<double>(), 1.0, 1e-6);
   EXPECT_NE(ReadFile(dir.File("seats/report.html"))
-                .find("<span class=\"warn\">3-D RMS 0.0101 mm observed"),
+                .find("<span class=\"warn\">3-D RMS 0.0101 mm observed, 0.0211 mm predicted "
+                      "(0.48×; a ratio this small by chance: p = 1.1e-10, on 68.1 effective "
+                      "degrees of freedom)"),
             std::string::npos);
 
   const std::string with_sigma =
