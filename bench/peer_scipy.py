@@ -78,7 +78,7 @@ def main():
         p[free] = p_free
         return (probe_positions(p, q, px, py) - measured).ravel()
 
-    fit = least_squares(residuals, nominal[free], method="lm", xtol=1e-13, ftol=1e-15, gtol=1e-15)
+    fit = least_squares(residuals, nominal[free], method="lm", xtol=1e-13, ftol=1e-13, gtol=1e-15)
     m, k = fit.fun.size, free.size
     s2 = 2 * fit.cost / (m - k)
     stddev = np.sqrt(np.diag(np.linalg.inv(fit.jac.T @ fit.jac)) * s2)

@@ -1036,7 +1036,7 @@ CalibrationOptions::CalibrationOptions() {
   solver.minimizer_type = ceres::TRUST_REGION;
   solver.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   solver.max_num_iterations = 200;
-  solver.function_tolerance = 1e-15;
+  solver.function_tolerance = 1e-13;
   solver.gradient_tolerance = 1e-15;
   solver.parameter_tolerance = 1e-13;
   solver.num_threads = 1;

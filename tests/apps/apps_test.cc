@@ -819,6 +819,26 @@ TEST(Apps, ValidationErrorsFarBelowTheirPrediction) {
       << overstated_err;
 }
 
+// Every pass stops where the cost's changes become its rounding, not after
+// steps judged on that rounding: with a function tolerance of 1e-15 the
+// shipped seat data's first pass rejected 4 of its 13 steps, each a wasted
+// evaluation (60,000 touches: 6 of the σ-by-kind pass's 10).
+TEST(Apps, SolvesStopAtTheCostsRounding) {
+  testing::TempDir dir;
+  const RunResult r =
+      RunCommand(Bin("armcal_calibrate") + " --model=" + kNominal + " --poses=" + kSeats +
+                 " --artifacts=" + kLengths + " --quiet --out_dir=" + dir.File("out"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto passes =
+      nlohmann::json::parse(ReadFile(dir.File("out/report.json")))["solver"]["passes"];
+  ASSERT_EQ(passes.size(), 2u);  // the initial mask, then the touches weighed by their σ
+  for (const auto& pass : passes) {
+    EXPECT_EQ(pass["termination"], "CONVERGENCE");
+    EXPECT_LE(pass["iterations"].get<int>() - pass["jacobian_evaluations"].get<int>(), 2)
+        << pass.dump();
+  }
+}
+
 // Seat touches as validation (the single-point articulation test of a
 // calibration from seats, which has no reference points): each seat's SPAT
 // before and after, pooled, against its prediction; with reference points

@@ -113,9 +113,14 @@ struct CalibrationOptions {
   // (set by the constructor; Ceres's own where not listed):
   //   minimizer TRUST_REGION with LEVENBERG_MARQUARDT (Ceres's defaults);
   //   max_num_iterations 200;
-  //   function_tolerance 1e-15, gradient_tolerance 1e-15,
+  //   function_tolerance 1e-13, gradient_tolerance 1e-15,
   //   parameter_tolerance 1e-13: solved to the last digits, since the
-  //   report's standard errors and couplings are taken at the solution;
+  //   report's standard errors and couplings are taken at the solution.
+  //   A cost moves by about 1e-13 of itself from rounding alone (each
+  //   residual carries the rounding of coordinates of hundreds of mm, at a
+  //   σ of hundredths): judged on that, steps are rejected until the trust
+  //   region shrinks below parameter_tolerance (1e-15 took 4 to 6 such
+  //   steps when σ by kind re-solved at new weights);
   //   num_threads 1 (also the threads of every other evaluation);
   //   logging_type SILENT;
   //   linear_solver_type chosen by size (dense_qr_max_residuals).
