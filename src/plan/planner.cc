@@ -187,17 +187,19 @@ std::optional<Eigen::MatrixXd> Inverse(const Eigen::MatrixXd& m) {
   return inverse;
 }
 
-// Whether M determines every parameter: its Cholesky pivots with unit
-// diagonal (each parameter's share of its information that the ones before
-// it do not explain) above rounding. A singular M can still factor, with a
-// pivot of 1e-16, and would predict a point uncertainty of 1e5 mm: 11 poses
-// (33 equations) for 34 parameters did.
+// Whether M determines every parameter: the smallest eigenvalue of M with
+// unit diagonal above 1e-12 (each parameter's σ then at most 10⁶ times the
+// σ it would have if the others were known). M holds J's singular values
+// squared, so a singular M shows rounding, 1e-16, where armcal_calibrate's
+// rank threshold (1e-8 on J's) would look. Cholesky pivots are no such test:
+// 5 poses (15 equations) for 17 parameters factored with no pivot below
+// 1.5e-11, and 11 poses for 34 with one of 1e-16.
 bool DeterminesEveryParameter(const Eigen::MatrixXd& m) {
   if (!(m.diagonal().array() > 0.0).all()) return false;
   const Eigen::VectorXd d = m.diagonal().cwiseSqrt().cwiseInverse();
-  const Eigen::LLT<Eigen::MatrixXd> llt(d.asDiagonal() * m * d.asDiagonal());
-  return llt.info() == Eigen::Success &&
-         llt.matrixLLT().diagonal().array().square().minCoeff() > 1e-12;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(d.asDiagonal() * m * d.asDiagonal(),
+                                                             Eigen::EigenvaluesOnly);
+  return eigen.info() == Eigen::Success && eigen.eigenvalues()[0] > 1e-12;
 }
 
 // The whitened rows of every candidate, grouped by axis: rows a·n … a·n+n−1

@@ -384,6 +384,48 @@ TEST(Planner, WeaklyDeterminedParametersAreNamedBeforeMeasuring) {
   EXPECT_EQ(weak_warning(*lenient), "");
 }
 
+// Fewer equations than free parameters determine nothing, whatever the
+// rounding of the information says: 5 poses (15 equations) for this
+// 5-joint arm's 17 factored by Cholesky with no pivot below 1.5e-11 and were
+// reported determined, with a point uncertainty of 209 m, where
+// armcal_calibrate said "rank 15 of the 17".
+TEST(Planner, FewerEquationsThanParametersAreNotDetermined) {
+  const ArmModel model = io::ParseModel(
+      "name: rand73\nconvention: dh\nlinks:\n"
+      "  - {theta: -1.187, d: 0, a: 520.419, alpha: 90}\n"
+      "  - {theta: -28.674, d: 0, a: -506.341, alpha: -0.6412530012295008}\n"
+      "  - {theta: -26.641, d: -1127.662, a: 0, alpha: 0}\n"
+      "  - {theta: 27.055, d: 0, a: 2207.292, alpha: -90}\n"
+      "  - {theta: 21.25, d: 22.499, a: 0, alpha: -90}\n"
+      "probe: {l: 326.38}\n"
+      "joint_limits_deg: [[-170, 170], [-170, 170], [-170, 170], [-170, 170], [-170, 170]]\n",
+      "rand73.yaml");
+  const std::vector<Eigen::VectorXd> candidates = RandomCandidates(model, 5000, 87);
+  PlanOptions options;
+  options.criterion = PlanCriterion::kD;
+  options.seed = 87;
+  for (int n : {3, 5}) {
+    options.num_poses = n;
+    std::string error;
+    const auto plan = PlanPoses(model, candidates, options, &error);
+    ASSERT_TRUE(plan) << error;
+    ASSERT_GT(static_cast<int>(plan->parameters.size()), 3 * n);
+    EXPECT_FALSE(plan->plan.determined) << n << " poses: " << plan->plan.point_rms_mm << " mm";
+    EXPECT_FALSE(plan->random.determined);
+    EXPECT_FALSE(std::isfinite(plan->plan.point_rms_mm));
+    EXPECT_NE(std::find(plan->warnings.begin(), plan->warnings.end(),
+                        "the planned poses do not determine every free parameter: plan more "
+                        "poses, or give candidates that move every joint"),
+              plan->warnings.end());
+  }
+  // Enough of them do.
+  options.num_poses = 12;
+  std::string error;
+  const auto plan = PlanPoses(model, candidates, options, &error);
+  ASSERT_TRUE(plan) << error;
+  EXPECT_TRUE(plan->plan.determined);
+}
+
 // With priors the plan predicts the MAP calibration's covariance,
 // (JᵀJ/σ² + W)⁻¹: what Calibrate with the same priors reports from
 // measurements at the planned poses, even where the candidates alone cannot

@@ -116,7 +116,10 @@ struct PlanOptions {
 /// What a set of poses will achieve, from its information alone.
 struct PlanPrediction {
   int num_poses = 0;
-  bool determined = false;     // M invertible: every free parameter determined
+  // Every free parameter determined: M with unit diagonal has no
+  // eigenvalue below 1e-12 (each σ at most 10⁶ times its σ were the others
+  // known), and the poses' kinds and seats determine them structurally.
+  bool determined = false;
   std::vector<double> stddev;  // per free parameter (file units: deg, mm)
   // Per free parameter, √((M⁻¹)_kk·M_kk): its σ over the σ it would have if
   // the other parameters were known (CovarianceReport::sigma_inflation).
