@@ -198,6 +198,9 @@ class Calibration {
   // Each weighed kind's σ from its residuals at the current fit, solved
   // again until it settles (the loss, and its automatic scale, kept).
   bool ReweighKinds(std::string* error);
+  // The analysis at the solution (final_data_, solution_factor_, J kept)
+  // at the current values, unless it was made there.
+  bool ReanalyzeIfMoved(std::string* error);
   // Each pose's whitened residual norm studentised by its own leverage at
   // the current values (whose residuals `residuals` are).
   std::vector<double> StudentizedNorms(const Eigen::VectorXd& residuals);
@@ -263,7 +266,7 @@ class Calibration {
   Eigen::VectorXd final_residuals_;  // whitened, without the loss, at the final values
   int chi2_warning_ = -1;            // in result_.warnings: residuals beyond the stated σ
   JacobianFactor final_factor_;      // see FinalFactor()
-  KeptJacobian kept_jacobian_;       // from the analysis at the solution to StudentizedNorms
+  KeptJacobian kept_jacobian_;       // from the analysis at the solution, for StudentizedNorms
   std::vector<double> final_factor_values_;
   std::vector<double> prior_sigma_;    // per column, internal units; 0: no prior
   double loss_scale_in_sigmas_ = 0.0;  // the automatic loss scale, whitened

@@ -125,6 +125,12 @@ IdentifiabilityOptions Calibration::AnalysisOptions() const {
 }
 
 void Calibration::Rebuild(const Observations& data) {
+  // What was evaluated on the old problem (other weights, other poses) no
+  // longer holds, whatever the values; J is freed before the new problem
+  // takes its memory.
+  kept_jacobian_ = {};
+  solution_values_.clear();
+  final_factor_values_.clear();
   CalibrationProblem::Options o = problem_options_;
   o.initial_frame = problem_->CurrentFrame();
   o.initial_seats = problem_->CurrentSeats();

@@ -118,8 +118,11 @@ std::vector<double> Calibration::StudentizedNorms(const Eigen::VectorXd& residua
   // J at these values in single precision: without a loss the one the
   // analysis at the solution handed over (with A = JᵀJ from its R), or else
   // evaluated here once while A and B are summed from its exact rows.
-  KeptJacobian jacobian = std::move(kept_jacobian_);
-  kept_jacobian_ = {};
+  const bool reuse =
+      !weighted && !kept_jacobian_.runs.empty() && kept_jacobian_.values == problem_->Values();
+  if (!reuse) kept_jacobian_ = {};  // of other values, or of no use with a loss
+  KeptJacobian evaluated;
+  const KeptJacobian& jacobian = reuse ? kept_jacobian_ : evaluated;
   const int n = static_cast<int>(names_.size());
   Eigen::MatrixXd a_all = Eigen::MatrixXd::Zero(n, n), b_all = Eigen::MatrixXd::Zero(n, n);
   auto add = [&](const JacobianRun& run) {
@@ -147,11 +150,10 @@ std::vector<double> Calibration::StudentizedNorms(const Eigen::VectorXd& residua
     }
   };
   bool finite = true;
-  if (weighted || jacobian.runs.empty() || jacobian.values != problem_->Values()) {
-    jacobian = {};
+  if (!reuse) {
     finite = problem_->VisitJacobianRows(num_threads(), [&](const JacobianRun& run) {
       add(run);
-      jacobian.runs.push_back({run.first, run.count, run.columns, run.rows.cast<float>()});
+      evaluated.runs.push_back({run.first, run.count, run.columns, run.rows.cast<float>()});
     });
   } else {
     const JacobianFactor& factor = FinalFactor();  // at the solution, as J
@@ -306,13 +308,15 @@ bool Calibration::WeighKinds(std::string* error) {
                            (!w.touches && !data.seat_touches.empty());
   w.on = w.apart || (stated_rows && num_unstated >= kMinPosesPerKind);
   if (!w.on) return true;
-  const std::vector<double> before = problem_->Values();
-  if (!ReweighKinds(error)) return false;
-  if (problem_->Values() != before) {
-    if (!AnalyzeCurrent(&final_data_, error, &solution_factor_, &kept_jacobian_)) return false;
-    solution_values_ = problem_->Values();
-  }
+  if (!ReweighKinds(error) || !ReanalyzeIfMoved(error)) return false;
   Mark("σ by kind");
+  return true;
+}
+
+bool Calibration::ReanalyzeIfMoved(std::string* error) {
+  if (problem_->Values() == solution_values_) return true;
+  if (!AnalyzeCurrent(&final_data_, error, &solution_factor_, &kept_jacobian_)) return false;
+  solution_values_ = problem_->Values();
   return true;
 }
 
@@ -328,6 +332,9 @@ bool Calibration::ReweighKinds(std::string* error) {
                                      : problem_options_.default_sigma_mm};
   std::array<double, 2> previous = sigma;  // before the last solve
   for (int it = 0; it < kMaxKindSigmaIterations; ++it) {
+    // Without a loss the leverages take J from the analysis at these
+    // values, which the calibration needs there anyway.
+    if (problem_->loss_type() == LossType::kNone && !ReanalyzeIfMoved(error)) return false;
     const std::vector<double> norms = StudentizedNorms(Residuals());
     std::vector<double> of_kind[2];
     for (size_t k = 0; k < norms.size(); ++k) of_kind[kind(k)].push_back(norms[k]);
@@ -422,6 +429,7 @@ std::vector<OutlierReport> Calibration::FindOutliers(const Observations& data,
 // improves (docs/ROBUSTNESS.md), then the outlier list and, on request, a
 // solve without the outliers.
 bool Calibration::ApplyRobustLoss(std::string* error) {
+  const std::vector<double> start = problem_->Values();
   RobustReport& robust = result_.robust;
   robust.loss = options_.loss;
   const double mean_sigma = problem_->MeanSigmaMm();
@@ -502,14 +510,13 @@ bool Calibration::ApplyRobustLoss(std::string* error) {
     if (!ReweighKinds(error)) return false;
     ListOutliersAgain();
   }
+  kept_jacobian_ = {};  // the leverages above were its last use
   // The loss, or the rejection, moved the estimates: the identifiability
   // (rank, singular values, the couplings' coefficients) is reported where
   // they are, not at the least-squares solution of all the poses.
+  if (problem_->Values() != start && !AnalyzeGeneric(&final_generic_, error)) return false;
   if (problem_->Values() != solution_values_) {
-    if (!AnalyzeGeneric(&final_generic_, error) ||
-        !AnalyzeCurrent(&final_data_, error, &solution_factor_)) {
-      return false;
-    }
+    if (!AnalyzeCurrent(&final_data_, error, &solution_factor_)) return false;
     solution_values_ = problem_->Values();
   }
   Mark("robust loss and outliers");
