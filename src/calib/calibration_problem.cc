@@ -481,10 +481,17 @@ void RequireThreads(int num_threads) {
 bool CalibrationProblem::EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
                                        std::vector<double>* residuals,
                                        ceres::CRSMatrix* jacobian) const {
+  return EvaluateBlocks({residual_blocks_.begin() + begin, residual_blocks_.begin() + end},
+                        apply_loss, num_threads, residuals, jacobian);
+}
+
+bool CalibrationProblem::EvaluateBlocks(std::vector<ceres::ResidualBlockId> blocks, bool apply_loss,
+                                        int num_threads, std::vector<double>* residuals,
+                                        ceres::CRSMatrix* jacobian) const {
   RequireThreads(num_threads);
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = block_pointers_;
-  options.residual_blocks.assign(residual_blocks_.begin() + begin, residual_blocks_.begin() + end);
+  options.residual_blocks = std::move(blocks);
   options.apply_loss_function = apply_loss;
   options.num_threads = num_threads;
   return problem_->Evaluate(options, nullptr, residuals, nullptr, jacobian);
@@ -530,21 +537,46 @@ JacobianFactor CalibrationProblem::Factor(
   int rows = 0;
   Eigen::MatrixXd stacked(p + kRowsPerQr, p);
   ceres::CRSMatrix crs;
+  // R of [R; the rows of crs], in order: the same R for any thread count.
+  auto merge = [&](JacobianFactor* into) {
+    for (int first = 0; first < crs.num_rows; first += kRowsPerQr) {
+      const int count = std::min(kRowsPerQr, crs.num_rows - first);
+      stacked.topRows(p) = into->r;
+      CopyRows(crs, first, count, stacked.middleRows(p, count));
+      Eigen::Ref<Eigen::MatrixXd> block = stacked.topRows(p + count);
+      const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(block);
+      into->r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
+    }
+  };
+  // First a chunk's worth of poses spread over all of them, and every
+  // length: poses recorded seat by seat, or place by place, have no short
+  // prefix that sees every seat or the whole workspace (60,000 touches of
+  // three seats: every chunk was needed). If the sample is not enough the
+  // chunks follow in order, as if it had not been tried.
+  if (enough && residual_blocks_.size() > kResidualBlocksPerChunk) {
+    const size_t num_poses = poses_.size();
+    const size_t num_lengths = residual_blocks_.size() - num_poses;
+    const size_t room = kResidualBlocksPerChunk > num_lengths
+                            ? kResidualBlocksPerChunk - num_lengths
+                            : 1;  // many lengths: every one, and few poses
+    const size_t stride = std::max<size_t>(1, (num_poses + room - 1) / room);
+    std::vector<ceres::ResidualBlockId> sample;
+    for (size_t k = 0; k < num_poses; k += stride) sample.push_back(residual_blocks_[k]);
+    sample.insert(sample.end(), residual_blocks_.begin() + num_poses, residual_blocks_.end());
+    JacobianFactor spread = factor;
+    if (stride > 1 && EvaluateBlocks(std::move(sample), apply_loss, num_threads, nullptr, &crs)) {
+      merge(&spread);
+      spread.num_rows = crs.num_rows;
+      if (enough(spread)) return spread;
+    }
+  }
   for (size_t begin = 0; begin < residual_blocks_.size(); begin += kResidualBlocksPerChunk) {
     const size_t end = std::min(residual_blocks_.size(), begin + kResidualBlocksPerChunk);
     if (!EvaluateRange(begin, end, apply_loss, num_threads, nullptr, &crs)) {
       factor.finite = false;
       continue;
     }
-    // R of [R; next rows], in order: the same R for any thread count.
-    for (int first = 0; first < crs.num_rows; first += kRowsPerQr) {
-      const int count = std::min(kRowsPerQr, crs.num_rows - first);
-      stacked.topRows(p) = factor.r;
-      CopyRows(crs, first, count, stacked.middleRows(p, count));
-      Eigen::Ref<Eigen::MatrixXd> block = stacked.topRows(p + count);
-      const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(block);
-      factor.r = qr.matrixQR().topRows(p).triangularView<Eigen::Upper>();
-    }
+    merge(&factor);
     if (visit) VisitRuns(crs, begin, end, visit);
     rows += crs.num_rows;
     if (!enough || end == residual_blocks_.size() || !factor.finite) continue;

@@ -540,10 +540,11 @@ bool Calibration::AnalyzeStructure(std::string* error) {
 
 // 2. What the given poses excite beyond the structure.
 bool Calibration::AnalyzeData(std::string* error) {
-  // The first chunks of the poses usually determine every parameter the
-  // structure allows, and more rows can only confirm it: the Jacobian stops
-  // there, with a margin of 10³ over the rank threshold (100,000 poses:
-  // 0.25 → 0.03 s). Otherwise every row counts.
+  // A chunk's worth of poses spread over all of them, or the first chunks,
+  // usually determine every parameter the structure allows, and more rows
+  // can only confirm it: the Jacobian stops there, with a margin of 10³ over
+  // the rank threshold (100,000 poses: 0.25 → 0.03 s). Otherwise every row
+  // counts.
   std::optional<IdentifiabilityAnalysis> early;
   const JacobianFactor f =
       problem_->Factor(false, num_threads(), [&](const JacobianFactor& partial) {

@@ -334,17 +334,65 @@ TEST(CalibrationProblem, FactorStopsWhereEnoughSaysSo) {
     seen.push_back(partial.num_rows);
     return false;
   });
-  EXPECT_EQ(seen, (std::vector<int>{3 * chunk, 6 * chunk}));
+  // First every third pose (a chunk's worth), then the chunks in order.
+  const int spread = (2 * chunk + 100 + 2) / 3;
+  EXPECT_EQ(seen, (std::vector<int>{3 * spread, 3 * chunk, 6 * chunk}));
   EXPECT_EQ(all.num_rows, problem.num_residuals());
   EXPECT_TRUE(all.r == problem.Factor(false, 2).r);
+  auto expect_factor_of = [&](const JacobianFactor& factor, const Observations& rows) {
+    Eigen::MatrixXd jacobian;
+    CalibrationProblem(arm, rows, {}).Evaluate(false, 2, &jacobian, nullptr);
+    const Eigen::MatrixXd jtj = jacobian.transpose() * jacobian;
+    EXPECT_LT((factor.r.transpose() * factor.r - jtj).cwiseAbs().maxCoeff(),
+              1e-11 * jtj.cwiseAbs().maxCoeff());
+  };
   const JacobianFactor first = problem.Factor(false, 2, [](const JacobianFactor&) { return true; });
-  EXPECT_EQ(first.num_rows, 3 * chunk);
+  EXPECT_EQ(first.num_rows, 3 * spread);
+  Observations every_third = data;
+  every_third.points.clear();
+  for (size_t k = 0; k < data.points.size(); k += 3) every_third.points.push_back(data.points[k]);
+  expect_factor_of(first, every_third);
+  // Not enough from the sample: the first chunk, as without it.
+  int calls = 0;
+  const JacobianFactor second =
+      problem.Factor(false, 2, [&](const JacobianFactor&) { return ++calls == 2; });
+  EXPECT_EQ(second.num_rows, 3 * chunk);
   Observations head = data;
   head.points.resize(chunk);
+  expect_factor_of(second, head);
+}
+
+// Touches recorded seat by seat, with the length last: the sample holds
+// touches of every seat and the length, where no prefix of a chunk does.
+TEST(CalibrationProblem, FactorsSampleSpansEverySeatAndLength) {
+  sim::Rng rng(14);
+  const ArmModel arm = testing::RandomArm(6, &rng);
+  const int chunk = CalibrationProblem::kResidualBlocksPerChunk;
+  Observations data = MixedData(arm, 0, 2 * chunk, &rng);
+  std::stable_sort(data.seat_touches.begin(), data.seat_touches.end(),
+                   [](const SeatTouch& a, const SeatTouch& b) { return a.seat < b.seat; });
+  const CalibrationProblem problem(arm, data, {});
+  std::vector<int> seen;
+  const JacobianFactor sample = problem.Factor(false, 2, [&](const JacobianFactor& partial) {
+    seen.push_back(partial.num_rows);
+    return true;
+  });
+  // Every third touch (the length takes one of the chunk's places, so
+  // every other would be one too many), and the length's row.
+  Observations spread = data;
+  spread.seat_touches.clear();
+  for (size_t k = 0; k < data.seat_touches.size(); k += 3) {
+    spread.seat_touches.push_back(data.seat_touches[k]);
+  }
+  ASSERT_EQ(seen, (std::vector<int>{3 * static_cast<int>(spread.seat_touches.size()) + 1}));
+  EXPECT_EQ(spread.seat_touches.front().seat, "A");
+  EXPECT_EQ(spread.seat_touches.back().seat, "B");
+  CalibrationProblem::Options same_seats;  // else each starts at its touches' mean FK
+  same_seats.initial_seats = problem.CurrentSeats();
   Eigen::MatrixXd jacobian;
-  CalibrationProblem(arm, head, {}).Evaluate(false, 2, &jacobian, nullptr);
+  CalibrationProblem(arm, spread, same_seats).Evaluate(false, 2, &jacobian, nullptr);
   const Eigen::MatrixXd jtj = jacobian.transpose() * jacobian;
-  EXPECT_LT((first.r.transpose() * first.r - jtj).cwiseAbs().maxCoeff(),
+  EXPECT_LT((sample.r.transpose() * sample.r - jtj).cwiseAbs().maxCoeff(),
             1e-11 * jtj.cwiseAbs().maxCoeff());
 }
 

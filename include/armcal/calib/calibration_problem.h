@@ -204,8 +204,10 @@ class CalibrationProblem {
   /// their rows merged into R a thousand at a time by Householder QR
   /// (Eigen), in order: the same R, up to rounding, as a QR of the whole J,
   /// and the same bits for every thread count. `enough`, when given, sees
-  /// the R of the rows so far after each chunk: true stops there (num_rows
-  /// counts the rows merged). `visit`, when given, sees the rows merged, run
+  /// first, on problems of more than one chunk, the R of a chunk's worth of
+  /// poses spread evenly over all of them (every k-th) with every length,
+  /// then the R of the rows so far after each chunk: true stops there
+  /// (num_rows counts the rows merged). `visit`, when given, sees the rows merged, run
   /// by run as VisitJacobianRows gives them (loss-corrected with
   /// `apply_loss`), so that a caller who needs J as well as R evaluates it
   /// once.
@@ -313,6 +315,9 @@ class CalibrationProblem {
   // value was not finite (Ceres then leaves the outputs unset).
   bool EvaluateRange(size_t begin, size_t end, bool apply_loss, int num_threads,
                      std::vector<double>* residuals, ceres::CRSMatrix* jacobian) const;
+  // The same for the residual blocks `blocks`, in their order.
+  bool EvaluateBlocks(std::vector<ceres::ResidualBlockId> blocks, bool apply_loss, int num_threads,
+                      std::vector<double>* residuals, ceres::CRSMatrix* jacobian) const;
   // The runs of the blocks [begin, end), whose Jacobian is `jacobian`.
   void VisitRuns(const ceres::CRSMatrix& jacobian, size_t begin, size_t end,
                  const std::function<void(const JacobianRun&)>& visit) const;
