@@ -207,10 +207,10 @@ class CalibrationProblem {
   /// first, on problems of more than one chunk, the R of a chunk's worth of
   /// poses spread evenly over all of them (every k-th) with every length,
   /// then the R of the rows so far after each chunk: true stops there
-  /// (num_rows counts the rows merged). `visit`, when given, sees the rows merged, run
-  /// by run as VisitJacobianRows gives them (loss-corrected with
-  /// `apply_loss`), so that a caller who needs J as well as R evaluates it
-  /// once.
+  /// (num_rows counts the rows merged). `visit`, when given, sees the rows
+  /// merged, run by run as VisitJacobianRows gives them (loss-corrected
+  /// with `apply_loss`), so that a caller who needs J as well as R
+  /// evaluates it once.
   JacobianFactor Factor(bool apply_loss, int num_threads,
                         const std::function<bool(const JacobianFactor&)>& enough = {},
                         const std::function<void(const JacobianRun&)>& visit = {}) const;
