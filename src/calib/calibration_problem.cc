@@ -553,7 +553,7 @@ JacobianFactor CalibrationProblem::Factor(
   // prefix that sees every seat or the whole workspace (60,000 touches of
   // three seats: every chunk was needed). If the sample is not enough the
   // chunks follow in order, as if it had not been tried.
-  if (enough && residual_blocks_.size() > kResidualBlocksPerChunk) {
+  if (enough && !visit && residual_blocks_.size() > kResidualBlocksPerChunk) {
     const size_t num_poses = poses_.size();
     const size_t num_lengths = residual_blocks_.size() - num_poses;
     const size_t room = kResidualBlocksPerChunk > num_lengths

@@ -204,10 +204,10 @@ class CalibrationProblem {
   /// their rows merged into R a thousand at a time by Householder QR
   /// (Eigen), in order: the same R, up to rounding, as a QR of the whole J,
   /// and the same bits for every thread count. `enough`, when given, sees
-  /// first, on problems of more than one chunk, the R of a chunk's worth of
-  /// poses spread evenly over all of them (every k-th) with every length,
-  /// then the R of the rows so far after each chunk: true stops there
-  /// (num_rows counts the rows merged). `visit`, when given, sees the rows
+  /// first, on problems of more than one chunk and without `visit`, the R
+  /// of a chunk's worth of poses spread evenly over all of them (every k-th)
+  /// with every length, then the R of the rows so far after each chunk:
+  /// true stops there (num_rows counts the rows merged). `visit`, when given, sees the rows
   /// merged, run by run as VisitJacobianRows gives them (loss-corrected
   /// with `apply_loss`), so that a caller who needs J as well as R
   /// evaluates it once.
