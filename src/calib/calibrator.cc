@@ -135,7 +135,9 @@ void Calibration::Rebuild(const Observations& data) {
   o.initial_frame = problem_->CurrentFrame();
   o.initial_seats = problem_->CurrentSeats();
   const double prior_scale = problem_->prior_scale();
-  problem_ = std::make_unique<CalibrationProblem>(problem_->CurrentModel(), data, o);
+  const ArmModel model = problem_->CurrentModel();
+  problem_.reset();  // so that two problems never hold memory at once
+  problem_ = std::make_unique<CalibrationProblem>(model, data, o);
   problem_->SetPriorScale(prior_scale);
   active_ = &data;
 }
